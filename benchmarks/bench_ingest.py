@@ -1,0 +1,206 @@
+"""Benchmark: reading an STL file and merging its vertices (stage 01 ingest).
+
+What is measured
+----------------
+A closed UV sphere of about ``--faces`` triangles (default 2,000,000; the
+actual count is printed), turned by a seeded random rotation so that its
+coordinates are generic rather than aligned with the axes, is written once as
+binary and once as ASCII STL with :func:`pipeline.stl.write_stl`. On those same
+files, in the same run, each reader is timed (wall clock, best of 3 repeats
+for binary and of 2 for ASCII, the repeats of the readers interleaved):
+
+* ours:  :func:`pipeline.stl.read_stl` then :func:`pipeline.stl.merge_vertices`
+  (read + merge; the split between the two is printed too),
+* peer:  ``trimesh.load(path)`` with default arguments (reads, then merges
+  vertices because ``process=True`` is its default),
+* for information only (binary): numpy-stl ``stl.mesh.Mesh.from_file(path)``
+  (read only, no merge) and the bare ``numpy.frombuffer`` of the binary
+  records after reading the file's bytes.
+
+Targets
+-------
+* binary: trimesh time / our read+merge time >= 2.5
+* ASCII:  trimesh time / our read+merge time >= 2.0
+
+Sanity (printed, not asserted): our merged vertex count and face count
+against trimesh's ``len(mesh.vertices)`` and ``len(mesh.faces)``.
+
+This script reports; it is not a test: it exits with status 0 whether or not
+a target is met. Run small for a smoke check with ``--faces 200000``.
+"""
+
+import argparse
+import gc
+import os
+import random
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+SEED = 20240607
+TARGETS = {"binary": 2.5, "ascii": 2.0}
+REPEATS = {"binary": 3, "ascii": 2}
+
+
+def seed_everything(seed=SEED):
+    """Seed every random generator this script (or a library it calls) might use."""
+    random.seed(seed)
+    np.random.seed(seed)
+    return np.random.default_rng(seed)
+
+
+def uv_sphere_counts(n_faces):
+    """``count`` for :func:`trimesh.creation.uv_sphere` giving close to ``n_faces`` faces.
+
+    trimesh rounds ``count = [a, b]`` up to even numbers and doubles ``b``;
+    a sphere of ``a'`` latitude lines and ``b'`` sections has
+    ``2 b' (a' - 2)`` faces. Sections are chosen about twice the latitude
+    lines, so that the quads are roughly square.
+    """
+    best = None
+    a = max(4, 2 * int(round(np.sqrt(n_faces / 4.0) / 2.0)))  # a' even, b' ~ 2 a'
+    for a_even in range(max(4, a - 6), a + 8, 2):
+        sections = n_faces / (2.0 * (a_even - 2))
+        b_even = max(4, 4 * int(round(sections / 4.0)))  # b' = 2 * even
+        faces = 2 * b_even * (a_even - 2)
+        if best is None or abs(faces - n_faces) < abs(best[2] - n_faces):
+            best = (a_even, b_even // 2, faces)
+    return [best[0], best[1]], best[2]
+
+
+def random_rotation(rng):
+    """A uniformly random rotation matrix (QR of a Gaussian matrix, sign-fixed)."""
+    q, r = np.linalg.qr(rng.standard_normal((3, 3)))
+    q = q * np.sign(np.diag(r))
+    if np.linalg.det(q) < 0:
+        q[:, 0] = -q[:, 0]
+    return q
+
+
+def build_sphere(n_faces, rng):
+    """Closed, consistently wound unit UV sphere: vertices (m, 3) float64, faces (n, 3) int64."""
+    import trimesh
+
+    count, _ = uv_sphere_counts(n_faces)
+    mesh = trimesh.creation.uv_sphere(radius=1.0, count=count)
+    vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float64) @ random_rotation(rng).T
+    faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    return vertices, faces, count, bool(mesh.is_watertight and mesh.is_winding_consistent)
+
+
+def timed(fn):
+    gc.collect()
+    start = time.perf_counter()
+    result = fn()
+    return time.perf_counter() - start, result
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--faces", type=int, default=2_000_000, help="approximate face count (default 2,000,000)")
+    args = parser.parse_args(argv)
+
+    rng = seed_everything()
+    import stl.mesh
+    import trimesh
+
+    from pipeline.stl import BINARY_RECORD, HEADER_BYTES, merge_vertices, read_stl, write_stl
+
+    vertices, faces, count, closed = build_sphere(args.faces, rng)
+    off = (len(faces) - args.faces) / args.faces
+    print(f"mesh: UV sphere count={count}, {len(faces):,} faces ({off:+.2%} of --faces {args.faces:,}), "
+          f"{len(vertices):,} vertices, closed and consistently wound: {closed}")
+    if abs(off) > 0.10:
+        print("warning: face count more than 10% away from --faces")
+
+    def ours(path):
+        start = time.perf_counter()
+        triangles, _ = read_stl(path)
+        mid = time.perf_counter()
+        merged = merge_vertices(triangles)
+        end = time.perf_counter()
+        return (mid - start, end - mid), merged
+
+    def bare_frombuffer(path):
+        with open(path, "rb") as handle:
+            data = handle.read()
+        count = int.from_bytes(data[80:84], "little")
+        return np.frombuffer(data, dtype=BINARY_RECORD, count=count, offset=HEADER_BYTES)
+
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="bench_ingest_") as tmp:
+        paths = {"binary": os.path.join(tmp, "sphere_binary.stl"), "ascii": os.path.join(tmp, "sphere_ascii.stl")}
+        for fmt, path in paths.items():
+            seconds, _ = timed(lambda: write_stl(path, vertices, faces, binary=(fmt == "binary")))
+            print(f"wrote {fmt:6s} STL: {os.path.getsize(path) / 1e6:8.1f} MB in {seconds:6.2f} s")
+
+        for fmt, path in paths.items():
+            readers = {
+                "ours": lambda: ours(path),
+                "trimesh": lambda: trimesh.load(path),
+            }
+            if fmt == "binary":
+                readers["numpy-stl"] = lambda: stl.mesh.Mesh.from_file(path)
+                readers["frombuffer"] = lambda: bare_frombuffer(path)
+            best = {name: None for name in readers}
+            kept = {}
+            for _ in range(REPEATS[fmt]):
+                for name, reader in readers.items():
+                    seconds, value = timed(reader)
+                    if name == "ours":
+                        split, value = value
+                    if best[name] is None or seconds < best[name][0]:
+                        best[name] = (seconds, split if name == "ours" else None)
+                    if name in ("ours", "trimesh"):
+                        kept[name] = value
+                    del value
+            (our_v, our_f), peer = kept["ours"], kept["trimesh"]
+            results[fmt] = {
+                "times": best,
+                "vertices": (len(our_v), len(peer.vertices)),
+                "faces": (len(our_f), len(peer.faces)),
+                "peer_type": type(peer).__name__,
+            }
+            del kept, our_v, our_f, peer
+
+    def cell(fmt, name, part=None):
+        entry = results[fmt]["times"].get(name)
+        if entry is None:
+            return f"{'n/a':>10s}"
+        seconds = entry[0] if part is None else entry[1][part]
+        return f"{seconds:10.3f}"
+
+    print()
+    print(f"best wall time (s), {REPEATS['binary']} repeats binary, {REPEATS['ascii']} ASCII")
+    print(f"{'':44s}{'binary':>10s}{'ascii':>10s}")
+    rows = [
+        ("ours: read_stl + merge_vertices", "ours", None),
+        ("  of which read_stl", "ours", 0),
+        ("  of which merge_vertices", "ours", 1),
+        ("peer: trimesh.load (reads and merges)", "trimesh", None),
+        ("info: numpy-stl Mesh.from_file (no merge)", "numpy-stl", None),
+        ("info: read bytes + np.frombuffer", "frombuffer", None),
+    ]
+    for label, name, part in rows:
+        print(f"{label:44s}{cell('binary', name, part)}{cell('ascii', name, part)}")
+
+    print()
+    for fmt in ("binary", "ascii"):
+        r = results[fmt]
+        (ov, tv), (of, tf) = r["vertices"], r["faces"]
+        print(f"sanity {fmt:6s}: vertices ours {ov:,} trimesh {tv:,} equal {ov == tv}; "
+              f"faces ours {of:,} trimesh {tf:,} equal {of == tf}; trimesh.load returned {r['peer_type']}")
+    print()
+    for fmt in ("binary", "ascii"):
+        times = results[fmt]["times"]
+        ratio = times["trimesh"][0] / times["ours"][0]
+        need = TARGETS[fmt]
+        verdict = "PASS" if ratio >= need else "FAIL"
+        print(f"target {fmt} read+merge vs trimesh.load: ratio {ratio:.2f} (need >= {need:.2f}) {verdict}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,157 @@
+"""Command line: ``python -m pipeline <command> ...``.
+
+The CLI only orchestrates: it parses options, calls a stage's file wrapper and
+turns a :class:`~pipeline.errors.UserError` into one line on stderr and exit
+status 2 (DESIGN.md: 0 done, 2 the input is at fault, 1 a check or the tool
+failed). With ``--json`` a command prints exactly one JSON document on stdout.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__, files
+from .errors import UserError
+
+#: The stages in pipeline order: (number, name, one-line description).
+STAGES = (
+    ("01", "ingest", "read ASCII/binary STL, merge vertices, convert to mm, report topology"),
+)
+
+TOOLS = (
+    ("massprops", "exact mass properties of one closed mesh"),
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit 2)."""
+
+    def error(self, message):
+        raise UserError(self.prog, message)
+
+
+def _epilog():
+    lines = ["stages (python -m pipeline <stage> FILE... -o OUT, or --specimen raw_ct/<name>):"]
+    lines += [f"  {nn} {name:<10} {text}" for nn, name, text in STAGES]
+    lines += ["tools:"] + [f"     {name:<10} {text}" for name, text in TOOLS]
+    return "\n".join(lines)
+
+
+def build_parser():
+    parser = _Parser(
+        prog="python -m pipeline",
+        description="CT surface meshes of the middle-ear ossicles to mass properties and a 9-DOF model.",
+        epilog=_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    commands = parser.add_subparsers(dest="command", metavar="command", parser_class=_Parser)
+
+    ingest = commands.add_parser("ingest", help="stage 01: read STL, merge, units to mm, report")
+    _add_stage_io(ingest, "STL files (bone name = file name without .stl)")
+    ingest.add_argument("--units", help="units of the files (mm, m, um, in); default mm or specimen.toml")
+    ingest.add_argument("--density", type=float, help="homogeneous density for massprops.json, mg/mm^3 (default 2.2)")
+    ingest.add_argument("--no-size-check", action="store_true", help="accept a mesh whose size is not an ossicle's")
+    ingest.set_defaults(handler=_ingest)
+
+    props = commands.add_parser("massprops", help="exact mass properties of a closed mesh")
+    props.add_argument("mesh", type=Path, help="closed STL mesh")
+    props.add_argument("--density", type=float, default=1.0, help="density in mg/mm^3 (default 1.0)")
+    props.add_argument("--units", default="mm", help="units of the file: mm (default), m, um, in")
+    props.add_argument("--no-size-check", action="store_true", help="accept a mesh whose size is not an ossicle's")
+    props.add_argument("--json", action="store_true", help="print the record as one JSON document")
+    props.add_argument("-o", "--output", type=Path, help="also write the record to this JSON file")
+    props.set_defaults(handler=_massprops)
+    return parser
+
+
+def _add_stage_io(parser, files_help):
+    parser.add_argument("files", nargs="*", type=Path, metavar="FILE", help=files_help)
+    parser.add_argument("-o", "--output", type=Path, metavar="OUT", help="output folder (file mode)")
+    parser.add_argument("--specimen", type=Path, help="run on a specimen folder raw_ct/<name>")
+    parser.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root for --specimen")
+    parser.add_argument("--json", action="store_true", help="print the report as one JSON document")
+
+
+def _files_or_specimen(args):
+    """Validate the two ways of calling a stage; returns the loaded specimen or None."""
+    if args.specimen and args.files:
+        raise UserError(args.specimen, "give either FILE... -o OUT or --specimen, not both")
+    if args.specimen:
+        from .specimen import load_specimen
+
+        return load_specimen(args.specimen)
+    if not args.files:
+        raise UserError(None, "no input: give FILE... -o OUT or --specimen raw_ct/<name>")
+    if args.output is None:
+        raise UserError(args.files[0], "no output folder: add -o OUT")
+    return None
+
+
+def _bone_name(path):
+    return Path(path).name.rsplit(".", 1)[0].lower()
+
+
+def _ingest(args):
+    from . import ingest
+
+    specimen = _files_or_specimen(args)
+    if specimen is not None:
+        report = ingest.run_specimen(specimen, args.out_root, units=args.units, density_mg_mm3=args.density)
+    else:
+        names = [_bone_name(p) for p in args.files]
+        if len(set(names)) != len(names):
+            raise UserError(args.files[0], "two input files have the same name; bone names must differ")
+        report = ingest.run(
+            dict(zip(names, args.files)), args.output, units=args.units or "mm",
+            density_mg_mm3=2.2 if args.density is None else args.density,
+            check_size=not args.no_size_check,
+        )
+    return report
+
+
+def _massprops(args):
+    from . import massprops
+    from .stl import load_mesh
+    from .units import check_bone_extent, normalize_units
+
+    units = normalize_units(args.units, "--units")
+    vertices_mm, faces, _ = load_mesh(args.mesh, units)
+    if not args.no_size_check:
+        import numpy as np
+
+        check_bone_extent(float(np.ptp(vertices_mm, axis=0).max()), units, args.mesh)
+    record = massprops.mass_properties(vertices_mm, faces, args.density, path=args.mesh)
+    if args.output:
+        files.write_json_atomic(args.output, record)
+    if not args.json:
+        _print_record(record)
+        return None
+    return record
+
+
+def _print_record(record):
+    print(f"volume           {record['volume_mm3']:.6g} mm^3")
+    print(f"mass             {record['mass_mg']:.6g} mg at {record['density_mg_mm3']} mg/mm^3")
+    print("centre of mass   " + " ".join(f"{v:.6g}" for v in record["center_of_mass_mm"]) + " mm")
+    print("principal moments " + " ".join(f"{v:.6g}" for v in record["principal_moments_mg_mm2"]) + " mg*mm^2")
+
+
+def main(argv=None):
+    """Entry point; returns the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return 2
+        result = args.handler(args)
+        if getattr(args, "json", False) and result is not None:
+            sys.stdout.write(files.json_text(result))
+        return 0
+    except UserError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,159 @@
+"""Writing outputs so that an interrupted run never leaves a file that looks done.
+
+Every file is written under a temporary name in the same directory and renamed
+into place (:func:`os.replace` is atomic on one file system). A stage builds
+its whole folder as a hidden temporary sibling and swaps it in at the end
+(:func:`staged_directory`), with ``manifest.json`` (inputs with sha256,
+parameters, package versions) written last. JSON is written with a fixed key
+order and shortest-round-trip floats, so the same inputs give the same bytes.
+"""
+
+import contextlib
+import hashlib
+import json
+import os
+import shutil
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+
+#: Packages whose versions go into every manifest.
+RECORDED_PACKAGES = ("numpy", "scipy", "pandas", "trimesh", "manifold3d", "numpy-stl")
+
+
+def write_bytes_atomic(path, data):
+    """Write ``data`` to ``path`` through a temporary name in the same folder."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def to_jsonable(value):
+    """Numpy arrays and scalars to plain lists and numbers, recursively."""
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return value.as_posix()
+    return value
+
+
+def json_text(document):
+    """The canonical JSON text of ``document`` (indent 2, trailing newline)."""
+    return json.dumps(to_jsonable(document), indent=2, allow_nan=False) + "\n"
+
+
+def write_json_atomic(path, document):
+    write_bytes_atomic(path, json_text(document).encode("utf-8"))
+
+
+def write_text_atomic(path, text):
+    write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def sha256_file(path):
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def display_path(path):
+    """``path`` relative to the working directory when it lies below it."""
+    path = Path(path)
+    try:
+        return path.resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return path.as_posix()
+
+
+def package_versions():
+    versions = {"python": sys.version.split()[0], "middle-ear-pipeline": __version__}
+    for name in RECORDED_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def manifest(stage, inputs, parameters, outputs_dir):
+    """The manifest of a stage folder.
+
+    Parameters
+    ----------
+    stage : str
+        For example ``"01_ingest"``.
+    inputs : list of path
+        Files read.
+    parameters : dict
+        Every setting that affects the outputs.
+    outputs_dir : path
+        The (temporary) folder whose files are listed with their sha256.
+    """
+    outputs_dir = Path(outputs_dir)
+    outputs = sorted(p for p in outputs_dir.rglob("*") if p.is_file() and p.name != "manifest.json")
+    return {
+        "stage": stage,
+        "inputs": [{"path": display_path(p), "sha256": sha256_file(p)} for p in inputs],
+        "parameters": parameters,
+        "outputs": [
+            {"path": p.relative_to(outputs_dir).as_posix(), "sha256": sha256_file(p)} for p in outputs
+        ],
+        "versions": package_versions(),
+    }
+
+
+@contextlib.contextmanager
+def staged_directory(final_dir):
+    """Build a folder under a temporary name and swap it into place on success.
+
+    On an exception the temporary folder is removed and ``final_dir`` is left
+    as it was, so nothing half-written remains.
+    """
+    final_dir = Path(final_dir)
+    final_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = final_dir.with_name(f".{final_dir.name}.tmp-{os.getpid()}")
+    old = final_dir.with_name(f".{final_dir.name}.old-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if final_dir.exists():
+        os.replace(final_dir, old)
+    os.replace(tmp, final_dir)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def write_stage(final_dir, stage, inputs, parameters, write_files):
+    """Run ``write_files(tmp_dir)``, add ``manifest.json``, swap the folder in.
+
+    Returns
+    -------
+    pathlib.Path
+        ``final_dir``.
+    """
+    with staged_directory(final_dir) as tmp:
+        write_files(tmp)
+        write_json_atomic(tmp / "manifest.json", manifest(stage, inputs, parameters, tmp))
+    return Path(final_dir)

@@ -1,0 +1,147 @@
+"""Stage 01 ingest: read the bone STL files, merge vertices, convert to mm, report.
+
+Kernel: :func:`mesh_report` (what a mesh is made of). File wrapper:
+:func:`run` writes, per bone, a binary STL in mm and, for all bones,
+``report.json`` (faces, vertices, boundary edges and loops, components,
+degenerate faces, non-manifold and misoriented edges, signed volume and
+orientation, bounding box, units), ``massprops.json`` (homogeneous mass
+properties of every closed bone at the specimen's density) and
+``manifest.json``.
+
+A bone's size is checked against its units (an ossicle is 0.5 to 10 mm long):
+a file in other units than stated is an error that names the likely units.
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from . import files, massprops, topology
+from .errors import UserError
+from .stl import load_mesh, write_stl
+from .units import check_bone_extent, normalize_units
+
+STAGE = "01_ingest"
+
+
+def mesh_report(vertices_mm, faces):
+    """What a mesh is made of, in plain numbers (geometry in mm).
+
+    Parameters
+    ----------
+    vertices_mm : (m, 3) float
+    faces : (n, 3) int
+
+    Returns
+    -------
+    dict
+    """
+    n = len(vertices_mm)
+    loops = topology.boundary_loops(faces, n)
+    n_components, _ = topology.face_components(faces, n)
+    volume, _, _ = massprops.volume_integrals(vertices_mm, faces, vertices_mm.mean(axis=0))
+    closed = not loops and not len(topology.nonmanifold_edges(faces, n))
+    consistent = topology.misoriented_edges(faces, n) == 0
+    if not closed:
+        orientation = "undefined (mesh not closed)"
+    elif not consistent:
+        orientation = "inconsistent winding"
+    else:
+        orientation = "outward" if volume > 0 else "inward (inside-out)"
+    chi = topology.euler_characteristic(faces, n)
+    low, high = vertices_mm.min(axis=0), vertices_mm.max(axis=0)
+    return {
+        "faces": int(len(faces)),
+        "vertices": int(n),
+        "boundary_edges": int(sum(len(loop) for loop in loops)),
+        "boundary_loops": len(loops),
+        "boundary_loop_lengths": [len(loop) for loop in loops],
+        "connected_components": int(n_components),
+        "degenerate_faces": int(topology.degenerate_faces(vertices_mm, faces).sum()),
+        "nonmanifold_edges": int(len(topology.nonmanifold_edges(faces, n))),
+        "misoriented_edges": int(topology.misoriented_edges(faces, n)),
+        "closed": bool(closed and consistent),
+        "signed_volume_mm3": float(volume),
+        "orientation": orientation,
+        "euler_characteristic": chi,
+        "genus": (2 - chi) // 2 if closed and n_components == 1 else None,
+        "bounding_box_mm": {"min": low.tolist(), "max": high.tolist(), "extent": (high - low).tolist()},
+    }
+
+
+def ingest_file(path, units, check_size=True):
+    """Read one bone: vertices in mm, faces, its report."""
+    vertices_mm, faces, fmt = load_mesh(path, units)
+    if check_size:
+        check_bone_extent(float(np.ptp(vertices_mm, axis=0).max()), units, path)
+    report = {"source": files.display_path(path), "format": fmt, "units_in_file": units}
+    report.update(mesh_report(vertices_mm, faces))
+    return vertices_mm, faces, report
+
+
+def run(bone_paths, out_dir, units="mm", density_mg_mm3=2.2, check_size=True, extra_inputs=()):
+    """Ingest bones into ``out_dir`` (written atomically with a manifest).
+
+    Parameters
+    ----------
+    bone_paths : dict
+        Bone name -> STL path.
+    out_dir : path
+    units : str
+        Units of the files.
+    density_mg_mm3 : float
+        Homogeneous density for ``massprops.json``.
+    check_size : bool
+        Refuse bones whose size does not fit the units.
+    extra_inputs : sequence of path
+        Further files the result depends on (``specimen.toml``), for the manifest.
+
+    Returns
+    -------
+    dict
+        The report.
+    """
+    units = normalize_units(units, "--units")
+    if not density_mg_mm3 > 0:
+        raise UserError("--density", f"density must be positive, got {density_mg_mm3} mg/mm^3")
+    bones, report, props = {}, {}, {}
+    for bone, path in bone_paths.items():
+        vertices_mm, faces, bone_report = ingest_file(path, units, check_size)
+        bones[bone] = (vertices_mm, faces)
+        report[bone] = bone_report
+        if bone_report["closed"]:
+            props[bone] = massprops.mass_properties(vertices_mm, faces, density_mg_mm3, path=path, check_closed=False)
+        else:
+            props[bone] = None
+    document = {"units": {"input": units, "output": "mm"}, "bones": report}
+    mass_document = {
+        "density_mg_mm3": density_mg_mm3,
+        "note": "homogeneous density; null for a bone that is not closed (run repair)",
+        "bones": props,
+    }
+
+    def write(tmp):
+        for bone, (vertices_mm, faces) in bones.items():
+            write_stl(tmp / f"{bone}.stl", vertices_mm, faces)
+        files.write_json_atomic(tmp / "report.json", document)
+        files.write_json_atomic(tmp / "massprops.json", mass_document)
+
+    parameters = {"units": units, "density_mg_mm3": density_mg_mm3, "check_size": check_size}
+    files.write_stage(out_dir, STAGE, [*extra_inputs, *bone_paths.values()], parameters, write)
+    return document
+
+
+def run_specimen(specimen, out_root="outputs", units=None, density_mg_mm3=None):
+    """Stage 01 for a specimen: ``outputs/<name>/01_ingest/``.
+
+    ``units`` and ``density_mg_mm3`` override specimen.toml when given.
+    """
+    bone_paths = specimen.bone_paths()
+    if not bone_paths:
+        raise UserError(specimen.root, "specimen has no bone meshes to ingest")
+    out_dir = Path(out_root) / specimen.name / STAGE
+    return run(
+        bone_paths, out_dir, units=units or specimen.mesh_units,
+        density_mg_mm3=density_mg_mm3 or specimen.section("massprops")["density_mg_mm3"],
+        extra_inputs=[specimen.toml_path],
+    )

@@ -1,0 +1,118 @@
+"""A specimen folder ``raw_ct/<name>/`` and its ``specimen.toml``.
+
+The folder holds the bone meshes (``malleus.stl``, ``incus.stl``,
+``stapes.stl``, or ``mic.stl`` where malleus and incus are one mesh), the
+landmarks and ``specimen.toml``. The pipeline never writes into it; its
+outputs go to ``outputs/<name>/<NN_stage>/``.
+
+``specimen.toml`` (every key optional; defaults below)::
+
+    species = "human"            # or "guinea-pig", ...
+    mesh_units = "mm"            # mm, m, um, in
+
+    [bones]                      # bone name -> file in the folder
+    malleus = "malleus.stl"      # default: whichever of the standard names exist
+
+    [massprops]
+    density_mg_mm3 = 2.2         # homogeneous density of the ingest report
+"""
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import UserError
+from .units import normalize_units
+
+#: Standard bone file names, in the order the pipeline treats them.
+BONE_NAMES = ("malleus", "incus", "mic", "stapes")
+
+#: Known keys of specimen.toml and their defaults.
+DEFAULTS = {
+    "species": "human",
+    "mesh_units": "mm",
+    "bones": {},
+    "massprops": {"density_mg_mm3": 2.2},
+}
+
+
+@dataclass(frozen=True)
+class Specimen:
+    """A specimen folder with its settings (defaults filled in)."""
+
+    root: Path
+    settings: dict
+
+    @property
+    def name(self):
+        return self.root.name
+
+    @property
+    def toml_path(self):
+        return self.root / "specimen.toml"
+
+    @property
+    def mesh_units(self):
+        return self.settings["mesh_units"]
+
+    def section(self, name):
+        return self.settings[name]
+
+    def bone_paths(self):
+        """Bone name -> mesh path, for the bones this specimen has (may be empty)."""
+        named = self.settings["bones"]
+        if named:
+            paths = {bone: self.root / file for bone, file in named.items()}
+        else:
+            paths = {bone: self.root / f"{bone}.stl" for bone in BONE_NAMES}
+            paths = {bone: path for bone, path in paths.items() if path.exists()}
+        for bone, path in paths.items():
+            if not path.exists():
+                raise UserError(self.toml_path, f"bone {bone!r}: file {path.name} does not exist")
+        return paths
+
+
+def load_specimen(root):
+    """Read ``root/specimen.toml`` and fill in defaults.
+
+    Raises
+    ------
+    UserError
+        No such folder, no specimen.toml, a TOML syntax error, an unknown
+        section or key (a typo would otherwise be ignored silently), or
+        unknown mesh units.
+    """
+    root = Path(root)
+    toml_path = root / "specimen.toml"
+    if not root.is_dir():
+        raise UserError(root, "no such specimen folder")
+    if not toml_path.is_file():
+        raise UserError(toml_path, "missing: every specimen folder needs a specimen.toml")
+    try:
+        given = tomllib.loads(toml_path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        raise UserError(toml_path, f"not valid TOML ({error})") from None
+    settings = _merge(DEFAULTS, given, toml_path, "")
+    settings["mesh_units"] = normalize_units(settings["mesh_units"], f"{toml_path}: mesh_units")
+    return Specimen(root=root, settings=settings)
+
+
+def _merge(defaults, given, toml_path, prefix):
+    merged = {}
+    for key, value in given.items():
+        if key not in defaults:
+            known = ", ".join(defaults) or "none"
+            raise UserError(toml_path, f"unknown key {prefix}{key!r} (known: {known})")
+    for key, default in defaults.items():
+        value = given.get(key, default)
+        if isinstance(default, dict) and default and isinstance(value, dict):
+            value = _merge(default, value, toml_path, f"{prefix}{key}.")
+        elif isinstance(default, dict) and not isinstance(value, dict):
+            raise UserError(toml_path, f"{prefix}{key} must be a table")
+        merged[key] = value
+    return merged
+
+
+def discover(raw_dir="raw_ct"):
+    """Specimen folders (those with a specimen.toml) under ``raw_dir``, sorted by name."""
+    return sorted(p.parent for p in Path(raw_dir).glob("*/specimen.toml"))

@@ -1,0 +1,111 @@
+"""The command line: help, stages, and bad input (one line, exit 2, nothing written)."""
+
+import numpy as np
+import pytest
+
+from pipeline import stl
+
+from conftest import SAMPLE, icosphere, run_module
+
+
+def test_help_lists_the_stages():
+    result = run_module("--help")
+    assert result.status == 0
+    assert "01 ingest" in result.out and "massprops" in result.out
+
+
+def test_ingest_files_to_folder(cli, tmp_path):
+    out = tmp_path / "out"
+    result = cli("ingest", SAMPLE / "malleus.stl", SAMPLE / "stapes.stl", "-o", out, "--json")
+    assert result.status == 0, result.err
+    assert set(result.json()["bones"]) == {"malleus", "stapes"}
+    assert (out / "malleus.stl").exists() and (out / "manifest.json").exists()
+
+
+def one_line_error(result, *fragments):
+    assert result.status == 2, (result.out, result.err)
+    assert "Traceback" not in result.err
+    lines = result.err.strip().splitlines()
+    assert len([l for l in lines if l.startswith("error:")]) == 1
+    error = next(l for l in lines if l.startswith("error:"))
+    for fragment in fragments:
+        assert fragment in error, error
+    assert result.out == ""
+
+
+@pytest.fixture
+def bad_files(tmp_path):
+    vertices, faces = icosphere(3, radius=2.0)
+    good = stl.stl_bytes(vertices, faces)
+    nan = vertices.copy()
+    nan[faces[3, 0]] = np.nan
+    files = {
+        "empty.stl": b"",
+        "truncated.stl": good[:-50],
+        "nan.stl": stl.stl_bytes(nan, faces),
+        "syntax.stl": b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0\n",
+        "open.stl": stl.stl_bytes(vertices, faces[1:]),
+        "micrometres.stl": stl.stl_bytes(vertices * 1000.0, faces),
+    }
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    return tmp_path
+
+
+@pytest.mark.parametrize(
+    "name, fragments",
+    [
+        ("missing.stl", ["missing.stl", "no such file"]),
+        ("empty.stl", ["empty.stl", "empty"]),
+        ("truncated.stl", ["truncated.stl", "truncated binary STL", "1280 triangles"]),
+        ("nan.stl", ["nan.stl", "NaN or infinite"]),
+        ("syntax.stl", ["syntax.stl", "line 5"]),
+        ("open.stl", ["open.stl", "not closed", "run repair"]),
+        ("micrometres.stl", ["micrometres.stl", "probably in um"]),
+    ],
+)
+def test_massprops_bad_input(bad_files, name, fragments):
+    one_line_error(run_module("massprops", bad_files / name, "--json"), *fragments)
+
+
+def test_unknown_units(bad_files):
+    one_line_error(run_module("massprops", SAMPLE / "incus.stl", "--units", "furlong"), "unknown units 'furlong'")
+
+
+def test_bone_in_metres_said_mm(tmp_path):
+    vertices, faces = icosphere(2, radius=2.0)
+    path = tmp_path / "metres.stl"
+    stl.write_stl(path, vertices * 1e-3, faces)
+    one_line_error(run_module("ingest", path, "-o", tmp_path / "out"), "metres.stl", "probably in m")
+    assert run_module("ingest", path, "-o", tmp_path / "out", "--units", "m").status == 0
+
+
+@pytest.mark.parametrize("name", ["empty.stl", "truncated.stl", "nan.stl", "syntax.stl", "micrometres.stl"])
+def test_ingest_writes_nothing_on_bad_input(bad_files, name):
+    out = bad_files / "out"
+    result = run_module("ingest", SAMPLE / "malleus.stl", bad_files / name, "-o", out)
+    one_line_error(result, name)
+    assert not out.exists()
+    assert not [p for p in bad_files.iterdir() if p.name.startswith(".")]
+
+
+def test_ingest_keeps_previous_output_on_failure(cli, bad_files):
+    out = bad_files / "out"
+    assert cli("ingest", SAMPLE / "malleus.stl", "-o", out).status == 0
+    before = (out / "report.json").read_bytes()
+    assert cli("ingest", SAMPLE / "malleus.stl", bad_files / "nan.stl", "-o", out).status == 2
+    assert (out / "report.json").read_bytes() == before
+
+
+def test_usage_errors_are_one_line(tmp_path):
+    one_line_error(run_module("ingest"), "no input")
+    one_line_error(run_module("massprops", SAMPLE / "incus.stl", "--density", "heavy"), "--density")
+    one_line_error(run_module("massprops", SAMPLE / "incus.stl", "--density", "-1"), "density must be positive")
+    one_line_error(run_module("ingest", "--specimen", tmp_path / "nowhere"), "no such specimen folder")
+
+
+def test_specimen_toml_typo_is_named(tmp_path):
+    folder = tmp_path / "spec"
+    folder.mkdir()
+    (folder / "specimen.toml").write_text('mesh_unit = "mm"\n')
+    one_line_error(run_module("ingest", "--specimen", folder), "specimen.toml", "unknown key 'mesh_unit'")

@@ -1,0 +1,103 @@
+"""Stage 01 ingest: the report, the outputs, the manifest, determinism."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline import ingest, stl
+from pipeline.files import sha256_file
+from pipeline.specimen import load_specimen
+
+from conftest import SAMPLE, icosphere, torus
+
+
+def test_report_of_closed_sphere_and_torus():
+    report = ingest.mesh_report(*icosphere(3))
+    assert report["closed"] and report["boundary_loops"] == 0 and report["genus"] == 0
+    assert report["orientation"] == "outward"
+    assert report["euler_characteristic"] == 2
+    report = ingest.mesh_report(*torus(3.0, 1.0, 24, 12))
+    assert report["closed"] and report["genus"] == 1
+
+
+def test_report_counts_holes_components_and_defects():
+    vertices, faces = icosphere(3)
+    # Two holes: remove one face here, and a vertex fan (5 or 6 faces) there.
+    fan = np.flatnonzero((faces == faces[300, 0]).any(axis=1))
+    keep = np.setdiff1d(np.arange(len(faces)), np.concatenate([[0], fan]))
+    holed = faces[keep]
+    second = icosphere(2)[0] + [5.0, 0, 0]
+    fin_tip = [[0.0, 0.0, 3.0]]
+    vertices2 = np.concatenate([vertices, second, fin_tip])
+    faces2 = np.concatenate([holed, icosphere(2)[1] + len(vertices)])
+    # A degenerate face (repeated vertex) and a fin: a third face on an existing edge.
+    a, b = holed[10, 0], holed[10, 1]
+    faces2 = np.concatenate([faces2, [[a, a, b], [a, b, len(vertices2) - 1]]])
+    report = ingest.mesh_report(vertices2, faces2)
+    assert report["boundary_loops"] >= 2
+    assert report["connected_components"] == 2
+    assert report["degenerate_faces"] == 1
+    assert report["nonmanifold_edges"] == 1
+    assert not report["closed"]
+    assert report["orientation"].startswith("undefined")
+
+
+def test_report_flags_inside_out_and_inconsistent_winding():
+    vertices, faces = icosphere(2)
+    assert ingest.mesh_report(vertices, faces[:, ::-1])["orientation"].startswith("inward")
+    mixed = faces.copy()
+    mixed[:7] = mixed[:7, ::-1]
+    report = ingest.mesh_report(vertices, mixed)
+    assert report["misoriented_edges"] > 0 and not report["closed"]
+
+
+def test_sample_specimen(tmp_path):
+    specimen = load_specimen(SAMPLE)
+    document = ingest.run_specimen(specimen, tmp_path)
+    out = tmp_path / "openear-alpha" / "01_ingest"
+    assert sorted(p.name for p in out.iterdir()) == [
+        "incus.stl", "malleus.stl", "manifest.json", "massprops.json", "report.json", "stapes.stl",
+    ]
+    bones = document["bones"]
+    assert {b: bones[b]["format"] for b in bones} == {"malleus": "binary", "incus": "ascii", "stapes": "binary"}
+    assert {b: bones[b]["genus"] for b in bones} == {"malleus": 0, "incus": 0, "stapes": 1}
+    assert bones["malleus"]["faces"] == 3996 and bones["stapes"]["faces"] == 2000
+    assert bones["incus"]["signed_volume_mm3"] == pytest.approx(21.01, abs=0.01)
+    masses = json.loads((out / "massprops.json").read_text())
+    assert masses["density_mg_mm3"] == 2.2
+    assert masses["bones"]["malleus"]["mass_mg"] == pytest.approx(2.2 * 17.662, rel=1e-4)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["stage"] == "01_ingest"
+    inputs = {item["path"].rsplit("/", 1)[-1]: item["sha256"] for item in manifest["inputs"]}
+    assert inputs["malleus.stl"] == sha256_file(SAMPLE / "malleus.stl")
+    assert "specimen.toml" in inputs
+    outputs = {item["path"]: item["sha256"] for item in manifest["outputs"]}
+    assert outputs["report.json"] == sha256_file(out / "report.json")
+    assert manifest["versions"]["numpy"] == np.__version__
+
+
+def test_rerun_is_byte_identical(tmp_path):
+    specimen = load_specimen(SAMPLE)
+    ingest.run_specimen(specimen, tmp_path / "a")
+    ingest.run_specimen(specimen, tmp_path / "b")
+    ingest.run_specimen(specimen, tmp_path / "b")  # replacing an existing folder
+    first = sorted((tmp_path / "a").rglob("*"))
+    second = sorted((tmp_path / "b").rglob("*"))
+    assert [p.relative_to(tmp_path / "a") for p in first] == [p.relative_to(tmp_path / "b") for p in second]
+    for a, b in zip(first, second):
+        if a.is_file():
+            assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_output_is_binary_stl_in_mm(tmp_path):
+    vertices, faces = icosphere(3, radius=1.5)
+    source = tmp_path / "stapes.stl"
+    stl.write_stl(source, vertices * 1000.0, faces, binary=False)
+    ingest.run({"stapes": source}, tmp_path / "out", units="um")
+    triangles, fmt = stl.read_stl(tmp_path / "out" / "stapes.stl")
+    assert fmt == "binary"
+    assert np.abs(triangles - vertices[faces]).max() < 1e-6
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["units"] == {"input": "um", "output": "mm"}
+    assert report["bones"]["stapes"]["bounding_box_mm"]["extent"][0] == pytest.approx(3.0, rel=1e-3)

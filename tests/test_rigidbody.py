@@ -1,0 +1,66 @@
+"""The rigid-body validity test on closed forms and on the seed's Table 4.3."""
+
+import numpy as np
+import pytest
+
+from pipeline import rigidbody, seed
+from pipeline.errors import UserError
+
+
+def test_solid_box_is_valid():
+    m, a, b, c = 2.0, 3.0, 2.0, 1.0
+    inertia = m / 12 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+    extent = 0.5 * np.sqrt(a * a + b * b + c * c)
+    check = rigidbody.check_inertia(inertia, mass=m, extent=extent)
+    assert check["valid"] and check["failed"] == []
+    assert set(check["details"]) == set(rigidbody.TESTS)
+
+
+def test_thin_plate_sits_on_the_triangle_equality():
+    # A lamina in the xy plane: I_z = I_x + I_y exactly, still a rigid body.
+    m, a, b = 1.0, 2.0, 1.0
+    inertia = m / 12 * np.diag([b * b, a * a, a * a + b * b])
+    assert rigidbody.check_inertia(inertia)["valid"]
+
+
+def test_each_failure_is_named():
+    good = np.diag([2.0, 3.0, 4.0])
+    asym = good.copy()
+    asym[0, 1] = 0.5
+    assert rigidbody.check_inertia(asym)["failed"] == ["symmetric"]
+    assert "positive_definite" in rigidbody.check_inertia(np.diag([-1.0, 3.0, 4.0]))["failed"]
+    assert rigidbody.check_inertia(np.diag([1.0, 1.0, 3.0]))["failed"] == ["triangle_inequality"]
+    # A unit mass with radius of gyration 2 cannot fit inside a ball of radius 1.
+    assert rigidbody.check_inertia(np.diag([4.0, 4.0, 4.0]), mass=1.0, extent=1.0)["failed"] == ["radius_of_gyration"]
+    assert rigidbody.check_inertia(np.full((3, 3), np.nan))["valid"] is False
+
+
+def test_require_valid_raises_with_the_test_name():
+    with pytest.raises(UserError, match="triangle_inequality"):
+        rigidbody.require_valid(np.diag([1.0, 1.0, 3.0]), what="test tensor")
+
+
+def test_table_4_3_mic_as_printed_is_no_rigid_body():
+    mass, inertia = seed.table_4_3("as-printed")["MIC"]
+    assert inertia[1, 1] + inertia[2, 2] < inertia[0, 0]  # the defect DESIGN.md names
+    check = rigidbody.check_inertia(inertia, mass=mass)
+    assert not check["valid"]
+    assert check["failed"] == ["triangle_inequality"]
+    assert check["principal_moments"] == pytest.approx([3.98e-12, 5.85e-12, 3.55e-11], rel=2e-3)
+
+
+def test_table_4_3_second_moment_reading_is_valid():
+    bodies = seed.table_4_3("second-moment")
+    for name, (mass, inertia) in bodies.items():
+        assert rigidbody.check_inertia(inertia, mass=mass)["valid"], name
+    _, inertia = bodies["MIC"]
+    printed = seed.tensor_from_components(seed.load_table("table_4_3")["MIC"])
+    assert np.allclose(inertia, np.trace(printed) * np.eye(3) - printed)
+
+
+def test_table_4_3_stapes_as_printed_passes_but_is_small():
+    mass, inertia = seed.table_4_3("as-printed")["stapes"]
+    check = rigidbody.check_inertia(inertia, mass=mass, extent=1.4e-3)
+    assert check["valid"]
+    radius_mm = np.sqrt(np.linalg.eigvalsh(inertia).max() / mass) * 1e3
+    assert radius_mm == pytest.approx(0.15, abs=0.01)

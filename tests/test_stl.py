@@ -1,0 +1,200 @@
+"""STL reading, writing and vertex merging."""
+
+import numpy as np
+import pytest
+import stl as numpy_stl
+import trimesh
+
+from pipeline import stl
+from pipeline.errors import UserError
+
+from conftest import SAMPLE, icosphere, torus
+
+
+@pytest.fixture
+def sphere():
+    return icosphere(3, radius=2.0)
+
+
+def write(tmp_path, name, data):
+    path = tmp_path / name
+    path.write_bytes(data)
+    return path
+
+
+def same_triangles(a, b, tol=0.0):
+    return a.shape == b.shape and np.abs(a - b).max() <= tol
+
+
+def test_binary_round_trip_is_float32_exact(tmp_path, sphere):
+    vertices, faces = sphere
+    path = tmp_path / "s.stl"
+    stl.write_stl(path, vertices, faces)
+    triangles, fmt = stl.read_stl(path)
+    assert fmt == "binary"
+    assert same_triangles(triangles, vertices[faces].astype(np.float32).astype(np.float64))
+    # numpy-stl, an independent reader, sees the same file.
+    assert np.array_equal(numpy_stl.mesh.Mesh.from_file(str(path)).vectors, triangles.astype(np.float32))
+
+
+def test_binary_with_solid_header_is_binary(tmp_path, sphere):
+    vertices, faces = sphere
+    data = stl.stl_bytes(vertices, faces, header="solid exported by 3D Slicer")
+    assert data.startswith(b"solid")
+    triangles, fmt = stl.read_stl(write(tmp_path, "slicer.stl", data))
+    assert fmt == "binary" and len(triangles) == len(faces)
+
+
+def test_real_sample_files_use_all_three_flavours():
+    formats = {bone: stl.read_stl(SAMPLE / f"{bone}.stl")[1] for bone in ("malleus", "incus", "stapes")}
+    assert formats == {"malleus": "binary", "incus": "ascii", "stapes": "binary"}
+    assert (SAMPLE / "stapes.stl").read_bytes().startswith(b"solid")
+
+
+def test_ascii_variants_parse_alike(tmp_path, sphere):
+    vertices, faces = sphere
+    text = stl.stl_bytes(vertices, faces, binary=False).decode()
+    reference, fmt = stl.read_stl(write(tmp_path, "plain.stl", text.encode()))
+    assert fmt == "ascii"
+    variants = {
+        "crlf": text.replace("\n", "\r\n"),
+        "upper": text.upper(),
+        "tabs": text.replace(" ", "\t"),
+    }
+    for name, variant in variants.items():
+        triangles, fmt = stl.read_stl(write(tmp_path, f"{name}.stl", variant.encode()))
+        assert fmt == "ascii" and same_triangles(triangles, reference), name
+
+
+def test_ascii_scientific_notation_and_several_solids(tmp_path):
+    text = (
+        "solid first part\n"
+        "  facet normal 0 0 1\n    outer loop\n"
+        "      vertex 0.0E+00 0 0\n      vertex 1.5e-3 0 0\n      vertex 0 2E0 -0.0\n"
+        "    endloop\n  endfacet\n"
+        "endsolid first part\n"
+        "SOLID second\r\n"
+        "FACET NORMAL 0 0 1\r\nOUTER LOOP\r\n"
+        "VERTEX 1e+1 2.5E-01 +3\r\nVERTEX -1.0e-10 0 0\r\nVERTEX 7 8 9\r\n"
+        "ENDLOOP\r\nENDFACET\r\nENDSOLID second\r\n"
+    )
+    triangles, fmt = stl.read_stl(write(tmp_path, "two.stl", text.encode()))
+    expected = np.array(
+        [[[0, 0, 0], [1.5e-3, 0, 0], [0, 2, 0]], [[10, 0.25, 3], [-1e-10, 0, 0], [7, 8, 9]]], dtype=float
+    )
+    assert fmt == "ascii" and same_triangles(triangles, expected)
+    assert same_triangles(stl.parse_ascii_strict(text.encode()), expected)
+
+
+def test_fast_ascii_path_equals_strict_parser(tmp_path):
+    vertices, faces = torus(3.0, 1.0, 40, 20)
+    data = stl.stl_bytes(vertices * 1e-3, faces, binary=False)
+    assert same_triangles(stl.parse_ascii(data), stl.parse_ascii_strict(data))
+
+
+def test_ascii_matches_trimesh_reader(tmp_path):
+    path = SAMPLE / "incus.stl"
+    triangles, _ = stl.read_stl(path)
+    mesh = trimesh.load(path, process=False)
+    assert np.abs(triangles - mesh.triangles).max() < 1e-12
+
+
+def test_merge_vertices_rebuilds_shared_corners(sphere):
+    vertices, faces = sphere
+    merged_vertices, merged_faces = stl.merge_vertices(vertices[faces])
+    assert len(merged_vertices) == len(vertices)
+    assert np.array_equal(merged_vertices[merged_faces], vertices[faces])
+    # Order of first appearance: the first face's corners become vertices 0, 1, 2.
+    assert merged_faces[0].tolist() == [0, 1, 2]
+
+
+def test_merge_vertices_agrees_with_trimesh_on_real_bone():
+    triangles, _ = stl.read_stl(SAMPLE / "malleus.stl")
+    vertices, faces = stl.merge_vertices(triangles)
+    mesh = trimesh.load(SAMPLE / "malleus.stl")
+    assert len(vertices) == len(mesh.vertices) and len(faces) == len(mesh.faces)
+
+
+def test_merge_keeps_nearby_but_distinct_points_apart():
+    triangles = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[1e-9, 0, 0], [1, 0, 0], [0, 0, 1]]], float)
+    vertices, faces = stl.merge_vertices(triangles)
+    assert len(vertices) == 5
+
+
+def test_ascii_writer_round_trip(tmp_path, sphere):
+    vertices, faces = sphere
+    path = tmp_path / "a.stl"
+    stl.write_stl(path, vertices, faces, binary=False, name="ball")
+    assert path.read_bytes().startswith(b"solid ball\n")
+    triangles, fmt = stl.read_stl(path)
+    assert fmt == "ascii"
+    assert np.abs(triangles - vertices[faces]).max() < 1e-8
+
+
+def test_load_mesh_converts_units(tmp_path, sphere):
+    vertices, faces = sphere
+    path = tmp_path / "um.stl"
+    stl.write_stl(path, vertices * 1000.0, faces)
+    vertices_mm, faces_mm, _ = stl.load_mesh(path, "um")
+    assert np.abs(vertices_mm[faces_mm] - vertices[faces]).max() < 1e-6
+
+
+# --- bad input ---------------------------------------------------------------
+
+
+def test_missing_and_empty_files(tmp_path):
+    with pytest.raises(UserError, match="no such file"):
+        stl.read_stl(tmp_path / "nothing.stl")
+    with pytest.raises(UserError, match="empty"):
+        stl.read_stl(write(tmp_path, "empty.stl", b""))
+
+
+def test_truncated_binary_names_the_sizes(tmp_path, sphere):
+    data = stl.stl_bytes(*sphere)
+    path = write(tmp_path, "cut.stl", data[:-37])
+    with pytest.raises(UserError, match=r"truncated binary STL: the header declares 1280 triangles \(64084 bytes\) but the file has 64047"):
+        stl.read_stl(path)
+
+
+def test_truncated_binary_with_solid_header(tmp_path, sphere):
+    data = stl.stl_bytes(*sphere, header="solid slicer")
+    with pytest.raises(UserError, match="truncated"):
+        stl.read_stl(write(tmp_path, "cut.stl", data[:1000]))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_coordinates(tmp_path, sphere, bad):
+    vertices, faces = sphere
+    vertices = vertices.copy()
+    vertices[faces[5, 1]] = [0.0, bad, 0.0]
+    for binary in (True, False):
+        path = write(tmp_path, f"bad{binary}.stl", stl.stl_bytes(vertices, faces, binary=binary))
+        with pytest.raises(UserError, match="NaN or infinite"):
+            stl.read_stl(path)
+
+
+@pytest.mark.parametrize(
+    "edit, line, what",
+    [
+        (lambda t: t.replace("vertex 1 0 0", "vertex 1 0", 1), 4, "3 numbers"),
+        (lambda t: t.replace("vertex 1 0 0", "vertex 1 zero 0", 1), 4, "not a number"),
+        (lambda t: t.replace("endloop", "endlop", 1), 7, "expected 'endloop'"),
+        (lambda t: t.replace("outer loop", "outer", 1), 3, "outer loop"),
+        (lambda t: t.rsplit("endfacet", 1)[0], 14, "ends inside a facet"),
+    ],
+)
+def test_ascii_syntax_error_names_the_line(tmp_path, edit, line, what):
+    good = (
+        "solid t\nfacet normal 0 0 1\nouter loop\nvertex 1 0 0\nvertex 0 1 0\nvertex 0 0 0\nendloop\nendfacet\n"
+        "facet normal 0 0 1\nouter loop\nvertex 2 0 0\nvertex 0 2 0\nvertex 0 0 2\nendloop\nendfacet\nendsolid t\n"
+    )
+    assert len(stl.read_stl(write(tmp_path, "good.stl", good.encode()))[0]) == 2
+    with pytest.raises(UserError, match=f"line {line}") as info:
+        stl.read_stl(write(tmp_path, "bad.stl", edit(good).encode()))
+    assert what in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_text_that_is_not_stl(tmp_path):
+    with pytest.raises(UserError, match="not ASCII STL"):
+        stl.read_stl(write(tmp_path, "notes.stl", b"these are my notes about the malleus\n" * 10))
