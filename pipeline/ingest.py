@@ -37,18 +37,21 @@ def mesh_report(vertices_mm, faces):
     dict
     """
     n = len(vertices_mm)
-    loops = topology.boundary_loops(faces, n)
+    table = topology.EdgeTable(faces, n)
+    loops = topology.boundary_loops(faces, n, table)
+    nonmanifold = len(topology.nonmanifold_edges(faces, n, table))
+    misoriented = topology.misoriented_edges(faces, n, table)
     n_components, _ = topology.face_components(faces, n)
     volume, _, _ = massprops.volume_integrals(vertices_mm, faces, vertices_mm.mean(axis=0))
-    closed = not loops and not len(topology.nonmanifold_edges(faces, n))
-    consistent = topology.misoriented_edges(faces, n) == 0
+    closed = not loops and not nonmanifold
+    consistent = misoriented == 0
     if not closed:
         orientation = "undefined (mesh not closed)"
     elif not consistent:
         orientation = "inconsistent winding"
     else:
         orientation = "outward" if volume > 0 else "inward (inside-out)"
-    chi = topology.euler_characteristic(faces, n)
+    chi = topology.euler_characteristic(faces, n, table)
     low, high = vertices_mm.min(axis=0), vertices_mm.max(axis=0)
     return {
         "faces": int(len(faces)),
@@ -58,8 +61,8 @@ def mesh_report(vertices_mm, faces):
         "boundary_loop_lengths": [len(loop) for loop in loops],
         "connected_components": int(n_components),
         "degenerate_faces": int(topology.degenerate_faces(vertices_mm, faces).sum()),
-        "nonmanifold_edges": int(len(topology.nonmanifold_edges(faces, n))),
-        "misoriented_edges": int(topology.misoriented_edges(faces, n)),
+        "nonmanifold_edges": int(nonmanifold),
+        "misoriented_edges": int(misoriented),
         "closed": bool(closed and consistent),
         "signed_volume_mm3": float(volume),
         "orientation": orientation,

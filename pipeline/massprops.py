@@ -54,9 +54,8 @@ def volume_integrals(vertices, faces, origin):
         s = a + b + c
         volume6 += det.sum()
         first24 += det @ s
-        corners = np.concatenate([a, b, c, s])
-        weights = np.tile(det, 4)
-        second120 += (corners * weights[:, None]).T @ corners
+        weight = det[:, None]
+        second120 += (a * weight).T @ a + (b * weight).T @ b + (c * weight).T @ c + (s * weight).T @ s
     return volume6 / 6.0, first24 / 24.0, second120 / 120.0
 
 
@@ -89,16 +88,17 @@ def principal_axes(inertia):
 def require_closed(vertices, faces, path=None):
     """Raise a :class:`UserError` unless the mesh bounds a solid (no holes, 2-manifold)."""
     n = len(vertices)
-    open_edges = len(topology.boundary_half_edges(faces, n))
+    table = topology.EdgeTable(faces, n)
+    open_edges = int((table.uses == 1).sum())
     if open_edges:
-        loops = len(topology.boundary_loops(faces, n))
+        loops = len(topology.boundary_loops(faces, n, table))
         raise UserError(
             path, f"mesh is not closed ({open_edges} boundary edges in {loops} holes): run repair first"
         )
-    bad = len(topology.nonmanifold_edges(faces, n))
+    bad = len(topology.nonmanifold_edges(faces, n, table))
     if bad:
         raise UserError(path, f"mesh is not a 2-manifold ({bad} edges shared by more than two faces): run repair first")
-    flipped = topology.misoriented_edges(faces, n)
+    flipped = topology.misoriented_edges(faces, n, table)
     if flipped:
         raise UserError(path, f"mesh winding is inconsistent ({flipped} edges): run repair first")
 
@@ -132,7 +132,7 @@ def mass_properties(vertices_mm, faces, density_mg_mm3=1.0, path=None, check_clo
     vertices_mm = np.asarray(vertices_mm, dtype=np.float64)
     if check_closed:
         require_closed(vertices_mm, faces, path)
-    origin = vertices_mm[np.unique(faces)].mean(axis=0)
+    origin = vertices_mm[topology.used_vertices(faces, len(vertices_mm))].mean(axis=0)
     volume, first, second = volume_integrals(vertices_mm, faces, origin)
     if volume < 0:
         warn("mesh is wound inside-out (negative signed volume); its mirror winding is used", path)

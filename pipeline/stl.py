@@ -11,19 +11,19 @@ module:
 * ASCII files come with CRLF line ends, upper-case keywords, scientific
   notation, and several ``solid ... endsolid`` blocks in one file.
 
-The ASCII reader has a fast path (keywords removed with ``bytes.replace``,
-numbers parsed by :func:`numpy.fromstring` in C) whose result is accepted only
-when every keyword count matches the number of facets; otherwise the strict
-line parser :func:`parse_ascii_strict` runs, which also finds the line of a
+The ASCII reader has a fast path (two ``bytes.translate`` passes: one checks
+that the keywords spell exactly a solid of facets, one leaves only the vertex
+lines as rows for pandas' C reader); any file it does not vouch for goes to the
+strict token parser :func:`parse_ascii_strict`, which also finds the line of a
 syntax error.
 
-Vertices are merged exactly (bit-identical coordinates are one vertex), which
-is what STL writers produce for shared corners; merging uses hash tables
+Vertices are merged exactly (equal coordinates are one vertex), which is what
+STL writers produce for shared corners; merging uses hash tables
 (:func:`pandas.factorize`) rather than a sort.
 """
 
+import io
 import os
-import re
 
 import numpy as np
 import pandas as pd
@@ -36,7 +36,6 @@ BINARY_RECORD = np.dtype(
 )
 HEADER_BYTES = 84
 _TEXT_BYTES = frozenset(b"\t\n\r\x0b\x0c") | frozenset(range(32, 127))
-_ASCII_KEYWORDS = (b"endfacet", b"endloop", b"facet", b"normal", b"outer", b"loop", b"vertex")
 
 
 def read_stl(path):
@@ -102,7 +101,7 @@ def detect_format(data, path="<bytes>"):
     """
     if len(data) == 0:
         raise UserError(path, "file is empty")
-    starts_solid = data.lstrip()[:5].lower() == b"solid"
+    starts_solid = data[:1024].lstrip()[:5].lower() == b"solid"
     text = starts_solid and _looks_like_ascii_facets(data)
     if text:
         return "ascii"
@@ -149,114 +148,181 @@ def parse_binary(data, path="<bytes>"):
 def parse_ascii(data, path="<bytes>"):
     """Triangles of an ASCII STL (any case, CRLF, several solids).
 
+    A file of one solid with one statement per line, the common case of
+    large exports, takes a fast path (:func:`_parse_ascii_fast`); any other
+    file, and any file the fast path does not vouch for, is read by the strict
+    token parser :func:`parse_ascii_strict`, which names the line of an error.
+
     Returns
     -------
     (n, 3, 3) float64
     """
-    text = _drop_solid_lines(data.lower())
-    facets = text.count(b"endfacet")
-    expected = {
-        b"facet": 2 * facets,  # in "facet normal" and in "endfacet"
-        b"normal": facets,
-        b"outer": facets,
-        b"loop": 2 * facets,  # in "outer loop" and in "endloop"
-        b"endloop": facets,
-        b"vertex": 3 * facets,
-    }
-    if all(text.count(word) == n for word, n in expected.items()):
-        for word in _ASCII_KEYWORDS:
-            text = text.replace(word, b" ")
-        try:
-            numbers = np.fromstring(text, dtype=np.float64, sep=" ")
-        except ValueError:
-            numbers = None
-        if numbers is not None and numbers.size == 12 * facets:
-            return numbers.reshape(facets, 4, 3)[:, 1:, :].copy()
-    return parse_ascii_strict(data, path)
+    triangles = _parse_ascii_fast(data)
+    return triangles if triangles is not None else parse_ascii_strict(data, path)
 
 
-def _drop_solid_lines(text):
-    """Blank every ``solid name`` and ``endsolid name`` line (names are free text)."""
-    pieces, start = [], 0
-    while True:
-        found = text.find(b"solid", start)
-        if found < 0:
-            break
-        line_start = text.rfind(b"\n", 0, found) + 1
-        line_end = text.find(b"\n", found)
-        line_end = len(text) if line_end < 0 else line_end
-        prefix = text[line_start:found].strip()
-        if prefix in (b"", b"end"):
-            pieces.append(text[start:line_start])
-            start = line_end
-        else:
-            pieces.append(text[start : found + 5])
-            start = found + 5
-    pieces.append(text[start:])
-    return b"".join(pieces)
+def _parse_ascii_fast(data):
+    """Triangles of a well-formed single-solid ASCII STL in C speed, or None.
+
+    Two :meth:`bytes.translate` passes do the work. The first keeps only the
+    letters other than ``e`` (lower-cased): they must spell exactly the solid
+    line, ``n`` facets and the endsolid line, so any misspelt, missing or
+    extra keyword sends the file to the strict parser. The second rewrites the
+    text so that pandas' C reader sees only the vertex lines as rows: the
+    letters ``f o s n``, which begin or follow the first letter of every
+    keyword but ``vertex``, become the comment character, so ``facet
+    normal``, ``outer loop``, ``solid`` and the rest of ``endloop`` and
+    ``endfacet`` vanish; the other letters become spaces except ``e``, which
+    exponents need and which turns ``vertex`` into two ``e`` fields before the
+    three numbers. The rows must be full vertices or empty, three per facet.
+    """
+    first_break = data.find(b"\n")
+    head = data[: first_break if first_break >= 0 else len(data)]
+    end = len(data)
+    while end and data[end - 1 : end].isspace():
+        end -= 1
+    tail = data[data.rfind(b"\n", 0, end) + 1 : end]
+    prefix, suffix = (line.translate(_LOWER_LETTERS, _NOT_LETTERS_OR_E) for line in (head, tail))
+    if first_break < 0 or not prefix.startswith(b"solid") or not suffix.startswith(b"ndsolid"):
+        return None
+    letters = data.translate(_LOWER_LETTERS, _NOT_LETTERS_OR_E)
+    facets, extra = divmod(len(letters) - len(prefix) - len(suffix), len(_FACET_LETTERS))
+    if extra or facets < 1 or letters != prefix + _FACET_LETTERS * facets + suffix:
+        return None
+    corners = _vertex_rows(data.translate(_ASCII_TO_VERTEX_ROWS))
+    if corners is None:
+        return None
+    blank = np.isnan(corners)
+    full = ~blank.any(axis=1)
+    if not (full | blank.all(axis=1)).all() or full.sum() != 3 * facets:
+        return None
+    return corners[full].reshape(facets, 3, 3)
+
+
+def _ascii_tables():
+    lower = bytearray(range(256))
+    to_rows = bytearray(range(256))
+    for letter in b"abcdefghijklmnopqrstuvwxyz":
+        lower[letter - 32] = letter
+        to_rows[letter] = to_rows[letter - 32] = ord(" ")
+    to_rows[ord("e")] = to_rows[ord("E")] = ord("e")
+    for letter in b"fosn":
+        to_rows[letter] = to_rows[letter - 32] = ord("#")
+    keep = set(b"abcdfghijklmnopqrstuvwxyzABCDFGHIJKLMNOPQRSTUVWXYZ")
+    return bytes(lower), bytes(b for b in range(256) if b not in keep), bytes(to_rows)
+
+
+_LOWER_LETTERS, _NOT_LETTERS_OR_E, _ASCII_TO_VERTEX_ROWS = _ascii_tables()
+_FACET_LETTERS = b"facet normal outer loop vertex vertex vertex endloop endfacet".translate(
+    _LOWER_LETTERS, _NOT_LETTERS_OR_E
+)
+
+
+def _vertex_rows(text):
+    """Rows (k, 3) of the last three fields of each 5-field line, NaN where missing; None if unparsable."""
+    try:
+        frame = pd.read_csv(
+            io.BytesIO(text), sep=r"\s+", header=None, names=range(5), usecols=[2, 3, 4],
+            comment="#", dtype=np.float64, engine="c",
+        )
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError):
+        return None
+    return frame.to_numpy(dtype=np.float64)
 
 
 def parse_ascii_strict(data, path="<bytes>"):
-    """Line-by-line ASCII STL parser that names the line of a syntax error.
+    """Token-by-token ASCII STL parser that names the line of a syntax error.
 
-    Slow (pure Python) but exact about the grammar; it is the reference
-    against which the fast path of :func:`parse_ascii` is tested.
+    Slow (pure Python) but exact about the grammar, whatever the line breaks;
+    it is the reference against which the fast path of :func:`parse_ascii` is
+    tested, and the fallback when the fast path does not vouch for a file.
 
     Returns
     -------
     (n, 3, 3) float64
     """
-    grammar = ("facet", "outer", "vertex", "vertex", "vertex", "endloop", "endfacet")
-    triangles, corners = [], []
-    state, in_solid = 0, False
-    number = 0
-    for number, raw in enumerate(data.splitlines(), start=1):
-        words = raw.decode("ascii", errors="replace").lower().split()
-        if not words:
-            continue
-        key = words[0]
-        if key == "solid" and state == 0 and not in_solid:
-            in_solid = True
-            continue
-        if key == "endsolid" and state == 0 and in_solid:
-            in_solid = False
-            continue
-        if not in_solid:
-            raise UserError(path, f"ASCII STL syntax error at line {number}: {key!r} outside a solid")
-        want = grammar[state]
-        if key != want:
-            raise UserError(
-                path, f"ASCII STL syntax error at line {number}: expected {want!r}, found {key!r}"
-            )
-        if want == "facet":
-            _expect_numbers(words, 2, ("normal",), path, number)
-        elif want == "outer":
-            if words[1:] != ["loop"]:
-                raise UserError(path, f"ASCII STL syntax error at line {number}: expected 'outer loop'")
-        elif want == "vertex":
-            corners.append(_expect_numbers(words, 1, (), path, number))
-        elif want == "endfacet":
-            triangles.append(corners)
-            corners = []
-        state = (state + 1) % len(grammar)
-    if state != 0 or in_solid:
-        raise UserError(path, f"ASCII STL ends inside a {'facet' if state else 'solid'} at line {number}")
+    tokens = _TokenStream(data)
+    triangles = []
+    line = 0
+    for word, line in tokens:
+        if word != "solid":
+            raise UserError(path, f"ASCII STL syntax error at line {line}: expected 'solid', found {word!r}")
+        tokens.skip_name(line, until=("facet", "endsolid"))
+        for word, line in tokens:
+            if word == "endsolid":
+                tokens.skip_name(line, until=("solid",))
+                break
+            if word != "facet":
+                raise UserError(path, f"ASCII STL syntax error at line {line}: expected 'facet' or 'endsolid', found {word!r}")
+            _numbers(tokens, "facet", _expect(tokens, "normal", path, after=("facet", line)), path)
+            _expect(tokens, "loop", path, after=("outer", _expect(tokens, "outer", path)))
+            triangles.append([_numbers(tokens, "vertex", _expect(tokens, "vertex", path), path) for _ in range(3)])
+            _expect(tokens, "endloop", path)
+            _expect(tokens, "endfacet", path)
+        else:
+            raise UserError(path, f"ASCII STL ends inside a solid at line {tokens.line}: no 'endsolid'")
     return np.array(triangles, dtype=np.float64).reshape(-1, 3, 3)
 
 
-def _expect_numbers(words, skip, keywords, path, number):
-    if tuple(words[1:skip]) != keywords or len(words) != skip + 3:
-        raise UserError(
-            path, f"ASCII STL syntax error at line {number}: expected {' '.join(words[:1] + list(keywords))} and 3 numbers"
-        )
-    try:
-        return [float(w) for w in words[skip:]]
-    except ValueError:
-        raise UserError(path, f"ASCII STL syntax error at line {number}: not a number in {' '.join(words)!r}") from None
+class _TokenStream:
+    """Lower-case words with their line numbers."""
+
+    def __init__(self, data):
+        self.lines = data.splitlines()
+        self.line = 0
+        self.words = []
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        while not self.words:
+            if self.line >= len(self.lines):
+                raise StopIteration
+            self.words = self.lines[self.line].decode("ascii", errors="replace").split()[::-1]
+            self.line += 1
+        return self.words.pop().lower(), self.line
+
+    def skip_name(self, line, until):
+        """Drop the rest of ``line`` (a solid's name) up to a keyword in ``until``."""
+        while self.line == line and self.words and self.words[-1].lower() not in until:
+            self.words.pop()
+
+    def next_or_end(self, path, wanted):
+        try:
+            return next(self)
+        except StopIteration:
+            raise UserError(path, f"ASCII STL ends at line {self.line} where {wanted} was expected") from None
+
+
+def _expect(tokens, keyword, path, after=None):
+    """Consume ``keyword``; ``after`` = (word, line) it must follow. Returns its line."""
+    word, line = tokens.next_or_end(path, repr(keyword))
+    if word != keyword:
+        if after is None:
+            where = f"at line {line}: expected {keyword!r}"
+        else:
+            where = f"at line {after[1]}: {after[0]!r} must be followed by {keyword!r}"
+        raise UserError(path, f"ASCII STL syntax error {where}, found {word!r}")
+    return line
+
+
+def _numbers(tokens, keyword, line, path):
+    """The three numbers after ``keyword`` (read at ``line``)."""
+    values = []
+    for _ in range(3):
+        word, _ = tokens.next_or_end(path, f"a number after {keyword!r}")
+        try:
+            values.append(float(word))
+        except ValueError:
+            raise UserError(
+                path, f"ASCII STL syntax error at line {line}: {keyword!r} needs 3 numbers, found {word!r}"
+            ) from None
+    return values
 
 
 def merge_vertices(triangles):
-    """Merge bit-identical corners into shared vertices.
+    """Merge corners with equal coordinates into shared vertices.
 
     Parameters
     ----------
@@ -270,20 +336,21 @@ def merge_vertices(triangles):
         depend on a sort).
     faces : (n, 3) int64
         Indices into ``vertices``.
+
+    Notes
+    -----
+    Equal means equal as numbers (``-0.0`` is ``0.0``), which is what STL
+    writers produce for shared corners. Two hash passes (:func:`pandas.factorize`
+    on complex keys): codes of (x, y) pairs, then of (code, z) pairs.
     """
-    corners = np.asarray(triangles).reshape(-1, 3)
-    # Three hash passes instead of one sort: codes per axis, then pairs, then
-    # triples; every intermediate key stays far below 2**63.
-    code_x, _ = pd.factorize(corners[:, 0])
-    code_y, unique_y = pd.factorize(corners[:, 1])
-    code_z, unique_z = pd.factorize(corners[:, 2])
-    code_xy, unique_xy = pd.factorize(code_x.astype(np.int64) * len(unique_y) + code_y)
-    code_xyz, _ = pd.factorize(code_xy.astype(np.int64) * len(unique_z) + code_z)
-    first = np.full(code_xyz.max() + 1, -1, dtype=np.int64)
-    # Assigning in reverse leaves each slot holding its first occurrence.
-    first[code_xyz[::-1]] = np.arange(len(code_xyz) - 1, -1, -1)
-    vertices = corners[first].astype(np.float64)
-    return vertices, code_xyz.reshape(-1, 3).astype(np.int64)
+    corners = np.asarray(triangles, dtype=np.float64).reshape(-1, 3) + 0.0
+    code_xy, _ = pd.factorize(corners[:, 0] + 1j * corners[:, 1])
+    codes, _ = pd.factorize(code_xy + 1j * corners[:, 2])
+    # Codes count up in order of first appearance: a corner is the first of
+    # its vertex where the running maximum of the codes grows.
+    running = np.maximum.accumulate(codes)
+    first = np.concatenate([[True], running[1:] > running[:-1]])
+    return corners[first], codes.reshape(-1, 3).astype(np.int64)
 
 
 def face_normals(vertices, faces):

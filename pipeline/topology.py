@@ -24,46 +24,67 @@ def edge_keys(edges, n_vertices):
     return low * np.int64(n_vertices) + high
 
 
-def edge_use_counts(faces, n_vertices):
-    """For every half-edge, how many faces use its undirected edge.
+class EdgeTable:
+    """Every half-edge of a mesh with the use count and winding of its edge.
 
-    Returns
-    -------
-    (3n,) int64
+    Computed with one hash pass over the 3n half-edges and shared by the
+    queries below, which a report or a closedness check asks together.
+
+    Attributes
+    ----------
+    half_edges : (3n, 2) int64
+        (a, b), (b, c), (c, a) of each face.
+    uses : (3n,) int64
+        Number of faces using the undirected edge of each half-edge.
+    unbalanced : (3n,) bool
+        The edge is not traversed equally often in both directions (two faces
+        that wind the same way across it).
     """
-    keys = edge_keys(directed_edges(faces), n_vertices)
-    codes, uniques = pd.factorize(keys)
-    return np.bincount(codes, minlength=len(uniques))[codes]
+
+    def __init__(self, faces, n_vertices):
+        self.half_edges = directed_edges(faces)
+        codes, uniques = pd.factorize(edge_keys(self.half_edges, n_vertices))
+        n_edges = len(uniques)
+        self.uses = np.bincount(codes, minlength=n_edges)[codes]
+        # +1 for a half-edge running from the lower to the higher index, -1
+        # otherwise: a consistently wound interior edge sums to zero.
+        direction = np.where(self.half_edges[:, 0] < self.half_edges[:, 1], 1.0, -1.0)
+        balance = np.bincount(codes, weights=direction, minlength=n_edges)
+        self.unbalanced = (balance != 0)[codes]
+        self.codes = codes
+        self.n_edges = n_edges
 
 
-def boundary_half_edges(faces, n_vertices):
+def edge_use_counts(faces, n_vertices):
+    """For every half-edge, how many faces use its undirected edge (3n,)."""
+    return EdgeTable(faces, n_vertices).uses
+
+
+def boundary_half_edges(faces, n_vertices, table=None):
     """Half-edges (k, 2) whose edge is used by exactly one face, in winding order."""
-    edges = directed_edges(faces)
-    return edges[edge_use_counts(faces, n_vertices) == 1]
+    table = table or EdgeTable(faces, n_vertices)
+    return table.half_edges[table.uses == 1]
 
 
-def nonmanifold_edges(faces, n_vertices):
+def nonmanifold_edges(faces, n_vertices, table=None):
     """Undirected edges (k, 2) shared by more than two faces."""
-    edges = directed_edges(faces)
-    many = edge_use_counts(faces, n_vertices) > 2
-    keys = edge_keys(edges[many], n_vertices)
-    _, first = np.unique(keys, return_index=True)
-    return np.sort(edges[many][first], axis=1)
+    table = table or EdgeTable(faces, n_vertices)
+    many = np.flatnonzero(table.uses > 2)
+    _, first = np.unique(table.codes[many], return_index=True)
+    return np.sort(table.half_edges[many[first]], axis=1)
 
 
-def misoriented_edges(faces, n_vertices):
-    """Number of interior edges whose two faces traverse them in the same direction.
+def misoriented_edges(faces, n_vertices, table=None):
+    """Number of two-face edges whose faces traverse them in the same direction.
 
     Zero for a consistently wound 2-manifold.
     """
-    edges = directed_edges(faces)
-    interior = edge_use_counts(faces, n_vertices) == 2
-    directed_key = edges[interior, 0] * np.int64(n_vertices) + edges[interior, 1]
-    codes, uniques = pd.factorize(directed_key)
-    return int((np.bincount(codes, minlength=len(uniques)) > 1).sum())
+    table = table or EdgeTable(faces, n_vertices)
+    # Each such edge has two half-edges in the table.
+    return int(((table.uses == 2) & table.unbalanced).sum() // 2)
 
 
-def boundary_loops(faces, n_vertices):
+def boundary_loops(faces, n_vertices, table=None):
     """Closed chains of boundary vertices, each in the winding direction.
 
     Where a vertex lies on several loops (two holes touching at a corner) the
@@ -76,7 +97,7 @@ def boundary_loops(faces, n_vertices):
         Vertex indices of each loop (first vertex not repeated at the end),
         longest loop first.
     """
-    half = boundary_half_edges(faces, n_vertices)
+    half = boundary_half_edges(faces, n_vertices, table)
     outgoing = {}
     for index, start in enumerate(half[:, 0].tolist()):
         outgoing.setdefault(start, []).append(index)
@@ -139,9 +160,14 @@ def degenerate_faces(vertices, faces, rtol=1e-12):
     return repeated | (doubled_area <= rtol * diagonal**2)
 
 
-def euler_characteristic(faces, n_vertices):
+def used_vertices(faces, n_vertices):
+    """Mask (m,) of the vertices that some face uses."""
+    used = np.zeros(n_vertices, dtype=bool)
+    used[np.asarray(faces).ravel()] = True
+    return used
+
+
+def euler_characteristic(faces, n_vertices, table=None):
     """V - E + F over the vertices that faces use."""
-    faces = np.asarray(faces, dtype=np.int64)
-    used = np.unique(faces).size
-    edges = np.unique(edge_keys(directed_edges(faces), n_vertices)).size
-    return int(used - edges + len(faces))
+    table = table or EdgeTable(faces, n_vertices)
+    return int(used_vertices(faces, n_vertices).sum() - table.n_edges + len(faces))

@@ -90,6 +90,9 @@ def test_fast_ascii_path_equals_strict_parser(tmp_path):
     vertices, faces = torus(3.0, 1.0, 40, 20)
     data = stl.stl_bytes(vertices * 1e-3, faces, binary=False)
     assert same_triangles(stl.parse_ascii(data), stl.parse_ascii_strict(data))
+    # One facet per line is valid STL too; the strict parser reads it.
+    one_line = b" ".join(data.split())
+    assert same_triangles(stl.parse_ascii(one_line), stl.parse_ascii_strict(data))
 
 
 def test_ascii_matches_trimesh_reader(tmp_path):
@@ -176,11 +179,14 @@ def test_non_finite_coordinates(tmp_path, sphere, bad):
 @pytest.mark.parametrize(
     "edit, line, what",
     [
-        (lambda t: t.replace("vertex 1 0 0", "vertex 1 0", 1), 4, "3 numbers"),
-        (lambda t: t.replace("vertex 1 0 0", "vertex 1 zero 0", 1), 4, "not a number"),
+        (lambda t: t.replace("vertex 1 0 0", "vertex 1 0", 1), 4, "'vertex' needs 3 numbers, found 'vertex'"),
+        (lambda t: t.replace("vertex 1 0 0", "vertex 1 zero 0", 1), 4, "needs 3 numbers, found 'zero'"),
         (lambda t: t.replace("endloop", "endlop", 1), 7, "expected 'endloop'"),
-        (lambda t: t.replace("outer loop", "outer", 1), 3, "outer loop"),
-        (lambda t: t.rsplit("endfacet", 1)[0], 14, "ends inside a facet"),
+        (lambda t: t.replace("outer loop", "outer", 1), 3, "'outer' must be followed by 'loop'"),
+        (lambda t: t.replace("facet normal 0 0 1\nouter", "facet 0 0 1\nouter", 1), 2, "'facet' must be followed by 'normal'"),
+        (lambda t: t.rsplit("endfacet", 1)[0], 14, "ends at line 14 where 'endfacet'"),
+        (lambda t: t.replace("endsolid t", ""), 16, "no 'endsolid'"),
+        (lambda t: "solid a\nendsolid a\nhello\n" + t[8:], 3, "expected 'solid'"),
     ],
 )
 def test_ascii_syntax_error_names_the_line(tmp_path, edit, line, what):
@@ -198,3 +204,18 @@ def test_ascii_syntax_error_names_the_line(tmp_path, edit, line, what):
 def test_text_that_is_not_stl(tmp_path):
     with pytest.raises(UserError, match="not ASCII STL"):
         stl.read_stl(write(tmp_path, "notes.stl", b"these are my notes about the malleus\n" * 10))
+
+
+def test_well_formed_ascii_takes_the_fast_path(monkeypatch, sphere):
+    vertices, faces = sphere
+    rows = vertices[faces].reshape(-1, 9)
+    facet = "FACET NORMAL 0 0 1\r\n OUTER LOOP\r\n" + "  VERTEX %.12E %.12E %.12E\r\n" * 3 + " ENDLOOP\r\nENDFACET\r\n"
+    data = ("SOLID x\r\n" + "".join(facet % tuple(row) for row in rows) + "ENDSOLID x\r\n").encode()
+    expected = stl.parse_ascii_strict(data)
+    assert same_triangles(expected, vertices[faces], tol=1e-11)
+
+    def refuse(*_):
+        raise AssertionError("strict parser used for a well-formed file")
+
+    monkeypatch.setattr(stl, "parse_ascii_strict", refuse)
+    assert same_triangles(stl.parse_ascii(data), expected)
