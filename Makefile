@@ -9,19 +9,27 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-from-pyproject
 
 SPECIMENS      := $(patsubst raw_ct/%/specimen.toml,%,$(wildcard raw_ct/*/specimen.toml))
-MESH_SPECIMENS := $(foreach s,$(SPECIMENS),$(if $(wildcard raw_ct/$(s)/*.stl),$(s)))
-CODE           := $(wildcard pipeline/*.py) $(STAMP)
+# Specimens whose meshes `make` generates (git-ignored under raw_ct/<name>/generated/).
+GENERATED      := openear-alpha-ct
+MESH_SPECIMENS := $(sort $(foreach s,$(SPECIMENS),$(if $(wildcard raw_ct/$(s)/*.stl),$(s))) \
+                         $(filter $(SPECIMENS),$(GENERATED)))
 
-.PHONY: all test ingest benchmark clean help
+# Each stage re-runs when its own module or the shared kernels change.
+SHARED  := $(STAMP) $(addprefix pipeline/,__init__.py __main__.py cli.py errors.py files.py units.py \
+             specimen.py stl.py topology.py massprops.py rigidbody.py)
+stage    = $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/$(1)/manifest.json)
+
+.PHONY: all test sample-ct ingest decimate repair benchmark clean help
 .DELETE_ON_ERROR:
 .SECONDEXPANSION:
 
-all: ingest
+all: repair
 
 help:
 	@echo "make all        run every stage for every specimen under raw_ct/"
 	@echo "make test       run the tests"
-	@echo "make ingest     stage 01 for every specimen"
+	@echo "make sample-ct  build the CT-like specimen raw_ct/openear-alpha-ct/generated/"
+	@echo "make ingest | decimate | repair   one stage (and those before it) for every specimen"
 	@echo "make benchmark  speed ratios against the bare libraries (minutes)"
 	@echo "specimens: $(SPECIMENS)"
 
@@ -31,17 +39,39 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
 	touch $@
 
-# --- stage 01 ingest -------------------------------------------------------
-ingest: $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/01_ingest/manifest.json)
+# --- the CT-like specimen, generated from openear-alpha ----------------------
+sample-ct: raw_ct/openear-alpha-ct/generated/sample_ct.json
 
-outputs/%/01_ingest/manifest.json: $(CODE) raw_ct/%/specimen.toml $$(wildcard raw_ct/$$*/*.stl)
+raw_ct/openear-alpha-ct/generated/sample_ct.json: $(SHARED) pipeline/sample_ct.py $(wildcard raw_ct/openear-alpha/*.stl)
+	$(PY) -m pipeline sample-ct raw_ct/openear-alpha -o raw_ct/openear-alpha-ct/generated
+
+# Bone meshes of a specimen: its STL files, or the generator's record of them.
+bones = $(wildcard raw_ct/$(1)/*.stl) $(if $(filter $(1),$(GENERATED)),raw_ct/$(1)/generated/sample_ct.json)
+
+# --- stage 01 ingest -------------------------------------------------------
+ingest: $(call stage,01_ingest)
+
+outputs/%/01_ingest/manifest.json: $(SHARED) pipeline/ingest.py raw_ct/%/specimen.toml $$(call bones,$$*)
 	$(PY) -m pipeline ingest --specimen raw_ct/$*
+
+# --- stage 02 decimate -----------------------------------------------------
+decimate: $(call stage,02_decimate)
+
+outputs/%/02_decimate/manifest.json: $(SHARED) pipeline/decimate.py raw_ct/%/specimen.toml outputs/%/01_ingest/manifest.json
+	$(PY) -m pipeline decimate --specimen raw_ct/$*
+
+# --- stage 03 repair -------------------------------------------------------
+repair: $(call stage,03_repair)
+
+outputs/%/03_repair/manifest.json: $(SHARED) pipeline/repair.py pipeline/holefill.py raw_ct/%/specimen.toml outputs/%/02_decimate/manifest.json
+	$(PY) -m pipeline repair --specimen raw_ct/$*
 
 # --- checks ----------------------------------------------------------------
 test: $(STAMP)
 	$(PY) -m pytest
 
 benchmark: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,bench]'
 	for script in benchmarks/bench_*.py; do $(PY) $$script || exit 1; done
 
 clean:

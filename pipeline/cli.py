@@ -16,10 +16,13 @@ from .errors import UserError
 #: The stages in pipeline order: (number, name, one-line description).
 STAGES = (
     ("01", "ingest", "read ASCII/binary STL, merge vertices, convert to mm, report topology"),
+    ("02", "decimate", "quadric decimation to a target face count, boundary kept"),
+    ("03", "repair", "fill holes, drop fragments, fix winding, verify a closed manifold"),
 )
 
 TOOLS = (
     ("massprops", "exact mass properties of one closed mesh"),
+    ("sample-ct", "build the CT-like specimen raw_ct/openear-alpha-ct from openear-alpha"),
 )
 
 
@@ -53,6 +56,27 @@ def build_parser():
     ingest.add_argument("--density", type=float, help="homogeneous density for massprops.json, mg/mm^3 (default 2.2)")
     ingest.add_argument("--no-size-check", action="store_true", help="accept a mesh whose size is not an ossicle's")
     ingest.set_defaults(handler=_ingest)
+
+    decimate = commands.add_parser("decimate", help="stage 02: quadric decimation, boundary kept")
+    _add_stage_io(decimate, "STL files in mm (bone name = file name without .stl)")
+    decimate.add_argument("--target-faces", type=int, help="faces per bone (specimen default: specimen.toml, 50000)")
+    decimate.add_argument("--ratio", type=float, help="fraction of the faces to keep, instead of --target-faces")
+    decimate.set_defaults(handler=_decimate)
+
+    repair = commands.add_parser("repair", help="stage 03: fill holes, drop fragments, verify a closed manifold")
+    _add_stage_io(repair, "STL files in mm (bone name = file name without .stl)")
+    repair.add_argument("--min-fragment-fraction", type=float,
+                        help="drop components smaller than this fraction of the largest one's area (default 0.01)")
+    repair.set_defaults(handler=_repair)
+
+    sample = commands.add_parser("sample-ct", help="CT-like specimen: voxelize, marching cubes, holes, fragments")
+    sample.add_argument("source", type=Path, help="specimen folder with closed bone meshes (raw_ct/openear-alpha)")
+    sample.add_argument("-o", "--output", type=Path, required=True, metavar="OUT",
+                        help="folder for the generated STL files (raw_ct/openear-alpha-ct/generated)")
+    sample.add_argument("--voxel-mm", type=float, default=0.02, help="voxel edge in mm (default 0.02)")
+    sample.add_argument("--seed", type=int, default=20261213, help="random seed of holes and fragments")
+    sample.add_argument("--json", action="store_true", help="print the report as one JSON document")
+    sample.set_defaults(handler=_sample_ct)
 
     props = commands.add_parser("massprops", help="exact mass properties of a closed mesh")
     props.add_argument("mesh", type=Path, help="closed STL mesh")
@@ -99,15 +123,45 @@ def _ingest(args):
     if specimen is not None:
         report = ingest.run_specimen(specimen, args.out_root, units=args.units, density_mg_mm3=args.density)
     else:
-        names = [_bone_name(p) for p in args.files]
-        if len(set(names)) != len(names):
-            raise UserError(args.files[0], "two input files have the same name; bone names must differ")
         report = ingest.run(
-            dict(zip(names, args.files)), args.output, units=args.units or "mm",
+            _named_files(args), args.output, units=args.units or "mm",
             density_mg_mm3=2.2 if args.density is None else args.density,
             check_size=not args.no_size_check,
         )
     return report
+
+
+def _named_files(args):
+    names = [_bone_name(p) for p in args.files]
+    if len(set(names)) != len(names):
+        raise UserError(args.files[0], "two input files have the same name; bone names must differ")
+    return dict(zip(names, args.files))
+
+
+def _decimate(args):
+    from . import decimate
+
+    specimen = _files_or_specimen(args)
+    if specimen is not None:
+        return decimate.run_specimen(specimen, args.out_root, target_faces=args.target_faces, ratio=args.ratio)
+    target = args.target_faces if args.target_faces is not None or args.ratio is not None else 50_000
+    return decimate.run(_named_files(args), args.output, target_faces=target, ratio=args.ratio)
+
+
+def _repair(args):
+    from . import repair
+
+    specimen = _files_or_specimen(args)
+    if specimen is not None:
+        return repair.run_specimen(specimen, args.out_root, min_fragment_fraction=args.min_fragment_fraction)
+    fraction = repair.MIN_FRAGMENT_FRACTION if args.min_fragment_fraction is None else args.min_fragment_fraction
+    return repair.run(_named_files(args), args.output, min_fragment_fraction=fraction)
+
+
+def _sample_ct(args):
+    from . import sample_ct
+
+    return sample_ct.run(args.source, args.output, voxel_mm=args.voxel_mm, seed=args.seed)
 
 
 def _massprops(args):

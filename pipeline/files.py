@@ -157,3 +157,24 @@ def write_stage(final_dir, stage, inputs, parameters, write_files):
         write_files(tmp)
         write_json_atomic(tmp / "manifest.json", manifest(stage, inputs, parameters, tmp))
     return Path(final_dir)
+
+
+def stage_bones(stage_dir, previous_command, specimen_root):
+    """Bone name -> STL path of a finished earlier stage, in the order it wrote them.
+
+    A stage counts as finished when its ``manifest.json`` exists (written last).
+
+    Raises
+    ------
+    UserError
+        The earlier stage has not run.
+    """
+    import json
+
+    from .errors import UserError
+
+    stage_dir = Path(stage_dir)
+    if not (stage_dir / "manifest.json").is_file():
+        raise UserError(stage_dir, f"missing: run `python -m pipeline {previous_command} --specimen {specimen_root}` first")
+    report = json.loads((stage_dir / "report.json").read_text(encoding="utf-8"))
+    return {bone: stage_dir / f"{bone}.stl" for bone in report["bones"]}

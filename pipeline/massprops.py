@@ -182,3 +182,43 @@ def record_from_moments(volume_mm3, mass_mg, center_of_mass_mm, second_moment_mg
         "principal_axes": axes.tolist(),
         "density_mg_mm3": density_mg_mm3,
     }
+
+
+def surface_area(vertices, faces):
+    """Total area of the faces (L^2)."""
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
+    return 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
+
+
+def shape_measures(vertices_mm, faces, origin_mm):
+    """Volume, area and unit-density principal moments, also of a mesh with holes.
+
+    For an open mesh the divergence-theorem integrals depend on the reference
+    point (each hole is closed by the cone from it), so two versions of one
+    mesh, before and after a stage, are compared with the same ``origin_mm``;
+    for a closed mesh the numbers are exact and independent of it.
+
+    Returns
+    -------
+    dict
+        ``volume_mm3``, ``area_mm2``, ``principal_moments_mm5`` (ascending;
+        the inertia of the solid at density 1, mg*mm^2 per mg/mm^3).
+    """
+    volume, first, second = volume_integrals(vertices_mm, faces, origin_mm)
+    sign = 1.0 if volume >= 0 else -1.0
+    volume, first, second = sign * volume, sign * first, sign * second
+    central = second - np.outer(first, first) / volume if volume > 0 else second
+    moments = np.linalg.eigvalsh(inertia_from_second_moment(central))
+    return {
+        "volume_mm3": float(volume),
+        "area_mm2": surface_area(vertices_mm, faces),
+        "principal_moments_mm5": moments.tolist(),
+    }
+
+
+def relative_change(before, after):
+    """Relative change (after / before - 1) of the numbers of two :func:`shape_measures`."""
+    change = {}
+    for key, value in before.items():
+        change[key] = (np.asarray(after[key]) / np.asarray(value) - 1.0).tolist()
+    return change

@@ -15,6 +15,13 @@ outputs go to ``outputs/<name>/<NN_stage>/``.
 
     [massprops]
     density_mg_mm3 = 2.2         # homogeneous density of the ingest report
+
+    [decimate]
+    target_faces = 50000         # faces per bone after stage 02
+
+    [repair]
+    min_fragment_fraction = 0.01 # components below this fraction of the
+                                 # bone's largest (by faces) are removed
 """
 
 import tomllib
@@ -33,6 +40,8 @@ DEFAULTS = {
     "mesh_units": "mm",
     "bones": {},
     "massprops": {"density_mg_mm3": 2.2},
+    "decimate": {"target_faces": 50_000},
+    "repair": {"min_fragment_fraction": 0.01},
 }
 
 

@@ -171,3 +171,17 @@ def euler_characteristic(faces, n_vertices, table=None):
     """V - E + F over the vertices that faces use."""
     table = table or EdgeTable(faces, n_vertices)
     return int(used_vertices(faces, n_vertices).sum() - table.n_edges + len(faces))
+
+
+def remove_unused_vertices(vertices, faces):
+    """Drop vertices no face uses and renumber the faces, keeping vertex order.
+
+    Returns
+    -------
+    vertices : (k, 3) float
+    faces : (n, 3) int64
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    used = used_vertices(faces, len(vertices))
+    new_index = np.cumsum(used) - 1
+    return np.asarray(vertices)[used], new_index[faces]

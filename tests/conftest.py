@@ -52,6 +52,15 @@ def torus(major, minor, n_major, n_minor):
     return vertices, faces.astype(np.int64)
 
 
+def punch(vertices, faces, centers, radius):
+    """Delete the faces whose centroid lies within ``radius`` of any centre (holes in a convex-ish mesh)."""
+    from pipeline import topology
+
+    centroids = vertices[faces].mean(axis=1)
+    distance = np.linalg.norm(centroids[:, None, :] - np.asarray(centers, dtype=float)[None], axis=2)
+    return topology.remove_unused_vertices(vertices, faces[(distance > radius).all(axis=1)])
+
+
 def random_rotation(rng):
     q, r = np.linalg.qr(rng.normal(size=(3, 3)))
     q = q @ np.diag(np.sign(np.diag(r)))

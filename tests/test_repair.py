@@ -1,0 +1,172 @@
+"""Stage 03 repair: holes, fragments, duplicates, non-manifold edges, winding -> a verified manifold."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from pipeline import massprops, repair, topology
+from pipeline.stl import load_mesh, merge_vertices, write_stl
+
+from conftest import SAMPLE, icosphere, punch, random_rotation, torus
+
+
+def assert_closed_manifold(vertices, faces):
+    import manifold3d
+
+    n = len(vertices)
+    table = topology.EdgeTable(faces, n)
+    assert (table.uses == 2).all() and not table.unbalanced.any()
+    solid = manifold3d.Manifold(manifold3d.Mesh64(
+        vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
+        tri_verts=np.ascontiguousarray(faces, dtype=np.uint64)))
+    assert solid.status() == manifold3d.Error.NoError
+    return solid
+
+
+def assert_close_to(reference, vertices, faces, volume_rtol=5e-3, moment_rtol=1e-2):
+    after = massprops.mass_properties(vertices, faces)
+    assert after["volume_mm3"] == pytest.approx(reference["volume_mm3"], rel=volume_rtol)
+    np.testing.assert_allclose(after["principal_moments_mg_mm2"], reference["principal_moments_mg_mm2"], rtol=moment_rtol)
+
+
+def cube_at(low, size=0.05):
+    mesh = trimesh.creation.box(bounds=[low, np.add(low, size)])
+    return np.asarray(mesh.triangles)
+
+
+def with_fragments(vertices, faces, lows):
+    """Append tiny detached cubes (CT noise islands) to a mesh."""
+    triangles = np.concatenate([vertices[faces], *[cube_at(low) for low in lows]])
+    return merge_vertices(triangles)
+
+
+def test_sphere_with_holes_fragments_and_duplicates():
+    vertices, faces = icosphere(5)
+    intact = massprops.mass_properties(vertices, faces)
+    holed_v, holed_f = punch(vertices, faces, [[1, 0, 0], [0, 0, 1], [-0.6, 0.8, 0]], 0.12)
+    holed_v, holed_f = with_fragments(holed_v, holed_f, [[1.3, 0, 0], [0, -1.4, 0.2]])
+    noisy_f = np.concatenate([holed_f, holed_f[:5], [[0, 0, 1]]])  # duplicates and a repeated-vertex face
+    v, f, report = repair.repair(holed_v, noisy_f)
+    assert_closed_manifold(v, f)
+    assert_close_to(intact, v, f)
+    assert report["duplicate_faces_removed"] == 5
+    assert report["repeated_vertex_faces_removed"] == 1
+    assert len(report["fragments_removed"]) == 2
+    assert len(report["holes_filled"]) == 3
+    assert report["genus"] == 0 and report["components_out"] == 1
+
+
+def test_torus_keeps_its_tunnel():
+    vertices, faces = torus(1.0, 0.35, 160, 60)
+    intact = massprops.mass_properties(vertices, faces)
+    holed_v, holed_f = punch(vertices, faces, [[1.35, 0, 0], [0, -1.0, 0.35], [-0.65, 0, 0]], 0.1)
+    v, f, report = repair.repair(holed_v, holed_f)
+    solid = assert_closed_manifold(v, f)
+    assert solid.genus() == 1 and report["genus"] == 1
+    assert_close_to(intact, v, f)
+
+
+def test_real_malleus_with_holes_rotated():
+    vertices, faces, _ = load_mesh(SAMPLE / "malleus.stl")
+    rotation = random_rotation(np.random.default_rng(7))
+    vertices = vertices @ rotation.T
+    intact = massprops.mass_properties(vertices, faces)
+    rng = np.random.default_rng(11)
+    centers = vertices[rng.choice(len(vertices), 6, replace=False)]
+    holed_v, holed_f = punch(vertices, faces, centers, 0.12)
+    assert len(topology.boundary_loops(holed_f, len(holed_v))) >= 4
+    v, f, report = repair.repair(holed_v, holed_f)
+    assert_closed_manifold(v, f)
+    assert_close_to(intact, v, f)
+
+
+def test_stapes_stays_genus_one():
+    vertices, faces, _ = load_mesh(SAMPLE / "stapes.stl")
+    v, f, report = repair.repair(vertices, faces)
+    assert report["genus"] == 1
+    assert report["holes_filled"] == []
+
+
+def test_inside_out_and_inconsistent_winding_come_out_outward():
+    vertices, faces = icosphere(4)
+    intact = massprops.mass_properties(vertices, faces)
+    holed_v, holed_f = punch(vertices, faces, [[0, 1, 0]], 0.2)
+    holed_f = holed_f[:, ::-1].copy()  # inside-out
+    holed_f[::7] = holed_f[::7, ::-1]  # and every 7th face flipped back
+    v, f, report = repair.repair(holed_v, holed_f)
+    assert_closed_manifold(v, f)
+    assert massprops.volume_integrals(v, f, np.zeros(3))[0] > 0
+    assert report["faces_flipped_for_winding"] > 0
+    assert_close_to(intact, v, f)
+
+
+def test_edge_contact_of_two_cubes_is_unzipped():
+    # Two voxels touching along one edge: the edge is used by four faces.
+    triangles = np.concatenate([cube_at([0, 0, 0], 1.0), cube_at([1, 1, 0], 1.0)])
+    vertices, faces = merge_vertices(triangles)
+    assert len(topology.nonmanifold_edges(faces, len(vertices))) == 1
+    v, f, report = repair.repair(vertices, faces)
+    assert_closed_manifold(v, f)
+    assert report["nonmanifold_vertices_split"] == 2
+    assert massprops.volume_integrals(v, f, np.zeros(3))[0] == pytest.approx(2.0, rel=1e-12)
+
+
+def test_duplicate_faces_of_both_windings_cancel():
+    faces = np.array([[0, 1, 2], [2, 1, 0], [3, 4, 5], [4, 5, 3], [6, 7, 8]])
+    kept, dropped = repair.drop_duplicate_faces(faces)
+    assert kept.tolist() == [[3, 4, 5], [6, 7, 8]] and dropped == 3
+
+
+def test_sliver_is_flipped_away():
+    # A square split so that one triangle is a zero-area sliver on the diagonal.
+    vertices = np.array([[0, 0, 0], [2, 0, 0], [1, 0, 0], [1, 1, 0], [1, -1, 0]], dtype=float)
+    faces = np.array([[0, 1, 2], [1, 0, 3], [0, 2, 4], [2, 1, 4]])
+    new_faces, flipped = repair.flip_slivers(vertices, faces)
+    assert flipped == 1
+    assert not topology.degenerate_faces(vertices, new_faces).any()
+
+
+@pytest.mark.parametrize("case", ["sheet", "fragments", "wall"])
+def test_bad_input_is_one_line_error_nothing_written(cli, tmp_path, case):
+    if case == "sheet":  # a hemisphere: an open sheet whose 'hole' is half the surface
+        vertices, faces = icosphere(3)
+        keep = vertices[faces].mean(axis=1)[:, 2] > 0
+        vertices, faces = topology.remove_unused_vertices(vertices, faces[keep])
+    elif case == "fragments":
+        vertices, faces = merge_vertices(np.concatenate([cube_at([0, 0, 0]), cube_at([1, 0, 0])]))
+    else:  # a box with an inner wall on its edges: three faces on each edge of the wall
+        vertices, faces = _cube_with_wall()
+    source = tmp_path / "bone.stl"
+    write_stl(source, vertices, faces)
+    result = cli("repair", source, "-o", tmp_path / "out")
+    assert result.status == 2, result.err
+    assert len(result.err.strip().splitlines()) == 1 and "bone.stl" in result.err
+    assert not (tmp_path / "out").exists()
+
+
+def _cube_with_wall():
+    """A 2x1x1 box as two unit cubes sharing the face x = 1, kept as an inner wall."""
+    left = trimesh.creation.box(bounds=[[0, 0, 0], [1, 1, 1]])
+    right = trimesh.creation.box(bounds=[[1, 0, 0], [2, 1, 1]])
+    triangles = np.concatenate([left.triangles, right.triangles])
+    vertices, faces = merge_vertices(triangles)
+    # Drop one copy of each doubled wall triangle so the wall stays once.
+    centroids = vertices[faces].mean(axis=1)
+    on_wall = np.isclose(centroids[:, 0], 1.0)
+    wall = np.flatnonzero(on_wall)
+    keep = np.ones(len(faces), dtype=bool)
+    keep[wall[len(wall) // 2:]] = False
+    return vertices, faces[keep]
+
+
+def test_cli_repairs_a_file(cli, tmp_path):
+    vertices, faces = icosphere(4)
+    holed_v, holed_f = punch(vertices, faces, [[1, 0, 0]], 0.2)
+    source = tmp_path / "ball.stl"
+    write_stl(source, holed_v, holed_f)
+    result = cli("repair", source, "-o", tmp_path / "out", "--json")
+    assert result.status == 0, result.err
+    bone = result.json()["bones"]["ball"]
+    assert bone["manifold3d_status"] == "NoError" and len(bone["holes_filled"]) == 1
+    v, f, _ = load_mesh(tmp_path / "out" / "ball.stl")
+    assert_closed_manifold(v, f)
