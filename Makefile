@@ -19,17 +19,17 @@ SHARED  := $(STAMP) $(addprefix pipeline/,__init__.py __main__.py cli.py errors.
              specimen.py stl.py topology.py massprops.py rigidbody.py)
 stage    = $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/$(1)/manifest.json)
 
-.PHONY: all test sample-ct ingest decimate repair benchmark clean help
+.PHONY: all test sample-ct ingest decimate repair layers inertia benchmark clean help
 .DELETE_ON_ERROR:
 .SECONDEXPANSION:
 
-all: repair
+all: inertia
 
 help:
 	@echo "make all        run every stage for every specimen under raw_ct/"
 	@echo "make test       run the tests"
 	@echo "make sample-ct  build the CT-like specimen raw_ct/openear-alpha-ct/generated/"
-	@echo "make ingest | decimate | repair   one stage (and those before it) for every specimen"
+	@echo "make ingest | decimate | repair | layers | inertia   one stage (and those before it) for every specimen"
 	@echo "make benchmark  speed ratios against the bare libraries (minutes)"
 	@echo "specimens: $(SPECIMENS)"
 
@@ -65,6 +65,18 @@ repair: $(call stage,03_repair)
 
 outputs/%/03_repair/manifest.json: $(SHARED) pipeline/repair.py pipeline/holefill.py raw_ct/%/specimen.toml outputs/%/02_decimate/manifest.json
 	$(PY) -m pipeline repair --specimen raw_ct/$*
+
+# --- stage 04 layers ------------------------------------------------------
+layers: $(call stage,04_layers)
+
+outputs/%/04_layers/manifest.json: $(SHARED) pipeline/layers.py pipeline/voxels.py raw_ct/%/specimen.toml outputs/%/03_repair/manifest.json
+	$(PY) -m pipeline layers --specimen raw_ct/$*
+
+# --- stage 05 inertia -----------------------------------------------------
+inertia: $(call stage,05_inertia)
+
+outputs/%/05_inertia/manifest.json: $(SHARED) pipeline/inertia.py pipeline/frame.py pipeline/seed.py $(wildcard pipeline/seed_tables/*.toml) pipeline/layers.py pipeline/voxels.py raw_ct/%/specimen.toml outputs/%/04_layers/manifest.json
+	$(PY) -m pipeline inertia --specimen raw_ct/$*
 
 # --- checks ----------------------------------------------------------------
 test: $(STAMP)

@@ -18,11 +18,15 @@ STAGES = (
     ("01", "ingest", "read ASCII/binary STL, merge vertices, convert to mm, report topology"),
     ("02", "decimate", "quadric decimation to a target face count, boundary kept"),
     ("03", "repair", "fill holes, drop fragments, fix winding, verify a closed manifold"),
+    ("04", "layers", "cortical shell and trabecular core (t = f cbrt V), two-density mass properties"),
+    ("05", "inertia", "MIC and stapes in the model frame; Tables 4.1-4.3"),
+    ("06", "model", "landmarks, lever ratio, parameters, the linear 9-DOF model M, D, K, h"),
 )
 
 TOOLS = (
     ("massprops", "exact mass properties of one closed mesh"),
     ("sample-ct", "build the CT-like specimen raw_ct/openear-alpha-ct from openear-alpha"),
+    ("scale", "eq. 4.5: the stiffness scale factor between species (Table 4.5)"),
 )
 
 
@@ -68,6 +72,41 @@ def build_parser():
     repair.add_argument("--min-fragment-fraction", type=float,
                         help="drop components smaller than this fraction of the largest one's area (default 0.01)")
     repair.set_defaults(handler=_repair)
+
+    layers = commands.add_parser("layers", help="stage 04: cortical shell and trabecular core")
+    _add_stage_io(layers, "closed STL files in mm (bone name = file name without .stl); "
+                          "without -o one file's record is printed")
+    layers.add_argument("--thickness-fraction", type=float, help="f of t = f cbrt(V) (default 0.10)")
+    layers.add_argument("--cortical-density", type=float, help="cortical density, mg/mm^3 (default 2.8)")
+    layers.add_argument("--trabecular-density", type=float, help="trabecular density, mg/mm^3 (default 1.5)")
+    layers.set_defaults(handler=_layers)
+
+    inertia = commands.add_parser("inertia", help="stage 05: MIC and stapes in the model frame, Tables 4.1-4.3")
+    inertia.add_argument("stage_dirs", nargs="*", type=Path, metavar="DIR",
+                         help="the folders of stage 03 (repaired bones) and stage 04 (layers), in that order")
+    inertia.add_argument("-o", "--output", type=Path, metavar="OUT", help="output folder (file mode)")
+    inertia.add_argument("--specimen", type=Path, help="run on a specimen folder raw_ct/<name>")
+    inertia.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root for --specimen")
+    inertia.add_argument("--voxels-per-thickness", type=float,
+                         help="grid of the Table 4.2 cores stage 04 did not make: voxels per cortical thickness (default 10)")
+    inertia.add_argument("--json", action="store_true", help="print bodies.json as one JSON document")
+    inertia.set_defaults(handler=_inertia)
+
+    model = commands.add_parser("model", help="stage 06: the linear 9-DOF model from a model input")
+    model.add_argument("--input", type=Path, help="model_input.json (DESIGN.md contract, SI)")
+    model.add_argument("-o", "--output", type=Path, metavar="OUT", help="model.json to write")
+    model.add_argument("--specimen", type=Path, help="run on a specimen folder raw_ct/<name>")
+    model.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root for --specimen")
+    model.add_argument("--spl-db", type=float, help="excitation from this sound pressure level (dB SPL) ...")
+    model.add_argument("--tm-area-mm2", type=float, help="... on this effective tympanic-membrane area (mm^2)")
+    model.add_argument("--json", action="store_true", help="print model.json as one JSON document")
+    model.set_defaults(handler=_model)
+
+    scale = commands.add_parser("scale", help="eq. 4.5 stiffness scale factor between species (Table 4.5)")
+    scale.add_argument("--from", dest="from_species", default="human", help="human or guinea-pig (default human)")
+    scale.add_argument("--to", dest="to_species", default="guinea-pig", help="human or guinea-pig (default guinea-pig)")
+    scale.add_argument("--json", action="store_true", help="print the factors as one JSON document")
+    scale.set_defaults(handler=_scale)
 
     sample = commands.add_parser("sample-ct", help="CT-like specimen: voxelize, marching cubes, holes, fragments")
     sample.add_argument("source", type=Path, help="specimen folder with closed bone meshes (raw_ct/openear-alpha)")
@@ -156,6 +195,99 @@ def _repair(args):
         return repair.run_specimen(specimen, args.out_root, min_fragment_fraction=args.min_fragment_fraction)
     fraction = repair.MIN_FRAGMENT_FRACTION if args.min_fragment_fraction is None else args.min_fragment_fraction
     return repair.run(_named_files(args), args.output, min_fragment_fraction=fraction)
+
+
+def _layer_settings(args, specimen=None):
+    settings = dict(specimen.section("layers")) if specimen else {
+        "thickness_fraction": 0.10, "cortical_density_mg_mm3": 2.8, "trabecular_density_mg_mm3": 1.5}
+    for key, value in (("thickness_fraction", args.thickness_fraction),
+                       ("cortical_density_mg_mm3", args.cortical_density),
+                       ("trabecular_density_mg_mm3", args.trabecular_density)):
+        if value is not None:
+            settings[key] = value
+    return settings
+
+
+def _layers(args):
+    from . import layers
+
+    if args.specimen is None and args.files and args.output is None:
+        if len(args.files) != 1:
+            raise UserError(args.files[0], "without -o give one mesh, whose record is printed")
+        from .stl import load_mesh
+
+        vertices_mm, faces, _ = load_mesh(args.files[0], "mm")
+        record = layers.layer_bone(vertices_mm, faces, **_layer_settings(args), path=args.files[0])[4]
+        if not args.json:
+            print(f"cortical thickness {record['thickness_mm']:.6g} mm")
+            for part in ("cortical", "trabecular", "combined"):
+                if record[part] is None:
+                    print(f"{part:<10} none (the bone is thinner than twice the thickness)")
+                else:
+                    print(f"{part:<10} {record[part]['mass_mg']:.6g} mg, principal moments "
+                          + " ".join(f"{m:.6g}" for m in record[part]["principal_moments_mg_mm2"]) + " mg*mm^2")
+            return None
+        return record
+    specimen = _files_or_specimen(args)
+    if specimen is not None:
+        return layers.run_specimen(specimen, args.out_root, **_layer_settings(args, specimen))
+    return layers.run(_named_files(args), args.output, **_layer_settings(args))
+
+
+def _inertia(args):
+    from . import inertia
+
+    if args.specimen and args.stage_dirs:
+        raise UserError(args.specimen, "give either DIR DIR -o OUT or --specimen, not both")
+    if args.specimen:
+        from .specimen import load_specimen
+
+        return inertia.run_specimen(load_specimen(args.specimen), args.out_root)
+    if len(args.stage_dirs) != 2 or args.output is None:
+        raise UserError(None, "give the stage 03 and stage 04 folders and -o OUT, or --specimen raw_ct/<name>")
+    for folder in args.stage_dirs:
+        if not (folder / "manifest.json").is_file():
+            raise UserError(folder, "not a finished stage folder (no manifest.json)")
+    return inertia.run(*args.stage_dirs, args.output, voxels_per_thickness=args.voxels_per_thickness)
+
+
+def _model(args):
+    from . import chain, model, parameters
+
+    if args.specimen:
+        if args.input:
+            raise UserError(args.specimen, "give either --input FILE -o OUT or --specimen, not both")
+        from .specimen import load_specimen
+
+        return chain.run_specimen(load_specimen(args.specimen), args.out_root, args.spl_db, args.tm_area_mm2)
+    if args.input is None or args.output is None:
+        raise UserError(None, "give --input model_input.json -o model.json, or --specimen raw_ct/<name>")
+    document = files.read_json_input(args.input)
+    if args.spl_db is not None or args.tm_area_mm2 is not None:
+        given = document.get("excitation", {})
+        document["excitation"] = {**given, **parameters.excitation(args.spl_db, args.tm_area_mm2,
+                                                                   given.get("marker", "KH7"), given.get("body", "MIC"))}
+    else:
+        document.setdefault("excitation", {}).setdefault("amplitude_source", "as given in the model input")
+    result = model.model_document(document, model.assemble(document, source=args.input))
+    files.write_json_atomic(args.output, result)
+    return result
+
+
+def _scale(args):
+    from . import parameters
+
+    result = parameters.scale_factor(args.from_species, args.to_species)
+    if args.json:
+        return result
+    print(f"stiffness scale factor c_{result['from']} / c_{result['to']} = {result['factor']:.4g} "
+          f"(seed eq. 4.5, Table 4.5; the seed rounds to {result['seed_rounds_to']:.4g})")
+    print(f"  = (w_{result['from']} / w_{result['to']})^2 = {result['frequency_ratio_squared']:.4g}"
+          f"  times  I_{result['from']} / I_{result['to']} = {result['inertia_ratio']:.4g} (sums of the four inertias)")
+    print("per element (the same ratio from each inertia alone):")
+    for name, value in result["per_element"].items():
+        print(f"  {name:<18} {value:.4g}")
+    return None
 
 
 def _sample_ct(args):

@@ -59,6 +59,24 @@ def json_text(document):
     return json.dumps(to_jsonable(document), indent=2, allow_nan=False) + "\n"
 
 
+def read_json(path):
+    """A JSON file written by an earlier stage."""
+    return json.loads(Path(path).read_text(encoding="utf-8"))
+
+
+def read_json_input(path):
+    """A user's JSON file; a missing or malformed file is a one-line :class:`UserError`."""
+    from .errors import UserError
+
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(path, "no such file")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise UserError(path, f"not valid JSON ({error})") from None
+
+
 def write_json_atomic(path, document):
     write_bytes_atomic(path, json_text(document).encode("utf-8"))
 

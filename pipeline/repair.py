@@ -12,8 +12,9 @@ The steps, in the order they run, each reported with what it changed:
    (listed in the report, never silently). A file with nothing else is an error.
 3. **non-manifold** -- an edge shared by more than two faces (two sheets
    touching along a voxel edge, typical of marching cubes) is unzipped by
-   splitting its end vertices into one copy per fan of faces around them;
-   what cannot be resolved that way is an error.
+   splitting its end vertices into one copy per fan of faces around them,
+   the copies moved apart by a thousandth of their fan's size so that they
+   stay apart in float32; what cannot be resolved that way is an error.
 4. **winding** -- made consistent per component (trimesh), so that boundary
    loops run one way and the hole patches can follow them.
 5. **holes** -- every boundary loop is filled by :mod:`pipeline.holefill`
@@ -42,7 +43,7 @@ from scipy.sparse import csgraph
 
 from . import files, holefill, massprops, topology
 from .errors import UserError, warn
-from .stl import load_mesh, write_stl
+from .stl import load_mesh, merge_vertices, write_stl
 
 STAGE = "03_repair"
 
@@ -222,7 +223,36 @@ def split_nonmanifold_vertices(vertices, faces):
     new_vertex = np.zeros(len(uniques), dtype=np.int64)
     new_vertex[codes] = corner_vertex
     n_used = int(topology.used_vertices(faces, len(vertices)).sum())
-    return np.asarray(vertices)[new_vertex], codes.reshape(n_faces, 3).astype(np.int64), len(uniques) - n_used
+    new_faces = codes.reshape(n_faces, 3).astype(np.int64)
+    positions = _part_copies(np.asarray(vertices, dtype=np.float64), new_vertex, new_faces)
+    return positions, new_faces, len(uniques) - n_used
+
+
+#: Copies of a split vertex move this fraction of the way to their fan's centre.
+SPLIT_SEPARATION = 1e-3
+
+
+def _part_copies(vertices, new_vertex, new_faces):
+    """Positions of the new vertices, the copies of a split vertex moved apart.
+
+    An STL file cannot hold two vertices at one position: read back, they
+    merge and the edge is non-manifold again. So each copy moves a thousandth
+    of the way towards the centroid of its own fan of faces, which separates
+    the two sheets by far more than float32 rounding and changes volumes by
+    about 1e-3 of a face's size, negligibly.
+    """
+    positions = vertices[new_vertex]
+    copies = np.bincount(new_vertex, minlength=len(vertices))[new_vertex]
+    split = np.flatnonzero(copies > 1)
+    if not len(split):
+        return positions
+    centroids = positions[new_faces].mean(axis=1)
+    fan_sum = np.zeros_like(positions)
+    np.add.at(fan_sum, new_faces.ravel(), np.repeat(centroids, 3, axis=0))
+    fan_count = np.bincount(new_faces.ravel(), minlength=len(positions))
+    fan_centre = fan_sum[split] / fan_count[split, None]
+    positions[split] += SPLIT_SEPARATION * (fan_centre - positions[split])
+    return positions
 
 
 # --- 4-6. winding, holes, orientation -------------------------------------------
@@ -304,6 +334,12 @@ def union_components(vertices, faces, path=None):
 # --- the kernel ----------------------------------------------------------------
 
 
+def as_written(vertices, faces):
+    """The mesh as a binary STL stores it: float32 corners, equal corners merged."""
+    triangles = np.asarray(vertices, dtype=np.float32)[np.asarray(faces, dtype=np.int64)]
+    return merge_vertices(triangles)
+
+
 def repair(vertices_mm, faces, min_fragment_fraction=MIN_FRAGMENT_FRACTION, path=None):
     """Repair one bone surface to a closed, outward, verified 2-manifold.
 
@@ -325,8 +361,10 @@ def repair(vertices_mm, faces, min_fragment_fraction=MIN_FRAGMENT_FRACTION, path
     """
     if not 0 <= min_fragment_fraction < 1:
         raise UserError("--min-fragment-fraction", f"must lie in [0, 1), got {min_fragment_fraction}")
-    vertices = np.asarray(vertices_mm, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64)
+    # Work on what the STL files hold: float32 corners, merged where equal.
+    # Vertices distinct in float64 but equal in float32 (decimation makes
+    # such pairs) would otherwise merge on the next read and open the mesh.
+    vertices, faces = as_written(vertices_mm, faces)
     origin = vertices.mean(axis=0)
     before = massprops.shape_measures(vertices, faces, origin)
     report = {"faces_in": int(len(faces)), "vertices_in": int(len(vertices))}
@@ -358,6 +396,10 @@ def repair(vertices_mm, faces, min_fragment_fraction=MIN_FRAGMENT_FRACTION, path
     _require_interior(vertices, faces, path)
 
     vertices, faces, genus, n_components = union_components(vertices, faces, path)
+    written_vertices, written_faces = as_written(vertices, faces)
+    if len(written_vertices) != len(vertices):
+        raise UserError(path, f"{len(vertices) - len(written_vertices)} repaired vertices coincide in float32 "
+                              "(the precision of STL): the mesh would not stay closed when written")
     after = massprops.shape_measures(vertices, faces, origin)
     report.update({
         "faces_out": int(len(faces)),

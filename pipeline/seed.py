@@ -55,3 +55,39 @@ def table_4_3(reading="as-printed"):
         inertia = printed if reading == "as-printed" else inertia_from_second_moment(printed)
         bodies[body] = (float(table[body]["mass_kg"]), inertia)
     return bodies
+
+
+#: Readings of Tables 4.1 and 4.2: as printed, or with the OCR repairs of DESIGN.md.
+READINGS = ("as-printed", "corrected")
+
+#: The OCR repairs, as (table, bone, row, column, printed, corrected, why).
+OCR_REPAIRS = (
+    ("4.1", "malleus", "SI", "mean relative", 115.6, 1.0,
+     "'1' run together with the model's SI moment 15.6 (= 95.16 / 6.1)"),
+    ("4.1", "malleus", "SI", "model moment", None, 15.6, "the model's SI moment, printed in the cell beside"),
+    ("4.2", "malleus", "SI", "b", 11.0, 1.0, "a moment relative to itself is 1"),
+)
+
+
+def table_4_1(reading="as-printed"):
+    """Table 4.1 as nested dicts; ``corrected`` applies the OCR repairs of :data:`OCR_REPAIRS`."""
+    _check_reading(reading)
+    table = load_table("table_4_1")
+    if reading == "corrected":
+        table["malleus"]["relative"]["mean"]["SI"] = 1.0
+        table["malleus"]["moment_mg_mm2"]["model"]["SI"] = 15.6
+    return table
+
+
+def table_4_2(reading="as-printed"):
+    """Table 4.2 as nested dicts; ``corrected`` applies the OCR repairs of :data:`OCR_REPAIRS`."""
+    _check_reading(reading)
+    table = load_table("table_4_2")
+    if reading == "corrected":
+        table["relative"]["malleus"]["SI"]["b"] = 1.0
+    return table
+
+
+def _check_reading(reading):
+    if reading not in READINGS:
+        raise ValueError(f"unknown reading {reading!r}; use one of {READINGS}")

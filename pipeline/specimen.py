@@ -21,7 +21,23 @@ outputs go to ``outputs/<name>/<NN_stage>/``.
 
     [repair]
     min_fragment_fraction = 0.01 # components below this fraction of the
-                                 # bone's largest (by faces) are removed
+                                 # largest one's area are removed
+
+    [layers]                     # seed eq. 4.2 and Table 4.2, simulation c
+    thickness_fraction = 0.10    # cortical thickness t = f * cbrt(V)
+    cortical_density_mg_mm3 = 2.8
+    trabecular_density_mg_mm3 = 1.5
+
+    [model]                      # stage 06
+    parameters = "auto"          # "table-4.6" (guinea pig), "human-x6"; auto: by species
+    bodies = "stage-05"          # or "table-4.3" for a specimen without meshes
+    table_4_3_reading = "second-moment"   # or "as-printed" (refused: not a rigid body)
+    landmarks = "landmarks.mrk.json"
+    landmarks_frame = "mesh"     # or "model" (points already in the model frame)
+    excitation = "table-4.7"     # or "spl": spl_db on tm_area_mm2
+    spl_db = 94.0
+    tm_area_mm2 = 23.9
+    [model.centers_of_mass_mm]   # for bodies = "table-4.3": MIC = [x, y, z], stapes = [...]
 """
 
 import tomllib
@@ -42,6 +58,18 @@ DEFAULTS = {
     "massprops": {"density_mg_mm3": 2.2},
     "decimate": {"target_faces": 50_000},
     "repair": {"min_fragment_fraction": 0.01},
+    "layers": {"thickness_fraction": 0.10, "cortical_density_mg_mm3": 2.8, "trabecular_density_mg_mm3": 1.5},
+    "model": {
+        "parameters": "auto",
+        "bodies": "stage-05",
+        "table_4_3_reading": "second-moment",
+        "landmarks": "landmarks.mrk.json",
+        "landmarks_frame": "mesh",
+        "excitation": "table-4.7",
+        "spl_db": 94.0,
+        "tm_area_mm2": 23.9,
+        "centers_of_mass_mm": {},
+    },
 }
 
 

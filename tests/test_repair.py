@@ -108,7 +108,10 @@ def test_edge_contact_of_two_cubes_is_unzipped():
     v, f, report = repair.repair(vertices, faces)
     assert_closed_manifold(v, f)
     assert report["nonmanifold_vertices_split"] == 2
-    assert massprops.volume_integrals(v, f, np.zeros(3))[0] == pytest.approx(2.0, rel=1e-12)
+    # The copies moved 1e-3 of the way into their fans (faces of size 1 here): a volume change of that order.
+    assert massprops.volume_integrals(v, f, np.zeros(3))[0] == pytest.approx(2.0, rel=1e-3)
+    written_v, written_f = repair.as_written(v, f)  # and it stays unzipped in an STL file
+    assert len(written_v) == len(v)
 
 
 def test_duplicate_faces_of_both_windings_cancel():

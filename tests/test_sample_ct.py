@@ -1,10 +1,10 @@
-"""CT-like specimen: exact parity voxelizer, manifold marching cubes, holes, fragments, build."""
+"""CT-like specimen: exact parity voxelizer, manifold marching cubes (pipeline.voxels), holes, fragments, build."""
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from pipeline import massprops, sample_ct, topology
+from pipeline import massprops, sample_ct, topology, voxels
 from pipeline.errors import UserError
 from pipeline.stl import load_mesh, write_stl
 
@@ -52,7 +52,7 @@ def test_every_voxel_matches_the_winding_number():
     # generalized winding number says so.
     vertices, faces = icosphere(3, radius=1.0)
     vertices = vertices + np.array([0.013, -0.021, 0.007])
-    occupancy, origin = sample_ct.voxelize(vertices, faces, 0.1)
+    occupancy, origin = voxels.voxelize(vertices, faces, 0.1)
     inside = sample_ct.winding_numbers(vertices, faces, centres(occupancy, origin, 0.1)) > 0.5
     assert occupancy.sum() > 3000
     assert np.array_equal(occupancy.ravel(), inside)
@@ -65,7 +65,7 @@ def test_aligned_box_count_is_the_lattice_count():
     # An axis-aligned box holds exactly the centres in its three intervals.
     extents, center = np.array([0.93, 0.61, 0.37]), np.array([0.31, -0.12, 0.05])
     h = 0.05
-    occupancy, origin = sample_ct.voxelize(*box(extents, center), h)
+    occupancy, origin = voxels.voxelize(*box(extents, center), h)
     low, high = center - extents / 2, center + extents / 2
     per_axis = [int(((origin[k] + h * np.arange(occupancy.shape[k]) > low[k])
                      & (origin[k] + h * np.arange(occupancy.shape[k]) < high[k])).sum()) for k in range(3)]
@@ -78,16 +78,16 @@ def test_columns_through_vertices_and_edges_count_once(monkeypatch):
     # exactly through vertices and edges and centres lie on faces. The tie
     # rule must still pair the crossings: the octahedron holds exactly the
     # centres strictly inside (|x| + |y| + |z| < 1; on a slanted face is out).
-    monkeypatch.setattr(sample_ct, "GRID_OFFSET", np.zeros(3))
+    monkeypatch.setattr(voxels, "GRID_OFFSET", np.zeros(3))
     vertices, faces = octahedron()
     for h in (0.5, 0.25, 0.125):
-        occupancy, origin = sample_ct.voxelize(vertices, faces, h)
+        occupancy, origin = voxels.voxelize(vertices, faces, h)
         points = centres(occupancy, origin, h)
         assert np.array_equal(occupancy.ravel(), np.abs(points).sum(axis=1) < 1 - 1e-9)
     # Box [0, 1] x [0, 0.75] x [0, 0.5] at h = 1/8: columns on the planes x = 0
     # and y = 0 count (moved inwards by the tie rule), those on x = 1, y = 0.75
     # do not; centres on z = 0 and z = 0.5 are on a face: 8 * 6 * 3.
-    occupancy, _ = sample_ct.voxelize(*box((1.0, 0.75, 0.5), center=(0.5, 0.375, 0.25)), 0.125)
+    occupancy, _ = voxels.voxelize(*box((1.0, 0.75, 0.5), center=(0.5, 0.375, 0.25)), 0.125)
     assert occupancy.sum() == 8 * 6 * 3
 
 
@@ -108,7 +108,7 @@ def test_voxel_volume_is_unbiased_and_converges(shape):
             else:
                 vertices, faces = box((0.93, 0.61, 0.37), center=rng.random(3), rotation=random_rotation(rng))
             exact = volume(vertices, faces)
-            occupancy, _ = sample_ct.voxelize(vertices, faces, h)
+            occupancy, _ = voxels.voxelize(vertices, faces, h)
             errors.append(occupancy.sum() * h**3 - exact)
         assert np.abs(errors).max() < 2 * np.sqrt(area(vertices, faces)) * h**2
 
@@ -117,7 +117,7 @@ def test_open_mesh_is_refused():
     vertices, faces = icosphere(2)
     cap = vertices[faces].mean(axis=1)[:, 2] > 0.8
     with pytest.raises(ValueError, match="odd number"):
-        sample_ct.voxelize(vertices, faces[~cap], 0.1)
+        voxels.voxelize(vertices, faces[~cap], 0.1)
 
 
 # --- marching cubes -------------------------------------------------------------------
@@ -127,8 +127,8 @@ def test_sphere_surface_is_a_closed_outward_manifold():
     vertices, faces = icosphere(4, radius=1.0)
     exact = volume(vertices, faces)
     h = 0.05
-    occupancy, origin = sample_ct.voxelize(vertices, faces, h)
-    surface_vertices, surface_faces = sample_ct.surface_from_voxels(occupancy, origin, h)
+    occupancy, origin = voxels.voxelize(vertices, faces, h)
+    surface_vertices, surface_faces = voxels.surface_from_voxels(occupancy, origin, h)
     assert closed_manifold(surface_vertices, surface_faces) == (0, 0, 0, 0)
     n_components, _ = topology.face_components(surface_faces, len(surface_vertices))
     assert n_components == 1
@@ -153,10 +153,10 @@ def test_diagonal_contacts_are_resolved_into_a_manifold():
     noise = np.pad(rng.random((16, 16, 16)) < 0.4, 2)
     raw_vertices, raw_faces, _, _ = measure.marching_cubes(noise.astype(np.float32), 0.5, allow_degenerate=False)
     assert closed_manifold(raw_vertices, raw_faces)[1] > 0
-    mask, added = sample_ct.make_well_composed(noise)
+    mask, added = voxels.make_well_composed(noise)
     assert added > 0 and (mask >= noise).all()
-    assert sample_ct.make_well_composed(mask)[1] == 0
-    vertices, faces = sample_ct.surface_from_voxels(noise, np.zeros(3), 1.0)
+    assert voxels.make_well_composed(mask)[1] == 0
+    vertices, faces = voxels.surface_from_voxels(noise, np.zeros(3), 1.0)
     assert closed_manifold(vertices, faces) == (0, 0, 0, 0)
     assert volume(vertices, faces) > 0
 
@@ -180,8 +180,8 @@ def test_vertex_fans_see_a_pinch():
 def coarse_malleus():
     """The OpenEar malleus voxelized at 0.05 mm and surfaced."""
     vertices, faces, _ = load_mesh(SAMPLE / "malleus.stl")
-    occupancy, origin = sample_ct.voxelize(vertices, faces, 0.05)
-    surface_vertices, surface_faces = sample_ct.surface_from_voxels(occupancy, origin, 0.05)
+    occupancy, origin = voxels.voxelize(vertices, faces, 0.05)
+    surface_vertices, surface_faces = voxels.surface_from_voxels(occupancy, origin, 0.05)
     return vertices, faces, occupancy, origin, surface_vertices, surface_faces
 
 

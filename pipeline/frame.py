@@ -1,0 +1,179 @@
+"""The model frame of DESIGN.md (seed section 4.1), found from the stapes mesh.
+
+y is the piston direction: the normal of the footplate, pointing from the
+stapes head to the footplate (into the vestibule); x is the long axis of the
+footplate; z = x cross y; the origin is the footplate centre (landmark KAR).
+
+Without landmarks the footplate is found as the largest flat face of the
+stapes at one of its ends: for candidate directions d on a Fibonacci sphere,
+the area of the faces whose normal lies within :data:`FLAT_DEGREES` of d and
+which lie within :data:`PLATE_DEPTH_MM` of the bone's extreme along d; the
+best d is then refined by fitting a plane to those faces (the vestibular
+surface of the footplate). The stapes head lies at
+the other end, so that normal points from the head to the footplate: it is
+y. The footplate centre is the area-weighted centroid of those faces, and x
+its principal long axis in the plane, with its sign chosen so that the
+largest component of x in the mesh axes is positive (a mesh carries no
+anterior/posterior label; landmarks, where a specimen has them, decide it).
+
+A frame is returned as ``origin_mm`` (3,) and ``rotation`` (3, 3) whose rows
+are x, y, z in mesh coordinates, so ``model = (mesh - origin) @ rotation.T``.
+"""
+
+import numpy as np
+
+from .errors import UserError
+
+#: Faces within this angle of a direction count as facing it (wide enough for
+#: the stair steps of a CT surface, whose facets tilt up to 35 degrees).
+FLAT_DEGREES = 40.0
+
+#: Depth of the footplate's vestibular surface below the stapes' extreme (mm).
+PLATE_DEPTH_MM = 0.25
+
+N_DIRECTIONS = 4000
+
+
+def fibonacci_directions(n=N_DIRECTIONS):
+    """(n, 3) unit vectors spread evenly over the sphere (deterministic)."""
+    i = np.arange(n) + 0.5
+    polar = np.arccos(1 - 2 * i / n)
+    azimuth = np.pi * (1 + 5**0.5) * i
+    return np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)], axis=1)
+
+
+def face_normals_areas(vertices, faces):
+    """Unit normals (n, 3), areas (n,) and centroids (n, 3) of the faces."""
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    doubled = np.linalg.norm(cross, axis=1)
+    normals = cross / np.where(doubled > 0, doubled, 1.0)[:, None]
+    return normals, 0.5 * doubled, tri.mean(axis=1)
+
+
+def smoothed_normals(vertices_mm, faces, iterations=10):
+    """Face normals of a Taubin-smoothed copy (trimesh): the stair steps of a CT
+    surface tilt its facets' normals up to 55 degrees from the surface's, which
+    would hide a tilted footplate from any cone of directions; the smoothing
+    (volume-preserving, a few voxels wide) only chooses faces, all positions
+    used in fits are the mesh's own."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(np.array(vertices_mm, dtype=float), np.asarray(faces), process=False)
+    trimesh.smoothing.filter_taubin(mesh, iterations=iterations)
+    return face_normals_areas(mesh.vertices, faces)[0]
+
+
+def footplate_faces(vertices_mm, faces, direction, normals):
+    """Mask of the faces of the flat end face that looks along ``direction``.
+
+    ``normals`` (n, 3) are the faces' unit normals used for choosing (see
+    :func:`smoothed_normals`).
+    """
+    _, _, centroids = face_normals_areas(vertices_mm, faces)
+    height = centroids @ direction
+    top = np.asarray(vertices_mm) @ direction
+    facing = normals @ direction > np.cos(np.radians(FLAT_DEGREES))
+    return facing & (height > top.max() - PLATE_DEPTH_MM)
+
+
+def footplate_normal(vertices_mm, faces, normals, n_refine=8):
+    """Unit normal of the footplate's vestibular surface (from the head to the footplate).
+
+    The first guess, the direction of the largest end face, is refined by a
+    plane fitted to the positions of the footplate faces (the normal of least
+    area second moment), not by their normals: the normals of a stair-stepped
+    CT surface cluster on the voxel axes and diagonals whatever the plate's
+    tilt, its positions do not.
+    """
+    _, areas, centroids = face_normals_areas(vertices_mm, faces)
+    direction = _largest_end_face(np.asarray(vertices_mm, dtype=float), normals, areas, centroids)
+    for _ in range(n_refine):
+        plate = footplate_faces(vertices_mm, faces, direction, normals)
+        if not plate.any():
+            break
+        _, _, scatter = area_moments(np.asarray(vertices_mm, dtype=float)[np.asarray(faces)[plate]])
+        _, vectors = np.linalg.eigh(scatter)
+        fitted = vectors[:, 0] if vectors[:, 0] @ direction > 0 else -vectors[:, 0]
+        if np.isclose(fitted @ direction, 1.0, atol=1e-12):
+            break
+        direction = fitted
+    return direction
+
+
+def area_moments(triangles):
+    """Area, centroid and central second moment ``int (x - c)(x - c)^T dA`` of triangles (k, 3, 3).
+
+    Exact for the flat triangles: ``int x x^T dA = A/12 (sum v v^T + s s^T)``
+    with s the sum of the corners.
+    """
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    total = area.sum()
+    centroid = area @ (a + b + c) / (3 * total)
+    a, b, c = a - centroid, b - centroid, c - centroid
+    s = a + b + c
+    weight = area[:, None] / 12
+    second = (a * weight).T @ a + (b * weight).T @ b + (c * weight).T @ c + (s * weight).T @ s
+    return total, centroid, second
+
+
+def _largest_end_face(vertices, normals, areas, centroids, chunk=256):
+    """The direction d whose end face is largest: faces facing d within the slab at the extreme along d."""
+    directions = fibonacci_directions()
+    cosine = np.cos(np.radians(FLAT_DEGREES))
+    scores = np.empty(len(directions))
+    for start in range(0, len(directions), chunk):
+        d = directions[start:start + chunk].T
+        top = (vertices @ d).max(axis=0)
+        on_end = ((normals @ d) > cosine) & ((centroids @ d) > top - PLATE_DEPTH_MM)
+        scores[start:start + chunk] = areas @ on_end
+    return directions[np.argmax(scores)]
+
+
+def stapes_frame(vertices_mm, faces, path=None):
+    """Model frame from a stapes mesh.
+
+    Returns
+    -------
+    origin_mm : (3,) float
+        Footplate centre.
+    rotation : (3, 3) float
+        Rows x, y, z (unit, right-handed) in mesh coordinates.
+    info : dict
+        ``footplate_area_mm2``, ``footplate_length_mm`` and ``_width_mm``
+        (extents along x and z), ``method``.
+    """
+    normals = smoothed_normals(vertices_mm, faces)
+    y = footplate_normal(vertices_mm, faces, normals)
+    plate = footplate_faces(vertices_mm, faces, y, normals)
+    if not plate.any():
+        raise UserError(path, "no flat footplate surface found on the stapes mesh")
+    area, origin, scatter = area_moments(np.asarray(vertices_mm, dtype=float)[np.asarray(faces)[plate]])
+    in_plane = scatter - np.outer(scatter @ y, y) - np.outer(y, y @ scatter)
+    _, vectors = np.linalg.eigh(in_plane)
+    x = vectors[:, -1] - (vectors[:, -1] @ y) * y
+    x /= np.linalg.norm(x)
+    if x[np.argmax(np.abs(x))] < 0:
+        x = -x
+    z = np.cross(x, y)
+    rotation = np.stack([x, y, z])
+    plate_vertices = np.asarray(vertices_mm)[np.unique(np.asarray(faces)[plate])] - origin
+    info = {
+        "method": "footplate from the stapes mesh (largest flat end face)",
+        "footplate_area_mm2": float(area),
+        "footplate_length_mm": float(np.ptp(plate_vertices @ x)),
+        "footplate_width_mm": float(np.ptp(plate_vertices @ z)),
+    }
+    return origin, rotation, info
+
+
+def to_model(points_mm, origin_mm, rotation):
+    """Mesh coordinates (..., 3) to model coordinates."""
+    return (np.asarray(points_mm) - origin_mm) @ np.asarray(rotation).T
+
+
+def tensor_to_model(tensor, rotation):
+    """A 3x3 tensor from mesh axes to model axes: R T R^T."""
+    rotation = np.asarray(rotation)
+    return rotation @ np.asarray(tensor) @ rotation.T

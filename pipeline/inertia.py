@@ -1,0 +1,333 @@
+"""Stage 05 inertia: the bodies of the model in the model frame, and the seed's Tables 4.1-4.3.
+
+Bodies (seed section 4.2): the MIC, malleus and incus as one rigid body
+(:func:`combine_bodies`, the parallel-axis theorem; or ``mic`` where the
+specimen has the two as one mesh), and the stapes. Each is the two-density
+body of stage 04 (``combined``: cortical shell at rho_c plus trabecular core
+at rho_t), expressed in the model frame of :mod:`pipeline.frame`: centre of
+mass in model coordinates, inertia about the centre of mass in model axes.
+Every tensor written passes the rigid-body validity test.
+
+Anatomical directions (Tables 4.1 and 4.2) come from the model frame, not from
+landmarks: x, the footplate's long axis, is taken as anterior-posterior (AP);
+y, the piston direction, as lateral-medial (LM); z as superior-inferior (SI).
+Each principal axis of a bone is assigned to the model axis it is closest to
+(the one-to-one assignment of largest total |cos|), and the angles are
+written beside, so a reader sees how well the bone's axes line up.
+
+Table 4.2 needs the cores at the thickness fractions of simulations a-d
+(5 % and 10 %): they are computed here by :func:`pipeline.layers.core_mesh`
+from the repaired bones; densities enter linearly.
+
+File wrapper :func:`run_specimen` writes ``frame.json``, ``bodies.json``
+(mg/mm and SI), and ``table_4_1``, ``table_4_2``, ``table_4_3`` as CSV and
+Markdown, with ``manifest.json``.
+"""
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import files, frame, massprops, rigidbody, seed, units
+from .errors import UserError
+from .stl import load_mesh
+
+STAGE = "05_inertia"
+
+#: Model axis -> anatomical direction (see the module docstring).
+ANATOMY = {"AP": 0, "LM": 1, "SI": 2}
+
+
+# --- bodies ---------------------------------------------------------------------
+
+
+def record_in_frame(record, origin_mm, rotation):
+    """A mass-properties record moved into the model frame (centre and axes)."""
+    inertia = frame.tensor_to_model(record["inertia_mg_mm2"], rotation)
+    center = frame.to_model(record["center_of_mass_mm"], origin_mm, rotation)
+    return _body(record["mass_mg"], center, inertia, record.get("volume_mm3"))
+
+
+def _body(mass_mg, center_mm, inertia_mg_mm2, volume_mm3=None):
+    inertia = 0.5 * (np.asarray(inertia_mg_mm2) + np.asarray(inertia_mg_mm2).T)
+    moments, axes = massprops.principal_axes(inertia)
+    body = {"mass_mg": float(mass_mg), "center_of_mass_mm": np.asarray(center_mm, dtype=float).tolist(),
+            "inertia_mg_mm2": inertia.tolist(), "principal_moments_mg_mm2": moments.tolist(),
+            "principal_axes": axes.tolist()}
+    if volume_mm3 is not None:
+        body["volume_mm3"] = float(volume_mm3)
+    return body
+
+
+def parallel_axis(inertia_mg_mm2, mass_mg, offset_mm):
+    """Inertia about a point displaced by ``offset_mm`` from the centre of mass."""
+    d = np.asarray(offset_mm, dtype=float)
+    return np.asarray(inertia_mg_mm2) + mass_mg * (d @ d * np.eye(3) - np.outer(d, d))
+
+
+def combine_bodies(bodies):
+    """One rigid body from several in the same frame (parallel-axis theorem).
+
+    Parameters
+    ----------
+    bodies : list of dict
+        ``mass_mg``, ``center_of_mass_mm``, ``inertia_mg_mm2`` (about each
+        body's own centre of mass).
+    """
+    masses = np.array([b["mass_mg"] for b in bodies])
+    centers = np.array([b["center_of_mass_mm"] for b in bodies])
+    mass = masses.sum()
+    center = masses @ centers / mass
+    inertia = sum(parallel_axis(b["inertia_mg_mm2"], m, c - center) for b, m, c in zip(bodies, masses, centers))
+    volume = sum(b.get("volume_mm3", np.nan) for b in bodies)
+    rigidbody.require_valid(inertia, mass=mass, what="combined inertia tensor")
+    return _body(mass, center, inertia, None if np.isnan(volume) else volume)
+
+
+def anatomical_moments(body):
+    """Principal moments assigned to AP, SI, LM through the model axes.
+
+    Returns
+    -------
+    dict
+        ``AP``, ``SI``, ``LM`` (mg*mm^2) and ``angle_deg`` of each principal
+        axis from its model axis.
+    """
+    axes = np.abs(np.asarray(body["principal_axes"]))  # row k: principal axis k in model axes
+    moments = body["principal_moments_mg_mm2"]
+    best = max(itertools.permutations(range(3)), key=lambda p: sum(axes[k, p[k]] for k in range(3)))
+    out, angles = {}, {}
+    for k, model_axis in enumerate(best):
+        name = next(n for n, a in ANATOMY.items() if a == model_axis)
+        out[name] = float(moments[k])
+        angles[name] = float(np.degrees(np.arccos(min(1.0, axes[k, model_axis]))))
+    return {"AP": out["AP"], "SI": out["SI"], "LM": out["LM"], "angle_deg": angles}
+
+
+def to_si(body):
+    """A body in SI: kg, m, kg*m^2."""
+    return {
+        "mass_kg": float(units.mg_to_kg(body["mass_mg"])),
+        "center_of_mass_m": units.mm_to_m(body["center_of_mass_mm"]).tolist(),
+        "inertia_kg_m2": units.mg_mm2_to_kg_m2(body["inertia_mg_mm2"]).tolist(),
+    }
+
+
+def model_bodies(records_model):
+    """The model's bodies MIC and stapes from bone records already in the model frame."""
+    if "mic" in records_model:
+        mic = records_model["mic"]
+    elif {"malleus", "incus"} <= set(records_model):
+        mic = combine_bodies([records_model["malleus"], records_model["incus"]])
+    else:
+        raise UserError(None, "the MIC needs malleus and incus meshes, or mic.stl")
+    return {"MIC": mic, "stapes": records_model["stapes"]}
+
+
+# --- tables -------------------------------------------------------------------------
+
+
+def table_4_1(records_model):
+    """Rows of Table 4.1 for malleus and incus: ours beside the seed's literature means."""
+    printed = seed.table_4_1("as-printed")
+    corrected = seed.table_4_1("corrected")
+    rows = []
+    for bone in ("malleus", "incus"):
+        if bone not in records_model:
+            continue
+        body = records_model[bone]
+        moments = anatomical_moments(body)
+        density = body["mass_mg"] / body["volume_mm3"]
+        angle = moments["angle_deg"]
+        quantities = [("mass_mg", body["mass_mg"], printed[bone]["mass_mg"]["mean"], None, None),
+                      ("mean_density_mg_mm3", density, printed[bone]["density_mg_mm3"]["mean"], None, None)]
+        for direction in ("AP", "SI", "LM"):
+            quantities.append((f"moment_{direction}_mg_mm2", moments[direction],
+                               printed[bone]["moment_mg_mm2"]["mean"][direction], None, angle[direction]))
+        for direction in ("AP", "SI", "LM"):
+            as_printed = printed[bone]["relative"]["mean"][direction]
+            fixed = corrected[bone]["relative"]["mean"][direction]
+            quantities.append((f"relative_{direction}", moments[direction] / moments["SI"], as_printed,
+                               fixed if fixed != as_printed else None, angle[direction]))
+        for name, ours, mean, fixed, axis_angle in quantities:
+            reference = mean if fixed is None else fixed
+            rows.append({
+                "bone": bone, "quantity": name, "ours": ours, "seed_mean_as_printed": mean,
+                "seed_mean_corrected": fixed, "relative_error": ours / reference - 1,
+                "axis_angle_deg": axis_angle,
+                "note": f"seed OCR defect: printed {mean} is {fixed} (DESIGN.md)" if fixed is not None else "",
+            })
+    return pd.DataFrame(rows)
+
+
+def table_4_2(bone_meshes, frame_of_model, core_integrals):
+    """Rows of Table 4.2: simulations a-d for malleus and incus.
+
+    Parameters
+    ----------
+    bone_meshes : dict
+        Bone -> (vertices_mm, faces) of the repaired bones, mesh axes.
+    frame_of_model : (origin_mm, rotation)
+    core_integrals : callable
+        ``core_integrals(bone, thickness_fraction)`` -> (volume, first, second)
+        of the trabecular core about the bone's reference point (see
+        :func:`simulation_body`).
+    """
+    printed = seed.table_4_2("as-printed")
+    corrected = seed.table_4_2("corrected")
+    rows = []
+    for bone in ("malleus", "incus"):
+        if bone not in bone_meshes:
+            continue
+        for name, sim in printed["simulations"].items():
+            body = simulation_body(bone_meshes[bone], sim, lambda f: core_integrals(bone, f), frame_of_model)
+            moments = anatomical_moments(body)
+            row = {"bone": bone, "simulation": name,
+                   "densities_mg_mm3": f"{sim['cortical_density_mg_mm3']}/{sim['trabecular_density_mg_mm3']}",
+                   "thickness_fraction": sim["thickness_fraction"], "mass_mg": body["mass_mg"]}
+            for direction in ("AP", "SI", "LM"):
+                row[f"moment_{direction}_mg_mm2"] = moments[direction]
+            for direction in ("AP", "SI", "LM"):
+                row[f"relative_{direction}"] = moments[direction] / moments["SI"]
+                row[f"seed_relative_{direction}"] = printed["relative"][bone][direction][name]
+            fixed = corrected["relative"][bone]["SI"][name]
+            row["note"] = ("seed OCR defect: SI printed 11 is 1 (DESIGN.md)"
+                           if fixed != printed["relative"][bone]["SI"][name] else "")
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def simulation_body(mesh, simulation, core_integrals, frame_of_model):
+    """The two-density body of one Table 4.2 simulation, in the model frame."""
+    vertices, faces = mesh
+    origin = vertices.mean(axis=0)
+    bone = massprops.volume_integrals(vertices, faces, origin)
+    rho_c = simulation["cortical_density_mg_mm3"]
+    rho_t = simulation["trabecular_density_mg_mm3"]
+    if simulation["thickness_fraction"] > 0:
+        core = core_integrals(simulation["thickness_fraction"])
+    else:
+        core = (0.0, np.zeros(3), np.zeros((3, 3)))
+    # Linearity: rho_c * (bone - core) + rho_t * core.
+    mass, first, second = (rho_c * b - (rho_c - rho_t) * c for b, c in zip(bone, core))
+    offset = first / mass
+    central = second - mass * np.outer(offset, offset)
+    record = massprops.record_from_moments(bone[0], mass, origin + offset, central,
+                                           {"cortical": rho_c, "trabecular": rho_t},
+                                           extent_mm=massprops.extent_from(vertices, origin + offset))
+    return record_in_frame(record, *frame_of_model)
+
+
+def table_4_3(bodies_model):
+    """Rows of Table 4.3: MIC and stapes, mass in kg and the tensor in kg*m^2 about the centre of gravity."""
+    rows = []
+    printed = seed.load_table("table_4_3")
+    for name, body in bodies_model.items():
+        si = to_si(body)
+        inertia = np.asarray(si["inertia_kg_m2"])
+        entries = [("mass_kg", si["mass_kg"])]
+        entries += [(f"I{a}{b}_kg_m2", inertia[i, j]) for (i, a), (j, b) in
+                    itertools.combinations_with_replacement(enumerate("xyz"), 2)]
+        for quantity, value in entries:
+            key = "mass_kg" if quantity == "mass_kg" else quantity.split("_")[0]
+            rows.append({"body": name, "quantity": quantity, "ours": float(value),
+                         "seed_gp_as_printed": printed[name][key]})
+    return pd.DataFrame(rows)
+
+
+def markdown(table, title):
+    """A small Markdown rendering of a table (numbers to 4 significant digits)."""
+    def cell(value):
+        if value is None or (isinstance(value, float) and np.isnan(value)):
+            return ""
+        if isinstance(value, float):
+            return f"{value:.4g}"
+        return str(value)
+
+    header = "| " + " | ".join(table.columns) + " |"
+    rule = "|" + "---|" * len(table.columns)
+    body = ["| " + " | ".join(cell(v) for v in row) + " |" for row in table.itertuples(index=False)]
+    return "\n".join([f"# {title}", "", header, rule, *body, ""])
+
+
+# --- file wrapper ---------------------------------------------------------------------
+
+
+def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, extra_inputs=()):
+    """Stage 05 from the repaired bones (stage 03) and their layers (stage 04).
+
+    ``voxels_per_thickness`` sets the grid of the Table 4.2 cores that stage 04
+    did not make (default: that of :func:`pipeline.layers.core_mesh`).
+
+    Returns
+    -------
+    dict
+        The contents of ``bodies.json``.
+    """
+    from . import layers
+
+    repair_dir, layers_dir = Path(repair_dir), Path(layers_dir)
+    layer_report = files.read_json(layers_dir / "report.json")["bones"]
+    meshes = {bone: load_mesh(repair_dir / f"{bone}.stl", "mm")[:2] for bone in layer_report}
+    if "stapes" not in meshes:
+        raise UserError(repair_dir, "no stapes mesh: the model frame is taken from the stapes")
+    origin, rotation, frame_info = frame.stapes_frame(*meshes["stapes"], path=repair_dir / "stapes.stl")
+    records = {bone: record_in_frame(entry["combined"], origin, rotation) for bone, entry in layer_report.items()}
+    bodies = model_bodies(records)
+    cache = {}
+
+    def core_integrals(bone, fraction):
+        if (bone, fraction) not in cache:
+            vertices, faces = meshes[bone]
+            if np.isclose(layer_report[bone]["thickness_fraction"], fraction, rtol=0, atol=1e-12):
+                core_file = layer_report[bone].get("core_stl")  # stage 04 made it; None when empty
+                core_v, core_f = (load_mesh(layers_dir / core_file, "mm")[:2] if core_file
+                                  else (np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)))
+            else:
+                volume = massprops.volume_integrals(vertices, faces, vertices.mean(axis=0))[0]
+                thickness = layers.cortical_thickness_mm(volume, fraction)
+                voxel_mm = None if voxels_per_thickness is None else thickness / voxels_per_thickness
+                core_v, core_f, _ = layers.core_mesh(vertices, faces, thickness, voxel_mm)
+            cache[bone, fraction] = (massprops.volume_integrals(core_v, core_f, vertices.mean(axis=0))
+                                     if len(core_f) else (0.0, np.zeros(3), np.zeros((3, 3))))
+        return cache[bone, fraction]
+
+    tables = {
+        "table_4_1": (table_4_1(records), "Table 4.1 layout: human malleus and incus against the seed's literature means"),
+        "table_4_2": (table_4_2(meshes, (origin, rotation), core_integrals), "Table 4.2 layout: simulations a-d"),
+        "table_4_3": (table_4_3(bodies), "Table 4.3 layout: MIC and stapes in the model frame, SI"),
+    }
+    document = {
+        "frame": {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist(),
+                  "model_from_mesh": "model = (mesh - origin_mm) @ rotation.T", **frame_info},
+        "anatomy_from_model_axes": {"AP": "x", "LM": "y", "SI": "z"},
+        "bones": records,
+        "bodies": bodies,
+        "bodies_si": {name: to_si(body) for name, body in bodies.items()},
+        "units": {"bones": "mg, mm, mg*mm^2", "bodies_si": "kg, m, kg*m^2"},
+    }
+
+    def write(tmp):
+        files.write_json_atomic(tmp / "bodies.json", document)
+        files.write_json_atomic(tmp / "frame.json", document["frame"])
+        for name, (table, title) in tables.items():
+            files.write_text_atomic(tmp / f"{name}.csv", table.to_csv(index=False))
+            files.write_text_atomic(tmp / f"{name}.md", markdown(table, title))
+
+    inputs = [*extra_inputs, layers_dir / "report.json", *(repair_dir / f"{b}.stl" for b in meshes),
+              *(layers_dir / f"{b}_core.stl" for b in meshes if (layers_dir / f"{b}_core.stl").exists())]
+    parameters = {"table_4_2_fractions": [0.05, 0.10], "voxels_per_thickness": voxels_per_thickness}
+    files.write_stage(out_dir, STAGE, inputs, parameters, write)
+    return document
+
+
+def run_specimen(specimen, out_root="outputs"):
+    """Stage 05 for a specimen: ``outputs/<name>/05_inertia/``."""
+    stage_root = Path(out_root) / specimen.name
+    for stage, command in (("03_repair", "repair"), ("04_layers", "layers")):
+        if not (stage_root / stage / "manifest.json").is_file():
+            raise UserError(stage_root / stage, f"missing: run `python -m pipeline {command} --specimen {specimen.root}` first")
+    return run(stage_root / "03_repair", stage_root / "04_layers", stage_root / STAGE,
+               extra_inputs=[specimen.toml_path])
