@@ -19,17 +19,17 @@ SHARED  := $(STAMP) $(addprefix pipeline/,__init__.py __main__.py cli.py errors.
              specimen.py stl.py topology.py massprops.py rigidbody.py)
 stage    = $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/$(1)/manifest.json)
 
-.PHONY: all test sample-ct ingest decimate repair layers inertia benchmark clean help
+.PHONY: all test sample-ct ingest decimate repair layers inertia model benchmark clean help
 .DELETE_ON_ERROR:
 .SECONDEXPANSION:
 
-all: inertia
+all: model
 
 help:
 	@echo "make all        run every stage for every specimen under raw_ct/"
 	@echo "make test       run the tests"
 	@echo "make sample-ct  build the CT-like specimen raw_ct/openear-alpha-ct/generated/"
-	@echo "make ingest | decimate | repair | layers | inertia   one stage (and those before it) for every specimen"
+	@echo "make ingest | decimate | repair | layers | inertia | model   one stage (and those before it) for every specimen"
 	@echo "make benchmark  speed ratios against the bare libraries (minutes)"
 	@echo "specimens: $(SPECIMENS)"
 
@@ -77,6 +77,24 @@ inertia: $(call stage,05_inertia)
 
 outputs/%/05_inertia/manifest.json: $(SHARED) pipeline/inertia.py pipeline/frame.py pipeline/seed.py $(wildcard pipeline/seed_tables/*.toml) pipeline/layers.py pipeline/voxels.py raw_ct/%/specimen.toml outputs/%/04_layers/manifest.json
 	$(PY) -m pipeline inertia --specimen raw_ct/$*
+
+# --- stage 06 model ---------------------------------------------------------
+# Specimens without meshes (gp-seed) start here, from the seed's tables.
+MODEL_ONLY := $(filter-out $(MESH_SPECIMENS),$(SPECIMENS))
+MODEL_CODE := $(SHARED) $(addprefix pipeline/,chain.py model.py parameters.py landmarks.py seed.py) \
+              $(wildcard pipeline/seed_tables/*.toml)
+landmarks_of = $(wildcard raw_ct/$(1)/*.mrk.json raw_ct/$(1)/*.fcsv) \
+               $(if $(filter $(1),$(GENERATED)),raw_ct/openear-alpha/landmarks.mrk.json)
+
+model: $(foreach s,$(SPECIMENS),outputs/$(s)/06_model/manifest.json)
+
+$(foreach s,$(MESH_SPECIMENS),outputs/$(s)/06_model/manifest.json): outputs/%/06_model/manifest.json: \
+		$(MODEL_CODE) raw_ct/%/specimen.toml $$(call landmarks_of,$$*) outputs/%/05_inertia/manifest.json
+	$(PY) -m pipeline model --specimen raw_ct/$*
+
+$(foreach s,$(MODEL_ONLY),outputs/$(s)/06_model/manifest.json): outputs/%/06_model/manifest.json: \
+		$(MODEL_CODE) raw_ct/%/specimen.toml $$(call landmarks_of,$$*)
+	$(PY) -m pipeline model --specimen raw_ct/$*
 
 # --- checks ----------------------------------------------------------------
 test: $(STAMP)

@@ -52,11 +52,16 @@ FOOTPLATE_HALF_WIDTH_M = 0.7e-3
 #: imaginary part of exactly 0, so this only guards against rounding in a
 #: nearly defective pair.
 COMPLEX_RTOL = 1e-8
-#: |eigenvalue| / largest |eigenvalue| below which it counts as zero (a free
+#: |pole| / largest |pole| below which a pole counts as zero (a free
 #: rigid-body motion). A zero pole of the state matrix is defective (a Jordan
 #: block: q = a + b t), and rounding splits it by about sqrt(eps) * |A|, so
-#: this is far above sqrt(eps) = 1.5e-8 and far below any real mode.
+#: this is far above sqrt(eps) = 1.5e-8 and far below any real mode (1e-6 of
+#: a 10 kHz mode is 0.01 Hz).
 ZERO_RTOL = 1e-6
+#: The same for the undamped w^2: the square of ZERO_RTOL, the same frequency
+#: ratio. A zero w^2 of the pencil (K, M) is not defective, so rounding leaves
+#: it at about eps * max|w^2|, well below this.
+ZERO_RTOL_W2 = ZERO_RTOL ** 2
 
 #: A mode is called "stapes piston" when the footplate's piston motion is at
 #: least this share of piston + rim rocking ...
@@ -66,6 +71,10 @@ PISTON_SHARE_MIN = 0.5
 HINGE_ANGLE_MAX_DEG = 30.0
 #: ... and passes both KH5 and KA1 closer than this fraction of their distance.
 HINGE_DISTANCE_MAX = 0.5
+
+#: A body whose motion is below this fraction of the mode's largest motion
+#: (rotations times the hinge length, so that m and rad compare) is still.
+STILL_RTOL = 1e-9
 
 #: Outputs of the frequency and time responses: name -> (body, marker, component
 #: index of the displacement: 0 x, 1 y, 2 z). The umbo KH7 is carried by the
@@ -110,7 +119,7 @@ def _normalized_rows(vectors):
 # --- eigenanalysis --------------------------------------------------------------------------
 
 
-def undamped_modes(M, K, complex_rtol=COMPLEX_RTOL, zero_rtol=ZERO_RTOL):
+def undamped_modes(M, K, complex_rtol=COMPLEX_RTOL, zero_rtol=ZERO_RTOL_W2):
     """Undamped modes: the general eigenproblem ``K v = w^2 M v``.
 
     Parameters
@@ -144,9 +153,9 @@ def undamped_modes(M, K, complex_rtol=COMPLEX_RTOL, zero_rtol=ZERO_RTOL):
     # scipy's general eig (QZ) works on the pencil directly: no M^-1 K, and no
     # symmetry assumed, so a non-symmetric K keeps its complex eigenvalues.
     eigenvalues, vectors = scipy.linalg.eig(K, M)
+    order, eigenvalues = _ascending(eigenvalues)
+    vectors = vectors[:, order]
     moduli = np.abs(eigenvalues)
-    order = np.lexsort((eigenvalues.imag, moduli))
-    eigenvalues, vectors, moduli = eigenvalues[order], vectors[:, order], moduli[order]
     scale = moduli.max() if moduli.size and moduli.max() > 0 else 1.0
     zero = moduli <= zero_rtol * scale
     complex_ = ~zero & (np.abs(eigenvalues.imag) > complex_rtol * moduli)
@@ -163,6 +172,39 @@ def undamped_modes(M, K, complex_rtol=COMPLEX_RTOL, zero_rtol=ZERO_RTOL):
         "zero": zero,
         "note": _undamped_note(eigenvalues, status),
     }
+
+
+def _ascending(values, rtol=1e-10):
+    """Order by modulus, a conjugate pair negative imaginary part first, and made exactly conjugate.
+
+    The QZ algorithm returns the two members of a pair as alpha / beta with
+    slightly different beta, so their moduli differ in the last bits; sorting
+    on the modulus alone would order a pair by rounding noise (and could put a
+    frequency one ulp below its predecessor).
+
+    Returns
+    -------
+    order : (n,) int
+    values : (n,) complex
+        ``values[order]``, each pair replaced by its mean ``(a + conj(b)) / 2``
+        and the conjugate of that (a change in the last bits).
+    """
+    values = np.asarray(values, dtype=np.complex128)
+    order = list(np.argsort(np.abs(values), kind="stable"))
+    ordered = values[order]
+    k = 0
+    while k < len(order) - 1:
+        a, b = ordered[k], ordered[k + 1]
+        if a.imag != 0 and abs(a - np.conj(b)) <= rtol * abs(a):
+            mean = 0.5 * (a + np.conj(b))
+            lower = mean if mean.imag < 0 else np.conj(mean)
+            if a.imag > 0:
+                order[k], order[k + 1] = order[k + 1], order[k]
+            ordered[k], ordered[k + 1] = lower, np.conj(lower)
+            k += 2
+        else:
+            k += 1
+    return np.array(order, dtype=int), ordered
 
 
 def _undamped_note(eigenvalues, status):
@@ -379,7 +421,9 @@ def classify_mode(shape, model_input, footplate_half_length_m=FOOTPLATE_HALF_LEN
     Returns
     -------
     dict
-        ``piston_share`` (0-1): ``P / (P + R)`` with P the footplate centre's
+        ``piston_share`` (0-1, None when the stapes is still; "still" is
+        below :data:`STILL_RTOL` of the largest motion, rotations counted
+        times the hinge length): ``P / (P + R)`` with P the footplate centre's
         displacement along y and R the largest y displacement of the
         elliptical rim (half-axes a along x, b along z, in the footplate's
         plane y = y_KAR) from the rocking alone, ``(gamma x - alpha z)`` over
@@ -397,6 +441,8 @@ def classify_mode(shape, model_input, footplate_half_length_m=FOOTPLATE_HALF_LEN
         ``lever_ratio_dynamic``: peak displacement of the umbo over that of
         the incus tip (3-D, both carried by the MIC; magnitudes, i.e. peak
         over a cycle, phase-independent); None when the incus tip is still.
+        The screw axis's entries are None when the MIC is still or only
+        translates.
         ``lever_ratio_geometric``: :func:`pipeline.model.lever_ratio` of the
         markers (distances from the hinge line), for comparison.
         ``label``: "stapes piston + MIC hinge about KH5-KA1" when
@@ -408,6 +454,12 @@ def classify_mode(shape, model_input, footplate_half_length_m=FOOTPLATE_HALF_LEN
     if shape.shape != (model.N_COORDINATES,):
         raise ValueError(f"a mode shape has {model.N_COORDINATES} components, got shape {shape.shape}")
     points, centers = _geometry(model_input, (*hinge, umbo, incus_tip, footplate))
+    length = float(np.linalg.norm(points[hinge[1]] - points[hinge[0]]))
+    # m and rad made comparable: a rotation moves a point at the hinge length by
+    # theta * length. A body moving less than STILL_RTOL of the largest motion
+    # so measured is still (its "axis" or "share" would be rounding noise).
+    rotations = np.array([unit == "rad" for unit in model.COORDINATE_UNITS])
+    still = STILL_RTOL * np.abs(shape * np.where(rotations, length, 1.0)).max()
 
     # Footplate: piston at its centre against rocking of its rim.
     carried = model.body_point_jacobian("stapes", centers["stapes"], points[footplate]) @ shape
@@ -416,10 +468,12 @@ def classify_mode(shape, model_input, footplate_half_length_m=FOOTPLATE_HALF_LEN
     # y displacement of a rim point (x, z) relative to the centre is gamma x - alpha z.
     piston = abs(carried[1])
     rocking = _peak_amplitude([gamma * a, -alpha * b])
-    piston_share = piston / (piston + rocking) if piston + rocking > 0 else None
+    piston_share = piston / (piston + rocking) if piston + rocking > still else None
 
     # MIC: screw axis of the real motion after the phase normalization.
-    real = shape.real
+    mic_moves = np.abs(shape[0:3]).max() + length * np.abs(shape[3:6]).max() > still
+    # A still MIC gets no axis (all None) rather than one through rounding noise.
+    real = shape.real if mic_moves else np.zeros(model.N_COORDINATES)
     axis = screw_axis(real[0:3], real[3:6], centers["MIC"], points[hinge[0]], points[hinge[1]])
     axis[f"distance_{hinge[0]}_m"] = axis.pop("distance_from_m")
     axis[f"distance_{hinge[1]}_m"] = axis.pop("distance_to_m")
@@ -428,9 +482,6 @@ def classify_mode(shape, model_input, footplate_half_length_m=FOOTPLATE_HALF_LEN
         return (model.body_point_jacobian("MIC", centers["MIC"], points[name]) @ shape)[:3]
 
     umbo_motion, tip_motion = _peak_amplitude(displacement(umbo)), _peak_amplitude(displacement(incus_tip))
-    # An incus tip that moves less than a part in 1e12 of what the largest
-    # component would move it over the hinge length counts as still.
-    still = 1e-12 * np.abs(shape).max() * np.linalg.norm(points[hinge[1]] - points[hinge[0]])
     dynamic = umbo_motion / tip_motion if tip_motion > still else None
     geometric = model.lever_ratio({name: points[name] for name in (*hinge, umbo, incus_tip)},
                                   axis_from=hinge[0], axis_to=hinge[1], umbo=umbo, incus_tip=incus_tip)["ratio"]
@@ -444,15 +495,17 @@ def classify_mode(shape, model_input, footplate_half_length_m=FOOTPLATE_HALF_LEN
         "screw_axis": axis,
         "lever_ratio_dynamic": None if dynamic is None else float(dynamic),
         "lever_ratio_geometric": float(geometric),
-        "label": _label(piston_share, axis, hinge),
+        "label": _label(piston_share, axis, hinge, mic_moves),
     }
 
 
-def _label(piston_share, axis, hinge):
+def _label(piston_share, axis, hinge, mic_moves):
     hinge_name = f"{hinge[0]}-{hinge[1]}"
     piston = piston_share is not None and piston_share >= PISTON_SHARE_MIN
     stapes = "stapes piston" if piston else ("stapes rocking" if piston_share is not None else "stapes still")
-    if axis["direction"] is None:
+    if not mic_moves:
+        mic = "MIC still"
+    elif axis["direction"] is None:
         mic = "MIC translation"
     elif axis["angle_to_reference_deg"] <= HINGE_ANGLE_MAX_DEG and axis["distance_relative"] <= HINGE_DISTANCE_MAX:
         mic = f"MIC hinge about {hinge_name}"
@@ -517,6 +570,9 @@ def _binary_scaling(M):
     Z = K - w^2 M + i w D mixes kg and kg*m^2 (1e6 apart for an ossicle);
     the symmetric scaling S Z S makes its diagonal about K/M - w^2, so that
     partial pivoting compares like with like. Powers of two multiply exactly.
+    Measured on random ossicle models against an extended-precision
+    refinement: the largest componentwise error drops by about 2 (to about
+    1e-14); both ways are accurate, this is the cheap better one.
     """
     return np.exp2(np.round(-0.5 * np.log2(np.diag(np.asarray(M, dtype=np.float64)))))
 
@@ -612,7 +668,9 @@ def frequency_response(M, D, K, h, frequencies_hz=None, outputs=None, amplitude_
     i_w = 2j * np.pi * frequencies
     responses = {}
     for name, row in (outputs or {}).items():
-        displacement = q @ np.asarray(row, dtype=np.float64)
+        # einsum, not q @ row: a (2000, 9) matvec goes to multi-threaded BLAS,
+        # which on a busy machine costs 5-20 ms instead of 0.03 ms.
+        displacement = np.einsum("fi,i->f", q, np.asarray(row, dtype=np.float64))
         velocity = i_w * displacement
         responses[name] = {
             "displacement_per_N": _magnitude_phase(displacement),
@@ -651,7 +709,7 @@ def time_response(M, D, K, h, frequency_hz, t_end=None, outputs=None, fit_period
     frequency_hz : float
         Excitation frequency f, Hz.
     t_end : float, optional
-        End time, s. Default: ``decay_lifetimes`` lifetimes of the slowest
+        End time, s (rounded down to whole periods). Default: ``decay_lifetimes`` lifetimes of the slowest
         decaying mode, ``decay_lifetimes / min(-Re lambda)`` over the
         non-zero poles, rounded up to whole periods, plus ``fit_periods``
         periods; at most ``max_periods`` periods (then ``capped`` is True and
@@ -666,7 +724,9 @@ def time_response(M, D, K, h, frequency_hz, t_end=None, outputs=None, fit_period
     decay_lifetimes : float
         See ``t_end``; 10 lifetimes leave exp(-10) = 4.5e-5 of the transient.
     max_periods : int
-        Cap of the default t_end, in periods.
+        Cap of the default t_end, in periods (2000 at 1 kHz: 2 s simulated,
+        about 10 s of computing on the seed model; only a mode with a damping
+        ratio below about 1e-3 needs that long).
     method : str
         :func:`scipy.integrate.solve_ivp` method. DOP853 (explicit, 8th
         order) suits the model: its fast modes are heavily damped but
@@ -693,6 +753,12 @@ def time_response(M, D, K, h, frequency_hz, t_end=None, outputs=None, fit_period
         ``steady_amplitude_m`` (``|steady|``), ``frf`` (complex, m),
         ``relative_difference`` (``|steady - frf| / |frf|``), ``solver``
         (``method``, ``rtol``, ``nfev``, ``status``, ``message``).
+
+    Raises
+    ------
+    ValueError
+        The model has a pole with positive real part (no steady state), or
+        ``t_end`` holds fewer than ``fit_periods`` periods.
     """
     M, D, K = (np.asarray(a, dtype=np.float64) for a in (M, D, K))
     h = np.asarray(h, dtype=np.float64)
@@ -704,6 +770,9 @@ def time_response(M, D, K, h, frequency_hz, t_end=None, outputs=None, fit_period
     load = np.concatenate([np.zeros(n), np.linalg.solve(M, h)])
 
     poles = damped_modes(M, D, K)
+    if poles["unstable"].any():
+        growing = ", ".join(f"{p:.4g}" for p in poles["poles"][poles["unstable"]])
+        raise ValueError(f"the model is unstable (poles {growing} 1/s): a harmonic force has no steady state")
     rates = poles["decay_rates_1_s"]
     rate = float(rates.min()) if rates.size else np.inf
     capped = False

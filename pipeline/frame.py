@@ -177,3 +177,16 @@ def tensor_to_model(tensor, rotation):
     """A 3x3 tensor from mesh axes to model axes: R T R^T."""
     rotation = np.asarray(rotation)
     return rotation @ np.asarray(tensor) @ rotation.T
+
+
+def orient_by_landmarks(rotation, origin_mm, anterior_point_mm):
+    """Turn x (and z with it) to point anterior: towards the lig. mallei anterius KH5.
+
+    The footplate's long axis runs anterior-posterior; a mesh alone cannot
+    tell which end is which, the landmark can. y is kept, so the frame stays
+    right-handed.
+    """
+    rotation = np.array(rotation, dtype=float)
+    if (np.asarray(anterior_point_mm) - origin_mm) @ rotation[0] < 0:
+        rotation[0], rotation[2] = -rotation[0], -rotation[2]
+    return rotation

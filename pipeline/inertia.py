@@ -255,11 +255,12 @@ def markdown(table, title):
 # --- file wrapper ---------------------------------------------------------------------
 
 
-def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, extra_inputs=()):
+def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_path=None, extra_inputs=()):
     """Stage 05 from the repaired bones (stage 03) and their layers (stage 04).
 
     ``voxels_per_thickness`` sets the grid of the Table 4.2 cores that stage 04
     did not make (default: that of :func:`pipeline.layers.core_mesh`).
+    ``landmarks_path``, when given, decides the sign of x (towards KH5).
 
     Returns
     -------
@@ -274,6 +275,15 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, extra_inputs
     if "stapes" not in meshes:
         raise UserError(repair_dir, "no stapes mesh: the model frame is taken from the stapes")
     origin, rotation, frame_info = frame.stapes_frame(*meshes["stapes"], path=repair_dir / "stapes.stl")
+    if landmarks_path is not None:
+        from . import landmarks
+
+        points = landmarks.read_landmarks(landmarks_path)
+        landmarks.require_labels(points, ["KH5"], landmarks_path)
+        rotation = frame.orient_by_landmarks(rotation, origin, points["KH5"])
+        frame_info["x_sign"] = f"x towards KH5 (anterior) of {files.display_path(landmarks_path)}"
+    else:
+        frame_info["x_sign"] = "convention: largest component in mesh axes positive (no landmarks)"
     records = {bone: record_in_frame(entry["combined"], origin, rotation) for bone, entry in layer_report.items()}
     bodies = model_bodies(records)
     cache = {}
@@ -316,7 +326,7 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, extra_inputs
             files.write_text_atomic(tmp / f"{name}.csv", table.to_csv(index=False))
             files.write_text_atomic(tmp / f"{name}.md", markdown(table, title))
 
-    inputs = [*extra_inputs, layers_dir / "report.json", *(repair_dir / f"{b}.stl" for b in meshes),
+    inputs = [*extra_inputs, *([landmarks_path] if landmarks_path else []), layers_dir / "report.json", *(repair_dir / f"{b}.stl" for b in meshes),
               *(layers_dir / f"{b}_core.stl" for b in meshes if (layers_dir / f"{b}_core.stl").exists())]
     parameters = {"table_4_2_fractions": [0.05, 0.10], "voxels_per_thickness": voxels_per_thickness}
     files.write_stage(out_dir, STAGE, inputs, parameters, write)
@@ -329,5 +339,7 @@ def run_specimen(specimen, out_root="outputs"):
     for stage, command in (("03_repair", "repair"), ("04_layers", "layers")):
         if not (stage_root / stage / "manifest.json").is_file():
             raise UserError(stage_root / stage, f"missing: run `python -m pipeline {command} --specimen {specimen.root}` first")
+    landmarks_path = specimen.root / specimen.section("model")["landmarks"]
+    landmarks_in_mesh = landmarks_path.is_file() and specimen.section("model")["landmarks_frame"] == "mesh"
     return run(stage_root / "03_repair", stage_root / "04_layers", stage_root / STAGE,
-               extra_inputs=[specimen.toml_path])
+               landmarks_path=landmarks_path if landmarks_in_mesh else None, extra_inputs=[specimen.toml_path])

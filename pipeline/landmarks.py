@@ -454,12 +454,12 @@ def bone_length_mm(vertices_mm):
     float
         In the units of the input (mm).
     """
-    from scipy.spatial import ConvexHull
+    from scipy.spatial import ConvexHull, QhullError
 
     vertices = np.asarray(vertices_mm, dtype=np.float64)
     try:
         vertices = vertices[ConvexHull(vertices).vertices]
-    except Exception:  # flat or tiny sets: all points are candidates
+    except (QhullError, ValueError):  # flat or tiny sets: every point is a candidate
         pass
     distances = np.linalg.norm(vertices[:, None, :] - vertices[None, :, :], axis=-1)
     return float(distances.max())

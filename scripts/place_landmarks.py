@@ -67,10 +67,12 @@ KAR    lig. annulare: the footplate centre, the origin of
        surface point.
 =====  ====================================================================
 
-Every point is a vertex or a closest surface point of its bone, so it lies on
-the surface (KAS within 0.05 mm of both incus and stapes). The pictures are
-matplotlib 3D views (Agg, orthographic) in the anatomical frame; a point
-hidden behind bone from a view is drawn hollow.
+Every point is a vertex, a section point or a closest surface point of its
+bone, so it lies on the surface (KAS within 0.05 mm of both incus and
+stapes); the script refuses to write if a check fails. Coordinates are
+rounded to 1e-6 mm. The pictures are matplotlib 3D views (Agg, orthographic)
+in the anatomical frame: red dots are visible from the eye, white ones lie
+behind bone.
 """
 
 import json
