@@ -19,17 +19,18 @@ SHARED  := $(STAMP) $(addprefix pipeline/,__init__.py __main__.py cli.py errors.
              specimen.py stl.py topology.py massprops.py rigidbody.py)
 stage    = $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/$(1)/manifest.json)
 
-.PHONY: all test sample-ct ingest decimate repair layers inertia model benchmark clean help
+.PHONY: all test sample-ct ingest decimate repair layers inertia model check benchmark clean help
 .DELETE_ON_ERROR:
 .SECONDEXPANSION:
 
-all: model
+all: check
+	@$(PY) -m pipeline summary
 
 help:
 	@echo "make all        run every stage for every specimen under raw_ct/"
 	@echo "make test       run the tests"
 	@echo "make sample-ct  build the CT-like specimen raw_ct/openear-alpha-ct/generated/"
-	@echo "make ingest | decimate | repair | layers | inertia | model   one stage (and those before it) for every specimen"
+	@echo "make ingest | decimate | repair | layers | inertia | model | check   one stage (and those before it) for every specimen"
 	@echo "make benchmark  speed ratios against the bare libraries (minutes)"
 	@echo "specimens: $(SPECIMENS)"
 
@@ -96,7 +97,15 @@ $(foreach s,$(MODEL_ONLY),outputs/$(s)/06_model/manifest.json): outputs/%/06_mod
 		$(MODEL_CODE) raw_ct/%/specimen.toml $$(call landmarks_of,$$*)
 	$(PY) -m pipeline model --specimen raw_ct/$*
 
-# --- checks ----------------------------------------------------------------
+# --- stage 07 check ---------------------------------------------------------
+# Exits non-zero when a check of the tool's own making fails (seed defects are flagged, not failures).
+check: $(foreach s,$(SPECIMENS),outputs/$(s)/07_check/manifest.json)
+
+outputs/%/07_check/manifest.json: $(SHARED) $(addprefix pipeline/,check.py analysis.py figures.py model.py parameters.py) \
+		$(wildcard pipeline/seed_tables/*) outputs/%/06_model/manifest.json
+	$(PY) -m pipeline check --specimen raw_ct/$*
+
+# --- tests and benchmarks --------------------------------------------------
 test: $(STAMP)
 	$(PY) -m pytest
 

@@ -21,12 +21,15 @@ STAGES = (
     ("04", "layers", "cortical shell and trabecular core (t = f cbrt V), two-density mass properties"),
     ("05", "inertia", "MIC and stapes in the model frame; Tables 4.1-4.3"),
     ("06", "model", "landmarks, lever ratio, parameters, the linear 9-DOF model M, D, K, h"),
+    ("07", "check", "modes, responses, figures, animations and the check report"),
 )
 
 TOOLS = (
     ("massprops", "exact mass properties of one closed mesh"),
     ("sample-ct", "build the CT-like specimen raw_ct/openear-alpha-ct from openear-alpha"),
     ("scale", "eq. 4.5: the stiffness scale factor between species (Table 4.5)"),
+    ("analyze", "eigenfrequencies and classified modes of a model.json"),
+    ("summary", "one screen: every specimen's frequencies, lever ratio, check counts"),
 )
 
 
@@ -101,6 +104,22 @@ def build_parser():
     model.add_argument("--tm-area-mm2", type=float, help="... on this effective tympanic-membrane area (mm^2)")
     model.add_argument("--json", action="store_true", help="print model.json as one JSON document")
     model.set_defaults(handler=_model)
+
+    analyze = commands.add_parser("analyze", help="undamped frequencies and damped, classified modes of a model")
+    analyze.add_argument("model", type=Path, help="model.json (stage 06)")
+    analyze.add_argument("--input", type=Path, help="its model_input.json (default: beside model.json), for the geometry")
+    analyze.add_argument("--json", action="store_true", help="print the modes as one JSON document")
+    analyze.set_defaults(handler=_analyze)
+
+    check = commands.add_parser("check", help="stage 07: modes, responses, figures, the check report")
+    check.add_argument("--specimen", type=Path, required=True, help="specimen folder raw_ct/<name>")
+    check.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root")
+    check.add_argument("--json", action="store_true", help="print report.json as one JSON document")
+    check.set_defaults(handler=_check)
+
+    summary = commands.add_parser("summary", help="one screen over every specimen's check report")
+    summary.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root")
+    summary.set_defaults(handler=_summary)
 
     scale = commands.add_parser("scale", help="eq. 4.5 stiffness scale factor between species (Table 4.5)")
     scale.add_argument("--from", dest="from_species", default="human", help="human or guinea-pig (default human)")
@@ -272,6 +291,61 @@ def _model(args):
     result = model.model_document(document, model.assemble(document, source=args.input))
     files.write_json_atomic(args.output, result)
     return result
+
+
+def _analyze(args):
+    import numpy as np
+
+    from . import analysis
+
+    document = files.read_json_input(args.model)
+    input_path = args.input or args.model.with_name("model_input.json")
+    model_input = files.read_json_input(input_path) if input_path.is_file() or args.input else None
+    for key in ("M", "D", "K"):
+        if np.shape(document.get(key)) != (9, 9):
+            raise UserError(args.model, f"{key} must be a 9x9 matrix")
+    summary = analysis.modal_summary(*(np.asarray(document[k], dtype=float) for k in ("M", "D", "K")), model_input)
+    if args.json:
+        return summary
+    print("undamped frequencies (Hz): " + ", ".join(f"{f:.1f}" for f in summary["undamped_frequencies_hz"]))
+    if summary.get("complex_eigenvalues"):
+        print(summary["complex_eigenvalues"])
+    for k, mode in enumerate(summary["modes"], 1):
+        label = mode.get("classification", {}).get("label", "") if mode.get("classification") else ""
+        print(f"mode {k}: {mode['natural_frequency_hz']:.1f} Hz, damping ratio {mode['damping_ratio']:.3g} {label}")
+    return None
+
+
+def _check(args):
+    from . import check
+    from .specimen import load_specimen
+
+    document = check.run_specimen(load_specimen(args.specimen), args.out_root)
+    if not args.json:
+        counts = document["counts"]
+        print(f"{document['specimen']}: {counts['pass']} pass, {counts['warn']} warn, {counts['fail']} fail "
+              f"({document['tool_failures']} of the tool's own making)")
+    else:
+        sys.stdout.write(files.json_text(document))
+    if document["tool_failures"]:
+        print(f"error: {document['tool_failures']} checks of the tool's own making failed; see "
+              f"{args.out_root / document['specimen'] / check.STAGE / 'report.md'}", file=sys.stderr)
+        raise SystemExit(1)
+    return None
+
+
+def _summary(args):
+    reports = sorted(args.out_root.glob("*/07_check/report.json"))
+    if not reports:
+        raise UserError(args.out_root, "no check reports yet: run make all")
+    print(f"{'specimen':<18} {'first three frequencies (Hz)':<30} {'lever':>6} {'pass':>5} {'warn':>5} {'fail':>5}  report")
+    for path in reports:
+        document = files.read_json(path)
+        freqs = ", ".join(f"{f:.0f}" for f in document["first_three_frequencies_hz"])
+        counts = document["counts"]
+        print(f"{document['specimen']:<18} {freqs:<30} {document['lever_ratio']:6.3f} {counts['pass']:5d} "
+              f"{counts['warn']:5d} {counts['fail']:5d}  {path.with_suffix('.md')}")
+    return None
 
 
 def _scale(args):

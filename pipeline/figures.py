@@ -47,7 +47,7 @@ TIME_SIZE_IN, TIME_DPI = (6.4, 4.0), 100
 ANIMATION_SIZE_IN, ANIMATION_DPI = (5.0, 5.0), 80
 
 #: Camera of the mode animations (matplotlib's 3D elevation and azimuth, degrees).
-VIEW_ELEVATION_DEG, VIEW_AZIMUTH_DEG = 20.0, -60.0
+VIEW_ELEVATION_DEG, VIEW_AZIMUTH_DEG = 15.0, -30.0
 
 #: Face colours (RGB) of the bodies in the animations.
 BODY_COLORS = {"MIC": (0.93, 0.86, 0.68), "stapes": (0.62, 0.78, 0.93)}
@@ -207,7 +207,10 @@ def time_plot(path, t_s, series, title, steady=None):
         axes.set_xlabel("time (ms)")
         axes.set_ylabel(f"displacement ({unit})")
         axes.grid(True, alpha=0.3)
-        axes.legend(fontsize=7, loc="upper left")
+        if largest > 0:
+            # Head room above the curves for the legend, which would hide a dense oscillation.
+            axes.set_ylim(-1.1 * largest * factor, 1.6 * largest * factor)
+        axes.legend(fontsize=7, loc="upper left", ncol=2)
         axes.set_title(title, fontsize=10)
         figure.tight_layout()
         return _save_png(figure, path, TIME_DPI)
@@ -419,6 +422,17 @@ def load_bone_geometry(repair_dir, frame_path, target_faces=DRAWING_FACES):
     return bone_geometry(bones, frame["origin_mm"], frame["rotation_rows_xyz_in_mesh"], target_faces)
 
 
+def drawable(bodies_geometry, max_faces=2 * DRAWING_FACES):
+    """The geometry with every body above ``max_faces`` decimated to it (the MIC holds two bones).
+
+    :func:`mode_animation` calls this, so full-resolution meshes are safe to
+    pass; already small ones (:func:`bone_geometry`, ellipsoids) pass unchanged.
+    """
+    return {body: drawing_mesh(vertices, faces, target_faces=max_faces) if len(faces) > max_faces
+            else (np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64))
+            for body, (vertices, faces) in bodies_geometry.items()}
+
+
 def _concatenated(meshes):
     vertices, faces, offset = [], [], 0
     for v, f in meshes:
@@ -534,7 +548,41 @@ def auto_magnification(displacements_mm, extent_mm, fraction=DISPLACEMENT_FRACTI
 # --- the animation ---------------------------------------------------------------------------
 
 
-def _shading(vertices, faces, color, light):
+#: Opacity of a body that encloses another body's centre of gravity (an
+#: inertia ellipsoid of the MIC swallows the stapes'), so the inner one shows.
+ENCLOSING_OPACITY = 0.2
+
+
+def winding_number(point, vertices, faces):
+    """Generalized winding number of a closed mesh about a point: 1 inside, 0 outside.
+
+    The sum of the triangles' signed solid angles over 4 pi (Van Oosterom and
+    Strackee 1983); robust to the small defects a decimated mesh may have.
+    """
+    arms = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)] - np.asarray(point, dtype=np.float64)
+    a, b, c = arms[:, 0], arms[:, 1], arms[:, 2]
+    la, lb, lc = (np.linalg.norm(v, axis=1) for v in (a, b, c))
+    numerator = np.einsum("ij,ij->i", a, np.cross(b, c))
+    denominator = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", a, c) * lb
+                   + np.einsum("ij,ij->i", b, c) * la)
+    return float(np.sum(2.0 * np.arctan2(numerator, denominator)) / (4.0 * np.pi))
+
+
+def body_opacities(bodies_geometry, model_input, opacity=None):
+    """Opacity per body: ``opacity`` if given, else 1, or :data:`ENCLOSING_OPACITY`
+    for a body whose mesh encloses another body's centre of gravity."""
+    if opacity is not None:
+        return {body: float(opacity) for body in bodies_geometry}
+    result = {}
+    for body, (vertices, faces) in bodies_geometry.items():
+        others = [1e3 * np.asarray(model_input["bodies"][other]["center_of_mass"], dtype=np.float64)
+                  for other in bodies_geometry if other != body]
+        encloses = any(abs(winding_number(c, vertices, faces)) > 0.5 for c in others)
+        result[body] = ENCLOSING_OPACITY if encloses else 1.0
+    return result
+
+
+def _shading(vertices, faces, color, light, opacity=1.0):
     """Face colours (RGBA) lit from ``light`` (unit); two-sided, so a flipped face is lit too."""
     tri = vertices[faces]
     normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -542,7 +590,7 @@ def _shading(vertices, faces, color, light):
     normals /= np.where(lengths > 0, lengths, 1.0)[:, None]
     intensity = 0.35 + 0.65 * np.abs(normals @ light)
     rgb = np.clip(np.outer(intensity, color), 0.0, 1.0)
-    return np.column_stack([rgb, np.ones(len(faces))])
+    return np.column_stack([rgb, np.full(len(faces), float(opacity))])
 
 
 def _view_direction(elevation_deg, azimuth_deg):
@@ -582,7 +630,8 @@ def _palette_quantized(frames_rgb):
     return [Image.fromarray(frame).quantize(palette=palette, dither=Image.Dither.NONE) for frame in frames_rgb]
 
 
-def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnification=None, frames=24):
+def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnification=None, frames=24,
+                       opacity=None):
     """The frames of a mode animation as RGB arrays, and the magnification used.
 
     See :func:`mode_animation` for the parameters.
@@ -596,6 +645,7 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
 
     if frames < 2:
         raise ValueError(f"an animation needs at least 2 frames, got {frames}")
+    bodies_geometry = drawable(bodies_geometry)
     markers_mm = {name: 1e3 * np.asarray(p, dtype=np.float64) for name, p in model_input["markers"].items()}
     extent, points = drawing_extent_mm(bodies_geometry, markers_mm)
     displacements = drawn_displacements(bodies_geometry, model_input, mode_shape)
@@ -607,6 +657,7 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
     middle = 0.5 * (points.min(axis=0) + points.max(axis=0))
     half = 0.5 * extent + largest
     light = _view_direction(VIEW_ELEVATION_DEG + 25.0, VIEW_AZIMUTH_DEG - 30.0)
+    opacities = body_opacities(bodies_geometry, model_input, opacity)
 
     rendered = []
     with _default_style():
@@ -621,7 +672,7 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
         faces = np.vstack([np.asarray(bodies_geometry[body][1]) + offset for body, offset in zip(names, offsets)])
         colors = np.vstack([
             _shading(reference[body], np.asarray(bodies_geometry[body][1]), BODY_COLORS.get(body, (0.8, 0.8, 0.8)),
-                     light)
+                     light, opacities[body])
             for body in names
         ])
         vertices = np.vstack([reference[body] for body in names])
@@ -640,15 +691,21 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
         axes.legend(loc="lower left", fontsize=6, frameon=False)
         figure.suptitle(f"{title}\ndisplacement x {short_number(magnification)}", fontsize=8)
         figure.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.88)
+        # The phase in a corner tells where in the period a frame is; it also keeps
+        # every frame distinct, for Pillow merges identical consecutive GIF frames
+        # (cos takes the same value at k and frames - k, which meet for odd frames).
+        clock = figure.text(0.98, 0.015, "", ha="right", va="bottom", fontsize=6, color="0.3")
         for k in range(frames):
             swing = magnification * math.cos(2.0 * math.pi * k / frames)
             collection.set_verts((vertices + swing * motion)[faces])
+            clock.set_text(f"phase {360.0 * k / frames:.{0 if frames <= 360 else 2}f} deg")
             figure.canvas.draw()
             rendered.append(np.asarray(figure.canvas.buffer_rgba())[..., :3].copy())
     return rendered, magnification
 
 
-def mode_animation(path, bodies_geometry, model_input, mode_shape, title, magnification=None, frames=24, fps=12):
+def mode_animation(path, bodies_geometry, model_input, mode_shape, title, magnification=None, frames=24, fps=12,
+                   opacity=None):
     """A GIF of the bodies moving through one period of a mode.
 
     Each body moves rigidly (see :func:`body_motion`) by the real part of the
@@ -664,9 +721,10 @@ def mode_animation(path, bodies_geometry, model_input, mode_shape, title, magnif
         The GIF to write (atomically).
     bodies_geometry : dict
         Body (``"MIC"``, ``"stapes"``) -> (vertices, faces), vertices in **mm**,
-        model frame: the decimated bone meshes (:func:`bone_geometry`), or for
-        a specimen without meshes the inertia-equivalent ellipsoids
-        (:func:`inertia_ellipsoids`).
+        model frame: the bone meshes (:func:`bone_geometry`; a body with more
+        than ``2 * DRAWING_FACES`` faces is decimated here, see
+        :func:`drawable`), or for a specimen without meshes the
+        inertia-equivalent ellipsoids (:func:`inertia_ellipsoids`).
     model_input : dict
         The "Model input" of DESIGN.md (SI): ``bodies`` (``center_of_mass``, m)
         and ``markers`` (m).
@@ -682,11 +740,15 @@ def mode_animation(path, bodies_geometry, model_input, mode_shape, title, magnif
         extent (largest side of the bounding box of bones, landmarks and
         origin).
     frames : int
-        Frames per period (the GIF has exactly this many, unless two
-        consecutive frames render identical, which Pillow merges).
+        Frames per period; the GIF has exactly this many (each is labelled
+        with its phase, so none is merged with its neighbour by Pillow).
     fps : int
         Frames per second (GIF delays are whole centiseconds, so 12 fps plays
         at 80 ms a frame).
+    opacity : float, optional
+        Opacity of every body; default 1, except :data:`ENCLOSING_OPACITY` for
+        a body whose mesh encloses another's centre of gravity (the seed's
+        MIC ellipsoid swallows the stapes).
 
     Returns
     -------
@@ -694,7 +756,7 @@ def mode_animation(path, bodies_geometry, model_input, mode_shape, title, magnif
         The magnification used.
     """
     rendered, magnification = render_mode_frames(bodies_geometry, model_input, mode_shape, title,
-                                                 magnification=magnification, frames=frames)
+                                                 magnification=magnification, frames=frames, opacity=opacity)
     images = _palette_quantized(rendered)
     buffer = io.BytesIO()
     images[0].save(buffer, format="GIF", save_all=True, append_images=images[1:],
@@ -731,7 +793,7 @@ def modes_animations(out_dir, bodies_geometry, model_input, modes, n=3, **option
     n : int
         How many modes (fewer if ``modes`` is shorter).
     **options
-        Passed to :func:`mode_animation` (``magnification``, ``frames``, ``fps``).
+        Passed to :func:`mode_animation` (``magnification``, ``frames``, ``fps``, ``opacity``).
 
     Returns
     -------
