@@ -31,14 +31,14 @@ REPEATS = 3
 
 
 def voxel_sphere(voxel_mm):
-    from skimage.measure import marching_cubes
+    """A CT-like stair-stepped sphere: a fine icosphere through the pipeline's own voxelizer and marching cubes."""
+    import trimesh
 
-    n = int(np.ceil(2.2 / voxel_mm))
-    x = (np.arange(n) - n / 2 + 0.5) * voxel_mm
-    grid = np.stack(np.meshgrid(x, x, x, indexing="ij"))
-    occupancy = np.pad(((grid**2).sum(axis=0) <= 1.0).astype(np.float32), 1)
-    vertices, faces, _, _ = marching_cubes(occupancy, 0.5, spacing=(voxel_mm,) * 3)
-    return vertices - (n / 2 + 0.5) * voxel_mm, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64)
+    from pipeline import voxels
+
+    sphere = trimesh.creation.icosphere(subdivisions=6)
+    occupancy, origin = voxels.voxelize(np.asarray(sphere.vertices), np.asarray(sphere.faces), voxel_mm)
+    return voxels.surface_from_voxels(occupancy, origin, voxel_mm)
 
 
 def best_of(function, repeats=REPEATS):

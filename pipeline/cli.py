@@ -330,7 +330,7 @@ def _check(args):
     if document["tool_failures"]:
         print(f"error: {document['tool_failures']} checks of the tool's own making failed; see "
               f"{args.out_root / document['specimen'] / check.STAGE / 'report.md'}", file=sys.stderr)
-        raise SystemExit(1)
+        args.exit_status = 1  # a check failed: status 1 (DESIGN.md), after the report is written
     return None
 
 
@@ -408,7 +408,7 @@ def main(argv=None):
         result = args.handler(args)
         if getattr(args, "json", False) and result is not None:
             sys.stdout.write(files.json_text(result))
-        return 0
+        return getattr(args, "exit_status", 0)
     except UserError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -484,17 +484,7 @@ def distance_field(vertices_mm, faces, thickness_mm, voxel_mm, exact=True):
         low, high = region[0], np.minimum(region[1] + 2, field.shape)  # one layer beyond, each side
         low = np.maximum(low - 1, 0)
         box = tuple(slice(a, b) for a, b in zip(low, high))
-        positive = field[box] > 0
-        corners = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)]
-        any_positive = np.zeros(tuple(n - 1 for n in positive.shape), dtype=bool)
-        all_positive = np.ones_like(any_positive)
-        for corner in corners:
-            any_positive |= voxels._corner_view(positive, corner)
-            all_positive &= voxels._corner_view(positive, corner)
-        crossed = any_positive & ~all_positive
-        needed = np.zeros_like(positive)
-        for corner in corners:
-            voxels._corner_view(needed, corner)[...] |= crossed
+        needed = crossed_cell_corners(field[box] > 0)
         needed &= ~open_sign[box]
         cells = np.argwhere(needed) + low
         field[tuple(cells.T)] = _snap(distance(origin + cells * h) - t, h)
@@ -545,6 +535,24 @@ def _bounding_box(mask):
             return None
         spans.append((hit[0], hit[-1]))
     return np.array([s[0] for s in spans]), np.array([s[1] for s in spans])
+
+
+def crossed_cell_corners(positive):
+    """Grid points that are a corner of a cell the level crosses (sign changes among its 8 corners).
+
+    These are the values marching cubes reads, so they are the ones that must be exact.
+    """
+    corners = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)]
+    any_positive = np.zeros(tuple(n - 1 for n in positive.shape), dtype=bool)
+    all_positive = np.ones_like(any_positive)
+    for corner in corners:
+        any_positive |= voxels._corner_view(positive, corner)
+        all_positive &= voxels._corner_view(positive, corner)
+    crossed = any_positive & ~all_positive
+    needed = np.zeros_like(positive)
+    for corner in corners:
+        voxels._corner_view(needed, corner)[...] |= crossed
+    return needed
 
 
 def _snap(field, voxel_mm):

@@ -84,3 +84,32 @@ def test_check_stage_on_gp_seed(cli, tmp_path):
     assert "| check | value |" in (folder / "report.md").read_text()
     summary = cli("summary", "--out-root", out)
     assert summary.status == 0 and "gp-seed" in summary.out
+
+
+def test_analyze_cli_matches_an_independent_eigensolve(cli, tmp_path):
+    import json
+
+    import scipy.linalg
+
+    out = tmp_path / "outputs"
+    assert cli("model", "--specimen", GP, "--out-root", out).status == 0
+    model_path = out / "gp-seed" / "06_model" / "model.json"
+    result = cli("analyze", model_path, "--json")
+    assert result.status == 0, result.err
+    document = json.loads(model_path.read_text())
+    w2 = scipy.linalg.eigvals(np.linalg.solve(document["M"], document["K"]))
+    expected = np.sort(np.sqrt(np.abs(w2)) / (2 * np.pi))
+    np.testing.assert_allclose(result.json()["undamped_frequencies_hz"], expected, rtol=1e-9)
+    modes = result.json()["modes"]
+    assert modes and all(0 <= m["damping_ratio"] <= 1 for m in modes)
+    assert "screw_axis" in modes[0]["classification"]
+
+
+def test_a_failing_tool_check_exits_1_after_writing(cli, monkeypatch, tmp_path):
+    from pipeline import check as check_module
+
+    monkeypatch.setattr(check_module, "run_specimen",
+                        lambda specimen, out_root: {"specimen": "x", "counts": {"pass": 0, "warn": 0, "fail": 1},
+                                                    "tool_failures": 1})
+    result = cli("check", "--specimen", GP, "--out-root", tmp_path)
+    assert result.status == 1 and "failed" in result.err

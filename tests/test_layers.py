@@ -168,16 +168,7 @@ def test_field_is_exact_at_every_corner_of_every_cell_the_surface_crosses():
     exact = field.astype(np.float64)
     exact[wide] = layers._snap(layers.surface_distances(vertices, faces, origin + np.argwhere(wide) * h)[0] - t, h)
     assert ((exact > 0) == (field > 0)).all()
-    positive = exact > 0
-    corners = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)]
-    any_positive = np.zeros(tuple(n - 1 for n in positive.shape), dtype=bool)
-    all_positive = np.ones_like(any_positive)
-    for corner in corners:
-        any_positive |= voxels._corner_view(positive, corner)
-        all_positive &= voxels._corner_view(positive, corner)
-    read = np.zeros_like(positive)
-    for corner in corners:
-        voxels._corner_view(read, corner)[...] |= any_positive & ~all_positive
+    read = layers.crossed_cell_corners(exact > 0)
     assert read.sum() > 1000 and sum(stats["exact_voxels"]) < wide.sum()
     assert np.abs(field[read] - exact[read]).max() < 1e-7 * h  # float32 storage
 
