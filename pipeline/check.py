@@ -125,6 +125,14 @@ def seed_rows():
         else:
             rows.append(row("Table 4.3 MIC, second-moment reading tr(J) 1 - J", "valid" if result["valid"] else "invalid",
                             "valid", "DESIGN.md", "pass" if result["valid"] else "fail"))
+    annular = next(e for e in parameters.table_4_6_elements() if e["name"] == "lig_annulare")
+    block = np.asarray(annular["stiffness"])[np.ix_([1, 3, 5], [1, 3, 5])]
+    lowest = float(np.linalg.eigvalsh(0.5 * (block + block.T)).min())
+    rows.append(row("Table 4.6 annular ligament is passive (symmetric part positive semi-definite)",
+                    float(f"{lowest:.3g}"), ">= 0", "seed Table 4.6 (y, alpha, gamma block)",
+                    "pass" if lowest >= 0 else "warn", kind="seed defect" if lowest < 0 else "tool",
+                    note="smallest eigenvalue of (K + K^T)/2; KRYg = -0.157 against KRgY = -0.016: "
+                         "the element can deliver energy for some motions; kept as printed"))
     printed = seed.load_table("table_4_7")
     correct = parameters.force_from_spl(94, 23.9)
     rows.append(row("Table 4.7 amplitude against 94 dB SPL on 23.9 mm^2", printed["amplitude_N"], float(f"{correct:.4g}"),

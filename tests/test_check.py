@@ -46,6 +46,8 @@ def test_seed_defects_are_flagged_not_tool_failures():
     amplitude = rows["Table 4.7 amplitude against 94 dB SPL on 23.9 mm^2"]
     assert amplitude["status"] == "fail" and amplitude["kind"] == "seed defect"
     assert rows["eq. 4.5 scale factor human / guinea pig"]["status"] == "pass"
+    passive = rows["Table 4.6 annular ligament is passive (symmetric part positive semi-definite)"]
+    assert passive["kind"] == "seed defect" and passive["value"] < 0
     assert not any(r["status"] == "fail" and r["kind"] == "tool" for r in rows.values())
 
 
