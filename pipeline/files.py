@@ -64,15 +64,31 @@ def read_json(path):
     return json.loads(Path(path).read_text(encoding="utf-8"))
 
 
+def read_input_bytes(path, what="file"):
+    """The bytes of a user's input file; missing, a folder or unreadable is a one-line :class:`UserError`.
+
+    ``what`` names the kind of file expected ("an STL file").
+    """
+    from .errors import UserError
+
+    try:
+        with open(path, "rb") as handle:
+            return handle.read()
+    except FileNotFoundError:
+        raise UserError(path, "no such file") from None
+    except IsADirectoryError:
+        raise UserError(path, f"is a directory, not {what}") from None
+    except OSError as error:
+        raise UserError(path, f"cannot be read ({error.strerror})") from None
+
+
 def read_json_input(path):
     """A user's JSON file; a missing or malformed file is a one-line :class:`UserError`."""
     from .errors import UserError
 
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(path, "no such file")
+    data = read_input_bytes(path, "a JSON file")
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(data.decode("utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise UserError(path, f"not valid JSON ({error})") from None
 

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import files
 from .errors import UserError
 
 #: The eight landmark labels, in the fixed order files are written in.
@@ -156,14 +157,7 @@ def require_labels(landmarks, labels, path=None):
 
 
 def _read_text(path):
-    try:
-        data = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise UserError(path, "no such file") from None
-    except IsADirectoryError:
-        raise UserError(path, "is a directory, not a landmark file") from None
-    except OSError as error:
-        raise UserError(path, f"cannot be read ({error.strerror})") from None
+    data = files.read_input_bytes(path, "a landmark file")
     try:
         # utf-8-sig: Windows editors put a byte-order mark in front.
         return data.decode("utf-8-sig")

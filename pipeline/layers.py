@@ -625,14 +625,13 @@ def _solid_problem(vertices, faces):
     """None for a closed, consistently wound 2-manifold without pinched vertices that manifold3d accepts, else what is wrong."""
     import manifold3d
 
-    from .sample_ct import vertex_fans
 
     n = len(vertices)
     table = topology.EdgeTable(faces, n)
     open_edges = int((table.uses == 1).sum())
     bad = len(topology.nonmanifold_edges(faces, n, table))
     flipped = topology.misoriented_edges(faces, n, table)
-    pinched = int((vertex_fans(faces, n) > 1).sum())
+    pinched = int((topology.vertex_fans(faces, n) > 1).sum())
     status = _manifold(vertices, faces).status()
     if open_edges or bad or flipped or pinched or status != manifold3d.Error.NoError:
         return (f"{open_edges} open, {bad} non-manifold, {flipped} misoriented edges, {pinched} pinched vertices; "

@@ -38,8 +38,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import sparse
-from scipy.sparse import csgraph
 
 from . import files, holefill, massprops, topology
 from .errors import UserError, warn
@@ -197,26 +195,7 @@ def split_nonmanifold_vertices(vertices, faces):
     """
     faces = np.asarray(faces, dtype=np.int64)
     n_faces = len(faces)
-    table = topology.EdgeTable(faces, len(vertices))
-    half = table.half_edges
-    manifold = np.flatnonzero(table.uses == 2)
-    # Pair each manifold half-edge with the other one on the same edge.
-    order = manifold[np.argsort(table.codes[manifold], kind="stable")]
-    first, second = order[0::2], order[1::2]
-    corner = np.arange(3 * n_faces).reshape(n_faces, 3)
-    face_of = np.arange(3 * n_faces) // 3
-    # The corners at the two ends of a half-edge i (local k -> k+1) of face f.
-    start_corner = lambda i: corner[face_of[i], i % 3]
-    end_corner = lambda i: corner[face_of[i], (i % 3 + 1) % 3]
-    same_start = half[first, 0] == half[second, 0]
-    # On an edge used twice, its two ends match up either directly or crosswise.
-    a1, b1 = start_corner(first), end_corner(first)
-    a2 = np.where(same_start, start_corner(second), end_corner(second))
-    b2 = np.where(same_start, end_corner(second), start_corner(second))
-    rows = np.concatenate([a1, b1])
-    cols = np.concatenate([a2, b2])
-    graph = sparse.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(3 * n_faces,) * 2)
-    _, corner_label = csgraph.connected_components(graph, directed=False)
+    corner_label = topology.corner_fans(faces, len(vertices), manifold_edges_only=True)
     corner_vertex = faces.ravel()
     # Number the new vertices by first appearance so the result is deterministic.
     codes, uniques = pd.factorize(corner_label)

@@ -31,8 +31,6 @@ Units are mm throughout; ``h`` is the voxel edge.
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
-from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
@@ -48,77 +46,8 @@ from .voxels import (GRID_OFFSET, PAD_VOXELS, grid_for, make_well_composed,  # n
 
 # --- mesh helpers -------------------------------------------------------------------
 
-
-def face_adjacency(faces, n_vertices):
-    """Faces that share an edge, as a symmetric sparse matrix.
-
-    Parameters
-    ----------
-    faces : (n, 3) int
-    n_vertices : int
-
-    Returns
-    -------
-    (n, n) scipy.sparse.csr_matrix of int8
-        Entry (f, g) is 1 when faces f and g share an edge (every pair of
-        faces on an edge, should an edge have more than two).
-    """
-    table = topology.EdgeTable(faces, n_vertices)
-    first, second = _edge_mates(table)
-    f, g = first // 3, second // 3
-    data = np.ones(2 * len(f), dtype=np.int8)
-    n = len(faces)
-    return sparse.csr_matrix((data, (np.r_[f, g], np.r_[g, f])), shape=(n, n))
-
-
-def _edge_mates(table):
-    """Pairs (k,), (k,) of half-edges on the same undirected edge, consecutive in edge order."""
-    order = np.argsort(table.codes, kind="stable")
-    codes = table.codes[order]
-    same = codes[1:] == codes[:-1]
-    return order[:-1][same], order[1:][same]
-
-
-def vertex_fans(faces, n_vertices):
-    """Number of fans (edge-connected groups of incident faces) around each vertex.
-
-    A vertex of a 2-manifold, with or without boundary, has one fan; a vertex
-    where two sheets or two corners of one sheet touch (a pinch) has more.
-    Edge-based checks (:func:`pipeline.topology.nonmanifold_edges`) do not
-    see pinches, and a boundary loop through a pinch is not a simple curve.
-
-    Parameters
-    ----------
-    faces : (n, 3) int
-    n_vertices : int
-
-    Returns
-    -------
-    (n_vertices,) int64
-        0 for a vertex no face uses.
-    """
-    faces = np.asarray(faces, dtype=np.int64)
-    table = topology.EdgeTable(faces, n_vertices)
-    first, second = _edge_mates(table)
-    # Corner 3f + k is vertex faces[f, k]; half-edge 3f + k runs from corner
-    # 3f + k to corner 3f + (k + 1) % 3. Two faces on an edge join, at each of
-    # its ends, the two corners of that end.
-    def ends(half):
-        return half, 3 * (half // 3) + (half % 3 + 1) % 3
-
-    start1, end1 = ends(first)
-    start2, end2 = ends(second)
-    corner_vertex = faces.ravel()
-    opposite = corner_vertex[start1] == corner_vertex[end2]
-    mate_of_start1 = np.where(opposite, end2, start2)
-    mate_of_end1 = np.where(opposite, start2, end2)
-    rows = np.r_[start1, end1]
-    cols = np.r_[mate_of_start1, mate_of_end1]
-    n = len(corner_vertex)
-    graph = sparse.csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n))
-    _, labels = csgraph.connected_components(graph, directed=False)
-    pairs = pd.unique(corner_vertex * np.int64(n) + labels)
-    return np.bincount(pairs // n, minlength=n_vertices).astype(np.int64)
+face_adjacency = topology.face_adjacency
+vertex_fans = topology.vertex_fans
 
 
 def face_geometry(vertices, faces):

@@ -60,15 +60,9 @@ def read_stl(path):
         coordinate that is NaN or infinite.
     """
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as handle:
-            data = handle.read()
-    except FileNotFoundError:
-        raise UserError(path, "no such file") from None
-    except IsADirectoryError:
-        raise UserError(path, "is a directory, not an STL file") from None
-    except OSError as error:
-        raise UserError(path, f"cannot be read ({error.strerror})") from None
+    from .files import read_input_bytes
+
+    data = read_input_bytes(path, "an STL file")
     fmt = detect_format(data, path)
     triangles = parse_binary(data, path) if fmt == "binary" else parse_ascii(data, path)
     if len(triangles) == 0:

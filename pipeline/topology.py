@@ -185,3 +185,95 @@ def remove_unused_vertices(vertices, faces):
     used = used_vertices(faces, len(vertices))
     new_index = np.cumsum(used) - 1
     return np.asarray(vertices)[used], new_index[faces]
+
+
+def edge_mates(table):
+    """Pairs (k,), (k,) of half-edges on the same undirected edge, consecutive in edge order."""
+    order = np.argsort(table.codes, kind="stable")
+    codes = table.codes[order]
+    same = codes[1:] == codes[:-1]
+    return order[:-1][same], order[1:][same]
+
+
+def face_adjacency(faces, n_vertices):
+    """Faces that share an edge, as a symmetric sparse matrix.
+
+    Parameters
+    ----------
+    faces : (n, 3) int
+    n_vertices : int
+
+    Returns
+    -------
+    (n, n) scipy.sparse.csr_matrix of int8
+        Entry (f, g) is 1 when faces f and g share an edge (every pair of
+        faces on an edge, should an edge have more than two).
+    """
+    first, second = edge_mates(EdgeTable(faces, n_vertices))
+    f, g = first // 3, second // 3
+    data = np.ones(2 * len(f), dtype=np.int8)
+    n = len(faces)
+    return sparse.csr_matrix((data, (np.r_[f, g], np.r_[g, f])), shape=(n, n))
+
+
+def corner_fans(faces, n_vertices, manifold_edges_only=False):
+    """Label of the fan of each face corner: corners of one vertex joined through shared edges.
+
+    Corner 3f + k is vertex ``faces[f, k]``. Two faces on an edge join, at
+    each end of the edge, their two corners there. A vertex of a 2-manifold
+    has one fan; where two sheets touch it has more.
+
+    Parameters
+    ----------
+    faces : (n, 3) int
+    n_vertices : int
+    manifold_edges_only : bool
+        Join only through edges that exactly two faces use (so that a
+        non-manifold edge separates the sheets that meet on it); otherwise
+        through every pair of consecutive faces on an edge.
+
+    Returns
+    -------
+    (3n,) int
+        Component label of each corner.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    table = EdgeTable(faces, n_vertices)
+    first, second = edge_mates(table)
+    if manifold_edges_only:
+        keep = table.uses[first] == 2
+        first, second = first[keep], second[keep]
+
+    # Half-edge 3f + k runs from corner 3f + k to corner 3f + (k + 1) % 3.
+    def ends(half):
+        return half, 3 * (half // 3) + (half % 3 + 1) % 3
+
+    start1, end1 = ends(first)
+    start2, end2 = ends(second)
+    corner_vertex = faces.ravel()
+    opposite = corner_vertex[start1] == corner_vertex[end2]
+    rows = np.r_[start1, end1]
+    cols = np.r_[np.where(opposite, end2, start2), np.where(opposite, start2, end2)]
+    n = len(corner_vertex)
+    graph = sparse.csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n))
+    return csgraph.connected_components(graph, directed=False)[1]
+
+
+def vertex_fans(faces, n_vertices):
+    """Number of fans (edge-connected groups of incident faces) around each vertex.
+
+    A vertex of a 2-manifold, with or without boundary, has one fan; a vertex
+    where two sheets or two corners of one sheet touch (a pinch) has more.
+    Edge-based checks (:func:`nonmanifold_edges`) do not see pinches, and a
+    boundary loop through a pinch is not a simple curve.
+
+    Returns
+    -------
+    (n_vertices,) int64
+        0 for a vertex no face uses.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    labels = corner_fans(faces, n_vertices)
+    n = 3 * len(faces)
+    pairs = pd.unique(faces.ravel() * np.int64(n) + labels)
+    return np.bincount(pairs // n, minlength=n_vertices).astype(np.int64)

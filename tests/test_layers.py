@@ -20,7 +20,6 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from pipeline import layers, massprops, topology
 from pipeline.errors import UserError
-from pipeline.sample_ct import vertex_fans
 from pipeline.specimen import load_specimen
 from pipeline.stl import load_mesh, write_stl
 
@@ -70,7 +69,7 @@ def solid_problems(vertices, faces):
     n = len(vertices)
     table = topology.EdgeTable(faces, n)
     return (int((table.uses == 1).sum()), len(topology.nonmanifold_edges(faces, n, table)),
-            topology.misoriented_edges(faces, n, table), int((vertex_fans(faces, n) > 1).sum()),
+            topology.misoriented_edges(faces, n, table), int((topology.vertex_fans(faces, n) > 1).sum()),
             layers._manifold(vertices, faces).status().name)
 
 
