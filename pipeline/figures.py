@@ -679,7 +679,6 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
     light = _view_direction(VIEW_ELEVATION_DEG + 25.0, VIEW_AZIMUTH_DEG - 30.0)
     opacities = body_opacities(bodies_geometry, model_input, opacity)
 
-    rendered = []
     with _default_style():
         figure = _new_figure(ANIMATION_SIZE_IN, ANIMATION_DPI)
         axes = figure.add_subplot(projection="3d", computed_zorder=False)
@@ -715,13 +714,71 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
         # every frame distinct, for Pillow merges identical consecutive GIF frames
         # (cos takes the same value at k and frames - k, which meet for odd frames).
         clock = figure.text(0.98, 0.015, "", ha="right", va="bottom", fontsize=6, color="0.3")
-        for k in range(frames):
-            swing = magnification * math.cos(2.0 * math.pi * k / frames)
-            collection.set_verts((vertices + swing * motion)[faces])
-            clock.set_text(f"phase {360.0 * k / frames:.{0 if frames <= 360 else 2}f} deg")
-            figure.canvas.draw()
-            rendered.append(np.asarray(figure.canvas.buffer_rgba())[..., :3].copy())
+        rendered = _blitted_frames(figure, axes, clock, frames, lambda k: _set_frame(
+            collection, clock, vertices + magnification * math.cos(2.0 * math.pi * k / frames) * motion, faces,
+            k, frames))
     return rendered, magnification
+
+
+def _set_frame(collection, clock, moved_vertices, faces, k, frames):
+    """Frame ``k``: the bodies at ``moved_vertices`` and the phase in the corner."""
+    collection.set_verts(moved_vertices[faces])
+    clock.set_text(f"phase {360.0 * k / frames:.{0 if frames <= 360 else 2}f} deg")
+
+
+def _blitted_frames(figure, axes, clock, frames, set_frame):
+    """Render ``frames`` frames, drawing what does not move (panes, grid, ticks, labels, title) once.
+
+    Every artist of the axes that the scene added (the bodies, axes arrows,
+    hinge line, landmarks and their names, the legend) and the phase text are
+    marked animated, so a full draw gives the still background; each frame
+    restores it and draws the marked artists on top in the order (zorder, then
+    insertion) in which :meth:`Axes3D.draw` would, after projecting the 3D
+    collections with the same view. The pixels are those of a full redraw
+    (checked byte for byte on the shipped specimens' GIFs); the time per frame
+    drops from about 80 ms to about 15 ms, the ticks and their text being
+    most of a full draw (measured with ``benchmarks/bench_figures.py``).
+
+    Parameters
+    ----------
+    figure : matplotlib.figure.Figure
+        On the Agg canvas, fully set up.
+    axes : mpl_toolkits.mplot3d.Axes3D
+    clock : matplotlib.text.Text
+        The figure-level text that changes every frame (drawn last).
+    frames : int
+    set_frame : callable
+        ``set_frame(k)`` updates the moving artists for frame k.
+
+    Returns
+    -------
+    list of (h, w, 3) uint8
+    """
+    from matplotlib.axis import Axis
+
+    still = {id(axes.patch), *(id(spine) for spine in axes.spines.values()),
+             *(id(title) for title in (axes.title, axes._left_title, axes._right_title))}
+    moving = [artist for artist in axes.get_children()
+              if id(artist) not in still and not isinstance(artist, Axis)]
+    for artist in (*moving, clock):
+        artist.set_animated(True)
+    moving.sort(key=lambda artist: artist.get_zorder())  # stable: insertion order within a zorder
+    canvas = figure.canvas
+    set_frame(0)
+    canvas.draw()
+    background = canvas.copy_from_bbox(figure.bbox)
+    renderer = canvas.get_renderer()
+    rendered = []
+    for k in range(frames):
+        set_frame(k)
+        canvas.restore_region(background)
+        for artist in moving:
+            if hasattr(artist, "do_3d_projection"):
+                artist.do_3d_projection()
+            artist.draw(renderer)
+        clock.draw(renderer)
+        rendered.append(np.asarray(renderer.buffer_rgba())[..., :3].copy())
+    return rendered
 
 
 def mode_animation(path, bodies_geometry, model_input, mode_shape, title, magnification=None, frames=24, fps=12,

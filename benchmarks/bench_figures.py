@@ -1,0 +1,115 @@
+"""Benchmark: the mode animations of stage 07, drawn once and blitted, against a full redraw of every frame.
+
+What is measured
+----------------
+:func:`pipeline.figures.render_mode_frames` draws the still parts of a mode
+animation (panes, grid, ticks and their labels, axis labels, title) once and
+per frame only what moves or lies over the bodies
+(``pipeline.figures._blitted_frames``). The peer is the former way, a full
+``canvas.draw()`` of every frame (:func:`full_redraw_frames`, kept here).
+Both render the same animation and must give the same pixels, frame by
+frame; the printed ratio is full / blitted, best of ``--repeats``, for the
+24 frames of one mode.
+
+Scenes, both built in memory:
+
+* OpenEar ALPHA (``raw_ct/openear-alpha``, CC BY 4.0): homogeneous bones
+  (2.2 mg/mm^3) in the model frame of its stapes and landmarks, the
+  human-x6 parameters; the bones decimated for drawing as stage 07 does
+  (3,000 faces a bone);
+* the same model drawn as inertia-equivalent ellipsoids (what gp-seed, a
+  specimen without meshes, gets).
+
+A report, not a test: exits 1 only when the pixels differ.
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from pipeline import figures  # noqa: E402
+
+
+def full_redraw_frames(figure, axes, clock, frames, set_frame):
+    """The former rendering: every frame drawn whole."""
+    rendered = []
+    for k in range(frames):
+        set_frame(k)
+        figure.canvas.draw()
+        rendered.append(np.asarray(figure.canvas.buffer_rgba())[..., :3].copy())
+    return rendered
+
+
+def openear_scene():
+    """Bones, model input and first mode of openear-alpha with homogeneous bones."""
+    from pipeline import analysis, chain, frame, inertia, landmarks, massprops, model, seed, specimen, validation
+    from pipeline.stl import load_mesh
+
+    root = REPO / "raw_ct" / "openear-alpha"
+    meshes = {bone: load_mesh(root / f"{bone}.stl")[:2] for bone in ("malleus", "incus", "stapes")}
+    points = landmarks.read_landmarks(root / "landmarks.mrk.json")
+    origin, rotation, _ = frame.stapes_frame(*meshes["stapes"])
+    rotation = frame.orient_by_landmarks(rotation, origin, points["KH5"])
+    records = {bone: inertia.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
+               for bone, (v, f) in meshes.items()}
+    bodies = {name: inertia.to_si(body) for name, body in inertia.model_bodies(records).items()}
+    bodies = {name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
+              for name, b in bodies.items()}
+    markers = chain.markers_in_model_m(points, {"origin_mm": origin.tolist(),
+                                                "rotation_rows_xyz_in_mesh": rotation.tolist()})
+    provenance = {"specimen": "benchmark", "species": "human", "parameters": "human-x6"}
+    model_input = chain.build_model_input(bodies, markers, dict(specimen.DEFAULTS["model"]), "human",
+                                          seed.default_readings(), provenance, quiet=True)
+    assembled = model.assemble(model_input)
+    summary = analysis.modal_summary(assembled["M"], assembled["D"], assembled["K"], model_input)
+    mode = validation.oscillatory_modes(summary)[0]
+    geometry = figures.bone_geometry(meshes, origin, rotation)
+    return geometry, model_input, mode
+
+
+def best_of(function, repeats):
+    times, result = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - start)
+    return min(times), result
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--frames", type=int, default=24)
+    args = parser.parse_args(argv)
+
+    geometry, model_input, mode = openear_scene()
+    scenes = {"OpenEar bones": geometry, "inertia ellipsoids": figures.inertia_ellipsoids(model_input)}
+    blitted = figures._blitted_frames
+    differing = 0
+    print(f"{'scene':20} {'faces':>6} {'full s':>8} {'blitted s':>9} {'ratio':>6}  same pixels")
+    for name, scene in scenes.items():
+        def render():
+            return figures.render_mode_frames(scene, model_input, mode["shape"], figures.mode_title(1, mode),
+                                              frames=args.frames)[0]
+
+        figures._blitted_frames = full_redraw_frames
+        try:
+            t_full, full = best_of(render, args.repeats)
+        finally:
+            figures._blitted_frames = blitted
+        t_blit, new = best_of(render, args.repeats)
+        same = len(full) == len(new) and all(np.array_equal(a, b) for a, b in zip(full, new))
+        differing += not same
+        faces = sum(len(f) for _, f in scene.values())
+        print(f"{name:20} {faces:6,} {t_full:8.3f} {t_blit:9.3f} {t_full / t_blit:6.1f}  {same}")
+    return 1 if differing else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
