@@ -35,7 +35,16 @@ FLAT_DEGREES = 40.0
 #: 3.8 mm human stapes it was chosen on.
 PLATE_DEPTH_FRACTION = 0.066
 
+#: Directions of the fine Fibonacci grid of the footplate search (2.4 degrees apart at most).
 N_DIRECTIONS = 4000
+
+#: The coarse grid scored first (:func:`_largest_end_face`), the share of its
+#: best score that makes a coarse direction a candidate, and the radius of
+#: the fine grid's search around each candidate (beyond the coarse grid's
+#: covering radius of 7.7 degrees).
+N_COARSE = 400
+CANDIDATE_FRACTION = 0.7
+REFINE_DEGREES = 12.0
 
 
 def fibonacci_directions(n=N_DIRECTIONS):
@@ -178,9 +187,8 @@ def area_moments(triangles):
     return total, centroid, second
 
 
-def _largest_end_face(vertices, normals, areas, centroids, depth_mm, chunk=256):
-    """The direction d whose end face is largest: faces facing d within the slab at the extreme along d."""
-    directions = fibonacci_directions()
+def end_face_scores(vertices, normals, areas, centroids, depth_mm, directions, chunk=256):
+    """Area (mm^2) of the end face along each direction (k, 3): faces facing it within the slab at the extreme."""
     cosine = np.cos(np.radians(FLAT_DEGREES))
     scores = np.empty(len(directions))
     for start in range(0, len(directions), chunk):
@@ -188,7 +196,34 @@ def _largest_end_face(vertices, normals, areas, centroids, depth_mm, chunk=256):
         top = (vertices @ d).max(axis=0)
         on_end = ((normals @ d) > cosine) & ((centroids @ d) > top - depth_mm)
         scores[start:start + chunk] = areas @ on_end
-    return directions[np.argmax(scores)]
+    return scores
+
+
+def _largest_end_face(vertices, normals, areas, centroids, depth_mm):
+    """The direction d of the :data:`N_DIRECTIONS` grid whose end face is largest, searched coarse to fine.
+
+    All :data:`N_COARSE` directions of a coarse Fibonacci grid are scored;
+    then only the directions of the fine grid within :data:`REFINE_DEGREES`
+    of a coarse one that scores at least :data:`CANDIDATE_FRACTION` of the
+    best. The fine grid's best direction lies within the coarse grid's
+    covering radius (7.7 degrees for 400) of some coarse direction; that one
+    is a candidate unless the score drops by more than 30 % over those few
+    degrees, which on the stapes meshes measured it never came near: of the
+    coarse directions within 12 degrees of the fine optimum, the best scored
+    the coarse maximum, on the OpenEar stapes, its CT-like copy (50k faces)
+    and the synthetic stapes of the tests (smooth and stair-stepped), each in
+    6 random poses (mirrored in half), and every pose gave the frame of the
+    full search bit for bit (``benchmarks/bench_frame.py``). About 700
+    directions are scored instead of 4,000: 5-6 times faster (3.7 s -> 0.6 s on
+    the 50k-face CT-like stapes).
+    """
+    coarse = fibonacci_directions(N_COARSE)
+    coarse_scores = end_face_scores(vertices, normals, areas, centroids, depth_mm, coarse)
+    candidates = coarse[coarse_scores >= CANDIDATE_FRACTION * coarse_scores.max()]
+    fine = fibonacci_directions()
+    near = np.flatnonzero((fine @ candidates.T).max(axis=1) >= np.cos(np.radians(REFINE_DEGREES)))
+    scores = end_face_scores(vertices, normals, areas, centroids, depth_mm, fine[near])
+    return fine[near[np.argmax(scores)]]
 
 
 def stapes_frame(vertices_mm, faces, path=None):
