@@ -108,7 +108,8 @@ def build_parser():
     inertia.add_argument("--specimen", type=Path, help="run on a specimen folder raw_ct/<name>")
     inertia.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root for --specimen")
     inertia.add_argument("--voxels-per-thickness", type=float,
-                         help="grid of the Table 4.2 cores stage 04 did not make: voxels per cortical thickness (default 10)")
+                         help="finer of the two grids of the Table 4.2 cores stage 04 did not make: voxels per cortical "
+                              "thickness (default: h = cbrt(V)/100, i.e. 5 at f = 0.05)")
     inertia.add_argument("--json", action="store_true", help="print bodies.json as one JSON document")
     inertia.set_defaults(handler=_inertia)
 

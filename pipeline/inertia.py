@@ -16,8 +16,13 @@ Each principal axis of a bone is assigned to the model axis it is closest to
 written beside, so a reader sees how well the bone's axes line up.
 
 Table 4.2 needs the cores at the thickness fractions of simulations a-d
-(5 % and 10 %): they are computed here by :func:`pipeline.layers.core_mesh`
-from the repaired bones; densities enter linearly.
+(5 % and 10 %); densities enter linearly. The core of stage 04 is used at its
+fraction (10 % by default); the others (5 %) are needed only as volume
+integrals, which :func:`pipeline.layers.core_integrals` extrapolates to
+h -> 0 from two coarse grids (h = cbrt(V)/100, stage 04's grid, and 2h):
+within 3e-5 of converged, where the former single grid at t/10 (8 times
+stage 04's voxels, 1.1-1.5 GB and 20-30 s a bone) was within 1.2e-4; a few
+seconds a bone.
 
 File wrapper :func:`run_specimen` writes ``frame.json``, ``bodies.json``
 (mg/mm and SI), and ``table_4_1``, ``table_4_2``, ``table_4_3`` as CSV and
@@ -258,8 +263,9 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
         species="human", title=None):
     """Stage 05 from the repaired bones (stage 03) and their layers (stage 04).
 
-    ``voxels_per_thickness`` sets the grid of the Table 4.2 cores that stage 04
-    did not make (default: that of :func:`pipeline.layers.core_mesh`).
+    ``voxels_per_thickness`` sets the finer of the two grids of the Table 4.2
+    cores that stage 04 did not make, h = t / voxels_per_thickness (default
+    that of :func:`pipeline.layers.core_integrals`, cbrt(V)/100, i.e. t/5 at 5 %).
     ``landmarks_path``: a hand-placed landmarks file (mesh coordinates); without
     it the landmarks are placed by the rules of :mod:`pipeline.landmark_rules`.
     Either way they decide the sign of x (towards KH5) and are written, with
@@ -305,13 +311,14 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
                 core_file = layer_report[bone].get("core_stl")  # stage 04 made it; None when empty
                 core_v, core_f = (load_mesh(layers_dir / core_file, "mm")[:2] if core_file
                                   else (np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)))
+                cache[bone, fraction] = (massprops.volume_integrals(core_v, core_f, vertices.mean(axis=0))
+                                         if len(core_f) else (0.0, np.zeros(3), np.zeros((3, 3))))
             else:
                 volume = massprops.volume_integrals(vertices, faces, vertices.mean(axis=0))[0]
                 thickness = layers.cortical_thickness_mm(volume, fraction)
                 voxel_mm = None if voxels_per_thickness is None else thickness / voxels_per_thickness
-                core_v, core_f, _ = layers.core_mesh(vertices, faces, thickness, voxel_mm)
-            cache[bone, fraction] = (massprops.volume_integrals(core_v, core_f, vertices.mean(axis=0))
-                                     if len(core_f) else (0.0, np.zeros(3), np.zeros((3, 3))))
+                cache[bone, fraction] = layers.core_integrals(vertices, faces, thickness, vertices.mean(axis=0),
+                                                              voxel_mm)
         return cache[bone, fraction]
 
     tables = {
@@ -348,7 +355,9 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     inputs = [*extra_inputs, *([landmarks_path] if landmarks_path else []), layers_dir / "report.json",
               *(repair_dir / f"{b}.stl" for b in meshes),
               *(layers_dir / f"{b}_core.stl" for b in meshes if (layers_dir / f"{b}_core.stl").exists())]
-    parameters = {"table_4_2_fractions": [0.05, 0.10], "voxels_per_thickness": voxels_per_thickness}
+    parameters = {"table_4_2_fractions": [0.05, 0.10], "voxels_per_thickness": voxels_per_thickness,
+                  "table_4_2_cores": "stage 04's core at its fraction; others extrapolated from grids h and 2h "
+                                     "(pipeline.layers.core_integrals)"}
     files.write_stage(out_dir, STAGE, inputs, parameters, write)
     return document
 

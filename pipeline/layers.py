@@ -74,8 +74,11 @@ tree of axis-aligned boxes (7.6 s a bone): the oriented boxes, thin along
 the surface's normal, prune best (4.5 s a bone; 12 exact tests a point on
 the malleus, 1.1 on the sphere).
 
-At f = 0.05 the grid has 8 times the voxels and the band 4 times the points:
-about 20 s and 1.5 GB per OpenEar bone, and cores of 0.7-0.8 M triangles.
+At f = 0.05 the grid h = t/10 has 8 times the voxels and the band 4 times
+the points: about 20 s and 1.5 GB per OpenEar bone, and cores of 0.7-0.8 M
+triangles. Stage 05, which needs such cores only as volume integrals for
+Table 4.2, extrapolates them from two coarser grids instead
+(:func:`core_integrals`: 4-5 s a bone, 4 times more accurate).
 
 File wrapper: :func:`run` (``<bone>_core.stl``, ``<bone>_shell.stl``,
 ``report.json``, ``manifest.json``); :func:`run_specimen` reads stage 03.
@@ -407,7 +410,7 @@ def _surface_marks(vertices_mm, faces, origin_mm, voxel_mm, shape):
     return marks
 
 
-def distance_field(vertices_mm, faces, thickness_mm, voxel_mm, exact=True):
+def distance_field(vertices_mm, faces, thickness_mm, voxel_mm, exact=True, surface=None):
     """``d - t`` on a voxel grid, exact where marching cubes uses it, clamped elsewhere.
 
     ``d`` is the distance from a voxel centre inside the bone to the surface.
@@ -441,6 +444,9 @@ def distance_field(vertices_mm, faces, thickness_mm, voxel_mm, exact=True):
         False: no exact distances, ``d`` is the plain transform of the
         inside mask (distance to the nearest outside voxel centre) less h/2
         (the comparison of the module docstring).
+    surface : SurfaceDistance, optional
+        The exact distance of this mesh, when the caller has built it already
+        (:func:`core_integrals` runs two grids on one mesh).
 
     Returns
     -------
@@ -472,7 +478,8 @@ def distance_field(vertices_mm, faces, thickness_mm, voxel_mm, exact=True):
     # float32: 6e-8 relative on values of size h moves a vertex by ~1e-9 mm.
     field = np.full(core.shape, -2 * h, dtype=np.float32)
     field[core] = 2 * h
-    distance = SurfaceDistance(vertices_mm, faces)
+    distance = SurfaceDistance(vertices_mm, faces) if surface is None else surface
+    tests_before = distance.tests
     cells = np.argwhere(open_sign)
     field[open_sign] = _snap(distance(origin + cells * h) - t, h)
     stats["exact_voxels"][0] = int(len(cells))
@@ -489,7 +496,7 @@ def distance_field(vertices_mm, faces, thickness_mm, voxel_mm, exact=True):
         cells = np.argwhere(needed) + low
         field[tuple(cells.T)] = _snap(distance(origin + cells * h) - t, h)
         stats["exact_voxels"][1] = int(len(cells))
-    stats["triangle_tests"] = int(distance.tests)
+    stats["triangle_tests"] = int(distance.tests - tests_before)
     return field, origin, stats
 
 
@@ -686,11 +693,12 @@ def core_mesh(vertices_mm, faces, thickness_mm, voxel_mm=None):
     return _core_mesh(vertices_mm, faces, thickness_mm, voxel_mm)
 
 
-def _core_mesh(vertices_mm, faces, thickness_mm, voxel_mm=None, exact=True):
-    """:func:`core_mesh`, with the exact distances optional (``exact=False``: the comparison of the module docstring)."""
+def _core_mesh(vertices_mm, faces, thickness_mm, voxel_mm=None, exact=True, surface=None):
+    """:func:`core_mesh`, with the exact distances optional (``exact=False``: the comparison of the module
+    docstring) and a :class:`SurfaceDistance` of the mesh that may be given (``surface``)."""
     t = float(thickness_mm)
     h = t / VOXELS_PER_THICKNESS if voxel_mm is None else float(voxel_mm)
-    field, origin, stats = distance_field(vertices_mm, faces, t, h, exact=exact)
+    field, origin, stats = distance_field(vertices_mm, faces, t, h, exact=exact, surface=surface)
     for attempt in range(_CONTOUR_ATTEMPTS):
         core_vertices, core_faces = _contour(field if attempt == 0 else _jitter(field, attempt), origin, h)
         problem = _solid_problem(core_vertices, core_faces) if len(core_faces) else None
@@ -708,6 +716,83 @@ def _core_mesh(vertices_mm, faces, thickness_mm, voxel_mm=None, exact=True):
     volume, _, _ = massprops.volume_integrals(core_vertices, core_faces, core_vertices.mean(axis=0))
     return core_vertices, core_faces, {**info, "pieces": int(pieces), "volume_mm3": float(volume),
                                        "empty": False, "manifold3d_status": "NoError"}
+
+
+#: The grids of :func:`core_integrals` have h = this * cbrt(V) and 2h: stage
+#: 04's default grid (t/10 at f = 0.10) whatever the thickness fraction.
+CORE_INTEGRALS_VOXEL_FRACTION = 0.01
+
+#: :func:`core_integrals` extrapolates only when the two grids' core volumes
+#: differ by less than this fraction (measured: 0.12 % on the OpenEar bones at
+#: f = 0.05); farther apart the grids are not in the h^2 regime and the finer
+#: one is used alone.
+_RICHARDSON_MAX_CHANGE = 0.01
+
+
+def core_integrals(vertices_mm, faces, thickness_mm, origin_mm, voxel_mm=None):
+    """Volume integrals of the trabecular core extrapolated to h -> 0 from the grids h and 2h.
+
+    Stage 05 needs only the integrals of the Table 4.2 cores that stage 04
+    did not make (f = 0.05), not their meshes. Their error follows the h^2
+    law of the exact band so closely that Richardson's ``(4 X_h - X_2h) / 3``
+    removes it: on the OpenEar malleus and incus and their CT-like copies at
+    f = 0.05, the fits ``X_0 + c h^2`` through h = t10/10, t10/12, t10/14 and
+    t10/20 (t10 the 10 % thickness) leave residuals of at most 5e-6 (relative),
+    and against those X_0 the largest relative error of the combined mass and
+    principal moments (densities 2.8/1.0, the larger of simulations a and d):
+
+    ===================================  ===========  =========  =========
+    5 % core                             time a bone  mass       moments
+    ===================================  ===========  =========  =========
+    one grid, h = t10/10                 3-4 s        3.0e-4     4.8e-4
+    one grid, h = t10/20 (= t5/10)       23-30 s      7.5e-5     1.2e-4
+    extrapolated from t10/10 and t10/5   4-5 s        <= 2.7e-5  <= 2.7e-5
+    ===================================  ===========  =========  =========
+
+    (t5/10 was stage 05's grid before: 8 times stage 04's voxels, 1.1-1.5 GB
+    a bone.) At f = 0.10 the same pair (t/10 and t/5) extrapolates to within
+    2e-5 on the OpenEar malleus and incus, where stage 04's single grid at t/10
+    is within 2.2e-4 (2.8/1.5) and 3.1e-4 (2.8/1.0).
+
+    Parameters
+    ----------
+    vertices_mm : (m, 3) float
+    faces : (n, 3) int
+        A closed, outward 2-manifold (stage 03), mm.
+    thickness_mm : float
+        Cortical thickness t, mm.
+    origin_mm : (3,) float
+        Reference point of the integrals.
+    voxel_mm : float, optional
+        The finer grid's h, mm; default :data:`CORE_INTEGRALS_VOXEL_FRACTION`
+        times the cube root of the bone's volume.
+
+    Returns
+    -------
+    volume : float
+        mm^3.
+    first : (3,) float
+        ``int (x - origin) dV``, mm^4.
+    second : (3, 3) float
+        ``int (x - origin)(x - origin)^T dV``, mm^5. All zero for an empty
+        core; the finer grid's alone when either grid's core is empty or the
+        two differ by more than :data:`_RICHARDSON_MAX_CHANGE` in volume.
+    """
+    vertices_mm = np.asarray(vertices_mm, dtype=np.float64)
+    origin_mm = np.asarray(origin_mm, dtype=np.float64)
+    if voxel_mm is None:
+        volume = massprops.volume_integrals(vertices_mm, faces, vertices_mm.mean(axis=0))[0]
+        voxel_mm = CORE_INTEGRALS_VOXEL_FRACTION * float(np.cbrt(abs(volume)))
+    empty = (0.0, np.zeros(3), np.zeros((3, 3)))
+    surface = SurfaceDistance(vertices_mm, faces)  # one tree for both grids
+    integrals = []
+    for h in (voxel_mm, 2.0 * voxel_mm):
+        core_v, core_f, _ = _core_mesh(vertices_mm, faces, thickness_mm, h, surface=surface)
+        integrals.append(massprops.volume_integrals(core_v, core_f, origin_mm) if len(core_f) else empty)
+    fine, coarse = integrals
+    if not (fine[0] > 0 and coarse[0] > 0 and abs(fine[0] - coarse[0]) < _RICHARDSON_MAX_CHANGE * fine[0]):
+        return fine
+    return tuple((4.0 * a - b) / 3.0 for a, b in zip(fine, coarse))
 
 
 def shell_mesh(bone_v, bone_f, core_v, core_f):
