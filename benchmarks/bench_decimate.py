@@ -5,7 +5,8 @@ What is measured
 A stair-stepped marching-cubes surface of a voxelized unit sphere (what a CT
 export looks like) of about 1,000,000 faces (voxel ``--voxel-mm``, default
 0.0062 mm; the count is printed), or a given ``--mesh FILE.stl``, written once
-as binary STL. Wall clock, best of 3 (interleaved), of:
+as binary STL. Wall clock, best of 3 run interleaved (ours, bare, info,
+ours, ...), of:
 
 * ours: the whole stage on files, ``pipeline.decimate.run`` (read the STL,
   merge vertices, decimate with aggressiveness 3 and the boundary kept, the
@@ -39,15 +40,6 @@ def voxel_sphere(voxel_mm):
     sphere = trimesh.creation.icosphere(subdivisions=6)
     occupancy, origin = voxels.voxelize(np.asarray(sphere.vertices), np.asarray(sphere.faces), voxel_mm)
     return voxels.surface_from_voxels(occupancy, origin, voxel_mm)
-
-
-def best_of(function, repeats=REPEATS):
-    times, result = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return min(times), result
 
 
 def changes(vertices_in, faces_in, vertices_out, faces_out):
@@ -93,10 +85,20 @@ def main(argv=None):
             return decimate.run({"bone": source}, tmp / "out", target_faces=args.target_faces)
 
         rows = []
-        for name, function in (("ours: decimate.run (files, report, manifest)", ours),
-                               ("bare: fast_simplification.simplify agg=3", bare),
-                               ("info: fast_simplification default agg=7", lambda: bare(7.0))):
-            seconds, result = best_of(function)
+        methods = (("ours: decimate.run (files, report, manifest)", ours),
+                   ("bare: fast_simplification.simplify agg=3", bare),
+                   ("info: fast_simplification default agg=7", lambda: bare(7.0)))
+        # Interleaved (ours, bare, info, ours, ...), so that a neighbour's load
+        # falls on all of them alike; the best of each.
+        timings = {name: [] for name, _ in methods}
+        results = {}
+        for _ in range(REPEATS):
+            for name, function in methods:
+                start = time.perf_counter()
+                results[name] = function()
+                timings[name].append(time.perf_counter() - start)
+        for name, _ in methods:
+            seconds, result = min(timings[name]), results[name]
             if name.startswith("ours"):
                 v_out, f_out, _ = load_mesh(tmp / "out" / "bone.stl")
             else:

@@ -30,6 +30,19 @@ suffers: on a 636,800-face UV sphere to 20,000 faces the first pass gives
 stair-stepped CT surfaces the first pass lands on target. A mesh already at
 or under the target passes through unchanged.
 
+Cost of the stage beyond the library call (``benchmarks/bench_decimate.py``,
+981k-face stair-stepped sphere to 50,000 faces, the bare call 1.8-2.1 s on
+an idle machine): reading and merging the STL, the report's shape measures
+and boundary loops of the input, then writing. They were 1.6-1.7 times the
+bare call; where it went and what was cut: the vertex merge (two hash passes
+on complex keys, 0.65 s; now per-coordinate codes packed into one int64 key,
+0.4 s), the half-edge keys (a reduction along an axis of length 2, 0.2 s;
+now element-wise, 0.02 s), the input's boundary loops (the hash pass of
+``EdgeTable``, 0.4 s; now a sort, 0.1 s) and its area (a second gather of
+every corner, 0.17 s; now taken in the volume integrals' pass, +0.06 s).
+The same numbers as before, bit for bit; the stage now costs 1.3-1.45 times
+the bare call.
+
 File wrapper: :func:`run` reads the bones of stage 01 and writes, per bone, the
 decimated binary STL and ``report.json`` with faces before and after, passes,
 and the change of volume, surface area and principal moments against the

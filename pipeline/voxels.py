@@ -261,13 +261,41 @@ def make_well_composed(occupancy):
     """
     mask = np.array(occupancy, dtype=bool, copy=True)
     before = int(mask.sum())
+    # The first sweep covers the whole grid; each later one only the box
+    # around what the sweep before it changed, grown by _SWEEP_REACH voxels:
+    # a pattern left after a sweep holds a voxel that sweep set (it would
+    # have been fixed otherwise), and one sweep's ten sequential fixes move
+    # at most one voxel each, so the box sees every pattern the whole grid
+    # would, in the same order: the same mask, bit for bit. On the
+    # CT-like specimen's bones the second sweep (the one that finds nothing)
+    # then costs nothing instead of 0.4 s.
+    box = tuple(slice(0, n) for n in mask.shape)
     while True:
+        view = mask[box]
+        previous = view.copy()
         changed = False
         for axes in ((0, 1), (0, 2), (1, 2)):
-            changed |= _fill_edge_contacts(mask, axes)
-        changed |= _fill_corner_contacts(mask)
+            changed |= _fill_edge_contacts(view, axes)
+        changed |= _fill_corner_contacts(view)
         if not changed:
             return mask, int(mask.sum()) - before
+        low, high = _changed_box(previous, view)
+        box = tuple(slice(max(b.start + lo - _SWEEP_REACH, 0), min(b.start + hi + 1 + _SWEEP_REACH, n))
+                    for b, lo, hi, n in zip(box, low, high, mask.shape))
+
+
+#: Voxels by which :func:`make_well_composed` grows the box of a sweep's
+#: changes for the next sweep: one sweep makes 10 fixes in sequence (two per
+#: plane orientation, four corner orientations), each within one voxel of
+#: an earlier change; 12 leaves a margin.
+_SWEEP_REACH = 12
+
+
+def _changed_box(before, after):
+    """Inclusive (low, high) index corners of the voxels that differ between two equal-shaped masks."""
+    differ = before != after
+    spans = [np.flatnonzero(differ.any(axis=tuple(k for k in range(3) if k != axis))) for axis in range(3)]
+    return [span[0] for span in spans], [span[-1] for span in spans]
 
 
 def _corner_view(mask, offset):
@@ -308,7 +336,7 @@ _CORNERS = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)]
 
 def _fill_corner_contacts(mask):
     """Set a voxel in every 2x2x2 block whose only set (or only unset) voxels are two opposite corners."""
-    count = sum(_corner_view(mask, c).astype(np.int8) for c in _CORNERS)
+    count = _corner_counts(mask)
     changed = False
     for corner in _CORNERS[:4]:
         opposite = tuple(1 - o for o in corner)
@@ -321,8 +349,16 @@ def _fill_corner_contacts(mask):
             _corner_view(mask, neighbour)[...] |= lonely
             here |= gaps
             changed = True
-            count = sum(_corner_view(mask, c).astype(np.int8) for c in _CORNERS)
+            count = _corner_counts(mask)
     return changed
+
+
+def _corner_counts(mask):
+    """Set voxels of every 2x2x2 block (int8), as separable pair sums: 3 additions instead of 7 and 8 casts."""
+    count = mask.astype(np.int8)
+    count = count[1:] + count[:-1]
+    count = count[:, 1:] + count[:, :-1]
+    return count[:, :, 1:] + count[:, :, :-1]
 
 
 def surface_from_voxels(occupancy, origin_mm, voxel_mm):

@@ -36,8 +36,14 @@ ELEMENTS = [
 ]
 
 
-@functools.lru_cache(maxsize=None)
 def oracle_for_seed(seed, rotation_measure="skew"):
+    # Through one positional key, so that oracle_for_seed(1) and
+    # oracle_for_seed(1, "skew") share one derivation (7 s each).
+    return _oracle_for_seed(seed, rotation_measure)
+
+
+@functools.lru_cache(maxsize=None)
+def _oracle_for_seed(seed, rotation_measure):
     return oracle.derive(random_model_input(seed), rotation_measure)
 
 
