@@ -5,6 +5,15 @@
 
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
+
+# Two stages at a time (this machine's kind has 2 cores): the specimens are
+# independent chains, so `make all` takes about as long as its longest chain
+# (sample-ct and openear-alpha-ct) instead of the sum of all three. Each
+# stage's output is shown whole when it ends (no progress bars then: its
+# stderr is not a terminal); `make all JOBS=1` runs one stage at a time, with
+# the bars. The outputs are the same bytes either way.
+JOBS ?= 2
+MAKEFLAGS += --jobs=$(JOBS) --output-sync=target
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-from-pyproject
 

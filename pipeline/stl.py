@@ -26,7 +26,6 @@ import io
 import os
 
 import numpy as np
-import pandas as pd
 
 from .errors import UserError, warn
 
@@ -214,6 +213,8 @@ _FACET_LETTERS = b"facet normal outer loop vertex vertex vertex endloop endfacet
 
 def _vertex_rows(text):
     """Rows (k, 3) of the last three fields of each 5-field line, NaN where missing; None if unparsable."""
+    import pandas as pd  # here: see pipeline.topology
+
     try:
         frame = pd.read_csv(
             io.BytesIO(text), sep=r"\s+", header=None, names=range(5), usecols=[2, 3, 4],
@@ -341,6 +342,8 @@ def merge_vertices(triangles):
     (code, z) pairs. Both give the same result; the first is about 1.5 times
     faster (0.45 s against 0.65 s for 3M corners).
     """
+    import pandas as pd  # here: see pipeline.topology
+
     corners = np.asarray(triangles, dtype=np.float64).reshape(-1, 3) + 0.0
     per_axis = [pd.factorize(corners[:, k]) for k in range(3)]
     if max(len(uniques) for _, uniques in per_axis) < 1 << 21:

@@ -6,9 +6,10 @@ over boundary edges, which CT meshes have few of.
 """
 
 import numpy as np
-import pandas as pd
-from scipy import sparse
-from scipy.sparse import csgraph
+
+# pandas and scipy.sparse are imported where they are used: together they are
+# 0.3 s of the 0.5 s that `python -m pipeline` takes to start, and the model,
+# summary and analyze commands never need them.
 
 
 def directed_edges(faces):
@@ -48,6 +49,8 @@ class EdgeTable:
     """
 
     def __init__(self, faces, n_vertices):
+        import pandas as pd
+
         self.half_edges = directed_edges(faces)
         codes, uniques = pd.factorize(edge_keys(self.half_edges, n_vertices))
         n_edges = len(uniques)
@@ -149,6 +152,10 @@ def face_components(faces, n_vertices):
     labels : (n,) int64
         Component of each face, numbered by first appearance.
     """
+    import pandas as pd
+    from scipy import sparse
+    from scipy.sparse import csgraph
+
     faces = np.asarray(faces, dtype=np.int64)
     rows = np.repeat(np.arange(len(faces)), 3)
     incidence = sparse.coo_matrix(
@@ -230,6 +237,8 @@ def face_adjacency(faces, n_vertices):
         Entry (f, g) is 1 when faces f and g share an edge (every pair of
         faces on an edge, should an edge have more than two).
     """
+    from scipy import sparse
+
     first, second = edge_mates(EdgeTable(faces, n_vertices))
     f, g = first // 3, second // 3
     data = np.ones(2 * len(f), dtype=np.int8)
@@ -258,6 +267,9 @@ def corner_fans(faces, n_vertices, manifold_edges_only=False):
     (3n,) int
         Component label of each corner.
     """
+    from scipy import sparse
+    from scipy.sparse import csgraph
+
     faces = np.asarray(faces, dtype=np.int64)
     table = EdgeTable(faces, n_vertices)
     first, second = edge_mates(table)
@@ -293,6 +305,8 @@ def vertex_fans(faces, n_vertices):
     (n_vertices,) int64
         0 for a vertex no face uses.
     """
+    import pandas as pd
+
     faces = np.asarray(faces, dtype=np.int64)
     labels = corner_fans(faces, n_vertices)
     n = 3 * len(faces)
