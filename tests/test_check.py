@@ -159,8 +159,13 @@ def test_gp_seed_lists_each_reading_with_its_as_printed_model(gp_report):
     assert report["cochlear_load"]["included"] is False and "guinea-pig" in report["cochlear_load"]["why_not"]
 
 
+def _no_figures(*args):
+    """Stands in for check._figures where a test is about exit status (the figures take 4 of its 5 s)."""
+
+
 def test_a_failing_numerical_row_exits_1_after_writing(cli, monkeypatch, tmp_path):
     monkeypatch.setattr(check, "STEADY_RTOL", -1.0)  # every time-response row now fails: a real failure
+    monkeypatch.setattr(check, "_figures", _no_figures)
     out = tmp_path / "outputs"
     assert cli("model", "--specimen", GP, "--out-root", out).status == 0
     result = cli("check", "--specimen", GP, "--out-root", out)
@@ -169,7 +174,8 @@ def test_a_failing_numerical_row_exits_1_after_writing(cli, monkeypatch, tmp_pat
     assert report["numerical_failures"] == 2  # written, with the failures in it
 
 
-def test_strict_exits_1_on_a_physical_failure_and_plain_check_does_not(cli, gp_report, tmp_path):
+def test_strict_exits_1_on_a_physical_failure_and_plain_check_does_not(cli, gp_report, tmp_path, monkeypatch):
+    monkeypatch.setattr(check, "_figures", _no_figures)  # the fixture's check drew them
     _, report = gp_report
     assert report["physical_failures"] > 0  # gp-seed fails Wada's stiffness (see the report)
     out = tmp_path / "outputs"  # the fixture's plain check exited 0 on the same failures

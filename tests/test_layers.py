@@ -12,6 +12,7 @@ bounded by p(s) - t n(s), meshed finely enough to converge
 (its volume deficit, measured) is part of the difference.
 """
 
+import functools
 import json
 
 import numpy as np
@@ -180,11 +181,19 @@ def sphere():
     return icosphere(5, radius=1.0)  # 20,480 faces
 
 
+@functools.lru_cache(maxsize=None)
+def sphere_core(fraction, voxels_per_thickness):
+    """core_mesh of the 20,480-face sphere at t = f cbrt(V), h = t / n: two tests use f = 0.23 at t/10."""
+    vertices, faces = icosphere(5, radius=1.0)
+    t = thickness(vertices, faces, fraction)
+    return layers.core_mesh(vertices, faces, t, voxel_mm=t / voxels_per_thickness)
+
+
 @pytest.mark.parametrize("fraction", [0.10, 0.23])
 def test_sphere_layers_match_the_exact_polyhedral_layers(sphere, fraction):
     vertices, faces = sphere
     t = thickness(vertices, faces, fraction)
-    core_v, core_f, info = layers.core_mesh(vertices, faces, t)
+    core_v, core_f, info = sphere_core(fraction, 10)
     assert info["voxel_mm"] == pytest.approx(t / 10)
     assert solid_problems(core_v, core_f) == CLOSED
     assert info["pieces"] == 1 and volume(core_v, core_f) > 0
@@ -216,8 +225,8 @@ def test_sphere_error_shrinks_with_a_finer_grid(sphere):
     exact_core = inner_parallel_body(vertices, faces, t)
     exact = layers.two_density_record(vertices, faces, *exact_core, t, RHO_C, RHO_T)
     core_errors, mass_errors = [], []
-    for h in (t / 10, t / 20):
-        core_v, core_f, _ = layers.core_mesh(vertices, faces, t, voxel_mm=h)
+    for n in (10, 20):
+        core_v, core_f, _ = sphere_core(0.23, n)
         record = layers.two_density_record(vertices, faces, core_v, core_f, t, RHO_C, RHO_T)
         core_errors.append(abs(volume(core_v, core_f) / volume(*exact_core) - 1))
         mass_errors.append(errors(record, exact)[0])
