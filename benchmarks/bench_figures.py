@@ -16,7 +16,7 @@ Scenes, both built in memory:
 * OpenEar ALPHA (``raw_ct/openear-alpha``, CC BY 4.0): homogeneous bones
   (2.2 mg/mm^3) in the model frame of its stapes and landmarks, the
   human-x6 parameters; the bones decimated for drawing as stage 07 does
-  (3,000 faces a bone);
+  (1,500 faces a bone);
 * the same model drawn as inertia-equivalent ellipsoids (what gp-seed, a
   specimen without meshes, gets).
 

@@ -34,8 +34,11 @@ import numpy as np
 from . import model, progress, rigidbody
 from .files import write_bytes_atomic
 
-#: Faces per bone for drawing: enough for the shape, few enough for ~0.2 s a frame.
-DRAWING_FACES = 3000
+#: Faces per bone for drawing. At the animations' 400 x 400 pixels, where a
+#: bone spans about 200, 1,500 faces draw the same silhouette and shading as
+#: 3,000 (compared frame by frame on openear-alpha) in 0.55 of the time
+#: (24 frames: 1.2 s against 2.2 s, the bones being most of a blitted frame).
+DRAWING_FACES = 1500
 
 #: Largest drawn point displacement as a fraction of the drawing's extent when
 #: the magnification is chosen automatically.
