@@ -24,7 +24,7 @@ $(SPECIMEN_MK): $(wildcard raw_ct/*/specimen.toml) $(wildcard raw_ct/*/) pipelin
 	@$(PYTHON) -m pipeline.specimen_files raw_ct > $@.tmp && mv $@.tmp $@
 include $(SPECIMEN_MK)
 
-.PHONY: all test sample-ct ingest decimate repair layers inertia model check benchmark clean help
+.PHONY: all test sample-ct ingest decimate repair layers inertia model check benchmark clean help uq cohort
 .DELETE_ON_ERROR:
 .SECONDEXPANSION:
 
@@ -38,6 +38,8 @@ help:
 	@echo "make ingest | decimate | repair | layers | inertia | model | check   one stage (and those before it) for every specimen"
 	@echo "make check STRICT=1   also fail when a physical-validation row fails"
 	@echo "make benchmark  speed ratios against the bare libraries (minutes)"
+	@echo "make uq         the uncertainty stage outputs/<specimen>/uq/ for every specimen"
+	@echo "make cohort     every stage of every specimen as Dask tasks on a 2-worker LocalCluster, and the cohort table"
 	@echo "specimens: $(SPECIMENS)"
 
 # The virtual environment, (re)built when missing or older than pyproject.toml.
@@ -115,6 +117,26 @@ outputs/%/07_check/manifest.json: $(SHARED) $(addprefix pipeline/,check.py analy
 		$(wildcard pipeline/seed_tables/*) outputs/%/06_model/manifest.json \
 		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/03_repair/manifest.json outputs/$$*/05_inertia/manifest.json)
 	$(PY) -m pipeline check --specimen raw_ct/$* $(if $(filter 1 yes true,$(STRICT)),--strict)
+
+# --- uq: uncertainty and sensitivity between stages 06 and 07 ------------------
+# outputs/<specimen>/uq/ from the specimen's [uq] (default budget: pipeline/uq.py); stage 07
+# shows its 95 % intervals, so the check of a specimen also waits for its uq folder.
+UQ_CODE := $(MODEL_CODE) $(addprefix pipeline/,uq.py uq_files.py inertia.py layers.py voxels.py)
+uq: $(foreach s,$(SPECIMENS),outputs/$(s)/uq/manifest.json)
+
+outputs/%/uq/manifest.json: $(UQ_CODE) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
+		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/05_inertia/manifest.json)
+	$(PY) -m pipeline uq --specimen raw_ct/$*
+
+$(foreach s,$(SPECIMENS),outputs/$(s)/07_check/manifest.json): outputs/%/07_check/manifest.json: \
+		outputs/%/uq/manifest.json pipeline/uq_files.py pipeline/uq.py
+
+# --- cohort: every stage of every specimen as Dask tasks -------------------------
+# A 2-worker LocalCluster (COHORT_ARGS="--scheduler tcp://host:8786" for a cluster); the outputs
+# are the bytes the stages write one by one; the table goes to outputs/cohort/.
+COHORT_ARGS ?= --workers 2
+cohort: $(STAMP) $(GENERATED)
+	$(PY) -m pipeline cohort $(addprefix raw_ct/,$(SPECIMENS)) $(COHORT_ARGS)
 
 # --- tests and benchmarks --------------------------------------------------
 test: $(STAMP)

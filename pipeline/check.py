@@ -508,6 +508,9 @@ def run_specimen(specimen, out_root="outputs"):
         "hold_out_counts": {status: sum(r.get("kind") == "hold-out" and r["status"] == status for r in rows)
                             for status in ("pass", "fail")},
     }
+    from . import uq_files
+
+    document["uq"] = uq_files.report_intervals(stage_root)  # None without a current uq stage
     figure_list = [("Frequency response", "bode.png"), ("Time response", "time_response.png")]
     figure_list += [(f"Mode {k}", f"mode_{k}.gif") for k in range(1, min(3, len(oscillatory)) + 1)]
     references = _reference_points(physical, model_input)
@@ -519,7 +522,8 @@ def run_specimen(specimen, out_root="outputs"):
 
     files.write_stage(stage_root / STAGE, STAGE, [model_dir / "model_input.json", model_dir / "model.json",
                                                    model_dir / "readings.json"]
-                      + ([model_dir / "fit" / "fit.json"] if identification is not None else []),
+                      + ([model_dir / "fit" / "fit.json"] if identification is not None else [])
+                      + ([stage_root / "uq" / "uq.json"] if document["uq"] is not None else []),
                       {"frequency_points": len(response["frequencies_hz"])}, write)
     return document
 
@@ -594,6 +598,9 @@ def report_markdown(document, figures):
     physical = document["counts"]["physical validation"]
     numerical = document["counts"]["numerical consistency"]
     freqs = ", ".join(f"{f:.0f}" for f in document["first_three_frequencies_hz"] if f is not None)
+    from . import uq_files  # the 95 % intervals of the uq stage beside f1-f3 and the lever ratio
+
+    freqs += uq_files.frequency_interval_text(document.get("uq"))
     ear = document["ear"]
     credibility = document["credibility"]
     unstable = [name.replace("_", " ") for name, r in credibility["static_stability"].items() if not r["stable"]]
@@ -625,7 +632,8 @@ def report_markdown(document, figures):
         f"- Landmarks: {landmarks['kind']} ({where})" + (f"; {len(landmarks['warnings'])} warning(s): "
                                                          + "; ".join(landmarks["warnings"]) if landmarks["warnings"] else "")
         + (f"; quality figures in {landmarks['record']}" if landmarks.get("record") else ""),
-        f"- Lever ratio L1/L2 about KH5-KA1: {document['lever_ratio']:.3f}",
+        f"- Lever ratio L1/L2 about KH5-KA1: {document['lever_ratio']:.3f}"
+        + uq_files.lever_interval_text(document.get("uq")),
         f"- Ear: {ear['side']} ({ear['how']}); the parameter set describes a {ear['parameters_ear']} ear, so its "
         f"matrices are {'mirrored' if ear['parameters_mirrored'] else 'used as given'}",
         f"- Parameters: {document['parameters']}; excitation {document['excitation']['amplitude_N']:.4g} N at "
@@ -652,6 +660,7 @@ def report_markdown(document, figures):
             lines += ["What the seed's tables are; never counted as the tool's pass or fail.", ""]
         lines += _table(chosen, columns) + [""]
     lines += _identification_section(document.get("identification"))
+    lines += uq_files.report_lines(document.get("uq"))
     lines += ["## Readings of the seed's damaged entries, and the other ear", "",
               "Each reading as used, and the model the entry gives as printed (the other readings as used); last, the "
               "model with the parameter set taken as the other ear's.", ""]

@@ -35,6 +35,8 @@ TOOLS = (
     ("analyze", "eigenfrequencies and classified modes of a model.json"),
     ("fit", "identify element factors of a model input against measured targets (CSV)"),
     ("summary", "one screen: every specimen's frequencies, lever ratio, check counts"),
+    ("uq", "uncertainty and Sobol sensitivity of the headline numbers (a specimen's outputs/<name>/uq/)"),
+    ("cohort", "every stage of many specimens as Dask tasks, and the cohort table"),
 )
 
 
@@ -154,6 +156,33 @@ def build_parser():
                        help="exit 1 when a physical-validation row fails (a numerical-consistency failure always does)")
     check.add_argument("--json", action="store_true", help="print report.json as one JSON document")
     check.set_defaults(handler=_check)
+
+    uq_parser = commands.add_parser("uq", help="uncertainty and sensitivity: quantiles and Sobol indices of the headline numbers")
+    uq_parser.add_argument("--input", type=Path, help="model_input.json (SI) to perturb")
+    uq_parser.add_argument("--specimen", type=Path,
+                           help="raw_ct/<name>: its stage 06 model input and layer splits; without -o runs its uq stage")
+    uq_parser.add_argument("--vary", nargs="+", default=[], metavar="SPEC",
+                           help="NAME:DIST[:PARAM...], e.g. lig_incudis_posterius.stiffness:lognormal:0.3, "
+                                "landmark.KH5:normal_mm:0.2, density.trabecular:uniform:1.0:2.8, reading.stapes_mass:choice")
+    uq_parser.add_argument("--samples", type=int, help="Monte-Carlo samples of the quantiles (default 2000)")
+    uq_parser.add_argument("--sobol-base", type=int, help="Saltelli's N, a power of 2 (default 256)")
+    uq_parser.add_argument("--seed", type=int, help="seed of the samples and the bootstrap (default 20261215)")
+    uq_parser.add_argument("-o", "--output", type=Path, metavar="OUT_DIR", help="folder for uq.json, uq.md and the figures")
+    uq_parser.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root for --specimen")
+    uq_parser.add_argument("--json", action="store_true", help="print uq.json as one JSON document")
+    uq_parser.set_defaults(handler=_uq)
+
+    cohort = commands.add_parser("cohort", help="every stage of every specimen (and the UQ chunks) as Dask tasks")
+    cohort.add_argument("specimens", nargs="+", type=Path, metavar="SPECIMEN", help="specimen folders raw_ct/<name>")
+    cohort.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://host:8786); default "
+                                                              "a LocalCluster on this machine")
+    cohort.add_argument("--workers", type=int, default=2, help="workers of the LocalCluster (default 2)")
+    cohort.add_argument("--serial", action="store_true", help="no Dask: run the same tasks one after the other")
+    cohort.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root of the specimens' stages")
+    cohort.add_argument("--table", type=Path, metavar="DIR",
+                        help="folder of the cohort table (default OUT_ROOT/cohort)")
+    cohort.add_argument("--json", action="store_true", help="print the cohort document as one JSON document")
+    cohort.set_defaults(handler=_cohort)
 
     summary = commands.add_parser("summary", help="one screen over every specimen's check report")
     summary.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root")
@@ -456,6 +485,77 @@ def _check_line(document):
     numerical = document["counts"]["numerical consistency"]
     return (f"{document['specimen']}: physical {physical['pass']} pass, {physical['warn']} warn, {physical['fail']} fail "
             f"({physical['info']} info); numerical {numerical['pass']} pass, {numerical['fail']} fail")
+
+
+def _uq(args):
+    from . import uq_files
+    from .specimen import load_specimen
+
+    if bool(args.input) == bool(args.specimen):
+        raise UserError(None, "give either --input model_input.json or --specimen raw_ct/<name>")
+    if args.specimen and args.output is None:
+        given = [name for name, value in (("--vary", args.vary), ("--samples", args.samples),
+                                          ("--sobol-base", args.sobol_base), ("--seed", args.seed)) if value]
+        if given:
+            raise UserError(args.specimen, f"{', '.join(given)} without -o: set [uq] in specimen.toml, or add -o OUT_DIR")
+        specimen = load_specimen(args.specimen)
+        document = uq_files.run_specimen(specimen, args.out_root)
+        out = args.out_root / specimen.name / uq_files.STAGE
+    else:
+        if args.output is None:
+            raise UserError(args.input, "no output folder: add -o OUT_DIR")
+        defaults = load_specimen(args.specimen).section("uq") if args.specimen else \
+            {"samples": 2000, "sobol_base": 256, "seed": 20261215}
+        samples = defaults["samples"] if args.samples is None else args.samples
+        base = defaults["sobol_base"] if args.sobol_base is None else args.sobol_base
+        seed_value = defaults["seed"] if args.seed is None else args.seed
+        uq_files.check_counts(samples, base, seed_value, "--samples/--sobol-base/--seed")
+        if args.specimen:
+            specimen = load_specimen(args.specimen)
+            context = uq_files.specimen_context(specimen, args.out_root)
+            settings = uq_files.specimen_settings(specimen)
+            budget = (uq_files.budget_with_overrides([], args.vary) if args.vary else
+                      uq_files.specimen_budget(context, settings["vary"], settings["default_budget"]))
+            model_input, splits, inputs = context["model_input"], context["splits"], context["inputs"]
+            path, source = context["model_input_path"], "--vary"
+        else:
+            if not args.vary:
+                raise UserError(args.input, "nothing to vary: give --vary SPEC ...")
+            model_input, splits, inputs, path, source = files.read_json_input(args.input), None, [args.input], args.input, "--vary"
+            budget = uq_files.budget_with_overrides([], args.vary)
+        provenance = {"model_input": files.display_path(path), "model_input_sha256": files.sha256_file(path)}
+        document = uq_files.run_files(args.output, model_input, budget, splits, samples, base, seed_value, inputs,
+                                      f"Uncertainty: {files.display_path(path)}", provenance, source=source)
+        out = args.output
+    if args.json:
+        return document
+    if "skipped" in document:
+        print(f"uq: {document['skipped']}")
+        return None
+    from . import uq
+
+    for name in ("f1_hz", "f2_hz", "f3_hz", "lever_ratio"):
+        entry = document["quantiles"][name]
+        print(f"{name}: {entry['50']:.4g} (95 %: {uq.interval_text(entry, 4)})")
+    top = uq.ranked(document["sobol"]["f1_hz"])
+    print("f1 most influential: " + "; ".join(f"{n} (S1 {e['S1']:.2f}, ST {e['ST']:.2f})" for n, e in top))
+    print(f"written: {out}")
+    return None
+
+
+def _cohort(args):
+    from . import cohort
+
+    document = cohort.run(args.specimens, out_root=args.out_root, scheduler=args.scheduler, workers=args.workers,
+                          serial=args.serial, table_dir=args.table)
+    if args.json:
+        return document
+    for entry in document["specimens"]:
+        print(f"{entry['specimen']}: {entry['status']}" + (f" ({entry['error']})" if entry.get("error") else ""))
+    print(f"cohort table: {document['table']}")
+    if document["failed"]:
+        args.exit_status = 1
+    return None
 
 
 def _summary(args):

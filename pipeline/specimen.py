@@ -64,6 +64,14 @@ The pipeline never writes into it; its outputs go to
     hold_out = ["first_resonance_hz"]   # quantities (or "phase") predicted, not fitted
     n_starts = 6                 # optimizer starts (the first: the initial model)
 
+    [uq]                         # the uncertainty stage outputs/<name>/uq/ (pipeline/uq_files.py)
+    run = true                   # false: no UQ (the check report shows no intervals)
+    default_budget = true        # the documented default budget (pipeline.uq.default_budget)
+    vary = []                    # SPECs over it, e.g. ["lig_annulare.stiffness:lognormal:0.5"]
+    samples = 2000               # Monte-Carlo samples of the quantiles
+    sobol_base = 256             # Saltelli's N (a power of 2) of the Sobol indices
+    seed = 20261215
+
     [readings]                   # the seed's damaged entries (pipeline.seed.READINGS)
     mic_tensor = "second-moment" # or "as-printed" (refused: not a rigid body)
     stapes_tensor = "as-printed" # or "second-moment"
@@ -114,6 +122,7 @@ DEFAULTS = {
     },
     "readings": default_readings(),
     "fit": {"targets": "", "free": [], "hold_out": [], "n_starts": 6},
+    "uq": {"run": True, "default_budget": True, "vary": [], "samples": 2000, "sobol_base": 256, "seed": 20261215},
 }
 
 

@@ -1,0 +1,375 @@
+"""Cohorts on Dask distributed: every stage of every specimen, and the UQ sample chunks, as tasks.
+
+``python -m pipeline cohort raw_ct/A raw_ct/B ... [--scheduler ADDRESS] [--workers N] [--out-root DIR]``
+
+* **Tasks.** Each stage of each specimen (the generated specimen's
+  ``sample-ct`` when its files are missing, 01 ingest ... 05 inertia for a
+  specimen with meshes, 06 model, ``uq``, 07 check) is one task that runs
+  the stage's own ``run_specimen`` and depends on the specimen's previous
+  stage; specimens are independent. The ``uq`` task submits its Monte-Carlo
+  and Saltelli chunks (:func:`pipeline.uq.evaluate_task`) as tasks of their
+  own from inside the worker (``distributed.worker_client``) and gathers
+  them in chunk order.
+* **Schedulers.** A ``LocalCluster`` on this machine by default (``--workers``
+  processes of one thread each: the figures' matplotlib state is per
+  process), an existing cluster by ``--scheduler ADDRESS`` (its workers must
+  see the same ``raw_ct/`` and ``outputs/`` paths and start in the project
+  folder, since manifests record paths relative to it), or ``--serial``: the
+  same task functions one after the other, without Dask.
+* **Determinism.** Every output is written by the same stage functions from
+  the same inputs; the UQ chunks are fixed slices whose random draws come
+  from ``SeedSequence(seed).spawn`` child k (:mod:`pipeline.uq`) and are
+  gathered in chunk order, so the bytes do not depend on the scheduler or
+  on which task finished first (``tests/test_cohort.py``: a 2-worker
+  ``LocalCluster`` against the serial run).
+* **Failures.** A stage refused as input at fault (a
+  :class:`~pipeline.errors.UserError`) ends that specimen's chain with its
+  one-line message; the other specimens go on. Any other exception is
+  retried (``retries=``) and then reported the same way. A worker killed
+  mid-task loses no finished result: every stage folder is built aside and
+  swapped in whole (:func:`pipeline.files.write_stage`), a finished stage is
+  a folder with its manifest, and the scheduler runs the lost task again.
+* **Table.** ``OUT_ROOT/cohort/cohort.csv`` and ``cohort.md`` (and
+  ``cohort.json``): per specimen the status, the body masses, f1-f3 with
+  their 95 % intervals, the lever ratio with its interval and the physical
+  check counts; then the cohort's statistics (n, mean, sd, min, max) of every
+  number over the specimens that finished.
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from . import files
+from .errors import UserError
+
+#: The stages in order: name -> module and whether a specimen without meshes runs it.
+STAGES = ("generate", "01_ingest", "02_decimate", "03_repair", "04_layers", "05_inertia", "06_model", "uq", "07_check")
+MESH_STAGES = ("01_ingest", "02_decimate", "03_repair", "04_layers", "05_inertia")
+#: Retries of a task that raised something other than a UserError (and of a task lost with its worker).
+RETRIES = 2
+
+
+def specimen_stages(specimen, until=None):
+    """The stages a specimen runs, in order (up to and including ``until``)."""
+    has_meshes = specimen.section("model")["bodies"] == "stage-05"
+    chosen = []
+    for stage in STAGES:
+        if stage == "generate":
+            generate = specimen.section("generate")
+            if not generate or all(path.is_file() for path in _generated_paths(specimen)):
+                continue
+        elif stage in MESH_STAGES and not has_meshes:
+            continue
+        chosen.append(stage)
+        if stage == until:
+            break
+    return chosen
+
+
+def _generated_paths(specimen):
+    """The generated specimen's marker file (what make's rule for it targets, pipeline/specimen_files.py)."""
+    generate = specimen.section("generate")
+    return [specimen.root / generate.get("output", "generated") / f"{generate['command'].replace('-', '_')}.json"]
+
+
+def _run_stage(stage, specimen, out_root, map_chunks=None):
+    from . import chain, check, decimate, ingest, inertia, layers, repair, uq_files
+
+    if stage == "generate":
+        from . import sample_ct
+
+        generate = specimen.section("generate")
+        return sample_ct.run(specimen.root / generate["source"], specimen.root / generate["output"])
+    runners = {"01_ingest": ingest.run_specimen, "02_decimate": decimate.run_specimen, "03_repair": repair.run_specimen,
+               "04_layers": layers.run_specimen, "05_inertia": inertia.run_specimen, "06_model": chain.run_specimen,
+               "07_check": check.run_specimen}
+    if stage == "uq":
+        return uq_files.run_specimen(specimen, out_root, map_chunks=map_chunks)
+    return runners[stage](specimen, out_root)
+
+
+def stage_task(stage, root, out_root, previous=None, use_dask=False):
+    """One stage of one specimen: ``{"specimen", "stage", "status", "error"}``.
+
+    ``previous``: the result of the specimen's previous stage; after a
+    failure the stage is skipped and the failure passed on.
+    """
+    from . import progress
+    from .specimen import load_specimen
+
+    name = Path(root).name
+    if previous is not None and previous["status"] != "done":
+        return {**previous, "stage": stage, "status": previous["status"] if previous["status"] == "failed" else "skipped"}
+    progress.set_quiet(True)
+    try:
+        specimen = load_specimen(root)
+        _run_stage(stage, specimen, out_root, map_chunks=_dask_map if use_dask else None)
+    except UserError as error:
+        return {"specimen": name, "stage": stage, "status": "failed", "failed_stage": stage, "error": str(error)}
+    return {"specimen": name, "stage": stage, "status": "done", "error": None}
+
+
+def _dask_map(function, arguments):
+    """The UQ chunks as tasks of their own, gathered in order (called inside a worker task)."""
+    from distributed import worker_client
+
+    with worker_client() as client:
+        evaluator = client.scatter(arguments[0][0], broadcast=False)
+        futures = [client.submit(function, evaluator, what, pure=False, retries=RETRIES) for _, what in arguments]
+        return client.gather(futures)
+
+
+def _serial(tasks):
+    results = {}
+    for key, (function, args) in tasks.items():
+        args = tuple(results[a] if isinstance(a, _Ref) else a for a in args)
+        try:
+            results[key] = function(*args)
+        except Exception as error:  # the scheduler's retries exhausted, as a report
+            results[key] = _crash(key, error)
+    return results
+
+
+class _Ref(str):
+    """The key of an earlier task used as an argument."""
+
+
+def _crash(key, error):
+    specimen, stage = key.split("/", 1)
+    return {"specimen": specimen, "stage": stage, "status": "failed", "failed_stage": stage,
+            "error": f"{type(error).__name__}: {' '.join(str(error).split())}"}
+
+
+def task_graph(roots, out_root, until=None, use_dask=False):
+    """Tasks ``"<specimen>/<stage>" -> (function, args)`` in a valid order; the last stage key per specimen."""
+    from .specimen import load_specimen
+
+    tasks, last = {}, {}
+    for root in roots:
+        name = Path(root).name
+        if name in last:
+            raise UserError(root, f"specimen {name!r} is given twice")
+        try:
+            stages = specimen_stages(load_specimen(root), until)
+        except UserError as error:
+            key = f"{name}/load"
+            tasks[key] = (_refused, (name, str(error)))
+            last[name] = key
+            continue
+        previous = None
+        for stage in stages:
+            key = f"{name}/{stage}"
+            tasks[key] = (stage_task, (stage, str(root), str(out_root), previous, use_dask))
+            previous = _Ref(key)
+        last[name] = previous
+    return tasks, last
+
+
+def _refused(name, error):
+    return {"specimen": name, "stage": "load", "status": "failed", "failed_stage": "load", "error": error}
+
+
+def run_tasks(tasks, scheduler=None, workers=2, serial=False, processes=True):
+    """Every task's result: in order without Dask, else on a Dask cluster (a LocalCluster by default).
+
+    ``processes``: the LocalCluster's workers are processes of one thread
+    (the default: matplotlib's style state is per process); False runs them
+    as threads of this process (quicker to start, for the tests).
+    """
+    if serial:
+        return _serial(tasks)
+    from distributed import Client, LocalCluster
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
+                               dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        futures = {}
+        for key, (function, args) in tasks.items():
+            args = tuple(futures[a] if isinstance(a, _Ref) else a for a in args)
+            futures[key] = client.submit(function, *args, key=key.replace("/", "-") + "-" + _token(), pure=False,
+                                         retries=RETRIES)
+        results = {}
+        for key, future in futures.items():
+            try:
+                results[key] = future.result()
+            except Exception as error:
+                results[key] = _crash(key, error)
+        return results
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _token():
+    import uuid
+
+    return uuid.uuid4().hex[:8]
+
+
+def run(roots, out_root="outputs", scheduler=None, workers=2, serial=False, table_dir=None, until=None,
+        processes=True):
+    """Run a cohort and write its table. Returns the cohort document (``cohort.json``).
+
+    ``until``: the last stage to run (e.g. ``"uq"``); default every stage.
+    """
+    roots = [Path(r) for r in roots]
+    if not roots:
+        raise UserError(None, "no specimens: give raw_ct/<name> ...")
+    if workers < 1:
+        raise UserError("--workers", f"must be at least 1, got {workers}")
+    tasks, last = task_graph(roots, out_root, until, use_dask=not serial)
+    results = run_tasks(tasks, scheduler, workers, serial, processes)
+    statuses = []
+    for root in roots:
+        name = root.name
+        result = results[last[name]] if last[name] else {"status": "done", "error": None}
+        statuses.append({"specimen": name, "status": result["status"] if result["status"] != "skipped" else "failed",
+                         "failed_stage": result.get("failed_stage"), "error": result.get("error")})
+    table_dir = Path(table_dir) if table_dir else Path(out_root) / "cohort"
+    document = cohort_document(statuses, out_root)
+    document["table"] = files.display_path(table_dir / "cohort.md")
+    write_table(table_dir, document, [Path(out_root) / s["specimen"] for s in statuses if s["status"] == "done"])
+    return document
+
+
+# --- the cohort table ----------------------------------------------------------------------------
+
+COLUMNS = ("specimen", "status", "mic_mass_mg", "stapes_mass_mg",
+           "f1_hz", "f1_low_hz", "f1_high_hz", "f2_hz", "f2_low_hz", "f2_high_hz", "f3_hz", "f3_low_hz", "f3_high_hz",
+           "lever_ratio", "lever_low", "lever_high", "physical_pass", "physical_warn", "physical_fail", "physical_info")
+NUMBERS = COLUMNS[2:]
+
+
+def specimen_row(stage_root, status):
+    """One row of the cohort table from a specimen's stage folders (empty numbers where a stage is missing)."""
+    stage_root = Path(stage_root)
+    row = {column: None for column in COLUMNS}
+    row.update(specimen=stage_root.name, status=status["status"] if status["status"] == "done"
+               else f"failed at {status['failed_stage']}: {status['error']}")
+    if status["status"] != "done":
+        return row
+    model_input = stage_root / "06_model" / "model_input.json"
+    if model_input.is_file():
+        bodies = files.read_json(model_input)["bodies"]
+        row["mic_mass_mg"], row["stapes_mass_mg"] = bodies["MIC"]["mass"] * 1e6, bodies["stapes"]["mass"] * 1e6
+    report = stage_root / "07_check" / "report.json"
+    if report.is_file():
+        document = files.read_json(report)
+        for k, value in enumerate(document["first_three_frequencies_hz"], 1):
+            row[f"f{k}_hz"] = value
+        row["lever_ratio"] = document["lever_ratio"]
+        physical = document["counts"]["physical validation"]
+        for key in ("pass", "warn", "fail", "info"):
+            row[f"physical_{key}"] = physical[key]
+    from . import uq_files
+
+    intervals = uq_files.report_intervals(stage_root)
+    if intervals:
+        for k in (1, 2, 3):
+            entry = intervals["quantiles"][f"f{k}_hz"]
+            row[f"f{k}_low_hz"], row[f"f{k}_high_hz"] = entry["2.5"], entry["97.5"]
+        entry = intervals["quantiles"]["lever_ratio"]
+        row["lever_low"], row["lever_high"] = entry["2.5"], entry["97.5"]
+    return row
+
+
+def cohort_statistics(rows):
+    """Per number column: n, mean, sd (n - 1), min, max over the rows that have it."""
+    statistics = {}
+    for column in NUMBERS:
+        values = np.array([r[column] for r in rows if r[column] is not None], dtype=float)
+        statistics[column] = {"n": int(values.size),
+                              "mean": float(values.mean()) if values.size else None,
+                              "sd": float(values.std(ddof=1)) if values.size > 1 else None,
+                              "min": float(values.min()) if values.size else None,
+                              "max": float(values.max()) if values.size else None}
+    return statistics
+
+
+def cohort_document(statuses, out_root):
+    rows = [specimen_row(Path(out_root) / s["specimen"], s) for s in statuses]
+    done = [r for r, s in zip(rows, statuses) if s["status"] == "done"]
+    return {"specimens": statuses, "rows": rows, "statistics": cohort_statistics(done),
+            "failed": sum(s["status"] != "done" for s in statuses), "columns": list(COLUMNS),
+            "units": {"mass": "mg", "frequency": "Hz", "intervals": "95 % (2.5-97.5 % quantiles of the uq stage)"}}
+
+
+def _cell(value, digits=4):
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.{digits}g}" if not float(value).is_integer() or abs(value) < 1e4 else f"{value:.0f}"
+    return str(value).replace("|", "/").replace(",", ";") if isinstance(value, str) else str(value)
+
+
+def table_csv(document):
+    lines = [",".join(COLUMNS)]
+    for row in document["rows"]:
+        lines.append(",".join(_csv(row[c]) for c in COLUMNS))
+    lines.append("")
+    lines.append("statistic," + ",".join(NUMBERS))
+    for key in ("n", "mean", "sd", "min", "max"):
+        lines.append(key + "," + ",".join(_csv(document["statistics"][c][key]) for c in NUMBERS))
+    return "\n".join(lines) + "\n"
+
+
+def _csv(value):
+    if value is None:
+        return ""
+    if isinstance(value, str):
+        return '"' + value.replace('"', '""') + '"'
+    return repr(float(value)) if isinstance(value, float) else str(value)
+
+
+def table_markdown(document):
+    def interval(row, key, low, high, digits=4):
+        if row[key] is None:
+            return ""
+        text = _cell(row[key], digits)
+        if row[low] is not None:
+            text += f" ({_cell(row[low], digits)}-{_cell(row[high], digits)})"
+        return text
+
+    lines = ["# Cohort", "",
+             f"{len(document['rows'])} specimens, {document['failed']} failed. Frequencies and lever ratio with their "
+             "95 % intervals (the uq stage's default budget); physical check counts pass / warn / fail (info).", "",
+             "| specimen | status | MIC (mg) | stapes (mg) | f1 (Hz) | f2 (Hz) | f3 (Hz) | lever L1/L2 | physical |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for row in document["rows"]:
+        physical = ("" if row["physical_pass"] is None else
+                    f"{row['physical_pass']} / {row['physical_warn']} / {row['physical_fail']} ({row['physical_info']})")
+        lines.append(f"| {row['specimen']} | {_cell(row['status'])} | {_cell(row['mic_mass_mg'])} | "
+                     f"{_cell(row['stapes_mass_mg'])} | {interval(row, 'f1_hz', 'f1_low_hz', 'f1_high_hz')} | "
+                     f"{interval(row, 'f2_hz', 'f2_low_hz', 'f2_high_hz')} | "
+                     f"{interval(row, 'f3_hz', 'f3_low_hz', 'f3_high_hz')} | "
+                     f"{interval(row, 'lever_ratio', 'lever_low', 'lever_high')} | {physical} |")
+    lines += ["", "## Cohort statistics (specimens that finished)", "", "| quantity | n | mean | sd | min | max |",
+              "|---|---|---|---|---|---|"]
+    for column in NUMBERS:
+        s = document["statistics"][column]
+        lines.append(f"| {column} | {s['n']} | {_cell(s['mean'])} | {_cell(s['sd'])} | {_cell(s['min'])} | "
+                     f"{_cell(s['max'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table(table_dir, document, stage_roots):
+    """``cohort.json``, ``cohort.csv``, ``cohort.md`` (built aside, with a manifest)."""
+    inputs = []
+    for root in stage_roots:
+        for relative in ("06_model/model_input.json", "07_check/report.json", "uq/uq.json"):
+            if (root / relative).is_file():
+                inputs.append(root / relative)
+
+    def write(tmp):
+        files.write_json_atomic(tmp / "cohort.json", {k: v for k, v in document.items() if k != "table"})
+        files.write_text_atomic(tmp / "cohort.csv", table_csv(document))
+        files.write_text_atomic(tmp / "cohort.md", table_markdown(document))
+
+    files.write_stage(table_dir, "cohort", inputs, {"specimens": [s["specimen"] for s in document["specimens"]]}, write)
