@@ -179,6 +179,7 @@ def build_parser():
     cohort.add_argument("--workers", type=int, default=2, help="workers of the LocalCluster (default 2)")
     cohort.add_argument("--serial", action="store_true", help="no Dask: run the same tasks one after the other")
     cohort.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root of the specimens' stages")
+    cohort.add_argument("--until", metavar="STAGE", help="the last stage to run (e.g. uq, 06_model); default 07_check")
     cohort.add_argument("--table", type=Path, metavar="DIR",
                         help="folder of the cohort table (default OUT_ROOT/cohort)")
     cohort.add_argument("--json", action="store_true", help="print the cohort document as one JSON document")
@@ -547,7 +548,7 @@ def _cohort(args):
     from . import cohort
 
     document = cohort.run(args.specimens, out_root=args.out_root, scheduler=args.scheduler, workers=args.workers,
-                          serial=args.serial, table_dir=args.table)
+                          serial=args.serial, table_dir=args.table, until=args.until)
     if args.json:
         return document
     for entry in document["specimens"]:
@@ -627,6 +628,20 @@ def _print_record(record):
     print("principal moments " + " ".join(f"{v:.6g}" for v in record["principal_moments_mg_mm2"]) + " mg*mm^2")
 
 
+def single_blas_thread():
+    """BLAS on one thread while a command runs, so that no result depends on the machine's core count.
+
+    A multi-threaded BLAS sums a matrix product in an order that depends on
+    its threads; Dask's workers run with one (``distributed``'s nanny sets
+    ``OPENBLAS_NUM_THREADS=1``), so a command does the same and a cohort on
+    any scheduler writes the bytes of the commands run one by one
+    (:mod:`pipeline.cohort`).
+    """
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def main(argv=None):
     """Entry point; returns the exit status."""
     parser = build_parser()
@@ -638,7 +653,8 @@ def main(argv=None):
         if args.command is None:
             parser.print_help()
             return 2
-        result = args.handler(args)
+        with single_blas_thread():
+            result = args.handler(args)
         if getattr(args, "json", False) and result is not None:
             sys.stdout.write(files.json_text(result))
         return getattr(args, "exit_status", 0)

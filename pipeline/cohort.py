@@ -17,7 +17,9 @@
   folder, since manifests record paths relative to it), or ``--serial``: the
   same task functions one after the other, without Dask.
 * **Determinism.** Every output is written by the same stage functions from
-  the same inputs; the UQ chunks are fixed slices whose random draws come
+  the same inputs, BLAS on one thread as in every command
+  (:func:`pipeline.cli.single_blas_thread`: a threaded matrix product sums in
+  an order that depends on its threads, and Dask's workers have one); the UQ chunks are fixed slices whose random draws come
   from ``SeedSequence(seed).spawn`` child k (:mod:`pipeline.uq`) and are
   gathered in chunk order, so the bytes do not depend on the scheduler or
   on which task finished first (``tests/test_cohort.py``: a 2-worker
@@ -101,10 +103,13 @@ def stage_task(stage, root, out_root, previous=None, use_dask=False):
     name = Path(root).name
     if previous is not None and previous["status"] != "done":
         return {**previous, "stage": stage, "status": previous["status"] if previous["status"] == "failed" else "skipped"}
+    from .cli import single_blas_thread
+
     progress.set_quiet(True)
     try:
         specimen = load_specimen(root)
-        _run_stage(stage, specimen, out_root, map_chunks=_dask_map if use_dask else None)
+        with single_blas_thread():  # as a command runs it: the same bytes on any worker
+            _run_stage(stage, specimen, out_root, map_chunks=_dask_map if use_dask else None)
     except UserError as error:
         return {"specimen": name, "stage": stage, "status": "failed", "failed_stage": stage, "error": str(error)}
     return {"specimen": name, "stage": stage, "status": "done", "error": None}
@@ -116,8 +121,16 @@ def _dask_map(function, arguments):
 
     with worker_client() as client:
         evaluator = client.scatter(arguments[0][0], broadcast=False)
-        futures = [client.submit(function, evaluator, what, pure=False, retries=RETRIES) for _, what in arguments]
+        futures = [client.submit(_chunk, function, evaluator, what, pure=False, retries=RETRIES) for _, what in arguments]
         return client.gather(futures)
+
+
+def _chunk(function, evaluator, what):
+    """A UQ chunk on a worker, BLAS on one thread (as everywhere else)."""
+    from .cli import single_blas_thread
+
+    with single_blas_thread():
+        return function(evaluator, what)
 
 
 def _serial(tasks):
@@ -224,6 +237,8 @@ def run(roots, out_root="outputs", scheduler=None, workers=2, serial=False, tabl
         raise UserError(None, "no specimens: give raw_ct/<name> ...")
     if workers < 1:
         raise UserError("--workers", f"must be at least 1, got {workers}")
+    if until is not None and until not in STAGES:
+        raise UserError("--until", f"unknown stage {until!r}; stages: {', '.join(STAGES)}")
     tasks, last = task_graph(roots, out_root, until, use_dask=not serial)
     results = run_tasks(tasks, scheduler, workers, serial, processes)
     statuses = []

@@ -821,31 +821,9 @@ class Evaluator:
 
     def _reading_element(self, record):
         """(element index, (n_options, 6, 6) stiffness matrices): the given matrix with the entry re-read."""
-        from . import parameters
-        from .earside import needs_mirror
-
-        used = self.model_input["readings"]
-        name = "lig_annulare" if record["key"] == "annular_KRYg" else "tympanic_membrane"
-        index = next(k for k, e in enumerate(self.elements) if e["name"] == name)
-        given = self.elements[index]["stiffness"][0]
-        mirror = self.model_input.get("ear", {}).get("parameters_mirrored", False)
-        parameter_set = self.model_input["provenance"]["parameters"]
-
-        def table(option):
-            chosen = {**used, record["key"]: option}
-            element = next(e for e in parameters.element_set(parameter_set, chosen, mirror=mirror) if e["name"] == name)
-            return model.element_matrix(element["stiffness"], "stiffness")
-
-        reference = table(used[record["key"]])
-        matrices = []
-        for option in record["options"]:
-            other = table(option)
-            entries = other != reference
-            matrix = given.copy()
-            # The given matrix may carry a factor (a fit, the human set): keep it by the ratio on the entry.
-            matrix[entries] = given[entries] * other[entries] / reference[entries]
-            matrices.append(matrix)
-        return index, np.array(matrices)
+        matrices = [reading_element_matrix(self.model_input, record["key"], option) for option in record["options"]]
+        index = next(k for k, e in enumerate(self.elements) if e["name"] == matrices[0][0])
+        return index, np.array([matrix for _, matrix in matrices])
 
     # --- from uniform draws to the sampled quantities ---
 

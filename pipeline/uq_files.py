@@ -243,8 +243,8 @@ def report_lines(intervals):
     top = "; ".join(f"{t['input']} (S1 {t['S1']:.2f}, ST {t['ST']:.2f})" for t in intervals["top_f1"])
     shares = ", ".join(f"{label} {share:.0%}" for label, share in intervals["mode_1_types"].items())
     return ["## Uncertainty", "",
-            f"95 % intervals (2.5-97.5 % quantiles of {intervals['samples']} Monte-Carlo samples of the default "
-            f"uncertainty budget, `{intervals['file']}` and `uq.md` beside it). Most influential inputs of f1 (Sobol "
+            f"95 % intervals (2.5-97.5 % quantiles of {intervals['samples']} Monte-Carlo samples of the uncertainty "
+            f"budget of `uq.md`, beside `{intervals['file']}`). Most influential inputs of f1 (Sobol "
             f"total index): {top}. Mode 1 over the samples: {shares}.", ""]
 
 

@@ -162,8 +162,9 @@ def test_quantiles_equal_a_per_sample_loop(gp_input, monkeypatch):
     n = 300
     document = uq.run(evaluator, n, 16, 9)
     assert len(uq.monte_carlo_chunks(n)) == 3
-    loop = {"f1_hz": [], "f2_hz": [], "f3_hz": [], "lever_ratio": []}
     d = sum(r["dim"] for r in inputs)
+    assert not np.array_equal(uq.monte_carlo_u(10, d, 9, 0), uq.monte_carlo_u(10, d, 9, 1))
+    loop = {"f1_hz": [], "f2_hz": [], "f3_hz": [], "lever_ratio": []}
     for k, (start, stop) in enumerate(uq.monte_carlo_chunks(n)):
         values = uq.physical_values(inputs, uq.monte_carlo_u(stop - start, d, 9, k))
         for s in range(stop - start):
@@ -285,3 +286,59 @@ def test_uq_cli_on_a_model_input(cli, tmp_path, gp_input):
     assert set(document["quantiles"]["f1_hz"]) >= {"2.5", "50", "97.5"}
     assert set(document["sobol"]["f1_hz"]["landmark.KH5"]) >= {"S1", "S1_conf", "ST", "ST_conf"}
     assert document["quantiles"]["f1_hz"]["2.5"] < document["quantiles"]["f1_hz"]["50"] < document["quantiles"]["f1_hz"]["97.5"]
+
+
+def test_check_report_shows_intervals_of_the_current_model_only(gp_input, tmp_path):
+    root = tmp_path / "outputs" / "gp"
+    files.write_json_atomic(root / "06_model" / "model_input.json", gp_input)
+    budget = [{"spec": "lig_incudis_posterius.stiffness:lognormal:0.3", "source": "test"}]
+    provenance = {"model_input_sha256": files.sha256_file(root / "06_model" / "model_input.json")}
+    uq_files.run_files(root / "uq", gp_input, budget, samples=200, sobol_base=16, seed_value=2, provenance=provenance)
+    intervals = uq_files.report_intervals(root)
+    q = intervals["quantiles"]
+    assert q["f1_hz"]["2.5"] < q["f1_hz"]["50"] < q["f1_hz"]["97.5"]
+    text = uq_files.frequency_interval_text(intervals)
+    assert text.startswith(" (95 %: ") and text.count("-") == 3
+    assert intervals["top_f1"][0]["input"] == "lig_incudis_posterius.stiffness"
+    document = {"uq": intervals, "lever_ratio": 2.045}
+    assert "95 %" in uq_files.lever_interval_text(document["uq"])
+    assert any("Most influential inputs of f1" in line for line in uq_files.report_lines(intervals))
+    # Another model input than the one the intervals were made from: none shown.
+    files.write_json_atomic(root / "06_model" / "model_input.json", {**gp_input, "note": "changed"})
+    assert uq_files.report_intervals(root) is None
+    assert uq_files.frequency_interval_text(None) == "" and uq_files.report_lines(None) == []
+
+
+def test_distributions_and_choices_map_uniform_draws_as_specified(gp_input):
+    inputs = uq.parse_specs(["lig_annulare.stiffness:lognormal:0.3", "lig_annulare.damping:uniform:0.5:2",
+                             "landmark.KH5:normal_mm:0.2", "reading.stapes_mass:choice:nummela=0.3,as-printed=0.7"],
+                            gp_input)
+    u = uq.monte_carlo_u(20000, 6, 1, 0)
+    factor, uniform, moved, option = uq.physical_values(inputs, u)
+    assert np.median(factor) == pytest.approx(1.0, abs=0.01)
+    assert np.std(np.log(factor)) == pytest.approx(0.3, rel=0.02)
+    assert uniform.min() >= 0.5 and uniform.max() <= 2.0
+    assert np.std(moved, axis=0) == pytest.approx([0.2e-3] * 3, rel=0.03)  # mm -> m
+    np.testing.assert_array_equal(option, (u[:, 5] >= 0.3).astype(int))
+
+
+def test_a_reading_as_the_chain_makes_it(gp_input, tmp_path):
+    """The reading's variant of the uq kernel is the model input the chain builds with that reading.
+
+    Both elements carry a factor 6 (as the human set or a fit would), which the re-read entry keeps.
+    """
+    from pipeline import fit
+
+    free = fit.parse_free(["lig_annulare.stiffness", "tympanic_membrane.stiffness"], gp_input)
+    scaled = fit.scaled_input(gp_input, free, [6.0, 6.0])
+    for key in ("annular_KRYg", "tm_KTab", "stapes_mass", "stapes_tensor"):
+        option = "as-printed" if key != "stapes_tensor" else "second-moment"
+        ours = uq.reading_variant(scaled, key, option)
+        theirs, _ = chain.specimen_model_input(load_specimen(GP), tmp_path, readings={key: option})
+        theirs = fit.scaled_input(theirs, free, [6.0, 6.0])
+        for a, b in zip(ours["elements"], theirs["elements"]):
+            np.testing.assert_allclose(model.element_matrix(a["stiffness"], "s"), model.element_matrix(b["stiffness"], "s"),
+                                       rtol=1e-14, atol=0)
+        for body in model.BODIES:
+            assert ours["bodies"][body]["mass"] == theirs["bodies"][body]["mass"]
+            np.testing.assert_allclose(ours["bodies"][body]["inertia"], theirs["bodies"][body]["inertia"], rtol=1e-14)
