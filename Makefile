@@ -18,19 +18,18 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-from-pyproject
 
 
-# Each stage re-runs when its own module or the shared kernels change.
-SHARED  := $(STAMP) $(addprefix pipeline/,__init__.py __main__.py cli.py errors.py files.py units.py \
-             specimen.py specimen_files.py stl.py topology.py massprops.py rigidbody.py species.py progress.py) \
-           $(wildcard pipeline/species_data/*.toml)
 stage    = $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/$(1)/manifest.json)
 
 # What each specimen folder holds (bones found case-insensitively, generated
 # specimens as their specimen.toml declares them) comes from the same code the
-# stages use, run with the standard library only: pipeline/specimen_files.py.
+# stages use, run with the standard library only: pipeline/core/specimen_files.py.
+# It also lists the code each stage reads, CODE_<stage>: the stage's module and
+# everything it imports, transitively, with the seed's and the species' tables
+# (pipeline.core.specimen_files.code_files), so no rule names a module by hand.
 SPECIMEN_MK := outputs/.specimens.mk
-$(SPECIMEN_MK): $(wildcard raw_ct/*/specimen.toml) $(wildcard raw_ct/*/) pipeline/specimen_files.py pipeline/errors.py
+$(SPECIMEN_MK): $(wildcard raw_ct/*/specimen.toml) $(wildcard raw_ct/*/) $(wildcard pipeline/*.py pipeline/*/*.py)
 	@mkdir -p outputs
-	@$(PYTHON) -m pipeline.specimen_files raw_ct > $@.tmp && mv $@.tmp $@
+	@$(PYTHON) -m pipeline.core.specimen_files raw_ct > $@.tmp && mv $@.tmp $@
 include $(SPECIMEN_MK)
 
 .PHONY: all test sample-ct ingest decimate repair layers inertia model check export benchmark fuzz mutants clean help uq cohort
@@ -66,35 +65,33 @@ sample-ct: $(GENERATED)
 # --- stage 01 ingest -------------------------------------------------------
 ingest: $(call stage,01_ingest)
 
-outputs/%/01_ingest/manifest.json: $(SHARED) $(addprefix pipeline/,ingest.py landmarks.py segmentation.py) raw_ct/%/specimen.toml $$(INPUTS_$$*)
+outputs/%/01_ingest/manifest.json: $(STAMP) $(CODE_ingest) raw_ct/%/specimen.toml $$(INPUTS_$$*)
 	$(PY) -m pipeline ingest --specimen raw_ct/$*
 
 # --- stage 02 decimate -----------------------------------------------------
 decimate: $(call stage,02_decimate)
 
-outputs/%/02_decimate/manifest.json: $(SHARED) pipeline/decimate.py raw_ct/%/specimen.toml outputs/%/01_ingest/manifest.json
+outputs/%/02_decimate/manifest.json: $(STAMP) $(CODE_decimate) raw_ct/%/specimen.toml outputs/%/01_ingest/manifest.json
 	$(PY) -m pipeline decimate --specimen raw_ct/$*
 
 # --- stage 03 repair -------------------------------------------------------
 repair: $(call stage,03_repair)
 
-outputs/%/03_repair/manifest.json: $(SHARED) pipeline/repair.py pipeline/holefill.py raw_ct/%/specimen.toml outputs/%/02_decimate/manifest.json
+outputs/%/03_repair/manifest.json: $(STAMP) $(CODE_repair) raw_ct/%/specimen.toml outputs/%/02_decimate/manifest.json
 	$(PY) -m pipeline repair --specimen raw_ct/$*
 
 # --- stage 04 layers ------------------------------------------------------
 layers: $(call stage,04_layers)
 
-outputs/%/04_layers/manifest.json: $(SHARED) pipeline/layers.py pipeline/voxels.py raw_ct/%/specimen.toml outputs/%/03_repair/manifest.json
+outputs/%/04_layers/manifest.json: $(STAMP) $(CODE_layers) raw_ct/%/specimen.toml outputs/%/03_repair/manifest.json
 	$(PY) -m pipeline layers --specimen raw_ct/$*
 
 # --- stage 05 inertia (and the landmarks) ------------------------------------
 # A hand-placed landmarks file in the specimen folder is used; without one the
-# landmarks are placed by the rules of pipeline/landmark_rules.py.
+# landmarks are placed by the rules of pipeline/anatomy/landmark_rules.py.
 inertia: $(call stage,05_inertia)
 
-INERTIA_CODE := $(addprefix pipeline/,inertia.py frame.py seed.py layers.py voxels.py landmarks.py landmark_rules.py \
-                  landmark_figures.py figures.py earside.py) $(wildcard pipeline/seed_tables/*.toml)
-outputs/%/05_inertia/manifest.json: $(SHARED) $(INERTIA_CODE) raw_ct/%/specimen.toml outputs/%/03_repair/manifest.json \
+outputs/%/05_inertia/manifest.json: $(STAMP) $(CODE_inertia) raw_ct/%/specimen.toml outputs/%/03_repair/manifest.json \
 		outputs/%/04_layers/manifest.json $$(LANDMARKS_$$*)
 	$(PY) -m pipeline inertia --specimen raw_ct/$*
 
@@ -102,18 +99,15 @@ outputs/%/05_inertia/manifest.json: $(SHARED) $(INERTIA_CODE) raw_ct/%/specimen.
 # Specimens without meshes (gp-seed) start here, from the seed's tables. With [fit]
 # in specimen.toml the stage also identifies parameters against the targets (fit/).
 MODEL_ONLY := $(filter-out $(MESH_SPECIMENS),$(SPECIMENS))
-MODEL_CODE := $(SHARED) $(addprefix pipeline/,chain.py model.py parameters.py landmarks.py seed.py earside.py \
-                stability.py frame.py fit.py targets.py analysis.py validation.py figures.py) \
-              $(wildcard pipeline/seed_tables/*.toml)
 
 model: $(foreach s,$(SPECIMENS),outputs/$(s)/06_model/manifest.json)
 
 $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/06_model/manifest.json): outputs/%/06_model/manifest.json: \
-		$(MODEL_CODE) raw_ct/%/specimen.toml outputs/%/05_inertia/manifest.json $$(FIT_$$*)
+		$(STAMP) $(CODE_model) raw_ct/%/specimen.toml outputs/%/05_inertia/manifest.json $$(FIT_$$*)
 	$(PY) -m pipeline model --specimen raw_ct/$*
 
 $(foreach s,$(MODEL_ONLY),outputs/$(s)/06_model/manifest.json): outputs/%/06_model/manifest.json: \
-		$(MODEL_CODE) raw_ct/%/specimen.toml $$(LANDMARKS_$$*) $$(FIT_$$*)
+		$(STAMP) $(CODE_model) raw_ct/%/specimen.toml $$(LANDMARKS_$$*) $$(FIT_$$*)
 	$(PY) -m pipeline model --specimen raw_ct/$*
 
 # --- stage 07 check ---------------------------------------------------------
@@ -124,9 +118,7 @@ STRICT ?=
 .PRECIOUS: outputs/%/07_check/manifest.json
 check: $(foreach s,$(SPECIMENS),outputs/$(s)/07_check/manifest.json)
 
-outputs/%/07_check/manifest.json: $(SHARED) $(addprefix pipeline/,check.py analysis.py figures.py model.py parameters.py \
-		validation.py stability.py earside.py inertia.py landmarks.py) \
-		$(wildcard pipeline/seed_tables/*) outputs/%/06_model/manifest.json \
+outputs/%/07_check/manifest.json: $(STAMP) $(CODE_check) outputs/%/06_model/manifest.json \
 		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/03_repair/manifest.json outputs/$$*/05_inertia/manifest.json)
 	$(PY) -m pipeline check --specimen raw_ct/$* $(if $(filter 1 yes true,$(STRICT)),--strict)
 
@@ -135,24 +127,23 @@ outputs/%/07_check/manifest.json: $(SHARED) $(addprefix pipeline/,check.py analy
 # inertia-equivalent ellipsoids for a specimen without meshes), chain.mat, chain.npz, the tables; reads
 # 06's model_input.json and model.json, and for a specimen with meshes 03's bones and 05's frame.json and
 # bodies.json (each stage folder's manifest.json is written last, so it stands for the folder).
-EXPORT_CODE := $(addprefix pipeline/,export.py mjcf.py model.py analysis.py frame.py)
 export: $(foreach s,$(SPECIMENS),outputs/$(s)/08_export/manifest.json)
 
-outputs/%/08_export/manifest.json: $(SHARED) $(EXPORT_CODE) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
+outputs/%/08_export/manifest.json: $(STAMP) $(CODE_export) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
 		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/03_repair/manifest.json outputs/$$*/05_inertia/manifest.json)
 	$(PY) -m pipeline export --specimen raw_ct/$*
+
 # --- uq: uncertainty and sensitivity between stages 06 and 07 ------------------
-# outputs/<specimen>/uq/ from the specimen's [uq] (default budget: pipeline/uq.py); stage 07
+# outputs/<specimen>/uq/ from the specimen's [uq] (default budget: pipeline/inference/uncertainty.py); stage 07
 # shows its 95 % intervals, so the check of a specimen also waits for its uq folder.
-UQ_CODE := $(MODEL_CODE) $(addprefix pipeline/,uq.py uq_files.py inertia.py layers.py voxels.py)
 uq: $(foreach s,$(SPECIMENS),outputs/$(s)/uq/manifest.json)
 
-outputs/%/uq/manifest.json: $(UQ_CODE) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
+outputs/%/uq/manifest.json: $(STAMP) $(CODE_uq) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
 		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/05_inertia/manifest.json)
 	$(PY) -m pipeline uq --specimen raw_ct/$*
 
 $(foreach s,$(SPECIMENS),outputs/$(s)/07_check/manifest.json): outputs/%/07_check/manifest.json: \
-		outputs/%/uq/manifest.json pipeline/uq_files.py pipeline/uq.py
+		outputs/%/uq/manifest.json
 
 # --- cohort: every stage of every specimen as Dask tasks -------------------------
 # A 2-worker LocalCluster (COHORT_ARGS="--scheduler tcp://host:8786" for a cluster); the outputs

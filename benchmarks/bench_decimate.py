@@ -8,7 +8,7 @@ export looks like) of about 1,000,000 faces (voxel ``--voxel-mm``, default
 as binary STL. Wall clock, best of 3 run interleaved (ours, bare, info,
 ours, ...), of:
 
-* ours: the whole stage on files, ``pipeline.decimate.run`` (read the STL,
+* ours: the whole stage on files, ``pipeline.stages.decimate.run`` (read the STL,
   merge vertices, decimate with aggressiveness 3 and the boundary kept, the
   report with shape measures, write STL, report and manifest);
 * bare: ``fast_simplification.simplify(points, triangles, target_count=50000,
@@ -35,7 +35,7 @@ def voxel_sphere(voxel_mm):
     """A CT-like stair-stepped sphere: a fine icosphere through the pipeline's own voxelizer and marching cubes."""
     import trimesh
 
-    from pipeline import voxels
+    from pipeline.mesh import voxels
 
     sphere = trimesh.creation.icosphere(subdivisions=6)
     occupancy, origin = voxels.voxelize(np.asarray(sphere.vertices), np.asarray(sphere.faces), voxel_mm)
@@ -43,7 +43,7 @@ def voxel_sphere(voxel_mm):
 
 
 def changes(vertices_in, faces_in, vertices_out, faces_out):
-    from pipeline import massprops
+    from pipeline.mesh import massprops
 
     origin = vertices_in.mean(axis=0)
     before = massprops.shape_measures(vertices_in, faces_in, origin)
@@ -55,8 +55,8 @@ def changes(vertices_in, faces_in, vertices_out, faces_out):
 def main(argv=None):
     import fast_simplification
 
-    from pipeline import decimate
-    from pipeline.stl import load_mesh, write_stl
+    from pipeline.stages import decimate
+    from pipeline.mesh.stl import load_mesh, write_stl
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--mesh", type=Path, help="binary or ASCII STL in mm instead of the voxel sphere")

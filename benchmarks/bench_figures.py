@@ -2,10 +2,10 @@
 
 What is measured
 ----------------
-:func:`pipeline.figures.render_mode_frames` draws the still parts of a mode
+:func:`pipeline.report.figures.render_mode_frames` draws the still parts of a mode
 animation (panes, grid, ticks and their labels, axis labels, title) once and
 per frame only what moves or lies over the bodies
-(``pipeline.figures._blitted_frames``). The peer is the former way, a full
+(``pipeline.report.figures._blitted_frames``). The peer is the former way, a full
 ``canvas.draw()`` of every frame (:func:`full_redraw_frames`, kept here).
 Both render the same animation and must give the same pixels, frame by
 frame; the printed ratio is full / blitted, best of ``--repeats``, for the
@@ -33,7 +33,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from pipeline import figures  # noqa: E402
+from pipeline.report import figures  # noqa: E402
 
 
 def full_redraw_frames(figure, axes, clock, frames, set_frame):
@@ -48,8 +48,13 @@ def full_redraw_frames(figure, axes, clock, frames, set_frame):
 
 def openear_scene():
     """Bones, model input and first mode of openear-alpha with homogeneous bones."""
-    from pipeline import analysis, chain, frame, inertia, landmarks, massprops, model, seed, specimen, validation
-    from pipeline.stl import load_mesh
+    from pipeline.dynamics import analysis, assembly
+    from pipeline.stages import model, inertia
+    from pipeline.anatomy import frame, landmarks
+    from pipeline.mesh import massprops
+    from pipeline.core import seed, specimen
+    from pipeline.report import validation
+    from pipeline.mesh.stl import load_mesh
 
     root = REPO / "raw_ct" / "openear-alpha"
     meshes = {bone: load_mesh(root / f"{bone}.stl")[:2] for bone in ("malleus", "incus", "stapes")}
@@ -61,12 +66,12 @@ def openear_scene():
     bodies = {name: inertia.to_si(body) for name, body in inertia.model_bodies(records).items()}
     bodies = {name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
               for name, b in bodies.items()}
-    markers = chain.markers_in_model_m(points, {"origin_mm": origin.tolist(),
+    markers = model.markers_in_model_m(points, {"origin_mm": origin.tolist(),
                                                 "rotation_rows_xyz_in_mesh": rotation.tolist()})
     provenance = {"specimen": "benchmark", "species": "human", "parameters": "human-x6"}
-    model_input = chain.build_model_input(bodies, markers, dict(specimen.DEFAULTS["model"]), "human",
+    model_input = model.build_model_input(bodies, markers, dict(specimen.DEFAULTS["model"]), "human",
                                           seed.default_readings(), provenance, quiet=True)
-    assembled = model.assemble(model_input)
+    assembled = assembly.assemble(model_input)
     summary = analysis.modal_summary(assembled["M"], assembled["D"], assembled["K"], model_input)
     mode = validation.oscillatory_modes(summary)[0]
     geometry = figures.bone_geometry(meshes, origin, rotation)

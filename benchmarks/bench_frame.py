@@ -2,10 +2,10 @@
 
 What is measured
 ----------------
-:func:`pipeline.frame.stapes_frame` finds the footplate as the largest flat
+:func:`pipeline.anatomy.frame.stapes_frame` finds the footplate as the largest flat
 end face over the 4,000 directions of a Fibonacci grid, then refines it by
 plane fits. The search now scores 400 coarse directions and only the fine
-directions near the good coarse ones (``pipeline.frame._largest_end_face``);
+directions near the good coarse ones (``pipeline.anatomy.frame._largest_end_face``);
 the old way scores all 4,000 (:func:`full_search`, kept here as the peer).
 On each stapes below, in ``--poses`` poses (the first as given, the others
 random rotations plus a shift, every second one mirrored with its faces
@@ -17,7 +17,7 @@ turned), both are run and compared:
   ``--repeats``.
 
 Stapes: the OpenEar stapes of ``raw_ct/openear-alpha`` (2,000 faces, CC BY
-4.0); the CT-like copy of it that stage 05 sees (``pipeline.sample_ct`` at
+4.0); the CT-like copy of it that stage 05 sees (``pipeline.stages.sample_ct`` at
 0.02 mm, seed 20261213, decimated to 50,000 faces and repaired, in memory);
 the synthetic stapes of ``tests/test_inertia.py`` (a 3 x 0.3 x 1.4 mm plate
 with a post), smooth and, tilted, voxelized at 0.02 mm. A report, not a test: exits 1
@@ -35,7 +35,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from pipeline import frame  # noqa: E402
+from pipeline.anatomy import frame  # noqa: E402
 
 SEED = 20261213
 
@@ -59,8 +59,9 @@ def synthetic_stapes():
 
 
 def stapes_meshes():
-    from pipeline import decimate, repair, sample_ct, voxels
-    from pipeline.stl import load_mesh
+    from pipeline.stages import decimate, repair, sample_ct
+    from pipeline.mesh import voxels
+    from pipeline.mesh.stl import load_mesh
 
     meshes = {"OpenEar stapes": load_mesh(REPO / "raw_ct" / "openear-alpha" / "stapes.stl")[:2]}
     with tempfile.TemporaryDirectory() as tmp:

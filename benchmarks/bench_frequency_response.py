@@ -6,15 +6,15 @@ A realistic guinea-pig model: the force elements of seed Table 4.6 (the
 annular ligament non-symmetric, as printed), the excitation of Table 4.7, the
 bodies of Table 4.3 (the MIC read as the second-moment tensor, docs/design.md; the
 stapes as printed), on a plausible geometry in the model frame (markers in mm
-below). The grid is the default of :func:`pipeline.analysis.frequency_grid`:
+below). The grid is the default of :func:`pipeline.dynamics.analysis.frequency_grid`:
 2,000 log-spaced points from 100 Hz to 20 kHz. Wall clock, best of
 ``--repeats`` (default 7; the loop: best of 3), of:
 
-* ours: :func:`pipeline.analysis.frequency_response` with the umbo and
+* ours: :func:`pipeline.dynamics.analysis.frequency_response` with the umbo and
   footplate outputs: builds the (2000, 9, 9) batch of ``K - w^2 M + i w D``,
   solves it in one ``numpy.linalg.solve`` call and forms displacement,
   velocity, per newton and per pascal, magnitude and unwrapped phase;
-* ours, solve only: :func:`pipeline.analysis.harmonic_response` (batch and
+* ours, solve only: :func:`pipeline.dynamics.analysis.harmonic_response` (batch and
   solve, no outputs);
 * plain loop: one ``numpy.linalg.solve`` per frequency on the same matrices
   and grid, in a Python loop.
@@ -48,7 +48,8 @@ CENTERS_MM = {"MIC": (0.0, -1.6, 0.7), "stapes": (0.0, -0.45, 0.02)}
 
 def realistic_input():
     """Model input: Tables 4.3 (second-moment reading), 4.6, 4.7 on the geometry above."""
-    from pipeline import parameters, seed
+    from pipeline.dynamics import parameters
+    from pipeline.core import seed
 
     bodies = {
         name: {"mass": mass, "center_of_mass": (np.array(CENTERS_MM[name]) * 1e-3).tolist(),
@@ -85,10 +86,10 @@ def main(argv=None):
     parser.add_argument("--points", type=int, default=2000, help="frequencies (default 2000)")
     args = parser.parse_args(argv)
 
-    from pipeline import analysis, model
+    from pipeline.dynamics import analysis, assembly
 
     data = realistic_input()
-    assembled = model.assemble(data)
+    assembled = assembly.assemble(data)
     M, D, K, h = (assembled[key] for key in ("M", "D", "K", "h"))
     rows = analysis.output_rows(data)
     grid = analysis.frequency_grid(n=args.points)

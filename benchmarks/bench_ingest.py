@@ -5,11 +5,11 @@ What is measured
 A closed UV sphere of about ``--faces`` triangles (default 2,000,000; the
 actual count is printed), turned by a seeded random rotation so that its
 coordinates are generic rather than aligned with the axes, is written once as
-binary and once as ASCII STL with :func:`pipeline.stl.write_stl`. On those same
+binary and once as ASCII STL with :func:`pipeline.mesh.stl.write_stl`. On those same
 files, in the same run, each reader is timed (wall clock, best of 3 repeats
 for binary and of 2 for ASCII, the repeats of the readers interleaved):
 
-* ours:  :func:`pipeline.stl.read_stl` then :func:`pipeline.stl.merge_vertices`
+* ours:  :func:`pipeline.mesh.stl.read_stl` then :func:`pipeline.mesh.stl.merge_vertices`
   (read + merge; the split between the two is printed too),
 * peer:  ``trimesh.load(path)`` with default arguments (reads, then merges
   vertices because ``process=True`` is its default),
@@ -106,7 +106,7 @@ def main(argv=None):
     import stl.mesh
     import trimesh
 
-    from pipeline.stl import BINARY_RECORD, HEADER_BYTES, merge_vertices, read_stl, write_stl
+    from pipeline.mesh.stl import BINARY_RECORD, HEADER_BYTES, merge_vertices, read_stl, write_stl
 
     vertices, faces, count, closed = build_sphere(args.faces, rng)
     off = (len(faces) - args.faces) / args.faces

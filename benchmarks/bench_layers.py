@@ -4,8 +4,8 @@ What is measured
 ----------------
 * **CT-like malleus, 50,000 faces**: the OpenEar malleus of
   ``raw_ct/openear-alpha`` (CC BY 4.0) voxelized as a CT segmentation by
-  ``pipeline.sample_ct.run`` (0.02 mm, seed 20261213), decimated to 50,000
-  faces (``pipeline.decimate``) and repaired (``pipeline.repair``), in
+  ``pipeline.stages.sample_ct.run`` (0.02 mm, seed 20261213), decimated to 50,000
+  faces (``pipeline.stages.decimate``) and repaired (``pipeline.stages.repair``), in
   memory. Layers at the default settings (f = 0.10, so t = 0.26 mm; h = t/10;
   densities 2.8 / 1.5 mg/mm^3). Its reference is the narrow band
   extrapolated to h = 0 with the h^2 law of marching cubes (Richardson, from
@@ -17,7 +17,7 @@ What is measured
 
 Methods (time of the core and the two-density record; best of ``--repeats``):
 
-* ``band``: :func:`pipeline.layers.core_mesh`, the stage's method: the exact
+* ``band``: :func:`pipeline.stages.layers.core_mesh`, the stage's method: the exact
   parity voxelizer for the sign, a distance transform to bound the distance,
   exact point-to-triangle distances where marching cubes needs them,
   marching cubes.
@@ -45,7 +45,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from pipeline import layers, massprops  # noqa: E402
+from pipeline.stages import layers
+from pipeline.mesh import massprops  # noqa: E402
 
 SEED = 20261213
 TARGET_SECONDS = 10.0
@@ -54,8 +55,8 @@ RHO_C, RHO_T = 2.8, 1.5
 
 def ct_malleus(n_faces):
     """The CT-like malleus of the module docstring, closed, in mm."""
-    from pipeline import decimate, repair, sample_ct
-    from pipeline.stl import load_mesh
+    from pipeline.stages import decimate, repair, sample_ct
+    from pipeline.mesh.stl import load_mesh
 
     with tempfile.TemporaryDirectory() as tmp:
         sample_ct.run(REPO / "raw_ct" / "openear-alpha", Path(tmp) / "ct", voxel_mm=0.02, seed=SEED)

@@ -7,7 +7,7 @@ actual count is printed), unit radius, turned by a seeded random rotation,
 held in memory as float64 vertices and int64 faces. Wall clock, best of 3
 repeats (the repeats of the methods interleaved), of:
 
-* ours: :func:`pipeline.massprops.mass_properties` with density 1 and
+* ours: :func:`pipeline.mesh.massprops.mass_properties` with density 1 and
   ``check_closed=False`` (the integrals only), and with ``check_closed=True``
   (the default, which first runs the closed / 2-manifold / winding check);
 * peer: trimesh's own mass properties: a fresh
@@ -137,7 +137,7 @@ def main(argv=None):
     rng = seed_everything()
     import trimesh
 
-    from pipeline.massprops import mass_properties
+    from pipeline.mesh.massprops import mass_properties
 
     vertices, faces, count, closed = build_sphere(args.faces, rng)
     off = (len(faces) - args.faces) / args.faces

@@ -9,7 +9,7 @@ of a connected patch around ten seeded random surface points, 0.06 to 0.3 mm
 across), and a second case adds three noise islands. For each case, best of
 3 wall clock of:
 
-* ours: :func:`pipeline.repair.repair` (clean, fragments, non-manifold,
+* ours: :func:`pipeline.stages.repair.repair` (clean, fragments, non-manifold,
   winding, Liepa hole filling with refinement and fairing, orientation,
   manifold3d verification);
 * peer: ``pymeshfix.MeshFix(v, f).repair()`` (MeshFix, Attene 2010), on the
@@ -38,7 +38,7 @@ def intact_bone(n_faces):
     import fast_simplification
     import trimesh
 
-    from pipeline.stl import load_mesh
+    from pipeline.mesh.stl import load_mesh
 
     vertices, faces, _ = load_mesh(REPO / "raw_ct" / "openear-alpha" / "malleus.stl")
     mesh = trimesh.Trimesh(vertices, faces, process=False).subdivide().subdivide()
@@ -52,7 +52,7 @@ def punch_patches(vertices, faces, rng, n_holes=10, diameters_mm=(0.06, 0.3)):
     from scipy import sparse
     from scipy.sparse import csgraph
 
-    from pipeline import topology
+    from pipeline.mesh import topology
 
     centroids = vertices[faces].mean(axis=1)
     table = topology.EdgeTable(faces, len(vertices))
@@ -77,7 +77,7 @@ def punch_patches(vertices, faces, rng, n_holes=10, diameters_mm=(0.06, 0.3)):
 def with_islands(vertices, faces, rng, n=3):
     import trimesh
 
-    from pipeline.stl import merge_vertices
+    from pipeline.mesh.stl import merge_vertices
 
     low, high = vertices.min(axis=0), vertices.max(axis=0)
     cubes = [trimesh.creation.box(extents=[0.04] * 3).apply_translation(
@@ -88,7 +88,7 @@ def with_islands(vertices, faces, rng, n=3):
 def evaluate(intact, vertices, faces):
     import manifold3d
 
-    from pipeline import massprops, topology
+    from pipeline.mesh import massprops, topology
 
     table = topology.EdgeTable(faces, len(vertices))
     watertight = bool((table.uses == 2).all() and not table.unbalanced.any())
@@ -113,7 +113,8 @@ def best_of(function):
 def main(argv=None):
     import pymeshfix
 
-    from pipeline import massprops, repair, topology
+    from pipeline.mesh import massprops, topology
+    from pipeline.stages import repair
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--faces", type=int, default=50_000)

@@ -4,21 +4,21 @@ What is measured
 ----------------
 The gp-seed model (seed Tables 4.3 and 4.6 in the default readings, its
 estimated geometry) under its default uncertainty budget
-(:func:`pipeline.uq.default_budget`: every element's stiffness and damping,
+(:func:`pipeline.inference.uncertainty.default_budget`: every element's stiffness and damping,
 every landmark and both centres of gravity moved, the stapes tensor and mass
 readings as choices), so the Jacobians change from sample to sample and the
 general batched path runs. Wall clock, best of ``--repeats`` (default 3), of:
 
-* batched: :meth:`pipeline.uq.Evaluator.evaluate` without the damped modes
+* batched: :meth:`pipeline.inference.uncertainty.Evaluator.evaluate` without the damped modes
   on ``--samples`` (default 10,000) samples in chunks of
-  :data:`pipeline.uq.CHUNK`: assembly (M, D, K, h), the Cholesky-reduced
+  :data:`pipeline.inference.uncertainty.CHUNK`: assembly (M, D, K, h), the Cholesky-reduced
   undamped eigenproblem, responses of the umbo and the footplate at 10
   frequencies (1 kHz and 9 of the band), and the lever ratio;
 * the same with everything the uq stage computes (damping ratios and mode-1
   type from the state matrices, 25 band frequencies), for information;
-* per-sample loop: :func:`pipeline.model.assemble`,
-  :func:`pipeline.analysis.undamped_modes` and
-  :func:`pipeline.analysis.frequency_response` at the same 10 frequencies,
+* per-sample loop: :func:`pipeline.dynamics.assembly.assemble`,
+  :func:`pipeline.dynamics.analysis.undamped_modes` and
+  :func:`pipeline.dynamics.analysis.frequency_response` at the same 10 frequencies,
   one sample at a time on ``--loop-samples`` (default 500) of the same
   samples, their model inputs built beforehand (not timed), scaled to
   ``--samples``.
@@ -42,8 +42,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main(argv=None):
     sys.path.insert(0, str(ROOT))
-    from pipeline import analysis, chain, model, uq
-    from pipeline.specimen import load_specimen
+    from pipeline.dynamics import analysis, assembly
+    from pipeline.stages import model
+    from pipeline.inference import uncertainty
+    from pipeline.core.specimen import load_specimen
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=10_000)
@@ -52,18 +54,18 @@ def main(argv=None):
     args = parser.parse_args(argv)
 
     with tempfile.TemporaryDirectory() as tmp:
-        model_input, _ = chain.specimen_model_input(load_specimen(ROOT / "raw_ct" / "gp-seed"), tmp)
-    budget = uq.default_budget(model_input)
-    inputs = uq.parse_specs([entry["spec"] for entry in budget], model_input)
+        model_input, _ = model.specimen_model_input(load_specimen(ROOT / "raw_ct" / "gp-seed"), tmp)
+    budget = uncertainty.default_budget(model_input)
+    inputs = uncertainty.parse_specs([entry["spec"] for entry in budget], model_input)
     band = np.geomspace(200.0, 8000.0, 9)
-    evaluator = uq.Evaluator(model_input, inputs, band_hz=band)
-    full = uq.Evaluator(model_input, inputs)
+    evaluator = uncertainty.Evaluator(model_input, inputs, band_hz=band)
+    full = uncertainty.Evaluator(model_input, inputs)
     d = sum(r["dim"] for r in inputs)
-    chunks = uq.monte_carlo_chunks(args.samples)
-    draws = [uq.monte_carlo_u(stop - start, d, 20261215, k) for k, (start, stop) in enumerate(chunks)]
+    chunks = uncertainty.monte_carlo_chunks(args.samples)
+    draws = [uncertainty.monte_carlo_u(stop - start, d, 20261215, k) for k, (start, stop) in enumerate(chunks)]
 
     def batched(which, damped):
-        return [which.evaluate(uq.physical_values(inputs, u), damped=damped) for u in draws]
+        return [which.evaluate(uncertainty.physical_values(inputs, u), damped=damped) for u in draws]
 
     def best(function):
         times = []
@@ -75,7 +77,7 @@ def main(argv=None):
 
     batch_s, results = best(lambda: batched(evaluator, False))
     full_s, _ = best(lambda: batched(full, True))
-    values = uq.physical_values(inputs, draws[0])
+    values = uncertainty.physical_values(inputs, draws[0])
     n_loop = min(args.loop_samples, len(draws[0]))
     documents = [evaluator.sample_input(values, s) for s in range(n_loop)]
     frequencies = evaluator.frequencies_hz
@@ -83,7 +85,7 @@ def main(argv=None):
     def loop():
         out = []
         for document in documents:
-            assembled = model.assemble(document)
+            assembled = assembly.assemble(document)
             modes = analysis.undamped_modes(assembled["M"], assembled["K"])
             analysis.frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
                                         outputs=analysis.output_rows(document), tm_area_m2=evaluator.tm_area_m2)
@@ -94,7 +96,7 @@ def main(argv=None):
     loop_scaled = loop_s * args.samples / n_loop
     difference = max(abs(results[0][f"f{k + 1}_hz"][s] / looped[s][k] - 1) for s in range(n_loop) for k in range(3))
     print(f"UQ batch, {args.samples} samples of gp-seed's default budget ({len(inputs)} inputs, {d} variables), "
-          f"{len(chunks)} chunks of {uq.CHUNK}")
+          f"{len(chunks)} chunks of {uncertainty.CHUNK}")
     print(f"  batched, assembly + undamped eigen + response at {len(frequencies)} frequencies: {batch_s:.2f} s "
           f"(target under {TARGET_S:g} s: {'met' if batch_s < TARGET_S else 'NOT met'})")
     print(f"  batched, everything the uq stage computes (damped modes, mode-1 type, {len(full.frequencies_hz)} "

@@ -101,11 +101,11 @@ BONE_DIAMETERS_MM = {"malleus": 8.0, "incus": 6.5, "stapes": 3.4}
 
 
 def gp_model_input():
-    from pipeline import chain
-    from pipeline.specimen import load_specimen
+    from pipeline.stages import model
+    from pipeline.core.specimen import load_specimen
 
     with tempfile.TemporaryDirectory() as tmp:
-        document, _ = chain.specimen_model_input(load_specimen(GP), tmp)
+        document, _ = model.specimen_model_input(load_specimen(GP), tmp)
     return document
 
 
@@ -282,7 +282,7 @@ def mutate_model_input(rng, folder, base):
     if rng.random() < 0.6:
         command = ["model", "--input", str(source), "-o", str(folder / "model.json")]
     else:
-        command = ["fit", "--input", str(source), "--targets", str(REPO / "pipeline/species_data/targets/guinea-pig.csv"),
+        command = ["fit", "--input", str(source), "--targets", str(REPO / "pipeline/core/species_data/targets/guinea-pig.csv"),
                    "--free", "lig_annulare.stiffness", "-o", str(folder / "fit")]
     expect = {True: "refuse", False: "either", None: "either"}[refuse]
     return command, expect, f"{'/'.join(map(str, path))} -> {how} ({value!r:.40})", [folder / "model.json", folder / "fit"]

@@ -8,11 +8,11 @@ The package is a map of the pipeline (docs/design.md, "Stages"):
  01   ingest      read STL, merge vertices, convert to mm, report topology
 ====  ==========  =========================================================
 
-Shared kernels: :mod:`pipeline.stl` (read/write), :mod:`pipeline.topology`
-(edges, loops, components), :mod:`pipeline.massprops` (exact polyhedral
-integrals), :mod:`pipeline.rigidbody` (validity of an inertia tensor),
-:mod:`pipeline.units` (the one place where units are converted),
-:mod:`pipeline.files` (atomic writes, manifests), :mod:`pipeline.specimen`.
+Shared kernels: :mod:`pipeline.mesh.stl` (read/write), :mod:`pipeline.mesh.topology`
+(edges, loops, components), :mod:`pipeline.mesh.massprops` (exact polyhedral
+integrals), :mod:`pipeline.dynamics.rigidbody` (validity of an inertia tensor),
+:mod:`pipeline.core.units` (the one place where units are converted),
+:mod:`pipeline.core.files` (atomic writes, manifests), :mod:`pipeline.core.specimen`.
 """
 
 __version__ = "0.1.0"

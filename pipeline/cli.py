@@ -1,7 +1,7 @@
 """Command line: ``python -m pipeline <command> ...``.
 
 The CLI only orchestrates: it parses options, calls a stage's file wrapper and
-turns a :class:`~pipeline.errors.UserError` into one line on stderr and exit
+turns a :class:`~pipeline.core.errors.UserError` into one line on stderr and exit
 status 2 (docs/design.md: 0 done, 2 the input is at fault, 1 a check or the tool
 failed). With ``--json`` a command prints exactly one JSON document on stdout.
 """
@@ -10,9 +10,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from . import __version__, files
-from .errors import UserError
-from .specimen import DEFAULTS
+from . import __version__
+from .core import files
+from .core.errors import UserError
+from .core.specimen import DEFAULTS
 
 #: The homogeneous density of ingest and massprops, mg/mm^3: specimen.toml's default.
 DEFAULT_DENSITY_MG_MM3 = DEFAULTS["massprops"]["density_mg_mm3"]
@@ -282,7 +283,7 @@ def _add_stage_io(parser, files_help):
 
 
 def _add_merge_tolerance(parser):
-    # The default lives in pipeline.meshes (MERGE_TOLERANCE), imported only when a command runs.
+    # The default lives in pipeline.mesh.formats (MERGE_TOLERANCE), imported only when a command runs.
     parser.add_argument("--merge-tolerance", type=float, metavar="T",
                         help="where the exact merge of corners leaves the mesh open, merge corners of open edges "
                              "closer than T times the bounding-box diagonal (default 1e-9; 0: off)")
@@ -293,7 +294,7 @@ def _files_or_specimen(args):
     if args.specimen and args.files:
         raise UserError(args.specimen, "give either FILE... -o OUT or --specimen, not both")
     if args.specimen:
-        from .specimen import load_specimen
+        from .core.specimen import load_specimen
 
         return load_specimen(args.specimen)
     if not args.files:
@@ -308,7 +309,7 @@ def _bone_name(path):
 
 
 def _ingest(args):
-    from . import ingest
+    from .stages import ingest
 
     specimen = _files_or_specimen(args)
     if specimen is not None:
@@ -331,7 +332,7 @@ def _named_files(args):
 
 
 def _decimate(args):
-    from . import decimate
+    from .stages import decimate
 
     specimen = _files_or_specimen(args)
     if specimen is not None:
@@ -341,7 +342,7 @@ def _decimate(args):
 
 
 def _repair(args):
-    from . import repair
+    from .stages import repair
 
     specimen = _files_or_specimen(args)
     if specimen is not None:
@@ -362,12 +363,12 @@ def _layer_settings(args, specimen=None):
 
 
 def _layers(args):
-    from . import layers
+    from .stages import layers
 
     if args.specimen is None and args.files and args.output is None:
         if len(args.files) != 1:
             raise UserError(args.files[0], "without -o give one mesh, whose record is printed")
-        from .stl import load_mesh
+        from .mesh.stl import load_mesh
 
         vertices_mm, faces, _ = load_mesh(args.files[0], "mm")
         record = layers.layer_bone(vertices_mm, faces, **_layer_settings(args), path=args.files[0])[4]
@@ -388,12 +389,12 @@ def _layers(args):
 
 
 def _inertia(args):
-    from . import inertia
+    from .stages import inertia
 
     if args.specimen and args.stage_dirs:
         raise UserError(args.specimen, "give either DIR DIR -o OUT or --specimen, not both")
     if args.specimen:
-        from .specimen import load_specimen
+        from .core.specimen import load_specimen
 
         return inertia.run_specimen(load_specimen(args.specimen), args.out_root)
     if len(args.stage_dirs) != 2 or args.output is None:
@@ -405,14 +406,15 @@ def _inertia(args):
 
 
 def _model(args):
-    from . import chain, model, parameters
+    from .stages import model
+    from .dynamics import assembly, parameters
 
     if args.specimen:
         if args.input:
             raise UserError(args.specimen, "give either --input FILE -o OUT or --specimen, not both")
-        from .specimen import load_specimen
+        from .core.specimen import load_specimen
 
-        return chain.run_specimen(load_specimen(args.specimen), args.out_root, args.spl_db, args.tm_area_mm2)
+        return model.run_specimen(load_specimen(args.specimen), args.out_root, args.spl_db, args.tm_area_mm2)
     if args.input is None or args.output is None:
         raise UserError(None, "give --input model_input.json -o model.json, or --specimen raw_ct/<name>")
     document = files.read_json_input(args.input)
@@ -425,13 +427,13 @@ def _model(args):
     else:
         document.setdefault("excitation", {}).setdefault("amplitude_source", "as given in the model input")
     files.check_output_file(args.output, [args.input])
-    result = model.model_document(document, model.assemble(document, source=args.input))
+    result = assembly.model_document(document, assembly.assemble(document, source=args.input))
     files.write_json_atomic(args.output, result)
     return result
 
 
 def _fit(args):
-    from . import fit, targets
+    from .inference import fit, targets
 
     if args.specimen:
         given = [name for name, value in (("--input", args.input), ("--targets", args.targets), ("--free", args.free),
@@ -439,14 +441,14 @@ def _fit(args):
                                           ("-o", args.output)) if value]
         if given:
             raise UserError(args.specimen, f"{', '.join(given)} with --specimen: set [fit] in specimen.toml instead")
-        from . import chain
-        from .specimen import load_specimen
+        from .stages import model
+        from .core.specimen import load_specimen
 
         specimen = load_specimen(args.specimen)
         if fit.specimen_fit(specimen) is None:
             raise UserError(specimen.toml_path, "no [fit] targets: set [fit] targets, free (and hold_out)")
-        chain.run_specimen(specimen, args.out_root)
-        result = files.read_json(Path(args.out_root) / specimen.name / chain.STAGE / "fit" / "fit.json")
+        model.run_specimen(specimen, args.out_root)
+        result = files.read_json(Path(args.out_root) / specimen.name / model.STAGE / "fit" / "fit.json")
     else:
         missing = [name for name, value in (("--input", args.input), ("--targets", args.targets),
                                             ("--free", args.free), ("-o", args.output)) if not value]
@@ -476,7 +478,7 @@ def _fit(args):
 def _analyze(args):
     import numpy as np
 
-    from . import analysis
+    from .dynamics import analysis
 
     document = files.read_json_input(args.model)
     input_path = args.input or args.model.with_name("model_input.json")
@@ -501,7 +503,7 @@ def _credibility(document, model_input, path):
     """Per element ``passive`` and ``min_eigenvalue``, K and D, and ``static_stability`` of the chain and the isolated stapes."""
     import numpy as np
 
-    from . import stability
+    from .dynamics import stability
 
     matrices = {key: np.asarray(document[key], dtype=float) for key in ("M", "D", "K")}
     passivity = {name: stability.passivity(matrices[name]) for name in ("K", "D")}
@@ -520,8 +522,8 @@ def _credibility(document, model_input, path):
 
 
 def _check(args):
-    from . import check
-    from .specimen import load_specimen
+    from .stages import check
+    from .core.specimen import load_specimen
 
     document = check.run_specimen(load_specimen(args.specimen), args.out_root)
     report = args.out_root / document["specimen"] / check.STAGE / "report.md"
@@ -547,7 +549,7 @@ def _check_line(document):
 
 
 def _export(args):
-    from . import export
+    from .stages import export
 
     if args.specimen:
         given = [name for name, value in (("--input", args.input), ("--model", args.model), ("--meshes", args.meshes),
@@ -555,7 +557,7 @@ def _export(args):
         if given:
             raise UserError(args.specimen, f"{', '.join(given)} with --specimen: the stage reads stages 03, 05 and 06 "
                                            "and writes outputs/<name>/08_export/")
-        from .specimen import load_specimen
+        from .core.specimen import load_specimen
 
         specimen = load_specimen(args.specimen)
         document = export.run_specimen(specimen, args.out_root)
@@ -577,8 +579,8 @@ def _export(args):
         return result
     print(f"wrote {result['output']}" + (f" and {', '.join(result['meshes'])}" if result.get("meshes") else ""))
 def _uq(args):
-    from . import uq_files
-    from .specimen import load_specimen
+    from .stages import uq
+    from .core.specimen import load_specimen
 
     if bool(args.input) == bool(args.specimen):
         raise UserError(None, "give either --input model_input.json or --specimen raw_ct/<name>")
@@ -588,8 +590,8 @@ def _uq(args):
         if given:
             raise UserError(args.specimen, f"{', '.join(given)} without -o: set [uq] in specimen.toml, or add -o OUT_DIR")
         specimen = load_specimen(args.specimen)
-        document = uq_files.run_specimen(specimen, args.out_root)
-        out = args.out_root / specimen.name / uq_files.STAGE
+        document = uq.run_specimen(specimen, args.out_root)
+        out = args.out_root / specimen.name / uq.STAGE
     else:
         if args.output is None:
             raise UserError(args.input, "no output folder: add -o OUT_DIR")
@@ -598,22 +600,22 @@ def _uq(args):
         samples = defaults["samples"] if args.samples is None else args.samples
         base = defaults["sobol_base"] if args.sobol_base is None else args.sobol_base
         seed_value = defaults["seed"] if args.seed is None else args.seed
-        uq_files.check_counts(samples, base, seed_value, "--samples/--sobol-base/--seed")
+        uq.check_counts(samples, base, seed_value, "--samples/--sobol-base/--seed")
         if args.specimen:
             specimen = load_specimen(args.specimen)
-            context = uq_files.specimen_context(specimen, args.out_root)
-            settings = uq_files.specimen_settings(specimen)
-            budget = (uq_files.budget_with_overrides([], args.vary) if args.vary else
-                      uq_files.specimen_budget(context, settings["vary"], settings["default_budget"]))
+            context = uq.specimen_context(specimen, args.out_root)
+            settings = uq.specimen_settings(specimen)
+            budget = (uq.budget_with_overrides([], args.vary) if args.vary else
+                      uq.specimen_budget(context, settings["vary"], settings["default_budget"]))
             model_input, splits, inputs = context["model_input"], context["splits"], context["inputs"]
             path, source = context["model_input_path"], "--vary"
         else:
             if not args.vary:
                 raise UserError(args.input, "nothing to vary: give --vary SPEC ...")
             model_input, splits, inputs, path, source = files.read_json_input(args.input), None, [args.input], args.input, "--vary"
-            budget = uq_files.budget_with_overrides([], args.vary)
+            budget = uq.budget_with_overrides([], args.vary)
         provenance = {"model_input": files.display_path(path), "model_input_sha256": files.sha256_file(path)}
-        document = uq_files.run_files(args.output, model_input, budget, splits, samples, base, seed_value, inputs,
+        document = uq.run_files(args.output, model_input, budget, splits, samples, base, seed_value, inputs,
                                       f"Uncertainty: {files.display_path(path)}", provenance, source=source)
         out = args.output
     if args.json:
@@ -621,12 +623,12 @@ def _uq(args):
     if "skipped" in document:
         print(f"uq: {document['skipped']}")
         return None
-    from . import uq
+    from .inference import uncertainty
 
     for name in ("f1_hz", "f2_hz", "f3_hz", "lever_ratio"):
         entry = document["quantiles"][name]
-        print(f"{name}: {entry['50']:.4g} (95 %: {uq.interval_text(entry, 4)})")
-    top = uq.ranked(document["sobol"]["f1_hz"])
+        print(f"{name}: {entry['50']:.4g} (95 %: {uncertainty.interval_text(entry, 4)})")
+    top = uncertainty.ranked(document["sobol"]["f1_hz"])
     print("f1 most influential: " + "; ".join(f"{n} (S1 {e['S1']:.2f}, ST {e['ST']:.2f})" for n, e in top))
     print(f"written: {out}")
     return None
@@ -669,7 +671,7 @@ def _summary(args):
 
 
 def _scale(args):
-    from . import parameters
+    from .dynamics import parameters
 
     result = parameters.scale_factor(args.from_species, args.to_species)
     if args.json:
@@ -685,15 +687,16 @@ def _scale(args):
 
 
 def _sample_ct(args):
-    from . import sample_ct
+    from .stages import sample_ct
 
     return sample_ct.run(args.source, args.output, voxel_mm=args.voxel_mm, seed=args.seed)
 
 
 def _massprops(args):
-    from . import ingest, massprops
-    from .meshes import MERGE_TOLERANCE, read_mesh
-    from .units import normalize_units
+    from .stages import ingest
+    from .mesh import massprops
+    from .mesh.formats import MERGE_TOLERANCE, read_mesh
+    from .core.units import normalize_units
 
     units = normalize_units(args.units, "--units")
     tolerance = MERGE_TOLERANCE if args.merge_tolerance is None else args.merge_tolerance
@@ -736,7 +739,7 @@ def main(argv=None):
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-        from . import progress
+        from .core import progress
 
         progress.set_quiet(getattr(args, "quiet", False))
         if args.command is None:

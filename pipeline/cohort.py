@@ -7,7 +7,7 @@
   specimen with meshes, 06 model, ``uq``, 07 check) is one task that runs
   the stage's own ``run_specimen`` and depends on the specimen's previous
   stage; specimens are independent. The ``uq`` task submits its Monte-Carlo
-  and Saltelli chunks (:func:`pipeline.uq.evaluate_task`) as tasks of their
+  and Saltelli chunks (:func:`pipeline.inference.uncertainty.evaluate_task`) as tasks of their
   own from inside the worker (``distributed.worker_client``) and gathers
   them in chunk order.
 * **Schedulers.** A ``LocalCluster`` on this machine by default (``--workers``
@@ -20,16 +20,16 @@
   the same inputs, BLAS on one thread as in every command
   (:func:`pipeline.cli.single_blas_thread`: a threaded matrix product sums in
   an order that depends on its threads, and Dask's workers have one); the UQ chunks are fixed slices whose random draws come
-  from ``SeedSequence(seed).spawn`` child k (:mod:`pipeline.uq`) and are
+  from ``SeedSequence(seed).spawn`` child k (:mod:`pipeline.inference.uncertainty`) and are
   gathered in chunk order, so the bytes do not depend on the scheduler or
   on which task finished first (``tests/test_cohort.py``: a 2-worker
   ``LocalCluster`` against the serial run).
 * **Failures.** A stage refused as input at fault (a
-  :class:`~pipeline.errors.UserError`) ends that specimen's chain with its
+  :class:`~pipeline.core.errors.UserError`) ends that specimen's chain with its
   one-line message; the other specimens go on. Any other exception is
   retried (``retries=``) and then reported the same way. A worker killed
   mid-task loses no finished result: every stage folder is built aside and
-  swapped in whole (:func:`pipeline.files.write_stage`), a finished stage is
+  swapped in whole (:func:`pipeline.core.files.write_stage`), a finished stage is
   a folder with its manifest, and the scheduler runs the lost task again.
 * **Table.** ``OUT_ROOT/cohort/cohort.csv`` and ``cohort.md`` (and
   ``cohort.json``): per specimen the status, the body masses, f1-f3 with
@@ -42,8 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import files
-from .errors import UserError
+from .core import files
+from .core.errors import UserError
 
 #: The stages in order: name -> module and whether a specimen without meshes runs it.
 STAGES = ("generate", "01_ingest", "02_decimate", "03_repair", "04_layers", "05_inertia", "06_model", "uq", "07_check")
@@ -70,24 +70,24 @@ def specimen_stages(specimen, until=None):
 
 
 def _generated_paths(specimen):
-    """The generated specimen's marker file (what make's rule for it targets, pipeline/specimen_files.py)."""
+    """The generated specimen's marker file (what make's rule for it targets, pipeline/core/specimen_files.py)."""
     generate = specimen.section("generate")
     return [specimen.root / generate.get("output", "generated") / f"{generate['command'].replace('-', '_')}.json"]
 
 
 def _run_stage(stage, specimen, out_root, map_chunks=None):
-    from . import chain, check, decimate, ingest, inertia, layers, repair, uq_files
+    from .stages import model, check, decimate, ingest, inertia, layers, repair, uq
 
     if stage == "generate":
-        from . import sample_ct
+        from .stages import sample_ct
 
         generate = specimen.section("generate")
         return sample_ct.run(specimen.root / generate["source"], specimen.root / generate["output"])
     runners = {"01_ingest": ingest.run_specimen, "02_decimate": decimate.run_specimen, "03_repair": repair.run_specimen,
-               "04_layers": layers.run_specimen, "05_inertia": inertia.run_specimen, "06_model": chain.run_specimen,
+               "04_layers": layers.run_specimen, "05_inertia": inertia.run_specimen, "06_model": model.run_specimen,
                "07_check": check.run_specimen}
     if stage == "uq":
-        return uq_files.run_specimen(specimen, out_root, map_chunks=map_chunks)
+        return uq.run_specimen(specimen, out_root, map_chunks=map_chunks)
     return runners[stage](specimen, out_root)
 
 
@@ -97,8 +97,8 @@ def stage_task(stage, root, out_root, previous=None, use_dask=False):
     ``previous``: the result of the specimen's previous stage; after a
     failure the stage is skipped and the failure passed on.
     """
-    from . import progress
-    from .specimen import load_specimen
+    from .core import progress
+    from .core.specimen import load_specimen
 
     name = Path(root).name
     if previous is not None and previous["status"] != "done":
@@ -156,7 +156,7 @@ def _crash(key, error):
 
 def task_graph(roots, out_root, until=None, use_dask=False):
     """Tasks ``"<specimen>/<stage>" -> (function, args)`` in a valid order; the last stage key per specimen."""
-    from .specimen import load_specimen
+    from .core.specimen import load_specimen
 
     tasks, last = {}, {}
     for root in roots:
@@ -283,9 +283,9 @@ def specimen_row(stage_root, status):
         physical = document["counts"]["physical validation"]
         for key in ("pass", "warn", "fail", "info"):
             row[f"physical_{key}"] = physical[key]
-    from . import uq_files
+    from .stages import uq
 
-    intervals = uq_files.report_intervals(stage_root)
+    intervals = uq.report_intervals(stage_root)
     if intervals:
         for k in (1, 2, 3):
             entry = intervals["quantiles"][f"f{k}_hz"]

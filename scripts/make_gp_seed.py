@@ -15,7 +15,7 @@ documented steps from the human specimen openear-alpha:
    malleus factor about J; the MIC's centre of gravity about J by the mean
    of the two factors, the stapes' about the origin by the stapes factor.
 2. **Mirror to the seed's ear.** openear-alpha is a left ear; the seed's
-   tables describe a right one (pipeline.earside): z -> -z.
+   tables describe a right one (pipeline.anatomy.earside): z -> -z.
 3. **Turn the hinge.** The seed's first mode is the stapes' piston with the
    MIC hinging about KH5-KA1, which needs the incus tip KAS to move along the
    piston axis y when the MIC turns about that line: the plane of the hinge
@@ -43,9 +43,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pipeline import earside, landmarks, model, species, units
-from pipeline import frame as model_frame
-from pipeline.stl import load_mesh
+from pipeline.anatomy import earside, landmarks
+from pipeline.dynamics import assembly
+from pipeline.core import species, units
+from pipeline.anatomy import frame as model_frame
+from pipeline.mesh.stl import load_mesh
 
 REPO = Path(__file__).resolve().parents[1]
 HUMAN = REPO / "raw_ct" / "openear-alpha"
@@ -98,7 +100,7 @@ def rotation_taking(u, v):
     s, c = np.linalg.norm(axis), float(u @ v)
     if s < 1e-15:
         return np.eye(3)
-    k = model.skew(axis / s)
+    k = assembly.skew(axis / s)
     return np.eye(3) + s * k + (1 - c) * (k @ k)
 
 

@@ -17,13 +17,13 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from pipeline.stl import write_stl
+from pipeline.mesh.stl import write_stl
 
 FLAVOURS = {
     "malleus": dict(binary=True, header="OpenEar ALPHA malleus, CC BY 4.0, Sieber et al. 2019"),
     "incus": dict(binary=False, name="OpenEar_ALPHA_incus_CC-BY-4.0"),
     "stapes": dict(binary=True, header="solid OpenEar ALPHA stapes, CC BY 4.0, Sieber et al. 2019"),
-    # Not a bone of the model: the evidence for the seed's ear side (pipeline/earside.py, tests/test_earside.py).
+    # Not a bone of the model: the evidence for the seed's ear side (pipeline/anatomy/earside.py, tests/test_earside.py).
     "tympanic_membrane": dict(binary=True, header="OpenEar ALPHA tympanic membrane, CC BY 4.0, Sieber et al. 2019"),
 }
 

@@ -1,6 +1,6 @@
 """Place the eight landmarks on a specimen's bones by the pipeline's rules, for editing in 3D Slicer.
 
-A thin caller of :func:`pipeline.landmark_rules.place` (the rules and their
+A thin caller of :func:`pipeline.anatomy.landmark_rules.place` (the rules and their
 quality figures are documented there and in docs/landmarks.md). Stage 05
 does the same for every specimen without a hand-placed file; this script
 writes the result where you choose, so that an anatomist can start from it,
@@ -21,10 +21,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from pipeline import files, landmark_figures, landmark_rules, landmarks
-from pipeline.errors import UserError
-from pipeline.specimen import load_specimen
-from pipeline.stl import load_mesh
+from pipeline.core import files
+from pipeline.anatomy import landmark_figures, landmark_rules, landmarks
+from pipeline.core.errors import UserError
+from pipeline.core.specimen import load_specimen
+from pipeline.mesh.stl import load_mesh
 
 
 def main(argv=None):
@@ -45,7 +46,7 @@ def main(argv=None):
     descriptions = {label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: {landmark_rules.RULES[label]}"
                     for label in landmarks.LABELS}
     landmarks.write_markups(out / "landmarks.mrk.json", result["points"], descriptions=descriptions,
-                            description=f"Placed by the rules of pipeline/landmark_rules.py on {specimen.root}; "
+                            description=f"Placed by the rules of pipeline/anatomy/landmark_rules.py on {specimen.root}; "
                                         "not by an anatomist", name=f"{specimen.name} landmarks")
     files.write_json_atomic(out / "landmarks.json", {key: result[key] for key in
                                                     ("points", "quality", "warnings", "lever_ratio", "side")})

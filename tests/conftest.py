@@ -55,7 +55,7 @@ def torus(major, minor, n_major, n_minor):
 
 def punch(vertices, faces, centers, radius):
     """Delete the faces whose centroid lies within ``radius`` of any centre (holes in a convex-ish mesh)."""
-    from pipeline import topology
+    from pipeline.mesh import topology
 
     centroids = vertices[faces].mean(axis=1)
     distance = np.linalg.norm(centroids[:, None, :] - np.asarray(centers, dtype=float)[None], axis=2)

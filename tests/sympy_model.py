@@ -1,6 +1,6 @@
 """An independent derivation of the 9-DOF linear middle-ear model with sympy.
 
-This is the test oracle for ``pipeline.model.assemble``. ``derive`` does *not*
+This is the test oracle for ``pipeline.dynamics.assembly.assemble``. ``derive`` does *not*
 use the small-motion formula of docs/design.md (K = sum G^T K_e G; that formula is
 here only as ``small_motion_formula``, to say on a failure which side it agrees
 with); it builds the nonlinear multibody system with ``sympy.physics.mechanics``

@@ -9,8 +9,8 @@ import scipy.linalg
 import scipy.optimize
 
 from conftest import random_rotation
-from pipeline import analysis, model, parameters
-from pipeline.errors import UserError
+from pipeline.dynamics import analysis, assembly, parameters
+from pipeline.core.errors import UserError
 
 MM = 1e-3
 
@@ -67,7 +67,7 @@ def base_input(rng=None):
 
 
 def matrices(model_input):
-    result = model.assemble(model_input)
+    result = assembly.assemble(model_input)
     return result["M"], result["D"], result["K"], result["h"]
 
 
@@ -339,7 +339,7 @@ def test_rotation_about_the_hinge_has_its_screw_axis_on_kh5_ka1_and_the_geometri
     assert axis["angle_to_reference_deg"] == pytest.approx(0.0, abs=1e-5), seed
     assert axis["distance_KH5_m"] <= 1e-9 * length and axis["distance_KA1_m"] <= 1e-9 * length, seed
     assert abs(axis["pitch_m_per_rad"]) <= 1e-9 * length
-    geometric = model.lever_ratio(data["markers"])["ratio"]
+    geometric = assembly.lever_ratio(data["markers"])["ratio"]
     assert result["lever_ratio_dynamic"] == pytest.approx(geometric, rel=1e-10), seed
     assert result["lever_ratio_geometric"] == pytest.approx(geometric, rel=1e-14)
     assert result["label"] == "stapes still + MIC hinge about KH5-KA1"
@@ -438,7 +438,7 @@ def test_modal_summary_is_json_with_the_promised_keys():
     summary = analysis.modal_summary(M, D, K, data)
     parsed = json.loads(json.dumps(summary, allow_nan=False))
     assert {"undamped_frequencies_hz", "complex_eigenvalues", "modes"} <= set(parsed)
-    assert parsed["coordinates"] == list(model.COORDINATES)
+    assert parsed["coordinates"] == list(assembly.COORDINATES)
     assert len(parsed["undamped_frequencies_hz"]) == 9
     assert parsed["complex_eigenvalues"].startswith("all 9 eigenvalues")
     assert len(parsed["modes"]) == 9

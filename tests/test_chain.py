@@ -6,8 +6,11 @@ import shutil
 import numpy as np
 import pytest
 
-from pipeline import chain, earside, frame, landmarks, model, parameters, rigidbody, seed, species
-from pipeline.specimen import load_specimen
+from pipeline.stages import model
+from pipeline.anatomy import earside, frame, landmarks
+from pipeline.dynamics import assembly, parameters, rigidbody
+from pipeline.core import seed, species
+from pipeline.core.specimen import load_specimen
 
 from conftest import REPO, SAMPLE, random_rotation
 
@@ -58,7 +61,7 @@ def test_spl_excitation_and_the_table_4_7_defect():
     assert parameters.spl_from_force(0.748e-6, 23.9) == pytest.approx(64, abs=0.2)
     assert parameters.excitation()["amplitude"] == 0.748e-6
     # The gp-seed default is the seed's own derivation, 94 dB on 23.9 mm^2, not the printed force.
-    document, _ = chain.specimen_model_input(load_specimen(GP), REPO / "outputs")
+    document, _ = model.specimen_model_input(load_specimen(GP), REPO / "outputs")
     assert document["excitation"]["amplitude"] == pytest.approx(2.396e-5, rel=1e-3)
 
 
@@ -66,21 +69,21 @@ def test_markers_follow_the_stage_05_frame():
     rng = np.random.default_rng(2)
     rotation = random_rotation(rng)
     origin = rng.normal(size=3)
-    points = {label: rng.normal(size=3) for label in chain.LABELS}
+    points = {label: rng.normal(size=3) for label in model.LABELS}
     frame_document = {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist()}
-    markers = chain.markers_in_model_m(points, frame_document)
-    for label in chain.LABELS:
+    markers = model.markers_in_model_m(points, frame_document)
+    for label in model.LABELS:
         np.testing.assert_allclose(markers[label], rotation @ (points[label] - origin) * 1e-3, atol=1e-15)
     # The lever ratio is a property of the geometry: frames and units do not change it.
-    assert model.lever_ratio(markers)["ratio"] == pytest.approx(landmarks.lever_ratio(points)["ratio"], rel=1e-12)
+    assert assembly.lever_ratio(markers)["ratio"] == pytest.approx(landmarks.lever_ratio(points)["ratio"], rel=1e-12)
 
 
 def test_gp_seed_second_moment_reading_gives_a_model(tmp_path):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path)
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     assert document["provenance"]["parameters"] == "table-4.6"
     mass_kg, inertia_kg_m2 = seed.table_4_3(mic_tensor="second-moment")["MIC"]
     assert document["bodies"]["MIC"]["mass"] == mass_kg
-    result = model.assemble(document)
+    result = assembly.assemble(document)
     assert np.all(np.linalg.eigvalsh(result["M"]) > 0)
     assert rigidbody.check_inertia(document["bodies"]["MIC"]["inertia"])["valid"]
 
@@ -97,7 +100,7 @@ def test_gp_seed_as_printed_is_refused_in_one_line(cli, tmp_path):
 
 
 def test_model_cli_on_files_and_spl(cli, tmp_path):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path)
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     source = tmp_path / "model_input.json"
     source.write_text(json.dumps(document))
     result = cli("model", "--input", source, "-o", tmp_path / "model.json", "--spl-db", 94, "--tm-area-mm2", 23.9, "--json")
@@ -116,7 +119,7 @@ def test_model_cli_on_files_and_spl(cli, tmp_path):
     (lambda d: d["bodies"]["stapes"].update(mass=float("nan")), "NaN is not a JSON number"),
 ])
 def test_model_cli_bad_input_is_one_line(cli, tmp_path, breakage, word):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path)
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     breakage(document)
     source = tmp_path / "model_input.json"
     source.write_text(json.dumps(document).replace("NaN", "NaN"))
@@ -149,7 +152,7 @@ def gp_copy(tmp_path, replace=None, append=""):
 
 
 def test_every_reading_is_selectable_in_specimen_toml(tmp_path):
-    base, _ = chain.specimen_model_input(load_specimen(GP), tmp_path)
+    base, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     cases = {
         'stapes_mass = "nummela"': ('stapes_mass = "as-printed"', lambda d: d["bodies"]["stapes"]["mass"] == 4.958e-6),
         'stapes_tensor = "as-printed"': ('stapes_tensor = "second-moment"',
@@ -160,7 +163,7 @@ def test_every_reading_is_selectable_in_specimen_toml(tmp_path):
     assert base["bodies"]["stapes"]["mass"] == 4.958e-7 and base["elements"][6]["stiffness"][1][5] == -1.57e-2
     for index, (old, (new, holds)) in enumerate(cases.items()):
         folder = gp_copy(tmp_path / str(index), {old: new})
-        document, _ = chain.specimen_model_input(load_specimen(folder), tmp_path)
+        document, _ = model.specimen_model_input(load_specimen(folder), tmp_path)
         assert holds(document), new
         assert document["readings"][new.split()[0]] == "as-printed" or "second-moment" in new
 
@@ -193,7 +196,7 @@ def test_a_human_specimen_gets_human_acoustics_and_the_cochlear_load(tmp_path):
     shutil.copytree(GP, specimen)
     toml = specimen / "specimen.toml"
     toml.write_text(toml.read_text().replace('species = "guinea-pig"', 'species = "human"'))
-    document, _ = chain.specimen_model_input(load_specimen(specimen), tmp_path)
+    document, _ = model.specimen_model_input(load_specimen(specimen), tmp_path)
     assert document["acoustics"]["tm_area_effective_mm2"] == species.constant("human", "tm_area_effective_mm2") != 23.9
     cochlea = next(e for e in document["elements"] if e["name"] == "cochlea")
     assert cochlea["damping"][1] == pytest.approx(21.1e9 * (3.32e-6) ** 2, rel=1e-12)  # c = R A^2
@@ -204,14 +207,14 @@ def test_a_human_specimen_gets_human_acoustics_and_the_cochlear_load(tmp_path):
 
 
 def test_the_cochlear_load_can_be_switched_off_and_is_absent_for_the_guinea_pig(tmp_path):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path)
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     assert not any(e["name"] == "cochlea" for e in document["elements"])
     assert "no sourced cochlear input resistance" in document["cochlear_load"]["why_not"]
     folder = gp_copy(tmp_path, append="")
     text = (folder / "specimen.toml").read_text().replace('[model]\n', '[model]\ncochlear_load = true\n'
                                                           'cochlear_resistance_pa_s_per_m3 = 2e10\nfootplate_area_mm2 = 1.0\n', 1)
     (folder / "specimen.toml").write_text(text)
-    given, _ = chain.specimen_model_input(load_specimen(folder), tmp_path)
+    given, _ = model.specimen_model_input(load_specimen(folder), tmp_path)
     assert next(e for e in given["elements"] if e["name"] == "cochlea")["damping"][1] == pytest.approx(2e10 * 1e-12)
 
 

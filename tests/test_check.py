@@ -6,8 +6,11 @@ import shutil
 import numpy as np
 import pytest
 
-from pipeline import analysis, chain, check, model, seed, validation
-from pipeline.specimen import load_specimen
+from pipeline.dynamics import analysis, assembly
+from pipeline.stages import model, check
+from pipeline.core import seed
+from pipeline.report import validation
+from pipeline.core.specimen import load_specimen
 
 from conftest import REPO
 
@@ -41,7 +44,7 @@ def test_integrity_row_catches_a_changed_value(monkeypatch):
 
 
 def test_seed_integrity_names_every_defect_and_counts_none(tmp_path):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path, readings={"annular_KRYg": "as-printed"})
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path, readings={"annular_KRYg": "as-printed"})
     rows = rows_by_check(check.seed_rows(document))
     assert all(r["section"] == "seed integrity" and not r["counted"] for r in rows.values())
     defects = {name for name, r in rows.items() if r["status"] == "defect"}
@@ -59,7 +62,7 @@ def test_seed_integrity_names_every_defect_and_counts_none(tmp_path):
 def test_tm_passive_interval_is_where_the_smallest_eigenvalue_changes_sign():
     low, high = check.tm_passive_interval()
     assert low < -1.8e-5 < high < 1.8e-4  # the 'passive' reading inside, the printed value outside
-    element = next(e for e in chain.parameters.table_4_6_elements() if e["name"] == "tympanic_membrane")
+    element = next(e for e in model.parameters.table_4_6_elements() if e["name"] == "tympanic_membrane")
     matrix = np.asarray(element["stiffness"], dtype=float)
 
     def lowest(value):
@@ -95,13 +98,13 @@ def test_power_balance_counts_the_work_of_a_circulatory_stiffness():
 
 
 def test_mirror_row_fails_when_the_elements_are_not_mirrored(tmp_path):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path)
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     mirrored = check.mirrored_input(document)
     half = {**mirrored, "elements": document["elements"]}  # geometry mirrored, matrices not
-    ours = analysis.undamped_modes(*(model.assemble(document)[k] for k in ("M", "K")))["frequencies_hz"]
-    theirs = analysis.undamped_modes(*(model.assemble(half)[k] for k in ("M", "K")))["frequencies_hz"]
+    ours = analysis.undamped_modes(*(assembly.assemble(document)[k] for k in ("M", "K")))["frequencies_hz"]
+    theirs = analysis.undamped_modes(*(assembly.assemble(half)[k] for k in ("M", "K")))["frequencies_hz"]
     assert np.max(np.abs(theirs / ours - 1)) > 1e-3
-    whole = analysis.undamped_modes(*(model.assemble(mirrored)[k] for k in ("M", "K")))["frequencies_hz"]
+    whole = analysis.undamped_modes(*(assembly.assemble(mirrored)[k] for k in ("M", "K")))["frequencies_hz"]
     np.testing.assert_allclose(whole, ours, rtol=1e-12)
 
 
@@ -256,8 +259,8 @@ def human_gp_geometry(tmp_path_factory):
     toml = folder / "specimen.toml"
     toml.write_text(toml.read_text().replace('species = "guinea-pig"', 'species = "human"')
                     .replace('parameters = "table-4.6"', 'parameters = "human-x6"'))
-    document, _ = chain.specimen_model_input(load_specimen(folder), folder)
-    assembled = model.assemble(document)
+    document, _ = model.specimen_model_input(load_specimen(folder), folder)
+    assembled = assembly.assemble(document)
     return document, assembled
 
 
@@ -268,7 +271,7 @@ def test_stapes_velocity_per_pascal_uses_the_species_area_and_leads_the_pressure
     context = {"model_input": document, "model_document": assembled}
     row = {"quantity": "stapes_velocity_per_pa", "frequency_hz": 1000.0}
     q = np.linalg.solve(K - (2 * np.pi * 1e3) ** 2 * M + 2j * np.pi * 1e3 * D, h / np.linalg.norm(h[:3]))
-    footplate = model.body_point_jacobian("stapes", document["bodies"]["stapes"]["center_of_mass"],
+    footplate = assembly.body_point_jacobian("stapes", document["bodies"]["stapes"]["center_of_mass"],
                                           document["markers"]["KAR"])[1] @ q
     expected = abs(2j * np.pi * 1e3 * footplate * area)
     assert validation.model_value(row, context)[0] == pytest.approx(expected, rel=1e-9)
@@ -285,7 +288,7 @@ def test_the_tympanometric_crossing_is_where_the_umbo_admittance_is_real(human_g
                                          {"model_input": document, "model_document": assembled, "response": response})
     w = 2 * np.pi * crossing
     q = np.linalg.solve(K - w ** 2 * M + 1j * w * D, h / np.linalg.norm(h[:3]))
-    umbo = model.body_point_jacobian("MIC", document["bodies"]["MIC"]["center_of_mass"], document["markers"]["KH7"])[1] @ q
+    umbo = assembly.body_point_jacobian("MIC", document["bodies"]["MIC"]["center_of_mass"], document["markers"]["KH7"])[1] @ q
     assert abs(np.degrees(np.angle(1j * w * umbo))) < 1.0  # velocity in phase with the force: a real admittance
 
 

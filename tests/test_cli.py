@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pipeline import stl
+from pipeline.mesh import stl
 
 from conftest import SAMPLE, icosphere, one_line_error, run_module
 

@@ -7,8 +7,9 @@ does), so the test sees exactly what `make all` feeds the stages.
 import numpy as np
 import pytest
 
-from pipeline import decimate, massprops, repair, sample_ct, topology
-from pipeline.stl import load_mesh
+from pipeline.stages import decimate, repair, sample_ct
+from pipeline.mesh import massprops, topology
+from pipeline.mesh.stl import load_mesh
 
 from conftest import SAMPLE
 

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline import decimate, massprops, topology
-from pipeline.errors import UserError
-from pipeline.stl import load_mesh, write_stl
+from pipeline.stages import decimate
+from pipeline.mesh import massprops, topology
+from pipeline.core.errors import UserError
+from pipeline.mesh.stl import load_mesh, write_stl
 
 from conftest import SAMPLE, icosphere, punch, torus
 

@@ -9,8 +9,12 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE, random_rotation
-from pipeline import analysis, chain, earside, frame, inertia, landmarks, massprops, model, parameters, seed, specimen
-from pipeline.stl import load_mesh
+from pipeline.dynamics import analysis, assembly, parameters
+from pipeline.stages import model, inertia
+from pipeline.anatomy import earside, frame, landmarks
+from pipeline.mesh import massprops
+from pipeline.core import seed, specimen
+from pipeline.mesh.stl import load_mesh
 
 BONES = ("malleus", "incus", "stapes")
 #: Sign of each generalized coordinate under the mirror (x, y, z, alpha, beta, gamma; y, alpha, gamma).
@@ -45,14 +49,14 @@ def model_input_of(meshes, points, **model_settings):
     bodies = {name: inertia.to_si(body) for name, body in inertia.model_bodies(records).items()}
     bodies = {name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
               for name, b in bodies.items()}
-    markers = chain.markers_in_model_m(points, {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist()})
+    markers = model.markers_in_model_m(points, {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist()})
     settings = {**specimen.DEFAULTS["model"], **model_settings}
     provenance = {"specimen": "test", "species": "human", "parameters": "human-x6"}
-    return chain.build_model_input(bodies, markers, settings, "human", seed.default_readings(), provenance)
+    return model.build_model_input(bodies, markers, settings, "human", seed.default_readings(), provenance)
 
 
 def results(document):
-    assembled = model.assemble(document)
+    assembled = assembly.assemble(document)
     M, D, K, h = (assembled[k] for k in ("M", "D", "K", "h"))
     summary = analysis.modal_summary(M, D, K, document)
     response = analysis.frequency_response(M, D, K, h, frequencies_hz=[300.0, 1000.0, 3000.0],
@@ -60,7 +64,7 @@ def results(document):
     return {
         "frequencies": np.array(summary["undamped_frequencies_hz"]),
         "damping": np.array([m["damping_ratio"] for m in summary["modes"]]),
-        "lever": model.lever_ratio(document["markers"])["ratio"],
+        "lever": assembly.lever_ratio(document["markers"])["ratio"],
         "umbo": response["outputs"]["umbo"]["velocity_per_N"]["value"],
         "footplate": response["outputs"]["footplate"]["velocity_per_N"]["value"],
         "shapes": analysis.undamped_modes(M, K)["shapes"],
@@ -148,7 +152,7 @@ def test_a_stated_side_that_disagrees_with_the_landmarks_is_warned(openear, caps
 
 
 def test_the_seed_side_evidence_reproduces_from_the_openear_eardrum(openear):
-    """pipeline/earside.py reads the seed's tables as a right ear's; the two leanings it rests on, recomputed."""
+    """pipeline/anatomy/earside.py reads the seed's tables as a right ear's; the two leanings it rests on, recomputed."""
     meshes, points = openear
     origin, rotation, _ = frame.stapes_frame(*meshes["stapes"])
     rotation = frame.orient_by_landmarks(rotation, origin, points["KH5"])

@@ -19,9 +19,11 @@ import scipy.io
 import scipy.linalg
 from scipy.spatial import cKDTree
 
-from pipeline import analysis, chain, export, files, mjcf, model
+from pipeline.dynamics import analysis, mjcf, assembly
+from pipeline.stages import model, export
+from pipeline.core import files
 from pipeline.cli import build_parser
-from pipeline.specimen import load_specimen
+from pipeline.core.specimen import load_specimen
 
 from conftest import REPO, SAMPLE, one_line_error, random_rotation
 
@@ -30,8 +32,8 @@ SEED = REPO / "raw_ct" / "gp-seed"
 
 @pytest.fixture(scope="module")
 def seed_model(tmp_path_factory):
-    model_input, _ = chain.specimen_model_input(load_specimen(SEED), tmp_path_factory.mktemp("none"))
-    return model_input, model.assemble(model_input)
+    model_input, _ = model.specimen_model_input(load_specimen(SEED), tmp_path_factory.mktemp("none"))
+    return model_input, assembly.assemble(model_input)
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +65,7 @@ def loaded(path):
 def mujoco_bodies(mj, data):
     """Mass, centre of mass and inertia tensor (model frame) of MuJoCo's loaded bodies."""
     out = {}
-    for name in model.BODIES:
+    for name in assembly.BODIES:
         k = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_BODY, name)
         rotation = data.ximat[k].reshape(3, 3)
         out[name] = (mj.body_mass[k], data.xipos[k].copy(), rotation @ np.diag(mj.body_inertia[k]) @ rotation.T)
@@ -85,7 +87,7 @@ def test_mujoco_loads_the_bodies_and_mass_matrix_of_the_model(seed_model, seed_x
     model_input, assembled = seed_model
     mj, data = loaded(seed_xml)
     assert_bodies_equal(mj, data, model_input["bodies"])
-    assert [mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, k) for k in range(mj.njnt)] == list(model.COORDINATES)
+    assert [mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, k) for k in range(mj.njnt)] == list(assembly.COORDINATES)
     full = np.zeros((mj.nv, mj.nv))
     mujoco.mj_fullM(mj, data, full)
     scale = 1 / np.sqrt(np.diag(assembled["M"]))
@@ -141,7 +143,7 @@ def test_tendons_give_the_symmetric_parts_of_k_and_d(seed_model):
     tensor = next(t for t in tendons if t["name"] == "musculus_tensor_tympani_y")
     element = next(e for e in model_input["elements"] if e["name"] == "musculus_tensor_tympani")
     bodies = {n: {"center_of_mass": np.asarray(b["center_of_mass"])} for n, b in model_input["bodies"].items()}
-    jacobian = model.element_jacobian(element, bodies, {k: np.asarray(v) for k, v in model_input["markers"].items()})
+    jacobian = assembly.element_jacobian(element, bodies, {k: np.asarray(v) for k, v in model_input["markers"].items()})
     assert np.array_equal(tensor["coefficients"], jacobian[1])
     assert (tensor["stiffness"], tensor["damping"]) == (element["stiffness"][1], element["damping"][1])
 
@@ -294,7 +296,7 @@ def test_tables_hold_the_bodies_and_elements(seed_model, tmp_path):
         for kind, letter in (("stiffness", "K"), ("damping", "C")):
             columns = [c for c in elements.columns if c.startswith(f"{letter}_")]
             assert len(columns) == 36
-            assert np.array_equal(row[columns].to_numpy(float).reshape(6, 6), model.element_matrix(element[kind], kind))
+            assert np.array_equal(row[columns].to_numpy(float).reshape(6, 6), assembly.element_matrix(element[kind], kind))
     assert "K_x_alpha_N_per_rad" in elements.columns and "C_gamma_gamma_N_m_s_per_rad" in elements.columns
     markdown = export.bodies_markdown(export.bodies_table(model_input["bodies"]), "t")
     assert "| MIC | 5.738 |" in markdown  # Table 4.3's 5.738e-6 kg in mg
@@ -313,7 +315,7 @@ def seed_stage(seed_model, tmp_path):
 
         def write(tmp):
             files.write_json_atomic(tmp / "model_input.json", model_input)
-            files.write_json_atomic(tmp / "model.json", model.model_document(model_input, assembled))
+            files.write_json_atomic(tmp / "model.json", assembly.model_document(model_input, assembled))
 
         files.write_stage(folder, "06_model", [], {}, write)
         roots.append(tmp_path / name)

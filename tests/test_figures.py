@@ -6,7 +6,8 @@ import trimesh
 from PIL import Image
 
 from conftest import icosphere, random_rotation
-from pipeline import figures, model
+from pipeline.report import figures
+from pipeline.dynamics import assembly
 
 MM = 1e-3
 
@@ -144,7 +145,7 @@ def test_pure_mic_rotation_keeps_its_axis_fixed():
 def test_pure_stapes_piston_moves_every_stapes_point_alike():
     points = np.random.default_rng(5).normal(size=(50, 3)) * MM
     shape = np.zeros(9)
-    shape[model.COORDINATES.index("y_stapes")] = 2e-9
+    shape[assembly.COORDINATES.index("y_stapes")] = 2e-9
     moved = figures.body_motion(points, "stapes", [0.0, -0.4 * MM, 0.0], shape)
     np.testing.assert_allclose(moved, np.tile([0.0, 2e-9, 0.0], (50, 1)), atol=1e-24)
     np.testing.assert_allclose(figures.body_motion(points, "MIC", [0.0, -1.6 * MM, 0.7 * MM], shape), 0.0)
@@ -155,8 +156,8 @@ def test_body_motion_agrees_with_the_model_jacobian():
     shape = rng.normal(size=9) + 1j * rng.normal(size=9)
     center = rng.normal(size=3) * MM
     points = rng.normal(size=(5, 3)) * MM
-    for body in model.BODIES:
-        expected = np.array([model.body_point_jacobian(body, center, p)[:3] @ shape for p in points])
+    for body in assembly.BODIES:
+        expected = np.array([assembly.body_point_jacobian(body, center, p)[:3] @ shape for p in points])
         np.testing.assert_allclose(figures.body_motion(points, body, center, shape), expected, rtol=1e-12)
     pairs = np.column_stack([shape.real, shape.imag]).tolist()
     np.testing.assert_allclose(figures.body_motion(points, "MIC", center, pairs),

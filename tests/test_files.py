@@ -81,10 +81,10 @@ def test_json_input_must_be_strict_json_of_the_right_kind(cli, tmp_path):
 
 
 def test_a_number_beyond_any_ossicle_model_is_refused(cli, tmp_path):
-    from pipeline import chain
-    from pipeline.specimen import load_specimen
+    from pipeline.stages import model
+    from pipeline.core.specimen import load_specimen
 
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path / "o")
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path / "o")
     document["excitation"]["direction"] = [0.0, 1e300, 0.0]  # normalizing it would overflow to h = 0
     path = tmp_path / "model_input.json"
     path.write_text(json.dumps(document))

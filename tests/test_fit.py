@@ -15,8 +15,10 @@ import shutil
 import numpy as np
 import pytest
 
-from pipeline import chain, fit, stability, targets
-from pipeline.specimen import load_specimen
+from pipeline.stages import model
+from pipeline.inference import fit, targets
+from pipeline.dynamics import stability
+from pipeline.core.specimen import load_specimen
 
 from conftest import REPO, one_line_error
 
@@ -26,7 +28,7 @@ HEADER = "quantity,frequency_hz,value,phase_deg,sd,unit,source\n"
 
 @pytest.fixture(scope="module")
 def gp_input(tmp_path_factory):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path_factory.mktemp("out"))
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path_factory.mktemp("out"))
     return document
 
 
@@ -178,7 +180,7 @@ def test_fit_cli_writes_the_four_files_and_refuses_unknown_elements(cli, gp_inpu
 def test_stage_06_runs_the_specimen_fit(tmp_path):
     specimen = tmp_path / "gp"
     shutil.copytree(GP, specimen)
-    chain.run_specimen(load_specimen(specimen), tmp_path / "outputs")
+    model.run_specimen(load_specimen(specimen), tmp_path / "outputs")
     fit_dir = tmp_path / "outputs" / "gp" / "06_model" / "fit"
     document = json.loads((fit_dir / "fit.json").read_text())
     identified = json.loads((fit_dir / "model_input.json").read_text())
@@ -188,14 +190,14 @@ def test_stage_06_runs_the_specimen_fit(tmp_path):
     toml = specimen / "specimen.toml"
     toml.write_text(toml.read_text().replace('free = ["lig_annulare.stiffness"]', 'free = "lig_annulare"'))
     with pytest.raises(Exception, match=r"\[fit\] free must be a list"):
-        chain.run_specimen(load_specimen(specimen), tmp_path / "outputs")
+        model.run_specimen(load_specimen(specimen), tmp_path / "outputs")
 
 
 def test_model_values_are_the_frequency_response_of_the_analysis(gp_input):
     """Each response target is the analysis' own response (an independent code path), per newton and per pascal."""
-    from pipeline import analysis, model
+    from pipeline.dynamics import analysis, assembly
 
-    assembled = model.assemble(gp_input)
+    assembled = assembly.assemble(gp_input)
     area = targets.tm_area_m2(gp_input)
     frequencies = np.array([300.0, 1000.0, 4000.0])
     response = analysis.frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,

@@ -14,9 +14,9 @@ from scipy import sparse, spatial
 from scipy.sparse import csgraph
 from scipy.sparse import linalg as sparse_linalg
 
-from pipeline import holefill, massprops, topology
-from pipeline.errors import UserError
-from pipeline.stl import face_normals, load_mesh
+from pipeline.mesh import holefill, massprops, topology
+from pipeline.core.errors import UserError
+from pipeline.mesh.stl import face_normals, load_mesh
 
 from conftest import SAMPLE, icosphere, random_rotation, torus
 

@@ -4,8 +4,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline import frame, inertia, massprops, rigidbody, seed
-from pipeline.stl import load_mesh, merge_vertices
+from pipeline.anatomy import frame
+from pipeline.stages import inertia
+from pipeline.mesh import massprops
+from pipeline.dynamics import rigidbody
+from pipeline.core import seed
+from pipeline.mesh.stl import load_mesh, merge_vertices
 
 from conftest import SAMPLE, box, random_rotation
 
@@ -92,7 +96,7 @@ def test_seed_tables_keep_printed_values_and_offer_corrections():
 
 def test_frame_survives_stair_steps():
     """The same synthetic stapes voxelized at 20 um and surfaced by marching cubes, as a CT export."""
-    from pipeline import voxels
+    from pipeline.mesh import voxels
 
     rotation = random_rotation(np.random.default_rng(8))
     vertices, faces = synthetic_stapes(rotation, np.zeros(3))

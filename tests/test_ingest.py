@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from pipeline import ingest, stl
-from pipeline.files import sha256_file
-from pipeline.specimen import load_specimen
+from pipeline.stages import ingest
+from pipeline.mesh import stl
+from pipeline.core.files import sha256_file
+from pipeline.core.specimen import load_specimen
 
 from conftest import SAMPLE, icosphere, torus
 

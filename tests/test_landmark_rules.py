@@ -7,9 +7,10 @@ import pytest
 import trimesh
 
 from conftest import SAMPLE, box, random_rotation
-from pipeline import earside, inertia, landmark_rules, landmarks
-from pipeline.specimen import load_specimen
-from pipeline.stl import load_mesh
+from pipeline.anatomy import earside, landmark_rules, landmarks
+from pipeline.stages import inertia
+from pipeline.core.specimen import load_specimen
+from pipeline.mesh.stl import load_mesh
 
 BONES = ("malleus", "incus", "stapes")
 

@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from pipeline import landmarks as lm
-from pipeline.errors import UserError
-from pipeline.frame import stapes_frame
-from pipeline.stl import load_mesh
+from pipeline.anatomy import landmarks as lm
+from pipeline.core.errors import UserError
+from pipeline.anatomy.frame import stapes_frame
+from pipeline.mesh.stl import load_mesh
 
 from conftest import REPO, SAMPLE, box
 

@@ -19,10 +19,11 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 
-from pipeline import layers, massprops, topology
-from pipeline.errors import UserError
-from pipeline.specimen import load_specimen
-from pipeline.stl import load_mesh, write_stl
+from pipeline.stages import layers
+from pipeline.mesh import massprops, topology
+from pipeline.core.errors import UserError
+from pipeline.core.specimen import load_specimen
+from pipeline.mesh.stl import load_mesh, write_stl
 
 from conftest import SAMPLE, box, icosphere
 
@@ -158,7 +159,7 @@ def test_field_is_exact_at_every_corner_of_every_cell_the_surface_crosses():
     # contour is that of a fully exact field.
     from scipy import ndimage
 
-    from pipeline import voxels
+    from pipeline.mesh import voxels
 
     vertices, faces = icosphere(4)
     t, h = 0.2, 0.02

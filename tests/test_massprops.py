@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline import massprops
-from pipeline.stl import write_stl
+from pipeline.mesh import massprops
+from pipeline.mesh.stl import write_stl
 
 from conftest import box, icosphere, random_rotation, torus, unit_tetrahedron
 

@@ -1,4 +1,4 @@
-"""Mesh formats (pipeline/meshes.py), scene transforms, and the merge tolerance.
+"""Mesh formats (pipeline/mesh/formats.py), scene transforms, and the merge tolerance.
 
 The OpenEar bones (raw_ct/openear-alpha/, CC BY 4.0, Sieber et al. 2019) are
 written to OBJ, PLY, OFF, GLB, glTF and 3MF by trimesh inside each test; no
@@ -12,8 +12,9 @@ import pytest
 import trimesh
 from trimesh.exchange import gltf, obj, off, ply, threemf
 
-from pipeline import ingest, massprops, meshes, stl
-from pipeline.errors import UserError
+from pipeline.stages import ingest
+from pipeline.mesh import massprops, formats, stl
+from pipeline.core.errors import UserError
 
 from conftest import SAMPLE, icosphere, random_rotation
 
@@ -70,7 +71,7 @@ def test_every_format_gives_the_same_bone(tmp_path, name):
     suffixes = {".OBJ": 1e-15, ".ply": 0.0, ".Off": 1e-15, ".glb": 0.0, ".gltf": 0.0, ".3MF": 0.0}
     for suffix, coordinate_error in suffixes.items():
         path = export(tmp_path / f"{name}{suffix}", as_trimesh(vertices, faces))
-        read_vertices, read_faces, fmt = meshes.read_mesh(path, "mm")
+        read_vertices, read_faces, fmt = formats.read_mesh(path, "mm")
         assert fmt == suffix.lower()[1:]
         # The same triangles in the same order: the same merged arrays as the STL route.
         assert np.array_equal(read_faces, faces), suffix
@@ -83,7 +84,7 @@ def test_every_format_gives_the_same_bone(tmp_path, name):
 
 def test_stl_route_is_unchanged():
     vertices, faces, _ = stl.load_mesh(SAMPLE / "incus.stl")
-    mesh = meshes.read_mesh_file(SAMPLE / "incus.stl")
+    mesh = formats.read_mesh_file(SAMPLE / "incus.stl")
     assert mesh.format == "ascii" and np.array_equal(mesh.faces, faces) and np.array_equal(mesh.vertices_mm, vertices)
     assert (mesh.merge_tolerance, mesh.vertices_merged_by_tolerance, mesh.unreferenced_vertices) == (0.0, 0, 0)
 
@@ -91,17 +92,17 @@ def test_stl_route_is_unchanged():
 def test_units_come_from_the_caller_and_cm_is_ten_mm(tmp_path):
     vertices, faces = bone("stapes")
     path = export(tmp_path / "stapes.glb", as_trimesh(vertices / 10.0, faces))  # glTF says metres; ignored
-    read_vertices, _, _ = meshes.read_mesh(path, "cm")
+    read_vertices, _, _ = formats.read_mesh(path, "cm")
     assert np.abs(read_vertices - vertices).max() < 1e-6
-    read_um, _, _ = meshes.read_mesh(path, "um")
+    read_um, _, _ = formats.read_mesh(path, "um")
     assert np.abs(read_um * 1e4 - read_vertices).max() < 1e-9
 
 
 def test_3mf_unit_that_disagrees_is_warned(tmp_path, capsys):
     path = export(tmp_path / "stapes.3mf", as_trimesh(*bone("stapes")))
-    meshes.read_mesh(path, "mm")
+    formats.read_mesh(path, "mm")
     assert capsys.readouterr().err == ""
-    meshes.read_mesh(path, "um")
+    formats.read_mesh(path, "um")
     err = capsys.readouterr().err
     assert "declares its units as mm" in err and "read in um" in err and len(err.strip().splitlines()) == 1
 
@@ -118,7 +119,7 @@ def test_node_transform_is_applied(tmp_path, suffix):
     matrix[:3, :3], matrix[:3, 3] = scale * rotation, shift
     scene = trimesh.Scene()
     scene.add_geometry(as_trimesh(vertices, faces), node_name="malleus", transform=matrix)
-    read_vertices, read_faces, _ = meshes.read_mesh(export(tmp_path / f"moved{suffix}", scene))
+    read_vertices, read_faces, _ = formats.read_mesh(export(tmp_path / f"moved{suffix}", scene))
     read_volume, read_centroid, read_record = volume_and_centroid(read_vertices, read_faces)
     assert read_volume == pytest.approx(scale**3 * volume, rel=1e-9)
     assert np.abs(read_centroid - (scale * rotation @ centroid + shift)).max() < 1e-9 * 10
@@ -133,7 +134,7 @@ def test_mirroring_node_keeps_the_surface_outward(tmp_path):
     mirror = np.diag([1.0, 1.0, -1.0, 1.0])
     scene = trimesh.Scene()
     scene.add_geometry(as_trimesh(vertices, faces), node_name="incus", transform=mirror)
-    read_vertices, read_faces, _ = meshes.read_mesh(export(tmp_path / "mirrored.glb", scene))
+    read_vertices, read_faces, _ = formats.read_mesh(export(tmp_path / "mirrored.glb", scene))
     report = ingest.mesh_report(read_vertices, read_faces)
     assert report["orientation"] == "outward" and report["signed_volume_mm3"] == pytest.approx(volume, rel=1e-9)
     assert np.allclose(volume_and_centroid(read_vertices, read_faces)[1], centroid * [1, 1, -1], atol=1e-9)
@@ -145,7 +146,7 @@ def test_geometries_of_one_file_are_concatenated(tmp_path, suffix):
     parts = [bone(name) for name in BONES]
     for name, (vertices, faces) in zip(BONES, parts):
         scene.add_geometry(as_trimesh(vertices, faces), node_name=name)
-    read_vertices, read_faces, _ = meshes.read_mesh(export(tmp_path / f"chain{suffix}", scene))
+    read_vertices, read_faces, _ = formats.read_mesh(export(tmp_path / f"chain{suffix}", scene))
     assert len(read_faces) == sum(len(f) for _, f in parts)
     total = sum(volume_and_centroid(v, f)[0] for v, f in parts)
     assert volume_and_centroid(read_vertices, read_faces)[0] == pytest.approx(total, rel=1e-9)
@@ -161,7 +162,7 @@ def test_obj_objects_are_concatenated(tmp_path):
     text += "".join(f"f {i + n + 1} {j + n + 1} {k + n + 1}\n" for i, j, k in b[1])
     path = tmp_path / "two.obj"
     path.write_text(text)
-    vertices, faces, _ = meshes.read_mesh(path)
+    vertices, faces, _ = formats.read_mesh(path)
     assert len(faces) == 2 * len(a[1]) and len(vertices) == 2 * n
     assert ingest.mesh_report(vertices, faces)["connected_components"] == 2
 
@@ -172,9 +173,9 @@ def test_degenerate_faces_kept_unreferenced_vertices_counted(tmp_path):
     faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3], [0, 5, 1], [3, 3, 2]])  # two degenerate
     stl_path = tmp_path / "t.stl"
     stl.write_stl(stl_path, vertices, faces)
-    reference = meshes.read_mesh_file(stl_path)
+    reference = formats.read_mesh_file(stl_path)
     for suffix in (".ply", ".off", ".glb"):
-        mesh = meshes.read_mesh_file(export(tmp_path / f"t{suffix}", as_trimesh(vertices, faces)))
+        mesh = formats.read_mesh_file(export(tmp_path / f"t{suffix}", as_trimesh(vertices, faces)))
         assert np.array_equal(mesh.faces, reference.faces), suffix
         assert np.array_equal(mesh.vertices_mm, reference.vertices_mm), suffix
         assert mesh.unreferenced_vertices == 1, suffix  # vertex 4 is in the file, on no triangle
@@ -215,7 +216,7 @@ def test_bad_files_are_one_line_errors(tmp_path, name):
     path = tmp_path / name
     path.write_bytes(data)
     with pytest.raises(UserError) as info:
-        meshes.read_mesh(path)
+        formats.read_mesh(path)
     message = str(info.value)
     assert message.startswith(str(path)) and fragment in message and "\n" not in message
 
@@ -223,16 +224,16 @@ def test_bad_files_are_one_line_errors(tmp_path, name):
 def test_gltf_without_its_buffer(tmp_path):
     path = _gltf_without_buffer(tmp_path)
     with pytest.raises(UserError, match="cannot be read as GLTF") as info:
-        meshes.read_mesh(path)
+        formats.read_mesh(path)
     assert "\n" not in str(info.value)
 
 
 def test_missing_and_folder(tmp_path):
     with pytest.raises(UserError, match="no such file"):
-        meshes.read_mesh(tmp_path / "gone.glb")
+        formats.read_mesh(tmp_path / "gone.glb")
     (tmp_path / "folder.obj").mkdir()
     with pytest.raises(UserError, match="is a directory"):
-        meshes.read_mesh(tmp_path / "folder.obj")
+        formats.read_mesh(tmp_path / "folder.obj")
 
 
 def test_cli_on_a_corrupt_file_exits_2_and_writes_nothing(cli, tmp_path):
@@ -301,7 +302,7 @@ def cad_soup(relative_offset, seed=0):
     else:
         rng = np.random.default_rng(seed)
         step = rng.normal(size=triangles[1::2].shape)
-        step *= relative_offset * meshes.bounding_box_diagonal(vertices) / np.linalg.norm(step, axis=-1, keepdims=True)
+        step *= relative_offset * formats.bounding_box_diagonal(vertices) / np.linalg.norm(step, axis=-1, keepdims=True)
         triangles[1::2] += step
     return vertices, faces, triangles
 
@@ -319,18 +320,18 @@ def test_corners_a_float_step_apart_merge_where_trimesh_merges(tmp_path):
     read, _ = stl.read_stl(path)
     exact_vertices, exact_faces = stl.merge_vertices(read)
     assert ingest.mesh_report(exact_vertices, exact_faces)["boundary_edges"] > 0  # exact merge leaves it open
-    mesh = meshes.read_mesh_file(path)
+    mesh = formats.read_mesh_file(path)
     report = ingest.mesh_report(mesh.vertices_mm, mesh.faces)
     assert report["closed"] and report["genus"] == 0 and len(mesh.vertices_mm) == len(vertices)
     assert mesh.vertices_merged_by_tolerance == len(exact_vertices) - len(vertices) > 0
-    assert mesh.merge_tolerance == meshes.MERGE_TOLERANCE
-    assert mesh.merge_tolerance_mm == pytest.approx(1e-9 * meshes.bounding_box_diagonal(mesh.vertices_mm))
+    assert mesh.merge_tolerance == formats.MERGE_TOLERANCE
+    assert mesh.merge_tolerance_mm == pytest.approx(1e-9 * formats.bounding_box_diagonal(mesh.vertices_mm))
     reference = trimesh_merged(triangles)
     assert reference.is_watertight and len(reference.vertices) == len(mesh.vertices_mm)
     assert report["signed_volume_mm3"] == pytest.approx(reference.volume, rel=1e-12)
     # The same soup as OBJ (one vertex per corner) closes the same way.
     soup = as_trimesh(triangles.reshape(-1, 3), np.arange(len(faces) * 3).reshape(-1, 3))
-    from_obj = meshes.read_mesh_file(export(tmp_path / "cad.obj", soup))
+    from_obj = formats.read_mesh_file(export(tmp_path / "cad.obj", soup))
     assert from_obj.vertices_merged_by_tolerance == mesh.vertices_merged_by_tolerance
     assert ingest.mesh_report(from_obj.vertices_mm, from_obj.faces)["closed"]
 
@@ -338,11 +339,11 @@ def test_corners_a_float_step_apart_merge_where_trimesh_merges(tmp_path):
 def test_corners_1e6_apart_need_a_larger_tolerance(tmp_path):
     vertices, faces, triangles = cad_soup(1e-6)
     path = exact_ascii_stl(tmp_path / "cad.stl", triangles)
-    default = meshes.read_mesh_file(path)
+    default = formats.read_mesh_file(path)
     assert not ingest.mesh_report(default.vertices_mm, default.faces)["closed"]
     assert default.merge_tolerance == 1e-9 and default.vertices_merged_by_tolerance == 0
     assert not trimesh_merged(triangles).is_watertight  # trimesh's merge does not close it either
-    wider = meshes.read_mesh_file(path, merge_tolerance=1e-5)
+    wider = formats.read_mesh_file(path, merge_tolerance=1e-5)
     report = ingest.mesh_report(wider.vertices_mm, wider.faces)
     assert report["closed"] and len(wider.vertices_mm) == len(vertices)
     assert wider.merge_tolerance == 1e-5 and wider.vertices_merged_by_tolerance > 0
@@ -351,7 +352,7 @@ def test_corners_1e6_apart_need_a_larger_tolerance(tmp_path):
 
 def test_real_holes_stay_open():
     vertices, faces = icosphere(2)
-    merged_vertices, merged_faces, merged = meshes.merge_close_vertices(vertices, faces[3:], 1e-3)
+    merged_vertices, merged_faces, merged = formats.merge_close_vertices(vertices, faces[3:], 1e-3)
     assert merged == 0 and np.array_equal(merged_faces, faces[3:]) and len(merged_vertices) == len(vertices)
 
 
@@ -369,7 +370,7 @@ def test_close_corners_inside_the_surface_are_left_alone(tmp_path):
     faces = np.concatenate([np.delete(faces, [0, other, far], axis=0), split])
     path = tmp_path / "split.ply"
     path.write_bytes(ply.export_ply(as_trimesh(vertices, faces), encoding="binary"))
-    mesh = meshes.read_mesh_file(path, merge_tolerance=1e-6)
+    mesh = formats.read_mesh_file(path, merge_tolerance=1e-6)
     assert mesh.merge_tolerance == 1e-6 and mesh.vertices_merged_by_tolerance == 0
     report = ingest.mesh_report(mesh.vertices_mm, mesh.faces)
     assert report["degenerate_faces"] == 0 and report["boundary_loops"] == 1 and len(mesh.vertices_mm) == p + 1
@@ -378,7 +379,7 @@ def test_close_corners_inside_the_surface_are_left_alone(tmp_path):
 def test_merge_close_vertices_keeps_the_first_of_each_group():
     triangles = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[1e-12, 0, 0], [0, 0, 1], [1, 0, 0]]], dtype=float)
     vertices, faces = stl.merge_vertices(triangles)
-    merged_vertices, merged_faces, merged = meshes.merge_close_vertices(vertices, faces, 1e-9)
+    merged_vertices, merged_faces, merged = formats.merge_close_vertices(vertices, faces, 1e-9)
     assert merged == 1 and merged_faces.tolist() == [[0, 1, 2], [0, 3, 1]]
     assert merged_vertices[0].tolist() == [0.0, 0.0, 0.0]
 

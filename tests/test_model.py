@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from conftest import random_rotation
-from pipeline import files, model
-from pipeline.errors import UserError
+from pipeline.core import files
+from pipeline.dynamics import assembly
+from pipeline.core.errors import UserError
 
 MM = 1e-3
 
@@ -133,10 +134,10 @@ def as_matrix(value):
 
 
 def test_coordinates_in_the_order_of_eq_4_1():
-    assert model.COORDINATES == ("x_MIC", "y_MIC", "z_MIC", "alpha_MIC", "beta_MIC", "gamma_MIC",
+    assert assembly.COORDINATES == ("x_MIC", "y_MIC", "z_MIC", "alpha_MIC", "beta_MIC", "gamma_MIC",
                                  "y_stapes", "alpha_stapes", "gamma_stapes")
-    result = model.assemble(seed_input())
-    assert result["coordinates"] == list(model.COORDINATES)
+    result = assembly.assemble(seed_input())
+    assert result["coordinates"] == list(assembly.COORDINATES)
     assert {key: np.shape(result[key]) for key in ("M", "D", "K", "h")} == {
         "M": (9, 9), "D": (9, 9), "K": (9, 9), "h": (9,)}
 
@@ -145,7 +146,7 @@ def test_spring_at_the_stapes_centre_touches_only_its_own_coordinates():
     k, k_alpha, k_gamma = 50.0, 2e-5, 3e-5
     # x, z and beta are locked: their stiffness must not appear anywhere.
     element = spring("s", "C", "ground", "stapes", [7.0, k, 9.0, k_alpha, 4e-5, k_gamma])
-    stiffness = model.assemble(with_elements(element, markers={"C": STAPES_CENTER}))["K"]
+    stiffness = assembly.assemble(with_elements(element, markers={"C": STAPES_CENTER}))["K"]
     expected = np.zeros((9, 9))
     expected[6, 6], expected[7, 7], expected[8, 8] = k, k_alpha, k_gamma
     assert np.array_equal(stiffness, expected)
@@ -153,7 +154,7 @@ def test_spring_at_the_stapes_centre_touches_only_its_own_coordinates():
 
 def test_y_spring_alone_gives_k_on_y_stapes_and_nothing_else():
     k = 16.0
-    stiffness = model.assemble(with_elements(spring("s", "C", "ground", "stapes", [0, k, 0, 0, 0, 0]),
+    stiffness = assembly.assemble(with_elements(spring("s", "C", "ground", "stapes", [0, k, 0, 0, 0, 0]),
                                              markers={"C": STAPES_CENTER}))["K"]
     assert stiffness[6, 6] == k
     stiffness[6, 6] = 0.0
@@ -172,7 +173,7 @@ def test_offset_spring_on_the_mic_couples_translation_and_rotation(offset_axis, 
     point[offset_axis] += d
     values = [0.0] * 6
     values[spring_axis] = k
-    stiffness = model.assemble(with_elements(spring("s", "P", "ground", "MIC", values),
+    stiffness = assembly.assemble(with_elements(spring("s", "P", "ground", "MIC", values),
                                              markers={"P": point.tolist()}))["K"]
     expected = np.zeros((9, 9))
     expected[spring_axis, spring_axis] = k
@@ -182,7 +183,7 @@ def test_offset_spring_on_the_mic_couples_translation_and_rotation(offset_axis, 
 
 
 def test_mass_matrix_blocks_come_from_the_inputs():
-    mass = model.assemble(seed_input())["M"]
+    mass = assembly.assemble(seed_input())["M"]
     assert np.array_equal(mass[:3, :3], 5.738e-6 * np.eye(3))
     assert np.allclose(mass[3:6, 3:6], MIC_INERTIA, rtol=1e-15, atol=0)
     assert mass[6, 6] == 0.4e-6
@@ -196,7 +197,7 @@ def test_mass_matrix_blocks_come_from_the_inputs():
 def test_h_of_a_unit_force_along_y_at_the_umbo_is_r_cross_y():
     data = seed_input()
     data["excitation"]["amplitude"] = 1.0
-    h = model.assemble(data)["h"]
+    h = assembly.assemble(data)["h"]
     r = np.array(MARKERS["KH7"]) - np.array(MIC_CENTER)
     # Moment of y_hat at r about the centre of gravity: r x y_hat = (-r_z, 0, r_x).
     assert np.allclose(h, [0, 1, 0, -r[2], 0, r[0], 0, 0, 0], rtol=1e-14, atol=1e-18)
@@ -204,9 +205,9 @@ def test_h_of_a_unit_force_along_y_at_the_umbo_is_r_cross_y():
 
 def test_h_takes_the_amplitude_and_only_the_sense_of_the_direction():
     data = seed_input()
-    reference = model.assemble(data)["h"]
+    reference = assembly.assemble(data)["h"]
     data["excitation"]["direction"] = [0.0, 2.5, 0.0]
-    scaled = model.assemble(data)
+    scaled = assembly.assemble(data)
     assert np.allclose(scaled["h"], reference, rtol=1e-15, atol=0)
     assert scaled["excitation"]["direction"] == [0.0, 1.0, 0.0]
     assert scaled["h"][1] == pytest.approx(0.748e-6, rel=1e-15, abs=0)
@@ -215,7 +216,7 @@ def test_h_takes_the_amplitude_and_only_the_sense_of_the_direction():
 def test_h_of_a_force_on_the_stapes_lands_on_its_coordinates():
     data = seed_input()
     data["excitation"].update(marker="KAR", body="stapes", direction=[1.0, 1.0, 0.0], amplitude=np.sqrt(2))
-    h = model.assemble(data)["h"]
+    h = assembly.assemble(data)["h"]
     r = np.array(MARKERS["KAR"]) - np.array(STAPES_CENTER)
     moment = np.cross(r, [1.0, 1.0, 0.0])
     # x is locked: only the y component and the alpha, gamma moments remain.
@@ -231,7 +232,7 @@ def test_symmetric_elements_give_symmetric_positive_semidefinite_k_and_d():
     for element in data["elements"]:
         a, b = rng.normal(size=(6, 6)), rng.normal(size=(6, 6))
         element["stiffness"], element["damping"] = (a @ a.T).tolist(), (b @ b.T).tolist()
-    result = model.assemble(data)
+    result = assembly.assemble(data)
     for key in ("K", "D"):
         matrix = result[key]
         assert np.allclose(matrix, matrix.T, rtol=0, atol=1e-14 * np.abs(matrix).max()), key
@@ -240,9 +241,9 @@ def test_symmetric_elements_give_symmetric_positive_semidefinite_k_and_d():
 
 def test_non_symmetric_annular_ligament_stays_non_symmetric_and_transposes():
     annular = annular_matrix()
-    forward = model.assemble(with_elements(spring("lig_annulare", "KAR", "ground", "stapes", annular.tolist())))["K"]
+    forward = assembly.assemble(with_elements(spring("lig_annulare", "KAR", "ground", "stapes", annular.tolist())))["K"]
     assert not np.allclose(forward, forward.T, rtol=1e-6, atol=0)
-    backward = model.assemble(with_elements(spring("lig_annulare", "KAR", "ground", "stapes", annular.T.tolist())))["K"]
+    backward = assembly.assemble(with_elements(spring("lig_annulare", "KAR", "ground", "stapes", annular.T.tolist())))["K"]
     assert np.allclose(backward, forward.T, rtol=1e-13, atol=1e-13 * np.abs(forward).max())
 
 
@@ -251,7 +252,7 @@ def test_k_is_linear_in_the_element_matrices():
     first, second = rng.normal(size=(6, 6)), rng.normal(size=(6, 6))
 
     def stiffness(matrix):
-        return model.assemble(with_elements(spring("e", "KH7", "ground", "MIC", matrix.tolist())))["K"]
+        return assembly.assemble(with_elements(spring("e", "KH7", "ground", "MIC", matrix.tolist())))["K"]
 
     combined = stiffness(2.0 * first - 0.5 * second)
     assert np.allclose(combined, 2.0 * stiffness(first) - 0.5 * stiffness(second),
@@ -261,8 +262,8 @@ def test_k_is_linear_in_the_element_matrices():
 def test_element_direction_does_not_matter():
     # Swapping A and B flips G, which G^T K_e G does not see.
     joint = dict(zip(("stiffness", "damping"), (annular_matrix().tolist(), TABLE_4_6_JOINT[1])))
-    forward = model.assemble(with_elements(dict(spring("j", "KAS", "MIC", "stapes", None), **joint)))
-    backward = model.assemble(with_elements(dict(spring("j", "KAS", "stapes", "MIC", None), **joint)))
+    forward = assembly.assemble(with_elements(dict(spring("j", "KAS", "MIC", "stapes", None), **joint)))
+    backward = assembly.assemble(with_elements(dict(spring("j", "KAS", "stapes", "MIC", None), **joint)))
     assert np.allclose(forward["K"], backward["K"], rtol=1e-14, atol=0)
     assert np.allclose(forward["D"], backward["D"], rtol=1e-14, atol=0)
 
@@ -273,7 +274,7 @@ def test_joint_transmits_no_force_when_both_bodies_move_as_one():
     joint_point = np.array(MARKERS["KAS"])
     data = with_elements(spring("incudo_stapedial_joint", "KAS", "MIC", "stapes", *TABLE_4_6_JOINT))
     data["bodies"]["stapes"]["center_of_mass"] = (joint_point + np.array([0.2, 0.0, -0.3]) * MM).tolist()
-    stiffness = model.assemble(data)["K"]
+    stiffness = assembly.assemble(data)["K"]
 
     common_translation = np.zeros(9)
     common_translation[[1, 6]] = 3e-9  # y_MIC = y_stapes, no rotation
@@ -296,7 +297,7 @@ def test_joint_transmits_no_force_when_both_bodies_move_as_one():
 
 def test_virtual_work_of_all_elements_matches_the_assembled_matrices():
     data = seed_input()
-    result = model.assemble(data)
+    result = assembly.assemble(data)
     rng = np.random.default_rng(11)
     for _ in range(5):
         q, dq = rng.normal(size=(2, 9)) * np.array([1e-8] * 3 + [1e-5] * 3 + [1e-8] + [1e-5] * 2)
@@ -311,27 +312,27 @@ def test_virtual_work_of_all_elements_matches_the_assembled_matrices():
 
 
 def test_body_point_jacobian_of_ground_is_zero_and_of_a_body_its_own_columns():
-    assert not model.body_point_jacobian("ground", None, [1.0, 2.0, 3.0]).any()
-    jacobian = model.body_point_jacobian("stapes", [0.0, 0.0, 0.0], [1.0, 2.0, 3.0])
+    assert not assembly.body_point_jacobian("ground", None, [1.0, 2.0, 3.0]).any()
+    jacobian = assembly.body_point_jacobian("stapes", [0.0, 0.0, 0.0], [1.0, 2.0, 3.0])
     assert not jacobian[:, :6].any()
-    mic = model.body_point_jacobian("MIC", [0.0, 0.0, 0.0], [1.0, 2.0, 3.0])
+    mic = assembly.body_point_jacobian("MIC", [0.0, 0.0, 0.0], [1.0, 2.0, 3.0])
     assert not mic[:, 6:].any()
     q = np.arange(1.0, 10.0)
     assert np.allclose(mic @ q, np.concatenate([q[:3] + np.cross(q[3:6], [1.0, 2.0, 3.0]), q[3:6]]), rtol=1e-15, atol=0)
 
 
 def test_element_matrix_diagonal_and_full():
-    assert np.array_equal(model.element_matrix([1, 2, 3, 4, 5, 6], "x"), np.diag([1.0, 2, 3, 4, 5, 6]))
+    assert np.array_equal(assembly.element_matrix([1, 2, 3, 4, 5, 6], "x"), np.diag([1.0, 2, 3, 4, 5, 6]))
     full = np.arange(36.0).reshape(6, 6)
-    assert np.array_equal(model.element_matrix(full.tolist(), "x"), full)
+    assert np.array_equal(assembly.element_matrix(full.tolist(), "x"), full)
 
 
 def test_document_is_json_with_the_promised_keys():
     data = seed_input()
-    document = model.model_document(data, model.assemble(data))
+    document = assembly.model_document(data, assembly.assemble(data))
     assert set(document) == {"coordinates", "M", "D", "K", "h", "units", "excitation", "elements", "provenance"}
     parsed = json.loads(files.json_text(document))
-    assert parsed["coordinates"] == list(model.COORDINATES)
+    assert parsed["coordinates"] == list(assembly.COORDINATES)
     assert np.shape(parsed["K"]) == (9, 9) and np.shape(parsed["h"]) == (9,)
     assert parsed["units"]["K"]["translation-translation"] == "N/m"
     assert parsed["units"]["coordinates"]["alpha_stapes"] == "rad"
@@ -345,7 +346,7 @@ def test_document_is_json_with_the_promised_keys():
 
 
 def test_seed_model_has_a_positive_definite_mass_matrix_and_a_non_symmetric_k():
-    result = model.assemble(seed_input())
+    result = assembly.assemble(seed_input())
     assert np.linalg.eigvalsh(result["M"]).min() > 0
     assert not np.allclose(result["K"], result["K"].T, rtol=1e-6, atol=0)  # the annular ligament, kept as given
 
@@ -356,7 +357,7 @@ def test_seed_model_has_a_positive_definite_mass_matrix_and_a_non_symmetric_k():
 def test_lever_ratio_on_a_hand_made_geometry():
     markers = {"KH5": [0.0, 0.0, 0.0], "KA1": [1e-3, 0.0, 0.0],
                "KH7": [0.5e-3, 3e-3, 4e-3], "KAS": [2e-3, 0.6e-3, 0.8e-3]}
-    lever = model.lever_ratio(markers)
+    lever = assembly.lever_ratio(markers)
     assert lever["L1_m"] == pytest.approx(5e-3, rel=1e-14, abs=0)
     assert lever["L2_m"] == pytest.approx(1e-3, rel=1e-14, abs=0)
     assert lever["ratio"] == pytest.approx(5.0, rel=1e-14, abs=0)
@@ -364,16 +365,16 @@ def test_lever_ratio_on_a_hand_made_geometry():
     # Distances from a line do not change when the whole geometry is moved rigidly.
     rotation, shift = random_rotation(np.random.default_rng(5)), np.array([1e-3, -2e-3, 0.5e-3])
     moved = {name: (rotation @ np.asarray(p) + shift).tolist() for name, p in markers.items()}
-    assert model.lever_ratio(moved)["ratio"] == pytest.approx(5.0, rel=1e-10, abs=0)
+    assert assembly.lever_ratio(moved)["ratio"] == pytest.approx(5.0, rel=1e-10, abs=0)
 
 
 def test_lever_ratio_errors_name_the_marker():
     with pytest.raises(UserError, match="KH7"):
-        model.lever_ratio({"KH5": [0, 0, 0], "KA1": [1, 0, 0], "KAS": [0, 1, 0]})
+        assembly.lever_ratio({"KH5": [0, 0, 0], "KA1": [1, 0, 0], "KAS": [0, 1, 0]})
     with pytest.raises(UserError, match="coincide"):
-        model.lever_ratio({"KH5": [0, 0, 0], "KA1": [0, 0, 0], "KH7": [0, 1, 0], "KAS": [0, 1, 0]})
+        assembly.lever_ratio({"KH5": [0, 0, 0], "KA1": [0, 0, 0], "KH7": [0, 1, 0], "KAS": [0, 1, 0]})
     with pytest.raises(UserError, match="KAS"):
-        model.lever_ratio({"KH5": [0, 0, 0], "KA1": [1, 0, 0], "KH7": [0, 1, 0], "KAS": [3, 0, 0]})
+        assembly.lever_ratio({"KH5": [0, 0, 0], "KA1": [1, 0, 0], "KH7": [0, 1, 0], "KAS": [3, 0, 0]})
 
 
 # --- errors at the public edge ----------------------------------------------------------------
@@ -437,7 +438,7 @@ def test_bad_input_raises_a_one_line_user_error_naming_the_culprit(case):
     data = seed_input()
     change(data)
     with pytest.raises(UserError) as raised:
-        model.assemble(data, source="model_input.json")
+        assembly.assemble(data, source="model_input.json")
     message = str(raised.value)
     assert "\n" not in message
     assert message.startswith("model_input.json: ")
@@ -449,22 +450,22 @@ def test_duplicate_element_names_are_refused():
     data = seed_input()
     data["elements"].append(dict(data["elements"][0]))
     with pytest.raises(UserError, match="musculus_tensor_tympani"):
-        model.assemble(data)
+        assembly.assemble(data)
 
 
 def test_singular_mass_matrix_is_refused():
-    mass = model.assemble(seed_input())["M"]
+    mass = assembly.assemble(seed_input())["M"]
     mass[8, :] = mass[7, :]
     mass[:, 8] = mass[:, 7]  # gamma_stapes a copy of alpha_stapes: rank 8
     with pytest.raises(UserError, match="singular"):
-        model.check_mass_matrix(mass)
+        assembly.check_mass_matrix(mass)
     mass[8, 8] = 0.0
     with pytest.raises(UserError, match="gamma_stapes"):
-        model.check_mass_matrix(mass)
+        assembly.check_mass_matrix(mass)
 
 
 def test_input_is_not_modified():
     data = seed_input()
     before = json.dumps(data, sort_keys=True)
-    model.model_document(data, model.assemble(data))
+    assembly.model_document(data, assembly.assemble(data))
     assert json.dumps(data, sort_keys=True) == before

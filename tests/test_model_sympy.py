@@ -1,4 +1,4 @@
-"""pipeline.model.assemble against an independent sympy.physics.mechanics derivation.
+"""pipeline.dynamics.assembly.assemble against an independent sympy.physics.mechanics derivation.
 
 The oracle (tests/sympy_model.py) builds the nonlinear 9-DOF system (Kardan x-y-z
 MIC frame, x-then-z stapes frame, body-carried marker points, force elements from
@@ -48,7 +48,7 @@ def _oracle_for_seed(seed, rotation_measure):
 
 
 def assemble(model_input):
-    from pipeline.model import assemble as pipeline_assemble
+    from pipeline.dynamics.assembly import assemble as pipeline_assemble
 
     result = pipeline_assemble(copy.deepcopy(model_input))
     out = {k: np.asarray(result[k], dtype=float) for k in ("M", "D", "K", "h")}
@@ -269,7 +269,7 @@ def test_assemble_single_spring_by_hand():
     model_input = single_spring_input()
     want = {**single_spring_expected(), "M": expected_mass(model_input)}
     assert_model_equal(assemble(model_input), want,
-                       "pipeline.model.assemble vs hand calculation (single spring k_y at r = (a, 0, 0), "
+                       "pipeline.dynamics.assembly.assemble vs hand calculation (single spring k_y at r = (a, 0, 0), "
                        "force F e_y at (b, 0, 0): K = k[1 a; a a^2], h = F[1, b] on (y_MIC, gamma_MIC))")
 
 
@@ -277,7 +277,7 @@ def test_assemble_couplings_by_hand():
     model_input = couplings_input()
     want = {**couplings_expected(), "M": expected_mass(model_input)}
     assert_model_equal(assemble(model_input), want,
-                       "pipeline.model.assemble vs hand calculation (non-symmetric Ke used as given, "
+                       "pipeline.dynamics.assembly.assemble vs hand calculation (non-symmetric Ke used as given, "
                        "not transposed; joint sign; stapes arms)")
 
 
@@ -294,4 +294,4 @@ def test_assemble_matches_sympy_derivation(seed):
         side = {who: not any(differences(k, closed[k], m[k], 1e-9) for k in ("M", "D", "K", "h"))
                 for who, m in (("sympy", want), ("pipeline", got))}
         problems.append(f"docs/design.md closed form agrees with: {[w for w, ok in side.items() if ok] or 'neither'}")
-    assert not problems, f"pipeline.model.assemble vs sympy derivation (seed {seed}):\n  " + "\n  ".join(problems)
+    assert not problems, f"pipeline.dynamics.assembly.assemble vs sympy derivation (seed {seed}):\n  " + "\n  ".join(problems)

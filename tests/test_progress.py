@@ -2,7 +2,7 @@
 
 import io
 
-from pipeline import progress
+from pipeline.core import progress
 from pipeline.cli import main
 
 

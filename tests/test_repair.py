@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline import massprops, repair, topology
-from pipeline.stl import load_mesh, merge_vertices, write_stl
+from pipeline.mesh import massprops, topology
+from pipeline.stages import repair
+from pipeline.mesh.stl import load_mesh, merge_vertices, write_stl
 
 from conftest import SAMPLE, icosphere, punch, random_rotation, torus
 

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from pipeline import rigidbody, seed
-from pipeline.errors import UserError
+from pipeline.dynamics import rigidbody
+from pipeline.core import seed
+from pipeline.core.errors import UserError
 
 
 def test_solid_box_is_valid():

@@ -1,12 +1,13 @@
-"""CT-like specimen: exact parity voxelizer, manifold marching cubes (pipeline.voxels), holes, fragments, build."""
+"""CT-like specimen: exact parity voxelizer, manifold marching cubes (pipeline.mesh.voxels), holes, fragments, build."""
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from pipeline import massprops, sample_ct, topology, voxels
-from pipeline.errors import UserError
-from pipeline.stl import load_mesh, write_stl
+from pipeline.mesh import massprops, topology, voxels
+from pipeline.stages import sample_ct
+from pipeline.core.errors import UserError
+from pipeline.mesh.stl import load_mesh, write_stl
 
 from conftest import SAMPLE, box, icosphere, random_rotation
 

@@ -16,9 +16,12 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE, random_rotation
-from pipeline import analysis, decimate, ingest, landmarks, massprops, model, repair, segmentation, voxels
-from pipeline.errors import UserError
-from pipeline.stl import load_mesh
+from pipeline.dynamics import analysis, assembly
+from pipeline.stages import decimate, ingest, repair
+from pipeline.anatomy import landmarks
+from pipeline.mesh import massprops, segmentation, voxels
+from pipeline.core.errors import UserError
+from pipeline.mesh.stl import load_mesh
 from test_earside import model_input_of
 
 BONES = ("malleus", "incus", "stapes")
@@ -93,7 +96,7 @@ def openear():
 def first_frequency(meshes, points):
     """f1 of the homogeneous chain (tests/test_earside.py's route: stages 05-06 in memory)."""
     document = model_input_of(meshes, points)
-    assembled = model.assemble(document)
+    assembled = assembly.assemble(document)
     return float(analysis.undamped_modes(assembled["M"], assembled["K"])["frequencies_hz"][0])
 
 

@@ -6,9 +6,9 @@ import sys
 import pytest
 
 from conftest import REPO, SAMPLE, one_line_error, run_module
-from pipeline import specimen_files
-from pipeline.errors import UserError
-from pipeline.specimen import load_specimen
+from pipeline.core import specimen_files
+from pipeline.core.errors import UserError
+from pipeline.core.specimen import load_specimen
 
 
 def folder_with(tmp_path, names, toml='species = "human"\n'):
@@ -44,7 +44,7 @@ def test_make_sees_the_same_bones(tmp_path):
     (folder.parent / "seedlike").mkdir()
     (folder.parent / "seedlike" / "specimen.toml").write_text('species = "guinea-pig"\n[model]\nbodies = "table-4.3"\n')
     # A bare interpreter, no packages: the Makefile runs it before the venv exists.
-    done = subprocess.run([sys.executable, "-S", "-m", "pipeline.specimen_files", str(folder.parent)],
+    done = subprocess.run([sys.executable, "-S", "-m", "pipeline.core.specimen_files", str(folder.parent)],
                           capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO)})
     assert done.returncode == 0, done.stderr
     text = done.stdout

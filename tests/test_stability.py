@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
-from pipeline import chain, parameters, seed, stability
-from pipeline.specimen import load_specimen
+from pipeline.stages import model
+from pipeline.dynamics import parameters, stability
+from pipeline.core import seed
+from pipeline.core.specimen import load_specimen
 
 from conftest import REPO
 
@@ -38,7 +40,7 @@ def test_static_stability_of_a_negative_spring_and_a_flutter_pair():
 
 def stapes_only(ky, kalpha, kgamma, kas_mm):
     """A stapes on one diagonal spring at KAR (origin), its centre of gravity on the piston axis."""
-    markers = {label: [0.0, -1.5 * MM, 0.5 * MM] for label in chain.LABELS}
+    markers = {label: [0.0, -1.5 * MM, 0.5 * MM] for label in model.LABELS}
     markers.update(KAR=[0.0, 0.0, 0.0], KAS=list(np.array(kas_mm) * MM))
     return {
         "bodies": {"MIC": {"mass": 5e-6, "center_of_mass": [0.0, -1.5 * MM, 0.5 * MM], "inertia": (1e-11 * np.eye(3)).tolist()},
@@ -77,7 +79,7 @@ def test_isolating_the_stapes_removes_exactly_the_joint():
 
 @pytest.mark.parametrize("reading, stable", [("lever-arm", True), ("as-printed", False)])
 def test_seed_isolated_stapes_is_unstable_only_with_kryg_as_printed(tmp_path, reading, stable):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path, readings={"annular_KRYg": reading})
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path, readings={"annular_KRYg": reading})
     result = stability.static_stability(*stability.isolated_stapes_matrices(document))
     assert result["stable"] is stable
     stiffness = stability.isolated_stapes_stiffness(document)
@@ -97,7 +99,7 @@ def test_annular_reading_decides_its_passivity(reading, passive):
 
 
 def test_with_the_default_readings_every_element_and_the_chain_are_passive_and_stable(tmp_path):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path)
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     credibility = stability.chain_credibility(document)
     assert credibility["not_passive"] == []
     assert all(r["stable"] for r in credibility["static_stability"].values())

@@ -5,8 +5,8 @@ import pytest
 import stl as numpy_stl
 import trimesh
 
-from pipeline import stl
-from pipeline.errors import UserError
+from pipeline.mesh import stl
+from pipeline.core.errors import UserError
 
 from conftest import SAMPLE, icosphere, torus
 

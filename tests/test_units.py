@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE, one_line_error, run_module
-from pipeline import units
-from pipeline.errors import UserError
-from pipeline.stl import load_mesh, write_stl
+from pipeline.core import units
+from pipeline.core.errors import UserError
+from pipeline.mesh.stl import load_mesh, write_stl
 
 HUMAN_MM = {"malleus": 8.9, "incus": 6.8, "stapes": 3.9}
 

@@ -17,8 +17,11 @@ import shutil
 import numpy as np
 import pytest
 
-from pipeline import analysis, chain, files, model, uq, uq_files
-from pipeline.specimen import load_specimen
+from pipeline.dynamics import analysis, assembly
+from pipeline.stages import model, uq
+from pipeline.core import files
+from pipeline.inference import uncertainty
+from pipeline.core.specimen import load_specimen
 
 from conftest import REPO, one_line_error
 
@@ -27,7 +30,7 @@ GP = REPO / "raw_ct" / "gp-seed"
 
 @pytest.fixture(scope="module")
 def gp_input(tmp_path_factory):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path_factory.mktemp("out"))
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path_factory.mktemp("out"))
     return document
 
 
@@ -39,19 +42,19 @@ def broad_budget(model_input):
     specs += ["body.MIC.center:normal_mm:0.1", "body.stapes.mass:lognormal:0.2", "body.MIC.inertia:lognormal:0.1",
               "reading.stapes_mass:choice", "reading.annular_KRYg:choice:lever-arm=0.3,as-printed=0.7",
               "reading.tm_KTab:choice", "reading.stapes_tensor:choice"]
-    return uq.parse_specs(specs, model_input)
+    return uncertainty.parse_specs(specs, model_input)
 
 
 def test_batched_evaluation_equals_the_stage_functions(gp_input):
     inputs = broad_budget(gp_input)
-    evaluator = uq.Evaluator(gp_input, inputs)
-    u = uq.monte_carlo_u(16, sum(r["dim"] for r in inputs), 11, 0)
-    values = uq.physical_values(inputs, u)
+    evaluator = uncertainty.Evaluator(gp_input, inputs)
+    u = uncertainty.monte_carlo_u(16, sum(r["dim"] for r in inputs), 11, 0)
+    values = uncertainty.physical_values(inputs, u)
     batch = evaluator.evaluate(values)
     worst = {"f": 0.0, "zeta": 0.0, "response": 0.0, "lever": 0.0}
     for s in range(len(u)):
         document = evaluator.sample_input(values, s)
-        assembled = model.assemble(document)
+        assembled = assembly.assemble(document)
         M, D, K, h = (assembled[k] for k in ("M", "D", "K", "h"))
         frequencies = analysis.undamped_modes(M, K)["frequencies_hz"][:3]
         damped = analysis.damped_modes(M, D, K)
@@ -66,9 +69,9 @@ def test_batched_evaluation_equals_the_stage_functions(gp_input):
             magnitude = response["outputs"][point]["velocity_per_Pa"]["magnitude"]
             worst["response"] = max(worst["response"], np.max(np.abs(batch[f"{point}_band"][s] / magnitude[1:] - 1)),
                                     abs(batch[f"{point}_velocity_1khz_db"][s] - 20 * np.log10(magnitude[0])))
-        worst["lever"] = max(worst["lever"], abs(batch["lever_ratio"][s] / model.lever_ratio(document["markers"])["ratio"] - 1))
+        worst["lever"] = max(worst["lever"], abs(batch["lever_ratio"][s] / assembly.lever_ratio(document["markers"])["ratio"] - 1))
         label = analysis.classify_mode(damped["shapes"][oscillatory[0]], document)["label"]
-        assert uq.mode_type_label(batch["mode_1_type"][s]) == uq.coarse_mode_type(label)
+        assert uncertainty.mode_type_label(batch["mode_1_type"][s]) == uncertainty.coarse_mode_type(label)
     # The stage's QZ (scipy.linalg.eig(K, M) on the unscaled pencil) errs by a few 1e-10 on these models.
     assert worst["f"] < 1e-9
     assert max(worst["zeta"], worst["response"], worst["lever"]) < 1e-10, worst
@@ -77,12 +80,12 @@ def test_batched_evaluation_equals_the_stage_functions(gp_input):
 def test_batched_frequencies_agree_with_40_digits(gp_input):
     mpmath = pytest.importorskip("mpmath")
     inputs = broad_budget(gp_input)
-    evaluator = uq.Evaluator(gp_input, inputs)
-    values = uq.physical_values(inputs, uq.monte_carlo_u(4, sum(r["dim"] for r in inputs), 5, 0))
+    evaluator = uncertainty.Evaluator(gp_input, inputs)
+    values = uncertainty.physical_values(inputs, uncertainty.monte_carlo_u(4, sum(r["dim"] for r in inputs), 5, 0))
     batch = evaluator.evaluate(values, damped=False)
     mpmath.mp.dps = 40
     for s in range(2):
-        assembled = model.assemble(evaluator.sample_input(values, s))
+        assembled = assembly.assemble(evaluator.sample_input(values, s))
         w2 = mpmath.eig(mpmath.inverse(mpmath.matrix(assembled["M"].tolist())) * mpmath.matrix(assembled["K"].tolist()),
                         left=False, right=False)
         exact = sorted(float(mpmath.sqrt(abs(v)) / (2 * mpmath.pi)) for v in w2)[:3]
@@ -91,23 +94,23 @@ def test_batched_frequencies_agree_with_40_digits(gp_input):
 
 
 def test_saltelli_design_is_salibs(gp_input):
-    inputs = uq.parse_specs(["lig_annulare.stiffness:lognormal:0.3", "landmark.KH5:normal_mm:0.1",
+    inputs = uncertainty.parse_specs(["lig_annulare.stiffness:lognormal:0.3", "landmark.KH5:normal_mm:0.1",
                              "reading.stapes_mass:choice"], gp_input)
-    assert np.array_equal(uq.saltelli_u(inputs, 32, 7), uq.saltelli_u_salib(inputs, 32, 7))
+    assert np.array_equal(uncertainty.saltelli_u(inputs, 32, 7), uncertainty.saltelli_u_salib(inputs, 32, 7))
 
 
 def test_damping_leaves_undamped_frequencies_without_sensitivity(gp_input):
     damping = [f"{e['name']}.damping:lognormal:0.5" for e in gp_input["elements"]]
-    only = uq.Evaluator(gp_input, uq.parse_specs(damping, gp_input))
-    document = uq.run(only, 100, 16, 3)
+    only = uncertainty.Evaluator(gp_input, uncertainty.parse_specs(damping, gp_input))
+    document = uncertainty.run(only, 100, 16, 3)
     for name, entry in document["sobol"]["f1_hz"].items():
         assert entry["S1"] == entry["ST"] == 0.0, name
     assert document["sobol"]["damping_ratio_1"] is not None
     assert max(e["ST"] for e in document["sobol"]["damping_ratio_1"].values()) > 0.1
     # With a stiffness beside them, SALib's estimates of the damping inputs are 0 and the stiffness takes it all.
-    mixed = uq.Evaluator(gp_input, uq.parse_specs(damping[:3] + ["lig_incudis_posterius.stiffness:lognormal:0.3"],
+    mixed = uncertainty.Evaluator(gp_input, uncertainty.parse_specs(damping[:3] + ["lig_incudis_posterius.stiffness:lognormal:0.3"],
                                                   gp_input))
-    indices = uq.run(mixed, 100, 64, 3)["sobol"]["f1_hz"]
+    indices = uncertainty.run(mixed, 100, 64, 3)["sobol"]["f1_hz"]
     for name in [d.split(":")[0] for d in damping[:3]]:
         assert abs(indices[name]["S1"]) < 1e-12 and abs(indices[name]["ST"]) < 1e-12
     assert indices["lig_incudis_posterius.stiffness"]["ST"] > 0.95
@@ -137,12 +140,12 @@ def decoupled_input():
 def test_sobol_indices_of_a_known_function():
     """f1 = C (f_k / f_m)^(1/2): the indices of a product of lognormals with log-sds s_k = 0.3, s_m = 0.15."""
     model_input = decoupled_input()
-    inputs = uq.parse_specs(["spring.stiffness:lognormal:0.6", "body.MIC.mass:lognormal:0.3",
+    inputs = uncertainty.parse_specs(["spring.stiffness:lognormal:0.6", "body.MIC.mass:lognormal:0.3",
                              "body.MIC.inertia:lognormal:0.2"], model_input)
-    evaluator = uq.Evaluator(model_input, inputs)
+    evaluator = uncertainty.Evaluator(model_input, inputs)
     nominal = evaluator.evaluate([np.ones(1)] * 3, damped=False)["f1_hz"][0]
     assert nominal == pytest.approx(math.sqrt(100.0 / 1e-5) / (2 * math.pi), rel=1e-12)
-    document = uq.run(evaluator, 100, 2048, 17)
+    document = uncertainty.run(evaluator, 100, 2048, 17)
     sk, sm = 0.3, 0.15
     total = math.expm1(sk ** 2 + sm ** 2)
     expected = {"spring.stiffness": (math.expm1(sk ** 2) / total, 1 - math.expm1(sm ** 2) / total),
@@ -155,25 +158,25 @@ def test_sobol_indices_of_a_known_function():
 
 
 def test_quantiles_equal_a_per_sample_loop(gp_input, monkeypatch):
-    monkeypatch.setattr(uq, "CHUNK", 128)
-    inputs = uq.parse_specs(["lig_incudis_posterius.stiffness:lognormal:0.3", "landmark.KH7:normal_mm:0.2",
+    monkeypatch.setattr(uncertainty, "CHUNK", 128)
+    inputs = uncertainty.parse_specs(["lig_incudis_posterius.stiffness:lognormal:0.3", "landmark.KH7:normal_mm:0.2",
                              "reading.stapes_mass:choice"], gp_input)
-    evaluator = uq.Evaluator(gp_input, inputs)
+    evaluator = uncertainty.Evaluator(gp_input, inputs)
     n = 300
-    document = uq.run(evaluator, n, 16, 9)
-    assert len(uq.monte_carlo_chunks(n)) == 3
+    document = uncertainty.run(evaluator, n, 16, 9)
+    assert len(uncertainty.monte_carlo_chunks(n)) == 3
     d = sum(r["dim"] for r in inputs)
-    assert not np.array_equal(uq.monte_carlo_u(10, d, 9, 0), uq.monte_carlo_u(10, d, 9, 1))
+    assert not np.array_equal(uncertainty.monte_carlo_u(10, d, 9, 0), uncertainty.monte_carlo_u(10, d, 9, 1))
     loop = {"f1_hz": [], "f2_hz": [], "f3_hz": [], "lever_ratio": []}
-    for k, (start, stop) in enumerate(uq.monte_carlo_chunks(n)):
-        values = uq.physical_values(inputs, uq.monte_carlo_u(stop - start, d, 9, k))
+    for k, (start, stop) in enumerate(uncertainty.monte_carlo_chunks(n)):
+        values = uncertainty.physical_values(inputs, uncertainty.monte_carlo_u(stop - start, d, 9, k))
         for s in range(stop - start):
             sample = evaluator.sample_input(values, s)
-            assembled = model.assemble(sample)
+            assembled = assembly.assemble(sample)
             frequencies = analysis.undamped_modes(assembled["M"], assembled["K"])["frequencies_hz"]
             for j in range(3):
                 loop[f"f{j + 1}_hz"].append(frequencies[j])
-            loop["lever_ratio"].append(model.lever_ratio(sample["markers"])["ratio"])
+            loop["lever_ratio"].append(assembly.lever_ratio(sample["markers"])["ratio"])
     for name, values in loop.items():
         for level in ("2.5", "50", "97.5"):
             assert document["quantiles"][name][level] == pytest.approx(np.quantile(values, float(level) / 100), rel=1e-9)
@@ -188,15 +191,15 @@ def test_seeded_run_is_byte_identical_whatever_the_chunk_order(gp_input, tmp_pat
         results = [function(*a) for a in reversed(arguments)]
         return results[::-1]
 
-    one = uq_files.run_files(tmp_path / "a", gp_input, budget, samples=1100, sobol_base=16, seed_value=5)
-    two = uq_files.run_files(tmp_path / "b", gp_input, budget, samples=1100, sobol_base=16, seed_value=5,
+    one = uq.run_files(tmp_path / "a", gp_input, budget, samples=1100, sobol_base=16, seed_value=5)
+    two = uq.run_files(tmp_path / "b", gp_input, budget, samples=1100, sobol_base=16, seed_value=5,
                              map_chunks=backwards)
     assert files.json_text(one) == files.json_text(two)
     names = sorted(p.name for p in (tmp_path / "a").iterdir())
     assert names == ["manifest.json", "uq.json", "uq.md", "uq_band.png", "uq_histograms.png", "uq_sobol.png"]
     for name in names:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
-    other = uq_files.compute(gp_input, budget, samples=1100, sobol_base=16, seed_value=6)
+    other = uq.compute(gp_input, budget, samples=1100, sobol_base=16, seed_value=6)
     assert other["quantiles"]["f1_hz"] != one["quantiles"]["f1_hz"]
 
 
@@ -235,17 +238,17 @@ def two_density_box(half, center, f, rho_c, rho_t):
 
 def test_two_density_bodies_linear_in_densities_exact_at_nodes_and_measured_between():
     splits, bones = box_splits()
-    assert uq.split_fractions(splits) == [0.0, 0.05, 0.10]
+    assert uncertainty.split_fractions(splits) == [0.0, 0.05, 0.10]
     rho_c, rho_t = np.array([2.8, 2.0, 3.1]), np.array([1.5, 1.0, 2.8])
     for f in (0.0, 0.05, 0.10):
-        mass, center, inertia = uq.bodies_from_splits(splits, rho_c, rho_t, np.full(3, f))
+        mass, center, inertia = uncertainty.bodies_from_splits(splits, rho_c, rho_t, np.full(3, f))
         for b, bone in ((0, "malleus"), (1, "stapes")):
             expected = [two_density_box(*bones[bone], f, c, t) for c, t in zip(rho_c, rho_t)]
             np.testing.assert_allclose(mass[:, b], np.array(expected) * 1e-6, rtol=1e-13)
             np.testing.assert_allclose(center[:, b], np.tile(bones[bone][1], (3, 1)) * 1e-3, atol=1e-15)
     # Between the nodes the core of a box is cubic in t; the interpolation's error is what the check measures.
-    error = uq.thickness_interpolation_error(splits)
-    mass, _, _ = uq.bodies_from_splits(splits, [2.8], [1.5], [0.075])
+    error = uncertainty.thickness_interpolation_error(splits)
+    mass, _, _ = uncertainty.bodies_from_splits(splits, [2.8], [1.5], [0.075])
     truth = two_density_box(*bones["stapes"], 0.075, 2.8, 1.5) * 1e-6
     assert error["per_body"]["stapes"]["mass"] == pytest.approx(mass[0, 1] / truth - 1, rel=1e-9)
     assert 0 < abs(error["per_body"]["stapes"]["mass"]) < 1e-2
@@ -293,28 +296,28 @@ def test_check_report_shows_intervals_of_the_current_model_only(gp_input, tmp_pa
     files.write_json_atomic(root / "06_model" / "model_input.json", gp_input)
     budget = [{"spec": "lig_incudis_posterius.stiffness:lognormal:0.3", "source": "test"}]
     provenance = {"model_input_sha256": files.sha256_file(root / "06_model" / "model_input.json")}
-    uq_files.run_files(root / "uq", gp_input, budget, samples=200, sobol_base=16, seed_value=2, provenance=provenance)
-    intervals = uq_files.report_intervals(root)
+    uq.run_files(root / "uq", gp_input, budget, samples=200, sobol_base=16, seed_value=2, provenance=provenance)
+    intervals = uq.report_intervals(root)
     q = intervals["quantiles"]
     assert q["f1_hz"]["2.5"] < q["f1_hz"]["50"] < q["f1_hz"]["97.5"]
-    text = uq_files.frequency_interval_text(intervals)
+    text = uq.frequency_interval_text(intervals)
     assert text.startswith(" (95 %: ") and text.count("-") == 3
     assert intervals["top_f1"][0]["input"] == "lig_incudis_posterius.stiffness"
     document = {"uq": intervals, "lever_ratio": 2.045}
-    assert "95 %" in uq_files.lever_interval_text(document["uq"])
-    assert any("Most influential inputs of f1" in line for line in uq_files.report_lines(intervals))
+    assert "95 %" in uq.lever_interval_text(document["uq"])
+    assert any("Most influential inputs of f1" in line for line in uq.report_lines(intervals))
     # Another model input than the one the intervals were made from: none shown.
     files.write_json_atomic(root / "06_model" / "model_input.json", {**gp_input, "note": "changed"})
-    assert uq_files.report_intervals(root) is None
-    assert uq_files.frequency_interval_text(None) == "" and uq_files.report_lines(None) == []
+    assert uq.report_intervals(root) is None
+    assert uq.frequency_interval_text(None) == "" and uq.report_lines(None) == []
 
 
 def test_distributions_and_choices_map_uniform_draws_as_specified(gp_input):
-    inputs = uq.parse_specs(["lig_annulare.stiffness:lognormal:0.3", "lig_annulare.damping:uniform:0.5:2",
+    inputs = uncertainty.parse_specs(["lig_annulare.stiffness:lognormal:0.3", "lig_annulare.damping:uniform:0.5:2",
                              "landmark.KH5:normal_mm:0.2", "reading.stapes_mass:choice:nummela=0.3,as-printed=0.7"],
                             gp_input)
-    u = uq.monte_carlo_u(20000, 6, 1, 0)
-    factor, uniform, moved, option = uq.physical_values(inputs, u)
+    u = uncertainty.monte_carlo_u(20000, 6, 1, 0)
+    factor, uniform, moved, option = uncertainty.physical_values(inputs, u)
     assert np.median(factor) == pytest.approx(1.0, abs=0.01)
     assert np.std(np.log(factor)) == pytest.approx(0.3, rel=0.02)
     assert uniform.min() >= 0.5 and uniform.max() <= 2.0
@@ -327,18 +330,18 @@ def test_a_reading_as_the_chain_makes_it(gp_input, tmp_path):
 
     Both elements carry a factor 6 (as the human set or a fit would), which the re-read entry keeps.
     """
-    from pipeline import fit
+    from pipeline.inference import fit
 
     free = fit.parse_free(["lig_annulare.stiffness", "tympanic_membrane.stiffness"], gp_input)
     scaled = fit.scaled_input(gp_input, free, [6.0, 6.0])
     for key in ("annular_KRYg", "tm_KTab", "stapes_mass", "stapes_tensor"):
         option = "as-printed" if key != "stapes_tensor" else "second-moment"
-        ours = uq.reading_variant(scaled, key, option)
-        theirs, _ = chain.specimen_model_input(load_specimen(GP), tmp_path, readings={key: option})
+        ours = uncertainty.reading_variant(scaled, key, option)
+        theirs, _ = model.specimen_model_input(load_specimen(GP), tmp_path, readings={key: option})
         theirs = fit.scaled_input(theirs, free, [6.0, 6.0])
         for a, b in zip(ours["elements"], theirs["elements"]):
-            np.testing.assert_allclose(model.element_matrix(a["stiffness"], "s"), model.element_matrix(b["stiffness"], "s"),
+            np.testing.assert_allclose(assembly.element_matrix(a["stiffness"], "s"), assembly.element_matrix(b["stiffness"], "s"),
                                        rtol=1e-14, atol=0)
-        for body in model.BODIES:
+        for body in assembly.BODIES:
             assert ours["bodies"][body]["mass"] == theirs["bodies"][body]["mass"]
             np.testing.assert_allclose(ours["bodies"][body]["inertia"], theirs["bodies"][body]["inertia"], rtol=1e-14)

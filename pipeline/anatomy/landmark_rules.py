@@ -1,0 +1,500 @@
+"""The eight landmarks placed on the repaired bones by anatomical rules (stage 05).
+
+A mesh carries no anatomical labels, so the rules first find the anatomical
+directions from the bones themselves, in a way that holds for a human or a
+guinea-pig chain of either ear, with the malleus and incus as two meshes or
+fused as one (``mic``), and whatever the mesh's own axes:
+
+* **medial m**: the footplate normal of :func:`pipeline.anatomy.frame.stapes_frame`,
+  from the stapes head into the vestibule (model +y);
+* **umbo (KH7)**: the MIC's long axis is its principal axis of least moment
+  of inertia (the manubrium makes a malleus long; homogeneous density); of
+  its two ends the umbo is the one farther from the MIC's centre of mass
+  (the head, the incus body and the joints cluster near the centre of mass,
+  the manubrium reaches out from it); the malleus (MIC) vertex lowest along
+  the resulting superior direction. Where malleus and incus are separate
+  meshes, the malleus vertex farthest from the incus is a second, independent
+  estimate, and the distance between the two is the rule's quality figure;
+* **superior s**: from the umbo towards the MIC's centre of mass, made
+  perpendicular to m;
+* **posterior p**: +-(s x m), signed so that the incudo-stapedial joint lies
+  posterior of the umbo (the incus's long process descends behind the
+  manubrium). Where the bones are separate, the incus's centroid lying
+  posterior of the malleus's is checked too.
+
+The ear side then follows from the handedness of (anterior, medial,
+superior) (:mod:`pipeline.anatomy.earside`).
+
+Rules (heights are along s from the footplate centre; a *section extreme*
+is the outermost point of the bone's exact cross-section by a plane, so it
+lies on the surface):
+
+=====  ====================================================================
+KAS    incudo-stapedial joint: the incus (MIC) vertices within
+       :data:`CONTACT_FRACTION` of its length of the stapes are the contact patch; KAS is the
+       midpoint of the two bones' surface points closest to the patch's
+       centroid. Without contact (a gap), the midpoint of the closest pair,
+       and the gap is reported.
+KAR    lig. annulare: the footplate centre, moved onto the stapes surface.
+KH7    umbo: the lowest malleus (MIC) vertex along s.
+KH5    lig. mallei anterius: the section extreme along -p (anterior) at the
+       height of the lateral process LP (the malleus's most lateral vertex,
+       the root of the manubrium).
+KH4    m. tensor tympani: the section extreme along +m (medial) at LP's height.
+KH6    lig. mallei laterale: the section extreme along -m (lateral) at the
+       neck, the smallest section between LP's height and the largest
+       section above it (the head).
+KA1    lig. incudis posterius: the incus (MIC) vertex farthest posterior
+       (along +p): the tip of the short process.
+KS2    m. stapedius: the stapes section extreme along +p at its neck, the
+       smallest section between the crura's junction and the head.
+=====  ====================================================================
+
+No rule refuses a specimen: each point comes with a quality figure
+(:func:`place`, ``quality``) and a one-line warning where the rule is
+unsure; the thresholds below are the limits past which the rule's premise is
+doubtful (a gap at the joint, no clear neck, a footplate that is not flat,
+two estimates of the umbo that disagree, a lever ratio far from the
+species').
+"""
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import earside, frame, landmarks
+from ..mesh import massprops
+
+LABELS = landmarks.LABELS
+
+# Lengths are fractions of a bone's length (its largest point distance), so the
+# rules treat a guinea-pig chain as a scaled human one; the human values they
+# were chosen at are given.
+#: Incus vertices within this fraction of the incus's length of the stapes form
+#: the joint's contact patch (0.1 mm on a 6.8 mm human incus).
+CONTACT_FRACTION = 0.015
+#: Cross-sections are sampled every this fraction of the bone's length (0.05 mm on
+#: an 8.9 mm malleus, 0.02 mm on a 3.9 mm stapes).
+SECTION_FRACTION = 0.005
+#: The stapes head is searched in the top quarter of the stapes' rise.
+HEAD_QUARTER = 0.75
+
+# Thresholds of the warnings (the quality figures they judge are in the docstring of place).
+#: A joint gap beyond this (mm) means incus and stapes do not touch in the meshes.
+JOINT_GAP_WARN_FRACTION = 0.015
+#: The two umbo estimates further apart than this fraction of the malleus length disagree.
+UMBO_DISAGREE_FRACTION = 0.1
+#: A neck whose section is more than this fraction of the head's is no clear neck.
+NECK_RATIO_WARN = 0.95
+#: Footplate faces off their fitted plane by more than this fraction of the plate's length (RMS): not flat.
+FOOTPLATE_RMS_WARN = 0.06
+#: A lever ratio outside this factor of the species' reference is implausible for the species.
+LEVER_FACTOR = 2.0
+#: The species' reference lever ratio for that test (sourced in species_data; see validation rows).
+LEVER_REFERENCE = {"human": 1.3, "guinea-pig": 2.045}
+
+
+# --- geometry kernels ---------------------------------------------------------------------
+
+
+def section_segments(vertices, faces, normal, offset):
+    """The cross-section of a mesh by the plane ``x . normal = offset``, as segments.
+
+    Each cut triangle gives one segment, oriented by ``normal x face normal``
+    so that, for a closed outward-wound mesh, all segments run the same way
+    round the section.
+
+    Returns
+    -------
+    a, b : (k, 3) float
+        Segment starts and ends; every point lies on the mesh surface.
+    """
+    tri = np.asarray(vertices, dtype=float)[np.asarray(faces)]
+    side = tri @ normal - offset
+    # A corner exactly on the plane counts as above it, so every cut triangle
+    # has its corners split 1 : 2 and exactly two crossing edges.
+    below = side < 0
+    cut = below.any(axis=1) & ~below.all(axis=1)
+    tri, side, below = tri[cut], side[cut], below[cut]
+    ends, valid = [], []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        crossing = below[:, i] != below[:, j]
+        t = side[:, i] / np.where(crossing, side[:, i] - side[:, j], 1.0)
+        ends.append(tri[:, i] + t[:, None] * (tri[:, j] - tri[:, i]))
+        valid.append(crossing)
+    ends, valid = np.stack(ends, axis=1), np.stack(valid, axis=1)
+    order = np.argsort(~valid, axis=1, kind="stable")[:, :2]
+    a = np.take_along_axis(ends, order[:, :1, None], axis=1)[:, 0]
+    b = np.take_along_axis(ends, order[:, 1:2, None], axis=1)[:, 0]
+    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    forward = np.einsum("ij,ij->i", b - a, np.cross(normal, face_normal)) >= 0
+    return np.where(forward[:, None], a, b), np.where(forward[:, None], b, a)
+
+
+def section_area(vertices, faces, normal, offset):
+    """Area (mm^2) of the cross-section of a closed mesh by the plane ``x . normal = offset`` (holes subtract)."""
+    a, b = section_segments(vertices, faces, normal, offset)
+    return abs(0.5 * float((np.cross(a, b) @ normal).sum()))
+
+
+def section_extreme(vertices, faces, direction, normal, offset):
+    """The outermost point along ``direction`` of the section ``x . normal = offset``, or None if the plane misses."""
+    a, b = section_segments(vertices, faces, normal, offset)
+    if len(a) == 0:
+        return None
+    points = np.concatenate([a, b])
+    return points[np.argmax(points @ direction)]
+
+
+def section_components(vertices, faces, normal, offset):
+    """The section ``x . normal = offset`` split into its separate contours: list of (a, b) segment arrays.
+
+    Two bones cut by one plane (a fused malleus-incus at the height of the
+    incus's long process) give separate contours; segments whose ends
+    coincide (neighbouring faces cut the same edge) belong to one contour.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    a, b = section_segments(vertices, faces, normal, offset)
+    k = len(a)
+    if k == 0:
+        return []
+    ends = np.concatenate([a, b])
+    scale = float(np.ptp(ends, axis=0).max()) or 1.0
+    pairs = cKDTree(ends).query_pairs(1e-9 * scale, output_type="ndarray")
+    rows = np.concatenate([np.arange(k), pairs[:, 0]]) if len(pairs) else np.arange(k)
+    cols = np.concatenate([np.arange(k) + k, pairs[:, 1]]) if len(pairs) else np.arange(k) + k
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(2 * k, 2 * k))
+    _, label = connected_components(graph, directed=False)
+    segment_label = label[:k]
+    return [(a[segment_label == c], b[segment_label == c]) for c in np.unique(segment_label)]
+
+
+def contour_area(a, b, normal):
+    """Area enclosed by a contour's oriented segments (shoelace)."""
+    return abs(0.5 * float((np.cross(a, b) @ normal).sum()))
+
+
+def nearest_contour(vertices, faces, normal, offset, near_mm):
+    """The contour of the section nearest to a point (the manubrium's, near the line through the umbo), or None."""
+    contours = section_components(vertices, faces, normal, offset)
+    if not contours:
+        return None
+    return min(contours, key=lambda c: np.linalg.norm(np.concatenate(c) - near_mm, axis=1).min())
+
+
+def section_profile(vertices, faces, normal, offsets):
+    """Cross-section areas (n,) of a closed mesh at the plane offsets (n,) along ``normal``."""
+    return np.array([section_area(vertices, faces, normal, t) for t in offsets])
+
+
+def extreme(vertices, direction):
+    """The vertex of largest ``vertex . direction``."""
+    vertices = np.asarray(vertices, dtype=float)
+    return vertices[np.argmax(vertices @ direction)].copy()
+
+
+def closest_surface_pairs(points, vertices, faces, within_mm):
+    """Exact distances (k,) of ``points`` to a mesh where they are within ``within_mm`` of it, else inf.
+
+    A k-d tree of the mesh's vertices prunes both sides: a point farther than
+    ``within_mm`` plus the longest edge from every vertex is farther than
+    ``within_mm`` from the surface, and only the faces with a corner that
+    near some kept point can be the closest to it.
+    """
+    points = np.asarray(points, dtype=float)
+    vertices = np.asarray(vertices, dtype=float)
+    faces = np.asarray(faces)
+    tri = vertices[faces]
+    longest = float(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max())
+    reach = within_mm + longest
+    near, _ = cKDTree(vertices).query(points, distance_upper_bound=reach)
+    distance = np.full(len(points), np.inf)
+    candidates = np.flatnonzero(np.isfinite(near))
+    if candidates.size:
+        close_vertices = np.zeros(len(vertices), dtype=bool)
+        for found in cKDTree(points[candidates]).query_ball_tree(cKDTree(vertices), reach):
+            close_vertices[found] = True
+        local = close_vertices[faces].any(axis=1)
+        _, exact = landmarks.closest_points_on_mesh(points[candidates], vertices, faces[local])
+        distance[candidates] = exact
+    return distance
+
+
+def closest_pair(vertices_a, vertices_b):
+    """The closest vertex pair of two point sets: (point of a, point of b, distance)."""
+    distance, index = cKDTree(vertices_b).query(vertices_a)
+    k = int(np.argmin(distance))
+    return vertices_a[k], vertices_b[index[k]], float(distance[k])
+
+
+def unit(vector):
+    return np.asarray(vector, dtype=float) / np.linalg.norm(vector)
+
+
+# --- anatomy ------------------------------------------------------------------------------
+
+
+def anatomical_directions(meshes, fused, stapes_frame=None):
+    """Medial, superior, posterior (unit, mesh axes), the frame, the umbo estimates and their quality.
+
+    Parameters
+    ----------
+    meshes : dict
+        ``stapes`` and either ``malleus`` + ``incus`` or ``mic``: (vertices_mm, faces).
+    fused : bool
+        True when the MIC is one mesh.
+    stapes_frame : tuple, optional
+        ``(origin_mm, rotation, info)`` of :func:`pipeline.anatomy.frame.stapes_frame`
+        when the caller has it already.
+
+    Returns
+    -------
+    dict
+    """
+    origin, rotation, info = stapes_frame if stapes_frame is not None else frame.stapes_frame(*meshes["stapes"])
+    medial = rotation[1]
+    mic_parts = [meshes["mic"]] if fused else [meshes["malleus"], meshes["incus"]]
+    records = [massprops.mass_properties(v, f, 1.0, check_closed=False) for v, f in mic_parts]
+    mass = sum(r["mass_mg"] for r in records)
+    center = sum(r["mass_mg"] * np.asarray(r["center_of_mass_mm"]) for r in records) / mass
+    second = sum(np.asarray(r["inertia_mg_mm2"]) + r["mass_mg"] * (
+        (np.asarray(r["center_of_mass_mm"]) - center) @ (np.asarray(r["center_of_mass_mm"]) - center) * np.eye(3)
+        - np.outer(np.asarray(r["center_of_mass_mm"]) - center, np.asarray(r["center_of_mass_mm"]) - center))
+        for r in records)
+    moments, axes = np.linalg.eigh(second)
+    long_axis = axes[:, 0]
+    malleus_v = meshes["mic" if fused else "malleus"][0]
+    reach = (malleus_v - center) @ long_axis
+    # The umbo end is the one reaching farther from the centre of mass.
+    toward_umbo = long_axis if reach.max() >= -reach.min() else -long_axis
+    superior = -(toward_umbo - (toward_umbo @ medial) * medial)
+    superior = unit(superior)
+    umbo = extreme(malleus_v, -superior)
+    superior = unit((center - umbo) - ((center - umbo) @ medial) * medial)
+    umbo = extreme(malleus_v, -superior)
+    quality = {"mic_long_axis_moment_ratio": float(moments[0] / moments[1])}
+    if not fused:
+        incus_tree = cKDTree(meshes["incus"][0])
+        far, _ = incus_tree.query(malleus_v)
+        second_estimate = malleus_v[np.argmax(far)]
+        length = landmarks.bone_length_mm(malleus_v)
+        quality["umbo_estimates_apart_mm"] = float(np.linalg.norm(second_estimate - umbo))
+        quality["umbo_estimates_apart_fraction"] = float(np.linalg.norm(second_estimate - umbo) / length)
+    return {"origin_mm": origin, "rotation": rotation, "medial": medial, "superior": superior,
+            "umbo_mm": umbo, "mic_center_mm": center, "footplate": info, "quality": quality}
+
+
+def joint(incus, stapes, contact_mm):
+    """The incudo-stapedial joint: the contact patch's centre on both surfaces, and its quality."""
+    iv, i_f = incus
+    sv, sf = stapes
+    distance = closest_surface_pairs(iv, sv, sf, contact_mm)
+    patch = iv[distance <= contact_mm]
+    if len(patch):
+        centre = patch.mean(axis=0)
+        gap = float(distance[np.isfinite(distance)].min())
+    else:
+        a, b, gap = closest_pair(iv, sv)
+        centre = 0.5 * (a + b)
+    on_incus, _ = landmarks.closest_points_on_mesh(centre, iv, i_f)
+    on_stapes, _ = landmarks.closest_points_on_mesh(centre, sv, sf)
+    return 0.5 * (on_incus + on_stapes), {"joint_gap_mm": gap, "contact_patch_vertices": int(len(patch))}
+
+
+def malleus_levels(vertices, faces, origin, superior, medial, step_mm):
+    """Heights (along s, from the origin) of the lateral process, the neck and the head; the contours followed.
+
+    The malleus is followed upwards from the lateral process LP, its most
+    lateral vertex: at each height the contour nearest the previous one's
+    centre is the malleus's, so that a fused MIC's incus, cut by the same
+    plane, does not count.
+
+    Returns
+    -------
+    dict
+        ``lateral_process_height_mm``, ``neck_height_mm``, ``head_height_mm``,
+        ``neck_ratio`` (neck section over head section), and (not for JSON)
+        ``_lp_mm`` and ``_neck_centre_mm``, points on the malleus's contours
+        at those heights.
+    """
+    height = (vertices - origin) @ superior
+    lateral_process = extreme(vertices, -medial)
+    low = float((lateral_process - origin) @ superior)
+    top = float(height.max())
+    levels = {"lateral_process_height_mm": low, "neck_height_mm": low, "head_height_mm": low, "neck_ratio": 1.0,
+              "_lp_mm": lateral_process, "_neck_centre_mm": lateral_process}
+    if not top - low > 2 * step_mm:
+        return levels
+    heights = np.arange(low, top, step_mm)
+    base = float(origin @ superior)
+    areas, centres = [], []
+    near = lateral_process
+    for h in heights:
+        contour = nearest_contour(vertices, faces, superior, base + h, near)
+        if contour is None:
+            areas.append(0.0)
+            centres.append(near)
+            continue
+        near = np.concatenate(contour).mean(axis=0)
+        areas.append(contour_area(*contour, superior))
+        centres.append(near)
+    areas = np.array(areas)
+    head = int(np.argmax(areas))
+    neck = int(np.argmin(areas[: head + 1]))
+    levels.update(neck_height_mm=float(heights[neck]), head_height_mm=float(heights[head]),
+                  neck_ratio=float(areas[neck] / areas[head]) if areas[head] > 0 else 1.0,
+                  _neck_centre_mm=centres[neck])
+    return levels
+
+
+def stapes_levels(vertices, faces, origin, medial, step_mm):
+    """Rises (from the footplate plane towards the head) of the head, the crura's junction and the neck."""
+    rise = -(vertices - origin) @ medial
+    top = float(rise.max())
+    rises = np.arange(0.5 * top, top, step_mm)
+    areas = section_profile(vertices, faces, medial, origin @ medial - rises)
+    upper = np.flatnonzero(rises >= HEAD_QUARTER * top)
+    head = int(upper[np.argmax(areas[upper])]) if upper.size else len(rises) - 1
+    junction = int(np.argmax(areas[: head])) if head > 0 else 0
+    neck = junction + int(np.argmin(areas[junction: head + 1]))
+    return {"height_mm": top, "head_rise_mm": float(rises[head]), "junction_rise_mm": float(rises[junction]),
+            "neck_rise_mm": float(rises[neck]),
+            "neck_ratio": float(areas[neck] / areas[head]) if areas[head] > 0 else 1.0}
+
+
+def _section_or_extreme(vertices, faces, direction, normal, offset, near_mm=None):
+    """A section extreme (of the contour nearest ``near_mm`` when given), or the bone's extreme where the plane misses it."""
+    if near_mm is None:
+        point = section_extreme(vertices, faces, direction, normal, offset)
+    else:
+        contour = nearest_contour(vertices, faces, normal, offset, near_mm)
+        point = None if contour is None else np.concatenate(contour)[np.argmax(np.concatenate(contour) @ direction)]
+    return (point, True) if point is not None else (extreme(vertices, direction), False)
+
+
+def place(meshes, species="human", stapes_frame=None):
+    """The eight landmarks of a chain by the rules of the module docstring.
+
+    Parameters
+    ----------
+    meshes : dict
+        Bone -> (vertices_mm (n, 3), faces (k, 3)), mesh coordinates:
+        ``stapes`` and ``malleus`` + ``incus``, or ``mic``.
+    species : str
+        For the plausibility of the lever ratio.
+    stapes_frame : tuple, optional
+        A precomputed :func:`pipeline.anatomy.frame.stapes_frame` of ``meshes["stapes"]``.
+
+    Returns
+    -------
+    dict
+        ``points`` (label -> (3,) mm, mesh coordinates, in :data:`LABELS`
+        order), ``quality`` (label -> dict of the rule's figures, with
+        ``distance_to_surface_mm``), ``warnings`` (list of one-line
+        str), ``directions`` (``posterior``, ``medial``, ``superior``,
+        unit, mesh axes), ``side`` (:func:`pipeline.anatomy.earside.side_from_landmarks`),
+        ``lever_ratio``, ``levels`` (malleus and stapes), ``rules`` (label
+        -> one line).
+    """
+    fused = "mic" in meshes
+    mv, mf = meshes["mic" if fused else "malleus"]
+    iv, i_f = meshes["mic" if fused else "incus"]
+    sv, sf = meshes["stapes"]
+    found = anatomical_directions(meshes, fused, stapes_frame)
+    origin, m, s = found["origin_mm"], found["medial"], found["superior"]
+    warnings = []
+    incus_length = landmarks.bone_length_mm(iv) if not fused else landmarks.bone_length_mm(mv) * 0.75
+    malleus_length = landmarks.bone_length_mm(mv)
+    stapes_length = landmarks.bone_length_mm(sv)
+    contact = CONTACT_FRACTION * incus_length
+    kas, joint_quality = joint((iv, i_f), (sv, sf), contact)
+    joint_quality["contact_mm"] = contact
+    if joint_quality["joint_gap_mm"] > JOINT_GAP_WARN_FRACTION * incus_length:
+        warnings.append(f"KAS: incus and stapes are {joint_quality['joint_gap_mm']:.3f} mm apart (more than "
+                        f"{JOINT_GAP_WARN_FRACTION * incus_length:.3f} mm): the joint is placed between their "
+                        "closest points")
+    umbo = found["umbo_mm"]
+    p = unit(np.cross(s, m))
+    if (kas - umbo) @ p < 0:
+        p = -p
+    if not fused:
+        if (iv.mean(axis=0) - mv.mean(axis=0)) @ p < 0:
+            warnings.append("posterior: the incus's centroid is anterior of the malleus's, against the "
+                            "incudo-stapedial joint's side; the joint's side was kept")
+        if found["quality"]["umbo_estimates_apart_fraction"] > UMBO_DISAGREE_FRACTION:
+            warnings.append(f"KH7: the umbo from the MIC's long axis and the malleus point farthest from the incus "
+                            f"are {found['quality']['umbo_estimates_apart_mm']:.2f} mm apart")
+    malleus = malleus_levels(mv, mf, origin, s, m, SECTION_FRACTION * malleus_length)
+    stapes = stapes_levels(sv, sf, origin, m, SECTION_FRACTION * stapes_length)
+    lp_offset = origin @ s + malleus["lateral_process_height_mm"]
+    neck_offset = origin @ s + malleus["neck_height_mm"]
+
+    lp, neck_centre = malleus.pop("_lp_mm"), malleus.pop("_neck_centre_mm")
+    points, in_section = {}, {}
+    points["KH7"] = umbo
+    points["KH5"], in_section["KH5"] = _section_or_extreme(mv, mf, -p, s, lp_offset, lp)
+    points["KH4"], in_section["KH4"] = _section_or_extreme(mv, mf, m, s, lp_offset, lp)
+    points["KH6"], in_section["KH6"] = _section_or_extreme(mv, mf, -m, s, neck_offset, neck_centre)
+    points["KA1"] = extreme(iv, p)
+    points["KAS"] = kas
+    points["KS2"], in_section["KS2"] = _section_or_extreme(sv, sf, p, m, origin @ m - stapes["neck_rise_mm"])
+    points["KAR"], _ = landmarks.closest_points_on_mesh(origin, sv, sf)
+    for label, ok in in_section.items():
+        if not ok:
+            warnings.append(f"{label}: the section plane of its rule misses the bone; the bone's extreme is used")
+    if malleus["neck_ratio"] > NECK_RATIO_WARN:
+        warnings.append(f"KH6: no clear malleus neck (smallest section {malleus['neck_ratio']:.2f} of the head's)")
+    if stapes["neck_ratio"] > NECK_RATIO_WARN:
+        warnings.append(f"KS2: no clear stapes neck (smallest section {stapes['neck_ratio']:.2f} of the head's)")
+    plate = found["footplate"]
+    plate_rms = plate.get("plane_rms_mm", 0.0) / max(plate["footplate_length_mm"], 1e-9)
+    if plate_rms > FOOTPLATE_RMS_WARN:
+        warnings.append(f"KAR: the footplate is not flat (faces {plate['plane_rms_mm']:.3f} mm RMS off their plane, "
+                        f"{plate_rms:.2f} of its length)")
+    points = {label: points[label] for label in LABELS}
+    bone_of = {"KH4": mv, "KH5": mv, "KH6": mv, "KH7": mv, "KA1": iv, "KAS": iv, "KS2": sv, "KAR": sv}
+    faces_of = {"KH4": mf, "KH5": mf, "KH6": mf, "KH7": mf, "KA1": i_f, "KAS": i_f, "KS2": sf, "KAR": sf}
+    quality = {}
+    for label in LABELS:
+        _, distance = landmarks.closest_points_on_mesh(points[label], bone_of[label], faces_of[label])
+        quality[label] = {"distance_to_surface_mm": float(distance)}
+    quality["KAS"].update(joint_quality)
+    _, to_stapes = landmarks.closest_points_on_mesh(kas, sv, sf)
+    quality["KAS"]["distance_to_stapes_mm"] = float(to_stapes)
+    quality["KH7"].update(found["quality"])
+    quality["KH6"]["neck_ratio"] = malleus["neck_ratio"]
+    quality["KS2"]["neck_ratio"] = stapes["neck_ratio"]
+    quality["KAR"].update(footplate_area_mm2=plate["footplate_area_mm2"], footplate_length_mm=plate["footplate_length_mm"],
+                          footplate_rms_fraction=float(plate_rms))
+    quality["KA1"]["posterior_of_kas_mm"] = float((points["KA1"] - kas) @ p)
+    quality["KH5"]["anterior_of_umbo_mm"] = float((umbo - points["KH5"]) @ p)
+    side = earside.side_from_landmarks(points)
+    if side["unsure"]:
+        warnings.append(f"ear side: {side['how']}")
+    lever = landmarks.lever_ratio(points)
+    reference = LEVER_REFERENCE.get(species)
+    if reference is not None and not reference / LEVER_FACTOR <= lever["ratio"] <= reference * LEVER_FACTOR:
+        warnings.append(f"lever ratio L1/L2 = {lever['ratio']:.2f} is outside {reference / LEVER_FACTOR:.2f}-"
+                        f"{reference * LEVER_FACTOR:.2f}, a factor {LEVER_FACTOR:g} either side of the {species} "
+                        f"reference {reference:g}: check KH5, KA1, KH7 and KAS")
+    return {
+        "points": points, "quality": quality, "warnings": warnings,
+        "directions": {"posterior": p, "medial": m, "superior": s},
+        "origin_mm": origin, "rotation": found["rotation"], "side": side, "lever_ratio": lever,
+        "levels": {"malleus": malleus, "stapes": stapes}, "fused_mic": fused, "rules": RULES,
+    }
+
+
+#: One line per rule, for the markups file's point descriptions.
+RULES = {
+    "KH7": "lowest malleus point along the superior direction (umbo end of the MIC's long axis)",
+    "KH5": "most anterior malleus point of the section at the lateral process's height",
+    "KH6": "most lateral malleus point of the section at the neck",
+    "KH4": "most medial malleus point of the section at the lateral process's height",
+    "KA1": "most posterior incus point (tip of the short process)",
+    "KAS": "midpoint of incus and stapes surface points at the centre of their contact "
+           f"(within {CONTACT_FRACTION:g} of the incus's length)",
+    "KS2": "most posterior stapes point of the section at the stapes neck",
+    "KAR": "footplate centre of the stapes frame, on the stapes surface",
+}

@@ -1,0 +1,295 @@
+"""Writing outputs so that an interrupted run never leaves a file that looks done.
+
+Every file is written under a temporary name in the same directory and renamed
+into place (:func:`os.replace` is atomic on one file system). A stage builds
+its whole folder as a hidden temporary sibling and swaps it in at the end
+(:func:`staged_directory`), with ``manifest.json`` (inputs with sha256,
+parameters, package versions) written last. JSON is written with a fixed key
+order and shortest-round-trip floats, so the same inputs give the same bytes.
+"""
+
+import contextlib
+import hashlib
+import json
+import os
+import shutil
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+
+#: Packages whose versions go into every manifest.
+RECORDED_PACKAGES = ("numpy", "scipy", "pandas", "trimesh", "manifold3d", "numpy-stl", "fast-simplification",
+                     "scikit-image", "matplotlib", "pynrrd", "nibabel", "mujoco")
+
+
+def write_bytes_atomic(path, data):
+    """Write ``data`` to ``path`` through a temporary name in the same folder."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def to_jsonable(value):
+    """Numpy arrays and scalars to plain lists and numbers, recursively."""
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return value.as_posix()
+    return value
+
+
+def json_text(document):
+    """The canonical JSON text of ``document`` (indent 2, trailing newline)."""
+    return json.dumps(to_jsonable(document), indent=2, allow_nan=False) + "\n"
+
+
+def read_json(path):
+    """A JSON file written by an earlier stage."""
+    return json.loads(Path(path).read_text(encoding="utf-8"))
+
+
+def read_input_bytes(path, what="file"):
+    """The bytes of a user's input file; missing, a folder or unreadable is a one-line :class:`UserError`.
+
+    ``what`` names the kind of file expected ("an STL file").
+    """
+    from .errors import UserError
+
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+        if stat.S_ISDIR(mode):
+            raise IsADirectoryError
+        if not stat.S_ISREG(mode):
+            # A FIFO would block forever, /dev/zero never end.
+            raise UserError(path, f"is not a regular file (a pipe or a device), not {what}")
+        with open(path, "rb") as handle:
+            return handle.read()
+    except ValueError:  # an embedded NUL in the name
+        raise UserError(repr(str(path)), "a file name cannot hold a NUL character") from None
+    except FileNotFoundError:
+        raise UserError(path, "no such file") from None
+    except IsADirectoryError:
+        raise UserError(path, f"is a directory, not {what}") from None
+    except OSError as error:
+        raise UserError(path, f"cannot be read ({error.strerror})") from None
+
+
+def _refuse_constant(name):
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def read_json_input(path, expect=dict):
+    """A user's JSON file; missing, malformed or of the wrong kind is a one-line :class:`UserError`.
+
+    ``NaN`` and ``Infinity`` (which Python's json module accepts) are refused:
+    they are not JSON. ``expect`` is the type of the top level (an object by
+    default; None for any).
+    """
+    from .errors import UserError
+
+    data = read_input_bytes(path, "a JSON file")
+    try:
+        document = json.loads(data.decode("utf-8"), parse_constant=_refuse_constant)
+    except (json.JSONDecodeError, UnicodeDecodeError, ValueError) as error:
+        raise UserError(path, f"not valid JSON ({error})") from None
+    except RecursionError:
+        raise UserError(path, "not valid JSON (nested too deeply)") from None
+    if expect is not None and not isinstance(document, expect):
+        kind = {dict: "an object", list: "a list"}.get(expect, expect.__name__)
+        raise UserError(path, f"must hold {kind} at the top level, got {type(document).__name__}")
+    return document
+
+
+def write_json_atomic(path, document):
+    write_bytes_atomic(path, json_text(document).encode("utf-8"))
+
+
+def write_text_atomic(path, text):
+    write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def sha256_file(path):
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def display_path(path):
+    """``path`` relative to the working directory when it lies below it."""
+    path = Path(path)
+    try:
+        return path.resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return path.as_posix()
+
+
+def package_versions():
+    versions = {"python": sys.version.split()[0], "middle-ear-pipeline": __version__}
+    for name in RECORDED_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def manifest(stage, inputs, parameters, outputs_dir):
+    """The manifest of a stage folder.
+
+    Parameters
+    ----------
+    stage : str
+        For example ``"01_ingest"``.
+    inputs : list of path
+        Files read.
+    parameters : dict
+        Every setting that affects the outputs.
+    outputs_dir : path
+        The (temporary) folder whose files are listed with their sha256.
+    """
+    outputs_dir = Path(outputs_dir)
+    outputs = sorted(p for p in outputs_dir.rglob("*") if p.is_file() and p.name != "manifest.json")
+    return {
+        "stage": stage,
+        "inputs": [{"path": display_path(p), "sha256": sha256_file(p)} for p in inputs],
+        "parameters": parameters,
+        "outputs": [
+            {"path": p.relative_to(outputs_dir).as_posix(), "sha256": sha256_file(p)} for p in outputs
+        ],
+        "versions": package_versions(),
+    }
+
+
+#: Files that mark a folder as the pipeline's output: a stage's manifest, a generator's record (sample-ct).
+OUTPUT_MARKERS = ("manifest.json", "sample_ct.json")
+
+
+def check_output_folder(final_dir, inputs=()):
+    """Refuse an output folder the pipeline must not create or replace.
+
+    A stage replaces its output folder as a whole, so the folder must be new,
+    or one the pipeline wrote (it holds a ``manifest.json``, or is empty). An
+    existing file, the working directory or one of its parents, and a folder
+    that holds one of the stage's inputs are refused: replacing them would
+    destroy the user's data.
+    """
+    from .errors import UserError
+
+    final_dir = Path(final_dir)
+    if "\0" in str(final_dir):
+        raise UserError(repr(str(final_dir)), "a folder name cannot hold a NUL character")
+    resolved = final_dir.resolve()
+    if resolved == Path.cwd().resolve() or resolved in Path.cwd().resolve().parents or not final_dir.name \
+            or final_dir.name in (".", ".."):
+        raise UserError(final_dir, "is the working folder or above it: give a new output folder")
+    if final_dir.exists() and not final_dir.is_dir():
+        raise UserError(final_dir, "exists and is not a folder: give a new output folder (stages write folders)")
+    for path in inputs:
+        try:
+            Path(path).resolve().relative_to(resolved)
+        except ValueError:
+            continue
+        raise UserError(final_dir, f"holds the input {display_path(path)}: replacing the folder would delete it")
+    if final_dir.is_dir() and not any((final_dir / name).is_file() for name in OUTPUT_MARKERS) \
+            and any(final_dir.iterdir()):
+        raise UserError(final_dir, "exists and is not an output folder of the pipeline (no manifest.json): "
+                                   "it is not replaced; give a new output folder")
+
+
+def check_output_file(path, inputs=()):
+    """Refuse a single output file that is an input, or an existing folder."""
+    from .errors import UserError
+
+    path = Path(path)
+    if path.is_dir():
+        raise UserError(path, "is a folder: this command writes one file (-o FILE)")
+    for given in inputs:
+        if given is not None and Path(given).resolve() == path.resolve():
+            raise UserError(path, "is also an input: writing it would overwrite the input")
+
+
+@contextlib.contextmanager
+def staged_directory(final_dir):
+    """Build a folder under a temporary name and swap it into place on success.
+
+    On an exception the temporary folder is removed and ``final_dir`` is left
+    as it was, so nothing half-written remains.
+    """
+    final_dir = Path(final_dir)
+    check_output_folder(final_dir)
+    try:
+        final_dir.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        from .errors import UserError
+
+        raise UserError(final_dir, "cannot be created: a part of its path is a file") from None
+    tmp = final_dir.with_name(f".{final_dir.name}.tmp-{os.getpid()}")
+    old = final_dir.with_name(f".{final_dir.name}.old-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if final_dir.exists():
+        os.replace(final_dir, old)
+    os.replace(tmp, final_dir)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def write_stage(final_dir, stage, inputs, parameters, write_files):
+    """Run ``write_files(tmp_dir)``, add ``manifest.json``, swap the folder in.
+
+    Returns
+    -------
+    pathlib.Path
+        ``final_dir``.
+    """
+    check_output_folder(final_dir, inputs)
+    with staged_directory(final_dir) as tmp:
+        write_files(tmp)
+        write_json_atomic(tmp / "manifest.json", manifest(stage, inputs, parameters, tmp))
+    return Path(final_dir)
+
+
+def stage_bones(stage_dir, previous_command, specimen_root):
+    """Bone name -> STL path of a finished earlier stage, in the order it wrote them.
+
+    A stage counts as finished when its ``manifest.json`` exists (written last).
+
+    Raises
+    ------
+    UserError
+        The earlier stage has not run.
+    """
+    import json
+
+    from .errors import UserError
+
+    stage_dir = Path(stage_dir)
+    if not (stage_dir / "manifest.json").is_file():
+        raise UserError(stage_dir, f"missing: run `python -m pipeline {previous_command} --specimen {specimen_root}` first")
+    report = json.loads((stage_dir / "report.json").read_text(encoding="utf-8"))
+    return {bone: stage_dir / f"{bone}.stl" for bone in report["bones"]}

@@ -1,0 +1,489 @@
+"""Parameter identification: positive factors on force elements, fitted to measured targets.
+
+The seed calls Table 4.6 "initial values". A free parameter is a positive
+factor on a group of one element's entries (:func:`parse_free`):
+
+``ELEMENT``
+    its stiffness and its damping, one factor;
+``ELEMENT.stiffness``, ``ELEMENT.damping``
+    one of the two.
+
+ELEMENT is an element name of the model input (``lig_annulare``,
+``tympanic_membrane``, ...). A positive factor on a passive element keeps it
+passive, so every identified model is as passive as the initial one (and
+the identified model is tested again).
+
+The fit (:func:`identify`) is weighted least squares in the logarithms of
+the factors, theta = ln f, with scipy's ``least_squares`` (trust-region
+reflective, bounds :data:`FACTOR_BOUNDS`): residuals are those of
+:func:`pipeline.inference.targets.residuals`, ln |model / measured| over the relative
+sd, and phase differences over their sd. Because they are in units of the
+measurements' own SDs, the Jacobian J at the optimum gives the covariance
+of theta as (J^T J)^-1 without rescaling; the 95 % interval of a factor is
+exp(theta +- 1.96 sigma). Several starts (the initial model and
+:data:`N_STARTS` - 1 points drawn from a seeded generator within a factor
+:data:`START_SPREAD` either way) guard against local minima; the best is kept
+and every start's cost is reported.
+
+What the targets cannot determine is named, not fixed silently
+(:func:`identifiability`): a direction of theta whose singular value s of J is
+below :data:`S_MIN` (its 95 % interval, +- 1.96 / s in ln f, is wider than a
+factor 10 either way) is listed with the parameters that make it up, and
+every pair with |correlation| above :data:`CORRELATION_MAX` is named.
+"""
+
+import copy
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..core import files, species
+from ..dynamics import assembly, stability
+from . import targets as targets_module
+from ..core.errors import UserError
+from ..core.specimen import DEFAULTS
+
+#: Bounds of every factor: the fit stays within two decades either way of the initial value.
+FACTOR_BOUNDS = (1e-2, 1e2)
+#: Starts of the optimizer: the initial model, then seeded draws (specimen.toml's default).
+N_STARTS = DEFAULTS["fit"]["n_starts"]
+#: Seeded starts lie within this factor either way of the initial value.
+START_SPREAD = 10.0
+#: Seed of the start generator (determinism: the same inputs give the same fit).
+SEED = 20261214
+#: A direction of ln f is determined when 1.96 / s < ln 10 (its 95 % interval within a factor 10 either way).
+S_MIN = 1.96 / math.log(10.0)
+#: Pairs of parameters correlated beyond this are named.
+CORRELATION_MAX = 0.95
+#: Residual used where the model gives no value (an unstable stapes, a non-positive magnitude).
+PENALTY = 1e3
+#: z within which a held-out target passes (mean +- 2 SD, as every validation row).
+HOLD_OUT_Z = 2.0
+
+PARTS = ("stiffness", "damping")
+
+
+def parse_free(names, model_input, source=None):
+    """The free parameters: ``[{"name", "element", "parts"}]`` for ``ELEMENT[.stiffness|.damping]`` names.
+
+    Raises
+    ------
+    UserError
+        An unknown element (the message lists the model's), an unknown part,
+        a parameter given twice or overlapping another, no parameter.
+    """
+    if not names:
+        raise UserError(source, "no free parameters: give ELEMENT, ELEMENT.stiffness or ELEMENT.damping")
+    elements = [e["name"] for e in model_input["elements"]]
+    free, taken = [], set()
+    for name in names:
+        if not isinstance(name, str) or not name:
+            raise UserError(source, f"free parameter {name!r}: give ELEMENT, ELEMENT.stiffness or ELEMENT.damping")
+        element, _, part = name.partition(".")
+        if element not in elements:
+            raise UserError(source, f"free parameter {name!r}: no element {element!r} in the model "
+                                    f"(elements: {', '.join(elements)})")
+        if part and part not in PARTS:
+            raise UserError(source, f"free parameter {name!r}: {part!r} is not stiffness or damping")
+        parts = (part,) if part else PARTS
+        for p in parts:
+            if (element, p) in taken:
+                raise UserError(source, f"free parameter {name!r}: {element} {p} is already free")
+            taken.add((element, p))
+        free.append({"name": name, "element": element, "parts": parts})
+    return free
+
+
+def scaled_input(model_input, free, factors):
+    """A copy of the model input with each free group of entries multiplied by its factor."""
+    scaled = copy.deepcopy(model_input)
+    by_name = {e["name"]: e for e in scaled["elements"]}
+    for parameter, factor in zip(free, factors):
+        element = by_name[parameter["element"]]
+        for part in parameter["parts"]:
+            element[part] = (np.asarray(element[part], dtype=float) * float(factor)).tolist()
+    return scaled
+
+
+class Problem:
+    """The residual function of one identification, with the element contributions assembled once.
+
+    K(f) = K_0 + sum_j (f_j - 1) K_j and D likewise, where K_j is the
+    assembled contribution of parameter j's entries: the model is linear in
+    the factors, so one assembly serves every evaluation.
+    """
+
+    def __init__(self, model_input, target_list, free, source=None):
+        self.model_input = model_input
+        self.targets = target_list
+        self.free = free
+        base = assembly.assemble(model_input, source)
+        self.M, self.D0, self.K0, self.h = base["M"], base["D"], base["K"], base["h"]
+        self.parts = []
+        for parameter in free:
+            only = scaled_input(model_input, [parameter], [2.0])  # doubles the group: the difference is it
+            doubled = assembly.assemble(only, source)
+            self.parts.append((doubled["K"] - self.K0, doubled["D"] - self.D0))
+        self.area = targets_module.tm_area_m2(model_input, source) if targets_module.needs_area(target_list) else None
+        self.needs_input = any(t["quantity"] == "isolated_stapes_stiffness_n_per_m" for t in target_list)
+
+    def matrices(self, factors):
+        K, D = self.K0.copy(), self.D0.copy()
+        for (k_part, d_part), factor in zip(self.parts, factors):
+            K += (factor - 1.0) * k_part
+            D += (factor - 1.0) * d_part
+        return self.M, D, K, self.h
+
+    def values(self, factors, target_list=None):
+        chosen = self.targets if target_list is None else target_list
+        model_input = scaled_input(self.model_input, self.free, factors) if self.needs_input or target_list else \
+            self.model_input
+        return targets_module.model_values(model_input, self.matrices(factors), chosen, self.area)
+
+    def __call__(self, theta):
+        r, _ = targets_module.residuals(self.values(np.exp(theta)), self.targets)
+        return np.where(np.isfinite(r), r, PENALTY)
+
+
+def identifiability(jacobian, names):
+    """Singular values, covariance, correlation and what the targets cannot determine.
+
+    Parameters
+    ----------
+    jacobian : (m, p) float
+        d residual / d ln f at the optimum.
+    names : list of str
+
+    Returns
+    -------
+    dict
+        ``singular_values`` (descending), ``covariance_ln`` ((p, p), of ln f;
+        pseudo-inverse where J^T J is singular), ``sigma_ln`` (p,),
+        ``correlation`` ((p, p); nan where a sigma is infinite),
+        ``undetermined`` (list of {``singular_value``, ``parameters``: the
+        names with |component| >= 0.3 in that right singular vector,
+        ``direction``}), ``correlated_pairs`` (list of {``a``, ``b``,
+        ``correlation``}).
+    """
+    J = np.asarray(jacobian, dtype=float)
+    p = J.shape[1]
+    _, s, vt = np.linalg.svd(J, full_matrices=True)
+    s_full = np.zeros(p)
+    s_full[: len(s)] = s
+    tiny = s_full <= max(s_full.max(initial=0.0), 1.0) * 1e-12
+    inverse = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, s_full) ** 2)
+    covariance = (vt.T * inverse) @ vt
+    variance = np.diag(covariance).copy()
+    # A parameter that an undetermined direction moves has no finite interval.
+    for j in np.flatnonzero(tiny):
+        variance[np.abs(vt[j]) > 1e-9] = np.inf
+    sigma = np.sqrt(variance)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        correlation = covariance / np.outer(np.sqrt(np.diag(covariance)), np.sqrt(np.diag(covariance)))
+    correlation[~np.isfinite(np.outer(sigma, sigma))] = np.nan
+    undetermined = []
+    for j in range(p):
+        if s_full[j] < S_MIN:
+            members = [names[i] for i in np.flatnonzero(np.abs(vt[j]) >= 0.3)]
+            undetermined.append({"singular_value": float(s_full[j]), "parameters": members,
+                                 "direction": {names[i]: float(vt[j, i]) for i in range(p)}})
+    pairs = []
+    for a in range(p):
+        for b in range(a + 1, p):
+            if np.isfinite(correlation[a, b]) and abs(correlation[a, b]) > CORRELATION_MAX:
+                pairs.append({"a": names[a], "b": names[b], "correlation": float(correlation[a, b])})
+    return {"singular_values": s_full.tolist(), "covariance_ln": covariance.tolist(),
+            "sigma_ln": [float(x) if np.isfinite(x) else None for x in sigma],
+            "correlation": [[float(x) if np.isfinite(x) else None for x in row] for row in correlation],
+            "undetermined": undetermined, "correlated_pairs": pairs}
+
+
+def _starts(p, n_starts, seed):
+    rng = np.random.default_rng(seed)
+    draws = rng.uniform(-math.log(START_SPREAD), math.log(START_SPREAD), size=(max(n_starts - 1, 0), p))
+    return np.vstack([np.zeros((1, p)), draws])
+
+
+def target_rows(values, target_list, used_for):
+    """Per target: measured, model, residuals (in SDs), and whether the fit used it."""
+    r, owners = targets_module.residuals(values, target_list)
+    rows = []
+    for k, (value, target) in enumerate(zip(values, target_list)):
+        z = {part: float(r[i]) for i, (owner, part) in enumerate(owners) if owner == k}
+        magnitude = z.get("magnitude")
+        row = {"target": targets_module.label(target) + (" (phase)" if target.get("phase_only") else ""),
+               "line": target["line"], "quantity": target["quantity"],
+               "frequency_hz": target["frequency_hz"], "measured": target["value"], "sd": target["sd"],
+               "unit": target["unit"], "model": float(abs(value)) if np.isfinite(abs(value)) else None,
+               "z_magnitude": magnitude if magnitude is not None and np.isfinite(magnitude) else None,
+               "source": target["source"], "used_for": used_for}
+        if target["phase_deg"] is not None:
+            row.update(measured_phase_deg=target["phase_deg"], phase_sd_deg=targets_module.phase_sd_deg(target),
+                       model_phase_deg=float(math.degrees(np.angle(value))), z_phase=z["phase"])
+        rows.append(row)
+    return rows
+
+
+def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_STARTS, seed=SEED, source=None):
+    """Fit factors on the free parameters to the targets; predict the held-out targets.
+
+    Parameters
+    ----------
+    model_input : dict
+        The initial model input (SI).
+    fit_targets, hold_out : list of dict
+        :func:`pipeline.inference.targets.parse_targets` rows to fit, and to predict only.
+    free_names : list of str
+        ``ELEMENT``, ``ELEMENT.stiffness`` or ``ELEMENT.damping``.
+    n_starts : int
+        Optimizer starts (the first is the initial model).
+    seed : int
+        Of the start generator.
+
+    Returns
+    -------
+    result : dict
+        ``parameters`` (per free parameter ``name``, ``factor``,
+        ``ci95_low``, ``ci95_high`` (None when unbounded), ``sigma_ln``,
+        ``determined`` (the 95 % interval within a factor 10 either way),
+        ``at_bound``),
+        ``correlation``, ``singular_values``, ``undetermined``,
+        ``correlated_pairs``, ``cost_initial``, ``cost_final`` (half the sum
+        of squared residuals), ``starts`` (each start's factors and final
+        cost), ``targets`` (rows of :func:`target_rows`, initial and fitted
+        model), ``hold_out`` (the same for the held-out targets), the
+        identified model's ``passivity`` and ``stability``.
+    identified : dict
+        The identified model input.
+    """
+    if not fit_targets:
+        raise UserError(source, "no targets to fit (every target is held out)")
+    assembly.assemble(model_input, source)  # the model input checked before its elements are named
+    free = parse_free(free_names, model_input, source)
+    problem = Problem(model_input, fit_targets, free, source)
+    names = [p["name"] for p in free]
+    low, high = np.log(FACTOR_BOUNDS[0]), np.log(FACTOR_BOUNDS[1])
+    runs = []
+    for start in _starts(len(free), n_starts, seed):
+        solution = least_squares(problem, start, bounds=(low, high), method="trf", jac="3-point",
+                                 x_scale=1.0, ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=2000)
+        runs.append((float(solution.cost), start, solution))
+    best = min(runs, key=lambda run: run[0])[2]
+    theta = best.x
+    factors = np.exp(theta)
+    ident = identifiability(best.jac, names)
+    sigma = np.array([np.inf if x is None else x for x in ident["sigma_ln"]])
+    initial_residuals = problem(np.zeros(len(free)))
+    with np.errstate(over="ignore", invalid="ignore"):
+        low_ci = np.where(np.isfinite(sigma), np.exp(theta - 1.96 * sigma), np.nan)
+        high_ci = np.where(np.isfinite(sigma), np.exp(theta + 1.96 * sigma), np.nan)
+    parameters = []
+    for j, parameter in enumerate(free):
+        parameters.append({
+            "name": parameter["name"], "element": parameter["element"], "parts": list(parameter["parts"]),
+            "factor": float(factors[j]), "ci95_low": float(low_ci[j]) if np.isfinite(low_ci[j]) else None,
+            "ci95_high": float(high_ci[j]) if np.isfinite(high_ci[j]) else None,
+            "sigma_ln": float(sigma[j]) if np.isfinite(sigma[j]) else None,
+            # Determined: its own 95 % interval lies within a factor 10 either way.
+            "determined": bool(np.isfinite(sigma[j]) and 1.96 * sigma[j] < math.log(10.0)),
+            "at_bound": bool(theta[j] <= low + 1e-9 or theta[j] >= high - 1e-9),
+        })
+    identified = scaled_input(model_input, free, factors)
+    identified.setdefault("provenance", {})
+    identified["provenance"] = {**identified["provenance"], "identified": {
+        "free": names, "factors": {p["name"]: p["factor"] for p in parameters},
+        "targets": sorted({t["source"] for t in fit_targets})}}
+    initial_values = problem.values(np.ones(len(free)), fit_targets)
+    fitted_values = problem.values(factors, fit_targets)
+    rows = target_rows(fitted_values, fit_targets, "fit")
+    for row, value in zip(rows, target_rows(initial_values, fit_targets, "fit")):
+        row["initial_model"], row["initial_z_magnitude"] = value["model"], value["z_magnitude"]
+        if "z_phase" in value:
+            row["initial_model_phase_deg"], row["initial_z_phase"] = value["model_phase_deg"], value["z_phase"]
+    held = []
+    if hold_out:
+        held_problem = Problem(model_input, list(hold_out), free, source)
+        held = target_rows(held_problem.values(factors, list(hold_out)), list(hold_out), "hold-out")
+        for row, value in zip(held, target_rows(held_problem.values(np.ones(len(free)), list(hold_out)),
+                                                list(hold_out), "hold-out")):
+            row["initial_model"], row["initial_z_magnitude"] = value["model"], value["z_magnitude"]
+            zs = [abs(row[k]) for k in ("z_magnitude", "z_phase") if row.get(k) is not None]
+            row["status"] = "pass" if zs and max(zs) <= HOLD_OUT_Z else "fail"
+    credibility = stability.chain_credibility(identified)
+    result = {
+        "parameters": parameters,
+        "names": names,
+        "correlation": ident["correlation"],
+        "singular_values": ident["singular_values"],
+        "undetermined": ident["undetermined"],
+        "correlated_pairs": ident["correlated_pairs"],
+        "cost_initial": float(0.5 * np.sum(initial_residuals ** 2)),
+        "cost_final": float(best.cost),
+        "n_residuals": int(best.fun.size),
+        "starts": [{"factors": np.exp(start).tolist(), "cost": cost} for cost, start, _ in runs],
+        "optimizer": {"status": int(best.status), "message": str(best.message), "nfev": int(best.nfev),
+                      "bounds": list(FACTOR_BOUNDS), "n_starts": int(n_starts), "seed": int(seed)},
+        "targets": rows,
+        "hold_out": held,
+        "passivity": {"not_passive": credibility["not_passive"]},
+        "stability": {name: r["stable"] for name, r in credibility["static_stability"].items()},
+    }
+    return result, identified
+
+
+# --- the file wrapper: fit.json, model_input.json, fit.md, fit.png ------------------------------
+
+#: Band of the fit figure's model curves (Hz) and its points.
+PLOT_BAND_HZ, PLOT_POINTS = (100.0, 10000.0), 300
+
+
+def _plot_data(model_input, identified, rows):
+    """Curves of both models for every response quantity among the targets, the points and the scalars."""
+    area = (targets_module.tm_area_m2(model_input) if any(
+        targets_module.QUANTITIES[r["quantity"]][1] and targets_module.QUANTITIES[r["quantity"]][1][2] == "Pa"
+        for r in rows) else None)
+    grid = np.geomspace(*PLOT_BAND_HZ, PLOT_POINTS)
+    curves = {}
+    for quantity in dict.fromkeys(r["quantity"] for r in rows if r["frequency_hz"] is not None):
+        probe = [{"quantity": quantity, "frequency_hz": float(f)} for f in grid]
+        curves[quantity] = {
+            "unit": targets_module.QUANTITIES[quantity][0], "frequencies_hz": grid,
+            "initial": targets_module.model_values(model_input, targets_module.matrices_of(model_input), probe, area),
+            "identified": targets_module.model_values(identified, targets_module.matrices_of(identified), probe, area),
+        }
+    points = [{"quantity": r["quantity"], "frequency_hz": r["frequency_hz"], "value": r["measured"], "sd": r["sd"],
+               "used_for": r["used_for"]} for r in rows if r["frequency_hz"] is not None]
+    scalars = [{"label": f"{r['target'].replace('_', ' ')}\n{r['measured']:g} {r['unit']}", "measured": r["measured"], "sd": r["sd"],
+                "initial": r["initial_model"], "identified": r["model"], "used_for": r["used_for"]}
+               for r in rows if r["frequency_hz"] is None and r["model"] is not None and r["initial_model"] is not None]
+    return curves, points, scalars
+
+
+def _number(value, digits=4):
+    return "" if value is None else f"{value:.{digits}g}"
+
+
+def markdown(result, title):
+    """``fit.md``: the factors with their intervals, what is undetermined, costs, and every target."""
+    lines = [f"# {title}", "",
+             f"Weighted least squares in ln(factor) (scipy least_squares, trust-region reflective, bounds "
+             f"{FACTOR_BOUNDS[0]:g}-{FACTOR_BOUNDS[1]:g}, {result['optimizer']['n_starts']} starts, seed "
+             f"{result['optimizer']['seed']}). Cost (half the sum of squared residuals in SDs): "
+             f"{result['cost_initial']:.4g} initial, {result['cost_final']:.4g} identified, "
+             f"{result['n_residuals']} residuals.", "",
+             "| parameter | factor | 95 % interval | determined |", "|---|---|---|---|"]
+    for p in result["parameters"]:
+        interval = (f"{_number(p['ci95_low'], 3)} - {_number(p['ci95_high'], 3)}"
+                    if p["ci95_low"] is not None and p["ci95_high"] is not None else "unbounded")
+        lines.append(f"| {p['name']} | {p['factor']:.4g} | {interval} | "
+                     f"{'yes' if p['determined'] else 'no'}{' (at a bound)' if p['at_bound'] else ''} |")
+    lines.append("")
+    for u in result["undetermined"]:
+        lines.append(f"- Not determined by these targets: {', '.join(u['parameters'])} (singular value "
+                     f"{u['singular_value']:.3g} < {S_MIN:.3g}: the 95 % interval along this direction is wider "
+                     "than a factor 10 either way).")
+    for pair in result["correlated_pairs"]:
+        lines.append(f"- {pair['a']} and {pair['b']} are correlated ({pair['correlation']:+.3f}): the targets fix a "
+                     "combination of the two.")
+    lines.append("- Singular values of the weighted Jacobian: "
+                 + ", ".join(f"{s:.3g}" for s in result["singular_values"]))
+    problems = result["passivity"]["not_passive"] + [f"{k} unstable" for k, v in result["stability"].items() if not v]
+    lines.append("- Identified model: " + ("; ".join(problems) if problems else
+                                          "passive, chain and isolated stapes statically stable"))
+    lines += ["", "| target | used for | measured | sd | initial model | identified model | z initial | z identified "
+                  "| status | source |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for row in result["targets"] + result["hold_out"]:
+        if row["target"].endswith("(phase)"):
+            measured, sd = f"{row['measured_phase_deg']:.4g} deg", f"{row['phase_sd_deg']:.3g} deg"
+            initial, model_value = "", f"{row['model_phase_deg']:.4g} deg"
+            z_initial, z_final = "", _number(row.get("z_phase"), 3)
+        else:
+            measured, sd = f"{row['measured']:.4g} {row['unit']}", f"{row['sd']:.3g}"
+            initial, model_value = _number(row["initial_model"]), _number(row["model"])
+            z_initial, z_final = _number(row["initial_z_magnitude"], 3), _number(row["z_magnitude"], 3)
+            if "z_phase" in row:
+                z_final += f"; phase {row['z_phase']:.3g}"
+        lines.append(f"| {row['target']} | {row['used_for']} | {measured} | {sd} | {initial} | {model_value} | "
+                     f"{z_initial} | {z_final} | {row.get('status', '')} | {row['source']} |")
+    lines += ["", "z: residual in the target's SDs (ln-magnitude over sd/value; phase over its sd); a held-out "
+                  f"target passes within |z| <= {HOLD_OUT_Z:g}.", "", "![fit](fit.png)", ""]
+    return "\n".join(lines)
+
+
+def write_fit_files(directory, model_input, result, identified, title):
+    """``fit.json``, ``model_input.json`` (identified), ``fit.md`` and ``fit.png`` into an existing folder."""
+    from ..report import figures
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    curves, points, scalars = _plot_data(model_input, identified, result["targets"] + result["hold_out"])
+    files.write_json_atomic(directory / "fit.json", result)
+    files.write_json_atomic(directory / "model_input.json", identified)
+    files.write_text_atomic(directory / "fit.md", markdown(result, title))
+    figures.fit_plot(directory / "fit.png", curves, points, scalars, title)
+
+
+def run(model_input, target_list, free_names, hold_out=(), n_starts=N_STARTS, source=None):
+    """:func:`identify` on the targets split by :func:`pipeline.inference.targets.split_hold_out`."""
+    fit_targets, held = targets_module.split_hold_out(target_list, hold_out, source)
+    return identify(model_input, fit_targets, free_names, held, n_starts=n_starts, source=source)
+
+
+def write_fit(out_dir, model_input, target_list, free_names, hold_out=(), n_starts=N_STARTS, title="Fit",
+              inputs=(), parameters=None, source=None):
+    """Identify and write the fit files into ``out_dir``, built as a temporary sibling with a manifest.
+
+    A failed fit leaves nothing. Returns the fit result (``fit.json``).
+    """
+    result, identified = run(model_input, target_list, free_names, hold_out, n_starts, source)
+    files.write_stage(out_dir, "fit", list(inputs),
+                      {"free": list(free_names), "hold_out": list(hold_out), "n_starts": int(n_starts),
+                       **(parameters or {})},
+                      lambda tmp: write_fit_files(tmp, model_input, result, identified, title))
+    return result
+
+
+def shipped_targets(species_name):
+    """The path of a species' shipped targets (``pipeline/core/species_data/targets/<species>.csv``), or None."""
+    path = species.DATA / "targets" / f"{species_name}.csv"
+    return path if path.is_file() else None
+
+
+def specimen_fit(specimen):
+    """The ``[fit]`` of a specimen, checked: None without targets, else a dict.
+
+    Returns
+    -------
+    dict or None
+        ``targets_path``, ``targets`` (parsed), ``free``, ``hold_out``, ``n_starts``.
+    """
+    settings = specimen.section("fit")
+    source = specimen.toml_path
+    if not settings["targets"]:
+        for key in ("free", "hold_out"):
+            if settings[key]:
+                raise UserError(source, f"[fit] {key} without targets: set [fit] targets = \"species\" or a CSV file")
+        return None
+    for key in ("free", "hold_out"):
+        value = settings[key]
+        if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+            raise UserError(source, f"[fit] {key} must be a list of names, got {value!r}")
+    if not settings["free"]:
+        raise UserError(source, "[fit] free is empty: name the parameters to identify (ELEMENT, ELEMENT.stiffness, "
+                                "ELEMENT.damping)")
+    n_starts = settings["n_starts"]
+    if isinstance(n_starts, bool) or not isinstance(n_starts, int) or not 1 <= n_starts <= 100:
+        raise UserError(source, f"[fit] n_starts must be an integer from 1 to 100, got {n_starts!r}")
+    if settings["targets"] == "species":
+        path = shipped_targets(specimen.settings["species"])
+        if path is None:
+            raise UserError(source, f"[fit] targets = \"species\": no shipped targets for species "
+                                    f"{specimen.settings['species']!r} (give a CSV file)")
+    else:
+        path = specimen.root / settings["targets"]
+        if not path.is_file():
+            raise UserError(source, f"[fit] targets: file {settings['targets']} does not exist in {specimen.root}")
+    return {"targets_path": path, "targets": targets_module.read_targets(path), "free": list(settings["free"]),
+            "hold_out": list(settings["hold_out"]), "n_starts": n_starts}

@@ -1,0 +1,274 @@
+"""Exact mass properties of a closed triangle mesh of uniform density.
+
+Each face (a, b, c), taken with a reference point o, spans the signed
+tetrahedron (o, a, b, c) with ``det = a . (b x c)`` (coordinates relative to
+o). Summing over the faces of a closed, consistently wound surface gives the
+solid's integrals exactly (divergence theorem; Tonon 2004, Eberly 2002):
+
+    volume          V = sum det / 6
+    first moment    S = sum det (a + b + c) / 24
+    second moment   J = sum det (a a^T + b b^T + c c^T + s s^T) / 120,  s = a + b + c
+
+with ``J = int r r^T dV``. The inertia tensor about the centre of mass c is
+``I = rho (tr(J_c) 1 - J_c)`` with ``J_c = J - V d d^T``, ``d = S / V``.
+The reference point is the mean vertex, so that the parallel-axis shift
+subtracts numbers of the size of the body, not of its distance from the
+origin of the file's coordinates.
+"""
+
+import numpy as np
+
+from ..core.errors import UserError, warn
+from ..dynamics import rigidbody
+from . import topology
+
+_CHUNK_FACES = 1 << 20
+
+
+def volume_integrals(vertices, faces, origin):
+    """Volume, first and second moments of the solid bounded by a closed mesh.
+
+    Parameters
+    ----------
+    vertices : (m, 3) float
+        Coordinates, any length unit L.
+    faces : (n, 3) int
+        Counter-clockwise seen from outside for a positive volume.
+    origin : (3,) float
+        Reference point o.
+
+    Returns
+    -------
+    volume : float
+        L^3, signed (negative for an inside-out mesh).
+    first_moment : (3,) float
+        ``int (r - o) dV``, L^4.
+    second_moment : (3, 3) float
+        ``int (r - o)(r - o)^T dV``, L^5.
+    """
+    return _integrals(vertices, faces, origin)[:3]
+
+
+def _integrals(vertices, faces, origin, with_area=False):
+    """:func:`volume_integrals` and, with ``with_area``, the surface area (else None) from one gather of the corners.
+
+    The area is that of :func:`surface_area`, the same numbers: the corners
+    are gathered unshifted, their cross products taken, and only then moved
+    to ``origin`` for the integrals (the same subtraction as shifting the
+    vertices first). Together they cost 0.27 s on 1M faces against 0.39 s
+    apart.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    origin = np.asarray(origin, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if not with_area:
+        vertices = vertices - origin
+    volume6, first24, second120, doubled_area = 0.0, np.zeros(3), np.zeros((3, 3)), 0.0
+    for start in range(0, len(faces), _CHUNK_FACES):
+        a, b, c = (vertices[faces[start : start + _CHUNK_FACES, k]] for k in range(3))
+        if with_area:
+            normal = np.cross(b - a, c - a)
+            doubled_area += np.sqrt(np.einsum("ij,ij->i", normal, normal)).sum()
+            a, b, c = a - origin, b - origin, c - origin
+        det = np.einsum("ij,ij->i", a, np.cross(b, c))
+        s = a + b + c
+        volume6 += det.sum()
+        first24 += det @ s
+        weight = det[:, None]
+        second120 += (a * weight).T @ a + (b * weight).T @ b + (c * weight).T @ c + (s * weight).T @ s
+    return volume6 / 6.0, first24 / 24.0, second120 / 120.0, (0.5 * float(doubled_area) if with_area else None)
+
+
+def inertia_from_second_moment(second_moment):
+    """Inertia tensor ``tr(J) 1 - J`` from the second-moment tensor ``J = int r r^T dm``."""
+    second_moment = np.asarray(second_moment, dtype=np.float64)
+    return np.trace(second_moment) * np.eye(3) - second_moment
+
+
+def principal_axes(inertia):
+    """Principal moments (ascending) and axes of a symmetric tensor.
+
+    Returns
+    -------
+    moments : (3,) float
+    axes : (3, 3) float
+        ``axes[k]`` is the unit axis of ``moments[k]``; each axis has its
+        largest component positive and the third is ``axes[0] x axes[1]``, so
+        the frame is right-handed and the result deterministic.
+    """
+    moments, vectors = np.linalg.eigh(0.5 * (inertia + np.transpose(inertia)))
+    axes = vectors.T.copy()
+    for k in range(2):
+        if axes[k, np.argmax(np.abs(axes[k]))] < 0:
+            axes[k] = -axes[k]
+    axes[2] = np.cross(axes[0], axes[1])
+    return moments, axes
+
+
+def require_closed(vertices, faces, path=None):
+    """Raise a :class:`UserError` unless the mesh bounds a solid (no holes, 2-manifold)."""
+    n = len(vertices)
+    table = topology.EdgeTable(faces, n)
+    open_edges = int((table.uses == 1).sum())
+    if open_edges:
+        loops = len(topology.boundary_loops(faces, n, table))
+        raise UserError(
+            path, f"mesh is not closed ({open_edges} boundary edges in {loops} holes): run repair first"
+        )
+    bad = len(topology.nonmanifold_edges(faces, n, table))
+    if bad:
+        raise UserError(path, f"mesh is not a 2-manifold ({bad} edges shared by more than two faces): run repair first")
+    flipped = topology.misoriented_edges(faces, n, table)
+    if flipped:
+        raise UserError(path, f"mesh winding is inconsistent ({flipped} edges): run repair first")
+
+
+def mass_properties(vertices_mm, faces, density_mg_mm3=1.0, path=None, check_closed=True):
+    """Mass-properties record of a homogeneous closed mesh (docs/design.md).
+
+    Parameters
+    ----------
+    vertices_mm : (m, 3) float
+        Coordinates in mm.
+    faces : (n, 3) int
+    density_mg_mm3 : float
+        Density in mg/mm^3 (= g/cm^3).
+    path : str, optional
+        Named in warnings and errors.
+    check_closed : bool
+        Verify first that the mesh is closed, 2-manifold and consistently wound.
+
+    Returns
+    -------
+    dict
+        ``volume_mm3``, ``mass_mg``, ``center_of_mass_mm`` (3),
+        ``inertia_mg_mm2`` (3x3, about the centre of mass, mesh axes),
+        ``principal_moments_mg_mm2`` (ascending), ``principal_axes``
+        (3 unit vectors in the same order), ``density_mg_mm3``.
+        An inside-out mesh gives the same positive record and a warning.
+    """
+    if not density_mg_mm3 > 0:
+        raise UserError(path, f"density must be positive, got {density_mg_mm3} mg/mm^3")
+    vertices_mm = np.asarray(vertices_mm, dtype=np.float64)
+    if check_closed:
+        require_closed(vertices_mm, faces, path)
+    origin = vertices_mm[topology.used_vertices(faces, len(vertices_mm))].mean(axis=0)
+    volume, first, second = volume_integrals(vertices_mm, faces, origin)
+    sign = 1.0
+    if volume < 0:
+        warn("mesh is wound inside-out (negative signed volume); its mirror winding is used", path)
+        volume, first, second, sign = -volume, -first, -second, -1.0
+    _warn_opposite_components(vertices_mm, faces, origin, sign, path)
+    if not volume > 0:
+        raise UserError(path, "mesh encloses no volume")
+    offset = first / volume
+    second_central = second - volume * np.outer(offset, offset)
+    center = origin + offset
+    return record_from_moments(
+        volume, density_mg_mm3 * volume, center, density_mg_mm3 * second_central,
+        density_mg_mm3, extent_mm=extent_from(vertices_mm, center), path=path,
+    )
+
+
+def _warn_opposite_components(vertices_mm, faces, origin, sign, path):
+    """Warn of components whose winding is opposite to the whole mesh's: their volume is subtracted.
+
+    That is right for a cavity wound inward inside the bone and wrong for a
+    separate piece wound inside out; the warning says which it would be.
+    """
+    n_components, labels = topology.face_components(faces, len(vertices_mm))
+    if n_components < 2:
+        return
+    for k in range(n_components):
+        part = np.asarray(faces)[labels == k]
+        volume = volume_integrals(vertices_mm, part, origin)[0] * sign
+        if volume < 0:
+            warn(f"component {k} ({len(part)} faces) is wound opposite to the rest and its {-volume:.4g} mm^3 are "
+                 "subtracted: right for a cavity inside the bone, wrong for a piece wound inside out "
+                 "(run repair, which turns every piece outward)", path)
+
+
+def extent_from(vertices_mm, center_mm):
+    """Largest distance (mm) from the centre of mass to a vertex: an upper bound of any radius of gyration."""
+    return float(np.linalg.norm(np.asarray(vertices_mm) - center_mm, axis=1).max())
+
+
+def record_from_moments(volume_mm3, mass_mg, center_of_mass_mm, second_moment_mg_mm2, density_mg_mm3, extent_mm=None,
+                        path=None):
+    """Build the mass-properties record from the central second-moment tensor of the mass.
+
+    Parameters
+    ----------
+    volume_mm3 : float
+    mass_mg : float
+    center_of_mass_mm : (3,) float
+    second_moment_mg_mm2 : (3, 3) float
+        ``int (r - c)(r - c)^T dm`` about the centre of mass.
+    density_mg_mm3 : float or dict
+        A number, or a dict of named densities for a layered body.
+    extent_mm : float, optional
+        Size bound for the radius-of-gyration test.
+    """
+    mass_mg = float(mass_mg)
+    inertia = inertia_from_second_moment(second_moment_mg_mm2)
+    inertia = 0.5 * (inertia + inertia.T)
+    rigidbody.require_valid(inertia, mass=mass_mg, extent=extent_mm, what="computed inertia tensor", path=path)
+    moments, axes = principal_axes(inertia)
+    return {
+        "volume_mm3": float(volume_mm3),
+        "mass_mg": mass_mg,
+        "center_of_mass_mm": np.asarray(center_of_mass_mm, dtype=float).tolist(),
+        "inertia_mg_mm2": inertia.tolist(),
+        "principal_moments_mg_mm2": moments.tolist(),
+        "principal_axes": axes.tolist(),
+        "density_mg_mm3": density_mg_mm3,
+    }
+
+
+def surface_area(vertices, faces):
+    """Total area of the faces (L^2)."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces)
+    first = vertices[faces[:, 0]]
+    normal = np.cross(vertices[faces[:, 1]] - first, vertices[faces[:, 2]] - first)
+    # sqrt of the row dot products: the same numbers as np.linalg.norm(axis=1), 3 times faster.
+    return 0.5 * float(np.sqrt(np.einsum("ij,ij->i", normal, normal)).sum())
+
+
+def shape_measures(vertices_mm, faces, origin_mm):
+    """Volume, area and unit-density principal moments, also of a mesh with holes.
+
+    For an open mesh the divergence-theorem integrals depend on the reference
+    point (each hole is closed by the cone from it), so two versions of one
+    mesh, before and after a stage, are compared with the same ``origin_mm``;
+    for a closed mesh the numbers are exact and independent of it.
+
+    Returns
+    -------
+    dict
+        ``volume_mm3``, ``area_mm2``, ``principal_moments_mm5`` (ascending;
+        the inertia of the solid at density 1, mg*mm^2 per mg/mm^3).
+    """
+    volume, first, second, area = _integrals(vertices_mm, faces, origin_mm, with_area=True)
+    sign = 1.0 if volume >= 0 else -1.0
+    volume, first, second = sign * volume, sign * first, sign * second
+    central = second - np.outer(first, first) / volume if volume > 0 else second
+    moments = np.linalg.eigvalsh(inertia_from_second_moment(central))
+    return {
+        "volume_mm3": float(volume),
+        "area_mm2": area,
+        "principal_moments_mm5": moments.tolist(),
+    }
+
+
+def relative_change(before, after):
+    """Relative change (after / before - 1) of the numbers of two :func:`shape_measures`."""
+    change = {}
+    for key, value in before.items():
+        value, later = np.asarray(value, dtype=float), np.asarray(after[key], dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = later / value - 1.0
+        # A measure that was 0 (a flat mesh has no volume) has no relative change: null, not NaN.
+        change[key] = (None if not np.isfinite(ratio) else float(ratio)) if ratio.ndim == 0 else \
+            [None if not np.isfinite(r) else float(r) for r in ratio]
+    return change

@@ -1,0 +1,556 @@
+"""Stage 08 export: the chain for MuJoCo, for MATLAB and python-control, and as tables.
+
+The pipeline's model (stage 06: ``model_input.json`` and ``model.json``) goes
+out in the forms researchers simulate with:
+
+* **MJCF** (``chain.xml`` and its mesh assets ``meshes/<bone>.stl``, for
+  MuJoCo): :mod:`pipeline.dynamics.mjcf`, which says what it holds and what it
+  approximates. Stage 08 loads every file it writes with MuJoCo
+  (:func:`pipeline.dynamics.mjcf.mujoco_check`) and records the comparison in
+  ``export.json``; a disagreement beyond the bounds is the tool's failure.
+* **State space** (``chain.mat``, ``chain.npz``; :func:`state_space`):
+  ``x' = A x + B u``, ``y = C x + D u`` with ``x = [q; q']``, u the excitation
+  force (N), y the umbo and footplate displacements and velocities along y,
+  beside M, K, h and the damping matrix (``D_damping``: ``D`` is the
+  feedthrough of ``ss(A, B, C, D)``), names and units. Written with a fixed
+  MAT header and fixed zip dates, so the same model gives the same bytes.
+* **Tables**: the bodies (``bodies.csv``, ``bodies.md``: mass, centre of
+  mass, inertia about it in model axes, principal moments and axes) and the
+  force elements (``elements.csv``: bodies, marker, attachment point, all
+  stiffness and damping entries with units).
+
+Everything is SI (docs/design.md). :func:`run_specimen` writes
+``outputs/<name>/08_export/``.
+"""
+
+import io
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..dynamics import analysis, mjcf, assembly
+from ..core import files
+from ..mesh import massprops
+from ..core.errors import UserError
+
+STAGE = "08_export"
+
+#: Description in the 116-byte header of a MAT-file (scipy writes the date there).
+MAT_HEADER = "MATLAB 5.0 MAT-file, written by middle-ear-pipeline stage 08_export (pipeline/stages/export.py)"
+
+#: Date of every entry of the .npz zip (the zip format's earliest).
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+
+#: Units of the element matrices' entries, by block (row, column): t translation, r rotation.
+ELEMENT_UNITS = {
+    "stiffness": {"tt": "N/m", "tr": "N/rad", "rt": "N", "rr": "N*m/rad"},
+    "damping": {"tt": "N*s/m", "tr": "N*s/rad", "rt": "N*s", "rr": "N*m*s/rad"},
+}
+
+
+# --- state space ----------------------------------------------------------------------------
+
+
+def state_space(M, D, K, h, amplitude_n, output_rows):
+    """``x' = A x + B u``, ``y = C x + D u`` of the model, ``x = [q; q']``, u the excitation force.
+
+    Parameters
+    ----------
+    M, D, K : (9, 9) array_like
+        SI.
+    h : (9,) array_like
+        Right-hand side including the amplitude (N, N*m).
+    amplitude_n : float
+        The force amplitude in h, N.
+    output_rows : dict
+        Name -> (9,) row c of a displacement ``c . q`` (m):
+        :func:`pipeline.dynamics.analysis.output_rows`.
+
+    Returns
+    -------
+    dict
+        ``A`` (18, 18), ``B`` (18, 1) (per newton: ``[0; M^-1 h / a]``), ``C``
+        (2 n_out, 18): each output's displacement (m) then each one's velocity
+        (m/s), ``D`` (2 n_out, 1) zeros; ``output_names``, ``output_units``.
+    """
+    M = np.asarray(M, dtype=np.float64)
+    n = M.shape[0]
+    A = analysis.state_matrix(M, D, K)
+    B = np.concatenate([np.zeros(n), np.linalg.solve(M, np.asarray(h, dtype=np.float64) / float(amplitude_n))])[:, None]
+    names, rows = list(output_rows), [np.asarray(r, dtype=np.float64) for r in output_rows.values()]
+    C = np.array([np.concatenate([r, np.zeros(n)]) for r in rows] + [np.concatenate([np.zeros(n), r]) for r in rows])
+    return {
+        "A": A, "B": B, "C": C, "D": np.zeros((C.shape[0], 1)),
+        "output_names": [f"{name}_displacement" for name in names] + [f"{name}_velocity" for name in names],
+        "output_units": ["m"] * len(names) + ["m/s"] * len(names),
+    }
+
+
+def statespace_arrays(model_input, assembled):
+    """Everything ``chain.mat`` and ``chain.npz`` hold: arrays, names, units (see the README, Exports)."""
+    M, D, K, h = (np.asarray(assembled[k], dtype=float) for k in ("M", "D", "K", "h"))
+    excitation = assembled["excitation"]
+    amplitude = float(excitation["amplitude_N"])
+    rows = analysis.output_rows(model_input, mjcf.OUTPUTS)
+    system = state_space(M, D, K, h, amplitude, rows)
+    coordinates = list(assembly.COORDINATES)
+    coordinate_units = list(assembly.COORDINATE_UNITS)
+    unit_text = {
+        "A": "1/s and 1/s^2 by block, x = [q; q']", "B": "per N of the excitation force",
+        "C": "m per unit of x (displacements), m/s (velocities)", "M": assembled["units"]["M"],
+        "D_damping": assembled["units"]["D"], "K": assembled["units"]["K"], "h": assembled["units"]["h"],
+        "states": dict(zip(coordinates + [f"{c}_rate" for c in coordinates],
+                           coordinate_units + [f"{u}/s" for u in coordinate_units])),
+        "input": "N", "outputs": dict(zip(system["output_names"], system["output_units"])),
+    }
+    tm_area = (model_input.get("acoustics") or {}).get("tm_area_effective_mm2")
+    return {
+        "A": system["A"], "B": system["B"], "C": system["C"], "D": system["D"],
+        "M": M, "D_damping": D, "K": K, "h": h,
+        "coordinate_names": coordinates, "coordinate_units": coordinate_units,
+        "state_names": coordinates + [f"{c}_rate" for c in coordinates],
+        "state_units": coordinate_units + [f"{u}/s" for u in coordinate_units],
+        "input_names": ["excitation_force"], "input_units": ["N"],
+        "output_names": system["output_names"], "output_units": system["output_units"],
+        "excitation_amplitude_N": amplitude, "excitation_frequency_Hz": float(excitation["frequency_Hz"]),
+        "excitation_direction": np.asarray(excitation["direction"], dtype=float),
+        "excitation_marker": excitation["marker"],
+        "tm_area_m2": float("nan") if tm_area is None else float(tm_area) * 1e-6,
+        "units_json": json.dumps(unit_text, sort_keys=True),
+        "equation": "M q'' + D_damping q' + K q = h sin(2 pi f t); x' = A x + B u, y = C x + D u, x = [q; q'], "
+                    "u = the excitation force (N): h / amplitude per newton",
+    }
+
+
+def mat_bytes(arrays):
+    """A MATLAB 5 MAT-file of ``arrays`` with a fixed header (scipy writes its creation date there).
+
+    Lists of strings become cell arrays of char, strings char arrays, numbers doubles.
+    """
+    import scipy.io
+
+    converted = {}
+    for key, value in arrays.items():
+        if isinstance(value, list) and all(isinstance(v, str) for v in value):
+            cell = np.empty((len(value), 1), dtype=object)
+            cell[:, 0] = value
+            converted[key] = cell
+        elif key == "units_json":
+            converted["units"] = _mat_struct(json.loads(value))
+            converted[key] = value
+        else:
+            converted[key] = value
+    buffer = io.BytesIO()
+    scipy.io.savemat(buffer, converted, format="5", long_field_names=True, oned_as="column")
+    data = bytearray(buffer.getvalue())
+    # Bytes 0-115 are the text description (with the date); 116-123 the subsystem offset, 124-127 version/endian.
+    data[:116] = MAT_HEADER.encode("ascii").ljust(116, b" ")
+    return bytes(data)
+
+
+def _mat_struct(value):
+    if isinstance(value, dict):
+        return {_mat_field(k): _mat_struct(v) for k, v in value.items()}
+    return value
+
+
+def _mat_field(name):
+    """A MATLAB field name: letters, digits, underscores, a letter first."""
+    text = "".join(c if c.isalnum() or c == "_" else "_" for c in name)
+    return text if text[:1].isalpha() else f"f_{text}"
+
+
+def npz_bytes(arrays):
+    """A NumPy ``.npz`` of ``arrays`` whose zip entries carry a fixed date (numpy's ``savez`` writes the time).
+
+    Strings and lists of strings become unicode arrays, so ``numpy.load`` needs no pickle.
+    """
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:
+        for key, value in arrays.items():
+            array = np.asarray(value)
+            entry = io.BytesIO()
+            np.lib.format.write_array(entry, array, allow_pickle=False)
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=ZIP_DATE)
+            info.external_attr = 0o644 << 16
+            archive.writestr(info, entry.getvalue())
+    return buffer.getvalue()
+
+
+# --- tables -----------------------------------------------------------------------------------
+
+
+def bodies_table(bodies):
+    """One row per body: mass, centre of mass, inertia about it (model axes), principal moments and axes.
+
+    Parameters
+    ----------
+    bodies : dict
+        ``MIC``, ``stapes`` -> ``mass`` (kg), ``center_of_mass`` (m),
+        ``inertia`` (kg*m^2, about the centre of mass, model axes).
+    """
+    rows = []
+    for name in assembly.BODIES:
+        body = bodies[name]
+        inertia = np.asarray(body["inertia"], dtype=float)
+        moments, axes = massprops.principal_axes(inertia)
+        row = {"body": name, "mass_kg": float(body["mass"])}
+        row.update({f"center_of_mass_{a}_m": float(v) for a, v in zip("xyz", body["center_of_mass"])})
+        row.update({f"inertia_{a}{b}_kg_m2": float(inertia[i, j])
+                    for i, j, a, b in ((0, 0, "x", "x"), (1, 1, "y", "y"), (2, 2, "z", "z"),
+                                       (0, 1, "x", "y"), (0, 2, "x", "z"), (1, 2, "y", "z"))})
+        row.update({f"principal_moment_{k + 1}_kg_m2": float(m) for k, m in enumerate(moments)})
+        for k in range(3):
+            row.update({f"principal_axis_{k + 1}_{a}": float(v) for a, v in zip("xyz", axes[k])})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def bodies_markdown(table, title):
+    """``bodies.md``: the bodies in readable units (mg, mm, mg*mm^2), 6 significant digits."""
+    lines = [f"# {title}", "",
+             "Model frame (docs/design.md): x anterior, y the piston direction (medial), z = x cross y; "
+             "inertia about the centre of mass in model axes; principal moments ascending, axes as unit vectors "
+             "in the model frame (right-handed). The CSV beside holds the same in SI at full precision.", "",
+             "| body | mass (mg) | centre of mass (mm) | Ixx, Iyy, Izz (mg*mm^2) | Ixy, Ixz, Iyz (mg*mm^2) | "
+             "principal moments (mg*mm^2) | principal axes |", "|---|---|---|---|---|---|---|"]
+    for row in table.to_dict("records"):
+        mass_mg = row["mass_kg"] * 1e6
+        center = [row[f"center_of_mass_{a}_m"] * 1e3 for a in "xyz"]
+        # kg*m^2 to mg*mm^2: 1e6 mg/kg times 1e6 mm^2/m^2.
+        diagonal = [row[f"inertia_{a}{a}_kg_m2"] * 1e12 for a in "xyz"]
+        off = [row[f"inertia_{ab}_kg_m2"] * 1e12 for ab in ("xy", "xz", "yz")]
+        moments = [row[f"principal_moment_{k}_kg_m2"] * 1e12 for k in (1, 2, 3)]
+        axes = ["(" + ", ".join(f"{row[f'principal_axis_{k}_{a}']:.4f}" for a in "xyz") + ")" for k in (1, 2, 3)]
+        lines.append(f"| {row['body']} | {mass_mg:.6g} | {_list(center)} | {_list(diagonal)} | {_list(off)} | "
+                     f"{_list(moments)} | {'; '.join(axes)} |")
+    return "\n".join(lines) + "\n"
+
+
+def _list(values):
+    return ", ".join(f"{v:.6g}" for v in values)
+
+
+def elements_table(model_input):
+    """One row per force element: bodies, marker, attachment point (m), all 36 stiffness and damping entries.
+
+    Column ``K_<row>_<column>_<unit>`` is the stiffness entry (row: force or
+    moment component, column: component of the relative motion, order x, y,
+    z, alpha, beta, gamma), ``C_..._<unit>`` the damping entry, units by block
+    (:data:`ELEMENT_UNITS`); a 6-vector element (seed eq. 4.4) has its numbers
+    on the diagonal. ``form`` says which the input gave.
+    """
+    rows = []
+    for element in model_input["elements"]:
+        point = np.asarray(model_input["markers"][element["marker"]], dtype=float)
+        row = {"name": element["name"], "body_a": element["body_a"], "body_b": element["body_b"],
+               "marker": element["marker"], "point_x_m": float(point[0]), "point_y_m": float(point[1]),
+               "point_z_m": float(point[2])}
+        for kind, letter in (("stiffness", "K"), ("damping", "C")):
+            matrix = assembly.element_matrix(element[kind], f"element {element['name']!r} {kind}")
+            row[f"{kind}_form"] = "6x6" if np.shape(element[kind]) == (6, 6) else "diagonal"
+            for i, a in enumerate(assembly.COMPONENTS):
+                for j, b in enumerate(assembly.COMPONENTS):
+                    block = ("t" if i < 3 else "r") + ("t" if j < 3 else "r")
+                    unit = ELEMENT_UNITS[kind][block].replace("*", "_").replace("/", "_per_")
+                    row[f"{letter}_{a}_{b}_{unit}"] = float(matrix[i, j])
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+# --- file wrappers ------------------------------------------------------------------------------
+
+
+def read_model(model_input_path, model_path=None):
+    """The model input and its assembly; with ``model_path`` (stage 06's model.json) also checked against it.
+
+    Raises
+    ------
+    UserError
+        A file that is missing or malformed, or a model.json whose M, D, K, h
+        are not the assembly of the model input beside it.
+    """
+    model_input = files.read_json_input(model_input_path)
+    assembled = assembly.assemble(model_input, source=model_input_path)
+    if model_path is not None:
+        document = files.read_json_input(model_path)
+        for key in ("M", "D", "K", "h"):
+            if key not in document or np.shape(document[key]) != np.shape(assembled[key]) or \
+                    not np.array_equal(np.asarray(document[key], dtype=float), assembled[key]):
+                raise UserError(model_path, f"{key} is not the assembly of {files.display_path(model_input_path)}: "
+                                            "re-run stage 06 (python -m pipeline model)")
+    return model_input, assembled
+
+
+def bone_meshes_mm(repair_dir):
+    """Bone -> (vertices_mm, faces) of a folder of repaired bones (stage 03's report, or the bone files by name)."""
+    from ..core.specimen_files import bone_files
+    from ..mesh.stl import load_mesh
+
+    repair_dir = Path(repair_dir)
+    report = repair_dir / "report.json"
+    if report.is_file():
+        bones = {bone: repair_dir / f"{bone}.stl" for bone in files.read_json(report)["bones"]}
+    else:
+        if not repair_dir.is_dir():
+            raise UserError(repair_dir, "no such folder of repaired bones")
+        bones = bone_files(repair_dir)
+    bones = {bone: path for bone, path in bones.items() if bone in mjcf.BODY_OF_BONE}
+    if "mic" in bones:
+        bones = {bone: path for bone, path in bones.items() if bone not in ("malleus", "incus")}
+    if "stapes" not in bones or not ({"mic"} <= set(bones) or {"malleus", "incus"} <= set(bones)):
+        raise UserError(repair_dir, "needs the stapes and the malleus and incus (or mic) as <bone>.stl")
+    return {bone: load_mesh(path, "mm")[:2] for bone, path in bones.items()}, list(bones.values())
+
+
+def read_frame(frame_path):
+    """``origin_mm``, ``rotation`` of stage 05's frame.json."""
+    document = files.read_json_input(frame_path)
+    try:
+        origin = np.asarray(document["origin_mm"], dtype=float)
+        rotation = np.asarray(document["rotation_rows_xyz_in_mesh"], dtype=float)
+    except (KeyError, TypeError, ValueError):
+        raise UserError(frame_path, "not a stage 05 frame.json (needs origin_mm and rotation_rows_xyz_in_mesh)") from None
+    if origin.shape != (3,) or rotation.shape != (3, 3) or not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-9) \
+            or not np.linalg.det(rotation) > 0:
+        raise UserError(frame_path, "origin_mm must be 3 numbers and rotation_rows_xyz_in_mesh a rotation matrix")
+    return origin, rotation
+
+
+def write_mjcf_files(folder, xml_name, model_input, assembled, title, source, meshes_model=None, meshes_from=None):
+    """Write ``<folder>/<xml_name>`` and its mesh assets ``<folder>/meshes/<bone>.stl`` (model frame, m).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written, the XML last.
+    """
+    from ..mesh.stl import write_stl
+
+    folder = Path(folder)
+    written, mesh_files = [], None
+    if meshes_model:
+        mesh_files = {}
+        for bone, (vertices_m, faces) in meshes_model.items():
+            path = folder / "meshes" / f"{bone}.stl"
+            write_stl(path, vertices_m, faces, header=f"middle-ear-pipeline {bone}, model frame, m")
+            mesh_files[bone] = path.name
+            written.append(path)
+    header = mjcf.mjcf_header(model_input, assembled, source, meshes_from)
+    text = mjcf.mjcf_text(model_input, assembled, title, meshes=mesh_files, header=header)
+    files.write_text_atomic(folder / xml_name, text)
+    written.append(folder / xml_name)
+    return written
+
+
+def write_statespace(path, model_input, assembled):
+    """``chain.mat`` (by a ``.mat`` suffix) or ``chain.npz`` (``.npz``)."""
+    arrays = statespace_arrays(model_input, assembled)
+    path = Path(path)
+    data = mat_bytes(arrays) if path.suffix.lower() == ".mat" else npz_bytes(arrays)
+    files.write_bytes_atomic(path, data)
+
+
+def write_bodies(path, bodies, title):
+    table = bodies_table(bodies)
+    text = table.to_csv(index=False) if Path(path).suffix.lower() == ".csv" else bodies_markdown(table, title)
+    files.write_text_atomic(path, text)
+
+
+def write_elements(path, model_input):
+    files.write_text_atomic(path, elements_table(model_input).to_csv(index=False))
+
+
+def run(model_dir, out_dir, repair_dir=None, frame_path=None, bodies_path=None, extra_inputs=(), title="chain"):
+    """Stage 08 from stage 06's folder (and, for a specimen with meshes, stages 03 and 05).
+
+    Parameters
+    ----------
+    model_dir : path
+        Holds ``model_input.json`` and ``model.json``.
+    out_dir : path
+        The stage folder to write.
+    repair_dir, frame_path : path, optional
+        Stage 03's folder and stage 05's frame.json: the bones as mesh geoms;
+        without them the geoms are the bodies' inertia-equivalent ellipsoids.
+    bodies_path : path, optional
+        Stage 05's bodies.json, whose SI bodies MuJoCo's are compared with.
+
+    Returns
+    -------
+    dict
+        The contents of ``export.json``.
+    """
+    model_dir = Path(model_dir)
+    input_path, model_path = model_dir / "model_input.json", model_dir / "model.json"
+    model_input, assembled = read_model(input_path, model_path)
+    inputs = [*extra_inputs, input_path, model_path]
+    meshes_model, meshes_from = None, None
+    if repair_dir is not None:
+        meshes_mm, mesh_paths = bone_meshes_mm(repair_dir)
+        origin, rotation = read_frame(frame_path)
+        meshes_model = mjcf.bone_meshes_in_model(meshes_mm, origin, rotation)
+        meshes_from = "meshes/<bone>.stl: stage 03's repaired bones, turned into the model frame by stage 05's frame.json"
+        inputs += [frame_path, *mesh_paths]
+    reference = None
+    if bodies_path is not None:
+        document = files.read_json(bodies_path)
+        reference = {name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
+                     for name, b in document["bodies_si"].items()}
+        inputs.append(bodies_path)
+    tendons, left_out = mjcf.element_tendons(model_input)
+    poles = np.linalg.eigvals(analysis.state_matrix(assembled["M"], assembled["D"], assembled["K"]))
+    timestep = mjcf.mjcf_timestep(poles)
+    source = f"specimen {title} (stage 06 model_input.json)"
+    result = {}
+
+    def write(tmp):
+        write_mjcf_files(tmp, "chain.xml", model_input, assembled, title, source, meshes_model, meshes_from)
+        write_statespace(tmp / "chain.mat", model_input, assembled)
+        write_statespace(tmp / "chain.npz", model_input, assembled)
+        write_bodies(tmp / "bodies.csv", model_input["bodies"], f"Bodies of {title}")
+        write_bodies(tmp / "bodies.md", model_input["bodies"], f"Bodies of {title}")
+        write_elements(tmp / "elements.csv", model_input)
+        check = mjcf.mujoco_check(tmp / "chain.xml", model_input, assembled, reference)
+        mjcf.require_mujoco_agrees(check, files.display_path(out_dir / "chain.xml"))
+        result.update(export_document(model_input, assembled, tendons, left_out, timestep, check,
+                                      "stage 05 bodies.json" if reference else "the model input's bodies"))
+        files.write_json_atomic(tmp / "export.json", result)
+
+    files.write_stage(out_dir, STAGE, inputs, {"timestep_pole_product": mjcf.TIMESTEP_POLE_PRODUCT,
+                                               "geoms": "meshes" if meshes_model else "ellipsoids"}, write)
+    return result
+
+
+#: The single-file exports of ``python -m pipeline export KIND --input ... -o FILE``: kind -> output suffixes.
+FILE_KINDS = {"mjcf": (".xml",), "statespace": (".mat", ".npz"), "bodies": (".csv", ".md"), "elements": (".csv",)}
+
+
+def export_file(kind, input_path, output, model_path=None, repair_dir=None, frame_path=None):
+    """One export of a model input to one file (``mjcf`` also writes its mesh assets beside it).
+
+    Parameters
+    ----------
+    kind : {"mjcf", "statespace", "bodies", "elements"}
+    input_path : path
+        A model input (stage 06's ``model_input.json``, or the identified one of ``fit/``).
+    output : path
+        The file: ``.xml`` (mjcf), ``.mat`` or ``.npz`` (statespace), ``.csv`` or ``.md`` (bodies),
+        ``.csv`` (elements).
+    model_path : path, optional
+        Its ``model.json``, checked against it (default: ``model.json`` beside the input, if there).
+    repair_dir, frame_path : path, optional
+        mjcf only: stage 03's folder (or any folder of ``<bone>.stl`` in mesh coordinates, mm) and stage
+        05's frame.json; the bones become mesh geoms in ``meshes/`` beside the output. Without them the
+        geoms are inertia-equivalent ellipsoids.
+
+    Returns
+    -------
+    dict
+        ``kind``, ``output``, and for mjcf ``mujoco_check`` (as in ``export.json``).
+    """
+    output, input_path = Path(output), Path(input_path)
+    suffixes = FILE_KINDS.get(kind)
+    if suffixes is None:
+        raise UserError(None, f"unknown export {kind!r}; one of {', '.join(FILE_KINDS)}")
+    if output.suffix.lower() not in suffixes:
+        raise UserError(output, f"export {kind} writes a {' or '.join(suffixes)} file, not {output.suffix or 'a file without suffix'}")
+    if (repair_dir is None) != (frame_path is None):
+        raise UserError(repair_dir or frame_path, "--meshes and --frame go together (the bones and stage 05's frame.json)")
+    if repair_dir is not None and kind != "mjcf":
+        raise UserError(repair_dir, "--meshes and --frame are for export mjcf")
+    if model_path is None and (input_path.parent / "model.json").is_file() and input_path.name == "model_input.json":
+        model_path = input_path.parent / "model.json"
+    model_input, assembled = read_model(input_path, model_path)
+    title = (model_input.get("provenance") or {}).get("specimen") or input_path.stem
+    if kind == "statespace":
+        write_statespace(output, model_input, assembled)
+    elif kind == "bodies":
+        write_bodies(output, model_input["bodies"], f"Bodies of {title}")
+    elif kind == "elements":
+        write_elements(output, model_input)
+    else:
+        return _export_mjcf_file(output, input_path, model_input, assembled, title, repair_dir, frame_path)
+    return {"kind": kind, "output": files.display_path(output)}
+
+
+def _export_mjcf_file(output, input_path, model_input, assembled, title, repair_dir, frame_path):
+    """chain.xml and meshes/ beside it, built in a hidden folder, checked by MuJoCo, then moved into place."""
+    import os
+    import shutil
+
+    meshes_model = meshes_from = None
+    if repair_dir is not None:
+        meshes_mm, _ = bone_meshes_mm(repair_dir)
+        meshes_model = mjcf.bone_meshes_in_model(meshes_mm, *read_frame(frame_path))
+        meshes_from = f"meshes/<bone>.stl: the bones of {Path(repair_dir).name}/ turned into the model frame by {Path(frame_path).name}"
+    output.parent.mkdir(parents=True, exist_ok=True)
+    tmp = output.parent / f".{output.name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        written = write_mjcf_files(tmp, output.name, model_input, assembled, title, f"{title} ({input_path.name})",
+                                   meshes_model, meshes_from)
+        check = mjcf.mujoco_check(tmp / output.name, model_input, assembled)
+        mjcf.require_mujoco_agrees(check, files.display_path(output))
+        for path in written:  # the meshes first, the XML that names them last
+            target = output.parent / path.relative_to(tmp)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(path, target)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {"kind": "mjcf", "output": files.display_path(output),
+            "meshes": sorted(f"meshes/{bone}.stl" for bone in meshes_model) if meshes_model else [],
+            "mujoco_check": _check_document(check)}
+
+
+def export_document(model_input, assembled, tendons, left_out, timestep, check, reference):
+    """``export.json``: the files, the tendons, what is approximated, MuJoCo's check."""
+    return {
+        "files": {"chain.xml": "MJCF (MuJoCo), meshes/ its assets", "chain.mat": "state space and M, D_damping, K, h "
+                  "(MATLAB)", "chain.npz": "the same for NumPy / python-control", "bodies.csv": "bodies, SI",
+                  "bodies.md": "bodies, mg and mm", "elements.csv": "force elements, SI"},
+        "mjcf": {
+            "timestep_s": timestep, "integrator": "Euler",
+            "tendons": [{"name": t["name"], "element": t["element"], "length": t["component"], "unit": t["unit"],
+                         "stiffness": t["stiffness"], "damping": t["damping"]} for t in tendons],
+            "left_out": left_out,
+            "approximation": mjcf.approximation(assembled, tendons, timestep),
+        },
+        "mujoco_check": {"reference_bodies": reference, **_check_document(check)},
+        "units": {"poles": "1/s as [real, imaginary]", "frequencies": "Hz", "differences": "relative"},
+    }
+
+
+def _check_document(check):
+    """:func:`pipeline.dynamics.mjcf.mujoco_check`'s result as JSON (complex poles as [real, imaginary])."""
+    linear = check["linearization"]
+    return {
+        "mujoco_version": check["mujoco_version"], "warnings": check["warnings"], "bodies": check["bodies"],
+        "mass_matrix": check["mass_matrix"],
+        "linearization": {key: (np.asarray(value).tolist() if not np.iscomplexobj(value) else
+                                [[float(v.real), float(v.imag)] for v in np.ravel(value)])
+                          for key, value in linear.items()},
+        "max_natural_frequency_difference": float(np.max(linear["natural_frequency_difference"])),
+        "max_undamped_frequency_difference": float(np.max(linear["undamped_frequency_difference"])),
+    }
+
+
+def run_specimen(specimen, out_root="outputs"):
+    """Stage 08 for a specimen: ``outputs/<name>/08_export/`` (meshes from stages 03 and 05 where it has them)."""
+    stage_root = Path(out_root) / specimen.name
+    if not (stage_root / "06_model" / "manifest.json").is_file():
+        raise UserError(stage_root / "06_model", f"missing: run `python -m pipeline model --specimen {specimen.root}` first")
+    repair_dir = frame_path = bodies_path = None
+    if specimen.section("model")["bodies"] == "stage-05":
+        for stage, command in (("03_repair", "repair"), ("05_inertia", "inertia")):
+            if not (stage_root / stage / "manifest.json").is_file():
+                raise UserError(stage_root / stage, f"missing: run `python -m pipeline {command} --specimen {specimen.root}` first")
+        repair_dir = stage_root / "03_repair"
+        frame_path = stage_root / "05_inertia" / "frame.json"
+        bodies_path = stage_root / "05_inertia" / "bodies.json"
+    return run(stage_root / "06_model", stage_root / STAGE, repair_dir, frame_path, bodies_path,
+               extra_inputs=[specimen.toml_path], title=specimen.name)

@@ -1,0 +1,592 @@
+"""Stage 05 inertia: the bodies of the model in the model frame, and the seed's Tables 4.1-4.3.
+
+Bodies (seed section 4.2): the MIC, malleus and incus as one rigid body
+(:func:`combine_bodies`, the parallel-axis theorem; or ``mic`` where the
+specimen has the two as one mesh), and the stapes. Each is the two-density
+body of stage 04 (``combined``: cortical shell at rho_c plus trabecular core
+at rho_t), expressed in the model frame of :mod:`pipeline.anatomy.frame`: centre of
+mass in model coordinates, inertia about the centre of mass in model axes.
+Every tensor written passes the rigid-body validity test.
+
+Anatomical directions (Tables 4.1 and 4.2) come from the model frame, not from
+landmarks: x, the footplate's long axis, is taken as anterior-posterior (AP);
+y, the piston direction, as lateral-medial (LM); z as superior-inferior (SI).
+Each principal axis of a bone is assigned to the model axis it is closest to
+(the one-to-one assignment of largest total |cos|), and the angles are
+written beside, so a reader sees how well the bone's axes line up.
+
+Table 4.2 needs the cores at the thickness fractions of simulations a-d
+(5 % and 10 %); densities enter linearly. The core of stage 04 is used at its
+fraction (10 % by default); the others (5 %) are needed only as volume
+integrals, which :func:`pipeline.stages.layers.core_integrals` extrapolates to
+h -> 0 from two coarse grids (h = cbrt(V)/100, stage 04's grid, and 2h):
+within 3e-5 of converged, where the former single grid at t/10 (8 times
+stage 04's voxels, 1.1-1.5 GB and 20-30 s a bone) was within 1.2e-4; a few
+seconds a bone.
+
+File wrapper :func:`run_specimen` writes ``frame.json``, ``bodies.json``
+(mg/mm and SI), and ``table_4_1``, ``table_4_2``, ``table_4_3`` as CSV and
+Markdown, ``layer_splits.json`` (:func:`layer_splits`: the volume integrals of
+every bone and of its core at a few thickness fractions, for the uncertainty
+stage, :mod:`pipeline.inference.uncertainty`), with ``manifest.json``.
+"""
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..core import files, progress, seed, units
+from ..anatomy import frame
+from ..mesh import massprops
+from ..dynamics import rigidbody
+from ..core.errors import UserError, warn
+from ..mesh.stl import load_mesh
+
+STAGE = "05_inertia"
+
+#: Model axis -> anatomical direction (see the module docstring).
+ANATOMY = {"AP": 0, "LM": 1, "SI": 2}
+
+
+# --- bodies ---------------------------------------------------------------------
+
+
+def record_in_frame(record, origin_mm, rotation):
+    """A mass-properties record moved into the model frame (centre and axes)."""
+    inertia = frame.tensor_to_model(record["inertia_mg_mm2"], rotation)
+    center = frame.to_model(record["center_of_mass_mm"], origin_mm, rotation)
+    return _body(record["mass_mg"], center, inertia, record.get("volume_mm3"))
+
+
+def _body(mass_mg, center_mm, inertia_mg_mm2, volume_mm3=None):
+    inertia = 0.5 * (np.asarray(inertia_mg_mm2) + np.asarray(inertia_mg_mm2).T)
+    moments, axes = massprops.principal_axes(inertia)
+    body = {"mass_mg": float(mass_mg), "center_of_mass_mm": np.asarray(center_mm, dtype=float).tolist(),
+            "inertia_mg_mm2": inertia.tolist(), "principal_moments_mg_mm2": moments.tolist(),
+            "principal_axes": axes.tolist()}
+    if volume_mm3 is not None:
+        body["volume_mm3"] = float(volume_mm3)
+    return body
+
+
+def parallel_axis(inertia_mg_mm2, mass_mg, offset_mm):
+    """Inertia about a point displaced by ``offset_mm`` from the centre of mass."""
+    d = np.asarray(offset_mm, dtype=float)
+    return np.asarray(inertia_mg_mm2) + mass_mg * (d @ d * np.eye(3) - np.outer(d, d))
+
+
+def combine_bodies(bodies):
+    """One rigid body from several in the same frame (parallel-axis theorem).
+
+    Parameters
+    ----------
+    bodies : list of dict
+        ``mass_mg``, ``center_of_mass_mm``, ``inertia_mg_mm2`` (about each
+        body's own centre of mass).
+    """
+    masses = np.array([b["mass_mg"] for b in bodies])
+    centers = np.array([b["center_of_mass_mm"] for b in bodies])
+    mass = masses.sum()
+    center = masses @ centers / mass
+    inertia = sum(parallel_axis(b["inertia_mg_mm2"], m, c - center) for b, m, c in zip(bodies, masses, centers))
+    volume = sum(b.get("volume_mm3", np.nan) for b in bodies)
+    rigidbody.require_valid(inertia, mass=mass, what="combined inertia tensor")
+    return _body(mass, center, inertia, None if np.isnan(volume) else volume)
+
+
+def anatomical_moments(body):
+    """Principal moments assigned to AP, SI, LM through the model axes.
+
+    Returns
+    -------
+    dict
+        ``AP``, ``SI``, ``LM`` (mg*mm^2) and ``angle_deg`` of each principal
+        axis from its model axis.
+    """
+    axes = np.abs(np.asarray(body["principal_axes"]))  # row k: principal axis k in model axes
+    moments = body["principal_moments_mg_mm2"]
+    best = max(itertools.permutations(range(3)), key=lambda p: sum(axes[k, p[k]] for k in range(3)))
+    out, angles = {}, {}
+    for k, model_axis in enumerate(best):
+        name = next(n for n, a in ANATOMY.items() if a == model_axis)
+        out[name] = float(moments[k])
+        angles[name] = float(np.degrees(np.arccos(min(1.0, axes[k, model_axis]))))
+    return {"AP": out["AP"], "SI": out["SI"], "LM": out["LM"], "angle_deg": angles}
+
+
+def to_si(body):
+    """A body in SI: kg, m, kg*m^2."""
+    return {
+        "mass_kg": float(units.mg_to_kg(body["mass_mg"])),
+        "center_of_mass_m": units.mm_to_m(body["center_of_mass_mm"]).tolist(),
+        "inertia_kg_m2": units.mg_mm2_to_kg_m2(body["inertia_mg_mm2"]).tolist(),
+    }
+
+
+def model_bodies(records_model, source=None):
+    """The model's bodies MIC and stapes from bone records already in the model frame."""
+    if "mic" in records_model:
+        mic = records_model["mic"]
+    elif {"malleus", "incus"} <= set(records_model):
+        mic = combine_bodies([records_model["malleus"], records_model["incus"]])
+    else:
+        raise UserError(source, "the MIC needs malleus and incus meshes, or a mic mesh (found: "
+                                + ", ".join(sorted(records_model)) + ")")
+    return {"MIC": mic, "stapes": records_model["stapes"]}
+
+
+# --- tables -------------------------------------------------------------------------
+
+
+def table_4_1(records_model):
+    """Rows of Table 4.1 for malleus and incus: ours beside the seed's literature means."""
+    printed = seed.table_4_1("as-printed")
+    corrected = seed.table_4_1("corrected")
+    rows = []
+    for bone in ("malleus", "incus"):
+        if bone not in records_model:
+            continue
+        body = records_model[bone]
+        moments = anatomical_moments(body)
+        density = body["mass_mg"] / body["volume_mm3"]
+        angle = moments["angle_deg"]
+        quantities = [("mass_mg", body["mass_mg"], printed[bone]["mass_mg"]["mean"], None, None),
+                      ("mean_density_mg_mm3", density, printed[bone]["density_mg_mm3"]["mean"], None, None)]
+        for direction in ("AP", "SI", "LM"):
+            quantities.append((f"moment_{direction}_mg_mm2", moments[direction],
+                               printed[bone]["moment_mg_mm2"]["mean"][direction], None, angle[direction]))
+        for direction in ("AP", "SI", "LM"):
+            as_printed = printed[bone]["relative"]["mean"][direction]
+            fixed = corrected[bone]["relative"]["mean"][direction]
+            quantities.append((f"relative_{direction}", moments[direction] / moments["SI"], as_printed,
+                               fixed if fixed != as_printed else None, angle[direction]))
+        for name, ours, mean, fixed, axis_angle in quantities:
+            reference = mean if fixed is None else fixed
+            rows.append({
+                "bone": bone, "quantity": name, "ours": ours, "seed_mean_as_printed": mean,
+                "seed_mean_corrected": fixed, "relative_error": ours / reference - 1,
+                "axis_angle_deg": axis_angle,
+                "note": f"seed OCR defect: printed {mean} is {fixed} (docs/design.md)" if fixed is not None else "",
+            })
+    return pd.DataFrame(rows)
+
+
+def table_4_2(bone_meshes, frame_of_model, core_integrals):
+    """Rows of Table 4.2: simulations a-d for malleus and incus.
+
+    Parameters
+    ----------
+    bone_meshes : dict
+        Bone -> (vertices_mm, faces) of the repaired bones, mesh axes.
+    frame_of_model : (origin_mm, rotation)
+    core_integrals : callable
+        ``core_integrals(bone, thickness_fraction)`` -> (volume, first, second)
+        of the trabecular core about the bone's reference point (see
+        :func:`simulation_body`).
+    """
+    printed = seed.table_4_2("as-printed")
+    corrected = seed.table_4_2("corrected")
+    rows = []
+    cases = [(bone, name, sim) for bone in ("malleus", "incus") if bone in bone_meshes
+             for name, sim in printed["simulations"].items()]
+    for bone, name, sim in progress.steps(cases, "Table 4.2 simulations", total=len(cases)):
+        body = simulation_body(bone_meshes[bone], sim, lambda f: core_integrals(bone, f), frame_of_model)
+        moments = anatomical_moments(body)
+        row = {"bone": bone, "simulation": name,
+               "densities_mg_mm3": f"{sim['cortical_density_mg_mm3']}/{sim['trabecular_density_mg_mm3']}",
+               "thickness_fraction": sim["thickness_fraction"], "mass_mg": body["mass_mg"]}
+        for direction in ("AP", "SI", "LM"):
+            row[f"moment_{direction}_mg_mm2"] = moments[direction]
+        for direction in ("AP", "SI", "LM"):
+            row[f"relative_{direction}"] = moments[direction] / moments["SI"]
+            row[f"seed_relative_{direction}"] = printed["relative"][bone][direction][name]
+        fixed = corrected["relative"][bone]["SI"][name]
+        row["note"] = ("seed OCR defect: SI printed 11 is 1 (docs/design.md)"
+                       if fixed != printed["relative"][bone]["SI"][name] else "")
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def simulation_body(mesh, simulation, core_integrals, frame_of_model):
+    """The two-density body of one Table 4.2 simulation, in the model frame."""
+    vertices, faces = mesh
+    origin = vertices.mean(axis=0)
+    bone = massprops.volume_integrals(vertices, faces, origin)
+    rho_c = simulation["cortical_density_mg_mm3"]
+    rho_t = simulation["trabecular_density_mg_mm3"]
+    if simulation["thickness_fraction"] > 0:
+        core = core_integrals(simulation["thickness_fraction"])
+    else:
+        core = (0.0, np.zeros(3), np.zeros((3, 3)))
+    # Linearity: rho_c * (bone - core) + rho_t * core.
+    mass, first, second = (rho_c * b - (rho_c - rho_t) * c for b, c in zip(bone, core))
+    offset = first / mass
+    central = second - mass * np.outer(offset, offset)
+    record = massprops.record_from_moments(bone[0], mass, origin + offset, central,
+                                           {"cortical": rho_c, "trabecular": rho_t},
+                                           extent_mm=massprops.extent_from(vertices, origin + offset))
+    return record_in_frame(record, *frame_of_model)
+
+
+def table_4_3(bodies_model):
+    """Rows of Table 4.3: MIC and stapes, mass in kg and the tensor in kg*m^2 about the centre of gravity."""
+    rows = []
+    printed = seed.load_table("table_4_3")
+    for name, body in bodies_model.items():
+        si = to_si(body)
+        inertia = np.asarray(si["inertia_kg_m2"])
+        entries = [("mass_kg", si["mass_kg"])]
+        entries += [(f"I{a}{b}_kg_m2", inertia[i, j]) for (i, a), (j, b) in
+                    itertools.combinations_with_replacement(enumerate("xyz"), 2)]
+        for quantity, value in entries:
+            key = "mass_kg" if quantity == "mass_kg" else quantity.split("_")[0]
+            rows.append({"body": name, "quantity": quantity, "ours": float(value),
+                         "seed_gp_as_printed": printed[name][key]})
+    return pd.DataFrame(rows)
+
+
+def markdown(table, title):
+    """A small Markdown rendering of a table (numbers to 4 significant digits)."""
+    def cell(value):
+        if value is None or (isinstance(value, float) and np.isnan(value)):
+            return ""
+        if isinstance(value, float):
+            return f"{value:.4g}"
+        return str(value)
+
+    header = "| " + " | ".join(table.columns) + " |"
+    rule = "|" + "---|" * len(table.columns)
+    body = ["| " + " | ".join(cell(v) for v in row) + " |" for row in table.itertuples(index=False)]
+    return "\n".join([f"# {title}", "", header, rule, *body, ""])
+
+
+# --- file wrapper ---------------------------------------------------------------------
+
+
+def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_path=None, extra_inputs=(),
+        species="human", title=None):
+    """Stage 05 from the repaired bones (stage 03) and their layers (stage 04).
+
+    ``voxels_per_thickness`` sets the finer of the two grids of the Table 4.2
+    cores that stage 04 did not make, h = t / voxels_per_thickness (default
+    that of :func:`pipeline.stages.layers.core_integrals`, cbrt(V)/100, i.e. t/5 at 5 %).
+    ``landmarks_path``: a hand-placed landmarks file (mesh coordinates); without
+    it the landmarks are placed by the rules of :mod:`pipeline.anatomy.landmark_rules`.
+    Either way they decide the sign of x (towards KH5) and are written, with
+    their quality figures and pictures for review, into ``out_dir``.
+
+    Returns
+    -------
+    dict
+        The contents of ``bodies.json``.
+    """
+    from ..anatomy import landmark_figures, landmark_rules, landmarks
+    from . import layers
+
+    repair_dir, layers_dir = Path(repair_dir), Path(layers_dir)
+    layer_report = files.read_json(layers_dir / "report.json")["bones"]
+    meshes = {bone: load_mesh(repair_dir / f"{bone}.stl", "mm")[:2] for bone in layer_report}
+    if "stapes" not in meshes:
+        raise UserError(repair_dir, "no stapes mesh: the model frame is taken from the stapes")
+    if "mic" not in meshes and not {"malleus", "incus"} <= set(meshes):
+        raise UserError(repair_dir, "the MIC needs malleus and incus meshes, or mic")
+    origin, rotation, frame_info = frame.stapes_frame(*meshes["stapes"], path=repair_dir / "stapes.stl")
+    placed = landmark_rules.place(meshes, species, stapes_frame=(origin, rotation, frame_info))
+    if landmarks_path is not None:
+        points = landmarks.read_landmarks(landmarks_path)
+        landmarks.require_labels(points, landmarks.LABELS, landmarks_path)
+        source = {"kind": "hand-placed", "file": files.display_path(landmarks_path)}
+    else:
+        points = placed["points"]
+        source = {"kind": "placed by rules", "rules": "pipeline/anatomy/landmark_rules.py"}
+    landmark_document = landmark_record(points, placed, meshes, source)
+    where = files.display_path(Path(out_dir) / "landmarks.json")
+    for line in landmark_document["warnings"]:
+        warn(line, where)
+    rotation = frame.orient_by_landmarks(rotation, origin, points["KH5"])
+    frame_info["x_sign"] = "x towards KH5 (anterior) of the landmarks"
+    records = {bone: record_in_frame(entry["combined"], origin, rotation) for bone, entry in layer_report.items()}
+    bodies = model_bodies(records, repair_dir)
+    cache = {}
+
+    def core_integrals(bone, fraction):
+        if (bone, fraction) not in cache:
+            vertices, faces = meshes[bone]
+            if np.isclose(layer_report[bone]["thickness_fraction"], fraction, rtol=0, atol=1e-12):
+                core_file = layer_report[bone].get("core_stl")  # stage 04 made it; None when empty
+                core_v, core_f = (load_mesh(layers_dir / core_file, "mm")[:2] if core_file
+                                  else (np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)))
+                cache[bone, fraction] = (massprops.volume_integrals(core_v, core_f, vertices.mean(axis=0))
+                                         if len(core_f) else (0.0, np.zeros(3), np.zeros((3, 3))))
+            else:
+                volume = massprops.volume_integrals(vertices, faces, vertices.mean(axis=0))[0]
+                thickness = layers.cortical_thickness_mm(volume, fraction)
+                voxel_mm = None if voxels_per_thickness is None else thickness / voxels_per_thickness
+                cache[bone, fraction] = layers.core_integrals(vertices, faces, thickness, vertices.mean(axis=0),
+                                                              voxel_mm)
+        return cache[bone, fraction]
+
+    tables = {
+        "table_4_1": (table_4_1(records), "Table 4.1 layout: human malleus and incus against the seed's literature means"),
+        "table_4_2": (table_4_2(meshes, (origin, rotation), core_integrals), "Table 4.2 layout: simulations a-d"),
+        "table_4_3": (table_4_3(bodies), "Table 4.3 layout: MIC and stapes in the model frame, SI"),
+    }
+    document = {
+        "frame": {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist(),
+                  "model_from_mesh": "model = (mesh - origin_mm) @ rotation.T", **frame_info},
+        "anatomy_from_model_axes": {"AP": "x", "LM": "y", "SI": "z"},
+        "bones": records,
+        "bodies": bodies,
+        "bodies_si": {name: to_si(body) for name, body in bodies.items()},
+        "units": {"bones": "mg, mm, mg*mm^2", "bodies_si": "kg, m, kg*m^2"},
+    }
+
+    picture_frame = {**placed["directions"], "origin_mm": placed["origin_mm"]}
+    splits = layer_splits(meshes, layer_report, (origin, rotation), core_integrals)
+
+    def write(tmp):
+        files.write_json_atomic(tmp / "layer_splits.json", splits)
+        files.write_json_atomic(tmp / "bodies.json", document)
+        files.write_json_atomic(tmp / "frame.json", document["frame"])
+        landmarks.write_markups(tmp / "landmarks.mrk.json", points, description=_markups_description(source),
+                                descriptions={label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: "
+                                              f"{landmark_rules.RULES[label]}" for label in landmarks.LABELS}
+                                if source["kind"] == "placed by rules" else None,
+                                name=f"{title or 'specimen'} landmarks")
+        files.write_json_atomic(tmp / "landmarks.json", landmark_document)
+        landmark_figures.draw(meshes, points, picture_frame, tmp, title=title or "specimen")
+        for name, (table, heading) in tables.items():
+            files.write_text_atomic(tmp / f"{name}.csv", table.to_csv(index=False))
+            files.write_text_atomic(tmp / f"{name}.md", markdown(table, heading))
+
+    inputs = [*extra_inputs, *([landmarks_path] if landmarks_path else []), layers_dir / "report.json",
+              *(repair_dir / f"{b}.stl" for b in meshes),
+              *(layers_dir / f"{b}_core.stl" for b in meshes if (layers_dir / f"{b}_core.stl").exists())]
+    parameters = {"table_4_2_fractions": [0.05, 0.10], "voxels_per_thickness": voxels_per_thickness,
+                  "table_4_2_cores": "stage 04's core at its fraction; others extrapolated from grids h and 2h "
+                                     "(pipeline.stages.layers.core_integrals)",
+                  "layer_splits": {"fractions": list(SPLIT_FRACTIONS)}}
+    files.write_stage(out_dir, STAGE, inputs, parameters, write)
+    return document
+
+
+# --- layer splits for the uncertainty stage ------------------------------------------
+
+#: Thickness fractions at which every bone's core is split for :mod:`pipeline.inference.uncertainty` (seed Table 4.2's 5 % and
+#: 10 %; the specimen's own fraction is added); f = 0 (the core is the bone) needs no split. Stage 05 records
+#: those it has (stage 04's, Table 4.2's); the uq stage makes the others (:func:`complete_layer_splits`).
+SPLIT_FRACTIONS = (0.05, 0.10)
+#: A split between them, computed only to measure the interpolation error (never interpolated from).
+SPLIT_CHECK_FRACTION = 0.075
+#: Grid of the splits that stages 04 and 05 do not make anyway (voxels per cortical thickness).
+#: Coarser than stage 04's 10 to keep the time: on openear-alpha at f = 0.10, t/4 gives core volumes
+#: 0.3 % (malleus) to 0.7 % (stapes) below t/10, at a fifth of the time (stapes at f = 0.05: 2.9 s).
+SPLIT_VOXELS_PER_THICKNESS = 4
+
+
+def _integrals_in_model(integrals, about_mm, origin_mm, rotation):
+    """Volume integrals about a mesh point moved to the model frame: about its origin, in its axes (mm)."""
+    volume, first, second = integrals
+    R = np.asarray(rotation, dtype=float)
+    d = R @ (np.asarray(about_mm, dtype=float) - np.asarray(origin_mm, dtype=float))
+    s = R @ np.asarray(first, dtype=float)
+    S = R @ np.asarray(second, dtype=float) @ R.T
+    return {"volume_mm3": float(volume), "first_mm4": (s + volume * d).tolist(),
+            "second_mm5": (S + np.outer(s, d) + np.outer(d, s) + volume * np.outer(d, d)).tolist()}
+
+
+def layer_splits(meshes, layer_report, frame_of_model, core_integrals):
+    """``layer_splits.json``: volume integrals of each bone and of the cores stages 04 and 05 made, model frame.
+
+    The mass properties of a two-density bone are linear in the densities
+    given the split, ``rho_c (bone - core) + rho_t core``, so these integrals
+    give the bodies of any densities; :mod:`pipeline.inference.uncertainty` interpolates the
+    core in f (a quadratic through f = 0, where the core is the bone, and
+    the splits). Recorded here at no cost: stage 04's core (every bone, the
+    specimen's fraction) and Table 4.2's (malleus and incus, 5 % and 10 %);
+    ``missing`` lists the splits of :data:`SPLIT_FRACTIONS` not made, which
+    the uq stage completes (:func:`complete_layer_splits`), with the check
+    split at :data:`SPLIT_CHECK_FRACTION`.
+
+    Parameters
+    ----------
+    meshes : dict
+        Bone -> (vertices_mm, faces) of the repaired bones, mesh axes.
+    layer_report : dict
+        Stage 04's ``report.json`` bones (the specimen's fraction and densities).
+    frame_of_model : (origin_mm, rotation)
+    core_integrals : callable
+        ``core_integrals(bone, fraction)`` of :func:`run` (cached).
+    """
+    origin, rotation = frame_of_model
+    any_bone = next(iter(layer_report.values()))
+    own = float(any_bone["thickness_fraction"])
+    bones, missing = {}, []
+    for bone, (vertices, faces) in meshes.items():
+        about = vertices.mean(axis=0)
+        cores = []
+        for fraction in sorted({*SPLIT_FRACTIONS, own}):
+            if np.isclose(fraction, layer_report[bone]["thickness_fraction"], rtol=0, atol=1e-12):
+                grid = "stage 04 (t/10)"
+            elif bone in ("malleus", "incus") and fraction in SPLIT_FRACTIONS:
+                grid = "stage 05 Table 4.2"
+            else:
+                missing.append({"bone": bone, "thickness_fraction": fraction})
+                continue
+            cores.append({"thickness_fraction": fraction, "grid": grid,
+                          **_integrals_in_model(core_integrals(bone, fraction), about, origin, rotation)})
+        bones[bone] = {"bone": _integrals_in_model(massprops.volume_integrals(vertices, faces, about), about, origin,
+                                                   rotation), "cores": cores}
+    return {
+        "units": "mm (volume mm^3, first moment mm^4, second moment mm^5), about the model frame's origin in its axes",
+        "body_of_bone": {bone: "stapes" if bone == "stapes" else "MIC" for bone in meshes},
+        "layers": {"thickness_fraction": own,
+                   "cortical_density_mg_mm3": float(any_bone["combined"]["density_mg_mm3"]["cortical"]),
+                   "trabecular_density_mg_mm3": float(any_bone["combined"]["density_mg_mm3"]["trabecular"])},
+        "bones": bones,
+        "missing": missing,
+        "scheme": "core integrals quadratic in f through f = 0 (the whole bone) and the nearest splits "
+                  "(pipeline/inference/uncertainty.py); the check split is never interpolated from",
+    }
+
+
+def complete_layer_splits(splits, repair_dir, frame_document):
+    """The splits with the missing ones and the check split made on the :data:`SPLIT_VOXELS_PER_THICKNESS` grid.
+
+    Parameters
+    ----------
+    splits : dict
+        :func:`layer_splits` (stage 05's ``layer_splits.json``).
+    repair_dir : path
+        Stage 03's folder (the repaired bones).
+    frame_document : dict
+        Stage 05's ``frame.json`` (``origin_mm``, ``rotation_rows_xyz_in_mesh``).
+
+    Returns
+    -------
+    dict
+        ``splits`` with every bone's cores at every fraction, ``check`` (per
+        bone the core at :data:`SPLIT_CHECK_FRACTION`), ``missing`` empty.
+    """
+    origin = np.asarray(frame_document["origin_mm"], dtype=float)
+    rotation = np.asarray(frame_document["rotation_rows_xyz_in_mesh"], dtype=float)
+    complete = {**splits, "bones": {name: {**entry, "cores": list(entry["cores"])}
+                                    for name, entry in splits["bones"].items()}, "check": {}, "missing": []}
+    grid = f"t/{SPLIT_VOXELS_PER_THICKNESS:g}"
+    for bone in complete["bones"]:
+        vertices, faces = load_mesh(Path(repair_dir) / f"{bone}.stl", "mm")[:2]
+        about = vertices.mean(axis=0)
+        volume = massprops.volume_integrals(vertices, faces, about)[0]
+        for entry in splits.get("missing", []):
+            if entry["bone"] == bone:
+                integrals = _coarse_core(vertices, faces, volume, entry["thickness_fraction"], about)
+                complete["bones"][bone]["cores"].append({"thickness_fraction": entry["thickness_fraction"], "grid": grid,
+                                                         **_integrals_in_model(integrals, about, origin, rotation)})
+        complete["bones"][bone]["cores"].sort(key=lambda c: c["thickness_fraction"])
+        integrals = _coarse_core(vertices, faces, volume, SPLIT_CHECK_FRACTION, about)
+        complete["check"][bone] = {"thickness_fraction": SPLIT_CHECK_FRACTION, "grid": grid,
+                                   **_integrals_in_model(integrals, about, origin, rotation)}
+    return complete
+
+
+def _coarse_core(vertices, faces, volume, fraction, about):
+    """Core volume integrals on the :data:`SPLIT_VOXELS_PER_THICKNESS` grid (zero for an empty core)."""
+    from . import layers
+
+    thickness = layers.cortical_thickness_mm(volume, fraction)
+    core_v, core_f, _ = layers.core_mesh(vertices, faces, thickness, thickness / SPLIT_VOXELS_PER_THICKNESS)
+    if not len(core_f):
+        return 0.0, np.zeros(3), np.zeros((3, 3))
+    return massprops.volume_integrals(core_v, core_f, about)
+
+
+def landmark_record(points, placed, meshes, source):
+    """``landmarks.json``: where the points come from, their quality figures, the warnings, the rules' points beside.
+
+    Parameters
+    ----------
+    points : dict
+        The landmarks used (mesh coordinates, mm).
+    placed : dict
+        :func:`pipeline.anatomy.landmark_rules.place` of the same meshes.
+    meshes : dict
+        Bone -> (vertices_mm, faces).
+    source : dict
+        ``kind`` ("hand-placed" or "placed by rules") and the file or rules.
+    """
+    from ..anatomy import earside, landmarks
+
+    fused = "mic" in meshes
+    bone_of = {label: ("mic" if fused and bone in ("malleus", "incus") else bone)
+               for label, bone in landmarks.BONE_OF_LABEL.items()}
+    if source["kind"] == "placed by rules":
+        quality, warnings = placed["quality"], list(placed["warnings"])
+    else:
+        quality, warnings = {}, []
+        for label, point in points.items():
+            _, distance = landmarks.closest_points_on_mesh(point, *meshes[bone_of[label]])
+            quality[label] = {"distance_to_surface_mm": float(distance)}
+            if distance > 0.2:
+                warnings.append(f"{label}: the hand-placed point is {distance:.2f} mm off the {bone_of[label]}'s surface")
+    try:
+        side = earside.side_from_landmarks(points)
+    except UserError as error:
+        raise UserError(source.get("file") if isinstance(source, dict) else None, error.message) from None
+    return {
+        "source": source,
+        "units": "mm, mesh coordinates (LPS)",
+        "points_mm": {label: np.asarray(p, dtype=float).tolist() for label, p in points.items()},
+        "quality": quality,
+        "warnings": warnings,
+        "rules_points_mm": {label: p.tolist() for label, p in placed["points"].items()},
+        "distance_to_rules_mm": {label: float(np.linalg.norm(np.asarray(points[label]) - placed["points"][label]))
+                                 for label in landmarks.LABELS},
+        "lever_ratio": landmarks.lever_ratio(points),
+        "side": side,
+        "directions": {name: v.tolist() for name, v in placed["directions"].items()},
+        "levels_mm": placed["levels"],
+        "rules": placed["rules"],
+    }
+
+
+def _markups_description(source):
+    if source["kind"] == "hand-placed":
+        return f"Hand-placed landmarks from {source['file']} (the specimen folder's file takes precedence over the rules)"
+    return ("Placed by the rules of pipeline/anatomy/landmark_rules.py on the repaired bones of stage 03, not by an anatomist; "
+            "review in 3D Slicer over the STL files of outputs/<specimen>/03_repair (LPS, mm)")
+
+
+def landmarks_file_for(specimen):
+    """The hand-placed landmarks file of a specimen, or None when the rules place them.
+
+    ``[model] landmarks``: ``"auto"`` (default) takes ``landmarks.mrk.json`` or
+    ``landmarks.fcsv`` from the specimen folder when there is one; ``"rules"``
+    always places them; any other value names a file in the folder, which
+    must exist.
+    """
+    setting = specimen.section("model")["landmarks"]
+    if setting == "rules":
+        return None
+    if setting == "auto":
+        for name in ("landmarks.mrk.json", "landmarks.fcsv"):
+            if (specimen.root / name).is_file():
+                return specimen.root / name
+        return None
+    path = specimen.root / setting
+    if not path.is_file():
+        raise UserError(specimen.toml_path, f"[model] landmarks = {setting!r}: no such file in {specimen.root} "
+                                            "(use 'auto' or 'rules' to have the pipeline place them)")
+    return path
+
+
+def run_specimen(specimen, out_root="outputs"):
+    """Stage 05 for a specimen: ``outputs/<name>/05_inertia/``."""
+    stage_root = Path(out_root) / specimen.name
+    for stage, command in (("03_repair", "repair"), ("04_layers", "layers")):
+        if not (stage_root / stage / "manifest.json").is_file():
+            raise UserError(stage_root / stage, f"missing: run `python -m pipeline {command} --specimen {specimen.root}` first")
+    landmarks_path = landmarks_file_for(specimen)
+    return run(stage_root / "03_repair", stage_root / "04_layers", stage_root / STAGE, landmarks_path=landmarks_path,
+               extra_inputs=[specimen.toml_path], species=specimen.settings["species"], title=specimen.name)

@@ -1,0 +1,232 @@
+"""Stage 01 ingest: read the bone meshes, merge vertices, convert to mm, report.
+
+Bones are read by :func:`pipeline.mesh.formats.read_mesh_file` (STL, OBJ, PLY, OFF,
+glTF/GLB, 3MF; corners merged exactly, and within a tolerance where the exact
+merge leaves the mesh open). Kernel: :func:`mesh_report` (what a mesh is made
+of). File wrapper: :func:`run` writes, per bone, a binary STL in mm (so every
+later stage reads STL) and, for all bones,
+``report.json`` (faces, vertices, boundary edges and loops, components,
+degenerate faces, non-manifold and misoriented edges, signed volume and
+orientation, bounding box, units), ``massprops.json`` (homogeneous mass
+properties of every closed bone at the specimen's density) and
+``manifest.json``.
+
+A bone's size is checked against its units and its species: each bone's
+length (the largest distance between two of its points) must lie within half
+to twice its species' reference length (:func:`pipeline.core.units.check_chain_units`);
+a bone that fits only another unit is an error that names it, and a chain
+whose bones imply different units is refused. Without a species reference
+(an unknown species or bone name) the generic ossicle range applies.
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from ..core import files
+from ..mesh import massprops, topology
+from ..core.errors import UserError
+from ..anatomy.landmarks import bone_length_mm
+from ..mesh.formats import MERGE_TOLERANCE, check_merge_tolerance, read_mesh_file
+from ..mesh.stl import write_stl
+from ..core.units import check_chain_units, mm_per_unit, normalize_units
+
+STAGE = "01_ingest"
+
+
+def mesh_report(vertices_mm, faces):
+    """What a mesh is made of, in plain numbers (geometry in mm).
+
+    Parameters
+    ----------
+    vertices_mm : (m, 3) float
+    faces : (n, 3) int
+
+    Returns
+    -------
+    dict
+    """
+    n = len(vertices_mm)
+    table = topology.EdgeTable(faces, n)
+    loops = topology.boundary_loops(faces, n, table)
+    nonmanifold = len(topology.nonmanifold_edges(faces, n, table))
+    misoriented = topology.misoriented_edges(faces, n, table)
+    n_components, _ = topology.face_components(faces, n)
+    volume, _, _ = massprops.volume_integrals(vertices_mm, faces, vertices_mm.mean(axis=0))
+    closed = not loops and not nonmanifold
+    consistent = misoriented == 0
+    if not closed:
+        orientation = "undefined (mesh not closed)"
+    elif not consistent:
+        orientation = "inconsistent winding"
+    else:
+        orientation = "outward" if volume > 0 else "inward (inside-out)"
+    chi = topology.euler_characteristic(faces, n, table)
+    low, high = vertices_mm.min(axis=0), vertices_mm.max(axis=0)
+    return {
+        "faces": int(len(faces)),
+        "vertices": int(n),
+        "boundary_edges": int(sum(len(loop) for loop in loops)),
+        "boundary_loops": len(loops),
+        "boundary_loop_lengths": [len(loop) for loop in loops],
+        "connected_components": int(n_components),
+        "degenerate_faces": int(topology.degenerate_faces(vertices_mm, faces).sum()),
+        "nonmanifold_edges": int(nonmanifold),
+        "misoriented_edges": int(misoriented),
+        "closed": bool(closed and consistent),
+        "signed_volume_mm3": float(volume),
+        "orientation": orientation,
+        "euler_characteristic": chi,
+        "genus": (2 - chi) // 2 if closed and n_components == 1 else None,
+        "bounding_box_mm": {"min": low.tolist(), "max": high.tolist(), "extent": (high - low).tolist()},
+    }
+
+
+def ingest_file(path, units, merge_tolerance=MERGE_TOLERANCE):
+    """Read one bone: vertices in mm, faces, its report.
+
+    The report says what reading did besides the exact merge:
+    ``merge_tolerance`` (relative to the bounding-box diagonal; 0 when the exact
+    merge left no open edge, so no tolerance merge ran), ``merge_tolerance_mm``,
+    ``vertices_merged_by_tolerance`` and ``unreferenced_vertices`` (vertices of
+    the file no triangle uses, left out).
+    """
+    mesh = read_mesh_file(path, units, merge_tolerance)
+    vertices_mm, faces = mesh.vertices_mm, mesh.faces
+    report = {
+        "source": files.display_path(path), "format": mesh.format, "units_in_file": units,
+        "merge_tolerance": mesh.merge_tolerance, "merge_tolerance_mm": mesh.merge_tolerance_mm,
+        "vertices_merged_by_tolerance": mesh.vertices_merged_by_tolerance,
+        "unreferenced_vertices": mesh.unreferenced_vertices,
+    }
+    report.update(mesh_report(vertices_mm, faces))
+    return vertices_mm, faces, report
+
+
+def check_sizes(bones, units, species_name, paths):
+    """The species-aware size check of a chain (see the module docstring); bones: name -> (vertices_mm, faces)."""
+    factor = mm_per_unit(units)
+    lengths = {bone: bone_length_mm(vertices_mm) / factor for bone, (vertices_mm, _) in bones.items()}
+    check_chain_units(lengths, units, species_name, paths)
+    return {bone: length * factor for bone, length in lengths.items()}
+
+
+def run(bone_paths, out_dir, units="mm", density_mg_mm3=2.2, check_size=True, extra_inputs=(), species=None,
+        merge_tolerance=None):
+    """Ingest bones into ``out_dir`` (written atomically with a manifest).
+
+    Parameters
+    ----------
+    bone_paths : dict
+        Bone name -> mesh path (any suffix of :data:`pipeline.mesh.formats.SUPPORTED_SUFFIXES`).
+    out_dir : path
+    units : str
+        Units of the files.
+    density_mg_mm3 : float
+        Homogeneous density for ``massprops.json``.
+    check_size : bool
+        Refuse bones whose size does not fit the units (and the species).
+    species : str, optional
+        The specimen's species, for the bones' plausible lengths; None: the
+        generic ossicle range.
+    extra_inputs : sequence of path
+        Further files the result depends on (``specimen.toml``), for the manifest.
+    merge_tolerance : float, optional
+        Corners on open edges closer than this fraction of the bounding-box
+        diagonal are merged when the exact merge leaves a bone open (default
+        :data:`pipeline.mesh.formats.MERGE_TOLERANCE`).
+
+    Returns
+    -------
+    dict
+        The report.
+    """
+    units = normalize_units(units, "--units")
+    merge_tolerance = check_merge_tolerance(MERGE_TOLERANCE if merge_tolerance is None else merge_tolerance)
+    bones, reports = {}, {}
+    for bone, path in bone_paths.items():
+        vertices_mm, faces, bone_report = ingest_file(path, units, merge_tolerance)
+        bones[bone] = (vertices_mm, faces)
+        reports[bone] = bone_report
+    return write_bones(bones, reports, out_dir, units, density_mg_mm3, check_size, species, bone_paths,
+                       inputs=[*extra_inputs, *bone_paths.values()],
+                       extra_parameters={"merge_tolerance": merge_tolerance})
+
+
+def write_bones(bones, reports, out_dir, units, density_mg_mm3, check_size, species, paths, inputs,
+                units_in_file=None, extra_document=None, extra_parameters=None):
+    """Check the chain's sizes, then write stage 01: ``<bone>.stl`` (mm), ``report.json``, ``massprops.json``.
+
+    Parameters
+    ----------
+    bones : dict
+        Bone -> (vertices_mm, faces), already in mm.
+    reports : dict
+        Bone -> its :func:`mesh_report` (with ``source``, ``format``); the
+        size check adds ``length_mm``.
+    units : str
+        The units the lengths were stated in (what the size check judges).
+    paths : dict
+        Bone -> its file or source, named in messages.
+    inputs : list of path
+        Files the result depends on, for the manifest.
+    units_in_file, extra_document, extra_parameters
+        Recorded as given (the segmentation route's file and labels).
+    """
+    if not density_mg_mm3 > 0:
+        raise UserError("--density", f"density must be positive, got {density_mg_mm3} mg/mm^3")
+    if check_size:
+        for bone, length in check_sizes(bones, units, species, paths).items():
+            reports[bone]["length_mm"] = length
+    props = {bone: (massprops.mass_properties(vertices_mm, faces, density_mg_mm3, path=paths.get(bone),
+                                              check_closed=False) if reports[bone]["closed"] else None)
+             for bone, (vertices_mm, faces) in bones.items()}
+    document = {"units": {"input": units_in_file or units, "output": "mm"}, **(extra_document or {}),
+                "bones": reports}
+    mass_document = {
+        "density_mg_mm3": density_mg_mm3,
+        "note": "homogeneous density; null for a bone that is not closed (run repair)",
+        "bones": props,
+    }
+
+    def write(tmp):
+        for bone, (vertices_mm, faces) in bones.items():
+            write_stl(tmp / f"{bone}.stl", vertices_mm, faces)
+        files.write_json_atomic(tmp / "report.json", document)
+        files.write_json_atomic(tmp / "massprops.json", mass_document)
+
+    parameters = {"units": units, "density_mg_mm3": density_mg_mm3, "check_size": check_size, "species": species,
+                  **(extra_parameters or {})}
+    files.write_stage(out_dir, STAGE, inputs, parameters, write)
+    return document
+
+
+def run_specimen(specimen, out_root="outputs", units=None, density_mg_mm3=None, check_size=True, merge_tolerance=None):
+    """Stage 01 for a specimen: ``outputs/<name>/01_ingest/``.
+
+    ``units`` and ``density_mg_mm3`` override specimen.toml when given;
+    ``merge_tolerance`` defaults to :data:`pipeline.mesh.formats.MERGE_TOLERANCE`. A
+    specimen with ``segmentation = FILE`` has its bones surfaced from that
+    label map (:func:`pipeline.mesh.segmentation.ingest_specimen`), and ``units``
+    are then those of a file that states none.
+    """
+    from ..core.specimen_files import missing_bones_message
+
+    out_dir = Path(out_root) / specimen.name / STAGE
+    density = specimen.section("massprops")["density_mg_mm3"] if density_mg_mm3 is None else density_mg_mm3
+    if specimen.segmentation_path is not None:
+        from ..mesh import segmentation
+
+        return segmentation.ingest_specimen(
+            specimen, out_dir, units=units,
+            density_mg_mm3=density, check_size=check_size,
+        )
+    bone_paths = specimen.bone_paths()
+    if not bone_paths:
+        raise UserError(specimen.root, missing_bones_message(specimen.root))
+    return run(
+        bone_paths, out_dir, units=units or specimen.mesh_units,
+        density_mg_mm3=density,
+        check_size=check_size, extra_inputs=[specimen.toml_path], species=specimen.settings["species"],
+        merge_tolerance=merge_tolerance,
+    )

@@ -1,0 +1,666 @@
+"""A CT-like specimen made from real anatomy: voxelize, marching cubes, damage.
+
+The OpenEar meshes of ``raw_ct/openear-alpha/`` are smooth, decimated,
+closed surfaces. What a micro-CT segmentation exported from 3D Slicer looks
+like is different, and the later stages (repair, decimation, mass
+properties) must cope with it: a stair-stepped marching-cubes surface of a
+binary mask with hundreds of thousands of triangles, holes where thin bone
+fell below the threshold, and tiny detached islands of noise. This module
+makes such a specimen, deterministically, from the closed source meshes:
+
+1. :func:`voxelize` samples the solid at the voxel centres of a regular
+   grid with an exact parity (ray-crossing) test, column by column; the
+   volume of the mask (count times ``h**3``) is an unbiased estimate of the
+   solid's.
+2. :func:`make_well_composed` adds the few voxels that remove diagonal-only
+   contacts from the mask, so that
+3. :func:`surface_from_voxels` (marching cubes at level 0.5, no smoothing)
+   gives a closed, consistently and outwardly wound 2-manifold.
+4. :func:`punch_holes` removes round and ragged patches on the distal
+   manubrium (the thin end of the malleus), one boundary loop per hole.
+5. :func:`add_fragments` appends a few closed voxel blobs near the bone.
+
+:func:`build_specimen` (also :func:`run`, the file wrapper of the CLI) does
+all of it for every bone of a specimen and writes ``<bone>.stl`` and
+``sample_ct.json`` into a folder that is swapped into place in one rename.
+
+Steps 1 to 3 are the shared voxel kernels of :mod:`pipeline.mesh.voxels`.
+Units are mm throughout; ``h`` is the voxel edge.
+"""
+
+from pathlib import Path
+
+import numpy as np
+from scipy.sparse import csgraph
+from scipy.spatial import cKDTree
+
+from ..core import files
+from ..mesh import massprops, topology
+from ..core.errors import UserError
+from ..core.specimen import BONE_NAMES, load_specimen
+from ..mesh.stl import load_mesh, write_stl
+# The voxel kernels live in pipeline.mesh.voxels (shared with stage 04 layers);
+# they are re-exported here, where steps 1-3 of the docstring use them.
+from ..mesh.voxels import GRID_OFFSET, PAD_VOXELS, grid_for, make_well_composed, surface_from_voxels, voxelize
+
+
+# --- mesh helpers -------------------------------------------------------------------
+
+face_adjacency = topology.face_adjacency
+vertex_fans = topology.vertex_fans
+
+
+def face_geometry(vertices, faces):
+    """Centroids (n, 3), unit normals (n, 3) and areas (n,) of the faces."""
+    tri = np.asarray(vertices, dtype=np.float64)[faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    doubled = np.linalg.norm(cross, axis=1)
+    normals = np.divide(cross, doubled[:, None], out=np.zeros_like(cross), where=doubled[:, None] > 0)
+    return tri.mean(axis=1), normals, 0.5 * doubled
+
+
+def long_axis(vertices, faces):
+    """Long axis of a bone and which end of it is the thinner.
+
+    The axis is the first principal direction of the surface (face centroids
+    weighted by area). Along it the bone is cut in thirds; the end third whose
+    surface lies closer to the axis (smaller RMS distance) is the thinner end:
+    for a malleus the manubrium, the handle, against the head.
+
+    Parameters
+    ----------
+    vertices : (m, 3) float
+    faces : (n, 3) int
+
+    Returns
+    -------
+    dict
+        ``center_mm`` (3), ``axis`` (3, unit, pointing from the thick to the
+        thin end), ``length_mm``, ``start_mm`` (axial coordinate of the thick
+        end, from the centre), ``rms_radius_mm`` (thick third, thin third).
+    """
+    centroids, _, areas = face_geometry(vertices, faces)
+    weight = areas / areas.sum()
+    center = weight @ centroids
+    offset = centroids - center
+    _, vectors = np.linalg.eigh((offset * weight[:, None]).T @ offset)
+    axis = vectors[:, -1]
+    axial = offset @ axis
+    radial = np.linalg.norm(offset - np.outer(axial, axis), axis=1)
+    low, high = axial.min(), axial.max()
+    third = (high - low) / 3
+    rms = [np.sqrt(np.average(radial[sel] ** 2, weights=areas[sel]))
+           for sel in (axial < low + third, axial > high - third)]
+    if rms[0] < rms[1]:
+        axis, low, high, rms = -axis, -high, -low, rms[::-1]
+    return {"center_mm": center, "axis": axis, "length_mm": float(high - low), "start_mm": float(low),
+            "rms_radius_mm": [float(r) for r in rms]}
+
+
+# --- 3. holes -----------------------------------------------------------------------
+
+
+class _Surface:
+    """Per-face geometry and adjacency of a mesh, shared by the hole and fragment searches."""
+
+    def __init__(self, vertices, faces):
+        self.vertices = np.asarray(vertices, dtype=np.float64)
+        self.faces = np.asarray(faces, dtype=np.int64)
+        self.centroids, self.normals, self.areas = face_geometry(self.vertices, self.faces)
+        self.tree = cKDTree(self.centroids)
+        lengths = np.linalg.norm(self.vertices[self.faces] - self.vertices[np.roll(self.faces, 1, axis=1)], axis=2)
+        #: Median edge length, mm: the unit of the gaps between holes.
+        self.edge = float(np.median(lengths))
+
+    @property
+    def adjacency(self):
+        if not hasattr(self, "_adjacency"):
+            self._adjacency = face_adjacency(self.faces, len(self.vertices))
+        return self._adjacency
+
+    def near(self, center, radius):
+        """Sorted indices of the faces whose centroids lie within ``radius`` of ``center``."""
+        return np.sort(np.asarray(self.tree.query_ball_point(center, radius), dtype=np.int64))
+
+    def mean_normal(self, center, radius):
+        """Unit area-weighted mean normal of the faces near ``center``."""
+        near = self.near(center, radius)
+        total = self.areas[near] @ self.normals[near]
+        return total / np.linalg.norm(total)
+
+
+def punch_holes(vertices, faces, rng, n_round=7, round_diameter_mm=(0.05, 0.3),
+                ragged_diameter_mm=(0.3, 0.5), region=(0.75, 0.95), ragged_amplitude=0.3,
+                gap_edges=5.0, max_tries=400):
+    """Punch round holes and one ragged hole into the distal manubrium of a malleus.
+
+    A hole is a connected patch of faces removed around a centre face: the
+    faces reachable from it through shared edges whose centroids lie within
+    the hole's radius of the centre and whose normals face the same side as
+    the centre's neighbourhood (so that a hole wider than the handle is thick
+    never reaches its far side). The patch is then completed to a
+    topological disk (faces it encloses, and the faces around a vertex where
+    the rim would touch itself, are removed too), so each hole leaves exactly
+    one simple boundary loop. Vertices of different holes keep ``gap_edges``
+    median edge lengths apart, so neither holes nor rims touch. Centres are
+    drawn (area-weighted) among the faces whose position along the long axis
+    (0 at the thick end, 1 at the thin end, see :func:`long_axis`) lies in
+    ``region``: for a malleus the distal manubrium.
+
+    Parameters
+    ----------
+    vertices : (m, 3) float
+        A closed, consistently wound surface (a marching-cubes surface), mm.
+    faces : (n, 3) int
+    rng : numpy.random.Generator
+    n_round : int
+        Round holes, diameters uniform in ``round_diameter_mm``.
+    round_diameter_mm, ragged_diameter_mm : (float, float)
+        Diameter ranges, mm. The ragged hole's radius is ``d/2 * (1 + a g)``
+        with ``d`` its mean diameter, ``a = ragged_amplitude`` and ``g`` a
+        random smooth function of the angle about the centre (harmonics 2 to
+        6, scaled to a largest magnitude of 1).
+    region : (float, float)
+        Range of axial positions for the centres.
+    gap_edges : float
+        Least distance between vertices of two holes, in median edge lengths.
+    max_tries : int
+        Centres drawn per hole before giving up.
+
+    Returns
+    -------
+    vertices : (m, 3) float64
+        Unchanged (vertices of removed faces stay, unused, so that indices
+        keep their meaning).
+    faces : (n - removed, 3) int64
+        The remaining faces, in their original order.
+    holes : list of dict
+        Per hole, the ragged one first: ``kind`` ('round' or 'ragged'),
+        ``center_mm`` (centroid of the centre face), ``diameter_mm`` (asked;
+        the mean for the ragged hole), ``radius_range_mm``,
+        ``measured_diameter_mm`` (diameter of the circle with the area of the
+        removed patch projected on the plane of the hole),
+        ``axial_position``, ``faces_removed``, ``boundary_loop_length``
+        (edges of its boundary loop).
+
+    Raises
+    ------
+    ValueError
+        A hole found no room in ``max_tries`` tries (too many or too large).
+    """
+    surface = _Surface(vertices, faces)
+    frame = long_axis(surface.vertices, surface.faces)
+    position = ((surface.centroids - frame["center_mm"]) @ frame["axis"] - frame["start_mm"]) / frame["length_mm"]
+    candidates = np.flatnonzero((position >= region[0]) & (position <= region[1]))
+    if len(candidates) == 0:
+        raise ValueError(f"no faces at axial positions {region[0]} to {region[1]}")
+    probability = surface.areas[candidates] / surface.areas[candidates].sum()
+
+    # Largest first: the ragged hole needs the most room.
+    plans = [("ragged", float(rng.uniform(*ragged_diameter_mm)))]
+    plans += [("round", float(d)) for d in np.sort(rng.uniform(*round_diameter_mm, size=n_round))[::-1]]
+    removed = np.zeros(len(surface.faces), dtype=bool)
+    taken = np.zeros((0, 3))
+    holes = []
+    for kind, diameter in plans:
+        radius = diameter / 2
+        if kind == "ragged":
+            outline, values = _ragged_outline(rng)
+            radii = radius * (1 + ragged_amplitude * values)
+            radius_at = lambda theta, r=radius, g=outline: r * (1 + ragged_amplitude * g(theta))
+        else:
+            radii, radius_at = np.array([radius]), None
+        for _ in range(max_tries):
+            center_face = int(rng.choice(candidates, p=probability))
+            hole = _carve(surface, center_face, float(radii.max()), radius_at)
+            if hole is None:
+                continue
+            patch, rim, normal = hole
+            points = surface.vertices[np.unique(surface.faces[patch])]
+            if len(taken) and _distance_to(taken, points).min() < gap_edges * surface.edge:
+                continue
+            break
+        else:
+            raise ValueError(f"found no room for a {kind} hole of {diameter:.3f} mm in {max_tries} tries")
+        removed[patch] = True
+        taken = np.concatenate([taken, points])
+        projected = float(np.abs(surface.normals[patch] @ normal) @ surface.areas[patch])
+        holes.append({
+            "kind": kind,
+            "center_mm": surface.centroids[center_face].tolist(),
+            "diameter_mm": diameter,
+            "radius_range_mm": [float(radii.min()), float(radii.max())],
+            "measured_diameter_mm": float(2 * np.sqrt(projected / np.pi)),
+            "axial_position": float(position[center_face]),
+            "faces_removed": int(len(patch)),
+            "boundary_loop_length": int(rim),
+        })
+    return surface.vertices, surface.faces[~removed], holes
+
+
+def _distance_to(points, queries):
+    """Distance (k,) from each query point to the nearest of ``points``."""
+    distance, _ = cKDTree(points).query(queries)
+    return distance
+
+
+def _ragged_outline(rng, harmonics=range(2, 7), samples=720):
+    """A random smooth periodic function g of the angle, scaled to max |g| = 1.
+
+    Harmonic k has normal random coefficients divided by k (a smooth
+    outline); the first harmonic, which would only move the centre, is left
+    out.
+
+    Returns
+    -------
+    g : callable
+        ``g(theta)`` for an array of angles (radians).
+    values : (samples,) float
+        ``g`` on a regular grid of angles.
+    """
+    k = np.asarray(list(harmonics), dtype=np.float64)
+    cos_part, sin_part = rng.normal(size=(2, len(k))) / k
+
+    def raw(theta):
+        angle = np.multiply.outer(np.asarray(theta, dtype=np.float64), k)
+        return np.cos(angle) @ cos_part + np.sin(angle) @ sin_part
+
+    grid = raw(np.linspace(0.0, 2 * np.pi, samples, endpoint=False))
+    scale = np.abs(grid).max()
+    return (lambda theta: raw(theta) / scale), grid / scale
+
+
+def _carve(surface, center_face, reach, radius_at=None):
+    """The faces of one hole around ``center_face``, completed to a disk, or None.
+
+    Parameters
+    ----------
+    surface : _Surface
+    center_face : int
+    reach : float
+        Largest radius of the hole, mm.
+    radius_at : callable, optional
+        Radius (mm) as a function of the angle about the centre in the plane
+        of the hole; a round hole of radius ``reach`` when None.
+
+    Returns
+    -------
+    (patch, rim, normal) or None
+        Face indices (sorted), edges of its boundary loop, unit normal of the
+        plane of the hole; None when the patch is not a disk bounded by one
+        simple loop, or reaches beyond ``reach`` plus a few edges.
+    """
+    faces, edge = surface.faces, surface.edge
+    n_vertices = len(surface.vertices)
+    center = surface.centroids[center_face]
+    normal = surface.mean_normal(center, reach + 2 * edge)
+    local = surface.near(center, reach + 8 * edge)
+    offset = surface.centroids[local] - center
+    distance = np.linalg.norm(offset, axis=1)
+    limit = np.full(len(local), reach)
+    if radius_at is not None:
+        u = np.cross(normal, np.eye(3)[np.argmin(np.abs(normal))])
+        u /= np.linalg.norm(u)
+        limit = radius_at(np.arctan2(offset @ np.cross(normal, u), offset @ u))
+    within = (distance < limit) & (surface.normals[local] @ normal > 0)
+    within[np.searchsorted(local, center_face)] = True
+    # The patch: the faces of ``within`` joined to the centre face by edges.
+    chosen = local[within]
+    _, labels = csgraph.connected_components(surface.adjacency[chosen][:, chosen], directed=False)
+    inside = np.zeros(len(local), dtype=bool)
+    inside[np.flatnonzero(within)[labels == labels[np.searchsorted(chosen, center_face)]]] = True
+    # Faces of this ring are never removed: the patch must stay well inside.
+    outer = distance > reach + 5 * edge
+    for _ in range(100):
+        keep = local[~inside]
+        _, labels = csgraph.connected_components(surface.adjacency[keep][:, keep], directed=False)
+        # Kept faces the patch cuts off from the outer ring are enclosed by it.
+        enclosed = ~np.isin(labels, labels[outer[~inside]])
+        # A rim vertex around which the kept faces form several fans is a
+        # pinch (the rim touches itself): remove its whole star.
+        fans = vertex_fans(faces[keep[~enclosed]], n_vertices)
+        rim = np.unique(faces[local[inside]])
+        pinched = rim[fans[rim] > 1]
+        grow = np.isin(faces[local], pinched).any(axis=1) & ~inside
+        grow[np.flatnonzero(~inside)[enclosed]] = True
+        if not grow.any():
+            break
+        inside |= grow
+    else:
+        return None
+    if (inside & outer).any():
+        return None
+    patch = local[inside]
+    table = topology.EdgeTable(faces[patch], n_vertices)
+    loops = topology.boundary_loops(faces[patch], n_vertices, table)
+    if len(loops) != 1 or topology.euler_characteristic(faces[patch], n_vertices, table) != 1:
+        return None
+    return patch, len(loops[0]), normal
+
+
+# --- 4. fragments -------------------------------------------------------------------
+
+
+def winding_numbers(vertices, faces, points, chunk=1 << 18):
+    """Generalized winding number of a closed mesh about each point.
+
+    The sum of the signed solid angles of the faces seen from the point over
+    4 pi (Van Oosterom and Strackee 1983): 1 inside an outward-wound closed
+    surface, 0 outside, about the open fraction in between near a hole.
+
+    Parameters
+    ----------
+    vertices : (m, 3) float
+    faces : (n, 3) int
+    points : (k, 3) float
+
+    Returns
+    -------
+    (k,) float64
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    points = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    total = np.zeros(len(points))
+    step = max(1, chunk // max(len(points), 1))
+    for start in range(0, len(faces), step):
+        tri = vertices[faces[start : start + step]]
+        # One (points, faces) array per coordinate of each arm: the norms, dot
+        # and triple products as plain element-wise arithmetic, 3 times
+        # faster than reductions along a trailing axis of length 3; chunks of
+        # 2**18 (point, face) pairs keep the temporaries in the cache (2**22
+        # took 1.6 times as long). 20,000 points on 1,280 faces, 2 busy cores: 11-13 s -> 2.7-3.1 s.
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (
+            [tri[None, :, k, i] - points[:, i, None] for i in range(3)] for k in range(3))
+        la, lb, lc = (np.sqrt(x * x + y * y + z * z) for x, y, z in ((ax, ay, az), (bx, by, bz), (cx, cy, cz)))
+        det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+        denominator = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (bx * cx + by * cy + bz * cz) * la
+                       + (cx * ax + cy * ay + cz * az) * lb)
+        total += 2 * np.arctan2(det, denominator).sum(axis=1)
+    return total / (4 * np.pi)
+
+
+def add_fragments(vertices, faces, rng, voxel_mm, n=4, origin_mm=None, gap_mm=(0.1, 0.3),
+                  voxels=(3, 10), max_tries=200):
+    """Append a few small detached voxel blobs near a bone, as CT noise.
+
+    Each fragment is a face-connected blob of a few voxels on the bone's
+    voxel lattice, grown at random from one voxel, surfaced like the bone
+    (:func:`surface_from_voxels`) and placed outside the bone along the
+    normal of a random surface point (area-weighted), so that the gap
+    between it and the bone (least distance between their vertices) lies in
+    ``gap_mm``. Fragments keep at least ``gap_mm[0]`` from each other.
+
+    Parameters
+    ----------
+    vertices : (m, 3) float
+        The bone surface, mm (closed or with small holes).
+    faces : (n, 3) int
+    rng : numpy.random.Generator
+    voxel_mm : float
+        Voxel edge h, mm.
+    n : int
+        Number of fragments.
+    origin_mm : (3,) float, optional
+        Centre of voxel [0, 0, 0] of the bone's grid, to put the blobs on the
+        same lattice; by default the lattice of :func:`grid_for`.
+    gap_mm : (float, float)
+        Range of the gap to the bone, mm.
+    voxels : (int, int)
+        Range of the number of voxels grown per blob (inclusive); the blob
+        may gain a voxel or two where :func:`make_well_composed` joins
+        diagonal contacts.
+    max_tries : int
+        Placements tried per fragment before giving up.
+
+    Returns
+    -------
+    vertices : (m + k, 3) float64
+        The bone's vertices followed by the fragments'.
+    faces : (n + j, 3) int64
+    fragments : list of dict
+        ``center_mm`` (centre of the blob's voxels), ``voxels``, ``faces``,
+        ``vertices``, ``volume_mm3`` (enclosed by its surface),
+        ``gap_mm`` (least vertex distance to the bone).
+
+    Raises
+    ------
+    ValueError
+        A fragment found no place in ``max_tries`` tries.
+    """
+    surface = _Surface(vertices, faces)
+    origin = GRID_OFFSET * voxel_mm if origin_mm is None else np.asarray(origin_mm, dtype=np.float64)
+    used = np.unique(surface.faces)
+    bone_tree = cKDTree(surface.vertices[used])
+    probability = surface.areas / surface.areas.sum()
+    all_vertices, all_faces = [surface.vertices], [surface.faces]
+    count = len(surface.vertices)
+    placed = np.zeros((0, 3))
+    fragments = []
+    for _ in range(n):
+        for _ in range(max_tries):
+            blob = _grow_blob(rng, int(rng.integers(voxels[0], voxels[1] + 1)))
+            mask, _ = make_well_composed(np.pad(blob, 1))
+            cells = np.argwhere(mask)
+            extent = np.linalg.norm(cells.max(axis=0) - cells.min(axis=0) + 1) * voxel_mm / 2
+            face = int(rng.choice(len(surface.faces), p=probability))
+            center = surface.centroids[face]
+            normal = surface.mean_normal(center, 0.1 + 2 * surface.edge)
+            gap = rng.uniform(*gap_mm)
+            target = center + normal * (gap + extent)
+            # Snap the blob's centre voxel onto the lattice near the target.
+            corner = np.round((target - origin) / voxel_mm).astype(np.int64) - np.round(cells.mean(axis=0)).astype(np.int64)
+            blob_vertices, blob_faces = surface_from_voxels(mask, origin + corner * voxel_mm, voxel_mm)
+            distance, _ = bone_tree.query(blob_vertices)
+            if not gap_mm[0] <= distance.min() <= gap_mm[1]:
+                continue
+            if len(placed) and _distance_to(placed, blob_vertices).min() < gap_mm[0]:
+                continue
+            middle = origin + (corner + cells.mean(axis=0)) * voxel_mm
+            # Outside the bone, not in a pocket of it.
+            if abs(winding_numbers(surface.vertices, surface.faces, middle)[0]) > 0.25:
+                continue
+            break
+        else:
+            raise ValueError(f"found no place for fragment {len(fragments) + 1} in {max_tries} tries")
+        volume, _, _ = massprops.volume_integrals(blob_vertices, blob_faces, middle)
+        all_vertices.append(blob_vertices)
+        all_faces.append(blob_faces + count)
+        count += len(blob_vertices)
+        placed = np.concatenate([placed, blob_vertices])
+        fragments.append({
+            "center_mm": middle.tolist(),
+            "voxels": int(len(cells)),
+            "faces": int(len(blob_faces)),
+            "vertices": int(len(blob_vertices)),
+            "volume_mm3": float(volume),
+            "gap_mm": float(distance.min()),
+        })
+    return np.concatenate(all_vertices), np.concatenate(all_faces), fragments
+
+
+def _grow_blob(rng, size):
+    """A face-connected set of ``size`` voxels grown at random from one, as a tight bool box."""
+    steps = np.concatenate([np.eye(3, dtype=np.int64), -np.eye(3, dtype=np.int64)])
+    cells = [np.zeros(3, dtype=np.int64)]
+    seen = {(0, 0, 0)}
+    while len(cells) < size:
+        cell = cells[int(rng.integers(len(cells)))] + steps[int(rng.integers(6))]
+        if tuple(cell) not in seen:
+            seen.add(tuple(cell))
+            cells.append(cell)
+    cells = np.array(cells)
+    cells -= cells.min(axis=0)
+    mask = np.zeros(cells.max(axis=0) + 1, dtype=bool)
+    mask[tuple(cells.T)] = True
+    return mask
+
+
+# --- 5. the specimen ----------------------------------------------------------------
+
+
+def bone_surface(vertices_mm, faces, voxel_mm):
+    """Voxelize a closed bone and surface it by marching cubes.
+
+    Returns
+    -------
+    vertices_mm : (m, 3) float64
+    faces : (n, 3) int64
+    record : dict
+        ``grid_shape``, ``origin_mm``, ``voxels`` (inside, after
+        :func:`make_well_composed`), ``voxels_added_well_composed``,
+        ``voxel_volume_mm3`` (voxels times h**3), ``surface_volume_mm3``,
+        ``surface_faces``, ``surface_vertices``.
+    """
+    occupancy, origin = voxelize(vertices_mm, faces, voxel_mm)
+    mask, added = make_well_composed(occupancy)
+    del occupancy
+    surface_vertices, surface_faces = surface_from_voxels(mask, origin, voxel_mm)
+    volume, _, _ = massprops.volume_integrals(surface_vertices, surface_faces, surface_vertices.mean(axis=0))
+    record = {
+        "grid_shape": list(mask.shape),
+        "origin_mm": origin.tolist(),
+        "voxels": int(mask.sum()),
+        "voxels_added_well_composed": int(added),
+        "voxel_volume_mm3": float(mask.sum() * voxel_mm**3),
+        "surface_volume_mm3": float(volume),
+        "surface_faces": int(len(surface_faces)),
+        "surface_vertices": int(len(surface_vertices)),
+    }
+    return surface_vertices, surface_faces, record
+
+
+#: Bones that get holes: the manubrium of the malleus is thin bone that a CT
+#: threshold loses first.
+HOLED_BONES = ("malleus",)
+
+#: Damage of the generated specimen (keyword arguments of :func:`punch_holes`
+#: and :func:`add_fragments`), recorded in ``sample_ct.json``.
+HOLES = {"n_round": 7, "round_diameter_mm": (0.05, 0.3), "ragged_diameter_mm": (0.3, 0.5),
+         "region": (0.75, 0.95), "ragged_amplitude": 0.3}
+FRAGMENTS = {"n": 4, "gap_mm": (0.1, 0.3), "voxels": (3, 10)}
+
+#: Largest grid accepted (voxels); a bool grid and its int8 step array each
+#: take one byte per voxel.
+MAX_VOXELS = 600_000_000
+
+
+def build_specimen(source_root, target_dir, voxel_mm=0.02, seed=20261213):
+    """Write a CT-like specimen made from the closed meshes of a specimen folder.
+
+    For each bone (in the order of :data:`pipeline.core.specimen.BONE_NAMES`):
+    voxelize at ``voxel_mm``, surface by marching cubes, punch holes (the
+    malleus only, :func:`punch_holes`), add noise fragments
+    (:func:`add_fragments`), and write ``<bone>.stl`` (binary, mm, header
+    beginning with ``solid`` as 3D Slicer writes it). ``sample_ct.json``
+    records the settings and, per bone, the grid, counts, volumes, holes and
+    fragments. The folder is built under a temporary name and renamed into
+    place, so an interrupted run leaves the old folder (or none).
+
+    Parameters
+    ----------
+    source_root : path
+        Specimen folder with ``specimen.toml`` and closed bone meshes.
+    target_dir : path
+        Output folder (replaced as a whole).
+    voxel_mm : float
+        Voxel edge, mm.
+    seed : int
+        Bone ``k`` of :data:`~pipeline.core.specimen.BONE_NAMES` draws from
+        ``numpy.random.default_rng(seed + k)``: the same inputs give the same
+        bytes, and a bone's damage does not depend on which others exist.
+
+    Returns
+    -------
+    dict
+        The document written to ``sample_ct.json``.
+
+    Raises
+    ------
+    UserError
+        No such specimen folder or no bones in it, a bone mesh that is not
+        closed, a voxel size that is not positive or gives too large a grid.
+    """
+    voxel_mm = _positive_mm(voxel_mm)
+    specimen = load_specimen(source_root)
+    bone_paths = specimen.bone_paths()
+    if not bone_paths:
+        raise UserError(specimen.root, "specimen has no bone meshes")
+    sources = {}
+    for bone, path in bone_paths.items():
+        vertices_mm, faces, _ = load_mesh(path, specimen.mesh_units)
+        massprops.require_closed(vertices_mm, faces, path)
+        _, shape = grid_for(vertices_mm, voxel_mm)
+        if np.prod(shape, dtype=np.float64) > MAX_VOXELS:
+            raise UserError(path, f"voxel size {voxel_mm} mm gives a grid of {shape[0]}x{shape[1]}x{shape[2]} "
+                                  f"voxels (more than {MAX_VOXELS:.0e}): choose a larger voxel")
+        sources[bone] = (path, vertices_mm, faces)
+
+    bones, meshes = {}, {}
+    for bone, (path, vertices_mm, faces) in sources.items():
+        index = BONE_NAMES.index(bone) if bone in BONE_NAMES else len(BONE_NAMES) + list(sources).index(bone)
+        rng = np.random.default_rng(seed + index)
+        source_volume, _, _ = massprops.volume_integrals(vertices_mm, faces, vertices_mm.mean(axis=0))
+        surface_vertices, surface_faces, record = bone_surface(vertices_mm, faces, voxel_mm)
+        holes = []
+        try:
+            if bone in HOLED_BONES:
+                surface_vertices, surface_faces, holes = punch_holes(surface_vertices, surface_faces, rng, **HOLES)
+                surface_vertices, surface_faces = topology.remove_unused_vertices(surface_vertices, surface_faces)
+            out_vertices, out_faces, fragments = add_fragments(
+                surface_vertices, surface_faces, rng, voxel_mm, origin_mm=record["origin_mm"], **FRAGMENTS)
+        except ValueError as error:
+            # No room for the damage: the voxels are too coarse for this bone.
+            raise UserError(path, f"at voxel size {voxel_mm} mm: {error}; choose a smaller voxel") from None
+        meshes[bone] = (out_vertices, out_faces)
+        try:
+            source = (Path(specimen.name) / path.relative_to(specimen.root)).as_posix()
+        except ValueError:
+            source = files.display_path(path)
+        bones[bone] = {
+            # Relative to the specimen's parent, so the report does not depend on the working folder.
+            "source": source,
+            "source_sha256": files.sha256_file(path),
+            "source_faces": int(len(faces)),
+            "source_volume_mm3": float(abs(source_volume)),
+            "seed": int(seed + index),
+            **record,
+            "faces": int(len(out_faces)),
+            "vertices": int(len(out_vertices)),
+            "holes": holes,
+            "fragments": fragments,
+        }
+    document = {
+        "generator": "python -m pipeline sample-ct (pipeline.stages.sample_ct)",
+        "source_specimen": specimen.name,
+        "voxel_mm": voxel_mm,
+        "seed": int(seed),
+        "units": "mm",
+        "parameters": {"holes": HOLES, "holed_bones": list(HOLED_BONES), "fragments": FRAGMENTS,
+                       "pad_voxels": PAD_VOXELS, "grid_offset_voxels": GRID_OFFSET},
+        "license": f"a derived work of {specimen.name}: its README.md names the source and license",
+        "bones": bones,
+    }
+    name = specimen.name.encode("ascii", "replace").decode("ascii")
+    header_note = f"{name} as CT, voxel {voxel_mm:g} mm, seed {seed}"
+
+    with files.staged_directory(Path(target_dir)) as tmp:
+        for bone, (out_vertices, out_faces) in meshes.items():
+            write_stl(tmp / f"{bone}.stl", out_vertices, out_faces, header=f"solid {bone} {header_note}"[:80])
+        files.write_json_atomic(tmp / "sample_ct.json", document)
+    return document
+
+
+def _positive_mm(voxel_mm):
+    """``voxel_mm`` as a float, or a UserError unless it is a finite positive number."""
+    try:
+        value = float(voxel_mm)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if isinstance(voxel_mm, bool) or not (np.isfinite(value) and value > 0):
+        raise UserError("--voxel-mm", f"voxel size must be a positive number of mm, got {voxel_mm!r}")
+    return value
+
+
+def run(source_root, target_dir, voxel_mm=0.02, seed=20261213):
+    """File wrapper for the CLI (``python -m pipeline sample-ct``): see :func:`build_specimen`."""
+    return build_specimen(source_root, target_dir, voxel_mm=voxel_mm, seed=seed)
