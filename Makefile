@@ -118,7 +118,7 @@ STRICT ?=
 .PRECIOUS: outputs/%/07_check/manifest.json
 check: $(foreach s,$(SPECIMENS),outputs/$(s)/07_check/manifest.json)
 
-outputs/%/07_check/manifest.json: $(STAMP) $(CODE_check) outputs/%/06_model/manifest.json \
+outputs/%/07_check/manifest.json: $(STAMP) $(CODE_check) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
 		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/03_repair/manifest.json outputs/$$*/05_inertia/manifest.json)
 	$(PY) -m pipeline check --specimen raw_ct/$* $(if $(filter 1 yes true,$(STRICT)),--strict)
 
@@ -153,8 +153,11 @@ cohort: $(STAMP) $(GENERATED)
 	$(PY) -m pipeline cohort $(addprefix raw_ct/,$(SPECIMENS)) $(COHORT_ARGS)
 
 # --- tests and benchmarks --------------------------------------------------
+# The tests on TEST_JOBS processes (pytest-xdist; every test writes only below its own tmp_path):
+# 163 s on one, 103 s on two on this 2-core machine. TEST_JOBS=0 runs them in this process.
+TEST_JOBS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_JOBS)
 
 benchmark: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,bench]'
