@@ -10,7 +10,8 @@ import pytest
 
 from conftest import SAMPLE, random_rotation
 from pipeline.dynamics import analysis, assembly, parameters
-from pipeline.stages import model, inertia
+from pipeline.stages import model
+from pipeline.dynamics import bodies as body_kernels
 from pipeline.anatomy import earside, frame, landmarks
 from pipeline.mesh import massprops
 from pipeline.core import seed, specimen
@@ -44,9 +45,9 @@ def model_input_of(meshes, points, **model_settings):
     """Stages 05-06 on homogeneous bones: frame from the stapes, bodies, markers, the chain's model input."""
     origin, rotation, _ = frame.stapes_frame(*meshes["stapes"])
     rotation = frame.orient_by_landmarks(rotation, origin, points["KH5"])
-    records = {bone: inertia.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
+    records = {bone: body_kernels.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
                for bone, (v, f) in meshes.items()}
-    bodies = {name: inertia.to_si(body) for name, body in inertia.model_bodies(records).items()}
+    bodies = {name: body_kernels.to_si(body) for name, body in body_kernels.model_bodies(records).items()}
     bodies = {name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
               for name, b in bodies.items()}
     markers = model.markers_in_model_m(points, {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist()})

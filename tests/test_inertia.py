@@ -6,6 +6,7 @@ import trimesh
 
 from pipeline.anatomy import frame
 from pipeline.stages import inertia
+from pipeline.dynamics import bodies as body_kernels
 from pipeline.mesh import massprops
 from pipeline.dynamics import rigidbody
 from pipeline.core import seed
@@ -57,7 +58,7 @@ def test_combining_two_halves_gives_the_whole_box():
     whole = massprops.mass_properties(*box((2.0, 1.0, 0.6), center=(1.0, 0.5, 0.3)), density_mg_mm3=2.5)
     halves = [massprops.mass_properties(*box((1.0, 1.0, 0.6), center=(cx, 0.5, 0.3)), density_mg_mm3=2.5)
               for cx in (0.5, 1.5)]
-    combined = inertia.combine_bodies(halves)
+    combined = body_kernels.combine_bodies(halves)
     assert combined["mass_mg"] == pytest.approx(whole["mass_mg"], rel=1e-12)
     np.testing.assert_allclose(combined["center_of_mass_mm"], whole["center_of_mass_mm"], rtol=1e-12)
     np.testing.assert_allclose(combined["inertia_mg_mm2"], whole["inertia_mg_mm2"], rtol=1e-12, atol=1e-12)
@@ -67,7 +68,7 @@ def test_record_in_frame_rotates_the_tensor_and_keeps_invariants():
     rng = np.random.default_rng(5)
     rotation = random_rotation(rng)
     record = massprops.mass_properties(*box((3.0, 1.0, 0.5), rotation=rotation.T, center=(1, 2, 3)))
-    moved = inertia.record_in_frame(record, np.array([1.0, 2.0, 3.0]), rotation)
+    moved = body_kernels.record_in_frame(record, np.array([1.0, 2.0, 3.0]), rotation)
     np.testing.assert_allclose(moved["center_of_mass_mm"], 0, atol=1e-12)
     # rotation.T took the box's axes to rotation's columns, so in the model frame the box is axis-aligned.
     expected = np.diag([1.0**2 + 0.5**2, 3.0**2 + 0.5**2, 3.0**2 + 1.0**2]) * record["mass_mg"] / 12
@@ -77,7 +78,7 @@ def test_record_in_frame_rotates_the_tensor_and_keeps_invariants():
 def test_anatomical_assignment_follows_the_model_axes():
     # A rod along z (SI) has its smallest moment about SI.
     record = massprops.mass_properties(*box((0.5, 1.0, 4.0)))
-    moments = inertia.anatomical_moments(record)
+    moments = body_kernels.anatomical_moments(record)
     assert moments["SI"] == pytest.approx(min(record["principal_moments_mg_mm2"]))
     assert moments["AP"] == pytest.approx((1.0**2 + 4.0**2) / 12 * record["mass_mg"])
     assert all(angle < 1e-6 for angle in moments["angle_deg"].values())
@@ -113,7 +114,7 @@ def test_mic_by_parallel_axis_equals_the_two_bones_as_one_mesh():
     malleus = load_mesh(SAMPLE / "malleus.stl")[:2]
     incus = load_mesh(SAMPLE / "incus.stl")[:2]
     records = [massprops.mass_properties(v, f, 2.2) for v, f in (malleus, incus)]
-    combined = inertia.combine_bodies(records)
+    combined = body_kernels.combine_bodies(records)
     both_v = np.concatenate([malleus[0], incus[0]])
     both_f = np.concatenate([malleus[1], incus[1] + len(malleus[0])])
     one = massprops.mass_properties(both_v, both_f, 2.2, check_closed=False)

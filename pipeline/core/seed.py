@@ -17,6 +17,8 @@ TABLES = Path(__file__).with_name("seed_tables")
 
 #: The two readings of a Table 4.3 tensor (MIC or stapes).
 TABLE_4_3_READINGS = ("as-printed", "second-moment")
+#: The readings (``[readings]`` keys) that apply only where the bodies come from the seed's Table 4.3.
+TABLE_4_3_READING_KEYS = ("mic_tensor", "stapes_tensor", "stapes_mass")
 
 
 def load_table(name):

@@ -274,12 +274,10 @@ def _choice(text, key, dist, params, model_input, source):
 
 def reading_applies(model_input, key):
     """Whether a reading changes this model input (body readings need the seed's Table 4.3 bodies)."""
-    from ..stages.model import TABLE_4_3_READINGS
-
     provenance = model_input.get("provenance", {})
     if "readings" not in model_input or "parameters" not in provenance:
         return False
-    return key not in TABLE_4_3_READINGS or bool(provenance.get("bodies_from_seed"))
+    return key not in seed.TABLE_4_3_READING_KEYS or bool(provenance.get("bodies_from_seed"))
 
 
 def reading_options(model_input, key, source=None):

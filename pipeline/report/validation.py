@@ -26,7 +26,7 @@ Quantities (what the model computes)
 ``volume_mm3``, ``mass_mg``, ``principal_moment_{si,ap,lm}_mg_mm2``
     a bone of stage 05 (the principal moment whose axis lies closest to
     superior-inferior, the model's z; anterior-posterior, x; lateral-medial,
-    y: :func:`pipeline.stages.inertia.anatomical_moments`);
+    y: :func:`pipeline.dynamics.bodies.anatomical_moments`);
 ``bone_length_mm``
     the diameter of a bone's repaired mesh (largest distance of two of its points);
 ``mic_min_principal_moment_mg_mm2``
@@ -68,7 +68,7 @@ not a measurement) is shown as ``info`` whatever its result.
 import numpy as np
 
 from ..dynamics import analysis, assembly, stability
-from ..stages import inertia
+from ..dynamics import bodies
 from ..core import species
 
 #: Prefix of the reason a quantity does not apply to a specimen (n/a, not counted).
@@ -204,7 +204,7 @@ def model_value(row, context):
         record = bones[bone]
         if quantity.startswith("principal_moment_"):
             direction = quantity.split("_")[2].upper()  # si, ap, lm
-            return inertia.anatomical_moments(record)[direction], ""
+            return bodies.anatomical_moments(record)[direction], ""
         if quantity == "volume_mm3" and "volume_mm3" not in record:
             return None, NOT_APPLICABLE + "no volume recorded"
         return record[quantity], ""

@@ -350,10 +350,6 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
     return document, inputs
 
 
-#: Readings that apply only where the bodies come from the seed's Table 4.3.
-TABLE_4_3_READINGS = ("mic_tensor", "stapes_tensor", "stapes_mass")
-
-
 def reading_variants(specimen, document, out_root="outputs", spl_db=None, tm_area_mm2=None):
     """The model input with each damaged seed entry as printed (the others as chosen), and all as printed.
 
@@ -381,7 +377,7 @@ def reading_variants(specimen, document, out_root="outputs", spl_db=None, tm_are
         else:
             readings = {name: "as-printed"}
         reading = seed.READINGS.get(name)
-        entry = {"applies": table_4_3 or name not in TABLE_4_3_READINGS, "file": None, "refused": None}
+        entry = {"applies": table_4_3 or name not in seed.TABLE_4_3_READING_KEYS, "file": None, "refused": None}
         if reading is not None:
             entry.update(used=chosen[name], argument=reading.argument, entry=reading.entry,
                          value_used=reading.values[chosen[name]], value_as_printed=reading.values["as-printed"])

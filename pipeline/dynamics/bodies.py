@@ -1,0 +1,114 @@
+"""The model's rigid bodies from bone records: into the model frame, combined into the MIC, in SI.
+
+Seed section 4.2: the MIC (malleus and incus as one rigid body, by the
+parallel-axis theorem, or a fused ``mic`` mesh) and the stapes. A record is a
+bone's mass properties (``mass_mg``, ``center_of_mass_mm``,
+``inertia_mg_mm2`` about the centre of mass, mesh axes; stage 04's
+``combined`` two-density body); :func:`record_in_frame` turns it into the
+model frame of :mod:`pipeline.anatomy.frame`. Every combined tensor passes the
+rigid-body validity test (:mod:`pipeline.dynamics.rigidbody`). Stage 05
+(:mod:`pipeline.stages.inertia`) writes the bodies; the validation rows and the
+uncertainty stage read them.
+
+Anatomical directions (Tables 4.1 and 4.2) come from the model frame: x, the
+footplate's long axis, is anterior-posterior (AP); y, the piston direction,
+lateral-medial (LM); z superior-inferior (SI). :func:`anatomical_moments`
+assigns each principal axis to the model axis it is closest to.
+"""
+
+import itertools
+
+import numpy as np
+
+from ..anatomy import frame
+from ..core import units
+from ..core.errors import UserError
+from ..mesh import massprops
+from . import rigidbody
+
+#: Model axis -> anatomical direction (see the module docstring).
+ANATOMY = {"AP": 0, "LM": 1, "SI": 2}
+
+
+def record_in_frame(record, origin_mm, rotation):
+    """A mass-properties record moved into the model frame (centre and axes)."""
+    inertia = frame.tensor_to_model(record["inertia_mg_mm2"], rotation)
+    center = frame.to_model(record["center_of_mass_mm"], origin_mm, rotation)
+    return _body(record["mass_mg"], center, inertia, record.get("volume_mm3"))
+
+
+def _body(mass_mg, center_mm, inertia_mg_mm2, volume_mm3=None):
+    inertia = 0.5 * (np.asarray(inertia_mg_mm2) + np.asarray(inertia_mg_mm2).T)
+    moments, axes = massprops.principal_axes(inertia)
+    body = {"mass_mg": float(mass_mg), "center_of_mass_mm": np.asarray(center_mm, dtype=float).tolist(),
+            "inertia_mg_mm2": inertia.tolist(), "principal_moments_mg_mm2": moments.tolist(),
+            "principal_axes": axes.tolist()}
+    if volume_mm3 is not None:
+        body["volume_mm3"] = float(volume_mm3)
+    return body
+
+
+def parallel_axis(inertia_mg_mm2, mass_mg, offset_mm):
+    """Inertia about a point displaced by ``offset_mm`` from the centre of mass."""
+    d = np.asarray(offset_mm, dtype=float)
+    return np.asarray(inertia_mg_mm2) + mass_mg * (d @ d * np.eye(3) - np.outer(d, d))
+
+
+def combine_bodies(bodies):
+    """One rigid body from several in the same frame (parallel-axis theorem).
+
+    Parameters
+    ----------
+    bodies : list of dict
+        ``mass_mg``, ``center_of_mass_mm``, ``inertia_mg_mm2`` (about each
+        body's own centre of mass).
+    """
+    masses = np.array([b["mass_mg"] for b in bodies])
+    centers = np.array([b["center_of_mass_mm"] for b in bodies])
+    mass = masses.sum()
+    center = masses @ centers / mass
+    inertia = sum(parallel_axis(b["inertia_mg_mm2"], m, c - center) for b, m, c in zip(bodies, masses, centers))
+    volume = sum(b.get("volume_mm3", np.nan) for b in bodies)
+    rigidbody.require_valid(inertia, mass=mass, what="combined inertia tensor")
+    return _body(mass, center, inertia, None if np.isnan(volume) else volume)
+
+
+def anatomical_moments(body):
+    """Principal moments assigned to AP, SI, LM through the model axes.
+
+    Returns
+    -------
+    dict
+        ``AP``, ``SI``, ``LM`` (mg*mm^2) and ``angle_deg`` of each principal
+        axis from its model axis.
+    """
+    axes = np.abs(np.asarray(body["principal_axes"]))  # row k: principal axis k in model axes
+    moments = body["principal_moments_mg_mm2"]
+    best = max(itertools.permutations(range(3)), key=lambda p: sum(axes[k, p[k]] for k in range(3)))
+    out, angles = {}, {}
+    for k, model_axis in enumerate(best):
+        name = next(n for n, a in ANATOMY.items() if a == model_axis)
+        out[name] = float(moments[k])
+        angles[name] = float(np.degrees(np.arccos(min(1.0, axes[k, model_axis]))))
+    return {"AP": out["AP"], "SI": out["SI"], "LM": out["LM"], "angle_deg": angles}
+
+
+def to_si(body):
+    """A body in SI: kg, m, kg*m^2."""
+    return {
+        "mass_kg": float(units.mg_to_kg(body["mass_mg"])),
+        "center_of_mass_m": units.mm_to_m(body["center_of_mass_mm"]).tolist(),
+        "inertia_kg_m2": units.mg_mm2_to_kg_m2(body["inertia_mg_mm2"]).tolist(),
+    }
+
+
+def model_bodies(records_model, source=None):
+    """The model's bodies MIC and stapes from bone records already in the model frame."""
+    if "mic" in records_model:
+        mic = records_model["mic"]
+    elif {"malleus", "incus"} <= set(records_model):
+        mic = combine_bodies([records_model["malleus"], records_model["incus"]])
+    else:
+        raise UserError(source, "the MIC needs malleus and incus meshes, or a mic mesh (found: "
+                                + ", ".join(sorted(records_model)) + ")")
+    return {"MIC": mic, "stapes": records_model["stapes"]}
