@@ -46,7 +46,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from pipeline.stages import layers
-from pipeline.mesh import massprops  # noqa: E402
+from pipeline.mesh import massprops, triangles  # noqa: E402
 
 SEED = 20261213
 TARGET_SECONDS = 10.0
@@ -71,13 +71,12 @@ def inner_parallel_body(vertices, faces, t):
     from scipy.spatial import ConvexHull, HalfspaceIntersection
 
     tri = vertices[faces]
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    normal = triangles.normals(tri)
     offset = np.einsum("ij,ij->i", normal, tri[:, 0])
     corners = HalfspaceIntersection(np.column_stack([normal, t - offset]), vertices.mean(axis=0)).intersections
     core_faces = ConvexHull(corners).simplices.copy()
     c = corners[core_faces]
-    outward = np.einsum("ij,ij->i", np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), c[:, 0] - corners.mean(axis=0)) > 0
+    outward = np.einsum("ij,ij->i", triangles.cross(c), c[:, 0] - corners.mean(axis=0)) > 0
     core_faces[~outward] = core_faces[~outward][:, ::-1]
     return corners, core_faces
 

@@ -54,6 +54,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from pipeline.cli import main  # noqa: E402
+from pipeline.mesh import triangles  # noqa: E402
 
 #: Longest a case may run, s (a FIFO or /dev/zero must not hang a command).
 CASE_TIMEOUT_S = 60
@@ -73,10 +74,8 @@ def icosphere(radius_mm, subdivisions=1):
 
 def ascii_stl(vertices, faces, name="bone"):
     lines = [f"solid {name}"]
-    for face in faces:
+    for face, n in zip(faces, triangles.normals(np.asarray(vertices, dtype=float)[faces])):
         a, b, c = vertices[face]
-        n = np.cross(b - a, c - a)
-        n = n / (np.linalg.norm(n) or 1.0)
         lines.append(f"  facet normal {n[0]:.6e} {n[1]:.6e} {n[2]:.6e}")
         lines.append("    outer loop")
         for p in (a, b, c):

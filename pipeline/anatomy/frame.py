@@ -25,6 +25,7 @@ are x, y, z in mesh coordinates, so ``model = (mesh - origin) @ rotation.T``.
 import numpy as np
 
 from ..core.errors import UserError
+from ..mesh import triangles as mesh_triangles
 
 #: Faces within this angle of a direction count as facing it (wide enough for
 #: the stair steps of a CT surface, whose facets tilt up to 35 degrees).
@@ -58,10 +59,9 @@ def fibonacci_directions(n=N_DIRECTIONS):
 def face_normals_areas(vertices, faces):
     """Unit normals (n, 3), areas (n,) and centroids (n, 3) of the faces."""
     tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    doubled = np.linalg.norm(cross, axis=1)
-    normals = cross / np.where(doubled > 0, doubled, 1.0)[:, None]
-    return normals, 0.5 * doubled, tri.mean(axis=1)
+    crosses = mesh_triangles.cross(tri)
+    return (mesh_triangles.normals(crosses=crosses), mesh_triangles.area(crosses=crosses),
+            mesh_triangles.centroid(tri))
 
 
 def smoothed_normals(vertices_mm, faces, iterations=10):
@@ -176,8 +176,8 @@ def area_moments(triangles):
     Exact for the flat triangles: ``int x x^T dA = A/12 (sum v v^T + s s^T)``
     with s the sum of the corners.
     """
+    area = mesh_triangles.area(triangles)
     a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
     total = area.sum()
     centroid = area @ (a + b + c) / (3 * total)
     a, b, c = a - centroid, b - centroid, c - centroid

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..mesh import triangles
+
 from ..report.figures import _default_style, _new_figure, _save_png, drawing_mesh
 from .landmarks import LABELS, lever_ratio
 
@@ -142,8 +144,7 @@ def draw(meshes, landmarks, frame, out_dir, title="specimen", views=VIEWS, faces
                 shown = [label for label in shown if inside(points[label])]
             all_tri = np.concatenate(list(parts.values()))
             color = np.concatenate([np.tile(matplotlib.colors.to_rgb(COLORS[bone]), (len(t), 1)) for bone, t in parts.items()])
-            normal = np.cross(all_tri[:, 1] - all_tri[:, 0], all_tri[:, 2] - all_tri[:, 0])
-            normal /= np.linalg.norm(normal, axis=1, keepdims=True) + 1e-300
+            normal = triangles.normals(all_tri)
             # Headlight shading: faces turned to the eye are bright; back faces
             # (seen through the cut edge of a close-up) are lit alike.
             light = np.clip(color * (0.25 + 0.75 * np.abs(normal @ eye) ** 0.8)[:, None], 0, 1)

@@ -28,7 +28,7 @@ from scipy import sparse, spatial
 from scipy.sparse import csgraph
 from scipy.sparse import linalg as sparse_linalg
 
-from . import topology
+from . import topology, triangles
 from ..core.errors import UserError
 from .stl import face_normals
 
@@ -473,7 +473,7 @@ def sliver_faces(vertices, faces, sine=1e-8):
     corners = np.asarray(vertices, dtype=np.float64)[faces]
     sides = corners[:, [1, 2, 0]] - corners
     lengths = np.linalg.norm(sides, axis=2)
-    doubled = np.linalg.norm(np.cross(sides[:, 0], sides[:, 1]), axis=1)
+    doubled = 2.0 * triangles.area(corners)
     # The smallest angle faces the shortest side: its sine is twice the
     # area over the product of the two longer sides.
     longer = np.sort(lengths, axis=1)[:, 1:].prod(axis=1)
@@ -892,8 +892,7 @@ def _refine_on_loop(vertices, loop, patch, scale, alpha, chords, first_new):
 
 def face_areas(vertices, faces):
     """Area (n,) of each face, in the unit squared."""
-    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
-    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return triangles.area(np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)])
 
 
 def _require_fillable(vertices, loop, index, max_loop_vertices, path):

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..core.errors import UserError, warn
 from ..dynamics import rigidbody
-from . import topology
+from . import topology, triangles
 
 _CHUNK_FACES = 1 << 20
 
@@ -63,20 +63,21 @@ def _integrals(vertices, faces, origin, with_area=False):
     faces = np.asarray(faces, dtype=np.int64)
     if not with_area:
         vertices = vertices - origin
-    volume6, first24, second120, doubled_area = 0.0, np.zeros(3), np.zeros((3, 3)), 0.0
+    volume6, first24, second120, area = 0.0, np.zeros(3), np.zeros((3, 3)), 0.0
     for start in range(0, len(faces), _CHUNK_FACES):
-        a, b, c = (vertices[faces[start : start + _CHUNK_FACES, k]] for k in range(3))
         if with_area:
-            normal = np.cross(b - a, c - a)
-            doubled_area += np.sqrt(np.einsum("ij,ij->i", normal, normal)).sum()
-            a, b, c = a - origin, b - origin, c - origin
+            corners = vertices[faces[start : start + _CHUNK_FACES]]
+            area += triangles.area(corners, sum=True)
+            a, b, c = (corners[:, k] - origin for k in range(3))
+        else:
+            a, b, c = (vertices[faces[start : start + _CHUNK_FACES, k]] for k in range(3))
         det = np.einsum("ij,ij->i", a, np.cross(b, c))
         s = a + b + c
         volume6 += det.sum()
         first24 += det @ s
         weight = det[:, None]
         second120 += (a * weight).T @ a + (b * weight).T @ b + (c * weight).T @ c + (s * weight).T @ s
-    return volume6 / 6.0, first24 / 24.0, second120 / 120.0, (0.5 * float(doubled_area) if with_area else None)
+    return volume6 / 6.0, first24 / 24.0, second120 / 120.0, (area if with_area else None)
 
 
 def inertia_from_second_moment(second_moment):
@@ -227,12 +228,7 @@ def record_from_moments(volume_mm3, mass_mg, center_of_mass_mm, second_moment_mg
 
 def surface_area(vertices, faces):
     """Total area of the faces (L^2)."""
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces)
-    first = vertices[faces[:, 0]]
-    normal = np.cross(vertices[faces[:, 1]] - first, vertices[faces[:, 2]] - first)
-    # sqrt of the row dot products: the same numbers as np.linalg.norm(axis=1), 3 times faster.
-    return 0.5 * float(np.sqrt(np.einsum("ij,ij->i", normal, normal)).sum())
+    return triangles.area(np.asarray(vertices, dtype=np.float64)[np.asarray(faces)], sum=True)
 
 
 def shape_measures(vertices_mm, faces, origin_mm):

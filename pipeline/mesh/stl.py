@@ -37,6 +37,7 @@ import re
 import numpy as np
 
 from ..core.errors import UserError, warn
+from . import triangles
 
 #: One record of a binary STL file after the 84-byte header.
 BINARY_RECORD = np.dtype(
@@ -539,11 +540,7 @@ def merge_vertices(triangles):
 
 def face_normals(vertices, faces):
     """Unit normals (n, 3) by the right-hand rule; zero for degenerate faces."""
-    tri = vertices[faces]
-    with np.errstate(invalid="ignore", over="ignore"):
-        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        length = np.linalg.norm(normal, axis=1, keepdims=True)
-        return np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
+    return triangles.normals(vertices[faces])
 
 
 def stl_bytes(vertices, faces, binary=True, header="middle-ear-pipeline binary STL", name="bone"):

@@ -7,6 +7,8 @@ over boundary edges, which CT meshes have few of.
 
 import numpy as np
 
+from . import triangles
+
 # pandas and scipy.sparse are imported where they are used: together they are
 # 0.3 s of the 0.5 s that `python -m pipeline` takes to start, and the model,
 # summary and analyze commands never need them.
@@ -182,8 +184,7 @@ def degenerate_faces(vertices, faces, rtol=1e-12):
     """
     faces = np.asarray(faces)
     repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
-    tri = np.asarray(vertices, dtype=np.float64)[faces]
-    doubled_area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    doubled_area = 2.0 * triangles.area(np.asarray(vertices, dtype=np.float64)[faces])
     diagonal = np.linalg.norm(np.ptp(vertices, axis=0)) if len(vertices) else 0.0
     return repeated | (doubled_area <= rtol * diagonal**2)
 

@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 
 from ..core import files
-from ..mesh import holefill, massprops, topology
+from ..mesh import holefill, massprops, topology, triangles
 from ..core.errors import UserError, warn
 from ..mesh.stl import load_mesh, merge_vertices, write_stl
 
@@ -148,7 +148,7 @@ def find_fragments(vertices_mm, faces, min_fragment_fraction=MIN_FRAGMENT_FRACTI
     """
     n_components, labels = topology.face_components(faces, len(vertices_mm))
     tri = vertices_mm[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = triangles.area(tri)
     component_area = np.bincount(labels, weights=area, minlength=n_components)
     low = np.full((n_components, 3), np.inf)
     high = np.full((n_components, 3), -np.inf)

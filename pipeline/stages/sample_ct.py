@@ -35,7 +35,7 @@ from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from ..core import files
-from ..mesh import massprops, topology
+from ..mesh import massprops, topology, triangles
 from ..core.errors import UserError
 from ..core.specimen import BONE_NAMES, load_specimen
 from ..mesh.stl import load_mesh, write_stl
@@ -53,10 +53,8 @@ vertex_fans = topology.vertex_fans
 def face_geometry(vertices, faces):
     """Centroids (n, 3), unit normals (n, 3) and areas (n,) of the faces."""
     tri = np.asarray(vertices, dtype=np.float64)[faces]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    doubled = np.linalg.norm(cross, axis=1)
-    normals = np.divide(cross, doubled[:, None], out=np.zeros_like(cross), where=doubled[:, None] > 0)
-    return tri.mean(axis=1), normals, 0.5 * doubled
+    crosses = triangles.cross(tri)
+    return triangles.centroid(tri), triangles.normals(crosses=crosses), triangles.area(crosses=crosses)
 
 
 def long_axis(vertices, faces):

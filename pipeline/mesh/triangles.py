@@ -1,0 +1,88 @@
+"""Functions on arrays of triangles (after trimesh's ``triangles.py``).
+
+Every function takes the corners of n triangles as one (n, 3, 3) float array,
+``triangles[i, k]`` the k-th corner of triangle i (``vertices[faces]``), in
+any consistent length unit L, and is vectorized over the triangles. The
+right-hand rule orients them: corners counter-clockwise seen from the side
+the normal points to.
+
+One kernel each for the cross product of the edges from the first corner,
+the areas and the unit normals, so that every module that needs them gets
+the same numbers.
+"""
+
+import numpy as np
+
+
+def cross(triangles):
+    """Cross product of the two edges from the first corner of each triangle.
+
+    Parameters
+    ----------
+    triangles : (n, 3, 3) float
+        Corners, L.
+
+    Returns
+    -------
+    (n, 3) float
+        ``(b - a) x (c - a)``, L^2: along the normal, with length twice the
+        area.
+    """
+    triangles = np.asarray(triangles)
+    return np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+
+
+def area(triangles=None, crosses=None, sum=False):
+    """Area of each triangle, or their total.
+
+    Parameters
+    ----------
+    triangles : (n, 3, 3) float, optional
+        Corners, L.
+    crosses : (n, 3) float, optional
+        :func:`cross` of the triangles, if already computed (then
+        ``triangles`` is not used).
+    sum : bool
+        Return the total instead of the areas.
+
+    Returns
+    -------
+    (n,) float or float
+        L^2. The total is taken from the square roots of the row dot products
+        (three times faster than the norm on 1M faces); it may differ from
+        ``area(...).sum()`` in the last bit.
+    """
+    if crosses is None:
+        crosses = cross(triangles)
+    if sum:
+        return 0.5 * float(np.sqrt(np.einsum("ij,ij->i", crosses, crosses)).sum())
+    return 0.5 * np.linalg.norm(crosses, axis=1)
+
+
+def normals(triangles=None, crosses=None):
+    """Unit normal of each triangle by the right-hand rule.
+
+    Parameters
+    ----------
+    triangles : (n, 3, 3) float, optional
+        Corners, L.
+    crosses : (n, 3) float, optional
+        :func:`cross` of the triangles, if already computed (then
+        ``triangles`` is not used).
+
+    Returns
+    -------
+    (n, 3) float
+        Unit vectors (dimensionless); zero for a degenerate triangle (zero
+        area, or non-finite corners).
+    """
+    if crosses is None:
+        crosses = cross(triangles)
+    with np.errstate(invalid="ignore", over="ignore"):
+        length = np.linalg.norm(crosses, axis=1, keepdims=True)
+        return np.divide(crosses, length, out=np.zeros_like(crosses), where=length > 0)
+
+
+def centroid(triangles):
+    """Centroid (n, 3) of each triangle, L: the mean of its corners."""
+    return np.asarray(triangles).mean(axis=1)
