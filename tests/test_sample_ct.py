@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from pipeline.mesh import massprops, topology, voxels
+from pipeline.mesh import massprops, topology, voxels, winding
 from pipeline.stages import sample_ct
 from pipeline.core.errors import UserError
 from pipeline.mesh.stl import load_mesh, write_stl
@@ -42,7 +42,7 @@ def closed_manifold(vertices, faces):
     n = len(vertices)
     table = topology.EdgeTable(faces, n)
     return (int((table.uses == 1).sum()), len(topology.nonmanifold_edges(faces, n, table)),
-            topology.misoriented_edges(faces, n, table), int((sample_ct.vertex_fans(faces, n) > 1).sum()))
+            topology.misoriented_edges(faces, n, table), int((topology.vertex_fans(faces, n) > 1).sum()))
 
 
 # --- voxelize -------------------------------------------------------------------------
@@ -54,7 +54,7 @@ def test_every_voxel_matches_the_winding_number():
     vertices, faces = icosphere(3, radius=1.0)
     vertices = vertices + np.array([0.013, -0.021, 0.007])
     occupancy, origin = voxels.voxelize(vertices, faces, 0.1)
-    inside = sample_ct.winding_numbers(vertices, faces, centres(occupancy, origin, 0.1)) > 0.5
+    inside = winding.winding_numbers(vertices, faces, centres(occupancy, origin, 0.1)) > 0.5
     assert occupancy.sum() > 3000
     assert np.array_equal(occupancy.ravel(), inside)
     # Two empty layers on every side.
@@ -169,7 +169,7 @@ def test_vertex_fans_see_a_pinch():
     vertices, faces = unit_tetrahedron()
     both = np.concatenate([vertices, -vertices[1:]])
     faces = np.concatenate([faces, np.where(faces == 0, 0, faces + 3)[:, ::-1]])
-    fans = sample_ct.vertex_fans(faces, len(both))
+    fans = topology.vertex_fans(faces, len(both))
     assert fans[0] == 2 and (fans[1:] == 1).all()
     assert closed_manifold(both, faces) == (0, 0, 0, 1)
 
@@ -258,7 +258,7 @@ def test_fragments_are_closed_islands_off_the_bone(coarse_malleus):
         # edge (0.05 mm) between a vertex and the surface.
         gap = bone.query(piece_vertices)[0].min()
         assert 0.1 <= gap <= 0.3 and gap == pytest.approx(record["gap_mm"])
-        assert abs(sample_ct.winding_numbers(vertices, faces, piece_vertices)).max() < 0.1
+        assert abs(winding.winding_numbers(vertices, faces, piece_vertices)).max() < 0.1
         assert len(piece) == record["faces"]
         assert volume(out_vertices, piece) == pytest.approx(record["volume_mm3"])
         assert 0 < record["volume_mm3"] <= record["voxels"] * 0.05**3

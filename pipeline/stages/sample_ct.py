@@ -35,19 +35,14 @@ from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from ..core import files
-from ..mesh import massprops, topology, triangles
+from ..mesh import massprops, topology, triangles, winding
 from ..core.errors import UserError
 from ..core.specimen import BONE_NAMES, load_specimen
 from ..mesh.stl import load_mesh, write_stl
-# The voxel kernels live in pipeline.mesh.voxels (shared with stage 04 layers);
-# they are re-exported here, where steps 1-3 of the docstring use them.
 from ..mesh.voxels import GRID_OFFSET, PAD_VOXELS, grid_for, make_well_composed, surface_from_voxels, voxelize
 
 
 # --- mesh helpers -------------------------------------------------------------------
-
-face_adjacency = topology.face_adjacency
-vertex_fans = topology.vertex_fans
 
 
 def face_geometry(vertices, faces):
@@ -113,7 +108,7 @@ class _Surface:
     @property
     def adjacency(self):
         if not hasattr(self, "_adjacency"):
-            self._adjacency = face_adjacency(self.faces, len(self.vertices))
+            self._adjacency = topology.face_adjacency(self.faces, len(self.vertices))
         return self._adjacency
 
     def near(self, center, radius):
@@ -316,7 +311,7 @@ def _carve(surface, center_face, reach, radius_at=None):
         enclosed = ~np.isin(labels, labels[outer[~inside]])
         # A rim vertex around which the kept faces form several fans is a
         # pinch (the rim touches itself): remove its whole star.
-        fans = vertex_fans(faces[keep[~enclosed]], n_vertices)
+        fans = topology.vertex_fans(faces[keep[~enclosed]], n_vertices)
         rim = np.unique(faces[local[inside]])
         pinched = rim[fans[rim] > 1]
         grow = np.isin(faces[local], pinched).any(axis=1) & ~inside
@@ -337,44 +332,6 @@ def _carve(surface, center_face, reach, radius_at=None):
 
 
 # --- 4. fragments -------------------------------------------------------------------
-
-
-def winding_numbers(vertices, faces, points, chunk=1 << 18):
-    """Generalized winding number of a closed mesh about each point.
-
-    The sum of the signed solid angles of the faces seen from the point over
-    4 pi (Van Oosterom and Strackee 1983): 1 inside an outward-wound closed
-    surface, 0 outside, about the open fraction in between near a hole.
-
-    Parameters
-    ----------
-    vertices : (m, 3) float
-    faces : (n, 3) int
-    points : (k, 3) float
-
-    Returns
-    -------
-    (k,) float64
-    """
-    vertices = np.asarray(vertices, dtype=np.float64)
-    points = np.atleast_2d(np.asarray(points, dtype=np.float64))
-    total = np.zeros(len(points))
-    step = max(1, chunk // max(len(points), 1))
-    for start in range(0, len(faces), step):
-        tri = vertices[faces[start : start + step]]
-        # One (points, faces) array per coordinate of each arm: the norms, dot
-        # and triple products as plain element-wise arithmetic, 3 times
-        # faster than reductions along a trailing axis of length 3; chunks of
-        # 2**18 (point, face) pairs keep the temporaries in the cache (2**22
-        # took 1.6 times as long). 20,000 points on 1,280 faces, 2 busy cores: 11-13 s -> 2.7-3.1 s.
-        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (
-            [tri[None, :, k, i] - points[:, i, None] for i in range(3)] for k in range(3))
-        la, lb, lc = (np.sqrt(x * x + y * y + z * z) for x, y, z in ((ax, ay, az), (bx, by, bz), (cx, cy, cz)))
-        det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
-        denominator = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (bx * cx + by * cy + bz * cz) * la
-                       + (cx * ax + cy * ay + cz * az) * lb)
-        total += 2 * np.arctan2(det, denominator).sum(axis=1)
-    return total / (4 * np.pi)
 
 
 def add_fragments(vertices, faces, rng, voxel_mm, n=4, origin_mm=None, gap_mm=(0.1, 0.3),
@@ -455,7 +412,7 @@ def add_fragments(vertices, faces, rng, voxel_mm, n=4, origin_mm=None, gap_mm=(0
                 continue
             middle = origin + (corner + cells.mean(axis=0)) * voxel_mm
             # Outside the bone, not in a pocket of it.
-            if abs(winding_numbers(surface.vertices, surface.faces, middle)[0]) > 0.25:
+            if abs(winding.winding_numbers(surface.vertices, surface.faces, middle)[0]) > 0.25:
                 continue
             break
         else:

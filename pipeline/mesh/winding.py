@@ -1,0 +1,46 @@
+"""Generalized winding number of a triangle mesh about points: 1 inside, 0 outside.
+
+The sum of the signed solid angles of the faces seen from a point over 4 pi
+(Van Oosterom and Strackee 1983): robust to small holes and defects, where a
+parity test is not.
+"""
+
+import numpy as np
+
+
+def winding_numbers(vertices, faces, points, chunk=1 << 18):
+    """Generalized winding number of a closed mesh about each point.
+
+    The sum of the signed solid angles of the faces seen from the point over
+    4 pi (Van Oosterom and Strackee 1983): 1 inside an outward-wound closed
+    surface, 0 outside, about the open fraction in between near a hole.
+
+    Parameters
+    ----------
+    vertices : (m, 3) float
+    faces : (n, 3) int
+    points : (k, 3) float
+
+    Returns
+    -------
+    (k,) float64
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    points = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    total = np.zeros(len(points))
+    step = max(1, chunk // max(len(points), 1))
+    for start in range(0, len(faces), step):
+        tri = vertices[faces[start : start + step]]
+        # One (points, faces) array per coordinate of each arm: the norms, dot
+        # and triple products as plain element-wise arithmetic, 3 times
+        # faster than reductions along a trailing axis of length 3; chunks of
+        # 2**18 (point, face) pairs keep the temporaries in the cache (2**22
+        # took 1.6 times as long). 20,000 points on 1,280 faces, 2 busy cores: 11-13 s -> 2.7-3.1 s.
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (
+            [tri[None, :, k, i] - points[:, i, None] for i in range(3)] for k in range(3))
+        la, lb, lc = (np.sqrt(x * x + y * y + z * z) for x, y, z in ((ax, ay, az), (bx, by, bz), (cx, cy, cz)))
+        det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+        denominator = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (bx * cx + by * cy + bz * cz) * la
+                       + (cx * ax + cy * ay + cz * az) * lb)
+        total += 2 * np.arctan2(det, denominator).sum(axis=1)
+    return total / (4 * np.pi)
