@@ -60,7 +60,7 @@ import numpy as np
 from ..core import files
 from . import massprops, voxels
 from ..core.errors import UserError, warn
-from ..core.specimen import BONE_NAMES
+from ..core.specimen import BONE_NAMES, DEFAULTS
 from ..core.units import mm_per_unit, normalize_units
 
 #: File name endings read, and the reader of each.
@@ -601,7 +601,8 @@ def read_segmentation(path, labels, toml_path, default_units="mm"):
 # --- stage 01 -----------------------------------------------------------------------------------
 
 
-def ingest_specimen(specimen, out_dir, units=None, density_mg_mm3=2.2, check_size=True):
+def ingest_specimen(specimen, out_dir, units=None, density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"],
+                    check_size=True):
     """Stage 01 for a specimen whose bones come from ``segmentation = FILE``.
 
     Writes what :func:`pipeline.stages.ingest.run` writes for meshes (through the

@@ -26,6 +26,7 @@ import numpy as np
 from ..core import files
 from ..mesh import massprops, topology
 from ..core.errors import UserError
+from ..core.specimen import DEFAULTS
 from ..anatomy.landmarks import bone_length_mm
 from ..mesh.formats import MERGE_TOLERANCE, check_merge_tolerance, read_mesh_file
 from ..mesh.stl import write_stl
@@ -111,7 +112,7 @@ def check_sizes(bones, units, species_name, paths):
     return {bone: length * factor for bone, length in lengths.items()}
 
 
-def run(bone_paths, out_dir, units="mm", density_mg_mm3=2.2, check_size=True, extra_inputs=(), species=None,
+def run(bone_paths, out_dir, units="mm", density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"], check_size=True, extra_inputs=(), species=None,
         merge_tolerance=None):
     """Ingest bones into ``out_dir`` (written atomically with a manifest).
 
