@@ -17,7 +17,7 @@ What is measured
 
 Methods (time of the core and the two-density record; best of ``--repeats``):
 
-* ``band``: :func:`pipeline.stages.layers.core_mesh`, the stage's method: the exact
+* ``band``: :func:`pipeline.mesh.layers.core_mesh`, the stage's method: the exact
   parity voxelizer for the sign, a distance transform to bound the distance,
   exact point-to-triangle distances where marching cubes needs them,
   marching cubes.
@@ -31,6 +31,58 @@ Printed per method: time, error of the core volume, of the shell (cortical)
 mass, of the combined mass and the largest of the combined principal
 moments. Target: the band method on the 50,000-face malleus under 10 s. A
 report, not a test: exits 0 either way.
+
+Results
+-------
+Measured with this benchmark on 2 cores (the figures that stage 04's method
+and defaults rest on; :mod:`pipeline.mesh.layers` points here). Relative
+errors of the core volume, the shell mass and the combined mass (2.8/1.5); on a 20,480-face
+icosphere (R = 1, f = 0.10, t = 0.161 mm) against the exact layers of the
+polyhedron (its face planes moved in by t); on the CT-like malleus of the
+benchmark (51,052 faces, t = 0.260 mm) against this method extrapolated to
+h = 0 (a run at t/14 confirms the h^2 law: 0.53 of the t/10 error, 0.51
+expected):
+
+===========================  =======  =========  =========  =========
+sphere                       time s   core       shell      combined
+===========================  =======  =========  =========  =========
+exact band, h = t/10         1.5      -2.2e-4    +3.1e-4    +8.2e-5
+exact band, h = t/20         6.8      -5.5e-5    +7.9e-5    +2.1e-5
+plain voxel EDT, h = t/10    0.4      -2.1e-2    +3.1e-2    +8.0e-3
+plain voxel EDT, h = t/20    4.1      -1.1e-2    +1.6e-2    +4.3e-3
+manifold3d level_set, t/10   4.6      -3.5e-4    +5.0e-4    +1.3e-4
+===========================  =======  =========  =========  =========
+
+===========================  =======  =========  =========  =========
+CT-like malleus, 51k faces   time s   core       shell      combined
+===========================  =======  =========  =========  =========
+exact band, h = t/10         3.9      -5.8e-4    +4.4e-4    +1.4e-4
+exact band, h = t/20         20       -1.4e-4    +1.1e-4    +3.6e-5
+plain voxel EDT, h = t/10    1.4      -1.8e-2    +1.3e-2    +4.4e-3
+plain voxel EDT, h = t/20    13.7     -7.3e-3    +5.5e-3    +1.8e-3
+===========================  =======  =========  =========  =========
+
+The plain distance transform of the voxel mask (the distance to the nearest
+outside voxel centre, less h/2) is biased by 1-2 % on the core and converges
+only like h; the exact band converges like h^2 and is 30 to 100 times more
+accurate at the same h, for 3 to 4 times the time. ``level_set`` (marching
+tetrahedra on a body-centred grid, here on the same field interpolated
+trilinearly in a Python callback) is 1.6 times less accurate with 1.8 times
+the triangles and costs more than the whole band method. h = t/10 keeps the
+combined mass and moments within 2e-4 of converged at 4 s for a 50k-face
+bone; t/20 buys a factor 4 for 5 times the time and 4 times the triangles.
+The exact search was also tried as a cKDTree over triangle centroids with
+centroid-sphere bounds (about 180 exact tests a point on the CT-like
+malleus, whose decimated stair steps defeat plane bounds; 28 s) and as a
+tree of axis-aligned boxes (7.6 s a bone): the oriented boxes, thin along
+the surface's normal, prune best (4.5 s a bone; 12 exact tests a point on
+the malleus, 1.1 on the sphere).
+
+At f = 0.05 the grid h = t/10 has 8 times the voxels and the band 4 times
+the points: about 20 s and 1.5 GB per OpenEar bone, and cores of 0.7-0.8 M
+triangles. Stage 05, which needs such cores only as volume integrals for
+Table 4.2, extrapolates them from two coarser grids instead
+(:func:`pipeline.mesh.layers.core_integrals`: 4-5 s a bone, 4 times more accurate).
 """
 
 import argparse
@@ -45,12 +97,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from pipeline.stages import layers
-from pipeline.mesh import massprops, triangles  # noqa: E402
+from pipeline.core.specimen import DEFAULTS  # noqa: E402
+from pipeline.mesh import distance_field, layers, massprops, triangles  # noqa: E402
 
 SEED = 20261213
 TARGET_SECONDS = 10.0
-RHO_C, RHO_T = 2.8, 1.5
+RHO_C, RHO_T = DEFAULTS["layers"]["cortical_density_mg_mm3"], DEFAULTS["layers"]["trabecular_density_mg_mm3"]
 
 
 def ct_malleus(n_faces):
@@ -83,7 +135,7 @@ def inner_parallel_body(vertices, faces, t):
 
 def numbers(bone, core, t):
     """(core volume, shell mass, combined mass, combined principal moments) of a bone and its core."""
-    record = layers.two_density_record(*bone, *core, t, RHO_C, RHO_T)
+    record = massprops.two_density_record(*bone, *core, t, RHO_C, RHO_T)
     volume = record["trabecular"]["volume_mm3"] if record["trabecular"] else 0.0
     return np.array([volume, record["cortical"]["mass_mg"], record["combined"]["mass_mg"],
                      *record["combined"]["principal_moments_mg_mm2"]])
@@ -102,7 +154,7 @@ def level_set_core(vertices, faces, t, h):
     """manifold3d level_set of the band method's field, trilinearly interpolated (Python callback)."""
     import manifold3d
 
-    field, origin, _ = layers.distance_field(vertices, faces, t, h)
+    field, origin, _ = distance_field.distance_field(vertices, faces, t, h)
     nx, ny, nz = field.shape
     flat = field.ravel().tolist()
     ox, oy, oz = (float(x) for x in origin)
@@ -147,7 +199,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--faces", type=int, default=50_000)
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--fraction", type=float, default=0.10)
+    parser.add_argument("--fraction", type=float, default=DEFAULTS["layers"]["thickness_fraction"])
     args = parser.parse_args(argv)
 
     # --- the sphere ---------------------------------------------------------------

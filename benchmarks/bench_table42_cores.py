@@ -3,9 +3,9 @@
 What is measured
 ----------------
 Stage 05 needs the volume integrals of the trabecular core at f = 0.05 for
-simulations a and d of Table 4.2. The old way: :func:`pipeline.stages.layers.core_mesh`
+simulations a and d of Table 4.2. The old way: :func:`pipeline.mesh.layers.core_mesh`
 at h = t/10 (t = 0.05 cbrt(V)), 8 times stage 04's voxels. The new way:
-:func:`pipeline.stages.layers.core_integrals`, the grids h = cbrt(V)/100 (stage 04's)
+:func:`pipeline.mesh.layers.core_integrals`, the grids h = cbrt(V)/100 (stage 04's)
 and 2h, extrapolated by Richardson's (4 X_h - X_2h) / 3.
 
 Bones: malleus and incus of ``raw_ct/openear-alpha`` (OpenEar ALPHA, CC BY
@@ -26,7 +26,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from pipeline.stages import layers
+from pipeline.mesh import layers
 from pipeline.mesh import massprops  # noqa: E402
 from pipeline.mesh.stl import load_mesh  # noqa: E402
 

@@ -119,15 +119,19 @@ def build_parser():
     repair = commands.add_parser("repair", help="stage 03: fill holes, drop fragments, verify a closed manifold")
     _add_stage_io(repair, "STL files in mm (bone name = file name without .stl)")
     repair.add_argument("--min-fragment-fraction", type=float,
-                        help="drop components smaller than this fraction of the largest one's area (default 0.01)")
+                        help="drop components smaller than this fraction of the largest one's area "
+                             f"(default {DEFAULTS['repair']['min_fragment_fraction']:g})")
     repair.set_defaults(handler=_repair)
 
     layers = commands.add_parser("layers", help="stage 04: cortical shell and trabecular core")
     _add_stage_io(layers, "closed STL files in mm (bone name = file name without .stl); "
                           "without -o one file's record is printed")
-    layers.add_argument("--thickness-fraction", type=float, help="f of t = f cbrt(V) (default 0.10)")
-    layers.add_argument("--cortical-density", type=float, help="cortical density, mg/mm^3 (default 2.8)")
-    layers.add_argument("--trabecular-density", type=float, help="trabecular density, mg/mm^3 (default 1.5)")
+    layers.add_argument("--thickness-fraction", type=float,
+                        help=f"f of t = f cbrt(V) (default {DEFAULTS['layers']['thickness_fraction']:.2f})")
+    layers.add_argument("--cortical-density", type=float,
+                        help=f"cortical density, mg/mm^3 (default {DEFAULTS['layers']['cortical_density_mg_mm3']:g})")
+    layers.add_argument("--trabecular-density", type=float,
+                        help=f"trabecular density, mg/mm^3 (default {DEFAULTS['layers']['trabecular_density_mg_mm3']:g})")
     layers.set_defaults(handler=_layers)
 
     inertia = commands.add_parser("inertia", help="stage 05: MIC and stapes in the model frame, Tables 4.1-4.3")
@@ -352,8 +356,7 @@ def _repair(args):
 
 
 def _layer_settings(args, specimen=None):
-    settings = dict(specimen.section("layers")) if specimen else {
-        "thickness_fraction": 0.10, "cortical_density_mg_mm3": 2.8, "trabecular_density_mg_mm3": 1.5}
+    settings = dict(specimen.section("layers") if specimen else DEFAULTS["layers"])
     for key, value in (("thickness_fraction", args.thickness_fraction),
                        ("cortical_density_mg_mm3", args.cortical_density),
                        ("trabecular_density_mg_mm3", args.trabecular_density)):
@@ -366,12 +369,13 @@ def _layers(args):
     from .stages import layers
 
     if args.specimen is None and args.files and args.output is None:
+        from .mesh.layers import layer_bone
         if len(args.files) != 1:
             raise UserError(args.files[0], "without -o give one mesh, whose record is printed")
         from .mesh.stl import load_mesh
 
         vertices_mm, faces, _ = load_mesh(args.files[0], "mm")
-        record = layers.layer_bone(vertices_mm, faces, **_layer_settings(args), path=args.files[0])[4]
+        record = layer_bone(vertices_mm, faces, **_layer_settings(args), path=args.files[0])[4]
         if not args.json:
             print(f"cortical thickness {record['thickness_mm']:.6g} mm")
             for part in ("cortical", "trabecular", "combined"):

@@ -19,8 +19,11 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 
-from pipeline.stages import layers
-from pipeline.mesh import massprops, topology
+from pipeline.mesh import layers, manifold, massprops, topology
+from pipeline.mesh.contour import contour
+from pipeline.mesh.distance import point_triangle_distance2, surface_distances, triangle_table
+from pipeline.mesh.distance_field import crossed_cell_corners, distance_field, snap
+from pipeline.stages import layers as layers_stage
 from pipeline.core.errors import UserError
 from pipeline.core.specimen import load_specimen
 from pipeline.mesh.stl import load_mesh, write_stl
@@ -72,7 +75,7 @@ def solid_problems(vertices, faces):
     table = topology.EdgeTable(faces, n)
     return (int((table.uses == 1).sum()), len(topology.nonmanifold_edges(faces, n, table)),
             topology.misoriented_edges(faces, n, table), int((topology.vertex_fans(faces, n) > 1).sum()),
-            layers._manifold(vertices, faces).status().name)
+            manifold.from_mesh(vertices, faces).status().name)
 
 
 CLOSED = (0, 0, 0, 0, "NoError")
@@ -140,9 +143,9 @@ def test_exact_distance_matches_brute_force():
     rng = np.random.default_rng(7)
     vertices = vertices * (1 + 0.2 * rng.random((len(vertices), 1)))
     points = rng.uniform(-1.5, 1.5, size=(300, 3))
-    distance, _ = layers.surface_distances(vertices, faces, points)
-    table = layers._triangle_table(vertices[faces])
-    brute = [np.sqrt(layers._point_triangle_distance2(np.repeat(p[None], len(faces), 0), table).min()) for p in points]
+    distance, _ = surface_distances(vertices, faces, points)
+    table = triangle_table(vertices[faces])
+    brute = [np.sqrt(point_triangle_distance2(np.repeat(p[None], len(faces), 0), table).min()) for p in points]
     assert np.allclose(distance, brute, rtol=0, atol=1e-12)
     # An independent closest-point formula (trimesh) on a sample of pairs.
     from trimesh.triangles import closest_point
@@ -150,7 +153,7 @@ def test_exact_distance_matches_brute_force():
     pairs = rng.integers(len(faces), size=2000)
     p = points[rng.integers(len(points), size=2000)]
     reference = np.linalg.norm(closest_point(vertices[faces[pairs]], p) - p, axis=1)
-    assert np.allclose(np.sqrt(layers._point_triangle_distance2(p, table[pairs])), reference, atol=1e-12)
+    assert np.allclose(np.sqrt(point_triangle_distance2(p, table[pairs])), reference, atol=1e-12)
 
 
 def test_field_is_exact_at_every_corner_of_every_cell_the_surface_crosses():
@@ -163,13 +166,13 @@ def test_field_is_exact_at_every_corner_of_every_cell_the_surface_crosses():
 
     vertices, faces = icosphere(4)
     t, h = 0.2, 0.02
-    field, origin, stats = layers.distance_field(vertices, faces, t, h)
+    field, origin, stats = distance_field(vertices, faces, t, h)
     inside, _ = voxels.voxelize(vertices, faces, h)
     wide = inside & (np.abs(ndimage.distance_transform_edt(inside, sampling=h) - t) < 6 * h)
     exact = field.astype(np.float64)
-    exact[wide] = layers._snap(layers.surface_distances(vertices, faces, origin + np.argwhere(wide) * h)[0] - t, h)
+    exact[wide] = snap(surface_distances(vertices, faces, origin + np.argwhere(wide) * h)[0] - t, h)
     assert ((exact > 0) == (field > 0)).all()
-    read = layers.crossed_cell_corners(exact > 0)
+    read = crossed_cell_corners(exact > 0)
     assert read.sum() > 1000 and sum(stats["exact_voxels"]) < wide.sum()
     assert np.abs(field[read] - exact[read]).max() < 1e-7 * h  # float32 storage
 
@@ -207,8 +210,8 @@ def test_sphere_layers_match_the_exact_polyhedral_layers(sphere, fraction):
     assert radius.min() > inradius - t - 0.01 * h and radius.max() < 1.0 - t + 0.01 * h
     # Mass properties against the exact layers of the polyhedron: measured
     # 8e-5 (f = 0.10) and 2.7e-4 (f = 0.23) on the mass.
-    exact = layers.two_density_record(vertices, faces, *inner_parallel_body(vertices, faces, t), t, RHO_C, RHO_T)
-    record = layers.two_density_record(vertices, faces, core_v, core_f, t, RHO_C, RHO_T)
+    exact = massprops.two_density_record(vertices, faces, *inner_parallel_body(vertices, faces, t), t, RHO_C, RHO_T)
+    record = massprops.two_density_record(vertices, faces, core_v, core_f, t, RHO_C, RHO_T)
     mass_error, moment_error = errors(record, exact)
     assert mass_error < TOLERANCE and moment_error < TOLERANCE
     # Against the smooth sphere's closed form the mesh's own faceting (its
@@ -224,11 +227,11 @@ def test_sphere_error_shrinks_with_a_finer_grid(sphere):
     vertices, faces = sphere
     t = thickness(vertices, faces, 0.23)
     exact_core = inner_parallel_body(vertices, faces, t)
-    exact = layers.two_density_record(vertices, faces, *exact_core, t, RHO_C, RHO_T)
+    exact = massprops.two_density_record(vertices, faces, *exact_core, t, RHO_C, RHO_T)
     core_errors, mass_errors = [], []
     for n in (10, 20):
         core_v, core_f, _ = sphere_core(0.23, n)
-        record = layers.two_density_record(vertices, faces, core_v, core_f, t, RHO_C, RHO_T)
+        record = massprops.two_density_record(vertices, faces, core_v, core_f, t, RHO_C, RHO_T)
         core_errors.append(abs(volume(core_v, core_f) / volume(*exact_core) - 1))
         mass_errors.append(errors(record, exact)[0])
     # Marching cubes' error goes like h^2: halving h quarters it (measured
@@ -261,7 +264,7 @@ def test_ellipsoid_layers_match_the_smooth_body(ellipsoid):
     t = thickness(vertices, faces, 0.10)
     core_v, core_f, info = layers.core_mesh(vertices, faces, t)
     assert solid_problems(core_v, core_f) == CLOSED and info["pieces"] == 1
-    record = layers.two_density_record(vertices, faces, core_v, core_f, t, RHO_C, RHO_T)
+    record = massprops.two_density_record(vertices, faces, core_v, core_f, t, RHO_C, RHO_T)
     bone, core, _ = smooth_ellipsoid_layers(t)
     mass, moments = combined_from(bone, core)
     assert abs(record["combined"]["mass_mg"] / mass - 1) < TOLERANCE
@@ -284,12 +287,12 @@ def test_ellipsoid_error_shrinks_with_a_finer_grid(ellipsoid):
     vertices, faces = ellipsoid
     t = thickness(vertices, faces, 0.15)
     exact_core = inner_parallel_body(vertices, faces, t)
-    exact = layers.two_density_record(vertices, faces, *exact_core, t, RHO_C, RHO_T)
+    exact = massprops.two_density_record(vertices, faces, *exact_core, t, RHO_C, RHO_T)
     _, smooth_core, _ = smooth_ellipsoid_layers(t)
     polyhedral, smooth = [], []
     for h in (t / 10, t / 20):
         core_v, core_f, _ = layers.core_mesh(vertices, faces, t, voxel_mm=h)
-        record = layers.two_density_record(vertices, faces, core_v, core_f, t, RHO_C, RHO_T)
+        record = massprops.two_density_record(vertices, faces, core_v, core_f, t, RHO_C, RHO_T)
         polyhedral.append(max(errors(record, exact)))
         smooth.append(abs(volume(core_v, core_f) / smooth_core[0] - 1))
     # Against the exact layers of the polyhedron, the grid's error alone:
@@ -360,7 +363,7 @@ def test_ambiguous_marching_cubes_faces_are_retried(monkeypatch):
     # gives duplicate faces; the contour is retried on a jittered field.
     tie = np.array([[[13, -1], [-1, -7]], [[-1, 1], [7, -7]], [[15, -9], [-3, -1]]], dtype=float) * 0.01
     field = np.pad(tie, 3, constant_values=-0.05)
-    vertices, faces = layers._contour(field, np.zeros(3), 0.01)
+    vertices, faces = contour(field, np.zeros(3), 0.01)
     assert solid_problems(vertices, faces)[1] > 0
     monkeypatch.setattr(layers, "distance_field", lambda *args, **kwargs: (field, np.zeros(3), {}))
     core_v, core_f, info = layers.core_mesh(*icosphere(1), 0.1, voxel_mm=0.01)
@@ -385,7 +388,7 @@ def test_bad_settings_are_user_errors(settings, option, tmp_path):
     assert str(error.value).startswith(option) and "\n" not in str(error.value)
     write_stl(tmp_path / "bone.stl", vertices, faces)
     with pytest.raises(UserError):
-        layers.run({"bone": tmp_path / "bone.stl"}, tmp_path / "out", **settings)
+        layers_stage.run({"bone": tmp_path / "bone.stl"}, tmp_path / "out", **settings)
     assert not (tmp_path / "out").exists()
 
 
@@ -394,7 +397,7 @@ def test_open_mesh_is_refused(tmp_path):
     cap = vertices[faces].mean(axis=1)[:, 2] > 0.9
     write_stl(tmp_path / "open.stl", vertices, faces[~cap])
     with pytest.raises(UserError) as error:
-        layers.run({"malleus": tmp_path / "open.stl"}, tmp_path / "out")
+        layers_stage.run({"malleus": tmp_path / "open.stl"}, tmp_path / "out")
     message = str(error.value)
     assert "open.stl" in message and message.endswith("run repair first") and "\n" not in message
 
@@ -414,8 +417,8 @@ def test_run_is_deterministic_and_reads_back(tmp_path):
     write_stl(sources / "malleus.stl", *icosphere(4))
     write_stl(sources / "stapes.stl", *dumbbell())
     bone_paths = {"malleus": sources / "malleus.stl", "stapes": sources / "stapes.stl"}
-    first = layers.run(bone_paths, tmp_path / "a", thickness_fraction=0.2)
-    layers.run(bone_paths, tmp_path / "b", thickness_fraction=0.2)
+    first = layers_stage.run(bone_paths, tmp_path / "a", thickness_fraction=0.2)
+    layers_stage.run(bone_paths, tmp_path / "b", thickness_fraction=0.2)
     names = sorted(p.name for p in (tmp_path / "a").iterdir())
     assert names == ["malleus_core.stl", "malleus_shell.stl", "manifest.json", "report.json",
                      "stapes_core.stl", "stapes_shell.stl"]
@@ -451,16 +454,16 @@ def test_run_specimen_reads_stage_03(tmp_path):
     write_stl(repaired / "incus.stl", *icosphere(3))
     (repaired / "report.json").write_text(json.dumps({"bones": {"incus": {}}}))
     (repaired / "manifest.json").write_text("{}")
-    document = layers.run_specimen(load_specimen(root), out_root=tmp_path / "outputs", thickness_fraction=0.2)
+    document = layers_stage.run_specimen(load_specimen(root), out_root=tmp_path / "outputs", thickness_fraction=0.2)
     assert document["bones"]["incus"]["thickness_fraction"] == 0.2
     assert (tmp_path / "outputs" / "demo" / "04_layers" / "incus_shell.stl").is_file()
     with pytest.raises(UserError, match="run `python -m pipeline repair"):
-        layers.run_specimen(load_specimen(root), out_root=tmp_path / "elsewhere")
+        layers_stage.run_specimen(load_specimen(root), out_root=tmp_path / "elsewhere")
 
 
 def test_empty_core_writes_no_core_file(tmp_path, capsys):
     write_stl(tmp_path / "plate.stl", *box((2.0, 2.0, 0.1)))
-    document = layers.run({"stapes": tmp_path / "plate.stl"}, tmp_path / "out")
+    document = layers_stage.run({"stapes": tmp_path / "plate.stl"}, tmp_path / "out")
     assert document["bones"]["stapes"]["core_stl"] is None
     assert not (tmp_path / "out" / "stapes_core.stl").exists()
     assert (tmp_path / "out" / "stapes_shell.stl").is_file()

@@ -162,13 +162,7 @@ def mass_properties(vertices_mm, faces, density_mg_mm3=1.0, path=None, check_clo
     _warn_opposite_components(vertices_mm, faces, origin, sign, path)
     if not volume > 0:
         raise UserError(path, "mesh encloses no volume")
-    offset = first / volume
-    second_central = second - volume * np.outer(offset, offset)
-    center = origin + offset
-    return record_from_moments(
-        volume, density_mg_mm3 * volume, center, density_mg_mm3 * second_central,
-        density_mg_mm3, extent_mm=extent_from(vertices_mm, center), path=path,
-    )
+    return record_from_integrals((volume, first, second), origin, density_mg_mm3, vertices_mm, path=path)
 
 
 def _warn_opposite_components(vertices_mm, faces, origin, sign, path):
@@ -224,6 +218,115 @@ def record_from_moments(volume_mm3, mass_mg, center_of_mass_mm, second_moment_mg
         "principal_axes": axes.tolist(),
         "density_mg_mm3": density_mg_mm3,
     }
+
+
+def record_from_integrals(integrals, origin_mm, density_mg_mm3, vertices_mm, volume_mm3=None, path=None):
+    """Mass-properties record of a solid from its integrals about a reference point.
+
+    The one path from integrals to a record: the centre of mass, the shift of
+    the second moment to it (parallel axes) and :func:`record_from_moments`.
+
+    Parameters
+    ----------
+    integrals : tuple
+        ``(zeroth, first, second)``: a float, (3,) and (3, 3) float, about
+        ``origin_mm``. With one density (a number), the volume integrals of
+        :func:`volume_integrals` (mm^3, mm^4, mm^5), weighted by the density
+        here. With named densities (a dict: a layered body), the mass
+        integrals ``int dm``, ``int (r - o) dm``, ``int (r - o)(r - o)^T dm``
+        (mg, mg*mm, mg*mm^2).
+    origin_mm : (3,) float
+        The reference point o, mm.
+    density_mg_mm3 : float or dict
+        mg/mm^3; a dict names the densities of a layered body.
+    vertices_mm : (m, 3) float
+        The surface, mm: its farthest vertex from the centre of mass bounds
+        the radius-of-gyration test (:func:`extent_from`).
+    volume_mm3 : float, optional
+        The solid's volume, needed with named densities.
+    path : str, optional
+        Named in errors.
+
+    Returns
+    -------
+    dict
+        The record of :func:`record_from_moments`.
+    """
+    zeroth, first, second = integrals
+    offset = first / zeroth
+    center = origin_mm + offset
+    central = second - zeroth * np.outer(offset, offset)
+    if isinstance(density_mg_mm3, dict):
+        volume, mass = volume_mm3, zeroth
+    else:
+        volume, mass, central = zeroth, density_mg_mm3 * zeroth, density_mg_mm3 * central
+    return record_from_moments(volume, mass, center, central, density_mg_mm3,
+                               extent_mm=extent_from(vertices_mm, center), path=path)
+
+
+def two_density_record(bone_v, bone_f, core_v, core_f, thickness_mm, cortical_density_mg_mm3,
+                       trabecular_density_mg_mm3, path=None):
+    """Mass properties of a bone made of a cortical shell and a trabecular core.
+
+    The integrals are linear in the solid: the shell's are the bone's less the
+    core's (exact, since the core lies inside the bone), and the two-density
+    body's are ``rho_c * shell + rho_t * core``. All are taken about one
+    reference point (the bone's mean vertex) before the shift to each centre
+    of mass.
+
+    Parameters
+    ----------
+    bone_v : (m, 3) float
+    bone_f : (n, 3) int
+        Closed bone surface, mm.
+    core_v : (k, 3) float
+    core_f : (l, 3) int
+        Closed, outward core surface inside it (may be empty), mm.
+    thickness_mm : float
+    cortical_density_mg_mm3, trabecular_density_mg_mm3 : float
+        rho_c, rho_t, mg/mm^3.
+    path : str, optional
+        Named in warnings and errors.
+
+    Returns
+    -------
+    dict
+        ``thickness_mm``; ``cortical`` (the shell at rho_c), ``trabecular``
+        (the core at rho_t, None when the core is empty) and ``combined``
+        (the whole bone, density ``{"cortical": rho_c, "trabecular": rho_t}``,
+        also with ``thickness_mm``): mass-properties records of
+        :func:`record_from_moments`, inertia about each
+        one's centre of mass in the mesh axes, mg*mm^2. With an empty core
+        the combined record has the cortical one's numbers.
+    """
+    rho_c, rho_t = float(cortical_density_mg_mm3), float(trabecular_density_mg_mm3)
+    bone_v = np.asarray(bone_v, dtype=np.float64)
+    origin = bone_v[topology.used_vertices(bone_f, len(bone_v))].mean(axis=0)
+    bone = volume_integrals(bone_v, bone_f, origin)
+    if bone[0] < 0:
+        warn("mesh is wound inside-out (negative signed volume); its mirror winding is used", path)
+        bone = tuple(-x for x in bone)
+    if not bone[0] > 0:
+        raise UserError(path, "mesh encloses no volume")
+    density = {"cortical": rho_c, "trabecular": rho_t}
+    if len(core_f) == 0:
+        cortical = record_from_integrals(bone, origin, rho_c, bone_v)
+        combined = {**cortical, "density_mg_mm3": density, "thickness_mm": float(thickness_mm)}
+        return {"thickness_mm": float(thickness_mm), "cortical": cortical, "trabecular": None, "combined": combined}
+    core_v = np.asarray(core_v, dtype=np.float64)
+    core = volume_integrals(core_v, core_f, origin)
+    if not 0 < core[0] < bone[0]:
+        raise RuntimeError(f"core volume {core[0]:.6g} mm^3 is not inside the bone's {bone[0]:.6g} mm^3")
+    shell = tuple(b - c for b, c in zip(bone, core))
+    cortical = record_from_integrals(shell, origin, rho_c, bone_v)
+    trabecular = record_from_integrals(core, origin, rho_t, core_v)
+    mass = rho_c * shell[0] + rho_t * core[0]
+    first = rho_c * shell[1] + rho_t * core[1]
+    second = rho_c * shell[2] + rho_t * core[2]
+    combined = record_from_integrals((mass, first, second), origin, density, bone_v, volume_mm3=bone[0])
+    combined["thickness_mm"] = float(thickness_mm)
+    return {"thickness_mm": float(thickness_mm), "cortical": cortical, "trabecular": trabecular,
+            "combined": combined}
 
 
 def surface_area(vertices, faces):

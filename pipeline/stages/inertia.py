@@ -18,7 +18,7 @@ written beside, so a reader sees how well the bone's axes line up.
 Table 4.2 needs the cores at the thickness fractions of simulations a-d
 (5 % and 10 %); densities enter linearly. The core of stage 04 is used at its
 fraction (10 % by default); the others (5 %) are needed only as volume
-integrals, which :func:`pipeline.stages.layers.core_integrals` extrapolates to
+integrals, which :func:`pipeline.mesh.layers.core_integrals` extrapolates to
 h -> 0 from two coarse grids (h = cbrt(V)/100, stage 04's grid, and 2h):
 within 3e-5 of converged, where the former single grid at t/10 (8 times
 stage 04's voxels, 1.1-1.5 GB and 20-30 s a bone) was within 1.2e-4; a few
@@ -222,11 +222,8 @@ def simulation_body(mesh, simulation, core_integrals, frame_of_model):
         core = (0.0, np.zeros(3), np.zeros((3, 3)))
     # Linearity: rho_c * (bone - core) + rho_t * core.
     mass, first, second = (rho_c * b - (rho_c - rho_t) * c for b, c in zip(bone, core))
-    offset = first / mass
-    central = second - mass * np.outer(offset, offset)
-    record = massprops.record_from_moments(bone[0], mass, origin + offset, central,
-                                           {"cortical": rho_c, "trabecular": rho_t},
-                                           extent_mm=massprops.extent_from(vertices, origin + offset))
+    record = massprops.record_from_integrals((mass, first, second), origin, {"cortical": rho_c, "trabecular": rho_t},
+                                             vertices, volume_mm3=bone[0])
     return record_in_frame(record, *frame_of_model)
 
 
@@ -271,7 +268,7 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
 
     ``voxels_per_thickness`` sets the finer of the two grids of the Table 4.2
     cores that stage 04 did not make, h = t / voxels_per_thickness (default
-    that of :func:`pipeline.stages.layers.core_integrals`, cbrt(V)/100, i.e. t/5 at 5 %).
+    that of :func:`pipeline.mesh.layers.core_integrals`, cbrt(V)/100, i.e. t/5 at 5 %).
     ``landmarks_path``: a hand-placed landmarks file (mesh coordinates); without
     it the landmarks are placed by the rules of :mod:`pipeline.anatomy.landmark_rules`.
     Either way they decide the sign of x (towards KH5) and are written, with
@@ -283,7 +280,7 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
         The contents of ``bodies.json``.
     """
     from ..anatomy import landmark_figures, landmark_rules, landmarks
-    from . import layers
+    from ..mesh import layers
 
     repair_dir, layers_dir = Path(repair_dir), Path(layers_dir)
     layer_report = files.read_json(layers_dir / "report.json")["bones"]
@@ -366,7 +363,7 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
               *(layers_dir / f"{b}_core.stl" for b in meshes if (layers_dir / f"{b}_core.stl").exists())]
     parameters = {"table_4_2_fractions": [0.05, 0.10], "voxels_per_thickness": voxels_per_thickness,
                   "table_4_2_cores": "stage 04's core at its fraction; others extrapolated from grids h and 2h "
-                                     "(pipeline.stages.layers.core_integrals)",
+                                     "(pipeline.mesh.layers.core_integrals)",
                   "layer_splits": {"fractions": list(SPLIT_FRACTIONS)}}
     files.write_stage(out_dir, STAGE, inputs, parameters, write)
     return document
@@ -493,7 +490,7 @@ def complete_layer_splits(splits, repair_dir, frame_document):
 
 def _coarse_core(vertices, faces, volume, fraction, about):
     """Core volume integrals on the :data:`SPLIT_VOXELS_PER_THICKNESS` grid (zero for an empty core)."""
-    from . import layers
+    from ..mesh import layers
 
     thickness = layers.cortical_thickness_mm(volume, fraction)
     core_v, core_f, _ = layers.core_mesh(vertices, faces, thickness, thickness / SPLIT_VOXELS_PER_THICKNESS)

@@ -40,14 +40,15 @@ import numpy as np
 import pandas as pd
 
 from ..core import files
-from ..mesh import holefill, massprops, topology, triangles
+from ..mesh import holefill, manifold, massprops, topology, triangles
 from ..core.errors import UserError, warn
+from ..core.specimen import DEFAULTS
 from ..mesh.stl import load_mesh, merge_vertices, write_stl
 
 STAGE = "03_repair"
 
-#: Components below this fraction of the largest component's area are fragments.
-MIN_FRAGMENT_FRACTION = 0.01
+#: Components below this fraction of the largest component's area are fragments (specimen.toml's default).
+MIN_FRAGMENT_FRACTION = DEFAULTS["repair"]["min_fragment_fraction"]
 
 #: Components less than this across (mm) are fragments whatever their share.
 MIN_BONE_EXTENT_MM = 0.3
@@ -271,11 +272,7 @@ def to_manifold(vertices, faces, path=None):
     """A manifold3d ``Manifold`` of the mesh; an error names its status unless ``NoError``."""
     import manifold3d
 
-    mesh = manifold3d.Mesh64(
-        vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
-        tri_verts=np.ascontiguousarray(faces, dtype=np.uint64),
-    )
-    solid = manifold3d.Manifold(mesh)
+    solid = manifold.from_mesh(vertices, faces)
     status = solid.status()
     if status != manifold3d.Error.NoError:
         raise UserError(path, f"manifold3d refuses the repaired mesh: {status.name}")
@@ -306,10 +303,7 @@ def union_components(vertices, faces, path=None):
         solid = manifold3d.Manifold.batch_boolean(parts, manifold3d.OpType.Add)
         if solid.status() != manifold3d.Error.NoError:
             raise UserError(path, f"manifold3d union failed: {solid.status().name}")
-        out = solid.to_mesh64()
-        # Copies: manifold3d hands out read-only views, which it refuses as input.
-        vertices = np.array(out.vert_properties[:, :3], dtype=np.float64)
-        faces = np.array(out.tri_verts, dtype=np.int64)
+        vertices, faces = manifold.to_mesh(solid)
     return vertices, faces, int(solid.genus()), len(solid.decompose())
 
 
@@ -422,7 +416,8 @@ def _require_manifold_edges(vertices, faces, path):
 # --- file wrapper ----------------------------------------------------------------
 
 
-def run(bone_paths, out_dir, min_fragment_fraction=MIN_FRAGMENT_FRACTION, density_mg_mm3=2.2, extra_inputs=()):
+def run(bone_paths, out_dir, min_fragment_fraction=MIN_FRAGMENT_FRACTION,
+        density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"], extra_inputs=()):
     """Repair bones (STL in mm) into ``out_dir``, atomically with a manifest.
 
     Returns
