@@ -12,6 +12,8 @@ Lengths in mm (any consistent unit works).
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import triangles
+
 #: Points per batch of the tree walk are this / 64: a point meets up to a few
 #: hundred nodes, so a batch holds a few million (point, node) pairs.
 _CHUNK_PAIRS = 1 << 20
@@ -45,12 +47,10 @@ def triangle_table(tri):
     bx = np.linalg.norm(ab, axis=1)
     u = np.divide(ab, bx[:, None], out=np.zeros_like(ab), where=bx[:, None] > 0)
     u[bx == 0] = (1.0, 0.0, 0.0)
-    normal = np.cross(ab, c - a)
-    size = np.linalg.norm(normal, axis=1)
-    w = np.divide(normal, size[:, None], out=np.zeros_like(normal), where=size[:, None] > 0)
+    w = triangles.normals(np.stack([a, b, c], axis=1))
     # A degenerate triangle (collinear corners) gets any normal to u: it is
     # then a segment, which the edge distances measure exactly.
-    flat = size == 0
+    flat = ~w.any(axis=1)
     if flat.any():
         helper = np.where(np.abs(u[flat, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
         w[flat] = np.cross(u[flat], helper)
