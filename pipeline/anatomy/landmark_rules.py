@@ -62,7 +62,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import earside, frame, landmarks
-from ..mesh import massprops
+from ..mesh import massprops, triangles
 
 LABELS = landmarks.LABELS
 
@@ -125,7 +125,7 @@ def section_segments(vertices, faces, normal, offset):
     order = np.argsort(~valid, axis=1, kind="stable")[:, :2]
     a = np.take_along_axis(ends, order[:, :1, None], axis=1)[:, 0]
     b = np.take_along_axis(ends, order[:, 1:2, None], axis=1)[:, 0]
-    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    face_normal = triangles.cross(tri)
     forward = np.einsum("ij,ij->i", b - a, np.cross(normal, face_normal)) >= 0
     return np.where(forward[:, None], a, b), np.where(forward[:, None], b, a)
 
