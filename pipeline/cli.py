@@ -341,7 +341,8 @@ def _decimate(args):
     specimen = _files_or_specimen(args)
     if specimen is not None:
         return decimate.run_specimen(specimen, args.out_root, target_faces=args.target_faces, ratio=args.ratio)
-    target = args.target_faces if args.target_faces is not None or args.ratio is not None else 50_000
+    target = (args.target_faces if args.target_faces is not None or args.ratio is not None
+              else DEFAULTS["decimate"]["target_faces"])
     return decimate.run(_named_files(args), args.output, target_faces=target, ratio=args.ratio)
 
 
