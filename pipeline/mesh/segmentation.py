@@ -58,9 +58,9 @@ from pathlib import Path
 import numpy as np
 
 from ..core import files
-from . import massprops, voxels
+from . import voxels
 from ..core.errors import UserError, warn
-from ..core.specimen import BONE_NAMES, DEFAULTS
+from ..core.specimen import BONE_NAMES
 from ..core.units import mm_per_unit, normalize_units
 
 #: File name endings read, and the reader of each.
@@ -596,53 +596,3 @@ def read_segmentation(path, labels, toml_path, default_units="mm"):
         "segments_ignored": ignored,
     }
     return surfaces, record
-
-
-# --- stage 01 -----------------------------------------------------------------------------------
-
-
-def ingest_specimen(specimen, out_dir, units=None, density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"],
-                    check_size=True):
-    """Stage 01 for a specimen whose bones come from ``segmentation = FILE``.
-
-    Writes what :func:`pipeline.stages.ingest.run` writes for meshes (through the
-    same :func:`pipeline.stages.ingest.write_bones`: ``<bone>.stl``, ``report.json``,
-    ``massprops.json``, ``manifest.json``, atomically, after the same
-    species-aware size check), so the later stages run unchanged;
-    ``report.json`` also holds ``segmentation`` (the record of
-    :func:`read_segmentation`: file, label values, voxel spacing, geometry).
-
-    Parameters
-    ----------
-    specimen : pipeline.core.specimen.Specimen
-    out_dir : path
-    units : str, optional
-        Lengths of a file that states no units; default ``mesh_units``.
-    density_mg_mm3 : float
-    check_size : bool
-
-    Returns
-    -------
-    dict
-        The report.
-    """
-    from ..stages import ingest
-
-    path = specimen.segmentation_path
-    default_units = normalize_units(units or specimen.mesh_units, "--units")
-    surfaces, record = read_segmentation(path, specimen.section("labels"), specimen.toml_path, default_units)
-    reports = {}
-    for bone, (vertices_mm, faces) in surfaces.items():
-        choice = record["labels"][bone]
-        reports[bone] = {"source": f"{record['file']} label {choice['label']}"
-                                   + (f" (segment {choice['segment']!r})" if choice["segment"] else ""),
-                         "format": record["format"], "units_in_file": record["units_in_file"],
-                         **ingest.mesh_report(vertices_mm, faces)}
-    where = {bone: f"{path} (bone {bone}, label {record['labels'][bone]['label']})" for bone in surfaces}
-    # The surfaces are in mm already (the header's units were applied): checked as mm.
-    return ingest.write_bones(
-        surfaces, reports, out_dir, "mm", density_mg_mm3, check_size, specimen.settings["species"], where,
-        inputs=[specimen.toml_path, path], units_in_file=record["units_in_file"],
-        extra_document={"segmentation": record},
-        extra_parameters={"segmentation": record["file"],
-                          "labels": {b: c["label"] for b, c in record["labels"].items()}})

@@ -21,7 +21,6 @@ whose bones imply different units is refused. Without a species reference
 
 from pathlib import Path
 
-import numpy as np
 
 from ..core import files
 from ..mesh import massprops, topology
@@ -208,7 +207,7 @@ def run_specimen(specimen, out_root="outputs", units=None, density_mg_mm3=None, 
     ``units`` and ``density_mg_mm3`` override specimen.toml when given;
     ``merge_tolerance`` defaults to :data:`pipeline.mesh.formats.MERGE_TOLERANCE`. A
     specimen with ``segmentation = FILE`` has its bones surfaced from that
-    label map (:func:`pipeline.mesh.segmentation.ingest_specimen`), and ``units``
+    label map (:func:`ingest_segmentation`), and ``units``
     are then those of a file that states none.
     """
     from ..core.specimen_files import missing_bones_message
@@ -216,9 +215,7 @@ def run_specimen(specimen, out_root="outputs", units=None, density_mg_mm3=None, 
     out_dir = Path(out_root) / specimen.name / STAGE
     density = specimen.section("massprops")["density_mg_mm3"] if density_mg_mm3 is None else density_mg_mm3
     if specimen.segmentation_path is not None:
-        from ..mesh import segmentation
-
-        return segmentation.ingest_specimen(
+        return ingest_segmentation(
             specimen, out_dir, units=units,
             density_mg_mm3=density, check_size=check_size,
         )
@@ -231,3 +228,50 @@ def run_specimen(specimen, out_root="outputs", units=None, density_mg_mm3=None, 
         check_size=check_size, extra_inputs=[specimen.toml_path], species=specimen.settings["species"],
         merge_tolerance=merge_tolerance,
     )
+
+
+def ingest_segmentation(specimen, out_dir, units=None, density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"],
+                        check_size=True):
+    """Stage 01 for a specimen whose bones come from ``segmentation = FILE``.
+
+    Writes what :func:`run` writes for meshes (through the same
+    :func:`write_bones`: ``<bone>.stl``, ``report.json``,
+    ``massprops.json``, ``manifest.json``, atomically, after the same
+    species-aware size check), so the later stages run unchanged;
+    ``report.json`` also holds ``segmentation`` (the record of
+    :func:`pipeline.mesh.segmentation.read_segmentation`: file, label values, voxel spacing, geometry).
+
+    Parameters
+    ----------
+    specimen : pipeline.core.specimen.Specimen
+    out_dir : path
+    units : str, optional
+        Lengths of a file that states no units; default ``mesh_units``.
+    density_mg_mm3 : float
+    check_size : bool
+
+    Returns
+    -------
+    dict
+        The report.
+    """
+    from ..mesh.segmentation import read_segmentation
+
+    path = specimen.segmentation_path
+    default_units = normalize_units(units or specimen.mesh_units, "--units")
+    surfaces, record = read_segmentation(path, specimen.section("labels"), specimen.toml_path, default_units)
+    reports = {}
+    for bone, (vertices_mm, faces) in surfaces.items():
+        choice = record["labels"][bone]
+        reports[bone] = {"source": f"{record['file']} label {choice['label']}"
+                                   + (f" (segment {choice['segment']!r})" if choice["segment"] else ""),
+                         "format": record["format"], "units_in_file": record["units_in_file"],
+                         **mesh_report(vertices_mm, faces)}
+    where = {bone: f"{path} (bone {bone}, label {record['labels'][bone]['label']})" for bone in surfaces}
+    # The surfaces are in mm already (the header's units were applied): checked as mm.
+    return write_bones(
+        surfaces, reports, out_dir, "mm", density_mg_mm3, check_size, specimen.settings["species"], where,
+        inputs=[specimen.toml_path, path], units_in_file=record["units_in_file"],
+        extra_document={"segmentation": record},
+        extra_parameters={"segmentation": record["file"],
+                          "labels": {b: c["label"] for b, c in record["labels"].items()}})
