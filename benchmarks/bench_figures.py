@@ -48,7 +48,8 @@ def full_redraw_frames(figure, axes, clock, frames, set_frame):
 
 def openear_scene():
     """Bones, model input and first mode of openear-alpha with homogeneous bones."""
-    from pipeline.dynamics import analysis, assembly
+    from pipeline.dynamics import assembly
+    from pipeline.dynamics.summary import modal_summary
     from pipeline.stages import model, inertia
     from pipeline.anatomy import frame, landmarks
     from pipeline.mesh import massprops
@@ -72,7 +73,7 @@ def openear_scene():
     model_input = model.build_model_input(bodies, markers, dict(specimen.DEFAULTS["model"]), "human",
                                           seed.default_readings(), provenance, quiet=True)
     assembled = assembly.assemble(model_input)
-    summary = analysis.modal_summary(assembled["M"], assembled["D"], assembled["K"], model_input)
+    summary = modal_summary(assembled["M"], assembled["D"], assembled["K"], model_input)
     mode = validation.oscillatory_modes(summary)[0]
     geometry = figures.bone_geometry(meshes, origin, rotation)
     return geometry, model_input, mode

@@ -6,15 +6,15 @@ A realistic guinea-pig model: the force elements of seed Table 4.6 (the
 annular ligament non-symmetric, as printed), the excitation of Table 4.7, the
 bodies of Table 4.3 (the MIC read as the second-moment tensor, docs/design.md; the
 stapes as printed), on a plausible geometry in the model frame (markers in mm
-below). The grid is the default of :func:`pipeline.dynamics.analysis.frequency_grid`:
+below). The grid is the default of :func:`pipeline.dynamics.response.frequency_grid`:
 2,000 log-spaced points from 100 Hz to 20 kHz. Wall clock, best of
 ``--repeats`` (default 7; the loop: best of 3), of:
 
-* ours: :func:`pipeline.dynamics.analysis.frequency_response` with the umbo and
+* ours: :func:`pipeline.dynamics.response.frequency_response` with the umbo and
   footplate outputs: builds the (2000, 9, 9) batch of ``K - w^2 M + i w D``,
   solves it in one ``numpy.linalg.solve`` call and forms displacement,
   velocity, per newton and per pascal, magnitude and unwrapped phase;
-* ours, solve only: :func:`pipeline.dynamics.analysis.harmonic_response` (batch and
+* ours, solve only: :func:`pipeline.dynamics.response.harmonic_response` (batch and
   solve, no outputs);
 * plain loop: one ``numpy.linalg.solve`` per frequency on the same matrices
   and grid, in a Python loop.
@@ -86,17 +86,18 @@ def main(argv=None):
     parser.add_argument("--points", type=int, default=2000, help="frequencies (default 2000)")
     args = parser.parse_args(argv)
 
-    from pipeline.dynamics import analysis, assembly
+    from pipeline.dynamics import assembly
+    from pipeline.dynamics.response import frequency_grid, frequency_response, harmonic_response, output_rows
 
     data = realistic_input()
     assembled = assembly.assemble(data)
     M, D, K, h = (assembled[key] for key in ("M", "D", "K", "h"))
-    rows = analysis.output_rows(data)
-    grid = analysis.frequency_grid(n=args.points)
+    rows = output_rows(data)
+    grid = frequency_grid(n=args.points)
     amplitude = assembled["excitation"]["amplitude_N"]
 
-    ours, response = best_of(lambda: analysis.frequency_response(M, D, K, h, grid, outputs=rows), args.repeats)
-    solve_only, _ = best_of(lambda: analysis.harmonic_response(M, D, K, h / amplitude, grid), args.repeats)
+    ours, response = best_of(lambda: frequency_response(M, D, K, h, grid, outputs=rows), args.repeats)
+    solve_only, _ = best_of(lambda: harmonic_response(M, D, K, h / amplitude, grid), args.repeats)
     loop, reference = best_of(lambda: plain_loop(M, D, K, h / amplitude, grid), 3)
     difference = float(np.max(np.abs(response["q_per_newton"] - reference) / np.abs(reference)))
 

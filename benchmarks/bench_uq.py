@@ -17,8 +17,8 @@ general batched path runs. Wall clock, best of ``--repeats`` (default 3), of:
 * the same with everything the uq stage computes (damping ratios and mode-1
   type from the state matrices, 25 band frequencies), for information;
 * per-sample loop: :func:`pipeline.dynamics.assembly.assemble`,
-  :func:`pipeline.dynamics.analysis.undamped_modes` and
-  :func:`pipeline.dynamics.analysis.frequency_response` at the same 10 frequencies,
+  :func:`pipeline.dynamics.modes.undamped_modes` and
+  :func:`pipeline.dynamics.response.frequency_response` at the same 10 frequencies,
   one sample at a time on ``--loop-samples`` (default 500) of the same
   samples, their model inputs built beforehand (not timed), scaled to
   ``--samples``.
@@ -42,7 +42,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main(argv=None):
     sys.path.insert(0, str(ROOT))
-    from pipeline.dynamics import analysis, assembly
+    from pipeline.dynamics import assembly
+    from pipeline.dynamics.modes import undamped_modes
+    from pipeline.dynamics.response import frequency_response, output_rows
     from pipeline.stages import model
     from pipeline.inference import uncertainty
     from pipeline.core.specimen import load_specimen
@@ -86,9 +88,9 @@ def main(argv=None):
         out = []
         for document in documents:
             assembled = assembly.assemble(document)
-            modes = analysis.undamped_modes(assembled["M"], assembled["K"])
-            analysis.frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
-                                        outputs=analysis.output_rows(document), tm_area_m2=evaluator.tm_area_m2)
+            modes = undamped_modes(assembled["M"], assembled["K"])
+            frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
+                                        outputs=output_rows(document), tm_area_m2=evaluator.tm_area_m2)
             out.append(modes["frequencies_hz"][:3])
         return out
 

@@ -27,7 +27,7 @@ MUTANTS = [
      "holefill.fill_holes(vertices, faces, path=path, refine=False)", ["tests/test_repair.py", "tests/test_holefill.py"]),
     ("component flip off", "pipeline/stages/repair.py", "            faces[part] = faces[part][:, ::-1]\n",
      "            faces[part] = faces[part]\n", ["tests/test_repair.py"]),
-    ("missing-marker check removed", "pipeline/dynamics/analysis.py",
+    ("missing-marker check removed", "pipeline/dynamics/classification.py",
      "    missing = [name for name in names if name not in markers]\n    if missing:",
      "    missing = [name for name in names if name not in markers]\n    if False:", ["tests/test_analysis.py"]),
     ("core density used twice", "pipeline/stages/layers.py", "rho_c * shell[", "rho_t * shell[", ["tests/test_layers.py"]),

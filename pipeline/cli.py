@@ -478,7 +478,7 @@ def _fit(args):
 def _analyze(args):
     import numpy as np
 
-    from .dynamics import analysis
+    from .dynamics.summary import modal_summary
 
     document = files.read_json_input(args.model)
     input_path = args.input or args.model.with_name("model_input.json")
@@ -486,7 +486,7 @@ def _analyze(args):
     for key in ("M", "D", "K"):
         if np.shape(document.get(key)) != (9, 9):
             raise UserError(args.model, f"{key} must be a 9x9 matrix")
-    summary = analysis.modal_summary(*(np.asarray(document[k], dtype=float) for k in ("M", "D", "K")), model_input)
+    summary = modal_summary(*(np.asarray(document[k], dtype=float) for k in ("M", "D", "K")), model_input)
     summary["passivity"], summary["static_stability"] = _credibility(document, model_input, args.model)
     if args.json:
         return summary

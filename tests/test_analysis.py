@@ -9,7 +9,11 @@ import scipy.linalg
 import scipy.optimize
 
 from conftest import random_rotation
-from pipeline.dynamics import analysis, assembly, parameters
+from pipeline.dynamics import assembly, parameters
+from pipeline.dynamics.classification import classify_mode
+from pipeline.dynamics.modes import damped_modes, normalize_shape, state_matrix, undamped_modes
+from pipeline.dynamics.response import frequency_grid, frequency_response, output_rows, time_response
+from pipeline.dynamics.summary import modal_summary
 from pipeline.core.errors import UserError
 
 MM = 1e-3
@@ -103,7 +107,7 @@ K_STAPES = 16.0  # N/m, the GP stapes static stiffness (Wada et al. 2001)
 def test_one_dof_undamped_frequency_is_sqrt_k_over_m():
     data = one_dof_input(K_STAPES, 0.0)
     M, _, K, _ = matrices(data)
-    modes = analysis.undamped_modes(M, K)
+    modes = undamped_modes(M, K)
     m = data["bodies"]["stapes"]["mass"]
     assert len(modes["frequencies_hz"]) == 9  # nothing dropped
     assert modes["status"].count("zero") == 8  # the other coordinates are free
@@ -120,7 +124,7 @@ def test_one_dof_damped_poles_are_the_closed_form(zeta):
     m = base_input()["bodies"]["stapes"]["mass"]
     c = 2 * zeta * np.sqrt(K_STAPES * m)
     M, D, K, _ = matrices(one_dof_input(K_STAPES, c))
-    modes = analysis.damped_modes(M, D, K)
+    modes = damped_modes(M, D, K)
     w_n = np.sqrt(K_STAPES / m)
     # The free coordinates give 16 poles at zero (8 defective pairs): kept apart, not called modes.
     assert len(modes["zero_poles"]) == 16
@@ -146,8 +150,8 @@ def test_one_dof_frequency_response_is_the_closed_form():
     c = 2 * 0.1 * np.sqrt(K_STAPES * m)
     data = one_dof_input(K_STAPES, c, amplitude=3e-6)
     M, D, K, h = matrices(data)
-    rows = analysis.output_rows(data)
-    response = analysis.frequency_response(M, D, K, h, outputs=rows, amplitude_n=3e-6, tm_area_m2=40e-6)
+    rows = output_rows(data)
+    response = frequency_response(M, D, K, h, outputs=rows, amplitude_n=3e-6, tm_area_m2=40e-6)
     f = response["frequencies_hz"]
     w = 2 * np.pi * f
     expected = 1.0 / (K_STAPES - m * w ** 2 + 1j * c * w)
@@ -167,12 +171,12 @@ def test_one_dof_frequency_response_is_the_closed_form():
 
 
 def test_default_grid_is_2000_log_spaced_points_from_100_hz_to_20_khz():
-    grid = analysis.frequency_grid()
+    grid = frequency_grid()
     assert grid.shape == (2000,)
     assert grid[0] == pytest.approx(100.0, rel=1e-14) and grid[-1] == pytest.approx(20_000.0, rel=1e-14)
     assert np.allclose(np.diff(np.log(grid)), np.log(200.0) / 1999, rtol=1e-9)
     M, D, K, h = matrices(base_input())
-    assert analysis.frequency_response(M, D, K, h)["q_per_newton"].shape == (2000, 9)
+    assert frequency_response(M, D, K, h)["q_per_newton"].shape == (2000, 9)
 
 
 # --- random realistic models against independent routes -----------------------------------------
@@ -180,7 +184,7 @@ def test_default_grid_is_2000_log_spaced_points_from_100_hz_to_20_khz():
 
 def test_undamped_frequencies_match_eigvals_of_m_inverse_k(random_model):
     seed, _, (M, _, K, _) = random_model
-    modes = analysis.undamped_modes(M, K)
+    modes = undamped_modes(M, K)
     independent = scipy.linalg.eigvals(np.linalg.solve(M, K))
     # Pair them up as sets (a conjugate pair has one modulus, so an order would be a convention).
     distance = np.abs(modes["eigenvalues_rad2_s2"][:, None] - independent[None, :]) / np.abs(independent)
@@ -197,8 +201,8 @@ def test_undamped_frequencies_match_eigvals_of_m_inverse_k(random_model):
 
 def test_vectorized_frequency_response_equals_a_per_frequency_loop(random_model):
     seed, data, (M, D, K, h) = random_model
-    rows = analysis.output_rows(data)
-    response = analysis.frequency_response(M, D, K, h, outputs=rows)
+    rows = output_rows(data)
+    response = frequency_response(M, D, K, h, outputs=rows)
     amplitude = data["excitation"]["amplitude"]
     assert response["amplitude_n"] == pytest.approx(amplitude, rel=1e-14)
     loop = np.array([np.linalg.solve(K - (2 * np.pi * f) ** 2 * M + 2j * np.pi * f * D, h / amplitude)
@@ -211,7 +215,7 @@ def test_vectorized_frequency_response_equals_a_per_frequency_loop(random_model)
 
 def test_poles_are_roots_of_the_quadratic_eigenproblem(random_model):
     seed, _, (M, D, K, _) = random_model
-    modes = analysis.damped_modes(M, D, K)
+    modes = damped_modes(M, D, K)
     oscillatory = np.array(modes["kinds"]) == "oscillatory"
     # One mode per conjugate pair; an overdamped mode (the random damping makes some) gives two real poles.
     assert 2 * oscillatory.sum() + (~oscillatory).sum() == 18 and not len(modes["zero_poles"]), seed
@@ -248,10 +252,10 @@ def test_time_response_settles_to_the_frequency_response(frequency_hz):
     data = base_input(np.random.default_rng(RANDOM_SEEDS[0]))
     M, D, K, h = matrices(data)
     if frequency_hz is None:  # at the first resonance, where the transient beats longest
-        frequency_hz = float(analysis.damped_modes(M, D, K)["natural_frequencies_hz"][0])
-    rows = analysis.output_rows(data)
-    result = analysis.time_response(M, D, K, h, frequency_hz, outputs=rows)
-    slowest = min(-np.linalg.eigvals(analysis.state_matrix(M, D, K)).real)
+        frequency_hz = float(damped_modes(M, D, K)["natural_frequencies_hz"][0])
+    rows = output_rows(data)
+    result = time_response(M, D, K, h, frequency_hz, outputs=rows)
+    slowest = min(-np.linalg.eigvals(state_matrix(M, D, K)).real)
     assert result["slowest_decay_rate_1_s"] == pytest.approx(slowest, rel=1e-9)
     assert result["t_end_s"] >= 10 / slowest and not result["capped"]
     assert result["q"].shape == (len(result["t_s"]), 9)
@@ -268,9 +272,9 @@ def test_time_response_settles_to_the_frequency_response(frequency_hz):
 def test_time_response_agrees_with_a_stiff_method():
     data = base_input(np.random.default_rng(RANDOM_SEEDS[1]))
     M, D, K, h = matrices(data)
-    rows = analysis.output_rows(data)
-    explicit = analysis.time_response(M, D, K, h, 1500.0, outputs=rows)
-    stiff = analysis.time_response(M, D, K, h, 1500.0, outputs=rows, method="LSODA", t_end=explicit["t_end_s"])
+    rows = output_rows(data)
+    explicit = time_response(M, D, K, h, 1500.0, outputs=rows)
+    stiff = time_response(M, D, K, h, 1500.0, outputs=rows, method="LSODA", t_end=explicit["t_end_s"])
     for name in rows:
         assert stiff["outputs"][name]["steady"] == pytest.approx(explicit["outputs"][name]["steady"], rel=1e-3)
 
@@ -285,7 +289,7 @@ def points(data, *names):
 def test_pure_stapes_translation_is_pure_piston():
     shape = np.zeros(9)
     shape[6] = 1e-9
-    result = analysis.classify_mode(shape, base_input())
+    result = classify_mode(shape, base_input())
     assert result["piston_share"] == 1.0
     assert result["footplate_rocking"] == 0.0
     assert result["rim_half_axes_m"] == [1.5e-3, 0.7e-3]
@@ -295,7 +299,7 @@ def test_pure_stapes_translation_is_pure_piston():
     assert result["label"] == "stapes piston + MIC still"
     # Rounding noise on the MIC is no motion with a screw axis.
     shape[3:6] = 1e-25
-    assert analysis.classify_mode(shape, base_input())["label"] == "stapes piston + MIC still"
+    assert classify_mode(shape, base_input())["label"] == "stapes piston + MIC still"
 
 
 def test_rocking_about_the_footplate_centre_has_no_piston_and_the_rim_closed_form():
@@ -308,7 +312,7 @@ def test_rocking_about_the_footplate_centre_has_no_piston_and_the_rim_closed_for
     # Cancel the centre's y motion so that KAR itself stays put: dy = y + gamma arm_x - alpha arm_z.
     shape[6], shape[7], shape[8] = alpha * arm[2] - gamma * arm[0], alpha, gamma
     a, b = 1.2e-3, 0.5e-3
-    result = analysis.classify_mode(shape, data, footplate_half_length_m=a, footplate_half_width_m=b)
+    result = classify_mode(shape, data, footplate_half_length_m=a, footplate_half_width_m=b)
     assert result["piston_share"] == pytest.approx(0.0, abs=1e-12)
     assert result["rim_half_axes_source"] == "parameter"
     # Shapes are normalized, so compare the ratio to the piston of a known mix instead of absolutes.
@@ -316,7 +320,7 @@ def test_rocking_about_the_footplate_centre_has_no_piston_and_the_rim_closed_for
     assert result["footplate_rocking"] == pytest.approx(np.hypot(gamma * a, alpha * b) / norm, rel=1e-12)
     piston = 3e-9
     shape[6] += piston
-    mixed = analysis.classify_mode(shape, data, footplate_half_length_m=a, footplate_half_width_m=b)
+    mixed = classify_mode(shape, data, footplate_half_length_m=a, footplate_half_width_m=b)
     rocking = np.hypot(gamma * a, alpha * b)
     assert mixed["piston_share"] == pytest.approx(piston / (piston + rocking), rel=1e-10)
 
@@ -333,7 +337,7 @@ def hinge_rotation(data, angle=1e-5):
 
 def test_rotation_about_the_hinge_has_its_screw_axis_on_kh5_ka1_and_the_geometric_lever_ratio(random_model):
     seed, data, _ = random_model
-    result = analysis.classify_mode(hinge_rotation(data), data)
+    result = classify_mode(hinge_rotation(data), data)
     axis = result["screw_axis"]
     length = np.linalg.norm(np.subtract(*points(data, "KA1", "KH5")))
     assert axis["angle_to_reference_deg"] == pytest.approx(0.0, abs=1e-5), seed
@@ -353,7 +357,7 @@ def test_screw_axis_of_a_helical_motion_about_another_line():
     shape = np.zeros(9)
     shape[0:3] = np.cross(theta, center - point) + pitch * theta
     shape[3:6] = theta
-    axis = analysis.classify_mode(shape, data)["screw_axis"]
+    axis = classify_mode(shape, data)["screw_axis"]
     assert np.allclose(axis["direction"], direction, rtol=0, atol=1e-12)
     assert axis["pitch_m_per_rad"] == pytest.approx(pitch, rel=1e-9)
     # The reported point lies on the line through `point` along `direction`.
@@ -367,9 +371,9 @@ def test_screw_axis_of_a_helical_motion_about_another_line():
 
 def test_classification_does_not_depend_on_the_scale_or_phase_of_the_shape(random_model):
     seed, data, (M, D, K, _) = random_model
-    shape = analysis.damped_modes(M, D, K)["shapes"][0]
-    reference = analysis.classify_mode(shape, data)
-    turned = analysis.classify_mode(shape * 3.7 * np.exp(1.1j), data)
+    shape = damped_modes(M, D, K)["shapes"][0]
+    reference = classify_mode(shape, data)
+    turned = classify_mode(shape * 3.7 * np.exp(1.1j), data)
     assert turned["piston_share"] == pytest.approx(reference["piston_share"], rel=1e-10)
     assert turned["lever_ratio_dynamic"] == pytest.approx(reference["lever_ratio_dynamic"], rel=1e-10)
     assert np.allclose(turned["screw_axis"]["point_m"], reference["screw_axis"]["point_m"], rtol=1e-8, atol=0)
@@ -378,7 +382,7 @@ def test_classification_does_not_depend_on_the_scale_or_phase_of_the_shape(rando
 def test_pure_mic_translation_has_no_screw_axis():
     shape = np.zeros(9)
     shape[1] = 1e-9
-    result = analysis.classify_mode(shape, base_input())
+    result = classify_mode(shape, base_input())
     assert result["screw_axis"]["direction"] is None
     assert result["lever_ratio_dynamic"] == pytest.approx(1.0, rel=1e-12)  # every point moves alike
     assert "MIC translation" in result["label"]
@@ -389,7 +393,7 @@ def test_missing_marker_is_named():
     del data["markers"]["KAS"]
     # The explicit check's message, not a bare KeyError('KAS') (which would match "KAS" too).
     with pytest.raises(UserError, match=r"mode classification needs marker\(s\) KAS, which the model input lacks"):
-        analysis.classify_mode(np.ones(9), data)
+        classify_mode(np.ones(9), data)
 
 
 # --- what is not real and positive is reported, not dropped ----------------------------------------
@@ -398,14 +402,14 @@ def test_missing_marker_is_named():
 def test_negative_stiffness_is_reported_unstable():
     data = one_dof_input(-K_STAPES, 1e-4)
     M, D, K, _ = matrices(data)
-    undamped = analysis.undamped_modes(M, K)
+    undamped = undamped_modes(M, K)
     assert undamped["status"].count("negative") == 1 and len(undamped["frequencies_hz"]) == 9
     assert "negative" in undamped["note"]
-    damped = analysis.damped_modes(M, D, K)
+    damped = damped_modes(M, D, K)
     assert damped["unstable"].sum() == 1
     assert damped["damping_ratios"][damped["unstable"]][0] == pytest.approx(-1.0)
     with pytest.raises(ValueError, match="unstable"):
-        analysis.time_response(M, D, K, matrices(data)[3], 1000.0)
+        time_response(M, D, K, matrices(data)[3], 1000.0)
 
 
 def test_circulatory_stiffness_gives_a_reported_complex_pair():
@@ -418,13 +422,13 @@ def test_circulatory_stiffness_gives_a_reported_complex_pair():
     K = np.diag(np.diag(M) * w2)
     s = 0.1 * w2[7] * np.sqrt(M[7, 7] * M[8, 8])
     K[7, 8], K[8, 7] = s, -s
-    undamped = analysis.undamped_modes(M, K)
+    undamped = undamped_modes(M, K)
     assert undamped["complex"].sum() == 2 and len(undamped["frequencies_hz"]) == 9
     pair = undamped["eigenvalues_rad2_s2"][undamped["complex"]]
     assert np.allclose(pair, w2[7] * (1 + np.array([-0.1j, 0.1j])), rtol=1e-12, atol=0)
     assert np.allclose(undamped["eigenvalues_rad2_s2"][~undamped["complex"]], w2[:7], rtol=1e-12, atol=0)
     assert "2 complex" in undamped["note"]
-    summary = analysis.modal_summary(M, D, K)
+    summary = modal_summary(M, D, K)
     assert summary["undamped_status"].count("complex") == 2
     json.dumps(summary, allow_nan=False)
 
@@ -435,7 +439,7 @@ def test_circulatory_stiffness_gives_a_reported_complex_pair():
 def test_modal_summary_is_json_with_the_promised_keys():
     data = base_input()
     M, D, K, _ = matrices(data)
-    summary = analysis.modal_summary(M, D, K, data)
+    summary = modal_summary(M, D, K, data)
     parsed = json.loads(json.dumps(summary, allow_nan=False))
     assert {"undamped_frequencies_hz", "complex_eigenvalues", "modes"} <= set(parsed)
     assert parsed["coordinates"] == list(assembly.COORDINATES)
@@ -455,8 +459,8 @@ def test_modal_summary_is_json_with_the_promised_keys():
 def test_normalize_shape_is_unique_up_to_a_complex_factor():
     rng = np.random.default_rng(9)
     shape = rng.normal(size=9) + 1j * rng.normal(size=9)
-    normalized = analysis.normalize_shape(shape)
-    assert np.allclose(analysis.normalize_shape(shape * (-2.5 + 0.3j)), normalized, rtol=0, atol=1e-15)
+    normalized = normalize_shape(shape)
+    assert np.allclose(normalize_shape(shape * (-2.5 + 0.3j)), normalized, rtol=0, atol=1e-15)
     k = np.argmax(np.abs(shape))
     assert normalized[k].imag == 0 and normalized[k].real > 0
     assert np.linalg.norm(normalized) == pytest.approx(1.0, rel=1e-15)

@@ -6,7 +6,10 @@ import shutil
 import numpy as np
 import pytest
 
-from pipeline.dynamics import analysis, assembly
+from pipeline.dynamics import assembly
+from pipeline.dynamics.modes import undamped_modes
+from pipeline.dynamics.response import frequency_response, harmonic_response, output_rows
+from pipeline.dynamics.summary import modal_summary
 from pipeline.stages import model, check
 from pipeline.core import seed
 from pipeline.report import validation
@@ -90,7 +93,7 @@ def test_power_balance_counts_the_work_of_a_circulatory_stiffness():
     h = rng.normal(size=n)
     assert check.power_balance(M, D, K, h, 3.0) < 1e-10
     # Leaving the circulatory work out breaks the balance: the check can fail.
-    Q = analysis.harmonic_response(M, D, K, h, [3.0])[0]
+    Q = harmonic_response(M, D, K, h, [3.0])[0]
     w = 2 * np.pi * 3.0
     power_in = 0.5 * np.real(np.conj(1j * w * Q) @ h)
     dissipated = 0.5 * w ** 2 * np.real(np.conj(Q) @ D @ Q)
@@ -101,10 +104,10 @@ def test_mirror_row_fails_when_the_elements_are_not_mirrored(tmp_path):
     document, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     mirrored = check.mirrored_input(document)
     half = {**mirrored, "elements": document["elements"]}  # geometry mirrored, matrices not
-    ours = analysis.undamped_modes(*(assembly.assemble(document)[k] for k in ("M", "K")))["frequencies_hz"]
-    theirs = analysis.undamped_modes(*(assembly.assemble(half)[k] for k in ("M", "K")))["frequencies_hz"]
+    ours = undamped_modes(*(assembly.assemble(document)[k] for k in ("M", "K")))["frequencies_hz"]
+    theirs = undamped_modes(*(assembly.assemble(half)[k] for k in ("M", "K")))["frequencies_hz"]
     assert np.max(np.abs(theirs / ours - 1)) > 1e-3
-    whole = analysis.undamped_modes(*(assembly.assemble(mirrored)[k] for k in ("M", "K")))["frequencies_hz"]
+    whole = undamped_modes(*(assembly.assemble(mirrored)[k] for k in ("M", "K")))["frequencies_hz"]
     np.testing.assert_allclose(whole, ours, rtol=1e-12)
 
 
@@ -283,7 +286,7 @@ def test_stapes_velocity_per_pascal_uses_the_species_area_and_leads_the_pressure
 def test_the_tympanometric_crossing_is_where_the_umbo_admittance_is_real(human_gp_geometry):
     document, assembled = human_gp_geometry
     M, D, K, h = (assembled[k] for k in ("M", "D", "K", "h"))
-    response = analysis.frequency_response(M, D, K, h, outputs=analysis.output_rows(document), tm_area_m2=56.44e-6)
+    response = frequency_response(M, D, K, h, outputs=output_rows(document), tm_area_m2=56.44e-6)
     crossing, _ = validation.model_value({"quantity": "tympanometric_resonance_hz"},
                                          {"model_input": document, "model_document": assembled, "response": response})
     w = 2 * np.pi * crossing
@@ -310,7 +313,7 @@ def test_overdamped_motions_are_no_modes():
     M = np.diag([1e-6, 1e-6])
     K = np.diag([40.0, 160.0])
     D = np.diag([1.0, 1e-4])  # the first far beyond critical (2 sqrt(k m) = 0.013)
-    summary = analysis.modal_summary(M, D, K)
+    summary = modal_summary(M, D, K)
     oscillatory = validation.oscillatory_modes(summary)
     assert len(oscillatory) == 1 and oscillatory[0]["natural_frequency_hz"] == pytest.approx(
         np.sqrt(160 / 1e-6) / (2 * np.pi), rel=1e-3)

@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE, random_rotation
-from pipeline.dynamics import analysis, assembly, parameters
+from pipeline.dynamics import assembly, parameters
+from pipeline.dynamics.modes import undamped_modes
+from pipeline.dynamics.response import frequency_response, output_rows
+from pipeline.dynamics.summary import modal_summary
 from pipeline.stages import model, inertia
 from pipeline.anatomy import earside, frame, landmarks
 from pipeline.mesh import massprops
@@ -58,16 +61,16 @@ def model_input_of(meshes, points, **model_settings):
 def results(document):
     assembled = assembly.assemble(document)
     M, D, K, h = (assembled[k] for k in ("M", "D", "K", "h"))
-    summary = analysis.modal_summary(M, D, K, document)
-    response = analysis.frequency_response(M, D, K, h, frequencies_hz=[300.0, 1000.0, 3000.0],
-                                           outputs=analysis.output_rows(document))
+    summary = modal_summary(M, D, K, document)
+    response = frequency_response(M, D, K, h, frequencies_hz=[300.0, 1000.0, 3000.0],
+                                           outputs=output_rows(document))
     return {
         "frequencies": np.array(summary["undamped_frequencies_hz"]),
         "damping": np.array([m["damping_ratio"] for m in summary["modes"]]),
         "lever": assembly.lever_ratio(document["markers"])["ratio"],
         "umbo": response["outputs"]["umbo"]["velocity_per_N"]["value"],
         "footplate": response["outputs"]["footplate"]["velocity_per_N"]["value"],
-        "shapes": analysis.undamped_modes(M, K)["shapes"],
+        "shapes": undamped_modes(M, K)["shapes"],
         "M": M,
         "side": document["ear"]["side"],
     }

@@ -19,7 +19,9 @@ import scipy.io
 import scipy.linalg
 from scipy.spatial import cKDTree
 
-from pipeline.dynamics import analysis, mjcf, assembly
+from pipeline.dynamics import mjcf, assembly
+from pipeline.dynamics.modes import damped_modes, undamped_modes
+from pipeline.dynamics.response import frequency_grid, frequency_response, output_rows
 from pipeline.stages import model, export
 from pipeline.core import files
 from pipeline.cli import build_parser
@@ -170,7 +172,7 @@ def test_mujoco_linearization_has_the_pipelines_eigenfrequencies(seed_model, see
     B = np.zeros((2 * n, mj.nu))
     mujoco.mjd_transitionFD(mj, data, 1e-6, True, A, B, None, None)
     poles_mj = np.log(np.linalg.eigvals(A).astype(complex)) / dt
-    poles = analysis.damped_modes(M, D, K)
+    poles = damped_modes(M, D, K)
     difference, match = mjcf.matched_relative_difference(poles_mj, poles["all_poles"])
     upper = poles_mj.imag >= 0
     print("\nMuJoCo (mjd_transitionFD, log(z)/dt) against the pipeline, gp-seed, timestep", dt, "s")
@@ -192,7 +194,7 @@ def test_mujoco_linearization_has_the_pipelines_eigenfrequencies(seed_model, see
         assert error <= 1e-9 * np.abs(exact * root[:, None] / root[None, :]).max()
     # Undamped: MuJoCo's against the pipeline's with the full (non-symmetric) K: the left-out part, as stated.
     undamped_mj = np.sort(np.sqrt(np.linalg.eigvals(-A[n:, :n] / dt).real)) / (2 * np.pi)
-    undamped = analysis.undamped_modes(M, K)["frequencies_hz"]
+    undamped = undamped_modes(M, K)["frequencies_hz"]
     change = np.abs(undamped_mj - undamped) / undamped
     print("  undamped, MuJoCo against the pipeline's full K:", " ".join(f"{c:.1e}" for c in change))
     stated = mjcf.approximation(assembled, mjcf.element_tendons(model_input)[0], dt)["undamped_frequency_change"]
@@ -207,8 +209,8 @@ def test_mujoco_linearization_has_the_pipelines_eigenfrequencies(seed_model, see
 def test_stated_approximation_is_what_the_antisymmetric_part_does(seed_model):
     _, assembled = seed_model
     M, K = assembled["M"], assembled["K"]
-    full = analysis.undamped_modes(M, K)["frequencies_hz"]
-    symmetric = analysis.undamped_modes(M, 0.5 * (K + K.T))["frequencies_hz"]
+    full = undamped_modes(M, K)["frequencies_hz"]
+    symmetric = undamped_modes(M, 0.5 * (K + K.T))["frequencies_hz"]
     stated = mjcf.approximation(assembled, mjcf.element_tendons(seed_model[0])[0], 1e-7)
     assert stated["undamped_frequency_change"] == pytest.approx(np.max(np.abs(symmetric - full) / full), rel=1e-3)
 
@@ -236,9 +238,9 @@ def test_poles_of_a_are_the_models(seed_model):
 def test_frequency_response_of_the_state_space_is_stage_07s(seed_model):
     model_input, assembled = seed_model
     arrays = export.statespace_arrays(model_input, assembled)
-    frequencies = analysis.frequency_grid(n=200)
-    response = analysis.frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
-                                           outputs=analysis.output_rows(model_input))
+    frequencies = frequency_grid(n=200)
+    response = frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
+                                           outputs=output_rows(model_input))
     A, B, C = arrays["A"], arrays["B"], arrays["C"]
     s = 2j * np.pi * frequencies
     transfer = np.linalg.solve(s[:, None, None] * np.eye(A.shape[0]) - A, np.broadcast_to(B, (len(s),) + B.shape))

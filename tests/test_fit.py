@@ -195,13 +195,14 @@ def test_stage_06_runs_the_specimen_fit(tmp_path):
 
 def test_model_values_are_the_frequency_response_of_the_analysis(gp_input):
     """Each response target is the analysis' own response (an independent code path), per newton and per pascal."""
-    from pipeline.dynamics import analysis, assembly
+    from pipeline.dynamics import assembly
+    from pipeline.dynamics.response import frequency_response, output_rows
 
     assembled = assembly.assemble(gp_input)
     area = targets.tm_area_m2(gp_input)
     frequencies = np.array([300.0, 1000.0, 4000.0])
-    response = analysis.frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
-                                           outputs=analysis.output_rows(gp_input), tm_area_m2=area)
+    response = frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
+                                           outputs=output_rows(gp_input), tm_area_m2=area)
     for quantity, output, kind in (("umbo_velocity_per_pa", "umbo", "velocity_per_Pa"),
                                    ("footplate_velocity_per_pa", "footplate", "velocity_per_Pa"),
                                    ("footplate_velocity_per_n", "footplate", "velocity_per_N"),

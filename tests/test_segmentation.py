@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE, random_rotation
-from pipeline.dynamics import analysis, assembly
+from pipeline.dynamics import assembly
+from pipeline.dynamics.modes import undamped_modes
 from pipeline.stages import decimate, ingest, repair
 from pipeline.anatomy import landmarks
 from pipeline.mesh import massprops, segmentation, voxels
@@ -97,7 +98,7 @@ def first_frequency(meshes, points):
     """f1 of the homogeneous chain (tests/test_earside.py's route: stages 05-06 in memory)."""
     document = model_input_of(meshes, points)
     assembled = assembly.assemble(document)
-    return float(analysis.undamped_modes(assembled["M"], assembled["K"])["frequencies_hz"][0])
+    return float(undamped_modes(assembled["M"], assembled["K"])["frequencies_hz"][0])
 
 
 @pytest.fixture(scope="module")

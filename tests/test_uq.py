@@ -17,7 +17,10 @@ import shutil
 import numpy as np
 import pytest
 
-from pipeline.dynamics import analysis, assembly
+from pipeline.dynamics import assembly
+from pipeline.dynamics.classification import classify_mode
+from pipeline.dynamics.modes import damped_modes, undamped_modes
+from pipeline.dynamics.response import frequency_response, output_rows
 from pipeline.stages import model, uq
 from pipeline.core import files
 from pipeline.inference import uncertainty
@@ -56,11 +59,11 @@ def test_batched_evaluation_equals_the_stage_functions(gp_input):
         document = evaluator.sample_input(values, s)
         assembled = assembly.assemble(document)
         M, D, K, h = (assembled[k] for k in ("M", "D", "K", "h"))
-        frequencies = analysis.undamped_modes(M, K)["frequencies_hz"][:3]
-        damped = analysis.damped_modes(M, D, K)
+        frequencies = undamped_modes(M, K)["frequencies_hz"][:3]
+        damped = damped_modes(M, D, K)
         oscillatory = [k for k, kind in enumerate(damped["kinds"]) if kind == "oscillatory"]
-        response = analysis.frequency_response(M, D, K, h, evaluator.frequencies_hz,
-                                               outputs=analysis.output_rows(document), tm_area_m2=evaluator.tm_area_m2)
+        response = frequency_response(M, D, K, h, evaluator.frequencies_hz,
+                                               outputs=output_rows(document), tm_area_m2=evaluator.tm_area_m2)
         for k in range(3):
             worst["f"] = max(worst["f"], abs(batch[f"f{k + 1}_hz"][s] / frequencies[k] - 1))
             worst["zeta"] = max(worst["zeta"], abs(batch[f"damping_ratio_{k + 1}"][s]
@@ -70,7 +73,7 @@ def test_batched_evaluation_equals_the_stage_functions(gp_input):
             worst["response"] = max(worst["response"], np.max(np.abs(batch[f"{point}_band"][s] / magnitude[1:] - 1)),
                                     abs(batch[f"{point}_velocity_1khz_db"][s] - 20 * np.log10(magnitude[0])))
         worst["lever"] = max(worst["lever"], abs(batch["lever_ratio"][s] / assembly.lever_ratio(document["markers"])["ratio"] - 1))
-        label = analysis.classify_mode(damped["shapes"][oscillatory[0]], document)["label"]
+        label = classify_mode(damped["shapes"][oscillatory[0]], document)["label"]
         assert uncertainty.mode_type_label(batch["mode_1_type"][s]) == uncertainty.coarse_mode_type(label)
     # The stage's QZ (scipy.linalg.eig(K, M) on the unscaled pencil) errs by a few 1e-10 on these models.
     assert worst["f"] < 1e-9
@@ -173,7 +176,7 @@ def test_quantiles_equal_a_per_sample_loop(gp_input, monkeypatch):
         for s in range(stop - start):
             sample = evaluator.sample_input(values, s)
             assembled = assembly.assemble(sample)
-            frequencies = analysis.undamped_modes(assembled["M"], assembled["K"])["frequencies_hz"]
+            frequencies = undamped_modes(assembled["M"], assembled["K"])["frequencies_hz"]
             for j in range(3):
                 loop[f"f{j + 1}_hz"].append(frequencies[j])
             loop["lever_ratio"].append(assembly.lever_ratio(sample["markers"])["ratio"])

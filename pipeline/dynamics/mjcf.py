@@ -42,7 +42,9 @@ import math
 
 import numpy as np
 
-from . import analysis, assembly
+from . import assembly
+from .modes import state_matrix, undamped_modes
+from .response import DEFAULT_OUTPUTS, output_rows
 from ..anatomy import frame
 from ..mesh import massprops
 from ..core import units
@@ -60,7 +62,7 @@ JOINTS = tuple(
 BODY_OF_BONE = {"malleus": "MIC", "incus": "MIC", "mic": "MIC", "stapes": "stapes"}
 
 #: Outputs of the state space and sensors of the MJCF: name -> (body, marker, component).
-OUTPUTS = analysis.DEFAULT_OUTPUTS
+OUTPUTS = DEFAULT_OUTPUTS
 
 #: The fastest pole times the MJCF timestep is at most this (the timestep is
 #: rounded down to a power of ten): the semi-implicit Euler map then moves a
@@ -305,11 +307,11 @@ def approximation(assembled, tendons, timestep):
     tendon_k, tendon_d = tendon_matrices(tendons)
     k_sym, k_skew = split_symmetric(K)
     d_sym, d_skew = split_symmetric(D)
-    full = analysis.undamped_modes(M, K)["eigenvalues_rad2_s2"]
-    symmetric = analysis.undamped_modes(M, tendon_k)["eigenvalues_rad2_s2"]
+    full = undamped_modes(M, K)["eigenvalues_rad2_s2"]
+    symmetric = undamped_modes(M, tendon_k)["eigenvalues_rad2_s2"]
     frequency_change, _ = matched_relative_difference(np.sqrt(symmetric + 0j), np.sqrt(full + 0j))
-    poles = np.linalg.eigvals(analysis.state_matrix(M, D, K))
-    poles_tendons = np.linalg.eigvals(analysis.state_matrix(M, tendon_d, tendon_k))
+    poles = np.linalg.eigvals(state_matrix(M, D, K))
+    poles_tendons = np.linalg.eigvals(state_matrix(M, tendon_d, tendon_k))
     pole_change, _ = matched_relative_difference(poles_tendons, poles)
     shift, _ = matched_relative_difference(discrete_poles(euler_transition(M, tendon_d, tendon_k, timestep), timestep),
                                            poles_tendons)
@@ -393,7 +395,7 @@ def mjcf_text(model_input, assembled, name, meshes=None, mesh_dir="meshes", head
     str
     """
     tendons, _ = element_tendons(model_input)
-    poles = np.linalg.eigvals(analysis.state_matrix(assembled["M"], assembled["D"], assembled["K"]))
+    poles = np.linalg.eigvals(state_matrix(assembled["M"], assembled["D"], assembled["K"]))
     timestep = mjcf_timestep(poles)
     lines = ["<!--"] + [f"  {_comment_safe(line)}" for line in header] + ["-->"]
     lines.append(f'<mujoco model="{_attribute(name)}">')
@@ -475,7 +477,7 @@ def _attribute(text):
 def mjcf_header(model_input, assembled, source, meshes_from=None):
     """The opening comment of ``chain.xml``: what it is, what it holds, what it approximates (lines)."""
     tendons, left_out = element_tendons(model_input)
-    poles = np.linalg.eigvals(analysis.state_matrix(assembled["M"], assembled["D"], assembled["K"]))
+    poles = np.linalg.eigvals(state_matrix(assembled["M"], assembled["D"], assembled["K"]))
     timestep = mjcf_timestep(poles)
     measure = approximation(assembled, tendons, timestep)
     excitation = assembled["excitation"]
@@ -561,7 +563,7 @@ def mujoco_check(xml_path, model_input, assembled, reference_bodies=None, eps=1e
         and its position rows, the larger difference) against the tendons'
         model, mass-scaled; ``input``: MuJoCo's actuator force in joint space
         against h / a; ``outputs``: the sensors' rows against
-        :func:`pipeline.dynamics.analysis.output_rows`; ``poles_mujoco`` (log(z) / dt of
+        :func:`pipeline.dynamics.response.output_rows`; ``poles_mujoco`` (log(z) / dt of
         MuJoCo's transition matrix, 1/s, upper half plane, by modulus),
         ``natural_frequencies_mujoco_hz`` and ``..._pipeline_hz`` (the matched
         poles of the full model), ``pole_difference`` and
@@ -632,20 +634,20 @@ def mujoco_check(xml_path, model_input, assembled, reference_bodies=None, eps=1e
     force_mj = M @ (B[n:, 0] / dt)
     force_pipe = np.asarray(assembled["h"], dtype=float) / float(excitation["amplitude_N"])
     force_error = float(np.abs((force_mj - force_pipe) / root).max() / np.abs(force_pipe / root).max())
-    rows = analysis.output_rows(model_input, OUTPUTS)
+    rows = output_rows(model_input, OUTPUTS)
     sensor_rows = {name: C[3 * k + component, :n] for k, (name, (_, _, component)) in enumerate(OUTPUTS.items())}
     poles_mj = discrete_poles(A, dt)
-    poles_pipe = np.linalg.eigvals(analysis.state_matrix(M, D, K))
+    poles_pipe = np.linalg.eigvals(state_matrix(M, D, K))
     difference, match = matched_relative_difference(poles_mj, poles_pipe)
     natural = np.abs(np.abs(poles_mj) - np.abs(poles_pipe[match])) / np.abs(poles_pipe[match])
     recovered_poles = np.linalg.eigvals(np.block([[np.zeros((n, n)), eye], [-stiffness_mj, -damping_mj]]))
     continuous, _ = matched_relative_difference(recovered_poles, poles_pipe)
     exact, _ = matched_relative_difference(
-        recovered_poles, np.linalg.eigvals(analysis.state_matrix(M, tendon_d, tendon_k)))
+        recovered_poles, np.linalg.eigvals(state_matrix(M, tendon_d, tendon_k)))
     predicted, _ = matched_relative_difference(
         poles_mj, discrete_poles(euler_transition(M, tendon_d, tendon_k, dt), dt))
     undamped_mj = np.sort(np.sqrt(np.abs(np.linalg.eigvals(stiffness_mj)))) / (2 * np.pi)
-    undamped_pipe = analysis.undamped_modes(M, K)["frequencies_hz"]
+    undamped_pipe = undamped_modes(M, K)["frequencies_hz"]
     warnings = {mujoco.mjtWarning(k).name: int(data.warning[k].number) for k in range(len(data.warning))
                 if data.warning[k].number}
     order = np.lexsort((poles_mj.imag, np.abs(poles_mj)))

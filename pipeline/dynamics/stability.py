@@ -141,7 +141,7 @@ def dynamic_stability(M, D, K):
     dict
         ``stable`` (bool), ``largest_real_part_1_s``, ``note`` (one line).
     """
-    from .analysis import damped_modes
+    from .modes import damped_modes
 
     modes = damped_modes(M, D, K)
     poles = np.concatenate([modes["poles"], modes["zero_poles"]])

@@ -38,7 +38,7 @@ the measurement defines it:
 
 * ``umbo_*`` the umbo KH7 and ``footplate_*`` the footplate centre KAR,
   each along the model's y (the piston direction, medial), as
-  :data:`pipeline.dynamics.analysis.DEFAULT_OUTPUTS`; ``*_per_n`` per newton of the
+  :data:`pipeline.dynamics.response.DEFAULT_OUTPUTS`; ``*_per_n`` per newton of the
   umbo force, ``*_per_pa`` per pascal on the species' effective
   tympanic-membrane area (force ``p A_eff``);
 * ``footplate_to_umbo_velocity`` the ratio of the two velocities (complex);
@@ -56,7 +56,8 @@ import math
 
 import numpy as np
 
-from ..dynamics import analysis, assembly, stability
+from ..dynamics import assembly, stability
+from ..dynamics.response import force_amplitude, harmonic_response, output_rows
 from ..core import files
 from ..report import validation
 from ..core.errors import UserError
@@ -228,12 +229,12 @@ def model_values(model_input, matrices, targets, area_m2=None):
         lies).
     """
     M, D, K, h = matrices
-    rows = analysis.output_rows(model_input)
+    rows = output_rows(model_input)
     values = np.full(len(targets), np.nan, dtype=complex)
     frf = [k for k, t in enumerate(targets) if QUANTITIES[t["quantity"]][1] is not None]
     if frf:
         frequencies = np.array([targets[k]["frequency_hz"] for k in frf])
-        q = analysis.harmonic_response(M, D, K, h / analysis.force_amplitude(h), frequencies)
+        q = harmonic_response(M, D, K, h / force_amplitude(h), frequencies)
         displacement = {name: q @ rows[name] for name in ("umbo", "footplate")}
         i_w = 2j * np.pi * frequencies
         for j, k in enumerate(frf):
@@ -246,7 +247,7 @@ def model_values(model_input, matrices, targets, area_m2=None):
     for k, target in enumerate(targets):
         if target["quantity"] == "first_resonance_hz":
             grid = np.geomspace(*RESONANCE_BAND_HZ, RESONANCE_POINTS)
-            q = analysis.harmonic_response(M, D, K, h / analysis.force_amplitude(h), grid)
+            q = harmonic_response(M, D, K, h / force_amplitude(h), grid)
             admittance = 2j * np.pi * grid * (q @ rows["umbo"])
             phase = np.degrees(np.unwrap(np.angle(admittance)))
             crossing = validation.admittance_zero_crossing_hz(grid, phase)

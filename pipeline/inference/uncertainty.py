@@ -65,10 +65,10 @@ sampled bodies. Undamped frequencies: the pencil is scaled to a unit mass
 diagonal and reduced with the Cholesky factor of M, ``C = L^-1 K L^-T``,
 whose eigenvalues (``numpy.linalg.eigvals`` on the stack: K is not
 symmetric) are those of ``K v = w^2 M v``. Damping ratios and mode 1: the
-state matrices (S, 18, 18) of :func:`pipeline.dynamics.analysis.state_matrix`, one
+state matrices (S, 18, 18) of :func:`pipeline.dynamics.modes.state_matrix`, one
 ``numpy.linalg.eig`` on the stack. Responses: ``np.linalg.solve`` on the
 (S, F, 9, 9) stack with the power-of-two scaling of
-:func:`pipeline.dynamics.analysis.harmonic_response`. The per-sample reference is
+:func:`pipeline.dynamics.response.harmonic_response`. The per-sample reference is
 :meth:`Evaluator.sample_input` fed to the stage functions
 (``tests/test_uq.py`` checks both agree to 1e-10).
 """
@@ -80,7 +80,9 @@ import warnings
 import numpy as np
 from scipy.special import ndtri
 
-from ..dynamics import analysis, assembly
+from ..dynamics import assembly
+from ..dynamics.classification import FOOTPLATE_HALF_LENGTH_M, FOOTPLATE_HALF_WIDTH_M, HINGE_ANGLE_MAX_DEG, HINGE_DISTANCE_MAX, PISTON_SHARE_MIN, STILL_RTOL
+from ..dynamics.modes import COMPLEX_RTOL, ZERO_RTOL
 from ..core import seed
 from ..core.errors import UserError
 
@@ -644,7 +646,7 @@ def undamped_frequencies(M, K):
     L of M: the eigenvalues of ``L^-1 K L^-T`` (general: K need not be
     symmetric) are the w^2 of ``K v = w^2 M v``; frequencies are
     ``sqrt(|w^2|) / (2 pi)`` in the order of ``|w^2|``, as
-    :func:`pipeline.dynamics.analysis.undamped_modes` gives them.
+    :func:`pipeline.dynamics.modes.undamped_modes` gives them.
     """
     scale = 1.0 / np.sqrt(np.diagonal(M, axis1=-2, axis2=-1))
     outer = scale[:, :, None] * scale[:, None, :]
@@ -655,16 +657,16 @@ def undamped_frequencies(M, K):
     order = np.argsort(np.abs(w2), axis=-1, kind="stable")
     w2 = np.take_along_axis(w2, order, axis=-1)
     modulus = np.abs(w2)
-    real = (np.abs(w2.imag) <= analysis.COMPLEX_RTOL * modulus) & (w2.real > 0)
+    real = (np.abs(w2.imag) <= COMPLEX_RTOL * modulus) & (w2.real > 0)
     return np.sqrt(modulus) / (2 * np.pi), real
 
 
 def damped_first_modes(M, D, K, n=3):
     """Batched damped modes: damping ratios of the first n oscillatory modes and mode 1's shape.
 
-    The state matrices of :func:`pipeline.dynamics.analysis.state_matrix` (S, 18, 18),
+    The state matrices of :func:`pipeline.dynamics.modes.state_matrix` (S, 18, 18),
     one ``numpy.linalg.eig`` on the stack, the zero, real and conjugate poles
-    told apart as :func:`pipeline.dynamics.analysis.damped_modes` does, oscillatory
+    told apart as :func:`pipeline.dynamics.modes.damped_modes` does, oscillatory
     modes ordered by modulus.
 
     Returns
@@ -684,7 +686,7 @@ def damped_first_modes(M, D, K, n=3):
     poles, vectors = np.linalg.eig(A)
     poles, vectors = poles.astype(np.complex128), vectors.astype(np.complex128)
     modulus = np.abs(poles)
-    zero = modulus <= analysis.ZERO_RTOL * modulus.max(axis=-1, keepdims=True)
+    zero = modulus <= ZERO_RTOL * modulus.max(axis=-1, keepdims=True)
     real = ~zero & (np.abs(poles.imag) <= 1e-9 * modulus)
     oscillatory = ~zero & ~real & (poles.imag > 0)
     key = np.where(oscillatory, modulus, np.inf)
@@ -700,7 +702,7 @@ def damped_first_modes(M, D, K, n=3):
 
 
 def _normalized(shapes):
-    """Batched :func:`pipeline.dynamics.analysis.normalize_shape` of rows (S, 9)."""
+    """Batched :func:`pipeline.dynamics.modes.normalize_shape` of rows (S, 9)."""
     largest = np.argmax(np.abs(shapes), axis=-1)
     pivot = np.take_along_axis(shapes, largest[:, None], axis=-1)
     norm = np.linalg.norm(shapes, axis=-1, keepdims=True)
@@ -708,19 +710,19 @@ def _normalized(shapes):
     return np.where(norm > 0, shapes * (np.conj(safe) / np.abs(safe)) / np.where(norm > 0, norm, 1.0), shapes)
 
 
-#: Coarse mode-1 types (the label of :func:`pipeline.dynamics.analysis.classify_mode` without its numbers).
+#: Coarse mode-1 types (the label of :func:`pipeline.dynamics.classification.classify_mode` without its numbers).
 MODE_TYPES_STAPES = ("stapes piston", "stapes rocking", "stapes still")
 MODE_TYPES_MIC = ("MIC hinge about KH5-KA1", "MIC rotation (not about the hinge)", "MIC translation", "MIC still")
 
 
 def coarse_mode_type(label):
-    """The coarse type of a :func:`pipeline.dynamics.analysis.classify_mode` label (numbers dropped)."""
+    """The coarse type of a :func:`pipeline.dynamics.classification.classify_mode` label (numbers dropped)."""
     return re.sub(r"MIC rotation .*$", MODE_TYPES_MIC[1], label)
 
 
-def mode_types(shapes, center, markers, footplate_half_axes_m=(analysis.FOOTPLATE_HALF_LENGTH_M,
-                                                             analysis.FOOTPLATE_HALF_WIDTH_M)):
-    """Batched coarse :func:`pipeline.dynamics.analysis.classify_mode`: (S,) int codes stapes * 4 + MIC.
+def mode_types(shapes, center, markers, footplate_half_axes_m=(FOOTPLATE_HALF_LENGTH_M,
+                                                             FOOTPLATE_HALF_WIDTH_M)):
+    """Batched coarse :func:`pipeline.dynamics.classification.classify_mode`: (S,) int codes stapes * 4 + MIC.
 
     ``MODE_TYPES_STAPES[code // 4] + " + " + MODE_TYPES_MIC[code % 4]`` is the label.
     """
@@ -729,7 +731,7 @@ def mode_types(shapes, center, markers, footplate_half_axes_m=(analysis.FOOTPLAT
     length = np.linalg.norm(ka1 - kh5, axis=-1)
     rotation_columns = np.array([unit == "rad" for unit in assembly.COORDINATE_UNITS])
     weights = np.where(rotation_columns[None, :], length[:, None], 1.0)
-    still = analysis.STILL_RTOL * np.max(np.abs(shape) * weights, axis=-1)
+    still = STILL_RTOL * np.max(np.abs(shape) * weights, axis=-1)
     # Footplate: piston at KAR against the rocking of the rim.
     arm = markers["KAR"] - center[:, 1]
     alpha, gamma = shape[:, 7], shape[:, 8]
@@ -739,7 +741,7 @@ def mode_types(shapes, center, markers, footplate_half_axes_m=(analysis.FOOTPLAT
     rocking = np.linalg.norm(np.stack([phasors.real, phasors.imag], axis=-1), ord=2, axis=(-2, -1))
     moves = piston + rocking > still
     share = np.where(moves, piston / np.where(moves, piston + rocking, 1.0), np.nan)
-    stapes = np.where(~moves, 2, np.where(share >= analysis.PISTON_SHARE_MIN, 0, 1))
+    stapes = np.where(~moves, 2, np.where(share >= PISTON_SHARE_MIN, 0, 1))
     # MIC: screw axis of the real motion.
     mic_moves = np.max(np.abs(shape[:, 0:3]), axis=-1) + length * np.max(np.abs(shape[:, 3:6]), axis=-1) > still
     real = np.where(mic_moves[:, None], shape.real, 0.0)
@@ -754,7 +756,7 @@ def mode_types(shapes, center, markers, footplate_half_axes_m=(analysis.FOOTPLAT
     angle = np.degrees(np.arccos(np.minimum(cosine, 1.0)))
     distance = np.maximum(np.linalg.norm(np.cross(kh5 - point, direction), axis=-1),
                           np.linalg.norm(np.cross(ka1 - point, direction), axis=-1)) / length
-    hinge = (angle <= analysis.HINGE_ANGLE_MAX_DEG) & (distance <= analysis.HINGE_DISTANCE_MAX)
+    hinge = (angle <= HINGE_ANGLE_MAX_DEG) & (distance <= HINGE_DISTANCE_MAX)
     mic = np.where(~mic_moves, 3, np.where(~turning, 2, np.where(hinge, 0, 1)))
     return stapes * 4 + mic
 
@@ -920,7 +922,7 @@ class Evaluator:
         return rows
 
     def responses(self, M, D, K, h, rows, frequencies_hz):
-        """Batched :func:`pipeline.dynamics.analysis.frequency_response`: displacement per newton (S, F) of each row."""
+        """Batched :func:`pipeline.dynamics.response.frequency_response`: displacement per newton (S, F) of each row."""
         w = 2 * np.pi * np.asarray(frequencies_hz, dtype=float)[None, :, None, None]
         scale = np.exp2(np.round(-0.5 * np.log2(np.diagonal(M, axis1=-2, axis2=-1))))     # (S, 9)
         outer = (scale[:, :, None] * scale[:, None, :])[:, None]

@@ -21,7 +21,7 @@ point p of a body with centre of gravity c moves by ``u + theta x (p - c)``,
 where ``[u; theta]`` are the body's components of the shape (the stapes' x, z
 and beta are locked, so zero). The complex shape is first turned so that its
 largest component is real (the convention of
-:func:`pipeline.dynamics.analysis.normalize_shape`); its real part is then animated as
+:func:`pipeline.dynamics.modes.normalize_shape`); its real part is then animated as
 ``magnification * cos(2 pi k / frames)`` times the displacement, one period.
 """
 
@@ -141,7 +141,7 @@ def bode_plot(path, frequencies_hz, responses, title, references=None):
         ``"m/(s*Pa)"`` for velocity per pascal, ``"m/N"`` for displacement
         per newton); no axis mixes units. The last panel holds the phases
         of the first unit's responses against the excitation (``sin(w t)``,
-        see :mod:`pipeline.dynamics.analysis`), unwrapped along the frequency (the
+        see :mod:`pipeline.dynamics.response`), unwrapped along the frequency (the
         others differ from them by a fixed 90 degrees or none).
     title : str
     references : list of dict, optional
@@ -544,7 +544,7 @@ def phase_normalized(mode_shape):
     """The shape turned so that its largest component is real and positive (length unchanged).
 
     Eigenvectors are defined up to a complex factor; this fixes the phase as
-    :func:`pipeline.dynamics.analysis.normalize_shape` does, but keeps the scale, so
+    :func:`pipeline.dynamics.modes.normalize_shape` does, but keeps the scale, so
     that a physical response (m/N, ...) keeps its meaning under a
     magnification.
     """
@@ -929,7 +929,7 @@ def modes_animations(out_dir, bodies_geometry, model_input, modes, n=3, **option
     modes : list of dict
         Each with ``shape`` (9 complex numbers or [re, im] pairs),
         ``natural_frequency_hz`` and ``label`` (mode type text; the
-        ``classification["label"]`` of :func:`pipeline.dynamics.analysis.modal_summary`
+        ``classification["label"]`` of :func:`pipeline.dynamics.summary.modal_summary`
         is used when ``label`` is absent); ``damping_ratio`` is shown if present.
     n : int
         How many modes (fewer if ``modes`` is shorter).

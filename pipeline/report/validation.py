@@ -52,7 +52,7 @@ Quantities (what the model computes)
     :func:`pipeline.dynamics.stability.isolated_stapes_stiffness` (joint to the incus
     removed, load along the piston axis at the stapes head KAS);
 ``forced_piston_share``
-    the footplate's piston share (:func:`pipeline.dynamics.analysis.classify_mode`)
+    the footplate's piston share (:func:`pipeline.dynamics.classification.classify_mode`)
     of the motion forced by sound at ``frequency_hz``: what an experiment
     sees, to compare with "the stapes moves piston-like at low
     frequencies" (``expect = "piston"``: at least 0.5);
@@ -67,7 +67,9 @@ not a measurement) is shown as ``info`` whatever its result.
 
 import numpy as np
 
-from ..dynamics import analysis, assembly, stability
+from ..dynamics import assembly, stability
+from ..dynamics.classification import HINGE_ANGLE_MAX_DEG, HINGE_DISTANCE_MAX, PISTON_SHARE_MIN, classify_mode, peak_amplitude
+from ..dynamics.response import force_amplitude, harmonic_response
 from ..stages import inertia
 from ..core import species
 
@@ -162,7 +164,7 @@ def nummela_stapes_share(mic_mass_mg):
 def point_frf(model_input, model_document, frequencies_hz, marker, body):
     """Complex 3-D displacement per newton of the umbo force of a point carried by a body: (n_f, 3), m/N."""
     M, D, K, h = (np.asarray(model_document[k], dtype=float) for k in ("M", "D", "K", "h"))
-    q = analysis.harmonic_response(M, D, K, h / analysis.force_amplitude(h), np.atleast_1d(frequencies_hz))
+    q = harmonic_response(M, D, K, h / force_amplitude(h), np.atleast_1d(frequencies_hz))
     center = model_input["bodies"][body]["center_of_mass"]
     jacobian = assembly.body_point_jacobian(body, center, model_input["markers"][marker])[:3]
     return q @ jacobian.T
@@ -189,7 +191,7 @@ def model_value(row, context):
     """The model's value of a validation row's quantity, or (None, why) when it cannot be computed.
 
     ``context`` holds ``model_input``, ``model_document``, ``response``
-    (:func:`pipeline.dynamics.analysis.frequency_response` on the report's grid, with
+    (:func:`pipeline.dynamics.response.frequency_response` on the report's grid, with
     outputs ``umbo`` and ``footplate``), ``summary`` (modal summary),
     ``bones`` (stage-05 bone records in the model frame, or None) and
     ``bone_lengths_mm`` (bone -> mm, or None).
@@ -225,7 +227,7 @@ def model_value(row, context):
         f = row["frequency_hz"]
         umbo = point_frf(model_input, model_document, [f], "KH7", "MIC")[0]
         tip = point_frf(model_input, model_document, [f], "KAS", "MIC")[0]
-        return analysis._peak_amplitude(umbo) / analysis._peak_amplitude(tip), ""
+        return peak_amplitude(umbo) / peak_amplitude(tip), ""
     if quantity == "tympanometric_resonance_hz":
         response = context["response"]
         frequencies = np.asarray(response["frequencies_hz"])
@@ -252,8 +254,8 @@ def model_value(row, context):
 def forced_piston_share(model_input, model_document, frequency_hz):
     """Piston share of the chain's steady motion under the excitation at one frequency."""
     M, D, K, h = (np.asarray(model_document[k], dtype=float) for k in ("M", "D", "K", "h"))
-    q = analysis.harmonic_response(M, D, K, h, [frequency_hz])[0]
-    return analysis.classify_mode(q, model_input)["piston_share"]
+    q = harmonic_response(M, D, K, h, [frequency_hz])[0]
+    return classify_mode(q, model_input)["piston_share"]
 
 
 def reference_for(row, context):
@@ -276,9 +278,9 @@ def mode_1_rating(row, summary):
     classification = modes[0]["classification"]
     share = classification["piston_share"]
     axis = classification["screw_axis"]
-    piston = share is not None and share >= analysis.PISTON_SHARE_MIN
-    hinge = (axis["angle_to_reference_deg"] is not None and axis["angle_to_reference_deg"] <= analysis.HINGE_ANGLE_MAX_DEG
-             and axis["distance_relative"] <= analysis.HINGE_DISTANCE_MAX)
+    piston = share is not None and share >= PISTON_SHARE_MIN
+    hinge = (axis["angle_to_reference_deg"] is not None and axis["angle_to_reference_deg"] <= HINGE_ANGLE_MAX_DEG
+             and axis["distance_relative"] <= HINGE_DISTANCE_MAX)
     ok = piston and (hinge or row["expect"] == "piston")
     value = (f"piston share {_format(share, 2)}, axis "
              + (f"{axis['angle_to_reference_deg']:.0f} deg from KH5-KA1" if axis["angle_to_reference_deg"] is not None else "none"))
@@ -328,7 +330,7 @@ def validation_rows(species_name, context):
                 status, label, value = mode_1_rating(row, context["summary"])
             else:
                 share = forced_piston_share(context["model_input"], context["model_document"], row["frequency_hz"])
-                status = "pass" if share >= analysis.PISTON_SHARE_MIN else "fail"
+                status = "pass" if share >= PISTON_SHARE_MIN else "fail"
                 value, label = float(f"{share:.3g}"), f"{'piston' if status == 'pass' else 'rocking'} at {row['frequency_hz']:g} Hz"
             rows.append({"check": quantity_label(row), "value": value, "reference": reference_text(row),
                          "tolerance": tolerance_text(row), "source": source, "source_key": row["source"],

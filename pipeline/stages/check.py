@@ -38,7 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..dynamics import analysis, assembly, parameters, rigidbody, stability
+from ..dynamics import assembly, parameters, rigidbody, stability
+from ..dynamics.modes import state_matrix, undamped_modes
+from ..dynamics.response import frequency_response, harmonic_response, output_rows, time_response
+from ..dynamics.summary import modal_summary
 from ..anatomy import earside
 from ..core import files, seed, species
 from ..report import validation
@@ -213,12 +216,12 @@ def seed_rows(annular_as_printed=None):
 def eigen_residual(M, D, K):
     """Largest relative residual of the undamped and the damped eigenpairs."""
     M, D, K = (np.asarray(a, dtype=float) for a in (M, D, K))
-    undamped = analysis.undamped_modes(M, K)
+    undamped = undamped_modes(M, K)
     scale = np.linalg.norm(K, 2)
     worst = 0.0
     for w2, shape in zip(undamped["eigenvalues_rad2_s2"], undamped["shapes"]):
         worst = max(worst, np.linalg.norm(K @ shape - w2 * (M @ shape)) / (scale * np.linalg.norm(shape)))
-    A = analysis.state_matrix(M, D, K)
+    A = state_matrix(M, D, K)
     poles, vectors = np.linalg.eig(A)
     norm = np.linalg.norm(A, 2)
     for pole, vector in zip(poles, vectors.T):
@@ -242,7 +245,7 @@ def power_balance(M, D, K, h, frequency_hz):
     M, D, K = (np.asarray(a, dtype=float) for a in (M, D, K))
     h = np.asarray(h, dtype=float)
     w = 2 * np.pi * frequency_hz
-    Q = analysis.harmonic_response(M, D, K, h, [frequency_hz])[0]
+    Q = harmonic_response(M, D, K, h, [frequency_hz])[0]
     power_in = 0.5 * np.real(np.conj(1j * w * Q) @ h)
     damping_sym = stability.symmetric_part(D)
     skew = 0.5 * (K - K.T)
@@ -285,8 +288,8 @@ def numerical_rows(model_input, model_document, steady):
                     "pass" if balance <= POWER_RTOL else "fail",
                     note="Re((i w Q)^H h)/2 against w^2 Q^H D_s Q/2 + w Im(Q^H K_a Q)/2"))
     mirror = assembly.assemble(mirrored_input(model_input))
-    ours = analysis.undamped_modes(M, K)["frequencies_hz"]
-    theirs = analysis.undamped_modes(mirror["M"], mirror["K"])["frequencies_hz"]
+    ours = undamped_modes(M, K)["frequencies_hz"]
+    theirs = undamped_modes(mirror["M"], mirror["K"])["frequencies_hz"]
     difference = float(np.max(np.abs(theirs - ours) / ours))
     rows.append(row(section, "the mirror image of the model has the same eigenfrequencies", float(f"{difference:.3g}"), 0,
                     f"<= {MIRROR_RTOL:g}", "symmetry (pipeline.anatomy.earside: T K T, S I S, S p)",
@@ -352,7 +355,7 @@ def reading_results(model_dir, variants):
         if entry.get("file"):
             document = files.read_json(model_dir / entry["file"])
             assembled = assembly.assemble(document)
-            summary = analysis.modal_summary(assembled["M"], assembled["D"], assembled["K"], document)
+            summary = modal_summary(assembled["M"], assembled["D"], assembled["K"], document)
             credibility = stability.chain_credibility(document, assembled)
             oscillatory = validation.oscillatory_modes(summary)
             result["as_printed"] = {
@@ -372,10 +375,10 @@ def reading_results(model_dir, variants):
 def analyze(model_input, model_document):
     """Modes, frequency response (2000 points, per pascal on the specimen's effective TM area) and time response."""
     M, D, K, h = (np.asarray(model_document[k], dtype=float) for k in ("M", "D", "K", "h"))
-    summary = analysis.modal_summary(M, D, K, model_input)
-    outputs = analysis.output_rows(model_input)
-    response = analysis.frequency_response(M, D, K, h, outputs=outputs, tm_area_m2=validation.per_pascal(model_input))
-    steady = analysis.time_response(M, D, K, h, model_document["excitation"]["frequency_Hz"], outputs=outputs)
+    summary = modal_summary(M, D, K, model_input)
+    outputs = output_rows(model_input)
+    response = frequency_response(M, D, K, h, outputs=outputs, tm_area_m2=validation.per_pascal(model_input))
+    steady = time_response(M, D, K, h, model_document["excitation"]["frequency_Hz"], outputs=outputs)
     return summary, response, steady
 
 
@@ -478,7 +481,7 @@ def run_specimen(specimen, out_root="outputs"):
     identification = files.read_json(model_dir / "fit" / "fit.json") if (model_dir / "fit" / "fit.json").is_file() else None
     if identification is not None:
         identified = assembly.assemble(files.read_json(model_dir / "fit" / "model_input.json"), source=model_dir / "fit")
-        identification["first_three_frequencies_hz"] = [float(f) for f in analysis.undamped_modes(
+        identification["first_three_frequencies_hz"] = [float(f) for f in undamped_modes(
             identified["M"], identified["K"])["frequencies_hz"][:3]]
     physical += hold_out_rows(identification)
     rows = physical + numerical_rows(model_input, model_document, steady) + seed_rows(annular_as_printed)
@@ -769,7 +772,7 @@ def _figures(out_dir, specimen, stage_root, model_input, response, steady, summa
     figures.bode_plot(out_dir / "bode.png", frequencies, curves, f"{specimen.name}: frequency response (along y)",
                       references)
     q = np.asarray(steady["q"])
-    series = {name: q @ row_vector for name, row_vector in analysis.output_rows(model_input).items()}
+    series = {name: q @ row_vector for name, row_vector in output_rows(model_input).items()}
     figures.time_plot(out_dir / "time_response.png", np.asarray(steady["t_s"]), series,
                       f"{specimen.name}: harmonic force switched on at t = 0",
                       steady={name: o["steady_amplitude_m"] for name, o in steady["outputs"].items()})

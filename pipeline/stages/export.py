@@ -31,7 +31,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..dynamics import analysis, mjcf, assembly
+from ..dynamics import mjcf, assembly
+from ..dynamics.modes import state_matrix
+from ..dynamics.response import output_rows
 from ..core import files
 from ..mesh import massprops
 from ..core.errors import UserError
@@ -67,7 +69,7 @@ def state_space(M, D, K, h, amplitude_n, output_rows):
         The force amplitude in h, N.
     output_rows : dict
         Name -> (9,) row c of a displacement ``c . q`` (m):
-        :func:`pipeline.dynamics.analysis.output_rows`.
+        :func:`pipeline.dynamics.response.output_rows`.
 
     Returns
     -------
@@ -78,7 +80,7 @@ def state_space(M, D, K, h, amplitude_n, output_rows):
     """
     M = np.asarray(M, dtype=np.float64)
     n = M.shape[0]
-    A = analysis.state_matrix(M, D, K)
+    A = state_matrix(M, D, K)
     B = np.concatenate([np.zeros(n), np.linalg.solve(M, np.asarray(h, dtype=np.float64) / float(amplitude_n))])[:, None]
     names, rows = list(output_rows), [np.asarray(r, dtype=np.float64) for r in output_rows.values()]
     C = np.array([np.concatenate([r, np.zeros(n)]) for r in rows] + [np.concatenate([np.zeros(n), r]) for r in rows])
@@ -94,7 +96,7 @@ def statespace_arrays(model_input, assembled):
     M, D, K, h = (np.asarray(assembled[k], dtype=float) for k in ("M", "D", "K", "h"))
     excitation = assembled["excitation"]
     amplitude = float(excitation["amplitude_N"])
-    rows = analysis.output_rows(model_input, mjcf.OUTPUTS)
+    rows = output_rows(model_input, mjcf.OUTPUTS)
     system = state_space(M, D, K, h, amplitude, rows)
     coordinates = list(assembly.COORDINATES)
     coordinate_units = list(assembly.COORDINATE_UNITS)
@@ -402,7 +404,7 @@ def run(model_dir, out_dir, repair_dir=None, frame_path=None, bodies_path=None, 
                      for name, b in document["bodies_si"].items()}
         inputs.append(bodies_path)
     tendons, left_out = mjcf.element_tendons(model_input)
-    poles = np.linalg.eigvals(analysis.state_matrix(assembled["M"], assembled["D"], assembled["K"]))
+    poles = np.linalg.eigvals(state_matrix(assembled["M"], assembled["D"], assembled["K"]))
     timestep = mjcf.mjcf_timestep(poles)
     source = f"specimen {title} (stage 06 model_input.json)"
     result = {}
