@@ -51,7 +51,7 @@ def openear_scene():
     from pipeline.dynamics import assembly
     from pipeline.dynamics.summary import modal_summary
     from pipeline.stages import model, inertia
-    from pipeline.anatomy import frame, landmarks
+    from pipeline.anatomy import frame, markups
     from pipeline.mesh import massprops
     from pipeline.core import seed, specimen
     from pipeline.report import validation
@@ -59,7 +59,7 @@ def openear_scene():
 
     root = REPO / "raw_ct" / "openear-alpha"
     meshes = {bone: load_mesh(root / f"{bone}.stl")[:2] for bone in ("malleus", "incus", "stapes")}
-    points = landmarks.read_landmarks(root / "landmarks.mrk.json")
+    points = markups.read_landmarks(root / "landmarks.mrk.json")
     origin, rotation, _ = frame.stapes_frame(*meshes["stapes"])
     rotation = frame.orient_by_landmarks(rotation, origin, points["KH5"])
     records = {bone: inertia.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pipeline.anatomy import earside, landmarks
+from pipeline.anatomy import earside, landmarks, markups
 from pipeline.dynamics import assembly
 from pipeline.core import species, units
 from pipeline.anatomy import frame as model_frame
@@ -67,7 +67,7 @@ def scaled_estimates():
     meshes = {b: load_mesh(HUMAN / f"{b}.stl")[:2] for b in GP_LENGTHS_MM}
     factor = {b: GP_LENGTHS_MM[b] / landmarks.bone_length_mm(v) for b, (v, _) in meshes.items()}
     points = {k: model_frame.to_model(v, origin, rotation)
-              for k, v in landmarks.read_landmarks(HUMAN / "landmarks.mrk.json").items()}
+              for k, v in markups.read_landmarks(HUMAN / "landmarks.mrk.json").items()}
     malleus = model_frame.to_model(meshes["malleus"][0], origin, rotation)
     incus = model_frame.to_model(meshes["incus"][0], origin, rotation)
     distance, index = cKDTree(incus).query(malleus)
@@ -161,7 +161,7 @@ def main():
                    "landmarks scaled bone by bone to GP ossicle lengths (Mohammadpour 2011), mirrored to the "
                    "seed's right ear, the MIC turned about KAS so that KAS moves along y under the hinge rotation, "
                    "and moved along the arm to the seed's lever ratio 2.045, by scripts/make_gp_seed.py")
-    landmarks.write_markups(GP / "landmarks.mrk.json", {k: np.round(final[k], 6) for k in landmarks.LABELS},
+    markups.write_markups(GP / "landmarks.mrk.json", {k: np.round(final[k], 6) for k in landmarks.LABELS},
                             description=description)
     print("scale factors (GP / human length):", {b: round(f, 4) for b, f in factor.items()})
     print(f"lever ratio scaled: {landmarks.lever_ratio(scaled)['ratio']:.4f}, final: "

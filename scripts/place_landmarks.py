@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from pipeline.core import files
-from pipeline.anatomy import landmark_figures, landmark_rules, landmarks
+from pipeline.anatomy import landmark_figures, landmark_rules, landmarks, markups
 from pipeline.core.errors import UserError
 from pipeline.core.specimen import load_specimen
 from pipeline.mesh.stl import load_mesh
@@ -45,7 +45,7 @@ def main(argv=None):
     out = args.out or Path("outputs") / specimen.name / "landmarks"
     descriptions = {label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: {landmark_rules.RULES[label]}"
                     for label in landmarks.LABELS}
-    landmarks.write_markups(out / "landmarks.mrk.json", result["points"], descriptions=descriptions,
+    markups.write_markups(out / "landmarks.mrk.json", result["points"], descriptions=descriptions,
                             description=f"Placed by the rules of pipeline/anatomy/landmark_rules.py on {specimen.root}; "
                                         "not by an anatomist", name=f"{specimen.name} landmarks")
     files.write_json_atomic(out / "landmarks.json", {key: result[key] for key in

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pipeline.stages import model
-from pipeline.anatomy import earside, frame, landmarks
+from pipeline.anatomy import earside, frame, landmarks, markups
 from pipeline.dynamics import assembly, parameters, rigidbody
 from pipeline.core import seed, species
 from pipeline.core.specimen import load_specimen
@@ -130,7 +130,7 @@ def test_model_cli_bad_input_is_one_line(cli, tmp_path, breakage, word):
 
 
 def test_openear_landmarks_give_a_plausible_human_lever_ratio():
-    points = landmarks.read_landmarks(SAMPLE / "landmarks.mrk.json")
+    points = markups.read_landmarks(SAMPLE / "landmarks.mrk.json")
     ratio = landmarks.lever_ratio(points)["ratio"]
     assert 1.0 < ratio < 2.5  # human: about 1.3 (docs/design.md); the check stage compares
 
@@ -181,7 +181,7 @@ def test_bad_readings_and_sides_are_one_line_errors(cli, tmp_path, edit, word):
 
 
 def test_gp_seed_estimates_have_the_seed_lever_and_a_piston_incus_tip():
-    points = landmarks.read_landmarks(GP / "landmarks.mrk.json")
+    points = markups.read_landmarks(GP / "landmarks.mrk.json")
     assert landmarks.lever_ratio(points)["ratio"] == pytest.approx(2.045, abs=1e-4)
     axis = points["KA1"] - points["KH5"]
     axis /= np.linalg.norm(axis)

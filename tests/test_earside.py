@@ -14,7 +14,7 @@ from pipeline.dynamics.modes import undamped_modes
 from pipeline.dynamics.response import frequency_response, output_rows
 from pipeline.dynamics.summary import modal_summary
 from pipeline.stages import model, inertia
-from pipeline.anatomy import earside, frame, landmarks
+from pipeline.anatomy import earside, frame, markups
 from pipeline.mesh import massprops
 from pipeline.core import seed, specimen
 from pipeline.mesh.stl import load_mesh
@@ -27,7 +27,7 @@ Q_MIRROR = np.array([1, 1, -1, -1, -1, 1, 1, -1, 1], dtype=float)
 @pytest.fixture(scope="module")
 def openear():
     meshes = {bone: load_mesh(SAMPLE / f"{bone}.stl")[:2] for bone in BONES}
-    points = landmarks.read_landmarks(SAMPLE / "landmarks.mrk.json")
+    points = markups.read_landmarks(SAMPLE / "landmarks.mrk.json")
     return meshes, points
 
 

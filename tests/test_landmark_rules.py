@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from conftest import SAMPLE, box, random_rotation
-from pipeline.anatomy import earside, landmark_rules, landmarks
+from pipeline.anatomy import earside, landmark_rules, landmarks, markups
 from pipeline.stages import inertia
 from pipeline.core.specimen import load_specimen
 from pipeline.mesh.stl import load_mesh
@@ -57,7 +57,7 @@ def test_openear_points_lie_on_their_bones_and_make_a_human_left_ear(openear):
 
 def test_the_rules_land_near_the_shipped_openear_points(openear):
     _, result = openear
-    shipped = landmarks.read_landmarks(SAMPLE / "landmarks.mrk.json")
+    shipped = markups.read_landmarks(SAMPLE / "landmarks.mrk.json")
     distances = {label: float(np.linalg.norm(result["points"][label] - shipped[label])) for label in landmarks.LABELS}
     assert max(distances.values()) < 0.3, distances  # the shipped file came from the first version of these rules
 

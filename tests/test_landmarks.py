@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.anatomy import landmarks as lm
+from pipeline.anatomy import landmarks as lm, markups
 from pipeline.core.errors import UserError
 from pipeline.anatomy.frame import stapes_frame
 from pipeline.mesh.stl import load_mesh
@@ -21,7 +21,7 @@ def markups_json(points, system="LPS", **extra):
     """A hand-written markups document (as Slicer writes it)."""
     control = [{"id": str(i), "label": label, "position": list(map(float, xyz)), "positionStatus": "defined"}
                for i, (label, xyz) in enumerate(points.items())]
-    return {"@schema": lm.SCHEMA_URL, "markups": [{"type": "Fiducial", "coordinateSystem": system,
+    return {"@schema": markups.SCHEMA_URL, "markups": [{"type": "Fiducial", "coordinateSystem": system,
                                                     "coordinateUnits": "mm", "controlPoints": control, **extra}]}
 
 
@@ -50,45 +50,45 @@ def same(a, b):
 @pytest.mark.parametrize("system", ["LPS", "RAS"])
 def test_markups_round_trip_is_exact(tmp_path, system):
     path = tmp_path / "points.mrk.json"
-    lm.write_markups(path, POINTS, coordinate_system=system, description="test")
+    markups.write_markups(path, POINTS, coordinate_system=system, description="test")
     document = json.loads(path.read_text())
-    assert document["@schema"] == lm.SCHEMA_URL
+    assert document["@schema"] == markups.SCHEMA_URL
     markup = document["markups"][0]
     assert markup["type"] == "Fiducial" and markup["coordinateSystem"] == system and markup["coordinateUnits"] == "mm"
     assert [p["label"] for p in markup["controlPoints"]] == list(lm.LABELS)
     stored = np.array(markup["controlPoints"][0]["position"])
     np.testing.assert_array_equal(stored, POINTS["KH4"] * (FLIP if system == "RAS" else 1))
-    same(lm.read_landmarks(path), POINTS)
+    same(markups.read_landmarks(path), POINTS)
 
 
 @pytest.mark.parametrize("system", ["LPS", "RAS"])
 def test_fcsv_round_trip_is_exact(tmp_path, system):
     path = tmp_path / "points.fcsv"
-    lm.write_fcsv(path, POINTS, coordinate_system=system, descriptions={"KH7": "umbo, tip of the manubrium"})
+    markups.write_fcsv(path, POINTS, coordinate_system=system, descriptions={"KH7": "umbo, tip of the manubrium"})
     text = path.read_text()
     assert f"# CoordinateSystem = {system}" in text and '"umbo, tip of the manubrium"' in text
-    same(lm.read_landmarks(path), POINTS)
+    same(markups.read_landmarks(path), POINTS)
 
 
 def test_labels_written_in_fixed_order(tmp_path):
     path = tmp_path / "points.mrk.json"
-    lm.write_markups(path, dict(reversed(list(POINTS.items()))))
+    markups.write_markups(path, dict(reversed(list(POINTS.items()))))
     labels = [p["label"] for p in json.loads(path.read_text())["markups"][0]["controlPoints"]]
     assert labels == list(lm.LABELS)
-    assert list(lm.read_landmarks(path)) == list(lm.LABELS)
+    assert list(markups.read_landmarks(path)) == list(lm.LABELS)
 
 
 # --------------------------------------------------------------------------- LPS and RAS
 
 
 def test_ras_file_against_lps_meshes_flips_x_and_y(tmp_path):
-    ras = lm.read_landmarks(write(tmp_path / "ras.mrk.json", markups_json(POINTS, "RAS")), mesh_coordinate_system="LPS")
-    lps = lm.read_landmarks(write(tmp_path / "lps.mrk.json", markups_json(POINTS, "LPS")), mesh_coordinate_system="LPS")
+    ras = markups.read_landmarks(write(tmp_path / "ras.mrk.json", markups_json(POINTS, "RAS")), mesh_coordinate_system="LPS")
+    lps = markups.read_landmarks(write(tmp_path / "lps.mrk.json", markups_json(POINTS, "LPS")), mesh_coordinate_system="LPS")
     for label, xyz in POINTS.items():
         np.testing.assert_array_equal(ras[label], xyz * FLIP)
         np.testing.assert_array_equal(lps[label], xyz)
     # Against RAS meshes it is the other way round.
-    np.testing.assert_array_equal(lm.read_landmarks(tmp_path / "ras.mrk.json", mesh_coordinate_system="RAS")["KH7"], POINTS["KH7"])
+    np.testing.assert_array_equal(markups.read_landmarks(tmp_path / "ras.mrk.json", mesh_coordinate_system="RAS")["KH7"], POINTS["KH7"])
 
 
 @pytest.mark.parametrize("header, flipped", [("LPS", False), ("RAS", True), ("0", True), ("1", False), (None, True)])
@@ -96,7 +96,7 @@ def test_fcsv_coordinate_system_header(tmp_path, header, flipped):
     # Numeric codes of old Slicer: 0 = RAS, 1 = LPS; no header line = RAS (pre-4.11 files).
     path = write(tmp_path / "points.fcsv", fcsv([("KH7", "1.5,2.5,3.5")], system=header))
     expected = np.array([1.5, 2.5, 3.5]) * (FLIP if flipped else 1)
-    np.testing.assert_array_equal(lm.read_landmarks(path)["KH7"], expected)
+    np.testing.assert_array_equal(markups.read_landmarks(path)["KH7"], expected)
 
 
 def test_several_markups_lists_and_micrometres(tmp_path):
@@ -104,14 +104,14 @@ def test_several_markups_lists_and_micrometres(tmp_path):
     second = {label: xyz * 1000 for label, xyz in list(POINTS.items())[4:]}
     document = markups_json(first, "LPS")
     document["markups"] += markups_json(second, "RAS", coordinateUnits="um")["markups"]
-    got = lm.read_landmarks(write(tmp_path / "two.mrk.json", document))
+    got = markups.read_landmarks(write(tmp_path / "two.mrk.json", document))
     assert list(got) == list(lm.LABELS)
     np.testing.assert_allclose(got["KH7"], POINTS["KH7"] * FLIP, rtol=1e-15)
     np.testing.assert_array_equal(got["KH4"], POINTS["KH4"])
 
 
 def test_label_case_and_blanks_are_forgiven(tmp_path):
-    got = lm.read_landmarks(write(tmp_path / "p.mrk.json", markups_json({" kh7 ": POINTS["KH7"]})))
+    got = markups.read_landmarks(write(tmp_path / "p.mrk.json", markups_json({" kh7 ": POINTS["KH7"]})))
     assert list(got) == ["KH7"]
 
 
@@ -152,7 +152,7 @@ def test_errors_are_one_line_naming_the_file(tmp_path, name, content, message):
     if content is not None:
         write(path, content)
     with pytest.raises(UserError, match=message) as caught:
-        lm.read_landmarks(path)
+        markups.read_landmarks(path)
     text = str(caught.value)
     assert "\n" not in text
     assert text.startswith(str(path))
@@ -162,26 +162,26 @@ def test_duplicated_label_is_named(tmp_path):
     document = markups_json({"KH5": [1, 2, 3]})
     document["markups"] += markups_json({"KH5": [4, 5, 6]}, "RAS")["markups"]
     with pytest.raises(UserError, match="landmark label 'KH5' appears more than once") as caught:
-        lm.read_landmarks(write(tmp_path / "dup.mrk.json", document))
+        markups.read_landmarks(write(tmp_path / "dup.mrk.json", document))
     assert str(caught.value).startswith(str(tmp_path / "dup.mrk.json")) and "\n" not in str(caught.value)
     path = write(tmp_path / "dup.fcsv", fcsv([("KA1", "1,2,3"), ("KA1", "1,2,4")]))
     with pytest.raises(UserError, match="'KA1' appears more than once"):
-        lm.read_landmarks(path)
+        markups.read_landmarks(path)
 
 
 def test_require_labels_names_the_missing(tmp_path):
     path = write(tmp_path / "some.mrk.json", markups_json({"KH7": [1, 2, 3], "KAS": [0, 0, 1]}))
-    points = lm.read_landmarks(path)
-    lm.require_labels(points, ["KH7", "KAS"], path)
+    points = markups.read_landmarks(path)
+    markups.require_labels(points, ["KH7", "KAS"], path)
     with pytest.raises(UserError, match=r"missing landmarks: KH5, KA1 \(the file has: KAS, KH7\)") as caught:
-        lm.require_labels(points, ["KH5", "KA1", "KH7"], path)
+        markups.require_labels(points, ["KH5", "KA1", "KH7"], path)
     assert str(caught.value).startswith(str(path)) and "\n" not in str(caught.value)
 
 
 def test_bad_mesh_coordinate_system_is_a_caller_bug(tmp_path):
     path = write(tmp_path / "p.mrk.json", markups_json({"KH7": [1, 2, 3]}))
     with pytest.raises(ValueError, match="LPS or RAS"):
-        lm.read_landmarks(path, mesh_coordinate_system="IJK")
+        markups.read_landmarks(path, mesh_coordinate_system="IJK")
 
 
 # --------------------------------------------------------------------------- geometry
@@ -226,13 +226,13 @@ def test_closest_points_on_a_box():
 @pytest.fixture(scope="module")
 def openear():
     meshes = {bone: load_mesh(SAMPLE / f"{bone}.stl")[:2] for bone in ("malleus", "incus", "stapes")}
-    return meshes, lm.read_landmarks(SAMPLE / "landmarks.mrk.json")
+    return meshes, markups.read_landmarks(SAMPLE / "landmarks.mrk.json")
 
 
 def test_openear_landmarks_complete_and_described(openear):
     _, points = openear
     assert list(points) == list(lm.LABELS)
-    lm.require_labels(points, lm.LABELS)
+    markups.require_labels(points, lm.LABELS)
     markup = json.loads((SAMPLE / "landmarks.mrk.json").read_text())["markups"][0]
     assert markup["coordinateSystem"] == "LPS" and markup["coordinateUnits"] == "mm"
     assert "scripts/place_landmarks.py" in markup["description"] and "not by an anatomist" in markup["description"]

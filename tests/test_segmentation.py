@@ -19,7 +19,7 @@ from conftest import SAMPLE, random_rotation
 from pipeline.dynamics import assembly
 from pipeline.dynamics.modes import undamped_modes
 from pipeline.stages import decimate, ingest, repair
-from pipeline.anatomy import landmarks
+from pipeline.anatomy import markups
 from pipeline.mesh import massprops, segmentation, voxels
 from pipeline.core.errors import UserError
 from pipeline.mesh.stl import load_mesh
@@ -89,7 +89,7 @@ def specimen_folder(root, file, labels=None, extra=""):
 @pytest.fixture(scope="module")
 def openear():
     meshes = {bone: load_mesh(SAMPLE / f"{bone}.stl")[:2] for bone in BONES}
-    points = landmarks.read_landmarks(SAMPLE / "landmarks.mrk.json")
+    points = markups.read_landmarks(SAMPLE / "landmarks.mrk.json")
     masses = {bone: massprops.mass_properties(v, f, 2.2) for bone, (v, f) in meshes.items()}
     return meshes, points, masses, first_frequency(meshes, points)
 

@@ -282,7 +282,7 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     dict
         The contents of ``bodies.json``.
     """
-    from ..anatomy import landmark_figures, landmark_rules, landmarks
+    from ..anatomy import landmark_figures, landmark_rules, landmarks, markups
     from . import layers
 
     repair_dir, layers_dir = Path(repair_dir), Path(layers_dir)
@@ -295,8 +295,8 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     origin, rotation, frame_info = frame.stapes_frame(*meshes["stapes"], path=repair_dir / "stapes.stl")
     placed = landmark_rules.place(meshes, species, stapes_frame=(origin, rotation, frame_info))
     if landmarks_path is not None:
-        points = landmarks.read_landmarks(landmarks_path)
-        landmarks.require_labels(points, landmarks.LABELS, landmarks_path)
+        points = markups.read_landmarks(landmarks_path)
+        markups.require_labels(points, landmarks.LABELS, landmarks_path)
         source = {"kind": "hand-placed", "file": files.display_path(landmarks_path)}
     else:
         points = placed["points"]
@@ -350,7 +350,7 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
         files.write_json_atomic(tmp / "layer_splits.json", splits)
         files.write_json_atomic(tmp / "bodies.json", document)
         files.write_json_atomic(tmp / "frame.json", document["frame"])
-        landmarks.write_markups(tmp / "landmarks.mrk.json", points, description=_markups_description(source),
+        markups.write_markups(tmp / "landmarks.mrk.json", points, description=_markups_description(source),
                                 descriptions={label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: "
                                               f"{landmark_rules.RULES[label]}" for label in landmarks.LABELS}
                                 if source["kind"] == "placed by rules" else None,

@@ -284,7 +284,7 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
     ``settings_override`` keys of its ``[model]`` (stage 06 builds the
     as-printed and other-ear variants this way, without warnings).
     """
-    from ..anatomy import landmarks as landmark_io
+    from ..anatomy import markups
 
     settings = specimen.section("model")
     source = specimen.toml_path
@@ -304,8 +304,8 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
         landmark_path = specimen.root / settings["landmarks"]
     if settings["bodies"] == "stage-05" and not (stage_root / "05_inertia" / "manifest.json").is_file():
         raise UserError(stage_root / "05_inertia", f"missing: run `python -m pipeline inertia --specimen {specimen.root}` first")
-    points = landmark_io.read_landmarks(landmark_path)
-    landmark_io.require_labels(points, LABELS, landmark_path)
+    points = markups.read_landmarks(landmark_path)
+    markups.require_labels(points, LABELS, landmark_path)
     inputs.append(landmark_path)
     if settings["bodies"] == "table-4.3":
         bodies = table_4_3_bodies(chosen, settings["centers_of_mass_mm"], source)
