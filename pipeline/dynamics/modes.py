@@ -65,15 +65,38 @@ def normalize_shape(shape):
         zero vector stays zero.
     """
     shape = np.asarray(shape, dtype=np.complex128)
-    largest = int(np.argmax(np.abs(shape)))
     norm = np.linalg.norm(shape)
     if norm == 0.0:
         return shape.copy()
-    # Eigenvectors are defined only up to a complex factor; fixing the phase of
-    # the largest component (not of, say, the first) keeps it away from zero.
-    normalized = shape * (np.conj(shape[largest]) / abs(shape[largest])) / norm
-    normalized[largest] = normalized[largest].real
-    return normalized
+    return phase_normalized(shape) / norm
+
+
+def phase_normalized(shape):
+    """A mode shape turned so that its largest component is real and positive (length unchanged).
+
+    Eigenvectors are defined only up to a complex factor; fixing the phase of
+    the largest component (not of, say, the first) keeps it away from zero.
+    Unlike :func:`normalize_shape` this keeps the scale, so that a physical
+    response (m/N, ...) keeps its meaning.
+
+    Parameters
+    ----------
+    shape : (n,) array_like, real or complex
+
+    Returns
+    -------
+    (n,) complex
+        ``shape * exp(-i phi_k)`` with k the index of the largest
+        ``|shape_k|`` (the first such index on a tie) and phi_k its phase,
+        component k made exactly real; a zero vector stays zero.
+    """
+    shape = np.asarray(shape, dtype=np.complex128)
+    largest = int(np.argmax(np.abs(shape)))
+    if shape[largest] == 0:
+        return shape.copy()
+    turned = shape * (np.conj(shape[largest]) / abs(shape[largest]))
+    turned[largest] = turned[largest].real
+    return turned
 
 
 def _normalized_rows(vectors):

@@ -148,9 +148,19 @@ def harmonic_response(M, D, K, h, frequencies_hz):
     return np.linalg.solve(batch, rhs)[..., 0] * scale
 
 
+def unwrapped_phase_deg(values):
+    """Phase (deg) of a complex response along frequency, unwrapped: no jumps of 360 deg between neighbours."""
+    return np.degrees(np.unwrap(np.angle(values)))
+
+
+def phase_difference_deg(phase_deg, reference_deg):
+    """``phase_deg - reference_deg`` wrapped into [-180, 180) deg: the nearer way round the circle."""
+    return (phase_deg - reference_deg + 180.0) % 360.0 - 180.0
+
+
 def _magnitude_phase(values):
     """``value``, ``magnitude``, ``phase_deg`` (unwrapped along frequency) of a complex response."""
-    return {"value": values, "magnitude": np.abs(values), "phase_deg": np.degrees(np.unwrap(np.angle(values)))}
+    return {"value": values, "magnitude": np.abs(values), "phase_deg": unwrapped_phase_deg(values)}
 
 
 def frequency_response(M, D, K, h, frequencies_hz=None, outputs=None, amplitude_n=None, tm_area_m2=None):

@@ -57,7 +57,8 @@ import math
 import numpy as np
 
 from ..dynamics import assembly, stability
-from ..dynamics.response import force_amplitude, harmonic_response, output_rows
+from ..dynamics.response import (force_amplitude, harmonic_response, output_rows, phase_difference_deg,
+                                 unwrapped_phase_deg)
 from ..core import files
 from ..report import validation
 from ..core.errors import UserError
@@ -249,7 +250,7 @@ def model_values(model_input, matrices, targets, area_m2=None):
             grid = np.geomspace(*RESONANCE_BAND_HZ, RESONANCE_POINTS)
             q = harmonic_response(M, D, K, h / force_amplitude(h), grid)
             admittance = 2j * np.pi * grid * (q @ rows["umbo"])
-            phase = np.degrees(np.unwrap(np.angle(admittance)))
+            phase = unwrapped_phase_deg(admittance)
             crossing = validation.admittance_zero_crossing_hz(grid, phase)
             if crossing is None:
                 # No crossing in the band: the resonance lies beyond the edge the phase points to.
@@ -283,7 +284,7 @@ def residuals(values, targets):
             r.append(math.log(magnitude / target["value"]) / (target["sd"] / target["value"]))
             owners.append((k, "magnitude"))
         if target["phase_deg"] is not None:
-            difference = (math.degrees(np.angle(value)) - target["phase_deg"] + 180.0) % 360.0 - 180.0
+            difference = phase_difference_deg(math.degrees(np.angle(value)), target["phase_deg"])
             r.append(difference / phase_sd_deg(target))
             owners.append((k, "phase"))
     return np.array(r, dtype=float), owners

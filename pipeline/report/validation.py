@@ -69,7 +69,7 @@ import numpy as np
 
 from ..dynamics import assembly, stability
 from ..dynamics.classification import HINGE_ANGLE_MAX_DEG, HINGE_DISTANCE_MAX, PISTON_SHARE_MIN, classify_mode, peak_amplitude
-from ..dynamics.response import force_amplitude, harmonic_response
+from ..dynamics.response import force_amplitude, harmonic_response, phase_difference_deg
 from ..stages import inertia
 from ..core import species
 
@@ -139,7 +139,7 @@ def rate(row, value, reference_value=None):
         db = 20 * np.log10(value / mean) if value > 0 else -np.inf
         return ("pass" if abs(db) <= row["spread_db"] else "fail"), f"{db:+.1f} dB from the mean"
     if tolerance == "deg":
-        difference = (value - mean + 180.0) % 360.0 - 180.0
+        difference = phase_difference_deg(value, mean)
         return ("pass" if abs(difference) <= row["spread_deg"] else "fail"), f"{difference:+.1f} deg from the mean"
     if mean is not None and mean != 0:
         return "info", f"{value / mean - 1:+.1%} from the reference"
