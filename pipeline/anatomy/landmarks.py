@@ -69,12 +69,37 @@ def point_line_distance(points, a, b):
     return np.linalg.norm(np.cross(np.asarray(points, dtype=np.float64) - a, direction / length), axis=-1)
 
 
+def lever_arms(landmarks, axis_from="KH5", axis_to="KA1", umbo="KH7", incus_tip="KAS"):
+    """The lever arms L1 and L2 about the MIC hinge: distances of the umbo and the incus tip from the hinge line.
+
+    The one computation of the ossicular lever (seed figure 4.6) behind
+    :func:`lever_ratio` and :func:`pipeline.dynamics.assembly.lever_ratio`
+    (which checks its markers first).
+
+    Parameters
+    ----------
+    landmarks : dict
+        Name -> (3,) position, any one length unit.
+    axis_from, axis_to : str
+        Two distinct points of the hinge line (seed: KH5 and KA1).
+    umbo, incus_tip : str
+        The points whose distances from the line are L1 and L2 (seed: KH7 and KAS).
+
+    Returns
+    -------
+    (float, float)
+        L1 and L2, perpendicular to the line, in 3D, in the units of the input.
+    """
+    a, b = landmarks[axis_from], landmarks[axis_to]
+    return float(point_line_distance(landmarks[umbo], a, b)), float(point_line_distance(landmarks[incus_tip], a, b))
+
+
 def lever_ratio(landmarks):
     """Ossicular lever ratio L1/L2 about the MIC hinge axis KH5-KA1.
 
     L1 is the distance of the umbo KH7 from the line through KH5 and KA1, L2
     that of the incus tip KAS (seed figure 4.6); both perpendicular to the
-    axis, in 3D.
+    axis, in 3D (:func:`lever_arms`).
 
     Parameters
     ----------
@@ -87,9 +112,7 @@ def lever_ratio(landmarks):
         ``L1_mm``, ``L2_mm`` (units of the input; mm for landmark files) and
         ``ratio`` = L1/L2.
     """
-    a, b = landmarks["KH5"], landmarks["KA1"]
-    l1 = float(point_line_distance(landmarks["KH7"], a, b))
-    l2 = float(point_line_distance(landmarks["KAS"], a, b))
+    l1, l2 = lever_arms(landmarks)
     return {"L1_mm": l1, "L2_mm": l2, "ratio": l1 / l2 if l2 > 0 else math.inf}
 
 

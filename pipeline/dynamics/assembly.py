@@ -39,6 +39,7 @@ import copy
 import numpy as np
 
 from . import rigidbody
+from ..anatomy import landmarks
 from ..core.errors import UserError
 
 #: Generalized coordinates q, in order (seed eq. 4.1).
@@ -411,12 +412,7 @@ def lever_ratio(markers, axis_from="KH5", axis_to="KA1", umbo="KH7", incus_tip="
     length = np.linalg.norm(axis)
     if not length > 0:
         raise UserError(source, f"markers {axis_from!r} and {axis_to!r} coincide: they define no axis")
-    axis = axis / length
-
-    def distance(name):
-        return float(np.linalg.norm(np.cross(points[name] - points[axis_from], axis)))
-
-    arm_umbo, arm_tip = distance(umbo), distance(incus_tip)
+    arm_umbo, arm_tip = landmarks.lever_arms(points, axis_from, axis_to, umbo, incus_tip)
     if not arm_tip > 1e-12 * length:
         raise UserError(source, f"incus tip {incus_tip!r} lies on the axis {axis_from}-{axis_to}: no lever ratio")
     return {"L1_m": arm_umbo, "L2_m": arm_tip, "ratio": arm_umbo / arm_tip}
