@@ -2,10 +2,10 @@
 
 What is measured
 ----------------
-:func:`pipeline.report.figures.render_mode_frames` draws the still parts of a mode
+:func:`pipeline.report.animation.render_mode_frames` draws the still parts of a mode
 animation (panes, grid, ticks and their labels, axis labels, title) once and
 per frame only what moves or lies over the bodies
-(``pipeline.report.figures._blitted_frames``). The peer is the former way, a full
+(``pipeline.report.animation._blitted_frames``). The peer is the former way, a full
 ``canvas.draw()`` of every frame (:func:`full_redraw_frames`, kept here).
 Both render the same animation and must give the same pixels, frame by
 frame; the printed ratio is full / blitted, best of ``--repeats``, for the
@@ -33,7 +33,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from pipeline.report import figures  # noqa: E402
+from pipeline.report import animation, drawing, ellipsoids  # noqa: E402
 
 
 def full_redraw_frames(figure, axes, clock, frames, set_frame):
@@ -75,7 +75,7 @@ def openear_scene():
     assembled = assembly.assemble(model_input)
     summary = modal_summary(assembled["M"], assembled["D"], assembled["K"], model_input)
     mode = validation.oscillatory_modes(summary)[0]
-    geometry = figures.bone_geometry(meshes, origin, rotation)
+    geometry = drawing.bone_geometry(meshes, origin, rotation)
     return geometry, model_input, mode
 
 
@@ -95,20 +95,20 @@ def main(argv=None):
     args = parser.parse_args(argv)
 
     geometry, model_input, mode = openear_scene()
-    scenes = {"OpenEar bones": geometry, "inertia ellipsoids": figures.inertia_ellipsoids(model_input)}
-    blitted = figures._blitted_frames
+    scenes = {"OpenEar bones": geometry, "inertia ellipsoids": ellipsoids.inertia_ellipsoids(model_input)}
+    blitted = animation._blitted_frames
     differing = 0
     print(f"{'scene':20} {'faces':>6} {'full s':>8} {'blitted s':>9} {'ratio':>6}  same pixels")
     for name, scene in scenes.items():
         def render():
-            return figures.render_mode_frames(scene, model_input, mode["shape"], figures.mode_title(1, mode),
+            return animation.render_mode_frames(scene, model_input, mode["shape"], animation.mode_title(1, mode),
                                               frames=args.frames)[0]
 
-        figures._blitted_frames = full_redraw_frames
+        animation._blitted_frames = full_redraw_frames
         try:
             t_full, full = best_of(render, args.repeats)
         finally:
-            figures._blitted_frames = blitted
+            animation._blitted_frames = blitted
         t_blit, new = best_of(render, args.repeats)
         same = len(full) == len(new) and all(np.array_equal(a, b) for a, b in zip(full, new))
         differing += not same

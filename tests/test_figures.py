@@ -6,7 +6,8 @@ import trimesh
 from PIL import Image
 
 from conftest import icosphere, random_rotation
-from pipeline.report import figures
+from pipeline.report import animation, bode, drawing, ellipsoids, figure_style, mode_motion, time_plot
+from pipeline.dynamics.modes import phase_normalized
 from pipeline.dynamics import assembly
 
 MM = 1e-3
@@ -62,7 +63,7 @@ def test_ellipsoid_of_inertia_gives_back_the_semi_axes():
     rotation = random_rotation(np.random.default_rng(0))
     semi_axes = np.array([3.0, 2.0, 0.5]) * MM
     inertia = solid_ellipsoid_inertia(2.5e-6, semi_axes, rotation)
-    found, axes = figures.ellipsoid_of_inertia(2.5e-6, inertia)
+    found, axes = ellipsoids.ellipsoid_of_inertia(2.5e-6, inertia)
     np.testing.assert_allclose(found, semi_axes, rtol=1e-9)
     # Row k of axes is semi-axis k's direction: column k of the rotation, up to sign.
     np.testing.assert_allclose(np.abs(np.einsum("ki,ik->k", axes, rotation)), 1.0, rtol=1e-9)
@@ -70,19 +71,19 @@ def test_ellipsoid_of_inertia_gives_back_the_semi_axes():
 
 
 def test_ellipsoid_of_inertia_of_a_sphere_and_a_disc():
-    found, _ = figures.ellipsoid_of_inertia(1.0, 0.4 * np.eye(3))  # sphere of radius 1: I = 2/5 m r^2
+    found, _ = ellipsoids.ellipsoid_of_inertia(1.0, 0.4 * np.eye(3))  # sphere of radius 1: I = 2/5 m r^2
     np.testing.assert_allclose(found, 1.0)
     flat = solid_ellipsoid_inertia(1.0, [2.0, 1.0, 0.0], np.eye(3))  # a flat ellipse: one semi-axis 0
-    np.testing.assert_allclose(figures.ellipsoid_of_inertia(1.0, flat)[0], [2.0, 1.0, 0.0], atol=1e-7)
+    np.testing.assert_allclose(ellipsoids.ellipsoid_of_inertia(1.0, flat)[0], [2.0, 1.0, 0.0], atol=1e-7)
 
 
 def test_table_4_3_mic_as_printed_is_no_ellipsoid():
     with pytest.raises(ValueError, match="MIC.*rigid body"):
-        figures.ellipsoid_of_inertia(TABLE_4_3_MIC_MASS, TABLE_4_3_MIC_INERTIA, what="MIC")
+        ellipsoids.ellipsoid_of_inertia(TABLE_4_3_MIC_MASS, TABLE_4_3_MIC_INERTIA, what="MIC")
     given = example_input()
     given["bodies"]["MIC"]["inertia"] = TABLE_4_3_MIC_INERTIA
     with pytest.raises(ValueError, match="MIC"):
-        figures.inertia_ellipsoids(given)
+        ellipsoids.inertia_ellipsoids(given)
 
 
 @pytest.mark.parametrize("mass, inertia", [
@@ -91,13 +92,13 @@ def test_table_4_3_mic_as_printed_is_no_ellipsoid():
 ])
 def test_ellipsoid_of_inertia_refuses_bad_input(mass, inertia):
     with pytest.raises(ValueError, match="stapes"):
-        figures.ellipsoid_of_inertia(mass, inertia, what="stapes")
+        ellipsoids.ellipsoid_of_inertia(mass, inertia, what="stapes")
 
 
 def test_ellipsoid_mesh_is_closed_outward_and_has_the_inertia():
     rotation = random_rotation(np.random.default_rng(1))
     semi_axes = np.array([3.0, 2.0, 1.0])
-    vertices, faces = figures.ellipsoid_mesh([1.0, -2.0, 0.5], semi_axes, rotation.T, n=32)
+    vertices, faces = ellipsoids.ellipsoid_mesh([1.0, -2.0, 0.5], semi_axes, rotation.T, n=32)
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     assert mesh.is_watertight and mesh.is_winding_consistent
     assert len(faces) == 4 * 32 * 31
@@ -105,13 +106,13 @@ def test_ellipsoid_mesh_is_closed_outward_and_has_the_inertia():
     assert 0.98 * exact < mesh.volume < exact  # an inscribed polyhedron: a little smaller, positive = outward
     np.testing.assert_allclose(mesh.center_mass, [1.0, -2.0, 0.5], atol=1e-9)
     # Its own inertia (unit density) gives back about the same semi-axes.
-    found, _ = figures.ellipsoid_of_inertia(mesh.volume, mesh.moment_inertia)
+    found, _ = ellipsoids.ellipsoid_of_inertia(mesh.volume, mesh.moment_inertia)
     np.testing.assert_allclose(found, semi_axes, rtol=0.01)
 
 
 def test_inertia_ellipsoids_are_in_mm_at_the_centres_of_gravity():
     given = example_input()
-    geometry = figures.inertia_ellipsoids(given)
+    geometry = ellipsoids.inertia_ellipsoids(given)
     assert set(geometry) == {"MIC", "stapes"}
     for body, (vertices, faces) in geometry.items():
         center_mm = np.asarray(given["bodies"][body]["center_of_mass"]) / MM
@@ -135,20 +136,20 @@ def test_pure_mic_rotation_keeps_its_axis_fixed():
     shape[0:3] = -np.cross(theta, through - center)
     shape[3:6] = theta
     on_axis = through + np.outer(rng.uniform(-2, 3, 20), direction) * MM
-    np.testing.assert_allclose(figures.body_motion(on_axis, "MIC", center, shape), 0.0, atol=1e-18)
-    off_axis = figures.body_motion(through[None] + [[0.0, 0.0, MM]], "MIC", center, shape)
+    np.testing.assert_allclose(mode_motion.body_motion(on_axis, "MIC", center, shape), 0.0, atol=1e-18)
+    off_axis = mode_motion.body_motion(through[None] + [[0.0, 0.0, MM]], "MIC", center, shape)
     assert np.linalg.norm(off_axis) > 1e-6
     # The stapes does not move with the MIC's coordinates.
-    np.testing.assert_allclose(figures.body_motion(on_axis, "stapes", center, shape), 0.0)
+    np.testing.assert_allclose(mode_motion.body_motion(on_axis, "stapes", center, shape), 0.0)
 
 
 def test_pure_stapes_piston_moves_every_stapes_point_alike():
     points = np.random.default_rng(5).normal(size=(50, 3)) * MM
     shape = np.zeros(9)
     shape[assembly.COORDINATES.index("y_stapes")] = 2e-9
-    moved = figures.body_motion(points, "stapes", [0.0, -0.4 * MM, 0.0], shape)
+    moved = mode_motion.body_motion(points, "stapes", [0.0, -0.4 * MM, 0.0], shape)
     np.testing.assert_allclose(moved, np.tile([0.0, 2e-9, 0.0], (50, 1)), atol=1e-24)
-    np.testing.assert_allclose(figures.body_motion(points, "MIC", [0.0, -1.6 * MM, 0.7 * MM], shape), 0.0)
+    np.testing.assert_allclose(mode_motion.body_motion(points, "MIC", [0.0, -1.6 * MM, 0.7 * MM], shape), 0.0)
 
 
 def test_body_motion_agrees_with_the_model_jacobian():
@@ -158,45 +159,45 @@ def test_body_motion_agrees_with_the_model_jacobian():
     points = rng.normal(size=(5, 3)) * MM
     for body in assembly.BODIES:
         expected = np.array([assembly.body_point_jacobian(body, center, p)[:3] @ shape for p in points])
-        np.testing.assert_allclose(figures.body_motion(points, body, center, shape), expected, rtol=1e-12)
+        np.testing.assert_allclose(mode_motion.body_motion(points, body, center, shape), expected, rtol=1e-12)
     pairs = np.column_stack([shape.real, shape.imag]).tolist()
-    np.testing.assert_allclose(figures.body_motion(points, "MIC", center, pairs),
-                               figures.body_motion(points, "MIC", center, shape))
+    np.testing.assert_allclose(mode_motion.body_motion(points, "MIC", center, pairs),
+                               mode_motion.body_motion(points, "MIC", center, shape))
 
 
 def test_phase_normalized_makes_the_largest_component_real():
     shape = example_shape()
-    turned = figures.phase_normalized(shape)
+    turned = phase_normalized(shape)
     largest = np.argmax(np.abs(shape))
     assert turned[largest].imag == 0 and turned[largest].real > 0
     np.testing.assert_allclose(np.abs(turned), np.abs(shape))
-    np.testing.assert_allclose(figures.phase_normalized(np.column_stack([shape.real, shape.imag])), turned)
+    np.testing.assert_allclose(phase_normalized(mode_motion.as_shape(np.column_stack([shape.real, shape.imag]))), turned)
     with pytest.raises(ValueError, match="9"):
-        figures.as_shape(np.zeros(6))
+        mode_motion.as_shape(np.zeros(6))
 
 
 def test_auto_magnification_sets_the_largest_displacement():
     given = example_input()
-    geometry = figures.inertia_ellipsoids(given)
-    moved = figures.drawn_displacements(geometry, given, example_shape())
-    extent, _ = figures.drawing_extent_mm(geometry, {k: np.array(v) / MM for k, v in given["markers"].items()})
-    magnification = figures.auto_magnification(moved, extent)
+    geometry = ellipsoids.inertia_ellipsoids(given)
+    moved = mode_motion.drawn_displacements(geometry, given, example_shape())
+    extent, _ = mode_motion.drawing_extent_mm(geometry, {k: np.array(v) / MM for k, v in given["markers"].items()})
+    magnification = mode_motion.auto_magnification(moved, extent)
     largest = max(np.linalg.norm(d, axis=1).max() for d in moved.values())
-    assert magnification * largest == pytest.approx(figures.DISPLACEMENT_FRACTION * extent)
+    assert magnification * largest == pytest.approx(mode_motion.DISPLACEMENT_FRACTION * extent)
     with pytest.raises(ValueError, match="moves no"):
-        figures.auto_magnification({body: 0 * d for body, d in moved.items()}, extent)
+        mode_motion.auto_magnification({body: 0 * d for body, d in moved.items()}, extent)
 
 
 def test_winding_number_and_opacity():
     vertices, faces = icosphere(2, radius=1.0)
-    assert figures.winding_number([0.1, 0.2, -0.3], vertices, faces) == pytest.approx(1.0)
-    assert figures.winding_number([1.5, 0.0, 0.0], vertices, faces) == pytest.approx(0.0, abs=1e-12)
+    assert animation.winding_number([0.1, 0.2, -0.3], vertices, faces) == pytest.approx(1.0)
+    assert animation.winding_number([1.5, 0.0, 0.0], vertices, faces) == pytest.approx(0.0, abs=1e-12)
     given = example_input()
     # The example's MIC ellipsoid (1.8 mm) does not reach the stapes centre: both opaque.
-    assert figures.body_opacities(figures.inertia_ellipsoids(given), given) == {"MIC": 1.0, "stapes": 1.0}
+    assert animation.body_opacities(ellipsoids.inertia_ellipsoids(given), given) == {"MIC": 1.0, "stapes": 1.0}
     given["bodies"]["MIC"]["center_of_mass"] = [0.0, -1.0 * MM, 0.0]  # 0.55 mm from the stapes' centre
-    opacities = figures.body_opacities(figures.inertia_ellipsoids(given), given)
-    assert opacities == {"MIC": figures.ENCLOSING_OPACITY, "stapes": 1.0}
+    opacities = animation.body_opacities(ellipsoids.inertia_ellipsoids(given), given)
+    assert opacities == {"MIC": animation.ENCLOSING_OPACITY, "stapes": 1.0}
 
 
 def test_bone_geometry_groups_decimates_and_moves_to_the_model_frame():
@@ -206,16 +207,16 @@ def test_bone_geometry_groups_decimates_and_moves_to_the_model_frame():
     rotation = random_rotation(np.random.default_rng(7)).T
     bones = {"malleus": (big_v + origin, big_f), "incus": (small_v + origin + 2.0, small_f),
              "stapes": (small_v + origin, small_f)}
-    geometry = figures.bone_geometry(bones, origin, rotation, target_faces=1000)
+    geometry = drawing.bone_geometry(bones, origin, rotation, target_faces=1000)
     assert set(geometry) == {"MIC", "stapes"}
     vertices, faces = geometry["MIC"]
     assert len(faces) <= 1100 + len(small_f)
     assert faces.max() == len(vertices) - 1
     np.testing.assert_allclose(geometry["stapes"][0], small_v @ rotation.T, atol=1e-12)
     with pytest.raises(ValueError, match="unknown bone"):
-        figures.bone_geometry({"femur": (small_v, small_f)}, origin, rotation)
+        drawing.bone_geometry({"femur": (small_v, small_f)}, origin, rotation)
     # The animation decimates a full-resolution body itself; a small one passes unchanged.
-    drawn = figures.drawable({"MIC": (big_v, big_f), "stapes": (small_v, small_f)}, max_faces=1000)
+    drawn = drawing.drawable({"MIC": (big_v, big_f), "stapes": (small_v, small_f)}, max_faces=1000)
     assert len(drawn["MIC"][1]) <= 1100 and drawn["stapes"][1].shape == small_f.shape
 
 
@@ -237,14 +238,14 @@ def test_bode_plot_is_a_reproducible_png(tmp_path):
     responses = {"m/N": {"umbo displacement per N": umbo}, "m/(s*Pa)": {"umbo velocity per Pa": 1j * w * umbo * 24e-6}}
     reference = {"frequency_hz": 1000.0, "value": 1e-4, "low": 3e-5, "high": 3e-4, "unit": "m/(s*Pa)", "label": "a measurement"}
     path = tmp_path / "bode.png"
-    assert_same_bytes_twice(lambda p: figures.bode_plot(p, frequencies, responses, "example", [reference]), path)
+    assert_same_bytes_twice(lambda p: bode.bode_plot(p, frequencies, responses, "example", [reference]), path)
     with Image.open(path) as image:
         assert image.format == "PNG" and image.size == (640, 800)
         assert "Software" not in image.info
     with pytest.raises(ValueError, match="shape"):
-        figures.bode_plot(tmp_path / "bad.png", frequencies, {"m": {"x": umbo[:-1]}}, "bad")
+        bode.bode_plot(tmp_path / "bad.png", frequencies, {"m": {"x": umbo[:-1]}}, "bad")
     with pytest.raises(ValueError, match="no panel"):
-        figures.bode_plot(tmp_path / "bad.png", frequencies, responses, "bad", [{**reference, "unit": "Pa"}])
+        bode.bode_plot(tmp_path / "bad.png", frequencies, responses, "bad", [{**reference, "unit": "Pa"}])
 
 
 def test_time_plot_is_a_reproducible_png(tmp_path):
@@ -252,45 +253,45 @@ def test_time_plot_is_a_reproducible_png(tmp_path):
     series = {"umbo": 8e-9 * np.sin(2e3 * np.pi * t), "stapes footplate": 4e-9 * np.sin(2e3 * np.pi * t - 0.3)}
     path = tmp_path / "time.png"
     steady = {"umbo": 8e-9, "stapes footplate": 4e-9 * np.exp(0.3j)}
-    assert_same_bytes_twice(lambda p: figures.time_plot(p, t, series, "example", steady=steady), path)
+    assert_same_bytes_twice(lambda p: time_plot.time_plot(p, t, series, "example", steady=steady), path)
     with Image.open(path) as image:
         assert image.format == "PNG" and image.size == (640, 400)
-    figures.time_plot(tmp_path / "plain.png", t, series, "example")
+    time_plot.time_plot(tmp_path / "plain.png", t, series, "example")
     with pytest.raises(ValueError, match="not in series"):
-        figures.time_plot(tmp_path / "bad.png", t, series, "example", steady={"incus": 1e-9})
+        time_plot.time_plot(tmp_path / "bad.png", t, series, "example", steady={"incus": 1e-9})
 
 
 def test_mode_animation_is_a_reproducible_gif(tmp_path):
     given = example_input()
-    geometry = figures.inertia_ellipsoids(given, n=8)
+    geometry = ellipsoids.inertia_ellipsoids(given, n=8)
     path = tmp_path / "mode.gif"
     used = []
     assert_same_bytes_twice(
-        lambda p: used.append(figures.mode_animation(p, geometry, given, example_shape(), "mode 1: 2,000 Hz",
+        lambda p: used.append(animation.mode_animation(p, geometry, given, example_shape(), "mode 1: 2,000 Hz",
                                                      frames=6, fps=12)), path)
     with Image.open(path) as image:
         assert image.format == "GIF" and image.n_frames == 6 and image.size == (400, 400)
         image.seek(3)  # half a period: the other extreme
     assert used[0] == used[1] > 0
-    fixed = figures.mode_animation(tmp_path / "fixed.gif", geometry, given, example_shape(), "m", magnification=2.0,
+    fixed = animation.mode_animation(tmp_path / "fixed.gif", geometry, given, example_shape(), "m", magnification=2.0,
                                    frames=4)
     assert fixed == 2.0
 
 
 def test_the_title_names_the_magnification():
     given = example_input()
-    frames, magnification = figures.render_mode_frames(figures.inertia_ellipsoids(given, n=6), given,
+    frames, magnification = animation.render_mode_frames(ellipsoids.inertia_ellipsoids(given, n=6), given,
                                                        example_shape(), "mode 1", magnification=23456.0, frames=2)
     assert len(frames) == 2 and frames[0].shape == (400, 400, 3) and frames[0].dtype == np.uint8
     assert not np.array_equal(frames[0], frames[1])  # the bodies moved
-    assert figures.short_number(23456.0) == "2.3e4"
-    assert figures.short_number(0.38) == "0.38" and figures.short_number(15.0) == "15"
-    assert figures.short_number(2.5e-4) == "2.5e-4"
+    assert figure_style.short_number(23456.0) == "2.3e4"
+    assert figure_style.short_number(0.38) == "0.38" and figure_style.short_number(15.0) == "15"
+    assert figure_style.short_number(2.5e-4) == "2.5e-4"
 
 
 def test_modes_animations_writes_one_gif_per_mode(tmp_path):
     given = example_input()
-    geometry = figures.inertia_ellipsoids(given, n=6)
+    geometry = ellipsoids.inertia_ellipsoids(given, n=6)
     modes = [
         {"shape": np.column_stack([example_shape().real, example_shape().imag]).tolist(),
          "natural_frequency_hz": 2100.0, "label": "stapes piston + MIC hinge about KH5-KA1"},
@@ -298,10 +299,10 @@ def test_modes_animations_writes_one_gif_per_mode(tmp_path):
          "classification": {"label": "stapes piston"}, "damping_ratio": 0.3},
         {"shape": list(np.eye(9)[0]), "natural_frequency_hz": 9000.0, "label": "not drawn"},
     ]
-    written = figures.modes_animations(tmp_path, geometry, given, modes, n=2, frames=3)
+    written = animation.modes_animations(tmp_path, geometry, given, modes, n=2, frames=3)
     assert [w["path"].name for w in written] == ["mode_1.gif", "mode_2.gif"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mode_1.gif", "mode_2.gif"]
     for entry in written:
         with Image.open(entry["path"]) as image:
             assert image.n_frames == 3
-    assert figures.mode_title(2, modes[1]) == "mode 2: 5,200 Hz, damping ratio 0.3\nstapes piston"
+    assert animation.mode_title(2, modes[1]) == "mode 2: 5,200 Hz, damping ratio 0.3\nstapes piston"

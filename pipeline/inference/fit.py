@@ -414,7 +414,7 @@ def markdown(result, title):
 
 def write_fit_files(directory, model_input, result, identified, title):
     """``fit.json``, ``model_input.json`` (identified), ``fit.md`` and ``fit.png`` into an existing folder."""
-    from ..report import figures
+    from ..report.fit_plot import fit_plot
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -422,7 +422,7 @@ def write_fit_files(directory, model_input, result, identified, title):
     files.write_json_atomic(directory / "fit.json", result)
     files.write_json_atomic(directory / "model_input.json", identified)
     files.write_text_atomic(directory / "fit.md", markdown(result, title))
-    figures.fit_plot(directory / "fit.png", curves, points, scalars, title)
+    fit_plot(directory / "fit.png", curves, points, scalars, title)
 
 
 def run(model_input, target_list, free_names, hold_out=(), n_starts=N_STARTS, source=None):

@@ -759,7 +759,11 @@ def _sources_section(rows):
 
 
 def _figures(out_dir, specimen, stage_root, model_input, response, steady, summary, references):
-    from ..report import figures
+    from ..report.animation import modes_animations
+    from ..report.bode import bode_plot
+    from ..report.drawing import load_bone_geometry
+    from ..report.ellipsoids import inertia_ellipsoids
+    from ..report.time_plot import time_plot
 
     frequencies = np.asarray(response["frequencies_hz"])
     outputs = response["outputs"]
@@ -769,16 +773,16 @@ def _figures(out_dir, specimen, stage_root, model_input, response, steady, summa
         "m/N": {f"{name} displacement per newton at the umbo": np.asarray(o["displacement_per_N"]["value"])
                 for name, o in outputs.items()},
     }
-    figures.bode_plot(out_dir / "bode.png", frequencies, curves, f"{specimen.name}: frequency response (along y)",
+    bode_plot(out_dir / "bode.png", frequencies, curves, f"{specimen.name}: frequency response (along y)",
                       references)
     q = np.asarray(steady["q"])
     series = {name: q @ row_vector for name, row_vector in output_rows(model_input).items()}
-    figures.time_plot(out_dir / "time_response.png", np.asarray(steady["t_s"]), series,
+    time_plot(out_dir / "time_response.png", np.asarray(steady["t_s"]), series,
                       f"{specimen.name}: harmonic force switched on at t = 0",
                       steady={name: o["steady_amplitude_m"] for name, o in steady["outputs"].items()})
     frame_path = stage_root / "05_inertia" / "frame.json"
     if frame_path.is_file():
-        geometry = figures.load_bone_geometry(stage_root / "03_repair", frame_path)
+        geometry = load_bone_geometry(stage_root / "03_repair", frame_path)
     else:
-        geometry = figures.inertia_ellipsoids(model_input)
-    figures.modes_animations(out_dir, geometry, model_input, validation.oscillatory_modes(summary), n=3)
+        geometry = inertia_ellipsoids(model_input)
+    modes_animations(out_dir, geometry, model_input, validation.oscillatory_modes(summary), n=3)

@@ -304,10 +304,10 @@ def markdown(document, title):
 
 def histograms(path, document, title):
     """Histograms of the Monte-Carlo samples of f1-f3 and the lever ratio (``uq.json`` ``histograms``), quantiles marked."""
-    from ..report.figures import _default_style, _new_figure, _save_png
+    from ..report.figure_style import default_style, new_figure, save_png
 
-    with _default_style():
-        figure = _new_figure(HIST_SIZE_IN, DPI)
+    with default_style():
+        figure = new_figure(HIST_SIZE_IN, DPI)
         panels = figure.subplots(2, 2).ravel()
         for axes, name in zip(panels, HEADLINE):
             hist = document["histograms"][name]
@@ -321,15 +321,15 @@ def histograms(path, document, title):
             axes.tick_params(labelsize=6)
         panels[0].set_title(title, fontsize=9, loc="left")
         figure.tight_layout()
-        return _save_png(figure, path, DPI)
+        return save_png(figure, path, DPI)
 
 
 def sobol_bars(path, document, title):
     """S1 and ST (with their 95 % bootstrap half-widths) of the top inputs of f1 and the 1 kHz responses."""
-    from ..report.figures import _default_style, _new_figure, _save_png
+    from ..report.figure_style import default_style, new_figure, save_png
 
-    with _default_style():
-        figure = _new_figure(SOBOL_SIZE_IN, DPI)
+    with default_style():
+        figure = new_figure(SOBOL_SIZE_IN, DPI)
         panels = figure.subplots(len(SOBOL_DRAWN), 1)
         for axes, output in zip(panels, SOBOL_DRAWN):
             indices = document["sobol"].get(output)
@@ -351,15 +351,15 @@ def sobol_bars(path, document, title):
             axes.legend(fontsize=6, loc="lower right")
         figure.suptitle(title, fontsize=9)
         figure.tight_layout()
-        return _save_png(figure, path, DPI)
+        return save_png(figure, path, DPI)
 
 
 def band_plot(path, document, title):
     """Median and 95 % band of the umbo's and the footplate's velocity magnitude against frequency."""
-    from ..report.figures import _default_style, _new_figure, _save_png
+    from ..report.figure_style import default_style, new_figure, save_png
 
-    with _default_style():
-        figure = _new_figure(BAND_SIZE_IN, DPI)
+    with default_style():
+        figure = new_figure(BAND_SIZE_IN, DPI)
         axes = figure.subplots()
         for k, (name, band) in enumerate(document["bands"].items()):
             f = np.asarray(band["frequencies_hz"])
@@ -371,4 +371,4 @@ def band_plot(path, document, title):
         axes.legend(fontsize=7)
         axes.set_title(title, fontsize=9)
         figure.tight_layout()
-        return _save_png(figure, path, DPI)
+        return save_png(figure, path, DPI)
