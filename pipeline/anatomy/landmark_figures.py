@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..report.figures import _default_style, _new_figure, _save_png, drawing_mesh
+from ..report.drawing import drawing_mesh
+from ..report.figure_style import default_style as _default_style, new_figure as _new_figure, save_png as _save_png
 from .landmarks import LABELS, lever_ratio
 
 #: Faces per bone in the pictures: enough for the shape, few enough for about 1 s a picture.
