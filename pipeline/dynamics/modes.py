@@ -7,16 +7,8 @@ poles of the state matrix) of the model that
 
 Conventions
 -----------
-Conventions
------------
 * q is in the order of :data:`pipeline.dynamics.assembly.COORDINATES` (m for
   translations, rad for rotations); M, D, K, h in SI (docs/design.md).
-* h carries the force amplitude a (h = G_exc^T [a d; 0]); the right-hand side
-  is ``h sin(w t)``. Responses "per newton" use ``h / a``.
-* A complex amplitude Q (a "phasor") stands for the real motion
-  ``q(t) = Im(Q exp(i w t)) = Re(Q) sin(w t) + Im(Q) cos(w t)``, i.e. its
-  phase is measured against the force ``sin(w t)``: ``Q = H(w) h`` with
-  ``H(w) = (K - w^2 M + i w D)^-1``.
 * K (and D) need not be symmetric: the annular ligament of seed Table 4.6 is
   not. Nothing here symmetrizes them; eigenvalues that come out complex or
   negative are reported, never dropped.
@@ -51,18 +43,10 @@ ZERO_RTOL_W2 = ZERO_RTOL ** 2
 
 
 def normalize_shape(shape):
-    """A mode shape made unique: largest component real positive, unit 2-norm.
+    """A mode shape made unique: :func:`phase_normalized` (largest component real positive), then unit 2-norm.
 
-    Parameters
-    ----------
-    shape : (n,) array_like, real or complex
-
-    Returns
-    -------
-    (n,) complex
-        ``shape * exp(-i phi_k) / |shape|`` with k the index of the largest
-        ``|shape_k|`` (the first such index on a tie) and phi_k its phase; a
-        zero vector stays zero.
+    ``shape * exp(-i phi_k) / |shape|``, (n,) complex, for a real or complex
+    (n,) ``shape``; a zero vector stays zero.
     """
     shape = np.asarray(shape, dtype=np.complex128)
     norm = np.linalg.norm(shape)

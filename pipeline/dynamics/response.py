@@ -6,24 +6,14 @@ transient from rest integrated to steady state, at points carried by a body
 
 Conventions
 -----------
-Conventions
------------
 * q is in the order of :data:`pipeline.dynamics.assembly.COORDINATES` (m for
-  translations, rad for rotations); M, D, K, h in SI (docs/design.md).
+  translations, rad for rotations); M, D, K, h in SI; K and D may be non-symmetric (docs/design.md).
 * h carries the force amplitude a (h = G_exc^T [a d; 0]); the right-hand side
   is ``h sin(w t)``. Responses "per newton" use ``h / a``.
 * A complex amplitude Q (a "phasor") stands for the real motion
   ``q(t) = Im(Q exp(i w t)) = Re(Q) sin(w t) + Im(Q) cos(w t)``, i.e. its
   phase is measured against the force ``sin(w t)``: ``Q = H(w) h`` with
   ``H(w) = (K - w^2 M + i w D)^-1``.
-* K (and D) need not be symmetric: the annular ligament of seed Table 4.6 is
-  not. Nothing here symmetrizes them; eigenvalues that come out complex or
-  negative are reported, never dropped.
-* Mode shapes are rows ``(n_modes, 9)``, complex, normalized by
-  :func:`normalize_shape` (largest component real positive, unit 2-norm).
-  The 2-norm mixes m and rad, so the "largest component" is in practice a
-  rotation (an ossicle's lever arms are about 1e-3 m); only the direction of
-  the shape means anything.
 """
 
 import numpy as np

@@ -24,11 +24,8 @@ import numpy as np
 from ..core import progress
 from ..core.files import write_bytes_atomic
 from .drawing import drawable
-from .figure_style import default_style, new_figure, short_number
+from .figure_style import ANIMATION_DPI, ANIMATION_SIZE_IN, default_style, new_figure, short_number
 from .mode_motion import auto_magnification, drawing_extent_mm, drawn_displacements
-
-#: Size (inches) and resolution (dpi); fixed so files are reproducible.
-ANIMATION_SIZE_IN, ANIMATION_DPI = (5.0, 5.0), 80
 
 #: Camera of the mode animations (matplotlib's 3D elevation and azimuth, degrees).
 VIEW_ELEVATION_DEG, VIEW_AZIMUTH_DEG = 15.0, -30.0

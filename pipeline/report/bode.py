@@ -6,10 +6,7 @@ Drawn with the shared setup of :mod:`pipeline.report.figure_style`.
 import numpy as np
 
 from ..dynamics.response import unwrapped_phase_deg
-from .figure_style import default_style, new_figure, save_png
-
-#: Size (inches) and resolution (dpi); fixed so files are reproducible.
-BODE_SIZE_IN, BODE_DPI = (6.4, 8.0), 100
+from .figure_style import BODE_DPI, BODE_SIZE_IN, default_style, new_figure, save_png
 
 
 def bode_plot(path, frequencies_hz, responses, title, references=None):

@@ -17,6 +17,12 @@ from pathlib import Path
 
 from ..core.files import write_bytes_atomic
 
+#: Sizes (inches) and resolutions (dpi) of the figures; fixed so files are reproducible.
+BODE_SIZE_IN, BODE_DPI = (6.4, 8.0), 100
+TIME_SIZE_IN, TIME_DPI = (6.4, 4.0), 100
+FIT_PANEL_HEIGHT_IN, FIT_WIDTH_IN, FIT_DPI = 2.6, 6.4, 100
+ANIMATION_SIZE_IN, ANIMATION_DPI = (5.0, 5.0), 80
+
 #: Metadata of every PNG: no software version, so the bytes do not change with matplotlib.
 PNG_METADATA = {"Software": None}
 

@@ -5,10 +5,7 @@ Drawn with the shared setup of :mod:`pipeline.report.figure_style`.
 
 import numpy as np
 
-from .figure_style import default_style, new_figure, save_png
-
-#: Panel height, width (inches) and resolution (dpi); fixed so files are reproducible.
-FIT_PANEL_HEIGHT_IN, FIT_WIDTH_IN, FIT_DPI = 2.6, 6.4, 100
+from .figure_style import FIT_DPI, FIT_PANEL_HEIGHT_IN, FIT_WIDTH_IN, default_style, new_figure, save_png
 
 
 def fit_plot(path, curves, points, scalars, title):

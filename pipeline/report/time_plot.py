@@ -5,10 +5,7 @@ Drawn with the shared setup of :mod:`pipeline.report.figure_style`.
 
 import numpy as np
 
-from .figure_style import default_style, length_scale, new_figure, save_png
-
-#: Size (inches) and resolution (dpi); fixed so files are reproducible.
-TIME_SIZE_IN, TIME_DPI = (6.4, 4.0), 100
+from .figure_style import TIME_DPI, TIME_SIZE_IN, default_style, length_scale, new_figure, save_png
 
 
 def time_plot(path, t_s, series, title, steady=None):
