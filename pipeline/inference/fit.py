@@ -43,6 +43,7 @@ from ..core import files, species
 from ..dynamics import assembly, stability
 from . import targets as targets_module
 from ..core.errors import UserError
+from ..report.markdown import number as markdown_number
 from ..core.specimen import DEFAULTS
 
 #: Bounds of every factor: the fit stays within two decades either way of the initial value.
@@ -361,10 +362,6 @@ def _plot_data(model_input, identified, rows):
     return curves, points, scalars
 
 
-def _number(value, digits=4):
-    return "" if value is None else f"{value:.{digits}g}"
-
-
 def markdown(result, title):
     """``fit.md``: the factors with their intervals, what is undetermined, costs, and every target."""
     lines = [f"# {title}", "",
@@ -375,7 +372,7 @@ def markdown(result, title):
              f"{result['n_residuals']} residuals.", "",
              "| parameter | factor | 95 % interval | determined |", "|---|---|---|---|"]
     for p in result["parameters"]:
-        interval = (f"{_number(p['ci95_low'], 3)} - {_number(p['ci95_high'], 3)}"
+        interval = (f"{markdown_number(p['ci95_low'], 3)} - {markdown_number(p['ci95_high'], 3)}"
                     if p["ci95_low"] is not None and p["ci95_high"] is not None else "unbounded")
         lines.append(f"| {p['name']} | {p['factor']:.4g} | {interval} | "
                      f"{'yes' if p['determined'] else 'no'}{' (at a bound)' if p['at_bound'] else ''} |")
@@ -398,11 +395,11 @@ def markdown(result, title):
         if row["target"].endswith("(phase)"):
             measured, sd = f"{row['measured_phase_deg']:.4g} deg", f"{row['phase_sd_deg']:.3g} deg"
             initial, model_value = "", f"{row['model_phase_deg']:.4g} deg"
-            z_initial, z_final = "", _number(row.get("z_phase"), 3)
+            z_initial, z_final = "", markdown_number(row.get("z_phase"), 3)
         else:
             measured, sd = f"{row['measured']:.4g} {row['unit']}", f"{row['sd']:.3g}"
-            initial, model_value = _number(row["initial_model"]), _number(row["model"])
-            z_initial, z_final = _number(row["initial_z_magnitude"], 3), _number(row["z_magnitude"], 3)
+            initial, model_value = markdown_number(row["initial_model"]), markdown_number(row["model"])
+            z_initial, z_final = markdown_number(row["initial_z_magnitude"], 3), markdown_number(row["z_magnitude"], 3)
             if "z_phase" in row:
                 z_final += f"; phase {row['z_phase']:.3g}"
         lines.append(f"| {row['target']} | {row['used_for']} | {measured} | {sd} | {initial} | {model_value} | "

@@ -35,6 +35,7 @@ import numpy as np
 from ..core import files
 from ..inference import uncertainty
 from ..core.errors import UserError
+from ..report.markdown import number as markdown_number
 
 STAGE = "uq"
 
@@ -97,8 +98,7 @@ def specimen_context(specimen, out_root="outputs"):
     """What the UQ of a specimen reads: its model input, fit, layer splits, landmark distances, and their paths."""
     stage_root = Path(out_root) / specimen.name
     model_dir = stage_root / "06_model"
-    if not (model_dir / "manifest.json").is_file():
-        raise UserError(model_dir, f"missing: run `python -m pipeline model --specimen {specimen.root}` first")
+    files.require_stage(model_dir, "model", specimen.root)
     inputs = [specimen.toml_path, model_dir / "model_input.json"]
     model_input = files.read_json(model_dir / "model_input.json")
     fit_path = model_dir / "fit" / "fit.json"
@@ -252,10 +252,6 @@ def report_lines(intervals):
 # --- markdown -----------------------------------------------------------------------------------
 
 
-def _g(value, digits=4):
-    return "" if value is None else f"{value:.{digits}g}"
-
-
 def markdown(document, title):
     """``uq.md``: the budget with its sources, the quantiles, mode-1 types, Sobol indices, the method."""
     lines = [f"# {title}", "",
@@ -267,8 +263,8 @@ def markdown(document, title):
         lines.append(f"| {name} | {dist} | {entry['source']} |")
     lines += ["", "## Quantiles", "", "| output | unit | 2.5 % | 50 % | 97.5 % | not finite |", "|---|---|---|---|---|---|"]
     for name, entry in document["quantiles"].items():
-        lines.append(f"| {name} | {document['units'][name]} | {_g(entry['2.5'])} | {_g(entry['50'])} | "
-                     f"{_g(entry['97.5'])} | {entry['n_not_finite']} |")
+        lines.append(f"| {name} | {document['units'][name]} | {markdown_number(entry['2.5'])} | {markdown_number(entry['50'])} | "
+                     f"{markdown_number(entry['97.5'])} | {entry['n_not_finite']} |")
     lines += ["", f"Samples whose first three w^2 are not all real and positive: {document['not_real_first_three']}.",
               "", "## Mode 1", "", "| type | share |", "|---|---|"]
     lines += [f"| {label} | {share:.3f} |" for label, share in document["mode_1_types"].items()]
