@@ -274,6 +274,22 @@ def write_stage(final_dir, stage, inputs, parameters, write_files):
     return Path(final_dir)
 
 
+def require_stage(stage_dir, command, specimen_root):
+    """Raise unless the stage in ``stage_dir`` has finished (its ``manifest.json``, written last, exists).
+
+    Raises
+    ------
+    UserError
+        Naming the command that makes it: ``python -m pipeline <command> --specimen <specimen_root>``.
+    """
+    from .errors import UserError
+
+    stage_dir = Path(stage_dir)
+    if not (stage_dir / "manifest.json").is_file():
+        raise UserError(stage_dir, f"missing: run `python -m pipeline {command} --specimen {specimen_root}` first")
+    return stage_dir
+
+
 def stage_bones(stage_dir, previous_command, specimen_root):
     """Bone name -> STL path of a finished earlier stage, in the order it wrote them.
 
@@ -286,10 +302,6 @@ def stage_bones(stage_dir, previous_command, specimen_root):
     """
     import json
 
-    from .errors import UserError
-
-    stage_dir = Path(stage_dir)
-    if not (stage_dir / "manifest.json").is_file():
-        raise UserError(stage_dir, f"missing: run `python -m pipeline {previous_command} --specimen {specimen_root}` first")
+    stage_dir = require_stage(stage_dir, previous_command, specimen_root)
     report = json.loads((stage_dir / "report.json").read_text(encoding="utf-8"))
     return {bone: stage_dir / f"{bone}.stl" for bone in report["bones"]}

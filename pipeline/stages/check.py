@@ -454,8 +454,7 @@ def run_specimen(specimen, out_root="outputs"):
     """Stage 07 for a specimen; returns the report document."""
     stage_root = Path(out_root) / specimen.name
     model_dir = stage_root / "06_model"
-    if not (model_dir / "manifest.json").is_file():
-        raise UserError(model_dir, f"missing: run `python -m pipeline model --specimen {specimen.root}` first")
+    files.require_stage(model_dir, "model", specimen.root)
     model_input = files.read_json(model_dir / "model_input.json")
     model_document = files.read_json(model_dir / "model.json")
     lever = files.read_json(model_dir / "lever_ratio.json")

@@ -544,13 +544,11 @@ def _check_document(check):
 def run_specimen(specimen, out_root="outputs"):
     """Stage 08 for a specimen: ``outputs/<name>/08_export/`` (meshes from stages 03 and 05 where it has them)."""
     stage_root = Path(out_root) / specimen.name
-    if not (stage_root / "06_model" / "manifest.json").is_file():
-        raise UserError(stage_root / "06_model", f"missing: run `python -m pipeline model --specimen {specimen.root}` first")
+    files.require_stage(stage_root / "06_model", "model", specimen.root)
     repair_dir = frame_path = bodies_path = None
     if specimen.section("model")["bodies"] == "stage-05":
         for stage, command in (("03_repair", "repair"), ("05_inertia", "inertia")):
-            if not (stage_root / stage / "manifest.json").is_file():
-                raise UserError(stage_root / stage, f"missing: run `python -m pipeline {command} --specimen {specimen.root}` first")
+            files.require_stage(stage_root / stage, command, specimen.root)
         repair_dir = stage_root / "03_repair"
         frame_path = stage_root / "05_inertia" / "frame.json"
         bodies_path = stage_root / "05_inertia" / "bodies.json"

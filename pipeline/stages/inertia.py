@@ -585,8 +585,7 @@ def run_specimen(specimen, out_root="outputs"):
     """Stage 05 for a specimen: ``outputs/<name>/05_inertia/``."""
     stage_root = Path(out_root) / specimen.name
     for stage, command in (("03_repair", "repair"), ("04_layers", "layers")):
-        if not (stage_root / stage / "manifest.json").is_file():
-            raise UserError(stage_root / stage, f"missing: run `python -m pipeline {command} --specimen {specimen.root}` first")
+        files.require_stage(stage_root / stage, command, specimen.root)
     landmarks_path = landmarks_file_for(specimen)
     return run(stage_root / "03_repair", stage_root / "04_layers", stage_root / STAGE, landmarks_path=landmarks_path,
                extra_inputs=[specimen.toml_path], species=specimen.settings["species"], title=specimen.name)

@@ -302,8 +302,8 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
                                                 "give [model] landmarks = FILE")
     else:
         landmark_path = specimen.root / settings["landmarks"]
-    if settings["bodies"] == "stage-05" and not (stage_root / "05_inertia" / "manifest.json").is_file():
-        raise UserError(stage_root / "05_inertia", f"missing: run `python -m pipeline inertia --specimen {specimen.root}` first")
+    if settings["bodies"] == "stage-05":
+        files.require_stage(stage_root / "05_inertia", "inertia", specimen.root)
     points = markups.read_landmarks(landmark_path)
     markups.require_labels(points, LABELS, landmark_path)
     inputs.append(landmark_path)
@@ -316,8 +316,6 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
         measured_plate = None
     elif settings["bodies"] == "stage-05":
         bodies_path = stage_root / "05_inertia" / "bodies.json"
-        if not (stage_root / "05_inertia" / "manifest.json").is_file():
-            raise UserError(stage_root / "05_inertia", f"missing: run `python -m pipeline inertia --specimen {specimen.root}` first")
         document = files.read_json(bodies_path)
         bodies = {name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
                   for name, b in document["bodies_si"].items()}
