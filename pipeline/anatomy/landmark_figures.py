@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..mesh import triangles
-
-from ..report.figures import _default_style, _new_figure, _save_png, drawing_mesh
+from ..report.drawing import drawing_mesh
+from ..report.figure_style import default_style, new_figure, save_png
 from .landmarks import LABELS, lever_ratio
 
 #: Faces per bone in the pictures: enough for the shape, few enough for about 1 s a picture.
@@ -123,7 +123,7 @@ def draw(meshes, landmarks, frame, out_dir, title="specimen", views=VIEWS, faces
 
     ratio = lever_ratio(landmarks)
     paths = []
-    with _default_style():
+    with default_style():
         for name, (view_title, eye, focus) in views.items():
             eye = np.asarray(eye, dtype=float) / np.linalg.norm(eye)
             chain = focus is None
@@ -149,7 +149,7 @@ def draw(meshes, landmarks, frame, out_dir, title="specimen", views=VIEWS, faces
             # (seen through the cut edge of a close-up) are lit alike.
             light = np.clip(color * (0.25 + 0.75 * np.abs(normal @ eye) ** 0.8)[:, None], 0, 1)
 
-            fig = _new_figure((7.5, 7.5), PICTURE_DPI)
+            fig = new_figure((7.5, 7.5), PICTURE_DPI)
             ax = fig.add_axes([0.0, 0.1, 1.0, 0.82], projection="3d", proj_type="ortho", computed_zorder=False)
             # Edges in the face colour hide the seams between triangles.
             ax.add_collection3d(Poly3DCollection(all_tri, facecolors=light, edgecolors=light, linewidths=0.3, zorder=1))
@@ -182,7 +182,7 @@ def draw(meshes, landmarks, frame, out_dir, title="specimen", views=VIEWS, faces
             )
             if chain:
                 fig.legend(loc="lower center", fontsize=9, ncol=1, frameon=False)
-            paths.append(_save_png(fig, Path(out_dir) / f"landmarks_{name}.png", PICTURE_DPI))
+            paths.append(save_png(fig, Path(out_dir) / f"landmarks_{name}.png", PICTURE_DPI))
     return paths
 
 

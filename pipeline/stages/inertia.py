@@ -188,7 +188,7 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     dict
         The contents of ``bodies.json``.
     """
-    from ..anatomy import landmark_figures, landmark_rules, landmarks
+    from ..anatomy import landmark_figures, landmark_rules, landmarks, markups
     from ..mesh import layers
 
     repair_dir, layers_dir = Path(repair_dir), Path(layers_dir)
@@ -201,8 +201,8 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     origin, rotation, frame_info = frame.stapes_frame(*meshes["stapes"], path=repair_dir / "stapes.stl")
     placed = landmark_rules.place(meshes, species, stapes_frame=(origin, rotation, frame_info))
     if landmarks_path is not None:
-        points = landmarks.read_landmarks(landmarks_path)
-        landmarks.require_labels(points, landmarks.LABELS, landmarks_path)
+        points = markups.read_landmarks(landmarks_path)
+        markups.require_labels(points, landmarks.LABELS, landmarks_path)
         source = {"kind": "hand-placed", "file": files.display_path(landmarks_path)}
     else:
         points = placed["points"]
@@ -256,7 +256,7 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
         files.write_json_atomic(tmp / "layer_splits.json", splits)
         files.write_json_atomic(tmp / "bodies.json", document)
         files.write_json_atomic(tmp / "frame.json", document["frame"])
-        landmarks.write_markups(tmp / "landmarks.mrk.json", points, description=_markups_description(source),
+        markups.write_markups(tmp / "landmarks.mrk.json", points, description=_markups_description(source),
                                 descriptions={label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: "
                                               f"{landmark_rules.RULES[label]}" for label in landmarks.LABELS}
                                 if source["kind"] == "placed by rules" else None,
@@ -491,8 +491,7 @@ def run_specimen(specimen, out_root="outputs"):
     """Stage 05 for a specimen: ``outputs/<name>/05_inertia/``."""
     stage_root = Path(out_root) / specimen.name
     for stage, command in (("03_repair", "repair"), ("04_layers", "layers")):
-        if not (stage_root / stage / "manifest.json").is_file():
-            raise UserError(stage_root / stage, f"missing: run `python -m pipeline {command} --specimen {specimen.root}` first")
+        files.require_stage(stage_root / stage, command, specimen.root)
     landmarks_path = landmarks_file_for(specimen)
     return run(stage_root / "03_repair", stage_root / "04_layers", stage_root / STAGE, landmarks_path=landmarks_path,
                extra_inputs=[specimen.toml_path], species=specimen.settings["species"], title=specimen.name)

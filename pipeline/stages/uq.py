@@ -35,6 +35,7 @@ import numpy as np
 from ..core import files
 from ..inference import uncertainty
 from ..core.errors import UserError
+from ..report.markdown import number as markdown_number
 
 STAGE = "uq"
 
@@ -97,8 +98,7 @@ def specimen_context(specimen, out_root="outputs"):
     """What the UQ of a specimen reads: its model input, fit, layer splits, landmark distances, and their paths."""
     stage_root = Path(out_root) / specimen.name
     model_dir = stage_root / "06_model"
-    if not (model_dir / "manifest.json").is_file():
-        raise UserError(model_dir, f"missing: run `python -m pipeline model --specimen {specimen.root}` first")
+    files.require_stage(model_dir, "model", specimen.root)
     inputs = [specimen.toml_path, model_dir / "model_input.json"]
     model_input = files.read_json(model_dir / "model_input.json")
     fit_path = model_dir / "fit" / "fit.json"
@@ -252,10 +252,6 @@ def report_lines(intervals):
 # --- markdown -----------------------------------------------------------------------------------
 
 
-def _g(value, digits=4):
-    return "" if value is None else f"{value:.{digits}g}"
-
-
 def markdown(document, title):
     """``uq.md``: the budget with its sources, the quantiles, mode-1 types, Sobol indices, the method."""
     lines = [f"# {title}", "",
@@ -267,8 +263,8 @@ def markdown(document, title):
         lines.append(f"| {name} | {dist} | {entry['source']} |")
     lines += ["", "## Quantiles", "", "| output | unit | 2.5 % | 50 % | 97.5 % | not finite |", "|---|---|---|---|---|---|"]
     for name, entry in document["quantiles"].items():
-        lines.append(f"| {name} | {document['units'][name]} | {_g(entry['2.5'])} | {_g(entry['50'])} | "
-                     f"{_g(entry['97.5'])} | {entry['n_not_finite']} |")
+        lines.append(f"| {name} | {document['units'][name]} | {markdown_number(entry['2.5'])} | {markdown_number(entry['50'])} | "
+                     f"{markdown_number(entry['97.5'])} | {entry['n_not_finite']} |")
     lines += ["", f"Samples whose first three w^2 are not all real and positive: {document['not_real_first_three']}.",
               "", "## Mode 1", "", "| type | share |", "|---|---|"]
     lines += [f"| {label} | {share:.3f} |" for label, share in document["mode_1_types"].items()]
@@ -304,10 +300,10 @@ def markdown(document, title):
 
 def histograms(path, document, title):
     """Histograms of the Monte-Carlo samples of f1-f3 and the lever ratio (``uq.json`` ``histograms``), quantiles marked."""
-    from ..report.figures import _default_style, _new_figure, _save_png
+    from ..report.figure_style import default_style, new_figure, save_png
 
-    with _default_style():
-        figure = _new_figure(HIST_SIZE_IN, DPI)
+    with default_style():
+        figure = new_figure(HIST_SIZE_IN, DPI)
         panels = figure.subplots(2, 2).ravel()
         for axes, name in zip(panels, HEADLINE):
             hist = document["histograms"][name]
@@ -321,15 +317,15 @@ def histograms(path, document, title):
             axes.tick_params(labelsize=6)
         panels[0].set_title(title, fontsize=9, loc="left")
         figure.tight_layout()
-        return _save_png(figure, path, DPI)
+        return save_png(figure, path, DPI)
 
 
 def sobol_bars(path, document, title):
     """S1 and ST (with their 95 % bootstrap half-widths) of the top inputs of f1 and the 1 kHz responses."""
-    from ..report.figures import _default_style, _new_figure, _save_png
+    from ..report.figure_style import default_style, new_figure, save_png
 
-    with _default_style():
-        figure = _new_figure(SOBOL_SIZE_IN, DPI)
+    with default_style():
+        figure = new_figure(SOBOL_SIZE_IN, DPI)
         panels = figure.subplots(len(SOBOL_DRAWN), 1)
         for axes, output in zip(panels, SOBOL_DRAWN):
             indices = document["sobol"].get(output)
@@ -351,15 +347,15 @@ def sobol_bars(path, document, title):
             axes.legend(fontsize=6, loc="lower right")
         figure.suptitle(title, fontsize=9)
         figure.tight_layout()
-        return _save_png(figure, path, DPI)
+        return save_png(figure, path, DPI)
 
 
 def band_plot(path, document, title):
     """Median and 95 % band of the umbo's and the footplate's velocity magnitude against frequency."""
-    from ..report.figures import _default_style, _new_figure, _save_png
+    from ..report.figure_style import default_style, new_figure, save_png
 
-    with _default_style():
-        figure = _new_figure(BAND_SIZE_IN, DPI)
+    with default_style():
+        figure = new_figure(BAND_SIZE_IN, DPI)
         axes = figure.subplots()
         for k, (name, band) in enumerate(document["bands"].items()):
             f = np.asarray(band["frequencies_hz"])
@@ -371,4 +367,4 @@ def band_plot(path, document, title):
         axes.legend(fontsize=7)
         axes.set_title(title, fontsize=9)
         figure.tight_layout()
-        return _save_png(figure, path, DPI)
+        return save_png(figure, path, DPI)
