@@ -9,6 +9,7 @@ from conftest import icosphere, random_rotation
 from pipeline.report import animation, bode, drawing, ellipsoids, figure_style, mode_motion, time_plot
 from pipeline.dynamics.modes import phase_normalized
 from pipeline.dynamics import assembly
+from pipeline.mesh.winding import winding_numbers
 
 MM = 1e-3
 
@@ -190,8 +191,9 @@ def test_auto_magnification_sets_the_largest_displacement():
 
 def test_winding_number_and_opacity():
     vertices, faces = icosphere(2, radius=1.0)
-    assert animation.winding_number([0.1, 0.2, -0.3], vertices, faces) == pytest.approx(1.0)
-    assert animation.winding_number([1.5, 0.0, 0.0], vertices, faces) == pytest.approx(0.0, abs=1e-12)
+    inside, outside = winding_numbers(vertices, faces, [[0.1, 0.2, -0.3], [1.5, 0.0, 0.0]])
+    assert inside == pytest.approx(1.0)
+    assert outside == pytest.approx(0.0, abs=1e-12)
     given = example_input()
     # The example's MIC ellipsoid (1.8 mm) does not reach the stapes centre: both opaque.
     assert animation.body_opacities(ellipsoids.inertia_ellipsoids(given), given) == {"MIC": 1.0, "stapes": 1.0}

@@ -10,6 +10,7 @@ from conftest import SAMPLE, box, random_rotation
 from pipeline.anatomy import earside, landmark_rules, landmarks, markups
 from pipeline.stages import inertia
 from pipeline.core.specimen import load_specimen
+from pipeline.mesh.distance import closest_points_on_mesh
 from pipeline.mesh.stl import load_mesh
 
 BONES = ("malleus", "incus", "stapes")
@@ -43,10 +44,10 @@ def test_openear_points_lie_on_their_bones_and_make_a_human_left_ear(openear):
     meshes, result = openear
     points = result["points"]
     for label, point in points.items():
-        _, distance = landmarks.closest_points_on_mesh(point, *meshes[landmarks.BONE_OF_LABEL[label]])
+        _, distance = closest_points_on_mesh(point, *meshes[landmarks.BONE_OF_LABEL[label]])
         assert distance <= (0.05 if label == "KAS" else 1e-9), label
         assert result["quality"][label]["distance_to_surface_mm"] == pytest.approx(distance, abs=1e-12)
-    assert landmarks.closest_points_on_mesh(points["KAS"], *meshes["stapes"])[1] <= 0.05
+    assert closest_points_on_mesh(points["KAS"], *meshes["stapes"])[1] <= 0.05
     assert result["side"]["side"] == "left" and not result["side"]["unsure"]
     assert 1.3 / 2 <= result["lever_ratio"]["ratio"] <= 1.3 * 2
     assert result["warnings"] == []

@@ -9,6 +9,7 @@ import pytest
 from pipeline.anatomy import landmarks as lm, markups
 from pipeline.core.errors import UserError
 from pipeline.anatomy.frame import stapes_frame
+from pipeline.mesh.distance import closest_points_on_mesh
 from pipeline.mesh.stl import load_mesh
 
 from conftest import REPO, SAMPLE, box
@@ -215,7 +216,7 @@ def test_bone_length_is_the_diameter():
 def test_closest_points_on_a_box():
     vertices, faces = box((2.0, 2.0, 2.0))
     query = np.array([[3.0, 0.2, -0.4], [2.0, 2.0, 2.0], [0.5, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    closest, distance = lm.closest_points_on_mesh(query, vertices, faces)
+    closest, distance = closest_points_on_mesh(query, vertices, faces)
     np.testing.assert_allclose(closest, [[1.0, 0.2, -0.4], [1, 1, 1], [1.0, 0, 0], [0, 0, 1.0]], atol=1e-14)
     np.testing.assert_allclose(distance, [2.0, math.sqrt(3), 0.5, 0.0], atol=1e-14)
 
@@ -241,11 +242,11 @@ def test_openear_landmarks_complete_and_described(openear):
 def test_openear_landmarks_on_their_bones(openear):
     meshes, points = openear
     for label, xyz in points.items():
-        _, distance = lm.closest_points_on_mesh(xyz, *meshes[lm.BONE_OF_LABEL[label]])
+        _, distance = closest_points_on_mesh(xyz, *meshes[lm.BONE_OF_LABEL[label]])
         assert distance <= 0.05, label
     # The joint touches both bones.
     for bone in ("incus", "stapes"):
-        assert lm.closest_points_on_mesh(points["KAS"], *meshes[bone])[1] <= 0.05, bone
+        assert closest_points_on_mesh(points["KAS"], *meshes[bone])[1] <= 0.05, bone
     origin, _, _ = stapes_frame(*meshes["stapes"])
     assert np.linalg.norm(points["KAR"] - origin) <= 0.05
 

@@ -63,6 +63,7 @@ from scipy.spatial import cKDTree
 
 from . import earside, frame, landmarks
 from ..mesh import massprops, triangles
+from ..mesh.distance import closest_points_on_mesh
 
 LABELS = landmarks.LABELS
 
@@ -216,7 +217,7 @@ def closest_surface_pairs(points, vertices, faces, within_mm):
         for found in cKDTree(points[candidates]).query_ball_tree(cKDTree(vertices), reach):
             close_vertices[found] = True
         local = close_vertices[faces].any(axis=1)
-        _, exact = landmarks.closest_points_on_mesh(points[candidates], vertices, faces[local])
+        _, exact = closest_points_on_mesh(points[candidates], vertices, faces[local])
         distance[candidates] = exact
     return distance
 
@@ -297,8 +298,8 @@ def joint(incus, stapes, contact_mm):
     else:
         a, b, gap = closest_pair(iv, sv)
         centre = 0.5 * (a + b)
-    on_incus, _ = landmarks.closest_points_on_mesh(centre, iv, i_f)
-    on_stapes, _ = landmarks.closest_points_on_mesh(centre, sv, sf)
+    on_incus, _ = closest_points_on_mesh(centre, iv, i_f)
+    on_stapes, _ = closest_points_on_mesh(centre, sv, sf)
     return 0.5 * (on_incus + on_stapes), {"joint_gap_mm": gap, "contact_patch_vertices": int(len(patch))}
 
 
@@ -439,7 +440,7 @@ def place(meshes, species="human", stapes_frame=None):
     points["KA1"] = extreme(iv, p)
     points["KAS"] = kas
     points["KS2"], in_section["KS2"] = _section_or_extreme(sv, sf, p, m, origin @ m - stapes["neck_rise_mm"])
-    points["KAR"], _ = landmarks.closest_points_on_mesh(origin, sv, sf)
+    points["KAR"], _ = closest_points_on_mesh(origin, sv, sf)
     for label, ok in in_section.items():
         if not ok:
             warnings.append(f"{label}: the section plane of its rule misses the bone; the bone's extreme is used")
@@ -457,10 +458,10 @@ def place(meshes, species="human", stapes_frame=None):
     faces_of = {"KH4": mf, "KH5": mf, "KH6": mf, "KH7": mf, "KA1": i_f, "KAS": i_f, "KS2": sf, "KAR": sf}
     quality = {}
     for label in LABELS:
-        _, distance = landmarks.closest_points_on_mesh(points[label], bone_of[label], faces_of[label])
+        _, distance = closest_points_on_mesh(points[label], bone_of[label], faces_of[label])
         quality[label] = {"distance_to_surface_mm": float(distance)}
     quality["KAS"].update(joint_quality)
-    _, to_stapes = landmarks.closest_points_on_mesh(kas, sv, sf)
+    _, to_stapes = closest_points_on_mesh(kas, sv, sf)
     quality["KAS"]["distance_to_stapes_mm"] = float(to_stapes)
     quality["KH7"].update(found["quality"])
     quality["KH6"]["neck_ratio"] = malleus["neck_ratio"]

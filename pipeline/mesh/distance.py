@@ -7,6 +7,13 @@ projections. :class:`SurfaceDistance` prunes the (point, triangle) pairs with
 a tree of oriented boxes (:func:`_oriented_box_tree`), so that a point meets
 about a dozen triangles on a CT-like bone (``benchmarks/bench_layers.py``).
 Lengths in mm (any consistent unit works).
+
+:func:`closest_points_on_mesh` answers the other question, where on the
+surface the nearest point is (Ericson's Voronoi regions, every triangle
+tested): for the few landmark points of :mod:`pipeline.anatomy`, which need
+the point itself. The two are checked against each other
+(``tests/test_distance.py``: the distance of the closest point equals the
+kernel's to 1e-12 of the size).
 """
 
 import numpy as np
@@ -243,3 +250,77 @@ def surface_distances(vertices_mm, faces, points_mm):
     """
     distance = SurfaceDistance(vertices_mm, faces)
     return distance(points_mm), distance.tests
+
+
+def closest_points_on_mesh(points, vertices, faces, pairs_per_chunk=1 << 20):
+    """Closest surface points of a triangle mesh and their distances (exact, brute force).
+
+    Every triangle is tested (Ericson, *Real-Time Collision Detection*,
+    5.1.5), which is fast enough for a few points on meshes of ~1e5 faces and
+    needs no spatial index.
+
+    Parameters
+    ----------
+    points : (k, 3) or (3,) float
+    vertices : (m, 3) float
+    faces : (n, 3) int
+    pairs_per_chunk : int
+        Point-triangle pairs evaluated at once (memory about 200 bytes each).
+
+    Returns
+    -------
+    closest : (k, 3) or (3,) float64
+    distance : (k,) or () float64
+    """
+    query = np.asarray(points, dtype=np.float64)
+    single = query.ndim == 1
+    query = np.atleast_2d(query)
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
+    best = np.full(len(query), np.inf)
+    closest = np.zeros_like(query)
+    # Chunks of triangles keep the (points x triangles) temporaries near
+    # pairs_per_chunk entries whatever the number of points.
+    chunk = max(1, pairs_per_chunk // len(query))
+    for start in range(0, len(tri), chunk):
+        part = tri[start:start + chunk]
+        candidate = _closest_on_triangles(query[:, None, :], part[None, :, 0], part[None, :, 1], part[None, :, 2])
+        distance = np.linalg.norm(candidate - query[:, None, :], axis=-1)
+        index = distance.argmin(axis=1)
+        rows = np.arange(len(query))
+        better = distance[rows, index] < best
+        best[better] = distance[rows, index][better]
+        closest[better] = candidate[rows, index][better]
+    return (closest[0], best[0]) if single else (closest, best)
+
+
+def _closest_on_triangles(p, a, b, c):
+    """Closest points on triangles (a, b, c) to p, broadcast over leading axes (Voronoi regions)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = _dot(ab, ap), _dot(ac, ap)
+    bp = p - b
+    d3, d4 = _dot(ab, bp), _dot(ac, bp)
+    cp = p - c
+    d5, d6 = _dot(ab, cp), _dot(ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v = np.where(denom != 0, vb / denom, 0.0)
+        w = np.where(denom != 0, vc / denom, 0.0)
+        result = a + ab * v[..., None] + ac * w[..., None]  # interior
+        # Edges (checked before vertices, which override them).
+        t_ab = np.where(d1 - d3 != 0, d1 / (d1 - d3), 0.0)
+        result = np.where(((vc <= 0) & (d1 >= 0) & (d3 <= 0))[..., None], a + ab * t_ab[..., None], result)
+        t_ac = np.where(d2 - d6 != 0, d2 / (d2 - d6), 0.0)
+        result = np.where(((vb <= 0) & (d2 >= 0) & (d6 <= 0))[..., None], a + ac * t_ac[..., None], result)
+        t_bc = np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0)
+        result = np.where(((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0))[..., None], b + (c - b) * t_bc[..., None], result)
+    result = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, result)
+    result = np.where(((d3 >= 0) & (d4 <= d3))[..., None], b, result)
+    result = np.where(((d6 >= 0) & (d5 <= d6))[..., None], c, result)
+    return result
+
+
+def _dot(u, v):
+    return np.einsum("...i,...i->...", u, v)

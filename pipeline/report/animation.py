@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core import progress
+from ..mesh import triangles
+from ..mesh.winding import winding_numbers
 from ..core.files import write_bytes_atomic
 from .drawing import drawable
 from .figure_style import ANIMATION_DPI, ANIMATION_SIZE_IN, default_style, new_figure, short_number
@@ -39,21 +41,6 @@ BODY_COLORS = {"MIC": (0.93, 0.86, 0.68), "stapes": (0.62, 0.78, 0.93)}
 ENCLOSING_OPACITY = 0.2
 
 
-def winding_number(point, vertices, faces):
-    """Generalized winding number of a closed mesh about a point: 1 inside, 0 outside.
-
-    The sum of the triangles' signed solid angles over 4 pi (Van Oosterom and
-    Strackee 1983); robust to the small defects a decimated mesh may have.
-    """
-    arms = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)] - np.asarray(point, dtype=np.float64)
-    a, b, c = arms[:, 0], arms[:, 1], arms[:, 2]
-    la, lb, lc = (np.linalg.norm(v, axis=1) for v in (a, b, c))
-    numerator = np.einsum("ij,ij->i", a, np.cross(b, c))
-    denominator = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", a, c) * lb
-                   + np.einsum("ij,ij->i", b, c) * la)
-    return float(np.sum(2.0 * np.arctan2(numerator, denominator)) / (4.0 * np.pi))
-
-
 def body_opacities(bodies_geometry, model_input, opacity=None):
     """Opacity per body: ``opacity`` if given, else 1, or :data:`ENCLOSING_OPACITY`
     for a body whose mesh encloses another body's centre of gravity."""
@@ -63,17 +50,14 @@ def body_opacities(bodies_geometry, model_input, opacity=None):
     for body, (vertices, faces) in bodies_geometry.items():
         others = [1e3 * np.asarray(model_input["bodies"][other]["center_of_mass"], dtype=np.float64)
                   for other in bodies_geometry if other != body]
-        encloses = any(abs(winding_number(c, vertices, faces)) > 0.5 for c in others)
+        encloses = bool(others) and bool((np.abs(winding_numbers(vertices, faces, np.array(others))) > 0.5).any())
         result[body] = ENCLOSING_OPACITY if encloses else 1.0
     return result
 
 
 def _shading(vertices, faces, color, light, opacity=1.0):
     """Face colours (RGBA) lit from ``light`` (unit); two-sided, so a flipped face is lit too."""
-    tri = vertices[faces]
-    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    lengths = np.linalg.norm(normals, axis=1)
-    normals /= np.where(lengths > 0, lengths, 1.0)[:, None]
+    normals = triangles.normals(vertices[faces])
     intensity = 0.35 + 0.65 * np.abs(normals @ light)
     rgb = np.clip(np.outer(intensity, color), 0.0, 1.0)
     return np.column_stack([rgb, np.full(len(faces), float(opacity))])

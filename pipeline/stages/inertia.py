@@ -42,6 +42,7 @@ from ..anatomy import frame
 from ..mesh import massprops
 from ..dynamics.bodies import anatomical_moments, model_bodies, record_in_frame, to_si
 from ..core.errors import UserError, warn
+from ..mesh.distance import closest_points_on_mesh
 from ..mesh.stl import load_mesh
 
 STAGE = "05_inertia"
@@ -432,7 +433,7 @@ def landmark_record(points, placed, meshes, source):
     else:
         quality, warnings = {}, []
         for label, point in points.items():
-            _, distance = landmarks.closest_points_on_mesh(point, *meshes[bone_of[label]])
+            _, distance = closest_points_on_mesh(point, *meshes[bone_of[label]])
             quality[label] = {"distance_to_surface_mm": float(distance)}
             if distance > 0.2:
                 warnings.append(f"{label}: the hand-placed point is {distance:.2f} mm off the {bone_of[label]}'s surface")
