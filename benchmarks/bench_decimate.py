@@ -56,6 +56,7 @@ def main(argv=None):
     import fast_simplification
 
     from pipeline.stages import decimate
+    from pipeline.mesh import decimation
     from pipeline.mesh.stl import load_mesh, write_stl
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -77,7 +78,7 @@ def main(argv=None):
         vertices, faces, _ = load_mesh(source)  # the float32 round trip the stage sees
         print(f"mesh: {what}, {len(faces):,} faces, target {args.target_faces:,}")
 
-        def bare(agg=decimate.AGGRESSIVENESS):
+        def bare(agg=decimation.AGGRESSIVENESS):
             return fast_simplification.simplify(vertices, faces.astype(np.int32), target_count=args.target_faces,
                                                 agg=agg, preserve_border=True)
 

@@ -59,7 +59,8 @@ def synthetic_stapes():
 
 
 def stapes_meshes():
-    from pipeline.stages import decimate, repair, sample_ct
+    from pipeline.stages import repair, sample_ct
+    from pipeline.mesh import decimation
     from pipeline.mesh import voxels
     from pipeline.mesh.stl import load_mesh
 
@@ -67,7 +68,7 @@ def stapes_meshes():
     with tempfile.TemporaryDirectory() as tmp:
         sample_ct.run(REPO / "raw_ct" / "openear-alpha", Path(tmp) / "ct", voxel_mm=0.02, seed=SEED)
         vertices, faces, _ = load_mesh(Path(tmp) / "ct" / "stapes.stl")
-    vertices, faces, _ = decimate.decimate(vertices, faces, 50_000)
+    vertices, faces, _ = decimation.decimate(vertices, faces, 50_000)
     vertices, faces, _ = repair.repair(vertices, faces)
     meshes["CT-like stapes, 50k"] = (vertices, faces)
     smooth = synthetic_stapes()

@@ -107,13 +107,14 @@ RHO_C, RHO_T = DEFAULTS["layers"]["cortical_density_mg_mm3"], DEFAULTS["layers"]
 
 def ct_malleus(n_faces):
     """The CT-like malleus of the module docstring, closed, in mm."""
-    from pipeline.stages import decimate, repair, sample_ct
+    from pipeline.stages import repair, sample_ct
+    from pipeline.mesh import decimation
     from pipeline.mesh.stl import load_mesh
 
     with tempfile.TemporaryDirectory() as tmp:
         sample_ct.run(REPO / "raw_ct" / "openear-alpha", Path(tmp) / "ct", voxel_mm=0.02, seed=SEED)
         vertices, faces, _ = load_mesh(Path(tmp) / "ct" / "malleus.stl")
-    vertices, faces, _ = decimate.decimate(vertices, faces, n_faces)
+    vertices, faces, _ = decimation.decimate(vertices, faces, n_faces)
     vertices, faces, _ = repair.repair(vertices, faces)
     return vertices, faces
 

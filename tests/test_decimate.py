@@ -7,6 +7,7 @@ import pytest
 import trimesh
 
 from pipeline.stages import decimate
+from pipeline.mesh import decimation
 from pipeline.mesh import massprops, topology
 from pipeline.core.errors import UserError
 from pipeline.mesh.stl import load_mesh, write_stl
@@ -35,7 +36,7 @@ def test_stair_stepped_sphere_lands_on_target_and_keeps_shape():
     vertices, faces = voxel_sphere(0.012)
     assert len(faces) > 200_000
     target = 20_000
-    v2, f2, passes = decimate.decimate(vertices, faces, target)
+    v2, f2, passes = decimation.decimate(vertices, faces, target)
     assert abs(len(f2) / target - 1) <= 0.05
     exact_volume = 4 / 3 * np.pi
     exact_moment = 2 / 5 * exact_volume  # unit density, R = 1
@@ -51,7 +52,7 @@ def test_default_aggressiveness_would_lose_volume():
 
     vertices, faces = uv_sphere(400)
     v7, f7 = fast_simplification.simplify(vertices, faces.astype(np.int32), target_count=20_000)
-    ours, f_ours, _ = decimate.decimate(vertices, faces, 20_000)
+    ours, f_ours, _ = decimation.decimate(vertices, faces, 20_000)
     exact = 4 / 3 * np.pi
     loss_default = abs(massprops.volume_integrals(v7, f7, np.zeros(3))[0] / exact - 1)
     loss_ours = abs(massprops.volume_integrals(ours, f_ours, np.zeros(3))[0] / exact - 1)
@@ -63,7 +64,7 @@ def test_boundary_loops_are_kept_exactly():
     centers = [[1, 0, 0], [0, 1, 0], [0, 0, -1]]
     vertices, faces = punch(vertices, faces, centers, 0.15)
     loops_in = topology.boundary_loops(faces, len(vertices))
-    v2, f2, _ = decimate.decimate(vertices, faces, 5_000)
+    v2, f2, _ = decimation.decimate(vertices, faces, 5_000)
     loops_out = topology.boundary_loops(f2, len(v2))
     assert len(loops_out) == len(loops_in) == 3
     ring_in = sorted(map(tuple, np.round(np.concatenate([vertices[l] for l in loops_in]), 12)))
@@ -74,7 +75,7 @@ def test_boundary_loops_are_kept_exactly():
 def test_torus_genus_and_moments_survive():
     vertices, faces = torus(1.0, 0.3, 400, 120)
     before = massprops.mass_properties(vertices, faces)
-    v2, f2, _ = decimate.decimate(vertices, faces, 8_000)
+    v2, f2, _ = decimation.decimate(vertices, faces, 8_000)
     after = massprops.mass_properties(v2, f2)
     assert topology.euler_characteristic(f2, len(v2)) == 0
     assert abs(after["volume_mm3"] / before["volume_mm3"] - 1) < 5e-3
@@ -83,7 +84,7 @@ def test_torus_genus_and_moments_survive():
 
 def test_mesh_under_target_passes_through_unchanged():
     vertices, faces = icosphere(3)
-    v2, f2, passes = decimate.decimate(vertices, faces, 50_000)
+    v2, f2, passes = decimation.decimate(vertices, faces, 50_000)
     assert passes == []
     assert np.array_equal(v2, vertices) and np.array_equal(f2, faces)
 

@@ -18,7 +18,8 @@ import pytest
 from conftest import SAMPLE, random_rotation
 from pipeline.dynamics import assembly
 from pipeline.dynamics.modes import undamped_modes
-from pipeline.stages import decimate, ingest, repair
+from pipeline.stages import ingest, repair
+from pipeline.mesh import decimation
 from pipeline.anatomy import markups
 from pipeline.mesh import massprops, segmentation, voxels
 from pipeline.core.errors import UserError
@@ -169,7 +170,7 @@ def test_label_map_route_gives_the_stl_route_first_frequency(openear, ingested):
     _, meshes, _, _ = ingested
     # The stapes through stages 02 and 03, as the pipeline runs them, to a size at which the footplate
     # fit is quick (5,000 faces, from 53,000; the fit takes 5 s on the full surface).
-    vertices, faces, _ = repair.repair(*decimate.decimate(*meshes["stapes"], 5000)[:2])
+    vertices, faces, _ = repair.repair(*decimation.decimate(*meshes["stapes"], 5000)[:2])
     f1 = first_frequency({**meshes, "stapes": (vertices, faces)}, points)
     assert f1 == pytest.approx(stl_f1, rel=1e-2)
 

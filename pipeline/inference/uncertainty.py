@@ -35,12 +35,12 @@ Mass, first and second moments of a bone are linear in the two densities
 once shell and core are split: ``rho_c (bone - core) + rho_t core``
 (:mod:`pipeline.stages.layers`). The core depends on the thickness fraction f; its
 volume integrals are precomputed at a few fractions (``layer_splits.json``:
-:data:`pipeline.stages.inertia.SPLIT_FRACTIONS` and the specimen's own, recorded by
+:data:`pipeline.mesh.layer_splits.SPLIT_FRACTIONS` and the specimen's own, recorded by
 stage 05 and completed by the uq stage) and interpolated quadratically in f
 through f = 0, where the core is the whole bone, and the splits
 (:func:`_interpolate`). The error of that interpolation is measured
 (:func:`thickness_interpolation_error`) against a split at
-:data:`pipeline.stages.inertia.SPLIT_CHECK_FRACTION` that is never a node.
+:data:`pipeline.mesh.layer_splits.SPLIT_CHECK_FRACTION` that is never a node.
 
 Sampling
 --------

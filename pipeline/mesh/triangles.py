@@ -26,10 +26,12 @@ def cross(triangles):
     -------
     (n, 3) float
         ``(b - a) x (c - a)``, L^2: along the normal, with length twice the
-        area.
+        area; NaN or infinite for non-finite corners, without a warning (the
+        readers refuse such files in one line; a writer still writes them).
     """
     triangles = np.asarray(triangles)
-    return np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
 
 
 def area(triangles=None, crosses=None, sum=False):

@@ -26,7 +26,7 @@ BONE_BODY = {"malleus": "MIC", "incus": "MIC", "mic": "MIC", "stapes": "stapes"}
 
 def drawing_mesh(vertices, faces, target_faces=DRAWING_FACES):
     """A copy with about ``target_faces`` faces (quadric decimation, agg 3), or the mesh if smaller."""
-    from ..stages.decimate import decimate
+    from ..mesh.decimation import decimate
 
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)

@@ -23,7 +23,7 @@ Writes ``uq.json`` (:func:`pipeline.inference.uncertainty.document` plus the bud
 sources and where the model came from), ``uq.md``, ``uq_histograms.png``,
 ``uq_sobol.png``, ``uq_band.png``, for a specimen with meshes
 ``layer_splits.json`` (stage 05's splits completed by
-:func:`pipeline.stages.inertia.complete_layer_splits`: the stapes at 5 % and the
+:func:`pipeline.mesh.layer_splits.complete_layer_splits`: the stapes at 5 % and the
 check split at 7.5 %, about 6 s) and ``manifest.json``; a stage folder is
 built aside and swapped in whole (:func:`pipeline.core.files.write_stage`).
 """
@@ -111,13 +111,15 @@ def specimen_context(specimen, out_root="outputs"):
         if not splits_path.is_file():
             raise UserError(stage_root / "05_inertia", "no layer_splits.json (made by an older version): re-run "
                                                        f"`python -m pipeline inertia --specimen {specimen.root}`")
-        from .inertia import complete_layer_splits
+        from ..mesh.layer_splits import complete_layer_splits
+        from ..mesh.stl import load_mesh
 
         inputs += [splits_path, stage_root / "05_inertia" / "frame.json",
                    *sorted((stage_root / "03_repair").glob("*.stl"))]
         # The splits stage 05 did not make (the stapes at 5 %) and the check split, on a coarse grid.
-        splits = complete_layer_splits(files.read_json(splits_path), stage_root / "03_repair",
-                                       files.read_json(stage_root / "05_inertia" / "frame.json"))
+        recorded = files.read_json(splits_path)
+        meshes = {bone: load_mesh(stage_root / "03_repair" / f"{bone}.stl", "mm")[:2] for bone in recorded["bones"]}
+        splits = complete_layer_splits(recorded, meshes, files.read_json(stage_root / "05_inertia" / "frame.json"))
     landmarks_path = stage_root / "05_inertia" / "landmarks.json"
     distances = None
     if landmarks_path.is_file():
