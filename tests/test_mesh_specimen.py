@@ -1,0 +1,288 @@
+"""Stages 01 -> 07 on a small real mesh specimen: OpenEar ALPHA's bones and landmarks in a tmp folder.
+
+The other end-to-end tests of stages 06 and 07 run gp-seed, which has no
+meshes; here the bodies come from stage 05's bodies.json and the landmarks
+are turned from the mesh into the model frame (pipeline/stages/model.py),
+and the check report reads stages 03 and 05 (pipeline/stages/check.py).
+
+Every expected value is derived here, independently of the pipeline: the
+bone volumes from the STL files (trimesh), the densities from the seed's
+Table 4.2 simulation c, unit conversions by hand, the MIC by the
+parallel-axis theorem, the lever ratio from the landmarks file, the
+frequencies by scipy's eigh; and a rigidly moved copy of the specimen must
+give the same model.
+
+To keep the run short (about 15-20 s for both specimens on an idle machine)
+stage 02 decimates to 2000 faces a bone, stage 04 uses a 0.05 mm grid
+(t/2-t/5 instead of t/10; it warns so) and stage 05 the grid pair t/2, t/1
+for the Table 4.2 cores; no [uq], no [fit].
+"""
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+import scipy.linalg
+import trimesh
+
+from conftest import REPO, SAMPLE, random_rotation
+from pipeline.cli import main
+from pipeline.core.specimen import load_specimen
+from pipeline.stages import inertia, layers
+
+SPECIMEN_TOML = """species = "human"
+mesh_units = "mm"
+
+[decimate]
+target_faces = 2000
+
+[uq]
+run = false
+"""
+BONES = ("malleus", "incus", "stapes")
+VOXEL_MM = 0.05
+VOXELS_PER_THICKNESS = 2
+#: Floor of a tolerance where only round-off separates the two sides (about 50 ulp): 3x a measured
+#: error of 0 or 1 ulp would fail on another platform's summation order.
+ROUNDOFF = 1e-14
+SIMULATION_C = tomllib.loads((REPO / "pipeline" / "core" / "seed_tables" / "table_4_2.toml").read_text())["simulations"]["c"]
+
+
+def rigid_motion(seed=11):
+    rotation = random_rotation(np.random.default_rng(seed))
+    return rotation, np.array([12.5, -31.0, 4.25])  # mm
+
+
+def make_specimen(folder, motion=None):
+    """The OpenEar bones and landmarks (mesh coordinates, LPS = the meshes'), optionally moved rigidly."""
+    folder.mkdir(parents=True)
+    for bone in BONES:
+        mesh = trimesh.load(SAMPLE / f"{bone}.stl", process=False)
+        if motion is not None:
+            matrix = np.eye(4)
+            matrix[:3, :3], matrix[:3, 3] = motion
+            mesh.apply_transform(matrix)
+        mesh.export(folder / f"{bone}.stl")
+    document = json.loads((SAMPLE / "landmarks.mrk.json").read_text())
+    if motion is not None:
+        rotation, shift = motion
+        for markup in document["markups"]:
+            assert markup["coordinateSystem"] == "LPS"
+            for point in markup["controlPoints"]:
+                point["position"] = (rotation @ np.asarray(point["position"], dtype=float) + shift).tolist()
+    (folder / "landmarks.mrk.json").write_text(json.dumps(document))
+    (folder / "specimen.toml").write_text(SPECIMEN_TOML)
+    return folder
+
+
+def run_stages(folder, out_root, check=True):
+    def cli(*argv):
+        assert main([*argv, "--specimen", str(folder), "--out-root", str(out_root)]) == 0, argv
+
+    for stage in ("ingest", "decimate", "repair"):
+        cli(stage)
+    specimen = load_specimen(folder)
+    layers.run_specimen(specimen, out_root, voxel_mm=VOXEL_MM)
+    root = out_root / folder.name
+    # As inertia.run_specimen, with a coarser grid for the Table 4.2 cores stage 04 did not make
+    # (the CLI's --voxels-per-thickness is ignored with --specimen).
+    inertia.run(root / "03_repair", root / "04_layers", root / "05_inertia", voxels_per_thickness=VOXELS_PER_THICKNESS,
+                landmarks_path=folder / "landmarks.mrk.json", extra_inputs=[specimen.toml_path], species="human",
+                title=folder.name)
+    cli("model")
+    if check:
+        cli("check")
+    return root
+
+
+def read(path):
+    return json.loads(path.read_text())
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("mesh_specimen")
+    original = run_stages(make_specimen(base / "raw" / "alpha"), base / "out")
+    moved = run_stages(make_specimen(base / "raw" / "alpha-moved", rigid_motion()), base / "out", check=False)
+    return {"original": original, "moved": moved}
+
+
+def landmarks_mm(root):
+    """Label -> position (mm, mesh coordinates) read from the specimen's file without the pipeline."""
+    document = read(root.parents[1] / "raw" / root.name / "landmarks.mrk.json")
+    return {p["label"]: np.asarray(p["position"], dtype=float) for m in document["markups"] for p in m["controlPoints"]}
+
+
+def distance_to_line(point, a, b):
+    u = (b - a) / np.linalg.norm(b - a)
+    r = point - a
+    return np.linalg.norm(r - (r @ u) * u)
+
+
+def combine(records):
+    """Mass, centre of mass and inertia about it of rigidly joined bodies (mg, mm, mg*mm^2): parallel axes."""
+    mass = sum(r["mass_mg"] for r in records)
+    center = sum(r["mass_mg"] * np.asarray(r["center_of_mass_mm"]) for r in records) / mass
+    tensor = np.zeros((3, 3))
+    for r in records:
+        d = np.asarray(r["center_of_mass_mm"]) - center
+        tensor += np.asarray(r["inertia_mg_mm2"]) + r["mass_mg"] * (d @ d * np.eye(3) - np.outer(d, d))
+    return mass, center, tensor
+
+
+def undamped_frequencies_hz(model_path):
+    """sqrt(w^2) / 2 pi of K v = w^2 M v (K may be non-symmetric: the general eigenproblem), ascending."""
+    model = read(model_path)
+    w2 = scipy.linalg.eigvals(np.asarray(model["K"]), np.asarray(model["M"]))
+    assert np.all(np.abs(w2.imag) <= 1e-9 * np.abs(w2)) and np.all(w2.real > 0)
+    return np.sort(np.sqrt(w2.real)) / (2 * np.pi)
+
+
+def test_bone_masses_are_two_densities_on_the_stage_03_and_04_volumes(runs):
+    root = runs["original"]
+    bones = read(root / "05_inertia" / "bodies.json")["bones"]
+    assert set(bones) == set(BONES)
+    rho_c, rho_t = SIMULATION_C["cortical_density_mg_mm3"], SIMULATION_C["trabecular_density_mg_mm3"]
+    assert rho_t < rho_c
+    for bone in BONES:
+        whole = trimesh.load(root / "03_repair" / f"{bone}.stl")
+        core = trimesh.load(root / "04_layers" / f"{bone}_core.stl")
+        assert whole.is_watertight and core.is_watertight and 0 < core.volume < whole.volume
+        mass = rho_c * (whole.volume - core.volume) + rho_t * core.volume
+        # measured 4.4e-16 (2026-12-14): both read the same float32 STL; ROUNDOFF, not 3x, since the
+        # summation order differs between trimesh and the pipeline
+        assert bones[bone]["mass_mg"] == pytest.approx(mass, rel=ROUNDOFF), bone
+        assert bones[bone]["volume_mm3"] == pytest.approx(whole.volume, rel=ROUNDOFF), bone
+
+
+def test_mic_is_malleus_and_incus_joined(runs):
+    document = read(runs["original"] / "05_inertia" / "bodies.json")
+    mass, center, tensor = combine([document["bones"]["malleus"], document["bones"]["incus"]])
+    mic = document["bodies"]["MIC"]
+    # measured 0 (2026-12-14)
+    assert mic["mass_mg"] == pytest.approx(mass, rel=ROUNDOFF)
+    np.testing.assert_allclose(mic["center_of_mass_mm"], center, rtol=0, atol=ROUNDOFF * np.abs(center).max())
+    np.testing.assert_allclose(mic["inertia_mg_mm2"], tensor, rtol=0, atol=ROUNDOFF * np.abs(tensor).max())
+    stapes = document["bodies"]["stapes"]
+    assert stapes["mass_mg"] == pytest.approx(document["bones"]["stapes"]["mass_mg"], rel=ROUNDOFF)
+
+
+def test_model_bodies_are_stage_05s_in_si(runs):
+    root = runs["original"]
+    bodies = read(root / "05_inertia" / "bodies.json")["bodies"]
+    model_bodies = read(root / "06_model" / "model_input.json")["bodies"]
+    assert set(model_bodies) == {"MIC", "stapes"}
+    for name, body in bodies.items():
+        si = model_bodies[name]
+        assert si["mass"] == pytest.approx(body["mass_mg"] * 1e-6, rel=1e-14)  # mg -> kg
+        np.testing.assert_allclose(si["center_of_mass"], np.asarray(body["center_of_mass_mm"]) * 1e-3, rtol=1e-14, atol=0)
+        # mg*mm^2 -> kg*m^2: 1e-6 * (1e-3)^2
+        np.testing.assert_allclose(si["inertia"], np.asarray(body["inertia_mg_mm2"]) * 1e-12, rtol=1e-14, atol=1e-30)
+    assembled = read(root / "06_model" / "model.json")
+    M = np.asarray(assembled["M"])
+    assert np.diag(M)[:3] == pytest.approx([model_bodies["MIC"]["mass"]] * 3, rel=1e-14)
+
+
+def test_markers_are_the_landmarks_turned_into_the_model_frame(runs):
+    root = runs["original"]
+    model_frame = read(root / "05_inertia" / "bodies.json")["frame"]
+    origin = np.asarray(model_frame["origin_mm"])
+    rows = np.asarray(model_frame["rotation_rows_xyz_in_mesh"])
+    np.testing.assert_allclose(rows @ rows.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(rows) == pytest.approx(1.0, abs=1e-12)  # proper: the ear side survives
+    markers = read(root / "06_model" / "model_input.json")["markers"]
+    points = landmarks_mm(root)
+    for label, position in markers.items():
+        expected = rows @ (points[label] - origin) * 1e-3  # mm -> m
+        # measured 0 (2026-12-14)
+        np.testing.assert_allclose(position, expected, rtol=0, atol=ROUNDOFF * 1e-2, err_msg=label)  # ~1e-2 m
+    # The frame is the stapes': the footplate centre (KAR) near the origin, the head (KAS) up the piston axis -y.
+    assert np.linalg.norm(markers["KAR"]) < 0.1e-3
+    head = np.asarray(markers["KAS"]) - np.asarray(markers["KAR"])
+    assert head[1] < 0 and abs(head[1]) > 0.9 * np.linalg.norm(head)
+    assert markers["KH5"][0] > markers["KA1"][0]  # x anterior: KA1 -> KH5
+
+
+def test_check_report_masses_and_moments_are_stage_05s(runs):
+    root = runs["original"]
+    document = read(root / "05_inertia" / "bodies.json")
+    report = read(root / "07_check" / "report.json")
+    bones, bodies = document["bones"], document["bodies"]
+    table = {entry["name"]: entry for entry in report["bodies"]}
+    for bone in BONES:
+        assert table[bone]["mass_mg"] == pytest.approx(bones[bone]["mass_mg"], rel=1e-12)
+    for name in ("MIC", "stapes"):
+        assert table[f"{name} (model body)"]["mass_mg"] == pytest.approx(bodies[name]["mass_mg"], rel=1e-12)
+    rows = {}
+    for row in report["rows"]:
+        rows.setdefault(row["check"], []).append(row)
+    four_digits = 5e-4  # the report's values are rounded to 4 significant digits
+    seen = 0
+    for bone in BONES:
+        whole = trimesh.load(root / "03_repair" / f"{bone}.stl")
+        for row in rows.get(f"{bone} mass (mg)", []):
+            assert row["value"] == pytest.approx(bones[bone]["mass_mg"], rel=four_digits), bone
+            seen += 1
+        for row in rows.get(f"{bone} volume (mm^3)", []):
+            assert row["value"] == pytest.approx(whole.volume, rel=four_digits), bone
+            seen += 1
+    assert seen >= 4  # the human table has masses and volumes of the three bones
+    mic_smallest = np.linalg.eigvalsh(np.asarray(bodies["MIC"]["inertia_mg_mm2"])).min()
+    (row,) = rows["MIC smallest principal moment (mg*mm^2)"]
+    assert row["value"] == pytest.approx(mic_smallest, rel=four_digits)
+    (row,) = rows["stapes mass / MIC mass"]
+    assert row["value"] == pytest.approx(bodies["stapes"]["mass_mg"] / bodies["MIC"]["mass_mg"], rel=four_digits)
+    assert report["numerical_failures"] == 0
+
+
+def test_lever_ratio_is_the_landmarks_distances_from_the_hinge(runs):
+    root = runs["original"]
+    points = landmarks_mm(root)
+    # docs/design.md: the hinge is the line through KH5 (lig. mallei anterius) and KA1 (lig. incudis
+    # posterius); L1 the umbo's (KH7) distance from it, L2 the incus tip's (KAS, on the stapes head).
+    l1 = distance_to_line(points["KH7"], points["KH5"], points["KA1"])
+    l2 = distance_to_line(points["KAS"], points["KH5"], points["KA1"])
+    lever = read(root / "06_model" / "lever_ratio.json")
+    # measured 2.2e-16 (2026-12-14): rotation and mm -> m only
+    assert lever["L1_m"] == pytest.approx(l1 * 1e-3, rel=ROUNDOFF)
+    assert lever["L2_m"] == pytest.approx(l2 * 1e-3, rel=ROUNDOFF)
+    report = read(root / "07_check" / "report.json")
+    assert report["lever_ratio"] == pytest.approx(l1 / l2, rel=ROUNDOFF)
+    (row,) = [r for r in report["rows"] if r["check"] == "lever ratio L1/L2 (anatomical)"]
+    assert row["value"] == pytest.approx(l1 / l2, rel=5e-4)
+
+
+def test_report_frequencies_are_the_undamped_pencils(runs):
+    root = runs["original"]
+    report = read(root / "07_check" / "report.json")
+    expected = undamped_frequencies_hz(root / "06_model" / "model.json")[:3]
+    # measured 0 (2026-12-14: the same LAPACK routine); an eigensolver's round-off depends on the
+    # platform's LAPACK, so a margin of 1e-12 is left
+    np.testing.assert_allclose(report["first_three_frequencies_hz"], expected, rtol=1e-12)
+
+
+def test_a_rigidly_moved_specimen_gives_the_same_model(runs):
+    original, moved = runs["original"], runs["moved"]
+    ours = undamped_frequencies_hz(original / "06_model" / "model.json")
+    theirs = undamped_frequencies_hz(moved / "06_model" / "model.json")
+    # Stage 04's grid is axis-aligned: turned, the bone falls on other voxels, and the cores differ by
+    # their discretization error (h = 0.05 mm here). measured 1.27e-5 (2026-12-14)
+    np.testing.assert_allclose(theirs[:3], ours[:3], rtol=4e-5)
+    a = read(original / "06_model" / "model_input.json")
+    b = read(moved / "06_model" / "model_input.json")
+    for name in ("MIC", "stapes"):
+        # measured 2.7e-5 (stapes), 1.3e-5 (MIC) (2026-12-14)
+        assert b["bodies"][name]["mass"] == pytest.approx(a["bodies"][name]["mass"], rel=8e-5)
+        # the principal moments: measured 1.1e-4 (stapes), 3.7e-5 (MIC) (2026-12-14)
+        np.testing.assert_allclose(np.linalg.eigvalsh(b["bodies"][name]["inertia"]),
+                                   np.linalg.eigvalsh(a["bodies"][name]["inertia"]), rtol=3e-4)
+    # the landmarks move exactly with the meshes: measured 2.2e-16 (2026-12-14)
+    assert read(moved / "06_model" / "lever_ratio.json")["ratio"] == pytest.approx(
+        read(original / "06_model" / "lever_ratio.json")["ratio"], rel=ROUNDOFF)
+    # In the model frame (the stapes' own) the markers are where they were: measured 4.6e-10 m (2026-12-14),
+    # the frame fitted to the turned stapes mesh
+    for label, position in a["markers"].items():
+        np.testing.assert_allclose(b["markers"][label], position, rtol=0, atol=1.4e-9, err_msg=label)
+    assert b["ear"]["side"] == a["ear"]["side"]
+
