@@ -63,11 +63,21 @@ def test_sample_specimen(tmp_path):
     bones = document["bones"]
     assert {b: bones[b]["format"] for b in bones} == {"malleus": "binary", "incus": "ascii", "stapes": "binary"}
     assert {b: bones[b]["genus"] for b in bones} == {"malleus": 0, "incus": 0, "stapes": 1}
-    assert bones["malleus"]["faces"] == 3996 and bones["stapes"]["faces"] == 2000
-    assert bones["incus"]["signed_volume_mm3"] == pytest.approx(21.01, abs=0.01)
+    # The files' own triangles and volumes (trimesh, independently of the pipeline's readers), and the
+    # density specimen.toml states.
+    import tomllib
+
+    import trimesh
+
+    density = tomllib.loads((SAMPLE / "specimen.toml").read_text())["massprops"]["density_mg_mm3"]
     masses = json.loads((out / "massprops.json").read_text())
-    assert masses["density_mg_mm3"] == 2.2
-    assert masses["bones"]["malleus"]["mass_mg"] == pytest.approx(2.2 * 17.662, rel=1e-4)
+    assert masses["density_mg_mm3"] == density
+    for bone in ("malleus", "incus", "stapes"):
+        source = trimesh.load(SAMPLE / f"{bone}.stl", process=False)
+        assert bones[bone]["faces"] == len(source.faces), bone
+        # measured 4.4e-16 (2026-12-14); round-off only (both sum the same float32 triangles), a floor of 1e-14
+        assert bones[bone]["signed_volume_mm3"] == pytest.approx(source.volume, rel=1e-14), bone
+        assert masses["bones"][bone]["mass_mg"] == pytest.approx(density * source.volume, rel=1e-14), bone
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["stage"] == "01_ingest"
     inputs = {item["path"].rsplit("/", 1)[-1]: item["sha256"] for item in manifest["inputs"]}
@@ -133,4 +143,4 @@ def test_specimen_with_glb_and_ply_bones_in_cm(tmp_path):
     reference = ingest.mesh_report(*stl.load_mesh(SAMPLE / "malleus.stl")[:2])
     assert bones["malleus"]["signed_volume_mm3"] == pytest.approx(reference["signed_volume_mm3"], rel=1e-6)
     triangles, fmt = stl.read_stl(tmp_path / "out" / "cad-ear" / "01_ingest" / "malleus.stl")
-    assert fmt == "binary" and len(triangles) == 3996
+    assert fmt == "binary" and len(triangles) == len(trimesh.load(SAMPLE / "malleus.stl", process=False).faces)
