@@ -16,6 +16,11 @@ from conftest import REPO, SAMPLE, random_rotation
 
 GP = REPO / "raw_ct" / "gp-seed"
 
+#: The reference sound pressure of dB SPL, 20 uPa (ISO 80000-8), and the seed's own derivation of the
+#: excitation (section 4.4): 94 dB SPL on a 23.9 mm^2 effective tympanic membrane.
+P_REF = 20e-6
+SEED_FORCE = P_REF * 10 ** (94 / 20) * 23.9e-6  # N (1.0024 Pa on 23.9e-6 m^2)
+
 
 def test_eq_4_5_factor_from_table_4_5():
     result = parameters.scale_factor("human", "guinea-pig")
@@ -29,7 +34,10 @@ def test_eq_4_5_factor_from_table_4_5():
 
 def test_scale_cli_prints_the_factor(cli):
     result = cli("scale", "--from", "human", "--to", "guinea-pig")
-    assert result.status == 0 and "5.838" in result.out and "rounds to 6" in result.out
+    human = 6.44e-10 + 2.4e-10 + 1.625e-10 + 2.7e-11  # Table 4.5, as in test_eq_4_5_factor_from_table_4_5
+    gp = 2.54e-11 + 12.37e-12 + 8e-12 + 2e-13
+    factor = (1000 / 2000) ** 2 * human / gp
+    assert result.status == 0 and f"{factor:.3f}" in result.out and "rounds to 6" in result.out
     assert cli("scale", "--json").json()["per_element"]["incus"] == pytest.approx(0.25 * 2.7e-11 / 2e-13)
     assert cli("scale", "--from", "mouse").status == 2
 
@@ -57,12 +65,14 @@ def test_table_4_6_keeps_the_annular_ligament_as_printed():
 
 
 def test_spl_excitation_and_the_table_4_7_defect():
-    assert parameters.force_from_spl(94, 23.9) == pytest.approx(2.40e-5, rel=2e-3)
-    assert parameters.spl_from_force(0.748e-6, 23.9) == pytest.approx(64, abs=0.2)
+    # measured 3.3e-16 and 0 dB (2026-12-14): the same closed form; round-off floors
+    assert parameters.force_from_spl(94, 23.9) == pytest.approx(SEED_FORCE, rel=1e-14)
+    assert parameters.spl_from_force(0.748e-6, 23.9) == pytest.approx(20 * np.log10(0.748e-6 / 23.9e-6 / P_REF), abs=1e-12)
+    assert parameters.spl_from_force(SEED_FORCE, 23.9) == pytest.approx(94, abs=1e-12)  # the inverse
     assert parameters.excitation()["amplitude"] == 0.748e-6
     # The gp-seed default is the seed's own derivation, 94 dB on 23.9 mm^2, not the printed force.
     document, _ = model.specimen_model_input(load_specimen(GP), REPO / "outputs")
-    assert document["excitation"]["amplitude"] == pytest.approx(2.396e-5, rel=1e-3)
+    assert document["excitation"]["amplitude"] == pytest.approx(SEED_FORCE, rel=1e-14)  # measured 0 (2026-12-14)
 
 
 def test_markers_follow_the_stage_05_frame():
@@ -106,7 +116,7 @@ def test_model_cli_on_files_and_spl(cli, tmp_path):
     result = cli("model", "--input", source, "-o", tmp_path / "model.json", "--spl-db", 94, "--tm-area-mm2", 23.9, "--json")
     assert result.status == 0, result.err
     written = json.loads((tmp_path / "model.json").read_text())
-    assert written["excitation"]["amplitude_N"] == pytest.approx(2.396e-5, rel=1e-3)
+    assert written["excitation"]["amplitude_N"] == pytest.approx(SEED_FORCE, rel=1e-14)  # measured 0 (2026-12-14)
     assert "94 dB SPL" in written["excitation"]["amplitude_source"]
     assert len(written["coordinates"]) == 9 and np.asarray(written["K"]).shape == (9, 9)
 
