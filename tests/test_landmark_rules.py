@@ -112,10 +112,16 @@ def test_a_gap_at_the_joint_is_warned_not_refused(openear):
 def test_an_implausible_lever_ratio_is_warned(openear, monkeypatch):
     meshes, result = openear
     assert not any("lever ratio" in line for line in result["warnings"])
-    # The same chain judged against a reference of 10 (band 5-20): its 1.59 is implausible and said so.
+    # The same chain judged against a reference of 10 (band 5-20): its ratio (about 1.6, the umbo's and the
+    # incus tip's distances from the line KH5-KA1, computed here) is implausible and said so.
+    points = {label: np.asarray(p, dtype=float) for label, p in result["points"].items()}
+    axis = (points["KA1"] - points["KH5"]) / np.linalg.norm(points["KA1"] - points["KH5"])
+    arm = {label: np.linalg.norm(np.cross(points[label] - points["KH5"], axis)) for label in ("KH7", "KAS")}
+    ratio = arm["KH7"] / arm["KAS"]
+    assert not 10 / 2 <= ratio <= 10 * 2
     monkeypatch.setitem(landmark_rules.LEVER_REFERENCE, "human", 10.0)
     warned = landmark_rules.place(meshes)
-    assert [line for line in warned["warnings"] if line.startswith("lever ratio L1/L2 = 1.59")]
+    assert [line for line in warned["warnings"] if line.startswith(f"lever ratio L1/L2 = {ratio:.2f} is outside")]
 
 
 def test_specimen_file_takes_precedence_over_the_rules(tmp_path):

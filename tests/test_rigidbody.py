@@ -1,11 +1,17 @@
 """The rigid-body validity test on closed forms and on the seed's Table 4.3."""
 
+import tomllib
+
 import numpy as np
 import pytest
 
 from pipeline.dynamics import rigidbody
 from pipeline.core import seed
 from pipeline.core.errors import UserError
+
+from conftest import REPO
+
+SEED_TABLES = REPO / "pipeline" / "core" / "seed_tables"
 
 
 def test_solid_box_is_valid():
@@ -47,7 +53,13 @@ def test_table_4_3_mic_as_printed_is_no_rigid_body():
     check = rigidbody.check_inertia(inertia, mass=mass)
     assert not check["valid"]
     assert check["failed"] == ["triangle_inequality"]
-    assert check["principal_moments"] == pytest.approx([3.98e-12, 5.85e-12, 3.55e-11], rel=2e-3)
+    # The eigenvalues of the printed components, read from the seed table here: measured 0 (2026-12-14)
+    printed = tomllib.loads((SEED_TABLES / "table_4_3.toml").read_text())["MIC"]
+    tensor = np.array([[printed["Ixx"], printed["Ixy"], printed["Ixz"]], [printed["Ixy"], printed["Iyy"], printed["Iyz"]],
+                       [printed["Ixz"], printed["Iyz"], printed["Izz"]]])
+    assert check["principal_moments"] == pytest.approx(np.linalg.eigvalsh(tensor), rel=1e-14)
+    moments = np.sort(check["principal_moments"])
+    assert moments[0] + moments[1] < moments[2]  # what the triangle inequality refuses
 
 
 def test_table_4_3_second_moment_reading_is_valid():
@@ -64,4 +76,10 @@ def test_table_4_3_stapes_as_printed_passes_but_is_small():
     check = rigidbody.check_inertia(inertia, mass=mass, extent=1.4e-3)
     assert check["valid"]
     radius_mm = np.sqrt(np.linalg.eigvalsh(inertia).max() / mass) * 1e3
-    assert radius_mm == pytest.approx(0.15, abs=0.01)
+    # Small: a homogeneous ball as wide as the stapes (1.4 mm) has a radius of gyration
+    # sqrt(2/5) * 0.7 mm = 0.44 mm; the printed mass (ten times Nummela's 4.958e-7 kg) makes it a third of that.
+    ball_mm = np.sqrt(2 / 5) * 1.4 / 2
+    assert radius_mm < ball_mm / 2
+    nummela = seed.table_4_3("as-printed", stapes_mass="nummela")["stapes"]
+    assert np.sqrt(np.linalg.eigvalsh(nummela[1]).max() / nummela[0]) * 1e3 == pytest.approx(
+        radius_mm * np.sqrt(mass / nummela[0]), rel=1e-14)  # r ~ 1/sqrt(m) at a fixed tensor

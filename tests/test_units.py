@@ -1,9 +1,11 @@
 """Units: the species-aware size check names the unit that fits, and refuses chains that disagree."""
 
+import tomllib
+
 import numpy as np
 import pytest
 
-from conftest import SAMPLE, one_line_error, run_module
+from conftest import REPO, SAMPLE, one_line_error, run_module
 from pipeline.core import units
 from pipeline.core.errors import UserError
 from pipeline.mesh.stl import load_mesh, write_stl
@@ -32,7 +34,12 @@ def test_the_message_says_the_length_the_species_range_and_the_source():
     with pytest.raises(UserError) as error:
         check({"malleus": 0.82, "incus": 0.68, "stapes": 0.39}, "mm")
     text = str(error.value)
-    assert text.startswith("malleus.stl: malleus is 0.82 mm long in the stated units (mm); a human malleus is 4.03-16.1 mm")
+    # the range: half to twice the species table's reference length (Godson's 8.05 mm), read here
+    table = tomllib.loads((REPO / "pipeline" / "core" / "species_data" / "human.toml").read_text())
+    (godson,) = [row["mean"] for row in table["validation"]
+                 if row["quantity"] == "bone_length_mm" and row.get("bone") == "malleus"]
+    assert text.startswith("malleus.stl: malleus is 0.82 mm long in the stated units (mm); "
+                           f"a human malleus is {godson / 2:.3g}-{godson * 2:.3g} mm")
     assert "probably cm" in text and "Godson" in text
 
 
