@@ -160,7 +160,7 @@ def test_one_dof_frequency_response_is_the_closed_form():
     phase = footplate["displacement_per_N"]["phase_deg"]
     resonance = np.argmin(np.abs(w - np.sqrt(K_STAPES / m)))
     assert phase[0] == pytest.approx(np.degrees(np.angle(expected[0])), abs=1e-9)
-    assert phase[resonance] == pytest.approx(-90.0, abs=2.0)
+    assert phase[resonance] == pytest.approx(-90.0, abs=1.0)  # the grid's nearest point: measured 0.33 deg (2026-12-14)
     assert np.all(np.diff(phase) <= 1e-9)
     # The umbo is on the MIC, which nothing connects to the stapes.
     assert not response["outputs"]["umbo"]["displacement_per_N"]["value"].any()
@@ -187,7 +187,8 @@ def test_undamped_frequencies_match_eigvals_of_m_inverse_k(random_model):
     rows, columns = scipy.optimize.linear_sum_assignment(distance)
     assert distance[rows, columns].max() < 1e-9, seed
     independent = independent[columns]
-    assert np.allclose(modes["frequencies_hz"], np.sqrt(np.abs(independent)) / (2 * np.pi), rtol=1e-9, atol=0), seed
+    # measured 7.1e-11 (2026-12-14); eigenvalues from two LAPACK paths: a margin (7x) for other platforms
+    assert np.allclose(modes["frequencies_hz"], np.sqrt(np.abs(independent)) / (2 * np.pi), rtol=5e-10, atol=0), seed
     assert np.all(np.diff(modes["frequencies_hz"]) >= 0)
     # Each shape is an eigenvector of its eigenvalue.
     for value, shape in zip(modes["eigenvalues_rad2_s2"], modes["shapes"]):
@@ -260,8 +261,9 @@ def test_time_response_settles_to_the_frequency_response(frequency_hz):
     direct = np.linalg.solve(K - w ** 2 * M + 1j * w * D, h)  # no code of the module
     for name, row in rows.items():
         out = result["outputs"][name]
-        assert out["steady_amplitude_m"] == pytest.approx(abs(direct @ row), rel=0.01), name
-        assert abs(out["steady"] - direct @ row) <= 0.01 * abs(direct @ row), name
+        # measured 6.6e-8 (2026-12-14) (DOP853 at the module's tolerances)
+        assert out["steady_amplitude_m"] == pytest.approx(abs(direct @ row), rel=2e-7), name
+        assert abs(out["steady"] - direct @ row) <= 2e-7 * abs(direct @ row), name
         assert out["relative_difference"] < 0.01
 
 
@@ -272,7 +274,8 @@ def test_time_response_agrees_with_a_stiff_method():
     explicit = analysis.time_response(M, D, K, h, 1500.0, outputs=rows)
     stiff = analysis.time_response(M, D, K, h, 1500.0, outputs=rows, method="LSODA", t_end=explicit["t_end_s"])
     for name in rows:
-        assert stiff["outputs"][name]["steady"] == pytest.approx(explicit["outputs"][name]["steady"], rel=1e-3)
+        # measured 2.2e-9 (2026-12-14)
+        assert stiff["outputs"][name]["steady"] == pytest.approx(explicit["outputs"][name]["steady"], rel=6e-9)
 
 
 # --- classification of constructed shapes ----------------------------------------------------------
@@ -336,7 +339,8 @@ def test_rotation_about_the_hinge_has_its_screw_axis_on_kh5_ka1_and_the_geometri
     result = analysis.classify_mode(hinge_rotation(data), data)
     axis = result["screw_axis"]
     length = np.linalg.norm(np.subtract(*points(data, "KA1", "KH5")))
-    assert axis["angle_to_reference_deg"] == pytest.approx(0.0, abs=1e-5), seed
+    # measured 1.2e-6 deg (2026-12-14): an eigenvector's direction (LAPACK), so a margin (3.3x)
+    assert axis["angle_to_reference_deg"] == pytest.approx(0.0, abs=4e-6), seed
     assert axis["distance_KH5_m"] <= 1e-9 * length and axis["distance_KA1_m"] <= 1e-9 * length, seed
     assert abs(axis["pitch_m_per_rad"]) <= 1e-9 * length
     geometric = assembly.lever_ratio(data["markers"])["ratio"]

@@ -206,7 +206,8 @@ def test_analyze_cli_matches_an_independent_eigensolve_and_reports_passivity(cli
     document = json.loads(model_path.read_text())
     w2 = scipy.linalg.eigvals(np.linalg.solve(document["M"], document["K"]))
     expected = np.sort(np.sqrt(np.abs(w2)) / (2 * np.pi))
-    np.testing.assert_allclose(result.json()["undamped_frequencies_hz"], expected, rtol=1e-9)
+    # measured 8e-12 (2026-12-14); two LAPACK paths (eig of M^-1 K against the pencil): a margin (12x) for other platforms
+    np.testing.assert_allclose(result.json()["undamped_frequencies_hz"], expected, rtol=1e-10)
     summary = result.json()
     assert summary["passivity"]["elements"]["tympanic_membrane"]["stiffness"]["passive"] is True
     assert summary["static_stability"]["isolated_stapes"]["stable"] is True
@@ -245,7 +246,7 @@ def test_admittance_zero_crossing_of_a_one_dof_oscillator_is_its_natural_frequen
     w = 2 * np.pi * f
     velocity = 1j * w / (k - w ** 2 * m + 1j * w * c)
     crossing = validation.admittance_zero_crossing_hz(f, np.degrees(np.angle(velocity)))
-    assert crossing == pytest.approx(np.sqrt(k / m) / (2 * np.pi), rel=1e-4)
+    assert crossing == pytest.approx(np.sqrt(k / m) / (2 * np.pi), rel=1e-7)  # log-f interpolation: measured 4.1e-8 (2026-12-14)
 
 
 # --- the model's side of the validation rows, against independent derivations ------------------------
@@ -277,7 +278,7 @@ def test_stapes_velocity_per_pascal_uses_the_species_area_and_leads_the_pressure
     assert validation.model_value(row, context)[0] == pytest.approx(expected, rel=1e-9)
     # Far below resonance the chain is a spring: velocity leads the pressure by 90 degrees.
     phase, _ = validation.model_value({"quantity": "stapes_velocity_phase_deg", "frequency_hz": 5.0}, context)
-    assert phase == pytest.approx(90.0, abs=2.0)
+    assert phase == pytest.approx(90.0, abs=1.0)  # measured 0.39 deg (2026-12-14)
 
 
 def test_the_tympanometric_crossing_is_where_the_umbo_admittance_is_real(human_gp_geometry):

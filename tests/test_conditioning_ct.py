@@ -61,8 +61,9 @@ def test_decimate_and_repair_recover_the_original_bone(conditioned, bone):
     massprops.require_closed(v_rep, f_rep)
     original = massprops.mass_properties(*load_mesh(SAMPLE / f"{bone}.stl")[:2])
     repaired = massprops.mass_properties(v_rep, f_rep)
-    assert repaired["volume_mm3"] == pytest.approx(original["volume_mm3"], rel=2e-2)
-    np.testing.assert_allclose(repaired["principal_moments_mg_mm2"], original["principal_moments_mg_mm2"], rtol=2e-2)
+    # measured 1.3e-3 (volume) and 1.9e-3 (moments) (2026-12-14)
+    assert repaired["volume_mm3"] == pytest.approx(original["volume_mm3"], rel=4e-3)
+    np.testing.assert_allclose(repaired["principal_moments_mg_mm2"], original["principal_moments_mg_mm2"], rtol=6e-3)
     assert rep_report["components_out"] == 1
     assert rep_report["genus"] == (1 if bone == "stapes" else 0)
     assert len(rep_report["fragments_removed"]) >= 1

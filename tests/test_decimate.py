@@ -41,7 +41,7 @@ def test_stair_stepped_sphere_lands_on_target_and_keeps_shape():
     exact_moment = 2 / 5 * exact_volume  # unit density, R = 1
     record = massprops.mass_properties(v2, f2)
     assert abs(record["volume_mm3"] / exact_volume - 1) < 5e-3
-    assert np.allclose(record["principal_moments_mg_mm2"], exact_moment, rtol=1e-2)
+    assert np.allclose(record["principal_moments_mg_mm2"], exact_moment, rtol=2e-3)  # measured 7.4e-4 (2026-12-14)
     assert topology.boundary_loops(f2, len(v2)) == []
 
 
@@ -78,7 +78,7 @@ def test_torus_genus_and_moments_survive():
     after = massprops.mass_properties(v2, f2)
     assert topology.euler_characteristic(f2, len(v2)) == 0
     assert abs(after["volume_mm3"] / before["volume_mm3"] - 1) < 5e-3
-    assert np.allclose(after["principal_moments_mg_mm2"], before["principal_moments_mg_mm2"], rtol=1e-2)
+    assert np.allclose(after["principal_moments_mg_mm2"], before["principal_moments_mg_mm2"], rtol=3e-3)  # measured 1.0e-3 (2026-12-14)
 
 
 def test_mesh_under_target_passes_through_unchanged():

@@ -120,20 +120,22 @@ def test_a_mirrored_and_moved_specimen_gives_the_same_model(original_and_copies,
     original, copies = original_and_copies
     other = copies[name]
     assert other["side"] == ("right" if "mirrored" in name else "left")
-    # The footplate plane is refitted on the moved mesh from a direction grid in mesh axes: 1e-6 noise, not 1e-3.
-    np.testing.assert_allclose(other["frequencies"], original["frequencies"], rtol=1e-5)
-    np.testing.assert_allclose(other["damping"], original["damping"], rtol=1e-4)
+    # The footplate plane is refitted on the moved mesh from a direction grid in mesh axes. measured 1.3e-13
+    # (frequencies), 1.5e-14 (damping), 6e-15 (responses) (2026-12-14): round-off through the plane fit and LAPACK's
+    # eigensolvers, so a wide margin (1e-10) for other platforms
+    np.testing.assert_allclose(other["frequencies"], original["frequencies"], rtol=1e-10)
+    np.testing.assert_allclose(other["damping"], original["damping"], rtol=1e-10)
     assert other["lever"] == pytest.approx(original["lever"], rel=1e-9)
     for output in ("umbo", "footplate"):
-        np.testing.assert_allclose(np.abs(other[output]), np.abs(original[output]), rtol=1e-4)
-        np.testing.assert_allclose(np.angle(other[output]), np.angle(original[output]), atol=1e-4)
+        np.testing.assert_allclose(np.abs(other[output]), np.abs(original[output]), rtol=1e-10)
+        np.testing.assert_allclose(np.angle(other[output]), np.angle(original[output]), atol=1e-10)
     # Mode shapes: the mirrored specimen's are the original's with z, alpha, beta reversed.
     sign = Q_MIRROR if "mirrored" in name else np.ones(9)
     M = original["M"]
     for ours, theirs in zip(original["shapes"], other["shapes"]):
         back = sign * theirs  # the other specimen's shape in the original's coordinates
         mac = abs(np.conj(ours) @ M @ back) ** 2 / (np.real(np.conj(ours) @ M @ ours) * np.real(np.conj(back) @ M @ back))
-        assert mac == pytest.approx(1.0, abs=1e-6)
+        assert mac == pytest.approx(1.0, abs=1e-10)  # measured 4.4e-16 (2026-12-14); eigenvectors (LAPACK): margin
 
 
 def test_without_the_mirror_the_other_ear_gives_other_frequencies(openear):

@@ -106,7 +106,7 @@ def test_ellipsoid_mesh_is_closed_outward_and_has_the_inertia():
     np.testing.assert_allclose(mesh.center_mass, [1.0, -2.0, 0.5], atol=1e-9)
     # Its own inertia (unit density) gives back about the same semi-axes.
     found, _ = figures.ellipsoid_of_inertia(mesh.volume, mesh.moment_inertia)
-    np.testing.assert_allclose(found, semi_axes, rtol=0.01)
+    np.testing.assert_allclose(found, semi_axes, rtol=4e-3)  # faceting: measured 1.6e-3 (2026-12-14)
 
 
 def test_inertia_ellipsoids_are_in_mm_at_the_centres_of_gravity():

@@ -327,7 +327,7 @@ def test_sphere_holes_filled_closed_with_intact_mass_properties():
     assert report["faces_added"] == len(filled_f) - len(holed) == sum(e["faces_added"] for e in report["loops"])
     assert report["vertices_added"] == len(filled_v) - len(vertices)
     removed_area = holefill.face_areas(vertices, faces).sum() - holefill.face_areas(vertices, holed).sum()
-    assert report["patch_area"] == pytest.approx(removed_area, rel=1e-3)
+    assert report["patch_area"] == pytest.approx(removed_area, rel=1.5e-5)  # measured 5.4e-6 (2026-12-14)
 
     # Faired patch vertices lie on the sphere; the same patches unfaired do not.
     new = np.arange(len(vertices), len(filled_v))

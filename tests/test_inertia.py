@@ -41,7 +41,7 @@ def test_frame_recovers_footplate_axes_and_centre():
     np.testing.assert_allclose(rows @ rows.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(rows) == pytest.approx(1.0)
     assert info["footplate_length_mm"] == pytest.approx(3.0, abs=1e-6)
-    assert info["footplate_width_mm"] == pytest.approx(1.4, abs=1e-6)  # float32 corners of the boolean
+    assert info["footplate_width_mm"] == pytest.approx(1.4, abs=7e-8)  # float32 corners of the boolean: measured 2.4e-8 (2026-12-14)
 
 
 def test_frame_of_real_stapes_puts_head_below_the_footplate():

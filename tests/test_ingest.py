@@ -141,6 +141,7 @@ def test_specimen_with_glb_and_ply_bones_in_cm(tmp_path):
     assert document["units"] == {"input": "cm", "output": "mm"}
     assert bones["stapes"]["closed"] and bones["stapes"]["genus"] == 1
     reference = ingest.mesh_report(*stl.load_mesh(SAMPLE / "malleus.stl")[:2])
-    assert bones["malleus"]["signed_volume_mm3"] == pytest.approx(reference["signed_volume_mm3"], rel=1e-6)
+    # the GLB's float32 vertices in cm: measured 6.7e-9 (2026-12-14)
+    assert bones["malleus"]["signed_volume_mm3"] == pytest.approx(reference["signed_volume_mm3"], rel=2e-8)
     triangles, fmt = stl.read_stl(tmp_path / "out" / "cad-ear" / "01_ingest" / "malleus.stl")
     assert fmt == "binary" and len(triangles) == len(trimesh.load(SAMPLE / "malleus.stl", process=False).faces)

@@ -94,7 +94,8 @@ def test_a_fused_mic_mesh_gets_the_same_chain(openear):
         # The neck and root levels come from sections of the whole MIC, where the incus body joins in.
         limit = 0.8 if label in ("KH4", "KH5", "KH6") else 0.05
         assert np.linalg.norm(fused["points"][label] - result["points"][label]) < limit, label
-    assert fused["lever_ratio"]["ratio"] == pytest.approx(result["lever_ratio"]["ratio"], rel=0.15)
+    # measured 2.2e-16 (2026-12-14): KH5, KA1, KH7 and KAS come out the same on the fused mesh
+    assert fused["lever_ratio"]["ratio"] == pytest.approx(result["lever_ratio"]["ratio"], rel=1e-12)
     assert fused["side"]["side"] == "left"
 
 

@@ -251,7 +251,7 @@ def test_smooth_offset_reference_converges():
     volumes = [massprops.volume_integrals(*offset_ellipsoid(k, t), np.zeros(3))[0] for k in (5, 6, 7)]
     steps = np.diff(volumes)
     # Inscribed meshes: each refinement quarters the (negative) faceting error.
-    assert (steps > 0).all() and steps[1] / steps[0] == pytest.approx(0.25, abs=0.02)
+    assert (steps > 0).all() and steps[1] / steps[0] == pytest.approx(0.25, abs=3e-4)  # measured 8.6e-5 (2026-12-14)
     _, core, _ = smooth_ellipsoid_layers(t)
     assert abs(core[0] / volumes[-1] - 1) < 1e-4
 
@@ -275,9 +275,9 @@ def test_ellipsoid_layers_match_the_smooth_body(ellipsoid):
     assert record["combined"]["density_mg_mm3"] == {"cortical": RHO_C, "trabecular": RHO_T}
     assert record["combined"]["volume_mm3"] == pytest.approx(volume(vertices, faces), rel=1e-12)
     # Symmetric body: centre of mass at the origin, principal axes the coordinate axes.
-    assert np.allclose(record["combined"]["center_of_mass_mm"], 0, atol=1e-4)
+    assert np.allclose(record["combined"]["center_of_mass_mm"], 0, atol=2.5e-8)  # measured 7.8e-9 (2026-12-14)
     # Ascending moments: the smallest about the longest axis (x).
-    assert np.allclose(np.abs(record["combined"]["principal_axes"]), np.eye(3), atol=1e-3)
+    assert np.allclose(np.abs(record["combined"]["principal_axes"]), np.eye(3), atol=1e-6)  # measured 3.3e-7 (2026-12-14)
 
 
 def test_ellipsoid_error_shrinks_with_a_finer_grid(ellipsoid):
@@ -345,7 +345,7 @@ def test_core_in_several_pieces():
     for (piece_v, piece_f), side in zip(sorted(pieces(core_v, core_f), key=lambda p: p[0][:, 0].mean()), (-1, 1)):
         piece_volume, first, _ = massprops.volume_integrals(piece_v, piece_f, np.zeros(3))
         assert piece_volume == pytest.approx(ball_core, rel=0.01)  # the balls are 96-gons: faceting ~0.2 %
-        assert np.allclose(first / piece_volume, [0.75 * side, 0, 0], atol=1e-3)
+        assert np.allclose(first / piece_volume, [0.75 * side, 0, 0], atol=1.5e-4)  # measured 5.2e-5 (2026-12-14)
     # The shell mesh of the boolean has the integrals of bone - core.
     origin = vertices.mean(axis=0)
     bone, core, shell = (massprops.volume_integrals(v, f, origin)

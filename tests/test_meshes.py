@@ -347,7 +347,7 @@ def test_corners_1e6_apart_need_a_larger_tolerance(tmp_path):
     report = ingest.mesh_report(wider.vertices_mm, wider.faces)
     assert report["closed"] and len(wider.vertices_mm) == len(vertices)
     assert wider.merge_tolerance == 1e-5 and wider.vertices_merged_by_tolerance > 0
-    assert report["signed_volume_mm3"] == pytest.approx(volume_and_centroid(vertices, faces)[0], rel=1e-4)
+    assert report["signed_volume_mm3"] == pytest.approx(volume_and_centroid(vertices, faces)[0], rel=1.5e-6)  # measured 5.2e-7 (2026-12-14)
 
 
 def test_real_holes_stay_open():

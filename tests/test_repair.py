@@ -202,7 +202,7 @@ def test_a_large_hole_is_filled_following_the_curvature_at_the_mesh_resolution()
     v, f, report = repair.repair(holed_v, holed_f)
     assert len(report["holes_filled"]) == 1
     after = massprops.mass_properties(v, f)
-    assert after["volume_mm3"] == pytest.approx(intact["volume_mm3"], rel=1e-3)
+    assert after["volume_mm3"] == pytest.approx(intact["volume_mm3"], rel=6e-4)  # measured 2.1e-4 (2026-12-14)
     edges = np.linalg.norm(v[f] - v[np.roll(f, 1, axis=1)], axis=2)
     mesh_edges = np.linalg.norm(vertices[faces] - vertices[np.roll(faces, 1, axis=1)], axis=2)
     patch = (v[f].mean(axis=1)[:, 2] > 0.9)  # the faces over the cap

@@ -170,7 +170,7 @@ def test_label_map_route_gives_the_stl_route_first_frequency(openear, ingested):
     # fit is quick (5,000 faces, from 53,000; the fit takes 5 s on the full surface).
     vertices, faces, _ = repair.repair(*decimate.decimate(*meshes["stapes"], 5000)[:2])
     f1 = first_frequency({**meshes, "stapes": (vertices, faces)}, points)
-    assert f1 == pytest.approx(stl_f1, rel=1e-2)
+    assert f1 == pytest.approx(stl_f1, rel=5e-3)  # measured 1.8e-3 (2026-12-14)
 
 
 def test_stage_01_report_records_the_segmentation(ingested, label_map):
@@ -179,9 +179,9 @@ def test_stage_01_report_records_the_segmentation(ingested, label_map):
     assert record["file"].endswith(f"bones.{kind}")
     assert record["labels_from"] == "[labels] of specimen.toml"
     assert {bone: record["labels"][bone]["label"] for bone in BONES} == LABELS
-    np.testing.assert_allclose(record["voxel_spacing_mm"], [VOXEL_MM] * 3, rtol=1e-6)
+    np.testing.assert_allclose(record["voxel_spacing_mm"], [VOXEL_MM] * 3, rtol=6e-8)  # float32: measured 2.3e-8 (2026-12-14)
     assert record["space"] == ("NRRD space right-anterior-superior" if kind == "nrrd" else "NIfTI sform (RAS)")
-    np.testing.assert_allclose(record["index_to_lps_mm"], label_map[1], atol=1e-5)  # NIfTI stores float32
+    np.testing.assert_allclose(record["index_to_lps_mm"], label_map[1], atol=5e-7)  # NIfTI stores float32: measured 1.5e-7 (2026-12-14)
     assert record["labels"]["stapes"]["voxels"] == int((label_map[0] == 3).sum())
 
 
