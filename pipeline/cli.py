@@ -398,10 +398,13 @@ def _inertia(args):
 
     if args.specimen and args.stage_dirs:
         raise UserError(args.specimen, "give either DIR DIR -o OUT or --specimen, not both")
+    if args.voxels_per_thickness is not None and not 0 < args.voxels_per_thickness <= 100:
+        raise UserError("--voxels-per-thickness", f"must lie in (0, 100], got {args.voxels_per_thickness:g}")
     if args.specimen:
         from .core.specimen import load_specimen
 
-        return inertia.run_specimen(load_specimen(args.specimen), args.out_root)
+        return inertia.run_specimen(load_specimen(args.specimen), args.out_root,
+                                    voxels_per_thickness=args.voxels_per_thickness)
     if len(args.stage_dirs) != 2 or args.output is None:
         raise UserError(None, "give the stage 03 and stage 04 folders and -o OUT, or --specimen raw_ct/<name>")
     for folder in args.stage_dirs:

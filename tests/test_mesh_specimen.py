@@ -29,7 +29,7 @@ import trimesh
 from conftest import REPO, SAMPLE, random_rotation
 from pipeline.cli import main
 from pipeline.core.specimen import load_specimen
-from pipeline.stages import inertia, layers
+from pipeline.stages import layers
 
 SPECIMEN_TOML = """species = "human"
 mesh_units = "mm"
@@ -85,11 +85,9 @@ def run_stages(folder, out_root, check=True):
     specimen = load_specimen(folder)
     layers.run_specimen(specimen, out_root, voxel_mm=VOXEL_MM)
     root = out_root / folder.name
-    # As inertia.run_specimen, with a coarser grid for the Table 4.2 cores stage 04 did not make
-    # (the CLI's --voxels-per-thickness is ignored with --specimen).
-    inertia.run(root / "03_repair", root / "04_layers", root / "05_inertia", voxels_per_thickness=VOXELS_PER_THICKNESS,
-                landmarks_path=folder / "landmarks.mrk.json", extra_inputs=[specimen.toml_path], species="human",
-                title=folder.name)
+    # A coarser grid for the Table 4.2 cores stage 04 did not make (the manifest must record it).
+    cli("inertia", "--voxels-per-thickness", str(VOXELS_PER_THICKNESS))
+    assert read(root / "05_inertia" / "manifest.json")["parameters"]["voxels_per_thickness"] == VOXELS_PER_THICKNESS
     cli("model")
     if check:
         cli("check")

@@ -359,11 +359,12 @@ def landmarks_file_for(specimen):
     return path
 
 
-def run_specimen(specimen, out_root="outputs"):
-    """Stage 05 for a specimen: ``outputs/<name>/05_inertia/``."""
+def run_specimen(specimen, out_root="outputs", voxels_per_thickness=None):
+    """Stage 05 for a specimen: ``outputs/<name>/05_inertia/`` (``voxels_per_thickness``: see :func:`run`)."""
     stage_root = Path(out_root) / specimen.name
     for stage, command in (("03_repair", "repair"), ("04_layers", "layers")):
         files.require_stage(stage_root / stage, command, specimen.root)
     landmarks_path = landmarks_file_for(specimen)
     return run(stage_root / "03_repair", stage_root / "04_layers", stage_root / STAGE, landmarks_path=landmarks_path,
-               extra_inputs=[specimen.toml_path], species=specimen.settings["species"], title=specimen.name)
+               extra_inputs=[specimen.toml_path], species=specimen.settings["species"], title=specimen.name,
+               voxels_per_thickness=voxels_per_thickness)
