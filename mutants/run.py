@@ -30,7 +30,7 @@ MUTANTS = [
     ("missing-marker check removed", "pipeline/dynamics/classification.py",
      "    missing = [name for name in names if name not in markers]\n    if missing:",
      "    missing = [name for name in names if name not in markers]\n    if False:", ["tests/test_analysis.py"]),
-    ("core density used twice", "pipeline/mesh/massprops.py", "rho_c * shell[", "rho_t * shell[", ["tests/test_layers.py"]),
+    ("core density used twice", "pipeline/mesh/massprops.py", "cortical_density * whole - (cortical_density - trabecular_density)", "trabecular_density * whole - (trabecular_density - trabecular_density)", ["tests/test_layers.py"]),
     ("Jacobian cross product sign flipped", "pipeline/dynamics/assembly.py", "carry[:3, 3:] = -skew(arm)", "carry[:3, 3:] = skew(arm)",
      ["tests/test_model.py", "tests/test_model_sympy.py"]),
     ("square root for the cube root of eq. 4.2", "pipeline/mesh/layers.py", "np.cbrt(volume_mm3)", "np.sqrt(volume_mm3)",

@@ -84,6 +84,7 @@ from ..dynamics import assembly
 from ..dynamics.classification import FOOTPLATE_HALF_LENGTH_M, FOOTPLATE_HALF_WIDTH_M, HINGE_ANGLE_MAX_DEG, HINGE_DISTANCE_MAX, PISTON_SHARE_MIN, STILL_RTOL
 from ..dynamics.modes import COMPLEX_RTOL, ZERO_RTOL
 from ..core import seed
+from ..mesh import massprops
 from ..core.errors import UserError
 
 #: Quantile levels reported, percent.
@@ -439,9 +440,8 @@ def bodies_from_splits(splits, rho_c, rho_t, fraction, cores=None):
                     np.tile(np.asarray(given["second_mm5"], dtype=float), (S, 1, 1))]
         for k, (whole, part) in enumerate(zip(entry["bone"], core)):
             shape = (-1,) + (1,) * (part.ndim - 1)
-            # Linearity: rho_c (bone - core) + rho_t core.
-            totals[entry["body"]][k] = totals[entry["body"]][k] + (rho_c.reshape(shape) * whole
-                                                                  - (rho_c - rho_t).reshape(shape) * part)
+            (body_part,) = massprops.two_density_integrals((whole,), (part,), rho_c.reshape(shape), rho_t.reshape(shape))
+            totals[entry["body"]][k] = totals[entry["body"]][k] + body_part
     mass = np.stack([totals[b][0] for b in assembly.BODIES], axis=1)
     first = np.stack([totals[b][1] for b in assembly.BODIES], axis=1)
     second = np.stack([totals[b][2] for b in assembly.BODIES], axis=1)

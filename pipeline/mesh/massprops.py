@@ -264,6 +264,31 @@ def record_from_integrals(integrals, origin_mm, density_mg_mm3, vertices_mm, vol
                                extent_mm=extent_from(vertices_mm, center), path=path)
 
 
+def two_density_integrals(bone, core, cortical_density, trabecular_density):
+    """Volume integrals of a bone of two densities: ``rho_c (bone - core) + rho_t core``.
+
+    The one place the two densities are combined (stage 04's records, Table
+    4.2's simulations, the uncertainty stage's batched bodies): mass, first
+    and second moments are linear in the densities once shell and core are
+    split, written as ``rho_c bone - (rho_c - rho_t) core``.
+
+    Parameters
+    ----------
+    bone, core : tuple of (volume, first, second)
+        :func:`volume_integrals` of the whole bone and of its core about one
+        point (mm^3, mm^4, mm^5), or stacks of them with leading sample axes.
+    cortical_density, trabecular_density : float or array
+        rho_c, rho_t (mg/mm^3), broadcast against each integral.
+
+    Returns
+    -------
+    tuple of (mass, first, second)
+        mg, mg*mm, mg*mm^2.
+    """
+    return tuple(cortical_density * whole - (cortical_density - trabecular_density) * part
+                 for whole, part in zip(bone, core))
+
+
 def two_density_record(bone_v, bone_f, core_v, core_f, thickness_mm, cortical_density_mg_mm3,
                        trabecular_density_mg_mm3, path=None):
     """Mass properties of a bone made of a cortical shell and a trabecular core.
@@ -320,10 +345,8 @@ def two_density_record(bone_v, bone_f, core_v, core_f, thickness_mm, cortical_de
     shell = tuple(b - c for b, c in zip(bone, core))
     cortical = record_from_integrals(shell, origin, rho_c, bone_v)
     trabecular = record_from_integrals(core, origin, rho_t, core_v)
-    mass = rho_c * shell[0] + rho_t * core[0]
-    first = rho_c * shell[1] + rho_t * core[1]
-    second = rho_c * shell[2] + rho_t * core[2]
-    combined = record_from_integrals((mass, first, second), origin, density, bone_v, volume_mm3=bone[0])
+    combined = record_from_integrals(two_density_integrals(bone, core, rho_c, rho_t), origin, density, bone_v,
+                                     volume_mm3=bone[0])
     combined["thickness_mm"] = float(thickness_mm)
     return {"thickness_mm": float(thickness_mm), "cortical": cortical, "trabecular": trabecular,
             "combined": combined}

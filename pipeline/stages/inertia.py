@@ -131,9 +131,7 @@ def simulation_body(mesh, simulation, core_integrals, frame_of_model):
         core = core_integrals(simulation["thickness_fraction"])
     else:
         core = (0.0, np.zeros(3), np.zeros((3, 3)))
-    # Linearity: rho_c * (bone - core) + rho_t * core.
-    mass, first, second = (rho_c * b - (rho_c - rho_t) * c for b, c in zip(bone, core))
-    record = massprops.record_from_integrals((mass, first, second), origin, {"cortical": rho_c, "trabecular": rho_t},
+    record = massprops.record_from_integrals(massprops.two_density_integrals(bone, core, rho_c, rho_t), origin, {"cortical": rho_c, "trabecular": rho_t},
                                              vertices, volume_mm3=bone[0])
     return record_in_frame(record, *frame_of_model)
 
