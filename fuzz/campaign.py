@@ -54,6 +54,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from pipeline.cli import main  # noqa: E402
+from pipeline.mesh import triangles  # noqa: E402
 
 #: Longest a case may run, s (a FIFO or /dev/zero must not hang a command).
 CASE_TIMEOUT_S = 60
@@ -73,10 +74,8 @@ def icosphere(radius_mm, subdivisions=1):
 
 def ascii_stl(vertices, faces, name="bone"):
     lines = [f"solid {name}"]
-    for face in faces:
+    for face, n in zip(faces, triangles.normals(np.asarray(vertices, dtype=float)[faces])):
         a, b, c = vertices[face]
-        n = np.cross(b - a, c - a)
-        n = n / (np.linalg.norm(n) or 1.0)
         lines.append(f"  facet normal {n[0]:.6e} {n[1]:.6e} {n[2]:.6e}")
         lines.append("    outer loop")
         for p in (a, b, c):
@@ -101,11 +100,11 @@ BONE_DIAMETERS_MM = {"malleus": 8.0, "incus": 6.5, "stapes": 3.4}
 
 
 def gp_model_input():
-    from pipeline import chain
-    from pipeline.specimen import load_specimen
+    from pipeline.stages import model
+    from pipeline.core.specimen import load_specimen
 
     with tempfile.TemporaryDirectory() as tmp:
-        document, _ = chain.specimen_model_input(load_specimen(GP), tmp)
+        document, _ = model.specimen_model_input(load_specimen(GP), tmp)
     return document
 
 
@@ -282,7 +281,7 @@ def mutate_model_input(rng, folder, base):
     if rng.random() < 0.6:
         command = ["model", "--input", str(source), "-o", str(folder / "model.json")]
     else:
-        command = ["fit", "--input", str(source), "--targets", str(REPO / "pipeline/species_data/targets/guinea-pig.csv"),
+        command = ["fit", "--input", str(source), "--targets", str(REPO / "pipeline/core/species_data/targets/guinea-pig.csv"),
                    "--free", "lig_annulare.stiffness", "-o", str(folder / "fit")]
     expect = {True: "refuse", False: "either", None: "either"}[refuse]
     return command, expect, f"{'/'.join(map(str, path))} -> {how} ({value!r:.40})", [folder / "model.json", folder / "fit"]

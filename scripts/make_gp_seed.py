@@ -15,7 +15,7 @@ documented steps from the human specimen openear-alpha:
    malleus factor about J; the MIC's centre of gravity about J by the mean
    of the two factors, the stapes' about the origin by the stapes factor.
 2. **Mirror to the seed's ear.** openear-alpha is a left ear; the seed's
-   tables describe a right one (pipeline.earside): z -> -z.
+   tables describe a right one (pipeline.anatomy.earside): z -> -z.
 3. **Turn the hinge.** The seed's first mode is the stapes' piston with the
    MIC hinging about KH5-KA1, which needs the incus tip KAS to move along the
    piston axis y when the MIC turns about that line: the plane of the hinge
@@ -43,9 +43,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pipeline import earside, landmarks, model, species, units
-from pipeline import frame as model_frame
-from pipeline.stl import load_mesh
+from pipeline.anatomy import earside, landmarks, markups
+from pipeline.dynamics import assembly
+from pipeline.core import species, units
+from pipeline.anatomy import frame as model_frame
+from pipeline.mesh.stl import load_mesh
 
 REPO = Path(__file__).resolve().parents[1]
 HUMAN = REPO / "raw_ct" / "openear-alpha"
@@ -65,7 +67,7 @@ def scaled_estimates():
     meshes = {b: load_mesh(HUMAN / f"{b}.stl")[:2] for b in GP_LENGTHS_MM}
     factor = {b: GP_LENGTHS_MM[b] / landmarks.bone_length_mm(v) for b, (v, _) in meshes.items()}
     points = {k: model_frame.to_model(v, origin, rotation)
-              for k, v in landmarks.read_landmarks(HUMAN / "landmarks.mrk.json").items()}
+              for k, v in markups.read_landmarks(HUMAN / "landmarks.mrk.json").items()}
     malleus = model_frame.to_model(meshes["malleus"][0], origin, rotation)
     incus = model_frame.to_model(meshes["incus"][0], origin, rotation)
     distance, index = cKDTree(incus).query(malleus)
@@ -98,7 +100,7 @@ def rotation_taking(u, v):
     s, c = np.linalg.norm(axis), float(u @ v)
     if s < 1e-15:
         return np.eye(3)
-    k = model.skew(axis / s)
+    k = assembly.skew(axis / s)
     return np.eye(3) + s * k + (1 - c) * (k @ k)
 
 
@@ -159,7 +161,7 @@ def main():
                    "landmarks scaled bone by bone to GP ossicle lengths (Mohammadpour 2011), mirrored to the "
                    "seed's right ear, the MIC turned about KAS so that KAS moves along y under the hinge rotation, "
                    "and moved along the arm to the seed's lever ratio 2.045, by scripts/make_gp_seed.py")
-    landmarks.write_markups(GP / "landmarks.mrk.json", {k: np.round(final[k], 6) for k in landmarks.LABELS},
+    markups.write_markups(GP / "landmarks.mrk.json", {k: np.round(final[k], 6) for k in landmarks.LABELS},
                             description=description)
     print("scale factors (GP / human length):", {b: round(f, 4) for b, f in factor.items()})
     print(f"lever ratio scaled: {landmarks.lever_ratio(scaled)['ratio']:.4f}, final: "

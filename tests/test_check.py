@@ -6,8 +6,14 @@ import shutil
 import numpy as np
 import pytest
 
-from pipeline import analysis, chain, check, model, seed, validation
-from pipeline.specimen import load_specimen
+from pipeline.dynamics import assembly
+from pipeline.dynamics.modes import undamped_modes
+from pipeline.dynamics.response import frequency_response, harmonic_response, output_rows
+from pipeline.dynamics.summary import modal_summary
+from pipeline.stages import model, check
+from pipeline.core import seed
+from pipeline.report import validation
+from pipeline.core.specimen import load_specimen
 
 from conftest import REPO
 
@@ -41,7 +47,7 @@ def test_integrity_row_catches_a_changed_value(monkeypatch):
 
 
 def test_seed_integrity_names_every_defect_and_counts_none(tmp_path):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path, readings={"annular_KRYg": "as-printed"})
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path, readings={"annular_KRYg": "as-printed"})
     rows = rows_by_check(check.seed_rows(document))
     assert all(r["section"] == "seed integrity" and not r["counted"] for r in rows.values())
     defects = {name for name, r in rows.items() if r["status"] == "defect"}
@@ -59,7 +65,7 @@ def test_seed_integrity_names_every_defect_and_counts_none(tmp_path):
 def test_tm_passive_interval_is_where_the_smallest_eigenvalue_changes_sign():
     low, high = check.tm_passive_interval()
     assert low < -1.8e-5 < high < 1.8e-4  # the 'passive' reading inside, the printed value outside
-    element = next(e for e in chain.parameters.table_4_6_elements() if e["name"] == "tympanic_membrane")
+    element = next(e for e in model.parameters.table_4_6_elements() if e["name"] == "tympanic_membrane")
     matrix = np.asarray(element["stiffness"], dtype=float)
 
     def lowest(value):
@@ -87,7 +93,7 @@ def test_power_balance_counts_the_work_of_a_circulatory_stiffness():
     h = rng.normal(size=n)
     assert check.power_balance(M, D, K, h, 3.0) < 1e-10
     # Leaving the circulatory work out breaks the balance: the check can fail.
-    Q = analysis.harmonic_response(M, D, K, h, [3.0])[0]
+    Q = harmonic_response(M, D, K, h, [3.0])[0]
     w = 2 * np.pi * 3.0
     power_in = 0.5 * np.real(np.conj(1j * w * Q) @ h)
     dissipated = 0.5 * w ** 2 * np.real(np.conj(Q) @ D @ Q)
@@ -95,13 +101,13 @@ def test_power_balance_counts_the_work_of_a_circulatory_stiffness():
 
 
 def test_mirror_row_fails_when_the_elements_are_not_mirrored(tmp_path):
-    document, _ = chain.specimen_model_input(load_specimen(GP), tmp_path)
+    document, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     mirrored = check.mirrored_input(document)
     half = {**mirrored, "elements": document["elements"]}  # geometry mirrored, matrices not
-    ours = analysis.undamped_modes(*(model.assemble(document)[k] for k in ("M", "K")))["frequencies_hz"]
-    theirs = analysis.undamped_modes(*(model.assemble(half)[k] for k in ("M", "K")))["frequencies_hz"]
+    ours = undamped_modes(*(assembly.assemble(document)[k] for k in ("M", "K")))["frequencies_hz"]
+    theirs = undamped_modes(*(assembly.assemble(half)[k] for k in ("M", "K")))["frequencies_hz"]
     assert np.max(np.abs(theirs / ours - 1)) > 1e-3
-    whole = analysis.undamped_modes(*(model.assemble(mirrored)[k] for k in ("M", "K")))["frequencies_hz"]
+    whole = undamped_modes(*(assembly.assemble(mirrored)[k] for k in ("M", "K")))["frequencies_hz"]
     np.testing.assert_allclose(whole, ours, rtol=1e-12)
 
 
@@ -203,7 +209,8 @@ def test_analyze_cli_matches_an_independent_eigensolve_and_reports_passivity(cli
     document = json.loads(model_path.read_text())
     w2 = scipy.linalg.eigvals(np.linalg.solve(document["M"], document["K"]))
     expected = np.sort(np.sqrt(np.abs(w2)) / (2 * np.pi))
-    np.testing.assert_allclose(result.json()["undamped_frequencies_hz"], expected, rtol=1e-9)
+    # measured 8e-12 (2026-12-14); two LAPACK paths (eig of M^-1 K against the pencil): a margin (12x) for other platforms
+    np.testing.assert_allclose(result.json()["undamped_frequencies_hz"], expected, rtol=1e-10)
     summary = result.json()
     assert summary["passivity"]["elements"]["tympanic_membrane"]["stiffness"]["passive"] is True
     assert summary["static_stability"]["isolated_stapes"]["stable"] is True
@@ -242,7 +249,7 @@ def test_admittance_zero_crossing_of_a_one_dof_oscillator_is_its_natural_frequen
     w = 2 * np.pi * f
     velocity = 1j * w / (k - w ** 2 * m + 1j * w * c)
     crossing = validation.admittance_zero_crossing_hz(f, np.degrees(np.angle(velocity)))
-    assert crossing == pytest.approx(np.sqrt(k / m) / (2 * np.pi), rel=1e-4)
+    assert crossing == pytest.approx(np.sqrt(k / m) / (2 * np.pi), rel=1e-7)  # log-f interpolation: measured 4.1e-8 (2026-12-14)
 
 
 # --- the model's side of the validation rows, against independent derivations ------------------------
@@ -256,8 +263,8 @@ def human_gp_geometry(tmp_path_factory):
     toml = folder / "specimen.toml"
     toml.write_text(toml.read_text().replace('species = "guinea-pig"', 'species = "human"')
                     .replace('parameters = "table-4.6"', 'parameters = "human-x6"'))
-    document, _ = chain.specimen_model_input(load_specimen(folder), folder)
-    assembled = model.assemble(document)
+    document, _ = model.specimen_model_input(load_specimen(folder), folder)
+    assembled = assembly.assemble(document)
     return document, assembled
 
 
@@ -268,24 +275,24 @@ def test_stapes_velocity_per_pascal_uses_the_species_area_and_leads_the_pressure
     context = {"model_input": document, "model_document": assembled}
     row = {"quantity": "stapes_velocity_per_pa", "frequency_hz": 1000.0}
     q = np.linalg.solve(K - (2 * np.pi * 1e3) ** 2 * M + 2j * np.pi * 1e3 * D, h / np.linalg.norm(h[:3]))
-    footplate = model.body_point_jacobian("stapes", document["bodies"]["stapes"]["center_of_mass"],
+    footplate = assembly.body_point_jacobian("stapes", document["bodies"]["stapes"]["center_of_mass"],
                                           document["markers"]["KAR"])[1] @ q
     expected = abs(2j * np.pi * 1e3 * footplate * area)
     assert validation.model_value(row, context)[0] == pytest.approx(expected, rel=1e-9)
     # Far below resonance the chain is a spring: velocity leads the pressure by 90 degrees.
     phase, _ = validation.model_value({"quantity": "stapes_velocity_phase_deg", "frequency_hz": 5.0}, context)
-    assert phase == pytest.approx(90.0, abs=2.0)
+    assert phase == pytest.approx(90.0, abs=1.0)  # measured 0.39 deg (2026-12-14)
 
 
 def test_the_tympanometric_crossing_is_where_the_umbo_admittance_is_real(human_gp_geometry):
     document, assembled = human_gp_geometry
     M, D, K, h = (assembled[k] for k in ("M", "D", "K", "h"))
-    response = analysis.frequency_response(M, D, K, h, outputs=analysis.output_rows(document), tm_area_m2=56.44e-6)
+    response = frequency_response(M, D, K, h, outputs=output_rows(document), tm_area_m2=56.44e-6)
     crossing, _ = validation.model_value({"quantity": "tympanometric_resonance_hz"},
                                          {"model_input": document, "model_document": assembled, "response": response})
     w = 2 * np.pi * crossing
     q = np.linalg.solve(K - w ** 2 * M + 1j * w * D, h / np.linalg.norm(h[:3]))
-    umbo = model.body_point_jacobian("MIC", document["bodies"]["MIC"]["center_of_mass"], document["markers"]["KH7"])[1] @ q
+    umbo = assembly.body_point_jacobian("MIC", document["bodies"]["MIC"]["center_of_mass"], document["markers"]["KH7"])[1] @ q
     assert abs(np.degrees(np.angle(1j * w * umbo))) < 1.0  # velocity in phase with the force: a real admittance
 
 
@@ -307,7 +314,7 @@ def test_overdamped_motions_are_no_modes():
     M = np.diag([1e-6, 1e-6])
     K = np.diag([40.0, 160.0])
     D = np.diag([1.0, 1e-4])  # the first far beyond critical (2 sqrt(k m) = 0.013)
-    summary = analysis.modal_summary(M, D, K)
+    summary = modal_summary(M, D, K)
     oscillatory = validation.oscillatory_modes(summary)
     assert len(oscillatory) == 1 and oscillatory[0]["natural_frequency_hz"] == pytest.approx(
         np.sqrt(160 / 1e-6) / (2 * np.pi), rel=1e-3)

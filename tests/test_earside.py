@@ -9,8 +9,16 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE, random_rotation
-from pipeline import analysis, chain, earside, frame, inertia, landmarks, massprops, model, parameters, seed, specimen
-from pipeline.stl import load_mesh
+from pipeline.dynamics import assembly, parameters
+from pipeline.dynamics.modes import undamped_modes
+from pipeline.dynamics.response import frequency_response, output_rows
+from pipeline.dynamics.summary import modal_summary
+from pipeline.stages import model
+from pipeline.dynamics import bodies as body_kernels
+from pipeline.anatomy import earside, frame, markups
+from pipeline.mesh import massprops
+from pipeline.core import seed, specimen
+from pipeline.mesh.stl import load_mesh
 
 BONES = ("malleus", "incus", "stapes")
 #: Sign of each generalized coordinate under the mirror (x, y, z, alpha, beta, gamma; y, alpha, gamma).
@@ -20,7 +28,7 @@ Q_MIRROR = np.array([1, 1, -1, -1, -1, 1, 1, -1, 1], dtype=float)
 @pytest.fixture(scope="module")
 def openear():
     meshes = {bone: load_mesh(SAMPLE / f"{bone}.stl")[:2] for bone in BONES}
-    points = landmarks.read_landmarks(SAMPLE / "landmarks.mrk.json")
+    points = markups.read_landmarks(SAMPLE / "landmarks.mrk.json")
     return meshes, points
 
 
@@ -40,30 +48,30 @@ def model_input_of(meshes, points, **model_settings):
     """Stages 05-06 on homogeneous bones: frame from the stapes, bodies, markers, the chain's model input."""
     origin, rotation, _ = frame.stapes_frame(*meshes["stapes"])
     rotation = frame.orient_by_landmarks(rotation, origin, points["KH5"])
-    records = {bone: inertia.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
+    records = {bone: body_kernels.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
                for bone, (v, f) in meshes.items()}
-    bodies = {name: inertia.to_si(body) for name, body in inertia.model_bodies(records).items()}
+    bodies = {name: body_kernels.to_si(body) for name, body in body_kernels.model_bodies(records).items()}
     bodies = {name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
               for name, b in bodies.items()}
-    markers = chain.markers_in_model_m(points, {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist()})
+    markers = model.markers_in_model_m(points, {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist()})
     settings = {**specimen.DEFAULTS["model"], **model_settings}
     provenance = {"specimen": "test", "species": "human", "parameters": "human-x6"}
-    return chain.build_model_input(bodies, markers, settings, "human", seed.default_readings(), provenance)
+    return model.build_model_input(bodies, markers, settings, "human", seed.default_readings(), provenance)
 
 
 def results(document):
-    assembled = model.assemble(document)
+    assembled = assembly.assemble(document)
     M, D, K, h = (assembled[k] for k in ("M", "D", "K", "h"))
-    summary = analysis.modal_summary(M, D, K, document)
-    response = analysis.frequency_response(M, D, K, h, frequencies_hz=[300.0, 1000.0, 3000.0],
-                                           outputs=analysis.output_rows(document))
+    summary = modal_summary(M, D, K, document)
+    response = frequency_response(M, D, K, h, frequencies_hz=[300.0, 1000.0, 3000.0],
+                                           outputs=output_rows(document))
     return {
         "frequencies": np.array(summary["undamped_frequencies_hz"]),
         "damping": np.array([m["damping_ratio"] for m in summary["modes"]]),
-        "lever": model.lever_ratio(document["markers"])["ratio"],
+        "lever": assembly.lever_ratio(document["markers"])["ratio"],
         "umbo": response["outputs"]["umbo"]["velocity_per_N"]["value"],
         "footplate": response["outputs"]["footplate"]["velocity_per_N"]["value"],
-        "shapes": analysis.undamped_modes(M, K)["shapes"],
+        "shapes": undamped_modes(M, K)["shapes"],
         "M": M,
         "side": document["ear"]["side"],
     }
@@ -116,20 +124,22 @@ def test_a_mirrored_and_moved_specimen_gives_the_same_model(original_and_copies,
     original, copies = original_and_copies
     other = copies[name]
     assert other["side"] == ("right" if "mirrored" in name else "left")
-    # The footplate plane is refitted on the moved mesh from a direction grid in mesh axes: 1e-6 noise, not 1e-3.
-    np.testing.assert_allclose(other["frequencies"], original["frequencies"], rtol=1e-5)
-    np.testing.assert_allclose(other["damping"], original["damping"], rtol=1e-4)
+    # The footplate plane is refitted on the moved mesh from a direction grid in mesh axes. measured 1.3e-13
+    # (frequencies), 1.5e-14 (damping), 6e-15 (responses) (2026-12-14): round-off through the plane fit and LAPACK's
+    # eigensolvers, so a wide margin (1e-10) for other platforms
+    np.testing.assert_allclose(other["frequencies"], original["frequencies"], rtol=1e-10)
+    np.testing.assert_allclose(other["damping"], original["damping"], rtol=1e-10)
     assert other["lever"] == pytest.approx(original["lever"], rel=1e-9)
     for output in ("umbo", "footplate"):
-        np.testing.assert_allclose(np.abs(other[output]), np.abs(original[output]), rtol=1e-4)
-        np.testing.assert_allclose(np.angle(other[output]), np.angle(original[output]), atol=1e-4)
+        np.testing.assert_allclose(np.abs(other[output]), np.abs(original[output]), rtol=1e-10)
+        np.testing.assert_allclose(np.angle(other[output]), np.angle(original[output]), atol=1e-10)
     # Mode shapes: the mirrored specimen's are the original's with z, alpha, beta reversed.
     sign = Q_MIRROR if "mirrored" in name else np.ones(9)
     M = original["M"]
     for ours, theirs in zip(original["shapes"], other["shapes"]):
         back = sign * theirs  # the other specimen's shape in the original's coordinates
         mac = abs(np.conj(ours) @ M @ back) ** 2 / (np.real(np.conj(ours) @ M @ ours) * np.real(np.conj(back) @ M @ back))
-        assert mac == pytest.approx(1.0, abs=1e-6)
+        assert mac == pytest.approx(1.0, abs=1e-10)  # measured 4.4e-16 (2026-12-14); eigenvectors (LAPACK): margin
 
 
 def test_without_the_mirror_the_other_ear_gives_other_frequencies(openear):
@@ -148,7 +158,7 @@ def test_a_stated_side_that_disagrees_with_the_landmarks_is_warned(openear, caps
 
 
 def test_the_seed_side_evidence_reproduces_from_the_openear_eardrum(openear):
-    """pipeline/earside.py reads the seed's tables as a right ear's; the two leanings it rests on, recomputed."""
+    """pipeline/anatomy/earside.py reads the seed's tables as a right ear's; the two leanings it rests on, recomputed."""
     meshes, points = openear
     origin, rotation, _ = frame.stapes_frame(*meshes["stapes"])
     rotation = frame.orient_by_landmarks(rotation, origin, points["KH5"])

@@ -8,6 +8,7 @@ bones, turned by a made-up model frame.
 
 import io
 import time
+import tomllib
 import xml.etree.ElementTree as ET
 import zipfile
 
@@ -19,9 +20,13 @@ import scipy.io
 import scipy.linalg
 from scipy.spatial import cKDTree
 
-from pipeline import analysis, chain, export, files, mjcf, model
+from pipeline.dynamics import mjcf, assembly
+from pipeline.dynamics.modes import damped_modes, undamped_modes
+from pipeline.dynamics.response import frequency_grid, frequency_response, output_rows
+from pipeline.stages import model, export
+from pipeline.core import files
 from pipeline.cli import build_parser
-from pipeline.specimen import load_specimen
+from pipeline.core.specimen import load_specimen
 
 from conftest import REPO, SAMPLE, one_line_error, random_rotation
 
@@ -30,8 +35,8 @@ SEED = REPO / "raw_ct" / "gp-seed"
 
 @pytest.fixture(scope="module")
 def seed_model(tmp_path_factory):
-    model_input, _ = chain.specimen_model_input(load_specimen(SEED), tmp_path_factory.mktemp("none"))
-    return model_input, model.assemble(model_input)
+    model_input, _ = model.specimen_model_input(load_specimen(SEED), tmp_path_factory.mktemp("none"))
+    return model_input, assembly.assemble(model_input)
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +68,7 @@ def loaded(path):
 def mujoco_bodies(mj, data):
     """Mass, centre of mass and inertia tensor (model frame) of MuJoCo's loaded bodies."""
     out = {}
-    for name in model.BODIES:
+    for name in assembly.BODIES:
         k = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_BODY, name)
         rotation = data.ximat[k].reshape(3, 3)
         out[name] = (mj.body_mass[k], data.xipos[k].copy(), rotation @ np.diag(mj.body_inertia[k]) @ rotation.T)
@@ -85,7 +90,7 @@ def test_mujoco_loads_the_bodies_and_mass_matrix_of_the_model(seed_model, seed_x
     model_input, assembled = seed_model
     mj, data = loaded(seed_xml)
     assert_bodies_equal(mj, data, model_input["bodies"])
-    assert [mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, k) for k in range(mj.njnt)] == list(model.COORDINATES)
+    assert [mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, k) for k in range(mj.njnt)] == list(assembly.COORDINATES)
     full = np.zeros((mj.nv, mj.nv))
     mujoco.mj_fullM(mj, data, full)
     scale = 1 / np.sqrt(np.diag(assembled["M"]))
@@ -136,12 +141,16 @@ def test_tendons_give_the_symmetric_parts_of_k_and_d(seed_model):
     assert mjcf.relative_scaled_error(d_tendons, mjcf.split_symmetric(assembled["D"])[0], assembled["M"]) <= 1e-14
     # The annular ligament's KRYg / KRgY (-1.57e-2 / -1.6e-2) is the only antisymmetric part; it is named.
     assert [(e["element"], e["matrix"]) for e in left_out] == [("lig_annulare", "stiffness")]
-    assert np.abs(k_skew).max() == pytest.approx(1.5e-4, rel=1e-9)
+    # (KRYg - KRgY) / 2: the 'lever-arm' reading -1.57e-2 (docs/design.md, Readings) against the printed
+    # KRgY of the seed's table; measured 0 (2026-12-14)
+    printed = tomllib.loads((REPO / "pipeline" / "core" / "seed_tables" / "table_4_6.toml").read_text())
+    annular = printed["elements"]["lig_annulare"]["stiffness_block"]
+    assert np.abs(k_skew).max() == pytest.approx(abs(-1.57e-2 - annular["KRgY"]) / 2, rel=1e-14)
     # Diagonal elements are one tendon per component: length G[r] . q, stiffness and damping as given.
     tensor = next(t for t in tendons if t["name"] == "musculus_tensor_tympani_y")
     element = next(e for e in model_input["elements"] if e["name"] == "musculus_tensor_tympani")
     bodies = {n: {"center_of_mass": np.asarray(b["center_of_mass"])} for n, b in model_input["bodies"].items()}
-    jacobian = model.element_jacobian(element, bodies, {k: np.asarray(v) for k, v in model_input["markers"].items()})
+    jacobian = assembly.element_jacobian(element, bodies, {k: np.asarray(v) for k, v in model_input["markers"].items()})
     assert np.array_equal(tensor["coefficients"], jacobian[1])
     assert (tensor["stiffness"], tensor["damping"]) == (element["stiffness"][1], element["damping"][1])
 
@@ -168,7 +177,7 @@ def test_mujoco_linearization_has_the_pipelines_eigenfrequencies(seed_model, see
     B = np.zeros((2 * n, mj.nu))
     mujoco.mjd_transitionFD(mj, data, 1e-6, True, A, B, None, None)
     poles_mj = np.log(np.linalg.eigvals(A).astype(complex)) / dt
-    poles = analysis.damped_modes(M, D, K)
+    poles = damped_modes(M, D, K)
     difference, match = mjcf.matched_relative_difference(poles_mj, poles["all_poles"])
     upper = poles_mj.imag >= 0
     print("\nMuJoCo (mjd_transitionFD, log(z)/dt) against the pipeline, gp-seed, timestep", dt, "s")
@@ -190,7 +199,7 @@ def test_mujoco_linearization_has_the_pipelines_eigenfrequencies(seed_model, see
         assert error <= 1e-9 * np.abs(exact * root[:, None] / root[None, :]).max()
     # Undamped: MuJoCo's against the pipeline's with the full (non-symmetric) K: the left-out part, as stated.
     undamped_mj = np.sort(np.sqrt(np.linalg.eigvals(-A[n:, :n] / dt).real)) / (2 * np.pi)
-    undamped = analysis.undamped_modes(M, K)["frequencies_hz"]
+    undamped = undamped_modes(M, K)["frequencies_hz"]
     change = np.abs(undamped_mj - undamped) / undamped
     print("  undamped, MuJoCo against the pipeline's full K:", " ".join(f"{c:.1e}" for c in change))
     stated = mjcf.approximation(assembled, mjcf.element_tendons(model_input)[0], dt)["undamped_frequency_change"]
@@ -205,8 +214,8 @@ def test_mujoco_linearization_has_the_pipelines_eigenfrequencies(seed_model, see
 def test_stated_approximation_is_what_the_antisymmetric_part_does(seed_model):
     _, assembled = seed_model
     M, K = assembled["M"], assembled["K"]
-    full = analysis.undamped_modes(M, K)["frequencies_hz"]
-    symmetric = analysis.undamped_modes(M, 0.5 * (K + K.T))["frequencies_hz"]
+    full = undamped_modes(M, K)["frequencies_hz"]
+    symmetric = undamped_modes(M, 0.5 * (K + K.T))["frequencies_hz"]
     stated = mjcf.approximation(assembled, mjcf.element_tendons(seed_model[0])[0], 1e-7)
     assert stated["undamped_frequency_change"] == pytest.approx(np.max(np.abs(symmetric - full) / full), rel=1e-3)
 
@@ -234,9 +243,9 @@ def test_poles_of_a_are_the_models(seed_model):
 def test_frequency_response_of_the_state_space_is_stage_07s(seed_model):
     model_input, assembled = seed_model
     arrays = export.statespace_arrays(model_input, assembled)
-    frequencies = analysis.frequency_grid(n=200)
-    response = analysis.frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
-                                           outputs=analysis.output_rows(model_input))
+    frequencies = frequency_grid(n=200)
+    response = frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
+                                           outputs=output_rows(model_input))
     A, B, C = arrays["A"], arrays["B"], arrays["C"]
     s = 2j * np.pi * frequencies
     transfer = np.linalg.solve(s[:, None, None] * np.eye(A.shape[0]) - A, np.broadcast_to(B, (len(s),) + B.shape))
@@ -294,7 +303,7 @@ def test_tables_hold_the_bodies_and_elements(seed_model, tmp_path):
         for kind, letter in (("stiffness", "K"), ("damping", "C")):
             columns = [c for c in elements.columns if c.startswith(f"{letter}_")]
             assert len(columns) == 36
-            assert np.array_equal(row[columns].to_numpy(float).reshape(6, 6), model.element_matrix(element[kind], kind))
+            assert np.array_equal(row[columns].to_numpy(float).reshape(6, 6), assembly.element_matrix(element[kind], kind))
     assert "K_x_alpha_N_per_rad" in elements.columns and "C_gamma_gamma_N_m_s_per_rad" in elements.columns
     markdown = export.bodies_markdown(export.bodies_table(model_input["bodies"]), "t")
     assert "| MIC | 5.738 |" in markdown  # Table 4.3's 5.738e-6 kg in mg
@@ -313,7 +322,7 @@ def seed_stage(seed_model, tmp_path):
 
         def write(tmp):
             files.write_json_atomic(tmp / "model_input.json", model_input)
-            files.write_json_atomic(tmp / "model.json", model.model_document(model_input, assembled))
+            files.write_json_atomic(tmp / "model.json", assembly.model_document(model_input, assembled))
 
         files.write_stage(folder, "06_model", [], {}, write)
         roots.append(tmp_path / name)

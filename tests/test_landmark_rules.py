@@ -7,9 +7,11 @@ import pytest
 import trimesh
 
 from conftest import SAMPLE, box, random_rotation
-from pipeline import earside, inertia, landmark_rules, landmarks
-from pipeline.specimen import load_specimen
-from pipeline.stl import load_mesh
+from pipeline.anatomy import earside, landmark_rules, landmarks, markups
+from pipeline.stages import inertia
+from pipeline.core.specimen import load_specimen
+from pipeline.mesh.distance import closest_points_on_mesh
+from pipeline.mesh.stl import load_mesh
 
 BONES = ("malleus", "incus", "stapes")
 
@@ -42,10 +44,10 @@ def test_openear_points_lie_on_their_bones_and_make_a_human_left_ear(openear):
     meshes, result = openear
     points = result["points"]
     for label, point in points.items():
-        _, distance = landmarks.closest_points_on_mesh(point, *meshes[landmarks.BONE_OF_LABEL[label]])
+        _, distance = closest_points_on_mesh(point, *meshes[landmarks.BONE_OF_LABEL[label]])
         assert distance <= (0.05 if label == "KAS" else 1e-9), label
         assert result["quality"][label]["distance_to_surface_mm"] == pytest.approx(distance, abs=1e-12)
-    assert landmarks.closest_points_on_mesh(points["KAS"], *meshes["stapes"])[1] <= 0.05
+    assert closest_points_on_mesh(points["KAS"], *meshes["stapes"])[1] <= 0.05
     assert result["side"]["side"] == "left" and not result["side"]["unsure"]
     assert 1.3 / 2 <= result["lever_ratio"]["ratio"] <= 1.3 * 2
     assert result["warnings"] == []
@@ -56,7 +58,7 @@ def test_openear_points_lie_on_their_bones_and_make_a_human_left_ear(openear):
 
 def test_the_rules_land_near_the_shipped_openear_points(openear):
     _, result = openear
-    shipped = landmarks.read_landmarks(SAMPLE / "landmarks.mrk.json")
+    shipped = markups.read_landmarks(SAMPLE / "landmarks.mrk.json")
     distances = {label: float(np.linalg.norm(result["points"][label] - shipped[label])) for label in landmarks.LABELS}
     assert max(distances.values()) < 0.3, distances  # the shipped file came from the first version of these rules
 
@@ -93,7 +95,8 @@ def test_a_fused_mic_mesh_gets_the_same_chain(openear):
         # The neck and root levels come from sections of the whole MIC, where the incus body joins in.
         limit = 0.8 if label in ("KH4", "KH5", "KH6") else 0.05
         assert np.linalg.norm(fused["points"][label] - result["points"][label]) < limit, label
-    assert fused["lever_ratio"]["ratio"] == pytest.approx(result["lever_ratio"]["ratio"], rel=0.15)
+    # measured 2.2e-16 (2026-12-14): KH5, KA1, KH7 and KAS come out the same on the fused mesh
+    assert fused["lever_ratio"]["ratio"] == pytest.approx(result["lever_ratio"]["ratio"], rel=1e-12)
     assert fused["side"]["side"] == "left"
 
 
@@ -111,10 +114,16 @@ def test_a_gap_at_the_joint_is_warned_not_refused(openear):
 def test_an_implausible_lever_ratio_is_warned(openear, monkeypatch):
     meshes, result = openear
     assert not any("lever ratio" in line for line in result["warnings"])
-    # The same chain judged against a reference of 10 (band 5-20): its 1.59 is implausible and said so.
+    # The same chain judged against a reference of 10 (band 5-20): its ratio (about 1.6, the umbo's and the
+    # incus tip's distances from the line KH5-KA1, computed here) is implausible and said so.
+    points = {label: np.asarray(p, dtype=float) for label, p in result["points"].items()}
+    axis = (points["KA1"] - points["KH5"]) / np.linalg.norm(points["KA1"] - points["KH5"])
+    arm = {label: np.linalg.norm(np.cross(points[label] - points["KH5"], axis)) for label in ("KH7", "KAS")}
+    ratio = arm["KH7"] / arm["KAS"]
+    assert not 10 / 2 <= ratio <= 10 * 2
     monkeypatch.setitem(landmark_rules.LEVER_REFERENCE, "human", 10.0)
     warned = landmark_rules.place(meshes)
-    assert [line for line in warned["warnings"] if line.startswith("lever ratio L1/L2 = 1.59")]
+    assert [line for line in warned["warnings"] if line.startswith(f"lever ratio L1/L2 = {ratio:.2f} is outside")]
 
 
 def test_specimen_file_takes_precedence_over_the_rules(tmp_path):

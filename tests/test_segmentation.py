@@ -16,9 +16,14 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE, random_rotation
-from pipeline import analysis, decimate, ingest, landmarks, massprops, model, repair, segmentation, voxels
-from pipeline.errors import UserError
-from pipeline.stl import load_mesh
+from pipeline.dynamics import assembly
+from pipeline.dynamics.modes import undamped_modes
+from pipeline.stages import ingest, repair
+from pipeline.mesh import decimation
+from pipeline.anatomy import markups
+from pipeline.mesh import massprops, segmentation, voxels
+from pipeline.core.errors import UserError
+from pipeline.mesh.stl import load_mesh
 from test_earside import model_input_of
 
 BONES = ("malleus", "incus", "stapes")
@@ -85,7 +90,7 @@ def specimen_folder(root, file, labels=None, extra=""):
 @pytest.fixture(scope="module")
 def openear():
     meshes = {bone: load_mesh(SAMPLE / f"{bone}.stl")[:2] for bone in BONES}
-    points = landmarks.read_landmarks(SAMPLE / "landmarks.mrk.json")
+    points = markups.read_landmarks(SAMPLE / "landmarks.mrk.json")
     masses = {bone: massprops.mass_properties(v, f, 2.2) for bone, (v, f) in meshes.items()}
     return meshes, points, masses, first_frequency(meshes, points)
 
@@ -93,8 +98,8 @@ def openear():
 def first_frequency(meshes, points):
     """f1 of the homogeneous chain (tests/test_earside.py's route: stages 05-06 in memory)."""
     document = model_input_of(meshes, points)
-    assembled = model.assemble(document)
-    return float(analysis.undamped_modes(assembled["M"], assembled["K"])["frequencies_hz"][0])
+    assembled = assembly.assemble(document)
+    return float(undamped_modes(assembled["M"], assembled["K"])["frequencies_hz"][0])
 
 
 @pytest.fixture(scope="module")
@@ -165,9 +170,9 @@ def test_label_map_route_gives_the_stl_route_first_frequency(openear, ingested):
     _, meshes, _, _ = ingested
     # The stapes through stages 02 and 03, as the pipeline runs them, to a size at which the footplate
     # fit is quick (5,000 faces, from 53,000; the fit takes 5 s on the full surface).
-    vertices, faces, _ = repair.repair(*decimate.decimate(*meshes["stapes"], 5000)[:2])
+    vertices, faces, _ = repair.repair(*decimation.decimate(*meshes["stapes"], 5000)[:2])
     f1 = first_frequency({**meshes, "stapes": (vertices, faces)}, points)
-    assert f1 == pytest.approx(stl_f1, rel=1e-2)
+    assert f1 == pytest.approx(stl_f1, rel=5e-3)  # measured 1.8e-3 (2026-12-14)
 
 
 def test_stage_01_report_records_the_segmentation(ingested, label_map):
@@ -176,9 +181,9 @@ def test_stage_01_report_records_the_segmentation(ingested, label_map):
     assert record["file"].endswith(f"bones.{kind}")
     assert record["labels_from"] == "[labels] of specimen.toml"
     assert {bone: record["labels"][bone]["label"] for bone in BONES} == LABELS
-    np.testing.assert_allclose(record["voxel_spacing_mm"], [VOXEL_MM] * 3, rtol=1e-6)
+    np.testing.assert_allclose(record["voxel_spacing_mm"], [VOXEL_MM] * 3, rtol=6e-8)  # float32: measured 2.3e-8 (2026-12-14)
     assert record["space"] == ("NRRD space right-anterior-superior" if kind == "nrrd" else "NIfTI sform (RAS)")
-    np.testing.assert_allclose(record["index_to_lps_mm"], label_map[1], atol=1e-5)  # NIfTI stores float32
+    np.testing.assert_allclose(record["index_to_lps_mm"], label_map[1], atol=5e-7)  # NIfTI stores float32: measured 1.5e-7 (2026-12-14)
     assert record["labels"]["stapes"]["voxels"] == int((label_map[0] == 3).sum())
 
 
