@@ -6,7 +6,7 @@ axis KH5-KA1 and the lever arms L1 and L2, and close-ups of the stapes and
 the malleus neck. Landmarks are red dots, hollow where bone hides them from
 the eye. Drawn on a bare matplotlib Figure (no pyplot, no screen) in the
 default style with fixed sizes, so the same inputs give the same bytes
-(:mod:`pipeline.report.figures`). In 3D Slicer the same points are reviewed from
+(:mod:`pipeline.report.figure_style`). In 3D Slicer the same points are reviewed from
 ``landmarks.mrk.json`` over the STL files of stage 03.
 """
 
