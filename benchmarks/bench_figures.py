@@ -25,10 +25,11 @@ A report, not a test: exits 1 only when the pixels differ.
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+
+from shared import best_of
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -78,15 +79,6 @@ def openear_scene():
     mode = validation.oscillatory_modes(summary)[0]
     geometry = drawing.bone_geometry(meshes, origin, rotation)
     return geometry, model_input, mode
-
-
-def best_of(function, repeats):
-    times, result = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return min(times), result
 
 
 def main(argv=None):

@@ -27,10 +27,11 @@ only when a frame differs.
 import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+
+from shared import best_of
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -83,15 +84,6 @@ def random_rotation(rng):
     q, r = np.linalg.qr(rng.normal(size=(3, 3)))
     q = q @ np.diag(np.sign(np.diag(r)))
     return q if np.linalg.det(q) > 0 else -q
-
-
-def best_of(function, repeats):
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return min(times), result
 
 
 def main(argv=None):

@@ -28,11 +28,11 @@ the target is met.
 """
 
 import argparse
-import gc
 import sys
-import time
 
 import numpy as np
+
+from shared import best_of
 
 TARGET_S = 0.050
 
@@ -62,17 +62,6 @@ def realistic_input():
         "elements": parameters.element_set("table-4.6"),
         "excitation": parameters.excitation(),
     }
-
-
-def best_of(fn, repeats):
-    """Smallest wall-clock time of ``repeats`` calls, s, and the last result."""
-    best, result = np.inf, None
-    for _ in range(repeats):
-        gc.collect()
-        start = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, result
 
 
 def plain_loop(M, D, K, h, frequencies_hz):

@@ -30,71 +30,17 @@ a target is met. Run small for a smoke check with ``--faces 200000``.
 """
 
 import argparse
-import gc
 import os
-import random
 import sys
 import tempfile
 import time
 
 import numpy as np
 
-SEED = 20240607
+from shared import best_of, build_sphere, seed_everything
+
 TARGETS = {"binary": 2.5, "ascii": 2.0}
 REPEATS = {"binary": 3, "ascii": 2}
-
-
-def seed_everything(seed=SEED):
-    """Seed every random generator this script (or a library it calls) might use."""
-    random.seed(seed)
-    np.random.seed(seed)
-    return np.random.default_rng(seed)
-
-
-def uv_sphere_counts(n_faces):
-    """``count`` for :func:`trimesh.creation.uv_sphere` giving close to ``n_faces`` faces.
-
-    trimesh rounds ``count = [a, b]`` up to even numbers and doubles ``b``;
-    a sphere of ``a'`` latitude lines and ``b'`` sections has
-    ``2 b' (a' - 2)`` faces. Sections are chosen about twice the latitude
-    lines, so that the quads are roughly square.
-    """
-    best = None
-    a = max(4, 2 * int(round(np.sqrt(n_faces / 4.0) / 2.0)))  # a' even, b' ~ 2 a'
-    for a_even in range(max(4, a - 6), a + 8, 2):
-        sections = n_faces / (2.0 * (a_even - 2))
-        b_even = max(4, 4 * int(round(sections / 4.0)))  # b' = 2 * even
-        faces = 2 * b_even * (a_even - 2)
-        if best is None or abs(faces - n_faces) < abs(best[2] - n_faces):
-            best = (a_even, b_even // 2, faces)
-    return [best[0], best[1]], best[2]
-
-
-def random_rotation(rng):
-    """A uniformly random rotation matrix (QR of a Gaussian matrix, sign-fixed)."""
-    q, r = np.linalg.qr(rng.standard_normal((3, 3)))
-    q = q * np.sign(np.diag(r))
-    if np.linalg.det(q) < 0:
-        q[:, 0] = -q[:, 0]
-    return q
-
-
-def build_sphere(n_faces, rng):
-    """Closed, consistently wound unit UV sphere: vertices (m, 3) float64, faces (n, 3) int64."""
-    import trimesh
-
-    count, _ = uv_sphere_counts(n_faces)
-    mesh = trimesh.creation.uv_sphere(radius=1.0, count=count)
-    vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float64) @ random_rotation(rng).T
-    faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
-    return vertices, faces, count, bool(mesh.is_watertight and mesh.is_winding_consistent)
-
-
-def timed(fn):
-    gc.collect()
-    start = time.perf_counter()
-    result = fn()
-    return time.perf_counter() - start, result
 
 
 def main(argv=None):
@@ -133,7 +79,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory(prefix="bench_ingest_") as tmp:
         paths = {"binary": os.path.join(tmp, "sphere_binary.stl"), "ascii": os.path.join(tmp, "sphere_ascii.stl")}
         for fmt, path in paths.items():
-            seconds, _ = timed(lambda: write_stl(path, vertices, faces, binary=(fmt == "binary")))
+            seconds, _ = time_once(lambda: write_stl(path, vertices, faces, binary=(fmt == "binary")))
             print(f"wrote {fmt:6s} STL: {os.path.getsize(path) / 1e6:8.1f} MB in {seconds:6.2f} s")
 
         for fmt, path in paths.items():
@@ -148,7 +94,7 @@ def main(argv=None):
             kept = {}
             for _ in range(REPEATS[fmt]):
                 for name, reader in readers.items():
-                    seconds, value = timed(reader)
+                    seconds, value = time_once(reader)
                     if name == "ours":
                         split, value = value
                     if best[name] is None or seconds < best[name][0]:
@@ -204,3 +150,8 @@ def main(argv=None):
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def time_once(function):
+    """Wall-clock time (s) of one call after a garbage collection, and its result."""
+    return best_of(function, 1)

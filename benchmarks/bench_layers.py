@@ -94,6 +94,8 @@ from pathlib import Path
 
 import numpy as np
 
+from shared import best_of
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
@@ -140,15 +142,6 @@ def numbers(bone, core, t):
     volume = record["trabecular"]["volume_mm3"] if record["trabecular"] else 0.0
     return np.array([volume, record["cortical"]["mass_mg"], record["combined"]["mass_mg"],
                      *record["combined"]["principal_moments_mg_mm2"]])
-
-
-def timed(function, repeats):
-    best, result = math.inf, None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = function()
-        best = min(best, time.perf_counter() - start)
-    return best, result
 
 
 def level_set_core(vertices, faces, t, h):
@@ -215,10 +208,10 @@ def main(argv=None):
            "errors against the exact layers of the polyhedron")
     for label, div, exact_band in (("band h=t/10 (default)", 10, True), ("band h=t/20", 20, True),
                                    ("voxel EDT h=t/10", 10, False), ("voxel EDT h=t/20", 20, False)):
-        seconds, (core_v, core_f, _) = timed(lambda: layers._core_mesh(*sphere, t, t / div, exact=exact_band),
+        seconds, (core_v, core_f, _) = best_of(lambda: layers._core_mesh(*sphere, t, t / div, exact=exact_band),
                                              args.repeats)
         report(label, seconds, numbers(sphere, (core_v, core_f), t), exact, len(core_f))
-    seconds, core = timed(lambda: level_set_core(*sphere, t, t / 10), 1)
+    seconds, core = best_of(lambda: level_set_core(*sphere, t, t / 10), 1)
     report("level_set h=t/10", seconds, numbers(sphere, core, t), exact, len(core[1]))
     smooth = np.array([4 / 3 * np.pi * (1 - t) ** 3,
                        RHO_C * 4 / 3 * np.pi * (1 - (1 - t) ** 3),
@@ -239,7 +232,7 @@ def main(argv=None):
                                    ("band h=t/20", 20, True),
                                    ("voxel EDT h=t/10", 10, False), ("voxel EDT h=t/20", 20, False)):
         repeats = args.repeats if div == 10 else 1
-        seconds, (core_v, core_f, _) = timed(lambda: layers._core_mesh(*bone, t, t / div, exact=exact_band),
+        seconds, (core_v, core_f, _) = best_of(lambda: layers._core_mesh(*bone, t, t / div, exact=exact_band),
                                              repeats)
         results[label] = (seconds, numbers(bone, (core_v, core_f), t), len(core_f))
     reference = (4 * results["band h=t/20"][1] - results["band h=t/10 (default)"][1]) / 3
@@ -252,7 +245,7 @@ def main(argv=None):
     print(f"  check of the h^2 law: error(t/14) / error(t/10) = {ratio[0]:.2f} (core), {ratio[2]:.2f} (combined "
           f"mass); 0.51 expected")
 
-    seconds, (_, core_f, _, shell_f, bone_report) = timed(
+    seconds, (_, core_f, _, shell_f, bone_report) = best_of(
         lambda: layers.layer_bone(*bone, args.fraction, RHO_C, RHO_T), args.repeats)
     print(f"\nlayer_bone (core, shell by manifold3d difference, records) at the default settings: "
           f"{seconds:.2f} s; core {len(core_f):,} faces in {bone_report['core_pieces']} piece(s), "

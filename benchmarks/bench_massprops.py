@@ -38,62 +38,14 @@ the target is met. Run small for a smoke check with ``--faces 200000``.
 """
 
 import argparse
-import gc
-import random
 import sys
-import time
 
 import numpy as np
 
-SEED = 20240607
+from shared import best_of, build_sphere, seed_everything
+
 TARGET = 1.0
 REPEATS = 3
-
-
-def seed_everything(seed=SEED):
-    """Seed every random generator this script (or a library it calls) might use."""
-    random.seed(seed)
-    np.random.seed(seed)
-    return np.random.default_rng(seed)
-
-
-def uv_sphere_counts(n_faces):
-    """``count`` for :func:`trimesh.creation.uv_sphere` giving close to ``n_faces`` faces.
-
-    trimesh rounds ``count = [a, b]`` up to even numbers and doubles ``b``;
-    a sphere of ``a'`` latitude lines and ``b'`` sections has
-    ``2 b' (a' - 2)`` faces. Sections are chosen about twice the latitude
-    lines, so that the quads are roughly square.
-    """
-    best = None
-    a = max(4, 2 * int(round(np.sqrt(n_faces / 4.0) / 2.0)))  # a' even, b' ~ 2 a'
-    for a_even in range(max(4, a - 6), a + 8, 2):
-        sections = n_faces / (2.0 * (a_even - 2))
-        b_even = max(4, 4 * int(round(sections / 4.0)))  # b' = 2 * even
-        faces = 2 * b_even * (a_even - 2)
-        if best is None or abs(faces - n_faces) < abs(best[2] - n_faces):
-            best = (a_even, b_even // 2, faces)
-    return [best[0], best[1]], best[2]
-
-
-def random_rotation(rng):
-    """A uniformly random rotation matrix (QR of a Gaussian matrix, sign-fixed)."""
-    q, r = np.linalg.qr(rng.standard_normal((3, 3)))
-    q = q * np.sign(np.diag(r))
-    if np.linalg.det(q) < 0:
-        q[:, 0] = -q[:, 0]
-    return q
-
-
-def build_sphere(n_faces, rng):
-    """Closed, consistently wound unit UV sphere: vertices (m, 3) float64, faces (n, 3) int64."""
-    import trimesh
-
-    count, _ = uv_sphere_counts(n_faces)
-    mesh = trimesh.creation.uv_sphere(radius=1.0, count=count)
-    vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float64) @ random_rotation(rng).T
-    faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
-    return vertices, faces, count, bool(mesh.is_watertight and mesh.is_winding_consistent)
 
 
 def plain_numpy_mass_properties(vertices, faces):
@@ -115,13 +67,6 @@ def plain_numpy_mass_properties(vertices, faces):
     second_central = second - volume * np.outer(center, center)
     inertia = np.trace(second_central) * np.eye(3) - second_central
     return volume, center, inertia
-
-
-def timed(fn):
-    gc.collect()
-    start = time.perf_counter()
-    result = fn()
-    return time.perf_counter() - start, result
 
 
 def rel_diff(x, y):
@@ -158,7 +103,7 @@ def main(argv=None):
             if name == "trimesh":
                 fresh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
                 fn = lambda mesh=fresh: mesh.mass_properties
-            seconds, value = timed(fn)
+            seconds, value = time_once(fn)
             best[name] = min(seconds, best.get(name, np.inf))
             kept[name] = value
             del value, fn
@@ -210,3 +155,8 @@ def main(argv=None):
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def time_once(function):
+    """Wall-clock time (s) of one call after a garbage collection, and its result."""
+    return best_of(function, 1)

@@ -23,10 +23,11 @@ Needs the ``bench`` extra (``make benchmark`` installs it).
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+
+from shared import best_of
 
 REPO = Path(__file__).resolve().parents[1]
 SEED = 20261213
@@ -101,15 +102,6 @@ def evaluate(intact, vertices, faces):
     return watertight, status, d_volume, d_moment
 
 
-def best_of(function):
-    times, result = [], None
-    for _ in range(REPEATS):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return min(times), result
-
-
 def main(argv=None):
     import pymeshfix
 
@@ -140,7 +132,7 @@ def main(argv=None):
             return np.asarray(fixer.points, dtype=float), np.asarray(fixer.faces, dtype=np.int64)
 
         for method, function in (("ours", ours), ("MeshFix", meshfix)):
-            seconds, (v_out, f_out) = best_of(function)
+            seconds, (v_out, f_out) = best_of(function, REPEATS)
             watertight, status, d_volume, d_moment = evaluate(intact, v_out, f_out)
             mark = ""
             if method == "ours":
