@@ -20,11 +20,12 @@ import scipy.io
 import scipy.linalg
 from scipy.spatial import cKDTree
 
-from pipeline.dynamics import mjcf, assembly
+from pipeline.dynamics import mjcf, assembly, statespace
 from pipeline.dynamics.modes import damped_modes, undamped_modes
 from pipeline.dynamics.response import frequency_grid, frequency_response, output_rows
 from pipeline.stages import model, export
 from pipeline.core import files
+from pipeline.report import tables
 from pipeline.cli import build_parser
 from pipeline.core.specimen import load_specimen
 
@@ -225,7 +226,7 @@ def test_stated_approximation_is_what_the_antisymmetric_part_does(seed_model):
 
 def test_poles_of_a_are_the_models(seed_model):
     model_input, assembled = seed_model
-    arrays = export.statespace_arrays(model_input, assembled)
+    arrays = statespace.statespace_arrays(model_input, assembled)
     M, D, K = assembled["M"], assembled["D"], assembled["K"]
     n = M.shape[0]
     # The quadratic eigenproblem as a pencil, without M^-1: an independent route to the poles. Congruence
@@ -242,7 +243,7 @@ def test_poles_of_a_are_the_models(seed_model):
 
 def test_frequency_response_of_the_state_space_is_stage_07s(seed_model):
     model_input, assembled = seed_model
-    arrays = export.statespace_arrays(model_input, assembled)
+    arrays = statespace.statespace_arrays(model_input, assembled)
     frequencies = frequency_grid(n=200)
     response = frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
                                            outputs=output_rows(model_input))
@@ -258,15 +259,15 @@ def test_frequency_response_of_the_state_space_is_stage_07s(seed_model):
 
 
 def test_mat_and_npz_hold_the_model_and_are_deterministic(seed_model, monkeypatch):
-    arrays = export.statespace_arrays(*seed_model)
-    mat, npz = export.mat_bytes(arrays), export.npz_bytes(arrays)
+    arrays = statespace.statespace_arrays(*seed_model)
+    mat, npz = statespace.mat_bytes(arrays), statespace.npz_bytes(arrays)
     # What scipy and numpy would stamp: the date in the MAT header, the time of each zip entry.
     monkeypatch.setattr(time, "asctime", lambda *a: "Sat Jan  1 00:00:00 2050")
     monkeypatch.setattr(time, "time", lambda: 2.5e9)
     monkeypatch.setattr(time, "localtime", lambda *a: time.gmtime(2.5e9))
-    assert export.mat_bytes(arrays) == mat and export.npz_bytes(arrays) == npz
-    assert mat[:116].decode("ascii").rstrip() == export.MAT_HEADER
-    assert {info.date_time for info in zipfile.ZipFile(io.BytesIO(npz)).infolist()} == {export.ZIP_DATE}
+    assert statespace.mat_bytes(arrays) == mat and statespace.npz_bytes(arrays) == npz
+    assert mat[:116].decode("ascii").rstrip() == statespace.MAT_HEADER
+    assert {info.date_time for info in zipfile.ZipFile(io.BytesIO(npz)).infolist()} == {statespace.ZIP_DATE}
     loaded_mat = scipy.io.loadmat(io.BytesIO(mat))
     loaded_npz = np.load(io.BytesIO(npz), allow_pickle=False)
     for key in ("A", "B", "C", "D", "M", "D_damping", "K"):
@@ -305,7 +306,7 @@ def test_tables_hold_the_bodies_and_elements(seed_model, tmp_path):
             assert len(columns) == 36
             assert np.array_equal(row[columns].to_numpy(float).reshape(6, 6), assembly.element_matrix(element[kind], kind))
     assert "K_x_alpha_N_per_rad" in elements.columns and "C_gamma_gamma_N_m_s_per_rad" in elements.columns
-    markdown = export.bodies_markdown(export.bodies_table(model_input["bodies"]), "t")
+    markdown = tables.bodies_markdown(tables.bodies_table(model_input["bodies"]), "t")
     assert "| MIC | 5.738 |" in markdown  # Table 4.3's 5.738e-6 kg in mg
 
 

@@ -8,7 +8,7 @@ out in the forms researchers simulate with:
   approximates. Stage 08 loads every file it writes with MuJoCo
   (:func:`pipeline.dynamics.mjcf.mujoco_check`) and records the comparison in
   ``export.json``; a disagreement beyond the bounds is the tool's failure.
-* **State space** (``chain.mat``, ``chain.npz``; :func:`state_space`):
+* **State space** (``chain.mat``, ``chain.npz``; :mod:`pipeline.dynamics.statespace`):
   ``x' = A x + B u``, ``y = C x + D u`` with ``x = [q; q']``, u the excitation
   force (N), y the umbo and footplate displacements and velocities along y,
   beside M, K, h and the damping matrix (``D_damping``: ``D`` is the
@@ -17,250 +17,24 @@ out in the forms researchers simulate with:
 * **Tables**: the bodies (``bodies.csv``, ``bodies.md``: mass, centre of
   mass, inertia about it in model axes, principal moments and axes) and the
   force elements (``elements.csv``: bodies, marker, attachment point, all
-  stiffness and damping entries with units).
+  stiffness and damping entries with units): :mod:`pipeline.report.tables`.
 
 Everything is SI (docs/design.md). :func:`run_specimen` writes
 ``outputs/<name>/08_export/``.
 """
 
-import io
-import json
-import zipfile
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from ..dynamics import mjcf, assembly
 from ..dynamics.modes import state_matrix
-from ..dynamics.response import output_rows
+from ..dynamics.statespace import statespace_arrays, mat_bytes, npz_bytes
+from ..report.tables import bodies_table, bodies_markdown, elements_table
 from ..core import files
-from ..mesh import massprops
 from ..core.errors import UserError
 
 STAGE = "08_export"
-
-#: Description in the 116-byte header of a MAT-file (scipy writes the date there).
-MAT_HEADER = "MATLAB 5.0 MAT-file, written by middle-ear-pipeline stage 08_export (pipeline/stages/export.py)"
-
-#: Date of every entry of the .npz zip (the zip format's earliest).
-ZIP_DATE = (1980, 1, 1, 0, 0, 0)
-
-#: Units of the element matrices' entries, by block (row, column): t translation, r rotation.
-ELEMENT_UNITS = {
-    "stiffness": {"tt": "N/m", "tr": "N/rad", "rt": "N", "rr": "N*m/rad"},
-    "damping": {"tt": "N*s/m", "tr": "N*s/rad", "rt": "N*s", "rr": "N*m*s/rad"},
-}
-
-
-# --- state space ----------------------------------------------------------------------------
-
-
-def state_space(M, D, K, h, amplitude_n, output_rows):
-    """``x' = A x + B u``, ``y = C x + D u`` of the model, ``x = [q; q']``, u the excitation force.
-
-    Parameters
-    ----------
-    M, D, K : (9, 9) array_like
-        SI.
-    h : (9,) array_like
-        Right-hand side including the amplitude (N, N*m).
-    amplitude_n : float
-        The force amplitude in h, N.
-    output_rows : dict
-        Name -> (9,) row c of a displacement ``c . q`` (m):
-        :func:`pipeline.dynamics.response.output_rows`.
-
-    Returns
-    -------
-    dict
-        ``A`` (18, 18), ``B`` (18, 1) (per newton: ``[0; M^-1 h / a]``), ``C``
-        (2 n_out, 18): each output's displacement (m) then each one's velocity
-        (m/s), ``D`` (2 n_out, 1) zeros; ``output_names``, ``output_units``.
-    """
-    M = np.asarray(M, dtype=np.float64)
-    n = M.shape[0]
-    A = state_matrix(M, D, K)
-    B = np.concatenate([np.zeros(n), np.linalg.solve(M, np.asarray(h, dtype=np.float64) / float(amplitude_n))])[:, None]
-    names, rows = list(output_rows), [np.asarray(r, dtype=np.float64) for r in output_rows.values()]
-    C = np.array([np.concatenate([r, np.zeros(n)]) for r in rows] + [np.concatenate([np.zeros(n), r]) for r in rows])
-    return {
-        "A": A, "B": B, "C": C, "D": np.zeros((C.shape[0], 1)),
-        "output_names": [f"{name}_displacement" for name in names] + [f"{name}_velocity" for name in names],
-        "output_units": ["m"] * len(names) + ["m/s"] * len(names),
-    }
-
-
-def statespace_arrays(model_input, assembled):
-    """Everything ``chain.mat`` and ``chain.npz`` hold: arrays, names, units (see the README, Exports)."""
-    M, D, K, h = (np.asarray(assembled[k], dtype=float) for k in ("M", "D", "K", "h"))
-    excitation = assembled["excitation"]
-    amplitude = float(excitation["amplitude_N"])
-    rows = output_rows(model_input, mjcf.OUTPUTS)
-    system = state_space(M, D, K, h, amplitude, rows)
-    coordinates = list(assembly.COORDINATES)
-    coordinate_units = list(assembly.COORDINATE_UNITS)
-    unit_text = {
-        "A": "1/s and 1/s^2 by block, x = [q; q']", "B": "per N of the excitation force",
-        "C": "m per unit of x (displacements), m/s (velocities)", "M": assembled["units"]["M"],
-        "D_damping": assembled["units"]["D"], "K": assembled["units"]["K"], "h": assembled["units"]["h"],
-        "states": dict(zip(coordinates + [f"{c}_rate" for c in coordinates],
-                           coordinate_units + [f"{u}/s" for u in coordinate_units])),
-        "input": "N", "outputs": dict(zip(system["output_names"], system["output_units"])),
-    }
-    tm_area = (model_input.get("acoustics") or {}).get("tm_area_effective_mm2")
-    return {
-        "A": system["A"], "B": system["B"], "C": system["C"], "D": system["D"],
-        "M": M, "D_damping": D, "K": K, "h": h,
-        "coordinate_names": coordinates, "coordinate_units": coordinate_units,
-        "state_names": coordinates + [f"{c}_rate" for c in coordinates],
-        "state_units": coordinate_units + [f"{u}/s" for u in coordinate_units],
-        "input_names": ["excitation_force"], "input_units": ["N"],
-        "output_names": system["output_names"], "output_units": system["output_units"],
-        "excitation_amplitude_N": amplitude, "excitation_frequency_Hz": float(excitation["frequency_Hz"]),
-        "excitation_direction": np.asarray(excitation["direction"], dtype=float),
-        "excitation_marker": excitation["marker"],
-        "tm_area_m2": float("nan") if tm_area is None else float(tm_area) * 1e-6,
-        "units_json": json.dumps(unit_text, sort_keys=True),
-        "equation": "M q'' + D_damping q' + K q = h sin(2 pi f t); x' = A x + B u, y = C x + D u, x = [q; q'], "
-                    "u = the excitation force (N): h / amplitude per newton",
-    }
-
-
-def mat_bytes(arrays):
-    """A MATLAB 5 MAT-file of ``arrays`` with a fixed header (scipy writes its creation date there).
-
-    Lists of strings become cell arrays of char, strings char arrays, numbers doubles.
-    """
-    import scipy.io
-
-    converted = {}
-    for key, value in arrays.items():
-        if isinstance(value, list) and all(isinstance(v, str) for v in value):
-            cell = np.empty((len(value), 1), dtype=object)
-            cell[:, 0] = value
-            converted[key] = cell
-        elif key == "units_json":
-            converted["units"] = _mat_struct(json.loads(value))
-            converted[key] = value
-        else:
-            converted[key] = value
-    buffer = io.BytesIO()
-    scipy.io.savemat(buffer, converted, format="5", long_field_names=True, oned_as="column")
-    data = bytearray(buffer.getvalue())
-    # Bytes 0-115 are the text description (with the date); 116-123 the subsystem offset, 124-127 version/endian.
-    data[:116] = MAT_HEADER.encode("ascii").ljust(116, b" ")
-    return bytes(data)
-
-
-def _mat_struct(value):
-    if isinstance(value, dict):
-        return {_mat_field(k): _mat_struct(v) for k, v in value.items()}
-    return value
-
-
-def _mat_field(name):
-    """A MATLAB field name: letters, digits, underscores, a letter first."""
-    text = "".join(c if c.isalnum() or c == "_" else "_" for c in name)
-    return text if text[:1].isalpha() else f"f_{text}"
-
-
-def npz_bytes(arrays):
-    """A NumPy ``.npz`` of ``arrays`` whose zip entries carry a fixed date (numpy's ``savez`` writes the time).
-
-    Strings and lists of strings become unicode arrays, so ``numpy.load`` needs no pickle.
-    """
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:
-        for key, value in arrays.items():
-            array = np.asarray(value)
-            entry = io.BytesIO()
-            np.lib.format.write_array(entry, array, allow_pickle=False)
-            info = zipfile.ZipInfo(f"{key}.npy", date_time=ZIP_DATE)
-            info.external_attr = 0o644 << 16
-            archive.writestr(info, entry.getvalue())
-    return buffer.getvalue()
-
-
-# --- tables -----------------------------------------------------------------------------------
-
-
-def bodies_table(bodies):
-    """One row per body: mass, centre of mass, inertia about it (model axes), principal moments and axes.
-
-    Parameters
-    ----------
-    bodies : dict
-        ``MIC``, ``stapes`` -> ``mass`` (kg), ``center_of_mass`` (m),
-        ``inertia`` (kg*m^2, about the centre of mass, model axes).
-    """
-    rows = []
-    for name in assembly.BODIES:
-        body = bodies[name]
-        inertia = np.asarray(body["inertia"], dtype=float)
-        moments, axes = massprops.principal_axes(inertia)
-        row = {"body": name, "mass_kg": float(body["mass"])}
-        row.update({f"center_of_mass_{a}_m": float(v) for a, v in zip("xyz", body["center_of_mass"])})
-        row.update({f"inertia_{a}{b}_kg_m2": float(inertia[i, j])
-                    for i, j, a, b in ((0, 0, "x", "x"), (1, 1, "y", "y"), (2, 2, "z", "z"),
-                                       (0, 1, "x", "y"), (0, 2, "x", "z"), (1, 2, "y", "z"))})
-        row.update({f"principal_moment_{k + 1}_kg_m2": float(m) for k, m in enumerate(moments)})
-        for k in range(3):
-            row.update({f"principal_axis_{k + 1}_{a}": float(v) for a, v in zip("xyz", axes[k])})
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def bodies_markdown(table, title):
-    """``bodies.md``: the bodies in readable units (mg, mm, mg*mm^2), 6 significant digits."""
-    lines = [f"# {title}", "",
-             "Model frame (docs/design.md): x anterior, y the piston direction (medial), z = x cross y; "
-             "inertia about the centre of mass in model axes; principal moments ascending, axes as unit vectors "
-             "in the model frame (right-handed). The CSV beside holds the same in SI at full precision.", "",
-             "| body | mass (mg) | centre of mass (mm) | Ixx, Iyy, Izz (mg*mm^2) | Ixy, Ixz, Iyz (mg*mm^2) | "
-             "principal moments (mg*mm^2) | principal axes |", "|---|---|---|---|---|---|---|"]
-    for row in table.to_dict("records"):
-        mass_mg = row["mass_kg"] * 1e6
-        center = [row[f"center_of_mass_{a}_m"] * 1e3 for a in "xyz"]
-        # kg*m^2 to mg*mm^2: 1e6 mg/kg times 1e6 mm^2/m^2.
-        diagonal = [row[f"inertia_{a}{a}_kg_m2"] * 1e12 for a in "xyz"]
-        off = [row[f"inertia_{ab}_kg_m2"] * 1e12 for ab in ("xy", "xz", "yz")]
-        moments = [row[f"principal_moment_{k}_kg_m2"] * 1e12 for k in (1, 2, 3)]
-        axes = ["(" + ", ".join(f"{row[f'principal_axis_{k}_{a}']:.4f}" for a in "xyz") + ")" for k in (1, 2, 3)]
-        lines.append(f"| {row['body']} | {mass_mg:.6g} | {_list(center)} | {_list(diagonal)} | {_list(off)} | "
-                     f"{_list(moments)} | {'; '.join(axes)} |")
-    return "\n".join(lines) + "\n"
-
-
-def _list(values):
-    return ", ".join(f"{v:.6g}" for v in values)
-
-
-def elements_table(model_input):
-    """One row per force element: bodies, marker, attachment point (m), all 36 stiffness and damping entries.
-
-    Column ``K_<row>_<column>_<unit>`` is the stiffness entry (row: force or
-    moment component, column: component of the relative motion, order x, y,
-    z, alpha, beta, gamma), ``C_..._<unit>`` the damping entry, units by block
-    (:data:`ELEMENT_UNITS`); a 6-vector element (seed eq. 4.4) has its numbers
-    on the diagonal. ``form`` says which the input gave.
-    """
-    rows = []
-    for element in model_input["elements"]:
-        point = np.asarray(model_input["markers"][element["marker"]], dtype=float)
-        row = {"name": element["name"], "body_a": element["body_a"], "body_b": element["body_b"],
-               "marker": element["marker"], "point_x_m": float(point[0]), "point_y_m": float(point[1]),
-               "point_z_m": float(point[2])}
-        for kind, letter in (("stiffness", "K"), ("damping", "C")):
-            matrix = assembly.element_matrix(element[kind], f"element {element['name']!r} {kind}")
-            row[f"{kind}_form"] = "6x6" if np.shape(element[kind]) == (6, 6) else "diagonal"
-            for i, a in enumerate(assembly.COMPONENTS):
-                for j, b in enumerate(assembly.COMPONENTS):
-                    block = ("t" if i < 3 else "r") + ("t" if j < 3 else "r")
-                    unit = ELEMENT_UNITS[kind][block].replace("*", "_").replace("/", "_per_")
-                    row[f"{letter}_{a}_{b}_{unit}"] = float(matrix[i, j])
-        rows.append(row)
-    return pd.DataFrame(rows)
 
 
 # --- file wrappers ------------------------------------------------------------------------------
