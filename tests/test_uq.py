@@ -25,6 +25,7 @@ from pipeline.stages import model, uq
 from pipeline.core import files
 from pipeline.inference import uncertainty
 from pipeline.core.specimen import load_specimen
+from pipeline.report import uq_markdown
 
 from conftest import REPO, one_line_error
 
@@ -303,16 +304,16 @@ def test_check_report_shows_intervals_of_the_current_model_only(gp_input, tmp_pa
     intervals = uq.report_intervals(root)
     q = intervals["quantiles"]
     assert q["f1_hz"]["2.5"] < q["f1_hz"]["50"] < q["f1_hz"]["97.5"]
-    text = uq.frequency_interval_text(intervals)
+    text = uq_markdown.frequency_interval_text(intervals)
     assert text.startswith(" (95 %: ") and text.count("-") == 3
     assert intervals["top_f1"][0]["input"] == "lig_incudis_posterius.stiffness"
     document = {"uq": intervals, "lever_ratio": 2.045}
-    assert "95 %" in uq.lever_interval_text(document["uq"])
-    assert any("Most influential inputs of f1" in line for line in uq.report_lines(intervals))
+    assert "95 %" in uq_markdown.lever_interval_text(document["uq"])
+    assert any("Most influential inputs of f1" in line for line in uq_markdown.report_lines(intervals))
     # Another model input than the one the intervals were made from: none shown.
     files.write_json_atomic(root / "06_model" / "model_input.json", {**gp_input, "note": "changed"})
     assert uq.report_intervals(root) is None
-    assert uq.frequency_interval_text(None) == "" and uq.report_lines(None) == []
+    assert uq_markdown.frequency_interval_text(None) == "" and uq_markdown.report_lines(None) == []
 
 
 def test_distributions_and_choices_map_uniform_draws_as_specified(gp_input):

@@ -44,7 +44,7 @@ from ..dynamics.response import frequency_response, harmonic_response, output_ro
 from ..dynamics.summary import modal_summary
 from ..anatomy import earside
 from ..core import files, seed, species
-from ..report import validation
+from ..report import validation, uq_markdown
 from ..core.errors import UserError
 
 STAGE = "07_check"
@@ -603,9 +603,7 @@ def report_markdown(document, figures):
     physical = document["counts"]["physical validation"]
     numerical = document["counts"]["numerical consistency"]
     freqs = ", ".join(f"{f:.0f}" for f in document["first_three_frequencies_hz"] if f is not None)
-    from . import uq  # the 95 % intervals of the uq stage beside f1-f3 and the lever ratio
-
-    freqs += uq.frequency_interval_text(document.get("uq"))
+    freqs += uq_markdown.frequency_interval_text(document.get("uq"))
     ear = document["ear"]
     credibility = document["credibility"]
     unstable = [name.replace("_", " ") for name, r in credibility["static_stability"].items() if not r["stable"]]
@@ -638,7 +636,7 @@ def report_markdown(document, figures):
                                                          + "; ".join(landmarks["warnings"]) if landmarks["warnings"] else "")
         + (f"; quality figures in {landmarks['record']}" if landmarks.get("record") else ""),
         f"- Lever ratio L1/L2 about KH5-KA1: {document['lever_ratio']:.3f}"
-        + uq.lever_interval_text(document.get("uq")),
+        + uq_markdown.lever_interval_text(document.get("uq")),
         f"- Ear: {ear['side']} ({ear['how']}); the parameter set describes a {ear['parameters_ear']} ear, so its "
         f"matrices are {'mirrored' if ear['parameters_mirrored'] else 'used as given'}",
         f"- Parameters: {document['parameters']}; excitation {document['excitation']['amplitude_N']:.4g} N at "
@@ -665,7 +663,7 @@ def report_markdown(document, figures):
             lines += ["What the seed's tables are; never counted as the tool's pass or fail.", ""]
         lines += _table(chosen, columns) + [""]
     lines += _identification_section(document.get("identification"))
-    lines += uq.report_lines(document.get("uq"))
+    lines += uq_markdown.report_lines(document.get("uq"))
     lines += ["## Readings of the seed's damaged entries, and the other ear", "",
               "Each reading as used, and the model the entry gives as printed (the other readings as used); last, the "
               "model with the parameter set taken as the other ear's.", ""]

@@ -20,9 +20,9 @@ On files: ``python -m pipeline uq --input MODEL_INPUT.json --vary SPEC ...
 model input and splits; without ``--vary`` its ``[uq]`` budget).
 
 Writes ``uq.json`` (:func:`pipeline.inference.uncertainty.document` plus the budget with its
-sources and where the model came from), ``uq.md``, ``uq_histograms.png``,
-``uq_sobol.png``, ``uq_band.png``, for a specimen with meshes
-``layer_splits.json`` (stage 05's splits completed by
+sources and where the model came from), ``uq.md`` (:mod:`pipeline.report.uq_markdown`),
+``uq_histograms.png``, ``uq_sobol.png``, ``uq_band.png`` (:mod:`pipeline.report.uq_plots`),
+for a specimen with meshes ``layer_splits.json`` (stage 05's splits completed by
 :func:`pipeline.mesh.layer_splits.complete_layer_splits`: the stapes at 5 % and the
 check split at 7.5 %, about 6 s) and ``manifest.json``; a stage folder is
 built aside and swapped in whole (:func:`pipeline.core.files.write_stage`).
@@ -30,22 +30,13 @@ built aside and swapped in whole (:func:`pipeline.core.files.write_stage`).
 
 from pathlib import Path
 
-import numpy as np
-
 from ..core import files
 from ..inference import uncertainty
 from ..core.errors import UserError
-from ..report.markdown import number as markdown_number
+from ..report.uq_markdown import markdown
+from ..report.uq_plots import HEADLINE, histograms, sobol_bars, band_plot
 
 STAGE = "uq"
-
-#: Outputs drawn as histograms and shown with intervals in the check report.
-HEADLINE = ("f1_hz", "f2_hz", "f3_hz", "lever_ratio")
-#: Outputs whose Sobol indices are drawn.
-SOBOL_DRAWN = ("f1_hz", "umbo_velocity_1khz_db", "footplate_velocity_1khz_db")
-#: Inputs shown per output in the Sobol figure and tables.
-TOP_INPUTS = 8
-HIST_SIZE_IN, SOBOL_SIZE_IN, BAND_SIZE_IN, DPI = (6.4, 4.8), (6.4, 7.2), (6.4, 4.0), 100
 
 
 # --- settings ------------------------------------------------------------------------------
@@ -223,150 +214,3 @@ def report_intervals(stage_root):
     return {"quantiles": {name: document["quantiles"][name] for name in HEADLINE}, "top_f1": top,
             "mode_1_types": document["mode_1_types"], "samples": document["samples"],
             "file": files.display_path(path)}
-
-
-def frequency_interval_text(intervals):
-    """``" (95 %: 560-650, 700-780, 1300-1600)"`` for the check report's frequency line, or ``""``."""
-    if not intervals:
-        return ""
-    return " (95 %: " + ", ".join(uncertainty.interval_text(intervals["quantiles"][f"f{k}_hz"]) for k in (1, 2, 3)) + ")"
-
-
-def lever_interval_text(intervals):
-    """``" (95 %: 2.01-2.08)"`` for the lever-ratio line, or ``""``."""
-    if not intervals:
-        return ""
-    return f" (95 %: {uncertainty.interval_text(intervals['quantiles']['lever_ratio'], 4)})"
-
-
-def report_lines(intervals):
-    """A short paragraph for the check report: where the intervals come from and what moves f1 most."""
-    if not intervals:
-        return []
-    top = "; ".join(f"{t['input']} (S1 {t['S1']:.2f}, ST {t['ST']:.2f})" for t in intervals["top_f1"])
-    shares = ", ".join(f"{label} {share:.0%}" for label, share in intervals["mode_1_types"].items())
-    return ["## Uncertainty", "",
-            f"95 % intervals (2.5-97.5 % quantiles of {intervals['samples']} Monte-Carlo samples of the uncertainty "
-            f"budget of `uq.md`, beside `{intervals['file']}`). Most influential inputs of f1 (Sobol "
-            f"total index): {top}. Mode 1 over the samples: {shares}.", ""]
-
-
-# --- markdown -----------------------------------------------------------------------------------
-
-
-def markdown(document, title):
-    """``uq.md``: the budget with its sources, the quantiles, mode-1 types, Sobol indices, the method."""
-    lines = [f"# {title}", "",
-             f"{document['samples']} Monte-Carlo samples (quantiles, bands, mode-1 types); Saltelli's scheme with N = "
-             f"{document['sobol_base']}, {document['sobol_evaluations']} evaluations (Sobol indices); seed "
-             f"{document['seed']}.", "", "## Budget", "", "| input | distribution | source |", "|---|---|---|"]
-    for entry in document["budget"]:
-        name, _, dist = entry["spec"].partition(":")
-        lines.append(f"| {name} | {dist} | {entry['source']} |")
-    lines += ["", "## Quantiles", "", "| output | unit | 2.5 % | 50 % | 97.5 % | not finite |", "|---|---|---|---|---|---|"]
-    for name, entry in document["quantiles"].items():
-        lines.append(f"| {name} | {document['units'][name]} | {markdown_number(entry['2.5'])} | {markdown_number(entry['50'])} | "
-                     f"{markdown_number(entry['97.5'])} | {entry['n_not_finite']} |")
-    lines += ["", f"Samples whose first three w^2 are not all real and positive: {document['not_real_first_three']}.",
-              "", "## Mode 1", "", "| type | share |", "|---|---|"]
-    lines += [f"| {label} | {share:.3f} |" for label, share in document["mode_1_types"].items()]
-    lines += ["", "## Sobol indices", "",
-              "First-order S1 and total ST with their 95 % bootstrap half-widths; the inputs of largest ST.", ""]
-    for output, indices in document["sobol"].items():
-        lines += [f"### {output}", ""]
-        if indices is None:
-            lines += ["Not computed: a sample gave no finite value.", ""]
-            continue
-        lines += ["| input | S1 | +- | ST | +- |", "|---|---|---|---|---|"]
-        for name, entry in uncertainty.ranked(indices, TOP_INPUTS):
-            lines.append(f"| {name} | {entry['S1']:.3f} | {entry['S1_conf']:.3f} | {entry['ST']:.3f} | "
-                         f"{entry['ST_conf']:.3f} |")
-        lines.append("")
-    interpolation = document.get("thickness_interpolation")
-    if interpolation:
-        freq = interpolation.get("frequencies", {})
-        lines += ["## Thickness-fraction interpolation", "",
-                  f"Core integrals quadratic in f through the nodes {', '.join(f'{f:g}' for f in interpolation['nodes'])}"
-                  f" (f = 0: the whole bone). Against a split at f = {interpolation['check_fraction']:g} (grid "
-                  f"{interpolation['check_grid']}, not a node): largest relative difference of mass, centre and "
-                  f"principal moments {interpolation['largest']:.2g}"
-                  + (f"; of f1-f3 {freq['largest_relative']:.2g}" if freq else "") + ".", ""]
-    lines += ["## Method", ""] + [f"- {key}: {text}" for key, text in document["method"].items()]
-    lines += ["", "![histograms](uq_histograms.png)", "", "![Sobol indices](uq_sobol.png)", "",
-              "![response band](uq_band.png)", ""]
-    return "\n".join(lines)
-
-
-# --- figures --------------------------------------------------------------------------------------
-
-
-def histograms(path, document, title):
-    """Histograms of the Monte-Carlo samples of f1-f3 and the lever ratio (``uq.json`` ``histograms``), quantiles marked."""
-    from ..report.figure_style import default_style, new_figure, save_png
-
-    with default_style():
-        figure = new_figure(HIST_SIZE_IN, DPI)
-        panels = figure.subplots(2, 2).ravel()
-        for axes, name in zip(panels, HEADLINE):
-            hist = document["histograms"][name]
-            edges = np.asarray(hist["edges"])
-            axes.stairs(hist["counts"], edges, fill=True, color="C0", alpha=0.6)
-            for key, style in (("2.5", "--"), ("50", "-"), ("97.5", "--")):
-                value = document["quantiles"][name][key]
-                if value is not None:
-                    axes.axvline(value, color="black", linestyle=style, linewidth=0.8)
-            axes.set_xlabel(f"{name} ({document['units'][name]})", fontsize=7)
-            axes.tick_params(labelsize=6)
-        panels[0].set_title(title, fontsize=9, loc="left")
-        figure.tight_layout()
-        return save_png(figure, path, DPI)
-
-
-def sobol_bars(path, document, title):
-    """S1 and ST (with their 95 % bootstrap half-widths) of the top inputs of f1 and the 1 kHz responses."""
-    from ..report.figure_style import default_style, new_figure, save_png
-
-    with default_style():
-        figure = new_figure(SOBOL_SIZE_IN, DPI)
-        panels = figure.subplots(len(SOBOL_DRAWN), 1)
-        for axes, output in zip(panels, SOBOL_DRAWN):
-            indices = document["sobol"].get(output)
-            if not indices:
-                axes.set_axis_off()
-                continue
-            top = uncertainty.ranked(indices, TOP_INPUTS)
-            y = np.arange(len(top))
-            axes.barh(y - 0.2, [e["S1"] for _, e in top], 0.4, xerr=[e["S1_conf"] for _, e in top], label="S1",
-                      color="C0", error_kw={"linewidth": 0.6})
-            axes.barh(y + 0.2, [e["ST"] for _, e in top], 0.4, xerr=[e["ST_conf"] for _, e in top], label="ST",
-                      color="C1", error_kw={"linewidth": 0.6})
-            axes.set_yticks(y, [name for name, _ in top], fontsize=6)
-            axes.invert_yaxis()
-            axes.set_xlim(-0.05, 1.05)
-            axes.set_title(output, fontsize=8)
-            axes.tick_params(labelsize=6)
-            axes.grid(True, axis="x", alpha=0.3)
-            axes.legend(fontsize=6, loc="lower right")
-        figure.suptitle(title, fontsize=9)
-        figure.tight_layout()
-        return save_png(figure, path, DPI)
-
-
-def band_plot(path, document, title):
-    """Median and 95 % band of the umbo's and the footplate's velocity magnitude against frequency."""
-    from ..report.figure_style import default_style, new_figure, save_png
-
-    with default_style():
-        figure = new_figure(BAND_SIZE_IN, DPI)
-        axes = figure.subplots()
-        for k, (name, band) in enumerate(document["bands"].items()):
-            f = np.asarray(band["frequencies_hz"])
-            axes.fill_between(f, band["2.5"], band["97.5"], color=f"C{k}", alpha=0.25, linewidth=0)
-            axes.loglog(f, band["50"], color=f"C{k}", label=f"{name.replace('_', ' ')} ({band['unit']}): median, 95 %")
-        axes.set_xlabel("frequency (Hz)")
-        axes.set_ylabel("velocity magnitude")
-        axes.grid(True, which="both", alpha=0.3)
-        axes.legend(fontsize=7)
-        axes.set_title(title, fontsize=9)
-        figure.tight_layout()
-        return save_png(figure, path, DPI)
