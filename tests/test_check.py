@@ -12,7 +12,7 @@ from pipeline.dynamics.response import frequency_response, harmonic_response, ou
 from pipeline.dynamics.summary import modal_summary
 from pipeline.stages import model, check
 from pipeline.core import seed
-from pipeline.report import validation
+from pipeline.report import validation, check_rows, consistency, seed_integrity
 from pipeline.core.specimen import load_specimen
 
 from conftest import REPO
@@ -25,10 +25,10 @@ def rows_by_check(rows):
 
 
 def test_table_4_6_data_file_matches_the_printed_table():
-    printed = check.table_4_6_printed()
+    printed = seed_integrity.table_4_6_printed()
     assert printed["CH5X"] == 1083 and printed["DH5X"] == pytest.approx(25e-3)
     assert printed["KTXX"] == pytest.approx(59.16) and printed["KRaY"] == pytest.approx(-2.03e-5)
-    (integrity,) = check.table_4_6_rows()
+    (integrity,) = seed_integrity.table_4_6_rows()
     assert integrity["status"] == "consistent", integrity["note"]
 
 
@@ -42,13 +42,13 @@ def test_integrity_row_catches_a_changed_value(monkeypatch):
         return table
 
     monkeypatch.setattr(seed, "load_table", tampered)
-    (integrity,) = check.table_4_6_rows()
+    (integrity,) = seed_integrity.table_4_6_rows()
     assert integrity["status"] == "defect" and "CH5X" in integrity["note"]
 
 
 def test_seed_integrity_names_every_defect_and_counts_none(tmp_path):
     document, _ = model.specimen_model_input(load_specimen(GP), tmp_path, readings={"annular_KRYg": "as-printed"})
-    rows = rows_by_check(check.seed_rows(document))
+    rows = rows_by_check(seed_integrity.seed_rows(document))
     assert all(r["section"] == "seed integrity" and not r["counted"] for r in rows.values())
     defects = {name for name, r in rows.items() if r["status"] == "defect"}
     assert defects == {
@@ -63,7 +63,7 @@ def test_seed_integrity_names_every_defect_and_counts_none(tmp_path):
 
 
 def test_tm_passive_interval_is_where_the_smallest_eigenvalue_changes_sign():
-    low, high = check.tm_passive_interval()
+    low, high = seed_integrity.tm_passive_interval()
     assert low < -1.8e-5 < high < 1.8e-4  # the 'passive' reading inside, the printed value outside
     element = next(e for e in model.parameters.table_4_6_elements() if e["name"] == "tympanic_membrane")
     matrix = np.asarray(element["stiffness"], dtype=float)
@@ -80,7 +80,7 @@ def test_tm_passive_interval_is_where_the_smallest_eigenvalue_changes_sign():
 def test_power_balance_of_a_one_dof_oscillator_is_the_closed_form():
     # m x'' + c x' + k x = a sin(w t): power in = c w^2 |X|^2 / 2 exactly; the check's residual is rounding.
     M, D, K = np.array([[2e-6]]), np.array([[3e-3]]), np.array([[50.0]])
-    assert check.power_balance(M, D, K, np.array([1e-6]), 700.0) < 1e-12
+    assert consistency.power_balance(M, D, K, np.array([1e-6]), 700.0) < 1e-12
 
 
 def test_power_balance_counts_the_work_of_a_circulatory_stiffness():
@@ -91,7 +91,7 @@ def test_power_balance_counts_the_work_of_a_circulatory_stiffness():
     K = 1e3 * (np.eye(n) + 0.3 * rng.normal(size=(n, n)))  # not symmetric
     D = 0.2 * np.eye(n)
     h = rng.normal(size=n)
-    assert check.power_balance(M, D, K, h, 3.0) < 1e-10
+    assert consistency.power_balance(M, D, K, h, 3.0) < 1e-10
     # Leaving the circulatory work out breaks the balance: the check can fail.
     Q = harmonic_response(M, D, K, h, [3.0])[0]
     w = 2 * np.pi * 3.0
@@ -102,7 +102,7 @@ def test_power_balance_counts_the_work_of_a_circulatory_stiffness():
 
 def test_mirror_row_fails_when_the_elements_are_not_mirrored(tmp_path):
     document, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
-    mirrored = check.mirrored_input(document)
+    mirrored = consistency.mirrored_input(document)
     half = {**mirrored, "elements": document["elements"]}  # geometry mirrored, matrices not
     ours = undamped_modes(*(assembly.assemble(document)[k] for k in ("M", "K")))["frequencies_hz"]
     theirs = undamped_modes(*(assembly.assemble(half)[k] for k in ("M", "K")))["frequencies_hz"]
@@ -124,7 +124,7 @@ def gp_report(tmp_path_factory):
 def test_check_stage_on_gp_seed_has_three_sections(gp_report):
     out, report = gp_report
     sections = {r["section"] for r in report["rows"]}
-    assert sections == set(check.SECTIONS)
+    assert sections == set(check_rows.SECTIONS)
     physical = [r for r in report["rows"] if r["section"] == "physical validation"]
     # Guinea-pig references only: Wada's stapes stiffness, never a human measurement.
     keys = {r["source_key"] for r in physical}
@@ -170,7 +170,7 @@ def _no_figures(*args):
 
 
 def test_a_failing_numerical_row_exits_1_after_writing(cli, monkeypatch, tmp_path):
-    monkeypatch.setattr(check, "STEADY_RTOL", -1.0)  # every time-response row now fails: a real failure
+    monkeypatch.setattr(consistency, "STEADY_RTOL", -1.0)  # every time-response row now fails: a real failure
     monkeypatch.setattr(check, "_figures", _no_figures)
     out = tmp_path / "outputs"
     assert cli("model", "--specimen", GP, "--out-root", out).status == 0

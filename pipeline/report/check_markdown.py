@@ -1,0 +1,197 @@
+"""``report.md`` of stage 07: the check report's document (``report.json``) in markdown.
+
+The headline counts, the specimen's summary lines, the bodies, the rows by
+section (:data:`pipeline.report.check_rows.SECTIONS`), the identification,
+the uncertainty intervals (:mod:`pipeline.report.uq_markdown`), the readings,
+the element passivity, the figures and the sources.
+"""
+
+from ..core import species
+from . import uq_markdown
+from .check_rows import SECTIONS
+
+def _footplate_line(acoustics):
+    """The report's footplate-area line: the area used, and the specimen's measured face beside it."""
+    used = acoustics.get("footplate_area_mm2")
+    measured = acoustics.get("footplate_area_measured_mm2")
+    if used is None and measured is None:
+        return []
+    text = "- Footplate area: " + ("none used" if used is None else
+                                   f"{used:g} mm^2 used ({acoustics['sources']['footplate_area_mm2']})")
+    if measured is not None:
+        text += (f"; the specimen's flat footplate face measures {measured:.3g} mm^2 (stage 05 frame, "
+                 "for reference, not used)")
+    return [text]
+
+
+def _table(rows, columns):
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for r in rows:
+        lines.append("| " + " | ".join(_cell(r.get(c)) for c in columns) + " |")
+    return lines
+
+
+def _cell(value):
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, (list, tuple)):
+        return ", ".join(_cell(v) for v in value)
+    return str(value).replace("|", "/")
+
+
+def report_markdown(document, figures):
+    physical = document["counts"]["physical validation"]
+    numerical = document["counts"]["numerical consistency"]
+    freqs = ", ".join(f"{f:.0f}" for f in document["first_three_frequencies_hz"] if f is not None)
+    freqs += uq_markdown.frequency_interval_text(document.get("uq"))
+    ear = document["ear"]
+    credibility = document["credibility"]
+    unstable = [name.replace("_", " ") for name, r in credibility["static_stability"].items() if not r["stable"]]
+    if not credibility["dynamic_stability"]["stable"]:
+        unstable.append("damped chain (a pole grows)")
+    physics = ("**The model is not passive**: " + ", ".join(credibility["not_passive"]) + " (symmetric part not positive "
+               "semi-definite: the element can deliver energy)." if credibility["not_passive"] else
+               "Every element, K and D are passive.")
+    physics += (" **Unstable**: " + ", ".join(unstable) + "." if unstable else
+                " The chain and the isolated stapes are statically stable, and every pole decays.")
+    lines = [
+        f"# Check report: {document['specimen']} ({document['species']})", "",
+        f"**Physical validation: {physical['pass']} pass, {physical['warn']} warn, {physical['fail']} fail** "
+        f"(and {physical['info']} shown for information or not applicable, never counted). "
+        f"Numerical consistency: {numerical['pass']} pass, {numerical['fail']} fail. {physics}"
+        + _identification_headline(document), "",
+        f"- First three undamped eigenfrequencies: {freqs} Hz; damping ratios of the first three oscillatory modes: "
+        + ", ".join(f"{z:.3g}" for z in document["damping_ratios"])
+        + (f"; {len(document['overdamped_decay_rates_1_s'])} overdamped motion(s) (real poles, decay rates "
+           + ", ".join(f"{r:.4g}" for r in document["overdamped_decay_rates_1_s"]) + " 1/s)"
+           if document["overdamped_decay_rates_1_s"] else ""),
+        f"- Mode 1: {document['mode_1']}",
+    ]
+    if document["mode_1_explanation"]:
+        lines.append(f"- Why: {document['mode_1_explanation']}")
+    landmarks = document["landmarks"]
+    where = landmarks.get("file") or landmarks.get("rules")
+    lines += [
+        f"- Landmarks: {landmarks['kind']} ({where})" + (f"; {len(landmarks['warnings'])} warning(s): "
+                                                         + "; ".join(landmarks["warnings"]) if landmarks["warnings"] else "")
+        + (f"; quality figures in {landmarks['record']}" if landmarks.get("record") else ""),
+        f"- Lever ratio L1/L2 about KH5-KA1: {document['lever_ratio']:.3f}"
+        + uq_markdown.lever_interval_text(document.get("uq")),
+        f"- Ear: {ear['side']} ({ear['how']}); the parameter set describes a {ear['parameters_ear']} ear, so its "
+        f"matrices are {'mirrored' if ear['parameters_mirrored'] else 'used as given'}",
+        f"- Parameters: {document['parameters']}; excitation {document['excitation']['amplitude_N']:.4g} N at "
+        f"{document['excitation']['frequency_Hz']:g} Hz ({document['excitation'].get('amplitude_source', '')})",
+        f"- Effective tympanic-membrane area {document['acoustics']['tm_area_effective_mm2']:g} mm^2 "
+        f"({document['acoustics']['sources']['tm_area_effective_mm2']})",
+        *_footplate_line(document["acoustics"]),
+        "- Cochlear load: " + (document["cochlear_load"]["how"] if document["cochlear_load"]["included"]
+                               else "none: " + document["cochlear_load"]["why_not"]),
+        "",
+        "## Bodies", "",
+        *_table([{"name": b["name"], "mass (mg)": b["mass_mg"], "volume (mm^3)": b["volume_mm3"],
+                  "centre of mass (mm, model frame)": [round(c, 4) for c in b["center_of_mass_mm"]],
+                  "principal moments (mg*mm^2)": [float(f"{m:.4g}") for m in b["principal_moments_mg_mm2"]]}
+                 for b in document["bodies"]],
+                ["name", "mass (mg)", "volume (mm^3)", "centre of mass (mm, model frame)", "principal moments (mg*mm^2)"]),
+        "",
+    ]
+    columns = ["check", "value", "reference", "tolerance", "status", "source", "note"]
+    for section in SECTIONS:
+        chosen = [r for r in document["rows"] if r["section"] == section]
+        lines += [f"## {section[0].upper()}{section[1:]}", ""]
+        if section == "seed integrity":
+            lines += ["What the seed's tables are; never counted as the tool's pass or fail.", ""]
+        lines += _table(chosen, columns) + [""]
+    lines += _identification_section(document.get("identification"))
+    lines += uq_markdown.report_lines(document.get("uq"))
+    lines += ["## Readings of the seed's damaged entries, and the other ear", "",
+              "Each reading as used, and the model the entry gives as printed (the other readings as used); last, the "
+              "model with the parameter set taken as the other ear's.", ""]
+    reading_rows = []
+    for name, entry in document["readings"].items():
+        printed = entry.get("as_printed")
+        if not entry["applies"]:
+            effect = "not used by this specimen's bodies"
+        elif entry["refused"]:
+            effect = "refused: " + entry["refused"]
+        elif printed:
+            effect = (f"f1-f3 {', '.join(f'{f:.0f}' for f in printed['first_three_frequencies_hz'])} Hz; mode 1 "
+                      f"{printed['mode_1']}; not passive: {', '.join(printed['not_passive']) or 'none'}; isolated stapes "
+                      + ("stable" if printed["isolated_stapes_stable"] else "unstable"))
+        else:
+            effect = "used as printed"
+        reading_rows.append({"reading": name, "used": entry.get("used", ""), "value used": entry.get("value_used"),
+                             "as printed": entry.get("value_as_printed"), "the variant gives": effect,
+                             "argument": entry.get("argument", "every reading as printed where that gives a model"
+                                                   + (" (kept as used: " + ", ".join(entry.get("kept_as_chosen", [])) + ")"
+                                                      if entry.get("kept_as_chosen") else ""))})
+    lines += _table(reading_rows, ["reading", "used", "value used", "as printed", "the variant gives", "argument"]) + [""]
+    lines += ["## Passivity of the force elements", ""]
+    element_rows = [{"element": name, "stiffness passive": r["stiffness"]["passive"],
+                     "stiffness min eigenvalue (SI)": r["stiffness"]["min_eigenvalue"],
+                     "damping passive": r["damping"]["passive"], "damping min eigenvalue (SI)": r["damping"]["min_eigenvalue"]}
+                    for name, r in document["credibility"]["elements"].items()]
+    lines += _table(element_rows, ["element", "stiffness passive", "stiffness min eigenvalue (SI)", "damping passive",
+                                   "damping min eigenvalue (SI)"]) + [""]
+    for title, name in figures:
+        lines += [f"## {title}", "", f"![{title}]({name})", ""]
+    lines += _sources_section(document["rows"])
+    return "\n".join(lines)
+
+
+def _identification_headline(document):
+    identification = document.get("identification")
+    if identification is None:
+        return ""
+    factors = ", ".join(f"{p['name']} x {p['factor']:.3g}" for p in identification["parameters"])
+    held = document["hold_out_counts"]
+    return (f" Identified ({factors}; cost {identification['cost_initial']:.3g} -> {identification['cost_final']:.3g}); "
+            + (f"its hold-out predictions: {held['pass']} pass, {held['fail']} fail." if identification["hold_out"]
+               else "nothing held out."))
+
+
+def _identification_section(identification):
+    """The initial and the identified model against the targets (stage 06 ``fit/``)."""
+    if identification is None:
+        return []
+    lines = ["## Identification: initial and identified model against the targets", "",
+             "Stage 06 fitted positive factors on the free parameters to the targets (`../06_model/fit/fit.md`, "
+             f"`fit.json`); cost {identification['cost_initial']:.4g} initial, {identification['cost_final']:.4g} "
+             "identified (half the sum of squared residuals in SDs). First three undamped eigenfrequencies of the "
+             "identified model: " + ", ".join(f"{f:.0f}" for f in identification["first_three_frequencies_hz"] if f)
+             + " Hz.", "",
+             "| parameter | factor | 95 % interval |", "|---|---|---|"]
+    for p in identification["parameters"]:
+        interval = (f"{p['ci95_low']:.3g} - {p['ci95_high']:.3g}" if p["ci95_low"] is not None and p["ci95_high"] is not None
+                    else "unbounded")
+        lines.append(f"| {p['name']} | {p['factor']:.4g} | {interval}"
+                     + ("" if p["determined"] else " (not determined by the targets)") + " |")
+    lines += ["", "| target | used for | measured | initial model | identified model | z initial | z identified | source |",
+              "|---|---|---|---|---|---|---|---|"]
+    for t in identification["targets"] + identification["hold_out"]:
+        if t["target"].endswith("(phase)"):
+            continue
+        lines.append(f"| {t['target']} | {t['used_for']} | {t['measured']:.4g} +- {t['sd']:.3g} {t['unit']} | "
+                     f"{_cell(t['initial_model'])} | {_cell(t['model'])} | {_cell(t['initial_z_magnitude'])} | "
+                     f"{_cell(t['z_magnitude'])} | {t['source']} |")
+    if not identification["hold_out"]:
+        lines += ["", "Nothing was held out: the targets leave no second measurement to predict."]
+    lines += ["", "![Fit](../06_model/fit/fit.png)", ""]
+    return lines
+
+
+def _sources_section(rows):
+    """The full citations of the sources the physical rows name, with the sentence each number was read from."""
+    keys = sorted({key for r in rows for key in (r.get("source_key"), r.get("spread_source_key")) if key})
+    if not keys:
+        return []
+    lines = ["## Sources", ""]
+    for key in keys:
+        record = species.sources()[key]
+        lines.append(f"- **{record['short']}**: {record['citation']}"
+                     + (f" ({record['url']})" if record.get("url") else "")
+                     + f". Read from the {record['how_read']}: \"{record['quote']}\""
+                     + (f" Not shown there: {record['gaps']}." if record.get("gaps") else ""))
+    return lines + [""]
