@@ -59,8 +59,8 @@ def synthetic_stapes():
 
 
 def stapes_meshes():
-    from pipeline.stages import repair, sample_ct
-    from pipeline.mesh import decimation
+    from pipeline.stages import sample_ct
+    from pipeline.mesh import decimation, repair
     from pipeline.mesh import voxels
     from pipeline.mesh.stl import load_mesh
 

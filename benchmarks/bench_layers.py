@@ -5,7 +5,7 @@ What is measured
 * **CT-like malleus, 50,000 faces**: the OpenEar malleus of
   ``raw_ct/openear-alpha`` (CC BY 4.0) voxelized as a CT segmentation by
   ``pipeline.stages.sample_ct.run`` (0.02 mm, seed 20261213), decimated to 50,000
-  faces (``pipeline.stages.decimate``) and repaired (``pipeline.stages.repair``), in
+  faces (``pipeline.stages.decimate``) and repaired (``pipeline.mesh.repair``), in
   memory. Layers at the default settings (f = 0.10, so t = 0.26 mm; h = t/10;
   densities 2.8 / 1.5 mg/mm^3). Its reference is the narrow band
   extrapolated to h = 0 with the h^2 law of marching cubes (Richardson, from
@@ -107,8 +107,8 @@ RHO_C, RHO_T = DEFAULTS["layers"]["cortical_density_mg_mm3"], DEFAULTS["layers"]
 
 def ct_malleus(n_faces):
     """The CT-like malleus of the module docstring, closed, in mm."""
-    from pipeline.stages import repair, sample_ct
-    from pipeline.mesh import decimation
+    from pipeline.stages import sample_ct
+    from pipeline.mesh import decimation, repair
     from pipeline.mesh.stl import load_mesh
 
     with tempfile.TemporaryDirectory() as tmp:

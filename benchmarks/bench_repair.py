@@ -9,7 +9,7 @@ of a connected patch around ten seeded random surface points, 0.06 to 0.3 mm
 across), and a second case adds three noise islands. For each case, best of
 3 wall clock of:
 
-* ours: :func:`pipeline.stages.repair.repair` (clean, fragments, non-manifold,
+* ours: :func:`pipeline.mesh.repair.repair` (clean, fragments, non-manifold,
   winding, Liepa hole filling with refinement and fairing, orientation,
   manifold3d verification);
 * peer: ``pymeshfix.MeshFix(v, f).repair()`` (MeshFix, Attene 2010), on the
@@ -113,8 +113,7 @@ def best_of(function):
 def main(argv=None):
     import pymeshfix
 
-    from pipeline.mesh import massprops, topology
-    from pipeline.stages import repair
+    from pipeline.mesh import massprops, repair, topology
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--faces", type=int, default=50_000)

@@ -21,11 +21,11 @@ REPO = Path(__file__).resolve().parents[1]
 #: (name, file, original text, mutated text, tests to run). The original must occur in the file;
 #: every occurrence is replaced.
 MUTANTS = [
-    ("fairing off", "pipeline/stages/repair.py", "holefill.fill_holes(vertices, faces, path=path)",
+    ("fairing off", "pipeline/mesh/repair.py", "holefill.fill_holes(vertices, faces, path=path)",
      "holefill.fill_holes(vertices, faces, path=path, fair=False)", ["tests/test_repair.py", "tests/test_holefill.py"]),
-    ("refinement off", "pipeline/stages/repair.py", "holefill.fill_holes(vertices, faces, path=path)",
+    ("refinement off", "pipeline/mesh/repair.py", "holefill.fill_holes(vertices, faces, path=path)",
      "holefill.fill_holes(vertices, faces, path=path, refine=False)", ["tests/test_repair.py", "tests/test_holefill.py"]),
-    ("component flip off", "pipeline/stages/repair.py", "            faces[part] = faces[part][:, ::-1]\n",
+    ("component flip off", "pipeline/mesh/repair.py", "            faces[part] = faces[part][:, ::-1]\n",
      "            faces[part] = faces[part]\n", ["tests/test_repair.py"]),
     ("missing-marker check removed", "pipeline/dynamics/classification.py",
      "    missing = [name for name in names if name not in markers]\n    if missing:",

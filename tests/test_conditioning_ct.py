@@ -7,8 +7,8 @@ does), so the test sees exactly what `make all` feeds the stages.
 import numpy as np
 import pytest
 
-from pipeline.stages import decimate, repair, sample_ct
-from pipeline.mesh import massprops, topology
+from pipeline.stages import decimate, sample_ct
+from pipeline.mesh import massprops, repair, topology
 from pipeline.mesh.stl import load_mesh
 
 from conftest import SAMPLE

@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.mesh import massprops, topology
-from pipeline.stages import repair
+from pipeline.mesh import massprops, repair, topology
 from pipeline.mesh.stl import load_mesh, merge_vertices, write_stl
 
 from conftest import SAMPLE, icosphere, punch, random_rotation, torus

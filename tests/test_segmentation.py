@@ -18,10 +18,10 @@ import pytest
 from conftest import SAMPLE, random_rotation
 from pipeline.dynamics import assembly
 from pipeline.dynamics.modes import undamped_modes
-from pipeline.stages import ingest, repair
+from pipeline.stages import ingest
 from pipeline.mesh import decimation
 from pipeline.anatomy import markups
-from pipeline.mesh import massprops, segmentation, voxels
+from pipeline.mesh import massprops, repair, segmentation, voxels
 from pipeline.core.errors import UserError
 from pipeline.mesh.stl import load_mesh
 from test_earside import model_input_of
