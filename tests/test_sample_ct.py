@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from pipeline.mesh import massprops, topology, voxels, winding
+from pipeline.mesh import ct_like, massprops, topology, voxels, winding
 from pipeline.stages import sample_ct
 from pipeline.core.errors import UserError
 from pipeline.mesh.stl import load_mesh, write_stl
@@ -189,7 +189,7 @@ def coarse_malleus():
 def test_holes_are_separate_disks_on_the_handle(coarse_malleus):
     source_vertices, source_faces, occupancy, origin, vertices, faces = coarse_malleus
     round_range, ragged_range = (0.1, 0.3), (0.3, 0.5)
-    holed_vertices, holed_faces, holes = sample_ct.punch_holes(
+    holed_vertices, holed_faces, holes = ct_like.punch_holes(
         vertices, faces, np.random.default_rng(5), n_round=7,
         round_diameter_mm=round_range, ragged_diameter_mm=ragged_range)
     n = len(holed_vertices)
@@ -235,14 +235,14 @@ def test_holes_are_separate_disks_on_the_handle(coarse_malleus):
 
 def test_holes_are_reproducible(coarse_malleus):
     *_, vertices, faces = coarse_malleus
-    first = sample_ct.punch_holes(vertices, faces, np.random.default_rng(8), n_round=3)
-    second = sample_ct.punch_holes(vertices, faces, np.random.default_rng(8), n_round=3)
+    first = ct_like.punch_holes(vertices, faces, np.random.default_rng(8), n_round=3)
+    second = ct_like.punch_holes(vertices, faces, np.random.default_rng(8), n_round=3)
     assert np.array_equal(first[1], second[1]) and first[2] == second[2]
 
 
 def test_fragments_are_closed_islands_off_the_bone(coarse_malleus):
     *_, origin, vertices, faces = coarse_malleus
-    out_vertices, out_faces, fragments = sample_ct.add_fragments(
+    out_vertices, out_faces, fragments = ct_like.add_fragments(
         vertices, faces, np.random.default_rng(9), 0.05, n=4, origin_mm=origin)
     assert len(fragments) == 4
     n = len(out_vertices)

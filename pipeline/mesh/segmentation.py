@@ -23,7 +23,7 @@ affine, which is RAS by definition; both converted to LPS by negating x and y
 (:data:`LPS_FROM_SPACE`) and to mm (``space units``, NIfTI ``xyzt_units``).
 
 A bone's surface (:func:`mask_surface`) is extracted the way
-:mod:`pipeline.stages.sample_ct` extracts one from a voxelized mesh, with the same
+:mod:`pipeline.mesh.ct_like` extracts one from a voxelized mesh, with the same
 kernel (:func:`pipeline.mesh.voxels.surface_from_voxels`: the mask made
 well-composed, padded by one empty voxel so that it closes at the volume's
 border, marching cubes at level 0.5, no smoothing), in index units, and then
