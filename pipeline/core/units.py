@@ -22,10 +22,18 @@ BONE_EXTENT_RANGE_MM = (0.5, 10.0)
 #: and that is an error.
 BONE_EXTENT_LIMITS_MM = (0.3, 30.0)
 
-# SI conversions from geometry units.
+# SI conversions from geometry units, and back (for display in mm and mg).
 M_PER_MM = 1.0e-3
+MM_PER_M = 1.0e3
+M2_PER_MM2 = 1.0e-6
 KG_PER_MG = 1.0e-6
+MG_PER_KG = 1.0e6
 KG_M2_PER_MG_MM2 = KG_PER_MG * M_PER_MM**2
+MG_MM2_PER_KG_M2 = 1.0e12
+MS_PER_S = 1.0e3
+
+#: Length units for display, with how many of each make a metre, from the largest unit.
+UNITS_PER_M = (("m", 1.0), ("mm", 1.0e3), ("um", 1.0e6), ("nm", 1.0e9), ("pm", 1.0e12), ("fm", 1.0e15))
 
 
 def mm_per_unit(units, source=None):
@@ -199,13 +207,53 @@ def check_chain_units(lengths_in_file_units, units, species_name, paths, generic
                                      "they cannot all be in one unit")
 
 
+def _times(value, factor):
+    """``value * factor``: a scalar keeps its type (float, numpy scalar), anything else becomes a float array."""
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return value * factor
+    return np.asarray(value, dtype=float) * factor
+
+
 def mg_to_kg(mass_mg):
-    return np.asarray(mass_mg, dtype=float) * KG_PER_MG
+    """Mass in kg of a mass in mg."""
+    return _times(mass_mg, KG_PER_MG)
+
+
+def kg_to_mg(mass_kg):
+    """Mass in mg of a mass in kg."""
+    return _times(mass_kg, MG_PER_KG)
 
 
 def mm_to_m(length_mm):
-    return np.asarray(length_mm, dtype=float) * M_PER_MM
+    """Length in m of a length in mm."""
+    return _times(length_mm, M_PER_MM)
+
+
+def m_to_mm(length_m):
+    """Length in mm of a length in m."""
+    return _times(length_m, MM_PER_M)
+
+
+def mm2_to_m2(area_mm2):
+    """Area in m^2 of an area in mm^2."""
+    return _times(area_mm2, M2_PER_MM2)
 
 
 def mg_mm2_to_kg_m2(inertia_mg_mm2):
-    return np.asarray(inertia_mg_mm2, dtype=float) * KG_M2_PER_MG_MM2
+    """Moment of inertia in kg*m^2 of one in mg*mm^2."""
+    return _times(inertia_mg_mm2, KG_M2_PER_MG_MM2)
+
+
+def kg_m2_to_mg_mm2(inertia_kg_m2):
+    """Moment of inertia in mg*mm^2 of one in kg*m^2 (1e6 mg/kg times 1e6 mm^2/m^2)."""
+    return _times(inertia_kg_m2, MG_MM2_PER_KG_M2)
+
+
+def s_to_ms(time_s):
+    """Time in ms of a time in s."""
+    return _times(time_s, MS_PER_S)
+
+
+def period_ms(frequency_hz):
+    """Period in ms of a frequency in Hz (``1000 / f``)."""
+    return MS_PER_S / frequency_hz
