@@ -10,7 +10,7 @@ import re
 import numpy as np
 
 from ..dynamics import parameters, rigidbody, stability
-from ..core import seed
+from ..core import seed, units
 from . import validation
 from .check_rows import row
 
@@ -112,16 +112,17 @@ def seed_rows(annular_as_printed=None):
                               f"gives a valid tensor") if not result["valid"] else ""))
     masses = seed.table_4_3()
     share = masses["stapes"][0] / masses["MIC"][0]
-    nummela = validation.nummela_stapes_share(masses["MIC"][0] * 1e6)
+    nummela = validation.nummela_stapes_share(units.kg_to_mg(masses["MIC"][0]))
     read_mass = seed.reading_value("stapes_mass", "nummela")
     mean_moment = np.trace(masses["stapes"][1]) / 3  # the mean principal moment
     gyration = np.sqrt(mean_moment / masses["stapes"][0])
     rows.append(row(section, "Table 4.3 stapes mass / MIC mass as printed", round(share, 4), round(nummela, 4),
                     "within a factor 2 of Nummela 1995", "seed Table 4.3; Nummela 1995",
                     "consistent" if 0.5 <= share / nummela <= 2 else "defect",
-                    note=f"radius of gyration {gyration * 1e3:.2f} mm (mean principal moment) on a 1.38 mm stapes; "
+                    note=f"radius of gyration {units.m_to_mm(gyration):.2f} mm (mean principal moment) on a 1.38 mm "
+                         "stapes; "
                          f"reading 'nummela' ({read_mass:.4g} kg) gives {read_mass / masses['MIC'][0]:.3f} and "
-                         f"{np.sqrt(mean_moment / read_mass) * 1e3:.2f} mm"))
+                         f"{units.m_to_mm(np.sqrt(mean_moment / read_mass)):.2f} mm"))
     for name, label in (("tympanic_membrane", "tympanic membrane 6x6"), ("lig_annulare", "annular ligament (y, alpha, gamma)")):
         element = next(e for e in parameters.table_4_6_elements() if e["name"] == name)
         result = stability.passivity(element["stiffness"])

@@ -10,6 +10,7 @@ stiffness and damping entries with units. The file wrapper is
 import numpy as np
 import pandas as pd
 
+from ..core import units
 from ..dynamics import assembly
 from ..mesh import massprops
 
@@ -55,12 +56,11 @@ def bodies_markdown(table, title):
              "| body | mass (mg) | centre of mass (mm) | Ixx, Iyy, Izz (mg*mm^2) | Ixy, Ixz, Iyz (mg*mm^2) | "
              "principal moments (mg*mm^2) | principal axes |", "|---|---|---|---|---|---|---|"]
     for row in table.to_dict("records"):
-        mass_mg = row["mass_kg"] * 1e6
-        center = [row[f"center_of_mass_{a}_m"] * 1e3 for a in "xyz"]
-        # kg*m^2 to mg*mm^2: 1e6 mg/kg times 1e6 mm^2/m^2.
-        diagonal = [row[f"inertia_{a}{a}_kg_m2"] * 1e12 for a in "xyz"]
-        off = [row[f"inertia_{ab}_kg_m2"] * 1e12 for ab in ("xy", "xz", "yz")]
-        moments = [row[f"principal_moment_{k}_kg_m2"] * 1e12 for k in (1, 2, 3)]
+        mass_mg = units.kg_to_mg(row["mass_kg"])
+        center = [units.m_to_mm(row[f"center_of_mass_{a}_m"]) for a in "xyz"]
+        diagonal = [units.kg_m2_to_mg_mm2(row[f"inertia_{a}{a}_kg_m2"]) for a in "xyz"]
+        off = [units.kg_m2_to_mg_mm2(row[f"inertia_{ab}_kg_m2"]) for ab in ("xy", "xz", "yz")]
+        moments = [units.kg_m2_to_mg_mm2(row[f"principal_moment_{k}_kg_m2"]) for k in (1, 2, 3)]
         axes = ["(" + ", ".join(f"{row[f'principal_axis_{k}_{a}']:.4f}" for a in "xyz") + ")" for k in (1, 2, 3)]
         lines.append(f"| {row['body']} | {mass_mg:.6g} | {_list(center)} | {_list(diagonal)} | {_list(off)} | "
                      f"{_list(moments)} | {'; '.join(axes)} |")

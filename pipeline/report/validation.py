@@ -71,7 +71,7 @@ from ..dynamics import assembly, stability
 from ..dynamics.classification import HINGE_ANGLE_MAX_DEG, HINGE_DISTANCE_MAX, PISTON_SHARE_MIN, classify_mode, peak_amplitude
 from ..dynamics.response import force_amplitude, harmonic_response, phase_difference_deg
 from ..dynamics import bodies
-from ..core import species
+from ..core import species, units
 
 #: Prefix of the reason a quantity does not apply to a specimen (n/a, not counted).
 NOT_APPLICABLE = "not applicable: "
@@ -184,7 +184,7 @@ def admittance_zero_crossing_hz(frequencies_hz, phase_deg):
 
 def per_pascal(model_input):
     """Effective tympanic-membrane area (m^2) of the model input."""
-    return float(model_input["acoustics"]["tm_area_effective_mm2"]) * 1e-6
+    return units.mm2_to_m2(float(model_input["acoustics"]["tm_area_effective_mm2"]))
 
 
 def model_value(row, context):
@@ -218,7 +218,7 @@ def model_value(row, context):
     masses = {name: body["mass"] for name, body in model_input["bodies"].items()}
     if quantity == "mic_min_principal_moment_mg_mm2":
         moments = np.linalg.eigvalsh(np.asarray(model_input["bodies"]["MIC"]["inertia"], dtype=float))
-        return float(moments.min()) * 1e12, ""
+        return units.kg_m2_to_mg_mm2(float(moments.min())), ""
     if quantity == "stapes_to_mic_mass_ratio":
         return masses["stapes"] / masses["MIC"], ""
     if quantity == "lever_ratio_anatomical":
@@ -245,7 +245,7 @@ def model_value(row, context):
         footplate_area = model_input["acoustics"].get("footplate_area_mm2")
         if footplate_area is None:
             return None, NOT_APPLICABLE + "no footplate area for this species"
-        return float(abs(footplate)) * footplate_area * 1e-6, ""
+        return units.mm2_to_m2(float(abs(footplate)) * footplate_area), ""
     if quantity == "isolated_stapes_stiffness_n_per_m":
         return stability.isolated_stapes_stiffness(model_input, "KAS"), ""
     raise ValueError(f"unknown validation quantity {quantity!r}")
@@ -261,7 +261,7 @@ def forced_piston_share(model_input, model_document, frequency_hz):
 def reference_for(row, context):
     """The reference value of a row that is computed (the Nummela regression), else its mean."""
     if row.get("regression") == "nummela":
-        return nummela_stapes_share(context["model_input"]["bodies"]["MIC"]["mass"] * 1e6)
+        return nummela_stapes_share(units.kg_to_mg(context["model_input"]["bodies"]["MIC"]["mass"]))
     return row.get("mean")
 
 

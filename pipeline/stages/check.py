@@ -48,7 +48,7 @@ from ..dynamics import assembly, stability
 from ..dynamics.modes import undamped_modes
 from ..dynamics.response import frequency_response, output_rows, time_response
 from ..dynamics.summary import modal_summary
-from ..core import files, species
+from ..core import files, species, units
 from ..report import validation
 from ..report.check_markdown import report_markdown
 from ..report.check_rows import SECTIONS, counts, hold_out_rows
@@ -217,9 +217,9 @@ def _bodies_table(model_input, bones):
                       "principal_moments_mg_mm2": record["principal_moments_mg_mm2"],
                       "volume_mm3": record.get("volume_mm3")})
     for name, body in model_input["bodies"].items():
-        moments = np.linalg.eigvalsh(np.asarray(body["inertia"], dtype=float)) * 1e12
-        table.append({"name": f"{name} (model body)", "mass_mg": body["mass"] * 1e6,
-                      "center_of_mass_mm": (np.asarray(body["center_of_mass"]) * 1e3).tolist(),
+        moments = units.kg_m2_to_mg_mm2(np.linalg.eigvalsh(np.asarray(body["inertia"], dtype=float)))
+        table.append({"name": f"{name} (model body)", "mass_mg": units.kg_to_mg(body["mass"]),
+                      "center_of_mass_mm": units.m_to_mm(np.asarray(body["center_of_mass"])).tolist(),
                       "principal_moments_mg_mm2": moments.tolist(), "volume_mm3": None})
     return table
 
@@ -235,7 +235,7 @@ def _reference_points(physical, model_input):
         if measured["quantity"] == "stapes_velocity_per_pa":
             value = measured["mean"]
         elif measured["quantity"] == "stapes_volume_displacement_per_pa" and area:
-            value = 2 * np.pi * f * measured["mean"] / (area * 1e-6)
+            value = 2 * np.pi * f * measured["mean"] / units.mm2_to_m2(area)
         else:
             continue
         factor = 10 ** (measured["spread_db"] / 20)
