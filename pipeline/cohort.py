@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .core import files
+from .core import files, units
 from .core.errors import UserError
 
 #: The stages in order: name -> module and whether a specimen without meshes runs it.
@@ -273,7 +273,8 @@ def specimen_row(stage_root, status):
     model_input = stage_root / "06_model" / "model_input.json"
     if model_input.is_file():
         bodies = files.read_json(model_input)["bodies"]
-        row["mic_mass_mg"], row["stapes_mass_mg"] = bodies["MIC"]["mass"] * 1e6, bodies["stapes"]["mass"] * 1e6
+        row["mic_mass_mg"] = units.kg_to_mg(bodies["MIC"]["mass"])
+        row["stapes_mass_mg"] = units.kg_to_mg(bodies["stapes"]["mass"])
     report = stage_root / "07_check" / "report.json"
     if report.is_file():
         document = files.read_json(report)

@@ -22,7 +22,7 @@ and an effective tympanic-membrane area (:func:`force_from_spl`).
 import numpy as np
 
 from ..anatomy import earside
-from ..core import seed
+from ..core import seed, units
 from ..core.errors import UserError
 
 #: Parameter sets and the factor applied to Table 4.6.
@@ -134,7 +134,7 @@ def cochlear_element(resistance_pa_s_per_m3, footplate_area_mm2, marker="KAR"):
         A force element of the model input (name ``cochlea``), with
         ``source`` naming the two numbers.
     """
-    area_m2 = float(footplate_area_mm2) * 1e-6
+    area_m2 = units.mm2_to_m2(float(footplate_area_mm2))
     dashpot = float(resistance_pa_s_per_m3) * area_m2 ** 2
     return {"name": "cochlea", "marker": marker, "body_a": "ground", "body_b": "stapes",
             "stiffness": [0.0] * 6, "damping": [0.0, dashpot, 0.0, 0.0, 0.0, 0.0],
@@ -187,12 +187,12 @@ def force_from_spl(spl_db, tm_area_mm2):
     if not 0 < tm_area_mm2 <= 1000:
         raise UserError("--tm-area-mm2", f"tympanic-membrane area must be positive and at most 1000 mm^2, "
                                          f"got {tm_area_mm2} mm^2")
-    return P_REF_PA * 10 ** (spl_db / 20) * tm_area_mm2 * 1e-6
+    return units.mm2_to_m2(P_REF_PA * 10 ** (spl_db / 20) * tm_area_mm2)
 
 
 def spl_from_force(force_N, tm_area_mm2):
     """Sound pressure level (dB) that gives ``force_N`` on ``tm_area_mm2``."""
-    return 20 * np.log10(force_N / (tm_area_mm2 * 1e-6) / P_REF_PA)
+    return 20 * np.log10(force_N / units.mm2_to_m2(tm_area_mm2) / P_REF_PA)
 
 
 def excitation(spl_db=None, tm_area_mm2=None, marker="KH7", body="MIC"):

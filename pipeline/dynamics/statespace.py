@@ -18,6 +18,7 @@ import numpy as np
 from . import mjcf, assembly
 from .modes import state_matrix
 from .response import output_rows
+from ..core import units
 
 #: Description in the 116-byte header of a MAT-file (scipy writes the date there).
 MAT_HEADER = "MATLAB 5.0 MAT-file, written by middle-ear-pipeline stage 08_export (pipeline/stages/export.py)"
@@ -90,7 +91,7 @@ def statespace_arrays(model_input, assembled):
         "excitation_amplitude_N": amplitude, "excitation_frequency_Hz": float(excitation["frequency_Hz"]),
         "excitation_direction": np.asarray(excitation["direction"], dtype=float),
         "excitation_marker": excitation["marker"],
-        "tm_area_m2": float("nan") if tm_area is None else float(tm_area) * 1e-6,
+        "tm_area_m2": float("nan") if tm_area is None else units.mm2_to_m2(float(tm_area)),
         "units_json": json.dumps(unit_text, sort_keys=True),
         "equation": "M q'' + D_damping q' + K q = h sin(2 pi f t); x' = A x + B u, y = C x + D u, x = [q; q'], "
                     "u = the excitation force (N): h / amplitude per newton",

@@ -59,7 +59,7 @@ import numpy as np
 from ..dynamics import assembly, stability
 from ..dynamics.response import (force_amplitude, harmonic_response, output_rows, phase_difference_deg,
                                  unwrapped_phase_deg)
-from ..core import files
+from ..core import files, units
 from ..report import validation
 from ..core.errors import UserError
 
@@ -204,7 +204,7 @@ def tm_area_m2(model_input, source=None):
     if area is None:
         raise UserError(source, "per-pascal targets need the effective tympanic-membrane area: the model input has "
                                 "no acoustics.tm_area_effective_mm2 (stage 06 writes it)")
-    return float(area) * 1e-6
+    return units.mm2_to_m2(float(area))
 
 
 def model_values(model_input, matrices, targets, area_m2=None):
