@@ -22,6 +22,7 @@ import numpy as np
 
 from ..core import files
 from ..core.errors import UserError
+from ..core.units import MM_PER_UNIT
 from .landmarks import ELEMENT_OF_LABEL, LABELS
 
 SCHEMA_URL = (
@@ -35,7 +36,7 @@ COORDINATE_SYSTEMS = ("LPS", "RAS")
 _FLIP = np.array([-1.0, -1.0, 1.0])
 
 #: Length units of a markups file, in mm.
-_MM_PER_UNIT = {"mm": 1.0, "um": 1e-3}
+_MM_PER_UNIT = {key: MM_PER_UNIT[key] for key in ("mm", "um")}
 
 #: Slicer's old numeric codes of the fcsv header (vtkMRMLStorageNode).
 _FCSV_NUMERIC_SYSTEMS = {"0": "RAS", "1": "LPS"}

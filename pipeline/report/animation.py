@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import progress
+from ..core import progress, units
 from ..mesh import triangles
 from ..mesh.winding import winding_numbers
 from ..core.files import write_bytes_atomic
@@ -48,7 +48,7 @@ def body_opacities(bodies_geometry, model_input, opacity=None):
         return {body: float(opacity) for body in bodies_geometry}
     result = {}
     for body, (vertices, faces) in bodies_geometry.items():
-        others = [1e3 * np.asarray(model_input["bodies"][other]["center_of_mass"], dtype=np.float64)
+        others = [units.m_to_mm(np.asarray(model_input["bodies"][other]["center_of_mass"], dtype=np.float64))
                   for other in bodies_geometry if other != body]
         encloses = bool(others) and bool((np.abs(winding_numbers(vertices, faces, np.array(others))) > 0.5).any())
         result[body] = ENCLOSING_OPACITY if encloses else 1.0
@@ -116,7 +116,7 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
     if frames < 2:
         raise ValueError(f"an animation needs at least 2 frames, got {frames}")
     bodies_geometry = drawable(bodies_geometry)
-    markers_mm = {name: 1e3 * np.asarray(p, dtype=np.float64) for name, p in model_input["markers"].items()}
+    markers_mm = {name: units.m_to_mm(np.asarray(p, dtype=np.float64)) for name, p in model_input["markers"].items()}
     extent, points = drawing_extent_mm(bodies_geometry, markers_mm)
     displacements = drawn_displacements(bodies_geometry, model_input, mode_shape)
     if magnification is None:
@@ -287,7 +287,7 @@ def mode_animation(path, bodies_geometry, model_input, mode_shape, title, magnif
     images = _palette_quantized(rendered)
     buffer = io.BytesIO()
     images[0].save(buffer, format="GIF", save_all=True, append_images=images[1:],
-                   duration=int(round(1000.0 / fps)), loop=0, optimize=False)
+                   duration=int(round(units.period_ms(fps))), loop=0, optimize=False)
     write_bytes_atomic(path, buffer.getvalue())
     return magnification
 

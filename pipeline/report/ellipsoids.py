@@ -12,6 +12,7 @@ Units
 import numpy as np
 
 from ..dynamics import assembly, rigidbody
+from ..core import units
 
 
 def ellipsoid_of_inertia(mass_kg, inertia_kg_m2, what="body"):
@@ -143,6 +144,6 @@ def inertia_ellipsoids(model_input, n=16):
     for body in assembly.BODIES:
         record = model_input["bodies"][body]
         semi_axes_m, axes = ellipsoid_of_inertia(record["mass"], record["inertia"], what=body)
-        center_mm = 1e3 * np.asarray(record["center_of_mass"], dtype=np.float64)
-        geometry[body] = ellipsoid_mesh(center_mm, 1e3 * semi_axes_m, axes, n=n)
+        center_mm = units.m_to_mm(np.asarray(record["center_of_mass"], dtype=np.float64))
+        geometry[body] = ellipsoid_mesh(center_mm, units.m_to_mm(semi_axes_m), axes, n=n)
     return geometry

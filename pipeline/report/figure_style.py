@@ -16,6 +16,7 @@ import math
 from pathlib import Path
 
 from ..core.files import write_bytes_atomic
+from ..core.units import UNITS_PER_M
 
 #: Sizes (inches) and resolutions (dpi) of the figures; fixed so files are reproducible.
 BODE_SIZE_IN, BODE_DPI = (6.4, 8.0), 100
@@ -76,7 +77,8 @@ def length_scale(largest_m):
     ``values * factor`` are in that unit; the unit keeps the numbers between
     about 0.1 and 1000.
     """
-    for factor, unit in ((1.0, "m"), (1e3, "mm"), (1e6, "um"), (1e9, "nm"), (1e12, "pm")):
+    for unit, factor in UNITS_PER_M[:-1]:
         if largest_m * factor >= 0.1:
             return factor, unit
-    return 1e15, "fm"
+    unit, factor = UNITS_PER_M[-1]
+    return factor, unit

@@ -20,6 +20,7 @@ largest component is real (the convention of
 import numpy as np
 
 from ..dynamics import assembly
+from ..core import units
 from ..dynamics.modes import phase_normalized
 
 #: Largest drawn point displacement as a fraction of the drawing's extent when
@@ -82,7 +83,8 @@ def drawn_displacements(bodies_geometry, model_input, mode_shape):
         if body not in assembly.BODIES:
             raise ValueError(f"unknown body {body!r} in the drawing geometry; use {' or '.join(assembly.BODIES)}")
         center_m = model_input["bodies"][body]["center_of_mass"]
-        moved[body] = 1e3 * body_motion(1e-3 * np.asarray(vertices_mm, dtype=np.float64), body, center_m, shape)
+        vertices_m = units.mm_to_m(np.asarray(vertices_mm, dtype=np.float64))
+        moved[body] = units.m_to_mm(body_motion(vertices_m, body, center_m, shape))
     return moved
 
 

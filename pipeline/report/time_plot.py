@@ -5,6 +5,7 @@ Drawn with the shared setup of :mod:`pipeline.report.figure_style`.
 
 import numpy as np
 
+from ..core import units
 from .figure_style import TIME_DPI, TIME_SIZE_IN, default_style, length_scale, new_figure, save_png
 
 
@@ -41,7 +42,7 @@ def time_plot(path, t_s, series, title, steady=None):
         for name, values in arrays.items():
             if values.shape != t.shape:
                 raise ValueError(f"series {name!r} has shape {values.shape}, the time {t.shape}")
-            (line,) = axes.plot(t * 1e3, values * factor, linewidth=0.8, label=name)
+            (line,) = axes.plot(units.s_to_ms(t), values * factor, linewidth=0.8, label=name)
             if name in amplitudes:
                 for sign in (1.0, -1.0):
                     axes.axhline(sign * amplitudes[name] * factor, color=line.get_color(), linestyle="--",
