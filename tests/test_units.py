@@ -76,3 +76,17 @@ def test_ingest_of_a_specimen_in_cm_declared_mm_is_refused_and_accepted_as_cm(tm
     assert result.status == 0, result.err
     extent = np.array(result.json()["bones"]["malleus"]["bounding_box_mm"]["extent"])
     assert 7.5 < extent.max() < 9.5  # back in mm
+
+
+def test_conversion_helpers_repeat_the_inline_arithmetic():
+    """Each helper multiplies by one constant: the same bits as the inline factor, scalars keep their type."""
+    values = np.array([0.1, 1.0 / 3.0, 2.7e-5, 123.456])
+    for helper, factor in ((units.mm_to_m, 1e-3), (units.m_to_mm, 1e3), (units.mg_to_kg, 1e-6), (units.kg_to_mg, 1e6),
+                           (units.mm2_to_m2, 1e-6), (units.kg_m2_to_mg_mm2, 1e12), (units.mg_mm2_to_kg_m2, 1e-12),
+                           (units.s_to_ms, 1e3)):
+        assert np.array_equal(helper(values), values * factor)
+        assert np.array_equal(helper(values.tolist()), values * factor)
+        assert type(helper(0.3)) is float and helper(0.3) == 0.3 * factor
+        assert type(helper(np.float64(0.3))) is np.float64
+    assert units.period_ms(24) == 1000.0 / 24
+    assert dict(units.UNITS_PER_M)["um"] == 1e6
