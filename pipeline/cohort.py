@@ -35,7 +35,12 @@
   ``cohort.json``): per specimen the status, the body masses, f1-f3 with
   their 95 % intervals, the lever ratio with its interval and the physical
   check counts; then the cohort's statistics (n, mean, sd, min, max) of every
-  number over the specimens that finished.
+  number over the specimens that finished, **per species** (a guinea-pig and
+  a human ear in one mean describe neither) and **without derived
+  specimens**: a specimen whose ``specimen.toml`` generates it from another
+  (``[generate] source``, e.g. openear-alpha-ct, the CT-like copy of
+  openear-alpha) is the same ear again, shown in the table with what it
+  derives from, never counted twice in a statistic.
 """
 
 from pathlib import Path
@@ -248,7 +253,7 @@ def run(roots, out_root="outputs", scheduler=None, workers=2, serial=False, tabl
         statuses.append({"specimen": name, "status": result["status"] if result["status"] != "skipped" else "failed",
                          "failed_stage": result.get("failed_stage"), "error": result.get("error")})
     table_dir = Path(table_dir) if table_dir else Path(out_root) / "cohort"
-    document = cohort_document(statuses, out_root)
+    document = cohort_document(statuses, out_root, {root.name: specimen_origin(root) for root in roots})
     document["table"] = files.display_path(table_dir / "cohort.md")
     write_table(table_dir, document, [Path(out_root) / s["specimen"] for s in statuses if s["status"] == "done"])
     return document
@@ -256,17 +261,30 @@ def run(roots, out_root="outputs", scheduler=None, workers=2, serial=False, tabl
 
 # --- the cohort table ----------------------------------------------------------------------------
 
-COLUMNS = ("specimen", "status", "mic_mass_mg", "stapes_mass_mg",
+COLUMNS = ("specimen", "species", "derived_from", "status", "mic_mass_mg", "stapes_mass_mg",
            "f1_hz", "f1_low_hz", "f1_high_hz", "f2_hz", "f2_low_hz", "f2_high_hz", "f3_hz", "f3_low_hz", "f3_high_hz",
            "lever_ratio", "lever_low", "lever_high", "physical_pass", "physical_warn", "physical_fail", "physical_info")
-NUMBERS = COLUMNS[2:]
+NUMBERS = COLUMNS[4:]
 
 
-def specimen_row(stage_root, status):
+def specimen_origin(root):
+    """``(species, derived_from)`` of a specimen folder from its specimen.toml (None where it cannot be read)."""
+    from .core.specimen_files import read_settings
+
+    settings = read_settings(Path(root) / "specimen.toml")
+    generator = settings.get("generate") if isinstance(settings.get("generate"), dict) else None
+    source = generator.get("source") if generator else None
+    species = settings.get("species", "human") if settings else None
+    return (species if isinstance(species, str) else None,
+            Path(source).name if isinstance(source, str) and source else None)
+
+
+def specimen_row(stage_root, status, origin=(None, None)):
     """One row of the cohort table from a specimen's stage folders (empty numbers where a stage is missing)."""
     stage_root = Path(stage_root)
     row = {column: None for column in COLUMNS}
-    row.update(specimen=stage_root.name, status=status["status"] if status["status"] == "done"
+    row.update(specimen=stage_root.name, species=origin[0], derived_from=origin[1],
+               status=status["status"] if status["status"] == "done"
                else f"failed at {status['failed_stage']}: {status['error']}")
     if status["status"] != "done":
         return row
@@ -309,10 +327,20 @@ def cohort_statistics(rows):
     return statistics
 
 
-def cohort_document(statuses, out_root):
-    rows = [specimen_row(Path(out_root) / s["specimen"], s) for s in statuses]
-    done = [r for r, s in zip(rows, statuses) if s["status"] == "done"]
-    return {"specimens": statuses, "rows": rows, "statistics": cohort_statistics(done),
+def cohort_document(statuses, out_root, origins=None):
+    """The cohort document: a row per specimen, and statistics per species over the independent ones.
+
+    ``origins``: specimen name -> ``(species, derived_from)`` (:func:`specimen_origin`).
+    """
+    origins = origins or {}
+    rows = [specimen_row(Path(out_root) / s["specimen"], s, origins.get(s["specimen"], (None, None)))
+            for s in statuses]
+    counted = [r for r, s in zip(rows, statuses) if s["status"] == "done" and r["derived_from"] is None]
+    species = sorted({r["species"] or "unknown" for r in counted})
+    statistics = {name: cohort_statistics([r for r in counted if (r["species"] or "unknown") == name])
+                  for name in species}
+    return {"specimens": statuses, "rows": rows, "statistics": statistics,
+            "not_counted": [r["specimen"] for r in rows if r["derived_from"] is not None],
             "failed": sum(s["status"] != "done" for s in statuses), "columns": list(COLUMNS),
             "units": {"mass": "mg", "frequency": "Hz", "intervals": "95 % (2.5-97.5 % quantiles of the uq stage)"}}
 
@@ -330,9 +358,10 @@ def table_csv(document):
     for row in document["rows"]:
         lines.append(",".join(_csv(row[c]) for c in COLUMNS))
     lines.append("")
-    lines.append("statistic," + ",".join(NUMBERS))
-    for key in ("n", "mean", "sd", "min", "max"):
-        lines.append(key + "," + ",".join(_csv(document["statistics"][c][key]) for c in NUMBERS))
+    lines.append("species,statistic," + ",".join(NUMBERS))
+    for species, statistics in document["statistics"].items():
+        for key in ("n", "mean", "sd", "min", "max"):
+            lines.append(f"{species},{key}," + ",".join(_csv(statistics[c][key]) for c in NUMBERS))
     return "\n".join(lines) + "\n"
 
 
@@ -356,22 +385,27 @@ def table_markdown(document):
     lines = ["# Cohort", "",
              f"{len(document['rows'])} specimens, {document['failed']} failed. Frequencies and lever ratio with their "
              "95 % intervals (the uq stage's default budget); physical check counts pass / warn / fail (info).", "",
-             "| specimen | status | MIC (mg) | stapes (mg) | f1 (Hz) | f2 (Hz) | f3 (Hz) | lever L1/L2 | physical |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| specimen | species | status | MIC (mg) | stapes (mg) | f1 (Hz) | f2 (Hz) | f3 (Hz) | lever L1/L2 | physical |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for row in document["rows"]:
         physical = ("" if row["physical_pass"] is None else
                     f"{row['physical_pass']} / {row['physical_warn']} / {row['physical_fail']} ({row['physical_info']})")
-        lines.append(f"| {row['specimen']} | {_cell(row['status'])} | {_cell(row['mic_mass_mg'])} | "
+        name = row["specimen"] + (f" (derived from {row['derived_from']})" if row["derived_from"] else "")
+        lines.append(f"| {_cell(name)} | {_cell(row['species'])} | {_cell(row['status'])} | {_cell(row['mic_mass_mg'])} | "
                      f"{_cell(row['stapes_mass_mg'])} | {interval(row, 'f1_hz', 'f1_low_hz', 'f1_high_hz')} | "
                      f"{interval(row, 'f2_hz', 'f2_low_hz', 'f2_high_hz')} | "
                      f"{interval(row, 'f3_hz', 'f3_low_hz', 'f3_high_hz')} | "
                      f"{interval(row, 'lever_ratio', 'lever_low', 'lever_high')} | {physical} |")
-    lines += ["", "## Cohort statistics (specimens that finished)", "", "| quantity | n | mean | sd | min | max |",
-              "|---|---|---|---|---|---|"]
-    for column in NUMBERS:
-        s = document["statistics"][column]
-        lines.append(f"| {column} | {s['n']} | {_cell(s['mean'])} | {_cell(s['sd'])} | {_cell(s['min'])} | "
-                     f"{_cell(s['max'])} |")
+    for species, statistics in document["statistics"].items():
+        lines += ["", f"## Cohort statistics: {species} (independent specimens that finished)", "",
+                  "| quantity | n | mean | sd | min | max |", "|---|---|---|---|---|---|"]
+        for column in NUMBERS:
+            s = statistics[column]
+            lines.append(f"| {column} | {s['n']} | {_cell(s['mean'])} | {_cell(s['sd'])} | {_cell(s['min'])} | "
+                         f"{_cell(s['max'])} |")
+    if document["not_counted"]:
+        lines += ["", "Not counted in the statistics (derived from another specimen of the cohort or elsewhere): "
+                  + ", ".join(document["not_counted"]) + "."]
     return "\n".join(lines) + "\n"
 
 
