@@ -4,14 +4,14 @@ What is measured
 ----------------
 The gp-seed model (seed Tables 4.3 and 4.6 in the default readings, its
 estimated geometry) under its default uncertainty budget
-(:func:`pipeline.inference.uncertainty.default_budget`: every element's stiffness and damping,
+(:func:`pipeline.inference.budget.default_budget`: every element's stiffness and damping,
 every landmark and both centres of gravity moved, the stapes tensor and mass
 readings as choices), so the Jacobians change from sample to sample and the
 general batched path runs. Wall clock, best of ``--repeats`` (default 3), of:
 
-* batched: :meth:`pipeline.inference.uncertainty.Evaluator.evaluate` without the damped modes
+* batched: :meth:`pipeline.inference.batched.Evaluator.evaluate` without the damped modes
   on ``--samples`` (default 10,000) samples in chunks of
-  :data:`pipeline.inference.uncertainty.CHUNK`: assembly (M, D, K, h), the Cholesky-reduced
+  :data:`pipeline.inference.sampling.CHUNK`: assembly (M, D, K, h), the Cholesky-reduced
   undamped eigenproblem, responses of the umbo and the footplate at 10
   frequencies (1 kHz and 9 of the band), and the lever ratio;
 * the same with everything the uq stage computes (damping ratios and mode-1
@@ -46,7 +46,9 @@ def main(argv=None):
     from pipeline.dynamics.modes import undamped_modes
     from pipeline.dynamics.response import frequency_response, output_rows
     from pipeline.stages import model
-    from pipeline.inference import uncertainty
+    from pipeline.inference import sampling, specs
+    from pipeline.inference.batched import Evaluator
+    from pipeline.inference import budget as uq_budget
     from pipeline.core.specimen import load_specimen
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -57,17 +59,17 @@ def main(argv=None):
 
     with tempfile.TemporaryDirectory() as tmp:
         model_input, _ = model.specimen_model_input(load_specimen(ROOT / "raw_ct" / "gp-seed"), tmp)
-    budget = uncertainty.default_budget(model_input)
-    inputs = uncertainty.parse_specs([entry["spec"] for entry in budget], model_input)
+    budget = uq_budget.default_budget(model_input)
+    inputs = specs.parse_specs([entry["spec"] for entry in budget], model_input)
     band = np.geomspace(200.0, 8000.0, 9)
-    evaluator = uncertainty.Evaluator(model_input, inputs, band_hz=band)
-    full = uncertainty.Evaluator(model_input, inputs)
+    evaluator = Evaluator(model_input, inputs, band_hz=band)
+    full = Evaluator(model_input, inputs)
     d = sum(r["dim"] for r in inputs)
-    chunks = uncertainty.monte_carlo_chunks(args.samples)
-    draws = [uncertainty.monte_carlo_u(stop - start, d, 20261215, k) for k, (start, stop) in enumerate(chunks)]
+    chunks = sampling.monte_carlo_chunks(args.samples)
+    draws = [sampling.monte_carlo_u(stop - start, d, 20261215, k) for k, (start, stop) in enumerate(chunks)]
 
     def batched(which, damped):
-        return [which.evaluate(uncertainty.physical_values(inputs, u), damped=damped) for u in draws]
+        return [which.evaluate(sampling.physical_values(inputs, u), damped=damped) for u in draws]
 
     def best(function):
         times = []
@@ -79,7 +81,7 @@ def main(argv=None):
 
     batch_s, results = best(lambda: batched(evaluator, False))
     full_s, _ = best(lambda: batched(full, True))
-    values = uncertainty.physical_values(inputs, draws[0])
+    values = sampling.physical_values(inputs, draws[0])
     n_loop = min(args.loop_samples, len(draws[0]))
     documents = [evaluator.sample_input(values, s) for s in range(n_loop)]
     frequencies = evaluator.frequencies_hz
@@ -98,7 +100,7 @@ def main(argv=None):
     loop_scaled = loop_s * args.samples / n_loop
     difference = max(abs(results[0][f"f{k + 1}_hz"][s] / looped[s][k] - 1) for s in range(n_loop) for k in range(3))
     print(f"UQ batch, {args.samples} samples of gp-seed's default budget ({len(inputs)} inputs, {d} variables), "
-          f"{len(chunks)} chunks of {uncertainty.CHUNK}")
+          f"{len(chunks)} chunks of {sampling.CHUNK}")
     print(f"  batched, assembly + undamped eigen + response at {len(frequencies)} frequencies: {batch_s:.2f} s "
           f"(target under {TARGET_S:g} s: {'met' if batch_s < TARGET_S else 'NOT met'})")
     print(f"  batched, everything the uq stage computes (damped modes, mode-1 type, {len(full.frequencies_hz)} "

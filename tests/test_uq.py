@@ -23,7 +23,7 @@ from pipeline.dynamics.modes import damped_modes, undamped_modes
 from pipeline.dynamics.response import frequency_response, output_rows
 from pipeline.stages import model, uq
 from pipeline.core import files
-from pipeline.inference import uncertainty
+from pipeline.inference import batched, layer_bodies, mode_types, readings, sampling, specs, uncertainty
 from pipeline.core.specimen import load_specimen
 from pipeline.report import uq_markdown
 
@@ -40,20 +40,20 @@ def gp_input(tmp_path_factory):
 
 def broad_budget(model_input):
     """Every kind of input the seed's model takes (no layer splits)."""
-    specs = [f"{e['name']}.stiffness:lognormal:0.3" for e in model_input["elements"]]
-    specs += [f"{e['name']}.damping:uniform:0.5:2" for e in model_input["elements"][:3]]
-    specs += [f"landmark.{m}:normal_mm:0.1" for m in model_input["markers"]]
-    specs += ["body.MIC.center:normal_mm:0.1", "body.stapes.mass:lognormal:0.2", "body.MIC.inertia:lognormal:0.1",
+    texts = [f"{e['name']}.stiffness:lognormal:0.3" for e in model_input["elements"]]
+    texts += [f"{e['name']}.damping:uniform:0.5:2" for e in model_input["elements"][:3]]
+    texts += [f"landmark.{m}:normal_mm:0.1" for m in model_input["markers"]]
+    texts += ["body.MIC.center:normal_mm:0.1", "body.stapes.mass:lognormal:0.2", "body.MIC.inertia:lognormal:0.1",
               "reading.stapes_mass:choice", "reading.annular_KRYg:choice:lever-arm=0.3,as-printed=0.7",
               "reading.tm_KTab:choice", "reading.stapes_tensor:choice"]
-    return uncertainty.parse_specs(specs, model_input)
+    return specs.parse_specs(texts, model_input)
 
 
 def test_batched_evaluation_equals_the_stage_functions(gp_input):
     inputs = broad_budget(gp_input)
-    evaluator = uncertainty.Evaluator(gp_input, inputs)
-    u = uncertainty.monte_carlo_u(16, sum(r["dim"] for r in inputs), 11, 0)
-    values = uncertainty.physical_values(inputs, u)
+    evaluator = batched.Evaluator(gp_input, inputs)
+    u = sampling.monte_carlo_u(16, sum(r["dim"] for r in inputs), 11, 0)
+    values = sampling.physical_values(inputs, u)
     batch = evaluator.evaluate(values)
     worst = {"f": 0.0, "zeta": 0.0, "response": 0.0, "lever": 0.0}
     for s in range(len(u)):
@@ -75,7 +75,7 @@ def test_batched_evaluation_equals_the_stage_functions(gp_input):
                                     abs(batch[f"{point}_velocity_1khz_db"][s] - 20 * np.log10(magnitude[0])))
         worst["lever"] = max(worst["lever"], abs(batch["lever_ratio"][s] / assembly.lever_ratio(document["markers"])["ratio"] - 1))
         label = classify_mode(damped["shapes"][oscillatory[0]], document)["label"]
-        assert uncertainty.mode_type_label(batch["mode_1_type"][s]) == uncertainty.coarse_mode_type(label)
+        assert mode_types.mode_type_label(batch["mode_1_type"][s]) == mode_types.coarse_mode_type(label)
     # The stage's QZ (scipy.linalg.eig(K, M) on the unscaled pencil) errs by a few 1e-10 on these models.
     assert worst["f"] < 1e-9
     assert max(worst["zeta"], worst["response"], worst["lever"]) < 1e-10, worst
@@ -84,8 +84,8 @@ def test_batched_evaluation_equals_the_stage_functions(gp_input):
 def test_batched_frequencies_agree_with_40_digits(gp_input):
     mpmath = pytest.importorskip("mpmath")
     inputs = broad_budget(gp_input)
-    evaluator = uncertainty.Evaluator(gp_input, inputs)
-    values = uncertainty.physical_values(inputs, uncertainty.monte_carlo_u(4, sum(r["dim"] for r in inputs), 5, 0))
+    evaluator = batched.Evaluator(gp_input, inputs)
+    values = sampling.physical_values(inputs, sampling.monte_carlo_u(4, sum(r["dim"] for r in inputs), 5, 0))
     batch = evaluator.evaluate(values, damped=False)
     mpmath.mp.dps = 40
     for s in range(2):
@@ -98,21 +98,21 @@ def test_batched_frequencies_agree_with_40_digits(gp_input):
 
 
 def test_saltelli_design_is_salibs(gp_input):
-    inputs = uncertainty.parse_specs(["lig_annulare.stiffness:lognormal:0.3", "landmark.KH5:normal_mm:0.1",
+    inputs = specs.parse_specs(["lig_annulare.stiffness:lognormal:0.3", "landmark.KH5:normal_mm:0.1",
                              "reading.stapes_mass:choice"], gp_input)
-    assert np.array_equal(uncertainty.saltelli_u(inputs, 32, 7), uncertainty.saltelli_u_salib(inputs, 32, 7))
+    assert np.array_equal(sampling.saltelli_u(inputs, 32, 7), sampling.saltelli_u_salib(inputs, 32, 7))
 
 
 def test_damping_leaves_undamped_frequencies_without_sensitivity(gp_input):
     damping = [f"{e['name']}.damping:lognormal:0.5" for e in gp_input["elements"]]
-    only = uncertainty.Evaluator(gp_input, uncertainty.parse_specs(damping, gp_input))
+    only = batched.Evaluator(gp_input, specs.parse_specs(damping, gp_input))
     document = uncertainty.run(only, 100, 16, 3)
     for name, entry in document["sobol"]["f1_hz"].items():
         assert entry["S1"] == entry["ST"] == 0.0, name
     assert document["sobol"]["damping_ratio_1"] is not None
     assert max(e["ST"] for e in document["sobol"]["damping_ratio_1"].values()) > 0.1
     # With a stiffness beside them, SALib's estimates of the damping inputs are 0 and the stiffness takes it all.
-    mixed = uncertainty.Evaluator(gp_input, uncertainty.parse_specs(damping[:3] + ["lig_incudis_posterius.stiffness:lognormal:0.3"],
+    mixed = batched.Evaluator(gp_input, specs.parse_specs(damping[:3] + ["lig_incudis_posterius.stiffness:lognormal:0.3"],
                                                   gp_input))
     indices = uncertainty.run(mixed, 100, 64, 3)["sobol"]["f1_hz"]
     for name in [d.split(":")[0] for d in damping[:3]]:
@@ -144,9 +144,9 @@ def decoupled_input():
 def test_sobol_indices_of_a_known_function():
     """f1 = C (f_k / f_m)^(1/2): the indices of a product of lognormals with log-sds s_k = 0.3, s_m = 0.15."""
     model_input = decoupled_input()
-    inputs = uncertainty.parse_specs(["spring.stiffness:lognormal:0.6", "body.MIC.mass:lognormal:0.3",
+    inputs = specs.parse_specs(["spring.stiffness:lognormal:0.6", "body.MIC.mass:lognormal:0.3",
                              "body.MIC.inertia:lognormal:0.2"], model_input)
-    evaluator = uncertainty.Evaluator(model_input, inputs)
+    evaluator = batched.Evaluator(model_input, inputs)
     nominal = evaluator.evaluate([np.ones(1)] * 3, damped=False)["f1_hz"][0]
     assert nominal == pytest.approx(math.sqrt(100.0 / 1e-5) / (2 * math.pi), rel=1e-12)
     document = uncertainty.run(evaluator, 100, 2048, 17)
@@ -162,18 +162,18 @@ def test_sobol_indices_of_a_known_function():
 
 
 def test_quantiles_equal_a_per_sample_loop(gp_input, monkeypatch):
-    monkeypatch.setattr(uncertainty, "CHUNK", 128)
-    inputs = uncertainty.parse_specs(["lig_incudis_posterius.stiffness:lognormal:0.3", "landmark.KH7:normal_mm:0.2",
+    monkeypatch.setattr(sampling, "CHUNK", 128)
+    inputs = specs.parse_specs(["lig_incudis_posterius.stiffness:lognormal:0.3", "landmark.KH7:normal_mm:0.2",
                              "reading.stapes_mass:choice"], gp_input)
-    evaluator = uncertainty.Evaluator(gp_input, inputs)
+    evaluator = batched.Evaluator(gp_input, inputs)
     n = 300
     document = uncertainty.run(evaluator, n, 16, 9)
-    assert len(uncertainty.monte_carlo_chunks(n)) == 3
+    assert len(sampling.monte_carlo_chunks(n)) == 3
     d = sum(r["dim"] for r in inputs)
-    assert not np.array_equal(uncertainty.monte_carlo_u(10, d, 9, 0), uncertainty.monte_carlo_u(10, d, 9, 1))
+    assert not np.array_equal(sampling.monte_carlo_u(10, d, 9, 0), sampling.monte_carlo_u(10, d, 9, 1))
     loop = {"f1_hz": [], "f2_hz": [], "f3_hz": [], "lever_ratio": []}
-    for k, (start, stop) in enumerate(uncertainty.monte_carlo_chunks(n)):
-        values = uncertainty.physical_values(inputs, uncertainty.monte_carlo_u(stop - start, d, 9, k))
+    for k, (start, stop) in enumerate(sampling.monte_carlo_chunks(n)):
+        values = sampling.physical_values(inputs, sampling.monte_carlo_u(stop - start, d, 9, k))
         for s in range(stop - start):
             sample = evaluator.sample_input(values, s)
             assembled = assembly.assemble(sample)
@@ -242,17 +242,17 @@ def two_density_box(half, center, f, rho_c, rho_t):
 
 def test_two_density_bodies_linear_in_densities_exact_at_nodes_and_measured_between():
     splits, bones = box_splits()
-    assert uncertainty.split_fractions(splits) == [0.0, 0.05, 0.10]
+    assert layer_bodies.split_fractions(splits) == [0.0, 0.05, 0.10]
     rho_c, rho_t = np.array([2.8, 2.0, 3.1]), np.array([1.5, 1.0, 2.8])
     for f in (0.0, 0.05, 0.10):
-        mass, center, inertia = uncertainty.bodies_from_splits(splits, rho_c, rho_t, np.full(3, f))
+        mass, center, inertia = layer_bodies.bodies_from_splits(splits, rho_c, rho_t, np.full(3, f))
         for b, bone in ((0, "malleus"), (1, "stapes")):
             expected = [two_density_box(*bones[bone], f, c, t) for c, t in zip(rho_c, rho_t)]
             np.testing.assert_allclose(mass[:, b], np.array(expected) * 1e-6, rtol=1e-13)
             np.testing.assert_allclose(center[:, b], np.tile(bones[bone][1], (3, 1)) * 1e-3, atol=1e-15)
     # Between the nodes the core of a box is cubic in t; the interpolation's error is what the check measures.
-    error = uncertainty.thickness_interpolation_error(splits)
-    mass, _, _ = uncertainty.bodies_from_splits(splits, [2.8], [1.5], [0.075])
+    error = layer_bodies.thickness_interpolation_error(splits)
+    mass, _, _ = layer_bodies.bodies_from_splits(splits, [2.8], [1.5], [0.075])
     truth = two_density_box(*bones["stapes"], 0.075, 2.8, 1.5) * 1e-6
     assert error["per_body"]["stapes"]["mass"] == pytest.approx(mass[0, 1] / truth - 1, rel=1e-9)
     assert 0 < abs(error["per_body"]["stapes"]["mass"]) < 1e-2
@@ -317,11 +317,11 @@ def test_check_report_shows_intervals_of_the_current_model_only(gp_input, tmp_pa
 
 
 def test_distributions_and_choices_map_uniform_draws_as_specified(gp_input):
-    inputs = uncertainty.parse_specs(["lig_annulare.stiffness:lognormal:0.3", "lig_annulare.damping:uniform:0.5:2",
+    inputs = specs.parse_specs(["lig_annulare.stiffness:lognormal:0.3", "lig_annulare.damping:uniform:0.5:2",
                              "landmark.KH5:normal_mm:0.2", "reading.stapes_mass:choice:nummela=0.3,as-printed=0.7"],
                             gp_input)
-    u = uncertainty.monte_carlo_u(20000, 6, 1, 0)
-    factor, uniform, moved, option = uncertainty.physical_values(inputs, u)
+    u = sampling.monte_carlo_u(20000, 6, 1, 0)
+    factor, uniform, moved, option = sampling.physical_values(inputs, u)
     assert np.median(factor) == pytest.approx(1.0, abs=0.01)
     assert np.std(np.log(factor)) == pytest.approx(0.3, rel=0.02)
     assert uniform.min() >= 0.5 and uniform.max() <= 2.0
@@ -340,7 +340,7 @@ def test_a_reading_as_the_chain_makes_it(gp_input, tmp_path):
     scaled = fit.scaled_input(gp_input, free, [6.0, 6.0])
     for key in ("annular_KRYg", "tm_KTab", "stapes_mass", "stapes_tensor"):
         option = "as-printed" if key != "stapes_tensor" else "second-moment"
-        ours = uncertainty.reading_variant(scaled, key, option)
+        ours = readings.reading_variant(scaled, key, option)
         theirs, _ = model.specimen_model_input(load_specimen(GP), tmp_path, readings={key: option})
         theirs = fit.scaled_input(theirs, free, [6.0, 6.0])
         for a, b in zip(ours["elements"], theirs["elements"]):

@@ -8,7 +8,7 @@ perturbs, and whose ``fit/`` gives the identified parameter's spread) and
 stage 07 (whose report shows the 95 % intervals beside f1-f3 and the lever
 ratio, :func:`report_intervals`). ``make all`` runs it with the
 specimen's ``[uq]`` (default: the documented default budget,
-:func:`pipeline.inference.uncertainty.default_budget`, 2,000 Monte-Carlo samples for the
+:func:`pipeline.inference.budget.default_budget`, 2,000 Monte-Carlo samples for the
 quantiles and Saltelli's N = 256 for the Sobol indices, seed 20261215): a few
 seconds a specimen. Its own folder keeps ``[uq]`` changes from re-running
 the fit, and lets :mod:`pipeline.cohort` run its sample chunks as tasks of
@@ -31,7 +31,8 @@ built aside and swapped in whole (:func:`pipeline.core.files.write_stage`).
 from pathlib import Path
 
 from ..core import files
-from ..inference import uncertainty
+from ..inference import batched, specs, uncertainty
+from ..inference import budget as uq_budget
 from ..core.errors import UserError
 from ..report.uq_markdown import markdown
 from ..report.uq_plots import HEADLINE, histograms, sobol_bars, band_plot
@@ -124,8 +125,8 @@ def specimen_context(specimen, out_root="outputs"):
 
 def specimen_budget(context, vary=(), default_budget=True):
     """The budget of a specimen: its default budget with ``vary`` over it, or ``vary`` alone."""
-    default = (uncertainty.default_budget(context["model_input"], context["splits"], context["fit"],
-                                 context["landmark_distances_mm"]) if default_budget else [])
+    default = (uq_budget.default_budget(context["model_input"], context["splits"], context["fit"],
+                                    context["landmark_distances_mm"]) if default_budget else [])
     return budget_with_overrides(default, list(vary))
 
 
@@ -135,8 +136,8 @@ def specimen_budget(context, vary=(), default_budget=True):
 def compute(model_input, budget, splits=None, samples=2000, sobol_base=256, seed_value=20261215, source=None,
             map_chunks=None):
     """The ``uq.json`` document of a model input and a budget (``spec`` and ``source`` per entry)."""
-    inputs = uncertainty.parse_specs([entry["spec"] for entry in budget], model_input, splits, source)
-    evaluator = uncertainty.Evaluator(model_input, inputs, splits, source=source)
+    inputs = specs.parse_specs([entry["spec"] for entry in budget], model_input, splits, source)
+    evaluator = batched.Evaluator(model_input, inputs, splits, source=source)
     document = uncertainty.run(evaluator, samples, sobol_base, seed_value, map_chunks=map_chunks)
     document["budget"] = [dict(entry) for entry in budget]
     return document

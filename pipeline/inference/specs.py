@@ -1,0 +1,210 @@
+"""The inputs of an uncertainty run: a SPEC names one and its distribution, ``NAME:DIST[:PARAM...]``.
+
+``ELEMENT``, ``ELEMENT.stiffness``, ``ELEMENT.damping``
+    a positive factor on an element's entries (the names of
+    :func:`pipeline.inference.fit.parse_free`): ``lognormal:SIGMA`` (median 1, log-sd
+    SIGMA) or ``uniform:LOW:HIGH``;
+``body.MIC.mass``, ``body.MIC.inertia``, ``body.stapes.mass``, ``body.stapes.inertia``
+    a factor on a body's mass (centre kept) or inertia tensor, as above;
+``body.MIC.center``, ``body.stapes.center``, ``landmark.LABEL``
+    a displacement of a centre of gravity or a marker: ``normal_mm:SD``,
+    each model-frame coordinate moved by N(0, SD^2) mm (three variables,
+    one input: Sobol indices are of the three together);
+``density.cortical``, ``density.trabecular``
+    mg/mm^3, ``uniform:LOW:HIGH`` or ``normal:MEAN:SD``; a specimen with
+    meshes only (its layer splits, :mod:`pipeline.inference.layer_bodies`);
+``thickness_fraction``
+    f of eq. 4.2, ``uniform:LOW:HIGH`` within the span of the splits;
+``reading.KEY``
+    a damaged seed entry (:data:`pipeline.core.seed.READINGS`): ``choice``
+    (every option that gives a model, equal weights), ``choice:A,B`` or
+    ``choice:A=0.8,B=0.2``.
+
+An unknown name, a distribution the input does not take, a malformed or
+out-of-range parameter, a name given twice, an option that gives no model:
+one-line :class:`~pipeline.core.errors.UserError` naming the SPEC.
+"""
+
+import math
+
+from ..core import seed
+from ..core.errors import UserError
+from ..dynamics import assembly
+from .layer_bodies import split_fractions
+from .readings import reading_options, valid_reason
+
+FACTOR_DISTS = ("lognormal", "uniform")
+BODY_FACTORS = ("mass", "inertia")
+DENSITIES = ("cortical", "trabecular")
+
+
+def _number(text, spec, what, source):
+    try:
+        value = float(text)
+    except ValueError:
+        raise UserError(source, f"SPEC {spec!r}: {what} must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise UserError(source, f"SPEC {spec!r}: {what} must be finite, got {text!r}")
+    return value
+
+
+def _distribution(spec, dist, params, allowed, source):
+    """(dist, params) checked: the distribution is one the input takes, with valid parameters."""
+    if dist not in allowed:
+        raise UserError(source, f"SPEC {spec!r}: this input takes {' or '.join(allowed)}, not {dist!r}")
+    counts = {"lognormal": 1, "uniform": 2, "normal": 2, "normal_mm": 1}
+    if len(params) != counts[dist]:
+        shape = {"lognormal": "lognormal:SIGMA", "uniform": "uniform:LOW:HIGH", "normal": "normal:MEAN:SD",
+                 "normal_mm": "normal_mm:SD"}[dist]
+        raise UserError(source, f"SPEC {spec!r}: give {shape}")
+    values = [_number(p, spec, "a parameter", source) for p in params]
+    if dist in ("lognormal", "normal_mm") and not values[0] > 0:
+        raise UserError(source, f"SPEC {spec!r}: the spread must be positive, got {params[0]}")
+    if dist == "uniform" and not values[0] < values[1]:
+        raise UserError(source, f"SPEC {spec!r}: uniform needs LOW < HIGH, got {params[0]}, {params[1]}")
+    if dist == "normal" and not values[1] > 0:
+        raise UserError(source, f"SPEC {spec!r}: the standard deviation must be positive, got {params[1]}")
+    return values
+
+
+def parse_spec(text, model_input, splits=None, source=None):
+    """One SPEC ``NAME:DIST[:PARAM...]`` as an input record.
+
+    Parameters
+    ----------
+    text : str
+    model_input : dict
+        The model input of docs/design.md (names of elements, markers, readings).
+    splits : dict, optional
+        Stage 05's ``layer_splits.json``; without it densities and the
+        thickness fraction are refused.
+    source : str, optional
+        Named first in error messages (``--vary``, specimen.toml).
+
+    Returns
+    -------
+    dict
+        ``name``, ``spec``, ``kind`` (``element``, ``body_factor``,
+        ``displacement``, ``density``, ``thickness``, ``reading``), ``dist``,
+        ``params``, ``dim`` (variables: 1, or 3 for a displacement) and the
+        kind's target (``element``/``parts``, ``body``/``what``, ``marker``,
+        ``key``/``options``/``weights``).
+    """
+    if not isinstance(text, str) or text.count(":") < 1 or not text.split(":")[0]:
+        raise UserError(source, f"SPEC {text!r}: give NAME:DIST[:PARAM...], e.g. lig_annulare.stiffness:lognormal:0.3")
+    name, dist, *params = text.split(":")
+    record = {"name": name, "spec": text, "dist": dist, "dim": 1}
+    elements = [e["name"] for e in model_input["elements"]]
+    head, _, rest = name.partition(".")
+    if head in elements:
+        from .fit import parse_free
+
+        free = parse_free([name], model_input, source)[0]
+        record.update(kind="element", element=free["element"], parts=list(free["parts"]),
+                      params=_distribution(text, dist, params, FACTOR_DISTS, source))
+        if dist == "uniform" and not record["params"][0] > 0:
+            raise UserError(source, f"SPEC {text!r}: a factor must stay positive (LOW > 0)")
+    elif head == "body":
+        body, _, what = rest.partition(".")
+        if body not in assembly.BODIES or what not in BODY_FACTORS + ("center",):
+            raise UserError(source, f"SPEC {text!r}: a body input is body.MIC|stapes.mass|inertia|center")
+        if what == "center":
+            record.update(kind="displacement", body=body, marker=None, dim=3,
+                          params=_distribution(text, dist, params, ("normal_mm",), source))
+        else:
+            record.update(kind="body_factor", body=body, what=what,
+                          params=_distribution(text, dist, params, FACTOR_DISTS, source))
+            if dist == "uniform" and not record["params"][0] > 0:
+                raise UserError(source, f"SPEC {text!r}: a factor must stay positive (LOW > 0)")
+    elif head == "landmark":
+        if rest not in model_input["markers"]:
+            raise UserError(source, f"SPEC {text!r}: no marker {rest!r} in the model "
+                                    f"(markers: {', '.join(model_input['markers'])})")
+        record.update(kind="displacement", body=None, marker=rest, dim=3,
+                      params=_distribution(text, dist, params, ("normal_mm",), source))
+    elif head == "density":
+        if rest not in DENSITIES:
+            raise UserError(source, f"SPEC {text!r}: a density is density.cortical or density.trabecular")
+        _needs_splits(text, splits, source)
+        record.update(kind="density", which=rest, params=_distribution(text, dist, params, ("uniform", "normal"), source))
+        low = record["params"][0] if dist == "uniform" else record["params"][0] - 7 * record["params"][1]
+        if not low > 0:
+            raise UserError(source, f"SPEC {text!r}: the density must stay positive"
+                                    + (" (MEAN - 7 SD > 0)" if dist == "normal" else " (LOW > 0)"))
+    elif name == "thickness_fraction":
+        _needs_splits(text, splits, source)
+        record.update(kind="thickness", params=_distribution(text, dist, params, ("uniform",), source))
+        nodes = split_fractions(splits)
+        if record["params"][0] < nodes[0] - 1e-12 or record["params"][1] > nodes[-1] + 1e-12:
+            raise UserError(source, f"SPEC {text!r}: the layer splits span f = {nodes[0]:g}-{nodes[-1]:g} "
+                                    "(outside it the core would be extrapolated)")
+    elif head == "reading":
+        record.update(kind="reading", key=rest, **_choice(text, rest, dist, params, model_input, source))
+    else:
+        raise UserError(source, f"SPEC {text!r}: unknown input {name!r}; inputs are ELEMENT[.stiffness|.damping] "
+                                f"(elements: {', '.join(elements)}), body.MIC|stapes.mass|inertia|center, "
+                                "landmark.LABEL, density.cortical|trabecular, thickness_fraction, reading.KEY")
+    return record
+
+
+def _needs_splits(text, splits, source):
+    if splits is None:
+        raise UserError(source, f"SPEC {text!r}: densities and the thickness fraction need a specimen with meshes "
+                                "(--specimen: stage 05's layer_splits.json)")
+
+
+def _choice(text, key, dist, params, model_input, source):
+    """Options and weights of a reading's ``choice``."""
+    if key not in seed.READINGS:
+        raise UserError(source, f"SPEC {text!r}: unknown reading {key!r} (readings: {', '.join(seed.READINGS)})")
+    if dist != "choice" or len(params) > 1:
+        raise UserError(source, f"SPEC {text!r}: a reading takes choice, choice:A,B or choice:A=0.5,B=0.5")
+    valid = reading_options(model_input, key, source=f"SPEC {text!r}")
+    if params and params[0]:
+        options, weights = [], []
+        for item in params[0].split(","):
+            option, _, weight = item.partition("=")
+            if option not in seed.READINGS[key].options:
+                raise UserError(source, f"SPEC {text!r}: {option!r} is not an option of {key} "
+                                        f"({', '.join(seed.READINGS[key].options)})")
+            if option in options:
+                raise UserError(source, f"SPEC {text!r}: option {option!r} given twice")
+            if option not in valid:
+                raise UserError(source, f"SPEC {text!r}: option {option!r} of {key} gives no model "
+                                        f"({valid_reason(model_input, key, option)})")
+            options.append(option)
+            weights.append(_number(weight, text, "a weight", source) if weight else 1.0)
+        if any(not w > 0 for w in weights):
+            raise UserError(source, f"SPEC {text!r}: weights must be positive")
+    else:
+        options, weights = list(valid), [1.0] * len(valid)
+    if len(options) < 2:
+        raise UserError(source, f"SPEC {text!r}: {key} has only {', '.join(options) or 'no'} option(s) that give a "
+                                "model here: nothing to choose")
+    total = sum(weights)
+    return {"options": options, "weights": [w / total for w in weights], "params": []}
+
+
+def parse_specs(texts, model_input, splits=None, source=None):
+    """Every SPEC of a run, checked together (no name twice, no overlapping element parts).
+
+    Returns
+    -------
+    list of dict
+        :func:`parse_spec` records, in the given order.
+    """
+    if not texts:
+        raise UserError(source, "nothing to vary: give --vary SPEC ... (or [uq] vary / the default budget)")
+    records, names = [], set()
+    for text in texts:
+        record = parse_spec(text, model_input, splits, source)
+        if record["name"] in names:
+            raise UserError(source, f"SPEC {text!r}: {record['name']} is varied twice")
+        names.add(record["name"])
+        records.append(record)
+    element_names = [r["name"] for r in records if r["kind"] == "element"]
+    if element_names:
+        from .fit import parse_free
+
+        parse_free(element_names, model_input, source)  # refuses ELEMENT beside ELEMENT.stiffness
+    return records
