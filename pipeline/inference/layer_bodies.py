@@ -122,7 +122,7 @@ def bodies_from_splits(splits, rho_c, rho_t, fraction, cores=None):
     second = np.stack([totals[b][2] for b in assembly.BODIES], axis=1)
     center = first / mass[..., None]
     central = second - mass[..., None, None] * center[..., :, None] * center[..., None, :]
-    inertia = np.trace(central, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - central
+    inertia = massprops.inertia_from_second_moment(central)
     # mg -> kg, mm -> m, mg*mm^2 -> kg*m^2.
     return mass * 1e-6, center * 1e-3, inertia * 1e-12
 

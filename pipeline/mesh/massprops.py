@@ -81,9 +81,9 @@ def _integrals(vertices, faces, origin, with_area=False):
 
 
 def inertia_from_second_moment(second_moment):
-    """Inertia tensor ``tr(J) 1 - J`` from the second-moment tensor ``J = int r r^T dm``."""
+    """Inertia tensor ``tr(J) 1 - J`` from the second-moment tensor ``J = int r r^T dm``, (..., 3, 3): over leading axes."""
     second_moment = np.asarray(second_moment, dtype=np.float64)
-    return np.trace(second_moment) * np.eye(3) - second_moment
+    return np.trace(second_moment, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - second_moment
 
 
 def principal_axes(inertia):
