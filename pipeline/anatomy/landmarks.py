@@ -53,8 +53,8 @@ def point_line_distance(points, a, b):
     Parameters
     ----------
     points : (..., 3) float
-    a, b : (3,) float
-        Two distinct points of the line.
+    a, b : (3,) or (..., 3) float
+        Two distinct points of the line (one line, or one per leading index).
 
     Returns
     -------
@@ -63,8 +63,9 @@ def point_line_distance(points, a, b):
     """
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     direction = b - a
-    length = np.linalg.norm(direction)
-    if not length > 0:
+    # One line: the vector norm (its bits are the lever arms'); a stack: per row.
+    length = np.linalg.norm(direction) if direction.ndim == 1 else np.linalg.norm(direction, axis=-1, keepdims=True)
+    if not np.all(length > 0):
         raise ValueError("the line's two points coincide")
     return np.linalg.norm(np.cross(np.asarray(points, dtype=np.float64) - a, direction / length), axis=-1)
 

@@ -18,6 +18,7 @@ state matrices (S, 18, 18) of :func:`pipeline.dynamics.modes.state_matrix`, one
 
 import numpy as np
 
+from ..anatomy.landmarks import point_line_distance
 from ..dynamics import assembly
 from ..dynamics.modes import COMPLEX_RTOL, ZERO_RTOL
 from .layer_bodies import bodies_from_splits
@@ -68,11 +69,8 @@ def mass_matrices(mass, inertia):
 
 def lever_ratios(markers):
     """Batched :func:`pipeline.dynamics.assembly.lever_ratio` of marker arrays (S, 3): (S,)."""
-    axis = markers["KA1"] - markers["KH5"]
-    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
-    l1 = np.linalg.norm(np.cross(markers["KH7"] - markers["KH5"], axis), axis=-1)
-    l2 = np.linalg.norm(np.cross(markers["KAS"] - markers["KH5"], axis), axis=-1)
-    return l1 / l2
+    a, b = markers["KH5"], markers["KA1"]
+    return point_line_distance(markers["KH7"], a, b) / point_line_distance(markers["KAS"], a, b)
 
 
 def undamped_frequencies(M, K):
