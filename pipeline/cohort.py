@@ -20,7 +20,7 @@
   the same inputs, BLAS on one thread as in every command
   (:func:`pipeline.cli.single_blas_thread`: a threaded matrix product sums in
   an order that depends on its threads, and Dask's workers have one); the UQ chunks are fixed slices whose random draws come
-  from ``SeedSequence(seed).spawn`` child k (:mod:`pipeline.inference.uncertainty`) and are
+  from ``SeedSequence(seed).spawn`` child k (:mod:`pipeline.inference.sampling`) and are
   gathered in chunk order, so the bytes do not depend on the scheduler or
   on which task finished first (``tests/test_cohort.py``: a 2-worker
   ``LocalCluster`` against the serial run).
