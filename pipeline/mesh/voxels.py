@@ -8,9 +8,11 @@ contacts of a binary mask, so that :func:`surface_from_voxels` (marching
 cubes at level 0.5, no smoothing) gives a closed, consistently and
 outwardly wound 2-manifold.
 
-Used by :mod:`pipeline.mesh.ct_like` (a CT-like specimen) and
-:mod:`pipeline.stages.layers` (the sign of the distance field of the trabecular
-core). Units are mm throughout; ``h`` is the voxel edge.
+Used by :mod:`pipeline.mesh.ct_like` and :mod:`pipeline.stages.sample_ct` (a
+CT-like specimen), :mod:`pipeline.mesh.distance_field` and
+:mod:`pipeline.mesh.layers` (the sign of the distance field of the trabecular
+core) and :mod:`pipeline.mesh.segmentation` (the surface of a label). Units are
+mm throughout; ``h`` is the voxel edge.
 """
 
 import numpy as np

@@ -24,7 +24,7 @@ within 3e-5 of converged, where the former single grid at t/10 (8 times
 stage 04's voxels, 1.1-1.5 GB and 20-30 s a bone) was within 1.2e-4; a few
 seconds a bone.
 
-File wrapper :func:`run_specimen` writes ``frame.json``, ``bodies.json``
+File wrapper :func:`run` writes (:func:`run_specimen` calls it on a specimen's folders) ``frame.json``, ``bodies.json``
 (mg/mm and SI), and ``table_4_1``, ``table_4_2``, ``table_4_3`` as CSV and
 Markdown, ``layer_splits.json`` (:func:`layer_splits`: the volume integrals of
 every bone and of its core at a few thickness fractions, for the uncertainty
