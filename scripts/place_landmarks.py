@@ -22,7 +22,8 @@ import sys
 from pathlib import Path
 
 from pipeline.core import files
-from pipeline.anatomy import landmark_figures, landmark_rules, landmarks, markups
+from pipeline.anatomy import landmark_rules, landmarks, markups
+from pipeline.report import landmark_pictures
 from pipeline.core.errors import UserError
 from pipeline.core.specimen import load_specimen
 from pipeline.mesh.stl import load_mesh
@@ -50,7 +51,7 @@ def main(argv=None):
                                         "not by an anatomist", name=f"{specimen.name} landmarks")
     files.write_json_atomic(out / "landmarks.json", {key: result[key] for key in
                                                     ("points", "quality", "warnings", "lever_ratio", "side")})
-    landmark_figures.draw(meshes, result["points"], {**result["directions"], "origin_mm": result["origin_mm"]}, out,
+    landmark_pictures.draw(meshes, result["points"], {**result["directions"], "origin_mm": result["origin_mm"]}, out,
                           title=specimen.name)
     for line in result["warnings"]:
         print(f"warning: {line}", file=sys.stderr)

@@ -188,8 +188,9 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     dict
         The contents of ``bodies.json``.
     """
-    from ..anatomy import landmark_figures, landmark_rules, landmarks, markups
+    from ..anatomy import landmark_rules, landmarks, markups
     from ..mesh import layers
+    from ..report import landmark_pictures
 
     repair_dir, layers_dir = Path(repair_dir), Path(layers_dir)
     layer_report = files.read_json(layers_dir / "report.json")["bones"]
@@ -262,7 +263,7 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
                                 if source["kind"] == "placed by rules" else None,
                                 name=f"{title or 'specimen'} landmarks")
         files.write_json_atomic(tmp / "landmarks.json", landmark_document)
-        landmark_figures.draw(meshes, points, picture_frame, tmp, title=title or "specimen")
+        landmark_pictures.draw(meshes, points, picture_frame, tmp, title=title or "specimen")
         for name, (table, heading) in tables.items():
             files.write_text_atomic(tmp / f"{name}.csv", table.to_csv(index=False))
             files.write_text_atomic(tmp / f"{name}.md", markdown(table, heading))

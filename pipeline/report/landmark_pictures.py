@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from ..mesh import triangles
-from ..report.drawing import drawing_mesh
-from ..report.figure_style import default_style, new_figure, save_png
-from .landmarks import LABELS, lever_ratio
+from .drawing import drawing_mesh
+from .figure_style import default_style, new_figure, save_png
+from ..anatomy.landmarks import LABELS, lever_ratio
 
 #: Faces per bone in the pictures: enough for the shape, few enough for about 1 s a picture.
 DRAWING_FACES = 6000
