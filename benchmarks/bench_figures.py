@@ -62,8 +62,7 @@ def openear_scene():
     root = REPO / "raw_ct" / "openear-alpha"
     meshes = {bone: load_mesh(root / f"{bone}.stl")[:2] for bone in ("malleus", "incus", "stapes")}
     points = markups.read_landmarks(root / "landmarks.mrk.json")
-    origin, rotation, _ = frame.stapes_frame(*meshes["stapes"])
-    rotation = frame.orient_by_landmarks(rotation, origin, points["KH5"])
+    origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"])
     records = {bone: body_kernels.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
                for bone, (v, f) in meshes.items()}
     bodies = {name: body_kernels.to_si(body) for name, body in body_kernels.model_bodies(records).items()}

@@ -16,7 +16,9 @@ the other end, so that normal points from the head to the footplate: it is
 y. The footplate centre is the area-weighted centroid of those faces, and x
 its principal long axis in the plane, with its sign chosen so that the
 largest component of x in the mesh axes is positive (a mesh carries no
-anterior/posterior label; landmarks, where a specimen has them, decide it).
+anterior/posterior label): that is :func:`stapes_frame`. The landmark KH5
+decides the sense (:func:`orient_by_landmarks`); :func:`model_frame` is the two
+together, the model frame stage 05 writes.
 
 A frame is returned as ``origin_mm`` (3,) and ``rotation`` (3, 3) whose rows
 are x, y, z in mesh coordinates, so ``model = (mesh - origin) @ rotation.T``.
@@ -288,3 +290,37 @@ def orient_by_landmarks(rotation, origin_mm, anterior_point_mm):
     if (np.asarray(anterior_point_mm) - origin_mm) @ rotation[0] < 0:
         rotation[0], rotation[2] = -rotation[0], -rotation[2]
     return rotation
+
+
+#: How :func:`model_frame` chose the sign of x (``frame.json``'s ``x_sign``).
+X_SIGN = "x towards KH5 (anterior) of the landmarks"
+
+
+def model_frame(stapes_vertices_mm, stapes_faces, kh5_mm, path=None, stapes=None):
+    """The model frame, complete: :func:`stapes_frame` with x turned towards KH5 (:func:`orient_by_landmarks`).
+
+    The mesh gives the origin, y and the line of x; the landmark KH5 (lig.
+    mallei anterius) gives the sense of x: origin -> KH5 has x > 0.
+
+    Parameters
+    ----------
+    stapes_vertices_mm, stapes_faces : array_like
+        The stapes mesh (mm).
+    kh5_mm : (3,) array_like
+        KH5 in mesh coordinates.
+    path : optional
+        Named in the error when the stapes has no footplate.
+    stapes : tuple, optional
+        A :func:`stapes_frame` of the same mesh already found (stage 05 needs
+        it before the landmarks are placed), so it is not found twice.
+
+    Returns
+    -------
+    origin_mm : (3,) float
+    rotation : (3, 3) float
+        Rows x, y, z in mesh coordinates.
+    info : dict
+        That of :func:`stapes_frame`, with ``x_sign`` (:data:`X_SIGN`).
+    """
+    origin, rotation, info = stapes if stapes is not None else stapes_frame(stapes_vertices_mm, stapes_faces, path)
+    return origin, orient_by_landmarks(rotation, origin, kh5_mm), {**info, "x_sign": X_SIGN}

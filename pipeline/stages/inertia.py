@@ -81,8 +81,8 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
         raise UserError(repair_dir, "no stapes mesh: the model frame is taken from the stapes")
     if "mic" not in meshes and not {"malleus", "incus"} <= set(meshes):
         raise UserError(repair_dir, "the MIC needs malleus and incus meshes, or mic")
-    origin, rotation, frame_info = frame.stapes_frame(*meshes["stapes"], path=repair_dir / "stapes.stl")
-    placed = landmark_rules.place(meshes, species, stapes_frame=(origin, rotation, frame_info))
+    stapes = frame.stapes_frame(*meshes["stapes"], path=repair_dir / "stapes.stl")
+    placed = landmark_rules.place(meshes, species, stapes_frame=stapes)
     if landmarks_path is not None:
         points = markups.read_landmarks(landmarks_path)
         markups.require_labels(points, landmarks.LABELS, landmarks_path)
@@ -94,8 +94,7 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     where = files.display_path(Path(out_dir) / "landmarks.json")
     for line in landmark_document["warnings"]:
         warn(line, where)
-    rotation = frame.orient_by_landmarks(rotation, origin, points["KH5"])
-    frame_info["x_sign"] = "x towards KH5 (anterior) of the landmarks"
+    origin, rotation, frame_info = frame.model_frame(*meshes["stapes"], points["KH5"], stapes=stapes)
     records = {bone: record_in_frame(entry["combined"], origin, rotation) for bone, entry in layer_report.items()}
     bodies = model_bodies(records, repair_dir)
     cache = {}

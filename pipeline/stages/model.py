@@ -132,7 +132,19 @@ def species_mismatch(specimen_species, parameter_set, bodies_from_seed):
 
 
 def check_x_anterior(markers, source=None):
-    """The model frame's x must point anterior (KA1 -> KH5), the sense the parameter sets assume."""
+    """The model frame's x must point anterior (KA1 -> KH5), the sense the parameter sets assume.
+
+    Not the criterion of :func:`pipeline.anatomy.frame.model_frame` (origin ->
+    KH5 has x > 0), on purpose. For markers in stage 05's frame that one holds
+    by construction, so checking it again would test nothing; and markers
+    given in the model frame (``[model] landmarks_frame = "model"``) have no
+    footplate centre found from a mesh to measure from. What the parameter sets
+    assume is the sense of the hinge axis KA1 -> KH5 (the axis of the lever
+    ratio and of the elements' directions), which this checks: it fails where
+    the landmarks put KA1 anterior of KH5 along x, i.e. where they and the
+    frame disagree. On the shipped specimens KA1 lies posterior of the
+    footplate centre and KH5 anterior, so both criteria hold.
+    """
     anterior = np.asarray(markers["KH5"], dtype=float) - np.asarray(markers["KA1"], dtype=float)
     if not anterior[0] > 0:
         raise UserError(source, "the model frame's x does not point anterior (KA1 -> KH5 has x <= 0): "
