@@ -12,7 +12,7 @@ from pathlib import Path
 
 from . import __version__
 from .core import files
-from .core.errors import UserError
+from .core.errors import UserError, warn
 from .core.specimen import DEFAULTS
 
 #: The homogeneous density of ingest and massprops, mg/mm^3: specimen.toml's default.
@@ -415,7 +415,6 @@ def _inertia(args):
 
 def _model(args):
     from .stages import model
-    from .dynamics import assembly, parameters
 
     if args.specimen:
         if args.input:
@@ -425,19 +424,7 @@ def _model(args):
         return model.run_specimen(load_specimen(args.specimen), args.out_root, args.spl_db, args.tm_area_mm2)
     if args.input is None or args.output is None:
         raise UserError(None, "give --input model_input.json -o model.json, or --specimen raw_ct/<name>")
-    document = files.read_json_input(args.input)
-    if not isinstance(document.get("excitation", {}), dict):
-        raise UserError(args.input, "excitation must be an object with marker, body, direction, amplitude, frequency")
-    if args.spl_db is not None or args.tm_area_mm2 is not None:
-        given = document.get("excitation", {})
-        document["excitation"] = {**given, **parameters.excitation(args.spl_db, args.tm_area_mm2,
-                                                                   given.get("marker", "KH7"), given.get("body", "MIC"))}
-    else:
-        document.setdefault("excitation", {}).setdefault("amplitude_source", "as given in the model input")
-    files.check_output_file(args.output, [args.input])
-    result = assembly.model_document(document, assembly.assemble(document, source=args.input))
-    files.write_json_atomic(args.output, result)
-    return result
+    return model.run(args.input, args.output, args.spl_db, args.tm_area_mm2)
 
 
 def _fit(args):
@@ -486,6 +473,7 @@ def _fit(args):
 def _analyze(args):
     import numpy as np
 
+    from .dynamics import stability
     from .dynamics.summary import modal_summary
 
     document = files.read_json_input(args.model)
@@ -495,7 +483,9 @@ def _analyze(args):
         if np.shape(document.get(key)) != (9, 9):
             raise UserError(args.model, f"{key} must be a 9x9 matrix")
     summary = modal_summary(*(np.asarray(document[k], dtype=float) for k in ("M", "D", "K")), model_input)
-    summary["passivity"], summary["static_stability"] = _credibility(document, model_input, args.model)
+    summary["passivity"], summary["static_stability"], line = stability.model_credibility(document, model_input)
+    if line:
+        warn(line, args.model)
     if args.json:
         return summary
     print("undamped frequencies (Hz): " + ", ".join(f"{f:.1f}" for f in summary["undamped_frequencies_hz"]))
@@ -505,28 +495,6 @@ def _analyze(args):
         label = mode.get("classification", {}).get("label", "") if mode.get("classification") else ""
         print(f"mode {k}: {mode['natural_frequency_hz']:.1f} Hz, damping ratio {mode['damping_ratio']:.3g} {label}")
     return None
-
-
-def _credibility(document, model_input, path):
-    """Per element ``passive`` and ``min_eigenvalue``, K and D, and ``static_stability`` of the chain and the isolated stapes."""
-    import numpy as np
-
-    from .dynamics import stability
-
-    matrices = {key: np.asarray(document[key], dtype=float) for key in ("M", "D", "K")}
-    passivity = {name: stability.passivity(matrices[name]) for name in ("K", "D")}
-    static = {"chain": stability.static_stability(matrices["K"], matrices["M"])}
-    if model_input is not None:
-        credibility = stability.chain_credibility(model_input, matrices)
-        passivity["elements"] = credibility["elements"]
-        static = credibility["static_stability"]
-        line = stability.problems_line(credibility)
-    else:
-        not_passive = [name for name, result in passivity.items() if not result["passive"]]
-        line = stability.problems_line({"not_passive": not_passive, "static_stability": static})
-    if line:
-        print(f"warning: {path}: {line}", file=sys.stderr)
-    return passivity, static
 
 
 def _check(args):

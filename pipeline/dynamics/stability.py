@@ -256,3 +256,38 @@ def chain_credibility(model_input, model_document=None):
         "dynamic_stability": dynamic_stability(M, D, K),
         "not_passive": not_passive,
     }
+
+
+def model_credibility(model_document, model_input=None):
+    """The passivity and static stability of an assembled model, with the chain's parts where its input is known.
+
+    Parameters
+    ----------
+    model_document : dict
+        ``M``, ``D``, ``K`` (9x9).
+    model_input : dict, optional
+        Its model input; with it every element is tested and the isolated
+        stapes too (:func:`chain_credibility`), without it only K, D and the chain.
+
+    Returns
+    -------
+    passivity : dict
+        ``K``, ``D`` (:func:`passivity`) and, with the model input,
+        ``elements`` (per element ``stiffness`` and ``damping``).
+    static : dict
+        ``chain`` (and ``isolated_stapes``): :func:`static_stability`.
+    line : str or None
+        :func:`problems_line`: what is not passive or not stable.
+    """
+    matrices = {key: np.asarray(model_document[key], dtype=float) for key in ("M", "D", "K")}
+    passive = {name: passivity(matrices[name]) for name in ("K", "D")}
+    static = {"chain": static_stability(matrices["K"], matrices["M"])}
+    if model_input is not None:
+        credibility = chain_credibility(model_input, matrices)
+        passive["elements"] = credibility["elements"]
+        static = credibility["static_stability"]
+        line = problems_line(credibility)
+    else:
+        not_passive = [name for name, result in passive.items() if not result["passive"]]
+        line = problems_line({"not_passive": not_passive, "static_stability": static})
+    return passive, static, line

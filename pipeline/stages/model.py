@@ -28,7 +28,8 @@ them; a human specimen never gets a guinea-pig constant, nor the reverse.
 :func:`run_specimen` writes ``model_input.json``, ``model.json`` (from
 :func:`pipeline.dynamics.assembly.assemble`) and ``lever_ratio.json`` into
 ``outputs/<name>/06_model/``; a model that is not passive is said so in one
-line on stderr.
+line on stderr. :func:`run` is the file mode: the ``model.json`` of a given
+model input file.
 """
 
 from pathlib import Path
@@ -419,6 +420,37 @@ def reading_variants(specimen, document, out_root="outputs", spl_db=None, tm_are
         entry["refused"] = str(error)
     variants["parameters-other-ear"] = entry
     return variants, documents
+
+
+def run(input_path, out_path, spl_db=None, tm_area_mm2=None):
+    """Stage 06 in file mode: the model (``model.json``) of a model input file, written to ``out_path``.
+
+    ``spl_db`` or ``tm_area_mm2`` replace the input's excitation amplitude by
+    that of a sound pressure level on the tympanic membrane
+    (:func:`pipeline.dynamics.parameters.excitation`, at the input's marker and
+    body, KH7 on the MIC by default); without them the amplitude is the
+    input's, as given.
+
+    Returns
+    -------
+    dict
+        The contents of ``model.json`` (:func:`pipeline.dynamics.assembly.model_document`).
+    """
+    from ..dynamics import assembly
+
+    document = files.read_json_input(input_path)
+    if not isinstance(document.get("excitation", {}), dict):
+        raise UserError(input_path, "excitation must be an object with marker, body, direction, amplitude, frequency")
+    if spl_db is not None or tm_area_mm2 is not None:
+        given = document.get("excitation", {})
+        document["excitation"] = {**given, **parameters.excitation(spl_db, tm_area_mm2,
+                                                                   given.get("marker", "KH7"), given.get("body", "MIC"))}
+    else:
+        document.setdefault("excitation", {}).setdefault("amplitude_source", "as given in the model input")
+    files.check_output_file(out_path, [input_path])
+    result = assembly.model_document(document, assembly.assemble(document, source=input_path))
+    files.write_json_atomic(out_path, result)
+    return result
 
 
 def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
