@@ -429,6 +429,7 @@ def _model(args):
 
 def _fit(args):
     from .inference import fit, targets
+    from .stages import model
 
     if args.specimen:
         given = [name for name, value in (("--input", args.input), ("--targets", args.targets), ("--free", args.free),
@@ -436,7 +437,6 @@ def _fit(args):
                                           ("-o", args.output)) if value]
         if given:
             raise UserError(args.specimen, f"{', '.join(given)} with --specimen: set [fit] in specimen.toml instead")
-        from .stages import model
         from .core.specimen import load_specimen
 
         specimen = load_specimen(args.specimen)
@@ -453,8 +453,8 @@ def _fit(args):
         if not 1 <= starts <= 100:
             raise UserError("--starts", f"must be from 1 to 100, got {starts}")
         model_input = files.read_json_input(args.input)
-        result = fit.write_fit(args.output, model_input, targets.read_targets(args.targets), args.free, args.hold_out,
-                               starts, title=f"Fit: {args.input}", inputs=[args.input, args.targets], source=args.input)
+        result = model.write_fit(args.output, model_input, targets.read_targets(args.targets), args.free, args.hold_out,
+                                 starts, title=f"Fit: {args.input}", inputs=[args.input, args.targets], source=args.input)
     if args.json:
         return result
     for p in result["parameters"]:

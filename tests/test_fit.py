@@ -19,6 +19,7 @@ from pipeline.stages import model
 from pipeline.inference import fit, targets
 from pipeline.dynamics import stability
 from pipeline.core.specimen import load_specimen
+from pipeline.report.fit_markdown import fit_markdown
 
 from conftest import REPO, one_line_error
 
@@ -97,7 +98,7 @@ def test_an_unreachable_parameter_is_named(gp_input):
     damping = result["parameters"][1]
     assert damping["ci95_low"] is None and damping["ci95_high"] is None and not damping["determined"]
     assert result["parameters"][0]["factor"] == pytest.approx(2.0, rel=1e-6)
-    markdown = fit.markdown(result, "t")
+    markdown = fit_markdown(result, "t")
     assert "Not determined by these targets: lig_annulare.damping" in markdown
 
 

@@ -30,20 +30,25 @@ What the targets cannot determine is named, not fixed silently
 below :data:`S_MIN` (its 95 % interval, +- 1.96 / s in ln f, is wider than a
 factor 10 either way) is listed with the parameters that make it up, and
 every pair with |correlation| above :data:`CORRELATION_MAX` is named.
+
+This module is the identification kernel; the files of a fit (``fit.json``,
+the identified ``model_input.json``, ``fit.md``, ``fit.png``) are written by
+stage 06 (:func:`pipeline.stages.model.write_fit_files`,
+:func:`pipeline.stages.model.write_fit`), from :func:`plot_data`,
+:func:`pipeline.report.fit_markdown.fit_markdown` and
+:func:`pipeline.report.fit_plot.fit_plot`.
 """
 
 import copy
 import math
-from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..core import files, species
+from ..core import species
 from ..dynamics import assembly, stability
 from . import targets as targets_module
 from ..core.errors import UserError
-from ..report.markdown import number as markdown_number
 from ..core.specimen import DEFAULTS
 
 #: Bounds of every factor: the fit stays within two decades either way of the initial value.
@@ -340,7 +345,7 @@ def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_START
 PLOT_BAND_HZ, PLOT_POINTS = (100.0, 10000.0), 300
 
 
-def _plot_data(model_input, identified, rows):
+def plot_data(model_input, identified, rows):
     """Curves of both models for every response quantity among the targets, the points and the scalars."""
     area = (targets_module.tm_area_m2(model_input) if any(
         targets_module.QUANTITIES[r["quantity"]][1] and targets_module.QUANTITIES[r["quantity"]][1][2] == "Pa"
@@ -362,84 +367,10 @@ def _plot_data(model_input, identified, rows):
     return curves, points, scalars
 
 
-def markdown(result, title):
-    """``fit.md``: the factors with their intervals, what is undetermined, costs, and every target."""
-    lines = [f"# {title}", "",
-             f"Weighted least squares in ln(factor) (scipy least_squares, trust-region reflective, bounds "
-             f"{FACTOR_BOUNDS[0]:g}-{FACTOR_BOUNDS[1]:g}, {result['optimizer']['n_starts']} starts, seed "
-             f"{result['optimizer']['seed']}). Cost (half the sum of squared residuals in SDs): "
-             f"{result['cost_initial']:.4g} initial, {result['cost_final']:.4g} identified, "
-             f"{result['n_residuals']} residuals.", "",
-             "| parameter | factor | 95 % interval | determined |", "|---|---|---|---|"]
-    for p in result["parameters"]:
-        interval = (f"{markdown_number(p['ci95_low'], 3)} - {markdown_number(p['ci95_high'], 3)}"
-                    if p["ci95_low"] is not None and p["ci95_high"] is not None else "unbounded")
-        lines.append(f"| {p['name']} | {p['factor']:.4g} | {interval} | "
-                     f"{'yes' if p['determined'] else 'no'}{' (at a bound)' if p['at_bound'] else ''} |")
-    lines.append("")
-    for u in result["undetermined"]:
-        lines.append(f"- Not determined by these targets: {', '.join(u['parameters'])} (singular value "
-                     f"{u['singular_value']:.3g} < {S_MIN:.3g}: the 95 % interval along this direction is wider "
-                     "than a factor 10 either way).")
-    for pair in result["correlated_pairs"]:
-        lines.append(f"- {pair['a']} and {pair['b']} are correlated ({pair['correlation']:+.3f}): the targets fix a "
-                     "combination of the two.")
-    lines.append("- Singular values of the weighted Jacobian: "
-                 + ", ".join(f"{s:.3g}" for s in result["singular_values"]))
-    problems = result["passivity"]["not_passive"] + [f"{k} unstable" for k, v in result["stability"].items() if not v]
-    lines.append("- Identified model: " + ("; ".join(problems) if problems else
-                                          "passive, chain and isolated stapes statically stable"))
-    lines += ["", "| target | used for | measured | sd | initial model | identified model | z initial | z identified "
-                  "| status | source |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for row in result["targets"] + result["hold_out"]:
-        if row["target"].endswith("(phase)"):
-            measured, sd = f"{row['measured_phase_deg']:.4g} deg", f"{row['phase_sd_deg']:.3g} deg"
-            initial, model_value = "", f"{row['model_phase_deg']:.4g} deg"
-            z_initial, z_final = "", markdown_number(row.get("z_phase"), 3)
-        else:
-            measured, sd = f"{row['measured']:.4g} {row['unit']}", f"{row['sd']:.3g}"
-            initial, model_value = markdown_number(row["initial_model"]), markdown_number(row["model"])
-            z_initial, z_final = markdown_number(row["initial_z_magnitude"], 3), markdown_number(row["z_magnitude"], 3)
-            if "z_phase" in row:
-                z_final += f"; phase {row['z_phase']:.3g}"
-        lines.append(f"| {row['target']} | {row['used_for']} | {measured} | {sd} | {initial} | {model_value} | "
-                     f"{z_initial} | {z_final} | {row.get('status', '')} | {row['source']} |")
-    lines += ["", "z: residual in the target's SDs (ln-magnitude over sd/value; phase over its sd); a held-out "
-                  f"target passes within |z| <= {HOLD_OUT_Z:g}.", "", "![fit](fit.png)", ""]
-    return "\n".join(lines)
-
-
-def write_fit_files(directory, model_input, result, identified, title):
-    """``fit.json``, ``model_input.json`` (identified), ``fit.md`` and ``fit.png`` into an existing folder."""
-    from ..report.fit_plot import fit_plot
-
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    curves, points, scalars = _plot_data(model_input, identified, result["targets"] + result["hold_out"])
-    files.write_json_atomic(directory / "fit.json", result)
-    files.write_json_atomic(directory / "model_input.json", identified)
-    files.write_text_atomic(directory / "fit.md", markdown(result, title))
-    fit_plot(directory / "fit.png", curves, points, scalars, title)
-
-
 def run(model_input, target_list, free_names, hold_out=(), n_starts=N_STARTS, source=None):
     """:func:`identify` on the targets split by :func:`pipeline.inference.targets.split_hold_out`."""
     fit_targets, held = targets_module.split_hold_out(target_list, hold_out, source)
     return identify(model_input, fit_targets, free_names, held, n_starts=n_starts, source=source)
-
-
-def write_fit(out_dir, model_input, target_list, free_names, hold_out=(), n_starts=N_STARTS, title="Fit",
-              inputs=(), parameters=None, source=None):
-    """Identify and write the fit files into ``out_dir``, built as a temporary sibling with a manifest.
-
-    A failed fit leaves nothing. Returns the fit result (``fit.json``).
-    """
-    result, identified = run(model_input, target_list, free_names, hold_out, n_starts, source)
-    files.write_stage(out_dir, "fit", list(inputs),
-                      {"free": list(free_names), "hold_out": list(hold_out), "n_starts": int(n_starts),
-                       **(parameters or {})},
-                      lambda tmp: write_fit_files(tmp, model_input, result, identified, title))
-    return result
 
 
 def shipped_targets(species_name):

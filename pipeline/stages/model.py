@@ -456,7 +456,7 @@ def run(input_path, out_path, spl_db=None, tm_area_mm2=None):
 def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
     """Stage 06: ``model_input.json``, ``model.json``, ``lever_ratio.json``, ``readings.json``, ``variants/``.
 
-    With ``[fit]`` in specimen.toml, also ``fit/`` (:mod:`pipeline.inference.fit`): the
+    With ``[fit]`` in specimen.toml, also ``fit/`` (:mod:`pipeline.inference.fit`, :func:`write_fit_files`): the
     identified model input, ``fit.json``, ``fit.md`` and ``fit.png``.
     """
     from ..dynamics import assembly
@@ -479,7 +479,7 @@ def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
 
     def write(tmp):
         if fit_settings is not None:
-            fit.write_fit_files(tmp / "fit", document, *fitted, f"Fit: {specimen.name}")
+            write_fit_files(tmp / "fit", document, *fitted, f"Fit: {specimen.name}")
         files.write_json_atomic(tmp / "model_input.json", document)
         files.write_json_atomic(tmp / "model.json", model_document)
         files.write_json_atomic(tmp / "lever_ratio.json", lever_document)
@@ -503,3 +503,36 @@ def warn_if_not_passive(model_input, assembled, where):
     if line:
         warn(line, where)
     return credibility
+
+
+def write_fit_files(directory, model_input, result, identified, title):
+    """``fit.json``, ``model_input.json`` (identified), ``fit.md`` and ``fit.png`` into an existing folder."""
+    from ..inference import fit
+    from ..report.fit_markdown import fit_markdown
+    from ..report.fit_plot import fit_plot
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    curves, points, scalars = fit.plot_data(model_input, identified, result["targets"] + result["hold_out"])
+    files.write_json_atomic(directory / "fit.json", result)
+    files.write_json_atomic(directory / "model_input.json", identified)
+    files.write_text_atomic(directory / "fit.md", fit_markdown(result, title))
+    fit_plot(directory / "fit.png", curves, points, scalars, title)
+
+
+def write_fit(out_dir, model_input, target_list, free_names, hold_out=(), n_starts=None, title="Fit",
+              inputs=(), parameters=None, source=None):
+    """Identify and write the fit files into ``out_dir``, built as a temporary sibling with a manifest.
+
+    A failed fit leaves nothing. ``n_starts`` None: :data:`pipeline.inference.fit.N_STARTS`.
+    Returns the fit result (``fit.json``).
+    """
+    from ..inference import fit
+
+    n_starts = fit.N_STARTS if n_starts is None else n_starts
+    result, identified = fit.run(model_input, target_list, free_names, hold_out, n_starts, source)
+    files.write_stage(out_dir, "fit", list(inputs),
+                      {"free": list(free_names), "hold_out": list(hold_out), "n_starts": int(n_starts),
+                       **(parameters or {})},
+                      lambda tmp: write_fit_files(tmp, model_input, result, identified, title))
+    return result
