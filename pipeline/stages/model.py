@@ -28,7 +28,8 @@ them; a human specimen never gets a guinea-pig constant, nor the reverse.
 :func:`run_specimen` writes ``model_input.json``, ``model.json`` (from
 :func:`pipeline.dynamics.assembly.assemble`) and ``lever_ratio.json`` into
 ``outputs/<name>/06_model/``; a model that is not passive is said so in one
-line on stderr.
+line on stderr. :func:`run` is the file mode: the ``model.json`` of a given
+model input file.
 """
 
 from pathlib import Path
@@ -132,7 +133,19 @@ def species_mismatch(specimen_species, parameter_set, bodies_from_seed):
 
 
 def check_x_anterior(markers, source=None):
-    """The model frame's x must point anterior (KA1 -> KH5), the sense the parameter sets assume."""
+    """The model frame's x must point anterior (KA1 -> KH5), the sense the parameter sets assume.
+
+    Not the criterion of :func:`pipeline.anatomy.frame.model_frame` (origin ->
+    KH5 has x > 0), on purpose. For markers in stage 05's frame that one holds
+    by construction, so checking it again would test nothing; and markers
+    given in the model frame (``[model] landmarks_frame = "model"``) have no
+    footplate centre found from a mesh to measure from. What the parameter sets
+    assume is the sense of the hinge axis KA1 -> KH5 (the axis of the lever
+    ratio and of the elements' directions), which this checks: it fails where
+    the landmarks put KA1 anterior of KH5 along x, i.e. where they and the
+    frame disagree. On the shipped specimens KA1 lies posterior of the
+    footplate centre and KH5 anterior, so both criteria hold.
+    """
     anterior = np.asarray(markers["KH5"], dtype=float) - np.asarray(markers["KA1"], dtype=float)
     if not anterior[0] > 0:
         raise UserError(source, "the model frame's x does not point anterior (KA1 -> KH5 has x <= 0): "
@@ -409,10 +422,41 @@ def reading_variants(specimen, document, out_root="outputs", spl_db=None, tm_are
     return variants, documents
 
 
+def run(input_path, out_path, spl_db=None, tm_area_mm2=None):
+    """Stage 06 in file mode: the model (``model.json``) of a model input file, written to ``out_path``.
+
+    ``spl_db`` or ``tm_area_mm2`` replace the input's excitation amplitude by
+    that of a sound pressure level on the tympanic membrane
+    (:func:`pipeline.dynamics.parameters.excitation`, at the input's marker and
+    body, KH7 on the MIC by default); without them the amplitude is the
+    input's, as given.
+
+    Returns
+    -------
+    dict
+        The contents of ``model.json`` (:func:`pipeline.dynamics.assembly.model_document`).
+    """
+    from ..dynamics import assembly
+
+    document = files.read_json_input(input_path)
+    if not isinstance(document.get("excitation", {}), dict):
+        raise UserError(input_path, "excitation must be an object with marker, body, direction, amplitude, frequency")
+    if spl_db is not None or tm_area_mm2 is not None:
+        given = document.get("excitation", {})
+        document["excitation"] = {**given, **parameters.excitation(spl_db, tm_area_mm2,
+                                                                   given.get("marker", "KH7"), given.get("body", "MIC"))}
+    else:
+        document.setdefault("excitation", {}).setdefault("amplitude_source", "as given in the model input")
+    files.check_output_file(out_path, [input_path])
+    result = assembly.model_document(document, assembly.assemble(document, source=input_path))
+    files.write_json_atomic(out_path, result)
+    return result
+
+
 def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
     """Stage 06: ``model_input.json``, ``model.json``, ``lever_ratio.json``, ``readings.json``, ``variants/``.
 
-    With ``[fit]`` in specimen.toml, also ``fit/`` (:mod:`pipeline.inference.fit`): the
+    With ``[fit]`` in specimen.toml, also ``fit/`` (:mod:`pipeline.inference.fit`, :func:`write_fit_files`): the
     identified model input, ``fit.json``, ``fit.md`` and ``fit.png``.
     """
     from ..dynamics import assembly
@@ -435,7 +479,7 @@ def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
 
     def write(tmp):
         if fit_settings is not None:
-            fit.write_fit_files(tmp / "fit", document, *fitted, f"Fit: {specimen.name}")
+            write_fit_files(tmp / "fit", document, *fitted, f"Fit: {specimen.name}")
         files.write_json_atomic(tmp / "model_input.json", document)
         files.write_json_atomic(tmp / "model.json", model_document)
         files.write_json_atomic(tmp / "lever_ratio.json", lever_document)
@@ -459,3 +503,36 @@ def warn_if_not_passive(model_input, assembled, where):
     if line:
         warn(line, where)
     return credibility
+
+
+def write_fit_files(directory, model_input, result, identified, title):
+    """``fit.json``, ``model_input.json`` (identified), ``fit.md`` and ``fit.png`` into an existing folder."""
+    from ..inference import fit
+    from ..report.fit_markdown import fit_markdown
+    from ..report.fit_plot import fit_plot
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    curves, points, scalars = fit.plot_data(model_input, identified, result["targets"] + result["hold_out"])
+    files.write_json_atomic(directory / "fit.json", result)
+    files.write_json_atomic(directory / "model_input.json", identified)
+    files.write_text_atomic(directory / "fit.md", fit_markdown(result, title))
+    fit_plot(directory / "fit.png", curves, points, scalars, title)
+
+
+def write_fit(out_dir, model_input, target_list, free_names, hold_out=(), n_starts=None, title="Fit",
+              inputs=(), parameters=None, source=None):
+    """Identify and write the fit files into ``out_dir``, built as a temporary sibling with a manifest.
+
+    A failed fit leaves nothing. ``n_starts`` None: :data:`pipeline.inference.fit.N_STARTS`.
+    Returns the fit result (``fit.json``).
+    """
+    from ..inference import fit
+
+    n_starts = fit.N_STARTS if n_starts is None else n_starts
+    result, identified = fit.run(model_input, target_list, free_names, hold_out, n_starts, source)
+    files.write_stage(out_dir, "fit", list(inputs),
+                      {"free": list(free_names), "hold_out": list(hold_out), "n_starts": int(n_starts),
+                       **(parameters or {})},
+                      lambda tmp: write_fit_files(tmp, model_input, result, identified, title))
+    return result
