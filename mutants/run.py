@@ -11,6 +11,7 @@ for what it added since.
 """
 
 import argparse
+import os
 import re
 import subprocess
 import sys
@@ -55,9 +56,14 @@ MUTANTS = [
 
 
 def run_mutant(name, path, original, mutated, tests):
-    """Apply one mutant, run its tests, restore; returns (killed, the failing tests' names)."""
+    """Apply one mutant, run its tests, restore; returns (killed, the failing tests' names).
+
+    The file is restored with its bytes and its modification time, so that a
+    mutant run leaves make's view of the outputs as it was (no stage re-runs).
+    """
     file = REPO / path
     text = file.read_text()
+    stat = file.stat()
     if original not in text:
         raise SystemExit(f"mutant {name!r}: {original!r} is not in {path} (the list is stale)")
     try:
@@ -66,6 +72,7 @@ def run_mutant(name, path, original, mutated, tests):
                               cwd=REPO, capture_output=True, text=True)
     finally:
         file.write_text(text)
+        os.utime(file, ns=(stat.st_atime_ns, stat.st_mtime_ns))
     failed = re.findall(r"^FAILED (\S+)", done.stdout, re.M) or re.findall(r"^ERROR (\S+)", done.stdout, re.M)
     return done.returncode != 0, failed
 
