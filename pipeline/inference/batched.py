@@ -19,6 +19,7 @@ state matrices (S, 18, 18) of :func:`pipeline.dynamics.modes.state_matrix`, one
 import numpy as np
 
 from ..anatomy.landmarks import point_line_distance
+from ..core import units
 from ..dynamics import assembly
 from ..dynamics.modes import COMPLEX_RTOL, ZERO_RTOL
 from .layer_bodies import bodies_from_splits
@@ -179,7 +180,7 @@ class Evaluator:
         self.load = np.concatenate([excitation["amplitude_N"] * np.asarray(excitation["direction"]), np.zeros(3)])
         acoustics = model_input.get("acoustics", {})
         area = acoustics.get("tm_area_effective_mm2")
-        self.tm_area_m2 = None if area is None else float(area) * 1e-6
+        self.tm_area_m2 = None if area is None else units.mm2_to_m2(float(area))
         self.layers = None if splits is None else splits["layers"]
         # Readings: the option matrices of the element they change, the option bodies of Table 4.3.
         self.reading_elements, self.reading_bodies = {}, {}

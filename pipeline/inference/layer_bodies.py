@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from ..core import units
 from ..dynamics import assembly
 from ..mesh import massprops
 
@@ -124,7 +125,7 @@ def bodies_from_splits(splits, rho_c, rho_t, fraction, cores=None):
     central = second - mass[..., None, None] * center[..., :, None] * center[..., None, :]
     inertia = massprops.inertia_from_second_moment(central)
     # mg -> kg, mm -> m, mg*mm^2 -> kg*m^2.
-    return mass * 1e-6, center * 1e-3, inertia * 1e-12
+    return units.mg_to_kg(mass), units.mm_to_m(center), units.mg_mm2_to_kg_m2(inertia)
 
 
 def thickness_interpolation_error(splits, evaluator=None):

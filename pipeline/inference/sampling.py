@@ -17,6 +17,8 @@ import warnings
 import numpy as np
 from scipy.special import ndtri
 
+from ..core import units
+
 #: u is kept this far inside (0, 1) so that an inverse CDF stays finite (|z| <= 7).
 U_EPS = 1e-12
 #: Samples per evaluation chunk: fixed, so chunk boundaries depend only on the sample count.
@@ -108,7 +110,7 @@ def physical_values(inputs, u):
         elif dist == "normal":
             values.append(p[0] + p[1] * ndtri(block[:, 0]))
         elif dist == "normal_mm":
-            values.append(p[0] * 1e-3 * ndtri(block))
+            values.append(units.mm_to_m(p[0]) * ndtri(block))
         elif dist == "choice":
             edges = np.cumsum(record["weights"])[:-1]
             values.append(np.searchsorted(edges, block[:, 0], side="right"))
