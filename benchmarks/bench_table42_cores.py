@@ -27,6 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from pipeline.mesh import layers
+from pipeline.core import rigidbody  # noqa: E402
 from pipeline.mesh import massprops  # noqa: E402
 from pipeline.mesh.stl import load_mesh  # noqa: E402
 
@@ -43,7 +44,7 @@ def combined(bone, core, rho_c, rho_t):
     mass, first, second = (rho_c * b - (rho_c - rho_t) * c for b, c in zip(bone, core))
     offset = first / mass
     central = second - mass * np.outer(offset, offset)
-    return mass, np.linalg.eigvalsh(massprops.inertia_from_second_moment(central))
+    return mass, np.linalg.eigvalsh(rigidbody.inertia_from_second_moment(central))
 
 
 def errors(bone, core, reference):

@@ -8,7 +8,8 @@ import pytest
 
 from pipeline.stages import model
 from pipeline.anatomy import earside, frame, landmarks, markups
-from pipeline.dynamics import assembly, parameters, rigidbody
+from pipeline.core import rigidbody
+from pipeline.dynamics import assembly, parameters
 from pipeline.core import seed, species
 from pipeline.core.specimen import load_specimen
 

@@ -8,7 +8,7 @@ import pytest
 
 from pipeline.dynamics import assembly
 from pipeline.dynamics.modes import undamped_modes
-from pipeline.dynamics.response import frequency_response, harmonic_response, output_rows
+from pipeline.dynamics.response import admittance_zero_crossing_hz, frequency_response, harmonic_response, output_rows
 from pipeline.dynamics.summary import modal_summary
 from pipeline.stages import model, check
 from pipeline.core import seed
@@ -248,7 +248,7 @@ def test_admittance_zero_crossing_of_a_one_dof_oscillator_is_its_natural_frequen
     f = np.geomspace(100, 20000, 4000)
     w = 2 * np.pi * f
     velocity = 1j * w / (k - w ** 2 * m + 1j * w * c)
-    crossing = validation.admittance_zero_crossing_hz(f, np.degrees(np.angle(velocity)))
+    crossing = admittance_zero_crossing_hz(f, np.degrees(np.angle(velocity)))
     assert crossing == pytest.approx(np.sqrt(k / m) / (2 * np.pi), rel=1e-7)  # log-f interpolation: measured 4.1e-8 (2026-12-14)
 
 

@@ -8,7 +8,7 @@ from pipeline.anatomy import frame
 from pipeline.stages import inertia
 from pipeline.dynamics import bodies as body_kernels
 from pipeline.mesh import massprops
-from pipeline.dynamics import rigidbody
+from pipeline.core import rigidbody
 from pipeline.core import seed
 from pipeline.mesh.stl import load_mesh, merge_vertices
 

@@ -24,6 +24,7 @@ from pipeline.mesh.contour import contour
 from pipeline.mesh.distance import point_triangle_distance2, surface_distances, triangle_table
 from pipeline.mesh.distance_field import crossed_cell_corners, distance_field, snap
 from pipeline.stages import layers as layers_stage
+from pipeline.core import rigidbody
 from pipeline.core.errors import UserError
 from pipeline.core.specimen import load_specimen
 from pipeline.mesh.stl import load_mesh, write_stl
@@ -120,7 +121,7 @@ def combined_from(bone, core):
     """Combined mass and principal moments from (volume, second moment) of bone and core, both centred at 0."""
     mass = RHO_C * bone[0] - (RHO_C - RHO_T) * core[0]
     second = RHO_C * bone[1] - (RHO_C - RHO_T) * core[1]
-    return mass, np.linalg.eigvalsh(massprops.inertia_from_second_moment(second))
+    return mass, np.linalg.eigvalsh(rigidbody.inertia_from_second_moment(second))
 
 
 # --- thickness --------------------------------------------------------------------------

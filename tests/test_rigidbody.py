@@ -5,7 +5,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from pipeline.dynamics import rigidbody
+from pipeline.core import rigidbody
 from pipeline.core import seed
 from pipeline.core.errors import UserError
 

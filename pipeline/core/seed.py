@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..mesh.massprops import inertia_from_second_moment
+from .rigidbody import inertia_from_second_moment
 
 TABLES = Path(__file__).with_name("seed_tables")
 

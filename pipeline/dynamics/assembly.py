@@ -38,7 +38,7 @@ import copy
 
 import numpy as np
 
-from . import rigidbody
+from ..core import rigidbody
 from ..anatomy import landmarks
 from ..core.errors import UserError
 

@@ -6,7 +6,7 @@ bone's mass properties (``mass_mg``, ``center_of_mass_mm``,
 ``inertia_mg_mm2`` about the centre of mass, mesh axes; stage 04's
 ``combined`` two-density body); :func:`record_in_frame` turns it into the
 model frame of :mod:`pipeline.anatomy.frame`. Every combined tensor passes the
-rigid-body validity test (:mod:`pipeline.dynamics.rigidbody`). Stage 05
+rigid-body validity test (:mod:`pipeline.core.rigidbody`). Stage 05
 (:mod:`pipeline.stages.inertia`) writes the bodies; the validation rows and the
 uncertainty stage read them.
 
@@ -24,7 +24,7 @@ from ..anatomy import frame
 from ..core import units
 from ..core.errors import UserError
 from ..mesh import massprops
-from . import rigidbody
+from ..core import rigidbody
 
 #: Model axis -> anatomical direction (see the module docstring).
 ANATOMY = {"AP": 0, "LM": 1, "SI": 2}

@@ -371,3 +371,15 @@ def time_response(M, D, K, h, frequency_hz, t_end=None, outputs=None, fit_period
         "solver": {"method": method, "rtol": rtol, "nfev": int(solution.nfev), "status": int(solution.status),
                    "message": str(solution.message)},
     }
+
+
+def admittance_zero_crossing_hz(frequencies_hz, phase_deg):
+    """The lowest frequency where a phase falls through 0 (interpolated in log f), or None."""
+    f = np.asarray(frequencies_hz, dtype=float)
+    phase = np.asarray(phase_deg, dtype=float)
+    falls = np.flatnonzero((phase[:-1] > 0) & (phase[1:] <= 0))
+    if not falls.size:
+        return None
+    k = falls[0]
+    t = phase[k] / (phase[k] - phase[k + 1])
+    return float(np.exp(np.log(f[k]) + t * (np.log(f[k + 1]) - np.log(f[k]))))

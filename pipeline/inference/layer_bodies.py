@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from ..core import units
+from ..core import rigidbody, units
 from ..dynamics import assembly
 from ..mesh import massprops
 
@@ -123,7 +123,7 @@ def bodies_from_splits(splits, rho_c, rho_t, fraction, cores=None):
     second = np.stack([totals[b][2] for b in assembly.BODIES], axis=1)
     center = first / mass[..., None]
     central = second - mass[..., None, None] * center[..., :, None] * center[..., None, :]
-    inertia = massprops.inertia_from_second_moment(central)
+    inertia = rigidbody.inertia_from_second_moment(central)
     # mg -> kg, mm -> m, mg*mm^2 -> kg*m^2.
     return units.mg_to_kg(mass), units.mm_to_m(center), units.mg_mm2_to_kg_m2(inertia)
 

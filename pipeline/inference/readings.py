@@ -33,7 +33,7 @@ def reading_options(model_input, key, source=None):
 
 def valid_reason(model_input, key, option):
     """None when the option gives a model, else why not (one phrase)."""
-    from ..dynamics import rigidbody
+    from ..core import rigidbody
 
     if key in ("annular_KRYg", "tm_KTab"):
         return None

@@ -44,7 +44,7 @@ the measurement defines it:
 * ``footplate_to_umbo_velocity`` the ratio of the two velocities (complex);
 * ``first_resonance_hz`` the lowest frequency where the phase of the umbo's
   velocity per force falls through 0, as a tympanometer sees the ear's
-  resonance (:func:`pipeline.report.validation.admittance_zero_crossing_hz`);
+  resonance (:func:`pipeline.dynamics.response.admittance_zero_crossing_hz`);
 * ``isolated_stapes_stiffness_n_per_m`` the static stiffness of the stapes
   with the incudo-stapedial joint removed, loaded at its head
   (:func:`pipeline.dynamics.stability.isolated_stapes_stiffness`).
@@ -57,10 +57,9 @@ import math
 import numpy as np
 
 from ..dynamics import assembly, stability
-from ..dynamics.response import (force_amplitude, harmonic_response, output_rows, phase_difference_deg,
+from ..dynamics.response import (admittance_zero_crossing_hz, force_amplitude, harmonic_response, output_rows, phase_difference_deg,
                                  unwrapped_phase_deg)
 from ..core import files, units
-from ..report import validation
 from ..core.errors import UserError
 
 #: Quantity -> (unit, kind). Kind ``frf``: (output, response, per); ``scalar``: None.
@@ -251,7 +250,7 @@ def model_values(model_input, matrices, targets, area_m2=None):
             q = harmonic_response(M, D, K, h / force_amplitude(h), grid)
             admittance = 2j * np.pi * grid * (q @ rows["umbo"])
             phase = unwrapped_phase_deg(admittance)
-            crossing = validation.admittance_zero_crossing_hz(grid, phase)
+            crossing = admittance_zero_crossing_hz(grid, phase)
             if crossing is None:
                 # No crossing in the band: the resonance lies beyond the edge the phase points to.
                 crossing = RESONANCE_BAND_HZ[0] if phase[0] <= 0 else RESONANCE_BAND_HZ[1]

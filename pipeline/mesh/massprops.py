@@ -19,7 +19,8 @@ origin of the file's coordinates.
 import numpy as np
 
 from ..core.errors import UserError, warn
-from ..dynamics import rigidbody
+from ..core import rigidbody
+from ..core.rigidbody import inertia_from_second_moment
 from . import topology, triangles
 
 _CHUNK_FACES = 1 << 20
@@ -78,12 +79,6 @@ def _integrals(vertices, faces, origin, with_area=False):
         weight = det[:, None]
         second120 += (a * weight).T @ a + (b * weight).T @ b + (c * weight).T @ c + (s * weight).T @ s
     return volume6 / 6.0, first24 / 24.0, second120 / 120.0, (area if with_area else None)
-
-
-def inertia_from_second_moment(second_moment):
-    """Inertia tensor ``tr(J) 1 - J`` from the second-moment tensor ``J = int r r^T dm``, (..., 3, 3): over leading axes."""
-    second_moment = np.asarray(second_moment, dtype=np.float64)
-    return np.trace(second_moment, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - second_moment
 
 
 def principal_axes(inertia):

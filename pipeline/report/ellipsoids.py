@@ -11,7 +11,8 @@ Units
 
 import numpy as np
 
-from ..dynamics import assembly, rigidbody
+from ..core import rigidbody
+from ..dynamics import assembly
 from ..core import units
 
 

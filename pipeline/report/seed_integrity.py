@@ -9,7 +9,8 @@ import re
 
 import numpy as np
 
-from ..dynamics import parameters, rigidbody, stability
+from ..core import rigidbody
+from ..dynamics import parameters, stability
 from ..core import seed, units
 from . import validation
 from .check_rows import row

@@ -69,7 +69,7 @@ import numpy as np
 
 from ..dynamics import assembly, stability
 from ..dynamics.classification import HINGE_ANGLE_MAX_DEG, HINGE_DISTANCE_MAX, PISTON_SHARE_MIN, classify_mode, peak_amplitude
-from ..dynamics.response import force_amplitude, harmonic_response, phase_difference_deg
+from ..dynamics.response import admittance_zero_crossing_hz, force_amplitude, harmonic_response, phase_difference_deg
 from ..dynamics import bodies
 from ..core import species, units
 
@@ -168,18 +168,6 @@ def point_frf(model_input, model_document, frequencies_hz, marker, body):
     center = model_input["bodies"][body]["center_of_mass"]
     jacobian = assembly.body_point_jacobian(body, center, model_input["markers"][marker])[:3]
     return q @ jacobian.T
-
-
-def admittance_zero_crossing_hz(frequencies_hz, phase_deg):
-    """The lowest frequency where a phase falls through 0 (interpolated in log f), or None."""
-    f = np.asarray(frequencies_hz, dtype=float)
-    phase = np.asarray(phase_deg, dtype=float)
-    falls = np.flatnonzero((phase[:-1] > 0) & (phase[1:] <= 0))
-    if not falls.size:
-        return None
-    k = falls[0]
-    t = phase[k] / (phase[k] - phase[k + 1])
-    return float(np.exp(np.log(f[k]) + t * (np.log(f[k + 1]) - np.log(f[k]))))
 
 
 def per_pascal(model_input):

@@ -102,3 +102,9 @@ def require_valid(inertia, mass=None, extent=None, what="inertia tensor", path=N
     if not check["valid"]:
         raise UserError(path, f"{what} is not that of a rigid body: {describe_failure(check)}")
     return check
+
+
+def inertia_from_second_moment(second_moment):
+    """Inertia tensor ``tr(J) 1 - J`` from the second-moment tensor ``J = int r r^T dm``, (..., 3, 3): over leading axes."""
+    second_moment = np.asarray(second_moment, dtype=np.float64)
+    return np.trace(second_moment, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - second_moment
