@@ -65,9 +65,8 @@ def openear_scene():
     origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"])
     records = {bone: body_kernels.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
                for bone, (v, f) in meshes.items()}
-    bodies = {name: body_kernels.to_si(body) for name, body in body_kernels.model_bodies(records).items()}
-    bodies = {name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
-              for name, b in bodies.items()}
+    bodies = {name: body_kernels.model_input_body(body_kernels.to_si(body))
+              for name, body in body_kernels.model_bodies(records).items()}
     markers = model.markers_in_model_m(points, {"origin_mm": origin.tolist(),
                                                 "rotation_rows_xyz_in_mesh": rotation.tolist()})
     provenance = {"specimen": "benchmark", "species": "human", "parameters": "human-x6"}

@@ -37,7 +37,7 @@ import time
 
 import numpy as np
 
-from shared import best_of, build_sphere, seed_everything
+from shared import announced_sphere, time_once
 
 TARGETS = {"binary": 2.5, "ascii": 2.0}
 REPEATS = {"binary": 3, "ascii": 2}
@@ -48,18 +48,12 @@ def main(argv=None):
     parser.add_argument("--faces", type=int, default=2_000_000, help="approximate face count (default 2,000,000)")
     args = parser.parse_args(argv)
 
-    rng = seed_everything()
     import stl.mesh
     import trimesh
 
     from pipeline.mesh.stl import BINARY_RECORD, HEADER_BYTES, merge_vertices, read_stl, write_stl
 
-    vertices, faces, count, closed = build_sphere(args.faces, rng)
-    off = (len(faces) - args.faces) / args.faces
-    print(f"mesh: UV sphere count={count}, {len(faces):,} faces ({off:+.2%} of --faces {args.faces:,}), "
-          f"{len(vertices):,} vertices, closed and consistently wound: {closed}")
-    if abs(off) > 0.10:
-        print("warning: face count more than 10% away from --faces")
+    vertices, faces, rng = announced_sphere(args.faces)
 
     def ours(path):
         start = time.perf_counter()
@@ -150,8 +144,3 @@ def main(argv=None):
 
 if __name__ == "__main__":
     sys.exit(main())
-
-
-def time_once(function):
-    """Wall-clock time (s) of one call after a garbage collection, and its result."""
-    return best_of(function, 1)

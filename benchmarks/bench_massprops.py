@@ -42,7 +42,7 @@ import sys
 
 import numpy as np
 
-from shared import best_of, build_sphere, seed_everything
+from shared import announced_sphere, time_once
 
 TARGET = 1.0
 REPEATS = 3
@@ -79,17 +79,11 @@ def main(argv=None):
     parser.add_argument("--faces", type=int, default=2_000_000, help="approximate face count (default 2,000,000)")
     args = parser.parse_args(argv)
 
-    rng = seed_everything()
     import trimesh
 
     from pipeline.mesh.massprops import mass_properties
 
-    vertices, faces, count, closed = build_sphere(args.faces, rng)
-    off = (len(faces) - args.faces) / args.faces
-    print(f"mesh: UV sphere count={count}, {len(faces):,} faces ({off:+.2%} of --faces {args.faces:,}), "
-          f"{len(vertices):,} vertices, closed and consistently wound: {closed}")
-    if abs(off) > 0.10:
-        print("warning: face count more than 10% away from --faces")
+    vertices, faces, rng = announced_sphere(args.faces)
 
     methods = {
         "ours_unchecked": lambda: mass_properties(vertices, faces, 1.0, check_closed=False),
@@ -155,8 +149,3 @@ def main(argv=None):
 
 if __name__ == "__main__":
     sys.exit(main())
-
-
-def time_once(function):
-    """Wall-clock time (s) of one call after a garbage collection, and its result."""
-    return best_of(function, 1)

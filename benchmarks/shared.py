@@ -69,3 +69,20 @@ def best_of(function, repeats=3):
         result = function()
         best = min(best, time.perf_counter() - start)
     return best, result
+
+
+def announced_sphere(n_faces):
+    """Seed everything, build the UV sphere of about ``n_faces`` faces and print what it is; (vertices, faces, rng)."""
+    rng = seed_everything()
+    vertices, faces, count, closed = build_sphere(n_faces, rng)
+    off = (len(faces) - n_faces) / n_faces
+    print(f"mesh: UV sphere count={count}, {len(faces):,} faces ({off:+.2%} of --faces {n_faces:,}), "
+          f"{len(vertices):,} vertices, closed and consistently wound: {closed}")
+    if abs(off) > 0.10:
+        print("warning: face count more than 10% away from --faces")
+    return vertices, faces, rng
+
+
+def time_once(function):
+    """Wall-clock time (s) of one call after a garbage collection, and its result."""
+    return best_of(function, 1)

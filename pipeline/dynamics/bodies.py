@@ -102,6 +102,11 @@ def to_si(body):
     }
 
 
+def model_input_body(body_si):
+    """A body of :func:`to_si` as the model input holds it (docs/design.md, "Model input"): ``mass``, ``center_of_mass``, ``inertia``."""
+    return {"mass": body_si["mass_kg"], "center_of_mass": body_si["center_of_mass_m"], "inertia": body_si["inertia_kg_m2"]}
+
+
 def model_bodies(records_model, source=None):
     """The model's bodies MIC and stapes from bone records already in the model frame."""
     if "mic" in records_model:

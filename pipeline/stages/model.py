@@ -39,6 +39,7 @@ import numpy as np
 from ..anatomy import earside, frame
 from ..core import files, seed, species, units
 from ..dynamics import parameters, stability
+from ..dynamics.bodies import model_input_body
 from ..core.errors import UserError, warn
 
 STAGE = "06_model"
@@ -330,8 +331,7 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
     elif settings["bodies"] == "stage-05":
         bodies_path = stage_root / "05_inertia" / "bodies.json"
         document = files.read_json(bodies_path)
-        bodies = {name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
-                  for name, b in document["bodies_si"].items()}
+        bodies = {name: model_input_body(b) for name, b in document["bodies_si"].items()}
         body_source = "stage 05 (two-density bodies from the meshes)"
         frame_document = document["frame"]
         measured_plate = frame_document.get("footplate_area_mm2")
