@@ -284,3 +284,31 @@ def test_a_rigidly_moved_specimen_gives_the_same_model(runs):
         np.testing.assert_allclose(b["markers"][label], position, rtol=0, atol=1.4e-9, err_msg=label)
     assert b["ear"]["side"] == a["ear"]["side"]
 
+
+
+def test_uq_on_the_mesh_specimen_the_trabecular_density_alone(runs, tmp_path):
+    # Only rho_t varies, uniform 1.0-2.8 mg/mm^3 (Table 4.2's range): the bodies are linear in it
+    # (layer splits of stages 04/05, completed by the uq stage), f1 falls monotonically as the
+    # bones get heavier, so the nominal model (stage 04's 1.5) lies inside the 95 % interval,
+    # and rho_t carries all of f1's variance (S1 = ST = 1 up to the estimator's noise).
+    root = runs["original"]
+    folder = root.parents[1] / "raw" / root.name
+    out = tmp_path / "uq"
+    assert main(["uq", "--specimen", str(folder), "--out-root", str(root.parent), "--vary",
+                 "density.trabecular:uniform:1.0:2.8", "--samples", "256", "--sobol-base", "64", "-o", str(out)]) == 0
+    document = read(out / "uq.json")
+    f1 = document["quantiles"]["f1_hz"]
+    nominal = undamped_frequencies_hz(root / "06_model" / "model.json")[0]
+    assert f1["2.5"] < nominal < f1["97.5"]
+    sobol = document["sobol"]["f1_hz"]["density.trabecular"]
+    assert sobol["S1"] == pytest.approx(1.0, abs=max(0.05, 2 * sobol["S1_conf"]))
+    assert sobol["ST"] == pytest.approx(1.0, abs=max(0.05, 2 * sobol["ST_conf"]))
+    # The lever ratio is the landmarks' alone: no density moves it.
+    lever = read(root / "07_check" / "report.json")["lever_ratio"]
+    for key in ("2.5", "50", "97.5"):
+        assert document["quantiles"]["lever_ratio"][key] == pytest.approx(lever, rel=ROUNDOFF)
+    # The interpolation of the core in f, checked at a split it never uses (f = 7.5 %, on these coarse
+    # test grids): measured 1.2e-3 of a principal moment and 5.6e-5 of f1-f3 (2026-12-15).
+    checked = document["thickness_interpolation"]
+    assert checked["largest"] < 3e-3
+    assert checked["frequencies"]["largest_relative"] < 1.5e-4
