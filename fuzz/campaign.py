@@ -259,8 +259,8 @@ def _must_refuse(path, value, how, old):
     return None  # either
 
 
-def mutate_model_input(rng, folder, base):
-    document = copy.deepcopy(base)
+def _replace_somewhere(rng, document):
+    """Replace one value of a JSON document, at a seeded random path, in place; (path, old, value, how)."""
     paths = [p for p, _ in _paths(document) if p]
     path = paths[int(rng.integers(len(paths)))]
     old = document
@@ -268,6 +268,12 @@ def mutate_model_input(rng, folder, base):
         old = old[key]
     value, how = _replacement(rng, old)
     _set(document, path, value)
+    return path, old, value, how
+
+
+def mutate_model_input(rng, folder, base):
+    document = copy.deepcopy(base)
+    path, old, value, how = _replace_somewhere(rng, document)
     refuse = _must_refuse(path, value, how, old)
     if path[0] == "elements" and len(path) >= 2 and how == "rescaled":
         refuse = None
@@ -373,13 +379,7 @@ def mutate_markups(rng, folder):
     shutil.copytree(GP, root)
     path = root / "landmarks.mrk.json"
     document = json.loads(path.read_text())
-    paths = [p for p, _ in _paths(document) if p]
-    target = paths[int(rng.integers(len(paths)))]
-    old = document
-    for key in target:
-        old = old[key]
-    value, how = _replacement(rng, old)
-    _set(document, target, value)
+    target, old, value, how = _replace_somewhere(rng, document)
     # Positions and labels are what the model reads.
     joined = "/".join(map(str, target))
     reads = ("controlPoints" in joined and (joined.endswith("position") or "/position/" in joined

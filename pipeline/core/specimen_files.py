@@ -222,13 +222,11 @@ def code_files(command):
     for dotted, globs in MODULE_DATA.items():
         if any(name == dotted for name, _ in seen):
             paths.update(p for pattern in globs for p in PACKAGE.glob(pattern) if p.is_file())
-    project = PACKAGE.parent
-    return sorted(_relative(p.relative_to(project), project) for p in paths)
+    return sorted(_relative(p) for p in paths)
 
 
-def _relative(path, project):
-    """A project path as make sees it: relative to the working folder when the project is in it."""
-    full = project / path
+def _relative(full):
+    """A project file as make sees it: relative to the working folder when the project is in it."""
     try:
         return full.relative_to(Path.cwd()).as_posix()
     except ValueError:
