@@ -15,7 +15,11 @@ VENV   := .venv
 JOBS ?= 2
 MAKEFLAGS += --jobs=$(JOBS) --output-sync=target
 PY     := $(VENV)/bin/python
-STAMP  := $(VENV)/.installed-from-pyproject
+STAMP  := $(VENV)/.installed-from-lock
+# Every runtime and test package at an exact version and hash (docs/install.md); `make lock` refreshes it.
+LOCK       := requirements.lock
+BENCH_LOCK := requirements-bench.lock
+UV_VERSION := 0.13.15
 
 
 stage    = $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/$(1)/manifest.json)
@@ -32,7 +36,7 @@ $(SPECIMEN_MK): $(wildcard raw_ct/*/specimen.toml) $(wildcard raw_ct/*/) $(wildc
 	@$(PYTHON) -m pipeline.core.specimen_files raw_ct > $@.tmp && mv $@.tmp $@
 include $(SPECIMEN_MK)
 
-.PHONY: all test sample-ct ingest decimate repair layers inertia model check export benchmark fuzz mutants clean help uq cohort
+.PHONY: all test test-latest lock sample-ct ingest decimate repair layers inertia model check export benchmark fuzz mutants clean help uq cohort
 .DELETE_ON_ERROR:
 .SECONDEXPANSION:
 
@@ -42,6 +46,7 @@ all: check export
 help:
 	@echo "make all        run every stage for every specimen under raw_ct/"
 	@echo "make test       run the tests"
+	@echo "make lock       resolve requirements.lock anew (newest releases); make test-latest: the tests on them"
 	@echo "make sample-ct  build the generated specimens (raw_ct/<name>/generated/)"
 	@echo "make ingest | decimate | repair | layers | inertia | model | check   one stage (and those before it) for every specimen"
 	@echo "make export    stage 08: chain.xml (MuJoCo), chain.mat, chain.npz, tables for every specimen"
@@ -53,11 +58,37 @@ help:
 	@echo "make cohort     every stage of every specimen as Dask tasks on a 2-worker LocalCluster, and the cohort table"
 	@echo "specimens: $(SPECIMENS)"
 
-# The virtual environment, (re)built when missing or older than pyproject.toml.
-$(STAMP): pyproject.toml
+# The virtual environment, built anew from the lock when missing or older than the lock or pyproject.toml:
+# the locked packages by hash and without resolving (--no-deps: the lock is complete), then the project itself.
+$(STAMP): pyproject.toml $(LOCK)
+	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
-	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
+	$(VENV)/bin/python -m pip install --quiet --require-hashes --no-deps -r $(LOCK)
+	$(VENV)/bin/python -m pip install --quiet --no-deps -e .
 	touch $@
+
+# The lock, resolved anew by uv (pinned here) from pyproject.toml with today's newest releases, for CPython 3.11.
+# Review the difference (git diff requirements.lock), run `make test`, and commit both files.
+LOCK_VENV := .venv-lock
+lock:
+	rm -rf $(LOCK_VENV)
+	$(PYTHON) -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/python -m pip install --quiet uv==$(UV_VERSION)
+	$(LOCK_VENV)/bin/uv pip compile --quiet --upgrade --generate-hashes --python-version 3.11 \
+		--extra test --custom-compile-command "make lock" -o $(LOCK) pyproject.toml
+	$(LOCK_VENV)/bin/uv pip compile --quiet --upgrade --generate-hashes --python-version 3.11 \
+		--extra test --extra bench --custom-compile-command "make lock" -o $(BENCH_LOCK) pyproject.toml
+	rm -rf $(LOCK_VENV)
+
+# The suite on a separate environment made from pyproject.toml alone, with the newest releases: a release that
+# breaks the project shows here, not on a user's machine. It first lists the packages that differ from the lock.
+LATEST_VENV := .venv-latest
+test-latest:
+	rm -rf $(LATEST_VENV)
+	$(PYTHON) -m venv $(LATEST_VENV)
+	$(LATEST_VENV)/bin/python -m pip install --quiet --upgrade -e '.[test]'
+	$(LATEST_VENV)/bin/python scripts/lock_diff.py $(LOCK)
+	PIPELINE_UNLOCKED=1 $(LATEST_VENV)/bin/python -m pytest -n $(TEST_JOBS)
 
 # --- generated specimens (their rules come from $(SPECIMEN_MK)) -------------
 sample-ct: $(GENERATED)
@@ -160,7 +191,7 @@ test: $(STAMP)
 	$(PY) -m pytest -n $(TEST_JOBS)
 
 benchmark: $(STAMP)
-	$(PY) -m pip install --quiet -e '.[test,bench]'
+	$(PY) -m pip install --quiet --require-hashes --no-deps -r $(BENCH_LOCK)
 	for script in benchmarks/bench_*.py; do $(PY) $$script || exit 1; done
 
 # 2,000 seeded mutated inputs through the command line (fuzz/campaign.py); exits 1 on any finding.

@@ -7,14 +7,13 @@ principal moments match the intact mesh, with patches that follow the
 surface's curvature rather than spanning flat membranes.
 """
 
-import manifold3d
 import numpy as np
 import pytest
 from scipy import sparse, spatial
 from scipy.sparse import csgraph
 from scipy.sparse import linalg as sparse_linalg
 
-from pipeline.mesh import holefill, massprops, topology
+from pipeline.mesh import holefill, manifold, massprops, topology
 from pipeline.core.errors import UserError
 from pipeline.mesh.stl import face_normals, load_mesh
 
@@ -75,15 +74,7 @@ def assert_closed_and_wound(vertices, faces):
     assert (table.uses == 2).all(), "open or non-manifold edges"
     assert not table.unbalanced.any(), "inconsistent winding"
     assert topology.misoriented_edges(faces, n, table) == 0
-    assert manifold_status(vertices, faces) == manifold3d.Error.NoError
-
-
-def manifold_status(vertices, faces):
-    mesh = manifold3d.Mesh64(
-        vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
-        tri_verts=np.ascontiguousarray(faces, dtype=np.uint64),
-    )
-    return manifold3d.Manifold(mesh).status()
+    assert manifold.status(vertices, faces) == manifold.ACCEPTED
 
 
 def assert_mass_properties_match(intact, vertices, faces, volume_rtol=5e-3, moment_rtol=1e-2):
@@ -313,7 +304,7 @@ def test_sphere_holes_filled_closed_with_intact_mass_properties():
     holed = punch_holes(vertices, faces, centres, radii)
     loops = topology.boundary_loops(holed, len(vertices))
     assert len(loops) == 4
-    assert manifold_status(vertices, holed) != manifold3d.Error.NoError
+    assert manifold.status(vertices, holed) != manifold.ACCEPTED
     filled_v, filled_f, report = holefill.fill_holes(vertices, holed)
     assert_closed_and_wound(filled_v, filled_f)
     assert topology.face_components(filled_f, len(filled_v))[0] == 1

@@ -76,7 +76,7 @@ def solid_problems(vertices, faces):
     table = topology.EdgeTable(faces, n)
     return (int((table.uses == 1).sum()), len(topology.nonmanifold_edges(faces, n, table)),
             topology.misoriented_edges(faces, n, table), int((topology.vertex_fans(faces, n) > 1).sum()),
-            manifold.from_mesh(vertices, faces).status().name)
+            manifold.status(vertices, faces))
 
 
 CLOSED = (0, 0, 0, 0, "NoError")

@@ -21,9 +21,14 @@ import numpy as np
 
 from .. import __version__
 
-#: Packages whose versions go into every manifest.
-RECORDED_PACKAGES = ("numpy", "scipy", "pandas", "trimesh", "manifold3d", "numpy-stl", "fast-simplification",
-                     "scikit-image", "matplotlib", "pynrrd", "nibabel", "mujoco")
+#: Packages whose versions go into every manifest: every runtime dependency that can change an output's
+#: bytes (numbers, meshes, pictures, the cohort's scheduling), trimesh's readers (lxml for 3MF, networkx for
+#: its graphs) and Pillow, which encodes the PNGs; mujoco 4 ships its engine as mujoco-core (None under 3.x).
+#: tqdm (progress bars on stderr) and mujoco-studio (mujoco 4's viewer) are left out.
+#: ``tests/test_lock.py`` holds this list to the package's imports and the declared dependencies.
+RECORDED_PACKAGES = ("numpy", "scipy", "pandas", "trimesh", "lxml", "networkx", "manifold3d", "fast-simplification",
+                     "scikit-image", "matplotlib", "pillow", "pynrrd", "nibabel", "mujoco", "mujoco-core", "SALib", "dask",
+                     "distributed", "threadpoolctl")
 
 
 def write_bytes_atomic(path, data):

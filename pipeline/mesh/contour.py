@@ -68,19 +68,16 @@ def contour(field, origin_mm, voxel_mm):
 
 def solid_problem(vertices, faces):
     """None for a closed, consistently wound 2-manifold without pinched vertices that manifold3d accepts, else what is wrong."""
-    import manifold3d
-
-
     n = len(vertices)
     table = topology.EdgeTable(faces, n)
     open_edges = int((table.uses == 1).sum())
     bad = len(topology.nonmanifold_edges(faces, n, table))
     flipped = topology.misoriented_edges(faces, n, table)
     pinched = int((topology.vertex_fans(faces, n) > 1).sum())
-    status = manifold.from_mesh(vertices, faces).status()
-    if open_edges or bad or flipped or pinched or status != manifold3d.Error.NoError:
+    status = manifold.status(vertices, faces)
+    if open_edges or bad or flipped or pinched or status != manifold.ACCEPTED:
         return (f"{open_edges} open, {bad} non-manifold, {flipped} misoriented edges, {pinched} pinched vertices; "
-                f"manifold3d {status.name}")
+                f"manifold3d {status}")
     return None
 
 

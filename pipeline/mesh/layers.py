@@ -243,23 +243,16 @@ def shell_mesh(bone_v, bone_f, core_v, core_f):
 
     Raises
     ------
-    RuntimeError
-        manifold3d refuses an input or the result.
+    manifold.ManifoldRefused
+        A ``ValueError``: manifold3d refuses an input or the result.
     """
-    import manifold3d
-
     bone_v = np.array(bone_v, dtype=np.float64)
     bone_f = np.array(bone_f, dtype=np.int64)
     if len(core_f) == 0:
         return bone_v, bone_f
-    bone, core = manifold.from_mesh(bone_v, bone_f), manifold.from_mesh(core_v, core_f)
-    for name, solid in (("bone", bone), ("core", core)):
-        if solid.status() != manifold3d.Error.NoError:
-            raise RuntimeError(f"manifold3d refuses the {name} mesh: {solid.status().name}")
-    shell = bone - core
-    if shell.status() != manifold3d.Error.NoError:
-        raise RuntimeError(f"manifold3d difference failed: {shell.status().name}")
-    return manifold.to_mesh(shell)
+    bone = manifold.from_mesh(bone_v, bone_f, "bone mesh")
+    core = manifold.from_mesh(core_v, core_f, "core mesh")
+    return manifold.to_mesh(manifold.difference(bone, core))
 
 
 # --- the public edge -------------------------------------------------------------------
@@ -370,7 +363,10 @@ def layer_bone_checked(vertices_mm, faces, f, rho_c, rho_t, voxel_mm, path=None)
         raise UserError(path, f"voxel {h:.3g} mm gives a grid of {shape[0]}x{shape[1]}x{shape[2]} voxels "
                               f"(more than {MAX_VOXELS:.0e}): choose a larger --voxel-mm or --thickness-fraction")
     core_v, core_f, info = core_mesh(vertices_mm, faces, t, h)
-    shell_v, shell_f = shell_mesh(vertices_mm, faces, core_v, core_f)
+    try:
+        shell_v, shell_f = shell_mesh(vertices_mm, faces, core_v, core_f)
+    except manifold.ManifoldRefused as refusal:
+        raise UserError(path, f"{refusal}: the cortical shell cannot be cut") from None
     record = massprops.two_density_record(vertices_mm, faces, core_v, core_f, t, rho_c, rho_t, path=path)
     report = {
         "thickness_fraction": f,

@@ -264,13 +264,10 @@ def orient_outward(vertices, faces):
 
 def to_manifold(vertices, faces, path=None):
     """A manifold3d ``Manifold`` of the mesh; an error names its status unless ``NoError``."""
-    import manifold3d
-
-    solid = manifold.from_mesh(vertices, faces)
-    status = solid.status()
-    if status != manifold3d.Error.NoError:
-        raise UserError(path, f"manifold3d refuses the repaired mesh: {status.name}")
-    return solid
+    try:
+        return manifold.from_mesh(vertices, faces, "repaired mesh")
+    except manifold.ManifoldRefused as refusal:
+        raise UserError(path, str(refusal)) from None
 
 
 def union_components(vertices, faces, path=None):
@@ -284,8 +281,6 @@ def union_components(vertices, faces, path=None):
     n_components : int
         Of the union.
     """
-    import manifold3d
-
     n_components, labels = topology.face_components(faces, len(vertices))
     if n_components == 1:
         solid = to_manifold(vertices, faces, path)
@@ -294,9 +289,10 @@ def union_components(vertices, faces, path=None):
         for k in range(n_components):
             part_vertices, part_faces = topology.remove_unused_vertices(vertices, faces[labels == k])
             parts.append(to_manifold(part_vertices, part_faces, path))
-        solid = manifold3d.Manifold.batch_boolean(parts, manifold3d.OpType.Add)
-        if solid.status() != manifold3d.Error.NoError:
-            raise UserError(path, f"manifold3d union failed: {solid.status().name}")
+        try:
+            solid = manifold.union(parts)
+        except manifold.ManifoldRefused as refusal:
+            raise UserError(path, str(refusal)) from None
         vertices, faces = manifold.to_mesh(solid)
     return vertices, faces, int(solid.genus()), len(solid.decompose())
 
