@@ -1,7 +1,7 @@
 """From CT surface meshes of the middle-ear ossicles to a linear 9-DOF model.
 
-The package is a map of the pipeline (docs/design.md, "Layout"; the README's
-"Layout" maps each seed equation to its file):
+The package is a map of the pipeline (docs/design.md, "Layout"; its "Where the physics is
+computed" maps each seed equation to its file):
 
 * :mod:`pipeline.stages`: one module per stage, named after it (ingest 01,
   decimate 02, repair 03, layers 04, inertia 05, model 06, uq, check 07,

@@ -31,11 +31,44 @@ def test_every_command_make_runs_has_its_stage_module():
     assert stages == set(specimen_files.STAGE_COMMANDS)
 
 
-def test_the_readme_layout_names_every_module():
-    readme = (REPO / "README.md").read_text(encoding="utf-8")
-    layout = readme[readme.index("## Layout"):]
-    block = layout[layout.index("```"):layout.index("```", layout.index("```") + 3)]
-    named = set(re.findall(r"([a-z_0-9]+\.py)", block))
-    missing = [str(path.relative_to(REPO)) for path, _ in modules()
-               if path.name != "__init__.py" and path.name not in named]
-    assert not missing, f"not in the README's layout: {missing}"
+def layout_tree():
+    """The paths of docs/design.md's layout tree (its first code block under "## Layout").
+
+    Returns
+    -------
+    set of str
+        Every name of the tree with its folders, relative to the repository (``pipeline/mesh/stl.py``,
+        ``pipeline/core/seed_tables/``); a line may name several (``bode.py, time_plot.py``).
+    """
+    design = (REPO / "docs" / "design.md").read_text(encoding="utf-8")
+    layout = design[design.index("\n## Layout\n"):]
+    first = layout.index("```\n")
+    block = layout[first + 4:layout.index("```", first + 4)]
+    paths, parents = set(), []  # parents: (indent, folder) of the enclosing folders
+    for line in block.splitlines():
+        if not line.strip():
+            continue
+        indent = len(line) - len(line.lstrip(" "))
+        while parents and parents[-1][0] >= indent:
+            parents.pop()
+        prefix = "".join(folder for _, folder in parents)
+        # a line holds its names (comma-separated), then two spaces, then what they are
+        names = [n.strip() for n in re.split(r"\s{2,}", line.strip())[0].split(",")]
+        for name in names:
+            paths.add(prefix + name)
+        folders = [n for n in names if n.endswith("/")]
+        if len(folders) == 1 and len(names) == 1:
+            parents.append((indent, folders[0]))
+    return paths
+
+
+def test_the_design_layout_names_every_module_in_its_place():
+    named = layout_tree()
+    modules = {str(path.relative_to(REPO)) for path in (REPO / "pipeline").rglob("*.py")
+               if path.name != "__init__.py" and "species_data" not in path.parts}
+    folders = {str(path.relative_to(REPO)) + "/" for path in (REPO / "pipeline").iterdir()
+               if path.is_dir() and (path / "__init__.py").exists()}
+    missing = sorted((modules | folders) - named)
+    assert not missing, f"not in docs/design.md's layout: {missing}"
+    stale = sorted(p for p in named if p.startswith("pipeline/") and not (REPO / p).exists())
+    assert not stale, f"named in docs/design.md's layout, not in the package: {stale}"

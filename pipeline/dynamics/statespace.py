@@ -63,7 +63,7 @@ def state_space(M, D, K, h, amplitude_n, output_rows):
 
 
 def statespace_arrays(model_input, assembled):
-    """Everything ``chain.mat`` and ``chain.npz`` hold: arrays, names, units (see the README, Exports)."""
+    """Everything ``chain.mat`` and ``chain.npz`` hold: arrays, names, units (see docs/exports.md)."""
     M, D, K, h = (np.asarray(assembled[k], dtype=float) for k in ("M", "D", "K", "h"))
     excitation = assembled["excitation"]
     amplitude = float(excitation["amplitude_N"])
