@@ -20,7 +20,7 @@ DEFAULT_DENSITY_MG_MM3 = DEFAULTS["massprops"]["density_mg_mm3"]
 
 #: The stages in pipeline order: (number, name, one-line description).
 STAGES = (
-    ("01", "ingest", "read STL/OBJ/PLY/OFF/glTF/3MF, merge vertices, convert to mm, report topology"),
+    ("01", "ingest", "read STL/VTK/VTP/OBJ/PLY/OFF/glTF/3MF, merge vertices, convert to mm, report topology"),
     ("02", "decimate", "quadric decimation to a target face count, boundary kept"),
     ("03", "repair", "fill holes, drop fragments, fix winding, verify a closed manifold"),
     ("04", "layers", "cortical shell and trabecular core (t = f cbrt V), two-density mass properties"),
@@ -50,8 +50,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 #: Suffixes of the files the pipeline reads and writes: a folder output (-o DIR) named like one is a typo for a file.
-FILE_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf", ".json", ".csv", ".md", ".mat", ".npz",
-                 ".xml", ".png", ".gif", ".txt", ".nrrd", ".nii", ".gz", ".fcsv")
+FILE_SUFFIXES = (".stl", ".vtk", ".vtp", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf", ".json", ".csv", ".md",
+                 ".mat", ".npz", ".xml", ".png", ".gif", ".txt", ".nrrd", ".nii", ".gz", ".fcsv")
 
 
 def _output_folder(text):
@@ -100,7 +100,7 @@ def build_parser():
     commands.add_parser = add_parser
 
     ingest = commands.add_parser("ingest", help="stage 01: read meshes, merge, units to mm, report")
-    _add_stage_io(ingest, "mesh files: .stl .obj .ply .off .glb .gltf .3mf (bone name = file name without suffix)")
+    _add_stage_io(ingest, "mesh files: .stl .vtk .vtp .obj .ply .off .glb .gltf .3mf (bone name = file name without suffix)")
     ingest.add_argument("--units", help="units of the files (mm, cm, m, um, in); default mm or specimen.toml")
     ingest.add_argument("--density", type=float,
                         help=f"homogeneous density for massprops.json, mg/mm^3 (default {DEFAULT_DENSITY_MG_MM3:g})")
@@ -263,7 +263,7 @@ def build_parser():
     sample.set_defaults(handler=_sample_ct)
 
     props = commands.add_parser("massprops", help="exact mass properties of a closed mesh")
-    props.add_argument("mesh", type=Path, help="closed mesh: .stl .obj .ply .off .glb .gltf .3mf")
+    props.add_argument("mesh", type=Path, help="closed mesh: .stl .vtk .vtp .obj .ply .off .glb .gltf .3mf")
     props.add_argument("--density", type=float, default=DEFAULT_DENSITY_MG_MM3,
                        help=f"density in mg/mm^3 (default {DEFAULT_DENSITY_MG_MM3:g}, as ingest)")
     props.add_argument("--units", default="mm", help="units of the file: mm (default), cm, m, um, in")

@@ -23,7 +23,7 @@ from .. import __version__
 
 #: Packages whose versions go into every manifest.
 RECORDED_PACKAGES = ("numpy", "scipy", "pandas", "trimesh", "manifold3d", "numpy-stl", "fast-simplification",
-                     "scikit-image", "matplotlib", "pynrrd", "nibabel", "mujoco")
+                     "scikit-image", "matplotlib", "pynrrd", "nibabel", "mujoco", "vtk")
 
 
 def write_bytes_atomic(path, data):

@@ -9,7 +9,7 @@ bones for the pipeline itself (:meth:`pipeline.core.specimen.Specimen.bone_paths
 so make and the stages never disagree about a folder.
 
 Bone files are found case-insensitively by name and suffix: ``Malleus.STL``,
-``incus.glb`` and ``STAPES.obj`` are the malleus, incus and stapes. A
+``incus.glb`` and ``STAPES.vtk`` are the malleus, incus and stapes. A
 ``[bones]`` table in specimen.toml names them otherwise.
 """
 
@@ -24,7 +24,7 @@ from .errors import UserError
 BONE_NAMES = ("malleus", "incus", "mic", "stapes")
 
 #: Mesh file suffixes the pipeline reads (stage 01), lower case.
-MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf")
+MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf", ".vtk", ".vtp")
 
 #: Landmark files the pipeline looks for in a specimen folder ([model] landmarks = "auto").
 LANDMARK_NAMES = ("landmarks.mrk.json", "landmarks.fcsv")

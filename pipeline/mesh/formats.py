@@ -2,7 +2,10 @@
 
 :func:`read_mesh` is what stage 01 and ``massprops`` read user files with. The
 format is the file's suffix, in any case: ``.stl`` goes to the project's own
-reader (:mod:`pipeline.mesh.stl`); ``.obj``, ``.ply``, ``.off``, ``.glb``, ``.gltf``
+reader (:mod:`pipeline.mesh.stl`); ``.vtk`` (legacy polydata) and ``.vtp``
+(VTK XML PolyData), as 3D Slicer saves models, to VTK's own readers
+(:mod:`pipeline.mesh.vtk_files`: polygons and triangle strips triangulated,
+a file's ``SPACE=RAS`` turned to LPS); ``.obj``, ``.ply``, ``.off``, ``.glb``, ``.gltf``
 and ``.3mf`` are read by trimesh as a scene, whose graph transforms are applied
 to each geometry (a glTF node's scale, rotation and translation; a 3MF build
 item's and component's matrix; a mirroring transform keeps the triangles
@@ -48,8 +51,10 @@ MERGE_TOLERANCE = 1e-9
 MAX_MERGE_TOLERANCE = 1e-3
 #: Every suffix stage 01 reads: the one list, kept where make can read it without the package.
 SUPPORTED_SUFFIXES = MESH_SUFFIXES
-#: Suffixes read through trimesh (its file-type names): all but STL.
-TRIMESH_FORMATS = tuple(suffix[1:] for suffix in SUPPORTED_SUFFIXES if suffix != ".stl")
+#: Suffixes read by VTK (:mod:`pipeline.mesh.vtk_files`).
+VTK_FORMATS = ("vtk", "vtp")
+#: Suffixes read through trimesh (its file-type names): all but STL and VTK's.
+TRIMESH_FORMATS = tuple(suffix[1:] for suffix in SUPPORTED_SUFFIXES if suffix[1:] not in ("stl", *VTK_FORMATS))
 #: 3MF ``unit`` attribute values (as trimesh reports them) in this project's unit names.
 _3MF_UNITS = {"micron": "um", "millimeter": "mm", "centimeter": "cm", "inch": "in", "meter": "m"}
 
@@ -74,6 +79,10 @@ class MeshFile(NamedTuple):
         Vertices that merge removed.
     unreferenced_vertices : int
         Vertices of the file that no triangle uses, left out (0 for STL).
+    coordinate_system : str or None
+        What a VTK file says of its coordinates and what was done
+        (:func:`pipeline.mesh.vtk_files.read_vtk_triangles`); None for the
+        other formats, which are taken as LPS without a word.
     """
 
     vertices_mm: np.ndarray
@@ -83,6 +92,7 @@ class MeshFile(NamedTuple):
     merge_tolerance_mm: float
     vertices_merged_by_tolerance: int
     unreferenced_vertices: int
+    coordinate_system: str | None = None
 
 
 def read_mesh(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
@@ -91,8 +101,8 @@ def read_mesh(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
     Parameters
     ----------
     path : str or os.PathLike
-        ``.stl``, ``.obj``, ``.ply``, ``.off``, ``.glb``, ``.gltf`` or ``.3mf``
-        (suffix in any case).
+        ``.stl``, ``.vtk``, ``.vtp``, ``.obj``, ``.ply``, ``.off``, ``.glb``,
+        ``.gltf`` or ``.3mf`` (suffix in any case).
     units : str
         Units of the file's coordinates (:data:`pipeline.core.units.MM_PER_UNIT`).
     merge_tolerance : float
@@ -122,9 +132,15 @@ def read_mesh_file(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
     factor = mm_per_unit(units, path)
     merge_tolerance = check_merge_tolerance(merge_tolerance)
     kind = mesh_format(path)
+    space = None
     if kind == "stl":
         triangles, fmt = stl.read_stl(path)
         unreferenced = 0
+    elif kind in VTK_FORMATS:
+        from .vtk_files import read_vtk_triangles
+
+        triangles, unreferenced, space = read_vtk_triangles(path, kind)
+        fmt = kind
     else:
         triangles, unreferenced, declared_units = read_scene_triangles(path, kind)
         fmt = kind
@@ -137,7 +153,7 @@ def read_mesh_file(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
         used = merge_tolerance
         tolerance_mm = merge_tolerance * bounding_box_diagonal(vertices) * factor
         vertices, faces, merged = merge_close_vertices(vertices, faces, tolerance_mm / factor)
-    return MeshFile(vertices * factor, faces, fmt, used, tolerance_mm, merged, unreferenced)
+    return MeshFile(vertices * factor, faces, fmt, used, tolerance_mm, merged, unreferenced, space)
 
 
 def check_merge_tolerance(value, source="--merge-tolerance"):

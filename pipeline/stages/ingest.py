@@ -1,7 +1,7 @@
 """Stage 01 ingest: read the bone meshes, merge vertices, convert to mm, report.
 
-Bones are read by :func:`pipeline.mesh.formats.read_mesh_file` (STL, OBJ, PLY, OFF,
-glTF/GLB, 3MF; corners merged exactly, and within a tolerance where the exact
+Bones are read by :func:`pipeline.mesh.formats.read_mesh_file` (STL, VTK and
+VTP as 3D Slicer saves models, OBJ, PLY, OFF, glTF/GLB, 3MF; corners merged exactly, and within a tolerance where the exact
 merge leaves the mesh open). Kernel: :func:`mesh_report` (what a mesh is made
 of). File wrapper: :func:`run` writes, per bone, a binary STL in mm (so every
 later stage reads STL) and, for all bones,
@@ -98,6 +98,7 @@ def ingest_file(path, units, merge_tolerance=MERGE_TOLERANCE):
         "merge_tolerance": mesh.merge_tolerance, "merge_tolerance_mm": mesh.merge_tolerance_mm,
         "vertices_merged_by_tolerance": mesh.vertices_merged_by_tolerance,
         "unreferenced_vertices": mesh.unreferenced_vertices,
+        **({"coordinate_system": mesh.coordinate_system} if mesh.coordinate_system else {}),
     }
     report.update(mesh_report(vertices_mm, faces))
     return vertices_mm, faces, report
