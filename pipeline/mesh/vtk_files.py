@@ -251,7 +251,11 @@ def _arrays(polydata):
     from vtkmodules.util.numpy_support import vtk_to_numpy
 
     points = polydata.GetPoints()
-    points = np.zeros((0, 3)) if points is None else vtk_to_numpy(points.GetData()).astype(np.float64).reshape(-1, 3)
+    # A legacy file cut inside its POINTS leaves the rest of VTK's array unset (VTK does not say so): the
+    # values may be anything, a signalling NaN too; they are checked later, and the file then has no cells.
+    with np.errstate(invalid="ignore"):
+        points = (np.zeros((0, 3)) if points is None
+                  else vtk_to_numpy(points.GetData()).astype(np.float64).reshape(-1, 3))
 
     def cells(array):
         return (vtk_to_numpy(array.GetOffsetsArray()).astype(np.int64),
