@@ -129,15 +129,16 @@ def test_specimen_with_glb_and_ply_bones_in_cm(tmp_path):
 
     root = tmp_path / "raw" / "cad-ear"
     root.mkdir(parents=True)
-    for bone, name in (("malleus", "Malleus.GLB"), ("stapes", "stapes.ply")):
+    for bone, name in (("malleus", "Malleus.GLB"), ("incus", "incus-export.off"), ("stapes", "stapes.ply")):
         vertices, faces, _ = stl.load_mesh(SAMPLE / f"{bone}.stl")
         trimesh.Trimesh(vertices / 10.0, faces, process=False).export(root / name)
     (root / "specimen.toml").write_text(
-        'species = "human"\nmesh_units = "cm"\n[bones]\nmalleus = "Malleus.GLB"\nstapes = "stapes.ply"\n'
+        'species = "human"\nmesh_units = "cm"\n[bones]\nmalleus = "Malleus.GLB"\nincus = "incus-export.off"\n'
+        'stapes = "stapes.ply"\n'
     )
     document = ingest.run_specimen(load_specimen(root), tmp_path / "out")
     bones = document["bones"]
-    assert {b: bones[b]["format"] for b in bones} == {"malleus": "glb", "stapes": "ply"}
+    assert {b: bones[b]["format"] for b in bones} == {"malleus": "glb", "incus": "off", "stapes": "ply"}
     assert document["units"] == {"input": "cm", "output": "mm"}
     assert bones["stapes"]["closed"] and bones["stapes"]["genus"] == 1
     reference = ingest.mesh_report(*stl.load_mesh(SAMPLE / "malleus.stl")[:2])

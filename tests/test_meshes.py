@@ -193,7 +193,9 @@ def _gltf_without_buffer(tmp_path):
 
 
 BAD_FILES = {
-    "bone.vtk": (b"# vtk DataFile", "unknown mesh format '.vtk'; supported: .stl, .obj, .ply, .off, .glb, .gltf, .3mf"),
+    "bone.vtu": (b"<VTKFile", "unknown mesh format '.vtu'; supported: .stl, .obj, .ply, .off, .glb, .gltf, .3mf, "
+                              ".vtk, .vtp"),
+    "bone.vtk": (b"# vtk DataFile", "does not say DATASET POLYDATA (or the file ends before it)"),
     "bone": (b"solid x", "no suffix"),
     "empty.glb": (b"", "file is empty"),
     "noise.glb": (bytes(range(256)) * 8, "cannot be read as GLB"),

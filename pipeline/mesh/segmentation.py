@@ -88,8 +88,8 @@ class LabelVolume:
     path : pathlib.Path
     kind : str
         ``"seg.nrrd"`` (3D Slicer segmentation), ``"nrrd"`` or ``"nifti"``.
-    layers : (n_layers, ni, nj, nk) array of int or float
-        The labels; a plain label map has one layer.
+    layers : (n_layers, ni, nj, nk) array of int
+        The labels (float labels of the file rounded); a plain label map has one layer.
     index_to_lps : (4, 4) float64
         Voxel index (i, j, k, 1), the centre of the voxel, to LPS mm.
     segments : tuple of dict
@@ -153,7 +153,9 @@ def read_volume(path, default_units="mm"):
         refuses, no geometry (no NRRD ``space``, no NIfTI qform or sform), a
         coordinate system other than LPS, RAS or LAS, unknown units, a
         singular direction matrix, an array that is not 3-D (or 4-D layers),
-        non-integer labels.
+        non-integer labels (float labels within
+        :data:`LABEL_ROUNDING_TOLERANCE` of integers are rounded:
+        :func:`integer_labels`).
     """
     path = Path(path)
     kind = kind_of(path)
@@ -189,7 +191,7 @@ def read_nrrd(path, default_units="mm"):
     units = _nrrd_units(header, default_units, path)
     affine = nrrd_index_to_lps(header.get("space"), matrix[spatial], header.get("space origin"), path)
     affine[:3] *= mm_per_unit(units)
-    _require_labels(layers, path)
+    layers = _require_labels(layers, path)
     space = _canonical_space(header.get("space"), path)
     kind = "seg.nrrd" if segments else "nrrd"
     return LabelVolume(path, kind, layers, affine, segments, f"NRRD space {space}", units)
@@ -320,8 +322,7 @@ def read_nifti(path, default_units="mm"):
         normalize_units(default_units, path)
     affine = nifti_index_to_lps(affine_ras, path)
     affine[:3] *= mm_per_unit(units)
-    layers = data[None]
-    _require_labels(layers, path)
+    layers = _require_labels(data[None], path)
     return LabelVolume(path, "nifti", layers, affine, (), f"NIfTI {which} (RAS)", units)
 
 
@@ -351,11 +352,65 @@ def _require_invertible(affine, path):
 
 
 def _require_labels(layers, path):
-    if layers.dtype.kind not in "iub":
-        if layers.dtype.kind != "f" or not np.array_equal(layers, np.round(layers)):
-            raise UserError(path, f"not a label map: its values are {layers.dtype} with fractions, not integer labels")
+    """The layers as integer labels (:func:`integer_labels`); a UserError naming ``path`` otherwise."""
     if min(layers.shape[1:]) < 1:
         raise UserError(path, "label map is empty (a zero-length axis)")
+    try:
+        return integer_labels(layers)
+    except ValueError as error:
+        raise UserError(path, str(error)) from None
+
+
+#: A float label is read as the nearest integer when it lies this close to it: resampling and float
+#: storage leave 0.999999 for 1, an intensity image has fractions everywhere.
+LABEL_ROUNDING_TOLERANCE = 1e-3
+
+
+def integer_labels(values, tolerance=LABEL_ROUNDING_TOLERANCE):
+    """Labels of a label map as integers; float labels rounded when every one is near an integer.
+
+    Parameters
+    ----------
+    values : ndarray of int, uint, bool or float
+        The label map (any shape).
+    tolerance : float
+        Largest distance of a float value from its nearest integer.
+
+    Returns
+    -------
+    ndarray
+        ``values`` unchanged when of an integer kind; else ``rint(values)``
+        as the smallest integer type that holds them (the same
+        labels as an integer map would have: the surfaces are the same).
+
+    Raises
+    ------
+    ValueError
+        A NaN or infinite value, a value farther than ``tolerance`` from an
+        integer (named, the first in the array's order), a value beyond
+        2^31, a type that is neither integer nor float (complex, strings).
+    """
+    kind = values.dtype.kind
+    if kind in "iub":
+        return values
+    if kind != "f":
+        raise ValueError(f"not a label map: its values are {values.dtype}, not integer labels")
+    finite = np.isfinite(values)
+    if not finite.all():
+        raise ValueError(f"label map holds NaN or infinite values ({int((~finite).sum())} voxels): "
+                         "is this an intensity image, not a segmentation?")
+    rounded = np.rint(values)
+    off = np.abs(values - rounded) > tolerance
+    if off.any():
+        example = float(values.flat[int(np.flatnonzero(off.ravel())[0])])
+        raise ValueError(f"label map holds non-integer values, e.g. {example:.6g} "
+                         f"({int(off.sum())} of {off.size} voxels farther than {tolerance:g} from an integer) - "
+                         "is this an intensity image, not a segmentation?")
+    low, high = (float(rounded.min()), float(rounded.max())) if rounded.size else (0.0, 0.0)
+    if low < -2**31 or high >= 2**31:
+        raise ValueError(f"label map holds values up to {max(abs(low), abs(high)):.6g}, beyond any label: "
+                         "is this an intensity image, not a segmentation?")
+    return rounded.astype(np.promote_types(np.min_scalar_type(int(low)), np.min_scalar_type(int(high))))
 
 
 def _one_line(error):

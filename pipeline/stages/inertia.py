@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import files
-from ..anatomy import frame
+from ..anatomy import chain, frame
 from ..mesh import massprops
 from ..dynamics.bodies import model_bodies, record_in_frame, to_si
 from ..core.errors import UserError, warn
@@ -77,10 +77,9 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     repair_dir, layers_dir = Path(repair_dir), Path(layers_dir)
     layer_report = files.read_json(layers_dir / "report.json")["bones"]
     meshes = {bone: load_mesh(repair_dir / f"{bone}.stl", "mm")[:2] for bone in layer_report}
-    if "stapes" not in meshes:
-        raise UserError(repair_dir, "no stapes mesh: the model frame is taken from the stapes")
-    if "mic" not in meshes and not {"malleus", "incus"} <= set(meshes):
-        raise UserError(repair_dir, "the MIC needs malleus and incus meshes, or mic")
+    missing = chain.missing_bones(meshes)
+    if missing:
+        raise UserError(repair_dir, missing)
     stapes = frame.stapes_frame(*meshes["stapes"], path=repair_dir / "stapes.stl")
     placed = landmark_rules.place(meshes, species, stapes_frame=stapes)
     if landmarks_path is not None:

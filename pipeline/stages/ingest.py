@@ -112,8 +112,55 @@ def check_sizes(bones, units, species_name, paths):
     return {bone: length * factor for bone, length in lengths.items()}
 
 
+def check_chain(bones, reports, species_name, paths, names=None, chain_of=None, check_size=True):
+    """Refuse a bone that holds several bones, or (``chain_of`` given) a chain the model cannot be made of.
+
+    The kernels are :mod:`pipeline.anatomy.chain`'s, which stage 05 applies
+    too. A bone with the evidence of :func:`pipeline.anatomy.chain.fused_evidence`
+    is refused with the remedy (split it in 3D Slicer) where the file would
+    be refused anyway: the chain is incomplete, or the bone is longer than
+    its species' plausible range (the unit check's). An incomplete chain
+    without such a bone gets stage 05's words, and the remedy as the likely
+    cause where it came from a segmentation.
+
+    Parameters
+    ----------
+    bones : dict
+        Bone -> (vertices_mm, faces).
+    reports : dict
+        Bone -> its :func:`mesh_report` (volume, connected components).
+    species_name : str or None
+    paths : dict
+        Bone -> its file or source.
+    names : dict, optional
+        Bone -> how a message names its source; default ``paths``.
+    chain_of : path, optional
+        The specimen's ``specimen.toml``: the chain must be whole.
+    check_size : bool
+        False (``--no-size-check``): no fused check, only the chain's.
+    """
+    from ..anatomy import chain
+
+    missing = chain.missing_bones(bones) if chain_of is not None else None
+    species_name = species_name or "human"
+    if check_size:
+        for bone, (vertices_mm, _) in bones.items():
+            length = bone_length_mm(vertices_mm)
+            evidence = chain.fused_evidence(bone, reports[bone]["signed_volume_mm3"], length, species_name)
+            if evidence and (missing or chain.longer_than_plausible(bone, length, species_name)):
+                where = (names or {}).get(bone) or f"the {bone} mesh"
+                raise UserError(paths.get(bone) if names is None else None,
+                                chain.fused_message(where, reports[bone]["signed_volume_mm3"], length,
+                                                    reports[bone]["connected_components"], evidence))
+    if missing:
+        have = ", ".join(bones) or "no bone"
+        cause = (f"; if it is inside another segment, {chain.REMEDY}" if names else
+                 "; name its file <bone>.<suffix> (e.g. stapes.stl) or in [bones] of specimen.toml")
+        raise UserError(chain_of, f"{missing} (the specimen has {have}){cause}")
+
+
 def run(bone_paths, out_dir, units="mm", density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"], check_size=True, extra_inputs=(), species=None,
-        merge_tolerance=None):
+        merge_tolerance=None, chain_of=None):
     """Ingest bones into ``out_dir`` (written atomically with a manifest).
 
     Parameters
@@ -136,6 +183,9 @@ def run(bone_paths, out_dir, units="mm", density_mg_mm3=DEFAULTS["massprops"]["d
         Corners on open edges closer than this fraction of the bounding-box
         diagonal are merged when the exact merge leaves a bone open (default
         :data:`pipeline.mesh.formats.MERGE_TOLERANCE`).
+    chain_of : path, optional
+        A specimen's ``specimen.toml``: refuse bones that cannot make the
+        model (:func:`check_chain`); None (files given one by one): any bones.
 
     Returns
     -------
@@ -151,11 +201,12 @@ def run(bone_paths, out_dir, units="mm", density_mg_mm3=DEFAULTS["massprops"]["d
         reports[bone] = bone_report
     return write_bones(bones, reports, out_dir, units, density_mg_mm3, check_size, species, bone_paths,
                        inputs=[*extra_inputs, *bone_paths.values()],
-                       extra_parameters={"merge_tolerance": merge_tolerance})
+                       extra_parameters={"merge_tolerance": merge_tolerance},
+                       chain_of=chain_of)
 
 
 def write_bones(bones, reports, out_dir, units, density_mg_mm3, check_size, species, paths, inputs,
-                units_in_file=None, extra_document=None, extra_parameters=None):
+                units_in_file=None, extra_document=None, extra_parameters=None, chain_of=None, names=None):
     """Check the chain's sizes, then write stage 01: ``<bone>.stl`` (mm), ``report.json``, ``massprops.json``.
 
     Parameters
@@ -173,9 +224,17 @@ def write_bones(bones, reports, out_dir, units, density_mg_mm3, check_size, spec
         Files the result depends on, for the manifest.
     units_in_file, extra_document, extra_parameters
         Recorded as given (the segmentation route's file and labels).
+    chain_of : path, optional
+        A specimen's ``specimen.toml`` (or file): the bones must make the
+        model's chain (:func:`check_chain`), and a missing bone is named
+        against it. None: any bones (files given one by one).
+    names : dict, optional
+        Bone -> how a message names its source (``"segment 'Bones' of
+        x.seg.nrrd"``); default the file in ``paths``.
     """
     if not density_mg_mm3 > 0:
         raise UserError("--density", f"density must be positive, got {density_mg_mm3} mg/mm^3")
+    check_chain(bones, reports, species, paths, names, chain_of, check_size)
     if check_size:
         for bone, length in check_sizes(bones, units, species, paths).items():
             reports[bone]["length_mm"] = length
@@ -227,7 +286,7 @@ def run_specimen(specimen, out_root="outputs", units=None, density_mg_mm3=None, 
         bone_paths, out_dir, units=units or specimen.mesh_units,
         density_mg_mm3=density,
         check_size=check_size, extra_inputs=[specimen.toml_path], species=specimen.settings["species"],
-        merge_tolerance=merge_tolerance,
+        merge_tolerance=merge_tolerance, chain_of=specimen.toml_path,
     )
 
 
@@ -269,9 +328,14 @@ def ingest_segmentation(specimen, out_dir, units=None, density_mg_mm3=DEFAULTS["
                          "format": record["format"], "units_in_file": record["units_in_file"],
                          **mesh_report(vertices_mm, faces)}
     where = {bone: f"{path} (bone {bone}, label {record['labels'][bone]['label']})" for bone in surfaces}
+    file = Path(path).name
+    names = {bone: (f"segment {choice['segment']!r} of {file}" if choice["segment"] else
+                    f"label {choice['label']} of {file}") + f" (taken as the {bone})"
+             for bone, choice in record["labels"].items()}
     # The surfaces are in mm already (the header's units were applied): checked as mm.
     return write_bones(
         surfaces, reports, out_dir, "mm", density_mg_mm3, check_size, specimen.settings["species"], where,
+        chain_of=specimen.toml_path, names=names,
         inputs=[specimen.toml_path, path], units_in_file=record["units_in_file"],
         extra_document={"segmentation": record},
         extra_parameters={"segmentation": record["file"],
