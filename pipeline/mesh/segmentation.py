@@ -484,7 +484,10 @@ def _from_table(volume, labels, toml_path):
         if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
             raise UserError(toml_path, f"{key} must be a positive integer label value, got {value!r}")
         if value in owner:
-            raise UserError(toml_path, f"{key} = {value}: two bones on one label (labels.{owner[value]} = {value})")
+            from ..anatomy.chain import REMEDY
+
+            raise UserError(toml_path, f"{key} = {value}: two bones on one label (labels.{owner[value]} = {value}); "
+                                       f"if the label holds both bones, {REMEDY}")
         owner[value] = bone
         if volume.kind == "seg.nrrd":
             named = [s for s in volume.segments if s["label"] == value]
@@ -530,10 +533,22 @@ def _from_names(volume):
                                          f"({taken[key]} and {bone})")
         taken[key] = bone
     if not chosen:
+        chain = next((s for s in volume.segments if names_several_bones(s["name"])), None)
+        if chain is not None:
+            from ..anatomy.chain import REMEDY
+
+            raise UserError(volume.path, f"segment {chain['name']!r} ({chain['field']}_Name) looks like several "
+                                         f"bones in one segment: {REMEDY}, one segment each")
         names = ", ".join(repr(s["name"]) for s in volume.segments) or "none"
         raise UserError(volume.path, f"no segment is named malleus, incus, mic or stapes (segments: {names}): "
                                      "rename them or add a [labels] table to specimen.toml")
     return chosen, ignored
+
+
+def names_several_bones(name):
+    """True when a segment's name says it holds several ossicles (``"Ossicles"``, ``"chain"``, ``"malleus+incus"``)."""
+    words = name.casefold()
+    return "ossic" in words or "chain" in words or sum(bone in words for bone in ("malleus", "incus", "stapes")) > 1
 
 
 def _present(volume, limit=12):
