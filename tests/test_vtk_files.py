@@ -134,7 +134,7 @@ def test_slicer_files_of_the_stapes_give_the_stl_mass_properties(tmp_path, stape
     got = massprops.mass_properties(mesh.vertices_mm, mesh.faces, 2.2)
     if variant == "vtk-4.2-ascii":
         # VTK's legacy ASCII writer prints 6 significant digits (%g), so does Slicer's uncompressed .vtk:
-        # corners within 5e-7 of their size, mass properties within 1e-5 (measured 2026-12-21).
+        # corners within 5e-6 of their size (measured 4.9e-6), mass properties within 1e-5 (measured 7e-7).
         np.testing.assert_allclose(mesh.vertices_mm, vertices, rtol=5e-6, atol=0)
         assert_same_mass_properties(got, want, rtol=1e-5)
     else:
