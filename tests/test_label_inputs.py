@@ -203,3 +203,20 @@ def test_the_real_bones_are_not_fused(openear_meshes):
     assert chain.fused_evidence("stapes", 2.315, 4.1, "human") is None
     assert chain.fused_evidence("stapes", 2.6, 4.1, "human") is not None
     assert chain.fused_evidence("stapes", 1e6, 100.0, "human") is None  # a unit error: the unit check's to say
+
+
+def test_a_guinea_pig_chain_in_the_wrong_units_gets_the_unit_message_not_fused(cli, tmp_path, openear_meshes):
+    """Without volumes, the guinea pig's fused evidence is length: a chain 10 times too long in every bone is
+    a unit error (the unit check names the unit), not three fused bones."""
+    from pipeline.anatomy.landmarks import bone_length_mm
+    from pipeline.core.units import reference_length
+
+    root = tmp_path / "gp"
+    root.mkdir()
+    for bone, (vertices, faces) in openear_meshes.items():
+        # each human bone scaled to its guinea-pig reference length in mm, declared cm
+        scale = reference_length(bone, "guinea-pig")[0] / bone_length_mm(vertices)
+        write_stl(root / f"{bone}.stl", vertices * scale, faces)
+    (root / "specimen.toml").write_text('species = "guinea-pig"\nmesh_units = "cm"\n')
+    one_line_error(cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"), "probably mm")
+    assert not (tmp_path / "out").exists()

@@ -22,8 +22,9 @@ Segment Editor, with "Islands" where the bones are separate pieces, with
 Stage 01 uses the evidence only where the file is refused anyway (an
 incomplete chain, or a bone longer than its species' plausible range), to
 say what is wrong; it never refuses a chain that would pass without it. A
-length beyond :data:`pipeline.core.units.BONE_EXTENT_LIMITS_MM` is a unit
-error, not a fusion, and is left to the unit check.
+length beyond :data:`pipeline.core.units.BONE_EXTENT_LIMITS_MM`, or a chain
+whose other bones do not fit the stated units either, is a unit error, not
+a fusion, and is left to the unit check.
 """
 
 import numpy as np
@@ -118,6 +119,12 @@ def longer_than_plausible(bone, length_mm, species):
     """True when a bone is longer than the unit check accepts (twice its species' reference length)."""
     reference = reference_length(bone, species)
     return reference is not None and length_mm > PLAUSIBLE_FACTOR * reference[0]
+
+
+def shorter_than_plausible(bone, length_mm, species):
+    """True when a bone is shorter than the unit check accepts (half its species' reference length)."""
+    reference = reference_length(bone, species)
+    return reference is not None and length_mm < reference[0] / PLAUSIBLE_FACTOR
 
 
 def fused_message(where, volume_mm3, length_mm, pieces, evidence):

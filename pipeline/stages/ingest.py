@@ -144,10 +144,14 @@ def check_chain(bones, reports, species_name, paths, names=None, chain_of=None, 
     missing = chain.missing_bones(bones) if chain_of is not None else None
     species_name = species_name or "human"
     if check_size:
-        for bone, (vertices_mm, _) in bones.items():
-            length = bone_length_mm(vertices_mm)
+        lengths = {bone: bone_length_mm(vertices_mm) for bone, (vertices_mm, _) in bones.items()}
+        for bone, length in lengths.items():
             evidence = chain.fused_evidence(bone, reports[bone]["signed_volume_mm3"], length, species_name)
-            if evidence and (missing or chain.longer_than_plausible(bone, length, species_name)):
+            # Where the other bones do not fit the stated units either, the units are wrong: the unit check says so.
+            others_fit = all(not chain.longer_than_plausible(other, other_length, species_name)
+                             and not chain.shorter_than_plausible(other, other_length, species_name)
+                             for other, other_length in lengths.items() if other != bone)
+            if evidence and others_fit and (missing or chain.longer_than_plausible(bone, length, species_name)):
                 where = (names or {}).get(bone) or f"the {bone} mesh"
                 raise UserError(paths.get(bone) if names is None else None,
                                 chain.fused_message(where, reports[bone]["signed_volume_mm3"], length,
