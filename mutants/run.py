@@ -52,6 +52,15 @@ MUTANTS = [
      ["tests/test_files.py"]),
     ("non-finite JSON constants accepted", "pipeline/core/files.py", "parse_constant=_refuse_constant", "",
      ["tests/test_files.py"]),
+    ("Slicer's SPACE=RAS models left in RAS", "pipeline/mesh/vtk_files.py", "points = points * LPS_FROM_RAS",
+     "points = points", ["tests/test_vtk_files.py"]),
+    ("triangle strips not alternated", "pipeline/mesh/vtk_files.py", "odd = (j % 2).astype(bool)",
+     "odd = np.zeros(len(j), dtype=bool)", ["tests/test_vtk_files.py"]),
+    ("fused chain passes ingest", "pipeline/stages/ingest.py",
+     "    check_chain(bones, reports, species, paths, names, chain_of, check_size)\n", "",
+     ["tests/test_label_inputs.py"]),
+    ("float label maps not rounded", "pipeline/mesh/segmentation.py", "LABEL_ROUNDING_TOLERANCE = 1e-3",
+     "LABEL_ROUNDING_TOLERANCE = 0.0", ["tests/test_label_inputs.py"]),
 ]
 
 
