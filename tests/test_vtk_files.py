@@ -347,3 +347,23 @@ def test_specimen_of_three_vtk_models_ingests_to_the_stl_specimen_bytes(cli, tmp
     assert {b: r["format"] for b, r in report.items()} == {"malleus": "vtk", "incus": "vtk", "stapes": "vtp"}
     assert report["incus"]["coordinate_system"] == "RAS (SPACE=RAS), turned to LPS"
     assert report["malleus"]["coordinate_system"] == "LPS (SPACE=LPS)"
+
+
+@pytest.mark.parametrize("binary", [True, False], ids=["binary", "ascii"])
+def test_an_stl_with_slicers_space_ras_tag_is_turned_to_lps(tmp_path, stapes, binary):
+    """Slicer's STL export writes the same tag into the header (binary) or the solid line (ASCII)."""
+    from vtkmodules.vtkIOGeometry import vtkSTLWriter
+
+    vertices, faces, want = stapes
+    for space, stored in (("RAS", vertices * RAS), ("LPS", vertices)):
+        writer = vtkSTLWriter()
+        writer.SetInputData(polydata(stored, faces))
+        writer.SetFileType(2 if binary else 1)
+        writer.SetHeader(f"3D Slicer output. SPACE={space}")
+        writer.SetFileName(str(tmp_path / f"{space}.stl"))
+        assert writer.Write() == 1
+        mesh = formats.read_mesh_file(tmp_path / f"{space}.stl")
+        assert mesh.coordinate_system == ("RAS (SPACE=RAS), turned to LPS" if space == "RAS" else "LPS (SPACE=LPS)")
+        got = massprops.mass_properties(mesh.vertices_mm, mesh.faces, 2.2)
+        assert_same_mass_properties(got, want, rtol=1e-9 if binary else 1e-5)
+    assert formats.read_mesh_file(SAMPLE / "stapes.stl").coordinate_system is None  # untagged: LPS, as before

@@ -80,9 +80,10 @@ class MeshFile(NamedTuple):
     unreferenced_vertices : int
         Vertices of the file that no triangle uses, left out (0 for STL).
     coordinate_system : str or None
-        What a VTK file says of its coordinates and what was done
-        (:func:`pipeline.mesh.vtk_files.read_vtk_triangles`); None for the
-        other formats, which are taken as LPS without a word.
+        What a VTK file (:func:`pipeline.mesh.vtk_files.read_vtk_triangles`)
+        or an STL file with 3D Slicer's ``SPACE=`` tag
+        (:func:`stl_coordinate_system`) says of its coordinates and what was
+        done; None for the other formats and untagged STL, taken as LPS.
     """
 
     vertices_mm: np.ndarray
@@ -136,6 +137,7 @@ def read_mesh_file(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
     if kind == "stl":
         triangles, fmt = stl.read_stl(path)
         unreferenced = 0
+        triangles, space = stl_coordinate_system(path, triangles)
     elif kind in VTK_FORMATS:
         from .vtk_files import read_vtk_triangles
 
@@ -154,6 +156,31 @@ def read_mesh_file(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
         tolerance_mm = merge_tolerance * bounding_box_diagonal(vertices) * factor
         vertices, faces, merged = merge_close_vertices(vertices, faces, tolerance_mm / factor)
     return MeshFile(vertices * factor, faces, fmt, used, tolerance_mm, merged, unreferenced, space)
+
+
+def stl_coordinate_system(path, triangles):
+    """An STL's triangles in LPS, by 3D Slicer's ``SPACE=`` tag in its header, and what was done.
+
+    Slicer writes ``3D Slicer output. SPACE=RAS`` (or ``LPS``) into the
+    80-byte header of a binary STL and the ``solid`` line of an ASCII one
+    (:func:`pipeline.mesh.vtk_files.coordinate_system`). A RAS file is turned
+    to LPS (x and y negated: a rotation, the winding is kept); a file that
+    states nothing is LPS, as before, and is not remarked on (None).
+
+    Returns
+    -------
+    triangles : (n, 3, 3) float64
+    space : str or None
+        ``"RAS (SPACE=RAS), turned to LPS"``, ``"LPS (SPACE=LPS)"`` or None.
+    """
+    from .vtk_files import LPS_FROM_RAS, coordinate_system
+
+    with open(path, "rb") as handle:
+        head = handle.read(84)
+    stated = coordinate_system(head[:80].split(b"\n")[0].decode("latin-1"))
+    if stated == "RAS":
+        return triangles * LPS_FROM_RAS, "RAS (SPACE=RAS), turned to LPS"
+    return triangles, ("LPS (SPACE=LPS)" if stated == "LPS" else None)
 
 
 def check_merge_tolerance(value, source="--merge-tolerance"):
