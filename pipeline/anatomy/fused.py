@@ -31,13 +31,14 @@ import numpy as np
 
 from ..core import species as species_tables
 from ..core.units import BONE_EXTENT_LIMITS_MM, PLAUSIBLE_FACTOR, reference_length
+from ..mesh import segmentation
 
 #: A bone beyond its species' mean by this many SD (and :data:`FUSED_FACTOR` times the mean) holds more.
 FUSED_SD = 4.0
 #: ... and beyond this many times the mean (volume; or the reference length where no volume is known).
 FUSED_FACTOR = 2.0
 #: What the user does about a fused segment.
-REMEDY = "split it in 3D Slicer's Segment Editor ('Islands' or 'Scissors') into malleus, incus and stapes"
+REMEDY = segmentation.REMEDY
 
 
 def missing_bones(bones):

@@ -63,7 +63,11 @@ from ..core.errors import UserError, warn
 from ..core.specimen import BONE_NAMES
 from ..core.units import mm_per_unit, normalize_units
 
+#: What to do with a segment that holds several bones (here and in :mod:`pipeline.anatomy.fused`).
+REMEDY = "split it in 3D Slicer's Segment Editor ('Islands' or 'Scissors') into malleus, incus and stapes"
+
 #: File name endings read, and the reader of each.
+
 SUFFIXES = {".seg.nrrd": "nrrd", ".nrrd": "nrrd", ".nhdr": "nrrd", ".nii.gz": "nifti", ".nii": "nifti"}
 
 #: Physical space of a NRRD file -> the 3x3 matrix that takes its coordinates to LPS.
@@ -484,8 +488,6 @@ def _from_table(volume, labels, toml_path):
         if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
             raise UserError(toml_path, f"{key} must be a positive integer label value, got {value!r}")
         if value in owner:
-            from ..anatomy.fused import REMEDY
-
             raise UserError(toml_path, f"{key} = {value}: two bones on one label (labels.{owner[value]} = {value}); "
                                        f"if the label holds both bones, {REMEDY}")
         owner[value] = bone
@@ -535,8 +537,6 @@ def _from_names(volume):
     if not chosen:
         chain = next((s for s in volume.segments if names_several_bones(s["name"])), None)
         if chain is not None:
-            from ..anatomy.fused import REMEDY
-
             raise UserError(volume.path, f"segment {chain['name']!r} ({chain['field']}_Name) looks like several "
                                          f"bones in one segment: {REMEDY}, one segment each")
         names = ", ".join(repr(s["name"]) for s in volume.segments) or "none"

@@ -158,7 +158,7 @@ def check_chain(bones, reports, species_name, paths, names=None, chain_of=None, 
                                                     reports[bone]["connected_components"], evidence))
     if missing:
         have = ", ".join(bones) or "no bone"
-        cause = (f"; if it is inside another segment, {chain.REMEDY}" if names else
+        cause = (f"; if it is inside another segment, {fused.REMEDY}" if names else
                  "; name its file <bone>.<suffix> (e.g. stapes.stl) or in [bones] of specimen.toml")
         raise UserError(chain_of, f"{missing} (the specimen has {have}){cause}")
 
