@@ -62,7 +62,9 @@ def openear_scene():
     root = REPO / "raw_ct" / "openear-alpha"
     meshes = {bone: load_mesh(root / f"{bone}.stl")[:2] for bone in ("malleus", "incus", "stapes")}
     points = markups.read_landmarks(root / "landmarks.mrk.json")
-    origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"])
+    from pipeline.anatomy import landmark_rules
+
+    origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"], landmark_rules.stapes_head(meshes)[0])
     records = {bone: body_kernels.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
                for bone, (v, f) in meshes.items()}
     bodies = {name: body_kernels.model_input_body(body_kernels.to_si(body))

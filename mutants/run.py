@@ -50,6 +50,8 @@ MUTANTS = [
      ["tests/test_meshes.py"]),
     ("output folder guard off", "pipeline/core/files.py", "    check_output_folder(final_dir, inputs)\n", "",
      ["tests/test_files.py"]),
+    ("largest flat end face chooses the footplate again", "pipeline/anatomy/frame.py", "CONE_DEGREES = 30.0",
+     "CONE_DEGREES = 180.0", ["tests/test_anatomy_chain.py"]),
     ("non-finite JSON constants accepted", "pipeline/core/files.py", "parse_constant=_refuse_constant", "",
      ["tests/test_files.py"]),
 ]

@@ -15,7 +15,7 @@ from pipeline.dynamics.response import frequency_response, output_rows
 from pipeline.dynamics.summary import modal_summary
 from pipeline.stages import model
 from pipeline.dynamics import bodies as body_kernels
-from pipeline.anatomy import earside, frame, markups
+from pipeline.anatomy import earside, frame, landmark_rules, markups
 from pipeline.mesh import massprops
 from pipeline.core import seed, specimen
 from pipeline.mesh.stl import load_mesh
@@ -46,7 +46,7 @@ def moved(meshes, points, mirror, rotation, shift):
 
 def model_input_of(meshes, points, **model_settings):
     """Stages 05-06 on homogeneous bones: frame from the stapes, bodies, markers, the chain's model input."""
-    origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"])
+    origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"], landmark_rules.stapes_head(meshes)[0])
     records = {bone: body_kernels.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
                for bone, (v, f) in meshes.items()}
     bodies = {name: body_kernels.model_input_body(body_kernels.to_si(body))
@@ -158,7 +158,7 @@ def test_a_stated_side_that_disagrees_with_the_landmarks_is_warned(openear, caps
 def test_the_seed_side_evidence_reproduces_from_the_openear_eardrum(openear):
     """pipeline/anatomy/earside.py reads the seed's tables as a right ear's; the two leanings it rests on, recomputed."""
     meshes, points = openear
-    origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"])
+    origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"], landmark_rules.stapes_head(meshes)[0])
     tm_vertices = load_mesh(SAMPLE / "tympanic_membrane.stl")[0]
     model_tm = frame.to_model(tm_vertices, origin, rotation)
     _, vectors = np.linalg.eigh(np.cov((model_tm - model_tm.mean(axis=0)).T))

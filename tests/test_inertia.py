@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.anatomy import frame
+from pipeline.anatomy import frame, landmark_rules
 from pipeline.stages import inertia
 from pipeline.dynamics import bodies as body_kernels
 from pipeline.mesh import massprops
@@ -30,12 +30,22 @@ def synthetic_stapes(rotation, shift):
     return vertices, np.asarray(union.faces, dtype=np.int64)
 
 
+def synthetic_head(rotation, shift):
+    """The head end of :func:`synthetic_stapes`'s post (where an incus would touch it)."""
+    return rotation @ np.array([0.0, -0.3 - 2.5 + 0.01, 0.0]) + shift
+
+
+def openear_head():
+    meshes = {bone: load_mesh(SAMPLE / f"{bone}.stl")[:2] for bone in ("incus", "stapes")}
+    return landmark_rules.stapes_head(meshes)[0]
+
+
 def test_frame_recovers_footplate_axes_and_centre():
     rng = np.random.default_rng(3)
     rotation = random_rotation(rng)
     shift = np.array([4.0, -2.0, 7.5])
     vertices, faces = synthetic_stapes(rotation, shift)
-    origin, rows, info = frame.stapes_frame(vertices, faces)
+    origin, rows, info = frame.stapes_frame(vertices, faces, synthetic_head(rotation, shift))
     np.testing.assert_allclose(origin, shift, atol=1e-9)
     assert rows[1] @ rotation[:, 1] == pytest.approx(1.0, abs=1e-12)  # y: head -> footplate
     assert abs(rows[0] @ rotation[:, 0]) == pytest.approx(1.0, abs=1e-12)  # x: long axis (sign by convention)
@@ -47,7 +57,7 @@ def test_frame_recovers_footplate_axes_and_centre():
 
 def test_frame_of_real_stapes_puts_head_below_the_footplate():
     vertices, faces, _ = load_mesh(SAMPLE / "stapes.stl")
-    origin, rows, _ = frame.stapes_frame(vertices, faces)
+    origin, rows, _ = frame.stapes_frame(vertices, faces, openear_head())
     model = frame.to_model(vertices, origin, rows)
     # The footplate is the top in y; the head is 3-4 mm below; the plate is longer in x than in z.
     assert model[:, 1].max() < 0.2 and model[:, 1].min() < -3.0
@@ -103,7 +113,7 @@ def test_frame_survives_stair_steps():
     vertices, faces = synthetic_stapes(rotation, np.zeros(3))
     occupancy, origin_mm = voxels.voxelize(vertices, faces, 0.02)
     ct_vertices, ct_faces = voxels.surface_from_voxels(occupancy, origin_mm, 0.02)
-    origin, rows, _ = frame.stapes_frame(ct_vertices, ct_faces)
+    origin, rows, _ = frame.stapes_frame(ct_vertices, ct_faces, synthetic_head(rotation, np.zeros(3)))
     assert np.degrees(np.arccos(rows[1] @ rotation[:, 1])) < 2.0
     assert np.degrees(np.arccos(abs(rows[0] @ rotation[:, 0]))) < 2.0
     assert np.linalg.norm(origin) < 0.03  # mm, the voxel size and a half
@@ -161,12 +171,14 @@ def test_stage_05_on_openear_alpha(cli, tmp_path):
 def test_frame_of_a_real_stapes_does_not_depend_on_how_it_lies():
     """The footplate fit is a fixed-point iteration; where it cycles, the answer must not depend on the entry point."""
     vertices, faces, _ = load_mesh(SAMPLE / "stapes.stl")
-    origin, rows, _ = frame.stapes_frame(vertices, faces)
+    head = openear_head()
+    origin, rows, _ = frame.stapes_frame(vertices, faces, head)
     rng = np.random.default_rng(5)
     for k in range(4):
         rotation = random_rotation(rng) @ (np.diag([-1.0, 1, 1]) if k % 2 else np.eye(3))
         moved = vertices @ rotation.T + rng.normal(size=3)
-        o, r, _ = frame.stapes_frame(moved, faces[:, ::-1] if k % 2 else faces)
+        shift = moved.mean(axis=0) - vertices.mean(axis=0) @ rotation.T
+        o, r, _ = frame.stapes_frame(moved, faces[:, ::-1] if k % 2 else faces, rotation @ head + shift)
         np.testing.assert_allclose(rotation.T @ r[1], rows[1], atol=1e-9)
         np.testing.assert_allclose(rotation.T @ (o - (moved.mean(axis=0) - vertices.mean(axis=0) @ rotation.T)),
                                    origin, atol=1e-9)

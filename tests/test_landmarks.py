@@ -9,6 +9,7 @@ import pytest
 from pipeline.anatomy import landmarks as lm, markups
 from pipeline.core.errors import UserError
 from pipeline.anatomy.frame import stapes_frame
+from pipeline.anatomy.landmark_rules import stapes_head
 from pipeline.mesh.distance import closest_points_on_mesh
 from pipeline.mesh.stl import load_mesh
 
@@ -247,7 +248,7 @@ def test_openear_landmarks_on_their_bones(openear):
     # The joint touches both bones.
     for bone in ("incus", "stapes"):
         assert closest_points_on_mesh(points["KAS"], *meshes[bone])[1] <= 0.05, bone
-    origin, _, _ = stapes_frame(*meshes["stapes"])
+    origin, _, _ = stapes_frame(*meshes["stapes"], stapes_head(meshes)[0])
     assert np.linalg.norm(points["KAR"] - origin) <= 0.05
 
 
@@ -256,7 +257,7 @@ def test_openear_lever_ratio_and_anatomy(openear):
     ratio = lm.lever_ratio(points)
     assert math.isfinite(ratio["ratio"]) and ratio["ratio"] > 0
     assert ratio["L1_mm"] > ratio["L2_mm"] > 0  # the umbo is farther from the hinge than the incus tip
-    origin, rotation, _ = stapes_frame(*meshes["stapes"])
+    origin, rotation, _ = stapes_frame(*meshes["stapes"], stapes_head(meshes)[0])
     model = {label: (xyz - origin) @ rotation.T for label, xyz in points.items()}
     # Model y points from the stapes head into the vestibule: everything but
     # the footplate centre lies lateral of it (y < 0), the umbo lowest along the malleus.

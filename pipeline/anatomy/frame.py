@@ -1,24 +1,32 @@
-"""The model frame of docs/design.md (seed section 4.1), found from the stapes mesh.
+"""The model frame of docs/design.md (seed section 4.1), found from the stapes and the incus, or from hand landmarks.
 
 y is the piston direction: the normal of the footplate, pointing from the
 stapes head to the footplate (into the vestibule); x is the long axis of the
 footplate; z = x cross y; the origin is the footplate centre (landmark KAR).
 
-Without landmarks the footplate is found as the largest flat face of the
-stapes at one of its ends: for candidate directions d on a Fibonacci sphere,
-the area of the faces whose normal lies within :data:`FLAT_DEGREES` of d and
-which lie within :data:`PLATE_DEPTH_FRACTION` of the stapes' length of the
-bone's extreme along d (a fraction, so that a guinea-pig stapes of 1.4 mm is
-treated as a human one of 3.5 mm); the
-best d is then refined by fitting a plane to those faces (the vestibular
-surface of the footplate). The stapes head lies at
-the other end, so that normal points from the head to the footplate: it is
-y. The footplate centre is the area-weighted centroid of those faces, and x
-its principal long axis in the plane, with its sign chosen so that the
-largest component of x in the mesh axes is positive (a mesh carries no
-anterior/posterior label): that is :func:`stapes_frame`. The landmark KH5
-decides the sense (:func:`orient_by_landmarks`); :func:`model_frame` is the two
-together, the model frame stage 05 writes.
+From the meshes (:func:`stapes_frame`): the stapes head is where the stapes
+meets the incus, the footplate the stapes end away from it
+(:mod:`pipeline.anatomy.chain`); the head -> far-end direction is the
+piston axis' first estimate. The footplate's vestibular surface is then the
+largest flat end face **within** :data:`CONE_DEGREES` of that direction (for
+candidate directions d of a Fibonacci grid inside the cone, the area of the
+faces whose normal lies within :data:`FLAT_DEGREES` of d and which lie within
+:data:`PLATE_DEPTH_FRACTION` of the stapes' length of the bone's extreme
+along d), refined by fitting a plane to those faces. The plane's normal is y:
+the fit refines the direction, it never chooses the end (on real stapes the
+largest flat face at an end is often the flat side of the crura ring, 90
+degrees off). Where no plate is found inside the cone, y is the head ->
+far-end direction and the frame says so. The footplate centre is the
+area-weighted centroid of the plate's faces, and x its principal long axis in
+the plane, with its sign chosen so that the largest component of x in the
+mesh axes is positive (a mesh carries no anterior/posterior label). The
+landmark KH5 decides the sense (:func:`orient_by_landmarks`);
+:func:`model_frame` is the two together.
+
+From hand landmarks (:func:`hand_frame`): origin KAR, y from KAS (the
+stapes head at the incudostapedial joint) to KAR, x the anterior direction
+KA1 -> KH5 made perpendicular to y: the points fully set the frame, so
+moving KAR, KAS, KH5 or KA1 in 3D Slicer moves it (docs/landmarks.md).
 
 A frame is returned as ``origin_mm`` (3,) and ``rotation`` (3, 3) whose rows
 are x, y, z in mesh coordinates, so ``model = (mesh - origin) @ rotation.T``.
@@ -38,16 +46,14 @@ FLAT_DEGREES = 40.0
 #: 3.8 mm human stapes it was chosen on.
 PLATE_DEPTH_FRACTION = 0.066
 
-#: Directions of the fine Fibonacci grid of the footplate search (2.4 degrees apart at most).
+#: Directions of the Fibonacci grid of the footplate search (2.4 degrees apart at most; about 270 inside the cone).
 N_DIRECTIONS = 4000
 
-#: The coarse grid scored first (:func:`_largest_end_face`), the share of its
-#: best score that makes a coarse direction a candidate, and the radius of
-#: the fine grid's search around each candidate (beyond the coarse grid's
-#: covering radius of 7.7 degrees).
-N_COARSE = 400
-CANDIDATE_FRACTION = 0.7
-REFINE_DEGREES = 12.0
+#: The footplate plane is searched, and its fitted normal accepted, within this
+#: angle of the head -> far-end axis (the piston axis' first estimate): the
+#: stapes' long axis and its footplate normal differ by a few degrees in a
+#: human ear, the flat side of the crura ring by 90.
+CONE_DEGREES = 30.0
 
 
 def fibonacci_directions(n=N_DIRECTIONS):
@@ -99,44 +105,51 @@ def plate_depth_mm(vertices_mm):
     return PLATE_DEPTH_FRACTION * bone_length_mm(vertices_mm)
 
 
-def footplate_normal(vertices_mm, faces, normals, depth_mm, n_refine=16):
+def footplate_normal(vertices_mm, faces, normals, depth_mm, around, n_refine=16, cone_degrees=None):
     """Unit normal of the footplate's vestibular surface (from the head to the footplate) and its faces.
 
-    The first guess, the direction of the largest end face, is refined by a
-    plane fitted to the positions of the footplate faces (the normal of least
-    area second moment), not by their normals: the normals of a stair-stepped
-    CT surface cluster on the voxel axes and diagonals whatever the plate's
-    tilt, its positions do not. The refinement is a fixed-point iteration on
-    the set of faces; where it cycles between sets (seen on a real stapes: two
-    sets whose fitted normals differ by 0.11 degrees, each selecting the
-    other), the plane is fitted to the union of the cycle's sets, so the
-    answer does not depend on where the iteration entered the cycle, i.e. on
-    how the mesh lies in its axes.
+    The first guess, the direction of the largest end face among the
+    directions within ``cone_degrees`` (:data:`CONE_DEGREES`) of ``around``
+    (the head -> footplate direction), is refined by a plane fitted to the
+    positions of the footplate faces (the normal of least area second
+    moment), not by their normals: the normals of a stair-stepped CT surface
+    cluster on the voxel axes and diagonals whatever the plate's tilt, its
+    positions do not. The refinement is a fixed-point iteration on the set of
+    faces; where it cycles between sets (seen on a real stapes: two sets
+    whose fitted normals differ by 0.11 degrees, each selecting the other),
+    the plane is fitted to the union of the cycle's sets, so the answer does
+    not depend on where the iteration entered the cycle, i.e. on how the mesh
+    lies in its axes.
 
     Returns
     -------
     direction : (3,) float
+        The fitted normal, or ``around`` where no plate was found or the fit
+        left the cone.
     plate : (n_faces,) bool
-        The faces the direction was fitted to.
+        The faces the direction was fitted to (none when it was not).
     """
+    cone = CONE_DEGREES if cone_degrees is None else cone_degrees
+    around = np.asarray(around, dtype=float) / np.linalg.norm(around)
     vertices = np.asarray(vertices_mm, dtype=float)
     faces = np.asarray(faces)
     _, areas, centroids = face_normals_areas(vertices, faces)
-    direction = _largest_end_face(vertices, normals, areas, centroids, depth_mm)
+    start = _largest_end_face(vertices, normals, areas, centroids, depth_mm, around, cone)
 
     def fitted_normal(mask, towards):
         _, _, scatter = area_moments(vertices[faces[mask]])
         _, vectors = np.linalg.eigh(scatter)
         return vectors[:, 0] if vectors[:, 0] @ towards > 0 else -vectors[:, 0]
 
-    start = direction
-
     def step(mask):
         return footplate_faces(vertices, faces, fitted_normal(mask, start), normals, depth_mm)
 
     plate = settle(footplate_faces(vertices, faces, start, normals, depth_mm), step, n_refine)
-    if plate.any():
-        direction = fitted_normal(plate, start)
+    if not plate.any():
+        return around, plate
+    direction = fitted_normal(plate, start)
+    if direction @ around < np.cos(np.radians(cone)):
+        return around, np.zeros(len(faces), dtype=bool)
     return direction, plate
 
 
@@ -201,35 +214,32 @@ def end_face_scores(vertices, normals, areas, centroids, depth_mm, directions, c
     return scores
 
 
-def _largest_end_face(vertices, normals, areas, centroids, depth_mm):
-    """The direction d of the :data:`N_DIRECTIONS` grid whose end face is largest, searched coarse to fine.
+def _largest_end_face(vertices, normals, areas, centroids, depth_mm, around, cone_degrees):
+    """The direction d of the :data:`N_DIRECTIONS` grid within ``cone_degrees`` of ``around`` whose end face is largest.
 
-    All :data:`N_COARSE` directions of a coarse Fibonacci grid are scored;
-    then only the directions of the fine grid within :data:`REFINE_DEGREES`
-    of a coarse one that scores at least :data:`CANDIDATE_FRACTION` of the
-    best. The fine grid's best direction lies within the coarse grid's
-    covering radius (7.7 degrees for 400) of some coarse direction; that one
-    is a candidate unless the score drops by more than 30 % over those few
-    degrees, which on the stapes meshes measured it never came near: of the
-    coarse directions within 12 degrees of the fine optimum, the best scored
-    the coarse maximum, on the OpenEar stapes, its CT-like copy (50k faces)
-    and the synthetic stapes of the tests (smooth and stair-stepped), each in
-    6 random poses (mirrored in half), and every pose gave the frame of the
-    full search bit for bit (``benchmarks/bench_frame.py``). About 700
-    directions are scored instead of 4,000: 5-6 times faster (3.7 s -> 0.6 s on
-    the 50k-face CT-like stapes).
+    ``around`` itself is scored too, so the cone is never empty. The end
+    faces near the far end of the stapes are the footplate's; the cone keeps
+    the flat sides of the crura ring and a flat head (90 degrees off) out.
     """
-    coarse = fibonacci_directions(N_COARSE)
-    coarse_scores = end_face_scores(vertices, normals, areas, centroids, depth_mm, coarse)
-    candidates = coarse[coarse_scores >= CANDIDATE_FRACTION * coarse_scores.max()]
     fine = fibonacci_directions()
-    near = np.flatnonzero((fine @ candidates.T).max(axis=1) >= np.cos(np.radians(REFINE_DEGREES)))
-    scores = end_face_scores(vertices, normals, areas, centroids, depth_mm, fine[near])
-    return fine[near[np.argmax(scores)]]
+    inside = fine[fine @ around >= np.cos(np.radians(cone_degrees))]
+    candidates = np.concatenate([around[None, :], inside])
+    scores = end_face_scores(vertices, normals, areas, centroids, depth_mm, candidates)
+    return candidates[int(np.argmax(scores))]
 
 
-def stapes_frame(vertices_mm, faces, path=None):
-    """Model frame from a stapes mesh.
+def stapes_frame(vertices_mm, faces, head_mm, path=None):
+    """Model frame from a stapes mesh and its head (the incudostapedial joint).
+
+    Parameters
+    ----------
+    vertices_mm, faces : array_like
+        The stapes mesh (mm).
+    head_mm : (3,) array_like
+        The stapes head: where it meets the incus
+        (:func:`pipeline.anatomy.chain.contact_centre`).
+    path : optional
+        Named in errors.
 
     Returns
     -------
@@ -240,13 +250,34 @@ def stapes_frame(vertices_mm, faces, path=None):
     info : dict
         ``footplate_area_mm2``, ``footplate_length_mm`` and ``_width_mm``
         (extents along x and z), ``plane_rms_mm`` (RMS distance of the
-        plate's faces from the fitted plane: how flat it is), ``method``.
+        plate's faces from the fitted plane: how flat it is), ``method``,
+        and the independent estimates: ``head_mm``, ``far_centroid_mm`` (the
+        far-end slab's centroid), ``axis_head_to_far`` (unit),
+        ``plate_normal_found`` (False: y is the head -> far direction),
+        ``piston_axis_estimates_deg`` (plate normal to head -> far),
+        ``footplate_centre_estimates_mm`` (plate centroid to the far-end
+        centroid, perpendicular to y), ``x_line_estimates_deg`` (the plate's
+        long axis to the far-end slab's, as lines), ``far_end_last_step_deg``.
     """
-    normals = smoothed_normals(vertices_mm, faces)
-    y, plate = footplate_normal(vertices_mm, faces, normals, plate_depth_mm(vertices_mm))
+    from . import chain
+    from .landmarks import bone_length_mm
+
+    vertices = np.asarray(vertices_mm, dtype=float)
+    faces = np.asarray(faces)
+    length = bone_length_mm(vertices)
+    head = np.asarray(head_mm, dtype=float)
+    far_centre, axis, slab, last_step = chain.far_end(vertices, faces, head, length)
+    normals = smoothed_normals(vertices, faces)
+    y, plate = footplate_normal(vertices, faces, normals, plate_depth_mm(vertices), axis)
+    found = bool(plate.any())
+    if not found:
+        plate = slab  # the far end stands in for the plate: its centre and long axis, y the head -> far axis
     if not plate.any():
-        raise UserError(path, "no flat footplate surface found on the stapes mesh")
-    area, origin, scatter = area_moments(np.asarray(vertices_mm, dtype=float)[np.asarray(faces)[plate]])
+        raise UserError(path, "no footplate found at the stapes end away from the incus")
+    area, origin, scatter = area_moments(vertices[faces[plate]])
+    if not found:
+        # The slab's centroid lies inside the plate; its vestibular face is the slab's extreme along y.
+        origin = origin + ((vertices - origin) @ y).max() * y
     in_plane = scatter - np.outer(scatter @ y, y) - np.outer(y, y @ scatter)
     _, vectors = np.linalg.eigh(in_plane)
     x = vectors[:, -1] - (vectors[:, -1] @ y) * y
@@ -255,15 +286,28 @@ def stapes_frame(vertices_mm, faces, path=None):
         x = -x
     z = np.cross(x, y)
     rotation = np.stack([x, y, z])
-    plate_vertices = np.asarray(vertices_mm)[np.unique(np.asarray(faces)[plate])] - origin
+    plate_vertices = vertices[np.unique(faces[plate])] - origin
     # RMS distance of the plate's faces from their fitted plane: sqrt(least area moment / area).
     plane_rms = float(np.sqrt(max(np.linalg.eigvalsh(scatter)[0], 0.0) / area))
+    apart = far_centre - origin
+    slab_x = chain.in_plane_long_axis(vertices, faces, slab, y)
     info = {
-        "method": "footplate from the stapes mesh (largest flat end face)",
-        "footplate_area_mm2": float(area),
-        "plane_rms_mm": plane_rms,
+        "method": ("footplate at the stapes end away from the incus; its plane within "
+                   f"{CONE_DEGREES:g} degrees of the head -> far-end axis" if found else
+                   "footplate at the stapes end away from the incus; no flat plate within "
+                   f"{CONE_DEGREES:g} degrees of the head -> far-end axis: y is that axis"),
+        "footplate_area_mm2": float(area) if found else None,
+        "plane_rms_mm": plane_rms if found else None,
         "footplate_length_mm": float(np.ptp(plate_vertices @ x)),
         "footplate_width_mm": float(np.ptp(plate_vertices @ z)),
+        "plate_normal_found": found,
+        "head_mm": head.tolist(),
+        "far_centroid_mm": far_centre.tolist(),
+        "axis_head_to_far": axis.tolist(),
+        "piston_axis_estimates_deg": float(np.degrees(np.arccos(np.clip(y @ axis, -1, 1)))),
+        "footplate_centre_estimates_mm": float(np.linalg.norm(apart - (apart @ y) * y)),
+        "x_line_estimates_deg": float(np.degrees(np.arccos(np.clip(abs(slab_x @ x), -1, 1)))),
+        "far_end_last_step_deg": float(last_step),
     }
     return origin, rotation, info
 
@@ -296,7 +340,7 @@ def orient_by_landmarks(rotation, origin_mm, anterior_point_mm):
 X_SIGN = "x towards KH5 (anterior) of the landmarks"
 
 
-def model_frame(stapes_vertices_mm, stapes_faces, kh5_mm, path=None, stapes=None):
+def model_frame(stapes_vertices_mm, stapes_faces, kh5_mm, head_mm=None, path=None, stapes=None):
     """The model frame, complete: :func:`stapes_frame` with x turned towards KH5 (:func:`orient_by_landmarks`).
 
     The mesh gives the origin, y and the line of x; the landmark KH5 (lig.
@@ -308,6 +352,8 @@ def model_frame(stapes_vertices_mm, stapes_faces, kh5_mm, path=None, stapes=None
         The stapes mesh (mm).
     kh5_mm : (3,) array_like
         KH5 in mesh coordinates.
+    head_mm : (3,) array_like, optional
+        The stapes head (:func:`stapes_frame`); needed unless ``stapes`` is given.
     path : optional
         Named in the error when the stapes has no footplate.
     stapes : tuple, optional
@@ -322,5 +368,80 @@ def model_frame(stapes_vertices_mm, stapes_faces, kh5_mm, path=None, stapes=None
     info : dict
         That of :func:`stapes_frame`, with ``x_sign`` (:data:`X_SIGN`).
     """
-    origin, rotation, info = stapes if stapes is not None else stapes_frame(stapes_vertices_mm, stapes_faces, path)
+    origin, rotation, info = (stapes if stapes is not None else
+                              stapes_frame(stapes_vertices_mm, stapes_faces, head_mm, path))
     return origin, orient_by_landmarks(rotation, origin, kh5_mm), {**info, "x_sign": X_SIGN}
+
+
+#: The points that set a frame from landmarks (``[frame]`` of specimen.toml may name others):
+#: the origin, the piston axis y (from the first point to the second) and the
+#: anterior direction x is made from (first to second, then perpendicular to y).
+HAND_FRAME_POINTS = {"origin": "KAR", "piston": ("KAS", "KAR"), "anterior": ("KA1", "KH5")}
+
+
+def hand_frame(points_mm, origin="KAR", piston=("KAS", "KAR"), anterior=("KA1", "KH5"), source=None):
+    """The model frame set fully by landmarks.
+
+    origin = ``points[origin]`` (the footplate centre KAR); y = unit(points
+    piston[1] - points piston[0]) (from the stapes head at the joint KAS into
+    the vestibule through KAR: medial); x = the direction anterior[0] ->
+    anterior[1] (the hinge KA1 -> KH5: anterior) minus its part along y,
+    made unit; z = x cross y. The hinge rather than KAR -> KH5: the
+    anterior ligament sits 2-3 mm above the footplate, so KAR -> KH5 leans
+    superior by tens of degrees, while the hinge runs nearly horizontally
+    anterior-posterior, as the footplate's long axis does.
+
+    Parameters
+    ----------
+    points_mm : dict
+        Label -> (3,) mm, any right-handed coordinates.
+    origin : str
+    piston, anterior : (str, str)
+        Labels of ``points_mm``.
+    source : optional
+        Named in the error.
+
+    Returns
+    -------
+    origin_mm : (3,) float
+    rotation : (3, 3) float
+        Rows x, y, z.
+    info : dict
+        ``method`` (one line) and the points used.
+
+    Raises
+    ------
+    UserError
+        A label missing, the piston's two points coinciding, or the anterior
+        direction (nearly) along the piston axis (within 10 degrees).
+    """
+    names = [origin, *piston, *anterior]
+    missing = [label for label in names if label not in points_mm]
+    if missing:
+        raise UserError(source, f"the frame needs landmarks {', '.join(missing)}")
+    p = {label: np.asarray(points_mm[label], dtype=float) for label in names}
+    y = p[piston[1]] - p[piston[0]]
+    if not np.linalg.norm(y) > 1e-9:
+        raise UserError(source, f"the frame's piston axis {piston[0]} -> {piston[1]}: the two points coincide")
+    y = y / np.linalg.norm(y)
+    a = p[anterior[1]] - p[anterior[0]]
+    x = a - (a @ y) * y
+    if not np.linalg.norm(x) > np.sin(np.radians(10.0)) * np.linalg.norm(a) or not np.linalg.norm(a) > 0:
+        raise UserError(source, f"the frame's anterior direction {anterior[0]} -> {anterior[1]} runs (nearly) "
+                                f"along the piston axis {piston[0]} -> {piston[1]}: no x can be made from it")
+    x = x / np.linalg.norm(x)
+    rotation = np.stack([x, y, np.cross(x, y)])
+    method = (f"from landmarks: origin {origin}, y {piston[0]} -> {piston[1]}, "
+              f"x {anterior[0]} -> {anterior[1]} perpendicular to y")
+    return p[origin].copy(), rotation, {"method": method, "origin": origin, "piston": list(piston),
+                                        "anterior": list(anterior)}
+
+
+def frame_difference(frame_a, frame_b):
+    """How far two frames (origin_mm, rotation) lie apart: origin (mm), y and x (degrees; x as lines)."""
+    (oa, ra), (ob, rb) = frame_a[:2], frame_b[:2]
+    cos_y = float(np.clip(np.asarray(ra)[1] @ np.asarray(rb)[1], -1, 1))
+    cos_x = float(np.clip(abs(np.asarray(ra)[0] @ np.asarray(rb)[0]), -1, 1))
+    return {"origin_mm": float(np.linalg.norm(np.asarray(oa) - ob)),
+            "y_deg": float(np.degrees(np.arccos(cos_y))), "x_deg": float(np.degrees(np.arccos(cos_x)))}
+

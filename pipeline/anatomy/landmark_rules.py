@@ -61,7 +61,7 @@ species').
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import earside, frame, landmarks
+from . import chain, earside, frame, landmarks
 from ..mesh import massprops, triangles
 from ..mesh.distance import closest_points_on_mesh
 
@@ -236,8 +236,24 @@ def unit(vector):
 # --- anatomy ------------------------------------------------------------------------------
 
 
+def stapes_head(meshes):
+    """The stapes head: the centroid of the stapes vertices nearest the incus (or the fused MIC), and the gap.
+
+    Returns
+    -------
+    head_mm : (3,) float
+    gap_mm : float
+        The closest approach of the two bones' vertices.
+    """
+    fused = "mic" in meshes
+    sv, sf = meshes["stapes"]
+    iv = meshes["mic" if fused else "incus"][0]
+    head, gap, _ = chain.contact_centre(sv, sf, iv, landmarks.bone_length_mm(sv))
+    return head, gap
+
+
 def anatomical_directions(meshes, fused, stapes_frame=None):
-    """Medial, superior, posterior (unit, mesh axes), the frame, the umbo estimates and their quality.
+    """Medial, superior (unit, mesh axes), the frame, the umbo and its second estimate, the chain's chirality.
 
     Parameters
     ----------
@@ -253,7 +269,10 @@ def anatomical_directions(meshes, fused, stapes_frame=None):
     -------
     dict
     """
-    origin, rotation, info = stapes_frame if stapes_frame is not None else frame.stapes_frame(*meshes["stapes"])
+    if stapes_frame is None:
+        stapes_frame = frame.stapes_frame(*meshes["stapes"], stapes_head(meshes)[0])
+    origin, rotation, info = stapes_frame
+    head = np.asarray(info["head_mm"])
     medial = rotation[1]
     mic_parts = [meshes["mic"]] if fused else [meshes["malleus"], meshes["incus"]]
     records = [massprops.mass_properties(v, f, 1.0, check_closed=False) for v, f in mic_parts]
@@ -264,26 +283,36 @@ def anatomical_directions(meshes, fused, stapes_frame=None):
         - np.outer(np.asarray(r["center_of_mass_mm"]) - center, np.asarray(r["center_of_mass_mm"]) - center))
         for r in records)
     moments, axes = np.linalg.eigh(second)
-    long_axis = axes[:, 0]
-    malleus_v = meshes["mic" if fused else "malleus"][0]
-    reach = (malleus_v - center) @ long_axis
-    # The umbo end is the one reaching farther from the centre of mass.
-    toward_umbo = long_axis if reach.max() >= -reach.min() else -long_axis
-    superior = -(toward_umbo - (toward_umbo @ medial) * medial)
-    superior = unit(superior)
-    umbo = extreme(malleus_v, -superior)
-    superior = unit((center - umbo) - ((center - umbo) @ medial) * medial)
-    umbo = extreme(malleus_v, -superior)
+    malleus_v, malleus_f = meshes["mic" if fused else "malleus"]
+    on_axis = chain.umbo_on_long_axis(malleus_v, center, axes[:, 0])
+    length = landmarks.bone_length_mm(malleus_v)
     quality = {"mic_long_axis_moment_ratio": float(moments[0] / moments[1])}
-    if not fused:
-        incus_tree = cKDTree(meshes["incus"][0])
-        far, _ = incus_tree.query(malleus_v)
-        second_estimate = malleus_v[np.argmax(far)]
-        length = landmarks.bone_length_mm(malleus_v)
-        quality["umbo_estimates_apart_mm"] = float(np.linalg.norm(second_estimate - umbo))
-        quality["umbo_estimates_apart_fraction"] = float(np.linalg.norm(second_estimate - umbo) / length)
+    if fused:
+        # No incudomallear joint to reach away from: the long-axis end, and the
+        # MIC vertex farthest from its centre of mass as the second estimate.
+        umbo, second_umbo = on_axis, chain.umbo_far_from_joint(malleus_v, center)
+        joint_mm, posterior_mm = center, head
+        quality["umbo_rule"] = "end of the MIC's least-inertia axis (fused MIC)"
+        quality["umbo_second_estimate"] = "MIC vertex farthest from its centre of mass"
+    else:
+        joint_mm, imj_gap, _ = chain.contact_centre(malleus_v, malleus_f, meshes["incus"][0], length)
+        umbo, second_umbo = chain.umbo_far_from_joint(malleus_v, joint_mm), on_axis
+        posterior_mm = surface_centroid_of(meshes["incus"])
+        quality["umbo_rule"] = "malleus vertex farthest from the incudomallear joint"
+        quality["umbo_second_estimate"] = "malleus end of the MIC's least-inertia axis"
+        quality["incudomallear_gap_mm"] = imj_gap
+    quality["umbo_estimates_apart_mm"] = float(np.linalg.norm(second_umbo - umbo))
+    quality["umbo_estimates_apart_fraction"] = float(np.linalg.norm(second_umbo - umbo) / length)
+    superior = unit((center - umbo) - ((center - umbo) @ medial) * medial)
+    chirality = chain.chain_chirality(umbo, joint_mm, posterior_mm, head, origin)
     return {"origin_mm": origin, "rotation": rotation, "medial": medial, "superior": superior,
-            "umbo_mm": umbo, "mic_center_mm": center, "footplate": info, "quality": quality}
+            "umbo_mm": umbo, "umbo_second_mm": second_umbo, "mic_center_mm": center, "footplate": info,
+            "quality": quality, "chirality": chirality, "joint_mm": joint_mm}
+
+
+def surface_centroid_of(mesh):
+    """Area-weighted surface centroid (3,) of a (vertices, faces) mesh."""
+    return chain.surface_centroid(*mesh)
 
 
 def joint(incus, stapes, contact_mm):
@@ -385,7 +414,8 @@ def place(meshes, species="human", stapes_frame=None):
     species : str
         For the plausibility of the lever ratio.
     stapes_frame : tuple, optional
-        A precomputed :func:`pipeline.anatomy.frame.stapes_frame` of ``meshes["stapes"]``.
+        A precomputed :func:`pipeline.anatomy.frame.stapes_frame` of ``meshes["stapes"]``
+        (with the head of :func:`stapes_head`).
 
     Returns
     -------
@@ -396,7 +426,10 @@ def place(meshes, species="human", stapes_frame=None):
         str), ``directions`` (``posterior``, ``medial``, ``superior``,
         unit, mesh axes), ``side`` (:func:`pipeline.anatomy.earside.side_from_landmarks`),
         ``lever_ratio``, ``levels`` (malleus and stapes), ``rules`` (label
-        -> one line).
+        -> one line), ``chirality`` (:func:`pipeline.anatomy.chain.chain_chirality`),
+        ``stapes_frame`` (the one used), ``estimates`` (the second estimates:
+        ``KH7``, ``KAS`` the stapes head's contact centre, ``joint_mm`` the
+        incudomallear joint or, fused, the MIC's centre of mass).
     """
     fused = "mic" in meshes
     mv, mf = meshes["mic" if fused else "malleus"]
@@ -419,13 +452,13 @@ def place(meshes, species="human", stapes_frame=None):
     p = unit(np.cross(s, m))
     if (kas - umbo) @ p < 0:
         p = -p
-    if not fused:
-        if (iv.mean(axis=0) - mv.mean(axis=0)) @ p < 0:
-            warnings.append("posterior: the incus's centroid is anterior of the malleus's, against the "
-                            "incudo-stapedial joint's side; the joint's side was kept")
-        if found["quality"]["umbo_estimates_apart_fraction"] > UMBO_DISAGREE_FRACTION:
-            warnings.append(f"KH7: the umbo from the MIC's long axis and the malleus point farthest from the incus "
-                            f"are {found['quality']['umbo_estimates_apart_mm']:.2f} mm apart")
+    if not fused and (iv.mean(axis=0) - mv.mean(axis=0)) @ p < 0:
+        warnings.append("posterior: the incus's centroid is anterior of the malleus's, against the "
+                        "incudo-stapedial joint's side; the joint's side was kept")
+    if found["quality"]["umbo_estimates_apart_fraction"] > UMBO_DISAGREE_FRACTION:
+        warnings.append(f"KH7: the umbo by the rule ({found['quality']['umbo_rule']}) and by its second estimate "
+                        f"({found['quality']['umbo_second_estimate']}) are "
+                        f"{found['quality']['umbo_estimates_apart_mm']:.2f} mm apart")
     malleus = malleus_levels(mv, mf, origin, s, m, SECTION_FRACTION * malleus_length)
     stapes = stapes_levels(sv, sf, origin, m, SECTION_FRACTION * stapes_length)
     lp_offset = origin @ s + malleus["lateral_process_height_mm"]
@@ -449,7 +482,10 @@ def place(meshes, species="human", stapes_frame=None):
     if stapes["neck_ratio"] > NECK_RATIO_WARN:
         warnings.append(f"KS2: no clear stapes neck (smallest section {stapes['neck_ratio']:.2f} of the head's)")
     plate = found["footplate"]
-    plate_rms = plate.get("plane_rms_mm", 0.0) / max(plate["footplate_length_mm"], 1e-9)
+    plate_rms = (plate["plane_rms_mm"] or 0.0) / max(plate["footplate_length_mm"], 1e-9)
+    if not plate["plate_normal_found"]:
+        warnings.append(f"KAR: no flat footplate within {frame.CONE_DEGREES:g} degrees of the stapes' head -> far-end "
+                        "axis; the piston axis is that axis")
     if plate_rms > FOOTPLATE_RMS_WARN:
         warnings.append(f"KAR: the footplate is not flat (faces {plate['plane_rms_mm']:.3f} mm RMS off their plane, "
                         f"{plate_rms:.2f} of its length)")
@@ -473,6 +509,7 @@ def place(meshes, species="human", stapes_frame=None):
     side = earside.side_from_landmarks(points)
     if side["unsure"]:
         warnings.append(f"ear side: {side['how']}")
+    chirality = found["chirality"]
     lever = landmarks.lever_ratio(points)
     reference = LEVER_REFERENCE.get(species)
     if reference is not None and not reference / LEVER_FACTOR <= lever["ratio"] <= reference * LEVER_FACTOR:
@@ -484,6 +521,9 @@ def place(meshes, species="human", stapes_frame=None):
         "directions": {"posterior": p, "medial": m, "superior": s},
         "origin_mm": origin, "rotation": found["rotation"], "side": side, "lever_ratio": lever,
         "levels": {"malleus": malleus, "stapes": stapes}, "fused_mic": fused, "rules": RULES,
+        "chirality": chirality, "stapes_frame": (origin, found["rotation"], plate),
+        "estimates": {"KH7": found["umbo_second_mm"], "KAS": np.asarray(plate["head_mm"]),
+                      "joint_mm": found["joint_mm"]},
     }
 
 

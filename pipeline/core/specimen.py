@@ -72,6 +72,14 @@ The pipeline never writes into it; its outputs go to
     sobol_base = 256             # Saltelli's N (a power of 2) of the Sobol indices
     seed = 20261215
 
+    [frame]                      # the model frame (pipeline/anatomy/frame.py, docs/landmarks.md)
+    from = "auto"                # "landmarks": set by the points below; "meshes": by the stapes and incus
+                                 # (hand points then only give x its sense); auto: landmarks when a
+                                 # hand-placed file is used, else meshes
+    origin = "KAR"               # the origin
+    piston = ["KAS", "KAR"]      # y from the first point to the second
+    anterior = ["KA1", "KH5"]    # x along first -> second, made perpendicular to y
+
     [readings]                   # the seed's damaged entries (pipeline.core.seed.READINGS)
     mic_tensor = "second-moment" # or "as-printed" (refused: not a rigid body)
     stapes_tensor = "as-printed" # or "second-moment"
@@ -120,6 +128,7 @@ DEFAULTS = {
         "cochlear_resistance_pa_s_per_m3": None,
         "centers_of_mass_mm": {},
     },
+    "frame": {"from": "auto", "origin": "KAR", "piston": ["KAS", "KAR"], "anterior": ["KA1", "KH5"]},
     "readings": default_readings(),
     "fit": {"targets": "", "free": [], "hold_out": [], "n_starts": 6},
     "uq": {"run": True, "default_budget": True, "vary": [], "samples": 2000, "sobol_base": 256, "seed": 20261215},
@@ -206,7 +215,11 @@ CHOICES = {
     "model.bodies": ("stage-05", "table-4.3"),
     "model.landmarks_frame": ("mesh", "model"),
     "model.excitation": ("spl", "table-4.7"),
+    "frame.from": ("auto", "landmarks", "meshes"),
 }
+
+#: Keys naming landmarks, and how many: the ``[frame]`` points (pipeline/anatomy/frame.py, hand_frame).
+LANDMARK_KEYS = {"frame.origin": 1, "frame.piston": 2, "frame.anterior": 2}
 
 #: Keys whose number must lie in an interval: (low, high, low inclusive, high inclusive, what).
 RANGES = {
@@ -259,6 +272,17 @@ def _check_values(settings, toml_path):
         if not inside:
             interval = f"{'[' if low_in else '('}{low:g}, {high:g}{']' if high_in else ')'}"
             raise UserError(toml_path, f"[{section}] {key} must be {what} in {interval}, got {value!r}")
+    from ..anatomy.landmarks import LABELS
+
+    for name, count in LANDMARK_KEYS.items():
+        section, key = name.split(".")
+        value = settings[section][key]
+        names = [value] if count == 1 else value
+        if (count == 1 and not isinstance(value, str)) or (count > 1 and not isinstance(value, list)) \
+                or len(names) != count or not all(isinstance(v, str) and v in LABELS for v in names) \
+                or (count > 1 and names[0] == names[1]):
+            what = "a landmark label" if count == 1 else f"a list of {count} different landmark labels"
+            raise UserError(toml_path, f"[{section}] {key} must be {what} ({', '.join(LABELS)}), got {value!r}")
     faces = settings["decimate"]["target_faces"]
     if isinstance(faces, bool) or not isinstance(faces, int) or faces < 4:
         raise UserError(toml_path, f"[decimate] target_faces must be an integer of at least 4, got {faces!r}")

@@ -41,6 +41,45 @@ def _cell(value):
     return str(value).replace("|", "/")
 
 
+def frame_agreement_lines(agreement):
+    """The report's section on the frame's and landmarks' independent estimates (stage 05's ``disagreement``).
+
+    Parameters
+    ----------
+    agreement : dict or None
+        ``{"frame": ..., "disagreement": ..., "reasons": [...]}`` from stage
+        05's ``landmarks.json`` (None: a specimen without meshes; no section).
+    """
+    if not agreement:
+        return []
+    block, reasons = agreement.get("disagreement"), agreement.get("reasons", [])
+    lines = ["## Frame and landmark agreement", ""]
+    made = agreement.get("frame") or {}
+    if made.get("method"):
+        lines += [f"Model frame {made['method']}"
+                  + (f"; its y is {made['y_to_footplate_normal_deg']:.1f} deg from the meshes' footplate normal"
+                     if made.get("y_to_footplate_normal_deg") is not None else "") + ".", ""]
+    if block is None:
+        return lines + ["No estimates recorded (stage 05 predates them).", ""]
+    lines += ["Each item estimated twice by independent rules (pipeline/anatomy/agreement.py); "
+              + ("**" + str(len(reasons)) + " reason(s) for suspicion**: " + "; ".join(reasons) + "."
+                 if reasons else "all within their tolerances."), ""]
+    rows = []
+    for group in ("axes_deg", "landmarks_mm", "hand_vs_meshes"):
+        for name, e in block.get(group, {}).items():
+            rows.append({"item": name, "disagreement": f"{e['value']:.3g} {e['unit']}",
+                         "tolerance": f"{e['tolerance']:.3g} {e['unit']}", "within": "yes" if e["within"] else "**no**",
+                         "estimates compared": e["estimates"]})
+    side = block.get("side") or {}
+    if side:
+        rows.append({"item": "ear side", "disagreement": f"chirality {side['chirality']} "
+                     f"({side['chirality_triple_product']:+.2f}), landmarks {side['landmarks']}",
+                     "tolerance": f"|triple product| >= {side['margin']:g}",
+                     "within": "yes" if side["status"] == "sure" else "**no**",
+                     "estimates compared": "chain chirality vs landmarks' handedness"})
+    return lines + _table(rows, ["item", "disagreement", "tolerance", "within", "estimates compared"]) + [""]
+
+
 def report_markdown(document, figures):
     physical = document["counts"]["physical validation"]
     numerical = document["counts"]["numerical consistency"]
@@ -97,6 +136,7 @@ def report_markdown(document, figures):
                 ["name", "mass (mg)", "volume (mm^3)", "centre of mass (mm, model frame)", "principal moments (mg*mm^2)"]),
         "",
     ]
+    lines += frame_agreement_lines(document.get("frame_agreement"))
     columns = ["check", "value", "reference", "tolerance", "status", "source", "note"]
     for section in SECTIONS:
         chosen = [r for r in document["rows"] if r["section"] == section]

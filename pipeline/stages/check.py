@@ -191,6 +191,7 @@ def run_specimen(specimen, out_root="outputs"):
     }
     from . import uq
 
+    document["frame_agreement"] = frame_agreement(stage_root)
     document["uq"] = uq.report_intervals(stage_root)  # None without a current uq stage
     figure_list = [("Frequency response", "bode.png"), ("Time response", "time_response.png")]
     figure_list += [(f"Mode {k}", f"mode_{k}.gif") for k in range(1, min(3, len(oscillatory)) + 1)]
@@ -204,9 +205,26 @@ def run_specimen(specimen, out_root="outputs"):
     files.write_stage(stage_root / STAGE, STAGE, [model_dir / "model_input.json", model_dir / "model.json",
                                                    model_dir / "readings.json"]
                       + ([model_dir / "fit" / "fit.json"] if identification is not None else [])
-                      + ([stage_root / "uq" / "uq.json"] if document["uq"] is not None else []),
+                      + ([stage_root / "uq" / "uq.json"] if document["uq"] is not None else [])
+                      + ([stage_root / "05_inertia" / "landmarks.json"] if document["frame_agreement"] else []),
                       {"frequency_points": len(response["frequencies_hz"])}, write)
     return document
+
+
+def frame_agreement(stage_root):
+    """Stage 05's frame and landmark estimates for the report: the frame, the disagreement block and its reasons.
+
+    None for a specimen without stage 05 (no meshes). The reasons are
+    :func:`pipeline.anatomy.agreement.frame_credibility` of ``landmarks.json``.
+    """
+    from ..anatomy.agreement import frame_credibility
+
+    path = Path(stage_root) / "05_inertia" / "landmarks.json"
+    if not path.is_file():
+        return None
+    record = files.read_json(path)
+    return {"frame": record.get("frame"), "disagreement": record.get("disagreement"),
+            "reasons": frame_credibility(record), "record": files.display_path(path)}
 
 
 def _bodies_table(model_input, bones):

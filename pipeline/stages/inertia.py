@@ -54,7 +54,7 @@ STAGE = "05_inertia"
 
 
 def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_path=None, extra_inputs=(),
-        species="human", title=None):
+        species="human", title=None, frame_spec=None):
     """Stage 05 from the repaired bones (stage 03) and their layers (stage 04).
 
     ``voxels_per_thickness`` sets the finer of the two grids of the Table 4.2
@@ -62,8 +62,11 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     that of :func:`pipeline.mesh.layers.core_integrals`, cbrt(V)/100, i.e. t/5 at 5 %).
     ``landmarks_path``: a hand-placed landmarks file (mesh coordinates); without
     it the landmarks are placed by the rules of :mod:`pipeline.anatomy.landmark_rules`.
-    Either way they decide the sign of x (towards KH5) and are written, with
-    their quality figures and pictures for review, into ``out_dir``.
+    ``frame_spec``: the ``[frame]`` table of specimen.toml (:func:`chosen_frame`;
+    default: the hand-placed points set the frame, else the meshes do).
+    The landmarks are written, with their quality figures, the disagreement
+    of independent estimates (:mod:`pipeline.anatomy.agreement`) and
+    pictures for review, into ``out_dir``.
 
     Returns
     -------
@@ -81,7 +84,8 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
         raise UserError(repair_dir, "no stapes mesh: the model frame is taken from the stapes")
     if "mic" not in meshes and not {"malleus", "incus"} <= set(meshes):
         raise UserError(repair_dir, "the MIC needs malleus and incus meshes, or mic")
-    stapes = frame.stapes_frame(*meshes["stapes"], path=repair_dir / "stapes.stl")
+    head, _ = landmark_rules.stapes_head(meshes)
+    stapes = frame.stapes_frame(*meshes["stapes"], head, path=repair_dir / "stapes.stl")
     placed = landmark_rules.place(meshes, species, stapes_frame=stapes)
     if landmarks_path is not None:
         points = markups.read_landmarks(landmarks_path)
@@ -90,11 +94,12 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     else:
         points = placed["points"]
         source = {"kind": "placed by rules", "rules": "pipeline/anatomy/landmark_rules.py"}
-    landmark_document = landmark_record(points, placed, meshes, source)
+    origin, rotation, frame_info = chosen_frame(points, stapes, frame_spec, landmarks_path)
+    landmark_document = landmark_record(points, placed, meshes, source, frame_spec=frame_spec,
+                                        frame_info=frame_info)
     where = files.display_path(Path(out_dir) / "landmarks.json")
     for line in landmark_document["warnings"]:
         warn(line, where)
-    origin, rotation, frame_info = frame.model_frame(*meshes["stapes"], points["KH5"], stapes=stapes)
     records = {bone: record_in_frame(entry["combined"], origin, rotation) for bone, entry in layer_report.items()}
     bodies = model_bodies(records, repair_dir)
     cache = {}
@@ -155,12 +160,59 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     parameters = {"table_4_2_fractions": [0.05, 0.10], "voxels_per_thickness": voxels_per_thickness,
                   "table_4_2_cores": "stage 04's core at its fraction; others extrapolated from grids h and 2h "
                                      "(pipeline.mesh.layers.core_integrals)",
-                  "layer_splits": {"fractions": list(SPLIT_FRACTIONS)}}
+                  "layer_splits": {"fractions": list(SPLIT_FRACTIONS)},
+                  "frame": {**FRAME_DEFAULTS, **(frame_spec or {})}}
     files.write_stage(out_dir, STAGE, inputs, parameters, write)
     return document
 
 
-def landmark_record(points, placed, meshes, source):
+#: The ``[frame]`` table's defaults (pipeline/core/specimen.py holds the same).
+FRAME_DEFAULTS = {"from": "auto", "origin": "KAR", "piston": ["KAS", "KAR"], "anterior": ["KA1", "KH5"]}
+
+
+def frame_from_points(frame_spec, landmarks_path):
+    """True when the landmarks set the frame: ``[frame] from = "landmarks"``, or ``"auto"`` with a hand-placed file."""
+    spec = {**FRAME_DEFAULTS, **(frame_spec or {})}
+    return spec["from"] == "landmarks" or (spec["from"] == "auto" and landmarks_path is not None)
+
+
+def chosen_frame(points, stapes, frame_spec=None, landmarks_path=None):
+    """The model frame of stage 05: from the landmarks (:func:`pipeline.anatomy.frame.hand_frame`) or the meshes.
+
+    Parameters
+    ----------
+    points : dict
+        The landmarks used (mesh coordinates, mm).
+    stapes : tuple
+        :func:`pipeline.anatomy.frame.stapes_frame` of the stapes.
+    frame_spec : dict, optional
+        ``[frame]``: ``from`` ("auto", "landmarks", "meshes"), ``origin``,
+        ``piston``, ``anterior`` (labels).
+    landmarks_path : optional
+        The hand-placed file, when there is one.
+
+    Returns
+    -------
+    origin_mm, rotation, info
+        ``info["frame_from"]`` is "landmarks" or "meshes"; from the meshes it
+        is the stapes frame's with ``x_sign``.
+    """
+    spec = {**FRAME_DEFAULTS, **(frame_spec or {})}
+    if frame_from_points(spec, landmarks_path):
+        origin, rotation, info = frame.hand_frame(points, spec["origin"], tuple(spec["piston"]),
+                                                  tuple(spec["anterior"]), source=landmarks_path)
+        plate = stapes[2]
+        meshes_y = np.asarray(stapes[1][1])
+        info = {**info, "frame_from": "landmarks",
+                "y_to_footplate_normal_deg": float(np.degrees(np.arccos(np.clip(rotation[1] @ meshes_y, -1, 1)))),
+                "footplate_area_mm2": plate["footplate_area_mm2"], "footplate_length_mm": plate["footplate_length_mm"],
+                "footplate_width_mm": plate["footplate_width_mm"], "plane_rms_mm": plate["plane_rms_mm"]}
+        return origin, rotation, info
+    origin, rotation, info = frame.model_frame(None, None, points["KH5"], stapes=stapes)
+    return origin, rotation, {**info, "frame_from": "meshes"}
+
+
+def landmark_record(points, placed, meshes, source, frame_spec=None, frame_info=None):
     """``landmarks.json``: where the points come from, their quality figures, the warnings, the rules' points beside.
 
     Parameters
@@ -174,7 +226,7 @@ def landmark_record(points, placed, meshes, source):
     source : dict
         ``kind`` ("hand-placed" or "placed by rules") and the file or rules.
     """
-    from ..anatomy import earside, landmarks
+    from ..anatomy import agreement, earside, landmarks
 
     fused = "mic" in meshes
     bone_of = {label: ("mic" if fused and bone in ("malleus", "incus") else bone)
@@ -192,6 +244,22 @@ def landmark_record(points, placed, meshes, source):
         side = earside.side_from_landmarks(points)
     except UserError as error:
         raise UserError(source.get("file") if isinstance(source, dict) else None, error.message) from None
+    stapes_info = placed["stapes_frame"][2]
+    values = agreement.frame_estimates(placed, stapes_info)
+    hand = source["kind"] == "hand-placed"
+    if hand:
+        spec = {**FRAME_DEFAULTS, **(frame_spec or {})}
+        construct = (spec["origin"], tuple(spec["piston"]), tuple(spec["anterior"]))
+        by_hand = frame.hand_frame(points, *construct, source=source.get("file"))
+        by_rules = frame.hand_frame(placed["points"], *construct)
+        apart = frame.frame_difference(by_hand, by_rules)
+        values.update(hand_origin=apart["origin_mm"], hand_y=apart["y_deg"], hand_x=apart["x_deg"])
+    side_status = agreement.side_record(placed["chirality"], side)
+    block = agreement.disagreement_block(values, agreement.resolution_of(meshes), side_status,
+                                         plate_found=stapes_info["plate_normal_found"])
+    reasons = agreement.frame_credibility({"disagreement": block})
+    frame_summary = {key: value for key, value in (frame_info or {}).items()
+                     if key in ("frame_from", "method", "y_to_footplate_normal_deg", "x_sign")}
     return {
         "source": source,
         "units": "mm, mesh coordinates (LPS)",
@@ -203,6 +271,16 @@ def landmark_record(points, placed, meshes, source):
                                  for label in landmarks.LABELS},
         "lever_ratio": landmarks.lever_ratio(points),
         "side": side,
+        "side_status": side_status["status"],
+        "side_confidence": side_status["confidence"],
+        "frame": {**frame_summary,
+                  "meshes_estimates": {"head_mm": stapes_info["head_mm"], "far_centroid_mm": stapes_info["far_centroid_mm"],
+                                       "axis_head_to_far": stapes_info["axis_head_to_far"],
+                                       "footplate_normal": np.asarray(placed["stapes_frame"][1][1]).tolist(),
+                                       "footplate_centre_mm": np.asarray(placed["stapes_frame"][0]).tolist(),
+                                       "method": stapes_info["method"]}},
+        "disagreement": block,
+        "frame_reasons": reasons,
         "directions": {name: v.tolist() for name, v in placed["directions"].items()},
         "levels_mm": placed["levels"],
         "rules": placed["rules"],
@@ -247,4 +325,4 @@ def run_specimen(specimen, out_root="outputs", voxels_per_thickness=None):
     landmarks_path = landmarks_file_for(specimen)
     return run(stage_root / "03_repair", stage_root / "04_layers", stage_root / STAGE, landmarks_path=landmarks_path,
                extra_inputs=[specimen.toml_path], species=specimen.settings["species"], title=specimen.name,
-               voxels_per_thickness=voxels_per_thickness)
+               voxels_per_thickness=voxels_per_thickness, frame_spec=specimen.section("frame"))

@@ -1,0 +1,259 @@
+"""Independent estimates of the frame and the landmarks, how far they disagree, and whether the frame is credible.
+
+Every frame axis and the landmarks the frame and the lever rest on have two
+estimates made by different rules (:mod:`pipeline.anatomy.chain`,
+:mod:`pipeline.anatomy.frame`, :mod:`pipeline.anatomy.landmark_rules`):
+
+==================  ==========================================  ==========================================
+item                estimate 1 (used)                            estimate 2
+==================  ==========================================  ==========================================
+y, piston axis      footplate-plane normal (fitted in a cone)    stapes head (incus contact) -> far-end centroid
+x, footplate line   long axis of the plate's faces               long axis of the far-end slab's faces
+KAR                 centroid of the plate's faces                centroid of the far-end slab (in the plane)
+KH7, umbo           malleus point farthest from the incus joint  malleus end of the MIC's least-inertia axis
+KAS                 incus-side contact patch (the joint rule)    stapes-side contact centre (the head)
+ear side            chirality of the chain                       handedness of the landmarks (earside.py)
+==================  ==========================================  ==========================================
+
+Where hand landmarks set the frame (:func:`pipeline.anatomy.frame.hand_frame`)
+the same construction is made from the rules' points, and the two frames are
+compared like with like: origin (mm), y and x (degrees).
+
+Tolerances (:data:`TOLERANCES`) are a base, chosen from anatomy and from the
+measured spread on openear-alpha, plus the mesh's resolution where the
+estimate can only be as good as it: a length tolerance adds the bone's mean
+edge length, an angle tolerance ``atan(edge / length)`` of the stapes.
+
+============================  =====  ==============================================================
+entry                         base   why
+============================  =====  ==============================================================
+y: plate normal / head axis   25 deg a human stapes' long axis leans off its footplate normal (15.4 deg on
+                                     openear-alpha); the crura ring's flat side is 90 deg off
+x: plate / slab long axis     20 deg the footplate is an oval 2.4 x 1.1 mm: its long axis is well defined
+KAR                           0.3 mm a tenth of the footplate's length (0.10 mm measured on openear-alpha)
+KH7                           0.5 mm the benchmark's umbo target (0.00 mm on openear-alpha)
+KAS                           0.3 mm the head's articular facet is about 1 mm across (0.19 mm measured)
+hand vs meshes: origin        0.5 mm KAR by hand against the rules' KAR
+hand vs meshes: y             15 deg KAS -> KAR by hand against the rules' KAS -> KAR
+hand vs meshes: x             20 deg KA1 -> KH5 (made perpendicular to y) by hand against the rules'
+ear side                      0.25   the chirality's normalized triple product (:data:`chain.CHIRALITY_MARGIN`)
+============================  =====  ==============================================================
+
+:func:`disagreement_block` builds the ``disagreement`` block of
+``landmarks.json``; :func:`frame_credibility` reads it back as one-line
+reasons (empty when the frame is credible), the input of the report's
+``credibility.status``.
+"""
+
+import math
+
+import numpy as np
+
+from . import chain
+
+#: Base tolerances: (value, unit, what scales it) -- see the module docstring.
+TOLERANCES = {
+    "y_piston_axis": (25.0, "deg", "stapes"),
+    "x_footplate_line": (20.0, "deg", "stapes"),
+    "KAR": (0.3, "mm", "stapes"),
+    "KH7": (0.5, "mm", "malleus"),
+    "KAS": (0.3, "mm", "stapes"),
+    "hand_origin": (0.5, "mm", "stapes"),
+    "hand_y": (15.0, "deg", "stapes"),
+    "hand_x": (20.0, "deg", "stapes"),
+}
+
+#: What the two estimates of each entry are (one line each, for the report).
+ESTIMATES = {
+    "y_piston_axis": "footplate-plane normal vs stapes head (incus contact) -> far-end centroid",
+    "x_footplate_line": "long axis of the footplate's faces vs of the stapes' far-end slab",
+    "KAR": "footplate faces' centroid vs far-end slab's centroid, in the footplate plane",
+    "KH7": "malleus point farthest from the incudomallear joint vs end of the MIC's least-inertia axis",
+    "KAS": "incus-side contact patch (the joint rule) vs stapes-side contact centre",
+    "hand_origin": "KAR by hand vs by the rules",
+    "hand_y": "KAS -> KAR by hand vs by the rules",
+    "hand_x": "KA1 -> KH5 perpendicular to y, by hand vs by the rules",
+}
+
+#: The group of ``disagreement`` each entry is written in.
+GROUP = {"y_piston_axis": "axes_deg", "x_footplate_line": "axes_deg", "KAR": "landmarks_mm", "KH7": "landmarks_mm",
+         "KAS": "landmarks_mm", "hand_origin": "hand_vs_meshes", "hand_y": "hand_vs_meshes",
+         "hand_x": "hand_vs_meshes"}
+
+
+def tolerance(name, resolution):
+    """The tolerance of an entry for a specimen.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`TOLERANCES`.
+    resolution : dict
+        Bone -> ``{"mean_edge_mm": float, "length_mm": float}``.
+
+    Returns
+    -------
+    float
+        mm or degrees: the base plus the bone's mean edge (lengths) or
+        ``atan(edge / length)`` (angles).
+    """
+    base, unit, bone = TOLERANCES[name]
+    edge = resolution[bone]["mean_edge_mm"]
+    if unit == "mm":
+        return base + edge
+    return base + math.degrees(math.atan(edge / resolution[bone]["length_mm"]))
+
+
+def entry(name, value, resolution):
+    """One entry of the block: value, unit, tolerance, within, and what was compared."""
+    limit = tolerance(name, resolution)
+    unit = TOLERANCES[name][1]
+    return {"value": float(value), "unit": unit, "tolerance": float(limit), "within": bool(value <= limit),
+            "estimates": ESTIMATES[name]}
+
+
+def side_record(chirality, landmark_side):
+    """The side's two estimates and its status: ``sure`` when they agree and the chirality clears its margin.
+
+    Parameters
+    ----------
+    chirality : dict
+        :func:`pipeline.anatomy.chain.chain_chirality`.
+    landmark_side : dict
+        :func:`pipeline.anatomy.earside.side_from_landmarks` of the points used.
+
+    Returns
+    -------
+    dict
+        ``side`` (the chirality's), ``status`` ("sure"/"unsure"),
+        ``confidence`` (|triple product|), ``margin``, ``chirality``,
+        ``landmarks`` (the two sides), ``reason`` (one line, or None).
+    """
+    agree = chirality["side"] == landmark_side["side"]
+    reason = None
+    if chirality["unsure"]:
+        reason = (f"ear side unsure: the chain's chirality {chirality['triple_product']:+.2f} is below the margin "
+                  f"{chirality['margin']:g}")
+    elif not agree:
+        reason = (f"ear side unsure: the chain's chirality says {chirality['side']}, the landmarks' handedness "
+                  f"{landmark_side['side']} (det {landmark_side['determinant']:+.2f})")
+    elif landmark_side["unsure"]:
+        reason = f"ear side unsure: the landmarks hardly span a frame (det {landmark_side['determinant']:+.2f})"
+    return {"side": chirality["side"], "status": "unsure" if reason else "sure",
+            "confidence": abs(float(chirality["triple_product"])), "margin": chirality["margin"],
+            "chirality": chirality["side"], "chirality_triple_product": float(chirality["triple_product"]),
+            "landmarks": landmark_side["side"], "landmarks_determinant": float(landmark_side["determinant"]),
+            "reason": reason}
+
+
+def disagreement_block(values, resolution, side, plate_found=True):
+    """The ``disagreement`` block of ``landmarks.json``.
+
+    Parameters
+    ----------
+    values : dict
+        Entry name (:data:`TOLERANCES`) -> measured disagreement (mm or deg).
+    resolution : dict
+        Bone -> ``{"mean_edge_mm", "length_mm"}``.
+    side : dict
+        :func:`side_record`.
+    plate_found : bool
+        False where no footplate plane was found in the cone (y is then the head axis).
+
+    Returns
+    -------
+    dict
+        ``landmarks_mm``, ``axes_deg``, ``hand_vs_meshes`` (name -> entry),
+        ``side``, ``footplate_plane_found``, ``resolution``, ``tolerances``
+        (how they scale).
+    """
+    block = {"landmarks_mm": {}, "axes_deg": {}, "hand_vs_meshes": {}}
+    for name, value in values.items():
+        block[GROUP[name]][name] = entry(name, value, resolution)
+    block["side"] = side
+    block["footplate_plane_found"] = bool(plate_found)
+    block["resolution"] = {bone: {k: float(v) for k, v in r.items()} for bone, r in resolution.items()}
+    block["tolerances"] = ("base (pipeline/anatomy/agreement.py TOLERANCES) plus the bone's mean edge (mm) or "
+                           "atan(mean edge / stapes length) (deg)")
+    return block
+
+
+_LABEL = {"y_piston_axis": "piston axis", "x_footplate_line": "footplate long axis", "KAR": "footplate centre KAR",
+          "KH7": "umbo KH7", "KAS": "incudostapedial joint KAS"}
+_HAND = {"hand_origin": "origin", "hand_y": "piston axis", "hand_x": "x axis"}
+
+
+def frame_credibility(landmarks_json):
+    """One-line reasons why a specimen's frame and landmarks are not credible; empty when they are.
+
+    Parameters
+    ----------
+    landmarks_json : dict
+        The contents of stage 05's ``landmarks.json`` (its ``disagreement``
+        block; a document without one, from an older stage 05, gives one
+        reason).
+
+    Returns
+    -------
+    list of str
+        For each estimate pair beyond its tolerance, "two estimates of the
+        piston axis disagree by 34.1 deg (tolerance 25.4 deg): ...", for hand
+        landmarks beyond theirs "hand landmarks contradict the meshes: piston
+        axis 34 deg from the meshes' estimate (tolerance 15.4 deg)", the side
+        when unsure, and a missing footplate plane.
+    """
+    block = (landmarks_json or {}).get("disagreement")
+    if block is None:
+        return ["landmarks.json has no disagreement block (made by an older stage 05): rerun stage 05"]
+    reasons = []
+    if not block.get("footplate_plane_found", True):
+        reasons.append("no flat footplate at the stapes end away from the incus: the piston axis is the stapes' "
+                       "head -> far-end axis")
+    for group in ("axes_deg", "landmarks_mm"):
+        for name, e in block.get(group, {}).items():
+            if not e["within"]:
+                reasons.append(f"two estimates of the {_LABEL.get(name, name)} disagree by {e['value']:.3g} "
+                               f"{e['unit']} (tolerance {e['tolerance']:.3g} {e['unit']}): {e['estimates']}")
+    for name, e in block.get("hand_vs_meshes", {}).items():
+        if not e["within"]:
+            reasons.append(f"hand landmarks contradict the meshes: {_HAND.get(name, name)} {e['value']:.3g} "
+                           f"{e['unit']} from the meshes' estimate (tolerance {e['tolerance']:.3g} {e['unit']})")
+    side = block.get("side") or {}
+    if side.get("status") != "sure":
+        reasons.append(side.get("reason") or "ear side unsure")
+    return reasons
+
+
+def resolution_of(meshes):
+    """Bone -> ``{"mean_edge_mm", "length_mm"}`` (malleus: the MIC's where fused)."""
+    from .landmarks import bone_length_mm
+
+    out = {}
+    for bone, key in (("malleus", "mic" if "mic" in meshes else "malleus"), ("stapes", "stapes")):
+        vertices, faces = meshes[key]
+        out[bone] = {"mean_edge_mm": chain.mean_edge_mm(vertices, faces), "length_mm": bone_length_mm(vertices)}
+    return out
+
+
+def frame_estimates(placed, stapes_info):
+    """The measured disagreements of the meshes' own estimates (mm and deg), from a placement and its stapes frame.
+
+    Parameters
+    ----------
+    placed : dict
+        :func:`pipeline.anatomy.landmark_rules.place`.
+    stapes_info : dict
+        The ``info`` of :func:`pipeline.anatomy.frame.stapes_frame`.
+
+    Returns
+    -------
+    dict
+        Entry name -> value.
+    """
+    return {
+        "y_piston_axis": stapes_info["piston_axis_estimates_deg"],
+        "x_footplate_line": stapes_info["x_line_estimates_deg"],
+        "KAR": stapes_info["footplate_centre_estimates_mm"],
+        "KH7": float(np.linalg.norm(placed["points"]["KH7"] - placed["estimates"]["KH7"])),
+        "KAS": float(np.linalg.norm(placed["points"]["KAS"] - placed["estimates"]["KAS"])),
+    }
