@@ -46,13 +46,14 @@ def degraded(vertices, faces, h, fill_mm=0.0, fine_mm=0.025):
     occupancy, origin = voxels.voxelize(vertices, faces, fine)
     pad = [(0, (-n) % refine) for n in occupancy.shape]
     occupancy = np.pad(occupancy, pad)
-    if fill_mm > 0:
-        r = int(round(fill_mm / fine))
-        ball = np.add.outer(np.add.outer(np.arange(-r, r + 1) ** 2, np.arange(-r, r + 1) ** 2),
-                            np.arange(-r, r + 1) ** 2) <= r * r
-        occupancy = ndimage.binary_closing(np.pad(occupancy, r), structure=ball)[r:-r, r:-r, r:-r]
     shape = [n // refine for n in occupancy.shape]
     fraction = occupancy.reshape(shape[0], refine, shape[1], refine, shape[2], refine).mean(axis=(1, 3, 5))
+    if fill_mm > 0:  # the obturator foramen filled: the solid closed by a ball, at the voxel size h
+        r = max(1, int(round(fill_mm / h)))
+        grid = np.arange(-r, r + 1) ** 2
+        ball = np.add.outer(np.add.outer(grid, grid), grid) <= r * r
+        closed = ndimage.binary_closing(np.pad(fraction > 0.5, r), structure=ball)[r:-r, r:-r, r:-r]
+        fraction = np.maximum(fraction, closed.astype(float))
     fraction = ndimage.gaussian_filter(np.pad(fraction, 2), 0.5)
     v, f, _, _ = measure.marching_cubes(fraction, 0.5, spacing=(h, h, h))
     v = v + origin + (refine - 1) / 2 * fine - 2 * h
@@ -87,7 +88,7 @@ def main():
     ref_y = ref["stapes_frame"][1][1]
     ref_axis = np.asarray(ref["stapes_frame"][2]["axis_head_to_far"])
     rng = np.random.default_rng(args.seed)
-    print("h_mm stapes_faces mirror y_deg axis_deg umbo_mm side_ok side_status triple reasons")
+    print("h_mm stapes_faces stapes_genus mirror y_deg axis_deg umbo_mm side_ok side_status triple reasons")
     for k, h in enumerate(args.voxels):
         mirror = k % 2 == 1
         matrix = rotation_of(rng) @ (np.diag([-1.0, 1, 1]) if mirror else np.eye(3))
@@ -105,7 +106,10 @@ def main():
         axis = np.asarray(placed["stapes_frame"][2]["axis_head_to_far"])
         umbo = np.linalg.norm(placed["points"]["KH7"] - (matrix @ ref["points"]["KH7"] + shift))
         expected = ref["chirality"]["side"] if not mirror else ("right" if ref["chirality"]["side"] == "left" else "left")
-        print(f"{h:.3f} {len(variant['stapes'][1])} {int(mirror)} {chain.angle_deg(y, matrix @ ref_y):.1f} "
+        sf = variant["stapes"][1]
+        edges = np.unique(np.sort(np.concatenate([sf[:, [0, 1]], sf[:, [1, 2]], sf[:, [2, 0]]]), axis=1), axis=0)
+        genus = (2 - (len(np.unique(sf)) - len(edges) + len(sf))) / 2
+        print(f"{h:.3f} {len(sf)} {genus:g} {int(mirror)} {chain.angle_deg(y, matrix @ ref_y):.1f} "
               f"{chain.angle_deg(axis, matrix @ ref_axis):.1f} {umbo:.3f} {int(placed['chirality']['side'] == expected)} "
               f"{block['side']['status']} {placed['chirality']['triple_product']:+.2f} | {'; '.join(reasons) or '-'}",
               flush=True)

@@ -210,3 +210,19 @@ def test_estimate_tolerances_scale_with_the_mesh_and_a_missing_block_is_a_reason
     assert agreement.tolerance("KH7", coarse) - agreement.tolerance("KH7", fine) == pytest.approx(0.38)
     assert agreement.tolerance("y_piston_axis", coarse) > agreement.tolerance("y_piston_axis", fine) + 5
     assert agreement.frame_credibility({}) != []
+
+
+def test_the_frame_table_of_specimen_toml_is_validated(tmp_path):
+    from pipeline.core.errors import UserError
+    from pipeline.core.specimen import load_specimen
+
+    def settings(text):
+        (tmp_path / "specimen.toml").write_text(text, encoding="utf-8")
+        return load_specimen(tmp_path).section("frame")
+
+    assert settings("")["piston"] == ["KAS", "KAR"] and settings("")["from"] == "auto"
+    assert settings('[frame]\nfrom = "landmarks"\npiston = ["KS2", "KAR"]\n')["piston"] == ["KS2", "KAR"]
+    for bad in ('[frame]\npiston = ["KAS"]\n', '[frame]\npiston = ["KAS", "XX"]\n', '[frame]\norigin = "XX"\n',
+                '[frame]\nanterior = ["KH5", "KH5"]\n', '[frame]\nfrom = "hands"\n', '[frame]\nup = "KH7"\n'):
+        with pytest.raises(UserError):
+            settings(bad)

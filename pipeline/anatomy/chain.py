@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 from ..mesh import triangles as mesh_triangles
 
 #: Stapes (or malleus) vertices within the closest approach plus this
-#: fraction of the bone's length (plus one mean edge) of the other bone form
+#: fraction of the bone's length (plus the bone's mean edge) of the other bone form
 #: the joint's contact region: 0.2 mm on a 3.4 mm human stapes, about the
 #: radius of the head's articular facet.
 CONTACT_FRACTION = 0.06
@@ -93,8 +93,9 @@ def contact_centre(vertices, faces, other_vertices, length_mm, fraction=CONTACT_
         The other bone's vertices (mm).
     length_mm : float
         The bone's length; the contact region is its vertices within the
-        closest approach plus ``fraction * length_mm`` plus one mean edge of
-        the other bone.
+        closest approach plus ``fraction * length_mm`` plus the bone's own
+        mean edge (vertex spacing: on a coarse mesh the nearest vertices lie
+        up to an edge from the true contact).
 
     Returns
     -------

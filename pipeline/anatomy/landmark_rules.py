@@ -6,15 +6,16 @@ guinea-pig chain of either ear, with the malleus and incus as two meshes or
 fused as one (``mic``), and whatever the mesh's own axes:
 
 * **medial m**: the footplate normal of :func:`pipeline.anatomy.frame.stapes_frame`,
-  from the stapes head into the vestibule (model +y);
-* **umbo (KH7)**: the MIC's long axis is its principal axis of least moment
-  of inertia (the manubrium makes a malleus long; homogeneous density); of
-  its two ends the umbo is the one farther from the MIC's centre of mass
-  (the head, the incus body and the joints cluster near the centre of mass,
-  the manubrium reaches out from it); the malleus (MIC) vertex lowest along
-  the resulting superior direction. Where malleus and incus are separate
-  meshes, the malleus vertex farthest from the incus is a second, independent
-  estimate, and the distance between the two is the rule's quality figure;
+  from the stapes head into the vestibule (model +y); the footplate is the
+  stapes end away from the stapes head, where the stapes meets the incus
+  (:func:`stapes_head`, :mod:`pipeline.anatomy.chain`);
+* **umbo (KH7)**: the manubrium tip, the malleus vertex farthest from the
+  incudomallear joint (the malleus vertices nearest the incus). The second,
+  independent estimate is the malleus end of the MIC's principal axis of
+  least moment of inertia (the end reaching farther from the MIC's centre of
+  mass); the distance between the two is the rule's quality figure. A fused
+  MIC has no joint: the long-axis end is the rule, the MIC vertex farthest
+  from its centre of mass the second estimate;
 * **superior s**: from the umbo towards the MIC's centre of mass, made
   perpendicular to m;
 * **posterior p**: +-(s x m), signed so that the incudo-stapedial joint lies
@@ -22,8 +23,10 @@ fused as one (``mic``), and whatever the mesh's own axes:
   manubrium). Where the bones are separate, the incus's centroid lying
   posterior of the malleus's is checked too.
 
-The ear side then follows from the handedness of (anterior, medial,
-superior) (:mod:`pipeline.anatomy.earside`).
+The ear side then follows from the chirality of the chain
+(:func:`pipeline.anatomy.chain.chain_chirality`), checked against the
+handedness of (anterior, medial, superior) of the points
+(:mod:`pipeline.anatomy.earside`).
 
 Rules (heights are along s from the footplate centre; a *section extreme*
 is the outermost point of the bone's exact cross-section by a plane, so it
@@ -36,7 +39,8 @@ KAS    incudo-stapedial joint: the incus (MIC) vertices within
        centroid. Without contact (a gap), the midpoint of the closest pair,
        and the gap is reported.
 KAR    lig. annulare: the footplate centre, moved onto the stapes surface.
-KH7    umbo: the lowest malleus (MIC) vertex along s.
+KH7    umbo: the malleus vertex farthest from the incudomallear joint
+       (fused MIC: the end of its least-inertia axis).
 KH5    lig. mallei anterius: the section extreme along -p (anterior) at the
        height of the lateral process LP (the malleus's most lateral vertex,
        the root of the manubrium).
@@ -529,7 +533,7 @@ def place(meshes, species="human", stapes_frame=None):
 
 #: One line per rule, for the markups file's point descriptions.
 RULES = {
-    "KH7": "lowest malleus point along the superior direction (umbo end of the MIC's long axis)",
+    "KH7": "malleus point farthest from the incudomallear joint (the manubrium tip)",
     "KH5": "most anterior malleus point of the section at the lateral process's height",
     "KH6": "most lateral malleus point of the section at the neck",
     "KH4": "most medial malleus point of the section at the lateral process's height",

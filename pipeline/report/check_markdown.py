@@ -74,7 +74,7 @@ def frame_agreement_lines(agreement):
     if side:
         rows.append({"item": "ear side", "disagreement": f"chirality {side['chirality']} "
                      f"({side['chirality_triple_product']:+.2f}), landmarks {side['landmarks']}",
-                     "tolerance": f"|triple product| >= {side['margin']:g}",
+                     "tolerance": f"abs(triple product) >= {side['margin']:g}",
                      "within": "yes" if side["status"] == "sure" else "**no**",
                      "estimates compared": "chain chirality vs landmarks' handedness"})
     return lines + _table(rows, ["item", "disagreement", "tolerance", "within", "estimates compared"]) + [""]
