@@ -226,3 +226,18 @@ def test_the_frame_table_of_specimen_toml_is_validated(tmp_path):
                 '[frame]\nanterior = ["KH5", "KH5"]\n', '[frame]\nfrom = "hands"\n', '[frame]\nup = "KH7"\n'):
         with pytest.raises(UserError):
             settings(bad)
+
+
+def test_the_check_report_lists_the_disagreements(openear):
+    from pipeline.report.check_markdown import frame_agreement_lines
+
+    meshes, points, placed = openear
+    stapes = placed["stapes_frame"]
+    _, rotation, info = inertia.chosen_frame(points, stapes, None, SAMPLE / "landmarks.mrk.json")
+    dragged = {**points, "KAR": points["KAR"] + 2.0 * rotation[2]}
+    record = inertia.landmark_record(dragged, placed, meshes, {"kind": "hand-placed", "file": "x"}, frame_info=info)
+    text = "\n".join(frame_agreement_lines({"frame": record["frame"], "disagreement": record["disagreement"],
+                                            "reasons": agreement.frame_credibility(record)}))
+    assert "## Frame and landmark agreement" in text and "reason(s) for suspicion" in text
+    assert "| hand_y |" in text and "**no**" in text
+    assert frame_agreement_lines(None) == []
