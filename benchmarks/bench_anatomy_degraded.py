@@ -1,10 +1,12 @@
 """The anatomy of stage 05 on degraded copies of openear-alpha: how far the piston axis, the umbo and the side move.
 
-Each variant: every bone voxelized at h with partial volume (a 4x finer
+Each variant: every bone voxelized at h with partial volume (a finer (0.025 mm)
 binary grid averaged into h voxels), blurred (Gaussian, sigma = 0.5 voxel),
-thresholded at 0.5 by marching cubes (skimage), optionally decimated (the
-stapes to ``--stapes-faces``), optionally the stapes' obturator foramen
-filled (the mask closed by a ball of 0.4 mm before blurring), then moved by a
+thresholded at 0.5 by marching cubes (skimage), optionally decimated with
+fast_simplification (the stapes to ``--stapes-faces``, or every bone to
+``--all-faces``), optionally the stapes' obturator foramen
+filled (``--fill R``: the h-voxel mask closed by a ball of radius R mm before
+blurring; R = 0.8 closes it at h >= 0.2 mm), then moved by a
 seeded random rigid motion, mirrored in every other variant. Measured against
 the undegraded meshes' own estimates carried by the same motion:
 
@@ -79,6 +81,7 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--voxels", type=float, nargs="*", default=[0.05, 0.1, 0.15, 0.2, 0.25])
     parser.add_argument("--stapes-faces", type=int, default=0)
+    parser.add_argument("--all-faces", type=int, default=0, help="decimate every bone to this many faces")
     parser.add_argument("--fill", type=float, default=0.0)
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
@@ -96,8 +99,9 @@ def main():
         variant = {}
         for bone, (v, f) in meshes.items():
             dv, df = degraded(v, f, h, args.fill if bone == "stapes" else 0.0)
-            if bone == "stapes" and args.stapes_faces:
-                dv, df = fast_simplification.simplify(dv, df.astype(np.int32), target_count=args.stapes_faces)
+            target = args.all_faces or (args.stapes_faces if bone == "stapes" else 0)
+            if target:
+                dv, df = fast_simplification.simplify(dv, df.astype(np.int32), target_count=target)
                 df = np.asarray(df, dtype=np.int64)
             dv = dv @ matrix.T + shift
             variant[bone] = (dv, df[:, ::-1].copy() if mirror else df)
