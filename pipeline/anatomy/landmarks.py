@@ -20,8 +20,10 @@ import math
 
 import numpy as np
 
+from ..core import seed
+
 #: The eight landmark labels, in the fixed order files are written in.
-LABELS = ("KH4", "KH5", "KH6", "KA1", "KAS", "KS2", "KAR", "KH7")
+LABELS = seed.LANDMARK_LABELS
 
 #: What each landmark stands for (seed Table 4.4; KH7 of figure 4.9).
 ELEMENT_OF_LABEL = {

@@ -15,6 +15,9 @@ from .rigidbody import inertia_from_second_moment
 
 TABLES = Path(__file__).with_name("seed_tables")
 
+#: The eight landmarks of the force elements (seed Table 4.4; KH7, the umbo, of figure 4.9).
+LANDMARK_LABELS = ("KH4", "KH5", "KH6", "KA1", "KAS", "KS2", "KAR", "KH7")
+
 #: The two readings of a Table 4.3 tensor (MIC or stapes).
 TABLE_4_3_READINGS = ("as-printed", "second-moment")
 #: The readings (``[readings]`` keys) that apply only where the bodies come from the seed's Table 4.3.

@@ -272,7 +272,7 @@ def _check_values(settings, toml_path):
         if not inside:
             interval = f"{'[' if low_in else '('}{low:g}, {high:g}{']' if high_in else ')'}"
             raise UserError(toml_path, f"[{section}] {key} must be {what} in {interval}, got {value!r}")
-    from ..anatomy.landmarks import LABELS
+    from .seed import LANDMARK_LABELS as LABELS
 
     for name, count in LANDMARK_KEYS.items():
         section, key = name.split(".")
