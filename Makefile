@@ -32,7 +32,7 @@ $(SPECIMEN_MK): $(wildcard raw_ct/*/specimen.toml) $(wildcard raw_ct/*/) $(wildc
 	@$(PYTHON) -m pipeline.core.specimen_files raw_ct > $@.tmp && mv $@.tmp $@
 include $(SPECIMEN_MK)
 
-.PHONY: all test sample-ct ingest decimate repair layers inertia model check export benchmark fuzz mutants clean help uq cohort
+.PHONY: all test sample-ct ingest decimate repair layers inertia model check export benchmark benchmark-robustness fuzz mutants clean help uq cohort
 .DELETE_ON_ERROR:
 .SECONDEXPANSION:
 
@@ -46,7 +46,8 @@ help:
 	@echo "make ingest | decimate | repair | layers | inertia | model | check   one stage (and those before it) for every specimen"
 	@echo "make export    stage 08: chain.xml (MuJoCo), chain.mat, chain.npz, tables for every specimen"
 	@echo "make check STRICT=1   also fail when a physical-validation row fails"
-	@echo "make benchmark  speed ratios against the bare libraries (minutes)"
+	@echo "make benchmark  speed ratios against the bare libraries, and the robustness benchmark (minutes)"
+	@echo "make benchmark-robustness   openear-alpha degraded as real scans are: frame, umbo, side against the targets"
 	@echo "make fuzz       2,000 seeded mutated inputs through the command line: every finding class must be 0"
 	@echo "make mutants    the listed mutants of the code, each of which the tests must kill"
 	@echo "make uq         the uncertainty stage outputs/<specimen>/uq/ for every specimen"
@@ -159,9 +160,18 @@ TEST_JOBS ?= 2
 test: $(STAMP)
 	$(PY) -m pytest -n $(TEST_JOBS)
 
+# Every benchmark runs, even after one fails (bench_robustness.py exits 1 while a target of issue 19
+# is missed); make fails at the end if any did, naming them.
 benchmark: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,bench]'
-	for script in benchmarks/bench_*.py; do $(PY) $$script || exit 1; done
+	@failed=""; for script in benchmarks/bench_*.py; do echo "== $$script"; $(PY) $$script || failed="$$failed $$script"; done; \
+	if [ -n "$$failed" ]; then echo "benchmarks that failed:$$failed"; exit 1; fi
+
+# The robustness benchmark alone (docs/robustness.md): openear-alpha degraded as real scans are, 60
+# variants (ROBUSTNESS_ARGS=--quick: 20; --rows: one line per variant); exits 1 when a target fails.
+ROBUSTNESS_ARGS ?=
+benchmark-robustness: $(STAMP)
+	$(PY) benchmarks/bench_robustness.py $(ROBUSTNESS_ARGS)
 
 # 2,000 seeded mutated inputs through the command line (fuzz/campaign.py); exits 1 on any finding.
 FUZZ_CASES ?= 2000

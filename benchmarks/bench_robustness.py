@@ -301,6 +301,24 @@ def run_variant(variant, ref, cache):
     return row
 
 
+def controls(ref, seed=SEED):
+    """The measurement on the undegraded meshes, as given and mirrored in a random pose: (name, row) pairs.
+
+    Each must read 0 degrees, 0 mm (up to the rules against the landmarks file) and the right side;
+    otherwise the measurement, not the anatomy, is at fault.
+    """
+    out = []
+    for name, mirror in (("undegraded, as given", None), ("undegraded, moved and mirrored", True)):
+        if mirror is None:
+            linear, shift = np.eye(3), np.zeros(3)
+        else:
+            linear, shift = degrade.random_rigid_motion(np.random.default_rng([seed, 99]), mirror=True)
+        variant = {"linear": linear, "shift_mm": shift, "mirror": bool(mirror)}
+        meshes = {bone: degrade.move_mesh(*ref["meshes"][bone], linear, shift) for bone in BONES}
+        out.append((name, measure(variant, meshes, ref)))
+    return out
+
+
 def run_pose(variants, ref):
     """The rows of the variants of one pose, its partial volumes computed once (the cache lives for the pose only)."""
     from threadpoolctl import threadpool_limits
@@ -397,6 +415,9 @@ def main(argv=None):
           f"reference piston axis {ref['piston_vs_kas_kar_deg']:.1f} deg from KAS->KAR; stapes {ref['stapes_mm3']:.2f} mm^3, "
           f"with the foramen filled {ref['filled_stapes_mm3']:.2f} mm^3")
     print(f"verdict: {VERDICT_SOURCE}")
+    for name, row in controls(ref, args.seed):
+        print(f"control, {name}: piston {row['piston_deg']:.2f} deg, umbo {row['umbo_mm']:.3f} mm, side {row['side']} "
+              f"({'right' if row['side_right'] else 'WRONG'}), lever ratio {row['lever_ratio']:.2f}, f1 {row['f1_hz']:.0f} Hz")
     print(f"{len(plan)} variants, seed {args.seed}\n")
     poses = {}
     for index, variant in enumerate(plan):
