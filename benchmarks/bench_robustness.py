@@ -444,7 +444,12 @@ def main(argv=None):
     for name, passed, detail in targets(plan, rows):
         failed += not passed
         print(f"{'PASS' if passed else 'FAIL'}  {name}: {detail}")
-    print(f"\n{len(plan)} variants in {time.perf_counter() - start:.0f} s")
+    import resource
+
+    cpu = sum(getattr(resource.getrusage(who), field) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+              for field in ("ru_utime", "ru_stime"))
+    print(f"\n{len(plan)} variants in {time.perf_counter() - start:.0f} s wall, {cpu:.0f} s CPU "
+          f"({args.jobs} process{'es' if args.jobs > 1 else ''})")
     return 1 if failed else 0
 
 
