@@ -67,7 +67,7 @@ def test_partial_volume_sums_to_the_solid_and_the_surface_keeps_the_sphere():
 def test_partial_volume_lattice_is_shared_between_meshes():
     h, s = 0.1, 3
     a = icosphere(0.5)
-    b = (a[0] + [1.7, 0.3, -0.9], a[1])
+    b = (a[0] + [1.7123, 0.3311, -0.9457], a[1])
     _, origin_a = degrade.partial_volume(*a, h, s)
     _, origin_b = degrade.partial_volume(*b, h, s)
     steps = (origin_b - origin_a) / h
