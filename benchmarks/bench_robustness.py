@@ -89,27 +89,31 @@ STRICT_UP_TO_MM = 0.15
 
 # --- the verdict ------------------------------------------------------------------------
 
-# TEMPORARY shim (the lead wires it): the verdict of issue 19 item 3 is being written on the branch
-# `anatomy` as pipeline.anatomy.agreement.frame_credibility(landmarks_json) -> list of one-line reasons.
-# Until it is merged, nothing is flagged suspect by a verdict (today's pipeline has none); refusals
-# (a one-line UserError from the stages' kernels) still count as flagged.
-try:
-    from pipeline.anatomy.agreement import frame_credibility as _frame_credibility  # noqa: E402
-    VERDICT_SOURCE = "pipeline.anatomy.agreement.frame_credibility"
-except ImportError:
-    _frame_credibility = None
-    VERDICT_SOURCE = "none yet (pipeline.anatomy.agreement is missing): nothing is called suspect"
+VERDICT_SOURCE = "pipeline.report.credibility.specimen_reasons (frame, species ranges, mesh resolution, lever ratio)"
 
 
-def verdict(landmark_document):
-    """The reasons (list of one-line str) the specimen's frame is not credible; empty when it is.
+def verdict(landmark_document, meshes):
+    """The reasons (list of one-line str) the specimen is suspect; empty when it is credible.
 
     ``landmark_document`` is stage 05's ``landmarks.json``
-    (:func:`pipeline.stages.inertia.landmark_record`). The one call to swap.
+    (:func:`pipeline.stages.inertia.landmark_record`); ``meshes`` the repaired
+    bones. The same verdict as stage 07's, with the volumes and lengths of
+    these meshes (the stapes' height is its largest extent here: no frame).
     """
-    if _frame_credibility is None:
-        return []
-    return list(_frame_credibility(landmark_document))
+    from pipeline.anatomy.landmarks import bone_length_mm
+    from pipeline.core import species
+    from pipeline.mesh import triangles
+    from pipeline.report import credibility
+
+    volumes, lengths, resolution = {}, {}, {}
+    for bone, (vertices, faces) in meshes.items():
+        volumes[bone] = float(massprops.mass_properties(vertices, faces, 1.0, check_closed=False)["volume_mm3"])
+        lengths[bone] = bone_length_mm(vertices)
+        area = float(triangles.area(vertices[faces], sum=True))
+        resolution[bone] = {"faces": int(len(faces)), "area_mm2": area, "length_mm": lengths[bone]}
+    lengths.pop("stapes", None)  # its height needs the frame; stage 07 measures it
+    return credibility.specimen_reasons(landmark_document, "human", species.validation_rows("human"), volumes,
+                                        lengths, resolution, landmark_document["lever_ratio"]["ratio"])
 
 
 # --- the variants -----------------------------------------------------------------------
@@ -174,8 +178,13 @@ def reference():
     """The undegraded specimen: meshes, landmarks, the stapes frame, side, lever ratio and f1."""
     meshes = {bone: load_mesh(SPECIMEN / f"{bone}.stl")[:2] for bone in BONES}
     points = markups.read_landmarks(SPECIMEN / "landmarks.mrk.json")
-    stapes = frame.stapes_frame(*meshes["stapes"])
-    origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"], stapes=stapes)
+    from pipeline.stages.inertia import chosen_frame
+
+    # The reference piston axis is the undegraded meshes' own frame (the method under degradation); the hand
+    # landmarks' KAS -> KAR lies piston_vs_kas_kar_deg from it (printed with the controls).
+    head, _ = landmark_rules.stapes_head(meshes)
+    stapes = frame.stapes_frame(*meshes["stapes"], head)
+    origin, rotation, _ = chosen_frame(landmark_rules.place(meshes, "human", stapes_frame=stapes)["points"], stapes)
     # The crura lie in the plane of the footplate's long axis x and the piston axis y: the foramen's normal is z.
     filled = degrade.filled_in_plane(*meshes["stapes"], rotation[2], FORAMEN_FILL_MM, FORAMEN_HALF_THICKNESS_MM)
     return {
@@ -256,21 +265,25 @@ def measure(variant, meshes, ref):
     """Stage 05's anatomy and stage 06's f1 on the repaired meshes, against the moved reference: one row."""
     from pipeline.stages.inertia import landmark_record
 
-    stapes = frame.stapes_frame(*meshes["stapes"], path="stapes")
+    from pipeline.stages.inertia import chosen_frame
+
+    head, _ = landmark_rules.stapes_head(meshes)
+    stapes = frame.stapes_frame(*meshes["stapes"], head, path="stapes")
     placed = landmark_rules.place(meshes, "human", stapes_frame=stapes)
     points = placed["points"]
-    document = landmark_record(points, placed, meshes, {"kind": "placed by rules", "rules": "landmark_rules"})
-    origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"], stapes=stapes)
+    origin, rotation, frame_info = chosen_frame(points, stapes)
+    document = landmark_record(points, placed, meshes, {"kind": "placed by rules", "rules": "landmark_rules"},
+                               frame_info=frame_info)
     linear, shift = variant["linear"], variant["shift_mm"]
     expected_side = ref["side"] if not variant["mirror"] else ("left" if ref["side"] == "right" else "right")
     row = {
         "piston_deg": angle_deg(rotation[1], degrade.move_direction(ref["piston"], linear)),
         "umbo_mm": float(np.linalg.norm(points["KH7"] - degrade.move_points(ref["points"]["KH7"], linear, shift))),
         "side": document["side"]["side"], "side_right": document["side"]["side"] == expected_side,
-        "side_unsure": bool(document["side"]["unsure"]),
+        "side_unsure": document["side_status"] != "sure",
         "lever_ratio": float(document["lever_ratio"]["ratio"]),
         "warnings": len(document["warnings"]),
-        "reasons": verdict(document),
+        "reasons": verdict(document, meshes),
         "faces": {bone: int(len(f)) for bone, (_, f) in meshes.items()},
     }
     try:

@@ -25,6 +25,8 @@ to that block.
 
 import math
 
+from ..anatomy import agreement
+
 #: Standard deviations from the species' mean beyond which a bone's volume or length makes the specimen suspect.
 MAX_SD = 4.0
 
@@ -121,3 +123,31 @@ def verdict(reasons):
     """``{"status": "credible" | "suspect", "reasons": [...]}`` from the reasons, in order."""
     reasons = [str(r) for r in reasons]
     return {"status": "suspect" if reasons else "credible", "reasons": reasons}
+
+
+def specimen_reasons(landmarks_json, species, rows, volumes_mm3=None, lengths_mm=None, meshes=None,
+                     lever_ratio=None):
+    """Every reason a specimen is suspect, in the order of the module docstring.
+
+    Parameters
+    ----------
+    landmarks_json : dict or None
+        Stage 05's ``landmarks.json`` (None for a specimen without meshes: no frame to doubt).
+    species : str
+    rows : list of dict
+        The species' validation rows.
+    volumes_mm3, lengths_mm : dict, optional
+        Bone -> value.
+    meshes : dict, optional
+        Bone -> ``{"faces", "area_mm2", "length_mm"}`` (:func:`resolution_reasons`).
+    lever_ratio : float, optional
+
+    Returns
+    -------
+    list of str
+    """
+    reasons = list(agreement.frame_credibility(landmarks_json)) if landmarks_json is not None else []
+    reasons += species_range_reasons(rows, volumes_mm3, lengths_mm)
+    reasons += resolution_reasons(meshes or {})
+    reasons += lever_ratio_reasons(species, lever_ratio)
+    return reasons
