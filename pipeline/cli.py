@@ -3,7 +3,11 @@
 The CLI only orchestrates: it parses options, calls a stage's file wrapper and
 turns a :class:`~pipeline.core.errors.UserError` into one line on stderr and exit
 status 2 (docs/design.md: 0 done, 2 the input is at fault, 1 a check or the tool
-failed). With ``--json`` a command prints exactly one JSON document on stdout.
+failed). A stage that succeeds prints exactly one line on stdout, what it wrote
+and its headline figure (:mod:`pipeline.report.stage_lines`); ``--verbose`` adds
+its details and the progress bars on stderr (:mod:`pipeline.core.progress`);
+warnings always show, one line each on stderr. With ``--json`` a command prints
+exactly one JSON document on stdout instead of its line.
 """
 
 import argparse
@@ -87,10 +91,14 @@ def build_parser():
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars (they only show on a terminal)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars (even with --verbose)")
+    parser.add_argument("--verbose", action="store_true",
+                        help="a stage's details on stderr, and progress bars on a terminal (default: one line)")
     common = _Parser(add_help=False)
     common.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS,
-                        help="no progress bars (they only show on a terminal)")
+                        help="no progress bars (even with --verbose)")
+    common.add_argument("--verbose", action="store_true", default=argparse.SUPPRESS,
+                        help="a stage's details on stderr, and progress bars on a terminal (default: one line)")
     commands = parser.add_subparsers(dest="command", metavar="command", parser_class=_Parser)
     _add = commands.add_parser
 
@@ -308,6 +316,34 @@ def _files_or_specimen(args):
     return None
 
 
+def _stage_done(args, stage, document, folder, specimen=None, extra=None):
+    """The stage's result: its document for ``--json``, else its one line on stdout and, with --verbose, its details.
+
+    ``folder``: what the stage wrote (a folder, or one file); ``extra``: numbers read beside the document
+    (:func:`pipeline.report.stage_lines.line`).
+    """
+    if getattr(args, "json", False):
+        return document
+    from .core import progress
+    from .report import stage_lines
+
+    folder = Path(folder)
+    print(stage_lines.line(stage, None if specimen is None else specimen.name, folder, document, extra))
+    if progress.verbose():
+        stage_folder = folder if folder.is_dir() else folder.parent if folder.name == "report.md" else None
+        manifest = None if stage_folder is None else stage_folder / "manifest.json"
+        written = ([entry["path"] for entry in files.read_json(manifest)["outputs"]]
+                   if manifest is not None and manifest.is_file() else [files.display_path(folder)])
+        for text in stage_lines.details(stage, document, written):
+            progress.info(text)
+    return None
+
+
+def _stage_folder(args, specimen, stage):
+    """Where a stage wrote: outputs/<name>/<NN_stage>/ with --specimen, else -o."""
+    return Path(args.out_root) / specimen.name / stage if specimen is not None else Path(args.output)
+
+
 def _bone_name(path):
     return Path(path).name.rsplit(".", 1)[0].lower()
 
@@ -325,7 +361,7 @@ def _ingest(args):
             density_mg_mm3=DEFAULT_DENSITY_MG_MM3 if args.density is None else args.density,
             check_size=not args.no_size_check, species=args.species, merge_tolerance=args.merge_tolerance,
         )
-    return report
+    return _stage_done(args, ingest.STAGE, report, _stage_folder(args, specimen, ingest.STAGE), specimen)
 
 
 def _named_files(args):
@@ -340,10 +376,12 @@ def _decimate(args):
 
     specimen = _files_or_specimen(args)
     if specimen is not None:
-        return decimate.run_specimen(specimen, args.out_root, target_faces=args.target_faces, ratio=args.ratio)
-    target = (args.target_faces if args.target_faces is not None or args.ratio is not None
-              else DEFAULTS["decimate"]["target_faces"])
-    return decimate.run(_named_files(args), args.output, target_faces=target, ratio=args.ratio)
+        report = decimate.run_specimen(specimen, args.out_root, target_faces=args.target_faces, ratio=args.ratio)
+    else:
+        target = (args.target_faces if args.target_faces is not None or args.ratio is not None
+                  else DEFAULTS["decimate"]["target_faces"])
+        report = decimate.run(_named_files(args), args.output, target_faces=target, ratio=args.ratio)
+    return _stage_done(args, decimate.STAGE, report, _stage_folder(args, specimen, decimate.STAGE), specimen)
 
 
 def _repair(args):
@@ -351,9 +389,11 @@ def _repair(args):
 
     specimen = _files_or_specimen(args)
     if specimen is not None:
-        return repair.run_specimen(specimen, args.out_root, min_fragment_fraction=args.min_fragment_fraction)
-    fraction = repair.MIN_FRAGMENT_FRACTION if args.min_fragment_fraction is None else args.min_fragment_fraction
-    return repair.run(_named_files(args), args.output, min_fragment_fraction=fraction)
+        report = repair.run_specimen(specimen, args.out_root, min_fragment_fraction=args.min_fragment_fraction)
+    else:
+        fraction = repair.MIN_FRAGMENT_FRACTION if args.min_fragment_fraction is None else args.min_fragment_fraction
+        report = repair.run(_named_files(args), args.output, min_fragment_fraction=fraction)
+    return _stage_done(args, repair.STAGE, report, _stage_folder(args, specimen, repair.STAGE), specimen)
 
 
 def _layer_settings(args, specimen=None):
@@ -389,8 +429,10 @@ def _layers(args):
         return record
     specimen = _files_or_specimen(args)
     if specimen is not None:
-        return layers.run_specimen(specimen, args.out_root, **_layer_settings(args, specimen))
-    return layers.run(_named_files(args), args.output, **_layer_settings(args))
+        report = layers.run_specimen(specimen, args.out_root, **_layer_settings(args, specimen))
+    else:
+        report = layers.run(_named_files(args), args.output, **_layer_settings(args))
+    return _stage_done(args, layers.STAGE, report, _stage_folder(args, specimen, layers.STAGE), specimen)
 
 
 def _inertia(args):
@@ -403,14 +445,16 @@ def _inertia(args):
     if args.specimen:
         from .core.specimen import load_specimen
 
-        return inertia.run_specimen(load_specimen(args.specimen), args.out_root,
-                                    voxels_per_thickness=args.voxels_per_thickness)
+        specimen = load_specimen(args.specimen)
+        document = inertia.run_specimen(specimen, args.out_root, voxels_per_thickness=args.voxels_per_thickness)
+        return _stage_done(args, inertia.STAGE, document, _stage_folder(args, specimen, inertia.STAGE), specimen)
     if len(args.stage_dirs) != 2 or args.output is None:
         raise UserError(None, "give the stage 03 and stage 04 folders and -o OUT, or --specimen raw_ct/<name>")
     for folder in args.stage_dirs:
         if not (folder / "manifest.json").is_file():
             raise UserError(folder, "not a finished stage folder (no manifest.json)")
-    return inertia.run(*args.stage_dirs, args.output, voxels_per_thickness=args.voxels_per_thickness)
+    document = inertia.run(*args.stage_dirs, args.output, voxels_per_thickness=args.voxels_per_thickness)
+    return _stage_done(args, inertia.STAGE, document, Path(args.output))
 
 
 def _model(args):
@@ -421,10 +465,18 @@ def _model(args):
             raise UserError(args.specimen, "give either --input FILE -o OUT or --specimen, not both")
         from .core.specimen import load_specimen
 
-        return model.run_specimen(load_specimen(args.specimen), args.out_root, args.spl_db, args.tm_area_mm2)
+        specimen = load_specimen(args.specimen)
+        document = model.run_specimen(specimen, args.out_root, args.spl_db, args.tm_area_mm2)
+        folder = Path(args.out_root) / specimen.name / model.STAGE
+        fit_path = folder / "fit" / "fit.json"
+        extra = {"lever_ratio": files.read_json(folder / "lever_ratio.json")["ratio"],
+                 "identified": [f"{p['name']} x {p['factor']:.3g}" for p in files.read_json(fit_path)["parameters"]]
+                 if fit_path.is_file() else None}
+        return _stage_done(args, model.STAGE, document, folder, specimen, extra)
     if args.input is None or args.output is None:
         raise UserError(None, "give --input model_input.json -o model.json, or --specimen raw_ct/<name>")
-    return model.run(args.input, args.output, args.spl_db, args.tm_area_mm2)
+    document = model.run(args.input, args.output, args.spl_db, args.tm_area_mm2)
+    return _stage_done(args, model.STAGE, document, Path(args.output))
 
 
 def _fit(args):
@@ -501,12 +553,13 @@ def _check(args):
     from .stages import check
     from .core.specimen import load_specimen
 
-    document = check.run_specimen(load_specimen(args.specimen), args.out_root)
+    specimen = load_specimen(args.specimen)
+    document = check.run_specimen(specimen, args.out_root)
     report = args.out_root / document["specimen"] / check.STAGE / "report.md"
     if args.json:
         sys.stdout.write(files.json_text(document))
     else:
-        print(_check_line(document))
+        _stage_done(args, check.STAGE, document, report, specimen)
     if document["numerical_failures"]:
         print(f"error: {document['numerical_failures']} numerical-consistency checks failed; see {report}", file=sys.stderr)
         args.exit_status = 1  # a check of the tool failed: status 1, after the report is written
@@ -515,13 +568,6 @@ def _check(args):
               file=sys.stderr)
         args.exit_status = 1
     return None
-
-
-def _check_line(document):
-    physical = document["counts"]["physical validation"]
-    numerical = document["counts"]["numerical consistency"]
-    return (f"{document['specimen']}: physical {physical['pass']} pass, {physical['warn']} warn, {physical['fail']} fail "
-            f"({physical['info']} info); numerical {numerical['pass']} pass, {numerical['fail']} fail")
 
 
 def _export(args):
@@ -537,14 +583,7 @@ def _export(args):
 
         specimen = load_specimen(args.specimen)
         document = export.run_specimen(specimen, args.out_root)
-        if args.json:
-            return document
-        folder = Path(args.out_root) / specimen.name / export.STAGE
-        check = document["mujoco_check"]
-        print(f"{specimen.name}: {folder}/ chain.xml, chain.mat, chain.npz, bodies.csv, bodies.md, elements.csv; "
-              f"MuJoCo's natural frequencies within {check['max_natural_frequency_difference']:.1e} of the model's "
-              f"(timestep {document['mjcf']['timestep_s']:g} s)")
-        return None
+        return _stage_done(args, export.STAGE, document, Path(args.out_root) / specimen.name / export.STAGE, specimen)
     if args.kind == "all":
         raise UserError(None, "give what to export (mjcf, statespace, bodies, elements) with --input FILE -o FILE, "
                               "or --specimen raw_ct/<name> for all of them")
@@ -594,20 +633,7 @@ def _uq(args):
         document = uq.run_files(args.output, model_input, budget, splits, samples, base, seed_value, inputs,
                                       f"Uncertainty: {files.display_path(path)}", provenance, source=source)
         out = args.output
-    if args.json:
-        return document
-    if "skipped" in document:
-        print(f"uq: {document['skipped']}")
-        return None
-    from .inference import uncertainty
-
-    for name in ("f1_hz", "f2_hz", "f3_hz", "lever_ratio"):
-        entry = document["quantiles"][name]
-        print(f"{name}: {entry['50']:.4g} (95 %: {uncertainty.interval_text(entry, 4)})")
-    top = uncertainty.ranked(document["sobol"]["f1_hz"])
-    print("f1 most influential: " + "; ".join(f"{n} (S1 {e['S1']:.2f}, ST {e['ST']:.2f})" for n, e in top))
-    print(f"written: {out}")
-    return None
+    return _stage_done(args, uq.STAGE, document, out, specimen if args.specimen else None)
 
 
 def _cohort(args):
@@ -665,7 +691,8 @@ def _scale(args):
 def _sample_ct(args):
     from .stages import sample_ct
 
-    return sample_ct.run(args.source, args.output, voxel_mm=args.voxel_mm, seed=args.seed)
+    report = sample_ct.run(args.source, args.output, voxel_mm=args.voxel_mm, seed=args.seed)
+    return _stage_done(args, "sample-ct", report, Path(args.output))
 
 
 def _massprops(args):
@@ -718,6 +745,7 @@ def main(argv=None):
         from .core import progress
 
         progress.set_quiet(getattr(args, "quiet", False))
+        progress.set_verbose(getattr(args, "verbose", False))
         if args.command is None:
             parser.print_help()
             return 2

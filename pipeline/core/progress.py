@@ -1,27 +1,50 @@
-"""Progress of the long stages on a terminal (tqdm), and nothing at all when output is not one.
+"""What a command shows besides its result: progress bars and details, only with ``--verbose``.
 
-A stage wraps its slow loop (the bones of stage 04, the Table 4.2 cores of
-stage 05, the figures of stage 07, ...) in :func:`steps`. The bar goes to
-stderr, and only when stderr is a terminal and ``--quiet`` was not given
-(:func:`set_quiet`), so piped and logged runs, ``--json`` output and the
-tests see no extra bytes.
+A command prints one line on stdout when it succeeds (what it wrote, the
+headline figure; :mod:`pipeline.report.stage_lines`) and, with ``--json``,
+exactly one JSON document instead. Everything else is behind ``--verbose``
+(:func:`set_verbose`): the details of a stage (:func:`info`, one line each on
+stderr) and the progress bars of the slow loops (:func:`steps`: the bones of
+stage 04, the Table 4.2 cores of stage 05, the mode animations of stage 07),
+which also need stderr to be a terminal and no ``--quiet``. Warnings
+(:func:`pipeline.core.errors.warn`) are not chatter: they always show, one line
+each on stderr. Piped and logged runs, ``--json`` output and the tests see no
+extra bytes.
 """
 
 import sys
 
 _quiet = False
+_verbose = False
 
 
 def set_quiet(quiet=True):
-    """Silence every progress bar (the CLI's ``--quiet``)."""
+    """Silence every progress bar (the CLI's ``--quiet``; wins over ``--verbose``)."""
     global _quiet
     _quiet = bool(quiet)
 
 
+def set_verbose(verbose=True):
+    """Show the details and, on a terminal, the progress bars (the CLI's ``--verbose``)."""
+    global _verbose
+    _verbose = bool(verbose)
+
+
+def verbose():
+    """True under ``--verbose``."""
+    return _verbose
+
+
+def info(text):
+    """One line of detail on stderr, under ``--verbose`` only."""
+    if _verbose:
+        print(text, file=sys.stderr)
+
+
 def enabled(stream=None):
-    """True when bars are shown: stderr is a terminal and not ``--quiet``."""
+    """True when bars are shown: ``--verbose``, stderr is a terminal and not ``--quiet``."""
     stream = sys.stderr if stream is None else stream
-    return not _quiet and hasattr(stream, "isatty") and stream.isatty()
+    return _verbose and not _quiet and hasattr(stream, "isatty") and stream.isatty()
 
 
 def steps(iterable, description, total=None):

@@ -1,6 +1,7 @@
 """``report.md`` of stage 07: the check report's document (``report.json``) in markdown.
 
-The headline counts, the specimen's summary lines, the bodies, the rows by
+The headline counts, the assumptions behind the numbers with their sources
+(:mod:`pipeline.report.assumptions`), the specimen's result lines, the bodies, the rows by
 section (:data:`pipeline.report.check_rows.SECTIONS`), the identification,
 the uncertainty intervals (:mod:`pipeline.report.uq_markdown`), the readings,
 the element passivity, the figures and the sources.
@@ -8,20 +9,8 @@ the element passivity, the figures and the sources.
 
 from ..core import species
 from . import uq_markdown
+from .assumptions import markdown_lines as assumption_lines
 from .check_rows import SECTIONS
-
-def _footplate_line(acoustics):
-    """The report's footplate-area line: the area used, and the specimen's measured face beside it."""
-    used = acoustics.get("footplate_area_mm2")
-    measured = acoustics.get("footplate_area_measured_mm2")
-    if used is None and measured is None:
-        return []
-    text = "- Footplate area: " + ("none used" if used is None else
-                                   f"{used:g} mm^2 used ({acoustics['sources']['footplate_area_mm2']})")
-    if measured is not None:
-        text += (f"; the specimen's flat footplate face measures {measured:.3g} mm^2 (stage 05 frame, "
-                 "for reference, not used)")
-    return [text]
 
 
 def _table(rows, columns):
@@ -46,7 +35,6 @@ def report_markdown(document, figures):
     numerical = document["counts"]["numerical consistency"]
     freqs = ", ".join(f"{f:.0f}" for f in document["first_three_frequencies_hz"] if f is not None)
     freqs += uq_markdown.frequency_interval_text(document.get("uq"))
-    ear = document["ear"]
     credibility = document["credibility"]
     unstable = [name.replace("_", " ") for name, r in credibility["static_stability"].items() if not r["stable"]]
     if not credibility["dynamic_stability"]["stable"]:
@@ -62,6 +50,8 @@ def report_markdown(document, figures):
         f"(and {physical['info']} shown for information or not applicable, never counted). "
         f"Numerical consistency: {numerical['pass']} pass, {numerical['fail']} fail. {physics}"
         + _identification_headline(document), "",
+        *assumption_lines(document["assumptions"]),
+        "## Results", "",
         f"- First three undamped eigenfrequencies: {freqs} Hz; damping ratios of the first three oscillatory modes: "
         + ", ".join(f"{z:.3g}" for z in document["damping_ratios"])
         + (f"; {len(document['overdamped_decay_rates_1_s'])} overdamped motion(s) (real poles, decay rates "
@@ -79,15 +69,6 @@ def report_markdown(document, figures):
         + (f"; quality figures in {landmarks['record']}" if landmarks.get("record") else ""),
         f"- Lever ratio L1/L2 about KH5-KA1: {document['lever_ratio']:.3f}"
         + uq_markdown.lever_interval_text(document.get("uq")),
-        f"- Ear: {ear['side']} ({ear['how']}); the parameter set describes a {ear['parameters_ear']} ear, so its "
-        f"matrices are {'mirrored' if ear['parameters_mirrored'] else 'used as given'}",
-        f"- Parameters: {document['parameters']}; excitation {document['excitation']['amplitude_N']:.4g} N at "
-        f"{document['excitation']['frequency_Hz']:g} Hz ({document['excitation'].get('amplitude_source', '')})",
-        f"- Effective tympanic-membrane area {document['acoustics']['tm_area_effective_mm2']:g} mm^2 "
-        f"({document['acoustics']['sources']['tm_area_effective_mm2']})",
-        *_footplate_line(document["acoustics"]),
-        "- Cochlear load: " + (document["cochlear_load"]["how"] if document["cochlear_load"]["included"]
-                               else "none: " + document["cochlear_load"]["why_not"]),
         "",
         "## Bodies", "",
         *_table([{"name": b["name"], "mass (mg)": b["mass_mg"], "volume (mm^3)": b["volume_mm3"],

@@ -24,9 +24,12 @@ source and status:
     4.6, the rigid-body test of Table 4.3, the passivity of its matrices,
     the stability of its stapes, the Table 4.7 amplitude.
 
-Beside them: the specimen's bodies, parameter set, ear side, readings (each
-damaged seed entry with the model it gives as printed), excitation and
-cochlear load, and the element passivity table.
+First, right after the headline, the assumptions that drive the numbers, each
+with its source (:mod:`pipeline.report.assumptions`: parameter set, ear,
+densities, membrane and footplate areas, cochlear load, excitation, readings;
+``report.json`` ``assumptions``). Beside the sections: the specimen's bodies,
+the readings (each damaged seed entry with the model it gives as printed) and
+the element passivity table.
 
 The rows come from :mod:`pipeline.report.validation`,
 :mod:`pipeline.report.consistency` and :mod:`pipeline.report.seed_integrity`
@@ -50,6 +53,7 @@ from ..dynamics.response import frequency_response, output_rows, time_response
 from ..dynamics.summary import modal_summary
 from ..core import files, species, units
 from ..report import validation
+from ..report.assumptions import assumptions
 from ..report.check_markdown import report_markdown
 from ..report.check_rows import SECTIONS, counts, hold_out_rows
 from ..report.consistency import numerical_rows
@@ -141,6 +145,10 @@ def run_specimen(specimen, out_root="outputs"):
     summary, response, steady = analyze(model_input, model_document)
     inertia_dir = stage_root / "05_inertia"
     bones = files.read_json(inertia_dir / "bodies.json")["bones"] if (inertia_dir / "manifest.json").is_file() else None
+    layers_manifest = stage_root / "04_layers" / "manifest.json"
+    layer_settings = (files.read_json(layers_manifest)["parameters"]
+                      if bones is not None and not model_input["provenance"].get("bodies_from_seed")
+                      and layers_manifest.is_file() else None)
     species_name = model_input["provenance"]["species"]
     needs_lengths = bones is not None and any(r["quantity"] == "bone_length_mm" for r in species.validation_rows(species_name))
     context = {"model_input": model_input, "model_document": model_document, "response": response,
@@ -167,6 +175,7 @@ def run_specimen(specimen, out_root="outputs"):
     overdamped = [m for m in summary["modes"] if m["kind"] != "oscillatory"]
     document = {
         "specimen": specimen.name, "species": model_input["provenance"]["species"],
+        "assumptions": assumptions(model_input, variants, layer_settings),
         "rows": rows,
         "counts": {section: counts(rows, section) for section in SECTIONS[:2]},
         "numerical_failures": counts(rows, "numerical consistency")["fail"],
@@ -203,6 +212,7 @@ def run_specimen(specimen, out_root="outputs"):
 
     files.write_stage(stage_root / STAGE, STAGE, [model_dir / "model_input.json", model_dir / "model.json",
                                                    model_dir / "readings.json"]
+                      + ([layers_manifest] if layer_settings is not None else [])
                       + ([model_dir / "fit" / "fit.json"] if identification is not None else [])
                       + ([stage_root / "uq" / "uq.json"] if document["uq"] is not None else []),
                       {"frequency_points": len(response["frequencies_hz"])}, write)

@@ -3,13 +3,14 @@
 The kernel, its steps and their measured choices are in :mod:`pipeline.mesh.repair`
 (:func:`~pipeline.mesh.repair.repair`). This stage writes, atomically with
 ``manifest.json``: one binary STL per bone, ``report.json`` (what each step
-changed per bone) and ``massprops.json`` at the specimen's homogeneous density.
+changed per bone, the fragments removed among it: the stage's one line counts
+them, ``--verbose`` names them per bone) and ``massprops.json`` at the
+specimen's homogeneous density.
 """
 
 from pathlib import Path
 
 from ..core import files
-from ..core.errors import warn
 from ..core.specimen import DEFAULTS
 from ..mesh import massprops
 from ..mesh.repair import MAX_PATCH_FRACTION, MIN_BONE_EXTENT_MM, MIN_FRAGMENT_FRACTION, repair
@@ -34,9 +35,6 @@ def run(bone_paths, out_dir, min_fragment_fraction=MIN_FRAGMENT_FRACTION,
         meshes[bone] = vertices_mm, faces
         reports[bone] = {"source": files.display_path(path), **report}
         props[bone] = massprops.mass_properties(vertices_mm, faces, density_mg_mm3, path=path, check_closed=False)
-        if report["fragments_removed"]:
-            warn(f"removed {len(report['fragments_removed'])} fragments "
-                 f"(see {files.display_path(Path(out_dir) / 'report.json')})", path)
     document = {"units": "mm", "bones": reports}
     mass_document = {"density_mg_mm3": density_mg_mm3, "note": "homogeneous density", "bones": props}
 
