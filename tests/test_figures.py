@@ -308,3 +308,32 @@ def test_modes_animations_writes_one_gif_per_mode(tmp_path):
         with Image.open(entry["path"]) as image:
             assert image.n_frames == 3
     assert animation.mode_title(2, modes[1]) == "mode 2: 5,200 Hz, damping ratio 0.3\nstapes piston"
+
+
+def test_landmark_picture_names_each_bone_colour_and_its_axes_in_mm(tmp_path):
+    from matplotlib.colors import to_hex
+
+    from conftest import box
+    from pipeline.report import landmark_pictures
+
+    # Three boxes for the bones, in mm, around the example landmarks; the frame's axes are the mesh's.
+    meshes = {"malleus": box((1.0, 0.6, 2.4), (-0.3, -1.8, 0.2)), "incus": box((1.8, 0.6, 1.0), (0.7, -1.5, 1.0)),
+              "stapes": box((1.0, 1.2, 0.5), (0.2, -0.6, 0.0))}
+    frame = {"posterior": np.eye(3)[0], "medial": np.eye(3)[1], "superior": np.eye(3)[2], "origin_mm": np.zeros(3)}
+    scene = landmark_pictures.picture_scene(meshes, {k: np.array(v) for k, v in MARKERS_MM.items()}, frame)
+    figure = landmark_pictures.view_figure(scene, landmark_pictures.VIEWS["lateral"], "example")
+    (legend,) = figure.legends
+    texts = [t.get_text() for t in legend.get_texts()]
+    assert texts[:3] == ["malleus", "incus", "stapes"]
+    assert {"landmark, visible", "landmark, behind bone", "hinge axis KH5-KA1"} <= set(texts)
+    for patch, bone in zip(legend.get_patches(), ("malleus", "incus", "stapes")):
+        assert to_hex(patch.get_facecolor()) == landmark_pictures.COLORS[bone]  # the colour the bone is drawn in
+    (axes,) = figure.axes
+    # A lateral view looks along -medial: the medial axis has no ticks, the other two are labelled in mm.
+    assert axes.get_xlabel() == "posterior (mm)" and axes.get_zlabel() == "superior (mm)"
+    paths = landmark_pictures.draw(meshes, {k: np.array(v) for k, v in MARKERS_MM.items()}, frame, tmp_path,
+                                   views={"lateral": landmark_pictures.VIEWS["lateral"]})
+    first = paths[0].read_bytes()
+    landmark_pictures.draw(meshes, {k: np.array(v) for k, v in MARKERS_MM.items()}, frame, tmp_path,
+                           views={"lateral": landmark_pictures.VIEWS["lateral"]})
+    assert paths[0].read_bytes() == first  # reproducible bytes

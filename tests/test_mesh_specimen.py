@@ -18,6 +18,9 @@ stage 02 decimates to 2000 faces a bone, stage 04 uses a 0.05 mm grid
 for the Table 4.2 cores; no [uq], no [fit].
 """
 
+import contextlib
+import functools
+import io
 import json
 import tomllib
 
@@ -28,7 +31,6 @@ import trimesh
 
 from conftest import REPO, SAMPLE, random_rotation
 from pipeline.cli import main
-from pipeline.core.specimen import load_specimen
 from pipeline.stages import layers
 
 SPECIMEN_TOML = """species = "human"
@@ -76,14 +78,23 @@ def make_specimen(folder, motion=None):
     return folder
 
 
-def run_stages(folder, out_root, check=True):
+def run_stages(folder, out_root, check=True, printed=None):
+    """Stages 01-07 through the command line; ``printed``: stage -> (stdout, stderr) of each, filled in."""
+    printed = {} if printed is None else printed
+
     def cli(*argv):
-        assert main([*argv, "--specimen", str(folder), "--out-root", str(out_root)]) == 0, argv
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            status = main([*argv, "--specimen", str(folder), "--out-root", str(out_root)])
+        assert status == 0, (argv, err.getvalue())
+        printed[argv[0]] = out.getvalue(), err.getvalue()
 
     for stage in ("ingest", "decimate", "repair"):
         cli(stage)
-    specimen = load_specimen(folder)
-    layers.run_specimen(specimen, out_root, voxel_mm=VOXEL_MM)
+    # Stage 04 on a coarser grid than its default (the command line has no option for it).
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(layers, "run_specimen", functools.partial(layers.run_specimen, voxel_mm=VOXEL_MM))
+        cli("layers")
     root = out_root / folder.name
     # A coarser grid for the Table 4.2 cores stage 04 did not make (the manifest must record it).
     cli("inertia", "--voxels-per-thickness", str(VOXELS_PER_THICKNESS))
@@ -101,9 +112,10 @@ def read(path):
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("mesh_specimen")
-    original = run_stages(make_specimen(base / "raw" / "alpha"), base / "out")
+    printed = {}
+    original = run_stages(make_specimen(base / "raw" / "alpha"), base / "out", printed=printed)
     moved = run_stages(make_specimen(base / "raw" / "alpha-moved", rigid_motion()), base / "out", check=False)
-    return {"original": original, "moved": moved}
+    return {"original": original, "moved": moved, "printed": printed}
 
 
 def landmarks_mm(root):
@@ -312,3 +324,96 @@ def test_uq_on_the_mesh_specimen_the_trabecular_density_alone(runs, tmp_path):
     checked = document["thickness_interpolation"]
     assert checked["largest"] < 3e-3
     assert checked["frequencies"]["largest_relative"] < 1.5e-4
+
+
+# --- what a newcomer sees: one line per stage, --verbose, the report's assumptions --------------------------
+
+STAGE_FOLDERS = {"ingest": "01_ingest", "decimate": "02_decimate", "repair": "03_repair", "layers": "04_layers",
+                 "inertia": "05_inertia", "model": "06_model", "check": "07_check"}
+
+
+def test_each_stage_prints_one_line_with_its_folder_and_headline_and_only_warnings_besides(runs):
+    root = runs["original"]
+    printed = runs["printed"]
+    assert set(printed) == set(STAGE_FOLDERS)
+    lines = {}
+    for command, (out, err) in printed.items():
+        assert out.count("\n") == 1 and out.endswith("\n"), (command, out)
+        lines[command] = out.strip()
+        stage = STAGE_FOLDERS[command]
+        assert lines[command].startswith(f"{stage[:2]} {stage[3:]} alpha: {(root / stage).as_posix()}"), lines[command]
+        # Nothing else without --verbose: a warning is one line, and nothing but warnings reaches stderr.
+        assert all(line.startswith("warning: ") for line in err.splitlines()), (command, err)
+    faces_in = sum(len(trimesh.load(SAMPLE / f"{bone}.stl", process=False).faces) for bone in BONES)
+    assert f"3 bones (malleus, incus, stapes), {faces_in:,} faces, 3 of 3 closed" in lines["ingest"]
+    faces_out = sum(len(trimesh.load(root / "02_decimate" / f"{bone}.stl", process=False).faces) for bone in BONES)
+    assert f"{faces_in:,} -> {faces_out:,} faces" in lines["decimate"]
+    # The headline figures, derived here: f1 from scipy's pencil, the lever ratio from the landmarks file.
+    points = landmarks_mm(root)
+    ratio = (distance_to_line(points["KH7"], points["KH5"], points["KA1"])
+             / distance_to_line(points["KAS"], points["KH5"], points["KA1"]))
+    f1 = undamped_frequencies_hz(root / "06_model" / "model.json")[0]
+    assert f"(f1 {f1:.0f} Hz, lever ratio {ratio:.3f})" in lines["model"]
+    assert lines["check"].endswith("fail)") and "07_check/report.md" in lines["check"]
+
+
+def test_verbose_adds_the_details_and_keeps_the_one_line(runs, cli, tmp_path):
+    folder = runs["original"].parents[1] / "raw" / "alpha"
+    plain = cli("ingest", "--specimen", folder, "--out-root", tmp_path / "plain")
+    loud = cli("--verbose", "ingest", "--specimen", folder, "--out-root", tmp_path / "loud")
+    assert plain.status == loud.status == 0
+    assert plain.err == "" and plain.out.count("\n") == 1
+    assert loud.out.replace("/loud/", "/plain/") == plain.out  # the same one line on stdout
+    details = loud.err.splitlines()
+    for bone in BONES:
+        faces = len(trimesh.load(SAMPLE / f"{bone}.stl", process=False).faces)
+        assert any(line.startswith(f"{bone}: {faces:,} faces") for line in details), details
+    assert any(line.startswith("wrote 5 file(s): ") for line in details)  # 3 STL, report.json, massprops.json
+    as_json = cli("ingest", "--json", "--specimen", folder, "--out-root", tmp_path / "json")
+    assert as_json.err == "" and set(as_json.json()["bones"]) == set(BONES)
+
+
+def test_report_states_its_assumptions_with_the_model_inputs_values(runs):
+    root = runs["original"]
+    report = read(root / "07_check" / "report.json")
+    rows = {row["name"]: row for row in report["assumptions"]}
+    model_input = read(root / "06_model" / "model_input.json")
+    human = tomllib.loads((REPO / "pipeline" / "core" / "species_data" / "human.toml").read_text())["constants"]
+    # The membrane: the species table's effective area (17 x the footplate), the one the model input used.
+    membrane = rows["effective tympanic-membrane area"]
+    area_mm2 = human["tm_area_effective_mm2"]["value"]
+    assert membrane["value"] == area_mm2 == model_input["acoustics"]["tm_area_effective_mm2"]
+    assert membrane["unit"] == "mm^2" and "17 (effective TM area / footplate area)" in membrane["source"]
+    footplate = rows["footplate area"]
+    assert footplate["value"] == human["footplate_area_mm2"]["value"] and footplate["unit"] == "mm^2"
+    assert "sorge_2018" in footplate["source"]
+    # The densities and the cortical thickness: the seed's Table 4.2, simulation c (this specimen sets no [layers]).
+    for name, key in (("cortical bone density", "cortical_density_mg_mm3"),
+                      ("trabecular bone density", "trabecular_density_mg_mm3"),
+                      ("cortical thickness fraction f (t = f cbrt V)", "thickness_fraction")):
+        assert rows[name]["value"] == SIMULATION_C[key] and "Table 4.2, simulation c" in rows[name]["source"], name
+    # The human set: Table 4.6 x 6; eq. 4.5 with Table 4.5 gives 5.84 (sums of the four inertias).
+    table_4_5 = tomllib.loads((REPO / "pipeline" / "core" / "seed_tables" / "table_4_5.toml").read_text())
+    h, gp = table_4_5["human"], table_4_5["guinea-pig"]
+    eq_4_5 = ((h["first_frequency_Hz"] / gp["first_frequency_Hz"]) ** 2
+              * sum(h["inertia_kg_m2"].values()) / sum(gp["inertia_kg_m2"].values()))
+    assert rows["parameter set"]["value"] == "human-x6" and "Table 4.6 (guinea pig) times 6" in rows["parameter set"]["source"]
+    assert rows["factor on Table 4.6"]["value"] == 6.0 and f"{eq_4_5:.3g}" in rows["factor on Table 4.6"]["source"]
+    # The excitation: 60 dB SPL is 20 uPa x 10^3 = 0.02 Pa, taken by the code as a sine's amplitude, on the membrane.
+    pressure_pa = 20e-6 * 10 ** (60 / 20)
+    assert rows["sound pressure level"]["value"] == human["default_spl_db"]["value"] == 60
+    assert rows["pressure amplitude (peak)"]["value"] == pytest.approx(pressure_pa, rel=ROUNDOFF)
+    assert f"{pressure_pa / np.sqrt(2):.4g} Pa" in rows["pressure amplitude (peak)"]["source"]
+    force_n = pressure_pa * area_mm2 * 1e-6
+    assert rows["excitation force amplitude (peak)"]["value"] == pytest.approx(force_n, rel=ROUNDOFF)
+    assert model_input["excitation"]["amplitude"] == pytest.approx(force_n, rel=ROUNDOFF)
+    # The readings of the damaged Table 4.6 entries that a mesh specimen uses (the Table 4.3 ones do not apply).
+    assert rows["reading: Table 4.6 lig. annulare KRYgamma"]["value"] == -1.57e-2
+    assert rows["reading: Table 4.6 tympanic membrane KTalphabeta"]["value"] == -1.8e-5
+    assert not any("Table 4.3" in name for name in rows)
+    # report.md: the title, the headline, then the assumptions, before any result.
+    lines = (root / "07_check" / "report.md").read_text().splitlines()
+    assert lines[0] == "# Check report: alpha (human)" and lines[2].startswith("**Physical validation:")
+    assert lines[4] == "## Assumptions behind these numbers"
+    assert lines.index("## Results") > lines.index("| effective tympanic-membrane area | 56.44 | mm^2 | "
+                                                   + membrane["source"] + " |")

@@ -89,6 +89,18 @@ def _draw_scene(axes, markers_mm, extent_mm):
             axes.text(*point, f" {name}", fontsize=5, color="0.2")
 
 
+#: Legend text of a body of the animations.
+BODY_NAMES = {"MIC": "MIC (malleus and incus)", "stapes": "stapes"}
+
+
+def _body_patches(names):
+    """Legend patches naming each body's colour."""
+    from matplotlib.patches import Patch
+
+    return [Patch(facecolor=BODY_COLORS.get(body, (0.8, 0.8, 0.8)), edgecolor="0.4", linewidth=0.5,
+                  label=BODY_NAMES.get(body, body)) for body in names]
+
+
 def _palette_quantized(frames_rgb):
     """One shared 256-colour palette for all frames (no flicker), no dithering (reproducible)."""
     from PIL import Image
@@ -157,7 +169,8 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
         axes.set_ylabel("y (mm)", fontsize=7, labelpad=-8)
         axes.set_zlabel("z (mm)", fontsize=7, labelpad=-8)
         axes.tick_params(labelsize=6, pad=-3)
-        axes.legend(loc="lower left", fontsize=6, frameon=False)
+        axes.legend(handles=_body_patches(names) + axes.get_legend_handles_labels()[0], loc="lower left", fontsize=6,
+                    frameon=False)
         figure.suptitle(f"{title}\ndisplacement x {short_number(magnification)}", fontsize=8)
         figure.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.88)
         # The phase in a corner tells where in the period a frame is; it also keeps

@@ -59,7 +59,7 @@ def fit_plot(path, curves, points, scalars, title):
             axes.set_yscale("log")
             axes.set_xticks(x, [s["label"] + ("\n(hold-out)" if s["used_for"] == "hold-out" else "") for s in scalars],
                             fontsize=6)
-            axes.set_ylabel("model / measured", fontsize=7)
+            axes.set_ylabel("model / measured\n(ratio, dimensionless)", fontsize=7)
             axes.grid(True, which="both", alpha=0.3)
             axes.legend(fontsize=6)
         panels[0].set_title(title, fontsize=9)

@@ -20,8 +20,8 @@ def _label(stage):
     return stage.replace("_", " ", 1)
 
 
-def _count(n, word):
-    return f"{n} {word}" + ("" if n == 1 else "s")
+def _count(n, word, plural=None):
+    return f"{n} {word if n == 1 else plural or word + 's'}"
 
 
 def _ingest(document, extra):
@@ -56,7 +56,7 @@ def _layers(document, extra):
 def _inertia(document, extra):
     bodies = document["bodies"]
     masses = ", ".join(f"{name} {float(body['mass_mg']):.3g} mg" for name, body in bodies.items())
-    return f"{_count(len(document['bones']), 'bone')} -> {_count(len(bodies), 'body')}: {masses}"
+    return f"{_count(len(document['bones']), 'bone')} -> {_count(len(bodies), 'body', 'bodies')}: {masses}"
 
 
 def _model(document, extra):
@@ -66,7 +66,7 @@ def _model(document, extra):
                                  np.asarray(document["K"], dtype=float))["frequencies_hz"]
     text = f"f1 {frequencies[0]:.0f} Hz"
     if extra.get("lever_ratio") is not None:
-        text += f", lever ratio {extra['lever_ratio']:.3g}"
+        text += f", lever ratio {extra['lever_ratio']:.3f}"
     if extra.get("identified"):
         text += "; identified " + ", ".join(extra["identified"])
     return text
@@ -95,8 +95,8 @@ def _uq(document, extra):
 
     f1 = document["quantiles"]["f1_hz"]
     lever = document["quantiles"]["lever_ratio"]
-    return (f"f1 {f1['50']:.4g} Hz (95 %: {uncertainty.interval_text(f1, 4)}), "
-            f"lever ratio {lever['50']:.4g} (95 %: {uncertainty.interval_text(lever, 4)})")
+    return (f"f1 {f1['50']:.4g} Hz, 95 %: {uncertainty.interval_text(f1, 4)}; "
+            f"lever ratio {lever['50']:.4g}, 95 %: {uncertainty.interval_text(lever, 4)}")
 
 
 def _sample_ct(document, extra):

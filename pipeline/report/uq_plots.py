@@ -29,12 +29,14 @@ def histograms(path, document, title):
             hist = document["histograms"][name]
             edges = np.asarray(hist["edges"])
             axes.stairs(hist["counts"], edges, fill=True, color="C0", alpha=0.6)
-            for key, style in (("2.5", "--"), ("50", "-"), ("97.5", "--")):
+            for key, style, label in (("2.5", "--", "2.5 % and 97.5 %"), ("50", "-", "median"), ("97.5", "--", None)):
                 value = document["quantiles"][name][key]
                 if value is not None:
-                    axes.axvline(value, color="black", linestyle=style, linewidth=0.8)
+                    axes.axvline(value, color="black", linestyle=style, linewidth=0.8, label=label)
             axes.set_xlabel(f"{name} ({document['units'][name]})", fontsize=7)
+            axes.set_ylabel("Monte-Carlo samples", fontsize=7)
             axes.tick_params(labelsize=6)
+        panels[0].legend(fontsize=6, loc="upper right")  # the same lines in every panel
         panels[0].set_title(title, fontsize=9, loc="left")
         figure.tight_layout()
         return save_png(figure, path, DPI)
@@ -54,13 +56,14 @@ def sobol_bars(path, document, title):
                 continue
             top = uncertainty.ranked(indices, TOP_INPUTS)
             y = np.arange(len(top))
-            axes.barh(y - 0.2, [e["S1"] for _, e in top], 0.4, xerr=[e["S1_conf"] for _, e in top], label="S1",
+            axes.barh(y - 0.2, [e["S1"] for _, e in top], 0.4, xerr=[e["S1_conf"] for _, e in top], label="S1 (first order)",
                       color="C0", error_kw={"linewidth": 0.6})
-            axes.barh(y + 0.2, [e["ST"] for _, e in top], 0.4, xerr=[e["ST_conf"] for _, e in top], label="ST",
+            axes.barh(y + 0.2, [e["ST"] for _, e in top], 0.4, xerr=[e["ST_conf"] for _, e in top], label="ST (total)",
                       color="C1", error_kw={"linewidth": 0.6})
             axes.set_yticks(y, [name for name, _ in top], fontsize=6)
             axes.invert_yaxis()
             axes.set_xlim(-0.05, 1.05)
+            axes.set_xlabel("Sobol index (dimensionless)", fontsize=7)
             axes.set_title(output, fontsize=8)
             axes.tick_params(labelsize=6)
             axes.grid(True, axis="x", alpha=0.3)
@@ -79,10 +82,12 @@ def band_plot(path, document, title):
         axes = figure.subplots()
         for k, (name, band) in enumerate(document["bands"].items()):
             f = np.asarray(band["frequencies_hz"])
-            axes.fill_between(f, band["2.5"], band["97.5"], color=f"C{k}", alpha=0.25, linewidth=0)
-            axes.loglog(f, band["50"], color=f"C{k}", label=f"{name.replace('_', ' ')} ({band['unit']}): median, 95 %")
+            axes.fill_between(f, band["2.5"], band["97.5"], color=f"C{k}", alpha=0.25, linewidth=0,
+                              label=f"{name.replace('_', ' ')}: 95 % band")
+            axes.loglog(f, band["50"], color=f"C{k}", label=f"{name.replace('_', ' ')}: median")
+        band_units = sorted({band["unit"] for band in document["bands"].values()})
         axes.set_xlabel("frequency (Hz)")
-        axes.set_ylabel("velocity magnitude")
+        axes.set_ylabel(f"velocity magnitude ({', '.join(band_units)})")
         axes.grid(True, which="both", alpha=0.3)
         axes.legend(fontsize=7)
         axes.set_title(title, fontsize=9)
