@@ -10,12 +10,24 @@ VENV   := .venv
 # independent chains, so `make all` takes about as long as its longest chain
 # (sample-ct and openear-alpha-ct) instead of the sum of all three. Each
 # stage's output is shown whole when it ends (no progress bars then: its
-# stderr is not a terminal); `make all JOBS=1` runs one stage at a time, with
-# the bars. The outputs are the same bytes either way.
+# stderr is not a terminal); `make all JOBS=1 VERBOSE=1` runs one stage at a
+# time, with the bars. The outputs are the same bytes either way.
 JOBS ?= 2
 MAKEFLAGS += --jobs=$(JOBS) --output-sync=target
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-from-pyproject
+
+# Each stage prints one line when it succeeds (what it wrote, its headline figure) and make
+# does not echo the commands; `make all VERBOSE=1` echoes them and passes --verbose: each
+# stage's details on stderr, and progress bars on a terminal (JOBS=1).
+VERBOSE ?=
+ifneq ($(filter 1 yes true,$(VERBOSE)),)
+PIPELINE := $(PY) -m pipeline --verbose
+Q :=
+else
+PIPELINE := $(PY) -m pipeline
+Q := @
+endif
 
 
 stage    = $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/$(1)/manifest.json)
@@ -41,6 +53,7 @@ all: check export
 
 help:
 	@echo "make all        run every stage for every specimen under raw_ct/"
+	@echo "make all VERBOSE=1   the same, with each stage's details (and the commands make runs)"
 	@echo "make test       run the tests"
 	@echo "make sample-ct  build the generated specimens (raw_ct/<name>/generated/)"
 	@echo "make ingest | decimate | repair | layers | inertia | model | check   one stage (and those before it) for every specimen"
@@ -66,25 +79,25 @@ sample-ct: $(GENERATED)
 ingest: $(call stage,01_ingest)
 
 outputs/%/01_ingest/manifest.json: $(STAMP) $(CODE_ingest) raw_ct/%/specimen.toml $$(INPUTS_$$*)
-	$(PY) -m pipeline ingest --specimen raw_ct/$*
+	$(Q)$(PIPELINE) ingest --specimen raw_ct/$*
 
 # --- stage 02 decimate -----------------------------------------------------
 decimate: $(call stage,02_decimate)
 
 outputs/%/02_decimate/manifest.json: $(STAMP) $(CODE_decimate) raw_ct/%/specimen.toml outputs/%/01_ingest/manifest.json
-	$(PY) -m pipeline decimate --specimen raw_ct/$*
+	$(Q)$(PIPELINE) decimate --specimen raw_ct/$*
 
 # --- stage 03 repair -------------------------------------------------------
 repair: $(call stage,03_repair)
 
 outputs/%/03_repair/manifest.json: $(STAMP) $(CODE_repair) raw_ct/%/specimen.toml outputs/%/02_decimate/manifest.json
-	$(PY) -m pipeline repair --specimen raw_ct/$*
+	$(Q)$(PIPELINE) repair --specimen raw_ct/$*
 
 # --- stage 04 layers ------------------------------------------------------
 layers: $(call stage,04_layers)
 
 outputs/%/04_layers/manifest.json: $(STAMP) $(CODE_layers) raw_ct/%/specimen.toml outputs/%/03_repair/manifest.json
-	$(PY) -m pipeline layers --specimen raw_ct/$*
+	$(Q)$(PIPELINE) layers --specimen raw_ct/$*
 
 # --- stage 05 inertia (and the landmarks) ------------------------------------
 # A hand-placed landmarks file in the specimen folder is used; without one the
@@ -93,7 +106,7 @@ inertia: $(call stage,05_inertia)
 
 outputs/%/05_inertia/manifest.json: $(STAMP) $(CODE_inertia) raw_ct/%/specimen.toml outputs/%/03_repair/manifest.json \
 		outputs/%/04_layers/manifest.json $$(LANDMARKS_$$*)
-	$(PY) -m pipeline inertia --specimen raw_ct/$*
+	$(Q)$(PIPELINE) inertia --specimen raw_ct/$*
 
 # --- stage 06 model ---------------------------------------------------------
 # Specimens without meshes (gp-seed) start here, from the seed's tables. With [fit]
@@ -104,11 +117,11 @@ model: $(foreach s,$(SPECIMENS),outputs/$(s)/06_model/manifest.json)
 
 $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/06_model/manifest.json): outputs/%/06_model/manifest.json: \
 		$(STAMP) $(CODE_model) raw_ct/%/specimen.toml outputs/%/05_inertia/manifest.json $$(FIT_$$*)
-	$(PY) -m pipeline model --specimen raw_ct/$*
+	$(Q)$(PIPELINE) model --specimen raw_ct/$*
 
 $(foreach s,$(MODEL_ONLY),outputs/$(s)/06_model/manifest.json): outputs/%/06_model/manifest.json: \
 		$(STAMP) $(CODE_model) raw_ct/%/specimen.toml $$(LANDMARKS_$$*) $$(FIT_$$*)
-	$(PY) -m pipeline model --specimen raw_ct/$*
+	$(Q)$(PIPELINE) model --specimen raw_ct/$*
 
 # --- stage 07 check ---------------------------------------------------------
 # Exits 1 when a numerical-consistency check fails; with STRICT=1 also when a
@@ -120,7 +133,7 @@ check: $(foreach s,$(SPECIMENS),outputs/$(s)/07_check/manifest.json)
 
 outputs/%/07_check/manifest.json: $(STAMP) $(CODE_check) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
 		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/03_repair/manifest.json outputs/$$*/05_inertia/manifest.json)
-	$(PY) -m pipeline check --specimen raw_ct/$* $(if $(filter 1 yes true,$(STRICT)),--strict)
+	$(Q)$(PIPELINE) check --specimen raw_ct/$* $(if $(filter 1 yes true,$(STRICT)),--strict)
 
 # --- stage 08 export ---------------------------------------------------------
 # chain.xml (MuJoCo, with the repaired bones of 03 turned by 05's frame.json as mesh assets, or
@@ -131,7 +144,7 @@ export: $(foreach s,$(SPECIMENS),outputs/$(s)/08_export/manifest.json)
 
 outputs/%/08_export/manifest.json: $(STAMP) $(CODE_export) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
 		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/03_repair/manifest.json outputs/$$*/05_inertia/manifest.json)
-	$(PY) -m pipeline export --specimen raw_ct/$*
+	$(Q)$(PIPELINE) export --specimen raw_ct/$*
 
 # --- uq: uncertainty and sensitivity between stages 06 and 07 ------------------
 # outputs/<specimen>/uq/ from the specimen's [uq] (default budget: pipeline/inference/uncertainty.py); stage 07
@@ -140,7 +153,7 @@ uq: $(foreach s,$(SPECIMENS),outputs/$(s)/uq/manifest.json)
 
 outputs/%/uq/manifest.json: $(STAMP) $(CODE_uq) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
 		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/05_inertia/manifest.json)
-	$(PY) -m pipeline uq --specimen raw_ct/$*
+	$(Q)$(PIPELINE) uq --specimen raw_ct/$*
 
 $(foreach s,$(SPECIMENS),outputs/$(s)/07_check/manifest.json): outputs/%/07_check/manifest.json: \
 		outputs/%/uq/manifest.json
@@ -150,7 +163,7 @@ $(foreach s,$(SPECIMENS),outputs/$(s)/07_check/manifest.json): outputs/%/07_chec
 # are the bytes the stages write one by one; the table goes to outputs/cohort/.
 COHORT_ARGS ?= --workers 2
 cohort: $(STAMP) $(GENERATED)
-	$(PY) -m pipeline cohort $(addprefix raw_ct/,$(SPECIMENS)) $(COHORT_ARGS)
+	$(Q)$(PIPELINE) cohort $(addprefix raw_ct/,$(SPECIMENS)) $(COHORT_ARGS)
 
 # --- tests and benchmarks --------------------------------------------------
 # The tests on TEST_JOBS processes (pytest-xdist; every test writes only below its own tmp_path):

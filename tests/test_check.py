@@ -319,3 +319,32 @@ def test_overdamped_motions_are_no_modes():
     assert len(oscillatory) == 1 and oscillatory[0]["natural_frequency_hz"] == pytest.approx(
         np.sqrt(160 / 1e-6) / (2 * np.pi), rel=1e-3)
     assert any(m["kind"] == "real" for m in summary["modes"])
+
+
+def test_gp_seed_assumptions_are_its_model_inputs_with_their_sources(tmp_path):
+    import tomllib
+
+    from pipeline.report.assumptions import assumptions
+
+    specimen = load_specimen(GP)
+    document, _ = model.specimen_model_input(specimen, tmp_path)
+    variants, _ = model.reading_variants(specimen, document, tmp_path)
+    rows = {row["name"]: row for row in assumptions(document, variants)}
+    table = tomllib.loads((REPO / "pipeline" / "core" / "species_data" / "guinea-pig.toml").read_text())["constants"]
+    area_mm2, level_db = table["tm_area_effective_mm2"]["value"], table["default_spl_db"]["value"]
+    assert rows["effective tympanic-membrane area"]["value"] == area_mm2 == 23.9  # the seed's reference [5]
+    assert rows["parameter set"]["value"] == "table-4.6" and rows["factor on Table 4.6"]["value"] == 1.0
+    assert rows["footplate area"]["value"] is None and rows["cochlear input resistance"]["value"] is None
+    assert "no sourced cochlear input resistance" in rows["cochlear input resistance"]["source"]
+    # 94 dB SPL: p = 20 uPa x 10^4.7 = 1.002 Pa, used as the sine's peak; F = p A.
+    pressure_pa = 20e-6 * 10 ** (level_db / 20)
+    assert rows["pressure amplitude (peak)"]["value"] == pytest.approx(pressure_pa, rel=1e-14)
+    assert "rms" in rows["pressure amplitude (peak)"]["source"]
+    assert f"{level_db - 20 * np.log10(np.sqrt(2)):.2f} dB SPL" in rows["pressure amplitude (peak)"]["source"]
+    assert rows["excitation force amplitude (peak)"]["value"] == pytest.approx(pressure_pa * area_mm2 * 1e-6, rel=1e-14)
+    assert "along +y" in rows["excitation force amplitude (peak)"]["source"]
+    # Bodies from the seed's Table 4.3: no densities, and its three readings apply (the stapes mass one digit less).
+    assert not any("density" in name for name in rows)
+    assert rows["reading: Table 4.3 stapes mass"]["value"] == 4.958e-7 and rows["reading: Table 4.3 stapes mass"]["unit"] == "kg"
+    assert rows["reading: Table 4.3 MIC tensor"]["value"] == "second-moment"
+    assert all(set(row) == {"name", "value", "unit", "source"} and row["source"] for row in rows.values())

@@ -256,7 +256,7 @@ def makefile_fragment(raw_dir="raw_ct"):
             source_files = sorted(p.as_posix() for p in Path(source).glob("*") if mesh_suffix(p))
             lines.append(f"GENERATED += {marker}")
             lines.append(f"{marker}: {' '.join(source_files)} $(STAMP) $(CODE_{generator['command'].replace('-', '_')})")
-            lines.append(f"\t$(PY) -m pipeline {generator['command']} {Path(source).as_posix()} "
+            lines.append(f"\t$(Q)$(PIPELINE) {generator['command']} {Path(source).as_posix()} "
                          f"-o {(root / generator.get('output', 'generated')).as_posix()}")
             inputs = [marker]
         lines.append(f"INPUTS_{name} := {' '.join(inputs)}")
