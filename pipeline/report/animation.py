@@ -169,7 +169,7 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
         axes.set_ylabel("y (mm)", fontsize=7, labelpad=-8)
         axes.set_zlabel("z (mm)", fontsize=7, labelpad=-8)
         axes.tick_params(labelsize=6, pad=-3)
-        axes.legend(handles=_body_patches(names) + axes.get_legend_handles_labels()[0], loc="lower left", fontsize=6,
+        axes.legend(handles=_body_patches(names) + axes.get_legend_handles_labels()[0], loc="upper left", fontsize=6,
                     frameon=False)
         figure.suptitle(f"{title}\ndisplacement x {short_number(magnification)}", fontsize=8)
         figure.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.88)
