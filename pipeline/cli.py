@@ -567,6 +567,10 @@ def _check(args):
         print(f"error: {document['physical_failures']} physical-validation rows failed (--strict); see {report}",
               file=sys.stderr)
         args.exit_status = 1
+    elif document["credibility"].get("status") == "suspect" and args.strict:
+        print(f"error: {document['specimen']} is suspect (--strict): {document['credibility']['reasons'][0]}; "
+              f"see {report}", file=sys.stderr)
+        args.exit_status = 1
     return None
 
 
@@ -664,9 +668,13 @@ def _summary(args):
         numerical = document["counts"]["numerical consistency"]
         cell = f"{physical['pass']}/{physical['warn']}/{physical['fail']} ({physical['info']})"
         status = "ok" if not numerical["fail"] else f"{numerical['fail']} FAIL"
+        verdict = document["credibility"].get("status", "credible")
+        status += "" if verdict == "credible" else " SUSPECT"
         print(f"{document['specimen']:<18} {document['ear']['side']:<6} {freqs:<20} {document['lever_ratio']:6.3f}  "
               f"{cell:<22} {status:<10} {path.with_suffix('.md')}")
         failed = [r["check"] for r in document["rows"] if r["section"] == "physical validation" and r["status"] == "fail"]
+        if verdict != "credible":
+            print(f"{'':<18} SUSPECT: {document['credibility']['reasons'][0]}")
         if failed:
             print(f"{'':<18} fails: " + "; ".join(failed))
     return None

@@ -261,10 +261,10 @@ def run(roots, out_root="outputs", scheduler=None, workers=2, serial=False, tabl
 
 # --- the cohort table ----------------------------------------------------------------------------
 
-COLUMNS = ("specimen", "species", "derived_from", "status", "mic_mass_mg", "stapes_mass_mg",
+COLUMNS = ("specimen", "species", "derived_from", "status", "verdict", "mic_mass_mg", "stapes_mass_mg",
            "f1_hz", "f1_low_hz", "f1_high_hz", "f2_hz", "f2_low_hz", "f2_high_hz", "f3_hz", "f3_low_hz", "f3_high_hz",
            "lever_ratio", "lever_low", "lever_high", "physical_pass", "physical_warn", "physical_fail", "physical_info")
-NUMBERS = COLUMNS[4:]
+NUMBERS = COLUMNS[5:]
 
 
 def specimen_origin(root):
@@ -299,6 +299,9 @@ def specimen_row(stage_root, status, origin=(None, None)):
         for k, value in enumerate(document["first_three_frequencies_hz"], 1):
             row[f"f{k}_hz"] = value
         row["lever_ratio"] = document["lever_ratio"]
+        verdict = document.get("credibility", {})
+        row["verdict"] = ("suspect: " + verdict["reasons"][0] if verdict.get("status") == "suspect"
+                          else verdict.get("status"))
         physical = document["counts"]["physical validation"]
         for key in ("pass", "warn", "fail", "info"):
             row[f"physical_{key}"] = physical[key]
@@ -335,12 +338,14 @@ def cohort_document(statuses, out_root, origins=None):
     origins = origins or {}
     rows = [specimen_row(Path(out_root) / s["specimen"], s, origins.get(s["specimen"], (None, None)))
             for s in statuses]
-    counted = [r for r, s in zip(rows, statuses) if s["status"] == "done" and r["derived_from"] is None]
+    counted = [r for r, s in zip(rows, statuses) if s["status"] == "done" and r["derived_from"] is None
+               and not str(r["verdict"] or "").startswith("suspect")]
     species = sorted({r["species"] or "unknown" for r in counted})
     statistics = {name: cohort_statistics([r for r in counted if (r["species"] or "unknown") == name])
                   for name in species}
     return {"specimens": statuses, "rows": rows, "statistics": statistics,
             "not_counted": [r["specimen"] for r in rows if r["derived_from"] is not None],
+            "suspect": [r["specimen"] for r in rows if str(r["verdict"] or "").startswith("suspect")],
             "failed": sum(s["status"] != "done" for s in statuses), "columns": list(COLUMNS),
             "units": {"mass": "mg", "frequency": "Hz", "intervals": "95 % (2.5-97.5 % quantiles of the uq stage)"}}
 
@@ -406,6 +411,9 @@ def table_markdown(document):
     if document["not_counted"]:
         lines += ["", "Not counted in the statistics (derived from another specimen of the cohort or elsewhere): "
                   + ", ".join(document["not_counted"]) + "."]
+    if document.get("suspect"):
+        lines += ["", "Listed but not counted in the statistics, SUSPECT (their check report's first line says why): "
+                  + ", ".join(document["suspect"]) + "."]
     return "\n".join(lines) + "\n"
 
 

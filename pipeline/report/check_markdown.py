@@ -69,6 +69,13 @@ def frame_agreement_lines(agreement):
     return lines + _table(rows, ["item", "disagreement", "tolerance", "within", "estimates compared"]) + [""]
 
 
+def verdict_text(credibility):
+    """The verdict for a first line: "credible", or "SUSPECT: <first reason>" (the others follow as bullets)."""
+    if credibility.get("status") == "suspect":
+        return "SUSPECT: " + credibility["reasons"][0]
+    return credibility.get("status", "credible")
+
+
 def report_markdown(document, figures):
     physical = document["counts"]["physical validation"]
     numerical = document["counts"]["numerical consistency"]
@@ -84,7 +91,9 @@ def report_markdown(document, figures):
     physics += (" **Unstable**: " + ", ".join(unstable) + "." if unstable else
                 " The chain and the isolated stapes are statically stable, and every pole decays.")
     lines = [
-        f"# Check report: {document['specimen']} ({document['species']})", "",
+        f"# Check report: {document['specimen']} ({document['species']}): {verdict_text(document['credibility'])}", "",
+        *[f"- suspect: {reason}" for reason in document["credibility"].get("reasons", [])],
+        *([""] if document["credibility"].get("reasons") else []),
         f"**Physical validation: {physical['pass']} pass, {physical['warn']} warn, {physical['fail']} fail** "
         f"(and {physical['info']} shown for information or not applicable, never counted). "
         f"Numerical consistency: {numerical['pass']} pass, {numerical['fail']} fail. {physics}"

@@ -154,6 +154,7 @@ def run_specimen(specimen, out_root="outputs"):
     context = {"model_input": model_input, "model_document": model_document, "response": response,
                "summary": summary, "bones": bones, "bone_lengths_mm": bone_lengths(stage_root) if needs_lengths else None}
     credibility = stability.chain_credibility(model_input, model_document)
+    credibility.update(specimen_verdict(stage_root, species_name, bones, context["bone_lengths_mm"], lever["ratio"]))
     physical = [{**r, "section": "physical validation"} for r in
                 validation.validation_rows(species_name, context)
                 + validation.credibility_rows(credibility)]
@@ -219,6 +220,30 @@ def run_specimen(specimen, out_root="outputs"):
                       + ([stage_root / "05_inertia" / "landmarks.json"] if document["frame_agreement"] else []),
                       {"frequency_points": len(response["frequencies_hz"])}, write)
     return document
+
+
+def specimen_verdict(stage_root, species_name, bones, lengths_mm, lever_ratio):
+    """``{"status", "reasons"}``: :func:`pipeline.report.credibility.specimen_reasons` from the stage folders.
+
+    Reads stage 05's ``landmarks.json`` and stage 03's ``report.json`` (faces
+    and area of each repaired bone) where they exist; a specimen without
+    meshes (gp-seed) is judged on its lever ratio alone.
+    """
+    from ..report import credibility
+
+    landmarks_path = Path(stage_root) / "05_inertia" / "landmarks.json"
+    landmarks_json = files.read_json(landmarks_path) if landmarks_path.is_file() else None
+    repair_report = Path(stage_root) / "03_repair" / "report.json"
+    meshes = {}
+    if repair_report.is_file() and lengths_mm:
+        for bone, entry in files.read_json(repair_report)["bones"].items():
+            if bone in lengths_mm:
+                meshes[bone] = {"faces": entry["faces_out"], "area_mm2": entry["after"]["area_mm2"],
+                                "length_mm": lengths_mm[bone]}
+    volumes = {bone: record.get("volume_mm3") for bone, record in (bones or {}).items()}
+    reasons = credibility.specimen_reasons(landmarks_json, species_name, species.validation_rows(species_name),
+                                           volumes, lengths_mm, meshes, lever_ratio)
+    return credibility.verdict(reasons)
 
 
 def frame_agreement(stage_root):
