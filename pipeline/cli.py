@@ -563,13 +563,13 @@ def _check(args):
     if document["numerical_failures"]:
         print(f"error: {document['numerical_failures']} numerical-consistency checks failed; see {report}", file=sys.stderr)
         args.exit_status = 1  # a check of the tool failed: status 1, after the report is written
-    elif document["physical_failures"] and args.strict:
-        print(f"error: {document['physical_failures']} physical-validation rows failed (--strict); see {report}",
-              file=sys.stderr)
-        args.exit_status = 1
     elif document["credibility"].get("status") == "suspect" and args.strict:
         print(f"error: {document['specimen']} is suspect (--strict): {document['credibility']['reasons'][0]}; "
               f"see {report}", file=sys.stderr)
+        args.exit_status = 1
+    elif document["physical_failures"] and args.strict:
+        print(f"error: {document['physical_failures']} physical-validation rows failed (--strict); see {report}",
+              file=sys.stderr)
         args.exit_status = 1
     return None
 

@@ -39,9 +39,11 @@ def default_budget(model_input, splits=None, fit_result=None, landmark_distances
       values"; a parameter the specimen's fit identified (stage 06 ``fit/``)
       gets the larger of that and the fit's own log-sd;
     * every landmark: ``normal_mm`` with the per-axis sd of
-      :func:`landmark_sd_mm` of the specimen's own distances between its
-      hand-placed points and the rules' (stage 05 ``landmarks.json``), else
-      of openear-alpha's (:data:`LANDMARK_DISTANCES_MM`); the seed's
+      :func:`landmark_sd_mm` of the specimen's own disagreements: between
+      the two independent estimates of each landmark stage 05 made and, for
+      hand-placed points, between them and the rules' (stage 05
+      ``landmarks.json``); without any (gp-seed, no meshes), of openear-alpha's
+      (:data:`LANDMARK_DISTANCES_MM`), said so in the source; the seed's
       estimated centres of gravity (Table 4.3 bodies) get the same;
     * with layer splits: the trabecular density uniform on
       :data:`TRABECULAR_RANGE_MG_MM3` and the thickness fraction on
@@ -81,8 +83,9 @@ def default_budget(model_input, splits=None, fit_result=None, landmark_distances
     own = landmark_distances_mm if landmark_distances_mm and any(v > 0 for v in landmark_distances_mm.values()) else None
     distances = own or LANDMARK_DISTANCES_MM
     sd = landmark_sd_mm(distances)
-    where = ("this specimen's hand-placed points against the rules' (stage 05 landmarks.json)" if own else
-             "openear-alpha's shipped points against the rules' (docs/landmarks.md)")
+    where = ("this specimen's two independent estimates of each landmark (stage 05 landmarks.json, disagreement) "
+             "and, where hand-placed, its points against the rules'" if own else
+             "openear-alpha's shipped points against the rules' (docs/landmarks.md): no estimate of this specimen's own")
     landmark_source = (f"placement: RMS of the distances between {where}, {np.sqrt(np.mean(np.square(list(distances.values())))):.3g} "
                        f"mm over {len(distances)} labels, / sqrt(3) per axis")
     for label in model_input["markers"]:

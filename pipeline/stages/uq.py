@@ -43,6 +43,21 @@ STAGE = "uq"
 # --- settings ------------------------------------------------------------------------------
 
 
+def specimen_landmark_distances(record):
+    """The specimen's own landmark disagreements (mm) for the budget's placement spread.
+
+    The distances between the two independent estimates of each landmark stage
+    05 made (``disagreement.landmarks_mm``: KAR, KH7, KAS), and, for
+    hand-placed points, each point's distance to the rules' (keyed
+    ``<label> hand``); None when there are none.
+    """
+    distances = {label: entry["value"] for label, entry in
+                 ((record.get("disagreement") or {}).get("landmarks_mm") or {}).items()}
+    if record["source"]["kind"] == "hand-placed":
+        distances.update({f"{label} hand": value for label, value in record["distance_to_rules_mm"].items()})
+    return distances or None
+
+
 def specimen_settings(specimen):
     """``[uq]`` of a specimen, checked: ``run``, ``default_budget``, ``vary``, ``samples``, ``sobol_base``, ``seed``."""
     settings = dict(specimen.section("uq"))
@@ -115,10 +130,8 @@ def specimen_context(specimen, out_root="outputs"):
     landmarks_path = stage_root / "05_inertia" / "landmarks.json"
     distances = None
     if landmarks_path.is_file():
-        record = files.read_json(landmarks_path)
-        if record["source"]["kind"] == "hand-placed":
-            distances = record["distance_to_rules_mm"]
-            inputs.append(landmarks_path)
+        distances = specimen_landmark_distances(files.read_json(landmarks_path))
+        inputs.append(landmarks_path)
     return {"model_input": model_input, "fit": fit_result, "splits": splits, "landmark_distances_mm": distances,
             "inputs": inputs, "model_input_path": model_dir / "model_input.json"}
 
