@@ -11,6 +11,8 @@ import time
 
 import numpy as np
 
+from pipeline.mesh.degrade import random_rotation
+
 SEED = 20240607
 
 
@@ -38,15 +40,6 @@ def uv_sphere_counts(n_faces):
         if best is None or abs(faces - n_faces) < abs(best[2] - n_faces):
             best = (a_even, b_even // 2, faces)
     return [best[0], best[1]], best[2]
-
-
-def random_rotation(rng):
-    """A uniformly random rotation matrix (QR of a Gaussian matrix, sign-fixed)."""
-    q, r = np.linalg.qr(rng.standard_normal((3, 3)))
-    q = q * np.sign(np.diag(r))
-    if np.linalg.det(q) < 0:
-        q[:, 0] = -q[:, 0]
-    return q
 
 
 def build_sphere(n_faces, rng):
