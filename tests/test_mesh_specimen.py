@@ -413,7 +413,7 @@ def test_report_states_its_assumptions_with_the_model_inputs_values(runs):
     assert not any("Table 4.3" in name for name in rows)
     # report.md: the title, the headline, then the assumptions, before any result.
     lines = (root / "07_check" / "report.md").read_text().splitlines()
-    assert lines[0] == "# Check report: alpha (human)" and lines[2].startswith("**Physical validation:")
+    assert lines[0] == "# Check report: alpha (human): credible" and lines[2].startswith("**Physical validation:")
     assert lines[4] == "## Assumptions behind these numbers"
     assert lines.index("## Results") > lines.index("| effective tympanic-membrane area | 56.44 | mm^2 | "
                                                    + membrane["source"] + " |")
