@@ -63,6 +63,11 @@ MUTANTS = [
      ["tests/test_label_inputs.py"]),
     ("float label maps not rounded", "pipeline/mesh/segmentation.py", "LABEL_ROUNDING_TOLERANCE = 1e-3",
      "LABEL_ROUNDING_TOLERANCE = 0.0", ["tests/test_label_inputs.py"]),
+    ("the verdict left out of stage 07", "pipeline/stages/check.py", "    credibility.update(specimen_verdict(",
+     "    0 and credibility.update(specimen_verdict(", ["tests/test_credibility.py"]),
+    ("a lever ratio outside its plausible range passes", "pipeline/report/credibility.py",
+     "    if not math.isfinite(ratio) or not low <= ratio <= high:", "    if not math.isfinite(ratio):",
+     ["tests/test_credibility.py"]),
 ]
 
 
