@@ -34,7 +34,7 @@ Q := @
 endif
 
 
-stage    = $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/$(1)/manifest.json)
+stage    = $(foreach s,$(LONGEST_FIRST),outputs/$(s)/$(1)/manifest.json)
 
 # What each specimen folder holds (bones found case-insensitively, generated
 # specimens as their specimen.toml declares them) comes from the same code the
@@ -47,6 +47,15 @@ $(SPECIMEN_MK): $(wildcard raw_ct/*/specimen.toml) $(wildcard raw_ct/*/) $(wildc
 	@mkdir -p outputs
 	@$(PYTHON) -m pipeline.core.specimen_files raw_ct > $@.tmp.$$$$ && mv $@.tmp.$$$$ $@ || { rm -f $@.tmp.$$$$; exit 2; }
 include $(SPECIMEN_MK)
+
+# The specimens with the longest chains first: make starts the runnable target it meets first in
+# the goal's list, so on two cores a generated specimen (sample-ct, then a label map to ingest) starts
+# at once and the short chains (meshes, then the seed's tables alone) fill the other core. In the order
+# the folders sort (gp-seed first) the longest chain started only when gp-seed's ended: make all took
+# 114 s against 96 s this way (docs/benchmarks.md).
+GENERATED_SPECIMENS := $(foreach g,$(GENERATED),$(word 2,$(subst /, ,$(g))))
+LONGEST_FIRST := $(filter $(GENERATED_SPECIMENS),$(MESH_SPECIMENS)) \
+	$(filter-out $(GENERATED_SPECIMENS),$(MESH_SPECIMENS)) $(filter-out $(MESH_SPECIMENS),$(SPECIMENS))
 
 .PHONY: all test test-slow test-all test-latest lint lock sample-ct ingest decimate repair layers inertia model check export benchmark benchmark-robustness benchmark-cohort fuzz mutants clean help uq cohort
 .DELETE_ON_ERROR:
@@ -155,7 +164,7 @@ outputs/%/05_inertia/manifest.json: $(STAMP) $(CODE_inertia) raw_ct/%/specimen.t
 # in specimen.toml the stage also identifies parameters against the targets (fit/).
 MODEL_ONLY := $(filter-out $(MESH_SPECIMENS),$(SPECIMENS))
 
-model: $(foreach s,$(SPECIMENS),outputs/$(s)/06_model/manifest.json)
+model: $(foreach s,$(LONGEST_FIRST),outputs/$(s)/06_model/manifest.json)
 
 $(foreach s,$(MESH_SPECIMENS),outputs/$(s)/06_model/manifest.json): outputs/%/06_model/manifest.json: \
 		$(STAMP) $(CODE_model) raw_ct/%/specimen.toml outputs/%/05_inertia/manifest.json $$(FIT_$$*)
@@ -171,7 +180,7 @@ $(foreach s,$(MODEL_ONLY),outputs/$(s)/06_model/manifest.json): outputs/%/06_mod
 # The report is kept when --strict fails (a check's failure is no broken output).
 STRICT ?=
 .PRECIOUS: outputs/%/07_check/manifest.json
-check: $(foreach s,$(SPECIMENS),outputs/$(s)/07_check/manifest.json)
+check: $(foreach s,$(LONGEST_FIRST),outputs/$(s)/07_check/manifest.json)
 
 outputs/%/07_check/manifest.json: $(STAMP) $(CODE_check) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
 		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/03_repair/manifest.json outputs/$$*/05_inertia/manifest.json)
@@ -182,7 +191,7 @@ outputs/%/07_check/manifest.json: $(STAMP) $(CODE_check) raw_ct/%/specimen.toml 
 # inertia-equivalent ellipsoids for a specimen without meshes), chain.mat, chain.npz, the tables; reads
 # 06's model_input.json and model.json, and for a specimen with meshes 03's bones and 05's frame.json and
 # bodies.json (each stage folder's manifest.json is written last, so it stands for the folder).
-export: $(foreach s,$(SPECIMENS),outputs/$(s)/08_export/manifest.json)
+export: $(foreach s,$(LONGEST_FIRST),outputs/$(s)/08_export/manifest.json)
 
 outputs/%/08_export/manifest.json: $(STAMP) $(CODE_export) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
 		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/03_repair/manifest.json outputs/$$*/05_inertia/manifest.json)
@@ -191,7 +200,7 @@ outputs/%/08_export/manifest.json: $(STAMP) $(CODE_export) raw_ct/%/specimen.tom
 # --- uq: uncertainty and sensitivity between stages 06 and 07 ------------------
 # outputs/<specimen>/uq/ from the specimen's [uq] (default budget: pipeline/inference/uncertainty.py); stage 07
 # shows its 95 % intervals, so the check of a specimen also waits for its uq folder.
-uq: $(foreach s,$(SPECIMENS),outputs/$(s)/uq/manifest.json)
+uq: $(foreach s,$(LONGEST_FIRST),outputs/$(s)/uq/manifest.json)
 
 outputs/%/uq/manifest.json: $(STAMP) $(CODE_uq) raw_ct/%/specimen.toml outputs/%/06_model/manifest.json \
 		$$(if $$(filter $$*,$$(MESH_SPECIMENS)),outputs/$$*/05_inertia/manifest.json)
