@@ -37,8 +37,8 @@ sys.path.insert(0, str(REPO))
 from pipeline.report import animation, drawing, ellipsoids  # noqa: E402
 
 
-def full_redraw_frames(figure, axes, clock, frames, set_frame):
-    """The former rendering: every frame drawn whole."""
+def full_redraw_frames(figure, axes, clock, frames, set_frame, scene_of=None):
+    """The former rendering: every frame drawn whole (``scene_of``, the reuse of a drawn scene, ignored)."""
     rendered = []
     for k in range(frames):
         set_frame(k)

@@ -163,6 +163,8 @@ MUTANTS = [
     ("velocity sensors in the turned site frame", "pipeline/dynamics/mjcf.py",
      """f'    <framelinvel name="{output}_velocity" objtype="site" objname="{site_name(marker, body)}"/>'""",
      """f'    <velocimeter name="{output}_velocity" site="{site_name(marker, body)}"/>'""", ["tests/test_export.py"]),
+    ("animation frames reused off by one", "pipeline/report/animation.py", "    return min(k, frames - k)\n",
+     "    return min(k, frames - k - 1) if k else 0\n", ["tests/test_figures.py"]),
 ]
 
 

@@ -177,10 +177,17 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
         # every frame distinct, for Pillow merges identical consecutive GIF frames
         # (cos takes the same value at k and frames - k, which meet for odd frames).
         clock = figure.text(0.98, 0.015, "", ha="right", va="bottom", fontsize=6, color="0.3")
+        # cos(2 pi k / frames) takes one value at k and frames - k: the bodies stand where they stood
+        # half a period before, so those frames reuse the drawn scene and only the phase is drawn anew.
         rendered = _blitted_frames(figure, axes, clock, frames, lambda k: _set_frame(
-            collection, clock, vertices + magnification * math.cos(2.0 * math.pi * k / frames) * motion, faces,
-            k, frames))
+            collection, clock, vertices + magnification * math.cos(2.0 * math.pi * _mirror(k, frames) / frames)
+            * motion, faces, k, frames), scene_of=lambda k: _mirror(k, frames))
     return rendered, magnification
+
+
+def _mirror(k, frames):
+    """The frame of the first half period (k or frames - k) whose bodies stand where frame k's do."""
+    return min(k, frames - k)
 
 
 def _set_frame(collection, clock, moved_vertices, faces, k, frames):
@@ -189,7 +196,7 @@ def _set_frame(collection, clock, moved_vertices, faces, k, frames):
     clock.set_text(f"phase {360.0 * k / frames:.{0 if frames <= 360 else 2}f} deg")
 
 
-def _blitted_frames(figure, axes, clock, frames, set_frame):
+def _blitted_frames(figure, axes, clock, frames, set_frame, scene_of=None):
     """Render ``frames`` frames, drawing what does not move (panes, grid, ticks, labels, title) once.
 
     Every artist of the axes that the scene added (the bodies, axes arrows,
@@ -201,6 +208,10 @@ def _blitted_frames(figure, axes, clock, frames, set_frame):
     (checked byte for byte on the shipped specimens' GIFs); the time per frame
     drops from about 80 ms to about 15 ms, the ticks and their text being
     most of a full draw (measured with ``benchmarks/bench_figures.py``).
+    A frame whose scene (everything but the phase text) is that of an
+    earlier frame, by ``scene_of``, restores that frame's pixels and draws
+    only the phase text: the pixels are the same as drawing it anew, since
+    the same artists at the same places are drawn on the same background.
 
     Parameters
     ----------
@@ -212,6 +223,9 @@ def _blitted_frames(figure, axes, clock, frames, set_frame):
     frames : int
     set_frame : callable
         ``set_frame(k)`` updates the moving artists for frame k.
+    scene_of : callable, optional
+        ``scene_of(k)`` is a frame j <= k whose moving artists (the phase
+        text aside) are set exactly as frame k's; default ``k`` (no reuse).
 
     Returns
     -------
@@ -231,14 +245,19 @@ def _blitted_frames(figure, axes, clock, frames, set_frame):
     canvas.draw()
     background = canvas.copy_from_bbox(figure.bbox)
     renderer = canvas.get_renderer()
-    rendered = []
+    rendered, scenes = [], {}
     for k in range(frames):
         set_frame(k)
-        canvas.restore_region(background)
-        for artist in moving:
-            if hasattr(artist, "do_3d_projection"):
-                artist.do_3d_projection()
-            artist.draw(renderer)
+        scene = k if scene_of is None else scene_of(k)
+        if scene in scenes:
+            canvas.restore_region(scenes[scene])
+        else:
+            canvas.restore_region(background)
+            for artist in moving:
+                if hasattr(artist, "do_3d_projection"):
+                    artist.do_3d_projection()
+                artist.draw(renderer)
+            scenes[scene] = canvas.copy_from_bbox(figure.bbox)
         clock.draw(renderer)
         rendered.append(np.asarray(renderer.buffer_rgba())[..., :3].copy())
     return rendered
