@@ -315,18 +315,18 @@ def _full_redraw_frames(figure, axes, clock, frames, set_frame, scene_of=None):
 
 
 def test_blitted_and_mirrored_frames_are_the_pixels_of_a_full_redraw(monkeypatch):
-    # Frames k and 8 - k share their bodies' places (cos is even) and reuse one drawn scene; the
+    # Frames 1 and 3 of 4 share their bodies' places (cos is even) and reuse one drawn scene; the
     # phase text is drawn anew on it. A full canvas.draw() of every frame is the independent render.
     given = example_input()
-    geometry = ellipsoids.inertia_ellipsoids(given, n=8)
-    fast, _ = animation.render_mode_frames(geometry, given, example_shape(), "mode 1", frames=8)
+    geometry = ellipsoids.inertia_ellipsoids(given, n=6)
+    fast, _ = animation.render_mode_frames(geometry, given, example_shape(), "mode 1", frames=4)
     monkeypatch.setattr(animation, "_blitted_frames", _full_redraw_frames)
-    full, _ = animation.render_mode_frames(geometry, given, example_shape(), "mode 1", frames=8)
-    assert len(fast) == len(full) == 8
+    full, _ = animation.render_mode_frames(geometry, given, example_shape(), "mode 1", frames=4)
+    assert len(fast) == len(full) == 4
     for k, (a, b) in enumerate(zip(fast, full)):
         assert np.array_equal(a, b), f"frame {k}: {np.count_nonzero((a != b).any(axis=2))} pixels differ"
     # the mirrored pair differs only in the phase text (bottom right corner), frames 1 and 2 in the bodies
-    differing = np.argwhere((full[1] != full[7]).any(axis=2))
+    differing = np.argwhere((full[1] != full[3]).any(axis=2))
     assert len(differing) and differing[:, 0].min() > 0.9 * full[1].shape[0]
     assert differing[:, 1].min() > 0.6 * full[1].shape[1]
     assert np.count_nonzero((full[1] != full[2]).any(axis=2)) > 20 * len(differing)

@@ -507,11 +507,13 @@ def _spheres(*pieces):
 def test_a_hollow_bone_has_the_core_between_its_two_offset_surfaces():
     """Concentric spheres R = 1.5, r = 0.6 mm, the inner wound inward (a cavity): the core is r + t < |x| < R - t."""
     v, f = _spheres((1.5, [0, 0, 0], False), (0.6, [0, 0, 0], True))
-    report = layers.layer_bone_checked(v, f, 0.05, 2.0, 1.0, None)[4]
+    # f = 0.1 (t = 0.24 mm): a grid 8 times smaller than at f = 0.05 (10.6 s -> 2.7 s), the cavity still 3.5 t across.
+    report = layers.layer_bone_checked(v, f, 0.1, 2.0, 1.0, None)[4]
     t = report["thickness_mm"]
     bone = 4 / 3 * np.pi * (1.5 ** 3 - 0.6 ** 3)
     core = 4 / 3 * np.pi * ((1.5 - t) ** 3 - (0.6 + t) ** 3)
-    # The icosphere(4) polyhedra lie inside their spheres (volume 0.1 % short); measured core error 0.3 %.
+    # The icosphere(4) polyhedra lie inside their spheres (volume 0.1 % short); measured core error -0.12 %
+    # (2026-12-22); a filled cavity would be 29 % off.
     assert report["core_volume_fraction"] == pytest.approx(core / bone, rel=1e-2)
 
 
