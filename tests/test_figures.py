@@ -239,14 +239,6 @@ def test_bode_plot_is_a_reproducible_png(tmp_path, monkeypatch):
     umbo = 1.0 / (50.0 - w**2 * 1e-5 + 1j * w * 2e-3)
     responses = {"m/N": {"umbo displacement per N": umbo}, "m/(s*Pa)": {"umbo velocity per Pa": 1j * w * umbo * 24e-6}}
     reference = {"frequency_hz": 1000.0, "value": 1e-4, "low": 3e-5, "high": 3e-4, "unit": "m/(s*Pa)", "label": "a measurement"}
-    path = tmp_path / "bode.png"
-    assert_same_bytes_twice(lambda p: bode.bode_plot(p, frequencies, responses, "example", [reference]), path)
-    with Image.open(path) as image:
-        assert image.format == "PNG" and image.size == (640, 800)
-        assert "Software" not in image.info
-    # What is drawn is the physics given: the lines are |H| and its phase; the one-mass resonance
-    # 1 / (k - m w^2 + i c w), k = 50 N/m, m = 1e-5 kg, is at f_n = sqrt(k / m) / (2 pi) = 355.9 Hz, where the
-    # plotted phase passes -90 degrees and the magnitude line peaks (at w^2 = k/m - c^2 / (2 m^2)).
     drawn = {}
 
     def capture(figure, path, dpi):
@@ -255,7 +247,14 @@ def test_bode_plot_is_a_reproducible_png(tmp_path, monkeypatch):
 
     original = bode.save_png
     monkeypatch.setattr(bode, "save_png", capture)
-    bode.bode_plot(tmp_path / "drawn.png", frequencies, responses, "example", [reference])
+    path = tmp_path / "bode.png"
+    assert_same_bytes_twice(lambda p: bode.bode_plot(p, frequencies, responses, "example", [reference]), path)
+    with Image.open(path) as image:
+        assert image.format == "PNG" and image.size == (640, 800)
+        assert "Software" not in image.info
+    # What is drawn is the physics given: the lines are |H| and its phase; the one-mass resonance
+    # 1 / (k - m w^2 + i c w), k = 50 N/m, m = 1e-5 kg, is at f_n = sqrt(k / m) / (2 pi) = 355.9 Hz, where the
+    # plotted phase passes -90 degrees and the magnitude line peaks (at w^2 = k/m - c^2 / (2 m^2)).
     magnitude, velocity, phase = drawn["axes"]
     x, y = magnitude.get_lines()[0].get_data()
     np.testing.assert_array_equal(x, frequencies)
