@@ -53,8 +53,10 @@ def bad_files(tmp_path):
         ("micrometres.stl", ["micrometres.stl", "probably in um"]),
     ],
 )
-def test_massprops_bad_input(bad_files, name, fragments):
-    one_line_error(run_module("massprops", bad_files / name, "--json"), *fragments)
+def test_massprops_bad_input(cli, bad_files, name, fragments):
+    # In this process (a traceback would escape main and fail the test); the subprocess route, exit status and
+    # stderr of a real interpreter, is test_usage_errors_are_one_line's and test_bone_in_metres_said_mm's.
+    one_line_error(cli("massprops", bad_files / name, "--json"), *fragments)
 
 
 def test_unknown_units(bad_files):
@@ -70,9 +72,9 @@ def test_bone_in_metres_said_mm(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["empty.stl", "truncated.stl", "nan.stl", "syntax.stl", "micrometres.stl"])
-def test_ingest_writes_nothing_on_bad_input(bad_files, name):
+def test_ingest_writes_nothing_on_bad_input(cli, bad_files, name):
     out = bad_files / "out"
-    result = run_module("ingest", SAMPLE / "malleus.stl", bad_files / name, "-o", out)
+    result = cli("ingest", SAMPLE / "malleus.stl", bad_files / name, "-o", out)
     one_line_error(result, name)
     assert not out.exists()
     assert not [p for p in bad_files.iterdir() if p.name.startswith(".")]
