@@ -128,7 +128,7 @@ MUTANTS = [
      "    clean_debris(final_dir)\n", "", ["tests/test_files.py"]),
     ("a folder with any manifest.json taken for the pipeline's", "pipeline/core/files.py",
      "    reason = ownership_reason(final_dir)\n", "    reason = None\n", ["tests/test_files.py"]),
-    ("export mjcf writes its assets over the user's meshes", "pipeline/stages/export.py",
+    ("export mjcf writes its assets over the user's meshes", "pipeline/stages/export_file.py",
      "        _refuse_mesh_targets(output, meshes_mm, [*mesh_inputs, input_path, frame_path])\n", "",
      ["tests/test_export.py"]),
     ("a target's spread past float arithmetic let through", "pipeline/inference/targets.py",

@@ -606,7 +606,7 @@ def _check(args):
 
 
 def _export(args):
-    from .stages import export
+    from .stages import export, export_file
 
     if args.specimen:
         given = [name for name, value in (("--input", args.input), ("--model", args.model), ("--meshes", args.meshes),
@@ -624,7 +624,7 @@ def _export(args):
                               "or --specimen raw_ct/<name> for all of them")
     if args.input is None or args.output is None:
         raise UserError(None, f"export {args.kind}: give --input model_input.json -o FILE (or --specimen raw_ct/<name>)")
-    result = export.export_file(args.kind, args.input, args.output, args.model, args.meshes, args.frame, args.force)
+    result = export_file.export_file(args.kind, args.input, args.output, args.model, args.meshes, args.frame, args.force)
     if args.json:
         return result
     print(f"wrote {result['output']}" + (f" and {', '.join(result['meshes'])}" if result.get("meshes") else ""))

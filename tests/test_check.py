@@ -13,7 +13,7 @@ from pipeline.dynamics.response import admittance_zero_crossing_hz, frequency_re
 from pipeline.dynamics.summary import modal_summary
 from pipeline.stages import model, check
 from pipeline.core import seed
-from pipeline.report import validation, check_rows, consistency, seed_integrity
+from pipeline.report import validation, check_figures, check_rows, consistency, seed_integrity
 from pipeline.core.specimen import load_specimen
 
 from conftest import REPO
@@ -424,7 +424,7 @@ def test_the_bode_references_of_a_volume_velocity_target_are_over_the_models_foo
                                    "sd": 2.0e-11, "sd_kind": "derived", "used_for": "fit"}],
                       "hold_out": [{"quantity": "first_resonance_hz", "frequency_hz": None, "target": "resonance",
                                     "measured": 1000.0, "sd": 200.0, "used_for": "hold-out"}]}
-    point, = check._target_points(identification, {"acoustics": {"footplate_area_mm2": 2.5}})
+    point, = check_figures.target_points(identification, {"acoustics": {"footplate_area_mm2": 2.5}})
     assert point["value"] == pytest.approx(1.0e-10 / 2.5e-6, rel=1e-12)
     assert point["high"] - point["value"] == pytest.approx(2 * 2.0e-11 / 2.5e-6, rel=1e-12)
     assert "derived spread" in point["label"] and point["unit"] == "m/(s*Pa)"

@@ -1,5 +1,10 @@
-"""The package's layout as docs/design.md states it: imports in one direction, a stage module per stage, every file mapped."""
+"""The package's layout as docs/design.md states it.
 
+Imports in one direction, a stage module per stage, every file mapped, thin
+stage modules and short functions.
+"""
+
+import ast
 import re
 from pathlib import Path
 
@@ -8,6 +13,12 @@ from pipeline.core import specimen_files
 REPO = Path(__file__).resolve().parents[1]
 #: The subpackages, lowest first: a module may import from its own subpackage and those before it.
 ORDER = ("core", "mesh", "anatomy", "dynamics", "inference", "report", "stages")
+#: A stage module reads files, calls kernels and writes files: at most this many lines (issue 23).
+STAGE_MODULE_LINES = 250
+#: A function, its docstring excluded, at most this many lines (issue 23).
+FUNCTION_LINES = 80
+#: Functions let past FUNCTION_LINES for now. cli.build_parser: branch graph splits it (remove it here then).
+LONG_FUNCTIONS = {"pipeline/cli.py build_parser"}
 
 
 def modules():
@@ -28,8 +39,9 @@ def test_subpackages_import_in_one_direction():
 
 def test_every_command_make_runs_has_its_stage_module():
     stages = {p.stem for p in (REPO / "pipeline" / "stages").glob("*.py") if p.stem != "__init__"}
-    # fit: the files of stage 06's fit/ and of the fit command's own folder (make runs it inside stage 06).
-    assert stages == set(specimen_files.STAGE_COMMANDS) | {"fit"}
+    # fit: the files of stage 06's fit/ and of the fit command's own folder (make runs it inside stage 06);
+    # export_file: export KIND -o FILE, the export command's file mode (make runs export --specimen).
+    assert stages == set(specimen_files.STAGE_COMMANDS) | {"fit", "export_file"}
 
 
 def layout_tree():
@@ -73,3 +85,48 @@ def test_the_design_layout_names_every_module_in_its_place():
     assert not missing, f"not in docs/design.md's layout: {missing}"
     stale = sorted(p for p in named if p.startswith("pipeline/") and not (REPO / p).exists())
     assert not stale, f"named in docs/design.md's layout, not in the package: {stale}"
+
+
+def function_lengths(path):
+    """Every function of a file, nested ones and methods too, with its length.
+
+    Returns
+    -------
+    dict
+        ``"<path> <qualified name>"`` -> lines from ``def`` to the function's
+        last line, its docstring's lines excluded (decorators not counted).
+    """
+    lengths = {}
+
+    def visit(node, prefix):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                lines = child.end_lineno - child.lineno + 1
+                first = child.body[0]
+                if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) \
+                        and isinstance(first.value.value, str):
+                    lines -= first.end_lineno - first.lineno + 1
+                lengths[f"{path.relative_to(REPO)} {prefix}{child.name}"] = lines
+                visit(child, f"{prefix}{child.name}.")
+            elif isinstance(child, ast.ClassDef):
+                visit(child, f"{prefix}{child.name}.")
+            else:
+                visit(child, prefix)
+
+    visit(ast.parse(path.read_text(encoding="utf-8"), str(path)), "")
+    return lengths
+
+
+def test_stage_modules_are_thin():
+    long = {path.name: n for path in sorted((REPO / "pipeline" / "stages").glob("*.py"))
+            if (n := len(path.read_text(encoding="utf-8").splitlines())) > STAGE_MODULE_LINES}
+    assert not long, f"stage modules over {STAGE_MODULE_LINES} lines (move the pure code to its subpackage): {long}"
+
+
+def test_no_function_is_longer_than_80_lines():
+    lengths = {}
+    for path in sorted((REPO / "pipeline").rglob("*.py")):
+        lengths.update(function_lengths(path))
+    assert "pipeline/stages/check.py run_specimen" in lengths and "pipeline/dynamics/mjcf.py mjcf_text" in lengths
+    long = {name: n for name, n in lengths.items() if n > FUNCTION_LINES and name not in LONG_FUNCTIONS}
+    assert not long, f"functions over {FUNCTION_LINES} lines, docstring excluded (split them into named steps): {long}"

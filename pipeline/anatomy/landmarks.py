@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from ..core import seed
+from . import frame
 
 #: The eight landmark labels, in the fixed order files are written in.
 LABELS = seed.LANDMARK_LABELS
@@ -152,3 +153,33 @@ def bone_length_mm(vertices_mm):
         squared = ((block[:, None, :] - vertices[None, :, :]) ** 2).sum(axis=-1)
         largest = max(largest, float(squared.max(initial=0.0)))
     return float(np.sqrt(largest))
+
+
+def bone_lengths_mm(vertices_mm, origin_mm, rotation):
+    """Bone -> length (mm) as the anatomists measure it.
+
+    Malleus and incus: the total length, the largest distance between two
+    points of the bone (:func:`bone_length_mm`). Stapes: its height, from the
+    footplate plane (the model frame's y = 0) to the head, which is what a
+    stapes' "length" is.
+
+    Parameters
+    ----------
+    vertices_mm : dict
+        Bone -> (n, 3) float, mesh coordinates, mm.
+    origin_mm : (3,) float
+    rotation : (3, 3) float
+        The model frame (:func:`pipeline.anatomy.frame.to_model`).
+
+    Returns
+    -------
+    dict
+        Bone -> float, mm.
+    """
+    lengths = {}
+    for bone, vertices in vertices_mm.items():
+        if bone == "stapes":
+            lengths[bone] = float(-frame.to_model(vertices, origin_mm, rotation)[:, 1].min())
+        else:
+            lengths[bone] = bone_length_mm(vertices)
+    return lengths

@@ -420,6 +420,27 @@ def bone_meshes_in_model(bone_meshes_mm, origin_mm, rotation):
             for bone, (vertices, faces) in bone_meshes_mm.items()}
 
 
+
+def mesh_bones(bones):
+    """The bones that become mesh geoms: those of a model body, the mic in place of the malleus and incus.
+
+    Parameters
+    ----------
+    bones : dict
+        Bone -> anything (its file, its mesh), in the order to keep.
+
+    Returns
+    -------
+    dict or None
+        The selection; None without the stapes and the malleus and incus (or the mic).
+    """
+    bones = {bone: value for bone, value in bones.items() if bone in BODY_OF_BONE}
+    if "mic" in bones:
+        bones = {bone: value for bone, value in bones.items() if bone not in ("malleus", "incus")}
+    if "stapes" not in bones or not ({"mic"} <= set(bones) or {"malleus", "incus"} <= set(bones)):
+        return None
+    return bones
+
 # --- MJCF -------------------------------------------------------------------------------------
 
 
@@ -464,7 +485,21 @@ def mjcf_text(model_input, assembled, name, meshes=None, mesh_dir="meshes", head
     """
     tendons, _ = element_tendons(model_input)
     poles = np.linalg.eigvals(state_matrix(assembled["M"], assembled["D"], assembled["K"]))
-    timestep = mjcf_timestep(poles)
+    lines = _opening_lines(name, mjcf_timestep(poles), meshes, mesh_dir, header)
+    lines.append("  <worldbody>")
+    sites = mjcf_sites(model_input)
+    for body_name in assembly.BODIES:
+        lines += _body_lines(model_input, body_name, sites, meshes)
+    lines.append("  </worldbody>")
+    lines += _tendon_lines(tendons)
+    lines += _actuator_and_sensor_lines(model_input["excitation"])
+    lines += _custom_lines(assembled)
+    lines.append("</mujoco>")
+    return "\n".join(lines) + "\n"
+
+
+def _opening_lines(name, timestep, meshes, mesh_dir, header):
+    """The MJCF up to ``<worldbody>``: the comment, compiler, option (timestep, s), defaults and mesh assets."""
     lines = ["<!--"] + [f"  {_comment_safe(line)}" for line in header] + ["-->"]
     lines.append(f'<mujoco model="{_attribute(name)}">')
     mesh_attribute = f' meshdir="{mesh_dir}"' if meshes else ""
@@ -482,33 +517,39 @@ def mjcf_text(model_input, assembled, name, meshes=None, mesh_dir="meshes", head
         # it matters only to a user who turns geometry inertia on, but then it is the bone's.
         lines += [f'    <mesh name="{bone}" file="{file}" inertia="exact"/>' for bone, file in meshes.items()]
         lines.append("  </asset>")
-    lines.append("  <worldbody>")
-    sites = mjcf_sites(model_input)
-    for body_name in assembly.BODIES:
-        body = model_input["bodies"][body_name]
-        center = np.asarray(body["center_of_mass"], dtype=float)
-        inertia = np.asarray(body["inertia"], dtype=float)
-        full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]]
-        lines.append(f'    <body name="{body_name}" pos="{_nums(center)}">')
-        lines.append(f'      <inertial pos="0 0 0" mass="{_num(body["mass"])}" fullinertia="{_nums(full)}"/>')
-        for joint, owner, kind, axis in JOINTS:
-            if owner == body_name:
-                lines.append(f'      <joint name="{joint}" type="{kind}" axis="{_nums(axis)}" pos="0 0 0"/>')
-        if meshes:
-            for bone, _ in meshes.items():
-                if BODY_OF_BONE[bone] == body_name:
-                    lines.append(f'      <geom name="{bone}" type="mesh" mesh="{bone}" pos="{_nums(-center)}"/>')
-        else:
-            semi_axes, axes = inertia_ellipsoid(body["mass"], inertia)
-            lines.append(f'      <geom name="{body_name}_ellipsoid" type="ellipsoid" size="{_nums(semi_axes)}" '
-                         f'xyaxes="{_nums(axes[:2])}"/>')
-        for marker, owner in sites:
-            if owner == body_name:
-                point = np.asarray(model_input["markers"][marker], dtype=float) - center
-                lines.append(f'      <site name="{site_name(marker, owner)}" pos="{_nums(point)}"/>')
-        lines.append("    </body>")
-    lines.append("  </worldbody>")
-    lines.append("  <tendon>")
+    return lines
+
+
+def _body_lines(model_input, body_name, sites, meshes):
+    """One ``<body>``: its inertial, joints, geoms (meshes or the ellipsoid) and sites (:func:`mjcf_sites`)."""
+    body = model_input["bodies"][body_name]
+    center = np.asarray(body["center_of_mass"], dtype=float)
+    inertia = np.asarray(body["inertia"], dtype=float)
+    full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]]
+    lines = [f'    <body name="{body_name}" pos="{_nums(center)}">',
+             f'      <inertial pos="0 0 0" mass="{_num(body["mass"])}" fullinertia="{_nums(full)}"/>']
+    for joint, owner, kind, axis in JOINTS:
+        if owner == body_name:
+            lines.append(f'      <joint name="{joint}" type="{kind}" axis="{_nums(axis)}" pos="0 0 0"/>')
+    if meshes:
+        for bone, _ in meshes.items():
+            if BODY_OF_BONE[bone] == body_name:
+                lines.append(f'      <geom name="{bone}" type="mesh" mesh="{bone}" pos="{_nums(-center)}"/>')
+    else:
+        semi_axes, axes = inertia_ellipsoid(body["mass"], inertia)
+        lines.append(f'      <geom name="{body_name}_ellipsoid" type="ellipsoid" size="{_nums(semi_axes)}" '
+                     f'xyaxes="{_nums(axes[:2])}"/>')
+    for marker, owner in sites:
+        if owner == body_name:
+            point = np.asarray(model_input["markers"][marker], dtype=float) - center
+            lines.append(f'      <site name="{site_name(marker, owner)}" pos="{_nums(point)}"/>')
+    lines.append("    </body>")
+    return lines
+
+
+def _tendon_lines(tendons):
+    """The ``<tendon>`` block: one fixed tendon per entry of :func:`element_tendons`."""
+    lines = ["  <tendon>"]
     for tendon in tendons:
         attributes = f'name="{tendon["name"]}"'
         if tendon["stiffness"]:
@@ -521,10 +562,14 @@ def mjcf_text(model_input, assembled, name, meshes=None, mesh_dir="meshes", head
                 lines.append(f'      <joint joint="{joint}" coef="{_num(coefficient)}"/>')
         lines.append("    </fixed>")
     lines.append("  </tendon>")
-    excitation = model_input["excitation"]
+    return lines
+
+
+def _actuator_and_sensor_lines(excitation):
+    """The excitation's actuator (newtons along its direction) and the outputs' position and velocity sensors."""
     direction = np.asarray(excitation["direction"], dtype=float)
     direction = direction / np.linalg.norm(direction)
-    lines.append("  <actuator>")
+    lines = ["  <actuator>"]
     lines.append(f'    <general name="excitation_force" site="{site_name(excitation["marker"], excitation["body"])}" '
                  f'gear="{_nums(direction)} 0 0 0"/>')
     lines.append("  </actuator>")
@@ -534,14 +579,20 @@ def mjcf_text(model_input, assembled, name, meshes=None, mesh_dir="meshes", head
     for output, (body, marker, _) in OUTPUTS.items():
         lines.append(f'    <framelinvel name="{output}_velocity" objtype="site" objname="{site_name(marker, body)}"/>')
     lines.append("  </sensor>")
-    # The antisymmetric parts of K and D, which no MJCF element carries: applied by pipeline.dynamics.mujoco_callback.
+    return lines
+
+
+def _custom_lines(assembled):
+    """The ``<custom>`` numerics: the antisymmetric parts of K and D, which no MJCF element carries.
+
+    :mod:`pipeline.dynamics.mujoco_callback` applies them.
+    """
     k_skew, d_skew = (split_symmetric(assembled[key])[1] for key in ("K", "D"))
-    lines.append("  <custom>")
+    lines = ["  <custom>"]
     for field, matrix in ((mujoco_callback.NUMERIC_STIFFNESS, k_skew), (mujoco_callback.NUMERIC_DAMPING, d_skew)):
         lines.append(f'    <numeric name="{field}" size="{matrix.size}" data="{_nums(matrix + 0.0)}"/>')
     lines.append("  </custom>")
-    lines.append("</mujoco>")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def _comment_safe(text):
@@ -766,13 +817,72 @@ def mujoco_check(xml_path, model_input, assembled, reference_bodies=None, eps=1e
     """
     import mujoco
 
+    mj, data = _loaded(xml_path)
+    bodies = body_differences(mj, data, reference_bodies or model_input["bodies"])
+    M, D, K = (np.asarray(assembled[k], dtype=float) for k in ("M", "D", "K"))
+    full_mass = full_mass_matrix(mj, data)
+    with mujoco_callback.skipped(mj):  # the file alone, even where the callback is installed
+        A, B, C = linearize(mj, data, eps)
+    with mujoco_callback.installed():
+        A_cb, B_cb, C_cb = linearize(mj, data, eps)
+    dt = float(mj.opt.timestep)
+    tendon_k, tendon_d = tendon_matrices(element_tendons(model_input)[0])
+    errors, recovered = rate_errors((A, A_cb, B_cb), (M, D, K), (tendon_k, tendon_d), dt)
+    rows = output_rows(model_input, OUTPUTS)
+    linearizations = {"without_callback": (A, B, C), "with_callback": (A_cb, B_cb, C_cb)}
+    warnings = {mujoco.mjtWarning(k).name: int(data.warning[k].number) for k in range(len(data.warning))
+                if data.warning[k].number}
+    return {
+        "mujoco_version": mujoco.__version__,
+        "warnings": warnings,
+        "bodies": bodies,
+        "mass_matrix": relative_scaled_error(full_mass, M, M),
+        "linearization": {
+            "method": "mjd_transitionFD (centred, eps " + _num(eps) + ") at qpos = 0, qvel = 0, the file alone and "
+                      "with pipeline.dynamics.mujoco_callback; continuous rates from the velocity rows / dt",
+            "timestep": dt,
+            **errors,
+            "input": input_error(B, M, assembled, dt),
+            "outputs": sensor_errors(C, rows),
+            **undamped_comparison(M, K, recovered),
+            "frequency_response": {"band_hz": list(FRF_BAND_HZ), "points": FRF_POINTS,
+                                   **response_differences(linearizations, dt, (M, D, K), assembled, rows)},
+            **pole_comparison(A, dt, (M, D, K), (tendon_k, tendon_d), recovered),
+        },
+    }
+
+
+def _loaded(xml_path):
+    """MuJoCo's model of ``xml_path`` and its data at rest (``mj_forward``), its joints checked to be the coordinates.
+
+    Raises
+    ------
+    RuntimeError
+        MuJoCo's joints are not :data:`pipeline.dynamics.assembly.COORDINATES` (the tool's failure).
+    """
+    import mujoco
+
     mj = mujoco_callback.load_model(xml_path)  # never while another thread has the callback installed
     data = mujoco.MjData(mj)
     mujoco.mj_forward(mj, data)
     names = [mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, k) for k in range(mj.njnt)]
     if names != list(assembly.COORDINATES) or mj.nv != assembly.N_COORDINATES:
         raise RuntimeError(f"{xml_path}: MuJoCo's joints are {names}, not the model's coordinates")
-    reference = reference_bodies or model_input["bodies"]
+    return mj, data
+
+
+def body_differences(mj, data, reference):
+    """Per body: MuJoCo's mass, centre of mass and inertia against ``reference``, relative (see :func:`mujoco_check`).
+
+    Parameters
+    ----------
+    mj, data : mujoco.MjModel, mujoco.MjData
+        After ``mj_forward``.
+    reference : dict
+        Body -> ``mass`` (kg), ``center_of_mass`` (m), ``inertia`` (kg*m^2).
+    """
+    import mujoco
+
     bodies = {}
     for name in assembly.BODIES:
         index = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_BODY, name)
@@ -786,61 +896,138 @@ def mujoco_check(xml_path, model_input, assembled, reference_bodies=None, eps=1e
             "center_of_mass": float(np.linalg.norm(data.xipos[index] - center) / np.linalg.norm(center)),
             "inertia": float(np.abs(inertia - expected_inertia).max() / np.abs(expected_inertia).max()),
         }
-    M, D, K = (np.asarray(assembled[k], dtype=float) for k in ("M", "D", "K"))
+    return bodies
+
+
+def full_mass_matrix(mj, data):
+    """MuJoCo's joint-space mass matrix at the state in ``data``: (nv, nv) float, under MuJoCo 3 and 4."""
+    import mujoco
+
     full_mass = np.zeros((mj.nv, mj.nv))
     try:
         mujoco.mj_fullM(mj, data, full_mass)  # MuJoCo 4
     except TypeError:
         mujoco.mj_fullM(mj, full_mass, data.qM)  # MuJoCo 3
-    n = mj.nv
-    with mujoco_callback.skipped(mj):  # the file alone, even where the callback is installed
-        A, B, C = linearize(mj, data, eps)
-    with mujoco_callback.installed():
-        A_cb, B_cb, C_cb = linearize(mj, data, eps)
-    dt = float(mj.opt.timestep)
-    tendons, _ = element_tendons(model_input)
-    tendon_k, tendon_d = tendon_matrices(tendons)
-    eye = np.eye(n)
-    # The model's M^-1 K and M^-1 D, read back from MuJoCo's transition matrix: from the velocity rows
-    # (v' = v + dt M^-1 (-K q - D v)) and from the position rows (q' = q + dt v').
-    recovered = {"stiffness": (-A[n:, :n] / dt, (eye - A[:n, :n]) / dt ** 2),
-                 "damping": ((eye - A[n:, n:]) / dt, (dt * eye - A[:n, n:]) / dt ** 2)}
-    expected = {"stiffness": np.linalg.solve(M, tendon_k), "damping": np.linalg.solve(M, tendon_d)}
-    continuous_cb, input_cb = continuous_from_euler(A_cb, B_cb, dt)
-    recovered_cb = {"stiffness": -continuous_cb[n:, :n], "damping": -continuous_cb[n:, n:]}
-    expected_cb = {"stiffness": np.linalg.solve(M, K), "damping": np.linalg.solve(M, D)}
+    return full_mass
+
+
+def _rate_error(found, exact, M):
+    """Largest entry of ``found - exact`` over the largest of ``exact``, both scaled by ``sqrt(M_ii / M_jj)``."""
     root = np.sqrt(np.diag(M))
 
     def scaled(matrix):
         # (M^-1 K)_ij * sqrt(M_ii / M_jj): 1/s^2 (1/s for damping) whatever the coordinates' units.
         return matrix * root[:, None] / root[None, :]
 
-    def scaled_error(found, exact):
-        return float(np.abs(scaled(found - exact)).max() / np.abs(scaled(exact)).max())
+    return float(np.abs(scaled(found - exact)).max() / np.abs(scaled(exact)).max())
 
-    errors = {kind: max(scaled_error(r, expected[kind]) for r in recovered[kind]) for kind in recovered}
-    errors_cb = {kind: scaled_error(recovered_cb[kind], expected_cb[kind]) for kind in recovered_cb}
-    stiffness_mj, damping_mj = recovered["stiffness"][0], recovered["damping"][0]
-    excitation = assembled["excitation"]
-    amplitude = float(excitation["amplitude_N"])
+
+def rate_errors(transitions, model, tendon_model, dt):
+    """M^-1 K and M^-1 D read back from MuJoCo's transition matrices, against the model's (mass-scaled).
+
+    Parameters
+    ----------
+    transitions : tuple
+        (A, A_cb, B_cb): :func:`linearize`'s A of the file alone, A and B with the callback.
+    model : tuple
+        (M, D, K) of the full model.
+    tendon_model : tuple
+        (K, D) of the tendons alone (:func:`tendon_matrices`).
+    dt : float
+        The timestep, s.
+
+    Returns
+    -------
+    errors : dict
+        ``stiffness_recovered``, ``damping_recovered`` (the file alone against the tendons' model, from its
+        velocity and its position rows, the larger difference), ``stiffness_recovered_callback``,
+        ``damping_recovered_callback`` (velocity rows, with the callback, against the full model).
+    recovered : dict
+        The read-back matrices: ``stiffness``, ``damping`` (the file alone, velocity rows) and
+        ``stiffness_callback``; 1/s^2 and 1/s.
+    """
+    A, A_cb, B_cb = transitions
+    M, D, K = model
+    tendon_k, tendon_d = tendon_model
+    n = len(M)
+    eye = np.eye(n)
+    # The model's M^-1 K and M^-1 D, read back from MuJoCo's transition matrix: from the velocity rows
+    # (v' = v + dt M^-1 (-K q - D v)) and from the position rows (q' = q + dt v').
+    recovered = {"stiffness": (-A[n:, :n] / dt, (eye - A[:n, :n]) / dt ** 2),
+                 "damping": ((eye - A[n:, n:]) / dt, (dt * eye - A[:n, n:]) / dt ** 2)}
+    expected = {"stiffness": np.linalg.solve(M, tendon_k), "damping": np.linalg.solve(M, tendon_d)}
+    continuous_cb, _ = continuous_from_euler(A_cb, B_cb, dt)
+    recovered_cb = {"stiffness": -continuous_cb[n:, :n], "damping": -continuous_cb[n:, n:]}
+    expected_cb = {"stiffness": np.linalg.solve(M, K), "damping": np.linalg.solve(M, D)}
+    errors = {kind: max(_rate_error(r, expected[kind], M) for r in recovered[kind]) for kind in recovered}
+    errors_cb = {kind: _rate_error(recovered_cb[kind], expected_cb[kind], M) for kind in recovered_cb}
+    return ({"stiffness_recovered": errors["stiffness"], "damping_recovered": errors["damping"],
+             "stiffness_recovered_callback": errors_cb["stiffness"],
+             "damping_recovered_callback": errors_cb["damping"]},
+            {"stiffness": recovered["stiffness"][0], "damping": recovered["damping"][0],
+             "stiffness_callback": recovered_cb["stiffness"]})
+
+
+def input_error(B, M, assembled, dt):
+    """MuJoCo's actuator force in joint space (``M B_v / dt``) against the model's h / amplitude (relative, scaled)."""
+    n = len(M)
+    root = np.sqrt(np.diag(M))
+    amplitude = float(assembled["excitation"]["amplitude_N"])
     force_mj = M @ (B[n:, 0] / dt)
     force_pipe = np.asarray(assembled["h"], dtype=float) / amplitude
-    force_error = float(np.abs((force_mj - force_pipe) / root).max() / np.abs(force_pipe / root).max())
-    rows = output_rows(model_input, OUTPUTS)
+    return float(np.abs((force_mj - force_pipe) / root).max() / np.abs(force_pipe / root).max())
+
+
+def sensor_errors(C, rows):
+    """Per sensor ``<output>_position`` and ``<output>_velocity``: its row of C against the model's output row.
+
+    Parameters
+    ----------
+    C : (nsensordata, 2 n) float
+        :func:`linearize`'s sensor derivatives (n the model's coordinates).
+    rows : dict
+        Output -> (n,) float: :func:`pipeline.dynamics.response.output_rows` of :data:`OUTPUTS`.
+    """
+    n = assembly.N_COORDINATES  # MuJoCo's nv (:func:`_loaded`)
     position_rows = {name: C[3 * k + component, :n] for k, (name, (_, _, component)) in enumerate(OUTPUTS.items())}
     velocity_rows = {name: C[3 * (len(OUTPUTS) + k) + component, n:]
                      for k, (name, (_, _, component)) in enumerate(OUTPUTS.items())}
-    sensor_errors = {}
+    errors = {}
     for name in rows:
         scale = np.abs(rows[name]).max()
-        sensor_errors[f"{name}_position"] = float(np.abs(position_rows[name] - rows[name]).max() / scale)
-        sensor_errors[f"{name}_velocity"] = float(np.abs(velocity_rows[name] - rows[name]).max() / scale)
-    # Frequency responses: MuJoCo's continuous linearization (file alone, with the callback) against the pipeline's.
+        errors[f"{name}_position"] = float(np.abs(position_rows[name] - rows[name]).max() / scale)
+        errors[f"{name}_velocity"] = float(np.abs(velocity_rows[name] - rows[name]).max() / scale)
+    return errors
+
+
+def response_differences(linearizations, dt, model, assembled, rows):
+    """MuJoCo's frequency responses (continuous, from its Euler linearizations) against the pipeline's.
+
+    Parameters
+    ----------
+    linearizations : dict
+        Label -> (A, B, C) of :func:`linearize` (``without_callback``, ``with_callback``).
+    dt : float
+        s.
+    model : tuple
+        (M, D, K).
+    assembled : dict
+        With ``h`` and ``excitation``.
+    rows : dict
+        The output rows (:func:`sensor_errors`).
+
+    Returns
+    -------
+    dict
+        Label -> output -> ``displacement``, ``velocity`` -> ``max``, ``at_hz`` of ``|H_mj - H| / |H|`` over
+        :func:`frf_frequencies_hz`.
+    """
+    M, D, K = model
     frequencies = frf_frequencies_hz()
     pipeline_frf = frequency_response(M, D, K, assembled["h"], frequencies, outputs=rows,
-                                      amplitude_n=amplitude)["outputs"]
+                                      amplitude_n=float(assembled["excitation"]["amplitude_N"]))["outputs"]
     responses = {}
-    for label, (transition, inputs, sensors) in (("without_callback", (A, B, C)), ("with_callback", (A_cb, B_cb, C_cb))):
+    for label, (transition, inputs, sensors) in linearizations.items():
         A_c, B_c = continuous_from_euler(transition, inputs, dt)
         responses[label] = {}
         for k, (name, (_, _, component)) in enumerate(OUTPUTS.items()):
@@ -850,53 +1037,70 @@ def mujoco_check(xml_path, model_input, assembled, reference_bodies=None, eps=1e
                 theirs = pipeline_frf[name][f"{kind}_per_N"]["value"]
                 entry[kind] = _largest(np.abs(mine - theirs) / np.abs(theirs), frequencies)
             responses[label][name] = entry
+    return responses
+
+
+def undamped_comparison(M, K, recovered):
+    """Undamped frequencies (Hz) of the read-back M^-1 K (file alone, with the callback) against the model's."""
+    undamped_pipe = undamped_modes(M, K)["frequencies_hz"]
+    undamped_mj = np.sort(np.sqrt(np.abs(np.linalg.eigvals(recovered["stiffness"])))) / (2 * np.pi)
+    undamped_cb = np.sort(np.sqrt(np.abs(np.linalg.eigvals(recovered["stiffness_callback"])))) / (2 * np.pi)
+    return {
+        "undamped_frequencies_mujoco_hz": undamped_mj,
+        "undamped_frequencies_callback_hz": undamped_cb,
+        "undamped_frequencies_pipeline_hz": undamped_pipe,
+        "undamped_frequency_difference": np.abs(undamped_mj - undamped_pipe) / undamped_pipe,
+        "undamped_frequency_difference_callback": np.abs(undamped_cb - undamped_pipe) / undamped_pipe,
+    }
+
+
+def pole_comparison(A, dt, model, tendon_model, recovered):
+    """The poles of MuJoCo's Euler map and of its read-back continuous model against the model's.
+
+    Parameters
+    ----------
+    A : (2 n, 2 n) float
+        :func:`linearize`'s transition matrix of the file alone.
+    dt : float
+        s.
+    model : tuple
+        (M, D, K) of the full model.
+    tendon_model : tuple
+        (K, D) of the tendons alone.
+    recovered : dict
+        ``stiffness``, ``damping``: the read-back M^-1 K and M^-1 D (:func:`rate_errors`).
+
+    Returns
+    -------
+    dict
+        The ``euler_pole*``, ``pole_moduli_pipeline_hz`` and ``continuous_pole_difference*`` entries of
+        :func:`mujoco_check`'s ``linearization``.
+    """
+    M, D, K = model
+    tendon_k, tendon_d = tendon_model
+    n = len(M)
     poles_mj = discrete_poles(A, dt)
     poles_pipe = np.linalg.eigvals(state_matrix(M, D, K))
     difference, match = matched_relative_difference(poles_mj, poles_pipe)
     modulus = np.abs(np.abs(poles_mj) - np.abs(poles_pipe[match])) / np.abs(poles_pipe[match])
-    recovered_poles = np.linalg.eigvals(np.block([[np.zeros((n, n)), eye], [-stiffness_mj, -damping_mj]]))
+    recovered_poles = np.linalg.eigvals(np.block([[np.zeros((n, n)), np.eye(n)],
+                                                  [-recovered["stiffness"], -recovered["damping"]]]))
     continuous, _ = matched_relative_difference(recovered_poles, poles_pipe)
     exact, _ = matched_relative_difference(
         recovered_poles, np.linalg.eigvals(state_matrix(M, tendon_d, tendon_k)))
     predicted, _ = matched_relative_difference(
         poles_mj, discrete_poles(euler_transition(M, tendon_d, tendon_k, dt), dt))
-    undamped_pipe = undamped_modes(M, K)["frequencies_hz"]
-    undamped_mj = np.sort(np.sqrt(np.abs(np.linalg.eigvals(stiffness_mj)))) / (2 * np.pi)
-    undamped_cb = np.sort(np.sqrt(np.abs(np.linalg.eigvals(recovered_cb["stiffness"])))) / (2 * np.pi)
-    warnings = {mujoco.mjtWarning(k).name: int(data.warning[k].number) for k in range(len(data.warning))
-                if data.warning[k].number}
     order = np.lexsort((poles_mj.imag, np.abs(poles_mj)))
     upper = order[poles_mj[order].imag >= 0]
     return {
-        "mujoco_version": mujoco.__version__,
-        "warnings": warnings,
-        "bodies": bodies,
-        "mass_matrix": relative_scaled_error(full_mass, M, M),
-        "linearization": {
-            "method": "mjd_transitionFD (centred, eps " + _num(eps) + ") at qpos = 0, qvel = 0, the file alone and "
-                      "with pipeline.dynamics.mujoco_callback; continuous rates from the velocity rows / dt",
-            "timestep": dt,
-            "stiffness_recovered": errors["stiffness"],
-            "damping_recovered": errors["damping"],
-            "stiffness_recovered_callback": errors_cb["stiffness"],
-            "damping_recovered_callback": errors_cb["damping"],
-            "input": force_error,
-            "outputs": sensor_errors,
-            "undamped_frequencies_mujoco_hz": undamped_mj,
-            "undamped_frequencies_callback_hz": undamped_cb,
-            "undamped_frequencies_pipeline_hz": undamped_pipe,
-            "undamped_frequency_difference": np.abs(undamped_mj - undamped_pipe) / undamped_pipe,
-            "undamped_frequency_difference_callback": np.abs(undamped_cb - undamped_pipe) / undamped_pipe,
-            "frequency_response": {"band_hz": list(FRF_BAND_HZ), "points": FRF_POINTS, **responses},
-            "euler_poles_mujoco": poles_mj[upper],
-            "euler_pole_moduli_hz": np.abs(poles_mj[upper]) / (2 * np.pi),
-            "pole_moduli_pipeline_hz": np.abs(poles_pipe[match][upper]) / (2 * np.pi),
-            "euler_pole_difference": difference[upper],
-            "euler_pole_modulus_difference": modulus[upper],
-            "euler_pole_difference_max": float(predicted.max()),
-            "continuous_pole_difference_tendons_max": float(exact.max()),
-            "continuous_pole_difference_max": float(continuous.max()),
-        },
+        "euler_poles_mujoco": poles_mj[upper],
+        "euler_pole_moduli_hz": np.abs(poles_mj[upper]) / (2 * np.pi),
+        "pole_moduli_pipeline_hz": np.abs(poles_pipe[match][upper]) / (2 * np.pi),
+        "euler_pole_difference": difference[upper],
+        "euler_pole_modulus_difference": modulus[upper],
+        "euler_pole_difference_max": float(predicted.max()),
+        "continuous_pole_difference_tendons_max": float(exact.max()),
+        "continuous_pole_difference_max": float(continuous.max()),
     }
 
 

@@ -20,7 +20,8 @@ out in the forms researchers simulate with:
   stiffness and damping entries with units): :mod:`pipeline.report.tables`.
 
 Everything is SI (docs/design.md). :func:`run_specimen` writes
-``outputs/<name>/08_export/``.
+``outputs/<name>/08_export/``; one kind to one file (``python -m pipeline
+export KIND --input ... -o FILE``) is :mod:`pipeline.stages.export_file`.
 """
 
 from pathlib import Path
@@ -30,12 +31,16 @@ import numpy as np
 from ..dynamics import mjcf, assembly
 from ..dynamics.modes import state_matrix
 from ..dynamics.statespace import statespace_arrays, mat_bytes, npz_bytes
+from ..report import export_json
 from ..report.tables import (bodies_columns, bodies_markdown, bodies_table, csv_metadata, elements_columns,
                              elements_table)
 from ..core import files
 from ..core.errors import UserError
 
 STAGE = "08_export"
+
+#: The first bytes of every mesh asset the pipeline writes (its binary STL header).
+MESH_ASSET_HEADER = b"middle-ear-pipeline "
 
 
 # --- file wrappers ------------------------------------------------------------------------------
@@ -75,10 +80,8 @@ def bone_meshes_mm(repair_dir):
         if not repair_dir.is_dir():
             raise UserError(repair_dir, "no such folder of repaired bones")
         bones = bone_files(repair_dir)
-    bones = {bone: path for bone, path in bones.items() if bone in mjcf.BODY_OF_BONE}
-    if "mic" in bones:
-        bones = {bone: path for bone, path in bones.items() if bone not in ("malleus", "incus")}
-    if "stapes" not in bones or not ({"mic"} <= set(bones) or {"malleus", "incus"} <= set(bones)):
+    bones = mjcf.mesh_bones(bones)
+    if bones is None:
         raise UserError(repair_dir, "needs the stapes and the malleus and incus (or mic) as <bone>.stl")
     return {bone: load_mesh(path, "mm")[:2] for bone, path in bones.items()}, list(bones.values())
 
@@ -204,171 +207,13 @@ def run(model_dir, out_dir, repair_dir=None, frame_path=None, bodies_path=None, 
         write_elements(tmp / "elements.csv", model_input, f"Force elements of {title}")
         check = mjcf.mujoco_check(tmp / "chain.xml", model_input, assembled, reference)
         mjcf.require_mujoco_agrees(check, files.display_path(out_dir / "chain.xml"))
-        result.update(export_document(model_input, assembled, tendons, left_out, timestep, check,
+        result.update(export_json.export_document(model_input, assembled, tendons, left_out, timestep, check,
                                       "stage 05 bodies.json" if reference else "the model input's bodies"))
         files.write_json_atomic(tmp / "export.json", result)
 
     files.write_stage(out_dir, STAGE, inputs, {"timestep_pole_product": mjcf.TIMESTEP_POLE_PRODUCT,
                                                "geoms": "meshes" if meshes_model else "ellipsoids"}, write)
     return result
-
-
-#: The single-file exports of ``python -m pipeline export KIND --input ... -o FILE``: kind -> output suffixes.
-FILE_KINDS = {"mjcf": (".xml",), "statespace": (".mat", ".npz"), "bodies": (".csv", ".md"), "elements": (".csv",)}
-
-
-def export_file(kind, input_path, output, model_path=None, repair_dir=None, frame_path=None, force=False):
-    """One export of a model input to one file (``mjcf`` also writes its mesh assets beside it).
-
-    Parameters
-    ----------
-    kind : {"mjcf", "statespace", "bodies", "elements"}
-    input_path : path
-        A model input (stage 06's ``model_input.json``, or the identified one of ``fit/``).
-    output : path
-        The file: ``.xml`` (mjcf), ``.mat`` or ``.npz`` (statespace), ``.csv`` or ``.md`` (bodies),
-        ``.csv`` (elements).
-    model_path : path, optional
-        Its ``model.json``, checked against it (default: ``model.json`` beside the input, if there).
-    repair_dir, frame_path : path, optional
-        mjcf only: stage 03's folder (or any folder of ``<bone>.stl`` in mesh coordinates, mm) and stage
-        05's frame.json; the bones become mesh geoms in ``meshes/`` beside the output. Without them the
-        geoms are inertia-equivalent ellipsoids.
-    force : bool
-        Replace an existing ``output`` the pipeline did not write (:func:`pipeline.core.files.check_output_file`).
-
-    Returns
-    -------
-    dict
-        ``kind``, ``output``, and for mjcf ``mujoco_check`` (as in ``export.json``).
-    """
-    output, input_path = Path(output), Path(input_path)
-    suffixes = FILE_KINDS.get(kind)
-    if suffixes is None:
-        raise UserError(None, f"unknown export {kind!r}; one of {', '.join(FILE_KINDS)}")
-    if output.suffix.lower() not in suffixes:
-        raise UserError(output, f"export {kind} writes a {' or '.join(suffixes)} file, not {output.suffix or 'a file without suffix'}")
-    if (repair_dir is None) != (frame_path is None):
-        raise UserError(repair_dir or frame_path, "--meshes and --frame go together (the bones and stage 05's frame.json)")
-    if repair_dir is not None and kind != "mjcf":
-        raise UserError(repair_dir, "--meshes and --frame are for export mjcf")
-    if model_path is None and (input_path.parent / "model.json").is_file() and input_path.name == "model_input.json":
-        model_path = input_path.parent / "model.json"
-    files.check_output_file(output, [input_path, model_path, frame_path], force)
-    if Path(output).suffix.lower() == ".csv":  # bodies and elements write their CSVW sidecar beside
-        files.check_output_file(metadata_path(output), [input_path, model_path, frame_path], force)
-    model_input, assembled = read_model(input_path, model_path)
-    title = (model_input.get("provenance") or {}).get("specimen") or input_path.stem
-    if kind == "statespace":
-        write_statespace(output, model_input, assembled)
-    elif kind == "bodies":
-        write_bodies(output, model_input["bodies"], f"Bodies of {title}")
-    elif kind == "elements":
-        write_elements(output, model_input, f"Force elements of {title}")
-    else:
-        return _export_mjcf_file(output, input_path, model_input, assembled, title, repair_dir, frame_path)
-    return {"kind": kind, "output": files.display_path(output)}
-
-
-#: The first bytes of every mesh asset the pipeline writes (its binary STL header).
-MESH_ASSET_HEADER = b"middle-ear-pipeline "
-
-
-def _refuse_mesh_targets(output, bones, inputs):
-    """Refuse to write ``meshes/<bone>.stl`` beside ``output`` over an input or over a file the pipeline did not write.
-
-    The assets go to ``output.parent / "meshes"``; a target that is one of the
-    inputs (``--meshes`` pointing at that very folder), or an existing file
-    whose header is not the pipeline's (:data:`MESH_ASSET_HEADER`), is a
-    user's mesh: one-line UserError, nothing written.
-    """
-    folder = Path(output).parent / "meshes"
-    sources = {Path(p).resolve() for p in inputs if p is not None}
-    for bone in bones:
-        target = folder / f"{bone}.stl"
-        if target.resolve() in sources:
-            raise UserError(target, "is an input (--meshes): the model-frame mesh assets would overwrite it; "
-                                    "give -o in another folder")
-        if target.is_symlink() or target.exists():
-            if not target.is_file() or target.is_symlink():
-                raise UserError(target, "exists and is not a regular file: it is not replaced")
-            with open(target, "rb") as handle:
-                head = handle.read(len(MESH_ASSET_HEADER))
-            if head != MESH_ASSET_HEADER:
-                raise UserError(target, "exists and was not written by the pipeline: it is not replaced; "
-                                        "give -o in another folder")
-
-
-def _export_mjcf_file(output, input_path, model_input, assembled, title, repair_dir, frame_path):
-    """chain.xml and meshes/ beside it, built in a hidden folder, checked by MuJoCo, then moved into place."""
-    import os
-    import shutil
-
-    meshes_model = meshes_from = None
-    if repair_dir is not None:
-        meshes_mm, mesh_inputs = bone_meshes_mm(repair_dir)
-        _refuse_mesh_targets(output, meshes_mm, [*mesh_inputs, input_path, frame_path])
-        meshes_model = mjcf.bone_meshes_in_model(meshes_mm, *read_frame(frame_path))
-        meshes_from = f"meshes/<bone>.stl: the bones of {Path(repair_dir).name}/ turned into the model frame by {Path(frame_path).name}"
-    output.parent.mkdir(parents=True, exist_ok=True)
-    files.clean_debris(output)  # what killed runs of this export left: .chain.xml.tmp-PID of dead processes
-    tmp = output.parent / f".{output.name}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
-        written = write_mjcf_files(tmp, output.name, model_input, assembled, title, f"{title} ({input_path.name})",
-                                   meshes_model, meshes_from)
-        check = mjcf.mujoco_check(tmp / output.name, model_input, assembled)
-        mjcf.require_mujoco_agrees(check, files.display_path(output))
-        for path in written:  # the meshes first, the XML that names them last
-            target = output.parent / path.relative_to(tmp)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(path, target)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return {"kind": "mjcf", "output": files.display_path(output),
-            "meshes": sorted(f"meshes/{bone}.stl" for bone in meshes_model) if meshes_model else [],
-            "mujoco_check": _check_document(check)}
-
-
-def export_document(model_input, assembled, tendons, left_out, timestep, check, reference):
-    """``export.json``: the files, the tendons, what is approximated, MuJoCo's check."""
-    return {
-        "files": {"chain.xml": "MJCF (MuJoCo), meshes/ its assets", "chain.mat": "state space and M, D_damping, K, h "
-                  "(MATLAB)", "chain.npz": "the same for NumPy / python-control", "bodies.csv": "bodies, SI",
-                  "bodies.md": "bodies, mg and mm", "elements.csv": "force elements, SI",
-                  "bodies.csv-metadata.json": "bodies.csv's columns, units and tensor convention (W3C CSVW)",
-                  "elements.csv-metadata.json": "elements.csv's columns, units and sign convention (W3C CSVW)"},
-        "mjcf": {
-            "timestep_s": timestep, "integrator": "Euler",
-            "tendons": [{"name": t["name"], "element": t["element"], "length": t["component"], "unit": t["unit"],
-                         "stiffness": t["stiffness"], "damping": t["damping"]} for t in tendons],
-            "left_out": left_out,
-            "approximation": mjcf.approximation(assembled, tendons, timestep, mjcf.output_rows(model_input, mjcf.OUTPUTS)),
-            "circulatory_callback": "pipeline.dynamics.mujoco_callback (custom numeric circulatory_stiffness, "
-                                    "circulatory_damping)",
-        },
-        "mujoco_check": {"reference_bodies": reference, **_check_document(check)},
-        "units": {"poles": "1/s as [real, imaginary]", "frequencies": "Hz", "differences": "relative"},
-    }
-
-
-def _check_document(check):
-    """:func:`pipeline.dynamics.mjcf.mujoco_check`'s result as JSON (complex poles as [real, imaginary])."""
-    linear = check["linearization"]
-    return {
-        "mujoco_version": check["mujoco_version"], "warnings": check["warnings"], "bodies": check["bodies"],
-        "mass_matrix": check["mass_matrix"],
-        "linearization": {key: (np.asarray(value).tolist() if not np.iscomplexobj(value) else
-                                [[float(v.real), float(v.imag)] for v in np.ravel(value)])
-                          for key, value in linear.items()},
-        "max_undamped_frequency_difference": float(np.max(linear["undamped_frequency_difference"])),
-        "max_undamped_frequency_difference_with_callback":
-            float(np.max(linear["undamped_frequency_difference_callback"])),
-        "max_frequency_response_difference": {label: mjcf.frf_difference_max(check, label)
-                                              for label in ("without_callback", "with_callback")},
-        "max_euler_pole_difference": float(np.max(linear["euler_pole_difference"])),
-    }
 
 
 @files.specimen_run  # paths recorded relative to out_root (docs/design.md, "Paths in the outputs")
