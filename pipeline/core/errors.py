@@ -5,7 +5,14 @@ message (naming the file) to stderr and exits with status 2, without a
 traceback. Anything else escaping a command is a bug of the tool (status 1).
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import sys
+
+if TYPE_CHECKING:
+    import os
 
 
 class UserError(Exception):
@@ -19,13 +26,14 @@ class UserError(Exception):
         What is wrong, in one line.
     """
 
-    def __init__(self, path, message):
+
+    def __init__(self, path: os.PathLike | str | None, message: str) -> None:
         self.path = None if path is None else str(path)
         self.message = " ".join(str(message).split())
         super().__init__(self.message if self.path is None else f"{self.path}: {self.message}")
 
 
-def warn(message, path=None):
+def warn(message: str, path: os.PathLike | str | None = None) -> None:
     """Print a one-line warning to stderr (never to stdout, which carries --json)."""
     text = message if path is None else f"{path}: {message}"
     print(f"warning: {text}", file=sys.stderr)

@@ -8,6 +8,10 @@ parameters, package versions) written last. JSON is written with a fixed key
 order and shortest-round-trip floats, so the same inputs give the same bytes.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import contextlib
 import contextvars
 import functools
@@ -24,6 +28,10 @@ import numpy as np
 
 from .. import __version__
 
+if TYPE_CHECKING:
+    from collections.abc import Callable, Iterable, Iterator
+    from typing import Any
+
 #: Packages whose versions go into every manifest: every runtime dependency that can change an output's
 #: bytes (numbers, meshes, pictures, the cohort's scheduling), trimesh's readers (lxml for 3MF, networkx for
 #: its graphs), VTK (it reads .vtk and .vtp models) and Pillow, which encodes the PNGs; mujoco 4 ships its engine as mujoco-core (None under 3.x).
@@ -34,7 +42,7 @@ RECORDED_PACKAGES = ("numpy", "scipy", "pandas", "trimesh", "lxml", "networkx", 
                      "distributed", "threadpoolctl", "vtk", "libigl", "edt")
 
 
-def write_bytes_atomic(path, data):
+def write_bytes_atomic(path: os.PathLike | str, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary name in the same folder."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -48,7 +56,7 @@ def write_bytes_atomic(path, data):
             tmp.unlink()
 
 
-def to_jsonable(value):
+def to_jsonable(value: Any) -> Any:
     """Numpy arrays and scalars to plain lists and numbers, recursively."""
     if isinstance(value, dict):
         return {str(k): to_jsonable(v) for k, v in value.items()}
@@ -63,17 +71,17 @@ def to_jsonable(value):
     return value
 
 
-def json_text(document):
+def json_text(document: Any) -> str:
     """The canonical JSON text of ``document`` (indent 2, trailing newline)."""
     return json.dumps(to_jsonable(document), indent=2, allow_nan=False) + "\n"
 
 
-def read_json(path):
+def read_json(path: os.PathLike | str) -> Any:
     """A JSON file written by an earlier stage."""
     return json.loads(Path(path).read_text(encoding="utf-8"))
 
 
-def read_input_bytes(path, what="file"):
+def read_input_bytes(path: os.PathLike | str, what: str = "file") -> bytes:
     """The bytes of a user's input file; missing, a folder or unreadable is a one-line :class:`UserError`.
 
     ``what`` names the kind of file expected ("an STL file").
@@ -105,7 +113,7 @@ def _refuse_constant(name):
     raise ValueError(f"{name} is not a JSON number")
 
 
-def read_json_input(path, expect=dict):
+def read_json_input(path: os.PathLike | str, expect: type | None = dict) -> Any:
     """A user's JSON file; missing, malformed or of the wrong kind is a one-line :class:`UserError`.
 
     ``NaN`` and ``Infinity`` (which Python's json module accepts) are refused:
@@ -127,15 +135,15 @@ def read_json_input(path, expect=dict):
     return document
 
 
-def write_json_atomic(path, document):
+def write_json_atomic(path: os.PathLike | str, document: Any) -> None:
     write_bytes_atomic(path, json_text(document).encode("utf-8"))
 
 
-def write_text_atomic(path, text):
+def write_text_atomic(path: os.PathLike | str, text: str) -> None:
     write_bytes_atomic(path, text.encode("utf-8"))
 
 
-def sha256_file(path):
+def sha256_file(path: os.PathLike | str) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):
@@ -143,7 +151,7 @@ def sha256_file(path):
     return digest.hexdigest()
 
 
-def display_path(path):
+def display_path(path: os.PathLike | str) -> str:
     """``path`` relative to the working directory when it lies below it (for messages; files record :func:`recorded_path`)."""
     path = Path(path)
     try:
@@ -157,7 +165,7 @@ _OUT_ROOT = contextvars.ContextVar("out_root", default=None)
 
 
 @contextlib.contextmanager
-def out_root_of_run(out_root):
+def out_root_of_run(out_root: os.PathLike | str) -> Iterator[None]:
     """Inside: the paths files record (:func:`recorded_path`) are relative to ``out_root`` when below it."""
     token = _OUT_ROOT.set(Path(out_root).resolve())
     try:
@@ -166,7 +174,7 @@ def out_root_of_run(out_root):
         _OUT_ROOT.reset(token)
 
 
-def specimen_run(function):
+def specimen_run(function: Callable) -> Callable:
     """Decorator of a stage's ``run_specimen(specimen, out_root, ...)``: it records paths under :func:`out_root_of_run`.
 
     So the stage writes the same bytes on any out-root, whoever calls it (the
@@ -184,7 +192,7 @@ def specimen_run(function):
     return run
 
 
-def recorded_path(path):
+def recorded_path(path: os.PathLike | str) -> str:
     """How a file the pipeline writes names ``path`` (docs/design.md, "Paths in the outputs").
 
     Below the out-root of the specimen run in progress: relative to the
@@ -211,7 +219,7 @@ def recorded_path(path):
 PACKAGE = Path(__file__).resolve().parents[1]
 
 
-def resolve_recorded(recorded, out_root):
+def resolve_recorded(recorded: os.PathLike | str, out_root: os.PathLike | str) -> Path:
     """The file a recorded path names (:func:`recorded_path`): below ``out_root`` if it is there, a file of the
     package, else from the working folder (or absolute)."""
     recorded = Path(recorded)
@@ -224,7 +232,7 @@ def resolve_recorded(recorded, out_root):
     return recorded
 
 
-def package_versions():
+def package_versions() -> dict[str, str | None]:
     versions = {"python": sys.version.split()[0], "middle-ear-pipeline": __version__}
     for name in RECORDED_PACKAGES:
         try:
@@ -234,7 +242,7 @@ def package_versions():
     return versions
 
 
-def manifest(stage, inputs, parameters, outputs_dir):
+def manifest(stage: str, inputs: Iterable[os.PathLike | str], parameters: dict, outputs_dir: os.PathLike | str) -> dict:
     """The manifest of a stage folder.
 
     Parameters
@@ -268,7 +276,7 @@ WRITTEN_BY = "middle-ear-pipeline"
 MANIFEST_KEYS = ("stage", "inputs", "parameters", "outputs", "versions")
 
 
-def ownership_reason(folder):
+def ownership_reason(folder: os.PathLike | str) -> str | None:
     """None when ``folder`` is the pipeline's to replace, else why not (one phrase).
 
     The pipeline's: missing, empty, or holding a record the pipeline writes
@@ -309,7 +317,7 @@ def _json_or_none(path):
         return None
 
 
-def check_output_folder(final_dir, inputs=()):
+def check_output_folder(final_dir: os.PathLike | str, inputs: Iterable[os.PathLike | str] = ()) -> None:
     """Refuse an output folder the pipeline must not create or replace.
 
     A stage replaces its output folder as a whole, so the folder must be new,
@@ -351,7 +359,7 @@ MARK_TEXT = f"written by {WRITTEN_BY}"
 CSV_HEADS = ("body,mass_kg,", "name,body_a,body_b,marker,")
 
 
-def written_by_pipeline(path):
+def written_by_pipeline(path: os.PathLike | str) -> bool:
     """Whether the file at ``path`` carries the mark of a single output the pipeline writes."""
     import zipfile
 
@@ -380,7 +388,7 @@ def written_by_pipeline(path):
     return False
 
 
-def check_output_file(path, inputs=(), force=False):
+def check_output_file(path: os.PathLike | str, inputs: Iterable[os.PathLike | str] = (), force: bool = False) -> None:
     """Refuse a single output file that is an input, an existing folder, or a file the pipeline did not write.
 
     A file the pipeline did not write (:func:`written_by_pipeline`) is replaced only with ``force``.
@@ -402,7 +410,7 @@ def check_output_file(path, inputs=(), force=False):
 
 
 @contextlib.contextmanager
-def staged_directory(final_dir):
+def staged_directory(final_dir: os.PathLike | str) -> Iterator[Path]:
     """Build a folder under a temporary name and swap it into place on success.
 
     On an exception the temporary folder is removed and ``final_dir`` is left
@@ -458,7 +466,7 @@ def _alive(pid):
     return True
 
 
-def clean_debris(final_dir):
+def clean_debris(final_dir: os.PathLike | str) -> list[Path]:
     """Remove what killed runs of this folder left: ``.NAME.tmp-PID`` and ``.NAME.old-PID`` of dead processes.
 
     A process of that id that still runs is another run of the same stage,
@@ -482,7 +490,13 @@ def clean_debris(final_dir):
     return removed
 
 
-def write_stage(final_dir, stage, inputs, parameters, write_files):
+def write_stage(
+    final_dir: os.PathLike | str,
+    stage: str,
+    inputs: Iterable[os.PathLike | str],
+    parameters: dict,
+    write_files: Callable[[Path], object],
+) -> Path:
     """Run ``write_files(tmp_dir)``, add ``manifest.json``, swap the folder in.
 
     Returns
@@ -497,7 +511,7 @@ def write_stage(final_dir, stage, inputs, parameters, write_files):
     return Path(final_dir)
 
 
-def require_stage(stage_dir, command, specimen_root):
+def require_stage(stage_dir: os.PathLike | str, command: str, specimen_root: os.PathLike | str) -> Path:
     """Raise unless the stage in ``stage_dir`` has finished (its ``manifest.json``, written last, exists).
 
     Raises
@@ -518,7 +532,7 @@ def require_stage(stage_dir, command, specimen_root):
     return stage_dir
 
 
-def stale_input(manifest_path):
+def stale_input(manifest_path: os.PathLike | str) -> str | None:
     """The first input of a stage whose file no longer has the sha256 its manifest recorded, or None.
 
     A recorded input names a file below the out-root relative to it, any
@@ -541,7 +555,9 @@ def stale_input(manifest_path):
     return None
 
 
-def stage_bones(stage_dir, previous_command, specimen_root):
+def stage_bones(
+    stage_dir: os.PathLike | str, previous_command: str, specimen_root: os.PathLike | str
+) -> dict[str, Path]:
     """Bone name -> STL path of a finished earlier stage, in the order it wrote them.
 
     A stage counts as finished when its ``manifest.json`` exists (written last).

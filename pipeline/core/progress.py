@@ -12,42 +12,52 @@ each on stderr. Piped and logged runs, ``--json`` output and the tests see no
 extra bytes.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import sys
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
+    from typing import TextIO, TypeVar
+
+    T = TypeVar("T")
 
 _quiet = False
 _verbose = False
 
 
-def set_quiet(quiet=True):
+def set_quiet(quiet: bool = True) -> None:
     """Silence every progress bar (the CLI's ``--quiet``; wins over ``--verbose``)."""
     global _quiet
     _quiet = bool(quiet)
 
 
-def set_verbose(verbose=True):
+def set_verbose(verbose: bool = True) -> None:
     """Show the details and, on a terminal, the progress bars (the CLI's ``--verbose``)."""
     global _verbose
     _verbose = bool(verbose)
 
 
-def verbose():
+def verbose() -> bool:
     """True under ``--verbose``."""
     return _verbose
 
 
-def info(text):
+def info(text: str) -> None:
     """One line of detail on stderr, under ``--verbose`` only."""
     if _verbose:
         print(text, file=sys.stderr)
 
 
-def enabled(stream=None):
+def enabled(stream: TextIO | None = None) -> bool:
     """True when bars are shown: ``--verbose``, stderr is a terminal and not ``--quiet``."""
     stream = sys.stderr if stream is None else stream
     return _verbose and not _quiet and hasattr(stream, "isatty") and stream.isatty()
 
 
-def steps(iterable, description, total=None):
+def steps(iterable: Iterable[T], description: str, total: int | None = None) -> Iterable[T]:
     """``iterable``, with a progress bar named ``description`` where :func:`enabled`."""
     if not enabled():
         return iterable

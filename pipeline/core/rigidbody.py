@@ -17,14 +17,25 @@ The seed's Table 4.3 MIC tensor fails the third test as printed
 inertia tensor (docs/design.md, Readings).
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..core.errors import UserError
 
+if TYPE_CHECKING:
+    import os
+
+    import numpy.typing as npt
+
 TESTS = ("symmetric", "positive_definite", "triangle_inequality", "radius_of_gyration")
 
 
-def check_inertia(inertia, mass=None, extent=None, rtol=1e-9):
+def check_inertia(
+    inertia: npt.ArrayLike, mass: float | None = None, extent: float | None = None, rtol: float = 1e-9
+) -> dict:
     """Test a candidate inertia tensor; name every test it fails.
 
     Parameters
@@ -85,12 +96,18 @@ def _result(valid, failed, moments, details):
     return {"valid": bool(valid), "failed": list(failed), "principal_moments": moments.tolist(), "details": details}
 
 
-def describe_failure(check):
+def describe_failure(check: dict) -> str:
     """One line naming the failed tests and why."""
     return "; ".join(f"{name} ({check['details'][name][6:]})" for name in check["failed"])
 
 
-def require_valid(inertia, mass=None, extent=None, what="inertia tensor", path=None):
+def require_valid(
+    inertia: npt.ArrayLike,
+    mass: float | None = None,
+    extent: float | None = None,
+    what: str = "inertia tensor",
+    path: os.PathLike | str | None = None,
+) -> dict:
     """Raise a :class:`UserError` naming the failed test if ``inertia`` is no rigid body's.
 
     Returns
@@ -104,7 +121,7 @@ def require_valid(inertia, mass=None, extent=None, what="inertia tensor", path=N
     return check
 
 
-def inertia_from_second_moment(second_moment):
+def inertia_from_second_moment(second_moment: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Inertia tensor ``tr(J) 1 - J`` from the second-moment tensor ``J = int r r^T dm``, (..., 3, 3): over leading axes."""
     second_moment = np.asarray(second_moment, dtype=np.float64)
     return np.trace(second_moment, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - second_moment

@@ -5,6 +5,10 @@ repair noted in the file beside the value; corrected readings are computed
 here, never written over the printed values (docs/design.md, Readings).
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,6 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from .rigidbody import inertia_from_second_moment
+
+if TYPE_CHECKING:
+    import os
+
+    import numpy.typing as npt
 
 TABLES = Path(__file__).with_name("seed_tables")
 
@@ -27,13 +36,13 @@ TENTH = 0.1
 TABLE_4_3_READING_KEYS = ("mic_tensor", "stapes_tensor", "stapes_mass")
 
 
-def load_table(name):
+def load_table(name: str) -> dict:
     """The parsed TOML of ``seed_tables/<name>.toml``."""
     with open(TABLES / f"{name}.toml", "rb") as handle:
         return tomllib.load(handle)
 
 
-def tensor_from_components(entry):
+def tensor_from_components(entry: dict) -> npt.NDArray[np.float64]:
     """Symmetric 3x3 matrix from the printed components Ixx, Ixy, ... Izz."""
     return np.array(
         [
@@ -67,7 +76,8 @@ class Reading:
     rejected: tuple = ()
 
     @property
-    def options(self):
+
+    def options(self) -> tuple[str, ...]:
         return tuple(self.values)
 
 
@@ -111,12 +121,12 @@ READINGS = {reading.key: reading for reading in (
 )}
 
 
-def default_readings():
+def default_readings() -> dict[str, str]:
     """The default option of every reading: key -> option."""
     return {key: reading.default for key, reading in READINGS.items()}
 
 
-def validated_readings(readings, source=None):
+def validated_readings(readings: dict[str, str] | None, source: os.PathLike | str | None = None) -> dict[str, str]:
     """Readings with defaults filled in; a one-line UserError for an unknown key or option."""
     from .errors import UserError
 
@@ -131,12 +141,14 @@ def validated_readings(readings, source=None):
     return chosen
 
 
-def reading_value(key, option):
+def reading_value(key: str, option: str) -> float | None:
     """The number an option of a reading gives (for the one-number readings)."""
     return READINGS[key].values[option]
 
 
-def table_4_3(mic_tensor="as-printed", stapes_tensor="as-printed", stapes_mass="as-printed"):
+def table_4_3(
+    mic_tensor: str = "as-printed", stapes_tensor: str = "as-printed", stapes_mass: str = "as-printed"
+) -> dict[str, tuple[float, npt.NDArray[np.float64]]]:
     """Bodies of Table 4.3: name -> (mass_kg, inertia_kg_m2 about the centre of gravity).
 
     Parameters
@@ -168,7 +180,7 @@ def table_4_3(mic_tensor="as-printed", stapes_tensor="as-printed", stapes_mass="
     return bodies
 
 
-def table_4_6(annular_KRYg="as-printed", tm_KTab="as-printed"):
+def table_4_6(annular_KRYg: str = "as-printed", tm_KTab: str = "as-printed") -> dict:
     """Table 4.6 as parsed from ``table_4_6.toml``, with the two one-number readings applied.
 
     The file keeps the printed values; a reading replaces its entry in the
@@ -194,7 +206,7 @@ OCR_REPAIRS = (
 )
 
 
-def table_4_1(reading="as-printed"):
+def table_4_1(reading: str = "as-printed") -> dict:
     """Table 4.1 as nested dicts; ``corrected`` applies the OCR repairs of :data:`OCR_REPAIRS`."""
     _check_reading(reading)
     table = load_table("table_4_1")
@@ -204,7 +216,7 @@ def table_4_1(reading="as-printed"):
     return table
 
 
-def table_4_2(reading="as-printed"):
+def table_4_2(reading: str = "as-printed") -> dict:
     """Table 4.2 as nested dicts; ``corrected`` applies the OCR repairs of :data:`OCR_REPAIRS`."""
     _check_reading(reading)
     table = load_table("table_4_2")

@@ -17,6 +17,8 @@ does without it. Nothing falls back to another species' value.
 (:mod:`pipeline.report.validation`), with their spread and its kind.
 """
 
+from __future__ import annotations
+
 import functools
 import tomllib
 from pathlib import Path
@@ -35,7 +37,7 @@ TOLERANCES = ("sd", "range", "db", "deg", "none", "classification")
 
 
 @functools.cache
-def sources():
+def sources() -> dict:
     """Source key -> its record (``citation``, ``quote``, ``url``, ...)."""
     with open(DATA / "sources.toml", "rb") as handle:
         return tomllib.load(handle)
@@ -68,12 +70,12 @@ def _check_table(table, species):
             raise ValueError(f"{species}.toml: validation {row['quantity']}: n must be an integer >= 2 on an sd row")
 
 
-def known(species):
+def known(species: str | None) -> bool:
     """True when the species has a table."""
     return species in SPECIES
 
 
-def constant(species, name):
+def constant(species: str | None, name: str) -> float | None:
     """A constant's value for a species, or None when the species or the constant has none."""
     if name not in CONSTANTS:
         raise ValueError(f"unknown species constant {name!r}")
@@ -83,18 +85,18 @@ def constant(species, name):
     return None if entry is None else float(entry["value"])
 
 
-def constant_record(species, name):
+def constant_record(species: str | None, name: str) -> dict | None:
     """The whole entry of a constant (value, sources, derivation, note), or None."""
     if not known(species):
         return None
     return _table(species).get("constants", {}).get(name)
 
 
-def short_citation(key):
+def short_citation(key: str) -> str:
     """The short form of a source for a table cell ("Aibara et al. 2001")."""
     return sources()[key]["short"]
 
 
-def validation_rows(species):
+def validation_rows(species: str | None) -> list[dict]:
     """The species' validation measurements (list of dict; empty for a species without a table)."""
     return [dict(row) for row in _table(species).get("validation", [])] if known(species) else []

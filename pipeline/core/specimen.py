@@ -91,6 +91,10 @@ Keys shown with ``...`` default to the species table (``pipeline/core/species_da
 Every value is checked for its type (a number, a string, true/false, a table).
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import copy
 import math
 import tomllib
@@ -101,6 +105,9 @@ from .errors import UserError
 from .seed import default_readings
 from .specimen_files import bone_files, not_a_file_phrase, plain_name, validated_paths
 from .units import normalize_units
+
+if TYPE_CHECKING:
+    import os
 
 #: Known keys of specimen.toml and their defaults.
 DEFAULTS = {
@@ -148,22 +155,27 @@ class Specimen:
     settings: dict
 
     @property
-    def name(self):
+
+    def name(self) -> str:
         return self.root.name
 
     @property
-    def toml_path(self):
+
+    def toml_path(self) -> Path:
         return self.root / "specimen.toml"
 
     @property
-    def mesh_units(self):
+
+    def mesh_units(self) -> str:
         return self.settings["mesh_units"]
 
-    def section(self, name):
+
+    def section(self, name: str) -> dict:
         return self.settings[name]
 
     @property
-    def segmentation_path(self):
+
+    def segmentation_path(self) -> Path | None:
         """The label map the bones come from (``segmentation = FILE``), or None."""
         file = self.settings["segmentation"]
         if not file:
@@ -173,12 +185,13 @@ class Specimen:
             raise UserError(self.toml_path, f"segmentation: file {file} {not_a_file_phrase(path)}")
         return path
 
-    def bone_paths(self):
+
+    def bone_paths(self) -> dict[str, Path]:
         """Bone name -> mesh path (found case-insensitively, or as ``[bones]`` names them); may be empty."""
         return bone_files(self.root, self.settings["bones"], self.toml_path)
 
 
-def load_specimen(root):
+def load_specimen(root: os.PathLike | str) -> Specimen:
     """Read ``root/specimen.toml`` and fill in defaults.
 
     Raises
@@ -244,7 +257,7 @@ RANGES = {
 }
 
 
-def range_violation(key, value):
+def range_violation(key: str, value: float) -> str | None:
     """None when ``value`` lies in the interval of :data:`RANGES` ``[key]``, else the phrase that says it does not.
 
     The one rule for a number with a range, read from specimen.toml or from the

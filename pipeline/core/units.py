@@ -7,9 +7,18 @@ units the segmentation tool wrote; :func:`mm_per_unit` names the factor, and
 stated units fit (and which would).
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .errors import UserError, warn
+
+if TYPE_CHECKING:
+    import os
+
+    import numpy.typing as npt
 
 #: Millimetres per mesh unit, for the units a mesh file may be written in.
 MM_PER_UNIT = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "um": 1.0e-3, "in": 25.4}
@@ -36,7 +45,7 @@ MS_PER_S = 1.0e3
 UNITS_PER_M = (("m", 1.0), ("mm", 1.0e3), ("um", 1.0e6), ("nm", 1.0e9), ("pm", 1.0e12), ("fm", 1.0e15))
 
 
-def mm_per_unit(units, source=None):
+def mm_per_unit(units: str, source: os.PathLike | str | None = None) -> float:
     """Factor that converts lengths in ``units`` to mm.
 
     Parameters
@@ -55,13 +64,13 @@ def mm_per_unit(units, source=None):
     return MM_PER_UNIT[key]
 
 
-def normalize_units(units, source=None):
+def normalize_units(units: str, source: os.PathLike | str | None = None) -> str:
     """The canonical spelling (a key of :data:`MM_PER_UNIT`) of ``units``."""
     factor = mm_per_unit(units, source)
     return next(k for k, v in MM_PER_UNIT.items() if v == factor)
 
 
-def likely_units(extent_in_file_units):
+def likely_units(extent_in_file_units: float) -> str | None:
     """The unit in which a bone of this size is plausible, or None.
 
     Parameters
@@ -81,7 +90,7 @@ def likely_units(extent_in_file_units):
     return None if best is None else best[1]
 
 
-def check_bone_extent(extent_mm, units, path):
+def check_bone_extent(extent_mm: float, units: str, path: os.PathLike | str) -> None:
     """Raise when a bone's size does not fit the stated units; warn when it is unusual (no species known).
 
     The generic test for a mesh whose bone or species has no reference
@@ -122,7 +131,7 @@ def check_bone_extent(extent_mm, units, path):
 PLAUSIBLE_FACTOR = 2.0
 
 
-def reference_length(bone, species_name):
+def reference_length(bone: str, species_name: str | None) -> tuple[float, str] | None:
     """The species' reference length of a bone (mm) and its source, or None.
 
     From the ``bone_length_mm`` rows of the species table
@@ -137,7 +146,7 @@ def reference_length(bone, species_name):
     return None
 
 
-def plausible_range_mm(bone, species_name):
+def plausible_range_mm(bone: str, species_name: str | None) -> tuple[float, float, float, str] | None:
     """(low, high, reference, source) of a bone's plausible length for its species, or None."""
     reference = reference_length(bone, species_name)
     if reference is None:
@@ -146,12 +155,18 @@ def plausible_range_mm(bone, species_name):
     return length / PLAUSIBLE_FACTOR, length * PLAUSIBLE_FACTOR, length, source
 
 
-def fitting_units(length_in_file_units, low_mm, high_mm):
+def fitting_units(length_in_file_units: float, low_mm: float, high_mm: float) -> list[str]:
     """The units under which a length given in file units lies within [low_mm, high_mm]."""
     return [name for name, factor in MM_PER_UNIT.items() if low_mm <= length_in_file_units * factor <= high_mm]
 
 
-def check_chain_units(lengths_in_file_units, units, species_name, paths, generic_check=True):
+def check_chain_units(
+    lengths_in_file_units: dict[str, float],
+    units: str,
+    species_name: str | None,
+    paths: dict[str, os.PathLike | str],
+    generic_check: bool = True,
+) -> None:
     """Refuse a chain whose bones do not fit the stated units, naming the unit that fits, or whose bones disagree.
 
     Parameters
@@ -214,46 +229,46 @@ def _times(value, factor):
     return np.asarray(value, dtype=float) * factor
 
 
-def mg_to_kg(mass_mg):
+def mg_to_kg(mass_mg: float | npt.ArrayLike) -> float | npt.NDArray[np.float64]:
     """Mass in kg of a mass in mg."""
     return _times(mass_mg, KG_PER_MG)
 
 
-def kg_to_mg(mass_kg):
+def kg_to_mg(mass_kg: float | npt.ArrayLike) -> float | npt.NDArray[np.float64]:
     """Mass in mg of a mass in kg."""
     return _times(mass_kg, MG_PER_KG)
 
 
-def mm_to_m(length_mm):
+def mm_to_m(length_mm: float | npt.ArrayLike) -> float | npt.NDArray[np.float64]:
     """Length in m of a length in mm."""
     return _times(length_mm, M_PER_MM)
 
 
-def m_to_mm(length_m):
+def m_to_mm(length_m: float | npt.ArrayLike) -> float | npt.NDArray[np.float64]:
     """Length in mm of a length in m."""
     return _times(length_m, MM_PER_M)
 
 
-def mm2_to_m2(area_mm2):
+def mm2_to_m2(area_mm2: float | npt.ArrayLike) -> float | npt.NDArray[np.float64]:
     """Area in m^2 of an area in mm^2."""
     return _times(area_mm2, M2_PER_MM2)
 
 
-def mg_mm2_to_kg_m2(inertia_mg_mm2):
+def mg_mm2_to_kg_m2(inertia_mg_mm2: float | npt.ArrayLike) -> float | npt.NDArray[np.float64]:
     """Moment of inertia in kg*m^2 of one in mg*mm^2."""
     return _times(inertia_mg_mm2, KG_M2_PER_MG_MM2)
 
 
-def kg_m2_to_mg_mm2(inertia_kg_m2):
+def kg_m2_to_mg_mm2(inertia_kg_m2: float | npt.ArrayLike) -> float | npt.NDArray[np.float64]:
     """Moment of inertia in mg*mm^2 of one in kg*m^2 (1e6 mg/kg times 1e6 mm^2/m^2)."""
     return _times(inertia_kg_m2, MG_MM2_PER_KG_M2)
 
 
-def s_to_ms(time_s):
+def s_to_ms(time_s: float | npt.ArrayLike) -> float | npt.NDArray[np.float64]:
     """Time in ms of a time in s."""
     return _times(time_s, MS_PER_S)
 
 
-def period_ms(frequency_hz):
+def period_ms(frequency_hz: float) -> float:
     """Period in ms of a frequency in Hz (``1000 / f``)."""
     return MS_PER_S / frequency_hz

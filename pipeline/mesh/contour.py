@@ -6,17 +6,26 @@ recomputed in float64 on their grid edges, and a contour that is not a closed
 2-manifold (a tie in Lewiner's face test) is made again on a jittered field.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import manifold, massprops, topology
 from .distance_field import SNAP_VOXELS, bounding_box
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 #: Marching cubes runs again on a slightly jittered field (:func:`jitter`)
 #: when its surface is not a closed 2-manifold; this many runs in all.
 CONTOUR_ATTEMPTS = 3
 
 
-def contour(field, origin_mm, voxel_mm):
+def contour(
+    field: npt.ArrayLike, origin_mm: npt.ArrayLike, voxel_mm: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Marching cubes of ``field`` at level 0: closed, outward, vertices in float64.
 
     skimage works in float32; its vertices are only used to find the grid
@@ -66,7 +75,7 @@ def contour(field, origin_mm, voxel_mm):
     return vertices, faces
 
 
-def solid_problem(vertices, faces):
+def solid_problem(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> str | None:
     """None for a closed, consistently wound 2-manifold without pinched vertices that manifold3d accepts, else what is wrong."""
     n = len(vertices)
     table = topology.EdgeTable(faces, n)
@@ -81,7 +90,7 @@ def solid_problem(vertices, faces):
     return None
 
 
-def jitter(field, attempt):
+def jitter(field: npt.ArrayLike, attempt: int) -> npt.NDArray[np.floating]:
     """The field times 1 + u 2**-20 (u uniform in [0, 1), fixed seed): same signs, ties broken.
 
     Lewiner's marching cubes decides an ambiguous face from the sign of
@@ -93,7 +102,9 @@ def jitter(field, attempt):
 
 
 
-def closed_contour(field, origin_mm, voxel_mm):
+def closed_contour(
+    field: npt.ArrayLike, origin_mm: npt.ArrayLike, voxel_mm: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], int]:
     """:func:`contour` of the field, again on a :func:`jitter` of it until it is a closed 2-manifold.
 
     Returns

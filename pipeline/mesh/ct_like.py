@@ -26,6 +26,10 @@ for every bone of a specimen is :mod:`pipeline.stages.sample_ct`.
 Units are mm throughout; ``h`` is the voxel edge.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
@@ -33,18 +37,23 @@ from scipy.spatial import cKDTree
 from . import massprops, topology, triangles, winding
 from .voxels import GRID_OFFSET, make_well_composed, surface_from_voxels, voxelize
 
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
 
 # --- mesh helpers -------------------------------------------------------------------
 
 
-def face_geometry(vertices, faces):
+def face_geometry(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Centroids (n, 3), unit normals (n, 3) and areas (n,) of the faces."""
     tri = np.asarray(vertices, dtype=np.float64)[faces]
     crosses = triangles.cross(tri)
     return triangles.centroid(tri), triangles.normals(crosses=crosses), triangles.area(crosses=crosses)
 
 
-def long_axis(vertices, faces):
+def long_axis(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> dict:
     """Long axis of a bone and which end of it is the thinner.
 
     The axis is the first principal direction of the surface (face centroids
@@ -85,7 +94,9 @@ def long_axis(vertices, faces):
 # --- 1-3. the bone's surface --------------------------------------------------------
 
 
-def bone_surface(vertices_mm, faces, voxel_mm):
+def bone_surface(
+    vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, voxel_mm: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], dict]:
     """Voxelize a closed bone and surface it by marching cubes.
 
     Returns
@@ -148,9 +159,18 @@ class _Surface:
         return total / np.linalg.norm(total)
 
 
-def punch_holes(vertices, faces, rng, n_round=7, round_diameter_mm=(0.05, 0.3),
-                ragged_diameter_mm=(0.3, 0.5), region=(0.75, 0.95), ragged_amplitude=0.3,
-                gap_edges=5.0, max_tries=400):
+def punch_holes(
+    vertices: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    rng: np.random.Generator,
+    n_round: int = 7,
+    round_diameter_mm: tuple[float, float] = (0.05, 0.3),
+    ragged_diameter_mm: tuple[float, float] = (0.3, 0.5),
+    region: tuple[float, float] = (0.75, 0.95),
+    ragged_amplitude: float = 0.3,
+    gap_edges: float = 5.0,
+    max_tries: int = 400,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], list[dict]]:
     """Punch round holes and one ragged hole into the distal manubrium of a malleus.
 
     A hole is a connected patch of faces removed around a centre face: the
@@ -360,8 +380,17 @@ def _carve(surface, center_face, reach, radius_at=None):
 # --- 5. fragments -------------------------------------------------------------------
 
 
-def add_fragments(vertices, faces, rng, voxel_mm, n=4, origin_mm=None, gap_mm=(0.1, 0.3),
-                  voxels=(3, 10), max_tries=200):
+def add_fragments(
+    vertices: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    rng: np.random.Generator,
+    voxel_mm: float,
+    n: int = 4,
+    origin_mm: npt.ArrayLike | None = None,
+    gap_mm: tuple[float, float] = (0.1, 0.3),
+    voxels: tuple[int, int] = (3, 10),
+    max_tries: int = 200,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], list[dict]]:
     """Append a few small detached voxel blobs near a bone, as CT noise.
 
     Each fragment is a face-connected blob of a few voxels on the bone's

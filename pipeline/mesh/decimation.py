@@ -31,9 +31,16 @@ stair-stepped CT surfaces the first pass lands on target. A mesh already at
 or under the target passes through unchanged.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import massprops, topology
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 #: fast-simplification aggressiveness; see the module docstring for the measurements.
 AGGRESSIVENESS = 3.0
@@ -42,7 +49,14 @@ AGGRESSIVENESS = 3.0
 TOLERANCE = 0.05
 
 
-def decimate(vertices_mm, faces, target_faces, aggressiveness=AGGRESSIVENESS, tolerance=TOLERANCE, max_passes=6):
+def decimate(
+    vertices_mm: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    target_faces: int,
+    aggressiveness: float = AGGRESSIVENESS,
+    tolerance: float = TOLERANCE,
+    max_passes: int = 6,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], list[int]]:
     """Quadric decimation to ``target_faces``, boundary edges kept.
 
     Parameters
@@ -83,7 +97,14 @@ def decimate(vertices_mm, faces, target_faces, aggressiveness=AGGRESSIVENESS, to
     return vertices_mm, faces, passes
 
 
-def decimate_report(vertices_in, faces_in, vertices_out, faces_out, target_faces, passes):
+def decimate_report(
+    vertices_in: npt.ArrayLike,
+    faces_in: npt.ArrayLike,
+    vertices_out: npt.ArrayLike,
+    faces_out: npt.ArrayLike,
+    target_faces: int,
+    passes: list[int],
+) -> dict:
     """What decimation did to one bone: counts and relative changes of shape measures."""
     origin = vertices_in.mean(axis=0)
     before = massprops.shape_measures(vertices_in, faces_in, origin)

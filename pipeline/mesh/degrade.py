@@ -31,10 +31,17 @@ Units are mm; ``h`` is the voxel edge. Points move as ``p' = p @ L.T + t``
 with ``L`` (3, 3) orthogonal (``det L = -1`` for a mirror) and ``t`` (3,).
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import massprops
 from .voxels import GRID_OFFSET, make_well_composed, surface_from_voxels, voxelize
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 #: The mirror composed with a rotation for a mirrored pose (any reflection will do; this one flips x).
 MIRROR = np.diag([-1.0, 1.0, 1.0])
@@ -43,7 +50,7 @@ MIRROR = np.diag([-1.0, 1.0, 1.0])
 # --- 1. pose --------------------------------------------------------------------------
 
 
-def random_rotation(rng):
+def random_rotation(rng: np.random.Generator) -> npt.NDArray[np.float64]:
     """A uniformly random rotation (3, 3): QR of a Gaussian matrix, signs fixed, det +1."""
     q, r = np.linalg.qr(rng.standard_normal((3, 3)))
     q = q * np.sign(np.diag(r))
@@ -52,7 +59,9 @@ def random_rotation(rng):
     return q
 
 
-def random_rigid_motion(rng, mirror=False, shift_mm=10.0):
+def random_rigid_motion(
+    rng: np.random.Generator, mirror: bool = False, shift_mm: float = 10.0
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """A random pose: ``L`` (3, 3), a uniform rotation (times :data:`MIRROR` first when mirrored), and ``t`` (3,) mm.
 
     Parameters
@@ -68,17 +77,19 @@ def random_rigid_motion(rng, mirror=False, shift_mm=10.0):
     return (rotation @ MIRROR if mirror else rotation), shift
 
 
-def move_points(points_mm, linear, shift_mm):
+def move_points(points_mm: npt.ArrayLike, linear: npt.ArrayLike, shift_mm: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Points (..., 3) moved: ``p @ L.T + t``."""
     return np.asarray(points_mm, dtype=np.float64) @ np.asarray(linear, dtype=np.float64).T + np.asarray(shift_mm)
 
 
-def move_direction(direction, linear):
+def move_direction(direction: npt.ArrayLike, linear: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """A direction (..., 3) moved by ``L`` (no shift)."""
     return np.asarray(direction, dtype=np.float64) @ np.asarray(linear, dtype=np.float64).T
 
 
-def move_mesh(vertices_mm, faces, linear, shift_mm):
+def move_mesh(
+    vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, linear: npt.ArrayLike, shift_mm: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """A mesh moved; faces reversed under a mirror, so outward stays outward.
 
     Returns
@@ -95,7 +106,9 @@ def move_mesh(vertices_mm, faces, linear, shift_mm):
 # --- 2. partial volume ----------------------------------------------------------------
 
 
-def partial_volume(vertices_mm, faces, voxel_mm, supersample):
+def partial_volume(
+    vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, voxel_mm: float, supersample: int
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64]]:
     """Bone fraction of each voxel of edge ``h``, from ``supersample**3`` inside tests per voxel.
 
     The mesh is voxelized at ``h / s`` (:func:`pipeline.mesh.voxels.voxelize`,
@@ -147,7 +160,7 @@ def partial_volume(vertices_mm, faces, voxel_mm, supersample):
 # --- 3-4. blur, threshold, foramen ------------------------------------------------------
 
 
-def blur(fraction, sigma_voxels):
+def blur(fraction: npt.ArrayLike, sigma_voxels: float) -> tuple[npt.NDArray[np.float32], int]:
     """The scanner's point spread: a Gaussian of ``sigma_voxels`` voxels, zero outside.
 
     The field is first padded by ``ceil(4 sigma) + 1`` empty layers so that
@@ -162,7 +175,7 @@ def blur(fraction, sigma_voxels):
     return field, pad
 
 
-def fill_between(occupancy, half_thickness_voxels, axis=2):
+def fill_between(occupancy: npt.ArrayLike, half_thickness_voxels: float, axis: int = 2) -> npt.NDArray[np.bool_]:
     """A film across the openings a ring of bone encloses seen along ``axis``: a filled foramen.
 
     Seen along the normal of its crura's plane, a stapes is a ring (footplate,
@@ -225,7 +238,9 @@ def fill_between(occupancy, half_thickness_voxels, axis=2):
     return np.moveaxis(filled, 2, axis)
 
 
-def filled_in_plane(vertices_mm, faces, normal, voxel_mm, half_thickness_mm):
+def filled_in_plane(
+    vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, normal: npt.ArrayLike, voxel_mm: float, half_thickness_mm: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """A closed mesh with the openings it encloses seen along ``normal`` filled (a filled foramen).
 
     The mesh is turned so that ``normal`` is the z axis, voxelized at
@@ -273,7 +288,9 @@ def filled_in_plane(vertices_mm, faces, normal, voxel_mm, half_thickness_mm):
 SMOOTH_SIGMA_VOXELS = 1.0
 
 
-def scan_surface(mask, origin_mm, voxel_mm, smooth=False):
+def scan_surface(
+    mask: npt.ArrayLike, origin_mm: npt.ArrayLike, voxel_mm: float, smooth: bool = False
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """The surface of a label map: stair-stepped (as stage 01 makes it) or smoothed.
 
     Parameters
@@ -312,7 +329,14 @@ def scan_surface(mask, origin_mm, voxel_mm, smooth=False):
     return vertices, faces
 
 
-def degraded_surface(fraction, origin_mm, voxel_mm, sigma_voxels, level, smooth=False):
+def degraded_surface(
+    fraction: npt.ArrayLike,
+    origin_mm: npt.ArrayLike,
+    voxel_mm: float,
+    sigma_voxels: float,
+    level: float,
+    smooth: bool = False,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], int]:
     """Steps 3-5 for one bone: blur, threshold at ``level``, surface.
 
     Parameters

@@ -1,9 +1,16 @@
 """What a mesh is made of, in plain numbers: stage 01's per-bone report (:func:`mesh_report`)."""
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 from . import massprops, topology
 
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
-def mesh_report(vertices_mm, faces):
+
+def mesh_report(vertices_mm: npt.ArrayLike, faces: npt.ArrayLike) -> dict:
     """What a mesh is made of, in plain numbers (geometry in mm).
 
     Parameters

@@ -11,8 +11,15 @@ The brute-force kernels that check it (every triangle tested, two
 independent formulas) are ``tests/distance_oracle.py``.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import igl
 import numpy as np
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 
 class SurfaceDistance:
@@ -25,7 +32,8 @@ class SurfaceDistance:
         At least one triangle.
     """
 
-    def __init__(self, vertices_mm, faces):
+
+    def __init__(self, vertices_mm: npt.ArrayLike, faces: npt.ArrayLike) -> None:
         self.vertices = np.ascontiguousarray(vertices_mm, dtype=np.float64)
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
         if self.faces.ndim != 2 or len(self.faces) == 0:
@@ -35,7 +43,8 @@ class SurfaceDistance:
         #: Points queried so far (the cost).
         self.queries = 0
 
-    def closest(self, points_mm):
+
+    def closest(self, points_mm: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """Closest surface points (q, 3) mm and their distances (q,) mm of points (q, 3) mm."""
         points = np.ascontiguousarray(np.reshape(points_mm, (-1, 3)), dtype=np.float64)
         self.queries += len(points)
@@ -44,17 +53,22 @@ class SurfaceDistance:
         squared, _, closest = self.tree.squared_distance(self.vertices, self.faces, points)
         return np.asarray(closest, dtype=np.float64).reshape(-1, 3), np.sqrt(np.asarray(squared, dtype=np.float64))
 
-    def __call__(self, points_mm):
+
+    def __call__(self, points_mm: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Distances (q,) in mm of points (q, 3) in mm."""
         return self.closest(points_mm)[1]
 
 
-def surface_distances(vertices_mm, faces, points_mm):
+def surface_distances(
+    vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, points_mm: npt.ArrayLike
+) -> npt.NDArray[np.float64]:
     """Exact distance (q,) mm from each point (q, 3) to a triangle mesh (see :class:`SurfaceDistance`)."""
     return SurfaceDistance(vertices_mm, faces)(points_mm)
 
 
-def closest_points_on_mesh(points, vertices, faces):
+def closest_points_on_mesh(
+    points: npt.ArrayLike, vertices: npt.ArrayLike, faces: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Closest surface points of a triangle mesh and their distances (exact).
 
     Parameters

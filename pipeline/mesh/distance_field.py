@@ -5,12 +5,19 @@ the method and its accuracy are in :func:`distance_field` and
 ``benchmarks/bench_layers.py``.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import edt
 import numpy as np
 from scipy import ndimage
 
 from . import voxels
 from .distance import SurfaceDistance
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 #: Distance values are kept at least this many voxels away from the level t,
 #: so that no marching-cubes vertex lies within 1e-3 h of a grid node: the
@@ -51,7 +58,14 @@ def _surface_marks(vertices_mm, faces, origin_mm, voxel_mm, shape):
     return marks
 
 
-def distance_field(vertices_mm, faces, thickness_mm, voxel_mm, exact=True, surface=None):
+def distance_field(
+    vertices_mm: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    thickness_mm: float,
+    voxel_mm: float,
+    exact: bool = True,
+    surface: SurfaceDistance | None = None,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64], dict]:
     """``d - t`` on a voxel grid, exact where marching cubes uses it, clamped elsewhere.
 
     ``d`` is the distance from a voxel centre inside the bone to the surface.
@@ -167,7 +181,7 @@ def _seed_distance_at_least(free, voxel_mm, levels_mm):
     return [squared >= (level / voxel_mm) ** 2 for level in levels_mm]
 
 
-def bounding_box(mask):
+def bounding_box(mask: npt.ArrayLike) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]] | None:
     """(low, high) inclusive voxel indices of the True voxels of a 3-D mask, or None when there are none."""
     spans = []
     for axis in range(3):
@@ -178,7 +192,7 @@ def bounding_box(mask):
     return np.array([s[0] for s in spans]), np.array([s[1] for s in spans])
 
 
-def crossed_cell_corners(positive):
+def crossed_cell_corners(positive: npt.ArrayLike) -> npt.NDArray[np.bool_]:
     """Grid points that are a corner of a cell the level crosses (sign changes among its 8 corners).
 
     These are the values marching cubes reads, so they are the ones that must be exact.
@@ -196,7 +210,7 @@ def crossed_cell_corners(positive):
     return needed
 
 
-def snap(field, voxel_mm):
+def snap(field: npt.ArrayLike, voxel_mm: float) -> npt.NDArray[np.floating]:
     """Keep every value at least ``SNAP_VOXELS * h`` from the level 0, keeping its sign (0 counts as core)."""
     eps = SNAP_VOXELS * voxel_mm
     return np.where(field >= 0, np.maximum(field, eps), np.minimum(field, -eps))

@@ -29,6 +29,10 @@ that. A 3MF file's ``unit`` attribute is compared with them and a mismatch is
 warned.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import io
 import os
 from pathlib import Path
@@ -44,6 +48,9 @@ from ..core.errors import UserError, warn
 from ..core.files import read_input_bytes
 from ..core.specimen_files import MESH_SUFFIXES
 from ..core.units import mm_per_unit, normalize_units
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 #: Default merge tolerance, relative to the bounding-box diagonal.
 MERGE_TOLERANCE = 1e-9
@@ -96,7 +103,9 @@ class MeshFile(NamedTuple):
     coordinate_system: str | None = None
 
 
-def read_mesh(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
+def read_mesh(
+    path: os.PathLike | str, units: str = "mm", merge_tolerance: float = MERGE_TOLERANCE
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], str]:
     """Read a mesh file: its triangles, corners merged, in mm.
 
     Parameters
@@ -128,7 +137,7 @@ def read_mesh(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
     return mesh.vertices_mm, mesh.faces, mesh.format
 
 
-def read_mesh_file(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
+def read_mesh_file(path: os.PathLike | str, units: str = "mm", merge_tolerance: float = MERGE_TOLERANCE) -> MeshFile:
     """:func:`read_mesh` with what the merge did (:class:`MeshFile`)."""
     factor = mm_per_unit(units, path)
     merge_tolerance = check_merge_tolerance(merge_tolerance)
@@ -158,7 +167,9 @@ def read_mesh_file(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
     return MeshFile(vertices * factor, faces, fmt, used, tolerance_mm, merged, unreferenced, space)
 
 
-def stl_coordinate_system(path, triangles):
+def stl_coordinate_system(
+    path: os.PathLike | str, triangles: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], str | None]:
     """An STL's triangles in LPS, by 3D Slicer's ``SPACE=`` tag in its header, and what was done.
 
     Slicer writes ``3D Slicer output. SPACE=RAS`` (or ``LPS``) into the
@@ -183,7 +194,7 @@ def stl_coordinate_system(path, triangles):
     return triangles, ("LPS (SPACE=LPS)" if stated == "LPS" else None)
 
 
-def check_merge_tolerance(value, source="--merge-tolerance"):
+def check_merge_tolerance(value: float | str, source: str = "--merge-tolerance") -> float:
     """``value`` as a float in [0, :data:`MAX_MERGE_TOLERANCE`]; else a one-line :class:`UserError`."""
     try:
         tolerance = float(value)
@@ -197,7 +208,7 @@ def check_merge_tolerance(value, source="--merge-tolerance"):
     return tolerance
 
 
-def mesh_format(path):
+def mesh_format(path: os.PathLike | str) -> str:
     """The format of ``path`` by its suffix, lower-cased without the dot (``"stl"``, ``"glb"``, ...)."""
     suffix = Path(os.fspath(path)).suffix.lower()
     if suffix not in SUPPORTED_SUFFIXES:
@@ -206,13 +217,15 @@ def mesh_format(path):
     return suffix[1:]
 
 
-def bounding_box_diagonal(vertices):
+def bounding_box_diagonal(vertices: npt.ArrayLike) -> float:
     """Length of the diagonal of the axis-aligned bounding box of ``vertices`` (m, 3), in their units."""
     vertices = np.asarray(vertices, dtype=np.float64)
     return float(np.linalg.norm(np.ptp(vertices, axis=0))) if len(vertices) else 0.0
 
 
-def merge_close_vertices(vertices, faces, tolerance):
+def merge_close_vertices(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, tolerance: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], int]:
     """Merge the corners of open edges that lie within ``tolerance`` of each other.
 
     Only vertices on a boundary edge (an edge of one face) are candidates, so
@@ -295,7 +308,7 @@ def _regular_file_resolver(path):
 
     return RegularFileResolver(path)
 
-def read_scene_triangles(path, kind):
+def read_scene_triangles(path: os.PathLike | str, kind: str) -> tuple[npt.NDArray[np.float64], int, str | None]:
     """Triangles of a mesh file read by trimesh as a scene, its transforms applied.
 
     Parameters
@@ -365,7 +378,7 @@ def read_scene_triangles(path, kind):
     return triangles, int(unreferenced), declared
 
 
-def transform_triangles(triangles, matrix):
+def transform_triangles(triangles: npt.ArrayLike, matrix: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Triangles moved by a 4x4 homogeneous transform, wound to keep their side.
 
     Parameters

@@ -23,6 +23,10 @@ in and out) and faces as an (n, 3) integer array, and are pure: inputs are
 not modified.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy import sparse, spatial
 from scipy.sparse import csgraph
@@ -31,6 +35,12 @@ from scipy.sparse import linalg as sparse_linalg
 from . import topology, triangles
 from ..core.errors import UserError
 from .stl import face_normals
+
+if TYPE_CHECKING:
+    import os
+    from collections.abc import Sequence
+
+    import numpy.typing as npt
 
 ALPHA = np.sqrt(2.0)
 """Liepa's density factor: a triangle is split when its centroid lies farther
@@ -65,7 +75,13 @@ than one of this length (a small mesh of large loops once ran past 60 s)."""
 # --- minimum-weight triangulation -------------------------------------------------
 
 
-def triangulate_loop(vertices, loop, edge_normals=None, forbidden=None, weight="dihedral"):
+def triangulate_loop(
+    vertices: npt.ArrayLike,
+    loop: npt.ArrayLike,
+    edge_normals: npt.ArrayLike | None = None,
+    forbidden: npt.ArrayLike | None = None,
+    weight: str = "dihedral",
+) -> npt.NDArray[np.int64]:
     """Minimum-weight triangulation of a closed boundary loop.
 
     Dynamic programming over the sub-chains ``loop[i..j]``: the best
@@ -342,14 +358,16 @@ def _faces_from_splits(split):
 # --- mesh look-ups ---------------------------------------------------------------
 
 
-def unique_edges(faces, n_vertices):
+def unique_edges(faces: npt.ArrayLike, n_vertices: int) -> npt.NDArray[np.int64]:
     """Undirected edges (e, 2) of a mesh, each once, lower index first."""
     half = topology.directed_edges(faces)
     keys = np.unique(topology.edge_keys(half, n_vertices))
     return np.stack([keys // n_vertices, keys % n_vertices], axis=1)
 
 
-def vertex_scale(vertices, faces, edges=None):
+def vertex_scale(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, edges: npt.ArrayLike | None = None
+) -> npt.NDArray[np.float64]:
     """Liepa's scale attribute: mean length of the edges at each vertex (m,), 0 if unused.
 
     ``edges``, the mesh's :func:`unique_edges` if already at hand.
@@ -362,7 +380,9 @@ def vertex_scale(vertices, faces, edges=None):
     return np.divide(total, count, out=np.zeros(len(vertices)), where=count > 0)
 
 
-def loop_edge_faces(faces, n_vertices, loops):
+def loop_edge_faces(
+    faces: npt.ArrayLike, n_vertices: int, loops: Sequence[npt.ArrayLike]
+) -> list[npt.NDArray[np.int64]]:
     """The face using each loop edge ``loop[i] -> loop[i + 1]`` as a half-edge.
 
     Parameters
@@ -392,7 +412,7 @@ def loop_edge_faces(faces, n_vertices, loops):
     return result
 
 
-def chords_among(edges, loop, n_vertices):
+def chords_among(edges: npt.ArrayLike, loop: npt.ArrayLike, n_vertices: int) -> npt.NDArray[np.int64]:
     """Edges (q, 2) with both ends on ``loop`` that are not loop edges: chords a patch must avoid."""
     loop = np.asarray(loop, dtype=np.int64)
     on_loop = np.zeros(n_vertices, dtype=bool)
@@ -406,7 +426,14 @@ def chords_among(edges, loop, n_vertices):
 # --- refinement ----------------------------------------------------------------------
 
 
-def refine_patch(vertices, patch_faces, scale, alpha=ALPHA, fixed_edges=None, max_rounds=30):
+def refine_patch(
+    vertices: npt.ArrayLike,
+    patch_faces: npt.ArrayLike,
+    scale: npt.ArrayLike,
+    alpha: float = ALPHA,
+    fixed_edges: npt.ArrayLike | None = None,
+    max_rounds: int = 30,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
     """Liepa's refinement: split coarse patch triangles and relax edges until stable.
 
     A patch triangle (a, b, c) with centroid x and ``s_x = mean(s_a, s_b,
@@ -465,7 +492,9 @@ def _edge_array(edges):
     return np.zeros((0, 2), dtype=np.int64) if edges is None else np.asarray(edges, dtype=np.int64).reshape(-1, 2)
 
 
-def coarse_faces(vertices, faces, scale, alpha=ALPHA):
+def coarse_faces(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, scale: npt.ArrayLike, alpha: float = ALPHA
+) -> npt.NDArray[np.bool_]:
     """Mask (p,) of Liepa's split test: the centroid is far, relative to the scales, from every corner.
 
     A sliver (see :func:`sliver_faces`; on a zero-length loop edge) is never
@@ -480,7 +509,7 @@ def coarse_faces(vertices, faces, scale, alpha=ALPHA):
     return far & ~sliver_faces(vertices, faces)
 
 
-def sliver_faces(vertices, faces, sine=1e-8):
+def sliver_faces(vertices: npt.ArrayLike, faces: npt.ArrayLike, sine: float = 1e-8) -> npt.NDArray[np.bool_]:
     """Mask (n,) of faces with an angle whose sine is at most ``sine`` (zero-area faces included).
 
     Their angles are rounding noise, so neither a Delaunay test nor a
@@ -496,7 +525,7 @@ def sliver_faces(vertices, faces, sine=1e-8):
     return ~(doubled > sine * longer)
 
 
-def split_faces(faces, mask, centres):
+def split_faces(faces: npt.ArrayLike, mask: npt.ArrayLike, centres: npt.ArrayLike) -> npt.NDArray[np.int64]:
     """Replace each masked face (a, b, c) by (a, b, x), (b, c, x), (c, a, x), x its entry of ``centres``."""
     chosen = faces[mask]
     x = np.asarray(centres, dtype=np.int64)
@@ -507,7 +536,9 @@ def split_faces(faces, mask, centres):
     return np.concatenate([faces[~mask], fans])
 
 
-def relax_edges(vertices, faces, fixed_edges=None, max_sweeps=100):
+def relax_edges(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, fixed_edges: npt.ArrayLike | None = None, max_sweeps: int = 100
+) -> npt.NDArray[np.int64]:
     """Swap interior edges of a patch until no opposite vertex lies inside a circumsphere.
 
     The edge (a, b) of the triangles (a, b, c) and (b, a, d) is swapped for
@@ -608,7 +639,9 @@ def _angle(a, apex, b):
     return np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
 
 
-def circumsphere(a, b, c):
+def circumsphere(
+    a: npt.ArrayLike, b: npt.ArrayLike, c: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Centre (t, 3) and radius (t,) of the smallest sphere through each triangle's corners (inf if degenerate)."""
     u, v = b - a, c - a
     w = np.cross(u, v)
@@ -624,7 +657,9 @@ def circumsphere(a, b, c):
 # --- fairing ---------------------------------------------------------------------------
 
 
-def fair_patch(vertices, faces, free, weights="cotangent", rounds=3):
+def fair_patch(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, free: npt.ArrayLike, weights: str = "cotangent", rounds: int = 3
+) -> npt.NDArray[np.float64]:
     """Move the free vertices so that the mesh is biharmonic over them.
 
     Solves ``(L^2 x)_i = 0`` for every free vertex i with scipy.sparse, all
@@ -715,7 +750,7 @@ def _two_rings(faces, n_vertices, free):
     return local_faces, np.unique(local_faces)
 
 
-def laplacian(points, faces, weights="cotangent"):
+def laplacian(points: npt.ArrayLike, faces: npt.ArrayLike, weights: str = "cotangent") -> sparse.csr_matrix:
     """Sparse discrete Laplacian (v, v) of a mesh, rows summing to zero.
 
     Parameters
@@ -787,8 +822,17 @@ def _half_cotangents(points, faces):
 # --- the whole job ------------------------------------------------------------------------
 
 
-def fill_holes(vertices, faces, loops=None, max_loop_vertices=MAX_LOOP_VERTICES, refine=True, fair=True,
-               alpha=ALPHA, weights="cotangent", path=None):
+def fill_holes(
+    vertices: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    loops: Sequence[npt.ArrayLike] | None = None,
+    max_loop_vertices: int = MAX_LOOP_VERTICES,
+    refine: bool = True,
+    fair: bool = True,
+    alpha: float = ALPHA,
+    weights: str = "cotangent",
+    path: os.PathLike | str | None = None,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], dict]:
     """Fill every boundary loop of a mesh with a triangulated, refined, faired patch.
 
     Parameters
@@ -912,7 +956,7 @@ def _refine_on_loop(vertices, loop, patch, scale, alpha, chords, first_new):
     return to_global[local_patch], points[k:]
 
 
-def face_areas(vertices, faces):
+def face_areas(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Area (n,) of each face, in the unit squared."""
     return triangles.area(np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)])
 

@@ -10,9 +10,18 @@ it has made anyway (:func:`layer_splits`), the uq stage completes them
 origin in its axes.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import layers, massprops
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    import numpy.typing as npt
 
 #: Thickness fractions at which every bone's core is split for :mod:`pipeline.inference.uncertainty` (seed Table 4.2's 5 % and
 #: 10 %; the specimen's own fraction is added); f = 0 (the core is the bone) needs no split. Stage 05 records
@@ -37,7 +46,7 @@ def _integrals_in_model(integrals, about_mm, origin_mm, rotation):
             "second_mm5": (S + np.outer(s, d) + np.outer(d, s) + volume * np.outer(d, d)).tolist()}
 
 
-def core_integrals_at(meshes, stage_cores, voxels_per_thickness=None):
+def core_integrals_at(meshes: dict, stage_cores: dict, voxels_per_thickness: float | None = None) -> Callable:
     """The volume integrals of each bone's core at any thickness fraction, each computed once.
 
     Parameters
@@ -77,7 +86,9 @@ def core_integrals_at(meshes, stage_cores, voxels_per_thickness=None):
     return core_integrals
 
 
-def layer_splits(meshes, layer_report, frame_of_model, core_integrals):
+def layer_splits(
+    meshes: dict, layer_report: dict, frame_of_model: tuple[npt.ArrayLike, npt.ArrayLike], core_integrals: Callable
+) -> dict:
     """``layer_splits.json``: volume integrals of each bone and of the cores stages 04 and 05 made, model frame.
 
     The mass properties of a two-density bone are linear in the densities
@@ -132,7 +143,7 @@ def layer_splits(meshes, layer_report, frame_of_model, core_integrals):
     }
 
 
-def complete_layer_splits(splits, meshes, frame_document):
+def complete_layer_splits(splits: dict, meshes: dict, frame_document: dict) -> dict:
     """The splits with the missing ones and the check split made on the :data:`SPLIT_VOXELS_PER_THICKNESS` grid.
 
     Parameters

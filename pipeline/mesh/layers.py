@@ -42,6 +42,10 @@ the records :func:`pipeline.mesh.massprops.two_density_record`; the stage
 04 file wrapper is :mod:`pipeline.stages.layers`.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import manifold, massprops, topology, voxels
@@ -50,6 +54,11 @@ from ..core.specimen import DEFAULTS
 from .contour import closed_contour
 from .distance import SurfaceDistance
 from .distance_field import distance_field
+
+if TYPE_CHECKING:
+    import os
+
+    import numpy.typing as npt
 
 _LAYERS = DEFAULTS["layers"]
 
@@ -65,7 +74,7 @@ MAX_VOXELS = 200_000_000
 # --- thickness ---------------------------------------------------------------------
 
 
-def cortical_thickness_mm(volume_mm3, thickness_fraction):
+def cortical_thickness_mm(volume_mm3: float, thickness_fraction: float) -> float:
     """Cortical thickness of seed eq. 4.2, ``t = f * cbrt(V)``, in one consistent unit.
 
     Parameters
@@ -89,7 +98,9 @@ def cortical_thickness_mm(volume_mm3, thickness_fraction):
 # --- the core and the shell -----------------------------------------------------------
 
 
-def core_mesh(vertices_mm, faces, thickness_mm, voxel_mm=None):
+def core_mesh(
+    vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, thickness_mm: float, voxel_mm: float | None = None
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], dict]:
     """Trabecular core: every point of the bone at least t from its surface.
 
     Parameters
@@ -156,7 +167,13 @@ CORE_INTEGRALS_VOXEL_FRACTION = 0.01
 _RICHARDSON_MAX_CHANGE = 0.01
 
 
-def core_integrals(vertices_mm, faces, thickness_mm, origin_mm, voxel_mm=None):
+def core_integrals(
+    vertices_mm: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    thickness_mm: float,
+    origin_mm: npt.ArrayLike,
+    voxel_mm: float | None = None,
+) -> tuple[float, npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Volume integrals of the trabecular core extrapolated to h -> 0 from the grids h and 2h.
 
     Stage 05 needs only the integrals of the Table 4.2 cores that stage 04
@@ -222,7 +239,9 @@ def core_integrals(vertices_mm, faces, thickness_mm, origin_mm, voxel_mm=None):
     return tuple((4.0 * a - b) / 3.0 for a, b in zip(fine, coarse))
 
 
-def shell_mesh(bone_v, bone_f, core_v, core_f):
+def shell_mesh(
+    bone_v: npt.ArrayLike, bone_f: npt.ArrayLike, core_v: npt.ArrayLike, core_f: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Cortical shell: the bone minus its core, by a manifold3d boolean difference.
 
     Parameters
@@ -269,7 +288,12 @@ def _number(value, option):
     return number
 
 
-def check_settings(thickness_fraction, cortical_density_mg_mm3, trabecular_density_mg_mm3, voxel_mm=None):
+def check_settings(
+    thickness_fraction: float,
+    cortical_density_mg_mm3: float,
+    trabecular_density_mg_mm3: float,
+    voxel_mm: float | None = None,
+) -> tuple[float, float, float, float | None]:
     """Validate the layer settings; warn when the core is denser than the shell.
 
     Returns
@@ -301,9 +325,15 @@ def check_settings(thickness_fraction, cortical_density_mg_mm3, trabecular_densi
     return f, rho_c, rho_t, voxel_mm
 
 
-def layer_bone(vertices_mm, faces, thickness_fraction=_LAYERS["thickness_fraction"],
-               cortical_density_mg_mm3=_LAYERS["cortical_density_mg_mm3"],
-               trabecular_density_mg_mm3=_LAYERS["trabecular_density_mg_mm3"], voxel_mm=None, path=None):
+def layer_bone(
+    vertices_mm: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    thickness_fraction: float = _LAYERS["thickness_fraction"],
+    cortical_density_mg_mm3: float = _LAYERS["cortical_density_mg_mm3"],
+    trabecular_density_mg_mm3: float = _LAYERS["trabecular_density_mg_mm3"],
+    voxel_mm: float | None = None,
+    path: os.PathLike | str | None = None,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.int64], dict]:
     """Cortical shell, trabecular core and two-density mass properties of one bone.
 
     Parameters
@@ -386,7 +416,15 @@ def _require_disjoint_pieces(vertices_mm, faces, path=None):
                                   "run repair first")
 
 
-def layer_bone_checked(vertices_mm, faces, f, rho_c, rho_t, voxel_mm, path=None):
+def layer_bone_checked(
+    vertices_mm: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    f: float,
+    rho_c: float,
+    rho_t: float,
+    voxel_mm: float | None,
+    path: os.PathLike | str | None = None,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.int64], dict]:
     """:func:`layer_bone` with settings already checked (:func:`check_settings`)."""
     vertices_mm = np.asarray(vertices_mm, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)

@@ -13,8 +13,17 @@ name (``"NotManifold"``, ...), so the callers see one behaviour whatever
 version is installed (``tests/test_manifold.py`` drives both).
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import manifold3d
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
+
+    import numpy.typing as npt
 
 #: The status name of a mesh manifold3d accepts.
 ACCEPTED = "NoError"
@@ -26,7 +35,8 @@ MANIFOLD_ERROR = getattr(manifold3d, "ManifoldError", ())
 class ManifoldRefused(ValueError):
     """manifold3d refuses a mesh or a boolean's result; ``status`` is its ``manifold3d.Error`` name."""
 
-    def __init__(self, status, what="mesh"):
+
+    def __init__(self, status: object, what: str = "mesh") -> None:
         self.status = str(status)
         super().__init__(f"manifold3d refuses the {what}: {self.status}")
 
@@ -49,7 +59,7 @@ def _checked(build, what):
     return solid
 
 
-def from_mesh(vertices, faces, what="mesh"):
+def from_mesh(vertices: npt.ArrayLike, faces: npt.ArrayLike, what: str = "mesh") -> manifold3d.Manifold:
     """manifold3d ``Manifold`` of a closed mesh.
 
     Parameters
@@ -75,7 +85,7 @@ def from_mesh(vertices, faces, what="mesh"):
     return _checked(lambda: manifold3d.Manifold(mesh), what)
 
 
-def status(vertices, faces):
+def status(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> str:
     """The ``manifold3d.Error`` name manifold3d gives the mesh: ``"NoError"`` when it accepts it."""
     try:
         from_mesh(vertices, faces)
@@ -84,22 +94,22 @@ def status(vertices, faces):
     return ACCEPTED
 
 
-def union(solids):
+def union(solids: Iterable[manifold3d.Manifold]) -> manifold3d.Manifold:
     """The boolean union of ``Manifold`` solids (one batch), or :class:`ManifoldRefused`."""
     return _checked(lambda: manifold3d.Manifold.batch_boolean(list(solids), manifold3d.OpType.Add), "union")
 
 
-def difference(solid, other):
+def difference(solid: manifold3d.Manifold, other: manifold3d.Manifold) -> manifold3d.Manifold:
     """``solid`` minus ``other``, or :class:`ManifoldRefused`."""
     return _checked(lambda: solid - other, "difference")
 
 
-def intersection(solid, other):
+def intersection(solid: manifold3d.Manifold, other: manifold3d.Manifold) -> manifold3d.Manifold:
     """``solid`` intersected with ``other``, or :class:`ManifoldRefused`."""
     return _checked(lambda: solid ^ other, "intersection")
 
 
-def to_mesh(solid):
+def to_mesh(solid: manifold3d.Manifold) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Vertices (m, 3) float64 and faces (n, 3) int64 of a manifold3d ``Manifold``, as writable copies.
 
     Copies: manifold3d hands out read-only views, which it refuses as input.

@@ -16,6 +16,10 @@ subtracts numbers of the size of the body, not of its distance from the
 origin of the file's coordinates.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..core.errors import UserError, warn
@@ -23,10 +27,17 @@ from ..core import rigidbody
 from ..core.rigidbody import inertia_from_second_moment
 from . import topology, triangles, winding
 
+if TYPE_CHECKING:
+    import os
+
+    import numpy.typing as npt
+
 _CHUNK_FACES = 1 << 20
 
 
-def volume_integrals(vertices, faces, origin):
+def volume_integrals(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, origin: npt.ArrayLike
+) -> tuple[float, npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Volume, first and second moments of the solid bounded by a closed mesh.
 
     Parameters
@@ -81,7 +92,7 @@ def _integrals(vertices, faces, origin, with_area=False):
     return volume6 / 6.0, first24 / 24.0, second120 / 120.0, (area if with_area else None)
 
 
-def principal_axes(inertia):
+def principal_axes(inertia: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Principal moments (ascending) and axes of a symmetric tensor.
 
     Returns
@@ -101,7 +112,7 @@ def principal_axes(inertia):
     return moments, axes
 
 
-def require_closed(vertices, faces, path=None):
+def require_closed(vertices: npt.ArrayLike, faces: npt.ArrayLike, path: os.PathLike | str | None = None) -> None:
     """Raise a :class:`UserError` unless the mesh bounds a solid (no holes, 2-manifold)."""
     n = len(vertices)
     table = topology.EdgeTable(faces, n)
@@ -119,7 +130,13 @@ def require_closed(vertices, faces, path=None):
         raise UserError(path, f"mesh winding is inconsistent ({flipped} edges): run repair first")
 
 
-def mass_properties(vertices_mm, faces, density_mg_mm3=1.0, path=None, check_closed=True):
+def mass_properties(
+    vertices_mm: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    density_mg_mm3: float = 1.0,
+    path: os.PathLike | str | None = None,
+    check_closed: bool = True,
+) -> dict:
     """Mass-properties record of a homogeneous closed mesh (docs/design.md).
 
     Parameters
@@ -188,13 +205,20 @@ def _warn_opposite_components(vertices_mm, faces, origin, sign, path, refuse=Fal
         warn(message, path)
 
 
-def extent_from(vertices_mm, center_mm):
+def extent_from(vertices_mm: npt.ArrayLike, center_mm: npt.ArrayLike) -> float:
     """Largest distance (mm) from the centre of mass to a vertex: an upper bound of any radius of gyration."""
     return float(np.linalg.norm(np.asarray(vertices_mm) - center_mm, axis=1).max())
 
 
-def record_from_moments(volume_mm3, mass_mg, center_of_mass_mm, second_moment_mg_mm2, density_mg_mm3, extent_mm=None,
-                        path=None):
+def record_from_moments(
+    volume_mm3: float,
+    mass_mg: float,
+    center_of_mass_mm: npt.ArrayLike,
+    second_moment_mg_mm2: npt.ArrayLike,
+    density_mg_mm3: float | dict,
+    extent_mm: float | None = None,
+    path: os.PathLike | str | None = None,
+) -> dict:
     """Build the mass-properties record from the central second-moment tensor of the mass.
 
     Parameters
@@ -225,7 +249,14 @@ def record_from_moments(volume_mm3, mass_mg, center_of_mass_mm, second_moment_mg
     }
 
 
-def record_from_integrals(integrals, origin_mm, density_mg_mm3, vertices_mm, volume_mm3=None, path=None):
+def record_from_integrals(
+    integrals: tuple,
+    origin_mm: npt.ArrayLike,
+    density_mg_mm3: float | dict,
+    vertices_mm: npt.ArrayLike,
+    volume_mm3: float | None = None,
+    path: os.PathLike | str | None = None,
+) -> dict:
     """Mass-properties record of a solid from its integrals about a reference point.
 
     The one path from integrals to a record: the centre of mass, the shift of
@@ -269,7 +300,9 @@ def record_from_integrals(integrals, origin_mm, density_mg_mm3, vertices_mm, vol
                                extent_mm=extent_from(vertices_mm, center), path=path)
 
 
-def two_density_integrals(bone, core, cortical_density, trabecular_density):
+def two_density_integrals(
+    bone: tuple, core: tuple, cortical_density: float | npt.ArrayLike, trabecular_density: float | npt.ArrayLike
+) -> tuple:
     """Volume integrals of a bone of two densities: ``rho_c (bone - core) + rho_t core``.
 
     The one place the two densities are combined (stage 04's records, Table
@@ -294,8 +327,16 @@ def two_density_integrals(bone, core, cortical_density, trabecular_density):
                  for whole, part in zip(bone, core))
 
 
-def two_density_record(bone_v, bone_f, core_v, core_f, thickness_mm, cortical_density_mg_mm3,
-                       trabecular_density_mg_mm3, path=None):
+def two_density_record(
+    bone_v: npt.ArrayLike,
+    bone_f: npt.ArrayLike,
+    core_v: npt.ArrayLike,
+    core_f: npt.ArrayLike,
+    thickness_mm: float,
+    cortical_density_mg_mm3: float,
+    trabecular_density_mg_mm3: float,
+    path: os.PathLike | str | None = None,
+) -> dict:
     """Mass properties of a bone made of a cortical shell and a trabecular core.
 
     The integrals are linear in the solid: the shell's are the bone's less the
@@ -357,12 +398,12 @@ def two_density_record(bone_v, bone_f, core_v, core_f, thickness_mm, cortical_de
             "combined": combined}
 
 
-def surface_area(vertices, faces):
+def surface_area(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> float:
     """Total area of the faces (L^2)."""
     return triangles.area(np.asarray(vertices, dtype=np.float64)[np.asarray(faces)], sum=True)
 
 
-def shape_measures(vertices_mm, faces, origin_mm):
+def shape_measures(vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, origin_mm: npt.ArrayLike) -> dict:
     """Volume, area and unit-density principal moments, also of a mesh with holes.
 
     For an open mesh the divergence-theorem integrals depend on the reference
@@ -388,7 +429,7 @@ def shape_measures(vertices_mm, faces, origin_mm):
     }
 
 
-def relative_change(before, after):
+def relative_change(before: dict, after: dict) -> dict:
     """Relative change (after / before - 1) of the numbers of two :func:`shape_measures`."""
     change = {}
     for key, value in before.items():

@@ -36,6 +36,10 @@ Kernel: :func:`repair`. Its file wrapper is stage 03,
 :mod:`pipeline.stages.repair`.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pandas as pd
 
@@ -43,6 +47,12 @@ from ..core.errors import UserError, warn
 from ..core.specimen import DEFAULTS
 from . import holefill, manifold, massprops, topology, triangles, winding
 from .stl import merge_vertices
+
+if TYPE_CHECKING:
+    import os
+
+    import manifold3d
+    import numpy.typing as npt
 
 #: Components below this fraction of the largest component's area are fragments (specimen.toml's default).
 MIN_FRAGMENT_FRACTION = DEFAULTS["repair"]["min_fragment_fraction"]
@@ -61,14 +71,14 @@ MIN_VOLUME_TO_AREA15 = 1e-3
 # --- 1. clean ------------------------------------------------------------------
 
 
-def drop_repeated_vertex_faces(faces):
+def drop_repeated_vertex_faces(faces: npt.ArrayLike) -> tuple[npt.NDArray[np.int64], int]:
     """Faces without a repeated vertex, and how many were dropped."""
     faces = np.asarray(faces, dtype=np.int64)
     repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
     return faces[~repeated], int(repeated.sum())
 
 
-def drop_duplicate_faces(faces):
+def drop_duplicate_faces(faces: npt.ArrayLike) -> tuple[npt.NDArray[np.int64], int]:
     """Reduce faces with the same three vertices.
 
     Copies that wind the same way are reduced to one; a group whose windings
@@ -96,7 +106,9 @@ def drop_duplicate_faces(faces):
     return faces[keep], int(len(faces) - keep.sum())
 
 
-def flip_slivers(vertices, faces, rtol=1e-12):
+def flip_slivers(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, rtol: float = 1e-12
+) -> tuple[npt.NDArray[np.int64], int]:
     """Remove zero-area faces with three distinct vertices by flipping their longest edge.
 
     A sliver (a, b, c) with c on the segment ab and its neighbour (b, a, d)
@@ -134,7 +146,9 @@ def flip_slivers(vertices, faces, rtol=1e-12):
 # --- 2. fragments --------------------------------------------------------------
 
 
-def find_fragments(vertices_mm, faces, min_fragment_fraction=MIN_FRAGMENT_FRACTION):
+def find_fragments(
+    vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, min_fragment_fraction: float = MIN_FRAGMENT_FRACTION
+) -> tuple[npt.NDArray[np.bool_], list[dict]]:
     """Split the faces into the bone and its fragments.
 
     Returns
@@ -179,7 +193,9 @@ def _remove_fragments(vertices, faces, min_fragment_fraction, path):
 # --- 3. non-manifold -----------------------------------------------------------
 
 
-def split_nonmanifold_vertices(vertices, faces):
+def split_nonmanifold_vertices(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], int]:
     """Give each fan of faces around a vertex its own copy of the vertex.
 
     Two faces at a vertex belong to one fan when they share an edge at that
@@ -238,7 +254,7 @@ def _part_copies(vertices, new_vertex, new_faces):
 # --- 4-6. winding, holes, orientation -------------------------------------------
 
 
-def fix_winding(vertices, faces):
+def fix_winding(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> tuple[npt.NDArray[np.int64], int]:
     """Consistent winding per component (trimesh's breadth-first flip); faces flipped."""
     import trimesh
 
@@ -248,7 +264,9 @@ def fix_winding(vertices, faces):
     return new_faces, int((new_faces != faces).any(axis=1).sum())
 
 
-def orient_by_nesting(vertices, faces, path=None):
+def orient_by_nesting(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, path: os.PathLike | str | None = None
+) -> tuple[npt.NDArray[np.int64], dict, dict]:
     """Turn each closed component outward, except a cavity, decided by the winding number.
 
     A component wound inward (negative signed volume, or positive in a mesh
@@ -301,7 +319,9 @@ def orient_by_nesting(vertices, faces, path=None):
 # --- 7. manifold3d -------------------------------------------------------------
 
 
-def to_manifold(vertices, faces, path=None):
+def to_manifold(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, path: os.PathLike | str | None = None
+) -> manifold3d.Manifold:
     """A manifold3d ``Manifold`` of the mesh; an error names its status unless ``NoError``."""
     try:
         return manifold.from_mesh(vertices, faces, "repaired mesh")
@@ -309,7 +329,9 @@ def to_manifold(vertices, faces, path=None):
         raise UserError(path, str(refusal)) from None
 
 
-def union_components(vertices, faces, container=None, path=None):
+def union_components(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, container: dict | None = None, path: os.PathLike | str | None = None
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], int, int]:
     """Merge overlapping or touching components into one solid with manifold3d.
 
     Parameters
@@ -351,13 +373,18 @@ def union_components(vertices, faces, container=None, path=None):
 # --- the kernel ----------------------------------------------------------------
 
 
-def as_written(vertices, faces):
+def as_written(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """The mesh as a binary STL stores it: float32 corners, equal corners merged."""
     triangles = np.asarray(vertices, dtype=np.float32)[np.asarray(faces, dtype=np.int64)]
     return merge_vertices(triangles)
 
 
-def repair(vertices_mm, faces, min_fragment_fraction=MIN_FRAGMENT_FRACTION, path=None):
+def repair(
+    vertices_mm: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    min_fragment_fraction: float = MIN_FRAGMENT_FRACTION,
+    path: os.PathLike | str | None = None,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], dict]:
     """Repair one bone surface to a closed, outward, verified 2-manifold.
 
     Parameters

@@ -51,6 +51,10 @@ recorded, here. pynrrd also gives the ``Segment<k>_...`` key-value fields of
 a ``.seg.nrrd`` as plain strings, which is all the segment table needs.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,6 +66,11 @@ from . import voxels
 from ..core.errors import UserError, warn
 from ..core.specimen_files import BONE_NAMES
 from ..core.units import mm_per_unit, normalize_units
+
+if TYPE_CHECKING:
+    import os
+
+    import numpy.typing as npt
 
 #: What to do with a segment that holds several bones (here and in :mod:`pipeline.anatomy.fused`).
 REMEDY = "split it in 3D Slicer's Segment Editor ('Islands' or 'Scissors') into malleus, incus and stapes"
@@ -114,12 +123,14 @@ class LabelVolume:
     units: str
 
     @property
-    def voxel_spacing_mm(self):
+
+    def voxel_spacing_mm(self) -> npt.NDArray[np.float64]:
         """(3,) float: length of each index axis's step, mm."""
         return np.linalg.norm(self.index_to_lps[:3, :3], axis=0)
 
     @property
-    def mirrored(self):
+
+    def mirrored(self) -> bool:
         """True when the voxel grid is a mirror image of LPS (negative determinant)."""
         return bool(np.linalg.det(self.index_to_lps[:3, :3]) < 0)
 
@@ -127,7 +138,7 @@ class LabelVolume:
 # --- reading ---------------------------------------------------------------------------
 
 
-def kind_of(path):
+def kind_of(path: os.PathLike | str) -> str:
     """The reader (``"nrrd"`` or ``"nifti"``) for a file name; a UserError for any other."""
     name = Path(path).name.lower()
     for suffix, kind in SUFFIXES.items():
@@ -136,7 +147,7 @@ def kind_of(path):
     raise UserError(path, "not a segmentation file: expected .seg.nrrd, .nrrd, .nhdr, .nii or .nii.gz")
 
 
-def read_volume(path, default_units="mm"):
+def read_volume(path: os.PathLike | str, default_units: str = "mm") -> LabelVolume:
     """Read a segmentation or label map.
 
     Parameters
@@ -186,7 +197,7 @@ def _require_voxels_within(sizes, path):
                               f"the {LABEL_VOXELS_MAX:,} a label map may hold (docs/errors.md, Limits): crop it")
 
 
-def read_nrrd(path, default_units="mm"):
+def read_nrrd(path: os.PathLike | str, default_units: str = "mm") -> LabelVolume:
     """A NRRD label map or 3D Slicer ``.seg.nrrd`` (see :func:`read_volume`)."""
     import nrrd
 
@@ -218,7 +229,9 @@ def read_nrrd(path, default_units="mm"):
     return LabelVolume(path, kind, layers, affine, segments, f"NRRD space {space}", units)
 
 
-def nrrd_index_to_lps(space, directions, origin, path=None):
+def nrrd_index_to_lps(
+    space: str, directions: npt.ArrayLike, origin: npt.ArrayLike | None, path: os.PathLike | str | None = None
+) -> npt.NDArray[np.float64]:
     """The index-to-LPS affine of a NRRD header, in the file's length units.
 
     Parameters
@@ -273,7 +286,7 @@ def _nrrd_units(header, default_units, path):
     return units.pop()
 
 
-def segments_of(header, ndim, path=None):
+def segments_of(header: dict, ndim: int, path: os.PathLike | str | None = None) -> tuple[dict, ...]:
     """The segments of a 3D Slicer segmentation header, in field order.
 
     Parameters
@@ -308,7 +321,7 @@ def segments_of(header, ndim, path=None):
     return tuple(segments)
 
 
-def read_nifti(path, default_units="mm"):
+def read_nifti(path: os.PathLike | str, default_units: str = "mm") -> LabelVolume:
     """A NIfTI-1 or NIfTI-2 label map (see :func:`read_volume`).
 
     The sform is used when its code is set, else the qform (nibabel's rule);
@@ -350,7 +363,7 @@ def read_nifti(path, default_units="mm"):
     return LabelVolume(path, "nifti", layers, affine, (), f"NIfTI {which} (RAS)", units)
 
 
-def nifti_index_to_lps(affine_ras, path=None):
+def nifti_index_to_lps(affine_ras: npt.ArrayLike, path: os.PathLike | str | None = None) -> npt.NDArray[np.float64]:
     """The index-to-LPS affine of a NIfTI qform or sform (which maps to RAS).
 
     Parameters
@@ -390,7 +403,7 @@ def _require_labels(layers, path):
 LABEL_ROUNDING_TOLERANCE = 1e-3
 
 
-def integer_labels(values, tolerance=LABEL_ROUNDING_TOLERANCE):
+def integer_labels(values: npt.ArrayLike, tolerance: float = LABEL_ROUNDING_TOLERANCE) -> np.ndarray:
     """Labels of a label map as integers; float labels rounded when every one is near an integer.
 
     Parameters
@@ -444,7 +457,7 @@ def _one_line(error):
 # --- which label is which bone ----------------------------------------------------------
 
 
-def resolve_labels(volume, labels, toml_path):
+def resolve_labels(volume: LabelVolume, labels: dict, toml_path: os.PathLike | str) -> tuple[dict, str, list[str]]:
     """Bone -> (layer, label value), from ``[labels]`` or from the segment names.
 
     Parameters
@@ -565,7 +578,7 @@ def _from_names(volume):
     return chosen, ignored
 
 
-def names_several_bones(name):
+def names_several_bones(name: str) -> bool:
     """True when a segment's name says it holds several ossicles (``"Ossicles"``, ``"chain"``, ``"malleus+incus"``)."""
     words = name.casefold()
     return "ossic" in words or "chain" in words or sum(bone in words for bone in ("malleus", "incus", "stapes")) > 1
@@ -581,7 +594,9 @@ def _present(volume, limit=12):
 # --- surfaces -------------------------------------------------------------------------------
 
 
-def mask_surface(mask, index_to_lps):
+def mask_surface(
+    mask: npt.ArrayLike, index_to_lps: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Closed, outward marching-cubes surface of a binary mask, in LPS mm.
 
     Parameters
@@ -614,7 +629,7 @@ def mask_surface(mask, index_to_lps):
     return vertices_mm, faces
 
 
-def bone_surfaces(volume, chosen):
+def bone_surfaces(volume: LabelVolume, chosen: dict) -> tuple[dict, dict]:
     """One surface per chosen bone.
 
     Parameters
@@ -640,7 +655,9 @@ def bone_surfaces(volume, chosen):
     return surfaces, counts
 
 
-def read_segmentation(path, labels, toml_path, default_units="mm"):
+def read_segmentation(
+    path: os.PathLike | str, labels: dict, toml_path: os.PathLike | str, default_units: str = "mm"
+) -> tuple[dict, dict]:
     """The bones of a segmentation file as surfaces, with the record for stage 01's report.
 
     Parameters

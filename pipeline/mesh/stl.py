@@ -28,6 +28,10 @@ STL writers produce for shared corners; merging uses hash tables
 (:func:`pandas.factorize`) rather than a sort.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import codecs
 import csv
 import io
@@ -38,6 +42,9 @@ import numpy as np
 
 from ..core.errors import UserError, warn
 from . import triangles
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 #: One record of a binary STL file after the 84-byte header.
 BINARY_RECORD = np.dtype(
@@ -63,7 +70,7 @@ _NUMBER = re.compile(rb"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NON_FINITE = re.compile(rb"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
 
 
-def read_stl(path):
+def read_stl(path: os.PathLike | str) -> tuple[npt.NDArray[np.float64], str]:
     """Read an STL file of either flavour.
 
     Parameters
@@ -100,7 +107,7 @@ def read_stl(path):
 COORDINATE_MAX = 1e9
 
 
-def check_triangles(triangles, path, what):
+def check_triangles(triangles: npt.ArrayLike, path: os.PathLike | str, what: str) -> None:
     """Refuse a mesh without triangles or with NaN or infinite coordinates.
 
     Parameters
@@ -131,7 +138,7 @@ def check_triangles(triangles, path, what):
                               f"{COORDINATE_MAX:g} (docs/errors.md, Limits)")
 
 
-def detect_format(data, path="<bytes>"):
+def detect_format(data: bytes, path: os.PathLike | str = "<bytes>") -> str:
     """Decide whether ``data`` is a binary or an ASCII STL.
 
     Text that begins with ``solid`` (after blank lines and a byte-order mark)
@@ -234,7 +241,7 @@ def _is_clean_text(chunk):
     return True
 
 
-def parse_binary(data, path="<bytes>"):
+def parse_binary(data: bytes, path: os.PathLike | str = "<bytes>") -> npt.NDArray[np.float64]:
     """Triangles of a binary STL whose size :func:`detect_format` has checked.
 
     Returns
@@ -246,7 +253,7 @@ def parse_binary(data, path="<bytes>"):
     return records["vertices"].astype(np.float64)
 
 
-def parse_ascii(data, path="<bytes>"):
+def parse_ascii(data: bytes, path: os.PathLike | str = "<bytes>") -> npt.NDArray[np.float64]:
     """Triangles of an ASCII STL (UTF-8 or UTF-16, any case, CRLF, several solids).
 
     A file of one solid with one statement per line, the common case of
@@ -361,7 +368,7 @@ def _facet_corners(text):
     return np.concatenate(parts) if ended else None
 
 
-def parse_ascii_strict(data, path="<bytes>"):
+def parse_ascii_strict(data: bytes | str, path: os.PathLike | str = "<bytes>") -> npt.NDArray[np.float64]:
     """Token-by-token ASCII STL parser that names the line of a syntax error.
 
     Slow (pure Python) but exact about the grammar, whatever the line breaks;
@@ -504,7 +511,7 @@ def _numbers(tokens, keyword, line, path):
     return values
 
 
-def merge_vertices(triangles):
+def merge_vertices(triangles: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Merge corners with equal coordinates into shared vertices.
 
     Parameters
@@ -548,12 +555,18 @@ def merge_vertices(triangles):
     return corners[first], codes.reshape(-1, 3).astype(np.int64)
 
 
-def face_normals(vertices, faces):
+def face_normals(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Unit normals (n, 3) by the right-hand rule; zero for degenerate faces."""
     return triangles.normals(vertices[faces])
 
 
-def stl_bytes(vertices, faces, binary=True, header="middle-ear-pipeline binary STL", name="bone"):
+def stl_bytes(
+    vertices: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    binary: bool = True,
+    header: str = "middle-ear-pipeline binary STL",
+    name: str = "bone",
+) -> bytes:
     """Serialize a mesh as STL.
 
     Parameters
@@ -592,7 +605,9 @@ def stl_bytes(vertices, faces, binary=True, header="middle-ear-pipeline binary S
     return f"solid {name}\n{body}endsolid {name}\n".encode("ascii")
 
 
-def write_stl(path, vertices, faces, binary=True, **kwargs):
+def write_stl(
+    path: os.PathLike | str, vertices: npt.ArrayLike, faces: npt.ArrayLike, binary: bool = True, **kwargs: str
+) -> None:
     """Write a mesh to ``path`` atomically (temporary name, then rename).
 
     See :func:`stl_bytes` for the parameters.
@@ -602,7 +617,7 @@ def write_stl(path, vertices, faces, binary=True, **kwargs):
     write_bytes_atomic(path, stl_bytes(vertices, faces, binary=binary, **kwargs))
 
 
-def load_mesh(path, units="mm"):
+def load_mesh(path: os.PathLike | str, units: str = "mm") -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], str]:
     """Read an STL, merge its vertices and convert them to mm.
 
     Returns

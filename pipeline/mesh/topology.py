@@ -5,18 +5,28 @@ are vectorized over faces; only the walk along boundary loops is a Python loop
 over boundary edges, which CT meshes have few of.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import triangles
 from ..core.errors import UserError
 from ..core.specimen import FACES_MAX
 
+if TYPE_CHECKING:
+    import os
+
+    import numpy.typing as npt
+    from scipy import sparse
+
 # pandas and scipy.sparse are imported where they are used: together they are
 # 0.3 s of the 0.5 s that `python -m pipeline` takes to start, and the model,
 # summary and analyze commands never need them.
 
 
-def directed_edges(faces):
+def directed_edges(faces: npt.ArrayLike) -> npt.NDArray[np.int64]:
     """Half-edges (3n, 2) in winding order: (a, b), (b, c), (c, a) of each face."""
     faces = np.asarray(faces, dtype=np.int64)
     # Column copies, not a fancy index of the columns: 2-3 times faster on 1M faces.
@@ -27,7 +37,7 @@ def directed_edges(faces):
     return edges.reshape(-1, 2)
 
 
-def edge_keys(edges, n_vertices):
+def edge_keys(edges: npt.ArrayLike, n_vertices: int) -> npt.NDArray[np.int64]:
     """One int64 per undirected edge (order of the two ends ignored)."""
     # Element-wise minimum and maximum of the two columns: a reduction along
     # an axis of length 2 costs 10 times as much (0.2 s on 3M half-edges).
@@ -52,7 +62,8 @@ class EdgeTable:
         that wind the same way across it).
     """
 
-    def __init__(self, faces, n_vertices):
+
+    def __init__(self, faces: npt.ArrayLike, n_vertices: int) -> None:
         import pandas as pd
 
         self.half_edges = directed_edges(faces)
@@ -68,12 +79,12 @@ class EdgeTable:
         self.n_edges = n_edges
 
 
-def edge_use_counts(faces, n_vertices):
+def edge_use_counts(faces: npt.ArrayLike, n_vertices: int) -> npt.NDArray[np.int64]:
     """For every half-edge, how many faces use its undirected edge (3n,)."""
     return EdgeTable(faces, n_vertices).uses
 
 
-def boundary_half_edges(faces, n_vertices, table=None):
+def boundary_half_edges(faces: npt.ArrayLike, n_vertices: int, table: EdgeTable | None = None) -> npt.NDArray[np.int64]:
     """Half-edges (k, 2) whose edge is used by exactly one face, in winding order."""
     if table is not None:
         return table.half_edges[table.uses == 1]
@@ -94,7 +105,7 @@ def boundary_half_edges(faces, n_vertices, table=None):
     return half[single[where] == keys]
 
 
-def nonmanifold_edges(faces, n_vertices, table=None):
+def nonmanifold_edges(faces: npt.ArrayLike, n_vertices: int, table: EdgeTable | None = None) -> npt.NDArray[np.int64]:
     """Undirected edges (k, 2) shared by more than two faces."""
     table = table or EdgeTable(faces, n_vertices)
     many = np.flatnonzero(table.uses > 2)
@@ -102,7 +113,7 @@ def nonmanifold_edges(faces, n_vertices, table=None):
     return np.sort(table.half_edges[many[first]], axis=1)
 
 
-def misoriented_edges(faces, n_vertices, table=None):
+def misoriented_edges(faces: npt.ArrayLike, n_vertices: int, table: EdgeTable | None = None) -> int:
     """Number of two-face edges whose faces traverse them in the same direction.
 
     Zero for a consistently wound 2-manifold.
@@ -112,7 +123,9 @@ def misoriented_edges(faces, n_vertices, table=None):
     return int(((table.uses == 2) & table.unbalanced).sum() // 2)
 
 
-def boundary_loops(faces, n_vertices, table=None):
+def boundary_loops(
+    faces: npt.ArrayLike, n_vertices: int, table: EdgeTable | None = None
+) -> list[npt.NDArray[np.int64]]:
     """Closed chains of boundary vertices, each in the winding direction.
 
     Where a vertex lies on several loops (two holes touching at a corner) the
@@ -147,7 +160,7 @@ def boundary_loops(faces, n_vertices, table=None):
     return loops
 
 
-def face_components(faces, n_vertices):
+def face_components(faces: npt.ArrayLike, n_vertices: int) -> tuple[int, npt.NDArray[np.int64]]:
     """Label of the connected component of each face (faces sharing a vertex connect).
 
     Returns
@@ -173,7 +186,7 @@ def face_components(faces, n_vertices):
     return len(uniques), codes.astype(np.int64)
 
 
-def degenerate_faces(vertices, faces, rtol=1e-12):
+def degenerate_faces(vertices: npt.ArrayLike, faces: npt.ArrayLike, rtol: float = 1e-12) -> npt.NDArray[np.bool_]:
     """Mask of faces with a repeated vertex or (relative to the mesh size) zero area.
 
     Parameters
@@ -191,20 +204,22 @@ def degenerate_faces(vertices, faces, rtol=1e-12):
     return repeated | (doubled_area <= rtol * diagonal**2)
 
 
-def used_vertices(faces, n_vertices):
+def used_vertices(faces: npt.ArrayLike, n_vertices: int) -> npt.NDArray[np.bool_]:
     """Mask (m,) of the vertices that some face uses."""
     used = np.zeros(n_vertices, dtype=bool)
     used[np.asarray(faces).ravel()] = True
     return used
 
 
-def euler_characteristic(faces, n_vertices, table=None):
+def euler_characteristic(faces: npt.ArrayLike, n_vertices: int, table: EdgeTable | None = None) -> int:
     """V - E + F over the vertices that faces use."""
     table = table or EdgeTable(faces, n_vertices)
     return int(used_vertices(faces, n_vertices).sum() - table.n_edges + len(faces))
 
 
-def remove_unused_vertices(vertices, faces):
+def remove_unused_vertices(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Drop vertices no face uses and renumber the faces, keeping vertex order.
 
     Returns
@@ -218,7 +233,7 @@ def remove_unused_vertices(vertices, faces):
     return np.asarray(vertices)[used], new_index[faces]
 
 
-def edge_mates(table):
+def edge_mates(table: EdgeTable) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
     """Pairs (k,), (k,) of half-edges on the same undirected edge, consecutive in edge order."""
     order = np.argsort(table.codes, kind="stable")
     codes = table.codes[order]
@@ -226,7 +241,7 @@ def edge_mates(table):
     return order[:-1][same], order[1:][same]
 
 
-def face_adjacency(faces, n_vertices):
+def face_adjacency(faces: npt.ArrayLike, n_vertices: int) -> sparse.csr_matrix:
     """Faces that share an edge, as a symmetric sparse matrix.
 
     Parameters
@@ -249,7 +264,7 @@ def face_adjacency(faces, n_vertices):
     return sparse.csr_matrix((data, (np.r_[f, g], np.r_[g, f])), shape=(n, n))
 
 
-def corner_fans(faces, n_vertices, manifold_edges_only=False):
+def corner_fans(faces: npt.ArrayLike, n_vertices: int, manifold_edges_only: bool = False) -> npt.NDArray[np.int32]:
     """Label of the fan of each face corner: corners of one vertex joined through shared edges.
 
     Corner 3f + k is vertex ``faces[f, k]``. Two faces on an edge join, at
@@ -295,7 +310,7 @@ def corner_fans(faces, n_vertices, manifold_edges_only=False):
     return csgraph.connected_components(graph, directed=False)[1]
 
 
-def vertex_fans(faces, n_vertices):
+def vertex_fans(faces: npt.ArrayLike, n_vertices: int) -> npt.NDArray[np.int64]:
     """Number of fans (edge-connected groups of incident faces) around each vertex.
 
     A vertex of a 2-manifold, with or without boundary, has one fan; a vertex
@@ -317,7 +332,7 @@ def vertex_fans(faces, n_vertices):
     return np.bincount(pairs // n, minlength=n_vertices).astype(np.int64)
 
 
-def require_faces_within(faces, path=None, limit=None):
+def require_faces_within(faces: npt.ArrayLike, path: os.PathLike | str | None = None, limit: int | None = None) -> None:
     """Refuse a mesh of more than ``limit`` faces (default :data:`FACES_MAX`: the time and memory budget of
     repair and layers)."""
     limit = FACES_MAX if limit is None else limit

@@ -11,10 +11,17 @@ the areas and the unit normals, so that every module that needs them gets
 the same numbers.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
-def cross(triangles):
+
+def cross(triangles: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Cross product of the two edges from the first corner of each triangle.
 
     Parameters
@@ -34,7 +41,9 @@ def cross(triangles):
         return np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
 
 
-def area(triangles=None, crosses=None, sum=False):
+def area(
+    triangles: npt.ArrayLike | None = None, crosses: npt.ArrayLike | None = None, sum: bool = False
+) -> npt.NDArray[np.float64] | float:
     """Area of each triangle, or their total.
 
     Parameters
@@ -61,7 +70,7 @@ def area(triangles=None, crosses=None, sum=False):
     return 0.5 * np.linalg.norm(crosses, axis=1)
 
 
-def normals(triangles=None, crosses=None):
+def normals(triangles: npt.ArrayLike | None = None, crosses: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
     """Unit normal of each triangle by the right-hand rule.
 
     Parameters
@@ -85,6 +94,6 @@ def normals(triangles=None, crosses=None):
         return np.divide(crosses, length, out=np.zeros_like(crosses), where=length > 0)
 
 
-def centroid(triangles):
+def centroid(triangles: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Centroid (n, 3) of each triangle, L: the mean of its corners."""
     return np.asarray(triangles).mean(axis=1)

@@ -15,9 +15,16 @@ core) and :mod:`pipeline.mesh.segmentation` (the surface of a label). Units are
 mm throughout; ``h`` is the voxel edge.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import massprops
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 #: Empty voxel layers around the solid on every side of the grid.
 PAD_VOXELS = 2
@@ -36,7 +43,9 @@ _CHUNK_PAIRS = 1 << 20
 # --- voxelize ----------------------------------------------------------------------
 
 
-def grid_for(vertices_mm, voxel_mm, pad=PAD_VOXELS):
+def grid_for(
+    vertices_mm: npt.ArrayLike, voxel_mm: float, pad: int = PAD_VOXELS
+) -> tuple[npt.NDArray[np.float64], tuple[int, int, int]]:
     """Origin and shape of the voxel grid around a mesh.
 
     Parameters
@@ -61,7 +70,7 @@ def grid_for(vertices_mm, voxel_mm, pad=PAD_VOXELS):
     return origin, tuple(int(n) for n in shape)
 
 
-def grid_voxel_count(vertices_mm, voxel_mm, pad=PAD_VOXELS):
+def grid_voxel_count(vertices_mm: npt.ArrayLike, voxel_mm: float, pad: int = PAD_VOXELS) -> float:
     """Voxels of :func:`grid_for`'s grid, as a float: a size check that cannot overflow (inf for a tiny voxel).
 
     At most one voxel more per axis than the grid's own shape (an upper bound of its product).
@@ -73,7 +82,9 @@ def grid_voxel_count(vertices_mm, voxel_mm, pad=PAD_VOXELS):
     return total if np.isfinite(total) else float("inf")
 
 
-def voxelize(vertices_mm, faces, voxel_mm):
+def voxelize(
+    vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, voxel_mm: float
+) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.float64]]:
     """Binary occupancy of a closed mesh at the voxel centres of a regular grid.
 
     A voxel is inside when its centre is: along every column of centres
@@ -246,7 +257,7 @@ def _edge_sign(a, b, p):
 # --- surface -------------------------------------------------------------------------
 
 
-def make_well_composed(occupancy):
+def make_well_composed(occupancy: npt.ArrayLike) -> tuple[npt.NDArray[np.bool_], int]:
     """Add voxels until no two voxels (or two gaps) touch only along an edge or at a corner.
 
     Marching cubes is ambiguous exactly where a 2x2 square of voxels around
@@ -375,7 +386,9 @@ def _corner_counts(mask):
     return count[:, :, 1:] + count[:, :, :-1]
 
 
-def surface_from_voxels(occupancy, origin_mm, voxel_mm):
+def surface_from_voxels(
+    occupancy: npt.ArrayLike, origin_mm: npt.ArrayLike, voxel_mm: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Marching-cubes surface of a binary mask: closed, outward, stair-stepped.
 
     Parameters

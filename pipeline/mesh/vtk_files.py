@@ -40,6 +40,10 @@ than the position are unchanged). A file that states nothing is taken as LPS,
 what Slicer writes since 4.11, like an STL file.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import re
 
 import numpy as np
@@ -47,6 +51,11 @@ import numpy as np
 from ..core.errors import UserError
 from ..core.files import read_input_bytes
 from . import stl
+
+if TYPE_CHECKING:
+    import os
+
+    import numpy.typing as npt
 
 #: Negating x and y takes RAS to LPS (and back).
 LPS_FROM_RAS = np.array([-1.0, -1.0, 1.0])
@@ -65,7 +74,7 @@ _XML_TYPE = re.compile(rb"<VTKFile\b[^>]*?\btype=\"(\w+)\"")
 _NEXT_MESSAGE = re.compile(r"\n\s*\n")
 
 
-def read_vtk_triangles(path, kind):
+def read_vtk_triangles(path: os.PathLike | str, kind: str) -> tuple[npt.NDArray[np.float64], int, str]:
     """The triangles of a ``.vtk`` or ``.vtp`` surface, in LPS.
 
     Parameters
@@ -115,7 +124,7 @@ def read_vtk_triangles(path, kind):
     return triangles, int(len(points) - len(np.unique(faces))), space
 
 
-def coordinate_system(text):
+def coordinate_system(text: str) -> str | None:
     """``"RAS"``, ``"LPS"`` or None: the ``SPACE=`` tag of 3D Slicer in a title line or field value.
 
     A ``.vtk`` title holds ``SPACE=RAS`` or ``SPACE=LPS``; a ``.vtp``'s
@@ -125,7 +134,7 @@ def coordinate_system(text):
     return found.group(1) if found else None
 
 
-def polygon_triangles(offsets, connectivity):
+def polygon_triangles(offsets: npt.ArrayLike, connectivity: npt.ArrayLike) -> npt.NDArray[np.int64]:
     """Fan triangulation of polygons given as VTK cell arrays.
 
     Parameters
@@ -150,7 +159,7 @@ def polygon_triangles(offsets, connectivity):
     return np.stack([connectivity[start], connectivity[start + j + 1], connectivity[start + j + 2]], axis=1)
 
 
-def strip_triangles(offsets, connectivity):
+def strip_triangles(offsets: npt.ArrayLike, connectivity: npt.ArrayLike) -> npt.NDArray[np.int64]:
     """Triangles of triangle strips given as VTK cell arrays.
 
     Parameters

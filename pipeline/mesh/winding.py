@@ -5,10 +5,19 @@ The sum of the signed solid angles of the faces seen from a point over 4 pi
 parity test is not.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
-def winding_numbers(vertices, faces, points, chunk=1 << 18):
+
+def winding_numbers(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, points: npt.ArrayLike, chunk: int = 1 << 18
+) -> npt.NDArray[np.float64]:
     """Generalized winding number of a closed mesh about each point.
 
     The sum of the signed solid angles of the faces seen from the point over
@@ -50,7 +59,9 @@ def winding_numbers(vertices, faces, points, chunk=1 << 18):
 NESTING_PROBES = 16
 
 
-def component_boxes(vertices, faces, labels):
+def component_boxes(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, labels: npt.ArrayLike
+) -> dict[int, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]:
     """Per component label, the (low, high) corners (3,) of its vertices' bounding box."""
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces)
@@ -61,7 +72,14 @@ def component_boxes(vertices, faces, labels):
     return boxes
 
 
-def enclosing_components(vertices, faces, labels, k, probes=NESTING_PROBES, boxes=None):
+def enclosing_components(
+    vertices: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    labels: npt.ArrayLike,
+    k: int,
+    probes: int = NESTING_PROBES,
+    boxes: dict | None = None,
+) -> list[int]:
     """The other components of a mesh that enclose component ``k``, decided by the winding number.
 
     Component ``k`` lies inside component ``j`` when ``|w_j|`` (the winding number of ``j``'s
