@@ -109,7 +109,7 @@ def read_input_bytes(path: os.PathLike | str, what: str = "file") -> bytes:
         raise UserError(path, f"cannot be read ({error.strerror})") from None
 
 
-def _refuse_constant(name):
+def _refuse_constant(name: str):
     raise ValueError(f"{name} is not a JSON number")
 
 
@@ -310,7 +310,7 @@ def ownership_reason(folder: os.PathLike | str) -> str | None:
     return None
 
 
-def _json_or_none(path):
+def _json_or_none(path: os.PathLike | str):
     try:
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, ValueError):
@@ -455,7 +455,7 @@ def staged_directory(final_dir: os.PathLike | str) -> Iterator[Path]:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def _alive(pid):
+def _alive(pid: int):
     """Whether a process of this id runs (on this machine)."""
     try:
         os.kill(pid, 0)

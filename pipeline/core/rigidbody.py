@@ -29,6 +29,7 @@ if TYPE_CHECKING:
     import os
 
     import numpy.typing as npt
+    from collections.abc import Iterable
 
 TESTS = ("symmetric", "positive_definite", "triangle_inequality", "radius_of_gyration")
 
@@ -86,13 +87,13 @@ def check_inertia(
     return _result(not failed, failed, moments, details)
 
 
-def _record(name, passed, detail, details, failed):
+def _record(name: str, passed: bool, detail: str, details: dict[str, str], failed: list[str]):
     details[name] = ("pass: " if passed else "FAIL: ") + detail
     if not passed:
         failed.append(name)
 
 
-def _result(valid, failed, moments, details):
+def _result(valid: bool, failed: Iterable[str], moments: npt.NDArray[np.float64], details: dict[str, str]):
     return {"valid": bool(valid), "failed": list(failed), "principal_moments": moments.tolist(), "details": details}
 
 

@@ -225,6 +225,6 @@ def table_4_2(reading: str = "as-printed") -> dict:
     return table
 
 
-def _check_reading(reading):
+def _check_reading(reading: str):
     if reading not in OCR_READINGS:
         raise ValueError(f"unknown reading {reading!r}; use one of {OCR_READINGS}")

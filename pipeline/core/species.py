@@ -44,14 +44,14 @@ def sources() -> dict:
 
 
 @functools.cache
-def _table(species):
+def _table(species: str):
     with open(DATA / f"{species}.toml", "rb") as handle:
         table = tomllib.load(handle)
     _check_table(table, species)
     return table
 
 
-def _check_table(table, species):
+def _check_table(table: dict, species: str):
     """The shipped tables are data: a broken one is a bug of the tool, caught by the tests."""
     known = sources()
     for name, entry in table.get("constants", {}).items():

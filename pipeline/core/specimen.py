@@ -272,7 +272,7 @@ def range_violation(key: str, value: float) -> str | None:
     return f"must be {what} in {interval}"
 
 
-def _strings(node, prefix=""):
+def _strings(node: object, prefix: str = ""):
     """Every (key, string) of the settings, nested tables and lists included."""
     if isinstance(node, dict):
         for key, value in node.items():
@@ -284,7 +284,7 @@ def _strings(node, prefix=""):
         yield prefix[:-1], node
 
 
-def _check_values(settings, toml_path):
+def _check_values(settings: dict, toml_path: os.PathLike | str):
     """One-line errors for values of the right type but outside what they can be."""
     import re
 
@@ -336,7 +336,7 @@ def _check_values(settings, toml_path):
     validated_readings(settings["readings"], toml_path)
 
 
-def _merge(defaults, given, toml_path, prefix):
+def _merge(defaults: dict, given: dict, toml_path: os.PathLike | str, prefix: str):
     merged = {}
     for key in given:
         if f"{prefix}{key}" in RENAMED:
@@ -359,7 +359,7 @@ def _merge(defaults, given, toml_path, prefix):
     return merged
 
 
-def _check_type(value, default, toml_path, name):
+def _check_type(value: object, default: object, toml_path: os.PathLike | str, name: str):
     """A one-line UserError unless ``value`` has the kind of ``default`` (None: a finite number)."""
     import math
 

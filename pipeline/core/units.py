@@ -222,7 +222,7 @@ def check_chain_units(
                                      "they cannot all be in one unit")
 
 
-def _times(value, factor):
+def _times(value: float | npt.ArrayLike, factor: float):
     """``value * factor``: a scalar keeps its type (float, numpy scalar), anything else becomes a float array."""
     if isinstance(value, (int, float, np.integer, np.floating)):
         return value * factor

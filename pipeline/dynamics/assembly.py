@@ -34,6 +34,10 @@ at this public edge and raises a one-line :class:`UserError` that names the
 body, marker or element at fault.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import copy
 
 import numpy as np
@@ -41,6 +45,12 @@ import numpy as np
 from ..core import rigidbody
 from ..anatomy import landmarks
 from ..core.errors import UserError
+
+if TYPE_CHECKING:
+    import os
+
+    import numpy.typing as npt
+    from collections.abc import Iterable
 
 #: Generalized coordinates q, in order (seed eq. 4.1).
 COORDINATES = (
@@ -106,7 +116,7 @@ UNITS = {
 }
 
 
-def skew(vector):
+def skew(vector: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """The matrix [v]x with ``[v]x w = v x w``.
 
     Parameters
@@ -117,7 +127,7 @@ def skew(vector):
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def body_selection(body):
+def body_selection(body: str) -> npt.NDArray[np.float64]:
     """(6, 9) matrix S with ``[u; theta] = S q`` for a body at its centre of gravity.
 
     Parameters
@@ -141,7 +151,7 @@ def body_selection(body):
     return selection
 
 
-def body_point_jacobian(body, center_m, point_m):
+def body_point_jacobian(body: str, center_m: npt.ArrayLike | None, point_m: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Jacobian of a point carried by a body: q -> [displacement of the point; rotation of the body].
 
     Parameters
@@ -168,7 +178,7 @@ def body_point_jacobian(body, center_m, point_m):
     return carry @ selection
 
 
-def element_jacobian(element, bodies, markers):
+def element_jacobian(element: dict, bodies: dict, markers: dict) -> npt.NDArray[np.float64]:
     """G (6, 9) with ``e = [dr; dphi] = G q``: motion of body B relative to body A at the element's point.
 
     Parameters
@@ -189,14 +199,15 @@ def element_jacobian(element, bodies, markers):
     """
     point = markers[element["marker"]]
 
-    def jacobian(body):
+
+    def jacobian(body: str):
         center = None if body == GROUND else bodies[body]["center_of_mass"]
         return body_point_jacobian(body, center, point)
 
     return jacobian(element["body_b"]) - jacobian(element["body_a"])
 
 
-def element_matrix(value, what, source=None):
+def element_matrix(value: npt.ArrayLike, what: str, source: os.PathLike | str | None = None) -> npt.NDArray[np.float64]:
     """The 6x6 stiffness or damping matrix of a force element, as given.
 
     Parameters
@@ -231,7 +242,7 @@ def element_matrix(value, what, source=None):
                             f"got shape {_shape_text(matrix.shape)}")
 
 
-def mass_matrix(bodies):
+def mass_matrix(bodies: dict) -> npt.NDArray[np.float64]:
     """M (9, 9) of the MIC and the stapes.
 
     Parameters
@@ -259,7 +270,7 @@ def mass_matrix(bodies):
     return mass
 
 
-def check_mass_matrix(mass, source=None):
+def check_mass_matrix(mass: npt.ArrayLike, source: os.PathLike | str | None = None) -> None:
     """Raise a :class:`UserError` unless M is symmetric positive definite.
 
     Parameters
@@ -283,7 +294,7 @@ def check_mass_matrix(mass, source=None):
                                 f"the diagonally scaled matrix {lowest:.3g}, needs > {MASS_EIGENVALUE_FLOOR:g})")
 
 
-def assemble(model_input, source=None):
+def assemble(model_input: dict, source: os.PathLike | str | None = None) -> dict:
     """M, D, K and h of the linear model from the "Model input" JSON of docs/design.md.
 
     Parameters
@@ -343,7 +354,7 @@ def assemble(model_input, source=None):
     }
 
 
-def model_document(model_input, result):
+def model_document(model_input: dict, result: dict) -> dict:
     """The JSON-able model output (plain lists and numbers).
 
     Parameters
@@ -381,7 +392,14 @@ def model_document(model_input, result):
     }
 
 
-def lever_ratio(markers, axis_from="KH5", axis_to="KA1", umbo="KH7", incus_tip="KAS", source=None):
+def lever_ratio(
+    markers: dict,
+    axis_from: str = "KH5",
+    axis_to: str = "KA1",
+    umbo: str = "KH7",
+    incus_tip: str = "KAS",
+    source: os.PathLike | str | None = None,
+) -> dict:
     """Lever ratio L1/L2 of the MIC's hinge motion (seed section 4.2, fig. 4.6).
 
     Parameters
@@ -421,7 +439,7 @@ def lever_ratio(markers, axis_from="KH5", axis_to="KA1", umbo="KH7", incus_tip="
 # --- validation at the public edge -------------------------------------------------------
 
 
-def _validated(model_input, source):
+def _validated(model_input: object, source: os.PathLike | str | None):
     """Checked and converted bodies, markers, elements and excitation of the model input."""
     if not isinstance(model_input, dict):
         raise UserError(source, f"model input must be a JSON object, got {type(model_input).__name__}")
@@ -438,7 +456,7 @@ def _validated(model_input, source):
 MASS_RANGE_KG = (1e-9, 1e-2)
 
 
-def _validated_bodies(given, source):
+def _validated_bodies(given: object, source: os.PathLike | str | None):
     if not isinstance(given, dict):
         raise UserError(source, "bodies must be an object: body name -> mass, center_of_mass, inertia")
     for name in BODIES:
@@ -467,13 +485,13 @@ def _validated_bodies(given, source):
     return bodies
 
 
-def _validated_markers(given, source):
+def _validated_markers(given: object, source: os.PathLike | str | None):
     if not isinstance(given, dict):
         raise UserError(source, "markers must be an object: marker name -> [x, y, z] in m")
     return {name: _finite_array(point, f"marker {name!r}", source, shape=(3,)) for name, point in given.items()}
 
 
-def _validated_elements(given, markers, source):
+def _validated_elements(given: object, markers: dict, source: os.PathLike | str | None):
     if not isinstance(given, list):
         raise UserError(source, "elements must be a list of force elements")
     elements, names = [], set()
@@ -504,7 +522,7 @@ def _validated_elements(given, markers, source):
     return elements
 
 
-def _validated_excitation(given, markers, source):
+def _validated_excitation(given: object, markers: dict, source: os.PathLike | str | None):
     if not isinstance(given, dict):
         raise UserError(source, f"excitation must be an object with {', '.join(EXCITATION_KEYS)}")
     _require_keys(given, EXCITATION_KEYS, "excitation", source)
@@ -535,7 +553,7 @@ def _validated_excitation(given, markers, source):
     return excitation
 
 
-def _require_keys(mapping, keys, what, source):
+def _require_keys(mapping: dict, keys: Iterable[str], what: str, source: os.PathLike | str | None):
     missing = [key for key in keys if key not in mapping]
     if missing:
         raise UserError(source, f"{what}: missing key(s) {', '.join(repr(k) for k in missing)}")
@@ -547,7 +565,7 @@ def _require_keys(mapping, keys, what, source):
 MAX_MAGNITUDE = 1e12
 
 
-def _plain_numbers(value):
+def _plain_numbers(value: object):
     """True when ``value`` is a number or (nested) lists of numbers: no booleans, strings or nulls."""
     if isinstance(value, bool):
         return False
@@ -560,7 +578,7 @@ def _plain_numbers(value):
     return False
 
 
-def _finite_array(value, what, source, shape=None):
+def _finite_array(value: object, what: str, source: os.PathLike | str | None, shape: tuple[int, ...] | None = None):
     """``value`` as a float array; a UserError unless it is finite numbers (of ``shape``) within :data:`MAX_MAGNITUDE`."""
     if not _plain_numbers(value):
         # Strings, nulls and booleans are no numbers of a model (numpy would take True for 1).
@@ -580,17 +598,17 @@ def _finite_array(value, what, source, shape=None):
     return array
 
 
-def _name(value, what, source):
+def _name(value: object, what: str, source: os.PathLike | str | None):
     """A name given in the model input: a non-empty string."""
     if not isinstance(value, str) or not value:
         raise UserError(source, f"{what} must be a non-empty name, got {_short(value)}")
     return value
 
 
-def _shape_text(shape):
+def _shape_text(shape: tuple[int, ...]):
     return "x".join(str(n) for n in shape) if shape else "() (a single number)"
 
 
-def _short(value, limit=60):
+def _short(value: object, limit: int = 60):
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."

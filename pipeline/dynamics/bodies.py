@@ -16,6 +16,10 @@ lateral-medial (LM); z superior-inferior (SI). :func:`anatomical_moments`
 assigns each principal axis to the model axis it is closest to.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import itertools
 
 import numpy as np
@@ -26,18 +30,24 @@ from ..core.errors import UserError
 from ..mesh import massprops
 from ..core import rigidbody
 
+if TYPE_CHECKING:
+    import os
+    from collections.abc import Sequence
+
+    import numpy.typing as npt
+
 #: Model axis -> anatomical direction (see the module docstring).
 ANATOMY = {"AP": 0, "LM": 1, "SI": 2}
 
 
-def record_in_frame(record, origin_mm, rotation):
+def record_in_frame(record: dict, origin_mm: npt.ArrayLike, rotation: npt.ArrayLike) -> dict:
     """A mass-properties record moved into the model frame (centre and axes)."""
     inertia = frame.tensor_to_model(record["inertia_mg_mm2"], rotation)
     center = frame.to_model(record["center_of_mass_mm"], origin_mm, rotation)
     return _body(record["mass_mg"], center, inertia, record.get("volume_mm3"))
 
 
-def _body(mass_mg, center_mm, inertia_mg_mm2, volume_mm3=None):
+def _body(mass_mg: float, center_mm: npt.ArrayLike, inertia_mg_mm2: npt.ArrayLike, volume_mm3: float | None = None):
     inertia = 0.5 * (np.asarray(inertia_mg_mm2) + np.asarray(inertia_mg_mm2).T)
     moments, axes = massprops.principal_axes(inertia)
     body = {"mass_mg": float(mass_mg), "center_of_mass_mm": np.asarray(center_mm, dtype=float).tolist(),
@@ -48,13 +58,13 @@ def _body(mass_mg, center_mm, inertia_mg_mm2, volume_mm3=None):
     return body
 
 
-def parallel_axis(inertia_mg_mm2, mass_mg, offset_mm):
+def parallel_axis(inertia_mg_mm2: npt.ArrayLike, mass_mg: float, offset_mm: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Inertia about a point displaced by ``offset_mm`` from the centre of mass."""
     d = np.asarray(offset_mm, dtype=float)
     return np.asarray(inertia_mg_mm2) + mass_mg * (d @ d * np.eye(3) - np.outer(d, d))
 
 
-def combine_bodies(bodies):
+def combine_bodies(bodies: Sequence[dict]) -> dict:
     """One rigid body from several in the same frame (parallel-axis theorem).
 
     Parameters
@@ -73,7 +83,7 @@ def combine_bodies(bodies):
     return _body(mass, center, inertia, None if np.isnan(volume) else volume)
 
 
-def anatomical_moments(body):
+def anatomical_moments(body: dict) -> dict:
     """Principal moments assigned to AP, SI, LM through the model axes.
 
     Returns
@@ -93,7 +103,7 @@ def anatomical_moments(body):
     return {"AP": out["AP"], "SI": out["SI"], "LM": out["LM"], "angle_deg": angles}
 
 
-def to_si(body):
+def to_si(body: dict) -> dict:
     """A body in SI: kg, m, kg*m^2."""
     return {
         "mass_kg": float(units.mg_to_kg(body["mass_mg"])),
@@ -102,12 +112,12 @@ def to_si(body):
     }
 
 
-def model_input_body(body_si):
+def model_input_body(body_si: dict) -> dict:
     """A body of :func:`to_si` as the model input holds it (docs/design.md, "Model input"): ``mass``, ``center_of_mass``, ``inertia``."""
     return {"mass": body_si["mass_kg"], "center_of_mass": body_si["center_of_mass_m"], "inertia": body_si["inertia_kg_m2"]}
 
 
-def model_bodies(records_model, source=None):
+def model_bodies(records_model: dict, source: os.PathLike | str | None = None) -> dict:
     """The model's bodies MIC and stapes from bone records already in the model frame."""
     if "mic" in records_model:
         mic = records_model["mic"]
@@ -126,7 +136,7 @@ def model_bodies(records_model, source=None):
 GYRATION_FRACTION_MAX = 0.8
 
 
-def gyration_reach(model_input, body="MIC", landmark="KH7"):
+def gyration_reach(model_input: dict, body: str = "MIC", landmark: str = "KH7") -> tuple[float, float] | None:
     """The body's largest radius of gyration and its landmark's distance from its centre of mass (mm), or None.
 
     ``sqrt(I_max / m)``, with ``I_max`` the largest principal moment of the
@@ -150,7 +160,7 @@ def gyration_reach(model_input, body="MIC", landmark="KH7"):
     return radius_mm, reach_mm
 
 
-def gyration_exceeds_reach(model_input, body="MIC", landmark="KH7"):
+def gyration_exceeds_reach(model_input: dict, body: str = "MIC", landmark: str = "KH7") -> bool:
     """Whether the body's largest radius of gyration exceeds ``GYRATION_FRACTION_MAX`` times its landmark's reach."""
     measured = gyration_reach(model_input, body, landmark)
     return measured is not None and measured[0] > GYRATION_FRACTION_MAX * measured[1]

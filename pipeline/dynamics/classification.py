@@ -8,11 +8,19 @@ dynamic lever ratio umbo / incus tip. Shapes are in the order of
 :func:`pipeline.dynamics.modes.normalize_shape`.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import assembly
 from .modes import normalize_shape
 from ..core.errors import UserError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+    from collections.abc import Iterable
 
 #: Footplate half-length (along x) and half-width (along z), m, of the rim used
 #: for the rocking motion: a human footplate is about 3.0 mm x 1.4 mm.
@@ -33,7 +41,7 @@ HINGE_DISTANCE_MAX = 0.5
 STILL_RTOL = 1e-9
 
 
-def _geometry(model_input, names):
+def _geometry(model_input: dict, names: Iterable[str]):
     """Marker positions (m) and body centres of gravity (m) from a model input."""
     markers = model_input["markers"]
     missing = [name for name in names if name not in markers]
@@ -45,7 +53,7 @@ def _geometry(model_input, names):
     return points, centers
 
 
-def peak_amplitude(phasors):
+def peak_amplitude(phasors: npt.ArrayLike) -> float:
     """Largest displacement over a cycle of a complex vector amplitude.
 
     ``Re(U exp(i w t))`` traces an ellipse whose largest half-axis is the
@@ -59,7 +67,13 @@ def peak_amplitude(phasors):
     return float(np.linalg.norm(np.stack([phasors.real, phasors.imag], axis=1), 2))
 
 
-def screw_axis(u, theta, center, reference_from, reference_to):
+def screw_axis(
+    u: npt.ArrayLike,
+    theta: npt.ArrayLike,
+    center: npt.ArrayLike,
+    reference_from: npt.ArrayLike,
+    reference_to: npt.ArrayLike,
+) -> dict:
     """Instantaneous screw (helical) axis of a small rigid motion, against a reference line.
 
     Parameters
@@ -101,7 +115,8 @@ def screw_axis(u, theta, center, reference_from, reference_to):
     point = center + np.cross(theta, u) / rotation ** 2
     cosine = abs(direction @ reference) / length
 
-    def distance(p):
+
+    def distance(p: npt.NDArray[np.float64]):
         return float(np.linalg.norm(np.cross(p - point, direction)))
 
     from_distance, to_distance = distance(start), distance(end)
@@ -116,9 +131,16 @@ def screw_axis(u, theta, center, reference_from, reference_to):
     }
 
 
-def classify_mode(shape, model_input, footplate_half_length_m=FOOTPLATE_HALF_LENGTH_M,
-                  footplate_half_width_m=FOOTPLATE_HALF_WIDTH_M, hinge=("KH5", "KA1"),
-                  umbo="KH7", incus_tip="KAS", footplate="KAR"):
+def classify_mode(
+    shape: npt.ArrayLike,
+    model_input: dict,
+    footplate_half_length_m: float = FOOTPLATE_HALF_LENGTH_M,
+    footplate_half_width_m: float = FOOTPLATE_HALF_WIDTH_M,
+    hinge: tuple[str, str] = ("KH5", "KA1"),
+    umbo: str = "KH7",
+    incus_tip: str = "KAS",
+    footplate: str = "KAR",
+) -> dict:
     """What a mode does: stapes piston vs rocking, the MIC's screw axis, the dynamic lever ratio.
 
     Parameters
@@ -200,7 +222,8 @@ def classify_mode(shape, model_input, footplate_half_length_m=FOOTPLATE_HALF_LEN
     axis[f"distance_{hinge[0]}_m"] = axis.pop("distance_from_m")
     axis[f"distance_{hinge[1]}_m"] = axis.pop("distance_to_m")
 
-    def displacement(name):
+
+    def displacement(name: str):
         return (assembly.body_point_jacobian("MIC", centers["MIC"], points[name]) @ shape)[:3]
 
     umbo_motion, tip_motion = peak_amplitude(displacement(umbo)), peak_amplitude(displacement(incus_tip))
@@ -221,7 +244,7 @@ def classify_mode(shape, model_input, footplate_half_length_m=FOOTPLATE_HALF_LEN
     }
 
 
-def _label(piston_share, axis, hinge, mic_moves):
+def _label(piston_share: float | None, axis: dict, hinge: tuple[str, str], mic_moves: bool):
     hinge_name = f"{hinge[0]}-{hinge[1]}"
     piston = piston_share is not None and piston_share >= PISTON_SHARE_MIN
     stapes = "stapes piston" if piston else ("stapes rocking" if piston_share is not None else "stapes still")

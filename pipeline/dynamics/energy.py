@@ -15,9 +15,16 @@ antisymmetric part stores no energy); an element whose K_s is not positive
 semi-definite can show a negative share, which is reported as it is.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import assembly
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 #: The coordinate groups of the kinetic energy (indices into assembly.COORDINATES).
 KINETIC_GROUPS = {
@@ -28,7 +35,7 @@ KINETIC_GROUPS = {
 }
 
 
-def kinetic_shares(shape, M):
+def kinetic_shares(shape: npt.ArrayLike, M: npt.ArrayLike) -> dict[str, float]:
     """Fractions (summing to 1) of a mode's kinetic energy in each of :data:`KINETIC_GROUPS`.
 
     Parameters
@@ -51,7 +58,7 @@ def kinetic_shares(shape, M):
     return {name: value / total for name, value in energies.items()}
 
 
-def strain_shares(shape, model_input):
+def strain_shares(shape: npt.ArrayLike, model_input: dict) -> dict[str, float]:
     """Fractions of a mode's strain energy in each force element.
 
     Parameters
@@ -80,7 +87,7 @@ def strain_shares(shape, model_input):
     return {name: value / total for name, value in energies.items()}
 
 
-def energy_description(shape, M, model_input):
+def energy_description(shape: npt.ArrayLike, M: npt.ArrayLike, model_input: dict) -> dict:
     """Kinetic shares, strain shares and a one-line text of a mode.
 
     Returns

@@ -45,6 +45,10 @@ model: undamped frequencies and the frequency response.
 Everything is SI (docs/design.md).
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import math
 
 import numpy as np
@@ -55,6 +59,13 @@ from .response import DEFAULT_OUTPUTS, frequency_grid, frequency_response, harmo
 from ..anatomy import frame
 from ..mesh import massprops
 from ..core import units
+
+if TYPE_CHECKING:
+    import os
+    from collections.abc import Sequence
+
+    import mujoco
+    import numpy.typing as npt
 
 #: The joints of the MJCF, in the order of :data:`pipeline.dynamics.assembly.COORDINATES`:
 #: (name, body, MuJoCo joint type, axis in the model frame).
@@ -96,7 +107,7 @@ BONE_RGBA = "0.89 0.85 0.76 1"
 # --- numbers as text ------------------------------------------------------------------------
 
 
-def _num(value):
+def _num(value: float):
     """A float as the shortest text that reads back to the same double (an integral value without ``.0``)."""
     value = float(value)
     if value.is_integer() and abs(value) < 1e15:
@@ -104,20 +115,22 @@ def _num(value):
     return repr(value)
 
 
-def _nums(values):
+def _nums(values: npt.ArrayLike):
     return " ".join(_num(v) for v in np.ravel(values))
 
 
 # --- force elements as tendons ------------------------------------------------------------
 
 
-def split_symmetric(matrix):
+def split_symmetric(matrix: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """``(S, A)`` with ``matrix = S + A``, S symmetric and A antisymmetric."""
     matrix = np.asarray(matrix, dtype=np.float64)
     return 0.5 * (matrix + matrix.T), 0.5 * (matrix - matrix.T)
 
 
-def rank_one_terms(symmetric, rtol=TERM_RTOL):
+def rank_one_terms(
+    symmetric: npt.ArrayLike, rtol: float = TERM_RTOL
+) -> list[tuple[int, npt.NDArray[np.float64], float]]:
     """A symmetric matrix as a sum of rank-one terms ``sum_k value_k w_k w_k^T``.
 
     Parameters
@@ -158,7 +171,7 @@ def rank_one_terms(symmetric, rtol=TERM_RTOL):
     return terms
 
 
-def element_tendons(model_input):
+def element_tendons(model_input: dict) -> tuple[list[dict], list[dict]]:
     """The force elements as fixed tendons in the joint coordinates.
 
     Parameters
@@ -222,7 +235,7 @@ def element_tendons(model_input):
     return tendons, left_out
 
 
-def _component_text(weights, pivot):
+def _component_text(weights: npt.ArrayLike, pivot: int):
     """``"y"`` for a unit vector, else ``"y + 0.12 alpha - ..."`` (weights in SI, mixed units)."""
     text = assembly.COMPONENTS[pivot]
     for k, w in enumerate(weights):
@@ -231,7 +244,7 @@ def _component_text(weights, pivot):
     return text
 
 
-def tendon_matrices(tendons):
+def tendon_matrices(tendons: Sequence[dict]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """K and D (9, 9) that the tendons give: ``sum k c c^T`` and ``sum b c c^T``."""
     stiffness = np.zeros((assembly.N_COORDINATES, assembly.N_COORDINATES))
     damping = np.zeros_like(stiffness)
@@ -242,7 +255,7 @@ def tendon_matrices(tendons):
     return stiffness, damping
 
 
-def _geometry(model_input):
+def _geometry(model_input: dict):
     bodies = {name: {"center_of_mass": np.asarray(body["center_of_mass"], dtype=float)}
               for name, body in model_input["bodies"].items()}
     markers = {name: np.asarray(point, dtype=float) for name, point in model_input["markers"].items()}
@@ -252,7 +265,7 @@ def _geometry(model_input):
 # --- what the MJCF approximates ---------------------------------------------------------
 
 
-def relative_scaled_error(approximate, exact, mass):
+def relative_scaled_error(approximate: npt.ArrayLike, exact: npt.ArrayLike, mass: npt.ArrayLike) -> float:
     """Largest entry of ``S^-1 (approximate - exact) S^-1`` over the largest of ``S^-1 exact S^-1``, S = sqrt diag M.
 
     The mass scaling makes a stiffness matrix's entries rad^2/s^2 and a
@@ -264,7 +277,7 @@ def relative_scaled_error(approximate, exact, mass):
     return float(np.abs((np.asarray(approximate) - np.asarray(exact)) * weights).max() / largest) if largest else 0.0
 
 
-def euler_transition(M, D, K, timestep):
+def euler_transition(M: npt.ArrayLike, D: npt.ArrayLike, K: npt.ArrayLike, timestep: float) -> npt.NDArray[np.float64]:
     """MuJoCo's semi-implicit Euler step of ``M q'' + D q' + K q = 0`` as a matrix on ``[q; q']`` (18, 18).
 
     ``v' = v + dt M^-1 (-K q - D v)``, ``q' = q + dt v'`` (MuJoCo's Euler, with
@@ -278,12 +291,14 @@ def euler_transition(M, D, K, timestep):
     return np.block([[eye + timestep * velocity_q, timestep * velocity_v], [velocity_q, velocity_v]])
 
 
-def discrete_poles(transition, timestep):
+def discrete_poles(transition: npt.ArrayLike, timestep: float) -> npt.NDArray[np.complex128]:
     """Continuous-time poles ``log(z) / dt`` of a transition matrix's eigenvalues z, 1/s."""
     return np.log(np.linalg.eigvals(transition).astype(np.complex128)) / timestep
 
 
-def matched_relative_difference(values, reference):
+def matched_relative_difference(
+    values: npt.ArrayLike, reference: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.intp]]:
     """Largest ``|values_i - reference_j| / |reference_j|`` over the best one-to-one matching (complex)."""
     from scipy.optimize import linear_sum_assignment
 
@@ -294,18 +309,18 @@ def matched_relative_difference(values, reference):
     return cost[rows, columns], columns
 
 
-def mjcf_timestep(poles):
+def mjcf_timestep(poles: npt.ArrayLike) -> float:
     """The MJCF timestep, s: ``TIMESTEP_POLE_PRODUCT / max|pole|`` rounded down to a power of ten."""
     fastest = float(np.abs(poles).max())
     return 10.0 ** math.floor(math.log10(TIMESTEP_POLE_PRODUCT / fastest))
 
 
-def frf_frequencies_hz():
+def frf_frequencies_hz() -> npt.NDArray[np.float64]:
     """The grid of the forced-response comparisons: (FRF_POINTS,) float, Hz, log-spaced over :data:`FRF_BAND_HZ`."""
     return frequency_grid(*FRF_BAND_HZ, FRF_POINTS)
 
 
-def forced_response_change(assembled, tendons, rows):
+def forced_response_change(assembled: dict, tendons: Sequence[dict], rows: dict) -> dict:
     """What the tendons alone (no circulatory callback) change in the forced response, per output.
 
     Parameters
@@ -338,7 +353,7 @@ def forced_response_change(assembled, tendons, rows):
     return change
 
 
-def approximation(assembled, tendons, timestep, rows=None):
+def approximation(assembled: dict, tendons: Sequence[dict], timestep: float, rows: dict | None = None) -> dict:
     """What the MJCF's tendons leave out and what that changes, in the pipeline's own eigenanalysis.
 
     Parameters
@@ -397,7 +412,9 @@ def approximation(assembled, tendons, timestep, rows=None):
 # --- geoms ------------------------------------------------------------------------------------
 
 
-def inertia_ellipsoid(mass_kg, inertia_kg_m2):
+def inertia_ellipsoid(
+    mass_kg: float, inertia_kg_m2: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """The homogeneous ellipsoid of the same mass and inertia tensor.
 
     Returns
@@ -414,7 +431,7 @@ def inertia_ellipsoid(mass_kg, inertia_kg_m2):
     return np.sqrt(np.maximum(squares, 0.0)), axes
 
 
-def bone_meshes_in_model(bone_meshes_mm, origin_mm, rotation):
+def bone_meshes_in_model(bone_meshes_mm: dict, origin_mm: npt.ArrayLike, rotation: npt.ArrayLike) -> dict:
     """Bone meshes from mesh coordinates (mm) to the model frame (m): ``model = (mesh - origin_mm) @ rotation.T``."""
     return {bone: (units.mm_to_m(frame.to_model(vertices, np.asarray(origin_mm, dtype=float), rotation)), faces)
             for bone, (vertices, faces) in bone_meshes_mm.items()}
@@ -423,11 +440,11 @@ def bone_meshes_in_model(bone_meshes_mm, origin_mm, rotation):
 # --- MJCF -------------------------------------------------------------------------------------
 
 
-def site_name(marker, body):
+def site_name(marker: str, body: str) -> str:
     return f"{marker}_{body}"
 
 
-def mjcf_sites(model_input):
+def mjcf_sites(model_input: dict) -> list[tuple[str, str]]:
     """(marker, body) of every site: the elements' markers on their moving bodies, the excitation, the outputs."""
     pairs = []
     for element in model_input["elements"]:
@@ -439,7 +456,14 @@ def mjcf_sites(model_input):
     return list(dict.fromkeys(pairs))
 
 
-def mjcf_text(model_input, assembled, name, meshes=None, mesh_dir="meshes", header=()):
+def mjcf_text(
+    model_input: dict,
+    assembled: dict,
+    name: str,
+    meshes: dict | None = None,
+    mesh_dir: str = "meshes",
+    header: Sequence[str] = (),
+) -> str:
     """The MJCF document of the model.
 
     Parameters
@@ -544,15 +568,15 @@ def mjcf_text(model_input, assembled, name, meshes=None, mesh_dir="meshes", head
     return "\n".join(lines) + "\n"
 
 
-def _comment_safe(text):
+def _comment_safe(text: object):
     return str(text).replace("--", "- -")
 
 
-def _attribute(text):
+def _attribute(text: object):
     return str(text).replace("&", "&amp;").replace('"', "&quot;").replace("<", "&lt;")
 
 
-def mjcf_header(model_input, assembled, source, meshes_from=None):
+def mjcf_header(model_input: dict, assembled: dict, source: str, meshes_from: str | None = None) -> list[str]:
     """The opening comment of ``chain.xml``: what it is, what it holds, what it approximates (lines)."""
     tendons, left_out = element_tendons(model_input)
     poles = np.linalg.eigvals(state_matrix(assembled["M"], assembled["D"], assembled["K"]))
@@ -628,7 +652,9 @@ def mjcf_header(model_input, assembled, source, meshes_from=None):
 # --- MuJoCo's view ----------------------------------------------------------------------------
 
 
-def linearize(mj, data, eps=1e-6):
+def linearize(
+    mj: mujoco.MjModel, data: mujoco.MjData, eps: float = 1e-6
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """MuJoCo's own linearization at the state in ``data``: ``mjd_transitionFD`` (centred).
 
     Returns
@@ -651,7 +677,9 @@ def linearize(mj, data, eps=1e-6):
     return A, B, C
 
 
-def continuous_from_euler(A, B, timestep):
+def continuous_from_euler(
+    A: npt.ArrayLike, B: npt.ArrayLike, timestep: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """The continuous ``x' = A_c x + B_c u`` (x = [q; q']) behind MuJoCo's Euler transition matrices.
 
     MuJoCo's semi-implicit Euler step is ``v+ = v + dt qacc(q, v, u)``, ``q+ =
@@ -684,7 +712,9 @@ def continuous_from_euler(A, B, timestep):
     return A_c, B_c
 
 
-def transfer(A_c, b, c, frequencies_hz):
+def transfer(
+    A_c: npt.ArrayLike, b: npt.ArrayLike, c: npt.ArrayLike, frequencies_hz: npt.ArrayLike
+) -> npt.NDArray[np.complex128]:
     """``c (i w I - A_c)^-1 b`` over a frequency grid: (n_f,) complex (the output per unit input, phasor convention of
     :mod:`pipeline.dynamics.response`)."""
     s = 2j * np.pi * np.asarray(frequencies_hz, dtype=float)
@@ -694,12 +724,18 @@ def transfer(A_c, b, c, frequencies_hz):
     return np.einsum("fi,i->f", states, np.asarray(c, dtype=float))
 
 
-def _largest(relative, frequencies):
+def _largest(relative: npt.ArrayLike, frequencies: npt.ArrayLike):
     worst = int(np.argmax(relative))
     return {"max": float(relative[worst]), "at_hz": float(frequencies[worst])}
 
 
-def mujoco_check(xml_path, model_input, assembled, reference_bodies=None, eps=1e-6):
+def mujoco_check(
+    xml_path: os.PathLike | str,
+    model_input: dict,
+    assembled: dict,
+    reference_bodies: dict | None = None,
+    eps: float = 1e-6,
+) -> dict:
     """Load ``chain.xml`` with MuJoCo and compare it with the pipeline's model.
 
     Parameters
@@ -811,11 +847,13 @@ def mujoco_check(xml_path, model_input, assembled, reference_bodies=None, eps=1e
     expected_cb = {"stiffness": np.linalg.solve(M, K), "damping": np.linalg.solve(M, D)}
     root = np.sqrt(np.diag(M))
 
-    def scaled(matrix):
+
+    def scaled(matrix: npt.NDArray[np.float64]):
         # (M^-1 K)_ij * sqrt(M_ii / M_jj): 1/s^2 (1/s for damping) whatever the coordinates' units.
         return matrix * root[:, None] / root[None, :]
 
-    def scaled_error(found, exact):
+
+    def scaled_error(found: npt.NDArray[np.float64], exact: npt.NDArray[np.float64]):
         return float(np.abs(scaled(found - exact)).max() / np.abs(scaled(exact)).max())
 
     errors = {kind: max(scaled_error(r, expected[kind]) for r in recovered[kind]) for kind in recovered}
@@ -900,13 +938,13 @@ def mujoco_check(xml_path, model_input, assembled, reference_bodies=None, eps=1e
     }
 
 
-def frf_difference_max(check, label):
+def frf_difference_max(check: dict, label: str) -> float:
     """The largest relative frequency-response difference of a check, ``label`` "with_callback" or "without_callback"."""
     return max(entry["max"] for output in check["linearization"]["frequency_response"][label].values()
                for entry in output.values())
 
 
-def require_mujoco_agrees(check, where):
+def require_mujoco_agrees(check: dict, where: str) -> None:
     """Raise (the tool's failure, status 1) when MuJoCo's bodies or linearization disagree beyond the bounds."""
     problems = [f"{body} {what} differs by {value:.2e}" for body, entry in check["bodies"].items()
                 for what, value in entry.items() if not value <= INERTIA_RTOL]

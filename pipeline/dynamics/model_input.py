@@ -10,6 +10,10 @@ that keep a species' constants to its own specimens
 file wrapper is :mod:`pipeline.stages.model`.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..anatomy import earside, frame
@@ -17,11 +21,17 @@ from ..core import seed, species, units
 from ..core.errors import UserError, warn
 from . import parameters
 
+if TYPE_CHECKING:
+    import os
+    from collections.abc import Sequence
+
+    from ..core.specimen import Specimen
+
 #: Labels the model needs (docs/design.md, Landmarks and force elements).
 LABELS = ("KH4", "KH5", "KH6", "KA1", "KAS", "KS2", "KAR", "KH7")
 
 
-def parameter_set_for(specimen):
+def parameter_set_for(specimen: Specimen) -> str:
     """``[model] parameters``; ``auto`` is Table 4.6 for guinea pigs and the human set otherwise."""
     name = specimen.section("model")["parameters"]
     if name == "auto":
@@ -29,7 +39,7 @@ def parameter_set_for(specimen):
     return name
 
 
-def markers_in_model_m(landmarks_mm, frame_document=None):
+def markers_in_model_m(landmarks_mm: dict, frame_document: dict | None = None) -> dict[str, list[float]]:
     """Landmarks (mm) to model-frame markers in m (through stage 05's frame when given)."""
     markers = {}
     for label in LABELS:
@@ -41,7 +51,7 @@ def markers_in_model_m(landmarks_mm, frame_document=None):
     return markers
 
 
-def table_4_3_bodies(readings, centers_mm, source=None):
+def table_4_3_bodies(readings: dict[str, str], centers_mm: dict, source: os.PathLike | str | None = None) -> dict:
     """The model bodies of Table 4.3 (SI) in the given readings, with centres of gravity (mm, model frame)."""
     bodies = {}
     tables = seed.table_4_3(mic_tensor=readings["mic_tensor"], stapes_tensor=readings["stapes_tensor"],
@@ -57,7 +67,7 @@ def table_4_3_bodies(readings, centers_mm, source=None):
     return bodies
 
 
-def ear_side(setting, markers, source=None, quiet=False):
+def ear_side(setting: str, markers: dict, source: os.PathLike | str | None = None, quiet: bool = False) -> dict:
     """The ear side of the specimen: the setting, or (``auto``) from the landmarks' handedness.
 
     Parameters
@@ -92,7 +102,7 @@ def ear_side(setting, markers, source=None, quiet=False):
 SET_SPECIES = {"table-4.6": "guinea-pig", "human-x6": "human"}
 
 
-def species_mismatch(specimen_species, parameter_set, bodies_from_seed):
+def species_mismatch(specimen_species: str, parameter_set: str, bodies_from_seed: bool) -> str | None:
     """A one-line warning when a specimen gets another species' parameters or bodies, else None."""
     problems = []
     made_for = SET_SPECIES.get(parameter_set)
@@ -106,7 +116,7 @@ def species_mismatch(specimen_species, parameter_set, bodies_from_seed):
             + " and ".join(problems))
 
 
-def check_x_anterior(markers, source=None):
+def check_x_anterior(markers: dict, source: os.PathLike | str | None = None) -> None:
     """The model frame's x must point anterior (KA1 -> KH5), the sense the parameter sets assume.
 
     Not the criterion of :func:`pipeline.anatomy.frame.model_frame` (origin ->
@@ -126,7 +136,13 @@ def check_x_anterior(markers, source=None):
                                 "the landmarks and the frame disagree")
 
 
-def acoustics(specimen_species, settings, source=None, spl_db=None, tm_area_mm2=None):
+def acoustics(
+    specimen_species: str,
+    settings: dict,
+    source: os.PathLike | str | None = None,
+    spl_db: float | None = None,
+    tm_area_mm2: float | None = None,
+) -> dict:
     """Effective TM area, SPL, footplate area and cochlear resistance: settings over the species table.
 
     Returns
@@ -137,7 +153,8 @@ def acoustics(specimen_species, settings, source=None, spl_db=None, tm_area_mm2=
         where neither the settings nor the species give one), and
         ``sources`` naming where each came from.
     """
-    def pick(name, given):
+
+    def pick(name: str, given: float | None):
         if given is not None:
             return float(given), "specimen.toml [model] / command line"
         value = species.constant(specimen_species, name)
@@ -164,8 +181,19 @@ def acoustics(specimen_species, settings, source=None, spl_db=None, tm_area_mm2=
                         "cochlear_resistance_pa_s_per_m3": resistance_source}}
 
 
-def build_model_input(bodies, markers, settings, specimen_species, readings, provenance, spl_db=None,
-                      tm_area_mm2=None, source=None, landmark_path=None, quiet=False):
+def build_model_input(
+    bodies: dict,
+    markers: dict,
+    settings: dict,
+    specimen_species: str,
+    readings: dict[str, str],
+    provenance: dict,
+    spl_db: float | None = None,
+    tm_area_mm2: float | None = None,
+    source: os.PathLike | str | None = None,
+    landmark_path: os.PathLike | str | None = None,
+    quiet: bool = False,
+) -> dict:
     """The model input from bodies and markers already in the model frame (SI): the pure part of stage 06.
 
     Parameters
@@ -238,7 +266,9 @@ def build_model_input(bodies, markers, settings, specimen_species, readings, pro
     return model_input(bodies, markers, elements, excitation, provenance, extra)
 
 
-def model_input(bodies, markers, elements, excitation, provenance, extra=None):
+def model_input(
+    bodies: dict, markers: dict, elements: Sequence[dict], excitation: dict, provenance: dict, extra: dict | None = None
+) -> dict:
     """The model-input document of docs/design.md (``extra``: further top-level provenance keys)."""
     document = {
         "bodies": bodies,

@@ -19,8 +19,16 @@ Conventions
   the shape means anything.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.linalg
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+    from collections.abc import Sequence
 
 #: |Im(w^2)| / |w^2| above which an undamped eigenvalue counts as complex;
 #: a genuinely real eigenvalue of a real pencil comes out of LAPACK with an
@@ -42,7 +50,7 @@ ZERO_RTOL_W2 = ZERO_RTOL ** 2
 # --- shapes ---------------------------------------------------------------------------------
 
 
-def normalize_shape(shape):
+def normalize_shape(shape: npt.ArrayLike) -> npt.NDArray[np.complex128]:
     """A mode shape made unique: :func:`phase_normalized` (largest component real positive), then unit 2-norm.
 
     ``shape * exp(-i phi_k) / |shape|``, (n,) complex, for a real or complex
@@ -55,7 +63,7 @@ def normalize_shape(shape):
     return phase_normalized(shape) / norm
 
 
-def phase_normalized(shape):
+def phase_normalized(shape: npt.ArrayLike) -> npt.NDArray[np.complex128]:
     """A mode shape turned so that its largest component is real and positive (length unchanged).
 
     Eigenvectors are defined only up to a complex factor; fixing the phase of
@@ -83,7 +91,7 @@ def phase_normalized(shape):
     return turned
 
 
-def _normalized_rows(vectors):
+def _normalized_rows(vectors: np.ndarray):
     """Columns of an eigenvector matrix (n, m) as normalized rows (m, n)."""
     return np.array([normalize_shape(column) for column in np.asarray(vectors).T]).reshape(-1, vectors.shape[0])
 
@@ -91,7 +99,9 @@ def _normalized_rows(vectors):
 # --- eigenanalysis --------------------------------------------------------------------------
 
 
-def undamped_modes(M, K, complex_rtol=COMPLEX_RTOL, zero_rtol=ZERO_RTOL_W2):
+def undamped_modes(
+    M: npt.ArrayLike, K: npt.ArrayLike, complex_rtol: float = COMPLEX_RTOL, zero_rtol: float = ZERO_RTOL_W2
+) -> dict:
     """Undamped modes: the general eigenproblem ``K v = w^2 M v``.
 
     Parameters
@@ -146,7 +156,7 @@ def undamped_modes(M, K, complex_rtol=COMPLEX_RTOL, zero_rtol=ZERO_RTOL_W2):
     }
 
 
-def _ascending(values, rtol=1e-10):
+def _ascending(values: npt.ArrayLike, rtol: float = 1e-10):
     """Order by modulus, a conjugate pair negative imaginary part first, and made exactly conjugate.
 
     The QZ algorithm returns the two members of a pair as alpha / beta with
@@ -179,7 +189,7 @@ def _ascending(values, rtol=1e-10):
     return np.array(order, dtype=int), ordered
 
 
-def _undamped_note(eigenvalues, status):
+def _undamped_note(eigenvalues: npt.ArrayLike, status: Sequence[str]):
     n = len(status)
     odd = [(k, s) for k, s in enumerate(status) if s != "real"]
     if not odd:
@@ -195,7 +205,7 @@ def _undamped_note(eigenvalues, status):
     return f"of {n} eigenvalues w^2, " + "; ".join(parts)
 
 
-def state_matrix(M, D, K):
+def state_matrix(M: npt.ArrayLike, D: npt.ArrayLike, K: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """First-order form ``x' = A x`` of the free model, ``x = [q; q']``.
 
     Parameters
@@ -216,7 +226,9 @@ def state_matrix(M, D, K):
     return np.block([[np.zeros((n, n)), np.eye(n)], [-inverse_k, -inverse_d]])
 
 
-def damped_modes(M, D, K, zero_rtol=ZERO_RTOL, real_rtol=1e-9):
+def damped_modes(
+    M: npt.ArrayLike, D: npt.ArrayLike, K: npt.ArrayLike, zero_rtol: float = ZERO_RTOL, real_rtol: float = 1e-9
+) -> dict:
     """Damped modes: the poles of the state matrix A = [[0, I], [-M^-1 K, -M^-1 D]].
 
     Parameters

@@ -71,11 +71,22 @@ callback is the model's ``M``, ``D``, ``K`` (checked by
 :func:`pipeline.dynamics.mjcf.mujoco_check` at every export).
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import contextlib
 import threading
 import weakref
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import os
+    from collections.abc import Iterator
+
+    import mujoco
+    import numpy.typing as npt
 
 #: Custom numeric fields of chain.xml: K_a (N/m, N/rad, N, N*m/rad as in K) and D_a (the units of D), row-major.
 NUMERIC_STIFFNESS = "circulatory_stiffness"
@@ -88,7 +99,7 @@ _matrices = weakref.WeakKeyDictionary()  # model -> (K_a, D_a) or None
 _skipped = weakref.WeakSet()  # models the dispatcher leaves alone (skipped())
 
 
-def circulatory_matrices(model):
+def circulatory_matrices(model: mujoco.MjModel) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None:
     """``(K_a, D_a)`` of a loaded model, or None when it has neither field.
 
     Parameters
@@ -125,7 +136,7 @@ def circulatory_matrices(model):
     return found.get(NUMERIC_STIFFNESS, zero), found.get(NUMERIC_DAMPING, zero)
 
 
-def circulatory_force(model, data):
+def circulatory_force(model: mujoco.MjModel, data: mujoco.MjData) -> npt.NDArray[np.float64]:
     """``-K_a qpos - D_a qvel``: the generalized force of the antisymmetric parts, (nv,) N and N*m (zeros without them)."""
     matrices = _cached(model)
     if matrices is None:
@@ -134,7 +145,7 @@ def circulatory_force(model, data):
     return -(stiffness @ data.qpos + damping @ data.qvel)
 
 
-def _cached(model):
+def _cached(model: mujoco.MjModel):
     try:
         return _matrices[model]
     except KeyError:
@@ -143,7 +154,7 @@ def _cached(model):
         return matrices
 
 
-def passive_callback(model, data):
+def passive_callback(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     """The ``mjcb_passive`` dispatcher: adds :func:`circulatory_force` to ``qfrc_passive``, then calls the previous callback."""
     matrices = None if model in _skipped else _cached(model)
     if matrices is not None:
@@ -154,7 +165,7 @@ def passive_callback(model, data):
         previous(model, data)
 
 
-def install():
+def install() -> None:
     """Install :func:`passive_callback` as MuJoCo's passive-force callback (process-wide; counted, idempotent).
 
     A passive callback that was installed before is kept and called after the
@@ -171,7 +182,7 @@ def install():
         _state["count"] += 1
 
 
-def uninstall():
+def uninstall() -> None:
     """Undo one :func:`install`; the last one puts back the passive callback that was there before."""
     import mujoco
 
@@ -186,7 +197,7 @@ def uninstall():
 
 
 @contextlib.contextmanager
-def installed():
+def installed() -> Iterator[None]:
     """:func:`install` for the duration of a ``with`` block, holding :data:`LOCK` (other threads' blocks wait)."""
     with LOCK:
         install()
@@ -196,7 +207,7 @@ def installed():
             uninstall()
 
 
-def load_model(path):
+def load_model(path: os.PathLike | str) -> mujoco.MjModel:
     """``mujoco.MjModel.from_xml_path`` under :data:`LOCK`.
 
     Raises
@@ -219,7 +230,7 @@ def load_model(path):
 
 
 @contextlib.contextmanager
-def skipped(model):
+def skipped(model: mujoco.MjModel) -> Iterator[None]:
     """Inside the block the dispatcher leaves ``model`` alone: MuJoCo sees the file alone, whoever installed the callback.
 
     Per model, so other threads' models keep their circulatory force; not

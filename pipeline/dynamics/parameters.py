@@ -19,6 +19,8 @@ along +y. Its amplitude is Table 4.7's, or p * A from a sound pressure level
 and an effective tympanic-membrane area (:func:`force_from_spl`).
 """
 
+from __future__ import annotations
+
 import numpy as np
 
 from ..anatomy import earside
@@ -35,7 +37,7 @@ COMPONENTS = ("X", "Y", "Z", "AL", "BE", "GA")
 MATRIX_COMPONENTS = ("X", "Y", "Z", "a", "b", "g")
 
 
-def table_4_6_elements(readings=None):
+def table_4_6_elements(readings: dict[str, str] | None = None) -> list[dict]:
     """The eight force elements of Table 4.6, as printed or with the named readings.
 
     Parameters
@@ -57,7 +59,7 @@ def table_4_6_elements(readings=None):
     return [_element(name, entry) for name, entry in table["elements"].items()]
 
 
-def _element(name, entry):
+def _element(name: str, entry: dict):
     element = {"name": name, "marker": entry["marker"], "body_a": entry["between"][0], "body_b": entry["between"][1]}
     if "stiffness" in entry:
         element["stiffness"] = list(entry["stiffness"].values())
@@ -72,7 +74,7 @@ def _element(name, entry):
     return element
 
 
-def _symmetric_from_upper(upper):
+def _symmetric_from_upper(upper: dict[str, float]):
     values = list(upper.values())
     matrix = np.zeros((6, 6))
     rows, cols = np.triu_indices(6)
@@ -81,7 +83,7 @@ def _symmetric_from_upper(upper):
     return matrix
 
 
-def _embed_y_alpha_gamma(block):
+def _embed_y_alpha_gamma(block: dict[str, float]):
     """The annular ligament's 3x3 over (y, alpha, gamma) inside a 6x6 (x, y, z, alpha, beta, gamma)."""
     values = np.array(list(block.values()), dtype=float).reshape(3, 3)
     matrix = np.zeros((6, 6))
@@ -90,7 +92,7 @@ def _embed_y_alpha_gamma(block):
     return matrix
 
 
-def element_set(name, readings=None, mirror=False):
+def element_set(name: str, readings: dict[str, str] | None = None, mirror: bool = False) -> list[dict]:
     """The force elements of a parameter set (see the module docstring).
 
     Parameters
@@ -118,7 +120,7 @@ def element_set(name, readings=None, mirror=False):
     return elements
 
 
-def cochlear_element(resistance_pa_s_per_m3, footplate_area_mm2, marker="KAR"):
+def cochlear_element(resistance_pa_s_per_m3: float, footplate_area_mm2: float, marker: str = "KAR") -> dict:
     """The cochlear load: a dashpot on the stapes' piston at the footplate centre.
 
     The cochlea's input impedance at the footplate is, from 0.5 to 5 kHz in
@@ -142,7 +144,7 @@ def cochlear_element(resistance_pa_s_per_m3, footplate_area_mm2, marker="KAR"):
                       f"{footplate_area_mm2:g} mm^2: c = R A^2 = {dashpot:.4g} N*s/m"}
 
 
-def scale_factor(from_species="human", to_species="guinea-pig"):
+def scale_factor(from_species: str = "human", to_species: str = "guinea-pig") -> dict:
     """Eq. 4.5 with Table 4.5: the stiffness ratio c_from / c_to.
 
     Returns
@@ -178,12 +180,12 @@ def scale_factor(from_species="human", to_species="guinea-pig"):
 SPL_RANGE_DB = (-50.0, 194.0)
 
 
-def pressure_rms_pa(spl_db):
+def pressure_rms_pa(spl_db: float) -> float:
     """The rms sound pressure (Pa) of a level in dB SPL: 20 uPa x 10^(L/20) (dB SPL is defined on the rms)."""
     return P_REF_PA * 10 ** (spl_db / 20)
 
 
-def force_from_spl(spl_db, tm_area_mm2):
+def force_from_spl(spl_db: float, tm_area_mm2: float) -> float:
     """Peak force (N) of a sine at a sound pressure level (dB re 20 uPa, rms) on an area (mm^2).
 
     dB SPL gives the rms pressure; the sine ``F sin(2 pi f t)`` that drives the
@@ -201,12 +203,14 @@ def force_from_spl(spl_db, tm_area_mm2):
     return units.mm2_to_m2(np.sqrt(2.0) * pressure_rms_pa(spl_db) * tm_area_mm2)
 
 
-def spl_from_force(force_N, tm_area_mm2):
+def spl_from_force(force_N: float, tm_area_mm2: float) -> float:
     """Sound pressure level (dB SPL, rms) whose sine has the peak force ``force_N`` on ``tm_area_mm2``."""
     return 20 * np.log10(force_N / np.sqrt(2.0) / units.mm2_to_m2(tm_area_mm2) / P_REF_PA)
 
 
-def excitation(spl_db=None, tm_area_mm2=None, marker="KH7", body="MIC"):
+def excitation(
+    spl_db: float | None = None, tm_area_mm2: float | None = None, marker: str = "KH7", body: str = "MIC"
+) -> dict:
     """The excitation of the model input: Table 4.7, or from a sound pressure level.
 
     Returns

@@ -16,12 +16,20 @@ Conventions
   ``H(w) = (K - w^2 M + i w D)^-1``.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.integrate
 
 from . import assembly
 from .modes import damped_modes, state_matrix
 from ..core.errors import UserError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+    from collections.abc import Sequence
 
 #: Default frequency grid of the frequency response: log-spaced, Hz.
 F_MIN_HZ, F_MAX_HZ, N_FREQUENCIES = 100.0, 20_000.0, 2000
@@ -35,12 +43,14 @@ DEFAULT_OUTPUTS = {"umbo": ("MIC", "KH7", 1), "footplate": ("stapes", "KAR", 1)}
 # --- frequency response ---------------------------------------------------------------------
 
 
-def frequency_grid(f_min_hz=F_MIN_HZ, f_max_hz=F_MAX_HZ, n=N_FREQUENCIES):
+def frequency_grid(
+    f_min_hz: float = F_MIN_HZ, f_max_hz: float = F_MAX_HZ, n: int = N_FREQUENCIES
+) -> npt.NDArray[np.float64]:
     """Log-spaced frequencies, Hz: (n,) float from f_min_hz to f_max_hz inclusive."""
     return np.geomspace(f_min_hz, f_max_hz, int(n))
 
 
-def output_rows(model_input, outputs=None):
+def output_rows(model_input: dict, outputs: dict | None = None) -> dict[str, npt.NDArray[np.float64]]:
     """Rows c (9,) with ``output = c . q`` for displacements of points carried by a body.
 
     Parameters
@@ -67,7 +77,7 @@ def output_rows(model_input, outputs=None):
     return rows
 
 
-def force_amplitude(h):
+def force_amplitude(h: npt.ArrayLike) -> float:
     """The force amplitude a (N) in h, for a force on the MIC: ``|h[0:3]|``.
 
     The MIC's translation rows of ``G_exc^T = J_MIC(P)^T`` are the identity,
@@ -81,7 +91,7 @@ def force_amplitude(h):
     return amplitude
 
 
-def _binary_scaling(M):
+def _binary_scaling(M: npt.ArrayLike):
     """Powers of two near 1/sqrt(diag M): a scaling that adds no rounding.
 
     Z = K - w^2 M + i w D mixes kg and kg*m^2 (1e6 apart for an ossicle);
@@ -94,7 +104,9 @@ def _binary_scaling(M):
     return np.exp2(np.round(-0.5 * np.log2(np.diag(np.asarray(M, dtype=np.float64)))))
 
 
-def dynamic_stiffness(M, D, K, frequencies_hz):
+def dynamic_stiffness(
+    M: npt.ArrayLike, D: npt.ArrayLike, K: npt.ArrayLike, frequencies_hz: npt.ArrayLike
+) -> npt.NDArray[np.complex128]:
     """The batch of ``Z(w) = K - w^2 M + i w D``.
 
     Parameters
@@ -113,7 +125,9 @@ def dynamic_stiffness(M, D, K, frequencies_hz):
         + 1j * w * np.asarray(D, dtype=np.float64)
 
 
-def harmonic_response(M, D, K, h, frequencies_hz):
+def harmonic_response(
+    M: npt.ArrayLike, D: npt.ArrayLike, K: npt.ArrayLike, h: npt.ArrayLike, frequencies_hz: npt.ArrayLike
+) -> npt.NDArray[np.complex128]:
     """Complex amplitudes Q = Z(w)^-1 h for all frequencies in one batched solve.
 
     Parameters
@@ -138,22 +152,33 @@ def harmonic_response(M, D, K, h, frequencies_hz):
     return np.linalg.solve(batch, rhs)[..., 0] * scale
 
 
-def unwrapped_phase_deg(values):
+def unwrapped_phase_deg(values: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Phase (deg) of a complex response along frequency, unwrapped: no jumps of 360 deg between neighbours."""
     return np.degrees(np.unwrap(np.angle(values)))
 
 
-def phase_difference_deg(phase_deg, reference_deg):
+def phase_difference_deg(
+    phase_deg: float | npt.ArrayLike, reference_deg: float | npt.ArrayLike
+) -> float | npt.NDArray[np.float64]:
     """``phase_deg - reference_deg`` wrapped into [-180, 180) deg: the nearer way round the circle."""
     return (phase_deg - reference_deg + 180.0) % 360.0 - 180.0
 
 
-def _magnitude_phase(values):
+def _magnitude_phase(values: npt.ArrayLike):
     """``value``, ``magnitude``, ``phase_deg`` (unwrapped along frequency) of a complex response."""
     return {"value": values, "magnitude": np.abs(values), "phase_deg": unwrapped_phase_deg(values)}
 
 
-def frequency_response(M, D, K, h, frequencies_hz=None, outputs=None, amplitude_n=None, tm_area_m2=None):
+def frequency_response(
+    M: npt.ArrayLike,
+    D: npt.ArrayLike,
+    K: npt.ArrayLike,
+    h: npt.ArrayLike,
+    frequencies_hz: npt.ArrayLike | None = None,
+    outputs: dict | None = None,
+    amplitude_n: float | None = None,
+    tm_area_m2: float | None = None,
+) -> dict:
     """Frequency response per newton at the umbo and per pascal on the tympanic membrane.
 
     Parameters
@@ -225,8 +250,22 @@ def frequency_response(M, D, K, h, frequencies_hz=None, outputs=None, amplitude_
 # --- time response --------------------------------------------------------------------------
 
 
-def time_response(M, D, K, h, frequency_hz, t_end=None, outputs=None, fit_periods=5, samples_per_period=40,
-                  decay_lifetimes=10.0, max_periods=2000, method="DOP853", rtol=1e-9, atol_factor=1e-10):
+def time_response(
+    M: npt.ArrayLike,
+    D: npt.ArrayLike,
+    K: npt.ArrayLike,
+    h: npt.ArrayLike,
+    frequency_hz: float,
+    t_end: float | None = None,
+    outputs: dict | None = None,
+    fit_periods: int = 5,
+    samples_per_period: int = 40,
+    decay_lifetimes: float = 10.0,
+    max_periods: int = 2000,
+    method: str = "DOP853",
+    rtol: float = 1e-9,
+    atol_factor: float = 1e-10,
+) -> dict:
     """The harmonic force switched on at t = 0 from rest, integrated to steady state.
 
     Parameters
@@ -313,7 +352,8 @@ def time_response(M, D, K, h, frequency_hz, t_end=None, outputs=None, fit_period
     atol_q = atol_factor * energy_scale / mass_weights
     atol = np.concatenate([atol_q, w * atol_q])
 
-    def rhs(t, x):
+
+    def rhs(t: float, x: npt.NDArray[np.float64]):
         return A @ x + load * np.sin(w * t)
 
     # The Jacobian is constant; a callable (not the array) because LSODA tests it for truth.
@@ -348,7 +388,7 @@ def time_response(M, D, K, h, frequency_hz, t_end=None, outputs=None, fit_period
     }
 
 
-def _slowest_decay_rate(M, D, K):
+def _slowest_decay_rate(M: npt.ArrayLike, D: npt.ArrayLike, K: npt.ArrayLike):
     """min(-Re lambda) over the non-zero poles, 1/s (inf without any); ValueError for a growing pole."""
     poles = damped_modes(M, D, K)
     if poles["unstable"].any():
@@ -358,7 +398,9 @@ def _slowest_decay_rate(M, D, K):
     return float(rates.min()) if rates.size else np.inf
 
 
-def _end_time(t_end, rate, period, decay_lifetimes, fit_periods, max_periods):
+def _end_time(
+    t_end: float | None, rate: float, period: float, decay_lifetimes: float, fit_periods: int, max_periods: int
+):
     """(t_end s, the rule that set it, capped): :func:`time_response`'s default end time, or the given one."""
     if t_end is not None:
         return float(t_end), "given", False
@@ -372,7 +414,7 @@ def _end_time(t_end, rate, period, decay_lifetimes, fit_periods, max_periods):
     return total * period, rule, capped
 
 
-def steady_phasor(t_s, q, w):
+def steady_phasor(t_s: npt.ArrayLike, q: npt.ArrayLike, w: float) -> npt.NDArray[np.complex128]:
     """The least-squares ``a sin(w t) + b cos(w t)`` of each column of q over ``t_s``, as ``a + i b`` (the FRF's phasor).
 
     Parameters
@@ -392,7 +434,7 @@ def steady_phasor(t_s, q, w):
     return a + 1j * b
 
 
-def _output_responses(outputs, q_steady, q_frf):
+def _output_responses(outputs: dict | None, q_steady: npt.NDArray[np.complex128], q_frf: npt.NDArray[np.complex128]):
     """Per output row: the steady phasor, its amplitude, the FRF's and their relative difference."""
     responses = {}
     for name, row in (outputs or {}).items():
@@ -403,7 +445,7 @@ def _output_responses(outputs, q_steady, q_frf):
     return responses
 
 
-def admittance_zero_crossing_hz(frequencies_hz, phase_deg):
+def admittance_zero_crossing_hz(frequencies_hz: npt.ArrayLike, phase_deg: npt.ArrayLike) -> float | None:
     """The lowest frequency where a phase falls through 0 (interpolated in log f), or None."""
     f = np.asarray(frequencies_hz, dtype=float)
     phase = np.asarray(phase_deg, dtype=float)
@@ -415,7 +457,7 @@ def admittance_zero_crossing_hz(frequencies_hz, phase_deg):
     return float(np.exp(np.log(f[k]) + t * (np.log(f[k + 1]) - np.log(f[k]))))
 
 
-def driven_resonance(frequencies_hz, magnitude):
+def driven_resonance(frequencies_hz: npt.ArrayLike, magnitude: npt.ArrayLike) -> dict:
     """The peak of a response magnitude and its sharpness: frequency, half-power band, Q.
 
     The peak is the grid's largest magnitude, refined by the parabola through
@@ -454,7 +496,8 @@ def driven_resonance(frequencies_hz, magnitude):
             peak_hz = float(np.exp(-a[1] / (2 * a[0])))
     half = m[k] / np.sqrt(2.0)
 
-    def edge(indices):
+
+    def edge(indices: Sequence[int]):
         # The first grid point past the half-power level, walking away from the peak.
         for j in indices:
             if m[j] < half:

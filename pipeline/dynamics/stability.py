@@ -25,9 +25,16 @@ signs of the eigenvalues), and the smallest eigenvalue of the unscaled
 symmetric part is reported beside it in SI.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import assembly
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 #: The smallest eigenvalue of the diagonally scaled symmetric part (whose
 #: diagonal is 1) above which a matrix counts as passive: rounding of a
@@ -38,13 +45,13 @@ PASSIVE_RTOL = 1e-10
 REAL_RTOL = 1e-8
 
 
-def symmetric_part(matrix):
+def symmetric_part(matrix: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """``(A + A^T) / 2``."""
     matrix = np.asarray(matrix, dtype=np.float64)
     return 0.5 * (matrix + matrix.T)
 
 
-def passivity(matrix):
+def passivity(matrix: npt.ArrayLike) -> dict:
     """Whether a stiffness or damping matrix is passive (symmetric part positive semi-definite).
 
     Parameters
@@ -93,7 +100,7 @@ def passivity(matrix):
     }
 
 
-def static_stability(K, M):
+def static_stability(K: npt.ArrayLike, M: npt.ArrayLike) -> dict:
     """Whether ``M q'' + K q = 0`` has no divergent static motion.
 
     Parameters
@@ -138,7 +145,7 @@ def static_stability(K, M):
     }
 
 
-def dynamic_stability(M, D, K):
+def dynamic_stability(M: npt.ArrayLike, D: npt.ArrayLike, K: npt.ArrayLike) -> dict:
     """Whether every pole of ``M q'' + D q' + K q = 0`` decays (Re lambda < 0): flutter included.
 
     Returns
@@ -157,11 +164,11 @@ def dynamic_stability(M, D, K):
     return {"stable": stable, "largest_real_part_1_s": largest, "note": note}
 
 
-def _joins_mic_and_stapes(element):
+def _joins_mic_and_stapes(element: dict):
     return {element["body_a"], element["body_b"]} == {"MIC", "stapes"}
 
 
-def isolated_stapes_input(model_input):
+def isolated_stapes_input(model_input: dict) -> dict:
     """The model input with every MIC-stapes element (the incudo-stapedial joint) removed."""
     reduced = dict(model_input)
     reduced["elements"] = [e for e in model_input["elements"] if not _joins_mic_and_stapes(e)]
@@ -172,14 +179,14 @@ def isolated_stapes_input(model_input):
 STAPES_COLUMNS = [index for index in assembly.BODY_COLUMNS["stapes"] if index is not None]
 
 
-def isolated_stapes_matrices(model_input):
+def isolated_stapes_matrices(model_input: dict) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """K (3x3) and M (3x3) of the isolated stapes over (y, alpha, gamma), SI."""
     result = assembly.assemble(isolated_stapes_input(model_input))
     block = np.ix_(STAPES_COLUMNS, STAPES_COLUMNS)
     return result["K"][block], result["M"][block]
 
 
-def isolated_stapes_stiffness(model_input, marker="KAS"):
+def isolated_stapes_stiffness(model_input: dict, marker: str = "KAS") -> float:
     """Static stiffness of the isolated stapes: force along y at a point of it over that point's y displacement, N/m.
 
     Parameters
@@ -208,7 +215,7 @@ def isolated_stapes_stiffness(model_input, marker="KAS"):
     return 1.0 / compliance if compliance != 0 else float("inf")
 
 
-def problems_line(credibility):
+def problems_line(credibility: dict) -> str | None:
     """One line naming what is not passive or not stable, or None (for stderr and the report)."""
     parts = []
     if credibility["not_passive"]:
@@ -222,7 +229,7 @@ def problems_line(credibility):
     return "; ".join(parts) or None
 
 
-def chain_credibility(model_input, model_document=None):
+def chain_credibility(model_input: dict, model_document: dict | None = None) -> dict:
     """Passivity of every element and of K and D, static stability of the chain and of the isolated stapes.
 
     Parameters
@@ -263,7 +270,7 @@ def chain_credibility(model_input, model_document=None):
     }
 
 
-def model_credibility(model_document, model_input=None):
+def model_credibility(model_document: dict, model_input: dict | None = None) -> tuple[dict, dict, str | None]:
     """The passivity and static stability of an assembled model, with the chain's parts where its input is known.
 
     Parameters
@@ -298,7 +305,7 @@ def model_credibility(model_document, model_input=None):
     return passive, static, line
 
 
-def element_passivity(credibility):
+def element_passivity(credibility: dict) -> dict:
     """Per element, the passivity of its stiffness and damping, as ``model.json`` and ``analyze --json`` give it.
 
     Parameters

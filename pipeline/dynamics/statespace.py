@@ -11,6 +11,10 @@ fixed MAT header and fixed zip dates, so the same model gives the same bytes.
 The file wrapper is :mod:`pipeline.stages.export`.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import io
 import json
 import zipfile
@@ -21,6 +25,9 @@ from . import mjcf, assembly
 from .modes import state_matrix
 from .response import output_rows
 from ..core import units
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 #: The npz's zip comment: how ``export -o`` knows a chain.npz is one it may replace (core/files.py).
 NPZ_MARK = b"written by middle-ear-pipeline"
@@ -42,7 +49,16 @@ ELEMENT_CONVENTION = (
     "K = sum G' K_e G, D_damping = sum G' C_e G")
 
 
-def state_space(M, D, K, h, amplitude_n, output_rows, tm_area_m2=None, footplate_area_m2=None):
+def state_space(
+    M: npt.ArrayLike,
+    D: npt.ArrayLike,
+    K: npt.ArrayLike,
+    h: npt.ArrayLike,
+    amplitude_n: float,
+    output_rows: dict,
+    tm_area_m2: float | None = None,
+    footplate_area_m2: float | None = None,
+) -> dict:
     """``x' = A x + B u``, ``y = C x + D u`` of the model, ``x = [q; q']``.
 
     Parameters
@@ -106,7 +122,7 @@ def state_space(M, D, K, h, amplitude_n, output_rows, tm_area_m2=None, footplate
     }
 
 
-def element_arrays(model_input):
+def element_arrays(model_input: dict) -> dict:
     """The force elements as arrays: names, bodies, markers, points (m), K_e, C_e (6x6) and G (6x9).
 
     Returns
@@ -132,7 +148,7 @@ def element_arrays(model_input):
     }
 
 
-def statespace_arrays(model_input, assembled):
+def statespace_arrays(model_input: dict, assembled: dict) -> dict:
     """Everything ``chain.mat`` and ``chain.npz`` hold: arrays, names, units (see docs/exports.md)."""
     M, D, K, h = (np.asarray(assembled[k], dtype=float) for k in ("M", "D", "K", "h"))
     excitation = assembled["excitation"]
@@ -178,7 +194,7 @@ def statespace_arrays(model_input, assembled):
     }
 
 
-def mat_bytes(arrays):
+def mat_bytes(arrays: dict) -> bytes:
     """A MATLAB 5 MAT-file of ``arrays`` with a fixed header (scipy writes its creation date there).
 
     Lists of strings become cell arrays of char, strings char arrays, numbers doubles.
@@ -204,19 +220,19 @@ def mat_bytes(arrays):
     return bytes(data)
 
 
-def _mat_struct(value):
+def _mat_struct(value: object):
     if isinstance(value, dict):
         return {_mat_field(k): _mat_struct(v) for k, v in value.items()}
     return value
 
 
-def _mat_field(name):
+def _mat_field(name: str):
     """A MATLAB field name: letters, digits, underscores, a letter first."""
     text = "".join(c if c.isalnum() or c == "_" else "_" for c in name)
     return text if text[:1].isalpha() else f"f_{text}"
 
 
-def npz_bytes(arrays):
+def npz_bytes(arrays: dict) -> bytes:
     """A NumPy ``.npz`` of ``arrays`` whose zip entries carry a fixed date (numpy's ``savez`` writes the time).
 
     Strings and lists of strings become unicode arrays, so ``numpy.load`` needs no pickle.

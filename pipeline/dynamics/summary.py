@@ -5,20 +5,31 @@ classification of each damped mode (:mod:`pipeline.dynamics.classification`)
 in plain lists, numbers and None.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import assembly
 from .classification import classify_mode
 from .modes import damped_modes, undamped_modes
 
+if TYPE_CHECKING:
+    from typing import Any
 
-def _json_number(value):
+    import numpy.typing as npt
+
+
+def _json_number(value: float):
     """A float for JSON: None for NaN or infinity (JSON has neither)."""
     value = float(value)
     return value if np.isfinite(value) else None
 
 
-def modal_summary(M, D, K, model_input=None, **classify_options):
+def modal_summary(
+    M: npt.ArrayLike, D: npt.ArrayLike, K: npt.ArrayLike, model_input: dict | None = None, **classify_options: Any
+) -> dict:
     """Undamped and damped modes as a JSON-able dict (plain lists, numbers, None).
 
     Parameters

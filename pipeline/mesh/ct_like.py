@@ -39,6 +39,7 @@ from .voxels import GRID_OFFSET, make_well_composed, surface_from_voxels, voxeli
 
 if TYPE_CHECKING:
     import numpy.typing as npt
+    from collections.abc import Callable, Iterable
 
 
 # --- mesh helpers -------------------------------------------------------------------
@@ -133,7 +134,8 @@ def bone_surface(
 class _Surface:
     """Per-face geometry and adjacency of a mesh, shared by the hole and fragment searches."""
 
-    def __init__(self, vertices, faces):
+
+    def __init__(self, vertices: npt.ArrayLike, faces: npt.ArrayLike) -> None:
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
         self.centroids, self.normals, self.areas = face_geometry(self.vertices, self.faces)
@@ -148,11 +150,13 @@ class _Surface:
             self._adjacency = topology.face_adjacency(self.faces, len(self.vertices))
         return self._adjacency
 
-    def near(self, center, radius):
+
+    def near(self, center: npt.ArrayLike, radius: float):
         """Sorted indices of the faces whose centroids lie within ``radius`` of ``center``."""
         return np.sort(np.asarray(self.tree.query_ball_point(center, radius), dtype=np.int64))
 
-    def mean_normal(self, center, radius):
+
+    def mean_normal(self, center: npt.ArrayLike, radius: float):
         """Unit area-weighted mean normal of the faces near ``center``."""
         near = self.near(center, radius)
         total = self.areas[near] @ self.normals[near]
@@ -277,13 +281,13 @@ def punch_holes(
     return surface.vertices, surface.faces[~removed], holes
 
 
-def _distance_to(points, queries):
+def _distance_to(points: npt.ArrayLike, queries: npt.ArrayLike):
     """Distance (k,) from each query point to the nearest of ``points``."""
     distance, _ = cKDTree(points).query(queries)
     return distance
 
 
-def _ragged_outline(rng, harmonics=range(2, 7), samples=720):
+def _ragged_outline(rng: np.random.Generator, harmonics: Iterable[int] = range(2, 7), samples: int = 720):
     """A random smooth periodic function g of the angle, scaled to max |g| = 1.
 
     Harmonic k has normal random coefficients divided by k (a smooth
@@ -300,7 +304,8 @@ def _ragged_outline(rng, harmonics=range(2, 7), samples=720):
     k = np.asarray(list(harmonics), dtype=np.float64)
     cos_part, sin_part = rng.normal(size=(2, len(k))) / k
 
-    def raw(theta):
+
+    def raw(theta: npt.ArrayLike):
         angle = np.multiply.outer(np.asarray(theta, dtype=np.float64), k)
         return np.cos(angle) @ cos_part + np.sin(angle) @ sin_part
 
@@ -309,7 +314,12 @@ def _ragged_outline(rng, harmonics=range(2, 7), samples=720):
     return (lambda theta: raw(theta) / scale), grid / scale
 
 
-def _carve(surface, center_face, reach, radius_at=None):
+def _carve(
+    surface: _Surface,
+    center_face: int,
+    reach: float,
+    radius_at: Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64]] | None = None,
+):
     """The faces of one hole around ``center_face``, completed to a disk, or None.
 
     Parameters
@@ -489,7 +499,7 @@ def add_fragments(
     return np.concatenate(all_vertices), np.concatenate(all_faces), fragments
 
 
-def _grow_blob(rng, size):
+def _grow_blob(rng: np.random.Generator, size: int):
     """A face-connected set of ``size`` voxels grown at random from one, as a tight bool box."""
     steps = np.concatenate([np.eye(3, dtype=np.int64), -np.eye(3, dtype=np.int64)])
     cells = [np.zeros(3, dtype=np.int64)]

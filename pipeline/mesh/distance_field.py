@@ -18,6 +18,7 @@ from .distance import SurfaceDistance
 
 if TYPE_CHECKING:
     import numpy.typing as npt
+    from collections.abc import Iterable
 
 #: Distance values are kept at least this many voxels away from the level t,
 #: so that no marching-cubes vertex lies within 1e-3 h of a grid node: the
@@ -30,7 +31,13 @@ _SQRT3 = float(np.sqrt(3.0))
 
 
 
-def _surface_marks(vertices_mm, faces, origin_mm, voxel_mm, shape):
+def _surface_marks(
+    vertices_mm: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    origin_mm: npt.ArrayLike,
+    voxel_mm: float,
+    shape: tuple[int, int, int],
+):
     """Voxels whose centre is the nearest to some sample point of the surface.
 
     Each triangle is sampled on a barycentric grid of spacing at most h, so
@@ -155,7 +162,7 @@ def distance_field(
     return field, origin, stats
 
 
-def _seed_distance_at_least(free, voxel_mm, levels_mm):
+def _seed_distance_at_least(free: npt.NDArray[np.bool_], voxel_mm: float, levels_mm: Iterable[float]):
     """Masks of the voxels whose centre is at least each level from the nearest seed centre.
 
     The seeds are the False voxels of ``free``. The squared distance in voxel

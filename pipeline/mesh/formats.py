@@ -273,7 +273,7 @@ def merge_close_vertices(
 
 
 
-def _check_obj_face_indices(data, path):
+def _check_obj_face_indices(data: bytes, path: os.PathLike | str):
     """Refuse an OBJ face index 0: OBJ counts vertices from 1 (negative: from the end), and a reader that
     subtracts 1 turns 0 into the last vertex without a word (issue 21)."""
     for number, line in enumerate(data.decode("latin-1").splitlines(), start=1):
@@ -284,7 +284,7 @@ def _check_obj_face_indices(data, path):
                     raise UserError(path, f"line {number}: face index 0 (OBJ counts vertices from 1)")
 
 
-def _regular_file_resolver(path):
+def _regular_file_resolver(path: os.PathLike | str):
     """trimesh's resolver of a glTF's buffers and images, reading each through :func:`read_input_bytes`.
 
     trimesh's own opens whatever the name points at, so a buffer that is a FIFO
@@ -295,7 +295,8 @@ def _regular_file_resolver(path):
     import trimesh
 
     class RegularFileResolver(trimesh.resolvers.FilePathResolver):
-        def get(self, name):
+
+        def get(self, name: str):
             for candidate in (name.strip(), name.strip().lstrip("/"), os.path.split(name)[-1]):
                 try:
                     asset = self.absolute(candidate)
@@ -399,7 +400,7 @@ def transform_triangles(triangles: npt.ArrayLike, matrix: npt.ArrayLike) -> npt.
     return moved[:, [0, 2, 1]] if np.linalg.det(matrix[:3, :3]) < 0 else moved
 
 
-def _one_line(error):
+def _one_line(error: BaseException):
     """An exception as one short line: its type and first line of text."""
     text = " ".join(str(error).split())
     text = text if len(text) <= 200 else text[:197] + "..."

@@ -157,7 +157,7 @@ def triangulate_loop(
     return loop[_faces_from_splits(split)]
 
 
-def _blocked_chords(loop, forbidden):
+def _blocked_chords(loop: npt.ArrayLike, forbidden: npt.ArrayLike | None):
     """Mask (k, k) of position pairs (i < j) joined by a forbidden edge."""
     k = len(loop)
     blocked = np.zeros((k, k), dtype=bool)
@@ -175,7 +175,12 @@ def _blocked_chords(loop, forbidden):
     return blocked
 
 
-def _triangulation_table(points, edge_normals, blocked, weight):
+def _triangulation_table(
+    points: npt.NDArray[np.float64],
+    edge_normals: npt.NDArray[np.float64] | None,
+    blocked: npt.NDArray[np.bool_],
+    weight: str,
+):
     """Dynamic-programming tables of :func:`triangulate_loop`.
 
     Parameters
@@ -287,7 +292,16 @@ def _triangulation_table(points, edge_normals, blocked, weight):
     return split, float(worst.table[0, k - 1]), float(area.table[0, k - 1])
 
 
-def _fold_into(candidate, cross, doubled, tiny, normal, known, gap, closing=None):
+def _fold_into(
+    candidate: npt.NDArray[np.float64],
+    cross: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]],
+    doubled: npt.NDArray[np.float64],
+    tiny: float,
+    normal: Sequence[_ChordTable],
+    known: _ChordTable,
+    gap: int,
+    closing: tuple[npt.NDArray[np.float64], float] | None = None,
+):
     """Raise ``candidate`` in place to each triangle's worst fold (1 - cos) with its two neighbours' triangles.
 
     ``cross`` are the components of the candidates' doubled-area normals, ``doubled`` their lengths;
@@ -316,15 +330,18 @@ class _ChordTable:
     the right one is read from the transpose, where it runs along a row.
     """
 
-    def __init__(self, k, fill):
+
+    def __init__(self, k: int, fill: float) -> None:
         self.table = np.full((k, k), fill, dtype=np.float64)
         self.transpose = np.full((k, k), fill, dtype=np.float64)
 
-    def put(self, i, j, values):
+
+    def put(self, i: int | npt.ArrayLike, j: int | npt.ArrayLike, values: float | npt.ArrayLike):
         self.table[i, j] = values
         self.transpose[j, i] = values
 
-    def bands(self, gap):
+
+    def bands(self, gap: int):
         k = len(self.table)
         row, col = self.table.strides
         shape = (k - gap, gap - 1)
@@ -334,13 +351,13 @@ class _ChordTable:
         return left, right
 
 
-def _window(values, rows, gap):
+def _window(values: np.ndarray, rows: int, gap: int):
     """View (rows, gap - 1) of a 1-d array: ``[i, t] = values[i + 1 + t]``."""
     step = values.strides[0]
     return np.lib.stride_tricks.as_strided(values[1:], (rows, gap - 1), (step, step), writeable=False)
 
 
-def _faces_from_splits(split):
+def _faces_from_splits(split: np.ndarray):
     """Faces (k - 2, 3) of loop positions from the apex table, top chord (0, k - 1) first."""
     k = len(split)
     faces, chords = [], [(0, k - 1)]
@@ -487,7 +504,7 @@ def refine_patch(
     return vertices, faces, scale
 
 
-def _edge_array(edges):
+def _edge_array(edges: npt.ArrayLike | None):
     """Edges as an (q, 2) int64 array, (0, 2) for None."""
     return np.zeros((0, 2), dtype=np.int64) if edges is None else np.asarray(edges, dtype=np.int64).reshape(-1, 2)
 
@@ -582,7 +599,7 @@ def relax_edges(
     return faces
 
 
-def _swaps(vertices, faces, fixed, n):
+def _swaps(vertices: npt.NDArray[np.float64], faces: npt.NDArray[np.int64], fixed: npt.NDArray[np.int64], n: int):
     """One sweep's independent set of edge swaps, or None: (f1, f2, a, b, c, d) arrays."""
     half = topology.directed_edges(faces)
     opposite = faces[:, [2, 0, 1]].ravel()
@@ -633,7 +650,7 @@ def _swaps(vertices, faces, fixed, n):
     return f1, f2, a[chosen], b[chosen], c[chosen], d[chosen]
 
 
-def _angle(a, apex, b):
+def _angle(a: npt.NDArray[np.float64], apex: npt.NDArray[np.float64], b: npt.NDArray[np.float64]):
     """Angle (t,) at ``apex`` between the directions to ``a`` and ``b``, rad."""
     u, v = a - apex, b - apex
     return np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
@@ -729,7 +746,7 @@ def fair_patch(
     return vertices
 
 
-def _coincident_groups(points, faces, relative=1e-6):
+def _coincident_groups(points: npt.NDArray[np.float64], faces: npt.NDArray[np.int64], relative: float = 1e-6):
     """Group label (v,) of each vertex, one per cluster of vertices closer than ``relative`` times the mean edge."""
     edges = topology.directed_edges(faces)
     mean_edge = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1).mean() if len(edges) else 0.0
@@ -740,7 +757,7 @@ def _coincident_groups(points, faces, relative=1e-6):
     return labels.astype(np.int64)
 
 
-def _two_rings(faces, n_vertices, free):
+def _two_rings(faces: npt.NDArray[np.int64], n_vertices: int, free: npt.ArrayLike):
     """Faces at the free vertices or their neighbours, and the vertices (sorted) they use."""
     near = np.zeros(n_vertices, dtype=bool)
     near[free] = True
@@ -797,7 +814,7 @@ def laplacian(points: npt.ArrayLike, faces: npt.ArrayLike, weights: str = "cotan
     return (sparse.diags(scale) @ (matrix - sparse.diags(total))).tocsr()
 
 
-def _half_cotangents(points, faces):
+def _half_cotangents(points: npt.NDArray[np.float64], faces: npt.NDArray[np.int64]):
     """Half the cotangent of the angle opposite each half-edge (3n,), in directed_edges order.
 
     An acute angle below 11.3 degrees counts as 11.3 degrees (cotangent at
@@ -946,7 +963,15 @@ def fill_holes(
     return all_points, out_faces, report
 
 
-def _refine_on_loop(vertices, loop, patch, scale, alpha, chords, first_new):
+def _refine_on_loop(
+    vertices: npt.NDArray[np.float64],
+    loop: npt.NDArray[np.int64],
+    patch: npt.NDArray[np.int64],
+    scale: npt.NDArray[np.float64],
+    alpha: float,
+    chords: npt.NDArray[np.int64],
+    first_new: int,
+):
     """:func:`refine_patch` on a loop's vertices alone; returns the patch (global indices) and its new points."""
     k = len(loop)
     local = np.full(int(max(patch.max(), chords.max(initial=-1))) + 1, -1, dtype=np.int64)
@@ -961,7 +986,13 @@ def face_areas(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> npt.NDArray[np.
     return triangles.area(np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)])
 
 
-def _require_fillable(vertices, loop, index, max_loop_vertices, path):
+def _require_fillable(
+    vertices: npt.ArrayLike,
+    loop: npt.NDArray[np.int64],
+    index: int,
+    max_loop_vertices: int,
+    path: os.PathLike | str | None,
+):
     """Raise the one-line UserError for a loop that is too short, too long or self-touching."""
     k = len(loop)
     if k < 3:
@@ -972,7 +1003,9 @@ def _require_fillable(vertices, loop, index, max_loop_vertices, path):
         raise _loop_error(path, vertices, loop, index, "touches itself (a vertex appears twice): repair the mesh first")
 
 
-def _loop_error(path, vertices, loop, index, what):
+def _loop_error(
+    path: os.PathLike | str | None, vertices: npt.ArrayLike, loop: npt.NDArray[np.int64], index: int, what: str
+):
     """UserError naming a loop by its index, length and first vertex's position."""
     where = ""
     if len(loop):

@@ -35,7 +35,7 @@ SPLIT_CHECK_FRACTION = 0.075
 SPLIT_VOXELS_PER_THICKNESS = 4
 
 
-def _integrals_in_model(integrals, about_mm, origin_mm, rotation):
+def _integrals_in_model(integrals: tuple, about_mm: npt.ArrayLike, origin_mm: npt.ArrayLike, rotation: npt.ArrayLike):
     """Volume integrals about a mesh point moved to the model frame: about its origin, in its axes (mm)."""
     volume, first, second = integrals
     R = np.asarray(rotation, dtype=float)
@@ -68,7 +68,8 @@ def core_integrals_at(meshes: dict, stage_cores: dict, voxels_per_thickness: flo
     """
     cache = {}
 
-    def core_integrals(bone, fraction):
+
+    def core_integrals(bone: str, fraction: float):
         if (bone, fraction) not in cache:
             vertices, faces = meshes[bone]
             about = vertices.mean(axis=0)
@@ -182,7 +183,7 @@ def complete_layer_splits(splits: dict, meshes: dict, frame_document: dict) -> d
     return complete
 
 
-def _coarse_core(vertices, faces, volume, fraction, about):
+def _coarse_core(vertices: npt.ArrayLike, faces: npt.ArrayLike, volume: float, fraction: float, about: npt.ArrayLike):
     """Core volume integrals on the :data:`SPLIT_VOXELS_PER_THICKNESS` grid (zero for an empty core)."""
     thickness = layers.cortical_thickness_mm(volume, fraction)
     core_v, core_f, _ = layers.core_mesh(vertices, faces, thickness, thickness / SPLIT_VOXELS_PER_THICKNESS)

@@ -136,7 +136,14 @@ def core_mesh(
     return _core_mesh(vertices_mm, faces, thickness_mm, voxel_mm)
 
 
-def _core_mesh(vertices_mm, faces, thickness_mm, voxel_mm=None, exact=True, surface=None):
+def _core_mesh(
+    vertices_mm: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    thickness_mm: float,
+    voxel_mm: float | None = None,
+    exact: bool = True,
+    surface: SurfaceDistance | None = None,
+):
     """:func:`core_mesh`, with the exact distances optional (``exact=False``: the comparison of
     ``benchmarks/bench_layers.py``) and a :class:`SurfaceDistance` of the mesh that may be given (``surface``)."""
     t = float(thickness_mm)
@@ -277,7 +284,7 @@ def shell_mesh(
 # --- the public edge -------------------------------------------------------------------
 
 
-def _number(value, option):
+def _number(value: object, option: str):
     """``value`` as a finite float, or a UserError naming ``option``."""
     try:
         number = float(value)
@@ -375,7 +382,7 @@ def layer_bone(
 _OVERLAP_RTOL = 1e-6
 
 
-def _require_disjoint_pieces(vertices_mm, faces, path=None):
+def _require_disjoint_pieces(vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, path: os.PathLike | str | None = None):
     """Refuse pieces that overlap, or nest wound the same way: the parity voxelizer would take the overlap for a void.
 
     Disjoint pieces and cavities (a piece inside another, wound the other way,

@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from collections.abc import Iterable
 
     import numpy.typing as npt
+    from collections.abc import Callable
 
 #: The status name of a mesh manifold3d accepts.
 ACCEPTED = "NoError"
@@ -41,13 +42,13 @@ class ManifoldRefused(ValueError):
         super().__init__(f"manifold3d refuses the {what}: {self.status}")
 
 
-def _status_name(error):
+def _status_name(error: object):
     """The ``manifold3d.Error`` name of a status, or of a 4.x ``ManifoldError``'s ``code``."""
     code = getattr(error, "code", error)
     return getattr(code, "name", None) or str(code).split(".")[-1].replace(" ", "")
 
 
-def _checked(build, what):
+def _checked(build: Callable[[], manifold3d.Manifold], what: str):
     """``build()``, a ``Manifold``, or :class:`ManifoldRefused` naming its status (3.x status or 4.x exception)."""
     try:
         solid = build()

@@ -61,7 +61,7 @@ def volume_integrals(
     return _integrals(vertices, faces, origin)[:3]
 
 
-def _integrals(vertices, faces, origin, with_area=False):
+def _integrals(vertices: npt.ArrayLike, faces: npt.ArrayLike, origin: npt.ArrayLike, with_area: bool = False):
     """:func:`volume_integrals` and, with ``with_area``, the surface area (else None) from one gather of the corners.
 
     The area is that of :func:`surface_area`, the same numbers: the corners
@@ -177,7 +177,14 @@ def mass_properties(
     return record_from_integrals((volume, first, second), origin, density_mg_mm3, vertices_mm, path=path)
 
 
-def _warn_opposite_components(vertices_mm, faces, origin, sign, path, refuse=False):
+def _warn_opposite_components(
+    vertices_mm: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    origin: npt.ArrayLike,
+    sign: float,
+    path: os.PathLike | str | None,
+    refuse: bool = False,
+):
     """Tell a cavity from a piece whose volume would be wrong, by the winding number.
 
     A piece inside an odd number of others (:func:`pipeline.mesh.winding.enclosing_components`) wound

@@ -53,6 +53,7 @@ if TYPE_CHECKING:
 
     import manifold3d
     import numpy.typing as npt
+    from collections.abc import Sequence
 
 #: Components below this fraction of the largest component's area are fragments (specimen.toml's default).
 MIN_FRAGMENT_FRACTION = DEFAULTS["repair"]["min_fragment_fraction"]
@@ -179,7 +180,9 @@ def find_fragments(
     return ~fragment[labels], records
 
 
-def _remove_fragments(vertices, faces, min_fragment_fraction, path):
+def _remove_fragments(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, min_fragment_fraction: float, path: os.PathLike | str | None
+):
     if not len(faces):
         raise UserError(path, "no faces left once the degenerate and duplicate ones are dropped: not a surface")
     keep, fragments = find_fragments(vertices, faces, min_fragment_fraction)
@@ -228,7 +231,9 @@ def split_nonmanifold_vertices(
 SPLIT_SEPARATION = 1e-3
 
 
-def _part_copies(vertices, new_vertex, new_faces):
+def _part_copies(
+    vertices: npt.NDArray[np.float64], new_vertex: npt.NDArray[np.int64], new_faces: npt.NDArray[np.int64]
+):
     """Positions of the new vertices, the copies of a split vertex moved apart.
 
     An STL file cannot hold two vertices at one position: read back, they
@@ -462,7 +467,9 @@ def repair(
     return vertices, faces, report
 
 
-def _require_sheet_free(vertices, loops, bone_area, path):
+def _require_sheet_free(
+    vertices: npt.ArrayLike, loops: Sequence[npt.ArrayLike], bone_area: float, path: os.PathLike | str | None
+):
     """Refuse a loop whose vector area alone exceeds :data:`MAX_PATCH_FRACTION` of the surface, before filling it.
 
     Any patch spanning a loop is at least as large as the loop's vector area
@@ -479,7 +486,7 @@ def _require_sheet_free(vertices, loops, bone_area, path):
                                   "not a bone with holes")
 
 
-def _require_interior(vertices, faces, path):
+def _require_interior(vertices: npt.ArrayLike, faces: npt.ArrayLike, path: os.PathLike | str | None):
     """Every component must enclose a volume; a filled open sheet does not."""
     n_components, labels = topology.face_components(faces, len(vertices))
     for k in range(n_components):
@@ -493,7 +500,7 @@ def _require_interior(vertices, faces, path):
                                   "non-manifold or open input that repair cannot resolve")
 
 
-def _require_manifold_edges(vertices, faces, path):
+def _require_manifold_edges(vertices: npt.ArrayLike, faces: npt.ArrayLike, path: os.PathLike | str | None):
     table = topology.EdgeTable(faces, len(vertices))
     bad = topology.nonmanifold_edges(faces, len(vertices), table)
     if len(bad):

@@ -71,6 +71,7 @@ if TYPE_CHECKING:
     import os
 
     import numpy.typing as npt
+    from collections.abc import Iterable
 
 #: What to do with a segment that holds several bones (here and in :mod:`pipeline.anatomy.fused`).
 REMEDY = "split it in 3D Slicer's Segment Editor ('Islands' or 'Scissors') into malleus, incus and stapes"
@@ -187,7 +188,7 @@ def read_volume(path: os.PathLike | str, default_units: str = "mm") -> LabelVolu
 LABEL_VOXELS_MAX = 2 ** 31
 
 
-def _require_voxels_within(sizes, path):
+def _require_voxels_within(sizes: Iterable[int], path: os.PathLike | str):
     """Refuse a header whose sizes multiply to more than :data:`LABEL_VOXELS_MAX` (exact integer product)."""
     total = 1
     for size in sizes:
@@ -265,7 +266,7 @@ def nrrd_index_to_lps(
     return affine
 
 
-def _canonical_space(space, path):
+def _canonical_space(space: str | None, path: os.PathLike | str):
     if space is None:
         raise UserError(path, "NRRD file has no 'space' field: the voxel grid's position in the patient is unknown")
     key = str(space).strip().lower()
@@ -276,7 +277,7 @@ def _canonical_space(space, path):
     return key
 
 
-def _nrrd_units(header, default_units, path):
+def _nrrd_units(header: dict, default_units: str, path: os.PathLike | str):
     stated = header.get("space units")
     if stated is None:
         return normalize_units(default_units, path)
@@ -382,13 +383,13 @@ def nifti_index_to_lps(affine_ras: npt.ArrayLike, path: os.PathLike | str | None
     return affine
 
 
-def _require_invertible(affine, path):
+def _require_invertible(affine: npt.NDArray[np.float64], path: os.PathLike | str):
     step = np.linalg.norm(affine[:3, :3], axis=0)
     if not (step > 0).all() or abs(np.linalg.det(affine[:3, :3] / step)) < 1e-6:
         raise UserError(path, "the voxel axes' directions are degenerate (zero spacing or parallel axes)")
 
 
-def _require_labels(layers, path):
+def _require_labels(layers: np.ndarray, path: os.PathLike | str):
     """The layers as integer labels (:func:`integer_labels`); a UserError naming ``path`` otherwise."""
     if min(layers.shape[1:]) < 1:
         raise UserError(path, "label map is empty (a zero-length axis)")
@@ -450,7 +451,7 @@ def integer_labels(values: npt.ArrayLike, tolerance: float = LABEL_ROUNDING_TOLE
     return rounded.astype(np.promote_types(np.min_scalar_type(int(low)), np.min_scalar_type(int(high))))
 
 
-def _one_line(error):
+def _one_line(error: BaseException):
     return " ".join(str(error).split()) or type(error).__name__
 
 
@@ -511,7 +512,7 @@ def resolve_labels(volume: LabelVolume, labels: dict, toml_path: os.PathLike | s
     return {bone: {k: c[k] for k in ("label", "layer", "segment")} for bone, c in ordered.items()}, labels_from, ignored
 
 
-def _from_table(volume, labels, toml_path):
+def _from_table(volume: LabelVolume, labels: dict, toml_path: os.PathLike | str):
     file = volume.path.name
     chosen, owner = {}, {}
     for bone, value in labels.items():
@@ -545,7 +546,7 @@ def _from_table(volume, labels, toml_path):
     return chosen
 
 
-def _from_names(volume):
+def _from_names(volume: LabelVolume):
     chosen, ignored = {}, []
     for segment in volume.segments:
         bone = segment["name"].casefold()
@@ -584,7 +585,7 @@ def names_several_bones(name: str) -> bool:
     return "ossic" in words or "chain" in words or sum(bone in words for bone in ("malleus", "incus", "stapes")) > 1
 
 
-def _present(volume, limit=12):
+def _present(volume: LabelVolume, limit: int = 12):
     values = np.unique(volume.layers)
     values = values[values != 0]
     text = ", ".join(str(int(v)) for v in values[:limit])

@@ -191,7 +191,7 @@ def detect_format(data: bytes, path: os.PathLike | str = "<bytes>") -> str:
     )
 
 
-def _text_prefix(data, size):
+def _text_prefix(data: bytes, size: int):
     """About the first ``size`` bytes of ``data`` as UTF-8 without a byte-order mark.
 
     A UTF-16 file (with its byte-order mark) is decoded; None if it does not
@@ -206,7 +206,7 @@ def _text_prefix(data, size):
     return data[start : start + size]
 
 
-def _as_utf8(data, path):
+def _as_utf8(data: bytes, path: os.PathLike | str):
     """The whole of ``data`` as UTF-8 text without a byte-order mark (UTF-16 decoded)."""
     if data.startswith(codecs.BOM_UTF8):
         return data[len(codecs.BOM_UTF8) :]
@@ -220,7 +220,7 @@ def _as_utf8(data, path):
     return data
 
 
-def _head(text):
+def _head(text: bytes):
     """The first non-blank line of ``text`` (at most ``_FIRST_LINE_BYTES``) and ``_HEAD_BYTES`` after it."""
     start = _LEADING_SPACE.match(text).end()
     first_break = text.find(b"\n", start, start + _FIRST_LINE_BYTES)
@@ -228,7 +228,7 @@ def _head(text):
     return text[start : end + _HEAD_BYTES]
 
 
-def _is_clean_text(chunk):
+def _is_clean_text(chunk: bytes):
     """True if ``chunk`` is UTF-8 (a character cut at its end allowed) without control characters."""
     if chunk.translate(None, _NOT_CONTROL_BYTES):
         return False
@@ -270,7 +270,7 @@ def parse_ascii(data: bytes, path: os.PathLike | str = "<bytes>") -> npt.NDArray
     return triangles if triangles is not None else parse_ascii_strict(text, path)
 
 
-def _parse_ascii_fast(data):
+def _parse_ascii_fast(data: bytes):
     """Triangles of a well-formed single-solid ASCII STL in C speed, or None.
 
     Two :meth:`bytes.translate` passes do the work. The first keeps only the
@@ -336,7 +336,7 @@ _FACET_ROWS = np.array(
 _CHUNK_ROWS = len(_FACET_ROWS) * 65536
 
 
-def _facet_corners(text):
+def _facet_corners(text: bytes):
     """Corners (n, 3, 3) of the facets of rows-translated ``text``, or None if it is not exactly facets.
 
     pandas reads the text in chunks of whole facets (much faster than one
@@ -409,7 +409,7 @@ def parse_ascii_strict(data: bytes | str, path: os.PathLike | str = "<bytes>") -
     return np.array(triangles, dtype=np.float64).reshape(-1, 3, 3)
 
 
-def _check_characters(data, path):
+def _check_characters(data: bytes, path: os.PathLike | str):
     """Refuse a control character or bytes that are not UTF-8, naming the line."""
     bad = data.translate(None, _NOT_CONTROL_BYTES)
     if bad:
@@ -426,12 +426,12 @@ def _check_characters(data, path):
             ) from None
 
 
-def _line_of(data, position):
+def _line_of(data: bytes, position: int):
     """1-based line number of the byte at ``position`` (lines as :meth:`bytes.splitlines` counts them)."""
     return len(data[: position + 1].splitlines())
 
 
-def _shown(word):
+def _shown(word: bytes):
     """A token for a message: its text in quotes."""
     return repr(word.decode("utf-8", errors="replace"))
 
@@ -439,15 +439,18 @@ def _shown(word):
 class _TokenStream:
     """Lower-case words (bytes, split at ASCII white space) with their line numbers."""
 
-    def __init__(self, data):
+
+    def __init__(self, data: bytes) -> None:
         self.lines = data.splitlines()
         self.line = 0
         self.words = []
 
-    def __iter__(self):
+
+    def __iter__(self) -> _TokenStream:
         return self
 
-    def __next__(self):
+
+    def __next__(self) -> tuple[bytes, int]:
         while not self.words:
             if self.line >= len(self.lines):
                 raise StopIteration
@@ -464,19 +467,21 @@ class _TokenStream:
         self.words.append(word)
         return word, line
 
-    def skip_name(self, line, until):
+
+    def skip_name(self, line: int, until: tuple[bytes, ...]):
         """Drop the rest of ``line`` (a solid's name) up to a keyword in ``until``."""
         while self.line == line and self.words and self.words[-1].lower() not in until:
             self.words.pop()
 
-    def next_or_end(self, path, wanted):
+
+    def next_or_end(self, path: os.PathLike | str, wanted: str):
         try:
             return next(self)
         except StopIteration:
             raise UserError(path, f"ASCII STL ends at line {self.line} where {wanted} was expected") from None
 
 
-def _expect(tokens, keyword, path, after=None):
+def _expect(tokens: _TokenStream, keyword: str, path: os.PathLike | str, after: tuple[str, int] | None = None):
     """Consume ``keyword``; ``after`` = (word, line) it must follow. Returns its line."""
     word, line = tokens.next_or_end(path, repr(keyword))
     if word != keyword.encode():
@@ -488,11 +493,11 @@ def _expect(tokens, keyword, path, after=None):
     return line
 
 
-def _is_number(word):
+def _is_number(word: bytes):
     return _NUMBER.fullmatch(word) is not None or _NON_FINITE.fullmatch(word) is not None
 
 
-def _numbers(tokens, keyword, line, path):
+def _numbers(tokens: _TokenStream, keyword: str, line: int, path: os.PathLike | str):
     """The three numbers after ``keyword`` (read at ``line``); a fourth is an error."""
     values = []
     for _ in range(3):

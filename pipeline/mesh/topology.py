@@ -296,7 +296,8 @@ def corner_fans(faces: npt.ArrayLike, n_vertices: int, manifold_edges_only: bool
         first, second = first[keep], second[keep]
 
     # Half-edge 3f + k runs from corner 3f + k to corner 3f + (k + 1) % 3.
-    def ends(half):
+
+    def ends(half: npt.NDArray[np.int64]):
         return half, 3 * (half // 3) + (half % 3 + 1) % 3
 
     start1, end1 = ends(first)

@@ -163,7 +163,7 @@ def voxelize(
     return occupancy, origin
 
 
-def _triangle_chunks(tri):
+def _triangle_chunks(tri: npt.NDArray[np.float64]):
     """Split (n, 3, 3) triangles into runs that test about _CHUNK_PAIRS columns each."""
     pairs = np.cumsum(_column_box_sizes(tri).prod(axis=1))
     chunk = np.maximum(pairs - 1, 0) // _CHUNK_PAIRS
@@ -172,14 +172,14 @@ def _triangle_chunks(tri):
         yield tri[start:stop]
 
 
-def _column_box_sizes(tri):
+def _column_box_sizes(tri: npt.NDArray[np.float64]):
     """(n, 2) numbers of columns (x, y) that the xy bounding box of each triangle covers."""
     low = np.ceil(tri[:, :, :2].min(axis=1))
     high = np.floor(tri[:, :, :2].max(axis=1))
     return np.maximum(high - low + 1, 0).astype(np.int64)
 
 
-def _column_crossings(tri, ny):
+def _column_crossings(tri: npt.NDArray[np.float64], ny: int):
     """Columns that cross each triangle and the z of the crossing.
 
     Parameters
@@ -216,7 +216,7 @@ def _column_crossings(tri, ny):
     return i[inside] * ny + j[inside], height
 
 
-def _edge_sign(a, b, p):
+def _edge_sign(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], p: npt.NDArray[np.float64]):
     """Signed doubled area of (p, a, b) and its sign with a consistent tie rule.
 
     Parameters
@@ -316,20 +316,20 @@ def make_well_composed(occupancy: npt.ArrayLike) -> tuple[npt.NDArray[np.bool_],
 _SWEEP_REACH = 12
 
 
-def _changed_box(before, after):
+def _changed_box(before: npt.NDArray[np.bool_], after: npt.NDArray[np.bool_]):
     """Inclusive (low, high) index corners of the voxels that differ between two equal-shaped masks."""
     differ = before != after
     spans = [np.flatnonzero(differ.any(axis=tuple(k for k in range(3) if k != axis))) for axis in range(3)]
     return [span[0] for span in spans], [span[-1] for span in spans]
 
 
-def _corner_view(mask, offset):
+def _corner_view(mask: npt.NDArray[np.bool_], offset: tuple[int, int, int]):
     """The view of ``mask`` shifted by ``offset`` (3 of 0/1) over all 2x2x2 block origins."""
     n = mask.shape
     return mask[tuple(slice(o, n[k] - 1 + o) for k, o in enumerate(offset))]
 
 
-def _square_view(mask, axes, offset):
+def _square_view(mask: npt.NDArray[np.bool_], axes: tuple[int, int], offset: tuple[int, int]):
     """The view of ``mask`` shifted by ``offset`` (2 of 0/1) along ``axes`` over all 2x2 square origins."""
     index = [slice(None)] * 3
     for axis, o in zip(axes, offset):
@@ -337,7 +337,7 @@ def _square_view(mask, axes, offset):
     return mask[tuple(index)]
 
 
-def _fill_edge_contacts(mask, axes):
+def _fill_edge_contacts(mask: npt.NDArray[np.bool_], axes: tuple[int, int]):
     """Set a voxel in every 2x2 square (in the plane of ``axes``) that is set on one diagonal only.
 
     Returns True if a voxel was set.
@@ -359,7 +359,7 @@ def _fill_edge_contacts(mask, axes):
 _CORNERS = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)]
 
 
-def _fill_corner_contacts(mask):
+def _fill_corner_contacts(mask: npt.NDArray[np.bool_]):
     """Set a voxel in every 2x2x2 block whose only set (or only unset) voxels are two opposite corners."""
     count = _corner_counts(mask)
     changed = False
@@ -378,7 +378,7 @@ def _fill_corner_contacts(mask):
     return changed
 
 
-def _corner_counts(mask):
+def _corner_counts(mask: npt.NDArray[np.bool_]):
     """Set voxels of every 2x2x2 block (int8), as separable pair sums: 3 additions instead of 7 and 8 casts."""
     count = mask.astype(np.int8)
     count = count[1:] + count[:-1]

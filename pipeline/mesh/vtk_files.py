@@ -56,6 +56,8 @@ if TYPE_CHECKING:
     import os
 
     import numpy.typing as npt
+    from typing import Any
+    from collections.abc import Iterable
 
 #: Negating x and y takes RAS to LPS (and back).
 LPS_FROM_RAS = np.array([-1.0, -1.0, 1.0])
@@ -184,7 +186,7 @@ def strip_triangles(offsets: npt.ArrayLike, connectivity: npt.ArrayLike) -> npt.
     return np.stack([connectivity[a], connectivity[b], connectivity[first + 2]], axis=1)
 
 
-def _read_polydata(data, kind, path):
+def _read_polydata(data: bytes, kind: str, path: os.PathLike | str):
     """(vtkPolyData, title line or None) of a file's bytes; VTK's complaints become one UserError."""
     from vtkmodules.vtkCommonCore import VTK_STRING, vtkLogger, vtkOutputWindow, vtkStringOutputWindow
     from vtkmodules.util.misc import calldata_type
@@ -192,7 +194,8 @@ def _read_polydata(data, kind, path):
     messages = []
 
     @calldata_type(VTK_STRING)
-    def collect(_caller, _event, text):
+
+    def collect(_caller: object, _event: object, text: str):
         messages.append(text)
 
     window, verbosity = vtkOutputWindow.GetInstance(), vtkLogger.GetCurrentVerbosityCutoff()
@@ -239,7 +242,7 @@ _XML_COUNTS = re.compile(rb'NumberOf(Points|Polys|Strips|Verts|Lines)\s*=\s*"\s*
 _LEGACY_COUNTS = re.compile(rb"^\s*(POINTS|POLYGONS|TRIANGLE_STRIPS|VERTICES|LINES|CELLS)\s+(\d+)", re.MULTILINE)
 
 
-def _check_counts(data, kind, path):
+def _check_counts(data: bytes, kind: str, path: os.PathLike | str):
     """Refuse a file whose header declares more points or cells than :data:`ELEMENTS_MAX`, before VTK reads it."""
     pattern = _XML_COUNTS if kind == "vtp" else _LEGACY_COUNTS
     for name, count in pattern.findall(data if kind == "vtp" else data[:1 << 20]):
@@ -248,7 +251,7 @@ def _check_counts(data, kind, path):
                                   f"{ELEMENTS_MAX:,} a mesh file may hold (docs/errors.md, Limits)")
 
 
-def _check_xml_type(data, path):
+def _check_xml_type(data: bytes, path: os.PathLike | str):
     """Refuse a .vtp that is legacy VTK, or VTK XML of another type than PolyData (from its first kB)."""
     head = data[:1024]
     if head.lstrip().lower().startswith(b"# vtk datafile"):
@@ -258,7 +261,7 @@ def _check_xml_type(data, path):
         raise UserError(path, f"holds VTK XML {declared.group(1).decode('ascii')}, not PolyData (a surface mesh)")
 
 
-def _refuse_other_type(reader, data, path):
+def _refuse_other_type(reader: Any, data: bytes, path: os.PathLike | str):
     """Raise the UserError for a legacy file that is not polydata (another dataset, or no VTK file)."""
     head = data[:1024].lstrip()
     if head.startswith((b"<?xml", b"<VTKFile")):
@@ -273,7 +276,7 @@ def _refuse_other_type(reader, data, path):
                           "(or the file ends before it)")
 
 
-def _arrays(polydata):
+def _arrays(polydata: Any):
     """(points (m, 3) float64, (offsets, connectivity) of the polygons, of the strips)."""
     from vtkmodules.util.numpy_support import vtk_to_numpy
 
@@ -284,14 +287,15 @@ def _arrays(polydata):
         points = (np.zeros((0, 3)) if points is None
                   else vtk_to_numpy(points.GetData()).astype(np.float64).reshape(-1, 3))
 
-    def cells(array):
+
+    def cells(array: Any):
         return (vtk_to_numpy(array.GetOffsetsArray()).astype(np.int64),
                 vtk_to_numpy(array.GetConnectivityArray()).astype(np.int64))
 
     return points, cells(polydata.GetPolys()), cells(polydata.GetStrips())
 
 
-def _field_space(polydata):
+def _field_space(polydata: Any):
     """``"SPACE=<value>"`` of a .vtp's ``SPACE`` field-data string, or None."""
     field = polydata.GetFieldData()
     array = field.GetAbstractArray("SPACE") if field is not None else None
@@ -300,7 +304,7 @@ def _field_space(polydata):
     return f"SPACE={array.GetValue(0)}"
 
 
-def _first_message(texts):
+def _first_message(texts: Iterable[str]):
     """The first of VTK's messages as one short line, without its source file and object address.
 
     The pipeline executive's "returned failure for request" (with a dump of
