@@ -13,6 +13,10 @@ Bone files are found case-insensitively by name and suffix: ``Malleus.STL``,
 ``[bones]`` table in specimen.toml names them otherwise.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import ast
 import re
 import sys
@@ -21,8 +25,11 @@ from pathlib import Path
 
 from .errors import UserError
 
+if TYPE_CHECKING:
+    import os
 
-def not_a_file_phrase(path):
+
+def not_a_file_phrase(path: os.PathLike | str) -> str:
     """Why ``path`` is no file to read, as a phrase: "does not exist" or "is not a regular file (...)"."""
     import os
 
@@ -45,7 +52,7 @@ SAFE_COMPONENT = re.compile(r"[A-Za-z0-9_+-][A-Za-z0-9._+-]*")
 GENERATORS = ("sample-ct",)
 
 
-def plain_name(value, what, toml_path=None):
+def plain_name(value: object, what: str, toml_path: os.PathLike | str | None = None) -> str:
     """``value`` if it is one :data:`SAFE_COMPONENT` (a specimen folder's or a file's name), else a UserError."""
     if not isinstance(value, str) or not SAFE_COMPONENT.fullmatch(value):
         raise UserError(toml_path, f"{what} must be a plain name (letters, digits and . _ + -, not starting with a "
@@ -53,7 +60,9 @@ def plain_name(value, what, toml_path=None):
     return value
 
 
-def plain_relative_path(value, what, toml_path=None, sibling=False):
+def plain_relative_path(
+    value: object, what: str, toml_path: os.PathLike | str | None = None, sibling: bool = False
+) -> str:
     """``value`` as a plain relative path inside the specimen folder, or a UserError naming ``what``.
 
     Components separated by ``/``, each a :data:`SAFE_COMPONENT`: no ``..``,
@@ -73,13 +82,13 @@ def plain_relative_path(value, what, toml_path=None, sibling=False):
     return value
 
 
-def _shown(value):
+def _shown(value: object):
     """A value for an error message, shortened (the message is one line)."""
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."
 
 
-def validated_paths(settings, toml_path=None):
+def validated_paths(settings: dict, toml_path: os.PathLike | str | None = None) -> None:
     """Every string of specimen.toml that names a file, a folder or a command, checked: the one rule for make
     and the stages (:func:`plain_relative_path`, :func:`plain_name`). Raises UserError on the first bad one."""
     if isinstance(settings.get("segmentation"), str) and settings["segmentation"]:
@@ -107,13 +116,15 @@ def validated_paths(settings, toml_path=None):
         plain_relative_path(generate.get("output", "generated"), "[generate] output", toml_path)
 
 
-def mesh_suffix(path):
+def mesh_suffix(path: os.PathLike | str) -> str | None:
     """The mesh suffix of a file name (lower case), or None."""
     suffix = Path(path).suffix.lower()
     return suffix if suffix in MESH_SUFFIXES else None
 
 
-def bone_files(root, named=None, toml_path=None):
+def bone_files(
+    root: os.PathLike | str, named: dict[str, str] | None = None, toml_path: os.PathLike | str | None = None
+) -> dict[str, Path]:
     """Bone name -> mesh file of a specimen folder.
 
     Parameters
@@ -156,7 +167,7 @@ def bone_files(root, named=None, toml_path=None):
     return {bone: found[bone] for bone in BONE_NAMES if bone in found}
 
 
-def missing_bones_message(root):
+def missing_bones_message(root: os.PathLike | str) -> str:
     """The one line for a folder without bone meshes: the expected names and the [bones] option."""
     root = Path(root)
     present = sorted(p.name for p in root.iterdir() if p.is_file()) if root.is_dir() else []
@@ -166,7 +177,7 @@ def missing_bones_message(root):
             f"or give a label map as segmentation = FILE; the folder holds: {', '.join(present) or 'nothing'}")
 
 
-def read_settings(toml_path):
+def read_settings(toml_path: os.PathLike | str) -> dict:
     """The raw specimen.toml (no defaults, no checks: for make); {} when it does not parse."""
     try:
         return tomllib.loads(Path(toml_path).read_text(encoding="utf-8"))
@@ -174,7 +185,7 @@ def read_settings(toml_path):
         return {}
 
 
-def describe(root):
+def describe(root: os.PathLike | str) -> dict:
     """What make needs to know of one specimen folder.
 
     Returns
@@ -240,7 +251,7 @@ MODULE_DATA = {"pipeline.core.seed": ("core/seed_tables/*",),
 STAGE_COMMANDS = ("sample_ct", "ingest", "decimate", "repair", "layers", "inertia", "model", "uq", "check", "export")
 
 
-def _module_file(dotted):
+def _module_file(dotted: str):
     """The file of a module of the package (``pipeline.mesh.stl`` -> pipeline/mesh/stl.py), or None."""
     parts = dotted.split(".")
     if parts[0] != "pipeline":
@@ -252,7 +263,7 @@ def _module_file(dotted):
     return None
 
 
-def imported_modules(dotted, lazy=True):
+def imported_modules(dotted: str, lazy: bool = True) -> set[str]:
     """The package's modules that module ``dotted`` imports (with ``lazy``, also inside functions).
 
     Parameters
@@ -283,7 +294,7 @@ def imported_modules(dotted, lazy=True):
 _DISPATCHERS = ("pipeline.cli", "pipeline.__main__", "pipeline.cohort")
 
 
-def code_files(command):
+def code_files(command: str) -> list[str]:
     """Every file of the package that ``python -m pipeline COMMAND`` can read, sorted, relative to the project.
 
     The command line's own imports, then the stage module and everything it
@@ -309,7 +320,7 @@ def code_files(command):
     return sorted(_relative(p) for p in paths)
 
 
-def _relative(full):
+def _relative(full: Path):
     """A project file as make sees it: relative to the working folder when the project is in it."""
     try:
         return full.relative_to(Path.cwd()).as_posix()
@@ -317,7 +328,7 @@ def _relative(full):
         return full.as_posix()
 
 
-def makefile_fragment(raw_dir="raw_ct"):
+def makefile_fragment(raw_dir: os.PathLike | str = "raw_ct") -> str:
     """The makefile fragment for every specimen folder under ``raw_dir`` (see the module docstring)."""
     # describe() refuses a folder name or a specimen.toml string that is no plain path (UserError): then no
     # fragment is written at all, and make stops with the one line (nothing of it is ever make code).
@@ -351,7 +362,7 @@ def makefile_fragment(raw_dir="raw_ct"):
     return "\n".join(lines) + "\n"
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """Print the fragment; a refused specimen: its one line on stderr, exit status 2, nothing on stdout."""
     argv = sys.argv[1:] if argv is None else argv
     try:
