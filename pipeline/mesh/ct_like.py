@@ -26,6 +26,10 @@ for every bone of a specimen is :mod:`pipeline.stages.sample_ct`.
 Units are mm throughout; ``h`` is the voxel edge.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
@@ -33,18 +37,24 @@ from scipy.spatial import cKDTree
 from . import massprops, topology, triangles, winding
 from .voxels import GRID_OFFSET, make_well_composed, surface_from_voxels, voxelize
 
+if TYPE_CHECKING:
+    import numpy.typing as npt
+    from collections.abc import Callable, Iterable
+
 
 # --- mesh helpers -------------------------------------------------------------------
 
 
-def face_geometry(vertices, faces):
+def face_geometry(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Centroids (n, 3), unit normals (n, 3) and areas (n,) of the faces."""
     tri = np.asarray(vertices, dtype=np.float64)[faces]
     crosses = triangles.cross(tri)
     return triangles.centroid(tri), triangles.normals(crosses=crosses), triangles.area(crosses=crosses)
 
 
-def long_axis(vertices, faces):
+def long_axis(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> dict:
     """Long axis of a bone and which end of it is the thinner.
 
     The axis is the first principal direction of the surface (face centroids
@@ -85,7 +95,9 @@ def long_axis(vertices, faces):
 # --- 1-3. the bone's surface --------------------------------------------------------
 
 
-def bone_surface(vertices_mm, faces, voxel_mm):
+def bone_surface(
+    vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, voxel_mm: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], dict]:
     """Voxelize a closed bone and surface it by marching cubes.
 
     Returns
@@ -122,7 +134,8 @@ def bone_surface(vertices_mm, faces, voxel_mm):
 class _Surface:
     """Per-face geometry and adjacency of a mesh, shared by the hole and fragment searches."""
 
-    def __init__(self, vertices, faces):
+
+    def __init__(self, vertices: npt.ArrayLike, faces: npt.ArrayLike) -> None:
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
         self.centroids, self.normals, self.areas = face_geometry(self.vertices, self.faces)
@@ -137,20 +150,31 @@ class _Surface:
             self._adjacency = topology.face_adjacency(self.faces, len(self.vertices))
         return self._adjacency
 
-    def near(self, center, radius):
+
+    def near(self, center: npt.ArrayLike, radius: float):
         """Sorted indices of the faces whose centroids lie within ``radius`` of ``center``."""
         return np.sort(np.asarray(self.tree.query_ball_point(center, radius), dtype=np.int64))
 
-    def mean_normal(self, center, radius):
+
+    def mean_normal(self, center: npt.ArrayLike, radius: float):
         """Unit area-weighted mean normal of the faces near ``center``."""
         near = self.near(center, radius)
         total = self.areas[near] @ self.normals[near]
         return total / np.linalg.norm(total)
 
 
-def punch_holes(vertices, faces, rng, n_round=7, round_diameter_mm=(0.05, 0.3),
-                ragged_diameter_mm=(0.3, 0.5), region=(0.75, 0.95), ragged_amplitude=0.3,
-                gap_edges=5.0, max_tries=400):
+def punch_holes(
+    vertices: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    rng: np.random.Generator,
+    n_round: int = 7,
+    round_diameter_mm: tuple[float, float] = (0.05, 0.3),
+    ragged_diameter_mm: tuple[float, float] = (0.3, 0.5),
+    region: tuple[float, float] = (0.75, 0.95),
+    ragged_amplitude: float = 0.3,
+    gap_edges: float = 5.0,
+    max_tries: int = 400,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], list[dict]]:
     """Punch round holes and one ragged hole into the distal manubrium of a malleus.
 
     A hole is a connected patch of faces removed around a centre face: the
@@ -257,13 +281,13 @@ def punch_holes(vertices, faces, rng, n_round=7, round_diameter_mm=(0.05, 0.3),
     return surface.vertices, surface.faces[~removed], holes
 
 
-def _distance_to(points, queries):
+def _distance_to(points: npt.ArrayLike, queries: npt.ArrayLike):
     """Distance (k,) from each query point to the nearest of ``points``."""
     distance, _ = cKDTree(points).query(queries)
     return distance
 
 
-def _ragged_outline(rng, harmonics=range(2, 7), samples=720):
+def _ragged_outline(rng: np.random.Generator, harmonics: Iterable[int] = range(2, 7), samples: int = 720):
     """A random smooth periodic function g of the angle, scaled to max |g| = 1.
 
     Harmonic k has normal random coefficients divided by k (a smooth
@@ -280,7 +304,8 @@ def _ragged_outline(rng, harmonics=range(2, 7), samples=720):
     k = np.asarray(list(harmonics), dtype=np.float64)
     cos_part, sin_part = rng.normal(size=(2, len(k))) / k
 
-    def raw(theta):
+
+    def raw(theta: npt.ArrayLike):
         angle = np.multiply.outer(np.asarray(theta, dtype=np.float64), k)
         return np.cos(angle) @ cos_part + np.sin(angle) @ sin_part
 
@@ -289,7 +314,12 @@ def _ragged_outline(rng, harmonics=range(2, 7), samples=720):
     return (lambda theta: raw(theta) / scale), grid / scale
 
 
-def _carve(surface, center_face, reach, radius_at=None):
+def _carve(
+    surface: _Surface,
+    center_face: int,
+    reach: float,
+    radius_at: Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64]] | None = None,
+):
     """The faces of one hole around ``center_face``, completed to a disk, or None.
 
     Parameters
@@ -360,8 +390,17 @@ def _carve(surface, center_face, reach, radius_at=None):
 # --- 5. fragments -------------------------------------------------------------------
 
 
-def add_fragments(vertices, faces, rng, voxel_mm, n=4, origin_mm=None, gap_mm=(0.1, 0.3),
-                  voxels=(3, 10), max_tries=200):
+def add_fragments(
+    vertices: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    rng: np.random.Generator,
+    voxel_mm: float,
+    n: int = 4,
+    origin_mm: npt.ArrayLike | None = None,
+    gap_mm: tuple[float, float] = (0.1, 0.3),
+    voxels: tuple[int, int] = (3, 10),
+    max_tries: int = 200,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], list[dict]]:
     """Append a few small detached voxel blobs near a bone, as CT noise.
 
     Each fragment is a face-connected blob of a few voxels on the bone's
@@ -460,7 +499,7 @@ def add_fragments(vertices, faces, rng, voxel_mm, n=4, origin_mm=None, gap_mm=(0
     return np.concatenate(all_vertices), np.concatenate(all_faces), fragments
 
 
-def _grow_blob(rng, size):
+def _grow_blob(rng: np.random.Generator, size: int):
     """A face-connected set of ``size`` voxels grown at random from one, as a tight bool box."""
     steps = np.concatenate([np.eye(3, dtype=np.int64), -np.eye(3, dtype=np.int64)])
     cells = [np.zeros(3, dtype=np.int64)]

@@ -23,6 +23,10 @@ in and out) and faces as an (n, 3) integer array, and are pure: inputs are
 not modified.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy import sparse, spatial
 from scipy.sparse import csgraph
@@ -31,6 +35,12 @@ from scipy.sparse import linalg as sparse_linalg
 from . import topology, triangles
 from ..core.errors import UserError
 from .stl import face_normals
+
+if TYPE_CHECKING:
+    import os
+    from collections.abc import Sequence
+
+    import numpy.typing as npt
 
 ALPHA = np.sqrt(2.0)
 """Liepa's density factor: a triangle is split when its centroid lies farther
@@ -65,7 +75,13 @@ than one of this length (a small mesh of large loops once ran past 60 s)."""
 # --- minimum-weight triangulation -------------------------------------------------
 
 
-def triangulate_loop(vertices, loop, edge_normals=None, forbidden=None, weight="dihedral"):
+def triangulate_loop(
+    vertices: npt.ArrayLike,
+    loop: npt.ArrayLike,
+    edge_normals: npt.ArrayLike | None = None,
+    forbidden: npt.ArrayLike | None = None,
+    weight: str = "dihedral",
+) -> npt.NDArray[np.int64]:
     """Minimum-weight triangulation of a closed boundary loop.
 
     Dynamic programming over the sub-chains ``loop[i..j]``: the best
@@ -141,7 +157,7 @@ def triangulate_loop(vertices, loop, edge_normals=None, forbidden=None, weight="
     return loop[_faces_from_splits(split)]
 
 
-def _blocked_chords(loop, forbidden):
+def _blocked_chords(loop: npt.ArrayLike, forbidden: npt.ArrayLike | None):
     """Mask (k, k) of position pairs (i < j) joined by a forbidden edge."""
     k = len(loop)
     blocked = np.zeros((k, k), dtype=bool)
@@ -159,7 +175,12 @@ def _blocked_chords(loop, forbidden):
     return blocked
 
 
-def _triangulation_table(points, edge_normals, blocked, weight):
+def _triangulation_table(
+    points: npt.NDArray[np.float64],
+    edge_normals: npt.NDArray[np.float64] | None,
+    blocked: npt.NDArray[np.bool_],
+    weight: str,
+):
     """Dynamic-programming tables of :func:`triangulate_loop`.
 
     Parameters
@@ -271,7 +292,16 @@ def _triangulation_table(points, edge_normals, blocked, weight):
     return split, float(worst.table[0, k - 1]), float(area.table[0, k - 1])
 
 
-def _fold_into(candidate, cross, doubled, tiny, normal, known, gap, closing=None):
+def _fold_into(
+    candidate: npt.NDArray[np.float64],
+    cross: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]],
+    doubled: npt.NDArray[np.float64],
+    tiny: float,
+    normal: Sequence[_ChordTable],
+    known: _ChordTable,
+    gap: int,
+    closing: tuple[npt.NDArray[np.float64], float] | None = None,
+):
     """Raise ``candidate`` in place to each triangle's worst fold (1 - cos) with its two neighbours' triangles.
 
     ``cross`` are the components of the candidates' doubled-area normals, ``doubled`` their lengths;
@@ -300,15 +330,18 @@ class _ChordTable:
     the right one is read from the transpose, where it runs along a row.
     """
 
-    def __init__(self, k, fill):
+
+    def __init__(self, k: int, fill: float) -> None:
         self.table = np.full((k, k), fill, dtype=np.float64)
         self.transpose = np.full((k, k), fill, dtype=np.float64)
 
-    def put(self, i, j, values):
+
+    def put(self, i: int | npt.ArrayLike, j: int | npt.ArrayLike, values: float | npt.ArrayLike):
         self.table[i, j] = values
         self.transpose[j, i] = values
 
-    def bands(self, gap):
+
+    def bands(self, gap: int):
         k = len(self.table)
         row, col = self.table.strides
         shape = (k - gap, gap - 1)
@@ -318,13 +351,13 @@ class _ChordTable:
         return left, right
 
 
-def _window(values, rows, gap):
+def _window(values: np.ndarray, rows: int, gap: int):
     """View (rows, gap - 1) of a 1-d array: ``[i, t] = values[i + 1 + t]``."""
     step = values.strides[0]
     return np.lib.stride_tricks.as_strided(values[1:], (rows, gap - 1), (step, step), writeable=False)
 
 
-def _faces_from_splits(split):
+def _faces_from_splits(split: np.ndarray):
     """Faces (k - 2, 3) of loop positions from the apex table, top chord (0, k - 1) first."""
     k = len(split)
     faces, chords = [], [(0, k - 1)]
@@ -342,14 +375,16 @@ def _faces_from_splits(split):
 # --- mesh look-ups ---------------------------------------------------------------
 
 
-def unique_edges(faces, n_vertices):
+def unique_edges(faces: npt.ArrayLike, n_vertices: int) -> npt.NDArray[np.int64]:
     """Undirected edges (e, 2) of a mesh, each once, lower index first."""
     half = topology.directed_edges(faces)
     keys = np.unique(topology.edge_keys(half, n_vertices))
     return np.stack([keys // n_vertices, keys % n_vertices], axis=1)
 
 
-def vertex_scale(vertices, faces, edges=None):
+def vertex_scale(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, edges: npt.ArrayLike | None = None
+) -> npt.NDArray[np.float64]:
     """Liepa's scale attribute: mean length of the edges at each vertex (m,), 0 if unused.
 
     ``edges``, the mesh's :func:`unique_edges` if already at hand.
@@ -362,7 +397,9 @@ def vertex_scale(vertices, faces, edges=None):
     return np.divide(total, count, out=np.zeros(len(vertices)), where=count > 0)
 
 
-def loop_edge_faces(faces, n_vertices, loops):
+def loop_edge_faces(
+    faces: npt.ArrayLike, n_vertices: int, loops: Sequence[npt.ArrayLike]
+) -> list[npt.NDArray[np.int64]]:
     """The face using each loop edge ``loop[i] -> loop[i + 1]`` as a half-edge.
 
     Parameters
@@ -392,7 +429,7 @@ def loop_edge_faces(faces, n_vertices, loops):
     return result
 
 
-def chords_among(edges, loop, n_vertices):
+def chords_among(edges: npt.ArrayLike, loop: npt.ArrayLike, n_vertices: int) -> npt.NDArray[np.int64]:
     """Edges (q, 2) with both ends on ``loop`` that are not loop edges: chords a patch must avoid."""
     loop = np.asarray(loop, dtype=np.int64)
     on_loop = np.zeros(n_vertices, dtype=bool)
@@ -406,7 +443,14 @@ def chords_among(edges, loop, n_vertices):
 # --- refinement ----------------------------------------------------------------------
 
 
-def refine_patch(vertices, patch_faces, scale, alpha=ALPHA, fixed_edges=None, max_rounds=30):
+def refine_patch(
+    vertices: npt.ArrayLike,
+    patch_faces: npt.ArrayLike,
+    scale: npt.ArrayLike,
+    alpha: float = ALPHA,
+    fixed_edges: npt.ArrayLike | None = None,
+    max_rounds: int = 30,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
     """Liepa's refinement: split coarse patch triangles and relax edges until stable.
 
     A patch triangle (a, b, c) with centroid x and ``s_x = mean(s_a, s_b,
@@ -460,12 +504,14 @@ def refine_patch(vertices, patch_faces, scale, alpha=ALPHA, fixed_edges=None, ma
     return vertices, faces, scale
 
 
-def _edge_array(edges):
+def _edge_array(edges: npt.ArrayLike | None):
     """Edges as an (q, 2) int64 array, (0, 2) for None."""
     return np.zeros((0, 2), dtype=np.int64) if edges is None else np.asarray(edges, dtype=np.int64).reshape(-1, 2)
 
 
-def coarse_faces(vertices, faces, scale, alpha=ALPHA):
+def coarse_faces(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, scale: npt.ArrayLike, alpha: float = ALPHA
+) -> npt.NDArray[np.bool_]:
     """Mask (p,) of Liepa's split test: the centroid is far, relative to the scales, from every corner.
 
     A sliver (see :func:`sliver_faces`; on a zero-length loop edge) is never
@@ -480,7 +526,7 @@ def coarse_faces(vertices, faces, scale, alpha=ALPHA):
     return far & ~sliver_faces(vertices, faces)
 
 
-def sliver_faces(vertices, faces, sine=1e-8):
+def sliver_faces(vertices: npt.ArrayLike, faces: npt.ArrayLike, sine: float = 1e-8) -> npt.NDArray[np.bool_]:
     """Mask (n,) of faces with an angle whose sine is at most ``sine`` (zero-area faces included).
 
     Their angles are rounding noise, so neither a Delaunay test nor a
@@ -496,7 +542,7 @@ def sliver_faces(vertices, faces, sine=1e-8):
     return ~(doubled > sine * longer)
 
 
-def split_faces(faces, mask, centres):
+def split_faces(faces: npt.ArrayLike, mask: npt.ArrayLike, centres: npt.ArrayLike) -> npt.NDArray[np.int64]:
     """Replace each masked face (a, b, c) by (a, b, x), (b, c, x), (c, a, x), x its entry of ``centres``."""
     chosen = faces[mask]
     x = np.asarray(centres, dtype=np.int64)
@@ -507,7 +553,9 @@ def split_faces(faces, mask, centres):
     return np.concatenate([faces[~mask], fans])
 
 
-def relax_edges(vertices, faces, fixed_edges=None, max_sweeps=100):
+def relax_edges(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, fixed_edges: npt.ArrayLike | None = None, max_sweeps: int = 100
+) -> npt.NDArray[np.int64]:
     """Swap interior edges of a patch until no opposite vertex lies inside a circumsphere.
 
     The edge (a, b) of the triangles (a, b, c) and (b, a, d) is swapped for
@@ -551,7 +599,7 @@ def relax_edges(vertices, faces, fixed_edges=None, max_sweeps=100):
     return faces
 
 
-def _swaps(vertices, faces, fixed, n):
+def _swaps(vertices: npt.NDArray[np.float64], faces: npt.NDArray[np.int64], fixed: npt.NDArray[np.int64], n: int):
     """One sweep's independent set of edge swaps, or None: (f1, f2, a, b, c, d) arrays."""
     half = topology.directed_edges(faces)
     opposite = faces[:, [2, 0, 1]].ravel()
@@ -602,13 +650,15 @@ def _swaps(vertices, faces, fixed, n):
     return f1, f2, a[chosen], b[chosen], c[chosen], d[chosen]
 
 
-def _angle(a, apex, b):
+def _angle(a: npt.NDArray[np.float64], apex: npt.NDArray[np.float64], b: npt.NDArray[np.float64]):
     """Angle (t,) at ``apex`` between the directions to ``a`` and ``b``, rad."""
     u, v = a - apex, b - apex
     return np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
 
 
-def circumsphere(a, b, c):
+def circumsphere(
+    a: npt.ArrayLike, b: npt.ArrayLike, c: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Centre (t, 3) and radius (t,) of the smallest sphere through each triangle's corners (inf if degenerate)."""
     u, v = b - a, c - a
     w = np.cross(u, v)
@@ -624,7 +674,9 @@ def circumsphere(a, b, c):
 # --- fairing ---------------------------------------------------------------------------
 
 
-def fair_patch(vertices, faces, free, weights="cotangent", rounds=3):
+def fair_patch(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, free: npt.ArrayLike, weights: str = "cotangent", rounds: int = 3
+) -> npt.NDArray[np.float64]:
     """Move the free vertices so that the mesh is biharmonic over them.
 
     Solves ``(L^2 x)_i = 0`` for every free vertex i with scipy.sparse, all
@@ -694,7 +746,7 @@ def fair_patch(vertices, faces, free, weights="cotangent", rounds=3):
     return vertices
 
 
-def _coincident_groups(points, faces, relative=1e-6):
+def _coincident_groups(points: npt.NDArray[np.float64], faces: npt.NDArray[np.int64], relative: float = 1e-6):
     """Group label (v,) of each vertex, one per cluster of vertices closer than ``relative`` times the mean edge."""
     edges = topology.directed_edges(faces)
     mean_edge = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1).mean() if len(edges) else 0.0
@@ -705,7 +757,7 @@ def _coincident_groups(points, faces, relative=1e-6):
     return labels.astype(np.int64)
 
 
-def _two_rings(faces, n_vertices, free):
+def _two_rings(faces: npt.NDArray[np.int64], n_vertices: int, free: npt.ArrayLike):
     """Faces at the free vertices or their neighbours, and the vertices (sorted) they use."""
     near = np.zeros(n_vertices, dtype=bool)
     near[free] = True
@@ -715,7 +767,7 @@ def _two_rings(faces, n_vertices, free):
     return local_faces, np.unique(local_faces)
 
 
-def laplacian(points, faces, weights="cotangent"):
+def laplacian(points: npt.ArrayLike, faces: npt.ArrayLike, weights: str = "cotangent") -> sparse.csr_matrix:
     """Sparse discrete Laplacian (v, v) of a mesh, rows summing to zero.
 
     Parameters
@@ -762,7 +814,7 @@ def laplacian(points, faces, weights="cotangent"):
     return (sparse.diags(scale) @ (matrix - sparse.diags(total))).tocsr()
 
 
-def _half_cotangents(points, faces):
+def _half_cotangents(points: npt.NDArray[np.float64], faces: npt.NDArray[np.int64]):
     """Half the cotangent of the angle opposite each half-edge (3n,), in directed_edges order.
 
     An acute angle below 11.3 degrees counts as 11.3 degrees (cotangent at
@@ -787,8 +839,17 @@ def _half_cotangents(points, faces):
 # --- the whole job ------------------------------------------------------------------------
 
 
-def fill_holes(vertices, faces, loops=None, max_loop_vertices=MAX_LOOP_VERTICES, refine=True, fair=True,
-               alpha=ALPHA, weights="cotangent", path=None):
+def fill_holes(
+    vertices: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    loops: Sequence[npt.ArrayLike] | None = None,
+    max_loop_vertices: int = MAX_LOOP_VERTICES,
+    refine: bool = True,
+    fair: bool = True,
+    alpha: float = ALPHA,
+    weights: str = "cotangent",
+    path: os.PathLike | str | None = None,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], dict]:
     """Fill every boundary loop of a mesh with a triangulated, refined, faired patch.
 
     Parameters
@@ -902,7 +963,15 @@ def fill_holes(vertices, faces, loops=None, max_loop_vertices=MAX_LOOP_VERTICES,
     return all_points, out_faces, report
 
 
-def _refine_on_loop(vertices, loop, patch, scale, alpha, chords, first_new):
+def _refine_on_loop(
+    vertices: npt.NDArray[np.float64],
+    loop: npt.NDArray[np.int64],
+    patch: npt.NDArray[np.int64],
+    scale: npt.NDArray[np.float64],
+    alpha: float,
+    chords: npt.NDArray[np.int64],
+    first_new: int,
+):
     """:func:`refine_patch` on a loop's vertices alone; returns the patch (global indices) and its new points."""
     k = len(loop)
     local = np.full(int(max(patch.max(), chords.max(initial=-1))) + 1, -1, dtype=np.int64)
@@ -912,12 +981,18 @@ def _refine_on_loop(vertices, loop, patch, scale, alpha, chords, first_new):
     return to_global[local_patch], points[k:]
 
 
-def face_areas(vertices, faces):
+def face_areas(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Area (n,) of each face, in the unit squared."""
     return triangles.area(np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)])
 
 
-def _require_fillable(vertices, loop, index, max_loop_vertices, path):
+def _require_fillable(
+    vertices: npt.ArrayLike,
+    loop: npt.NDArray[np.int64],
+    index: int,
+    max_loop_vertices: int,
+    path: os.PathLike | str | None,
+):
     """Raise the one-line UserError for a loop that is too short, too long or self-touching."""
     k = len(loop)
     if k < 3:
@@ -928,7 +1003,9 @@ def _require_fillable(vertices, loop, index, max_loop_vertices, path):
         raise _loop_error(path, vertices, loop, index, "touches itself (a vertex appears twice): repair the mesh first")
 
 
-def _loop_error(path, vertices, loop, index, what):
+def _loop_error(
+    path: os.PathLike | str | None, vertices: npt.ArrayLike, loop: npt.NDArray[np.int64], index: int, what: str
+):
     """UserError naming a loop by its index, length and first vertex's position."""
     where = ""
     if len(loop):

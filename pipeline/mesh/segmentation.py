@@ -51,6 +51,10 @@ recorded, here. pynrrd also gives the ``Segment<k>_...`` key-value fields of
 a ``.seg.nrrd`` as plain strings, which is all the segment table needs.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,6 +66,12 @@ from . import voxels
 from ..core.errors import UserError, warn
 from ..core.specimen_files import BONE_NAMES
 from ..core.units import mm_per_unit, normalize_units
+
+if TYPE_CHECKING:
+    import os
+
+    import numpy.typing as npt
+    from collections.abc import Iterable
 
 #: What to do with a segment that holds several bones (here and in :mod:`pipeline.anatomy.fused`).
 REMEDY = "split it in 3D Slicer's Segment Editor ('Islands' or 'Scissors') into malleus, incus and stapes"
@@ -114,12 +124,14 @@ class LabelVolume:
     units: str
 
     @property
-    def voxel_spacing_mm(self):
+
+    def voxel_spacing_mm(self) -> npt.NDArray[np.float64]:
         """(3,) float: length of each index axis's step, mm."""
         return np.linalg.norm(self.index_to_lps[:3, :3], axis=0)
 
     @property
-    def mirrored(self):
+
+    def mirrored(self) -> bool:
         """True when the voxel grid is a mirror image of LPS (negative determinant)."""
         return bool(np.linalg.det(self.index_to_lps[:3, :3]) < 0)
 
@@ -127,7 +139,7 @@ class LabelVolume:
 # --- reading ---------------------------------------------------------------------------
 
 
-def kind_of(path):
+def kind_of(path: os.PathLike | str) -> str:
     """The reader (``"nrrd"`` or ``"nifti"``) for a file name; a UserError for any other."""
     name = Path(path).name.lower()
     for suffix, kind in SUFFIXES.items():
@@ -136,7 +148,7 @@ def kind_of(path):
     raise UserError(path, "not a segmentation file: expected .seg.nrrd, .nrrd, .nhdr, .nii or .nii.gz")
 
 
-def read_volume(path, default_units="mm"):
+def read_volume(path: os.PathLike | str, default_units: str = "mm") -> LabelVolume:
     """Read a segmentation or label map.
 
     Parameters
@@ -176,7 +188,7 @@ def read_volume(path, default_units="mm"):
 LABEL_VOXELS_MAX = 2 ** 31
 
 
-def _require_voxels_within(sizes, path):
+def _require_voxels_within(sizes: Iterable[int], path: os.PathLike | str):
     """Refuse a header whose sizes multiply to more than :data:`LABEL_VOXELS_MAX` (exact integer product)."""
     total = 1
     for size in sizes:
@@ -186,7 +198,7 @@ def _require_voxels_within(sizes, path):
                               f"the {LABEL_VOXELS_MAX:,} a label map may hold (docs/errors.md, Limits): crop it")
 
 
-def read_nrrd(path, default_units="mm"):
+def read_nrrd(path: os.PathLike | str, default_units: str = "mm") -> LabelVolume:
     """A NRRD label map or 3D Slicer ``.seg.nrrd`` (see :func:`read_volume`)."""
     import nrrd
 
@@ -218,7 +230,9 @@ def read_nrrd(path, default_units="mm"):
     return LabelVolume(path, kind, layers, affine, segments, f"NRRD space {space}", units)
 
 
-def nrrd_index_to_lps(space, directions, origin, path=None):
+def nrrd_index_to_lps(
+    space: str, directions: npt.ArrayLike, origin: npt.ArrayLike | None, path: os.PathLike | str | None = None
+) -> npt.NDArray[np.float64]:
     """The index-to-LPS affine of a NRRD header, in the file's length units.
 
     Parameters
@@ -252,7 +266,7 @@ def nrrd_index_to_lps(space, directions, origin, path=None):
     return affine
 
 
-def _canonical_space(space, path):
+def _canonical_space(space: str | None, path: os.PathLike | str):
     if space is None:
         raise UserError(path, "NRRD file has no 'space' field: the voxel grid's position in the patient is unknown")
     key = str(space).strip().lower()
@@ -263,7 +277,7 @@ def _canonical_space(space, path):
     return key
 
 
-def _nrrd_units(header, default_units, path):
+def _nrrd_units(header: dict, default_units: str, path: os.PathLike | str):
     stated = header.get("space units")
     if stated is None:
         return normalize_units(default_units, path)
@@ -273,7 +287,7 @@ def _nrrd_units(header, default_units, path):
     return units.pop()
 
 
-def segments_of(header, ndim, path=None):
+def segments_of(header: dict, ndim: int, path: os.PathLike | str | None = None) -> tuple[dict, ...]:
     """The segments of a 3D Slicer segmentation header, in field order.
 
     Parameters
@@ -308,7 +322,7 @@ def segments_of(header, ndim, path=None):
     return tuple(segments)
 
 
-def read_nifti(path, default_units="mm"):
+def read_nifti(path: os.PathLike | str, default_units: str = "mm") -> LabelVolume:
     """A NIfTI-1 or NIfTI-2 label map (see :func:`read_volume`).
 
     The sform is used when its code is set, else the qform (nibabel's rule);
@@ -350,7 +364,7 @@ def read_nifti(path, default_units="mm"):
     return LabelVolume(path, "nifti", layers, affine, (), f"NIfTI {which} (RAS)", units)
 
 
-def nifti_index_to_lps(affine_ras, path=None):
+def nifti_index_to_lps(affine_ras: npt.ArrayLike, path: os.PathLike | str | None = None) -> npt.NDArray[np.float64]:
     """The index-to-LPS affine of a NIfTI qform or sform (which maps to RAS).
 
     Parameters
@@ -369,13 +383,13 @@ def nifti_index_to_lps(affine_ras, path=None):
     return affine
 
 
-def _require_invertible(affine, path):
+def _require_invertible(affine: npt.NDArray[np.float64], path: os.PathLike | str):
     step = np.linalg.norm(affine[:3, :3], axis=0)
     if not (step > 0).all() or abs(np.linalg.det(affine[:3, :3] / step)) < 1e-6:
         raise UserError(path, "the voxel axes' directions are degenerate (zero spacing or parallel axes)")
 
 
-def _require_labels(layers, path):
+def _require_labels(layers: np.ndarray, path: os.PathLike | str):
     """The layers as integer labels (:func:`integer_labels`); a UserError naming ``path`` otherwise."""
     if min(layers.shape[1:]) < 1:
         raise UserError(path, "label map is empty (a zero-length axis)")
@@ -390,7 +404,7 @@ def _require_labels(layers, path):
 LABEL_ROUNDING_TOLERANCE = 1e-3
 
 
-def integer_labels(values, tolerance=LABEL_ROUNDING_TOLERANCE):
+def integer_labels(values: npt.ArrayLike, tolerance: float = LABEL_ROUNDING_TOLERANCE) -> np.ndarray:
     """Labels of a label map as integers; float labels rounded when every one is near an integer.
 
     Parameters
@@ -437,14 +451,14 @@ def integer_labels(values, tolerance=LABEL_ROUNDING_TOLERANCE):
     return rounded.astype(np.promote_types(np.min_scalar_type(int(low)), np.min_scalar_type(int(high))))
 
 
-def _one_line(error):
+def _one_line(error: BaseException):
     return " ".join(str(error).split()) or type(error).__name__
 
 
 # --- which label is which bone ----------------------------------------------------------
 
 
-def resolve_labels(volume, labels, toml_path):
+def resolve_labels(volume: LabelVolume, labels: dict, toml_path: os.PathLike | str) -> tuple[dict, str, list[str]]:
     """Bone -> (layer, label value), from ``[labels]`` or from the segment names.
 
     Parameters
@@ -498,7 +512,7 @@ def resolve_labels(volume, labels, toml_path):
     return {bone: {k: c[k] for k in ("label", "layer", "segment")} for bone, c in ordered.items()}, labels_from, ignored
 
 
-def _from_table(volume, labels, toml_path):
+def _from_table(volume: LabelVolume, labels: dict, toml_path: os.PathLike | str):
     file = volume.path.name
     chosen, owner = {}, {}
     for bone, value in labels.items():
@@ -532,7 +546,7 @@ def _from_table(volume, labels, toml_path):
     return chosen
 
 
-def _from_names(volume):
+def _from_names(volume: LabelVolume):
     chosen, ignored = {}, []
     for segment in volume.segments:
         bone = segment["name"].casefold()
@@ -565,13 +579,13 @@ def _from_names(volume):
     return chosen, ignored
 
 
-def names_several_bones(name):
+def names_several_bones(name: str) -> bool:
     """True when a segment's name says it holds several ossicles (``"Ossicles"``, ``"chain"``, ``"malleus+incus"``)."""
     words = name.casefold()
     return "ossic" in words or "chain" in words or sum(bone in words for bone in ("malleus", "incus", "stapes")) > 1
 
 
-def _present(volume, limit=12):
+def _present(volume: LabelVolume, limit: int = 12):
     values = np.unique(volume.layers)
     values = values[values != 0]
     text = ", ".join(str(int(v)) for v in values[:limit])
@@ -581,7 +595,9 @@ def _present(volume, limit=12):
 # --- surfaces -------------------------------------------------------------------------------
 
 
-def mask_surface(mask, index_to_lps):
+def mask_surface(
+    mask: npt.ArrayLike, index_to_lps: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Closed, outward marching-cubes surface of a binary mask, in LPS mm.
 
     Parameters
@@ -614,7 +630,7 @@ def mask_surface(mask, index_to_lps):
     return vertices_mm, faces
 
 
-def bone_surfaces(volume, chosen):
+def bone_surfaces(volume: LabelVolume, chosen: dict) -> tuple[dict, dict]:
     """One surface per chosen bone.
 
     Parameters
@@ -640,7 +656,9 @@ def bone_surfaces(volume, chosen):
     return surfaces, counts
 
 
-def read_segmentation(path, labels, toml_path, default_units="mm"):
+def read_segmentation(
+    path: os.PathLike | str, labels: dict, toml_path: os.PathLike | str, default_units: str = "mm"
+) -> tuple[dict, dict]:
     """The bones of a segmentation file as surfaces, with the record for stage 01's report.
 
     Parameters

@@ -15,9 +15,16 @@ core) and :mod:`pipeline.mesh.segmentation` (the surface of a label). Units are
 mm throughout; ``h`` is the voxel edge.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import massprops
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
 
 #: Empty voxel layers around the solid on every side of the grid.
 PAD_VOXELS = 2
@@ -36,7 +43,9 @@ _CHUNK_PAIRS = 1 << 20
 # --- voxelize ----------------------------------------------------------------------
 
 
-def grid_for(vertices_mm, voxel_mm, pad=PAD_VOXELS):
+def grid_for(
+    vertices_mm: npt.ArrayLike, voxel_mm: float, pad: int = PAD_VOXELS
+) -> tuple[npt.NDArray[np.float64], tuple[int, int, int]]:
     """Origin and shape of the voxel grid around a mesh.
 
     Parameters
@@ -61,7 +70,7 @@ def grid_for(vertices_mm, voxel_mm, pad=PAD_VOXELS):
     return origin, tuple(int(n) for n in shape)
 
 
-def grid_voxel_count(vertices_mm, voxel_mm, pad=PAD_VOXELS):
+def grid_voxel_count(vertices_mm: npt.ArrayLike, voxel_mm: float, pad: int = PAD_VOXELS) -> float:
     """Voxels of :func:`grid_for`'s grid, as a float: a size check that cannot overflow (inf for a tiny voxel).
 
     At most one voxel more per axis than the grid's own shape (an upper bound of its product).
@@ -73,7 +82,9 @@ def grid_voxel_count(vertices_mm, voxel_mm, pad=PAD_VOXELS):
     return total if np.isfinite(total) else float("inf")
 
 
-def voxelize(vertices_mm, faces, voxel_mm):
+def voxelize(
+    vertices_mm: npt.ArrayLike, faces: npt.ArrayLike, voxel_mm: float
+) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.float64]]:
     """Binary occupancy of a closed mesh at the voxel centres of a regular grid.
 
     A voxel is inside when its centre is: along every column of centres
@@ -152,7 +163,7 @@ def voxelize(vertices_mm, faces, voxel_mm):
     return occupancy, origin
 
 
-def _triangle_chunks(tri):
+def _triangle_chunks(tri: npt.NDArray[np.float64]):
     """Split (n, 3, 3) triangles into runs that test about _CHUNK_PAIRS columns each."""
     pairs = np.cumsum(_column_box_sizes(tri).prod(axis=1))
     chunk = np.maximum(pairs - 1, 0) // _CHUNK_PAIRS
@@ -161,14 +172,14 @@ def _triangle_chunks(tri):
         yield tri[start:stop]
 
 
-def _column_box_sizes(tri):
+def _column_box_sizes(tri: npt.NDArray[np.float64]):
     """(n, 2) numbers of columns (x, y) that the xy bounding box of each triangle covers."""
     low = np.ceil(tri[:, :, :2].min(axis=1))
     high = np.floor(tri[:, :, :2].max(axis=1))
     return np.maximum(high - low + 1, 0).astype(np.int64)
 
 
-def _column_crossings(tri, ny):
+def _column_crossings(tri: npt.NDArray[np.float64], ny: int):
     """Columns that cross each triangle and the z of the crossing.
 
     Parameters
@@ -205,7 +216,7 @@ def _column_crossings(tri, ny):
     return i[inside] * ny + j[inside], height
 
 
-def _edge_sign(a, b, p):
+def _edge_sign(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], p: npt.NDArray[np.float64]):
     """Signed doubled area of (p, a, b) and its sign with a consistent tie rule.
 
     Parameters
@@ -246,7 +257,7 @@ def _edge_sign(a, b, p):
 # --- surface -------------------------------------------------------------------------
 
 
-def make_well_composed(occupancy):
+def make_well_composed(occupancy: npt.ArrayLike) -> tuple[npt.NDArray[np.bool_], int]:
     """Add voxels until no two voxels (or two gaps) touch only along an edge or at a corner.
 
     Marching cubes is ambiguous exactly where a 2x2 square of voxels around
@@ -305,20 +316,20 @@ def make_well_composed(occupancy):
 _SWEEP_REACH = 12
 
 
-def _changed_box(before, after):
+def _changed_box(before: npt.NDArray[np.bool_], after: npt.NDArray[np.bool_]):
     """Inclusive (low, high) index corners of the voxels that differ between two equal-shaped masks."""
     differ = before != after
     spans = [np.flatnonzero(differ.any(axis=tuple(k for k in range(3) if k != axis))) for axis in range(3)]
     return [span[0] for span in spans], [span[-1] for span in spans]
 
 
-def _corner_view(mask, offset):
+def _corner_view(mask: npt.NDArray[np.bool_], offset: tuple[int, int, int]):
     """The view of ``mask`` shifted by ``offset`` (3 of 0/1) over all 2x2x2 block origins."""
     n = mask.shape
     return mask[tuple(slice(o, n[k] - 1 + o) for k, o in enumerate(offset))]
 
 
-def _square_view(mask, axes, offset):
+def _square_view(mask: npt.NDArray[np.bool_], axes: tuple[int, int], offset: tuple[int, int]):
     """The view of ``mask`` shifted by ``offset`` (2 of 0/1) along ``axes`` over all 2x2 square origins."""
     index = [slice(None)] * 3
     for axis, o in zip(axes, offset):
@@ -326,7 +337,7 @@ def _square_view(mask, axes, offset):
     return mask[tuple(index)]
 
 
-def _fill_edge_contacts(mask, axes):
+def _fill_edge_contacts(mask: npt.NDArray[np.bool_], axes: tuple[int, int]):
     """Set a voxel in every 2x2 square (in the plane of ``axes``) that is set on one diagonal only.
 
     Returns True if a voxel was set.
@@ -348,7 +359,7 @@ def _fill_edge_contacts(mask, axes):
 _CORNERS = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)]
 
 
-def _fill_corner_contacts(mask):
+def _fill_corner_contacts(mask: npt.NDArray[np.bool_]):
     """Set a voxel in every 2x2x2 block whose only set (or only unset) voxels are two opposite corners."""
     count = _corner_counts(mask)
     changed = False
@@ -367,7 +378,7 @@ def _fill_corner_contacts(mask):
     return changed
 
 
-def _corner_counts(mask):
+def _corner_counts(mask: npt.NDArray[np.bool_]):
     """Set voxels of every 2x2x2 block (int8), as separable pair sums: 3 additions instead of 7 and 8 casts."""
     count = mask.astype(np.int8)
     count = count[1:] + count[:-1]
@@ -375,7 +386,9 @@ def _corner_counts(mask):
     return count[:, :, 1:] + count[:, :, :-1]
 
 
-def surface_from_voxels(occupancy, origin_mm, voxel_mm):
+def surface_from_voxels(
+    occupancy: npt.ArrayLike, origin_mm: npt.ArrayLike, voxel_mm: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Marching-cubes surface of a binary mask: closed, outward, stair-stepped.
 
     Parameters
