@@ -958,7 +958,7 @@ def _rate_error(found: npt.ArrayLike, exact: npt.ArrayLike, M: npt.ArrayLike):
     return float(np.abs(scaled(found - exact)).max() / np.abs(scaled(exact)).max())
 
 
-def rate_errors(transitions: tuple, model: tuple, tendon_model: tuple, dt: float) -> dict:
+def rate_errors(transitions: tuple, model: tuple, tendon_model: tuple, dt: float) -> tuple[dict, dict]:
     """M^-1 K and M^-1 D read back from MuJoCo's transition matrices, against the model's (mass-scaled).
 
     Parameters
