@@ -6,8 +6,10 @@ status 2 (docs/design.md: 0 done, 2 the input is at fault, 1 a check or the tool
 failed). A stage that succeeds prints exactly one line on stdout, what it wrote
 and its headline figure (:mod:`pipeline.report.stage_lines`); ``--verbose`` adds
 its details and the progress bars on stderr (:mod:`pipeline.core.progress`);
-warnings always show, one line each on stderr. With ``--json`` a command prints
-exactly one JSON document on stdout instead of its line.
+warnings (:func:`pipeline.core.errors.warn`, ``logging`` records) always show,
+one line each on stderr (:func:`pipeline.core.errors.warnings_to_stderr`).
+With ``--json`` a command prints exactly one JSON document on stdout instead
+of its line.
 """
 
 import argparse
@@ -16,7 +18,7 @@ from pathlib import Path
 
 from . import __version__
 from .core import files
-from .core.errors import UserError, warn
+from .core.errors import UserError, warn, warnings_to_stderr
 from .core.specimen import DEFAULTS
 
 #: The homogeneous density of ingest and massprops, mg/mm^3: specimen.toml's default.
@@ -816,7 +818,7 @@ def main(argv=None):
         if args.command is None:
             parser.print_help()
             return 2
-        with single_blas_thread():
+        with single_blas_thread(), warnings_to_stderr():
             result = args.handler(args)
         if getattr(args, "json", False) and result is not None:
             sys.stdout.write(files.json_text(result))

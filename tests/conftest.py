@@ -90,6 +90,18 @@ def cli(capsys):
     return run
 
 
+@pytest.fixture
+def warned(caplog):
+    """The pipeline's warnings (``logging`` records of :func:`pipeline.core.errors.warn`) since the last call, as text."""
+
+    def read():
+        text = "\n".join(record.getMessage() for record in caplog.records if record.name == "pipeline")
+        caplog.clear()
+        return text
+
+    return read
+
+
 def run_module(*argv, cwd=None):
     """Run ``python -m pipeline`` in a subprocess (to see exit status and tracebacks)."""
     done = subprocess.run(

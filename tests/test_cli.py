@@ -98,3 +98,48 @@ def test_specimen_toml_typo_is_named(tmp_path):
     folder.mkdir()
     (folder / "specimen.toml").write_text('mesh_unit = "mm"\n')
     one_line_error(run_module("ingest", "--specimen", folder), "specimen.toml", "unknown key 'mesh_unit'")
+
+
+# --- warnings: logging records for a library user, one stderr line for the command line -------------
+
+
+INSIDE_OUT = "mesh is wound inside-out (negative signed volume); its mirror winding is used"
+
+
+@pytest.fixture
+def inside_out(tmp_path):
+    vertices, faces = icosphere(3, radius=2.0)
+    path = tmp_path / "flipped.stl"
+    path.write_bytes(stl.stl_bytes(vertices, faces[:, ::-1]))
+    return path
+
+
+def test_a_warning_is_a_logging_record_a_library_user_captures_or_silences(inside_out, caplog, capsys):
+    import logging
+
+    from pipeline.mesh import massprops
+
+    vertices, faces = icosphere(3, radius=2.0)
+    faces = faces[:, ::-1]
+    massprops.mass_properties(vertices, faces, path=inside_out)
+    [record] = [r for r in caplog.records if r.name == "pipeline"]
+    assert record.levelno == logging.WARNING and record.path == str(inside_out)
+    assert record.getMessage() == f"{inside_out}: {INSIDE_OUT}"
+    assert capsys.readouterr().err == ""  # a library call prints nothing itself
+    caplog.clear()
+    logging.getLogger("pipeline").setLevel(logging.ERROR)
+    try:
+        massprops.mass_properties(vertices, faces, path=inside_out)
+    finally:
+        logging.getLogger("pipeline").setLevel(logging.NOTSET)
+    assert not [r for r in caplog.records if r.name == "pipeline"]
+
+
+def test_the_command_line_shows_a_warning_as_one_stderr_line(inside_out, cli, caplog):
+    expected = f"warning: {inside_out}: {INSIDE_OUT}\n"
+    result = run_module("massprops", inside_out, "--json")
+    assert result.status == 0 and result.err == expected and result.json()["volume_mm3"] > 0
+    # In-process, with pytest's handlers on the root logger: the same one line, and nothing on stdout but the JSON.
+    result = cli("massprops", inside_out, "--json")
+    assert result.status == 0 and result.err == expected and result.json()["volume_mm3"] > 0
+    assert not [r for r in caplog.records if r.name == "pipeline"]  # shown once, not passed on to the root logger

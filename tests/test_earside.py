@@ -148,11 +148,11 @@ def test_without_the_mirror_the_other_ear_gives_other_frequencies(openear):
     assert np.max(np.abs(as_if_right["frequencies"][:3] / left["frequencies"][:3] - 1)) > 0.03
 
 
-def test_a_stated_side_that_disagrees_with_the_landmarks_is_warned(openear, capsys):
+def test_a_stated_side_that_disagrees_with_the_landmarks_is_warned(openear, warned):
     meshes, points = openear
     document = model_input_of(meshes, points, ear="right")
     assert document["ear"]["side"] == "right" and document["ear"]["landmarks_say"] == "left"
-    assert "landmarks' handedness says left" in capsys.readouterr().err
+    assert "landmarks' handedness says left" in warned()
 
 
 def test_the_seed_side_evidence_reproduces_from_the_openear_eardrum(openear):

@@ -311,12 +311,12 @@ def test_ellipsoid_error_shrinks_with_a_finer_grid(ellipsoid):
 # --- special shapes ---------------------------------------------------------------------------
 
 
-def test_thin_body_is_all_cortical(capsys):
+def test_thin_body_is_all_cortical(warned):
     # 0.1 mm thick, t = 0.1 cbrt(0.4) = 0.074 mm: nowhere thicker than 2t.
     turn = np.array([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]])  # about z: the grid stays thin
     vertices, faces = box((2.0, 2.0, 0.1), center=(0.3, -0.2, 0.1), rotation=turn)
     core_v, core_f, shell_v, shell_f, report = layers.layer_bone(vertices, faces, 0.10, RHO_C, RHO_T)
-    assert "no trabecular core" in capsys.readouterr().err
+    assert "no trabecular core" in warned()
     assert len(core_f) == 0 and report["core_pieces"] == 0 and report["core_volume_fraction"] == 0
     assert report["trabecular"] is None
     assert np.array_equal(shell_v, vertices) and np.array_equal(shell_f, faces)
@@ -404,10 +404,10 @@ def test_open_mesh_is_refused(tmp_path):
     assert "open.stl" in message and message.endswith("run repair first") and "\n" not in message
 
 
-def test_trabecular_denser_than_cortical_is_a_warning(capsys):
+def test_trabecular_denser_than_cortical_is_a_warning(warned):
     vertices, faces = icosphere(3)
     _, core_f, _, _, report = layers.layer_bone(vertices, faces, 0.2, 1.5, 2.8)
-    assert "trabecular density 2.8 mg/mm^3 is above the cortical 1.5" in capsys.readouterr().err
+    assert "trabecular density 2.8 mg/mm^3 is above the cortical 1.5" in warned()
     assert len(core_f) and report["combined"]["mass_mg"] > report["cortical"]["mass_mg"]
 
 

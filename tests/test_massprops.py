@@ -104,12 +104,12 @@ def test_torus_converges_at_second_order():
     assert np.all(np.abs(observed_orders(errors) - 2) < 0.1)
 
 
-def test_inside_out_mesh_gives_same_record_and_warns(capsys):
+def test_inside_out_mesh_gives_same_record_and_warns(warned):
     vertices, faces = icosphere(3)
     vertices = vertices * [1.0, 0.8, 0.6] + [1.0, 2.0, 3.0]
     outward = massprops.mass_properties(vertices, faces, 2.0)
     inward = massprops.mass_properties(vertices, faces[:, ::-1], 2.0, path="flipped.stl")
-    assert "inside-out" in capsys.readouterr().err
+    assert "inside-out" in warned()
     assert inward["volume_mm3"] > 0
     for key in ("volume_mm3", "mass_mg", "center_of_mass_mm", "inertia_mg_mm2"):
         assert rel(inward[key], outward[key]) < EXACT
@@ -180,7 +180,7 @@ def test_cli_agrees_with_trimesh_in_any_units_and_flavour(cli, tmp_path, units, 
     assert rel(record["inertia_mg_mm2"], mesh.moment_inertia) < 1e-9
 
 
-def test_a_cavity_is_subtracted_and_a_separate_inside_out_piece_is_refused(capsys):
+def test_a_cavity_is_subtracted_and_a_separate_inside_out_piece_is_refused(warned):
     """The winding number tells them apart: a nested inward piece is a cavity; a separate one is an error."""
     v, f = icosphere(3)
     small = 0.3 * v + [0.2, 0.0, 0.0]  # a cavity, as a CT segmentation may give
@@ -189,17 +189,17 @@ def test_a_cavity_is_subtracted_and_a_separate_inside_out_piece_is_refused(capsy
     record = massprops.mass_properties(both_v, both_f, path="two.stl")
     outer = massprops.mass_properties(v, f)["volume_mm3"]
     assert record["volume_mm3"] == pytest.approx(outer * (1 - 0.3 ** 3), rel=1e-12)  # the hollow sphere
-    assert "component" not in capsys.readouterr().err  # right, so said nothing of
+    assert "component" not in warned()  # right, so said nothing of
     # The same small sphere moved out of the big one: its volume must not be subtracted.
     apart_v = np.vstack([v, small + [1.5, 0.0, 0.0]])  # centre 1.7, radius 0.3: outside the unit sphere
     with pytest.raises(UserError, match="component 1 .* separate piece wound inside out"):
         massprops.mass_properties(apart_v, both_f, path="two.stl")
     # Unchecked (ingest's record of the raw file), it is a warning that says which case it is.
     massprops.mass_properties(apart_v, both_f, path="two.stl", check_closed=False)
-    assert "separate piece wound inside out" in capsys.readouterr().err
+    assert "separate piece wound inside out" in warned()
     # The inner piece wound outward too, as bone inside bone: its volume would count twice (issue 21's fuzz).
     with pytest.raises(UserError, match="component 1 .* wound the same way: its .* would be counted twice"):
         massprops.mass_properties(both_v, np.vstack([f, f + len(v)]), path="two.stl")
     # Two pieces apart, both outward: no warning.
     massprops.mass_properties(apart_v, np.vstack([f, f + len(v)]))
-    assert "component" not in capsys.readouterr().err
+    assert "component" not in warned()

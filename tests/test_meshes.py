@@ -98,12 +98,12 @@ def test_units_come_from_the_caller_and_cm_is_ten_mm(tmp_path):
     assert np.abs(read_um * 1e4 - read_vertices).max() < 1e-9
 
 
-def test_3mf_unit_that_disagrees_is_warned(tmp_path, capsys):
+def test_3mf_unit_that_disagrees_is_warned(tmp_path, warned):
     path = export(tmp_path / "stapes.3mf", as_trimesh(*bone("stapes")))
     formats.read_mesh(path, "mm")
-    assert capsys.readouterr().err == ""
+    assert warned() == ""
     formats.read_mesh(path, "um")
-    err = capsys.readouterr().err
+    err = warned()
     assert "declares its units as mm" in err and "read in um" in err and len(err.strip().splitlines()) == 1
 
 

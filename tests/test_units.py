@@ -54,9 +54,9 @@ def test_bones_that_imply_different_units_are_refused():
         check({"malleus": 0.89, "incus": 6.8, "stapes": 3.9}, "mm")
 
 
-def test_without_a_species_reference_the_generic_range_applies(capsys):
+def test_without_a_species_reference_the_generic_range_applies(warned):
     check({"ossicle": 12.0}, "mm", "rabbit")  # 12 mm: outside 0.5-10, inside 0.3-30: a warning
-    assert "not the 0.5-10 mm of an ossicle" in capsys.readouterr().err
+    assert "not the 0.5-10 mm of an ossicle" in warned()
     with pytest.raises(UserError, match="probably in m "):
         check({"ossicle": 0.005}, "mm", "rabbit")  # 0.005 mm is no ossicle; 0.005 m is
 
