@@ -48,7 +48,7 @@ CENTERS_MM = {"MIC": (0.0, -1.6, 0.7), "stapes": (0.0, -0.45, 0.02)}
 
 def realistic_input():
     """Model input: Tables 4.3 (second-moment reading), 4.6, 4.7 on the geometry above."""
-    from pipeline.dynamics import parameters
+    from pipeline.dynamics import excitation, parameters
     from pipeline.core import seed
 
     bodies = {
@@ -60,7 +60,7 @@ def realistic_input():
         "bodies": bodies,
         "markers": {name: (np.array(p) * 1e-3).tolist() for name, p in MARKERS_MM.items()},
         "elements": parameters.element_set("table-4.6"),
-        "excitation": parameters.excitation(),
+        "excitation": excitation.file_form(excitation.standard()),
     }
 
 

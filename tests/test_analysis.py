@@ -9,7 +9,7 @@ import scipy.linalg
 import scipy.optimize
 
 from conftest import random_rotation
-from pipeline.dynamics import assembly, parameters
+from pipeline.dynamics import assembly, excitation, parameters
 from pipeline.dynamics.classification import classify_mode
 from pipeline.dynamics.modes import damped_modes, normalize_shape, state_matrix, undamped_modes
 from pipeline.dynamics.response import frequency_grid, frequency_response, output_rows, time_response
@@ -66,7 +66,7 @@ def base_input(rng=None):
         },
         "markers": markers,
         "elements": elements,
-        "excitation": parameters.excitation(),
+        "excitation": excitation.file_form(excitation.standard()),
     }
 
 

@@ -10,7 +10,7 @@ from pipeline.stages import model
 from pipeline.dynamics import model_input
 from pipeline.anatomy import earside, landmarks, markups
 from pipeline.core import rigidbody
-from pipeline.dynamics import assembly, parameters
+from pipeline.dynamics import assembly, excitation, parameters
 from pipeline.core import seed, species
 from pipeline.core.specimen import load_specimen
 
@@ -82,7 +82,7 @@ def test_spl_excitation_and_the_table_4_7_defect():
     assert parameters.spl_from_force(0.748e-6, 23.9) == pytest.approx(20 * np.log10(0.748e-6 / np.sqrt(2) / 23.9e-6 / P_REF),
                                                                       abs=1e-12)
     assert parameters.spl_from_force(SEED_FORCE, 23.9) == pytest.approx(94, abs=1e-12)  # the inverse
-    assert parameters.excitation()["amplitude"] == 0.748e-6
+    assert excitation.standard()["amplitude_N"] == 0.748e-6
     # The gp-seed default is the seed's own derivation, 94 dB on 23.9 mm^2, not the printed force.
     document, _ = model.specimen_model_input(load_specimen(GP), REPO / "outputs")
     assert document["excitation"]["amplitude"] == pytest.approx(SEED_FORCE, rel=1e-14)  # measured 0 (2026-12-14)

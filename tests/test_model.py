@@ -469,3 +469,27 @@ def test_input_is_not_modified():
     before = json.dumps(data, sort_keys=True)
     assembly.model_document(data, assembly.assemble(data))
     assert json.dumps(data, sort_keys=True) == before
+
+
+def test_one_excitation_rule_set_for_the_three_sources():
+    from pipeline.dynamics import excitation, parameters
+
+    sound = {"spl_db": 94.0, "tm_area_effective_mm2": 23.9}
+    level, used = excitation.of_settings("spl", sound)
+    assert used == 94.0 and level["amplitude_N"] == parameters.force_from_spl(94.0, 23.9)
+    assert (level["marker"], level["body"], level["direction"], level["frequency_Hz"]) == ("KH7", "MIC", [0, 1, 0], 1000)
+    printed, used = excitation.of_settings("table-4.7", sound)
+    assert used is None and printed["amplitude_N"] == 0.748e-6 and "Table 4.7" in printed["amplitude_source"]
+    assert excitation.of_settings("table-4.7", sound, spl_db=94.0)[0] == level  # the command line's level wins
+    with pytest.raises(UserError, match="'spl' or 'table-4.7'"):
+        excitation.of_settings("loud", sound)
+    # The file's names outside (model_input.json), the code's inside, and back.
+    written = excitation.file_form(printed)
+    assert list(written) == [*excitation.FILE_KEYS, "amplitude_source"] and written["amplitude"] == 0.748e-6
+    assert excitation.normalized(written, {"KH7": [0.0, 0.0, 0.0]}) == printed
+    with pytest.raises(UserError, match="missing key.*'amplitude'"):
+        excitation.normalized(printed)  # the code's names are not a file's
+    # The file mode's --spl-db: the level's excitation at the file's marker and body, its other keys kept.
+    replaced = excitation.with_level({**written, "marker": "KAR", "body": "stapes", "note": "mine"}, 94.0, 23.9)
+    assert replaced["amplitude"] == level["amplitude_N"] and replaced["amplitude_source"] == level["amplitude_source"]
+    assert (replaced["marker"], replaced["body"], replaced["note"]) == ("KAR", "stapes", "mine")

@@ -41,6 +41,7 @@ import numpy as np
 from ..core import rigidbody
 from ..anatomy import landmarks
 from ..core.errors import UserError
+from . import excitation as excitations  # its checks use this module's: imported as a module
 
 #: Generalized coordinates q, in order (seed eq. 4.1).
 COORDINATES = (
@@ -68,7 +69,6 @@ BODY_COLUMNS = {
 INPUT_KEYS = ("bodies", "markers", "elements", "excitation")
 BODY_KEYS = ("mass", "center_of_mass", "inertia")
 ELEMENT_KEYS = ("name", "marker", "body_a", "body_b", "stiffness", "damping")
-EXCITATION_KEYS = ("marker", "body", "direction", "amplitude", "frequency")
 
 #: Smallest eigenvalue of the diagonally scaled mass matrix D^-1/2 M D^-1/2
 #: (whose diagonal is 1) below which M counts as singular; scaling removes the
@@ -295,10 +295,11 @@ def assemble(model_input, source=None):
         ``elements`` (list of ``name``, ``marker``, ``body_a``, ``body_b``,
         ``stiffness`` and ``damping``, each 6 numbers or 6x6; see
         :func:`element_matrix`), ``excitation`` (``marker``, ``body``,
-        ``direction`` [3], ``amplitude`` N, ``frequency`` Hz). The direction
-        is normalized: only its sense counts, the force is ``amplitude``.
-        Other keys are allowed; those of ``excitation`` are kept in the
-        result's excitation (e.g. ``source``, ``amplitude_source``).
+        ``direction`` [3], ``amplitude`` N, ``frequency`` Hz; checked and
+        normalized by :func:`pipeline.dynamics.excitation.normalized`: only
+        the direction's sense counts, the force is ``amplitude``). Other keys
+        are allowed; those of ``excitation`` are kept in the result's
+        excitation (e.g. ``source``, ``amplitude_source``).
     source : str, optional
         The file the input came from, named first in error messages.
 
@@ -429,7 +430,7 @@ def _validated(model_input, source):
     bodies = _validated_bodies(model_input["bodies"], source)
     markers = _validated_markers(model_input["markers"], source)
     elements = _validated_elements(model_input["elements"], markers, source)
-    excitation = _validated_excitation(model_input["excitation"], markers, source)
+    excitation = excitations.normalized(model_input["excitation"], markers, source)
     return bodies, markers, elements, excitation
 
 
@@ -502,37 +503,6 @@ def _validated_elements(given, markers, source):
             "damping": element_matrix(element["damping"], f"{label} damping", source),
         })
     return elements
-
-
-def _validated_excitation(given, markers, source):
-    if not isinstance(given, dict):
-        raise UserError(source, f"excitation must be an object with {', '.join(EXCITATION_KEYS)}")
-    _require_keys(given, EXCITATION_KEYS, "excitation", source)
-    for key in ("marker", "body"):
-        _name(given[key], f"excitation {key}", source)
-    if given["marker"] not in markers:
-        raise UserError(source, f"excitation: unknown marker {given['marker']!r}")
-    if given["body"] not in BODIES:
-        raise UserError(source, f"excitation: unknown body {given['body']!r}; the force acts on "
-                                f"{' or '.join(BODIES)}")
-    direction = _finite_array(given["direction"], "excitation direction", source, shape=(3,))
-    length = np.linalg.norm(direction)
-    if not length > 0:
-        raise UserError(source, "excitation direction has zero length")
-    amplitude = _finite_array(given["amplitude"], "excitation amplitude", source, shape=())
-    if not amplitude > 0:
-        raise UserError(source, f"excitation amplitude must be positive, got {float(amplitude):g} N")
-    frequency = _finite_array(given["frequency"], "excitation frequency", source, shape=())
-    if not frequency > 0:
-        raise UserError(source, f"excitation frequency must be positive, got {float(frequency):g} Hz")
-    excitation = {
-        "marker": given["marker"], "body": given["body"], "direction": (direction / length).tolist(),
-        "amplitude_N": float(amplitude), "frequency_Hz": float(frequency),
-    }
-    for key, value in given.items():
-        if key not in EXCITATION_KEYS and key not in excitation:
-            excitation[key] = value
-    return excitation
 
 
 def _require_keys(mapping, keys, what, source):

@@ -50,6 +50,7 @@ import math
 import numpy as np
 
 from . import assembly, mujoco_callback
+from . import excitation as excitations
 from .modes import state_matrix, undamped_modes
 from .response import DEFAULT_OUTPUTS, frequency_grid, frequency_response, harmonic_response, output_rows
 from ..anatomy import frame
@@ -521,9 +522,8 @@ def mjcf_text(model_input, assembled, name, meshes=None, mesh_dir="meshes", head
                 lines.append(f'      <joint joint="{joint}" coef="{_num(coefficient)}"/>')
         lines.append("    </fixed>")
     lines.append("  </tendon>")
-    excitation = model_input["excitation"]
+    excitation = excitations.normalized(model_input["excitation"])
     direction = np.asarray(excitation["direction"], dtype=float)
-    direction = direction / np.linalg.norm(direction)
     lines.append("  <actuator>")
     lines.append(f'    <general name="excitation_force" site="{site_name(excitation["marker"], excitation["body"])}" '
                  f'gear="{_nums(direction)} 0 0 0"/>')

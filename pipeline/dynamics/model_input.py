@@ -15,6 +15,7 @@ import numpy as np
 from ..anatomy import earside, frame
 from ..core import seed, species, units
 from ..core.errors import UserError, warn
+from . import excitation as excitations
 from . import parameters
 
 #: Labels the model needs (docs/design.md, Landmarks and force elements).
@@ -220,15 +221,7 @@ def build_model_input(bodies, markers, settings, specimen_species, readings, pro
             cochlea = {"included": True, "dashpot_n_s_per_m": element["damping"][1], "how": element["source"]}
     else:
         cochlea["why_not"] = "[model] cochlear_load = false"
-    if spl_db is None and settings["excitation"] == "spl":
-        excitation = parameters.excitation(sound["spl_db"], sound["tm_area_effective_mm2"])
-    elif spl_db is not None:
-        excitation = parameters.excitation(spl_db, sound["tm_area_effective_mm2"])
-    elif settings["excitation"] == "table-4.7":
-        excitation = parameters.excitation()
-        sound["spl_db"] = None
-    else:
-        raise UserError(source, "[model] excitation must be 'spl' or 'table-4.7'")
+    excitation, sound["spl_db"] = excitations.of_settings(settings["excitation"], sound, spl_db, source)
     extra = {
         "ear": {**side, "parameters_ear": settings["parameters_ear"], "parameters_mirrored": mirror},
         "readings": readings,
@@ -239,13 +232,16 @@ def build_model_input(bodies, markers, settings, specimen_species, readings, pro
 
 
 def model_input(bodies, markers, elements, excitation, provenance, extra=None):
-    """The model-input document of docs/design.md (``extra``: further top-level provenance keys)."""
+    """The model-input document of docs/design.md (``extra``: further top-level provenance keys).
+
+    ``excitation`` is a normalized one (:mod:`pipeline.dynamics.excitation`), written in the file's names.
+    """
     document = {
         "bodies": bodies,
         "markers": markers,
         "elements": [{k: e[k] for k in ("name", "marker", "body_a", "body_b", "stiffness", "damping")}
                      for e in elements],
-        "excitation": excitation,
+        "excitation": excitations.file_form(excitation),
         "provenance": provenance,
         "units": {"mass": "kg", "length": "m", "inertia": "kg*m^2", "stiffness": "SI (N/m, N*m/rad, mixed N, N/rad)",
                   "damping": "SI (N*s/m, N*m*s/rad)", "amplitude": "N", "frequency": "Hz"},

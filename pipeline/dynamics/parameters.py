@@ -15,8 +15,9 @@ eigenfrequencies and moments of inertia (:func:`scale_factor`): the sums of
 the four inertias give 5.84 for human over guinea pig; the seed rounds to 6.
 
 Excitation (seed eq. 4.6, Table 4.7): a force a sin(2 pi f t) at the umbo KH7
-along +y. Its amplitude is Table 4.7's, or p * A from a sound pressure level
-and an effective tympanic-membrane area (:func:`force_from_spl`).
+along +y. Its amplitude is Table 4.7's, or the peak sqrt(2) p_rms A from a
+sound pressure level and an effective tympanic-membrane area
+(:func:`force_from_spl`); its rules are :mod:`pipeline.dynamics.excitation`'s.
 """
 
 import numpy as np
@@ -204,27 +205,3 @@ def force_from_spl(spl_db, tm_area_mm2):
 def spl_from_force(force_N, tm_area_mm2):
     """Sound pressure level (dB SPL, rms) whose sine has the peak force ``force_N`` on ``tm_area_mm2``."""
     return 20 * np.log10(force_N / np.sqrt(2.0) / units.mm2_to_m2(tm_area_mm2) / P_REF_PA)
-
-
-def excitation(spl_db=None, tm_area_mm2=None, marker="KH7", body="MIC"):
-    """The excitation of the model input: Table 4.7, or from a sound pressure level.
-
-    Returns
-    -------
-    dict
-        ``marker``, ``body``, ``direction`` [0, 1, 0], ``amplitude`` (N),
-        ``frequency`` (Hz), ``amplitude_source``.
-    """
-    table = seed.load_table("table_4_7")
-    if spl_db is None and tm_area_mm2 is None:
-        amplitude = table["amplitude_N"]
-        source = ("seed Table 4.7 as printed (0.748e-6 N; docs/design.md: 94 dB SPL on 23.9 mm^2 is a peak force of "
-                  "3.39e-5 N, 2.40e-5 N rms)")
-    else:
-        if spl_db is None or tm_area_mm2 is None:
-            raise UserError("--spl-db", "give both --spl-db and --tm-area-mm2, or neither (Table 4.7)")
-        amplitude = force_from_spl(spl_db, tm_area_mm2)
-        source = (f"{spl_db:g} dB SPL ({pressure_rms_pa(spl_db):.4g} Pa rms, peak sqrt 2 times it) on an effective "
-                  f"tympanic-membrane area of {tm_area_mm2:g} mm^2")
-    return {"marker": marker, "body": body, "direction": [0.0, 1.0, 0.0], "amplitude": float(amplitude),
-            "frequency": float(table["frequency_Hz"]), "amplitude_source": source}

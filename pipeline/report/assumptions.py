@@ -16,6 +16,7 @@ list under ``assumptions`` and ``report.md`` shows it right after its headline
 import math
 
 from ..core import seed, species
+from ..dynamics import excitation as excitations
 from ..dynamics import parameters
 
 #: The layer settings' names in stage 04's manifest and the row each gives: (key, row name, unit).
@@ -125,9 +126,9 @@ def excitation_rows(model_input):
     shown. The frequency responses are per pascal, a ratio, the same for peak
     or rms.
     """
-    excitation = model_input["excitation"]
+    excitation = excitations.normalized(model_input["excitation"])
     acoustics = model_input["acoustics"]
-    amplitude_n, frequency_hz = float(excitation["amplitude"]), float(excitation["frequency"])
+    amplitude_n, frequency_hz = excitation["amplitude_N"], excitation["frequency_Hz"]
     where = f"at {excitation['marker']} ({excitation['body']}) along {_direction_text(excitation['direction'])}"
     rows = []
     level = acoustics.get("spl_db")

@@ -37,7 +37,8 @@ from pathlib import Path
 
 from ..core import files, seed
 from . import fit as fit_stage
-from ..dynamics import parameters, stability
+from ..dynamics import excitation as excitations
+from ..dynamics import stability
 from ..dynamics.bodies import model_input_body
 from ..dynamics.model_input import LABELS, build_model_input, markers_in_model_m, parameter_set_for, table_4_3_bodies
 from ..core.errors import UserError, warn
@@ -165,11 +166,11 @@ def reading_variants(specimen, document, out_root="outputs", spl_db=None, tm_are
 def run(input_path, out_path, spl_db=None, tm_area_mm2=None, force=False):
     """Stage 06 in file mode: the model (``model.json``) of a model input file, written to ``out_path``.
 
-    ``spl_db`` or ``tm_area_mm2`` replace the input's excitation amplitude by
-    that of a sound pressure level on the tympanic membrane
-    (:func:`pipeline.dynamics.parameters.excitation`, at the input's marker and
-    body, KH7 on the MIC by default); without them the amplitude is the
-    input's, as given.
+    ``spl_db`` or ``tm_area_mm2`` replace the input's excitation by that of a
+    sound pressure level on the tympanic membrane, along +y at Table 4.7's
+    frequency (:func:`pipeline.dynamics.excitation.with_level`, at the
+    input's marker and body, KH7 on the MIC by default); without them the
+    excitation is the input's, as given.
 
     Returns
     -------
@@ -180,11 +181,9 @@ def run(input_path, out_path, spl_db=None, tm_area_mm2=None, force=False):
 
     document = files.read_json_input(input_path)
     if not isinstance(document.get("excitation", {}), dict):
-        raise UserError(input_path, "excitation must be an object with marker, body, direction, amplitude, frequency")
+        raise UserError(input_path, f"excitation must be an object with {', '.join(excitations.FILE_KEYS)}")
     if spl_db is not None or tm_area_mm2 is not None:
-        given = document.get("excitation", {})
-        document["excitation"] = {**given, **parameters.excitation(spl_db, tm_area_mm2,
-                                                                   given.get("marker", "KH7"), given.get("body", "MIC"))}
+        document["excitation"] = excitations.with_level(document.get("excitation", {}), spl_db, tm_area_mm2)
     else:
         document.setdefault("excitation", {}).setdefault("amplitude_source", "as given in the model input")
     files.check_output_file(out_path, [input_path], force)
