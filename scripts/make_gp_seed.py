@@ -46,6 +46,7 @@ from scipy.spatial import cKDTree
 from pipeline.anatomy import earside, landmarks, markups
 from pipeline.dynamics import assembly
 from pipeline.core import species, units
+from pipeline.core.errors import warnings_to_stderr
 from pipeline.anatomy import frame as model_frame
 from pipeline.mesh.stl import load_mesh
 
@@ -176,4 +177,5 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    with warnings_to_stderr():  # the pipeline's warnings as the command line shows them
+        main()

@@ -24,7 +24,7 @@ from pathlib import Path
 from pipeline.core import files
 from pipeline.anatomy import landmark_rules, landmarks, markups
 from pipeline.report import landmark_pictures
-from pipeline.core.errors import UserError
+from pipeline.core.errors import UserError, warnings_to_stderr
 from pipeline.core.specimen import load_specimen
 from pipeline.mesh.stl import load_mesh
 
@@ -61,4 +61,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    with warnings_to_stderr():  # the pipeline's warnings as the command line shows them
+        status = main()
+    sys.exit(status)

@@ -41,7 +41,7 @@ import numpy as np
 from ..core import rigidbody
 from ..anatomy import landmarks
 from ..core.errors import UserError
-from . import excitation as excitations  # its checks use this module's: imported as a module
+from . import excitation as excitations  # it checks with this module's number rules: each imports the other as a module
 
 #: Generalized coordinates q, in order (seed eq. 4.1).
 COORDINATES = (

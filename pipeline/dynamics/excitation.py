@@ -24,7 +24,7 @@ are ``amplitude`` and ``frequency`` (:data:`FILE_KEYS`, :func:`file_form`).
 
 import numpy as np
 
-from ..core import seed
+from ..core import seed, specimen
 from ..core.errors import UserError
 from . import assembly, parameters
 
@@ -148,7 +148,7 @@ def of_settings(choice, sound, spl_db=None, source=None):
     Parameters
     ----------
     choice : str
-        ``"spl"`` (the level ``sound["spl_db"]`` on ``sound["tm_area_effective_mm2"]``)
+        One of specimen.toml's words (:data:`pipeline.core.specimen.CHOICES`): ``"spl"`` (the level ``sound["spl_db"]`` on ``sound["tm_area_effective_mm2"]``)
         or ``"table-4.7"`` (the seed's force).
     sound : dict
         :func:`pipeline.dynamics.model_input.acoustics` (the level and the
@@ -169,7 +169,8 @@ def of_settings(choice, sound, spl_db=None, source=None):
         return standard(sound["spl_db"], sound["tm_area_effective_mm2"]), sound["spl_db"]
     if choice == "table-4.7":
         return standard(), None
-    raise UserError(source, "[model] excitation must be 'spl' or 'table-4.7'")
+    words = " or ".join(repr(word) for word in specimen.CHOICES["model.excitation"])
+    raise UserError(source, f"[model] excitation must be {words}")
 
 
 def with_level(given, spl_db, tm_area_mm2):
