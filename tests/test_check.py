@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from pipeline.dynamics import assembly
+from pipeline.dynamics import assembly, parameters
 from pipeline.dynamics.modes import undamped_modes
 from pipeline.dynamics.response import admittance_zero_crossing_hz, frequency_response, harmonic_response, output_rows
 from pipeline.dynamics.summary import modal_summary
@@ -66,7 +66,7 @@ def test_seed_integrity_names_every_defect_and_counts_none(tmp_path):
 def test_tm_passive_interval_is_where_the_smallest_eigenvalue_changes_sign():
     low, high = seed_integrity.tm_passive_interval()
     assert low < -1.8e-5 < high < 1.8e-4  # the 'passive' reading inside, the printed value outside
-    element = next(e for e in model.parameters.table_4_6_elements() if e["name"] == "tympanic_membrane")
+    element = next(e for e in parameters.table_4_6_elements() if e["name"] == "tympanic_membrane")
     matrix = np.asarray(element["stiffness"], dtype=float)
 
     def lowest(value):
