@@ -54,6 +54,7 @@ import math
 import numpy as np
 
 from . import assembly, mujoco_callback
+from . import excitation as excitations
 from .modes import state_matrix, undamped_modes
 from .response import DEFAULT_OUTPUTS, frequency_grid, frequency_response, harmonic_response, output_rows
 from ..anatomy import frame
@@ -516,7 +517,7 @@ def mjcf_text(
         lines += _body_lines(model_input, body_name, sites, meshes)
     lines.append("  </worldbody>")
     lines += _tendon_lines(tendons)
-    lines += _actuator_and_sensor_lines(model_input["excitation"])
+    lines += _actuator_and_sensor_lines(excitations.normalized(model_input["excitation"]))
     lines += _custom_lines(assembled)
     lines.append("</mujoco>")
     return "\n".join(lines) + "\n"
@@ -590,9 +591,9 @@ def _tendon_lines(tendons: Sequence[dict]):
 
 
 def _actuator_and_sensor_lines(excitation: dict):
-    """The excitation's actuator (newtons along its direction) and the outputs' position and velocity sensors."""
+    """The excitation's actuator (newtons along its direction, normalized: unit) and the outputs' position and
+    velocity sensors."""
     direction = np.asarray(excitation["direction"], dtype=float)
-    direction = direction / np.linalg.norm(direction)
     lines = ["  <actuator>"]
     lines.append(f'    <general name="excitation_force" site="{site_name(excitation["marker"], excitation["body"])}" '
                  f'gear="{_nums(direction)} 0 0 0"/>')
