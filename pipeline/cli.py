@@ -11,16 +11,19 @@ exactly one JSON document on stdout instead of its line.
 """
 
 import argparse
+import importlib
+import os
 import sys
 from pathlib import Path
 
-from . import __version__
-from .core import files
-from .core.errors import UserError, warn
-from .core.specimen import DEFAULTS
+import numpy as np
 
-#: The homogeneous density of ingest and massprops, mg/mm^3: specimen.toml's default.
-DEFAULT_DENSITY_MG_MM3 = DEFAULTS["massprops"]["density_mg_mm3"]
+from . import __version__
+from .core import arguments, files, progress
+from .core.arguments import DEFAULT_DENSITY_MG_MM3
+from .core.errors import UserError, warn
+from .core.specimen import DEFAULTS, load_specimen
+from .core.threads import single_blas_thread
 
 #: The stages in pipeline order: (number, name, one-line description).
 STAGES = (
@@ -53,45 +56,35 @@ class _Parser(argparse.ArgumentParser):
         raise UserError(self.prog, message)
 
 
-#: Suffixes of the files the pipeline reads and writes: a folder output (-o DIR) named like one is a typo for a file.
-FILE_SUFFIXES = (".stl", ".vtk", ".vtp", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf", ".json", ".csv", ".md",
-                 ".mat", ".npz", ".xml", ".png", ".gif", ".txt", ".nrrd", ".nii", ".gz", ".fcsv")
+class _Command(_Parser):
+    """A command's parser, whose arguments its module declares when the command is parsed or its help shown.
 
+    ``declare``: the dotted name of the module whose ``add_arguments(parser)`` declares them (imported then,
+    so a command imports only its own module: docs/design.md, "Import costs"), or a function of this module.
+    """
 
-def _output_folder(text):
-    """argparse type of ``-o`` for a command that writes a folder: a file's name (out.stl) or an existing file is refused."""
-    path = Path(text)
-    if path.suffix.lower() in FILE_SUFFIXES:
-        raise argparse.ArgumentTypeError(f"{text}: this command writes a folder, not a {path.suffix} file; "
-                                         f"give a folder name (e.g. {path.with_suffix('').as_posix() or 'out'})")
-    if path.is_file():
-        raise argparse.ArgumentTypeError(f"{text}: is a file; this command writes a folder")
-    return path
+    def __init__(self, *args, declare=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._declare = declare
 
+    def declared(self):
+        """This parser, with its command's arguments declared (once)."""
+        declare, self._declare = self._declare, None
+        if isinstance(declare, str):
+            # lazy: the command modules together cost 0.6 s at import (measured, docs/design.md); one is imported
+            declare = importlib.import_module(declare).add_arguments
+        if declare is not None:
+            declare(self)
+        return self
 
-def _ranged(key):
-    """argparse type of a number option with a ``specimen.toml`` twin: the same interval, from the one table
-    (:data:`pipeline.core.specimen.RANGES`), so ``--density 1e30`` is refused as ``density_mg_mm3 = 1e30`` is."""
-    from .core.specimen import range_violation
+    def parse_known_args(self, args=None, namespace=None):
+        return super(_Command, self.declared()).parse_known_args(args, namespace)
 
-    def parse(text):
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-        violation = range_violation(key, value)
-        if violation is not None:
-            raise argparse.ArgumentTypeError(f"{violation} (as [{key.replace('.', '] ')} in specimen.toml), got {text}")
-        return value
+    def format_usage(self):
+        return super(_Command, self.declared()).format_usage()
 
-    return parse
-
-
-def _output_file(text):
-    """argparse type of ``-o`` for a command that writes one file: a folder (existing, or ending in /) is refused."""
-    if text.endswith(("/", "\\")) or Path(text).is_dir():
-        raise argparse.ArgumentTypeError(f"{text}: is a folder; this command writes one file: give its name")
-    return Path(text)
+    def format_help(self):
+        return super(_Command, self.declared()).format_help()
 
 
 def _epilog():
@@ -102,6 +95,11 @@ def _epilog():
 
 
 def build_parser():
+    """The command line: the options of every command, then each command's parser (:data:`COMMANDS`).
+
+    Each command's arguments are declared by its own module (``add_arguments(parser)``), on first use of
+    its parser (:class:`_Command`); this only assembles them.
+    """
     parser = _Parser(
         prog="python -m pipeline",
         description="CT surface meshes of the middle-ear ossicles to mass properties and a 9-DOF model.",
@@ -109,220 +107,15 @@ def build_parser():
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars (even with --verbose)")
-    parser.add_argument("--verbose", action="store_true",
-                        help="a stage's details on stderr, and progress bars on a terminal (default: one line)")
     common = _Parser(add_help=False)
-    common.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS,
-                        help="no progress bars (even with --verbose)")
-    common.add_argument("--verbose", action="store_true", default=argparse.SUPPRESS,
-                        help="a stage's details on stderr, and progress bars on a terminal (default: one line)")
-    commands = parser.add_subparsers(dest="command", metavar="command", parser_class=_Parser)
-    _add = commands.add_parser
-
-    def add_parser(name, **kwargs):
-        return _add(name, parents=[common], **kwargs)
-
-    commands.add_parser = add_parser
-
-    ingest = commands.add_parser("ingest", help="stage 01: read meshes, merge, units to mm, report")
-    _add_stage_io(ingest, "mesh files: .stl .vtk .vtp .obj .ply .off .glb .gltf .3mf (bone name = file name without suffix)")
-    ingest.add_argument("--units", help="units of the files (mm, cm, m, um, in); default mm or specimen.toml")
-    ingest.add_argument("--density", type=_ranged("massprops.density_mg_mm3"),
-                        help=f"homogeneous density for massprops.json, mg/mm^3 (default {DEFAULT_DENSITY_MG_MM3:g})")
-    ingest.add_argument("--species", help="species of the bones for the size check (human, guinea-pig); "
-                                          "default specimen.toml, or the generic ossicle range in file mode")
-    ingest.add_argument("--no-size-check", action="store_true", help="accept a mesh whose size is not an ossicle's")
-    _add_merge_tolerance(ingest)
-    ingest.set_defaults(handler=_ingest)
-
-    decimate = commands.add_parser("decimate", help="stage 02: quadric decimation, boundary kept")
-    _add_stage_io(decimate, "STL files in mm (bone name = file name without .stl)")
-    decimate.add_argument("--target-faces", type=int, help="faces per bone (specimen default: specimen.toml, 50000)")
-    decimate.add_argument("--ratio", type=float, help="fraction of the faces to keep, instead of --target-faces")
-    decimate.set_defaults(handler=_decimate)
-
-    repair = commands.add_parser("repair", help="stage 03: fill holes, drop fragments, verify a closed manifold")
-    _add_stage_io(repair, "STL files in mm (bone name = file name without .stl)")
-    repair.add_argument("--min-fragment-fraction", type=_ranged("repair.min_fragment_fraction"),
-                        help="drop components smaller than this fraction of the largest one's area "
-                             f"(default {DEFAULTS['repair']['min_fragment_fraction']:g})")
-    repair.set_defaults(handler=_repair)
-
-    layers = commands.add_parser("layers", help="stage 04: cortical shell and trabecular core")
-    _add_stage_io(layers, "closed STL files in mm (bone name = file name without .stl); "
-                          "without -o one file's record is printed")
-    layers.add_argument("--thickness-fraction", type=_ranged("layers.thickness_fraction"),
-                        help=f"f of t = f cbrt(V) (default {DEFAULTS['layers']['thickness_fraction']:.2f})")
-    layers.add_argument("--cortical-density", type=_ranged("layers.cortical_density_mg_mm3"),
-                        help=f"cortical density, mg/mm^3 (default {DEFAULTS['layers']['cortical_density_mg_mm3']:g})")
-    layers.add_argument("--trabecular-density", type=_ranged("layers.trabecular_density_mg_mm3"),
-                        help=f"trabecular density, mg/mm^3 (default {DEFAULTS['layers']['trabecular_density_mg_mm3']:g})")
-    layers.set_defaults(handler=_layers)
-
-    inertia = commands.add_parser("inertia", help="stage 05: MIC and stapes in the model frame, Tables 4.1-4.3")
-    inertia.add_argument("stage_dirs", nargs="*", type=Path, metavar="DIR",
-                         help="the folders of stage 03 (repaired bones) and stage 04 (layers), in that order")
-    inertia.add_argument("-o", "--output", type=_output_folder, metavar="DIR",
-                         help="output folder (file mode); a file name such as out.json is refused")
-    inertia.add_argument("--specimen", type=Path, help="run on a specimen folder raw_ct/<name>")
-    inertia.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root for --specimen")
-    inertia.add_argument("--voxels-per-thickness", type=float,
-                         help="finer of the two grids of the Table 4.2 cores stage 04 did not make: voxels per cortical "
-                              "thickness (default: h = cbrt(V)/100, i.e. 5 at f = 0.05)")
-    inertia.add_argument("--json", action="store_true", help="print bodies.json as one JSON document")
-    inertia.set_defaults(handler=_inertia)
-
-    model = commands.add_parser("model", help="stage 06: the linear 9-DOF model from a model input")
-    model.add_argument("--input", type=Path, help="model_input.json (docs/design.md contract, SI)")
-    model.add_argument("-o", "--output", type=_output_file, metavar="FILE",
-                       help="model.json to write (one file; a folder is refused)")
-    model.add_argument("--force", action="store_true",
-                       help="replace -o FILE even if the pipeline did not write it (docs/errors.md)")
-    model.add_argument("--specimen", type=Path, help="run on a specimen folder raw_ct/<name>")
-    model.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root for --specimen")
-    model.add_argument("--spl-db", type=_ranged("model.spl_db"), help="excitation from this sound pressure level (dB SPL) ...")
-    model.add_argument("--tm-area-mm2", type=_ranged("model.tm_area_mm2"), help="... on this effective tympanic-membrane area (mm^2)")
-    model.add_argument("--json", action="store_true", help="print model.json as one JSON document")
-    model.set_defaults(handler=_model)
-
-    fit = commands.add_parser(
-        "fit", help="identify element factors against measured targets (stage 06 runs it for a specimen's [fit])")
-    fit.add_argument("--input", type=Path, help="model_input.json to start from (stage 06's, SI)")
-    fit.add_argument("--targets", type=Path, help="targets CSV: quantity,frequency_hz,value,phase_deg,sd,unit,source")
-    fit.add_argument("--free", nargs="+", metavar="NAME",
-                     help="free parameters: ELEMENT, ELEMENT.stiffness or ELEMENT.damping (element names of the input)")
-    fit.add_argument("--hold-out", nargs="+", default=[], metavar="QUANTITY",
-                     help="quantities (or 'phase') predicted by the identified model, not fitted")
-    fit.add_argument("--starts", type=int, metavar="N", help="optimizer starts, the first the initial model (default 6)")
-    fit.add_argument("-o", "--output", type=_output_folder, metavar="DIR",
-                     help="folder to write fit.json, model_input.json (identified), fit.md, fit.png "
-                          "(a file name such as fit.json is refused)")
-    fit.add_argument("--specimen", type=Path,
-                     help="run stage 06 of raw_ct/<name>, whose [fit] writes outputs/<name>/06_model/fit/")
-    fit.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root for --specimen")
-    fit.add_argument("--json", action="store_true", help="print fit.json as one JSON document")
-    fit.set_defaults(handler=_fit)
-
-    analyze = commands.add_parser("analyze", help="undamped frequencies and damped, classified modes of a model")
-    analyze.add_argument("model", type=Path, help="model.json (stage 06)")
-    analyze.add_argument("--input", type=Path, help="its model_input.json (default: beside model.json), for the geometry")
-    analyze.add_argument("--json", action="store_true", help="print the modes as one JSON document")
-    analyze.set_defaults(handler=_analyze)
-
-    check = commands.add_parser("check", help="stage 07: modes, responses, figures, the check report")
-    check.add_argument("--specimen", type=Path, required=True, help="specimen folder raw_ct/<name>")
-    check.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root")
-    check.add_argument("--strict", action="store_true",
-                       help="exit 1 when a physical-validation row fails (a numerical-consistency failure always does)")
-    check.add_argument("--json", action="store_true", help="print report.json as one JSON document")
-    check.set_defaults(handler=_check)
-
-    export = commands.add_parser(
-        "export", help="stage 08: MJCF (MuJoCo), state space (.mat, .npz), bodies and elements tables",
-        description="With --specimen: stage 08, every kind into outputs/<name>/08_export/ (chain.xml and meshes/, "
-                    "chain.mat, chain.npz, bodies.csv, bodies.md, elements.csv, export.json). In file mode: one kind "
-                    "of one model input to one file, -o FILE (mjcf also writes its mesh assets into meshes/ beside "
-                    "FILE when --meshes is given).")
-    export.add_argument("kind", nargs="?", default="all", choices=("mjcf", "statespace", "bodies", "elements", "all"),
-                        help="mjcf: chain.xml for MuJoCo; statespace: A, B, C, D, M, D_damping, K, h (.mat for "
-                             "MATLAB, .npz); bodies: .csv or .md; elements: .csv; all (the default): only with "
-                             "--specimen")
-    export.add_argument("--input", type=Path, help="model_input.json (file mode), e.g. stage 06's or fit/'s")
-    export.add_argument("--model", type=Path,
-                        help="its model.json, checked against it (default: model.json beside the input, if there)")
-    export.add_argument("--meshes", type=Path, metavar="DIR",
-                        help="mjcf: the repaired bones (a stage 03 folder, mesh coordinates, mm) as mesh geoms; "
-                             "without it the geoms are inertia-equivalent ellipsoids")
-    export.add_argument("--frame", type=Path, help="mjcf with --meshes: stage 05's frame.json (mesh -> model frame)")
-    export.add_argument("-o", "--output", type=_output_file, metavar="FILE",
-                        help="the one file to write (file mode): .xml (mjcf), .mat or .npz (statespace), "
-                             ".csv or .md (bodies), .csv (elements); a folder is refused")
-    export.add_argument("--force", action="store_true",
-                       help="replace -o FILE even if the pipeline did not write it (docs/errors.md)")
-    export.add_argument("--specimen", type=Path, help="run stage 08 on raw_ct/<name> (writes every kind)")
-    export.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root for --specimen")
-    export.add_argument("--json", action="store_true", help="print export.json (file mode: what was written) as JSON")
-    export.set_defaults(handler=_export)
-    uq_parser = commands.add_parser("uq", help="uncertainty and sensitivity: quantiles and Sobol indices of the headline numbers")
-    uq_parser.add_argument("--input", type=Path, help="model_input.json (SI) to perturb")
-    uq_parser.add_argument("--specimen", type=Path,
-                           help="raw_ct/<name>: its stage 06 model input and layer splits; without -o runs its uq stage")
-    uq_parser.add_argument("--vary", nargs="+", action="extend", default=[], metavar="SPEC",
-                           help="NAME:DIST[:PARAM...], e.g. lig_incudis_posterius.stiffness:lognormal:0.3, "
-                                "landmark.KH5:normal_mm:0.2, density.trabecular:uniform:1.0:2.8, reading.stapes_mass:choice")
-    uq_parser.add_argument("--samples", type=int, help="Monte-Carlo samples of the quantiles (default 2000)")
-    uq_parser.add_argument("--sobol-base", type=int, help="Saltelli's N, a power of 2 (default 256)")
-    uq_parser.add_argument("--seed", type=int, help="seed of the samples and the bootstrap (default 20261215)")
-    uq_parser.add_argument("-o", "--output", type=_output_folder, metavar="OUT_DIR", help="folder for uq.json, uq.md and the figures")
-    uq_parser.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root for --specimen")
-    uq_parser.add_argument("--json", action="store_true", help="print uq.json as one JSON document")
-    uq_parser.set_defaults(handler=_uq)
-
-    cohort = commands.add_parser("cohort", help="every stage of every specimen (and the UQ chunks) as Dask tasks")
-    cohort.add_argument("specimens", nargs="+", type=Path, metavar="SPECIMEN", help="specimen folders raw_ct/<name>")
-    cohort.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://host:8786); default "
-                                                              "a LocalCluster on this machine")
-    cohort.add_argument("--workers", type=int, default=2, help="workers of the LocalCluster (default 2)")
-    cohort.add_argument("--serial", action="store_true", help="no Dask: run the same tasks one after the other")
-    cohort.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root of the specimens' stages")
-    cohort.add_argument("--until", metavar="STAGE", help="the last stage to run (e.g. uq, 06_model); default 07_check")
-    cohort.add_argument("--table", type=Path, metavar="DIR",
-                        help="folder of the cohort table (default OUT_ROOT/cohort)")
-    cohort.add_argument("--json", action="store_true", help="print the cohort document as one JSON document")
-    cohort.set_defaults(handler=_cohort)
-
-    summary = commands.add_parser("summary", help="one screen over every specimen's check report")
-    summary.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root")
-    summary.set_defaults(handler=_summary)
-
-    scale = commands.add_parser("scale", help="eq. 4.5 stiffness scale factor between species (Table 4.5)")
-    scale.add_argument("--from", dest="from_species", default="human", help="human or guinea-pig (default human)")
-    scale.add_argument("--to", dest="to_species", default="guinea-pig", help="human or guinea-pig (default guinea-pig)")
-    scale.add_argument("--json", action="store_true", help="print the factors as one JSON document")
-    scale.set_defaults(handler=_scale)
-
-    sample = commands.add_parser("sample-ct", help="CT-like specimen: voxelize, marching cubes, holes, fragments")
-    sample.add_argument("source", type=Path, help="specimen folder with closed bone meshes (raw_ct/openear-alpha)")
-    sample.add_argument("-o", "--output", type=_output_folder, required=True, metavar="DIR",
-                        help="folder for the generated STL files (raw_ct/openear-alpha-ct/generated); "
-                             "a file name is refused")
-    sample.add_argument("--voxel-mm", type=float, default=0.02, help="voxel edge in mm (default 0.02)")
-    sample.add_argument("--seed", type=int, default=20261213, help="random seed of holes and fragments")
-    sample.add_argument("--json", action="store_true", help="print the report as one JSON document")
-    sample.set_defaults(handler=_sample_ct)
-
-    props = commands.add_parser("massprops", help="exact mass properties of a closed mesh")
-    props.add_argument("mesh", type=Path, help="closed mesh: .stl .vtk .vtp .obj .ply .off .glb .gltf .3mf")
-    props.add_argument("--density", type=_ranged("massprops.density_mg_mm3"), default=DEFAULT_DENSITY_MG_MM3,
-                       help=f"density in mg/mm^3 (default {DEFAULT_DENSITY_MG_MM3:g}, as ingest)")
-    props.add_argument("--units", default="mm", help="units of the file: mm (default), cm, m, um, in")
-    props.add_argument("--species", help="species of the bone for the size check (the bone is named by the file)")
-    props.add_argument("--no-size-check", action="store_true", help="accept a mesh whose size is not an ossicle's")
-    _add_merge_tolerance(props)
-    props.add_argument("--json", action="store_true", help="print the record as one JSON document")
-    props.add_argument("-o", "--output", type=_output_file, metavar="FILE",
-                       help="also write the record to this JSON file (one file; a folder is refused)")
-    props.add_argument("--force", action="store_true",
-                       help="replace -o FILE even if the pipeline did not write it (docs/errors.md)")
-    props.set_defaults(handler=_massprops)
+    for target, default in ((parser, False), (common, argparse.SUPPRESS)):
+        target.add_argument("--quiet", action="store_true", default=default, help="no progress bars (even with --verbose)")
+        target.add_argument("--verbose", action="store_true", default=default,
+                            help="a stage's details on stderr, and progress bars on a terminal (default: one line)")
+    commands = parser.add_subparsers(dest="command", metavar="command", parser_class=_Command)
+    for name, declare, handler, text in COMMANDS:
+        commands.add_parser(name, parents=[common], help=text, declare=declare).set_defaults(handler=handler)
     return parser
-
-
-def _add_stage_io(parser, files_help):
-    parser.add_argument("files", nargs="*", type=Path, metavar="FILE", help=files_help)
-    parser.add_argument("-o", "--output", type=_output_folder, metavar="DIR",
-                        help="output folder (file mode); a file name such as out.stl is refused")
-    parser.add_argument("--specimen", type=Path, help="run on a specimen folder raw_ct/<name>")
-    parser.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root for --specimen")
-    parser.add_argument("--json", action="store_true", help="print the report as one JSON document")
-
-
-def _add_merge_tolerance(parser):
-    # The default lives in pipeline.mesh.formats (MERGE_TOLERANCE), imported only when a command runs.
-    parser.add_argument("--merge-tolerance", type=float, metavar="T",
-                        help="where the exact merge of corners leaves the mesh open, merge corners of open edges "
-                             "closer than T times the bounding-box diagonal (default 1e-9; 0: off)")
 
 
 def _files_or_specimen(args):
@@ -330,8 +123,6 @@ def _files_or_specimen(args):
     if args.specimen and args.files:
         raise UserError(args.specimen, "give either FILE... -o OUT or --specimen, not both")
     if args.specimen:
-        from .core.specimen import load_specimen
-
         return load_specimen(args.specimen)
     if not args.files:
         raise UserError(None, "no input: give FILE... -o OUT or --specimen raw_ct/<name>")
@@ -348,8 +139,7 @@ def _stage_done(args, stage, document, folder, specimen=None, extra=None):
     """
     if getattr(args, "json", False):
         return document
-    from .core import progress
-    from .report import stage_lines
+    from .report import stage_lines  # lazy: make's CODE_<stage> lists follow it (docs/design.md, Import costs)
 
     folder = Path(folder)
     print(stage_lines.line(stage, None if specimen is None else specimen.name, folder, document, extra))
@@ -373,7 +163,7 @@ def _bone_name(path):
 
 
 def _ingest(args):
-    from .stages import ingest
+    from .stages import ingest  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     specimen = _files_or_specimen(args)
     if specimen is not None:
@@ -396,7 +186,7 @@ def _named_files(args):
 
 
 def _decimate(args):
-    from .stages import decimate
+    from .stages import decimate  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     specimen = _files_or_specimen(args)
     if specimen is not None:
@@ -409,7 +199,7 @@ def _decimate(args):
 
 
 def _repair(args):
-    from .stages import repair
+    from .stages import repair  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     specimen = _files_or_specimen(args)
     if specimen is not None:
@@ -431,14 +221,14 @@ def _layer_settings(args, specimen=None):
 
 
 def _layers(args):
+    # lazy: a command imports only its own modules (docs/design.md, Import costs)
+    from .mesh.layers import layer_bone
+    from .mesh.stl import load_mesh
     from .stages import layers
 
     if args.specimen is None and args.files and args.output is None:
-        from .mesh.layers import layer_bone
         if len(args.files) != 1:
             raise UserError(args.files[0], "without -o give one mesh, whose record is printed")
-        from .mesh.stl import load_mesh
-
         vertices_mm, faces, _ = load_mesh(args.files[0], "mm")
         record = layer_bone(vertices_mm, faces, **_layer_settings(args), path=args.files[0])[4]
         if not args.json:
@@ -460,15 +250,13 @@ def _layers(args):
 
 
 def _inertia(args):
-    from .stages import inertia
+    from .stages import inertia  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     if args.specimen and args.stage_dirs:
         raise UserError(args.specimen, "give either DIR DIR -o OUT or --specimen, not both")
     if args.voxels_per_thickness is not None and not 0 < args.voxels_per_thickness <= 100:
         raise UserError("--voxels-per-thickness", f"must lie in (0, 100], got {args.voxels_per_thickness:g}")
     if args.specimen:
-        from .core.specimen import load_specimen
-
         specimen = load_specimen(args.specimen)
         document = inertia.run_specimen(specimen, args.out_root, voxels_per_thickness=args.voxels_per_thickness)
         return _stage_done(args, inertia.STAGE, document, _stage_folder(args, specimen, inertia.STAGE), specimen)
@@ -482,13 +270,11 @@ def _inertia(args):
 
 
 def _model(args):
-    from .stages import model
+    from .stages import model  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     if args.specimen:
         if args.input:
             raise UserError(args.specimen, "give either --input FILE -o OUT or --specimen, not both")
-        from .core.specimen import load_specimen
-
         specimen = load_specimen(args.specimen)
         document = model.run_specimen(specimen, args.out_root, args.spl_db, args.tm_area_mm2)
         folder = Path(args.out_root) / specimen.name / model.STAGE
@@ -504,6 +290,7 @@ def _model(args):
 
 
 def _fit(args):
+    # lazy: a command imports only its own modules (docs/design.md, Import costs)
     from .inference import fit, targets
     from .stages import fit as fit_stage, model
 
@@ -513,8 +300,6 @@ def _fit(args):
                                           ("-o", args.output)) if value]
         if given:
             raise UserError(args.specimen, f"{', '.join(given)} with --specimen: set [fit] in specimen.toml instead")
-        from .core.specimen import load_specimen
-
         specimen = load_specimen(args.specimen)
         if fit.specimen_fit(specimen) is None:
             raise UserError(specimen.toml_path, "no [fit] targets: set [fit] targets, free (and hold_out)")
@@ -546,9 +331,15 @@ def _fit(args):
     return None
 
 
-def _analyze(args):
-    import numpy as np
+def _analyze_arguments(parser):
+    """Declare the arguments of ``analyze`` on its parser: a model.json, its model input, --json."""
+    parser.add_argument("model", type=Path, help="model.json (stage 06)")
+    parser.add_argument("--input", type=Path, help="its model_input.json (default: beside model.json), for the geometry")
+    parser.add_argument("--json", action="store_true", help="print the modes as one JSON document")
 
+
+def _analyze(args):
+    # lazy: a command imports only its own modules (docs/design.md, Import costs)
     from .dynamics import stability
     from .dynamics.summary import modal_summary
 
@@ -581,8 +372,7 @@ def _analyze(args):
 
 
 def _check(args):
-    from .stages import check
-    from .core.specimen import load_specimen
+    from .stages import check  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     specimen = load_specimen(args.specimen)
     document = check.run_specimen(specimen, args.out_root)
@@ -606,7 +396,7 @@ def _check(args):
 
 
 def _export(args):
-    from .stages import export
+    from .stages import export  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     if args.specimen:
         given = [name for name, value in (("--input", args.input), ("--model", args.model), ("--meshes", args.meshes),
@@ -614,8 +404,6 @@ def _export(args):
         if given:
             raise UserError(args.specimen, f"{', '.join(given)} with --specimen: the stage reads stages 03, 05 and 06 "
                                            "and writes outputs/<name>/08_export/")
-        from .core.specimen import load_specimen
-
         specimen = load_specimen(args.specimen)
         document = export.run_specimen(specimen, args.out_root)
         return _stage_done(args, export.STAGE, document, Path(args.out_root) / specimen.name / export.STAGE, specimen)
@@ -628,10 +416,12 @@ def _export(args):
     if args.json:
         return result
     print(f"wrote {result['output']}" + (f" and {', '.join(result['meshes'])}" if result.get("meshes") else ""))
+
+
 def _uq(args):
-    from .stages import uq
-    from .core.specimen import load_specimen
+    # lazy: a command imports only its own modules (docs/design.md, Import costs)
     from .inference import specs
+    from .stages import uq
 
     if bool(args.input) == bool(args.specimen):
         raise UserError(None, "give either --input model_input.json or --specimen raw_ct/<name>")
@@ -677,7 +467,7 @@ def _uq(args):
 
 
 def _cohort(args):
-    from . import cohort
+    from . import cohort  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     document = cohort.run(args.specimens, out_root=args.out_root, scheduler=args.scheduler, workers=args.workers,
                           serial=args.serial, table_dir=args.table, until=args.until)
@@ -689,6 +479,11 @@ def _cohort(args):
     if document["failed"]:
         args.exit_status = 1
     return None
+
+
+def _summary_arguments(parser):
+    """Declare the arguments of ``summary`` on its parser: --out-root."""
+    parser.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root")
 
 
 def _summary(args):
@@ -727,8 +522,15 @@ def _summary_lines(document, path):
     return lines
 
 
+def _scale_arguments(parser):
+    """Declare the arguments of ``scale`` on its parser: --from and --to species, --json."""
+    parser.add_argument("--from", dest="from_species", default="human", help="human or guinea-pig (default human)")
+    parser.add_argument("--to", dest="to_species", default="guinea-pig", help="human or guinea-pig (default guinea-pig)")
+    parser.add_argument("--json", action="store_true", help="print the factors as one JSON document")
+
+
 def _scale(args):
-    from .dynamics import parameters
+    from .dynamics import parameters  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     result = parameters.scale_factor(args.from_species, args.to_species)
     if args.json:
@@ -744,17 +546,33 @@ def _scale(args):
 
 
 def _sample_ct(args):
-    from .stages import sample_ct
+    from .stages import sample_ct  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     report = sample_ct.run(args.source, args.output, voxel_mm=args.voxel_mm, seed=args.seed)
     return _stage_done(args, "sample-ct", report, Path(args.output))
 
 
+def _massprops_arguments(parser):
+    """Declare the arguments of ``massprops`` on its parser: one mesh, its density, units and reading, -o FILE."""
+    parser.add_argument("mesh", type=Path, help="closed mesh: .stl .vtk .vtp .obj .ply .off .glb .gltf .3mf")
+    parser.add_argument("--density", type=arguments.ranged("massprops.density_mg_mm3"), default=DEFAULT_DENSITY_MG_MM3,
+                        help=f"density in mg/mm^3 (default {DEFAULT_DENSITY_MG_MM3:g}, as ingest)")
+    parser.add_argument("--units", default="mm", help="units of the file: mm (default), cm, m, um, in")
+    parser.add_argument("--species", help="species of the bone for the size check (the bone is named by the file)")
+    parser.add_argument("--no-size-check", action="store_true", help="accept a mesh whose size is not an ossicle's")
+    arguments.merge_tolerance(parser)
+    parser.add_argument("--json", action="store_true", help="print the record as one JSON document")
+    parser.add_argument("-o", "--output", type=arguments.output_file, metavar="FILE",
+                        help="also write the record to this JSON file (one file; a folder is refused)")
+    arguments.force(parser)
+
+
 def _massprops(args):
+    # lazy: a command imports only its own modules (docs/design.md, Import costs)
     from .anatomy import fused
+    from .core.units import normalize_units
     from .mesh import massprops
     from .mesh.formats import MERGE_TOLERANCE, read_mesh
-    from .core.units import normalize_units
 
     units = normalize_units(args.units, "--units")
     tolerance = MERGE_TOLERANCE if args.merge_tolerance is None else args.merge_tolerance
@@ -778,18 +596,29 @@ def _print_record(record):
     print("principal moments " + " ".join(f"{v:.6g}" for v in record["principal_moments_mg_mm2"]) + " mg*mm^2")
 
 
-def single_blas_thread():
-    """BLAS on one thread while a command runs, so that no result depends on the machine's core count.
-
-    A multi-threaded BLAS sums a matrix product in an order that depends on
-    its threads; Dask's workers run with one (``distributed``'s nanny sets
-    ``OPENBLAS_NUM_THREADS=1``), so a command does the same and a cohort on
-    any scheduler writes the bytes of the commands run one by one
-    (:mod:`pipeline.cohort`).
-    """
-    from threadpoolctl import threadpool_limits
-
-    return threadpool_limits(limits=1, user_api="blas")
+#: The commands in the order of the help: (name, the module whose ``add_arguments`` declares its arguments or
+#: this module's function that does, the handler that runs it, its line in the help).
+COMMANDS = (
+    ("ingest", "pipeline.stages.ingest_arguments", _ingest, "stage 01: read meshes, merge, units to mm, report"),
+    ("decimate", "pipeline.stages.decimate", _decimate, "stage 02: quadric decimation, boundary kept"),
+    ("repair", "pipeline.stages.repair", _repair, "stage 03: fill holes, drop fragments, verify a closed manifold"),
+    ("layers", "pipeline.stages.layers", _layers, "stage 04: cortical shell and trabecular core"),
+    ("inertia", "pipeline.stages.inertia", _inertia, "stage 05: MIC and stapes in the model frame, Tables 4.1-4.3"),
+    ("model", "pipeline.stages.model_arguments", _model, "stage 06: the linear 9-DOF model from a model input"),
+    ("fit", "pipeline.stages.fit", _fit,
+     "identify element factors against measured targets (stage 06 runs it for a specimen's [fit])"),
+    ("analyze", _analyze_arguments, _analyze, "undamped frequencies and damped, classified modes of a model"),
+    ("check", "pipeline.stages.check_arguments", _check, "stage 07: modes, responses, figures, the check report"),
+    ("export", "pipeline.stages.export_arguments", _export,
+     "stage 08: MJCF (MuJoCo), state space (.mat, .npz), bodies and elements tables"),
+    ("uq", "pipeline.stages.uq_arguments", _uq,
+     "uncertainty and sensitivity: quantiles and Sobol indices of the headline numbers"),
+    ("cohort", "pipeline.cohort", _cohort, "every stage of every specimen (and the UQ chunks) as Dask tasks"),
+    ("summary", _summary_arguments, _summary, "one screen over every specimen's check report"),
+    ("scale", _scale_arguments, _scale, "eq. 4.5 stiffness scale factor between species (Table 4.5)"),
+    ("sample-ct", "pipeline.stages.sample_ct", _sample_ct, "CT-like specimen: voxelize, marching cubes, holes, fragments"),
+    ("massprops", _massprops_arguments, _massprops, "exact mass properties of a closed mesh"),
+)
 
 
 def _what_was_read(args):
@@ -809,8 +638,6 @@ def main(argv=None):
     args = None
     try:
         args = parser.parse_args(argv)
-        from .core import progress
-
         progress.set_quiet(getattr(args, "quiet", False))
         progress.set_verbose(getattr(args, "verbose", False))
         if args.command is None:
@@ -826,8 +653,6 @@ def main(argv=None):
         return 2
     except BrokenPipeError:
         # The reader of stdout went away (`... | head`): nothing more to say, and nothing to say it to.
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except OSError as error:

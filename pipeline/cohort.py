@@ -26,7 +26,7 @@
   out-root writes the bytes of ``make all``.
 * **Determinism.** Every output is written by the same stage functions from
   the same inputs, BLAS on one thread as in every command
-  (:func:`pipeline.cli.single_blas_thread`: a threaded matrix product sums in
+  (:func:`pipeline.core.threads.single_blas_thread`: a threaded matrix product sums in
   an order that depends on its threads, and Dask's workers have one); the UQ chunks are fixed slices whose random draws come
   from ``SeedSequence(seed).spawn`` child k (:mod:`pipeline.inference.sampling`) and are
   gathered in chunk order, so the bytes do not depend on the scheduler or
@@ -119,8 +119,6 @@ def stage_task(stage, root, out_root, previous=None, use_dask=False, origin=None
     name = Path(root).name
     if previous is not None and previous["status"] != "done":
         return {**previous, "stage": stage, "status": previous["status"] if previous["status"] == "failed" else "skipped"}
-    from .cli import single_blas_thread
-
     progress.set_quiet(True)
     try:
         if origin is not None:
@@ -198,8 +196,6 @@ def _dask_map(function, arguments):
 
 def _chunk(function, evaluator, what):
     """A UQ chunk on a worker, BLAS on one thread (as everywhere else)."""
-    from .cli import single_blas_thread
-
     with single_blas_thread():
         return function(evaluator, what)
 
@@ -503,3 +499,16 @@ def write_table(table_dir, document, stage_roots):
         files.write_text_atomic(tmp / "cohort.md", table_markdown(document))
 
     files.write_stage(table_dir, "cohort", inputs, {"specimens": [s["specimen"] for s in document["specimens"]]}, write)
+
+
+def add_arguments(parser):
+    """Declare the arguments of ``python -m pipeline cohort`` on its parser (:func:`pipeline.cli.build_parser`)."""
+    parser.add_argument("specimens", nargs="+", type=Path, metavar="SPECIMEN", help="specimen folders raw_ct/<name>")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://host:8786); default "
+                                                               "a LocalCluster on this machine")
+    parser.add_argument("--workers", type=int, default=2, help="workers of the LocalCluster (default 2)")
+    parser.add_argument("--serial", action="store_true", help="no Dask: run the same tasks one after the other")
+    parser.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root of the specimens' stages")
+    parser.add_argument("--until", metavar="STAGE", help="the last stage to run (e.g. uq, 06_model); default 07_check")
+    parser.add_argument("--table", type=Path, metavar="DIR", help="folder of the cohort table (default OUT_ROOT/cohort)")
+    parser.add_argument("--json", action="store_true", help="print the cohort document as one JSON document")

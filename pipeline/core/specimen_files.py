@@ -286,7 +286,8 @@ _DISPATCHERS = ("pipeline.cli", "pipeline.__main__", "pipeline.cohort")
 def code_files(command):
     """Every file of the package that ``python -m pipeline COMMAND`` can read, sorted, relative to the project.
 
-    The command line's own imports, then the stage module and everything it
+    The command line's own imports, then the stage module (and the module of
+    its arguments, ``<stage>_arguments.py``, where it has one of its own) and everything it
     imports, transitively (inside functions too), each package's
     ``__init__.py``, and the data folders of :data:`MODULE_DATA`. Make lists
     them as the stage's prerequisites, so an edit of any code or table a
@@ -294,6 +295,8 @@ def code_files(command):
     """
     seen = set()
     todo = [(f"pipeline.stages.{command}", True), ("pipeline.cli", False), ("pipeline.__main__", False)]
+    if _module_file(f"pipeline.stages.{command}_arguments") is not None:  # its arguments, beside a full stage module
+        todo.append((f"pipeline.stages.{command}_arguments", True))
     while todo:
         dotted, lazy = todo.pop()
         if (dotted, lazy) in seen:

@@ -278,3 +278,25 @@ def damped_modes(M, D, K, zero_rtol=ZERO_RTOL, real_rtol=1e-9):
         "zero_poles": poles[zero],
         "all_poles": poles,
     }
+
+
+def batched_undamped_frequencies(M, K):
+    """Batched undamped frequencies, Hz, ascending (S, 9), and whether each w^2 is real and positive.
+
+    The pencil scaled to a unit mass diagonal, reduced by the Cholesky factor
+    L of M: the eigenvalues of ``L^-1 K L^-T`` (general: K need not be
+    symmetric) are the w^2 of ``K v = w^2 M v``; frequencies are
+    ``sqrt(|w^2|) / (2 pi)`` in the order of ``|w^2|``, as
+    :func:`undamped_modes` gives them; for S models at once (:mod:`pipeline.inference.batched`).
+    """
+    scale = 1.0 / np.sqrt(np.diagonal(M, axis1=-2, axis2=-1))
+    outer = scale[:, :, None] * scale[:, None, :]
+    L = np.linalg.cholesky(M * outer)
+    left = np.linalg.solve(L, K * outer)                              # L^-1 K
+    reduced = np.swapaxes(np.linalg.solve(L, np.swapaxes(left, -1, -2)), -1, -2)   # L^-1 K L^-T
+    w2 = np.linalg.eigvals(reduced)
+    order = np.argsort(np.abs(w2), axis=-1, kind="stable")
+    w2 = np.take_along_axis(w2, order, axis=-1)
+    modulus = np.abs(w2)
+    real = (np.abs(w2.imag) <= COMPLEX_RTOL * modulus) & (w2.real > 0)
+    return np.sqrt(modulus) / (2 * np.pi), real

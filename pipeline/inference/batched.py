@@ -21,7 +21,7 @@ import numpy as np
 from ..anatomy.landmarks import point_line_distance
 from ..core import units
 from ..dynamics import assembly
-from ..dynamics.modes import COMPLEX_RTOL, ZERO_RTOL
+from ..dynamics.modes import ZERO_RTOL, batched_undamped_frequencies
 from .layer_bodies import bodies_from_splits
 from .mode_types import mode_types
 from .readings import reading_bodies, reading_element_matrix
@@ -77,28 +77,6 @@ def lever_ratios(markers):
     """Batched :func:`pipeline.dynamics.assembly.lever_ratio` of marker arrays (S, 3): (S,)."""
     a, b = markers["KH5"], markers["KA1"]
     return point_line_distance(markers["KH7"], a, b) / point_line_distance(markers["KAS"], a, b)
-
-
-def undamped_frequencies(M, K):
-    """Batched undamped frequencies, Hz, ascending (S, 9), and whether each w^2 is real and positive.
-
-    The pencil scaled to a unit mass diagonal, reduced by the Cholesky factor
-    L of M: the eigenvalues of ``L^-1 K L^-T`` (general: K need not be
-    symmetric) are the w^2 of ``K v = w^2 M v``; frequencies are
-    ``sqrt(|w^2|) / (2 pi)`` in the order of ``|w^2|``, as
-    :func:`pipeline.dynamics.modes.undamped_modes` gives them.
-    """
-    scale = 1.0 / np.sqrt(np.diagonal(M, axis1=-2, axis2=-1))
-    outer = scale[:, :, None] * scale[:, None, :]
-    L = np.linalg.cholesky(M * outer)
-    left = np.linalg.solve(L, K * outer)                              # L^-1 K
-    reduced = np.swapaxes(np.linalg.solve(L, np.swapaxes(left, -1, -2)), -1, -2)   # L^-1 K L^-T
-    w2 = np.linalg.eigvals(reduced)
-    order = np.argsort(np.abs(w2), axis=-1, kind="stable")
-    w2 = np.take_along_axis(w2, order, axis=-1)
-    modulus = np.abs(w2)
-    real = (np.abs(w2.imag) <= COMPLEX_RTOL * modulus) & (w2.real > 0)
-    return np.sqrt(modulus) / (2 * np.pi), real
 
 
 def state_matrices(M, D, K, b=None):
@@ -407,7 +385,7 @@ class Evaluator:
         """
         sampled = self.sampled(values)
         M, D, K, h = self.matrices(sampled)
-        frequencies, real = undamped_frequencies(M, K)
+        frequencies, real = batched_undamped_frequencies(M, K)
         result = {"f1_hz": frequencies[:, 0], "f2_hz": frequencies[:, 1], "f3_hz": frequencies[:, 2],
                   "real_first_three": real[:, :3].all(axis=-1)}
         markers = {name: sampled["markers"][:, k] for k, name in enumerate(self.marker_names)}

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..core import rigidbody, units
 from ..dynamics import assembly
+from ..dynamics.modes import batched_undamped_frequencies
 from ..mesh import massprops
 
 
@@ -159,14 +160,12 @@ def thickness_interpolation_error(splits, evaluator=None):
               "per_body": per_body,
               "largest": max(max(abs(v) for v in entry.values()) for entry in per_body.values())}
     if evaluator is not None:
-        from .batched import undamped_frequencies  # the batched model imports this file
-
         freqs = []
         for bodies in (scheme, exact):
             sampled = evaluator.base_sampled(1)
             sampled.update(mass=bodies[0], center=bodies[1], inertia=bodies[2])
             M, _, K, _ = evaluator.matrices(sampled)
-            freqs.append(undamped_frequencies(M, K)[0][0, :3])
+            freqs.append(batched_undamped_frequencies(M, K)[0][0, :3])
         result["frequencies"] = {"interpolated_hz": freqs[0].tolist(), "check_split_hz": freqs[1].tolist(),
                                  "largest_relative": float(np.max(np.abs(freqs[0] / freqs[1] - 1)))}
     return result

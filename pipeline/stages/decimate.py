@@ -28,7 +28,7 @@ see :func:`pipeline.mesh.massprops.shape_measures`).
 from pathlib import Path
 
 
-from ..core import files
+from ..core import arguments, files
 from ..mesh.decimation import AGGRESSIVENESS, TOLERANCE, decimate, decimate_report
 from ..core.errors import UserError, warn
 from ..mesh.stl import load_mesh, write_stl
@@ -115,3 +115,10 @@ def run_specimen(specimen, out_root="outputs", target_faces=None, ratio=None):
         target_faces = specimen.section("decimate")["target_faces"]
     return run(bone_paths, stage_root / STAGE, target_faces=target_faces, ratio=ratio,
                extra_inputs=[specimen.toml_path])
+
+
+def add_arguments(parser):
+    """The arguments of ``python -m pipeline decimate`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
+    arguments.stage_io(parser, "STL files in mm (bone name = file name without .stl)")
+    parser.add_argument("--target-faces", type=int, help="faces per bone (specimen default: specimen.toml, 50000)")
+    parser.add_argument("--ratio", type=float, help="fraction of the faces to keep, instead of --target-faces")

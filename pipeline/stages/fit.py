@@ -6,7 +6,7 @@ fit and writes it as a folder of its own, with a manifest.
 
 from pathlib import Path
 
-from ..core import files
+from ..core import arguments, files
 
 
 def write_fit_files(directory, model_input, result, identified, title):
@@ -40,3 +40,19 @@ def write_fit(out_dir, model_input, target_list, free_names, hold_out=(), n_star
                        **(parameters or {})},
                       lambda tmp: write_fit_files(tmp, model_input, result, identified, title))
     return result
+
+
+def add_arguments(parser):
+    """The arguments of ``python -m pipeline fit`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
+    parser.add_argument("--input", type=Path, help="model_input.json to start from (stage 06's, SI)")
+    parser.add_argument("--targets", type=Path, help="targets CSV: quantity,frequency_hz,value,phase_deg,sd,unit,source")
+    parser.add_argument("--free", nargs="+", metavar="NAME",
+                        help="free parameters: ELEMENT, ELEMENT.stiffness or ELEMENT.damping (element names of the input)")
+    parser.add_argument("--hold-out", nargs="+", default=[], metavar="QUANTITY",
+                        help="quantities (or 'phase') predicted by the identified model, not fitted")
+    parser.add_argument("--starts", type=int, metavar="N", help="optimizer starts, the first the initial model (default 6)")
+    parser.add_argument("-o", "--output", type=arguments.output_folder, metavar="DIR",
+                        help="folder to write fit.json, model_input.json (identified), fit.md, fit.png "
+                             "(a file name such as fit.json is refused)")
+    arguments.specimen(parser, "run stage 06 of raw_ct/<name>, whose [fit] writes outputs/<name>/06_model/fit/")
+    parser.add_argument("--json", action="store_true", help="print fit.json as one JSON document")

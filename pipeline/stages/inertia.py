@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import files
+from ..core import arguments, files
 from ..anatomy import frame, fused
 from ..dynamics.bodies import model_bodies, record_in_frame, to_si
 from ..core.errors import UserError, warn
@@ -205,3 +205,16 @@ def run_specimen(specimen, out_root="outputs", voxels_per_thickness=None):
     return run(stage_root / "03_repair", stage_root / "04_layers", stage_root / STAGE, landmarks_path=landmarks_path,
                extra_inputs=[specimen.toml_path], species=specimen.settings["species"], title=specimen.name,
                voxels_per_thickness=voxels_per_thickness, frame_spec=specimen.section("frame"))
+
+
+def add_arguments(parser):
+    """The arguments of ``python -m pipeline inertia`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
+    parser.add_argument("stage_dirs", nargs="*", type=Path, metavar="DIR",
+                        help="the folders of stage 03 (repaired bones) and stage 04 (layers), in that order")
+    parser.add_argument("-o", "--output", type=arguments.output_folder, metavar="DIR",
+                        help="output folder (file mode); a file name such as out.json is refused")
+    arguments.specimen(parser)
+    parser.add_argument("--voxels-per-thickness", type=float,
+                        help="finer of the two grids of the Table 4.2 cores stage 04 did not make: voxels per cortical "
+                             "thickness (default: h = cbrt(V)/100, i.e. 5 at f = 0.05)")
+    parser.add_argument("--json", action="store_true", help="print bodies.json as one JSON document")

@@ -8,7 +8,7 @@ shell, the two-density mass properties): :func:`run` writes
 
 from pathlib import Path
 
-from ..core import files, progress
+from ..core import arguments, files, progress
 from ..core.specimen import DEFAULTS as SPECIMEN_DEFAULTS
 from ..mesh import layers
 from ..mesh.stl import load_mesh, write_stl
@@ -93,3 +93,15 @@ def run_specimen(specimen, out_root="outputs", **overrides):
     settings = {**DEFAULTS, "voxel_mm": None, **specimen.section("layers")}
     settings.update({k: v for k, v in overrides.items() if v is not None})
     return run(bone_paths, stage_root / STAGE, extra_inputs=[specimen.toml_path], **settings)
+
+
+def add_arguments(parser):
+    """The arguments of ``python -m pipeline layers`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
+    arguments.stage_io(parser, "closed STL files in mm (bone name = file name without .stl); "
+                               "without -o one file's record is printed")
+    parser.add_argument("--thickness-fraction", type=arguments.ranged("layers.thickness_fraction"),
+                        help=f"f of t = f cbrt(V) (default {DEFAULTS['thickness_fraction']:.2f})")
+    parser.add_argument("--cortical-density", type=arguments.ranged("layers.cortical_density_mg_mm3"),
+                        help=f"cortical density, mg/mm^3 (default {DEFAULTS['cortical_density_mg_mm3']:g})")
+    parser.add_argument("--trabecular-density", type=arguments.ranged("layers.trabecular_density_mg_mm3"),
+                        help=f"trabecular density, mg/mm^3 (default {DEFAULTS['trabecular_density_mg_mm3']:g})")

@@ -34,13 +34,14 @@ model input file.
 
 from pathlib import Path
 
-
+from ..anatomy import markups
 from ..core import files, seed
 from . import fit as fit_stage
-from ..dynamics import parameters, stability
+from ..dynamics import assembly, parameters, stability
 from ..dynamics.bodies import model_input_body
 from ..dynamics.model_input import LABELS, build_model_input, markers_in_model_m, parameter_set_for, table_4_3_bodies
 from ..core.errors import UserError, warn
+from ..inference.readings import variant_requests
 
 STAGE = "06_model"
 
@@ -61,8 +62,6 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
     ``settings_override`` keys of its ``[model]`` (stage 06 builds the
     as-printed and other-ear variants this way, without warnings).
     """
-    from ..anatomy import markups
-
     settings = specimen.section("model")
     source = specimen.toml_path
     specimen_species = specimen.settings["species"]
@@ -142,9 +141,6 @@ def reading_variants(specimen, document, out_root="outputs", spl_db=None, tm_are
     documents : dict
         File name -> variant model input, to be written under ``variants/``.
     """
-    from ..dynamics import assembly
-    from ..inference.readings import variant_requests
-
     settings = specimen.section("model")
     variants, documents = {}, {}
     for name, entry, readings, override, file_name, label in variant_requests(
@@ -176,8 +172,6 @@ def run(input_path, out_path, spl_db=None, tm_area_mm2=None, force=False):
     dict
         The contents of ``model.json`` (:func:`pipeline.dynamics.assembly.model_document`).
     """
-    from ..dynamics import assembly
-
     document = files.read_json_input(input_path)
     if not isinstance(document.get("excitation", {}), dict):
         raise UserError(input_path, "excitation must be an object with marker, body, direction, amplitude, frequency")
@@ -203,8 +197,6 @@ def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
     :func:`pipeline.stages.fit.write_fit_files`): the
     identified model input, ``fit.json``, ``fit.md`` and ``fit.png``.
     """
-    from ..dynamics import assembly
-
     document, inputs = specimen_model_input(specimen, out_root, spl_db, tm_area_mm2)
     source = f"{specimen.root} (model input)"
     result = assembly.assemble(document, source=source)

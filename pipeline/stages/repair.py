@@ -10,7 +10,7 @@ specimen's homogeneous density.
 
 from pathlib import Path
 
-from ..core import files
+from ..core import arguments, files
 from ..core.specimen import DEFAULTS
 from ..mesh import massprops
 from ..mesh.repair import MAX_PATCH_FRACTION, MIN_BONE_EXTENT_MM, MIN_FRAGMENT_FRACTION, repair
@@ -60,3 +60,11 @@ def run_specimen(specimen, out_root="outputs", min_fragment_fraction=None):
     return run(bone_paths, stage_root / STAGE, min_fragment_fraction=min_fragment_fraction,
                density_mg_mm3=specimen.section("massprops")["density_mg_mm3"],
                extra_inputs=[specimen.toml_path])
+
+
+def add_arguments(parser):
+    """The arguments of ``python -m pipeline repair`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
+    arguments.stage_io(parser, "STL files in mm (bone name = file name without .stl)")
+    parser.add_argument("--min-fragment-fraction", type=arguments.ranged("repair.min_fragment_fraction"),
+                        help="drop components smaller than this fraction of the largest one's area "
+                             f"(default {DEFAULTS['repair']['min_fragment_fraction']:g})")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import files
+from ..core import arguments, files
 from ..mesh import massprops, topology
 from ..core.errors import UserError
 from ..core.specimen import load_specimen
@@ -165,3 +165,14 @@ def _positive_mm(voxel_mm):
 def run(source_root, target_dir, voxel_mm=0.02, seed=20261213):
     """File wrapper for the CLI (``python -m pipeline sample-ct``): see :func:`build_specimen`."""
     return build_specimen(source_root, target_dir, voxel_mm=voxel_mm, seed=seed)
+
+
+def add_arguments(parser):
+    """The arguments of ``python -m pipeline sample-ct`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
+    parser.add_argument("source", type=Path, help="specimen folder with closed bone meshes (raw_ct/openear-alpha)")
+    parser.add_argument("-o", "--output", type=arguments.output_folder, required=True, metavar="DIR",
+                        help="folder for the generated STL files (raw_ct/openear-alpha-ct/generated); "
+                             "a file name is refused")
+    parser.add_argument("--voxel-mm", type=float, default=0.02, help="voxel edge in mm (default 0.02)")
+    parser.add_argument("--seed", type=int, default=20261213, help="random seed of holes and fragments")
+    parser.add_argument("--json", action="store_true", help="print the report as one JSON document")
