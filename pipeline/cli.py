@@ -109,7 +109,8 @@ def build_parser():
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     common = _Parser(add_help=False)
     for target, default in ((parser, False), (common, argparse.SUPPRESS)):
-        target.add_argument("--quiet", action="store_true", default=default, help="no progress bars (even with --verbose)")
+        target.add_argument("--quiet", action="store_true", default=default,
+                            help="no progress bars (even with --verbose)")
         target.add_argument("--verbose", action="store_true", default=default,
                             help="a stage's details on stderr, and progress bars on a terminal (default: one line)")
     commands = parser.add_subparsers(dest="command", metavar="command", parser_class=_Command)
@@ -334,7 +335,8 @@ def _fit(args):
 def _analyze_arguments(parser):
     """Declare the arguments of ``analyze`` on its parser: a model.json, its model input, --json."""
     parser.add_argument("model", type=Path, help="model.json (stage 06)")
-    parser.add_argument("--input", type=Path, help="its model_input.json (default: beside model.json), for the geometry")
+    parser.add_argument("--input", type=Path,
+                        help="its model_input.json (default: beside model.json), for the geometry")
     parser.add_argument("--json", action="store_true", help="print the modes as one JSON document")
 
 
@@ -525,7 +527,8 @@ def _summary_lines(document, path):
 def _scale_arguments(parser):
     """Declare the arguments of ``scale`` on its parser: --from and --to species, --json."""
     parser.add_argument("--from", dest="from_species", default="human", help="human or guinea-pig (default human)")
-    parser.add_argument("--to", dest="to_species", default="guinea-pig", help="human or guinea-pig (default guinea-pig)")
+    parser.add_argument("--to", dest="to_species", default="guinea-pig",
+                        help="human or guinea-pig (default guinea-pig)")
     parser.add_argument("--json", action="store_true", help="print the factors as one JSON document")
 
 
@@ -616,7 +619,8 @@ COMMANDS = (
     ("cohort", "pipeline.cohort", _cohort, "every stage of every specimen (and the UQ chunks) as Dask tasks"),
     ("summary", _summary_arguments, _summary, "one screen over every specimen's check report"),
     ("scale", _scale_arguments, _scale, "eq. 4.5 stiffness scale factor between species (Table 4.5)"),
-    ("sample-ct", "pipeline.stages.sample_ct", _sample_ct, "CT-like specimen: voxelize, marching cubes, holes, fragments"),
+    ("sample-ct", "pipeline.stages.sample_ct", _sample_ct,
+     "CT-like specimen: voxelize, marching cubes, holes, fragments"),
     ("massprops", _massprops_arguments, _massprops, "exact mass properties of a closed mesh"),
 )
 

@@ -36,6 +36,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+import shutil
+import argparse
 
 #: Seconds the scheduler and the workers have to come up.
 START_TIMEOUT_S = 120.0
@@ -110,7 +112,7 @@ def _wait_for_address(scheduler_file, processes, logs, deadline):
 
 
 def _wait_for_workers(address, count, processes, logs, deadline):
-    from distributed import Client
+    from distributed import Client  # lazy: distributed (docs/design.md, Import costs)
 
     with Client(address, timeout=max(1.0, deadline - time.monotonic())) as client:
         while len(client.scheduler_info(n_workers=-1)["workers"]) < count:
@@ -179,8 +181,6 @@ def loopback_cluster(workers=2):
     finally:
         stop(processes)
         if not failed:
-            import shutil
-
             shutil.rmtree(log_dir, ignore_errors=True)
 
 
@@ -189,8 +189,6 @@ def _raise_exit(signal_number, frame):
 
 
 def main(argv=None):
-    import argparse
-
     parser = argparse.ArgumentParser(prog="python -m pipeline.cluster",
                                      description="run COMMAND with a dask scheduler and workers on 127.0.0.1 "
                                                  "({scheduler} in COMMAND is their address), then stop them")

@@ -53,11 +53,17 @@
 
 import functools
 from pathlib import Path
+import hashlib
+import uuid
 
 import numpy as np
 
-from .core import files, units
+from .core import files, progress, units
 from .core.errors import UserError
+from .core.threads import single_blas_thread
+from .core.specimen import load_specimen
+from .core.specimen_files import MODULE_DATA, read_settings
+from . import __version__
 
 #: The stages in order: name -> module and whether a specimen without meshes runs it.
 STAGES = ("generate", "01_ingest", "02_decimate", "03_repair", "04_layers", "05_inertia", "06_model", "uq", "07_check")
@@ -90,10 +96,11 @@ def _generated_paths(specimen):
 
 
 def _run_stage(stage, specimen, out_root, map_chunks=None):
+    # lazy: a command imports only its own modules (docs/design.md, Import costs)
     from .stages import model, check, decimate, ingest, inertia, layers, repair, uq
 
     if stage == "generate":
-        from .stages import sample_ct
+        from .stages import sample_ct  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
         generate = specimen.section("generate")
         return sample_ct.run(specimen.root / generate["source"], specimen.root / generate["output"])
@@ -113,9 +120,6 @@ def stage_task(stage, root, out_root, previous=None, use_dask=False, origin=None
     submitting process's :func:`worker_origin`; a worker that differs (another
     working folder, other code or packages) fails the stage instead of writing other bytes.
     """
-    from .core import progress
-    from .core.specimen import load_specimen
-
     name = Path(root).name
     if previous is not None and previous["status"] != "done":
         return {**previous, "stage": stage, "status": previous["status"] if previous["status"] == "failed" else "skipped"}
@@ -143,10 +147,6 @@ def _error_text(error, out_root):
 @functools.cache  # once per process: the code it imported
 def code_fingerprint():
     """sha256 of the imported ``pipeline`` package: every module and the seed's and species' tables, in name order."""
-    import hashlib
-
-    from .core.specimen_files import MODULE_DATA
-
     package = Path(__file__).resolve().parent
     paths = set(package.rglob("*.py"))
     paths.update(p for globs in MODULE_DATA.values() for pattern in globs for p in package.glob(pattern) if p.is_file())
@@ -159,8 +159,6 @@ def code_fingerprint():
 def worker_origin():
     """What a worker must share with the process that submits the cohort: the working folder, the code, the
     versions of Python and the packages a manifest records."""
-    from . import __version__
-
     return {"cwd": str(Path.cwd().resolve()), "version": __version__, "code": code_fingerprint(),
             "versions": files.package_versions()}
 
@@ -186,7 +184,7 @@ def _require_origin(origin):
 
 def _dask_map(function, arguments):
     """The UQ chunks as tasks of their own, gathered in order (called inside a worker task)."""
-    from distributed import worker_client
+    from distributed import worker_client  # lazy: distributed (docs/design.md, Import costs)
 
     with worker_client() as client:
         evaluator = client.scatter(arguments[0][0], broadcast=False)
@@ -223,8 +221,6 @@ def _crash(key, error):
 
 def task_graph(roots, out_root, until=None, use_dask=False):
     """Tasks ``"<specimen>/<stage>" -> (function, args)`` in a valid order; the last stage key per specimen."""
-    from .core.specimen import load_specimen
-
     tasks, last = {}, {}
     origin = worker_origin() if use_dask else None
     for root in roots:
@@ -264,7 +260,7 @@ def run_tasks(tasks, scheduler=None, workers=2, serial=False, processes=True):
     """
     if serial:
         return _serial(tasks)
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # lazy: distributed (docs/design.md, Import costs)
 
     cluster = None
     if scheduler is None:
@@ -293,8 +289,6 @@ def run_tasks(tasks, scheduler=None, workers=2, serial=False, processes=True):
 
 
 def _token():
-    import uuid
-
     return uuid.uuid4().hex[:8]
 
 
@@ -337,8 +331,6 @@ NUMBERS = COLUMNS[5:]
 
 def specimen_origin(root):
     """``(species, derived_from)`` of a specimen folder from its specimen.toml (None where it cannot be read)."""
-    from .core.specimen_files import read_settings
-
     settings = read_settings(Path(root) / "specimen.toml")
     generator = settings.get("generate") if isinstance(settings.get("generate"), dict) else None
     source = generator.get("source") if generator else None
@@ -373,7 +365,7 @@ def specimen_row(stage_root, status, origin=(None, None)):
         physical = document["counts"]["physical validation"]
         for key in ("pass", "warn", "fail", "info"):
             row[f"physical_{key}"] = physical[key]
-    from .stages import uq
+    from .stages import uq  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     intervals = uq.report_intervals(stage_root)
     if intervals:
@@ -510,5 +502,6 @@ def add_arguments(parser):
     parser.add_argument("--serial", action="store_true", help="no Dask: run the same tasks one after the other")
     parser.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root of the specimens' stages")
     parser.add_argument("--until", metavar="STAGE", help="the last stage to run (e.g. uq, 06_model); default 07_check")
-    parser.add_argument("--table", type=Path, metavar="DIR", help="folder of the cohort table (default OUT_ROOT/cohort)")
+    parser.add_argument("--table", type=Path, metavar="DIR",
+                        help="folder of the cohort table (default OUT_ROOT/cohort)")
     parser.add_argument("--json", action="store_true", help="print the cohort document as one JSON document")

@@ -1,5 +1,11 @@
-"""The package's layout as docs/design.md states it: imports in one direction, a stage module per stage, every file mapped."""
+"""The package's layout as docs/design.md states it: imports in one direction and without cycles, a lazy import
+only where docs/design.md's table of import costs says why, a stage module per stage, every file mapped.
 
+The imports are read here, with :mod:`ast`, from every module of the package (``pipeline/*.py``: the command
+line, the cohort, the cluster; ``pipeline/*/*.py``: the subpackages), not through the package's own reader.
+"""
+
+import ast
 import re
 from pathlib import Path
 
@@ -8,26 +14,169 @@ from pipeline.core import specimen_files
 REPO = Path(__file__).resolve().parents[1]
 #: The subpackages, lowest first: a module may import from its own subpackage and those before it.
 ORDER = ("core", "mesh", "anatomy", "dynamics", "inference", "report", "stages")
+#: The modules over the subpackages: they run the commands, and may import any module of the package lazily.
+DISPATCHERS = ("pipeline.cli", "pipeline.cohort")
+#: What a function-level import's comment starts with; it goes on the import's line, or on the line above a group.
+LAZY = "# lazy:"
 
 
-def modules():
-    for path in sorted((REPO / "pipeline").glob("*/*.py")):
-        yield path, "pipeline." + ".".join(path.with_suffix("").relative_to(REPO / "pipeline").parts)
+def dotted(path):
+    """``pipeline/core/files.py`` -> ``pipeline.core.files``; a package's ``__init__.py`` -> the package."""
+    parts = path.with_suffix("").relative_to(REPO).parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def module_files():
+    """Every module of the package: ``pipeline/*.py`` and ``pipeline/*/*.py``, each package's ``__init__`` too."""
+    return sorted((REPO / "pipeline").glob("*.py")) + sorted((REPO / "pipeline").glob("*/*.py"))
+
+
+def imports(path):
+    """Every import statement of a module: (the names it imports, the module(s) it imports from, line number,
+    inside a function?).
+
+    ``from .x import a`` names ``pkg.x`` and ``pkg.x.a`` (a module or a name; :func:`package_modules` keeps the
+    modules), from ``pkg.x``, resolved against the module's package; ``import a, b`` names and is from a and b.
+    """
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    package = dotted(path).split(".") if path.name == "__init__.py" else dotted(path).split(".")[:-1]
+    found = []
+
+    def visit(node, in_function):
+        for child in ast.iter_child_nodes(node):
+            inside = in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+            if isinstance(child, ast.Import):
+                names = [alias.name for alias in child.names]
+                found.append((names, names, child.lineno, inside))
+            elif isinstance(child, ast.ImportFrom):
+                base = package[: len(package) - child.level + 1] if child.level else []
+                module = ".".join(base + ([child.module] if child.module else []))
+                names = [module] + [f"{module}.{alias.name}" for alias in child.names]
+                found.append((names, [module], child.lineno, inside))
+            visit(child, inside)
+
+    visit(tree, False)
+    return found
+
+
+MODULES = {dotted(path): path for path in module_files()}
+
+
+def package_modules(names):
+    """The names that are modules of the package (not names inside one, nor other packages)."""
+    return {name for name in names if name in MODULES}
+
+
+def graph(top_level_only=True):
+    """Module -> the package's modules it imports (at its top level only, or anywhere)."""
+    return {name: {m for names, _, _, inside in imports(path) if not (top_level_only and inside)
+                   for m in package_modules(names) if m != name}
+            for name, path in MODULES.items()}
+
+
+def cycle(edges):
+    """One import cycle of ``edges`` as a list of modules (first == last), or None."""
+    state, stack = {}, []
+
+    def visit(node):
+        state[node] = "open"
+        stack.append(node)
+        for target in sorted(edges.get(node, ())):
+            if state.get(target) == "open":
+                return stack[stack.index(target):] + [target]
+            if target not in state:
+                found = visit(target)
+                if found:
+                    return found
+        stack.pop()
+        state[node] = "done"
+        return None
+
+    for node in sorted(edges):
+        if node not in state:
+            found = visit(node)
+            if found:
+                return found
+    return None
+
+
+def test_the_reader_sees_the_command_line_and_the_cohort():
+    assert {"pipeline.cli", "pipeline.cohort", "pipeline.cluster", "pipeline.__main__"} <= set(MODULES)
+    assert "pipeline.core.threads" in graph()["pipeline.cli"]
+    assert "pipeline.core.threads" in graph()["pipeline.cohort"]
+    assert cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert cycle({"a": {"b"}, "b": set()}) is None
 
 
 def test_subpackages_import_in_one_direction():
     upward = []
-    for path, dotted in modules():
-        own = ORDER.index(path.parent.name)
-        for name in specimen_files.imported_modules(dotted, lazy=True):
-            parts = name.split(".")
-            if len(parts) > 1 and parts[1] in ORDER and ORDER.index(parts[1]) > own:
-                upward.append(f"{dotted} imports {name}")
+    for name, targets in graph(top_level_only=False).items():
+        parts = name.split(".")
+        if len(parts) < 3:
+            continue  # the command line, the cohort, the cluster: over every subpackage
+        own = ORDER.index(parts[1])
+        for target in targets:
+            up = target.split(".")
+            if len(up) == 2 and up[1] not in ORDER or len(up) > 2 and ORDER.index(up[1]) > own:
+                upward.append(f"{name} imports {target}")
     assert not upward, upward
 
 
+def test_no_import_cycle():
+    found = cycle(graph())
+    assert found is None, " -> ".join(found)
+
+
+def lazy_costs():
+    """The modules of docs/design.md's table of import costs (its first column), which a function may import."""
+    design = (REPO / "docs" / "design.md").read_text(encoding="utf-8")
+    table = design[design.index("\n### Import costs\n"):]
+    table = table[: table.index("\n#", 1)]
+    return {m for row in table.splitlines() if row.startswith("| `")
+            for m in re.findall(r"`([\w.*]+)`", row.split("|")[1])}
+
+
+def allowed(module, table, importer):
+    """A function-level import of ``module`` by ``importer`` is allowed: a module of the cost table (or inside one),
+    or in a dispatcher, a module of the package (a command imports only its own)."""
+    if importer in DISPATCHERS and module.split(".")[0] == "pipeline":
+        return True
+    return any(module == m or module.startswith(m + ".") for m in table)
+
+
+def commented(lines, lineno):
+    """The import on line ``lineno`` (1-based) carries a ``# lazy:`` comment: on its line, or on the line above
+    the group of imports it is in."""
+    if LAZY in lines[lineno - 1]:
+        return True
+    k = lineno - 2
+    while k >= 0 and lines[k].strip().startswith(("from ", "import ")):
+        k -= 1
+    return k >= 0 and lines[k].strip().startswith(LAZY)
+
+
+def test_every_function_level_import_says_its_measured_cost():
+    table = lazy_costs()
+    assert {"matplotlib", "mujoco", "distributed", "SALib"} <= table
+    refused = []
+    for name, path in MODULES.items():
+        lines = path.read_text(encoding="utf-8").splitlines()
+        for names, sources, lineno, inside in imports(path):
+            where = f"{path.relative_to(REPO)}:{lineno}"
+            for module in sources if inside else ():
+                # from scipy import sparse: the module scipy, or the names scipy.sparse, in the table
+                members = names[1:] if sources != names else []
+                if not (allowed(module, table, name) or members and all(allowed(n, table, name) for n in members)):
+                    refused.append(f"{where}: {module} is not in docs/design.md's table of import costs")
+                elif not commented(lines, lineno):
+                    refused.append(f"{where}: {module} without a '{LAZY}' comment (its measured cost)")
+    assert not refused, "\n".join(refused)
+
+
 def test_every_command_make_runs_has_its_stage_module():
-    stages = {p.stem for p in (REPO / "pipeline" / "stages").glob("*.py") if p.stem != "__init__"}
+    # <stage>_arguments.py: the arguments of a stage whose module holds its 250 lines without them.
+    stages = {p.stem for p in (REPO / "pipeline" / "stages").glob("*.py")
+              if p.stem != "__init__" and not p.stem.endswith("_arguments")}
     # fit: the files of stage 06's fit/ and of the fit command's own folder (make runs it inside stage 06).
     assert stages == set(specimen_files.STAGE_COMMANDS) | {"fit"}
 

@@ -96,6 +96,7 @@ import math
 import numpy as np
 
 from . import chain
+from .landmarks import bone_length_mm
 
 #: Base tolerances: (value, unit, what scales it) -- see the module docstring.
 TOLERANCES = {
@@ -293,8 +294,6 @@ def frame_credibility(landmarks_json):
 
 def resolution_of(meshes):
     """Bone -> ``{"mean_edge_mm", "length_mm"}`` (malleus and incus: the MIC's where fused)."""
-    from .landmarks import bone_length_mm
-
     out = {}
     fused = "mic" in meshes
     for bone, key in (("malleus", "mic" if fused else "malleus"), ("incus", "mic" if fused else "incus"),

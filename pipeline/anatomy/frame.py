@@ -36,6 +36,8 @@ import numpy as np
 
 from ..core.errors import UserError
 from ..mesh import triangles as mesh_triangles
+from .landmarks import bone_length_mm
+from . import chain
 
 #: Faces within this angle of a direction count as facing it (wide enough for
 #: the stair steps of a CT surface, whose facets tilt up to 35 degrees).
@@ -78,7 +80,7 @@ def smoothed_normals(vertices_mm, faces, iterations=10):
     would hide a tilted footplate from any cone of directions; the smoothing
     (volume-preserving, a few voxels wide) only chooses faces, all positions
     used in fits are the mesh's own."""
-    import trimesh
+    import trimesh  # lazy: trimesh (docs/design.md, Import costs)
 
     mesh = trimesh.Trimesh(np.array(vertices_mm, dtype=float), np.asarray(faces), process=False)
     trimesh.smoothing.filter_taubin(mesh, iterations=iterations)
@@ -100,8 +102,6 @@ def footplate_faces(vertices_mm, faces, direction, normals, depth_mm):
 
 def plate_depth_mm(vertices_mm):
     """The footplate slab's depth for this stapes: :data:`PLATE_DEPTH_FRACTION` of its length."""
-    from .landmarks import bone_length_mm
-
     return PLATE_DEPTH_FRACTION * bone_length_mm(vertices_mm)
 
 
@@ -259,9 +259,6 @@ def stapes_frame(vertices_mm, faces, head_mm, path=None):
         centroid, perpendicular to y), ``x_line_estimates_deg`` (the plate's
         long axis to the far-end slab's, as lines), ``far_end_last_step_deg``.
     """
-    from . import chain
-    from .landmarks import bone_length_mm
-
     vertices = np.asarray(vertices_mm, dtype=float)
     faces = np.asarray(faces)
     length = bone_length_mm(vertices)

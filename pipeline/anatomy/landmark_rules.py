@@ -172,6 +172,7 @@ def section_components(vertices, faces, normal, offset):
     incus's long process) give separate contours; segments whose ends
     coincide (neighbouring faces cut the same edge) belong to one contour.
     """
+    # lazy: scipy.sparse (docs/design.md, Import costs)
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -245,6 +246,7 @@ def band_points(vertices, faces, normal, offset, half_mm, near_mm=None, heights=
         The kept component's vertices in the slab (all its vertices if none
         lies in it); None when no face reaches the slab.
     """
+    # lazy: scipy.sparse (docs/design.md, Import costs)
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 

@@ -136,7 +136,7 @@ def bone_length_mm(vertices_mm):
     float
         In the units of the input (mm).
     """
-    from scipy.spatial import ConvexHull, QhullError
+    from scipy.spatial import ConvexHull, QhullError  # lazy: scipy.spatial (docs/design.md, Import costs)
 
     vertices = np.asarray(vertices_mm, dtype=np.float64)
     try:

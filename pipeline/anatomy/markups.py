@@ -24,6 +24,7 @@ from ..core import files
 from ..core.errors import UserError
 from ..core.units import MM_PER_UNIT
 from .landmarks import ELEMENT_OF_LABEL, LABELS
+from ..core.files import write_json_atomic, write_text_atomic
 
 SCHEMA_URL = (
     "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/"
@@ -313,8 +314,6 @@ def write_markups(path, landmarks, coordinate_system="LPS", mesh_coordinate_syst
     with shortest round-trip floats, so :func:`read_landmarks` gives them back
     exactly.
     """
-    from ..core.files import write_json_atomic
-
     write_json_atomic(path, markups_document(landmarks, coordinate_system, mesh_coordinate_system, description, descriptions, name))
 
 
@@ -343,8 +342,6 @@ def fcsv_text(landmarks, coordinate_system="LPS", mesh_coordinate_system="LPS", 
 
 def write_fcsv(path, landmarks, coordinate_system="LPS", mesh_coordinate_system="LPS", descriptions=None):
     """Write ``landmarks`` as a Slicer ``.fcsv``, atomically (see :func:`fcsv_text`)."""
-    from ..core.files import write_text_atomic
-
     write_text_atomic(path, fcsv_text(landmarks, coordinate_system, mesh_coordinate_system, descriptions))
 
 

@@ -22,7 +22,7 @@ FILE_SUFFIXES = (".stl", ".vtk", ".vtp", ".obj", ".ply", ".off", ".glb", ".gltf"
 
 
 def output_folder(text):
-    """argparse type of ``-o`` for a command that writes a folder: a file's name (out.stl) or an existing file is refused."""
+    """argparse type of ``-o`` for a command that writes a folder: a file's name (out.stl) or a file is refused."""
     path = Path(text)
     if path.suffix.lower() in FILE_SUFFIXES:
         raise argparse.ArgumentTypeError(f"{text}: this command writes a folder, not a {path.suffix} file; "
@@ -65,7 +65,8 @@ def stage_io(parser, files_help):
     parser.add_argument("--json", action="store_true", help="print the report as one JSON document")
 
 
-def specimen(parser, help="run on a specimen folder raw_ct/<name>", required=False, root_help="outputs root for --specimen"):
+def specimen(parser, help="run on a specimen folder raw_ct/<name>", required=False,
+             root_help="outputs root for --specimen"):
     """--specimen raw_ct/<name> and --out-root DIR (default ``outputs``)."""
     parser.add_argument("--specimen", type=Path, required=required, help=help)
     parser.add_argument("--out-root", type=Path, default=Path("outputs"), help=root_help)

@@ -19,10 +19,13 @@ import shutil
 import sys
 from importlib import metadata
 from pathlib import Path
+import stat
+import zipfile
 
 import numpy as np
 
 from .. import __version__
+from .errors import UserError
 
 #: Packages whose versions go into every manifest: every runtime dependency that can change an output's
 #: bytes (numbers, meshes, pictures, the cohort's scheduling), trimesh's readers (lxml for 3MF, networkx for
@@ -78,10 +81,6 @@ def read_input_bytes(path, what="file"):
 
     ``what`` names the kind of file expected ("an STL file").
     """
-    from .errors import UserError
-
-    import stat
-
     try:
         mode = os.stat(path).st_mode
         if stat.S_ISDIR(mode):
@@ -112,8 +111,6 @@ def read_json_input(path, expect=dict):
     they are not JSON. ``expect`` is the type of the top level (an object by
     default; None for any).
     """
-    from .errors import UserError
-
     data = read_input_bytes(path, "a JSON file")
     try:
         document = json.loads(data.decode("utf-8"), parse_constant=_refuse_constant)
@@ -318,8 +315,6 @@ def check_output_folder(final_dir, inputs=()):
     that holds one of the stage's inputs are refused: replacing them would
     destroy the user's data.
     """
-    from .errors import UserError
-
     final_dir = Path(final_dir)
     if "\0" in str(final_dir):
         raise UserError(repr(str(final_dir)), "a folder name cannot hold a NUL character")
@@ -353,8 +348,6 @@ CSV_HEADS = ("body,mass_kg,", "name,body_a,body_b,marker,")
 
 def written_by_pipeline(path):
     """Whether the file at ``path`` carries the mark of a single output the pipeline writes."""
-    import zipfile
-
     path = Path(path)
     suffix = path.suffix.lower()
     try:
@@ -385,8 +378,6 @@ def check_output_file(path, inputs=(), force=False):
 
     A file the pipeline did not write (:func:`written_by_pipeline`) is replaced only with ``force``.
     """
-    from .errors import UserError
-
     path = Path(path)
     if path.is_dir():
         raise UserError(path, "is a folder: this command writes one file (-o FILE)")
@@ -413,8 +404,6 @@ def staged_directory(final_dir):
     try:
         final_dir.parent.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
-        from .errors import UserError
-
         raise UserError(final_dir, "cannot be created: a part of its path is a file") from None
     tmp = final_dir.with_name(f".{final_dir.name}.tmp-{os.getpid()}")
     old = final_dir.with_name(f".{final_dir.name}.old-{os.getpid()}")
@@ -439,8 +428,6 @@ def staged_directory(final_dir):
             # result stands, and ours (and the old one we set aside) go, leaving no debris (issue 21).
             shutil.rmtree(old, ignore_errors=True)
             if isinstance(error, OSError):
-                from .errors import UserError
-
                 raise UserError(final_dir, "another run of this stage wrote it at the same moment: that run's "
                                            "result is kept, this one's is dropped") from None
         raise
@@ -505,8 +492,6 @@ def require_stage(stage_dir, command, specimen_root):
     UserError
         Naming the command that makes it: ``python -m pipeline <command> --specimen <specimen_root>``.
     """
-    from .errors import UserError
-
     stage_dir = Path(stage_dir)
     if not (stage_dir / "manifest.json").is_file():
         raise UserError(stage_dir, f"missing: run `python -m pipeline {command} --specimen {specimen_root}` first")
@@ -551,8 +536,6 @@ def stage_bones(stage_dir, previous_command, specimen_root):
     UserError
         The earlier stage has not run.
     """
-    import json
-
     stage_dir = require_stage(stage_dir, previous_command, specimen_root)
     report = json.loads((stage_dir / "report.json").read_text(encoding="utf-8"))
     return {bone: stage_dir / f"{bone}.stl" for bone in report["bones"]}

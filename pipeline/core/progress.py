@@ -51,7 +51,7 @@ def steps(iterable, description, total=None):
     """``iterable``, with a progress bar named ``description`` where :func:`enabled`."""
     if not enabled():
         return iterable
-    from tqdm import tqdm
+    from tqdm import tqdm  # lazy: tqdm (docs/design.md, Import costs)
 
     return tqdm(iterable, desc=description, total=total, file=sys.stderr, leave=False, unit="step",
                 dynamic_ncols=True)

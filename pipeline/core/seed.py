@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .rigidbody import inertia_from_second_moment
+from .errors import UserError
 
 TABLES = Path(__file__).with_name("seed_tables")
 
@@ -118,8 +119,6 @@ def default_readings():
 
 def validated_readings(readings, source=None):
     """Readings with defaults filled in; a one-line UserError for an unknown key or option."""
-    from .errors import UserError
-
     chosen = default_readings()
     for key, option in (readings or {}).items():
         if key not in READINGS:

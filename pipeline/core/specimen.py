@@ -96,9 +96,10 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+import re
 
 from .errors import UserError
-from .seed import default_readings
+from .seed import default_readings, LANDMARK_LABELS as LABELS, validated_readings
 from .specimen_files import bone_files, not_a_file_phrase, plain_name, validated_paths
 from .units import normalize_units
 
@@ -273,8 +274,6 @@ def _strings(node, prefix=""):
 
 def _check_values(settings, toml_path):
     """One-line errors for values of the right type but outside what they can be."""
-    import re
-
     for key, value in _strings(settings):
         if "\0" in value or any(ord(c) < 32 for c in value):
             raise UserError(toml_path, f"{key} holds a control character: {value!r}")
@@ -292,8 +291,6 @@ def _check_values(settings, toml_path):
         violation = None if value is None else range_violation(name, value)
         if violation is not None:
             raise UserError(toml_path, f"[{section}] {key} {violation}, got {value!r}")
-    from .seed import LANDMARK_LABELS as LABELS
-
     for name, count in LANDMARK_KEYS.items():
         section, key = name.split(".")
         value = settings[section][key]
@@ -318,8 +315,6 @@ def _check_values(settings, toml_path):
         value = settings["fit"][key]
         if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
             raise UserError(toml_path, f"[fit] {key} must be a list of names, got {value!r}")
-    from .seed import validated_readings
-
     validated_readings(settings["readings"], toml_path)
 
 
@@ -348,8 +343,6 @@ def _merge(defaults, given, toml_path, prefix):
 
 def _check_type(value, default, toml_path, name):
     """A one-line UserError unless ``value`` has the kind of ``default`` (None: a finite number)."""
-    import math
-
     if isinstance(default, bool):
         ok, kind = isinstance(value, bool), "true or false"
     elif isinstance(default, int):

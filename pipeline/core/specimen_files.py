@@ -18,14 +18,13 @@ import re
 import sys
 import tomllib
 from pathlib import Path
+import os
 
 from .errors import UserError
 
 
 def not_a_file_phrase(path):
     """Why ``path`` is no file to read, as a phrase: "does not exist" or "is not a regular file (...)"."""
-    import os
-
     return "is not a regular file (a folder, a pipe or a device)" if os.path.lexists(path) else "does not exist"
 
 #: Standard bone names, in the order the pipeline treats them.

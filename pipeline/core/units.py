@@ -10,6 +10,7 @@ stated units fit (and which would).
 import numpy as np
 
 from .errors import UserError, warn
+from . import species
 
 #: Millimetres per mesh unit, for the units a mesh file may be written in.
 MM_PER_UNIT = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "um": 1.0e-3, "in": 25.4}
@@ -128,8 +129,6 @@ def reference_length(bone, species_name):
     From the ``bone_length_mm`` rows of the species table
     (:mod:`pipeline.core.species`); a fused ``mic`` takes the malleus's.
     """
-    from . import species
-
     wanted = "malleus" if bone == "mic" else bone
     for row in species.validation_rows(species_name):
         if row["quantity"] == "bone_length_mm" and row.get("bone") == wanted:

@@ -285,7 +285,7 @@ def discrete_poles(transition, timestep):
 
 def matched_relative_difference(values, reference):
     """Largest ``|values_i - reference_j| / |reference_j|`` over the best one-to-one matching (complex)."""
-    from scipy.optimize import linear_sum_assignment
+    from scipy.optimize import linear_sum_assignment  # lazy: scipy.optimize (docs/design.md, Import costs)
 
     values = np.asarray(values, dtype=np.complex128)
     reference = np.asarray(reference, dtype=np.complex128)
@@ -640,7 +640,7 @@ def linearize(mj, data, eps=1e-6):
     C : (nsensordata, 2 nv) float
         The sensors' derivatives.
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     n = mj.nv
     A = np.zeros((2 * n + mj.na, 2 * n + mj.na))
@@ -764,7 +764,7 @@ def mujoco_check(xml_path, model_input, assembled, reference_bodies=None, eps=1e
         model against the tendons' model and against the full model (the
         latter is what the antisymmetric part changes).
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     mj = mujoco_callback.load_model(xml_path)  # never while another thread has the callback installed
     data = mujoco.MjData(mj)

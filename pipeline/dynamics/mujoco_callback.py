@@ -107,7 +107,7 @@ def circulatory_matrices(model):
         A field that is not nv x nv numbers, or a model whose qpos is not its
         qvel's coordinates (``nq != nv``: a free or ball joint's quaternion).
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     found = {}
     for name in (NUMERIC_STIFFNESS, NUMERIC_DAMPING):
@@ -161,7 +161,7 @@ def install():
     circulatory force; installing again only counts (the force is never added
     twice). Each :func:`install` is undone by one :func:`uninstall`.
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     with LOCK:
         current = mujoco.get_mjcb_passive()
@@ -173,7 +173,7 @@ def install():
 
 def uninstall():
     """Undo one :func:`install`; the last one puts back the passive callback that was there before."""
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     with LOCK:
         if _state["count"] == 0:
@@ -205,7 +205,7 @@ def load_model(path):
         One line, when MuJoCo refuses to compile because a Python passive
         callback is installed (see "Loading" above).
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     with LOCK:
         try:

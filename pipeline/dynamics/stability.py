@@ -28,6 +28,7 @@ symmetric part is reported beside it in SI.
 import numpy as np
 
 from . import assembly
+from .modes import damped_modes
 
 #: The smallest eigenvalue of the diagonally scaled symmetric part (whose
 #: diagonal is 1) above which a matrix counts as passive: rounding of a
@@ -110,7 +111,7 @@ def static_stability(K, M):
         ``flutter`` (how many are complex), ``lowest_real_rad2_s2`` (the
         smallest real eigenvalue, or None), ``note`` (one line).
     """
-    import scipy.linalg
+    import scipy.linalg  # lazy: scipy.linalg (docs/design.md, Import costs)
 
     K = np.asarray(K, dtype=np.float64)
     M = np.asarray(M, dtype=np.float64)
@@ -146,8 +147,6 @@ def dynamic_stability(M, D, K):
     dict
         ``stable`` (bool), ``largest_real_part_1_s``, ``note`` (one line).
     """
-    from .modes import damped_modes
-
     modes = damped_modes(M, D, K)
     poles = np.concatenate([modes["poles"], modes["zero_poles"]])
     largest = float(poles.real.max()) if poles.size else -np.inf

@@ -21,6 +21,7 @@ from . import mjcf, assembly
 from .modes import state_matrix
 from .response import output_rows
 from ..core import units
+from .assembly import COORDINATES
 
 #: The npz's zip comment: how ``export -o`` knows a chain.npz is one it may replace (core/files.py).
 NPZ_MARK = b"written by middle-ear-pipeline"
@@ -73,8 +74,6 @@ def state_space(M, D, K, h, amplitude_n, output_rows, tm_area_m2=None, footplate
         ``D`` (n_out, n_in) zeros; ``input_names``, ``input_units``,
         ``output_names``, ``output_units``.
     """
-    from .assembly import COORDINATES
-
     M = np.asarray(M, dtype=np.float64)
     n = M.shape[0]
     A = state_matrix(M, D, K)
@@ -183,7 +182,7 @@ def mat_bytes(arrays):
 
     Lists of strings become cell arrays of char, strings char arrays, numbers doubles.
     """
-    import scipy.io
+    import scipy.io  # lazy: scipy.io (docs/design.md, Import costs)
 
     converted = {}
     for key, value in arrays.items():

@@ -10,9 +10,10 @@ options whose model is credible (:func:`credible_options`).
 
 import numpy as np
 
-from ..core import seed
+from ..core import rigidbody, seed
 from ..core.errors import UserError
-from ..dynamics import assembly
+from ..dynamics import assembly, bodies, parameters, stability
+from ..anatomy import earside
 
 
 def reading_applies(model_input, key):
@@ -33,8 +34,6 @@ def reading_options(model_input, key, source=None):
 
 def valid_reason(model_input, key, option):
     """None when the option gives a model, else why not (one phrase)."""
-    from ..core import rigidbody
-
     if key in ("annular_KRYg", "tm_KTab"):
         return None
     bodies = reading_bodies(model_input, key, option)
@@ -47,8 +46,6 @@ def valid_reason(model_input, key, option):
 
 def reading_bodies(model_input, key, option):
     """Body name -> (mass kg, inertia kg*m^2, model axes) of Table 4.3 with one reading changed."""
-    from ..anatomy import earside
-
     chosen = {**model_input["readings"], key: option}
     tables = seed.table_4_3(mic_tensor=chosen["mic_tensor"], stapes_tensor=chosen["stapes_tensor"],
                             stapes_mass=chosen["stapes_mass"])
@@ -59,8 +56,6 @@ def reading_bodies(model_input, key, option):
 
 def reading_element_matrix(model_input, key, option):
     """(element name, its stiffness 6x6) with a Table 4.6 reading changed, the given factors kept."""
-    from ..dynamics import parameters
-
     used = model_input["readings"]
     name = "lig_annulare" if key == "annular_KRYg" else "tympanic_membrane"
     given = assembly.element_matrix(next(e for e in model_input["elements"] if e["name"] == name)["stiffness"], name)
@@ -100,8 +95,6 @@ def credible_options(model_input, key):
     ``rejected``), and whose model is a rigid body, passive, statically stable (chain, isolated stapes) and
     within its bone (the MIC's largest radius of gyration at most 0.8 times its umbo's distance,
     :func:`pipeline.dynamics.bodies.gyration_exceeds_reach`)."""
-    from ..dynamics import bodies, stability
-
     chosen = []
     rejected = seed.READINGS[key].rejected if key in seed.READINGS else ()
     for option in reading_options(model_input, key):

@@ -56,7 +56,7 @@ def saltelli_u(inputs, n_base, seed_value):
     the row B), built with array indexing instead of SALib's Python loop
     (``tests/test_uq.py`` checks the two are equal).
     """
-    from scipy.stats import qmc
+    from scipy.stats import qmc  # lazy: scipy.stats (docs/design.md, Import costs)
 
     _, groups = variable_names(inputs)
     d = len(groups)
@@ -75,7 +75,7 @@ def saltelli_u(inputs, n_base, seed_value):
 
 def saltelli_u_salib(inputs, n_base, seed_value):
     """The same design from SALib's ``sample.sobol`` itself (the reference of :func:`saltelli_u`)."""
-    from SALib.sample import sobol as sobol_sample
+    from SALib.sample import sobol as sobol_sample  # lazy: SALib (docs/design.md, Import costs)
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

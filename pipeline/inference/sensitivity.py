@@ -26,7 +26,7 @@ def sobol_indices(inputs, y, seed_value):
         that does not vary gets zeros (``constant`` True); one with a value
         that is not finite gets None.
     """
-    from SALib.analyze import sobol as sobol_analyze
+    from SALib.analyze import sobol as sobol_analyze  # lazy: SALib (docs/design.md, Import costs)
 
     y = np.asarray(y, dtype=float)
     names = [r["name"] for r in inputs]

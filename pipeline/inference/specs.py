@@ -36,6 +36,7 @@ from ..core.errors import UserError
 from ..dynamics import assembly
 from .layer_bodies import split_fractions
 from .readings import reading_options, valid_reason
+from .fit import parse_free
 
 FACTOR_DISTS = ("lognormal", "uniform")
 #: Bounds of a SPEC's spread (docs/errors.md, Limits): a log-sd of 3 is a factor 360 either way at 95 %; a factor
@@ -134,8 +135,6 @@ def parse_spec(text, model_input, splits=None, source=None):
     elements = [e["name"] for e in model_input["elements"]]
     head, _, rest = name.partition(".")
     if head in elements:
-        from .fit import parse_free
-
         free = parse_free([name], model_input, source)[0]
         record.update(kind="element", element=free["element"], parts=list(free["parts"]),
                       params=_distribution(text, dist, params, FACTOR_DISTS, source))
@@ -256,7 +255,5 @@ def parse_specs(texts, model_input, splits=None, source=None):
         records.append(record)
     element_names = [r["name"] for r in records if r["kind"] == "element"]
     if element_names:
-        from .fit import parse_free
-
         parse_free(element_names, model_input, source)  # refuses ELEMENT beside ELEMENT.stiffness
     return records

@@ -29,7 +29,7 @@ def contour(field, origin_mm, voxel_mm):
     vertices_mm : (m, 3) float64
     faces : (n, 3) int64
     """
-    from skimage import measure  # here: importing skimage takes a while
+    from skimage import measure  # lazy: skimage (docs/design.md, Import costs)
 
     positive = bounding_box(field > 0)
     if positive is None:

@@ -64,7 +64,7 @@ def decimate(vertices_mm, faces, target_faces, aggressiveness=AGGRESSIVENESS, to
     passes : list of int
         Face count after each pass (empty when the mesh was already small enough).
     """
-    import fast_simplification
+    import fast_simplification  # lazy: fast_simplification (docs/design.md, Import costs)
 
     vertices_mm = np.asarray(vertices_mm, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)

@@ -153,7 +153,7 @@ def blur(fraction, sigma_voxels):
     The field is first padded by ``ceil(4 sigma) + 1`` empty layers so that
     nothing spreads off the grid; returns the padded field and that pad.
     """
-    from scipy import ndimage
+    from scipy import ndimage  # lazy: scipy.ndimage (docs/design.md, Import costs)
 
     pad = int(np.ceil(4 * sigma_voxels)) + 1
     field = np.pad(np.asarray(fraction, dtype=np.float32), pad)
@@ -190,6 +190,7 @@ def fill_between(occupancy, half_thickness_voxels, axis=2):
     (nx, ny, nz) bool
         Contains ``occupancy``; equal to it when the projection has no hole.
     """
+    # lazy: scipy.ndimage, scipy.sparse (docs/design.md, Import costs)
     from scipy import ndimage, sparse
     from scipy.sparse.linalg import spsolve
 
@@ -258,7 +259,7 @@ def filled_in_plane(vertices_mm, faces, normal, voxel_mm, half_thickness_mm):
     u /= np.linalg.norm(u)
     turn = np.stack([u, np.cross(normal, u), normal])  # rows: the new x, y, z; det +1
     occupancy, origin = voxelize(np.asarray(vertices_mm, dtype=np.float64) @ turn.T, faces, voxel_mm)
-    from scipy import ndimage
+    from scipy import ndimage  # lazy: scipy.ndimage (docs/design.md, Import costs)
 
     filled, _ = make_well_composed(fill_between(occupancy, half_thickness_mm / voxel_mm, 2))
     # Voxels the film and the bone enclose together (where the film meets a thin rim) are no cavity of the bone.
@@ -298,7 +299,7 @@ def scan_surface(mask, origin_mm, voxel_mm, smooth=False):
     """
     if not smooth:
         return surface_from_voxels(mask, origin_mm, voxel_mm)
-    from skimage import measure
+    from skimage import measure  # lazy: skimage (docs/design.md, Import costs)
 
     field, pad = blur(np.asarray(mask, dtype=np.float32), SMOOTH_SIGMA_VOXELS)
     if not (field > 0.5).any():

@@ -44,6 +44,7 @@ from ..core.errors import UserError, warn
 from ..core.files import read_input_bytes
 from ..core.specimen_files import MESH_SUFFIXES
 from ..core.units import mm_per_unit, normalize_units
+from .vtk_files import read_vtk_triangles, LPS_FROM_RAS, coordinate_system
 
 #: Default merge tolerance, relative to the bounding-box diagonal.
 MERGE_TOLERANCE = 1e-9
@@ -139,8 +140,6 @@ def read_mesh_file(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
         unreferenced = 0
         triangles, space = stl_coordinate_system(path, triangles)
     elif kind in VTK_FORMATS:
-        from .vtk_files import read_vtk_triangles
-
         triangles, unreferenced, space = read_vtk_triangles(path, kind)
         fmt = kind
     else:
@@ -173,8 +172,6 @@ def stl_coordinate_system(path, triangles):
     space : str or None
         ``"RAS (SPACE=RAS), turned to LPS"``, ``"LPS (SPACE=LPS)"`` or None.
     """
-    from .vtk_files import LPS_FROM_RAS, coordinate_system
-
     with open(path, "rb") as handle:
         head = handle.read(84)
     stated = coordinate_system(head[:80].split(b"\n")[0].decode("latin-1"))
@@ -279,7 +276,7 @@ def _regular_file_resolver(path):
     as every other input is refused, and keeps trimesh's rule that an asset
     must lie below the glTF's folder.
     """
-    import trimesh
+    import trimesh  # lazy: trimesh (docs/design.md, Import costs)
 
     class RegularFileResolver(trimesh.resolvers.FilePathResolver):
         def get(self, name):
@@ -322,7 +319,7 @@ def read_scene_triangles(path, kind):
         triangles; a face that refers to a missing vertex; NaN or infinite
         coordinates.
     """
-    import trimesh
+    import trimesh  # lazy: trimesh (docs/design.md, Import costs)
 
     path = os.fspath(path)
     data = read_input_bytes(path, f"a {kind.upper()} mesh file")

@@ -240,7 +240,7 @@ def _part_copies(vertices, new_vertex, new_faces):
 
 def fix_winding(vertices, faces):
     """Consistent winding per component (trimesh's breadth-first flip); faces flipped."""
-    import trimesh
+    import trimesh  # lazy: trimesh (docs/design.md, Import costs)
 
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     trimesh.repair.fix_winding(mesh)

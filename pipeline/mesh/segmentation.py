@@ -188,7 +188,7 @@ def _require_voxels_within(sizes, path):
 
 def read_nrrd(path, default_units="mm"):
     """A NRRD label map or 3D Slicer ``.seg.nrrd`` (see :func:`read_volume`)."""
-    import nrrd
+    import nrrd  # lazy: nrrd (docs/design.md, Import costs)
 
     try:
         _require_voxels_within(nrrd.read_header(str(path)).get("sizes", ()), path)
@@ -314,6 +314,7 @@ def read_nifti(path, default_units="mm"):
     The sform is used when its code is set, else the qform (nibabel's rule);
     a file with neither is refused, as its voxels have no position.
     """
+    # lazy: nibabel (docs/design.md, Import costs)
     import nibabel
     from nibabel.filebasedimages import ImageFileError
 

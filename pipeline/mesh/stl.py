@@ -38,6 +38,8 @@ import numpy as np
 
 from ..core.errors import UserError, warn
 from . import triangles
+from ..core.files import read_input_bytes, write_bytes_atomic
+from ..core.units import mm_per_unit
 
 #: One record of a binary STL file after the 84-byte header.
 BINARY_RECORD = np.dtype(
@@ -85,8 +87,6 @@ def read_stl(path):
         coordinate that is NaN or infinite.
     """
     path = os.fspath(path)
-    from ..core.files import read_input_bytes
-
     data = read_input_bytes(path, "an STL file")
     fmt = detect_format(data, path)
     triangles = parse_binary(data, path) if fmt == "binary" else parse_ascii(data, path)
@@ -337,7 +337,7 @@ def _facet_corners(text):
     (:data:`_FACET_ROWS`), the last one followed by the all-missing row of
     ``endsolid``.
     """
-    import pandas as pd  # here: see pipeline.mesh.topology
+    import pandas as pd  # lazy: pandas (docs/design.md, Import costs)
 
     parts, ended = [], False
     try:
@@ -530,7 +530,7 @@ def merge_vertices(triangles):
     (code, z) pairs. Both give the same result; the first is about 1.5 times
     faster (0.45 s against 0.65 s for 3M corners).
     """
-    import pandas as pd  # here: see pipeline.mesh.topology
+    import pandas as pd  # lazy: pandas (docs/design.md, Import costs)
 
     corners = np.asarray(triangles, dtype=np.float64).reshape(-1, 3) + 0.0
     per_axis = [pd.factorize(corners[:, k]) for k in range(3)]
@@ -597,8 +597,6 @@ def write_stl(path, vertices, faces, binary=True, **kwargs):
 
     See :func:`stl_bytes` for the parameters.
     """
-    from ..core.files import write_bytes_atomic
-
     write_bytes_atomic(path, stl_bytes(vertices, faces, binary=binary, **kwargs))
 
 
@@ -611,8 +609,6 @@ def load_mesh(path, units="mm"):
     faces : (n, 3) int64
     fmt : str
     """
-    from ..core.units import mm_per_unit
-
     factor = mm_per_unit(units, path)
     triangles, fmt = read_stl(path)
     vertices, faces = merge_vertices(triangles)

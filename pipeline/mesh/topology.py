@@ -53,7 +53,7 @@ class EdgeTable:
     """
 
     def __init__(self, faces, n_vertices):
-        import pandas as pd
+        import pandas as pd  # lazy: pandas (docs/design.md, Import costs)
 
         self.half_edges = directed_edges(faces)
         codes, uniques = pd.factorize(edge_keys(self.half_edges, n_vertices))
@@ -156,6 +156,7 @@ def face_components(faces, n_vertices):
     labels : (n,) int64
         Component of each face, numbered by first appearance.
     """
+    # lazy: pandas, scipy.sparse (docs/design.md, Import costs)
     import pandas as pd
     from scipy import sparse
     from scipy.sparse import csgraph
@@ -240,7 +241,7 @@ def face_adjacency(faces, n_vertices):
         Entry (f, g) is 1 when faces f and g share an edge (every pair of
         faces on an edge, should an edge have more than two).
     """
-    from scipy import sparse
+    from scipy import sparse  # lazy: scipy.sparse (docs/design.md, Import costs)
 
     first, second = edge_mates(EdgeTable(faces, n_vertices))
     f, g = first // 3, second // 3
@@ -270,6 +271,7 @@ def corner_fans(faces, n_vertices, manifold_edges_only=False):
     (3n,) int
         Component label of each corner.
     """
+    # lazy: scipy.sparse (docs/design.md, Import costs)
     from scipy import sparse
     from scipy.sparse import csgraph
 
@@ -308,7 +310,7 @@ def vertex_fans(faces, n_vertices):
     (n_vertices,) int64
         0 for a vertex no face uses.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: pandas (docs/design.md, Import costs)
 
     faces = np.asarray(faces, dtype=np.int64)
     labels = corner_fans(faces, n_vertices)

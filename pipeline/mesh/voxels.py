@@ -396,7 +396,7 @@ def surface_from_voxels(occupancy, origin_mm, voxel_mm):
     faces : (n, 3) int64
         Counter-clockwise seen from outside (positive signed volume).
     """
-    from skimage import measure  # here: importing skimage takes a while
+    from skimage import measure  # lazy: skimage (docs/design.md, Import costs)
 
     mask, _ = make_well_composed(occupancy)
     # One more empty layer, so that voxels on the border still close up.

@@ -177,6 +177,7 @@ def strip_triangles(offsets, connectivity):
 
 def _read_polydata(data, kind, path):
     """(vtkPolyData, title line or None) of a file's bytes; VTK's complaints become one UserError."""
+    # lazy: vtkmodules (docs/design.md, Import costs)
     from vtkmodules.vtkCommonCore import VTK_STRING, vtkLogger, vtkOutputWindow, vtkStringOutputWindow
     from vtkmodules.util.misc import calldata_type
 
@@ -192,7 +193,7 @@ def _read_polydata(data, kind, path):
     vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
     try:
         if kind == "vtk":
-            from vtkmodules.vtkIOLegacy import vtkPolyDataReader
+            from vtkmodules.vtkIOLegacy import vtkPolyDataReader  # lazy: vtkmodules (docs/design.md, Import costs)
 
             reader = vtkPolyDataReader()
             reader.ReadFromInputStringOn()
@@ -201,7 +202,7 @@ def _read_polydata(data, kind, path):
             if not reader.IsFilePolyData():
                 _refuse_other_type(reader, data, path)
         else:
-            from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+            from vtkmodules.vtkIOXML import vtkXMLPolyDataReader  # lazy: vtkmodules (docs/design.md, Import costs)
 
             _check_xml_type(data, path)
 
@@ -266,7 +267,7 @@ def _refuse_other_type(reader, data, path):
 
 def _arrays(polydata):
     """(points (m, 3) float64, (offsets, connectivity) of the polygons, of the strips)."""
-    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.util.numpy_support import vtk_to_numpy  # lazy: vtkmodules (docs/design.md, Import costs)
 
     points = polydata.GetPoints()
     # A legacy file cut inside its POINTS leaves the rest of VTK's array unset (VTK does not say so): the

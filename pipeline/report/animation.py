@@ -95,7 +95,7 @@ BODY_NAMES = {"MIC": "MIC (malleus and incus)", "stapes": "stapes"}
 
 def _body_patches(names):
     """Legend patches naming each body's colour."""
-    from matplotlib.patches import Patch
+    from matplotlib.patches import Patch  # lazy: matplotlib (docs/design.md, Import costs)
 
     return [Patch(facecolor=BODY_COLORS.get(body, (0.8, 0.8, 0.8)), edgecolor="0.4", linewidth=0.5,
                   label=BODY_NAMES.get(body, body)) for body in names]
@@ -103,7 +103,7 @@ def _body_patches(names):
 
 def _palette_quantized(frames_rgb):
     """One shared 256-colour palette for all frames (no flicker), no dithering (reproducible)."""
-    from PIL import Image
+    from PIL import Image  # lazy: PIL (docs/design.md, Import costs)
 
     # The extremes of the swing (frames 0 and half a period) hold every colour of the period.
     sample = np.vstack([frames_rgb[0], frames_rgb[len(frames_rgb) // 2]])
@@ -123,7 +123,7 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
     frames_rgb : list of (h, w, 3) uint8
     magnification : float
     """
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # lazy: mpl_toolkits.mplot3d (docs/design.md, Import costs)
 
     if frames < 2:
         raise ValueError(f"an animation needs at least 2 frames, got {frames}")
@@ -217,7 +217,7 @@ def _blitted_frames(figure, axes, clock, frames, set_frame):
     -------
     list of (h, w, 3) uint8
     """
-    from matplotlib.axis import Axis
+    from matplotlib.axis import Axis  # lazy: matplotlib (docs/design.md, Import costs)
 
     still = {id(axes.patch), *(id(spine) for spine in axes.spines.values()),
              *(id(title) for title in (axes.title, axes._left_title, axes._right_title))}

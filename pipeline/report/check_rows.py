@@ -1,3 +1,4 @@
+from ..inference.fit import HOLD_OUT_Z
 """The rows of the check report (stage 07): one row, the held-out predictions as rows, and their tally.
 
 A row has its section (:data:`SECTIONS`), check, value, reference, tolerance,
@@ -27,8 +28,6 @@ def hold_out_rows(identification):
     """
     if identification is None:
         return []
-    from ..inference.fit import HOLD_OUT_Z
-
     rows = []
     for target in identification["hold_out"]:
         phase = target["target"].endswith("(phase)")

@@ -30,8 +30,8 @@ to that block.
 
 import math
 
-
 from ..anatomy import agreement
+from ..dynamics import bodies
 
 #: Standard deviations from the species' mean beyond which a bone's volume or length makes the specimen suspect.
 MAX_SD = 4.0
@@ -134,8 +134,6 @@ def gyration_reasons(model_input, body="MIC", landmark="KH7"):
     from the model input (SI), so it judges the bodies whatever their source:
     the seed's Table 4.3 reading or the meshes.
     """
-    from ..dynamics import bodies
-
     if not bodies.gyration_exceeds_reach(model_input, body, landmark):
         return []
     radius_mm, reach_mm = bodies.gyration_reach(model_input, body, landmark)

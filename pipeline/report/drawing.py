@@ -13,6 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..mesh.decimation import decimate
+from ..anatomy.frame import to_model
+from ..core.files import read_json
+from ..mesh.stl import load_mesh
+
 #: Faces per bone for drawing. At the animations' 400 x 400 pixels, where a
 #: bone spans about 200, 1,500 faces draw the same silhouette and shading as
 #: 3,000 (compared frame by frame on openear-alpha) in 0.55 of the time
@@ -26,8 +31,6 @@ BONE_BODY = {"malleus": "MIC", "incus": "MIC", "mic": "MIC", "stapes": "stapes"}
 
 def drawing_mesh(vertices, faces, target_faces=DRAWING_FACES):
     """A copy with about ``target_faces`` faces (quadric decimation, agg 3), or the mesh if smaller."""
-    from ..mesh.decimation import decimate
-
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     if len(faces) <= target_faces:
@@ -57,8 +60,6 @@ def bone_geometry(bones_mm, origin_mm, rotation, target_faces=DRAWING_FACES):
     dict
         ``"MIC"`` (malleus and incus in one mesh) and/or ``"stapes"`` -> (vertices_mm, faces).
     """
-    from ..anatomy.frame import to_model
-
     parts = {}
     for name in sorted(bones_mm):  # sorted: the same meshes give the same vertex order
         body = BONE_BODY.get(name.lower())
@@ -77,9 +78,6 @@ def load_bone_geometry(repair_dir, frame_path, target_faces=DRAWING_FACES):
     dict
         Body -> (vertices_mm, faces), model frame; empty when the folder holds no bone.
     """
-    from ..core.files import read_json
-    from ..mesh.stl import load_mesh
-
     frame = read_json(frame_path)
     bones = {}
     for name in BONE_BODY:

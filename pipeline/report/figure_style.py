@@ -30,6 +30,7 @@ PNG_METADATA = {"Software": None}
 
 def new_figure(size_in, dpi):
     """A pyplot-free figure on the Agg canvas."""
+    # lazy: matplotlib (docs/design.md, Import costs)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -40,7 +41,7 @@ def new_figure(size_in, dpi):
 
 def default_style():
     """Matplotlib's default style, so a user's matplotlibrc cannot change the bytes."""
-    import matplotlib.style
+    import matplotlib.style  # lazy: matplotlib (docs/design.md, Import costs)
 
     return matplotlib.style.context("default")
 

@@ -67,7 +67,7 @@ def _label_points(ax, points, step_px=15):
     Labels are annotations in the projected 2D coordinates of the view (so
     the view and the limits must be set first).
     """
-    from mpl_toolkits.mplot3d import proj3d
+    from mpl_toolkits.mplot3d import proj3d  # lazy: mpl_toolkits.mplot3d (docs/design.md, Import costs)
 
     projection = ax.get_proj()
     placed = []
@@ -139,6 +139,7 @@ def legend_handles(bones, chain, ratio=None):
     chain : bool
         A whole-chain view: the hinge axis and the lever arms L1, L2 too (``ratio`` needed).
     """
+    # lazy: matplotlib (docs/design.md, Import costs)
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
@@ -176,6 +177,7 @@ def view_figure(scene, view, title="specimen"):
     -------
     matplotlib.figure.Figure
     """
+    # lazy: matplotlib, mpl_toolkits.mplot3d (docs/design.md, Import costs)
     import matplotlib.colors
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 

@@ -60,7 +60,7 @@ def _inertia(document, extra):
 
 
 def _model(document, extra):
-    from ..dynamics.modes import undamped_modes
+    from ..dynamics.modes import undamped_modes  # lazy: pipeline.dynamics.modes (docs/design.md, Import costs)
 
     frequencies = undamped_modes(np.asarray(document["M"], dtype=float),
                                  np.asarray(document["K"], dtype=float))["frequencies_hz"]
@@ -96,7 +96,7 @@ def _export(document, extra):
 def _uq(document, extra):
     if "skipped" in document:
         return f"skipped: {document['skipped']}"
-    from ..inference import uncertainty
+    from ..inference import uncertainty  # lazy: pipeline.inference.uncertainty (docs/design.md, Import costs)
 
     f1 = document["quantiles"]["f1_hz"]
     lever = document["quantiles"]["lever_ratio"]
@@ -171,7 +171,7 @@ def _inertia_details(document):
 
 
 def _model_details(document):
-    from ..dynamics.modes import undamped_modes
+    from ..dynamics.modes import undamped_modes  # lazy: pipeline.dynamics.modes (docs/design.md, Import costs)
 
     frequencies = undamped_modes(np.asarray(document["M"], dtype=float),
                                  np.asarray(document["K"], dtype=float))["frequencies_hz"]
@@ -192,7 +192,7 @@ def _check_details(document):
 def _uq_details(document):
     if "skipped" in document:
         return []
-    from ..inference import uncertainty
+    from ..inference import uncertainty  # lazy: pipeline.inference.uncertainty (docs/design.md, Import costs)
 
     lines = [f"{name}: {document['quantiles'][name]['50']:.4g} "
              f"(95 %: {uncertainty.interval_text(document['quantiles'][name], 4)})"

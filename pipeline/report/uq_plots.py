@@ -8,6 +8,7 @@ with :mod:`pipeline.report.figure_style`; the file wrapper is
 import numpy as np
 
 from ..inference import uncertainty
+from .figure_style import default_style, new_figure, save_png
 
 #: Outputs drawn as histograms and shown with intervals in the check report.
 HEADLINE = ("f1_hz", "f2_hz", "f3_hz", "lever_ratio")
@@ -20,8 +21,6 @@ HIST_SIZE_IN, SOBOL_SIZE_IN, BAND_SIZE_IN, DPI = (6.4, 4.8), (6.4, 7.2), (6.4, 4
 
 def histograms(path, document, title):
     """Histograms of the Monte-Carlo samples of f1-f3 and the lever ratio (``uq.json`` ``histograms``), quantiles marked."""
-    from .figure_style import default_style, new_figure, save_png
-
     with default_style():
         figure = new_figure(HIST_SIZE_IN, DPI)
         panels = figure.subplots(2, 2).ravel()
@@ -44,8 +43,6 @@ def histograms(path, document, title):
 
 def sobol_bars(path, document, title):
     """S1 and ST (with their 95 % bootstrap half-widths) of the top inputs of f1 and the 1 kHz responses."""
-    from .figure_style import default_style, new_figure, save_png
-
     with default_style():
         figure = new_figure(SOBOL_SIZE_IN, DPI)
         panels = figure.subplots(len(SOBOL_DRAWN), 1)
@@ -75,8 +72,6 @@ def sobol_bars(path, document, title):
 
 def band_plot(path, document, title):
     """Median and 95 % band of the umbo's and the footplate's velocity magnitude against frequency."""
-    from .figure_style import default_style, new_figure, save_png
-
     with default_style():
         figure = new_figure(BAND_SIZE_IN, DPI)
         axes = figure.subplots()

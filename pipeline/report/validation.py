@@ -94,7 +94,7 @@ def band_sds(row):
     n = row.get("n")
     if n is None:
         return SD_BAND
-    from scipy.stats import t as student_t
+    from scipy.stats import t as student_t  # lazy: scipy.stats (docs/design.md, Import costs)
 
     return float(student_t.ppf(0.975, n - 1) * np.sqrt(1.0 + 1.0 / n))
 

@@ -52,7 +52,7 @@ from ..dynamics.modes import undamped_modes
 from ..dynamics.response import frequency_response, output_rows, time_response
 from ..dynamics.summary import modal_summary
 from ..core import files, species, units
-from ..report import validation
+from ..report import credibility, validation
 from ..report.assumptions import assumptions
 from ..report.check_markdown import report_markdown
 from ..report.check_rows import SECTIONS, counts, hold_out_rows
@@ -61,6 +61,16 @@ from ..report.consistency import numerical_rows
 from ..report.mode_1 import mode_1_explanation
 from ..report.seed_integrity import seed_rows
 from ..core.errors import UserError
+from ..anatomy import frame
+from ..anatomy.landmarks import bone_length_mm
+from ..mesh.stl import load_mesh
+from . import uq
+from ..anatomy.agreement import frame_credibility
+from ..report.animation import modes_animations
+from ..report.bode import bode_plot
+from ..report.drawing import load_bone_geometry
+from ..report.ellipsoids import inertia_ellipsoids
+from ..report.time_plot import time_plot
 
 STAGE = "07_check"
 
@@ -113,10 +123,6 @@ def bone_lengths(stage_root):
     points of the bone. Stapes: its height, from the footplate plane (the
     model frame's y = 0) to the head, which is what a stapes' "length" is.
     """
-    from ..anatomy import frame
-    from ..anatomy.landmarks import bone_length_mm
-    from ..mesh.stl import load_mesh
-
     repair_dir = stage_root / "03_repair"
     frame_path = stage_root / "05_inertia" / "frame.json"
     if not (repair_dir / "manifest.json").is_file() or not frame_path.is_file():
@@ -209,8 +215,6 @@ def run_specimen(specimen, out_root="outputs"):
         "hold_out_counts": {status: sum(r.get("kind") == "hold-out" and r["status"] == status for r in rows)
                             for status in ("pass", "fail")},
     }
-    from . import uq
-
     document["frame_agreement"] = frame_agreement(stage_root)
     document["uq"] = uq.report_intervals(stage_root)  # None without a current uq stage
     figure_list = [("Frequency response", "bode.png"), ("Time response", "time_response.png")]
@@ -240,8 +244,6 @@ def specimen_verdict(stage_root, species_name, bones, lengths_mm, lever_ratio, m
     and area of each repaired bone) where they exist; a specimen without
     meshes (gp-seed) is judged on its lever ratio alone.
     """
-    from ..report import credibility
-
     landmarks_path = Path(stage_root) / "05_inertia" / "landmarks.json"
     landmarks_json = files.read_json(landmarks_path) if landmarks_path.is_file() else None
     repair_report = Path(stage_root) / "03_repair" / "report.json"
@@ -263,8 +265,6 @@ def frame_agreement(stage_root):
     None for a specimen without stage 05 (no meshes). The reasons are
     :func:`pipeline.anatomy.agreement.frame_credibility` of ``landmarks.json``.
     """
-    from ..anatomy.agreement import frame_credibility
-
     path = Path(stage_root) / "05_inertia" / "landmarks.json"
     if not path.is_file():
         return None
@@ -336,12 +336,6 @@ def _target_points(identification, model_input):
 
 def _figures(out_dir, specimen, stage_root, model_input, response, steady, summary, references, identification=None,
              identified_model=None):
-    from ..report.animation import modes_animations
-    from ..report.bode import bode_plot
-    from ..report.drawing import load_bone_geometry
-    from ..report.ellipsoids import inertia_ellipsoids
-    from ..report.time_plot import time_plot
-
     frequencies = np.asarray(response["frequencies_hz"])
     outputs = response["outputs"]
     curves = {

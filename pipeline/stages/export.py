@@ -24,6 +24,8 @@ Everything is SI (docs/design.md). :func:`run_specimen` writes
 """
 
 from pathlib import Path
+import os
+import shutil
 
 import numpy as np
 
@@ -34,6 +36,8 @@ from ..report.tables import (bodies_columns, bodies_markdown, bodies_table, csv_
                              elements_table)
 from ..core import files
 from ..core.errors import UserError
+from ..core.specimen_files import bone_files
+from ..mesh.stl import load_mesh, write_stl
 
 STAGE = "08_export"
 
@@ -64,9 +68,6 @@ def read_model(model_input_path, model_path=None):
 
 def bone_meshes_mm(repair_dir):
     """Bone -> (vertices_mm, faces) of a folder of repaired bones (stage 03's report, or the bone files by name)."""
-    from ..core.specimen_files import bone_files
-    from ..mesh.stl import load_mesh
-
     repair_dir = Path(repair_dir)
     report = repair_dir / "report.json"
     if report.is_file():
@@ -105,8 +106,6 @@ def write_mjcf_files(folder, xml_name, model_input, assembled, title, source, me
     list of pathlib.Path
         The files written, the XML last.
     """
-    from ..mesh.stl import write_stl
-
     folder = Path(folder)
     written, mesh_files = [], None
     if meshes_model:
@@ -301,9 +300,6 @@ def _refuse_mesh_targets(output, bones, inputs):
 
 def _export_mjcf_file(output, input_path, model_input, assembled, title, repair_dir, frame_path):
     """chain.xml and meshes/ beside it, built in a hidden folder, checked by MuJoCo, then moved into place."""
-    import os
-    import shutil
-
     meshes_model = meshes_from = None
     if repair_dir is not None:
         meshes_mm, mesh_inputs = bone_meshes_mm(repair_dir)

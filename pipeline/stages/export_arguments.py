@@ -8,10 +8,10 @@ from ..core import arguments
 
 def add_arguments(parser):
     """Declare the arguments of ``export`` on its parser: KIND --input FILE -o FILE, or --specimen (every kind)."""
-    parser.description = ("With --specimen: stage 08, every kind into outputs/<name>/08_export/ (chain.xml and meshes/, "
-                          "chain.mat, chain.npz, bodies.csv, bodies.md, elements.csv, export.json). In file mode: one "
-                          "kind of one model input to one file, -o FILE (mjcf also writes its mesh assets into meshes/ "
-                          "beside FILE when --meshes is given).")
+    parser.description = ("With --specimen: stage 08, every kind into outputs/<name>/08_export/ (chain.xml and "
+                          "meshes/, chain.mat, chain.npz, bodies.csv, bodies.md, elements.csv, export.json). In file "
+                          "mode: one kind of one model input to one file, -o FILE (mjcf also writes its mesh assets "
+                          "into meshes/ beside FILE when --meshes is given).")
     parser.add_argument("kind", nargs="?", default="all", choices=("mjcf", "statespace", "bodies", "elements", "all"),
                         help="mjcf: chain.xml for MuJoCo; statespace: A, B, C, D, M, D_damping, K, h (.mat for "
                              "MATLAB, .npz); bodies: .csv or .md; elements: .csv; all (the default): only with "

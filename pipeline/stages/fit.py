@@ -7,14 +7,13 @@ fit and writes it as a folder of its own, with a manifest.
 from pathlib import Path
 
 from ..core import arguments, files
+from ..inference import fit
+from ..report.fit_markdown import fit_markdown
+from ..report.fit_plot import fit_plot
 
 
 def write_fit_files(directory, model_input, result, identified, title):
     """``fit.json``, ``model_input.json`` (identified), ``fit.md`` and ``fit.png`` into an existing folder."""
-    from ..inference import fit
-    from ..report.fit_markdown import fit_markdown
-    from ..report.fit_plot import fit_plot
-
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     curves, points, scalars = fit.plot_data(model_input, identified, result["targets"] + result["hold_out"])
@@ -31,8 +30,6 @@ def write_fit(out_dir, model_input, target_list, free_names, hold_out=(), n_star
     A failed fit leaves nothing. ``n_starts`` None: :data:`pipeline.inference.fit.N_STARTS`.
     Returns the fit result (``fit.json``).
     """
-    from ..inference import fit
-
     n_starts = fit.N_STARTS if n_starts is None else n_starts
     result, identified = fit.run(model_input, target_list, free_names, hold_out, n_starts, source)
     files.write_stage(out_dir, "fit", list(inputs),
@@ -45,7 +42,8 @@ def write_fit(out_dir, model_input, target_list, free_names, hold_out=(), n_star
 def add_arguments(parser):
     """The arguments of ``python -m pipeline fit`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
     parser.add_argument("--input", type=Path, help="model_input.json to start from (stage 06's, SI)")
-    parser.add_argument("--targets", type=Path, help="targets CSV: quantity,frequency_hz,value,phase_deg,sd,unit,source")
+    parser.add_argument("--targets", type=Path,
+                        help="targets CSV: quantity,frequency_hz,value,phase_deg,sd,unit,source")
     parser.add_argument("--free", nargs="+", metavar="NAME",
                         help="free parameters: ELEMENT, ELEMENT.stiffness or ELEMENT.damping (element names of the input)")
     parser.add_argument("--hold-out", nargs="+", default=[], metavar="QUANTITY",

@@ -39,13 +39,14 @@ from pathlib import Path
 import numpy as np
 
 from ..core import arguments, files
-from ..anatomy import frame, fused
+from ..anatomy import frame, fused, landmark_rules, landmarks, markups
 from ..dynamics.bodies import model_bodies, record_in_frame, to_si
 from ..core.errors import UserError, warn
 from ..mesh.layer_splits import SPLIT_FRACTIONS, core_integrals_at, layer_splits
 from ..mesh.stl import load_mesh
 from ..report.seed_layout_tables import markdown, table_4_1, table_4_2, table_4_3
 from ..anatomy.landmark_record import FRAME_DEFAULTS, chosen_frame, landmark_record
+from ..report import landmark_pictures
 
 STAGE = "05_inertia"
 
@@ -71,9 +72,6 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     dict
         The contents of ``bodies.json``.
     """
-    from ..anatomy import landmark_rules, landmarks, markups
-    from ..report import landmark_pictures
-
     repair_dir, layers_dir = Path(repair_dir), Path(layers_dir)
     layer_report = files.read_json(layers_dir / "report.json")["bones"]
     meshes = {bone: load_mesh(repair_dir / f"{bone}.stl", "mm")[:2] for bone in layer_report}
@@ -145,8 +143,6 @@ def _parameters(voxels_per_thickness, frame_spec):
 
 def _landmarks(placed, landmarks_path):
     """The landmarks used (mesh coordinates, mm) and where they come from: the hand-placed file, or the rules."""
-    from ..anatomy import landmarks, markups
-
     if landmarks_path is None:
         return placed["points"], {"kind": "placed by rules", "rules": "pipeline/anatomy/landmark_rules.py"}
     points = markups.read_landmarks(landmarks_path)

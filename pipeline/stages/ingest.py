@@ -22,7 +22,6 @@ whose bones imply different units is refused. Without a species reference
 
 from pathlib import Path
 
-
 from ..core import files
 from ..mesh import massprops
 from ..core.errors import UserError
@@ -32,6 +31,8 @@ from ..mesh.description import mesh_report
 from ..mesh.formats import MERGE_TOLERANCE, check_merge_tolerance, read_mesh_file
 from ..mesh.stl import write_stl
 from ..core.units import normalize_units
+from ..core.specimen_files import missing_bones_message
+from ..mesh.segmentation import read_segmentation
 
 STAGE = "01_ingest"
 
@@ -170,8 +171,6 @@ def run_specimen(specimen, out_root="outputs", units=None, density_mg_mm3=None, 
     label map (:func:`ingest_segmentation`), and ``units``
     are then those of a file that states none.
     """
-    from ..core.specimen_files import missing_bones_message
-
     out_dir = Path(out_root) / specimen.name / STAGE
     density = specimen.section("massprops")["density_mg_mm3"] if density_mg_mm3 is None else density_mg_mm3
     if specimen.segmentation_path is not None:
@@ -215,8 +214,6 @@ def ingest_segmentation(specimen, out_dir, units=None, density_mg_mm3=DEFAULTS["
     dict
         The report.
     """
-    from ..mesh.segmentation import read_segmentation
-
     path = specimen.segmentation_path
     default_units = normalize_units(units or specimen.mesh_units, "--units")
     surfaces, record = read_segmentation(path, specimen.section("labels"), specimen.toml_path, default_units)

@@ -42,6 +42,7 @@ from ..dynamics.bodies import model_input_body
 from ..dynamics.model_input import LABELS, build_model_input, markers_in_model_m, parameter_set_for, table_4_3_bodies
 from ..core.errors import UserError, warn
 from ..inference.readings import variant_requests
+from ..inference import fit
 
 STAGE = "06_model"
 
@@ -206,8 +207,6 @@ def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
     credibility = warn_if_not_passive(document, result, files.display_path(Path(out_root) / specimen.name / STAGE))
     model_document["element_passivity"] = stability.element_passivity(credibility)
     variants, variant_documents = reading_variants(specimen, document, out_root, spl_db, tm_area_mm2)
-    from ..inference import fit
-
     fit_settings = fit.specimen_fit(specimen)
     if fit_settings is not None:
         inputs.append(fit_settings["targets_path"])
