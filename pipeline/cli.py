@@ -71,7 +71,7 @@ class _Command(_Parser):
         """This parser, with its command's arguments declared (once)."""
         declare, self._declare = self._declare, None
         if isinstance(declare, str):
-            # lazy: the command modules together cost 0.6 s at import (measured, docs/design.md); one is imported
+            # lazy: every command's modules together cost 2.1 s at import, ingest's 1.1 s (docs/design.md, Import costs)
             declare = importlib.import_module(declare).add_arguments
         if declare is not None:
             declare(self)

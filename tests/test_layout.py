@@ -125,6 +125,8 @@ def test_subpackages_import_in_one_direction():
 def test_no_import_cycle():
     found = cycle(graph())
     assert found is None, " -> ".join(found)
+    found = cycle(graph(top_level_only=False))  # nor through an import inside a function (cli <-> cohort was one)
+    assert found is None, " -> ".join(found)
 
 
 def lazy_costs():

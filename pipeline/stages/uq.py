@@ -31,11 +31,11 @@ built aside and swapped in whole (:func:`pipeline.core.files.write_stage`).
 from pathlib import Path
 
 from ..core import files
-from ..inference import batched, specs, uncertainty, budget as uq_budget
+from ..inference import batched, specs, uncertainty
+from ..inference import budget as uq_budget
 from ..core.errors import UserError
 from ..report.uq_markdown import markdown
 from ..report.uq_plots import HEADLINE, histograms, sobol_bars, band_plot
-from ..mesh.layer_splits import complete_layer_splits
 from ..mesh.stl import load_mesh
 
 STAGE = "uq"
@@ -135,6 +135,9 @@ def specimen_context(specimen, out_root="outputs"):
         if not splits_path.is_file():
             raise UserError(stage_root / "05_inertia", "no layer_splits.json (made by an older version): re-run "
                                                        f"`python -m pipeline inertia --specimen {specimen.root}`")
+        # lazy: pipeline.mesh.layer_splits (docs/design.md, Import costs)
+        from ..mesh.layer_splits import complete_layer_splits
+
         inputs += [splits_path, stage_root / "05_inertia" / "frame.json",
                    *sorted((stage_root / "03_repair").glob("*.stl"))]
         # The splits stage 05 did not make (the stapes at 5 %) and the check split, on a coarse grid.
