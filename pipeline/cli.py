@@ -1,6 +1,7 @@
 """Command line: ``python -m pipeline <command> ...``.
 
-The CLI only orchestrates: it parses options, calls a stage's file wrapper and
+The CLI only orchestrates: it assembles the commands' parsers (each command
+declares its own arguments, :func:`build_parser`), calls a stage's file wrapper and
 turns a :class:`~pipeline.core.errors.UserError` into one line on stderr and exit
 status 2 (docs/design.md: 0 done, 2 the input is at fault, 1 a check or the tool
 failed). A stage that succeeds prints exactly one line on stdout, what it wrote

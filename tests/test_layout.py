@@ -7,6 +7,8 @@ line, the cohort, the cluster; ``pipeline/*/*.py``: the subpackages), not throug
 
 import ast
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 from pipeline.core import specimen_files
@@ -224,3 +226,13 @@ def test_the_design_layout_names_every_module_in_its_place():
     assert not missing, f"not in docs/design.md's layout: {missing}"
     stale = sorted(p for p in named if p.startswith("pipeline/") and not (REPO / p).exists())
     assert not stale, f"named in docs/design.md's layout, not in the package: {stale}"
+
+
+def test_a_command_imports_only_its_own_modules():
+    """Parsing a command declares its arguments alone: no other command's stage module, no figure library."""
+    code = ("import sys\nfrom pipeline.cli import build_parser\n"
+            "build_parser().parse_args(['decimate', 'bone.stl', '-o', 'out'])\n"
+            "print(' '.join(sorted(m for m in sys.modules if m.startswith(('pipeline.stages.', 'pipeline.cohort',"
+            " 'matplotlib', 'mujoco', 'distributed', 'SALib')))))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, check=True)
+    assert result.stdout.split() == ["pipeline.stages.decimate"]

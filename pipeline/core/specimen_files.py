@@ -259,8 +259,9 @@ def imported_modules(dotted, lazy=True):
     dotted : str
         A module of the package, e.g. ``pipeline.stages.inertia``.
     lazy : bool
-        Count the imports inside functions too (a stage imports most of what
-        it uses where it uses it, to keep the command line's start fast).
+        Count the imports inside functions too (a heavy library, and the
+        command line's per-command modules, are imported where they are used:
+        docs/design.md, "Import costs").
     """
     path = _module_file(dotted)
     tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
