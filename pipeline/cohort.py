@@ -26,7 +26,7 @@
   out-root writes the bytes of ``make all``.
 * **Determinism.** Every output is written by the same stage functions from
   the same inputs, BLAS on one thread as in every command
-  (:func:`pipeline.cli.single_blas_thread`: a threaded matrix product sums in
+  (:func:`pipeline.core.threads.single_blas_thread`: a threaded matrix product sums in
   an order that depends on its threads, and Dask's workers have one); the UQ chunks are fixed slices whose random draws come
   from ``SeedSequence(seed).spawn`` child k (:mod:`pipeline.inference.sampling`) and are
   gathered in chunk order, so the bytes do not depend on the scheduler or
@@ -53,11 +53,17 @@
 
 import functools
 from pathlib import Path
+import hashlib
+import uuid
 
 import numpy as np
 
-from .core import files, units
+from .core import files, progress, units
 from .core.errors import UserError, warnings_to_stderr
+from .core.threads import single_blas_thread
+from .core.specimen import load_specimen
+from .core.specimen_files import MODULE_DATA, read_settings
+from . import __version__
 
 #: The stages in order: name -> module and whether a specimen without meshes runs it.
 STAGES = ("generate", "01_ingest", "02_decimate", "03_repair", "04_layers", "05_inertia", "06_model", "uq", "07_check")
@@ -90,10 +96,11 @@ def _generated_paths(specimen):
 
 
 def _run_stage(stage, specimen, out_root, map_chunks=None):
+    # lazy: a command imports only its own modules (docs/design.md, Import costs)
     from .stages import model, check, decimate, ingest, inertia, layers, repair, uq
 
     if stage == "generate":
-        from .stages import sample_ct
+        from .stages import sample_ct  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
         generate = specimen.section("generate")
         return sample_ct.run(specimen.root / generate["source"], specimen.root / generate["output"])
@@ -113,14 +120,9 @@ def stage_task(stage, root, out_root, previous=None, use_dask=False, origin=None
     submitting process's :func:`worker_origin`; a worker that differs (another
     working folder, other code or packages) fails the stage instead of writing other bytes.
     """
-    from .core import progress
-    from .core.specimen import load_specimen
-
     name = Path(root).name
     if previous is not None and previous["status"] != "done":
         return {**previous, "stage": stage, "status": previous["status"] if previous["status"] == "failed" else "skipped"}
-    from .cli import single_blas_thread
-
     progress.set_quiet(True)
     try:
         if origin is not None:
@@ -146,10 +148,6 @@ def _error_text(error, out_root):
 @functools.cache  # once per process: the code it imported
 def code_fingerprint():
     """sha256 of the imported ``pipeline`` package: every module and the seed's and species' tables, in name order."""
-    import hashlib
-
-    from .core.specimen_files import MODULE_DATA
-
     package = Path(__file__).resolve().parent
     paths = set(package.rglob("*.py"))
     paths.update(p for globs in MODULE_DATA.values() for pattern in globs for p in package.glob(pattern) if p.is_file())
@@ -162,8 +160,6 @@ def code_fingerprint():
 def worker_origin():
     """What a worker must share with the process that submits the cohort: the working folder, the code, the
     versions of Python and the packages a manifest records."""
-    from . import __version__
-
     return {"cwd": str(Path.cwd().resolve()), "version": __version__, "code": code_fingerprint(),
             "versions": files.package_versions()}
 
@@ -189,7 +185,7 @@ def _require_origin(origin):
 
 def _dask_map(function, arguments):
     """The UQ chunks as tasks of their own, gathered in order (called inside a worker task)."""
-    from distributed import worker_client
+    from distributed import worker_client  # lazy: distributed (docs/design.md, Import costs)
 
     with worker_client() as client:
         evaluator = client.scatter(arguments[0][0], broadcast=False)
@@ -199,8 +195,6 @@ def _dask_map(function, arguments):
 
 def _chunk(function, evaluator, what):
     """A UQ chunk on a worker, BLAS on one thread (as everywhere else)."""
-    from .cli import single_blas_thread
-
     with single_blas_thread(), warnings_to_stderr():
         return function(evaluator, what)
 
@@ -228,8 +222,6 @@ def _crash(key, error):
 
 def task_graph(roots, out_root, until=None, use_dask=False):
     """Tasks ``"<specimen>/<stage>" -> (function, args)`` in a valid order; the last stage key per specimen."""
-    from .core.specimen import load_specimen
-
     tasks, last = {}, {}
     origin = worker_origin() if use_dask else None
     for root in roots:
@@ -269,7 +261,7 @@ def run_tasks(tasks, scheduler=None, workers=2, serial=False, processes=True):
     """
     if serial:
         return _serial(tasks)
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # lazy: distributed (docs/design.md, Import costs)
 
     cluster = None
     if scheduler is None:
@@ -298,8 +290,6 @@ def run_tasks(tasks, scheduler=None, workers=2, serial=False, processes=True):
 
 
 def _token():
-    import uuid
-
     return uuid.uuid4().hex[:8]
 
 
@@ -342,8 +332,6 @@ NUMBERS = COLUMNS[5:]
 
 def specimen_origin(root):
     """``(species, derived_from)`` of a specimen folder from its specimen.toml (None where it cannot be read)."""
-    from .core.specimen_files import read_settings
-
     settings = read_settings(Path(root) / "specimen.toml")
     generator = settings.get("generate") if isinstance(settings.get("generate"), dict) else None
     source = generator.get("source") if generator else None
@@ -378,7 +366,7 @@ def specimen_row(stage_root, status, origin=(None, None)):
         physical = document["counts"]["physical validation"]
         for key in ("pass", "warn", "fail", "info"):
             row[f"physical_{key}"] = physical[key]
-    from .stages import uq
+    from .stages import uq  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
     intervals = uq.report_intervals(stage_root)
     if intervals:
@@ -504,3 +492,17 @@ def write_table(table_dir, document, stage_roots):
         files.write_text_atomic(tmp / "cohort.md", table_markdown(document))
 
     files.write_stage(table_dir, "cohort", inputs, {"specimens": [s["specimen"] for s in document["specimens"]]}, write)
+
+
+def add_arguments(parser):
+    """Declare the arguments of ``python -m pipeline cohort`` on its parser (:func:`pipeline.cli.build_parser`)."""
+    parser.add_argument("specimens", nargs="+", type=Path, metavar="SPECIMEN", help="specimen folders raw_ct/<name>")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://host:8786); default "
+                                                               "a LocalCluster on this machine")
+    parser.add_argument("--workers", type=int, default=2, help="workers of the LocalCluster (default 2)")
+    parser.add_argument("--serial", action="store_true", help="no Dask: run the same tasks one after the other")
+    parser.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root of the specimens' stages")
+    parser.add_argument("--until", metavar="STAGE", help="the last stage to run (e.g. uq, 06_model); default 07_check")
+    parser.add_argument("--table", type=Path, metavar="DIR",
+                        help="folder of the cohort table (default OUT_ROOT/cohort)")
+    parser.add_argument("--json", action="store_true", help="print the cohort document as one JSON document")

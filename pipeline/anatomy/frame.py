@@ -36,6 +36,8 @@ import numpy as np
 
 from ..core.errors import UserError
 from ..mesh import triangles as mesh_triangles
+from .landmarks import bone_length_mm
+from . import chain
 
 #: Faces within this angle of a direction count as facing it (wide enough for
 #: the stair steps of a CT surface, whose facets tilt up to 35 degrees).
@@ -78,7 +80,7 @@ def smoothed_normals(vertices_mm, faces, iterations=10):
     would hide a tilted footplate from any cone of directions; the smoothing
     (volume-preserving, a few voxels wide) only chooses faces, all positions
     used in fits are the mesh's own."""
-    import trimesh
+    import trimesh  # lazy: trimesh (docs/design.md, Import costs)
 
     mesh = trimesh.Trimesh(np.array(vertices_mm, dtype=float), np.asarray(faces), process=False)
     trimesh.smoothing.filter_taubin(mesh, iterations=iterations)
@@ -100,8 +102,6 @@ def footplate_faces(vertices_mm, faces, direction, normals, depth_mm):
 
 def plate_depth_mm(vertices_mm):
     """The footplate slab's depth for this stapes: :data:`PLATE_DEPTH_FRACTION` of its length."""
-    from .landmarks import bone_length_mm
-
     return PLATE_DEPTH_FRACTION * bone_length_mm(vertices_mm)
 
 
@@ -259,9 +259,6 @@ def stapes_frame(vertices_mm, faces, head_mm, path=None):
         centroid, perpendicular to y), ``x_line_estimates_deg`` (the plate's
         long axis to the far-end slab's, as lines), ``far_end_last_step_deg``.
     """
-    from . import chain
-    from .landmarks import bone_length_mm
-
     vertices = np.asarray(vertices_mm, dtype=float)
     faces = np.asarray(faces)
     length = bone_length_mm(vertices)
@@ -315,6 +312,36 @@ def stapes_frame(vertices_mm, faces, head_mm, path=None):
 def to_model(points_mm, origin_mm, rotation):
     """Mesh coordinates (..., 3) to model coordinates."""
     return (np.asarray(points_mm) - origin_mm) @ np.asarray(rotation).T
+
+
+def bone_lengths_mm(vertices_mm, origin_mm, rotation):
+    """Bone -> length (mm) as the anatomists measure it.
+
+    Malleus and incus: the total length, the largest distance between two
+    points of the bone (:func:`pipeline.anatomy.landmarks.bone_length_mm`). Stapes: its height, from the
+    footplate plane (the model frame's y = 0) to the head, which is what a
+    stapes' "length" is.
+
+    Parameters
+    ----------
+    vertices_mm : dict
+        Bone -> (n, 3) float, mesh coordinates, mm.
+    origin_mm : (3,) float
+    rotation : (3, 3) float
+        The model frame (:func:`to_model`).
+
+    Returns
+    -------
+    dict
+        Bone -> float, mm.
+    """
+    lengths = {}
+    for bone, vertices in vertices_mm.items():
+        if bone == "stapes":
+            lengths[bone] = float(-to_model(vertices, origin_mm, rotation)[:, 1].min())
+        else:
+            lengths[bone] = bone_length_mm(vertices)
+    return lengths
 
 
 def tensor_to_model(tensor, rotation):

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .rigidbody import inertia_from_second_moment
+from .errors import UserError
 
 if TYPE_CHECKING:
     import os
@@ -128,8 +129,6 @@ def default_readings() -> dict[str, str]:
 
 def validated_readings(readings: dict[str, str] | None, source: os.PathLike | str | None = None) -> dict[str, str]:
     """Readings with defaults filled in; a one-line UserError for an unknown key or option."""
-    from .errors import UserError
-
     chosen = default_readings()
     for key, option in (readings or {}).items():
         if key not in READINGS:

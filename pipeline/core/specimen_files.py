@@ -22,6 +22,7 @@ import re
 import sys
 import tomllib
 from pathlib import Path
+import os
 
 from .errors import UserError
 
@@ -31,8 +32,6 @@ if TYPE_CHECKING:
 
 def not_a_file_phrase(path: os.PathLike | str) -> str:
     """Why ``path`` is no file to read, as a phrase: "does not exist" or "is not a regular file (...)"."""
-    import os
-
     return "is not a regular file (a folder, a pipe or a device)" if os.path.lexists(path) else "does not exist"
 
 #: Standard bone names, in the order the pipeline treats them.
@@ -271,8 +270,9 @@ def imported_modules(dotted: str, lazy: bool = True) -> set[str]:
     dotted : str
         A module of the package, e.g. ``pipeline.stages.inertia``.
     lazy : bool
-        Count the imports inside functions too (a stage imports most of what
-        it uses where it uses it, to keep the command line's start fast).
+        Count the imports inside functions too (a heavy library, and the
+        command line's per-command modules, are imported where they are used:
+        docs/design.md, "Import costs").
     """
     path = _module_file(dotted)
     tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
@@ -297,7 +297,8 @@ _DISPATCHERS = ("pipeline.cli", "pipeline.__main__", "pipeline.cohort")
 def code_files(command: str) -> list[str]:
     """Every file of the package that ``python -m pipeline COMMAND`` can read, sorted, relative to the project.
 
-    The command line's own imports, then the stage module and everything it
+    The command line's own imports, then the stage module (and the module of
+    its arguments, ``<stage>_arguments.py``, where it has one of its own) and everything it
     imports, transitively (inside functions too), each package's
     ``__init__.py``, and the data folders of :data:`MODULE_DATA`. Make lists
     them as the stage's prerequisites, so an edit of any code or table a
@@ -305,6 +306,8 @@ def code_files(command: str) -> list[str]:
     """
     seen = set()
     todo = [(f"pipeline.stages.{command}", True), ("pipeline.cli", False), ("pipeline.__main__", False)]
+    if _module_file(f"pipeline.stages.{command}_arguments") is not None:  # its arguments, beside a full stage module
+        todo.append((f"pipeline.stages.{command}_arguments", True))
     while todo:
         dotted, lazy = todo.pop()
         if (dotted, lazy) in seen:

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import UserError, warn
+from . import species
 
 if TYPE_CHECKING:
     import os
@@ -137,8 +138,6 @@ def reference_length(bone: str, species_name: str | None) -> tuple[float, str] |
     From the ``bone_length_mm`` rows of the species table
     (:mod:`pipeline.core.species`); a fused ``mic`` takes the malleus's.
     """
-    from . import species
-
     wanted = "malleus" if bone == "mic" else bone
     for row in species.validation_rows(species_name):
         if row["quantity"] == "bone_length_mm" and row.get("bone") == wanted:

@@ -301,7 +301,7 @@ def matched_relative_difference(
     values: npt.ArrayLike, reference: npt.ArrayLike
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.intp]]:
     """Largest ``|values_i - reference_j| / |reference_j|`` over the best one-to-one matching (complex)."""
-    from scipy.optimize import linear_sum_assignment
+    from scipy.optimize import linear_sum_assignment  # lazy: scipy.optimize (docs/design.md, Import costs)
 
     values = np.asarray(values, dtype=np.complex128)
     reference = np.asarray(reference, dtype=np.complex128)
@@ -718,7 +718,7 @@ def linearize(
     C : (nsensordata, 2 nv) float
         The sensors' derivatives.
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     n = mj.nv
     A = np.zeros((2 * n + mj.na, 2 * n + mj.na))
@@ -852,7 +852,7 @@ def mujoco_check(
         model against the tendons' model and against the full model (the
         latter is what the antisymmetric part changes).
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     mj, data = _loaded(xml_path)
     bodies = body_differences(mj, data, reference_bodies or model_input["bodies"])
@@ -897,7 +897,7 @@ def _loaded(xml_path: os.PathLike | str):
     RuntimeError
         MuJoCo's joints are not :data:`pipeline.dynamics.assembly.COORDINATES` (the tool's failure).
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     mj = mujoco_callback.load_model(xml_path)  # never while another thread has the callback installed
     data = mujoco.MjData(mj)
@@ -918,7 +918,7 @@ def body_differences(mj: mujoco.MjModel, data: mujoco.MjData, reference: dict) -
     reference : dict
         Body -> ``mass`` (kg), ``center_of_mass`` (m), ``inertia`` (kg*m^2).
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     bodies = {}
     for name in assembly.BODIES:
@@ -938,7 +938,7 @@ def body_differences(mj: mujoco.MjModel, data: mujoco.MjData, reference: dict) -
 
 def full_mass_matrix(mj: mujoco.MjModel, data: mujoco.MjData) -> npt.NDArray[np.float64]:
     """MuJoCo's joint-space mass matrix at the state in ``data``: (nv, nv) float, under MuJoCo 3 and 4."""
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     full_mass = np.zeros((mj.nv, mj.nv))
     try:

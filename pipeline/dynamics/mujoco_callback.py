@@ -118,7 +118,7 @@ def circulatory_matrices(model: mujoco.MjModel) -> tuple[npt.NDArray[np.float64]
         A field that is not nv x nv numbers, or a model whose qpos is not its
         qvel's coordinates (``nq != nv``: a free or ball joint's quaternion).
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     found = {}
     for name in (NUMERIC_STIFFNESS, NUMERIC_DAMPING):
@@ -172,7 +172,7 @@ def install() -> None:
     circulatory force; installing again only counts (the force is never added
     twice). Each :func:`install` is undone by one :func:`uninstall`.
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     with LOCK:
         current = mujoco.get_mjcb_passive()
@@ -184,7 +184,7 @@ def install() -> None:
 
 def uninstall() -> None:
     """Undo one :func:`install`; the last one puts back the passive callback that was there before."""
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     with LOCK:
         if _state["count"] == 0:
@@ -216,7 +216,7 @@ def load_model(path: os.PathLike | str) -> mujoco.MjModel:
         One line, when MuJoCo refuses to compile because a Python passive
         callback is installed (see "Loading" above).
     """
-    import mujoco
+    import mujoco  # lazy: mujoco (docs/design.md, Import costs)
 
     with LOCK:
         try:

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import assembly
+from .modes import damped_modes
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -117,7 +118,7 @@ def static_stability(K: npt.ArrayLike, M: npt.ArrayLike) -> dict:
         ``flutter`` (how many are complex), ``lowest_real_rad2_s2`` (the
         smallest real eigenvalue, or None), ``note`` (one line).
     """
-    import scipy.linalg
+    import scipy.linalg  # lazy: scipy.linalg (docs/design.md, Import costs)
 
     K = np.asarray(K, dtype=np.float64)
     M = np.asarray(M, dtype=np.float64)
@@ -153,8 +154,6 @@ def dynamic_stability(M: npt.ArrayLike, D: npt.ArrayLike, K: npt.ArrayLike) -> d
     dict
         ``stable`` (bool), ``largest_real_part_1_s``, ``note`` (one line).
     """
-    from .modes import damped_modes
-
     modes = damped_modes(M, D, K)
     poles = np.concatenate([modes["poles"], modes["zero_poles"]])
     largest = float(poles.real.max()) if poles.size else -np.inf

@@ -25,6 +25,7 @@ from . import mjcf, assembly
 from .modes import state_matrix
 from .response import output_rows
 from ..core import units
+from .assembly import COORDINATES
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -89,8 +90,6 @@ def state_space(
         ``D`` (n_out, n_in) zeros; ``input_names``, ``input_units``,
         ``output_names``, ``output_units``.
     """
-    from .assembly import COORDINATES
-
     M = np.asarray(M, dtype=np.float64)
     n = M.shape[0]
     A = state_matrix(M, D, K)
@@ -199,7 +198,7 @@ def mat_bytes(arrays: dict) -> bytes:
 
     Lists of strings become cell arrays of char, strings char arrays, numbers doubles.
     """
-    import scipy.io
+    import scipy.io  # lazy: scipy.io (docs/design.md, Import costs)
 
     converted = {}
     for key, value in arrays.items():

@@ -78,7 +78,7 @@ def decimate(
     passes : list of int
         Face count after each pass (empty when the mesh was already small enough).
     """
-    import fast_simplification
+    import fast_simplification  # lazy: fast_simplification (docs/design.md, Import costs)
 
     vertices_mm = np.asarray(vertices_mm, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)

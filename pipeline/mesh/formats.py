@@ -48,6 +48,7 @@ from ..core.errors import UserError, warn
 from ..core.files import read_input_bytes
 from ..core.specimen_files import MESH_SUFFIXES
 from ..core.units import mm_per_unit, normalize_units
+from .vtk_files import read_vtk_triangles, LPS_FROM_RAS, coordinate_system
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -148,8 +149,6 @@ def read_mesh_file(path: os.PathLike | str, units: str = "mm", merge_tolerance: 
         unreferenced = 0
         triangles, space = stl_coordinate_system(path, triangles)
     elif kind in VTK_FORMATS:
-        from .vtk_files import read_vtk_triangles
-
         triangles, unreferenced, space = read_vtk_triangles(path, kind)
         fmt = kind
     else:
@@ -184,8 +183,6 @@ def stl_coordinate_system(
     space : str or None
         ``"RAS (SPACE=RAS), turned to LPS"``, ``"LPS (SPACE=LPS)"`` or None.
     """
-    from .vtk_files import LPS_FROM_RAS, coordinate_system
-
     with open(path, "rb") as handle:
         head = handle.read(84)
     stated = coordinate_system(head[:80].split(b"\n")[0].decode("latin-1"))
@@ -292,7 +289,7 @@ def _regular_file_resolver(path: os.PathLike | str):
     as every other input is refused, and keeps trimesh's rule that an asset
     must lie below the glTF's folder.
     """
-    import trimesh
+    import trimesh  # lazy: trimesh (docs/design.md, Import costs)
 
     class RegularFileResolver(trimesh.resolvers.FilePathResolver):
 
@@ -336,7 +333,7 @@ def read_scene_triangles(path: os.PathLike | str, kind: str) -> tuple[npt.NDArra
         triangles; a face that refers to a missing vertex; NaN or infinite
         coordinates.
     """
-    import trimesh
+    import trimesh  # lazy: trimesh (docs/design.md, Import costs)
 
     path = os.fspath(path)
     data = read_input_bytes(path, f"a {kind.upper()} mesh file")

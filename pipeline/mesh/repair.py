@@ -261,7 +261,7 @@ def _part_copies(
 
 def fix_winding(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> tuple[npt.NDArray[np.int64], int]:
     """Consistent winding per component (trimesh's breadth-first flip); faces flipped."""
-    import trimesh
+    import trimesh  # lazy: trimesh (docs/design.md, Import costs)
 
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     trimesh.repair.fix_winding(mesh)

@@ -200,7 +200,7 @@ def _require_voxels_within(sizes: Iterable[int], path: os.PathLike | str):
 
 def read_nrrd(path: os.PathLike | str, default_units: str = "mm") -> LabelVolume:
     """A NRRD label map or 3D Slicer ``.seg.nrrd`` (see :func:`read_volume`)."""
-    import nrrd
+    import nrrd  # lazy: nrrd (docs/design.md, Import costs)
 
     try:
         _require_voxels_within(nrrd.read_header(str(path)).get("sizes", ()), path)
@@ -328,6 +328,7 @@ def read_nifti(path: os.PathLike | str, default_units: str = "mm") -> LabelVolum
     The sform is used when its code is set, else the qform (nibabel's rule);
     a file with neither is refused, as its voxels have no position.
     """
+    # lazy: nibabel (docs/design.md, Import costs)
     import nibabel
     from nibabel.filebasedimages import ImageFileError
 

@@ -64,7 +64,7 @@ class EdgeTable:
 
 
     def __init__(self, faces: npt.ArrayLike, n_vertices: int) -> None:
-        import pandas as pd
+        import pandas as pd  # lazy: pandas (docs/design.md, Import costs)
 
         self.half_edges = directed_edges(faces)
         codes, uniques = pd.factorize(edge_keys(self.half_edges, n_vertices))
@@ -169,6 +169,7 @@ def face_components(faces: npt.ArrayLike, n_vertices: int) -> tuple[int, npt.NDA
     labels : (n,) int64
         Component of each face, numbered by first appearance.
     """
+    # lazy: pandas, scipy.sparse (docs/design.md, Import costs)
     import pandas as pd
     from scipy import sparse
     from scipy.sparse import csgraph
@@ -255,7 +256,7 @@ def face_adjacency(faces: npt.ArrayLike, n_vertices: int) -> sparse.csr_matrix:
         Entry (f, g) is 1 when faces f and g share an edge (every pair of
         faces on an edge, should an edge have more than two).
     """
-    from scipy import sparse
+    from scipy import sparse  # lazy: scipy.sparse (docs/design.md, Import costs)
 
     first, second = edge_mates(EdgeTable(faces, n_vertices))
     f, g = first // 3, second // 3
@@ -285,6 +286,7 @@ def corner_fans(faces: npt.ArrayLike, n_vertices: int, manifold_edges_only: bool
     (3n,) int
         Component label of each corner.
     """
+    # lazy: scipy.sparse (docs/design.md, Import costs)
     from scipy import sparse
     from scipy.sparse import csgraph
 
@@ -324,7 +326,7 @@ def vertex_fans(faces: npt.ArrayLike, n_vertices: int) -> npt.NDArray[np.int64]:
     (n_vertices,) int64
         0 for a vertex no face uses.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: pandas (docs/design.md, Import costs)
 
     faces = np.asarray(faces, dtype=np.int64)
     labels = corner_fans(faces, n_vertices)

@@ -188,6 +188,7 @@ def strip_triangles(offsets: npt.ArrayLike, connectivity: npt.ArrayLike) -> npt.
 
 def _read_polydata(data: bytes, kind: str, path: os.PathLike | str):
     """(vtkPolyData, title line or None) of a file's bytes; VTK's complaints become one UserError."""
+    # lazy: vtkmodules (docs/design.md, Import costs)
     from vtkmodules.vtkCommonCore import VTK_STRING, vtkLogger, vtkOutputWindow, vtkStringOutputWindow
     from vtkmodules.util.misc import calldata_type
 
@@ -204,7 +205,7 @@ def _read_polydata(data: bytes, kind: str, path: os.PathLike | str):
     vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
     try:
         if kind == "vtk":
-            from vtkmodules.vtkIOLegacy import vtkPolyDataReader
+            from vtkmodules.vtkIOLegacy import vtkPolyDataReader  # lazy: vtkmodules (docs/design.md, Import costs)
 
             reader = vtkPolyDataReader()
             reader.ReadFromInputStringOn()
@@ -213,7 +214,7 @@ def _read_polydata(data: bytes, kind: str, path: os.PathLike | str):
             if not reader.IsFilePolyData():
                 _refuse_other_type(reader, data, path)
         else:
-            from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+            from vtkmodules.vtkIOXML import vtkXMLPolyDataReader  # lazy: vtkmodules (docs/design.md, Import costs)
 
             _check_xml_type(data, path)
 
@@ -278,7 +279,7 @@ def _refuse_other_type(reader: Any, data: bytes, path: os.PathLike | str):
 
 def _arrays(polydata: Any):
     """(points (m, 3) float64, (offsets, connectivity) of the polygons, of the strips)."""
-    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.util.numpy_support import vtk_to_numpy  # lazy: vtkmodules (docs/design.md, Import costs)
 
     points = polydata.GetPoints()
     # A legacy file cut inside its POINTS leaves the rest of VTK's array unset (VTK does not say so): the

@@ -5,6 +5,9 @@ import numpy as np
 from ..dynamics.response import frequency_response, output_rows
 from ..core import species, units
 from . import validation
+from .animation import modes_animations
+from .bode import bode_plot
+from .time_plot import time_plot
 
 
 def figure_list(summary):
@@ -121,10 +124,6 @@ def write_figures(out_dir, title, geometry, model_input, analysis, references, i
         (model input, assembled) of the identified model, whose response is drawn beside
         (:func:`identified_outputs`).
     """
-    from .animation import modes_animations
-    from .bode import bode_plot
-    from .time_plot import time_plot
-
     response, steady, summary = analysis
     frequencies = np.asarray(response["frequencies_hz"])
     fitted = None

@@ -19,14 +19,20 @@ import numpy as np
 from ..dynamics import assembly, stability
 from ..dynamics.modes import undamped_modes
 from ..dynamics.summary import modal_summary
+from ..anatomy import frame
 from ..core import files, species
-from ..report import check_document, check_figures, validation
+from ..report import check_document, check_figures, credibility, validation
 from ..report.check_markdown import report_markdown
 from ..report.check_rows import hold_out_rows
 from ..report.consistency import numerical_rows
 from ..report.mode_1 import mode_1_explanation
 from ..report.seed_integrity import seed_rows
 from ..core.errors import UserError
+from ..mesh.stl import load_mesh
+from . import uq
+from ..anatomy.agreement import frame_credibility
+from ..report.drawing import load_bone_geometry
+from ..report.ellipsoids import inertia_ellipsoids
 
 STAGE = "07_check"
 
@@ -103,9 +109,7 @@ def read_identification(model_dir):
 
 
 def bone_lengths(stage_root):
-    """:func:`pipeline.anatomy.landmarks.bone_lengths_mm` of stage 03's meshes in stage 05's frame, or None."""
-    from ..anatomy.landmarks import bone_lengths_mm
-    from ..mesh.stl import load_mesh
+    """:func:`pipeline.anatomy.frame.bone_lengths_mm` of stage 03's meshes in stage 05's frame, or None."""
 
     repair_dir = stage_root / "03_repair"
     frame_path = stage_root / "05_inertia" / "frame.json"
@@ -113,7 +117,7 @@ def bone_lengths(stage_root):
         return None
     model_frame = files.read_json(frame_path)
     vertices = {path.stem: load_mesh(path, "mm")[0] for path in sorted(repair_dir.glob("*.stl"))}
-    return bone_lengths_mm(vertices, np.asarray(model_frame["origin_mm"]),
+    return frame.bone_lengths_mm(vertices, np.asarray(model_frame["origin_mm"]),
                            np.asarray(model_frame["rotation_rows_xyz_in_mesh"]))
 
 
@@ -124,8 +128,6 @@ def specimen_verdict(stage_root, species_name, bones, lengths_mm, lever_ratio, m
     and area of each repaired bone) where they exist; a specimen without
     meshes (gp-seed) is judged on its lever ratio alone.
     """
-    from ..report import credibility
-
     landmarks_path = Path(stage_root) / "05_inertia" / "landmarks.json"
     landmarks_json = files.read_json(landmarks_path) if landmarks_path.is_file() else None
     repair_report = Path(stage_root) / "03_repair" / "report.json"
@@ -147,8 +149,6 @@ def frame_agreement(stage_root):
     None for a specimen without stage 05 (no meshes). The reasons are
     :func:`pipeline.anatomy.agreement.frame_credibility` of ``landmarks.json``.
     """
-    from ..anatomy.agreement import frame_credibility
-
     path = Path(stage_root) / "05_inertia" / "landmarks.json"
     if not path.is_file():
         return None
@@ -203,7 +203,6 @@ def run_specimen(specimen, out_root="outputs"):
              "identification": identification}
     document = check_document.report_document(specimen.name, model_input, model_document, (summary, response), rows,
                                               found)
-    from . import uq
 
     document["frame_agreement"] = frame_agreement(stage_root)
     document["uq"] = uq.report_intervals(stage_root)  # None without a current uq stage
@@ -228,8 +227,6 @@ def run_specimen(specimen, out_root="outputs"):
 def _figures(out_dir, specimen, stage_root, model_input, response, steady, summary, references, identification=None,
              identified_model=None):
     """:func:`pipeline.report.check_figures.write_figures` on the bones of stages 03 and 05 (or the ellipsoids)."""
-    from ..report.drawing import load_bone_geometry
-    from ..report.ellipsoids import inertia_ellipsoids
 
     frame_path = stage_root / "05_inertia" / "frame.json"
     if frame_path.is_file():

@@ -36,6 +36,8 @@ from ..report.tables import (bodies_columns, bodies_markdown, bodies_table, csv_
                              elements_table)
 from ..core import files
 from ..core.errors import UserError
+from ..core.specimen_files import bone_files
+from ..mesh.stl import load_mesh, write_stl
 
 STAGE = "08_export"
 
@@ -69,9 +71,6 @@ def read_model(model_input_path, model_path=None):
 
 def bone_meshes_mm(repair_dir):
     """Bone -> (vertices_mm, faces) of a folder of repaired bones (stage 03's report, or the bone files by name)."""
-    from ..core.specimen_files import bone_files
-    from ..mesh.stl import load_mesh
-
     repair_dir = Path(repair_dir)
     report = repair_dir / "report.json"
     if report.is_file():
@@ -108,8 +107,6 @@ def write_mjcf_files(folder, xml_name, model_input, assembled, title, source, me
     list of pathlib.Path
         The files written, the XML last.
     """
-    from ..mesh.stl import write_stl
-
     folder = Path(folder)
     written, mesh_files = [], None
     if meshes_model:

@@ -7,6 +7,8 @@ MuJoCo before they are moved into place), ``statespace``, ``bodies``,
 ``elements``.
 """
 
+import os
+import shutil
 from pathlib import Path
 
 from ..dynamics import mjcf
@@ -100,9 +102,6 @@ def _refuse_mesh_targets(output, bones, inputs):
 
 def _export_mjcf_file(output, input_path, model_input, assembled, title, repair_dir, frame_path):
     """chain.xml and meshes/ beside it, built in a hidden folder, checked by MuJoCo, then moved into place."""
-    import os
-    import shutil
-
     meshes_model = meshes_from = None
     if repair_dir is not None:
         meshes_mm, mesh_inputs = bone_meshes_mm(repair_dir)

@@ -36,6 +36,7 @@ from ..inference import budget as uq_budget
 from ..core.errors import UserError
 from ..report.uq_markdown import markdown
 from ..report.uq_plots import HEADLINE, histograms, sobol_bars, band_plot
+from ..mesh.stl import load_mesh
 
 STAGE = "uq"
 
@@ -134,8 +135,8 @@ def specimen_context(specimen, out_root="outputs"):
         if not splits_path.is_file():
             raise UserError(stage_root / "05_inertia", "no layer_splits.json (made by an older version): re-run "
                                                        f"`python -m pipeline inertia --specimen {specimen.root}`")
+        # lazy: pipeline.mesh.layer_splits (docs/design.md, Import costs)
         from ..mesh.layer_splits import complete_layer_splits
-        from ..mesh.stl import load_mesh
 
         inputs += [splits_path, stage_root / "05_inertia" / "frame.json",
                    *sorted((stage_root / "03_repair").glob("*.stl"))]
