@@ -288,9 +288,9 @@ def measure(variant, meshes, ref):
     }
     try:
         row["f1_hz"] = first_frequency_hz(meshes, points, origin, rotation)
-    except UserError as error:
+    except (UserError, ValueError) as error:  # the stage's one line, or its kernels' refusal in their own terms
         row["f1_hz"] = None
-        row["reasons"] = row["reasons"] + [f"stage 06 refused: {error.message}"]
+        row["reasons"] = row["reasons"] + [f"stage 06 refused: {getattr(error, 'message', error)}"]
     return row
 
 
@@ -301,8 +301,8 @@ def run_variant(variant, ref, cache):
         meshes = pipeline_meshes(degraded_meshes(variant, ref, cache))
         row = measure(variant, meshes, ref)
         row["refused"] = None
-    except Exception as error:  # noqa: BLE001 - a refusal (UserError) or a crash: both loud, both recorded
-        what = str(error) if isinstance(error, UserError) else f"crash, {type(error).__name__}: {error}"
+    except Exception as error:  # noqa: BLE001 - a refusal (UserError, a kernel's ValueError) or a crash: both recorded
+        what = str(error) if isinstance(error, (UserError, ValueError)) else f"crash, {type(error).__name__}: {error}"
         row = {"refused": what, "reasons": [f"refused: {what}"], "piston_deg": np.nan, "umbo_mm": np.nan,
                "side": None, "side_right": False, "side_unsure": True, "lever_ratio": np.nan, "f1_hz": None,
                "warnings": 0, "faces": {}}

@@ -22,10 +22,10 @@ REPO = Path(__file__).resolve().parents[1]
 #: (name, file, original text, mutated text, tests to run). The original must occur in the file;
 #: every occurrence is replaced.
 MUTANTS = [
-    ("fairing off", "pipeline/mesh/repair.py", "holefill.fill_holes(vertices, faces, loops, path=path)",
-     "holefill.fill_holes(vertices, faces, loops, path=path, fair=False)", ["tests/test_repair.py", "tests/test_holefill.py"]),
-    ("refinement off", "pipeline/mesh/repair.py", "holefill.fill_holes(vertices, faces, loops, path=path)",
-     "holefill.fill_holes(vertices, faces, loops, path=path, refine=False)", ["tests/test_repair.py", "tests/test_holefill.py"]),
+    ("fairing off", "pipeline/mesh/repair.py", "holefill.fill_holes(vertices, faces, loops)",
+     "holefill.fill_holes(vertices, faces, loops, fair=False)", ["tests/test_repair.py", "tests/test_holefill.py"]),
+    ("refinement off", "pipeline/mesh/repair.py", "holefill.fill_holes(vertices, faces, loops)",
+     "holefill.fill_holes(vertices, faces, loops, refine=False)", ["tests/test_repair.py", "tests/test_holefill.py"]),
     ("component flip off", "pipeline/mesh/repair.py", "            faces[part] = faces[part][:, ::-1]\n",
      "            faces[part] = faces[part]\n", ["tests/test_repair.py"]),
     ("missing-marker check removed", "pipeline/dynamics/classification.py",
@@ -51,7 +51,7 @@ MUTANTS = [
      "boxes=boxes)) % 2 == 1\n        if (volume < 0) == nested:", "boxes=boxes)) % 2 == 0\n        if (volume < 0) == nested:",
      ["tests/test_massprops.py"]),
     ("layers reads overlapping pieces by parity", "pipeline/mesh/layers.py",
-     "    _require_disjoint_pieces(vertices_mm, faces, path)\n", "", ["tests/test_layers.py"]),
+     "    _require_disjoint_pieces(vertices_mm, faces)\n", "", ["tests/test_layers.py"]),
     # Issue 23: a mutant on each physics kernel (the volume integrals, the model frame, the parallel-axis step,
     # eq. 4.5, the lever arms, modes, responses, the state space, MJCF, the batched evaluation).
     ("volume integrals without the s s' term", "pipeline/mesh/massprops.py",

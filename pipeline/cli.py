@@ -438,9 +438,11 @@ def _layers(args):
         if len(args.files) != 1:
             raise UserError(args.files[0], "without -o give one mesh, whose record is printed")
         from .mesh.stl import load_mesh
+        from .core.errors import blame
 
         vertices_mm, faces, _ = load_mesh(args.files[0], "mm")
-        record = layer_bone(vertices_mm, faces, **_layer_settings(args), path=args.files[0])[4]
+        with blame(args.files[0]):
+            record = layer_bone(vertices_mm, faces, **_layer_settings(args), path=args.files[0])[4]
         if not args.json:
             print(f"cortical thickness {record['thickness_mm']:.6g} mm")
             for part in ("cortical", "trabecular", "combined"):
@@ -499,6 +501,8 @@ def _model(args):
         return _stage_done(args, model.STAGE, document, folder, specimen, extra)
     if args.input is None or args.output is None:
         raise UserError(None, "give --input model_input.json -o model.json, or --specimen raw_ct/<name>")
+    if (args.spl_db is None) != (args.tm_area_mm2 is None):
+        raise UserError("--spl-db", "give both --spl-db and --tm-area-mm2, or neither (Table 4.7)")
     document = model.run(args.input, args.output, args.spl_db, args.tm_area_mm2, args.force)
     return _stage_done(args, model.STAGE, document, Path(args.output))
 
@@ -516,7 +520,7 @@ def _fit(args):
         from .core.specimen import load_specimen
 
         specimen = load_specimen(args.specimen)
-        if fit.specimen_fit(specimen) is None:
+        if fit_stage.specimen_fit(specimen) is None:
             raise UserError(specimen.toml_path, "no [fit] targets: set [fit] targets, free (and hold_out)")
         model.run_specimen(specimen, args.out_root)
         result = files.read_json(Path(args.out_root) / specimen.name / model.STAGE / "fit" / "fit.json")
@@ -630,7 +634,7 @@ def _export(args):
     print(f"wrote {result['output']}" + (f" and {', '.join(result['meshes'])}" if result.get("meshes") else ""))
 def _uq(args):
     from .stages import uq
-    from .core.specimen import load_specimen
+    from .core.specimen import DEFAULTS, load_specimen
     from .inference import specs
 
     if bool(args.input) == bool(args.specimen):
@@ -646,8 +650,7 @@ def _uq(args):
     else:
         if args.output is None:
             raise UserError(args.input, "no output folder: add -o OUT_DIR")
-        defaults = load_specimen(args.specimen).section("uq") if args.specimen else \
-            {"samples": 2000, "sobol_base": 256, "seed": 20261215}
+        defaults = load_specimen(args.specimen).section("uq") if args.specimen else DEFAULTS["uq"]
         samples = defaults["samples"] if args.samples is None else args.samples
         base = defaults["sobol_base"] if args.sobol_base is None else args.sobol_base
         seed_value = defaults["seed"] if args.seed is None else args.seed
@@ -730,7 +733,10 @@ def _summary_lines(document, path):
 def _scale(args):
     from .dynamics import parameters
 
-    result = parameters.scale_factor(args.from_species, args.to_species)
+    from .core.errors import blame
+
+    with blame("--from/--to"):
+        result = parameters.scale_factor(args.from_species, args.to_species)
     if args.json:
         return result
     print(f"stiffness scale factor c_{result['from']} / c_{result['to']} = {result['factor']:.4g} "
@@ -755,13 +761,17 @@ def _massprops(args):
     from .mesh import massprops
     from .mesh.formats import MERGE_TOLERANCE, read_mesh
     from .core.units import normalize_units
+    from .core.errors import blame
 
-    units = normalize_units(args.units, "--units")
+    with blame("--units"):
+        units = normalize_units(args.units)
     tolerance = MERGE_TOLERANCE if args.merge_tolerance is None else args.merge_tolerance
     vertices_mm, faces, _ = read_mesh(args.mesh, units, tolerance)
-    if not args.no_size_check:
-        fused.check_sizes({_bone_name(args.mesh): (vertices_mm, faces)}, units, args.species, {_bone_name(args.mesh): args.mesh})
-    record = massprops.mass_properties(vertices_mm, faces, args.density, path=args.mesh)
+    with blame(args.mesh):
+        if not args.no_size_check:
+            bone = _bone_name(args.mesh)
+            fused.check_sizes({bone: (vertices_mm, faces)}, units, args.species, {bone: args.mesh})
+        record = massprops.mass_properties(vertices_mm, faces, args.density, path=args.mesh)
     if args.output:
         files.check_output_file(args.output, [args.mesh], args.force)
         files.write_json_atomic(args.output, {"written_by": files.WRITTEN_BY, **record})
@@ -842,8 +852,13 @@ def main(argv=None):
     except (ValueError, ArithmeticError) as error:
         # A kernel's own refusal in its own terms (ValueError; numpy's LinAlgError is one), or numbers past
         # what float arithmetic holds: the input it came from, and the kernel's words, in one line.
-        print(f"error: {_what_was_read(args)}: {' '.join(str(error).split()) or type(error).__name__}",
-              file=sys.stderr)
+        from .core.errors import as_user_error
+
+        if isinstance(error, ValueError) and str(error):
+            print(f"error: {as_user_error(error, _what_was_read(args))}", file=sys.stderr)
+        else:
+            print(f"error: {_what_was_read(args)}: {' '.join(str(error).split()) or type(error).__name__}",
+                  file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)

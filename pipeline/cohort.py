@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from .core import files, units
-from .core.errors import UserError
+from .core.errors import UserError, blame
 
 #: The stages in order: name -> module and whether a specimen without meshes runs it.
 STAGES = ("generate", "01_ingest", "02_decimate", "03_repair", "04_layers", "05_inertia", "06_model", "uq", "07_check")
@@ -126,7 +126,8 @@ def stage_task(stage, root, out_root, previous=None, use_dask=False, origin=None
         if origin is not None:
             _require_origin(origin)
         specimen = load_specimen(root)
-        with single_blas_thread(), files.out_root_of_run(out_root):  # as a command runs it: the same bytes on any worker
+        # As a command runs it: the same bytes on any worker, a kernel's ValueError named as cli.main names it.
+        with single_blas_thread(), files.out_root_of_run(out_root), blame(root):
             _run_stage(stage, specimen, out_root, map_chunks=_dask_map if use_dask else None)
     except UserError as error:
         return {"specimen": name, "stage": stage, "status": "failed", "failed_stage": stage,

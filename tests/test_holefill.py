@@ -14,7 +14,7 @@ from scipy.sparse import csgraph
 from scipy.sparse import linalg as sparse_linalg
 
 from pipeline.mesh import holefill, manifold, massprops, topology
-from pipeline.core.errors import UserError
+from pipeline.core.errors import UserError, blame
 from pipeline.mesh.stl import face_normals, load_mesh
 
 from conftest import SAMPLE, icosphere, random_rotation, torus
@@ -449,14 +449,14 @@ def test_bare_triangulation_closes_too():
 
 def test_two_vertex_loop_is_a_one_line_user_error():
     vertices, faces = icosphere(2)
-    with pytest.raises(UserError) as caught:
-        holefill.fill_holes(vertices, faces, loops=[np.array([0, 1])], path="bone.stl")
+    with pytest.raises(UserError) as caught, blame("bone.stl"):  # as the repair stage names the file
+        holefill.fill_holes(vertices, faces, loops=[np.array([0, 1])])
     message = str(caught.value)
     assert "\n" not in message
     assert message.startswith("bone.stl: hole 0 (2 boundary vertices at (")
     x, y, z = vertices[0]
     assert f"{x:.6g}, {y:.6g}, {z:.6g}" in message
-    with pytest.raises(UserError, match=r"^hole 0 \(2 boundary vertices"):
+    with pytest.raises(ValueError, match=r"^hole 0 \(2 boundary vertices"):
         holefill.fill_holes(vertices, faces, loops=[[0, 1]])
 
 
@@ -464,13 +464,13 @@ def test_self_touching_long_and_reversed_loops_are_user_errors():
     vertices, faces = icosphere(3)
     holed = punch_holes(vertices, faces, unit_directions([0, 0, 1]), 0.4)
     (loop,) = topology.boundary_loops(holed, len(vertices))
-    with pytest.raises(UserError, match=r"hole 0 .* touches itself"):
+    with pytest.raises(ValueError, match=r"hole 0 .* touches itself"):
         holefill.fill_holes(vertices, holed, loops=[np.concatenate([loop, loop[:1], loop[3:5]])])
-    with pytest.raises(UserError, match=rf"hole 0 \({len(loop)} boundary vertices.*longer than the limit of 5"):
+    with pytest.raises(ValueError, match=rf"hole 0 \({len(loop)} boundary vertices.*longer than the limit of 5"):
         holefill.fill_holes(vertices, holed, max_loop_vertices=5)
-    with pytest.raises(UserError, match="not a boundary loop"):
+    with pytest.raises(ValueError, match="not a boundary loop"):
         holefill.fill_holes(vertices, holed, loops=[loop[::-1]])
     flat = vertices.copy()
     flat[loop] = flat[loop[0]]  # every loop vertex at one point
-    with pytest.raises(UserError, match=r"hole 0 .*no area"):
+    with pytest.raises(ValueError, match=r"hole 0 .*no area"):
         holefill.fill_holes(flat, holed)

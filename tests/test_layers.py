@@ -14,6 +14,7 @@ bounded by p(s) - t n(s), meshed finely enough to converge
 
 import functools
 import json
+import re
 
 import numpy as np
 import pytest
@@ -375,21 +376,22 @@ def test_ambiguous_marching_cubes_faces_are_retried(monkeypatch):
 # --- the public edge ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("settings, option", [
-    ({"thickness_fraction": 0.0}, "--thickness-fraction"),
-    ({"thickness_fraction": 0.5}, "--thickness-fraction"),
-    ({"thickness_fraction": float("nan")}, "--thickness-fraction"),
-    ({"cortical_density_mg_mm3": 0.0}, "--cortical-density"),
-    ({"trabecular_density_mg_mm3": 0.0}, "--trabecular-density"),
-    ({"voxel_mm": -0.01}, "--voxel-mm"),
+@pytest.mark.parametrize("settings, words", [
+    ({"thickness_fraction": 0.0}, "thickness_fraction must be the fraction f of t = f cbrt(V) in (0, 0.5)"),
+    ({"thickness_fraction": 0.5}, "thickness_fraction must be"),
+    ({"thickness_fraction": float("nan")}, "thickness_fraction must be a number"),
+    ({"cortical_density_mg_mm3": 0.0}, "cortical_density_mg_mm3 must be a density in mg/mm^3 in (0, 30]"),
+    ({"trabecular_density_mg_mm3": 31.0}, "trabecular_density_mg_mm3 must be"),
+    ({"voxel_mm": -0.01}, "voxel size must be positive"),
 ])
-def test_bad_settings_are_user_errors(settings, option, tmp_path):
+def test_bad_settings_are_refused_in_the_kernels_terms(settings, words, tmp_path):
+    # The kernel's ValueError names the setting (the ranges of specimen.RANGES); the stage's is one line.
     vertices, faces = icosphere(2)
-    with pytest.raises(UserError) as error:
+    with pytest.raises(ValueError) as error:
         layers.layer_bone(vertices, faces, **settings)
-    assert str(error.value).startswith(option) and "\n" not in str(error.value)
+    assert str(error.value).startswith(words) and "\n" not in str(error.value)
     write_stl(tmp_path / "bone.stl", vertices, faces)
-    with pytest.raises(UserError):
+    with pytest.raises(UserError, match=re.escape(words)):
         layers_stage.run({"bone": tmp_path / "bone.stl"}, tmp_path / "out", **settings)
     assert not (tmp_path / "out").exists()
 
@@ -523,7 +525,7 @@ def test_a_hollow_bone_has_the_core_between_its_two_offset_surfaces():
 ])
 def test_pieces_the_parity_voxelizer_would_misread_are_refused(pieces, words):
     v, f = _spheres(*pieces)
-    with pytest.raises(UserError, match=words):
+    with pytest.raises(ValueError, match=words):
         layers.layer_bone_checked(v, f, 0.1, 2.0, 1.0, None, path="two.stl")
 
 

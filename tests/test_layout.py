@@ -1,5 +1,6 @@
 """The package's layout as docs/design.md states it: imports in one direction, a stage module per stage, every file mapped."""
 
+import ast
 import re
 from pathlib import Path
 
@@ -73,3 +74,52 @@ def test_the_design_layout_names_every_module_in_its_place():
     assert not missing, f"not in docs/design.md's layout: {missing}"
     stale = sorted(p for p in named if p.startswith("pipeline/") and not (REPO / p).exists())
     assert not stale, f"named in docs/design.md's layout, not in the package: {stale}"
+
+
+def edge_modules():
+    """The edge of docs/design.md ("Errors: the edge and the kernels"): the paths its first paragraph lists."""
+    design = (REPO / "docs" / "design.md").read_text(encoding="utf-8")
+    section = design[design.index("\n## Errors: the edge and the kernels\n"):]
+    paragraph = section[:section.index("\n\nEvery other module")]
+    listed = re.findall(r"`(pipeline/[\w/.]+)`", paragraph)
+    edge = set()
+    for name in listed:
+        assert (REPO / name).exists(), f"docs/design.md names {name} as the edge; no such file"
+        edge |= {str(p.relative_to(REPO)) for p in (REPO / name).glob("*.py")} if name.endswith("/") else {name}
+    return edge
+
+
+#: What makes a UserError: its class, and the edge's helpers that build one.
+MAKERS = {"UserError", "blame", "as_user_error"}
+#: A command-line flag in a message (``--units``), not a decrement or a rule.
+FLAG = re.compile(r"(?<![\w-])--[a-z][a-z-]+")
+
+
+def _kernel_refusals(tree):
+    """(line, what) of every UserError made, and every flag named in a raise, in a module's syntax tree."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            func = node.func
+            name = func.id if isinstance(func, ast.Name) else func.attr if isinstance(func, ast.Attribute) else None
+            if name in MAKERS:
+                found.append((node.lineno, f"{name}(...)"))
+        if isinstance(node, ast.Raise):
+            for part in ast.walk(node):
+                if isinstance(part, ast.Constant) and isinstance(part.value, str) and FLAG.search(part.value):
+                    found.append((node.lineno, f"raise naming {FLAG.search(part.value).group()}"))
+    return found
+
+
+def test_only_the_edge_raises_user_errors():
+    """A kernel refuses in its own terms (ValueError, no flag); the edge of docs/design.md makes the UserError."""
+    edge = edge_modules()
+    assert {"pipeline/cli.py", "pipeline/stages/model.py", "pipeline/core/specimen.py"} <= edge
+    offences = []
+    for path in sorted((REPO / "pipeline").rglob("*.py")):
+        name = str(path.relative_to(REPO))
+        if name in edge:
+            continue
+        for line, what in _kernel_refusals(ast.parse(path.read_text(encoding="utf-8"))):
+            offences.append(f"{name}:{line}: {what}")
+    assert not offences, "kernels making UserErrors or naming flags (docs/design.md, Errors): " + "; ".join(offences)

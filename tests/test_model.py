@@ -9,7 +9,7 @@ import pytest
 from conftest import random_rotation
 from pipeline.core import files
 from pipeline.dynamics import assembly
-from pipeline.core.errors import UserError
+from pipeline.core.errors import UserError, blame
 
 MM = 1e-3
 
@@ -433,12 +433,15 @@ BAD_INPUTS = {
 
 
 @pytest.mark.parametrize("case", list(BAD_INPUTS))
-def test_bad_input_raises_a_one_line_user_error_naming_the_culprit(case):
+def test_bad_input_raises_a_one_line_error_naming_the_culprit(case):
+    # The kernel names the culprit in its own terms (ValueError); the stage that read the file names the file.
     change, words = BAD_INPUTS[case]
     data = seed_input()
     change(data)
-    with pytest.raises(UserError) as raised:
-        assembly.assemble(data, source="model_input.json")
+    with pytest.raises(ValueError):
+        assembly.assemble(data)
+    with pytest.raises(UserError) as raised, blame("model_input.json"):
+        assembly.assemble(data)
     message = str(raised.value)
     assert "\n" not in message
     assert message.startswith("model_input.json: ")

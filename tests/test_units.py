@@ -7,14 +7,16 @@ import pytest
 
 from conftest import REPO, SAMPLE, one_line_error, run_module
 from pipeline.core import units
-from pipeline.core.errors import UserError
+from pipeline.core.errors import UserError, blame
 from pipeline.mesh.stl import load_mesh, write_stl
 
 HUMAN_MM = {"malleus": 8.9, "incus": 6.8, "stapes": 3.9}
 
 
 def check(lengths, stated, species="human"):
-    units.check_chain_units(lengths, stated, species, {bone: f"{bone}.stl" for bone in lengths})
+    """The kernel's refusal as the edge shows it: the bone's file (its InputError's) and the remedy in flags."""
+    with blame(None):
+        units.check_chain_units(lengths, stated, species, {bone: f"{bone}.stl" for bone in lengths})
 
 
 def test_cm_is_a_unit_and_spellings_normalize():

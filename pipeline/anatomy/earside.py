@@ -55,7 +55,6 @@ they were is reported beside the answer.
 
 import numpy as np
 
-from ..core.errors import UserError
 
 SIDES = ("left", "right")
 
@@ -132,7 +131,7 @@ def side_from_landmarks(points_mm):
     need = ("KH5", "KA1", "KH7", "KAR")
     missing = [label for label in need if label not in points_mm]
     if missing:
-        raise UserError(None, f"ear side: landmarks {', '.join(missing)} are needed to tell the side")
+        raise ValueError(f"ear side: landmarks {', '.join(missing)} are needed to tell the side")
     p = {label: np.asarray(points_mm[label], dtype=np.float64) for label in need}
     directions = {
         "anterior": p["KH5"] - p["KA1"],
@@ -143,7 +142,7 @@ def side_from_landmarks(points_mm):
     for name, vector in directions.items():
         length = np.linalg.norm(vector)
         if not length > 0:
-            raise UserError(None, f"ear side: the landmarks give no {name} direction (two points coincide)")
+            raise ValueError(f"ear side: the landmarks give no {name} direction (two points coincide)")
         units[name] = vector / length
     determinant = float(np.linalg.det(np.stack([units["anterior"], units["medial"], units["superior"]])))
     side = "right" if determinant > 0 else "left"

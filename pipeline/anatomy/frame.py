@@ -34,7 +34,7 @@ are x, y, z in mesh coordinates, so ``model = (mesh - origin) @ rotation.T``.
 
 import numpy as np
 
-from ..core.errors import UserError
+from ..core.errors import InputError
 from ..mesh import triangles as mesh_triangles
 
 #: Faces within this angle of a direction count as facing it (wide enough for
@@ -273,7 +273,7 @@ def stapes_frame(vertices_mm, faces, head_mm, path=None):
     if not found:
         plate = slab  # the far end stands in for the plate: its centre and long axis, y the head -> far axis
     if not plate.any():
-        raise UserError(path, "no footplate found at the stapes end away from the incus")
+        raise InputError(path, "no footplate found at the stapes end away from the incus")
     area, origin, scatter = area_moments(vertices[faces[plate]])
     if not found:
         # The slab's centroid lies inside the plate; its vestibular face is the slab's extreme along y.
@@ -411,24 +411,24 @@ def hand_frame(points_mm, origin="KAR", piston=("KAS", "KAR"), anterior=("KA1", 
 
     Raises
     ------
-    UserError
+    InputError
         A label missing, the piston's two points coinciding, or the anterior
         direction (nearly) along the piston axis (within 10 degrees).
     """
     names = [origin, *piston, *anterior]
     missing = [label for label in names if label not in points_mm]
     if missing:
-        raise UserError(source, f"the frame needs landmarks {', '.join(missing)}")
+        raise InputError(source, f"the frame needs landmarks {', '.join(missing)}")
     p = {label: np.asarray(points_mm[label], dtype=float) for label in names}
     y = p[piston[1]] - p[piston[0]]
     if not np.linalg.norm(y) > 1e-9:
-        raise UserError(source, f"the frame's piston axis {piston[0]} -> {piston[1]}: the two points coincide")
+        raise InputError(source, f"the frame's piston axis {piston[0]} -> {piston[1]}: the two points coincide")
     y = y / np.linalg.norm(y)
     a = p[anterior[1]] - p[anterior[0]]
     x = a - (a @ y) * y
     if not np.linalg.norm(x) > np.sin(np.radians(10.0)) * np.linalg.norm(a) or not np.linalg.norm(a) > 0:
-        raise UserError(source, f"the frame's anterior direction {anterior[0]} -> {anterior[1]} runs (nearly) "
-                                f"along the piston axis {piston[0]} -> {piston[1]}: no x can be made from it")
+        raise InputError(source, f"the frame's anterior direction {anterior[0]} -> {anterior[1]} runs (nearly) "
+                                 f"along the piston axis {piston[0]} -> {piston[1]}: no x can be made from it")
     x = x / np.linalg.norm(x)
     rotation = np.stack([x, y, np.cross(x, y)])
     method = (f"from landmarks: origin {origin}, y {piston[0]} -> {piston[1]}, "

@@ -30,7 +30,7 @@ a fusion, and is left to the unit check.
 import numpy as np
 
 from ..core import species as species_tables
-from ..core.errors import UserError
+from ..core.errors import InputError
 from ..core.units import BONE_EXTENT_LIMITS_MM, PLAUSIBLE_FACTOR, check_chain_units, mm_per_unit, reference_length
 from ..mesh import segmentation
 from .landmarks import bone_length_mm
@@ -193,11 +193,11 @@ def check_chain(bones, reports, species_name, paths, names=None, chain_of=None, 
                              for other, other_length in lengths.items() if other != bone)
             if evidence and others_fit and (missing or longer_than_plausible(bone, length, species_name)):
                 where = (names or {}).get(bone) or f"the {bone} mesh"
-                raise UserError(paths.get(bone) if names is None else None,
-                                fused_message(where, reports[bone]["signed_volume_mm3"], length,
-                                                    reports[bone]["connected_components"], evidence))
+                raise InputError(paths.get(bone) if names is None else None,
+                                 fused_message(where, reports[bone]["signed_volume_mm3"], length,
+                                               reports[bone]["connected_components"], evidence))
     if missing:
         have = ", ".join(bones) or "no bone"
         cause = (f"; if it is inside another segment, {REMEDY}" if names else
                  "; name its file <bone>.<suffix> (e.g. stapes.stl) or in [bones] of specimen.toml")
-        raise UserError(chain_of, f"{missing} (the specimen has {have}){cause}")
+        raise InputError(chain_of, f"{missing} (the specimen has {have}){cause}")

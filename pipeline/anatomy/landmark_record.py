@@ -9,7 +9,7 @@ wrapper is :mod:`pipeline.stages.inertia`.
 
 import numpy as np
 
-from ..core.errors import UserError
+from ..core.errors import InputError
 from ..mesh.distance import closest_points_on_mesh
 from . import agreement, earside, frame, landmarks
 
@@ -88,8 +88,8 @@ def landmark_record(points, placed, meshes, source, frame_spec=None, frame_info=
                 warnings.append(f"{label}: the hand-placed point is {distance:.2f} mm off the {bone_of[label]}'s surface")
     try:
         side = earside.side_from_landmarks(points)
-    except UserError as error:
-        raise UserError(source.get("file") if isinstance(source, dict) else None, error.message) from None
+    except ValueError as error:
+        raise InputError(source.get("file") if isinstance(source, dict) else None, str(error)) from None
     stapes_info = placed["stapes_frame"][2]
     values = agreement.frame_estimates(placed, stapes_info)
     hand = source["kind"] == "hand-placed"

@@ -19,7 +19,6 @@ inertia tensor (docs/design.md, Readings).
 
 import numpy as np
 
-from ..core.errors import UserError
 
 TESTS = ("symmetric", "positive_definite", "triangle_inequality", "radius_of_gyration")
 
@@ -90,8 +89,8 @@ def describe_failure(check):
     return "; ".join(f"{name} ({check['details'][name][6:]})" for name in check["failed"])
 
 
-def require_valid(inertia, mass=None, extent=None, what="inertia tensor", path=None):
-    """Raise a :class:`UserError` naming the failed test if ``inertia`` is no rigid body's.
+def require_valid(inertia, mass=None, extent=None, what="inertia tensor"):
+    """Raise a ``ValueError`` naming the failed test if ``inertia`` is no rigid body's.
 
     Returns
     -------
@@ -100,7 +99,7 @@ def require_valid(inertia, mass=None, extent=None, what="inertia tensor", path=N
     """
     check = check_inertia(inertia, mass=mass, extent=extent)
     if not check["valid"]:
-        raise UserError(path, f"{what} is not that of a rigid body: {describe_failure(check)}")
+        raise ValueError(f"{what} is not that of a rigid body: {describe_failure(check)}")
     return check
 
 

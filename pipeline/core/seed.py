@@ -116,17 +116,15 @@ def default_readings():
     return {key: reading.default for key, reading in READINGS.items()}
 
 
-def validated_readings(readings, source=None):
-    """Readings with defaults filled in; a one-line UserError for an unknown key or option."""
-    from .errors import UserError
-
+def validated_readings(readings):
+    """Readings with defaults filled in; a ValueError for an unknown key or option."""
     chosen = default_readings()
     for key, option in (readings or {}).items():
         if key not in READINGS:
-            raise UserError(source, f"[readings]: unknown reading {key!r} (known: {', '.join(READINGS)})")
+            raise ValueError(f"[readings]: unknown reading {key!r} (known: {', '.join(READINGS)})")
         if option not in READINGS[key].options:
-            raise UserError(source, f"[readings] {key} must be one of {', '.join(READINGS[key].options)}, "
-                                    f"got {option!r}")
+            raise ValueError(f"[readings] {key} must be one of {', '.join(READINGS[key].options)}, "
+                             f"got {option!r}")
         chosen[key] = option
     return chosen
 

@@ -97,7 +97,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import UserError
+from .errors import UserError, blame
 from .seed import default_readings
 from .specimen_files import bone_files, not_a_file_phrase, plain_name, validated_paths
 from .units import normalize_units
@@ -201,7 +201,8 @@ def load_specimen(root):
         raise UserError(toml_path, f"not valid TOML ({error})") from None
     validated_paths(given, toml_path)  # the strings that name files and commands: make's rule (specimen_files)
     settings = _merge(DEFAULTS, given, toml_path, "")
-    settings["mesh_units"] = normalize_units(settings["mesh_units"], f"{toml_path}: mesh_units")
+    with blame(f"{toml_path}: mesh_units"):
+        settings["mesh_units"] = normalize_units(settings["mesh_units"])
     if settings["segmentation"] and settings["bones"]:
         raise UserError(toml_path, "give either segmentation = FILE or a [bones] table of meshes, not both")
     if settings["labels"] and not settings["segmentation"]:
@@ -320,7 +321,8 @@ def _check_values(settings, toml_path):
             raise UserError(toml_path, f"[fit] {key} must be a list of names, got {value!r}")
     from .seed import validated_readings
 
-    validated_readings(settings["readings"], toml_path)
+    with blame(toml_path):
+        validated_readings(settings["readings"])
 
 
 def _merge(defaults, given, toml_path, prefix):

@@ -9,7 +9,7 @@ stated units fit (and which would).
 
 import numpy as np
 
-from .errors import UserError, warn
+from .errors import InputError, warn
 
 #: Millimetres per mesh unit, for the units a mesh file may be written in.
 MM_PER_UNIT = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "um": 1.0e-3, "in": 25.4}
@@ -36,28 +36,26 @@ MS_PER_S = 1.0e3
 UNITS_PER_M = (("m", 1.0), ("mm", 1.0e3), ("um", 1.0e6), ("nm", 1.0e9), ("pm", 1.0e12), ("fm", 1.0e15))
 
 
-def mm_per_unit(units, source=None):
+def mm_per_unit(units):
     """Factor that converts lengths in ``units`` to mm.
 
     Parameters
     ----------
     units : str
         One of ``mm``, ``m``, ``um`` (also ``µm``, ``micron``), ``in``.
-    source : str, optional
-        Where the units were stated (file or option), for the error message.
     """
     key = str(units).strip().lower().replace("µ", "u")
     key = {"micron": "um", "microns": "um", "inch": "in", "inches": "in", "millimetre": "mm", "millimeter": "mm",
            "centimetre": "cm", "centimeter": "cm", "metre": "m", "meter": "m"}.get(key, key)
     if key not in MM_PER_UNIT:
         known = ", ".join(MM_PER_UNIT)
-        raise UserError(source, f"unknown units {units!r}; use one of {known}")
+        raise ValueError(f"unknown units {units!r}; use one of {known}")
     return MM_PER_UNIT[key]
 
 
-def normalize_units(units, source=None):
+def normalize_units(units):
     """The canonical spelling (a key of :data:`MM_PER_UNIT`) of ``units``."""
-    factor = mm_per_unit(units, source)
+    factor = mm_per_unit(units)
     return next(k for k, v in MM_PER_UNIT.items() if v == factor)
 
 
@@ -112,7 +110,7 @@ def check_bone_extent(extent_mm, units, path):
     if limit_low <= extent_mm <= limit_high:
         warn(text, path)
         return
-    raise UserError(path, text + " (set mesh_units in specimen.toml or --units)")
+    raise InputError(path, text, remedy="units")
 
 
 #: A bone is plausible from 1/2 to 2 times its species' reference length: wide
@@ -169,7 +167,7 @@ def check_chain_units(lengths_in_file_units, units, species_name, paths, generic
 
     Raises
     ------
-    UserError
+    InputError
         ``"malleus is 0.82 mm long; a human malleus is 4.03-16.1 mm (half to
         twice 8.05 mm, Godson et al.): probably cm"``, or, when no one unit
         fits every bone, the units each bone implies.
@@ -197,14 +195,13 @@ def check_chain_units(lengths_in_file_units, units, species_name, paths, generic
     said = (f"{bone} is {lengths_in_file_units[bone] * factor:.4g} mm long in the stated units ({units}); a "
             f"{species_name} {bone} is {low:.3g}-{high:.3g} mm (half to twice {reference:g} mm, {source})")
     if hopeless:
-        raise UserError(paths.get(bone), f"{said}; no length unit fits it: is the species right? "
-                                         "(--no-size-check accepts it)")
+        raise InputError(paths.get(bone), f"{said}; no length unit fits it: is the species right?", remedy="size-check")
     if common:
         hint = min(common, key=lambda name: abs(np.log(lengths_in_file_units[bone] * MM_PER_UNIT[name] / reference)))
-        raise UserError(paths.get(bone), f"{said}: probably {hint} (set mesh_units in specimen.toml or --units)")
+        raise InputError(paths.get(bone), f"{said}: probably {hint}", remedy="units")
     listing = ", ".join(f"{name} {'/'.join(fits)}" for name, fits in implied.items())
-    raise UserError(paths.get(bone), f"{said}; the bones disagree in the units they imply ({listing}): "
-                                     "they cannot all be in one unit")
+    raise InputError(paths.get(bone), f"{said}; the bones disagree in the units they imply ({listing}): "
+                                      "they cannot all be in one unit")
 
 
 def _times(value, factor):

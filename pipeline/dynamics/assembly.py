@@ -30,8 +30,8 @@ symmetric, and then neither is K.
 
 Everything is SI: m, rad, kg, kg*m^2, N/m, N*s/m, N*m/rad, N (docs/design.md).
 The input is the "Model input" JSON of docs/design.md; :func:`assemble` checks it
-at this public edge and raises a one-line :class:`UserError` that names the
-body, marker or element at fault.
+and raises a one-line ``ValueError`` that names the body, marker or element at
+fault (the stage that read the file names the file: ``errors.blame``).
 """
 
 import copy
@@ -40,7 +40,6 @@ import numpy as np
 
 from ..core import rigidbody
 from ..anatomy import landmarks
-from ..core.errors import UserError
 
 #: Generalized coordinates q, in order (seed eq. 4.1).
 COORDINATES = (
@@ -196,7 +195,7 @@ def element_jacobian(element, bodies, markers):
     return jacobian(element["body_b"]) - jacobian(element["body_a"])
 
 
-def element_matrix(value, what, source=None):
+def element_matrix(value, what):
     """The 6x6 stiffness or damping matrix of a force element, as given.
 
     Parameters
@@ -208,8 +207,6 @@ def element_matrix(value, what, source=None):
         N/rad, N, N*m/rad by block for a stiffness, times s for a damping.
     what : str
         Names the value in error messages, e.g. ``"element 'lig_annulare' stiffness"``.
-    source : str, optional
-        The file or option at fault, named first in error messages.
 
     Returns
     -------
@@ -219,16 +216,16 @@ def element_matrix(value, what, source=None):
 
     Raises
     ------
-    UserError
+    ValueError
         Not numbers, not finite, or neither 6 nor 6x6.
     """
-    matrix = _finite_array(value, what, source)
+    matrix = _finite_array(value, what)
     if matrix.shape == (6,):
         return np.diag(matrix)
     if matrix.shape == (6, 6):
         return matrix.copy()
-    raise UserError(source, f"{what} must be 6 numbers (x, y, z, alpha, beta, gamma) or a 6x6 matrix, "
-                            f"got shape {_shape_text(matrix.shape)}")
+    raise ValueError(f"{what} must be 6 numbers (x, y, z, alpha, beta, gamma) or a 6x6 matrix, "
+                     f"got shape {_shape_text(matrix.shape)}")
 
 
 def mass_matrix(bodies):
@@ -259,31 +256,29 @@ def mass_matrix(bodies):
     return mass
 
 
-def check_mass_matrix(mass, source=None):
-    """Raise a :class:`UserError` unless M is symmetric positive definite.
+def check_mass_matrix(mass):
+    """Raise a ``ValueError`` unless M is symmetric positive definite.
 
     Parameters
     ----------
     mass : (9, 9) array_like
         kg, kg*m^2 by block.
-    source : str, optional
-        Named first in the message.
     """
     mass = np.asarray(mass, dtype=np.float64)
     diagonal = np.diag(mass)
     empty = [name for name, value in zip(COORDINATES, diagonal) if not value > 0]
     if empty:
-        raise UserError(source, f"mass matrix is singular: no inertia on coordinate(s) {', '.join(empty)}")
+        raise ValueError(f"mass matrix is singular: no inertia on coordinate(s) {', '.join(empty)}")
     if not np.allclose(mass, mass.T, rtol=0.0, atol=1e-12 * np.abs(mass).max()):
-        raise UserError(source, "mass matrix is not symmetric")
+        raise ValueError("mass matrix is not symmetric")
     scale = 1.0 / np.sqrt(diagonal)
     lowest = np.linalg.eigvalsh(mass * np.outer(scale, scale)).min()
     if not lowest > MASS_EIGENVALUE_FLOOR:
-        raise UserError(source, f"mass matrix is singular or not positive definite (smallest eigenvalue of "
-                                f"the diagonally scaled matrix {lowest:.3g}, needs > {MASS_EIGENVALUE_FLOOR:g})")
+        raise ValueError(f"mass matrix is singular or not positive definite (smallest eigenvalue of "
+                         f"the diagonally scaled matrix {lowest:.3g}, needs > {MASS_EIGENVALUE_FLOOR:g})")
 
 
-def assemble(model_input, source=None):
+def assemble(model_input):
     """M, D, K and h of the linear model from the "Model input" JSON of docs/design.md.
 
     Parameters
@@ -299,8 +294,6 @@ def assemble(model_input, source=None):
         is normalized: only its sense counts, the force is ``amplitude``.
         Other keys are allowed; those of ``excitation`` are kept in the
         result's excitation (e.g. ``source``, ``amplitude_source``).
-    source : str, optional
-        The file the input came from, named first in error messages.
 
     Returns
     -------
@@ -312,16 +305,16 @@ def assemble(model_input, source=None):
 
     Raises
     ------
-    UserError
+    ValueError
         One line naming the body, marker or element at fault: missing keys or
         bodies, unknown bodies or markers, element matrices of the wrong
         shape, numbers that are not finite, a mass <= 0, an inertia tensor
         that fails the rigid-body test, a singular mass matrix, a zero
         excitation direction.
     """
-    bodies, markers, elements, excitation = _validated(model_input, source)
+    bodies, markers, elements, excitation = _validated(model_input)
     mass = mass_matrix(bodies)
-    check_mass_matrix(mass, source)
+    check_mass_matrix(mass)
     stiffness = np.zeros((N_COORDINATES, N_COORDINATES))
     damping = np.zeros((N_COORDINATES, N_COORDINATES))
     for element in elements:
@@ -381,7 +374,7 @@ def model_document(model_input, result):
     }
 
 
-def lever_ratio(markers, axis_from="KH5", axis_to="KA1", umbo="KH7", incus_tip="KAS", source=None):
+def lever_ratio(markers, axis_from="KH5", axis_to="KA1", umbo="KH7", incus_tip="KAS"):
     """Lever ratio L1/L2 of the MIC's hinge motion (seed section 4.2, fig. 4.6).
 
     Parameters
@@ -393,8 +386,6 @@ def lever_ratio(markers, axis_from="KH5", axis_to="KA1", umbo="KH7", incus_tip="
         Two points of the rotation axis (seed: the line KH5-KA1).
     umbo, incus_tip : str
         The points whose distances from the axis are L1 and L2.
-    source : str, optional
-        Named first in error messages.
 
     Returns
     -------
@@ -406,30 +397,30 @@ def lever_ratio(markers, axis_from="KH5", axis_to="KA1", umbo="KH7", incus_tip="
     points = {}
     for name in (axis_from, axis_to, umbo, incus_tip):
         if name not in markers:
-            raise UserError(source, f"lever ratio needs marker {name!r}, which the markers lack")
-        points[name] = _finite_array(markers[name], f"marker {name!r}", source, shape=(3,))
+            raise ValueError(f"lever ratio needs marker {name!r}, which the markers lack")
+        points[name] = _finite_array(markers[name], f"marker {name!r}", shape=(3,))
     axis = points[axis_to] - points[axis_from]
     length = np.linalg.norm(axis)
     if not length > 0:
-        raise UserError(source, f"markers {axis_from!r} and {axis_to!r} coincide: they define no axis")
+        raise ValueError(f"markers {axis_from!r} and {axis_to!r} coincide: they define no axis")
     arm_umbo, arm_tip = landmarks.lever_arms(points, axis_from, axis_to, umbo, incus_tip)
     if not arm_tip > 1e-12 * length:
-        raise UserError(source, f"incus tip {incus_tip!r} lies on the axis {axis_from}-{axis_to}: no lever ratio")
+        raise ValueError(f"incus tip {incus_tip!r} lies on the axis {axis_from}-{axis_to}: no lever ratio")
     return {"L1_m": arm_umbo, "L2_m": arm_tip, "ratio": arm_umbo / arm_tip}
 
 
-# --- validation at the public edge -------------------------------------------------------
+# --- validation of the model input -------------------------------------------------------
 
 
-def _validated(model_input, source):
+def _validated(model_input):
     """Checked and converted bodies, markers, elements and excitation of the model input."""
     if not isinstance(model_input, dict):
-        raise UserError(source, f"model input must be a JSON object, got {type(model_input).__name__}")
-    _require_keys(model_input, INPUT_KEYS, "model input", source)
-    bodies = _validated_bodies(model_input["bodies"], source)
-    markers = _validated_markers(model_input["markers"], source)
-    elements = _validated_elements(model_input["elements"], markers, source)
-    excitation = _validated_excitation(model_input["excitation"], markers, source)
+        raise ValueError(f"model input must be a JSON object, got {type(model_input).__name__}")
+    _require_keys(model_input, INPUT_KEYS, "model input")
+    bodies = _validated_bodies(model_input["bodies"])
+    markers = _validated_markers(model_input["markers"])
+    elements = _validated_elements(model_input["elements"], markers)
+    excitation = _validated_excitation(model_input["excitation"], markers)
     return bodies, markers, elements, excitation
 
 
@@ -438,93 +429,93 @@ def _validated(model_input, source):
 MASS_RANGE_KG = (1e-9, 1e-2)
 
 
-def _validated_bodies(given, source):
+def _validated_bodies(given):
     if not isinstance(given, dict):
-        raise UserError(source, "bodies must be an object: body name -> mass, center_of_mass, inertia")
+        raise ValueError("bodies must be an object: body name -> mass, center_of_mass, inertia")
     for name in BODIES:
         if name not in given:
-            raise UserError(source, f"bodies: missing body {name!r} (the model needs {' and '.join(BODIES)})")
+            raise ValueError(f"bodies: missing body {name!r} (the model needs {' and '.join(BODIES)})")
     for name in given:
         if name not in BODIES:
             # An extra body would be silently dropped from M; refuse it instead.
-            raise UserError(source, f"bodies: unknown body {name!r}; the model has {' and '.join(BODIES)}")
+            raise ValueError(f"bodies: unknown body {name!r}; the model has {' and '.join(BODIES)}")
     bodies = {}
     for name in BODIES:
         body = given[name]
         what = f"body {name!r}"
         if not isinstance(body, dict):
-            raise UserError(source, f"{what} must be an object with {', '.join(BODY_KEYS)}")
-        _require_keys(body, BODY_KEYS, what, source)
-        mass = _finite_array(body["mass"], f"{what} mass", source, shape=())
+            raise ValueError(f"{what} must be an object with {', '.join(BODY_KEYS)}")
+        _require_keys(body, BODY_KEYS, what)
+        mass = _finite_array(body["mass"], f"{what} mass", shape=())
         if not MASS_RANGE_KG[0] <= mass <= MASS_RANGE_KG[1]:
-            raise UserError(source, f"{what} mass must lie within {MASS_RANGE_KG[0]:g} to {MASS_RANGE_KG[1]:g} kg "
-                                    f"(an ossicle weighs milligrams; docs/errors.md, Limits), got {float(mass):g} kg")
-        center = _finite_array(body["center_of_mass"], f"{what} center_of_mass", source, shape=(3,))
-        inertia = _finite_array(body["inertia"], f"{what} inertia", source, shape=(3, 3))
-        rigidbody.require_valid(inertia, mass=float(mass), what=f"{what} inertia tensor", path=source)
+            raise ValueError(f"{what} mass must lie within {MASS_RANGE_KG[0]:g} to {MASS_RANGE_KG[1]:g} kg "
+                             f"(an ossicle weighs milligrams; docs/errors.md, Limits), got {float(mass):g} kg")
+        center = _finite_array(body["center_of_mass"], f"{what} center_of_mass", shape=(3,))
+        inertia = _finite_array(body["inertia"], f"{what} inertia", shape=(3, 3))
+        rigidbody.require_valid(inertia, mass=float(mass), what=f"{what} inertia tensor")
         # It passed the symmetry test, so this only removes rounding and keeps M exactly symmetric.
         bodies[name] = {"mass": float(mass), "center_of_mass": center, "inertia": 0.5 * (inertia + inertia.T)}
     return bodies
 
 
-def _validated_markers(given, source):
+def _validated_markers(given):
     if not isinstance(given, dict):
-        raise UserError(source, "markers must be an object: marker name -> [x, y, z] in m")
-    return {name: _finite_array(point, f"marker {name!r}", source, shape=(3,)) for name, point in given.items()}
+        raise ValueError("markers must be an object: marker name -> [x, y, z] in m")
+    return {name: _finite_array(point, f"marker {name!r}", shape=(3,)) for name, point in given.items()}
 
 
-def _validated_elements(given, markers, source):
+def _validated_elements(given, markers):
     if not isinstance(given, list):
-        raise UserError(source, "elements must be a list of force elements")
+        raise ValueError("elements must be a list of force elements")
     elements, names = [], set()
     for index, element in enumerate(given):
         if not isinstance(element, dict):
-            raise UserError(source, f"element {index} must be an object with {', '.join(ELEMENT_KEYS)}")
+            raise ValueError(f"element {index} must be an object with {', '.join(ELEMENT_KEYS)}")
         label = f"element {element['name']!r}" if isinstance(element.get("name"), str) else f"element {index}"
-        _require_keys(element, ELEMENT_KEYS, label, source)
+        _require_keys(element, ELEMENT_KEYS, label)
         for key in ("name", "marker", "body_a", "body_b"):
-            _name(element[key], f"{label} {key}", source)
+            _name(element[key], f"{label} {key}")
         if element["name"] in names:
-            raise UserError(source, f"two elements are named {element['name']!r}; names must differ")
+            raise ValueError(f"two elements are named {element['name']!r}; names must differ")
         names.add(element["name"])
         for end in ("body_a", "body_b"):
             if element[end] not in (GROUND,) + BODIES:
-                raise UserError(source, f"{label}: unknown body {element[end]!r} as {end}; "
-                                        f"use {GROUND}, {' or '.join(BODIES)}")
+                raise ValueError(f"{label}: unknown body {element[end]!r} as {end}; "
+                                 f"use {GROUND}, {' or '.join(BODIES)}")
         if element["body_a"] == element["body_b"]:
-            raise UserError(source, f"{label} joins {element['body_a']!r} to itself")
+            raise ValueError(f"{label} joins {element['body_a']!r} to itself")
         if element["marker"] not in markers:
-            raise UserError(source, f"{label}: unknown marker {element['marker']!r}")
+            raise ValueError(f"{label}: unknown marker {element['marker']!r}")
         elements.append({
             "name": element["name"], "marker": element["marker"],
             "body_a": element["body_a"], "body_b": element["body_b"],
-            "stiffness": element_matrix(element["stiffness"], f"{label} stiffness", source),
-            "damping": element_matrix(element["damping"], f"{label} damping", source),
+            "stiffness": element_matrix(element["stiffness"], f"{label} stiffness"),
+            "damping": element_matrix(element["damping"], f"{label} damping"),
         })
     return elements
 
 
-def _validated_excitation(given, markers, source):
+def _validated_excitation(given, markers):
     if not isinstance(given, dict):
-        raise UserError(source, f"excitation must be an object with {', '.join(EXCITATION_KEYS)}")
-    _require_keys(given, EXCITATION_KEYS, "excitation", source)
+        raise ValueError(f"excitation must be an object with {', '.join(EXCITATION_KEYS)}")
+    _require_keys(given, EXCITATION_KEYS, "excitation")
     for key in ("marker", "body"):
-        _name(given[key], f"excitation {key}", source)
+        _name(given[key], f"excitation {key}")
     if given["marker"] not in markers:
-        raise UserError(source, f"excitation: unknown marker {given['marker']!r}")
+        raise ValueError(f"excitation: unknown marker {given['marker']!r}")
     if given["body"] not in BODIES:
-        raise UserError(source, f"excitation: unknown body {given['body']!r}; the force acts on "
-                                f"{' or '.join(BODIES)}")
-    direction = _finite_array(given["direction"], "excitation direction", source, shape=(3,))
+        raise ValueError(f"excitation: unknown body {given['body']!r}; the force acts on "
+                         f"{' or '.join(BODIES)}")
+    direction = _finite_array(given["direction"], "excitation direction", shape=(3,))
     length = np.linalg.norm(direction)
     if not length > 0:
-        raise UserError(source, "excitation direction has zero length")
-    amplitude = _finite_array(given["amplitude"], "excitation amplitude", source, shape=())
+        raise ValueError("excitation direction has zero length")
+    amplitude = _finite_array(given["amplitude"], "excitation amplitude", shape=())
     if not amplitude > 0:
-        raise UserError(source, f"excitation amplitude must be positive, got {float(amplitude):g} N")
-    frequency = _finite_array(given["frequency"], "excitation frequency", source, shape=())
+        raise ValueError(f"excitation amplitude must be positive, got {float(amplitude):g} N")
+    frequency = _finite_array(given["frequency"], "excitation frequency", shape=())
     if not frequency > 0:
-        raise UserError(source, f"excitation frequency must be positive, got {float(frequency):g} Hz")
+        raise ValueError(f"excitation frequency must be positive, got {float(frequency):g} Hz")
     excitation = {
         "marker": given["marker"], "body": given["body"], "direction": (direction / length).tolist(),
         "amplitude_N": float(amplitude), "frequency_Hz": float(frequency),
@@ -535,10 +526,10 @@ def _validated_excitation(given, markers, source):
     return excitation
 
 
-def _require_keys(mapping, keys, what, source):
+def _require_keys(mapping, keys, what):
     missing = [key for key in keys if key not in mapping]
     if missing:
-        raise UserError(source, f"{what}: missing key(s) {', '.join(repr(k) for k in missing)}")
+        raise ValueError(f"{what}: missing key(s) {', '.join(repr(k) for k in missing)}")
 
 
 #: Largest magnitude of any number of a model input (SI). An ossicle model's largest numbers are
@@ -560,30 +551,30 @@ def _plain_numbers(value):
     return False
 
 
-def _finite_array(value, what, source, shape=None):
-    """``value`` as a float array; a UserError unless it is finite numbers (of ``shape``) within :data:`MAX_MAGNITUDE`."""
+def _finite_array(value, what, shape=None):
+    """``value`` as a float array; a ValueError unless finite numbers (of ``shape``) within :data:`MAX_MAGNITUDE`."""
     if not _plain_numbers(value):
         # Strings, nulls and booleans are no numbers of a model (numpy would take True for 1).
-        raise UserError(source, f"{what} must be numbers, got {_short(value)}")
+        raise ValueError(f"{what} must be numbers, got {_short(value)}")
     try:
         array = np.asarray(value, dtype=np.float64)
     except (ValueError, OverflowError):  # a ragged list, an integer beyond float
-        raise UserError(source, f"{what} must be numbers of one shape, got {_short(value)}") from None
+        raise ValueError(f"{what} must be numbers of one shape, got {_short(value)}") from None
     if shape is not None and array.shape != shape:
         expected = "a number" if shape == () else f"shape {_shape_text(shape)}"
-        raise UserError(source, f"{what} must be {expected}, got shape {_shape_text(array.shape)}")
+        raise ValueError(f"{what} must be {expected}, got shape {_shape_text(array.shape)}")
     if not np.isfinite(array).all():
-        raise UserError(source, f"{what} has a number that is not finite (NaN or infinity)")
+        raise ValueError(f"{what} has a number that is not finite (NaN or infinity)")
     if array.size and np.abs(array).max() > MAX_MAGNITUDE:
-        raise UserError(source, f"{what} has a number beyond {MAX_MAGNITUDE:g} ({np.abs(array).max():g}): "
-                                "not a middle-ear model in SI units")
+        raise ValueError(f"{what} has a number beyond {MAX_MAGNITUDE:g} ({np.abs(array).max():g}): "
+                         "not a middle-ear model in SI units")
     return array
 
 
-def _name(value, what, source):
+def _name(value, what):
     """A name given in the model input: a non-empty string."""
     if not isinstance(value, str) or not value:
-        raise UserError(source, f"{what} must be a non-empty name, got {_short(value)}")
+        raise ValueError(f"{what} must be a non-empty name, got {_short(value)}")
     return value
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..anatomy import frame
 from ..core import units
-from ..core.errors import UserError
+from ..core.errors import InputError
 from ..mesh import massprops
 from ..core import rigidbody
 
@@ -114,8 +114,8 @@ def model_bodies(records_model, source=None):
     elif {"malleus", "incus"} <= set(records_model):
         mic = combine_bodies([records_model["malleus"], records_model["incus"]])
     else:
-        raise UserError(source, "the MIC needs malleus and incus meshes, or a mic mesh (found: "
-                                + ", ".join(sorted(records_model)) + ")")
+        raise InputError(source, "the MIC needs malleus and incus meshes, or a mic mesh (found: "
+                                 + ", ".join(sorted(records_model)) + ")")
     return {"MIC": mic, "stapes": records_model["stapes"]}
 
 

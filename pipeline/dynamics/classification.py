@@ -12,7 +12,6 @@ import numpy as np
 
 from . import assembly
 from .modes import normalize_shape
-from ..core.errors import UserError
 
 #: Footplate half-length (along x) and half-width (along z), m, of the rim used
 #: for the rocking motion: a human footplate is about 3.0 mm x 1.4 mm.
@@ -38,7 +37,7 @@ def _geometry(model_input, names):
     markers = model_input["markers"]
     missing = [name for name in names if name not in markers]
     if missing:
-        raise UserError(None, f"mode classification needs marker(s) {', '.join(missing)}, which the model input lacks")
+        raise ValueError(f"mode classification needs marker(s) {', '.join(missing)}, which the model input lacks")
     points = {name: np.asarray(markers[name], dtype=np.float64) for name in names}
     centers = {body: np.asarray(model_input["bodies"][body]["center_of_mass"], dtype=np.float64)
                for body in assembly.BODIES}

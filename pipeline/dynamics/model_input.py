@@ -6,15 +6,15 @@ markers in the model frame (:func:`markers_in_model_m`, mm to m), the force
 elements of the parameter set (mirrored for the other ear, :func:`ear_side`),
 the cochlear load and the excitation (:func:`acoustics`), with the checks
 that keep a species' constants to its own specimens
-(:func:`species_mismatch`) and x anterior (:func:`check_x_anterior`). Its
-file wrapper is :mod:`pipeline.stages.model`.
+(:func:`species_mismatch`); its file wrapper :mod:`pipeline.stages.model`
+checks x anterior on the landmarks first (:func:`check_x_anterior`).
 """
 
 import numpy as np
 
 from ..anatomy import earside, frame
 from ..core import seed, species, units
-from ..core.errors import UserError, warn
+from ..core.errors import warn
 from . import parameters
 
 #: Labels the model needs (docs/design.md, Landmarks and force elements).
@@ -41,17 +41,17 @@ def markers_in_model_m(landmarks_mm, frame_document=None):
     return markers
 
 
-def table_4_3_bodies(readings, centers_mm, source=None):
+def table_4_3_bodies(readings, centers_mm):
     """The model bodies of Table 4.3 (SI) in the given readings, with centres of gravity (mm, model frame)."""
     bodies = {}
     tables = seed.table_4_3(mic_tensor=readings["mic_tensor"], stapes_tensor=readings["stapes_tensor"],
                             stapes_mass=readings["stapes_mass"])
     for name, (mass_kg, inertia_kg_m2) in tables.items():
         if name not in centers_mm:
-            raise UserError(source, f"[model.centers_of_mass_mm]: no centre of gravity for {name}")
+            raise ValueError(f"[model.centers_of_mass_mm]: no centre of gravity for {name}")
         center = np.asarray(centers_mm[name], dtype=object)
         if center.shape != (3,) or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in center):
-            raise UserError(source, f"[model.centers_of_mass_mm] {name} must be three numbers (mm)")
+            raise ValueError(f"[model.centers_of_mass_mm] {name} must be three numbers (mm)")
         bodies[name] = {"mass": mass_kg, "center_of_mass": units.mm_to_m(center.astype(float)).tolist(),
                         "inertia": np.asarray(inertia_kg_m2).tolist()}
     return bodies
@@ -74,11 +74,8 @@ def ear_side(setting, markers, source=None, quiet=False):
         ``unsure`` (bool).
     """
     if setting not in ("auto",) + earside.SIDES:
-        raise UserError(source, f"[model] ear must be 'auto', 'left' or 'right', got {setting!r}")
-    try:
-        found = earside.side_from_landmarks(markers)
-    except UserError as error:
-        raise UserError(source, error.message) from None
+        raise ValueError(f"[model] ear must be 'auto', 'left' or 'right', got {setting!r}")
+    found = earside.side_from_landmarks(markers)
     if setting == "auto":
         return {"side": found["side"], "decided_by": "landmarks", "how": found["how"],
                 "landmarks_say": found["side"], "unsure": found["unsure"]}
@@ -106,7 +103,7 @@ def species_mismatch(specimen_species, parameter_set, bodies_from_seed):
             + " and ".join(problems))
 
 
-def check_x_anterior(markers, source=None):
+def check_x_anterior(markers):
     """The model frame's x must point anterior (KA1 -> KH5), the sense the parameter sets assume.
 
     Not the criterion of :func:`pipeline.anatomy.frame.model_frame` (origin ->
@@ -122,11 +119,11 @@ def check_x_anterior(markers, source=None):
     """
     anterior = np.asarray(markers["KH5"], dtype=float) - np.asarray(markers["KA1"], dtype=float)
     if not anterior[0] > 0:
-        raise UserError(source, "the model frame's x does not point anterior (KA1 -> KH5 has x <= 0): "
-                                "the landmarks and the frame disagree")
+        raise ValueError("the model frame's x does not point anterior (KA1 -> KH5 has x <= 0): "
+                         "the landmarks and the frame disagree")
 
 
-def acoustics(specimen_species, settings, source=None, spl_db=None, tm_area_mm2=None):
+def acoustics(specimen_species, settings, spl_db=None, tm_area_mm2=None):
     """Effective TM area, SPL, footplate area and cochlear resistance: settings over the species table.
 
     Returns
@@ -147,16 +144,16 @@ def acoustics(specimen_species, settings, source=None, spl_db=None, tm_area_mm2=
 
     tm_area, tm_source = pick("tm_area_effective_mm2", tm_area_mm2 if tm_area_mm2 is not None else settings["tm_area_mm2"])
     if tm_area is None:
-        raise UserError(source, f"no effective tympanic-membrane area for species {specimen_species!r}: "
-                                "set [model] tm_area_mm2")
+        raise ValueError(f"no effective tympanic-membrane area for species {specimen_species!r}: "
+                         "set [model] tm_area_mm2")
     if not tm_area > 0:
-        raise UserError(source, f"[model] tm_area_mm2 must be positive, got {tm_area:g}")
+        raise ValueError(f"[model] tm_area_mm2 must be positive, got {tm_area:g}")
     spl, spl_source = pick("default_spl_db", spl_db if spl_db is not None else settings["spl_db"])
     footplate, footplate_source = pick("footplate_area_mm2", settings["footplate_area_mm2"])
     resistance, resistance_source = pick("cochlear_resistance_pa_s_per_m3", settings["cochlear_resistance_pa_s_per_m3"])
     for name, value in (("footplate_area_mm2", footplate), ("cochlear_resistance_pa_s_per_m3", resistance)):
         if value is not None and not value > 0:
-            raise UserError(source, f"[model] {name} must be positive, got {value:g}")
+            raise ValueError(f"[model] {name} must be positive, got {value:g}")
     return {"tm_area_effective_mm2": tm_area, "spl_db": spl, "footplate_area_mm2": footplate,
             "cochlear_resistance_pa_s_per_m3": resistance,
             "sources": {"tm_area_effective_mm2": tm_source, "spl_db": spl_source,
@@ -165,7 +162,7 @@ def acoustics(specimen_species, settings, source=None, spl_db=None, tm_area_mm2=
 
 
 def build_model_input(bodies, markers, settings, specimen_species, readings, provenance, spl_db=None,
-                      tm_area_mm2=None, source=None, landmark_path=None, quiet=False):
+                      tm_area_mm2=None, source=None, quiet=False):
     """The model input from bodies and markers already in the model frame (SI): the pure part of stage 06.
 
     Parameters
@@ -192,10 +189,9 @@ def build_model_input(bodies, markers, settings, specimen_species, readings, pro
         The model input, with ``ear``, ``readings``, ``acoustics`` and
         ``cochlear_load`` beside the four keys of the contract.
     """
-    check_x_anterior(markers, landmark_path or source)
     side = ear_side(settings["ear"], markers, source, quiet=quiet)
     if settings["parameters_ear"] not in earside.SIDES:
-        raise UserError(source, f"[model] parameters_ear must be 'left' or 'right', got {settings['parameters_ear']!r}")
+        raise ValueError(f"[model] parameters_ear must be 'left' or 'right', got {settings['parameters_ear']!r}")
     mirror = earside.needs_mirror(side["side"], settings["parameters_ear"])
     elements = parameters.element_set(provenance["parameters"], readings, mirror=mirror)
     if mirror and provenance.get("bodies_from_seed"):
@@ -205,10 +201,10 @@ def build_model_input(bodies, markers, settings, specimen_species, readings, pro
     mixed = species_mismatch(specimen_species, provenance["parameters"], provenance.get("bodies_from_seed"))
     if mixed and not quiet:
         warn(mixed, source)
-    sound = acoustics(specimen_species, settings, source, spl_db, tm_area_mm2)
+    sound = acoustics(specimen_species, settings, spl_db, tm_area_mm2)
     cochlea = {"included": False}
     if not isinstance(settings["cochlear_load"], bool):
-        raise UserError(source, "[model] cochlear_load must be true or false")
+        raise ValueError("[model] cochlear_load must be true or false")
     if settings["cochlear_load"]:
         if sound["footplate_area_mm2"] is None or sound["cochlear_resistance_pa_s_per_m3"] is None:
             cochlea["why_not"] = (f"no sourced cochlear input resistance and footplate area for species "
@@ -228,7 +224,7 @@ def build_model_input(bodies, markers, settings, specimen_species, readings, pro
         excitation = parameters.excitation()
         sound["spl_db"] = None
     else:
-        raise UserError(source, "[model] excitation must be 'spl' or 'table-4.7'")
+        raise ValueError("[model] excitation must be 'spl' or 'table-4.7'")
     extra = {
         "ear": {**side, "parameters_ear": settings["parameters_ear"], "parameters_mirrored": mirror},
         "readings": readings,

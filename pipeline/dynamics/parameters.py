@@ -23,7 +23,7 @@ import numpy as np
 
 from ..anatomy import earside
 from ..core import seed, units
-from ..core.errors import UserError
+from ..core.specimen import range_violation
 
 #: Parameter sets and the factor applied to Table 4.6.
 PARAMETER_SETS = {"table-4.6": 1.0, "human-x6": 6.0}
@@ -104,7 +104,7 @@ def element_set(name, readings=None, mirror=False):
         True when the specimen is not the ear the set was measured on.
     """
     if name not in PARAMETER_SETS:
-        raise UserError("[model] parameters", f"unknown parameter set {name!r}; known: {', '.join(PARAMETER_SETS)}")
+        raise ValueError(f"unknown parameter set {name!r}; known: {', '.join(PARAMETER_SETS)}")
     factor = PARAMETER_SETS[name]
     elements = []
     for element in table_4_6_elements(readings):
@@ -155,7 +155,7 @@ def scale_factor(from_species="human", to_species="guinea-pig"):
     table = seed.load_table("table_4_5")
     for species in (from_species, to_species):
         if species not in ("human", "guinea-pig"):
-            raise UserError("--from/--to", f"unknown species {species!r}; Table 4.5 has human and guinea-pig")
+            raise ValueError(f"unknown species {species!r}; Table 4.5 has human and guinea-pig")
     a, b = table[from_species], table[to_species]
     frequency_ratio_squared = (a["first_frequency_Hz"] / b["first_frequency_Hz"]) ** 2
     inertia_a, inertia_b = a["inertia_kg_m2"], b["inertia_kg_m2"]
@@ -174,10 +174,6 @@ def scale_factor(from_species="human", to_species="guinea-pig"):
     }
 
 
-#: Sound pressure levels a model is driven at, dB SPL: 194 dB is a pressure amplitude of one atmosphere.
-SPL_RANGE_DB = (-50.0, 194.0)
-
-
 def pressure_rms_pa(spl_db):
     """The rms sound pressure (Pa) of a level in dB SPL: 20 uPa x 10^(L/20) (dB SPL is defined on the rms)."""
     return P_REF_PA * 10 ** (spl_db / 20)
@@ -191,13 +187,10 @@ def force_from_spl(spl_db, tm_area_mm2):
     1.418 Pa peak, and on 23.9 mm^2 a peak force of 3.39e-5 N (2.40e-5 N rms).
     This is the one place a pressure level becomes a force.
     """
-    low, high = SPL_RANGE_DB
-    if not np.isfinite(spl_db) or not low <= spl_db <= high:
-        raise UserError("--spl-db", f"sound pressure level must be from {low:g} to {high:g} dB SPL "
-                                    f"(194 dB is one atmosphere of amplitude), got {spl_db}")
-    if not 0 < tm_area_mm2 <= 1000:
-        raise UserError("--tm-area-mm2", f"tympanic-membrane area must be positive and at most 1000 mm^2, "
-                                         f"got {tm_area_mm2} mm^2")
+    for key, value in (("model.spl_db", spl_db), ("model.tm_area_mm2", tm_area_mm2)):
+        violation = range_violation(key, value)  # the ranges of specimen.toml and the command line
+        if violation is not None:
+            raise ValueError(f"{key.partition('.')[2]} {violation}, got {value}")
     return units.mm2_to_m2(np.sqrt(2.0) * pressure_rms_pa(spl_db) * tm_area_mm2)
 
 
@@ -222,7 +215,7 @@ def excitation(spl_db=None, tm_area_mm2=None, marker="KH7", body="MIC"):
                   "3.39e-5 N, 2.40e-5 N rms)")
     else:
         if spl_db is None or tm_area_mm2 is None:
-            raise UserError("--spl-db", "give both --spl-db and --tm-area-mm2, or neither (Table 4.7)")
+            raise ValueError("give both spl_db and tm_area_mm2, or neither (Table 4.7)")
         amplitude = force_from_spl(spl_db, tm_area_mm2)
         source = (f"{spl_db:g} dB SPL ({pressure_rms_pa(spl_db):.4g} Pa rms, peak sqrt 2 times it) on an effective "
                   f"tympanic-membrane area of {tm_area_mm2:g} mm^2")

@@ -21,7 +21,6 @@ import scipy.integrate
 
 from . import assembly
 from .modes import damped_modes, state_matrix
-from ..core.errors import UserError
 
 #: Default frequency grid of the frequency response: log-spaced, Hz.
 F_MIN_HZ, F_MAX_HZ, N_FREQUENCIES = 100.0, 20_000.0, 2000
@@ -61,7 +60,7 @@ def output_rows(model_input, outputs=None):
     rows = {}
     for name, (body, marker, component) in outputs.items():
         if marker not in model_input["markers"]:
-            raise UserError(None, f"output {name!r} needs marker {marker!r}, which the model input lacks")
+            raise ValueError(f"output {name!r} needs marker {marker!r}, which the model input lacks")
         center = model_input["bodies"][body]["center_of_mass"]
         rows[name] = assembly.body_point_jacobian(body, center, model_input["markers"][marker])[component]
     return rows

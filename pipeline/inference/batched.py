@@ -228,8 +228,8 @@ class Evaluator:
         Frequencies of the response bands; default :data:`BAND_HZ`.
     """
 
-    def __init__(self, model_input, inputs, splits=None, band_hz=None, source=None):
-        base = assembly.assemble(model_input, source)  # checks the input once
+    def __init__(self, model_input, inputs, splits=None, band_hz=None):
+        base = assembly.assemble(model_input)  # checks the input once
         self.model_input = model_input
         self.inputs = inputs
         self.splits = splits

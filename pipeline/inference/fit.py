@@ -46,10 +46,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..core import species
-from ..core.specimen_files import not_a_file_phrase
 from ..dynamics import assembly, stability
 from . import targets as targets_module
-from ..core.errors import UserError
 from ..core.specimen import DEFAULTS
 
 #: Bounds of every factor: the fit stays within two decades either way of the initial value.
@@ -72,35 +70,35 @@ HOLD_OUT_Z = 2.0
 PARTS = ("stiffness", "damping")
 
 
-def parse_free(names, model_input, source=None):
+def parse_free(names, model_input):
     """The free parameters: ``[{"name", "element", "parts"}]`` for ``ELEMENT[.stiffness|.damping]`` names.
 
     Raises
     ------
-    UserError
+    ValueError
         An unknown element (the message lists the model's), an unknown part,
         a parameter given twice or overlapping another, no parameter.
     """
     if not names:
-        raise UserError(source, "no free parameters: give ELEMENT, ELEMENT.stiffness or ELEMENT.damping")
+        raise ValueError("no free parameters: give ELEMENT, ELEMENT.stiffness or ELEMENT.damping")
     elements = [e["name"] for e in model_input["elements"]]
     free, taken = [], set()
     for name in names:
         if not isinstance(name, str) or not name:
-            raise UserError(source, f"free parameter {name!r}: give ELEMENT, ELEMENT.stiffness or ELEMENT.damping")
+            raise ValueError(f"free parameter {name!r}: give ELEMENT, ELEMENT.stiffness or ELEMENT.damping")
         element, dot, part = name.partition(".")
         if dot and not part:
-            raise UserError(source, f"free parameter {name!r}: give ELEMENT, ELEMENT.stiffness or ELEMENT.damping "
-                                    "(nothing after the dot)")
+            raise ValueError(f"free parameter {name!r}: give ELEMENT, ELEMENT.stiffness or ELEMENT.damping "
+                             "(nothing after the dot)")
         if element not in elements:
-            raise UserError(source, f"free parameter {name!r}: no element {element!r} in the model "
-                                    f"(elements: {', '.join(elements)})")
+            raise ValueError(f"free parameter {name!r}: no element {element!r} in the model "
+                             f"(elements: {', '.join(elements)})")
         if part and part not in PARTS:
-            raise UserError(source, f"free parameter {name!r}: {part!r} is not stiffness or damping")
+            raise ValueError(f"free parameter {name!r}: {part!r} is not stiffness or damping")
         parts = (part,) if part else PARTS
         for p in parts:
             if (element, p) in taken:
-                raise UserError(source, f"free parameter {name!r}: {element} {p} is already free")
+                raise ValueError(f"free parameter {name!r}: {element} {p} is already free")
             taken.add((element, p))
         free.append({"name": name, "element": element, "parts": parts})
     return free
@@ -125,18 +123,18 @@ class Problem:
     the factors, so one assembly serves every evaluation.
     """
 
-    def __init__(self, model_input, target_list, free, source=None):
+    def __init__(self, model_input, target_list, free):
         self.model_input = model_input
         self.targets = target_list
         self.free = free
-        base = assembly.assemble(model_input, source)
+        base = assembly.assemble(model_input)
         self.M, self.D0, self.K0, self.h = base["M"], base["D"], base["K"], base["h"]
         self.parts = []
         for parameter in free:
             only = scaled_input(model_input, [parameter], [2.0])  # doubles the group: the difference is it
-            doubled = assembly.assemble(only, source)
+            doubled = assembly.assemble(only)
             self.parts.append((doubled["K"] - self.K0, doubled["D"] - self.D0))
-        self.area = targets_module.tm_area_m2(model_input, source) if targets_module.needs_area(target_list) else None
+        self.area = targets_module.tm_area_m2(model_input) if targets_module.needs_area(target_list) else None
         self.needs_input = any(t["quantity"] == "isolated_stapes_stiffness_n_per_m" for t in target_list)
 
     def matrices(self, factors):
@@ -256,7 +254,7 @@ def hold_out_status(row):
     return "pass" if zs and max(zs) <= HOLD_OUT_Z else "fail"
 
 
-def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_STARTS, seed=SEED, source=None):
+def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_STARTS, seed=SEED):
     """Fit factors on the free parameters to the targets; predict the held-out targets.
 
     Parameters
@@ -289,10 +287,10 @@ def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_START
         The identified model input.
     """
     if not fit_targets:
-        raise UserError(source, "no targets to fit (every target is held out)")
-    assembly.assemble(model_input, source)  # the model input checked before its elements are named
-    free = parse_free(free_names, model_input, source)
-    problem = Problem(model_input, fit_targets, free, source)
+        raise ValueError("no targets to fit (every target is held out)")
+    assembly.assemble(model_input)  # the model input checked before its elements are named
+    free = parse_free(free_names, model_input)
+    problem = Problem(model_input, fit_targets, free)
     names = [p["name"] for p in free]
     low, high = np.log(FACTOR_BOUNDS[0]), np.log(FACTOR_BOUNDS[1])
     runs = []
@@ -334,7 +332,7 @@ def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_START
             row["initial_model_phase_deg"], row["initial_z_phase"] = value["model_phase_deg"], value["z_phase"]
     held = []
     if hold_out:
-        held_problem = Problem(model_input, list(hold_out), free, source)
+        held_problem = Problem(model_input, list(hold_out), free)
         held = target_rows(held_problem.values(factors, list(hold_out)), list(hold_out), "hold-out")
         for row, value in zip(held, target_rows(held_problem.values(np.ones(len(free)), list(hold_out)),
                                                 list(hold_out), "hold-out")):
@@ -390,52 +388,13 @@ def plot_data(model_input, identified, rows):
     return curves, points, scalars
 
 
-def run(model_input, target_list, free_names, hold_out=(), n_starts=N_STARTS, source=None):
+def run(model_input, target_list, free_names, hold_out=(), n_starts=N_STARTS):
     """:func:`identify` on the targets split by :func:`pipeline.inference.targets.split_hold_out`."""
-    fit_targets, held = targets_module.split_hold_out(target_list, hold_out, source)
-    return identify(model_input, fit_targets, free_names, held, n_starts=n_starts, source=source)
+    fit_targets, held = targets_module.split_hold_out(target_list, hold_out)
+    return identify(model_input, fit_targets, free_names, held, n_starts=n_starts)
 
 
 def shipped_targets(species_name):
     """The path of a species' shipped targets (``pipeline/core/species_data/targets/<species>.csv``), or None."""
     path = species.DATA / "targets" / f"{species_name}.csv"
     return path if path.is_file() else None
-
-
-def specimen_fit(specimen):
-    """The ``[fit]`` of a specimen, checked: None without targets, else a dict.
-
-    Returns
-    -------
-    dict or None
-        ``targets_path``, ``targets`` (parsed), ``free``, ``hold_out``, ``n_starts``.
-    """
-    settings = specimen.section("fit")
-    source = specimen.toml_path
-    if not settings["targets"]:
-        for key in ("free", "hold_out"):
-            if settings[key]:
-                raise UserError(source, f"[fit] {key} without targets: set [fit] targets = \"species\" or a CSV file")
-        return None
-    for key in ("free", "hold_out"):
-        value = settings[key]
-        if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
-            raise UserError(source, f"[fit] {key} must be a list of names, got {value!r}")
-    if not settings["free"]:
-        raise UserError(source, "[fit] free is empty: name the parameters to identify (ELEMENT, ELEMENT.stiffness, "
-                                "ELEMENT.damping)")
-    n_starts = settings["n_starts"]
-    if isinstance(n_starts, bool) or not isinstance(n_starts, int) or not 1 <= n_starts <= 100:
-        raise UserError(source, f"[fit] n_starts must be an integer from 1 to 100, got {n_starts!r}")
-    if settings["targets"] == "species":
-        path = shipped_targets(specimen.settings["species"])
-        if path is None:
-            raise UserError(source, f"[fit] targets = \"species\": no shipped targets for species "
-                                    f"{specimen.settings['species']!r} (give a CSV file)")
-    else:
-        path = specimen.root / settings["targets"]
-        if not path.is_file():
-            raise UserError(source, f"[fit] targets: file {settings['targets']} {not_a_file_phrase(path)} "
-                                    f"in {specimen.root}")
-    return {"targets_path": path, "targets": targets_module.read_targets(path), "free": list(settings["free"]),
-            "hold_out": list(settings["hold_out"]), "n_starts": n_starts}

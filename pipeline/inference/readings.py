@@ -11,7 +11,6 @@ options whose model is credible (:func:`credible_options`).
 import numpy as np
 
 from ..core import seed
-from ..core.errors import UserError
 from ..dynamics import assembly
 
 
@@ -23,11 +22,11 @@ def reading_applies(model_input, key):
     return key not in seed.TABLE_4_3_READING_KEYS or bool(provenance.get("bodies_from_seed"))
 
 
-def reading_options(model_input, key, source=None):
+def reading_options(model_input, key):
     """The options of a reading that give a model here (a valid rigid body), in the reading's order."""
     if not reading_applies(model_input, key):
-        raise UserError(source, f"reading {key!r} does not apply to this model input (a body reading needs the "
-                                "seed's Table 4.3 bodies; any reading needs the model input's readings and provenance)")
+        raise ValueError(f"reading {key!r} does not apply to this model input (a body reading needs the "
+                         "seed's Table 4.3 bodies; any reading needs the model input's readings and provenance)")
     return [option for option in seed.READINGS[key].options if valid_reason(model_input, key, option) is None]
 
 

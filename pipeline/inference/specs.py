@@ -32,7 +32,8 @@ one-line :class:`~pipeline.core.errors.UserError` naming the SPEC.
 import math
 
 from ..core import seed
-from ..core.errors import UserError
+from ..core.errors import UserError, blame
+from ..core.specimen import RANGES
 from ..dynamics import assembly
 from .layer_bodies import split_fractions
 from .readings import reading_options, valid_reason
@@ -44,7 +45,7 @@ FACTOR_DISTS = ("lognormal", "uniform")
 LOG_SD_MAX = 3.0
 FACTOR_RANGE = (1e-6, 1e6)
 DISPLACEMENT_SD_MAX_MM = 10.0
-DENSITY_MAX_MG_MM3 = 30.0
+DENSITY_MAX_MG_MM3 = RANGES["layers.cortical_density_mg_mm3"][1]  # the densities' bound in specimen.toml
 #: The one input of the seed's eq. 4.5 factor, common to every element from Table 4.6.
 EQ_4_5 = "parameters.eq_4_5"
 #: Elements not from Table 4.6, which the eq. 4.5 factor leaves alone (the cochlear load, species data).
@@ -136,7 +137,8 @@ def parse_spec(text, model_input, splits=None, source=None):
     if head in elements:
         from .fit import parse_free
 
-        free = parse_free([name], model_input, source)[0]
+        with blame(source):
+            free = parse_free([name], model_input)[0]
         record.update(kind="element", element=free["element"], parts=list(free["parts"]),
                       params=_distribution(text, dist, params, FACTOR_DISTS, source))
         _factor_range(text, record, source)
@@ -211,7 +213,8 @@ def _choice(text, key, dist, params, model_input, source):
         raise UserError(source, f"SPEC {text!r}: unknown reading {key!r} (readings: {', '.join(seed.READINGS)})")
     if dist != "choice" or len(params) > 1:
         raise UserError(source, f"SPEC {text!r}: a reading takes choice, choice:A,B or choice:A=0.5,B=0.5")
-    valid = reading_options(model_input, key, source=f"SPEC {text!r}")
+    with blame(f"SPEC {text!r}"):
+        valid = reading_options(model_input, key)
     if params and params[0]:
         options, weights = [], []
         for item in params[0].split(","):
@@ -258,5 +261,6 @@ def parse_specs(texts, model_input, splits=None, source=None):
     if element_names:
         from .fit import parse_free
 
-        parse_free(element_names, model_input, source)  # refuses ELEMENT beside ELEMENT.stiffness
+        with blame(source):
+            parse_free(element_names, model_input)  # refuses ELEMENT beside ELEMENT.stiffness
     return records

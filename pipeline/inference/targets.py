@@ -235,22 +235,22 @@ def needs_area(targets):
     return any(QUANTITIES[t["quantity"]][1] and QUANTITIES[t["quantity"]][1][2] == "Pa" for t in targets)
 
 
-def tm_area_m2(model_input, source=None):
+def tm_area_m2(model_input):
     """The effective tympanic-membrane area of a model input, m^2 (per-pascal targets need it)."""
     area = (model_input.get("acoustics") or {}).get("tm_area_effective_mm2")
     if area is None:
-        raise UserError(source, "per-pascal targets need the effective tympanic-membrane area: the model input has "
-                                "no acoustics.tm_area_effective_mm2 (stage 06 writes it)")
+        raise ValueError("per-pascal targets need the effective tympanic-membrane area: the model input has "
+                         "no acoustics.tm_area_effective_mm2 (stage 06 writes it)")
     return units.mm2_to_m2(float(area))
 
 
 def footplate_area_m2(model_input):
-    """The model's one footplate area (acoustics ``footplate_area_mm2``), m^2; a one-line UserError when it has none
+    """The model's one footplate area (acoustics ``footplate_area_mm2``), m^2; a ValueError when it has none
     (like a missing output marker, :func:`pipeline.dynamics.response.output_rows`)."""
     area = model_input.get("acoustics", {}).get("footplate_area_mm2")
     if area is None:
-        raise UserError(None, "a footplate volume-velocity target needs a footplate area: set [model] "
-                              "footplate_area_mm2")
+        raise ValueError("a footplate volume-velocity target needs a footplate area: set [model] "
+                         "footplate_area_mm2")
     return units.mm2_to_m2(float(area))
 
 
@@ -349,13 +349,13 @@ def residuals(values, targets):
     return np.array(r, dtype=float), owners
 
 
-def matrices_of(model_input, source=None):
+def matrices_of(model_input):
     """``(M, D, K, h)`` of a model input."""
-    assembled = assembly.assemble(model_input, source)
+    assembled = assembly.assemble(model_input)
     return assembled["M"], assembled["D"], assembled["K"], assembled["h"]
 
 
-def split_hold_out(target_list, hold_out, source=None):
+def split_hold_out(target_list, hold_out):
     """The targets to fit and those held out to predict.
 
     Parameters
@@ -372,7 +372,7 @@ def split_hold_out(target_list, hold_out, source=None):
     tokens = list(hold_out or [])
     for token in tokens:
         if token != "phase" and token not in QUANTITIES:
-            raise UserError(source, f"hold_out: unknown {token!r} (a quantity of the targets, or 'phase')")
+            raise ValueError(f"hold_out: unknown {token!r} (a quantity of the targets, or 'phase')")
     fit, held = [], []
     for target in target_list:
         if target["quantity"] in tokens:

@@ -40,7 +40,7 @@ from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from . import stl, topology
-from ..core.errors import UserError, warn
+from ..core.errors import UserError, blame, warn
 from ..core.files import read_input_bytes
 from ..core.specimen_files import MESH_SUFFIXES
 from ..core.units import mm_per_unit, normalize_units
@@ -130,7 +130,8 @@ def read_mesh(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
 
 def read_mesh_file(path, units="mm", merge_tolerance=MERGE_TOLERANCE):
     """:func:`read_mesh` with what the merge did (:class:`MeshFile`)."""
-    factor = mm_per_unit(units, path)
+    with blame(path):
+        factor = mm_per_unit(units)
     merge_tolerance = check_merge_tolerance(merge_tolerance)
     kind = mesh_format(path)
     space = None

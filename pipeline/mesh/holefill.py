@@ -29,7 +29,6 @@ from scipy.sparse import csgraph
 from scipy.sparse import linalg as sparse_linalg
 
 from . import topology, triangles
-from ..core.errors import UserError
 from .stl import face_normals
 
 ALPHA = np.sqrt(2.0)
@@ -788,7 +787,7 @@ def _half_cotangents(points, faces):
 
 
 def fill_holes(vertices, faces, loops=None, max_loop_vertices=MAX_LOOP_VERTICES, refine=True, fair=True,
-               alpha=ALPHA, weights="cotangent", path=None):
+               alpha=ALPHA, weights="cotangent"):
     """Fill every boundary loop of a mesh with a triangulated, refined, faired patch.
 
     Parameters
@@ -811,8 +810,6 @@ def fill_holes(vertices, faces, loops=None, max_loop_vertices=MAX_LOOP_VERTICES,
         Density factor of :func:`refine_patch`.
     weights : str
         Laplacian weights of :func:`fair_patch`.
-    path : str, optional
-        Named in errors.
 
     Returns
     -------
@@ -830,7 +827,7 @@ def fill_holes(vertices, faces, loops=None, max_loop_vertices=MAX_LOOP_VERTICES,
 
     Raises
     ------
-    UserError
+    ValueError
         For a loop with fewer than 3 vertices, a repeated vertex (a
         self-touching loop), more than ``max_loop_vertices`` vertices, an
         edge that is not a boundary half-edge of the mesh in the loop's
@@ -844,18 +841,18 @@ def fill_holes(vertices, faces, loops=None, max_loop_vertices=MAX_LOOP_VERTICES,
         loops = topology.boundary_loops(faces, n_vertices)
     loops = [np.asarray(loop, dtype=np.int64) for loop in loops]
     for index, loop in enumerate(loops):
-        _require_fillable(vertices, loop, index, max_loop_vertices, path)
+        _require_fillable(vertices, loop, index, max_loop_vertices)
     work = sum(float(len(loop)) ** 3 for loop in loops)
     if work > max_loop_vertices ** 3:
-        raise UserError(path, f"{len(loops)} holes of up to {max(len(loop) for loop in loops)} boundary vertices "
-                              f"are more work than one hole of {max_loop_vertices} (the sum of k^3 over the holes, "
-                              f"{work:.3g}, is over {max_loop_vertices ** 3:.3g}): close them in the segmentation, "
-                              "or decimate first")
+        raise ValueError(f"{len(loops)} holes of up to {max(len(loop) for loop in loops)} boundary vertices "
+                         f"are more work than one hole of {max_loop_vertices} (the sum of k^3 over the holes, "
+                         f"{work:.3g}, is over {max_loop_vertices ** 3:.3g}): close them in the segmentation, "
+                         "or decimate first")
     edge_faces = loop_edge_faces(faces, n_vertices, loops)
     normals = face_normals(vertices, faces)
     for index, (loop, owner) in enumerate(zip(loops, edge_faces)):
         if (owner < 0).any():
-            raise _loop_error(path, vertices, loop, index, "is not a boundary loop in the mesh's winding direction")
+            raise _loop_error(vertices, loop, index, "is not a boundary loop in the mesh's winding direction")
     edges = unique_edges(faces, n_vertices)
     scale = vertex_scale(vertices, faces, edges)
     # Chords to avoid join two vertices of one loop; only edges between loop
@@ -873,7 +870,7 @@ def fill_holes(vertices, faces, loops=None, max_loop_vertices=MAX_LOOP_VERTICES,
         try:
             patch = triangulate_loop(vertices, loop, normals[owner], chords, weight)
         except ValueError as error:
-            raise _loop_error(path, vertices, loop, index, f"cannot be filled: {error}") from None
+            raise _loop_error(vertices, loop, index, f"cannot be filled: {error}") from None
         points = np.zeros((0, 3))
         if refine:
             # Refined on the loop's own vertices (local indices 0..k-1), so
@@ -917,21 +914,21 @@ def face_areas(vertices, faces):
     return triangles.area(np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)])
 
 
-def _require_fillable(vertices, loop, index, max_loop_vertices, path):
-    """Raise the one-line UserError for a loop that is too short, too long or self-touching."""
+def _require_fillable(vertices, loop, index, max_loop_vertices):
+    """Raise the one-line ValueError for a loop that is too short, too long or self-touching."""
     k = len(loop)
     if k < 3:
-        raise _loop_error(path, vertices, loop, index, "cannot be filled: a loop needs at least 3 vertices")
+        raise _loop_error(vertices, loop, index, "cannot be filled: a loop needs at least 3 vertices")
     if k > max_loop_vertices:
-        raise _loop_error(path, vertices, loop, index, f"is longer than the limit of {max_loop_vertices} vertices")
+        raise _loop_error(vertices, loop, index, f"is longer than the limit of {max_loop_vertices} vertices")
     if len(np.unique(loop)) < k:
-        raise _loop_error(path, vertices, loop, index, "touches itself (a vertex appears twice): repair the mesh first")
+        raise _loop_error(vertices, loop, index, "touches itself (a vertex appears twice): repair the mesh first")
 
 
-def _loop_error(path, vertices, loop, index, what):
-    """UserError naming a loop by its index, length and first vertex's position."""
+def _loop_error(vertices, loop, index, what):
+    """A ValueError naming a loop by its index, length and first vertex's position."""
     where = ""
     if len(loop):
         x, y, z = np.asarray(vertices, dtype=np.float64)[loop[0]]
         where = f" at ({x:.6g}, {y:.6g}, {z:.6g})"
-    return UserError(path, f"hole {index} ({len(loop)} boundary vertices{where}) {what}")
+    return ValueError(f"hole {index} ({len(loop)} boundary vertices{where}) {what}")

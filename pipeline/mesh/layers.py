@@ -45,8 +45,8 @@ the records :func:`pipeline.mesh.massprops.two_density_record`; the stage
 import numpy as np
 
 from . import manifold, massprops, topology, voxels
-from ..core.errors import UserError, warn
-from ..core.specimen import DEFAULTS
+from ..core.errors import warn
+from ..core.specimen import DEFAULTS, range_violation
 from .contour import closed_contour
 from .distance import SurfaceDistance
 from .distance_field import distance_field
@@ -255,22 +255,25 @@ def shell_mesh(bone_v, bone_f, core_v, core_f):
     return manifold.to_mesh(manifold.difference(bone, core))
 
 
-# --- the public edge -------------------------------------------------------------------
+# --- the settings --------------------------------------------------------------------
 
 
-def _number(value, option):
-    """``value`` as a finite float, or a UserError naming ``option``."""
+def _number(value, name):
+    """``value`` as a finite float, or a ValueError naming the setting ``name``."""
     try:
         number = float(value)
     except (TypeError, ValueError):
         number = float("nan")
     if isinstance(value, bool) or not np.isfinite(number):
-        raise UserError(option, f"must be a number, got {value!r}")
+        raise ValueError(f"{name} must be a number, got {value!r}")
     return number
 
 
 def check_settings(thickness_fraction, cortical_density_mg_mm3, trabecular_density_mg_mm3, voxel_mm=None):
     """Validate the layer settings; warn when the core is denser than the shell.
+
+    The intervals are those of ``specimen.toml`` and the command line, from the
+    one table :data:`pipeline.core.specimen.RANGES` (``[layers]``).
 
     Returns
     -------
@@ -279,25 +282,25 @@ def check_settings(thickness_fraction, cortical_density_mg_mm3, trabecular_densi
 
     Raises
     ------
-    UserError
-        A thickness fraction outside (0, 0.5), a density or voxel size that
-        is not positive.
+    ValueError
+        A thickness fraction outside (0, 0.5) (seed eq. 4.2: t = f cbrt(V)), a
+        density outside (0, 30] mg/mm^3, a voxel size that is not positive.
     """
-    f = _number(thickness_fraction, "--thickness-fraction")
-    if not 0 < f < 0.5:
-        raise UserError("--thickness-fraction", f"must lie strictly between 0 and 0.5 (seed eq. 4.2: t = f cbrt(V)), got {f:g}")
-    rho_c = _number(cortical_density_mg_mm3, "--cortical-density")
-    rho_t = _number(trabecular_density_mg_mm3, "--trabecular-density")
-    for option, rho in (("--cortical-density", rho_c), ("--trabecular-density", rho_t)):
-        if not rho > 0:
-            raise UserError(option, f"density must be positive, got {rho:g} mg/mm^3")
+    given = {"thickness_fraction": thickness_fraction, "cortical_density_mg_mm3": cortical_density_mg_mm3,
+             "trabecular_density_mg_mm3": trabecular_density_mg_mm3}
+    for name, value in given.items():
+        given[name] = _number(value, name)
+        violation = range_violation(f"layers.{name}", given[name])
+        if violation is not None:
+            raise ValueError(f"{name} {violation}, got {value!r}")
+    f, rho_c, rho_t = given.values()
     if rho_t > rho_c:
         warn(f"trabecular density {rho_t:g} mg/mm^3 is above the cortical {rho_c:g} mg/mm^3 "
              "(porous bone is usually the lighter)")
     if voxel_mm is not None:
-        voxel_mm = _number(voxel_mm, "--voxel-mm")
+        voxel_mm = _number(voxel_mm, "voxel_mm")
         if not voxel_mm > 0:
-            raise UserError("--voxel-mm", f"voxel size must be positive, got {voxel_mm:g} mm")
+            raise ValueError(f"voxel size must be positive, got {voxel_mm:g} mm")
     return f, rho_c, rho_t, voxel_mm
 
 
@@ -333,7 +336,7 @@ def layer_bone(vertices_mm, faces, thickness_fraction=_LAYERS["thickness_fractio
 
     Raises
     ------
-    UserError
+    ValueError
         Bad settings, a mesh that is not closed ("run repair first"), a grid
         too large for memory.
     """
@@ -345,7 +348,7 @@ def layer_bone(vertices_mm, faces, thickness_fraction=_LAYERS["thickness_fractio
 _OVERLAP_RTOL = 1e-6
 
 
-def _require_disjoint_pieces(vertices_mm, faces, path=None):
+def _require_disjoint_pieces(vertices_mm, faces):
     """Refuse pieces that overlap, or nest wound the same way: the parity voxelizer would take the overlap for a void.
 
     Disjoint pieces and cavities (a piece inside another, wound the other way,
@@ -374,32 +377,32 @@ def _require_disjoint_pieces(vertices_mm, faces, path=None):
             if common <= _OVERLAP_RTOL * smaller:
                 continue
             if common < (1 - _OVERLAP_RTOL) * smaller:
-                raise UserError(path, f"pieces {k} and {j} of the mesh overlap ({common:.4g} mm^3 in common): "
-                                      "run repair first, which merges them into one solid")
+                raise ValueError(f"pieces {k} and {j} of the mesh overlap ({common:.4g} mm^3 in common): "
+                                 "run repair first, which merges them into one solid")
             depth[k if pieces[k][1] < pieces[j][1] else j] += 1
     whole = np.sign(sum(sign * volume for sign, volume, _ in pieces))
     for k in range(n_components):
         if pieces[k][0] * whole != (1 if depth[k] % 2 == 0 else -1):
-            raise UserError(path, f"piece {k} lies inside {depth[k]} other(s) and is wound "
-                                  f"{'outward' if pieces[k][0] * whole > 0 else 'inward'}, which makes it "
-                                  f"{'bone inside bone' if depth[k] % 2 else 'a void outside the bone'}: "
-                                  "run repair first")
+            raise ValueError(f"piece {k} lies inside {depth[k]} other(s) and is wound "
+                             f"{'outward' if pieces[k][0] * whole > 0 else 'inward'}, which makes it "
+                             f"{'bone inside bone' if depth[k] % 2 else 'a void outside the bone'}: "
+                             "run repair first")
 
 
 def layer_bone_checked(vertices_mm, faces, f, rho_c, rho_t, voxel_mm, path=None):
     """:func:`layer_bone` with settings already checked (:func:`check_settings`)."""
     vertices_mm = np.asarray(vertices_mm, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    topology.require_faces_within(faces, path)
-    massprops.require_closed(vertices_mm, faces, path)
-    _require_disjoint_pieces(vertices_mm, faces, path)
+    topology.require_faces_within(faces)
+    massprops.require_closed(vertices_mm, faces)
+    _require_disjoint_pieces(vertices_mm, faces)
     volume, _, _ = massprops.volume_integrals(vertices_mm, faces, vertices_mm[faces[0, 0]])
     if volume < 0:
         warn("mesh is wound inside-out (negative signed volume); its mirror winding is used", path)
         faces = faces[:, ::-1].copy()
         volume = -volume
     if not volume > 0:
-        raise UserError(path, "mesh encloses no volume")
+        raise ValueError("mesh encloses no volume")
     t = cortical_thickness_mm(volume, f)
     h = t / VOXELS_PER_THICKNESS if voxel_mm is None else voxel_mm
     if h > t / VOXELS_PER_THICKNESS * (1 + 1e-9):
@@ -407,13 +410,13 @@ def layer_bone_checked(vertices_mm, faces, f, rho_c, rho_t, voxel_mm, path=None)
              "the core's errors grow like h^2", path)
     count = voxels.grid_voxel_count(vertices_mm, h)
     if count > MAX_VOXELS:
-        raise UserError(path, f"voxel {h:.3g} mm gives a grid of about {count:.3g} voxels "
-                              f"(more than {MAX_VOXELS:.0e}): choose a larger --voxel-mm or --thickness-fraction")
+        raise ValueError(f"voxel {h:.3g} mm gives a grid of about {count:.3g} voxels "
+                         f"(more than {MAX_VOXELS:.0e}): choose a larger voxel size or thickness fraction")
     core_v, core_f, info = core_mesh(vertices_mm, faces, t, h)
     try:
         shell_v, shell_f = shell_mesh(vertices_mm, faces, core_v, core_f)
     except manifold.ManifoldRefused as refusal:
-        raise UserError(path, f"{refusal}: the cortical shell cannot be cut") from None
+        raise ValueError(f"{refusal}: the cortical shell cannot be cut") from None
     record = massprops.two_density_record(vertices_mm, faces, core_v, core_f, t, rho_c, rho_t, path=path)
     report = {
         "thickness_fraction": f,

@@ -18,7 +18,7 @@ origin of the file's coordinates.
 
 import numpy as np
 
-from ..core.errors import UserError, warn
+from ..core.errors import warn
 from ..core import rigidbody
 from ..core.rigidbody import inertia_from_second_moment
 from . import topology, triangles, winding
@@ -101,22 +101,20 @@ def principal_axes(inertia):
     return moments, axes
 
 
-def require_closed(vertices, faces, path=None):
-    """Raise a :class:`UserError` unless the mesh bounds a solid (no holes, 2-manifold)."""
+def require_closed(vertices, faces):
+    """Raise a ``ValueError`` unless the mesh bounds a solid (no holes, 2-manifold)."""
     n = len(vertices)
     table = topology.EdgeTable(faces, n)
     open_edges = int((table.uses == 1).sum())
     if open_edges:
         loops = len(topology.boundary_loops(faces, n, table))
-        raise UserError(
-            path, f"mesh is not closed ({open_edges} boundary edges in {loops} holes): run repair first"
-        )
+        raise ValueError(f"mesh is not closed ({open_edges} boundary edges in {loops} holes): run repair first")
     bad = len(topology.nonmanifold_edges(faces, n, table))
     if bad:
-        raise UserError(path, f"mesh is not a 2-manifold ({bad} edges shared by more than two faces): run repair first")
+        raise ValueError(f"mesh is not a 2-manifold ({bad} edges shared by more than two faces): run repair first")
     flipped = topology.misoriented_edges(faces, n, table)
     if flipped:
-        raise UserError(path, f"mesh winding is inconsistent ({flipped} edges): run repair first")
+        raise ValueError(f"mesh winding is inconsistent ({flipped} edges): run repair first")
 
 
 def mass_properties(vertices_mm, faces, density_mg_mm3=1.0, path=None, check_closed=True):
@@ -130,7 +128,7 @@ def mass_properties(vertices_mm, faces, density_mg_mm3=1.0, path=None, check_clo
     density_mg_mm3 : float
         Density in mg/mm^3 (= g/cm^3).
     path : str, optional
-        Named in warnings and errors.
+        Named in warnings.
     check_closed : bool
         Verify first that the mesh is closed, 2-manifold and consistently wound.
 
@@ -144,10 +142,10 @@ def mass_properties(vertices_mm, faces, density_mg_mm3=1.0, path=None, check_clo
         An inside-out mesh gives the same positive record and a warning.
     """
     if not density_mg_mm3 > 0:
-        raise UserError(path, f"density must be positive, got {density_mg_mm3} mg/mm^3")
+        raise ValueError(f"density must be positive, got {density_mg_mm3} mg/mm^3")
     vertices_mm = np.asarray(vertices_mm, dtype=np.float64)
     if check_closed:
-        require_closed(vertices_mm, faces, path)
+        require_closed(vertices_mm, faces)
     origin = vertices_mm[topology.used_vertices(faces, len(vertices_mm))].mean(axis=0)
     volume, first, second = volume_integrals(vertices_mm, faces, origin)
     sign = 1.0
@@ -156,8 +154,8 @@ def mass_properties(vertices_mm, faces, density_mg_mm3=1.0, path=None, check_clo
         volume, first, second, sign = -volume, -first, -second, -1.0
     _warn_opposite_components(vertices_mm, faces, origin, sign, path, refuse=check_closed)
     if not volume > 0:
-        raise UserError(path, "mesh encloses no volume")
-    return record_from_integrals((volume, first, second), origin, density_mg_mm3, vertices_mm, path=path)
+        raise ValueError("mesh encloses no volume")
+    return record_from_integrals((volume, first, second), origin, density_mg_mm3, vertices_mm)
 
 
 def _warn_opposite_components(vertices_mm, faces, origin, sign, path, refuse=False):
@@ -184,7 +182,7 @@ def _warn_opposite_components(vertices_mm, faces, origin, sign, path, refuse=Fal
                 f"lies inside another piece and is wound the same way: its {volume:.4g} mm^3 would be counted twice")
         message = f"component {k} ({len(part)} faces, near {point} mm) {what}; run repair, which makes one solid"
         if refuse:
-            raise UserError(path, message)
+            raise ValueError(message)
         warn(message, path)
 
 
@@ -193,8 +191,7 @@ def extent_from(vertices_mm, center_mm):
     return float(np.linalg.norm(np.asarray(vertices_mm) - center_mm, axis=1).max())
 
 
-def record_from_moments(volume_mm3, mass_mg, center_of_mass_mm, second_moment_mg_mm2, density_mg_mm3, extent_mm=None,
-                        path=None):
+def record_from_moments(volume_mm3, mass_mg, center_of_mass_mm, second_moment_mg_mm2, density_mg_mm3, extent_mm=None):
     """Build the mass-properties record from the central second-moment tensor of the mass.
 
     Parameters
@@ -212,7 +209,7 @@ def record_from_moments(volume_mm3, mass_mg, center_of_mass_mm, second_moment_mg
     mass_mg = float(mass_mg)
     inertia = inertia_from_second_moment(second_moment_mg_mm2)
     inertia = 0.5 * (inertia + inertia.T)
-    rigidbody.require_valid(inertia, mass=mass_mg, extent=extent_mm, what="computed inertia tensor", path=path)
+    rigidbody.require_valid(inertia, mass=mass_mg, extent=extent_mm, what="computed inertia tensor")
     moments, axes = principal_axes(inertia)
     return {
         "volume_mm3": float(volume_mm3),
@@ -225,7 +222,7 @@ def record_from_moments(volume_mm3, mass_mg, center_of_mass_mm, second_moment_mg
     }
 
 
-def record_from_integrals(integrals, origin_mm, density_mg_mm3, vertices_mm, volume_mm3=None, path=None):
+def record_from_integrals(integrals, origin_mm, density_mg_mm3, vertices_mm, volume_mm3=None):
     """Mass-properties record of a solid from its integrals about a reference point.
 
     The one path from integrals to a record: the centre of mass, the shift of
@@ -249,8 +246,6 @@ def record_from_integrals(integrals, origin_mm, density_mg_mm3, vertices_mm, vol
         the radius-of-gyration test (:func:`extent_from`).
     volume_mm3 : float, optional
         The solid's volume, needed with named densities.
-    path : str, optional
-        Named in errors.
 
     Returns
     -------
@@ -266,7 +261,7 @@ def record_from_integrals(integrals, origin_mm, density_mg_mm3, vertices_mm, vol
     else:
         volume, mass, central = zeroth, density_mg_mm3 * zeroth, density_mg_mm3 * central
     return record_from_moments(volume, mass, center, central, density_mg_mm3,
-                               extent_mm=extent_from(vertices_mm, center), path=path)
+                               extent_mm=extent_from(vertices_mm, center))
 
 
 def two_density_integrals(bone, core, cortical_density, trabecular_density):
@@ -316,7 +311,7 @@ def two_density_record(bone_v, bone_f, core_v, core_f, thickness_mm, cortical_de
     cortical_density_mg_mm3, trabecular_density_mg_mm3 : float
         rho_c, rho_t, mg/mm^3.
     path : str, optional
-        Named in warnings and errors.
+        Named in warnings.
 
     Returns
     -------
@@ -337,7 +332,7 @@ def two_density_record(bone_v, bone_f, core_v, core_f, thickness_mm, cortical_de
         warn("mesh is wound inside-out (negative signed volume); its mirror winding is used", path)
         bone = tuple(-x for x in bone)
     if not bone[0] > 0:
-        raise UserError(path, "mesh encloses no volume")
+        raise ValueError("mesh encloses no volume")
     density = {"cortical": rho_c, "trabecular": rho_t}
     if len(core_f) == 0:
         cortical = record_from_integrals(bone, origin, rho_c, bone_v)

@@ -39,8 +39,8 @@ Kernel: :func:`repair`. Its file wrapper is stage 03,
 import numpy as np
 import pandas as pd
 
-from ..core.errors import UserError, warn
-from ..core.specimen import DEFAULTS
+from ..core.errors import warn
+from ..core.specimen import DEFAULTS, range_violation
 from . import holefill, manifold, massprops, topology, triangles, winding
 from .stl import merge_vertices
 
@@ -165,13 +165,13 @@ def find_fragments(vertices_mm, faces, min_fragment_fraction=MIN_FRAGMENT_FRACTI
     return ~fragment[labels], records
 
 
-def _remove_fragments(vertices, faces, min_fragment_fraction, path):
+def _remove_fragments(vertices, faces, min_fragment_fraction):
     if not len(faces):
-        raise UserError(path, "no faces left once the degenerate and duplicate ones are dropped: not a surface")
+        raise ValueError("no faces left once the degenerate and duplicate ones are dropped: not a surface")
     keep, fragments = find_fragments(vertices, faces, min_fragment_fraction)
     if not keep.any():
-        raise UserError(path, f"only fragments: {len(fragments)} components, none at least "
-                              f"{MIN_BONE_EXTENT_MM} mm across; no bone to repair")
+        raise ValueError(f"only fragments: {len(fragments)} components, none at least "
+                         f"{MIN_BONE_EXTENT_MM} mm across; no bone to repair")
     vertices, faces = topology.remove_unused_vertices(vertices, faces[keep])
     return vertices, faces, fragments
 
@@ -301,15 +301,15 @@ def orient_by_nesting(vertices, faces, path=None):
 # --- 7. manifold3d -------------------------------------------------------------
 
 
-def to_manifold(vertices, faces, path=None):
+def to_manifold(vertices, faces):
     """A manifold3d ``Manifold`` of the mesh; an error names its status unless ``NoError``."""
     try:
         return manifold.from_mesh(vertices, faces, "repaired mesh")
     except manifold.ManifoldRefused as refusal:
-        raise UserError(path, str(refusal)) from None
+        raise ValueError(str(refusal)) from None
 
 
-def union_components(vertices, faces, container=None, path=None):
+def union_components(vertices, faces, container=None):
     """Merge overlapping or touching components into one solid with manifold3d.
 
     Parameters
@@ -331,7 +331,7 @@ def union_components(vertices, faces, container=None, path=None):
     container = container or {}
     n_components, labels = topology.face_components(faces, len(vertices))
     if n_components == 1 or len(container) == n_components - 1:
-        solid = to_manifold(vertices, faces, path)
+        solid = to_manifold(vertices, faces)
     else:
         parts = []
         for k in range(n_components):
@@ -339,11 +339,11 @@ def union_components(vertices, faces, container=None, path=None):
                 continue
             members = np.isin(labels, [k, *[c for c, j in container.items() if j == k]])
             part_vertices, part_faces = topology.remove_unused_vertices(vertices, faces[members])
-            parts.append(to_manifold(part_vertices, part_faces, path))
+            parts.append(to_manifold(part_vertices, part_faces))
         try:
             solid = manifold.union(parts)
         except manifold.ManifoldRefused as refusal:
-            raise UserError(path, str(refusal)) from None
+            raise ValueError(str(refusal)) from None
         vertices, faces = manifold.to_mesh(solid)
     return vertices, faces, int(solid.genus()), len(solid.decompose())
 
@@ -367,7 +367,7 @@ def repair(vertices_mm, faces, min_fragment_fraction=MIN_FRAGMENT_FRACTION, path
     min_fragment_fraction : float
         Components below this fraction of the largest one's area are removed.
     path : str, optional
-        Named in errors.
+        Named in warnings.
 
     Returns
     -------
@@ -376,9 +376,10 @@ def repair(vertices_mm, faces, min_fragment_fraction=MIN_FRAGMENT_FRACTION, path
     report : dict
         What each step changed, and the result's genus and shape measures.
     """
-    if not 0 <= min_fragment_fraction < 1:
-        raise UserError("--min-fragment-fraction", f"must lie in [0, 1), got {min_fragment_fraction}")
-    topology.require_faces_within(faces, path)
+    violation = range_violation("repair.min_fragment_fraction", min_fragment_fraction)
+    if violation is not None:
+        raise ValueError(f"min_fragment_fraction {violation}, got {min_fragment_fraction}")
+    topology.require_faces_within(faces)
     # Work on what the STL files hold: float32 corners, merged where equal.
     # Vertices distinct in float64 but equal in float32 (decimation makes
     # such pairs) would otherwise merge on the next read and open the mesh.
@@ -392,35 +393,35 @@ def repair(vertices_mm, faces, min_fragment_fraction=MIN_FRAGMENT_FRACTION, path
     faces, report["slivers_flipped"] = flip_slivers(vertices, faces)
     faces, report["repeated_vertex_faces_removed_after_flips"] = drop_repeated_vertex_faces(faces)
 
-    vertices, faces, fragments = _remove_fragments(vertices, faces, min_fragment_fraction, path)
+    vertices, faces, fragments = _remove_fragments(vertices, faces, min_fragment_fraction)
     vertices, faces, report["nonmanifold_vertices_split"] = split_nonmanifold_vertices(vertices, faces)
-    _require_manifold_edges(vertices, faces, path)
+    _require_manifold_edges(vertices, faces)
     # Unzipping can set loose what hung on a non-manifold edge (a fin, a stray face).
-    vertices, faces, loose = _remove_fragments(vertices, faces, min_fragment_fraction, path)
+    vertices, faces, loose = _remove_fragments(vertices, faces, min_fragment_fraction)
     report["fragments_removed"] = fragments + loose
     faces, report["faces_flipped_for_winding"] = fix_winding(vertices, faces)
 
     bone_area = massprops.surface_area(vertices, faces)
     loops = topology.boundary_loops(faces, len(vertices))
-    _require_sheet_free(vertices, loops, bone_area, path)
-    vertices, faces, fill = holefill.fill_holes(vertices, faces, loops, path=path)
+    _require_sheet_free(vertices, loops, bone_area)
+    vertices, faces, fill = holefill.fill_holes(vertices, faces, loops)
     holes = [{**{k: v for k, v in loop.items() if k != "patch_area"}, "patch_area_mm2": loop["patch_area"]}
              for loop in fill["loops"]]
     for index, hole in enumerate(holes):
         if hole["patch_area_mm2"] > MAX_PATCH_FRACTION * bone_area:
-            raise UserError(path, f"boundary loop {index} ({hole['loop_vertices']} vertices) would need a patch of "
-                                  f"{hole['patch_area_mm2']:.3g} mm^2, {hole['patch_area_mm2'] / bone_area:.0%} of "
-                                  "the surface: an open sheet with no interior, not a bone with holes")
+            raise ValueError(f"boundary loop {index} ({hole['loop_vertices']} vertices) would need a patch of "
+                             f"{hole['patch_area_mm2']:.3g} mm^2, {hole['patch_area_mm2'] / bone_area:.0%} of "
+                             "the surface: an open sheet with no interior, not a bone with holes")
     report["holes_filled"] = holes
     faces, orientation, container = orient_by_nesting(vertices, faces, path)
     report.update(orientation)
-    _require_interior(vertices, faces, path)
+    _require_interior(vertices, faces)
 
-    vertices, faces, genus, n_components = union_components(vertices, faces, container, path)
+    vertices, faces, genus, n_components = union_components(vertices, faces, container)
     written_vertices, written_faces = as_written(vertices, faces)
     if len(written_vertices) != len(vertices):
-        raise UserError(path, f"{len(vertices) - len(written_vertices)} repaired vertices coincide in float32 "
-                              "(the precision of STL): the mesh would not stay closed when written")
+        raise ValueError(f"{len(vertices) - len(written_vertices)} repaired vertices coincide in float32 "
+                         "(the precision of STL): the mesh would not stay closed when written")
     after = massprops.shape_measures(vertices, faces, origin)
     report.update({
         "faces_out": int(len(faces)),
@@ -435,7 +436,7 @@ def repair(vertices_mm, faces, min_fragment_fraction=MIN_FRAGMENT_FRACTION, path
     return vertices, faces, report
 
 
-def _require_sheet_free(vertices, loops, bone_area, path):
+def _require_sheet_free(vertices, loops, bone_area):
     """Refuse a loop whose vector area alone exceeds :data:`MAX_PATCH_FRACTION` of the surface, before filling it.
 
     Any patch spanning a loop is at least as large as the loop's vector area
@@ -447,12 +448,12 @@ def _require_sheet_free(vertices, loops, bone_area, path):
         ring = np.asarray(vertices, dtype=np.float64)[loop]
         lower = 0.5 * np.linalg.norm(np.cross(ring, np.roll(ring, -1, axis=0)).sum(axis=0))
         if lower > MAX_PATCH_FRACTION * bone_area:
-            raise UserError(path, f"boundary loop {index} ({len(loop)} vertices) spans at least {lower:.3g} mm^2, "
-                                  f"{lower / bone_area:.0%} of the surface: an open sheet with no interior, "
-                                  "not a bone with holes")
+            raise ValueError(f"boundary loop {index} ({len(loop)} vertices) spans at least {lower:.3g} mm^2, "
+                             f"{lower / bone_area:.0%} of the surface: an open sheet with no interior, "
+                             "not a bone with holes")
 
 
-def _require_interior(vertices, faces, path):
+def _require_interior(vertices, faces):
     """Every component must enclose a volume; a filled open sheet does not."""
     n_components, labels = topology.face_components(faces, len(vertices))
     for k in range(n_components):
@@ -461,15 +462,15 @@ def _require_interior(vertices, faces, path):
         area = massprops.surface_area(vertices, part)
         if volume < MIN_VOLUME_TO_AREA15 * area**1.5:
             point = vertices[part[0, 0]].round(4).tolist()
-            raise UserError(path, f"a surface of {len(part)} faces near {point} mm encloses no volume "
-                                  f"({volume:.3g} mm^3 for {area:.3g} mm^2): an open sheet, not a bone; "
-                                  "non-manifold or open input that repair cannot resolve")
+            raise ValueError(f"a surface of {len(part)} faces near {point} mm encloses no volume "
+                             f"({volume:.3g} mm^3 for {area:.3g} mm^2): an open sheet, not a bone; "
+                             "non-manifold or open input that repair cannot resolve")
 
 
-def _require_manifold_edges(vertices, faces, path):
+def _require_manifold_edges(vertices, faces):
     table = topology.EdgeTable(faces, len(vertices))
     bad = topology.nonmanifold_edges(faces, len(vertices), table)
     if len(bad):
         point = np.asarray(vertices)[bad[0][0]].round(4).tolist()
-        raise UserError(path, f"{len(bad)} non-manifold edges cannot be resolved by splitting vertices "
-                              f"(an edge shared by an odd number of faces, first near {point} mm)")
+        raise ValueError(f"{len(bad)} non-manifold edges cannot be resolved by splitting vertices "
+                         f"(an edge shared by an odd number of faces, first near {point} mm)")

@@ -59,7 +59,7 @@ import numpy as np
 
 from ..core import files
 from . import voxels
-from ..core.errors import UserError, warn
+from ..core.errors import UserError, blame, warn
 from ..core.specimen_files import BONE_NAMES
 from ..core.units import mm_per_unit, normalize_units
 
@@ -266,8 +266,10 @@ def _canonical_space(space, path):
 def _nrrd_units(header, default_units, path):
     stated = header.get("space units")
     if stated is None:
-        return normalize_units(default_units, path)
-    units = {normalize_units(unit, f"{path}: space units") for unit in stated}
+        with blame(path):
+            return normalize_units(default_units)
+    with blame(f"{path}: space units"):
+        units = {normalize_units(unit) for unit in stated}
     if len(units) != 1:
         raise UserError(path, f"NRRD 'space units' differ between axes: {list(stated)}")
     return units.pop()
@@ -342,8 +344,8 @@ def read_nifti(path, default_units="mm"):
     if data.ndim != 3:
         raise UserError(path, f"a label map must be a 3-D array, got shape {data.shape}")
     unit_name = header.get_xyzt_units()[0]
-    units = normalize_units(_NIFTI_UNITS[unit_name], path) if unit_name in _NIFTI_UNITS else \
-        normalize_units(default_units, path)
+    with blame(path):
+        units = normalize_units(_NIFTI_UNITS[unit_name] if unit_name in _NIFTI_UNITS else default_units)
     affine = nifti_index_to_lps(affine_ras, path)
     affine[:3] *= mm_per_unit(units)
     layers = _require_labels(data[None], path)

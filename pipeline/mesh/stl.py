@@ -36,7 +36,7 @@ import re
 
 import numpy as np
 
-from ..core.errors import UserError, warn
+from ..core.errors import UserError, blame, warn
 from . import triangles
 
 #: One record of a binary STL file after the 84-byte header.
@@ -613,7 +613,8 @@ def load_mesh(path, units="mm"):
     """
     from ..core.units import mm_per_unit
 
-    factor = mm_per_unit(units, path)
+    with blame(path):
+        factor = mm_per_unit(units)
     triangles, fmt = read_stl(path)
     vertices, faces = merge_vertices(triangles)
     return vertices * factor, faces, fmt

@@ -8,7 +8,6 @@ over boundary edges, which CT meshes have few of.
 import numpy as np
 
 from . import triangles
-from ..core.errors import UserError
 from ..core.specimen import FACES_MAX
 
 # pandas and scipy.sparse are imported where they are used: together they are
@@ -317,10 +316,10 @@ def vertex_fans(faces, n_vertices):
     return np.bincount(pairs // n, minlength=n_vertices).astype(np.int64)
 
 
-def require_faces_within(faces, path=None, limit=None):
+def require_faces_within(faces, limit=None):
     """Refuse a mesh of more than ``limit`` faces (default :data:`FACES_MAX`: the time and memory budget of
     repair and layers)."""
     limit = FACES_MAX if limit is None else limit
     if len(faces) > limit:
-        raise UserError(path, f"{len(faces):,} faces, more than the {limit:,} that repair and layers take "
-                              "(docs/errors.md, Limits): decimate first (stage 02, [decimate] target_faces)")
+        raise ValueError(f"{len(faces):,} faces, more than the {limit:,} that repair and layers take "
+                         "(docs/errors.md, Limits): decimate first (stage 02, [decimate] target_faces)")

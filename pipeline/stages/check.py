@@ -60,7 +60,7 @@ from ..report.headline import headline
 from ..report.consistency import numerical_rows
 from ..report.mode_1 import mode_1_explanation
 from ..report.seed_integrity import seed_rows
-from ..core.errors import UserError
+from ..core.errors import UserError, blame
 
 STAGE = "07_check"
 
@@ -172,7 +172,8 @@ def run_specimen(specimen, out_root="outputs"):
     identified_model = None  # (model input, assembled) of stage 06's identified model
     if identification is not None:
         identified_input = files.read_json(model_dir / "fit" / "model_input.json")
-        identified = assembly.assemble(identified_input, source=model_dir / "fit")
+        with blame(model_dir / "fit"):
+            identified = assembly.assemble(identified_input)
         identified_model = (identified_input, identified)
         identification["first_three_frequencies_hz"] = [float(f) for f in undamped_modes(
             identified["M"], identified["K"])["frequencies_hz"][:3]]

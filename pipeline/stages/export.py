@@ -33,7 +33,7 @@ from ..dynamics.statespace import statespace_arrays, mat_bytes, npz_bytes
 from ..report.tables import (bodies_columns, bodies_markdown, bodies_table, csv_metadata, elements_columns,
                              elements_table)
 from ..core import files
-from ..core.errors import UserError
+from ..core.errors import UserError, blame
 
 STAGE = "08_export"
 
@@ -51,7 +51,8 @@ def read_model(model_input_path, model_path=None):
         are not the assembly of the model input beside it.
     """
     model_input = files.read_json_input(model_input_path)
-    assembled = assembly.assemble(model_input, source=model_input_path)
+    with blame(model_input_path):
+        assembled = assembly.assemble(model_input)
     if model_path is not None:
         document = files.read_json_input(model_path)
         for key in ("M", "D", "K", "h"):

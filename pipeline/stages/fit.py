@@ -7,6 +7,7 @@ fit and writes it as a folder of its own, with a manifest.
 from pathlib import Path
 
 from ..core import files
+from ..core.errors import UserError, blame
 
 
 def write_fit_files(directory, model_input, result, identified, title):
@@ -34,9 +35,49 @@ def write_fit(out_dir, model_input, target_list, free_names, hold_out=(), n_star
     from ..inference import fit
 
     n_starts = fit.N_STARTS if n_starts is None else n_starts
-    result, identified = fit.run(model_input, target_list, free_names, hold_out, n_starts, source)
+    with blame(source):
+        result, identified = fit.run(model_input, target_list, free_names, hold_out, n_starts)
     files.write_stage(out_dir, "fit", list(inputs),
                       {"free": list(free_names), "hold_out": list(hold_out), "n_starts": int(n_starts),
                        **(parameters or {})},
                       lambda tmp: write_fit_files(tmp, model_input, result, identified, title))
     return result
+
+
+def specimen_fit(specimen):
+    """The ``[fit]`` of a specimen, checked: None without targets, else a dict.
+
+    ``free``, ``hold_out`` and ``n_starts`` are checked by
+    :func:`pipeline.core.specimen.load_specimen`; here what needs the targets.
+
+    Returns
+    -------
+    dict or None
+        ``targets_path``, ``targets`` (parsed), ``free``, ``hold_out``, ``n_starts``.
+    """
+    from ..core.specimen_files import not_a_file_phrase
+    from ..inference import fit, targets
+
+    settings = specimen.section("fit")
+    source = specimen.toml_path
+    if not settings["targets"]:
+        for key in ("free", "hold_out"):
+            if settings[key]:
+                raise UserError(source, f"[fit] {key} without targets: set [fit] targets = \"species\" or a CSV file")
+        return None
+    if not settings["free"]:
+        raise UserError(source, "[fit] free is empty: name the parameters to identify (ELEMENT, ELEMENT.stiffness, "
+                                "ELEMENT.damping)")
+    n_starts = settings["n_starts"]  # its type and range checked where specimen.toml is read
+    if settings["targets"] == "species":
+        path = fit.shipped_targets(specimen.settings["species"])
+        if path is None:
+            raise UserError(source, f"[fit] targets = \"species\": no shipped targets for species "
+                                    f"{specimen.settings['species']!r} (give a CSV file)")
+    else:
+        path = specimen.root / settings["targets"]
+        if not path.is_file():
+            raise UserError(source, f"[fit] targets: file {settings['targets']} {not_a_file_phrase(path)} "
+                                    f"in {specimen.root}")
+    return {"targets_path": path, "targets": targets.read_targets(path), "free": list(settings["free"]),
+            "hold_out": list(settings["hold_out"]), "n_starts": n_starts}

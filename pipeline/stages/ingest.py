@@ -25,8 +25,8 @@ from pathlib import Path
 
 from ..core import files
 from ..mesh import massprops
-from ..core.errors import UserError
-from ..core.specimen import DEFAULTS
+from ..core.errors import UserError, blame
+from ..core.specimen import DEFAULTS, range_violation
 from ..anatomy.fused import check_chain, check_sizes
 from ..mesh.description import mesh_report
 from ..mesh.formats import MERGE_TOLERANCE, check_merge_tolerance, read_mesh_file
@@ -91,7 +91,8 @@ def run(bone_paths, out_dir, units="mm", density_mg_mm3=DEFAULTS["massprops"]["d
     dict
         The report.
     """
-    units = normalize_units(units, "--units")
+    with blame("--units"):
+        units = normalize_units(units)
     merge_tolerance = check_merge_tolerance(MERGE_TOLERANCE if merge_tolerance is None else merge_tolerance)
     bones, reports = {}, {}
     for bone, path in bone_paths.items():
@@ -131,15 +132,18 @@ def write_bones(bones, reports, out_dir, units, density_mg_mm3, check_size, spec
         Bone -> how a message names its source (``"segment 'Bones' of
         x.seg.nrrd"``); default the file in ``paths``.
     """
-    if not density_mg_mm3 > 0:
-        raise UserError("--density", f"density must be positive, got {density_mg_mm3} mg/mm^3")
-    check_chain(bones, reports, species, paths, names, chain_of, check_size)
-    if check_size:
-        for bone, length in check_sizes(bones, units, species, paths).items():
+    violation = range_violation("massprops.density_mg_mm3", density_mg_mm3)
+    if violation is not None:
+        raise UserError("--density", f"{violation}, got {density_mg_mm3}")
+    with blame(None):  # the kernels name the bone's file (InputError)
+        check_chain(bones, reports, species, paths, names, chain_of, check_size)
+        for bone, length in (check_sizes(bones, units, species, paths) if check_size else {}).items():
             reports[bone]["length_mm"] = length
-    props = {bone: (massprops.mass_properties(vertices_mm, faces, density_mg_mm3, path=paths.get(bone),
-                                              check_closed=False) if reports[bone]["closed"] else None)
-             for bone, (vertices_mm, faces) in bones.items()}
+    props = {}
+    for bone, (vertices_mm, faces) in bones.items():
+        with blame(paths.get(bone)):
+            props[bone] = (massprops.mass_properties(vertices_mm, faces, density_mg_mm3, path=paths.get(bone),
+                                                     check_closed=False) if reports[bone]["closed"] else None)
     document = {"units": {"input": units_in_file or units, "output": "mm"}, **(extra_document or {}),
                 "bones": reports}
     mass_document = {
@@ -218,7 +222,8 @@ def ingest_segmentation(specimen, out_dir, units=None, density_mg_mm3=DEFAULTS["
     from ..mesh.segmentation import read_segmentation
 
     path = specimen.segmentation_path
-    default_units = normalize_units(units or specimen.mesh_units, "--units")
+    with blame("--units"):
+        default_units = normalize_units(units or specimen.mesh_units)
     surfaces, record = read_segmentation(path, specimen.section("labels"), specimen.toml_path, default_units)
     reports = {}
     for bone, (vertices_mm, faces) in surfaces.items():

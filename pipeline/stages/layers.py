@@ -9,6 +9,7 @@ shell, the two-density mass properties): :func:`run` writes
 from pathlib import Path
 
 from ..core import files, progress
+from ..core.errors import blame
 from ..core.specimen import DEFAULTS as SPECIMEN_DEFAULTS
 from ..mesh import layers
 from ..mesh.stl import load_mesh, write_stl
@@ -47,14 +48,16 @@ def run(bone_paths, out_dir, thickness_fraction=DEFAULTS["thickness_fraction"],
         (bone -> ``source``, ``core_stl`` (file name or None), ``shell_stl``
         and the report of :func:`pipeline.mesh.layers.layer_bone`).
     """
-    f, rho_c, rho_t, voxel_mm = layers.check_settings(thickness_fraction, cortical_density_mg_mm3,
-                                               trabecular_density_mg_mm3, voxel_mm)
+    with blame(None):  # the settings' names are specimen.toml's; the command line checked its own already
+        f, rho_c, rho_t, voxel_mm = layers.check_settings(thickness_fraction, cortical_density_mg_mm3,
+                                                          trabecular_density_mg_mm3, voxel_mm)
     meshes, reports = {}, {}
     for bone, path in progress.steps(bone_paths.items(), "layers", total=len(bone_paths)):
         vertices_mm, faces, _ = load_mesh(path, "mm")
         shown = files.display_path(path)
-        core_v, core_f, shell_v, shell_f, report = layers.layer_bone_checked(
-            vertices_mm, faces, f, rho_c, rho_t, voxel_mm, path=shown)
+        with blame(shown):
+            core_v, core_f, shell_v, shell_f, report = layers.layer_bone_checked(
+                vertices_mm, faces, f, rho_c, rho_t, voxel_mm, path=shown)
         meshes[bone] = (core_v, core_f, shell_v, shell_f)
         # An STL without triangles is no valid mesh file (pipeline.mesh.stl refuses
         # one): an empty core gets no file and ``core_stl`` null.

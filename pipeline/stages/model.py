@@ -25,11 +25,9 @@ The model input of docs/design.md (SI, model frame) is put together from
 Species constants come from :mod:`pipeline.core.species` unless ``[model]`` sets
 them; a human specimen never gets a guinea-pig constant, nor the reverse.
 
-:func:`run_specimen` writes ``model_input.json``, ``model.json`` (from
-:func:`pipeline.dynamics.assembly.assemble`) and ``lever_ratio.json`` into
-``outputs/<name>/06_model/``; a model that is not passive is said so in one
-line on stderr. :func:`run` is the file mode: the ``model.json`` of a given
-model input file.
+:func:`run_specimen` writes ``model_input.json``, ``model.json`` (from :func:`pipeline.dynamics.assembly.assemble`)
+and ``lever_ratio.json`` into ``outputs/<name>/06_model/``; a model that is not passive is said so in one line on
+stderr. :func:`run` is the file mode: the ``model.json`` of a given model input file.
 """
 
 from pathlib import Path
@@ -40,7 +38,7 @@ from . import fit as fit_stage
 from ..dynamics import parameters, stability
 from ..dynamics.bodies import model_input_body
 from ..dynamics.model_input import LABELS, build_model_input, markers_in_model_m, parameter_set_for, table_4_3_bodies
-from ..core.errors import UserError, warn
+from ..core.errors import UserError, blame, warn
 
 STAGE = "06_model"
 
@@ -62,11 +60,12 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
     as-printed and other-ear variants this way, without warnings).
     """
     from ..anatomy import markups
+    from ..dynamics.model_input import check_x_anterior
 
     settings = specimen.section("model")
     source = specimen.toml_path
     specimen_species = specimen.settings["species"]
-    chosen = seed.validated_readings({**specimen.section("readings"), **(readings or {})}, source)
+    chosen = seed.validated_readings({**specimen.section("readings"), **(readings or {})})  # checked in load_specimen
     stage_root = Path(out_root) / specimen.name
     inputs = [specimen.toml_path]
     if settings["bodies"] == "stage-05":
@@ -85,13 +84,14 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
     markups.require_labels(points, LABELS, landmark_path)
     inputs.append(landmark_path)
     if settings["bodies"] == "table-4.3":
-        bodies = table_4_3_bodies(chosen, settings["centers_of_mass_mm"], source)
+        with blame(source):
+            bodies = table_4_3_bodies(chosen, settings["centers_of_mass_mm"])
         body_source = ("seed Table 4.3 (readings: MIC tensor " + chosen["mic_tensor"] + ", stapes tensor "
                        + chosen["stapes_tensor"] + ", stapes mass " + chosen["stapes_mass"]
                        + "); centres of gravity from specimen.toml (estimates)")
         frame_document = None
         measured_plate = None
-    elif settings["bodies"] == "stage-05":
+    else:  # "stage-05" ([model] bodies is one of the two, checked where specimen.toml is read)
         bodies_path = stage_root / "05_inertia" / "bodies.json"
         document = files.read_json(bodies_path)
         bodies = {name: model_input_body(b) for name, b in document["bodies_si"].items()}
@@ -99,22 +99,19 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
         frame_document = document["frame"]
         measured_plate = frame_document.get("footplate_area_mm2")
         inputs.append(bodies_path)
-    else:
-        raise UserError(source, "[model] bodies must be 'stage-05' or 'table-4.3'")
-    if settings["landmarks_frame"] == "model":
-        frame_document = None
-    elif settings["landmarks_frame"] != "mesh":
-        raise UserError(source, "[model] landmarks_frame must be 'mesh' or 'model'")
-    markers = markers_in_model_m(points, frame_document)
+    markers = markers_in_model_m(points, None if settings["landmarks_frame"] == "model" else frame_document)
+    with blame(landmark_path):
+        check_x_anterior(markers)
     provenance = {"specimen": specimen.name, "species": specimen_species, "bodies": body_source,
                   "bodies_from_seed": settings["bodies"] == "table-4.3",
                   "parameters": parameter_set_for(specimen), "landmarks": files.recorded_path(landmark_path),
                   "landmarks_frame": settings["landmarks_frame"],
                   "landmarks_source": landmark_source(landmark_path)}
     model_settings = {**settings, **(settings_override or {})}
-    document = build_model_input(bodies, markers, model_settings, specimen_species, chosen, provenance,
-                                 spl_db=spl_db, tm_area_mm2=tm_area_mm2, source=source, landmark_path=landmark_path,
-                                 quiet=readings is not None or settings_override is not None)
+    with blame(source):
+        document = build_model_input(bodies, markers, model_settings, specimen_species, chosen, provenance,
+                                     spl_db=spl_db, tm_area_mm2=tm_area_mm2, source=source,
+                                     quiet=readings is not None or settings_override is not None)
     if measured_plate is not None:
         # Recorded beside the species' area, never used for it: the flat end face stage 05 found is a
         # segmentation's footplate (cone-beam CT blurs its rim), the species value a measured mean.
@@ -153,7 +150,8 @@ def reading_variants(specimen, document, out_root="outputs", spl_db=None, tm_are
             try:
                 variant, _ = specimen_model_input(specimen, out_root, spl_db, tm_area_mm2, readings=readings,
                                                   settings_override=override)
-                assembly.assemble(variant, source=label)
+                with blame(label):
+                    assembly.assemble(variant)
                 entry["file"] = f"variants/{file_name}.json"
                 documents[entry["file"]] = variant
             except UserError as error:
@@ -188,7 +186,8 @@ def run(input_path, out_path, spl_db=None, tm_area_mm2=None, force=False):
     else:
         document.setdefault("excitation", {}).setdefault("amplitude_source", "as given in the model input")
     files.check_output_file(out_path, [input_path], force)
-    assembled = assembly.assemble(document, source=input_path)
+    with blame(input_path):
+        assembled = assembly.assemble(document)
     result = assembly.model_document(document, assembled)
     result["element_passivity"] = stability.element_passivity(warn_if_not_passive(document, assembled, input_path))
     files.write_json_atomic(out_path, {"written_by": files.WRITTEN_BY, **result})
@@ -200,27 +199,27 @@ def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
     """Stage 06: ``model_input.json``, ``model.json``, ``lever_ratio.json``, ``readings.json``, ``variants/``.
 
     With ``[fit]`` in specimen.toml, also ``fit/`` (:mod:`pipeline.inference.fit`,
-    :func:`pipeline.stages.fit.write_fit_files`): the
-    identified model input, ``fit.json``, ``fit.md`` and ``fit.png``.
+    :func:`pipeline.stages.fit.write_fit_files`): the identified model input, ``fit.json``, ``fit.md`` and ``fit.png``.
     """
     from ..dynamics import assembly
 
     document, inputs = specimen_model_input(specimen, out_root, spl_db, tm_area_mm2)
-    source = f"{specimen.root} (model input)"
-    result = assembly.assemble(document, source=source)
+    with blame(f"{specimen.root} (model input)"):
+        result = assembly.assemble(document)
+        lever = assembly.lever_ratio(document["markers"])
     model_document = assembly.model_document(document, result)
-    lever = assembly.lever_ratio(document["markers"], source=source)
     lever_document = {**lever, "axis": "KH5-KA1", "units": "m"}
     credibility = warn_if_not_passive(document, result, files.display_path(Path(out_root) / specimen.name / STAGE))
     model_document["element_passivity"] = stability.element_passivity(credibility)
     variants, variant_documents = reading_variants(specimen, document, out_root, spl_db, tm_area_mm2)
     from ..inference import fit
 
-    fit_settings = fit.specimen_fit(specimen)
+    fit_settings = fit_stage.specimen_fit(specimen)
     if fit_settings is not None:
         inputs.append(fit_settings["targets_path"])
-        fitted = fit.run(document, fit_settings["targets"], fit_settings["free"], fit_settings["hold_out"],
-                         fit_settings["n_starts"], source=specimen.toml_path)
+        with blame(specimen.toml_path):
+            fitted = fit.run(document, fit_settings["targets"], fit_settings["free"], fit_settings["hold_out"],
+                             fit_settings["n_starts"])
 
     def write(tmp):
         if fit_settings is not None:

@@ -11,6 +11,7 @@ specimen's homogeneous density.
 from pathlib import Path
 
 from ..core import files
+from ..core.errors import blame
 from ..core.specimen import DEFAULTS
 from ..mesh import massprops
 from ..mesh.repair import MAX_PATCH_FRACTION, MIN_BONE_EXTENT_MM, MIN_FRAGMENT_FRACTION, repair
@@ -31,10 +32,13 @@ def run(bone_paths, out_dir, min_fragment_fraction=MIN_FRAGMENT_FRACTION,
     meshes, reports, props = {}, {}, {}
     for bone, path in bone_paths.items():
         vertices_mm, faces, _ = load_mesh(path, "mm")
-        vertices_mm, faces, report = repair(vertices_mm, faces, min_fragment_fraction, path=files.display_path(path))
+        shown = files.display_path(path)
+        with blame(shown):
+            vertices_mm, faces, report = repair(vertices_mm, faces, min_fragment_fraction, path=shown)
         meshes[bone] = vertices_mm, faces
         reports[bone] = {"source": files.recorded_path(path), **report}
-        props[bone] = massprops.mass_properties(vertices_mm, faces, density_mg_mm3, path=path, check_closed=False)
+        with blame(path):
+            props[bone] = massprops.mass_properties(vertices_mm, faces, density_mg_mm3, path=path, check_closed=False)
     document = {"units": "mm", "bones": reports}
     mass_document = {"density_mg_mm3": density_mg_mm3, "note": "homogeneous density", "bones": props}
 

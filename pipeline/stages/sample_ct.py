@@ -14,7 +14,7 @@ import numpy as np
 
 from ..core import files
 from ..mesh import massprops, topology
-from ..core.errors import UserError
+from ..core.errors import UserError, blame
 from ..core.specimen import load_specimen
 from ..core.specimen_files import BONE_NAMES
 from ..mesh.ct_like import add_fragments, bone_surface, punch_holes
@@ -81,7 +81,8 @@ def build_specimen(source_root, target_dir, voxel_mm=0.02, seed=20261213):
     sources = {}
     for bone, path in bone_paths.items():
         vertices_mm, faces, _ = load_mesh(path, specimen.mesh_units)
-        massprops.require_closed(vertices_mm, faces, path)
+        with blame(path):
+            massprops.require_closed(vertices_mm, faces)
         count = grid_voxel_count(vertices_mm, voxel_mm)
         if count > MAX_VOXELS:
             raise UserError(path, f"voxel size {voxel_mm} mm gives a grid of about {count:.3g} voxels "

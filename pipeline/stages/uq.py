@@ -33,10 +33,12 @@ from pathlib import Path
 from ..core import files
 from ..inference import batched, specs, uncertainty
 from ..inference import budget as uq_budget
-from ..core.errors import UserError
+from ..core.errors import UserError, blame
+from ..core.specimen import DEFAULTS
 from ..report.uq_markdown import markdown
 from ..report.uq_plots import HEADLINE, histograms, sobol_bars, band_plot
 
+UQ = DEFAULTS["uq"]  #: the sampling defaults: [uq] of specimen.toml's template, the one place they are written
 STAGE = "uq"
 
 
@@ -76,8 +78,7 @@ def specimen_settings(specimen):
 #: about an hour on this machine's kind; N = 2^30 grew to 24 GB before the kernel killed it (issue 21).
 SAMPLES_MAX = 1_000_000
 SOBOL_BASE_MAX = 2 ** 16
-#: Seeds numpy's generators take (a 63-bit positive integer).
-SEED_MAX = 2 ** 63 - 1
+SEED_MAX = 2 ** 63 - 1  #: seeds numpy's generators take (a 63-bit positive integer)
 
 
 def check_counts(samples, sobol_base, seed_value, source, prefix="--"):
@@ -162,11 +163,12 @@ def specimen_budget(context, vary=(), default_budget=True):
 # --- a run and its files ------------------------------------------------------------------------
 
 
-def compute(model_input, budget, splits=None, samples=2000, sobol_base=256, seed_value=20261215, source=None,
-            map_chunks=None):
+def compute(model_input, budget, splits=None, samples=UQ["samples"], sobol_base=UQ["sobol_base"],
+            seed_value=UQ["seed"], source=None, map_chunks=None):
     """The ``uq.json`` document of a model input and a budget (``spec`` and ``source`` per entry)."""
     inputs = specs.parse_specs([entry["spec"] for entry in budget], model_input, splits, source)
-    evaluator = batched.Evaluator(model_input, inputs, splits, source=source)
+    with blame(source):
+        evaluator = batched.Evaluator(model_input, inputs, splits)
     document = uncertainty.run(evaluator, samples, sobol_base, seed_value, map_chunks=map_chunks)
     document["budget"] = [dict(entry) for entry in budget]
     return document
@@ -184,8 +186,8 @@ def write_files(directory, document, title, splits=None):
     band_plot(directory / "uq_band.png", document, title)
 
 
-def run_files(out_dir, model_input, budget, splits=None, samples=2000, sobol_base=256, seed_value=20261215,
-              inputs=(), title="Uncertainty", provenance=None, source=None, map_chunks=None):
+def run_files(out_dir, model_input, budget, splits=None, samples=UQ["samples"], sobol_base=UQ["sobol_base"],
+              seed_value=UQ["seed"], inputs=(), title="Uncertainty", provenance=None, source=None, map_chunks=None):
     """Compute and write a UQ folder (built aside, with a manifest). Returns the document."""
     document = compute(model_input, budget, splits, samples, sobol_base, seed_value, source, map_chunks)
     document["model"] = provenance or {}
