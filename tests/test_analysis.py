@@ -14,7 +14,6 @@ from pipeline.dynamics.classification import classify_mode
 from pipeline.dynamics.modes import damped_modes, normalize_shape, state_matrix, undamped_modes
 from pipeline.dynamics.response import frequency_grid, frequency_response, output_rows, time_response
 from pipeline.dynamics.summary import modal_summary
-from pipeline.core.errors import UserError
 
 MM = 1e-3
 
@@ -396,7 +395,7 @@ def test_missing_marker_is_named():
     data = base_input()
     del data["markers"]["KAS"]
     # The explicit check's message, not a bare KeyError('KAS') (which would match "KAS" too).
-    with pytest.raises(UserError, match=r"mode classification needs marker\(s\) KAS, which the model input lacks"):
+    with pytest.raises(ValueError, match=r"mode classification needs marker\(s\) KAS, which the model input lacks"):
         classify_mode(np.ones(9), data)
 
 

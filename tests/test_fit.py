@@ -295,9 +295,8 @@ def test_a_volume_velocity_target_uses_the_models_one_footplate_area(gp_input):
         values[plate_mm2] = targets.model_values(model_input, matrices, rows, area)
         assert values[plate_mm2][1] == pytest.approx(values[plate_mm2][0] * plate_mm2 * 1e-6, rel=1e-12)
     assert values[2.0][0] == values[4.0][0] and values[4.0][1] == pytest.approx(2 * values[2.0][1], rel=1e-12)
-    from pipeline.core.errors import UserError
 
-    with pytest.raises(UserError, match="footplate area"):
+    with pytest.raises(ValueError, match="footplate area"):
         targets.model_values({**gp_input, "acoustics": {**gp_input["acoustics"], "footplate_area_mm2": None}},
                              matrices, rows, area)
 

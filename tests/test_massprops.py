@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.core.errors import UserError
 from pipeline.mesh import massprops
 from pipeline.mesh.stl import write_stl
 
@@ -192,13 +191,13 @@ def test_a_cavity_is_subtracted_and_a_separate_inside_out_piece_is_refused(capsy
     assert "component" not in capsys.readouterr().err  # right, so said nothing of
     # The same small sphere moved out of the big one: its volume must not be subtracted.
     apart_v = np.vstack([v, small + [1.5, 0.0, 0.0]])  # centre 1.7, radius 0.3: outside the unit sphere
-    with pytest.raises(UserError, match="component 1 .* separate piece wound inside out"):
+    with pytest.raises(ValueError, match="component 1 .* separate piece wound inside out"):
         massprops.mass_properties(apart_v, both_f, path="two.stl")
     # Unchecked (ingest's record of the raw file), it is a warning that says which case it is.
     massprops.mass_properties(apart_v, both_f, path="two.stl", check_closed=False)
     assert "separate piece wound inside out" in capsys.readouterr().err
     # The inner piece wound outward too, as bone inside bone: its volume would count twice (issue 21's fuzz).
-    with pytest.raises(UserError, match="component 1 .* wound the same way: its .* would be counted twice"):
+    with pytest.raises(ValueError, match="component 1 .* wound the same way: its .* would be counted twice"):
         massprops.mass_properties(both_v, np.vstack([f, f + len(v)]), path="two.stl")
     # Two pieces apart, both outward: no warning.
     massprops.mass_properties(apart_v, np.vstack([f, f + len(v)]))

@@ -369,11 +369,11 @@ def test_lever_ratio_on_a_hand_made_geometry():
 
 
 def test_lever_ratio_errors_name_the_marker():
-    with pytest.raises(UserError, match="KH7"):
+    with pytest.raises(ValueError, match="KH7"):
         assembly.lever_ratio({"KH5": [0, 0, 0], "KA1": [1, 0, 0], "KAS": [0, 1, 0]})
-    with pytest.raises(UserError, match="coincide"):
+    with pytest.raises(ValueError, match="coincide"):
         assembly.lever_ratio({"KH5": [0, 0, 0], "KA1": [0, 0, 0], "KH7": [0, 1, 0], "KAS": [0, 1, 0]})
-    with pytest.raises(UserError, match="KAS"):
+    with pytest.raises(ValueError, match="KAS"):
         assembly.lever_ratio({"KH5": [0, 0, 0], "KA1": [1, 0, 0], "KH7": [0, 1, 0], "KAS": [3, 0, 0]})
 
 
@@ -452,7 +452,7 @@ def test_bad_input_raises_a_one_line_error_naming_the_culprit(case):
 def test_duplicate_element_names_are_refused():
     data = seed_input()
     data["elements"].append(dict(data["elements"][0]))
-    with pytest.raises(UserError, match="musculus_tensor_tympani"):
+    with pytest.raises(ValueError, match="musculus_tensor_tympani"):
         assembly.assemble(data)
 
 
@@ -460,10 +460,10 @@ def test_singular_mass_matrix_is_refused():
     mass = assembly.assemble(seed_input())["M"]
     mass[8, :] = mass[7, :]
     mass[:, 8] = mass[:, 7]  # gamma_stapes a copy of alpha_stapes: rank 8
-    with pytest.raises(UserError, match="singular"):
+    with pytest.raises(ValueError, match="singular"):
         assembly.check_mass_matrix(mass)
     mass[8, 8] = 0.0
-    with pytest.raises(UserError, match="gamma_stapes"):
+    with pytest.raises(ValueError, match="gamma_stapes"):
         assembly.check_mass_matrix(mass)
 
 

@@ -273,7 +273,6 @@ def _tube(n, length_mm, rings=4):
 
 def test_an_open_sheet_is_refused_by_its_rims_vector_area_before_any_fill(monkeypatch):
     """A tube 1 mm long: each rim spans at least pi mm^2, half the surface, whatever the patch."""
-    from pipeline.core.errors import UserError
     from pipeline.mesh import holefill
 
     def no_fill(*args, **kwargs):
@@ -281,16 +280,15 @@ def test_an_open_sheet_is_refused_by_its_rims_vector_area_before_any_fill(monkey
 
     monkeypatch.setattr(holefill, "triangulate_loop", no_fill)
     vertices, faces = _tube(300, 1.0)
-    with pytest.raises(UserError, match=r"spans at least 3.14 mm\^2, 50% of the surface"):
+    with pytest.raises(ValueError, match=r"spans at least 3.14 mm\^2, 50% of the surface"):
         repair.repair(vertices, faces)
 
 
 def test_holes_past_the_work_budget_are_refused_before_any_fill(monkeypatch):
     """Two rims of 800 vertices: 2 * 800^3 > 1000^3, the cost of the longest loop allowed."""
-    from pipeline.core.errors import UserError
     from pipeline.mesh import holefill
 
     monkeypatch.setattr(holefill, "triangulate_loop", lambda *a, **k: (_ for _ in ()).throw(AssertionError("filled")))
     vertices, faces = _tube(800, 6.0)  # long enough that neither rim's vector area is a quarter of the surface
-    with pytest.raises(UserError, match="more work than one hole of 1000"):
+    with pytest.raises(ValueError, match="more work than one hole of 1000"):
         repair.repair(vertices, faces)

@@ -7,7 +7,6 @@ import pytest
 
 from pipeline.core import rigidbody
 from pipeline.core import seed
-from pipeline.core.errors import UserError
 
 from conftest import REPO
 
@@ -43,7 +42,7 @@ def test_each_failure_is_named():
 
 
 def test_require_valid_raises_with_the_test_name():
-    with pytest.raises(UserError, match="triangle_inequality"):
+    with pytest.raises(ValueError, match="triangle_inequality"):
         rigidbody.require_valid(np.diag([1.0, 1.0, 3.0]), what="test tensor")
 
 
