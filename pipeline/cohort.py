@@ -59,7 +59,7 @@ import uuid
 import numpy as np
 
 from .core import files, progress, units
-from .core.errors import UserError, warnings_to_stderr
+from .core.errors import UserError, blame, warnings_to_stderr
 from .core.threads import single_blas_thread
 from .core.specimen import load_specimen
 from .core.specimen_files import MODULE_DATA, read_settings
@@ -128,8 +128,9 @@ def stage_task(stage, root, out_root, previous=None, use_dask=False, origin=None
         if origin is not None:
             _require_origin(origin)
         specimen = load_specimen(root)
-        # As a command runs it: the same bytes on any worker, its warnings one line each on the worker's stderr.
-        with single_blas_thread(), warnings_to_stderr(), files.out_root_of_run(out_root):
+        # As a command runs it: the same bytes on any worker, its warnings one line each on the worker's stderr, a
+        # kernel's ValueError named as cli.main names it.
+        with single_blas_thread(), warnings_to_stderr(), files.out_root_of_run(out_root), blame(root):
             _run_stage(stage, specimen, out_root, map_chunks=_dask_map if use_dask else None)
     except UserError as error:
         return {"specimen": name, "stage": stage, "status": "failed", "failed_stage": stage,

@@ -9,7 +9,7 @@ import pytest
 from conftest import random_rotation
 from pipeline.core import files
 from pipeline.dynamics import assembly
-from pipeline.core.errors import UserError
+from pipeline.core.errors import UserError, blame
 
 MM = 1e-3
 
@@ -369,11 +369,11 @@ def test_lever_ratio_on_a_hand_made_geometry():
 
 
 def test_lever_ratio_errors_name_the_marker():
-    with pytest.raises(UserError, match="KH7"):
+    with pytest.raises(ValueError, match="KH7"):
         assembly.lever_ratio({"KH5": [0, 0, 0], "KA1": [1, 0, 0], "KAS": [0, 1, 0]})
-    with pytest.raises(UserError, match="coincide"):
+    with pytest.raises(ValueError, match="coincide"):
         assembly.lever_ratio({"KH5": [0, 0, 0], "KA1": [0, 0, 0], "KH7": [0, 1, 0], "KAS": [0, 1, 0]})
-    with pytest.raises(UserError, match="KAS"):
+    with pytest.raises(ValueError, match="KAS"):
         assembly.lever_ratio({"KH5": [0, 0, 0], "KA1": [1, 0, 0], "KH7": [0, 1, 0], "KAS": [3, 0, 0]})
 
 
@@ -433,12 +433,15 @@ BAD_INPUTS = {
 
 
 @pytest.mark.parametrize("case", list(BAD_INPUTS))
-def test_bad_input_raises_a_one_line_user_error_naming_the_culprit(case):
+def test_bad_input_raises_a_one_line_error_naming_the_culprit(case):
+    # The kernel names the culprit in its own terms (ValueError); the stage that read the file names the file.
     change, words = BAD_INPUTS[case]
     data = seed_input()
     change(data)
-    with pytest.raises(UserError) as raised:
-        assembly.assemble(data, source="model_input.json")
+    with pytest.raises(ValueError):
+        assembly.assemble(data)
+    with pytest.raises(UserError) as raised, blame("model_input.json"):
+        assembly.assemble(data)
     message = str(raised.value)
     assert "\n" not in message
     assert message.startswith("model_input.json: ")
@@ -449,7 +452,7 @@ def test_bad_input_raises_a_one_line_user_error_naming_the_culprit(case):
 def test_duplicate_element_names_are_refused():
     data = seed_input()
     data["elements"].append(dict(data["elements"][0]))
-    with pytest.raises(UserError, match="musculus_tensor_tympani"):
+    with pytest.raises(ValueError, match="musculus_tensor_tympani"):
         assembly.assemble(data)
 
 
@@ -457,10 +460,10 @@ def test_singular_mass_matrix_is_refused():
     mass = assembly.assemble(seed_input())["M"]
     mass[8, :] = mass[7, :]
     mass[:, 8] = mass[:, 7]  # gamma_stapes a copy of alpha_stapes: rank 8
-    with pytest.raises(UserError, match="singular"):
+    with pytest.raises(ValueError, match="singular"):
         assembly.check_mass_matrix(mass)
     mass[8, 8] = 0.0
-    with pytest.raises(UserError, match="gamma_stapes"):
+    with pytest.raises(ValueError, match="gamma_stapes"):
         assembly.check_mass_matrix(mass)
 
 
@@ -481,13 +484,13 @@ def test_one_excitation_rule_set_for_the_three_sources():
     printed, used = excitation.of_settings("table-4.7", sound)
     assert used is None and printed["amplitude_N"] == 0.748e-6 and "Table 4.7" in printed["amplitude_source"]
     assert excitation.of_settings("table-4.7", sound, spl_db=94.0)[0] == level  # the command line's level wins
-    with pytest.raises(UserError, match="'spl' or 'table-4.7'"):
+    with pytest.raises(ValueError, match="'spl' or 'table-4.7'"):
         excitation.of_settings("loud", sound)
     # The file's names outside (model_input.json), the code's inside, and back.
     written = excitation.file_form(printed)
     assert list(written) == [*excitation.FILE_KEYS, "amplitude_source"] and written["amplitude"] == 0.748e-6
     assert excitation.normalized(written, {"KH7": [0.0, 0.0, 0.0]}) == printed
-    with pytest.raises(UserError, match="missing key.*'amplitude'"):
+    with pytest.raises(ValueError, match="missing key.*'amplitude'"):
         excitation.normalized(printed)  # the code's names are not a file's
     # The file mode's --spl-db: the level's excitation at the file's marker and body, its other keys kept.
     replaced = excitation.with_level({**written, "marker": "KAR", "body": "stapes", "note": "mine"}, 94.0, 23.9)

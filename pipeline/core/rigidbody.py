@@ -23,10 +23,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..core.errors import UserError
 
 if TYPE_CHECKING:
-    import os
 
     import numpy.typing as npt
     from collections.abc import Iterable
@@ -103,13 +101,9 @@ def describe_failure(check: dict) -> str:
 
 
 def require_valid(
-    inertia: npt.ArrayLike,
-    mass: float | None = None,
-    extent: float | None = None,
-    what: str = "inertia tensor",
-    path: os.PathLike | str | None = None,
+    inertia: npt.ArrayLike, mass: float | None = None, extent: float | None = None, what: str = "inertia tensor"
 ) -> dict:
-    """Raise a :class:`UserError` naming the failed test if ``inertia`` is no rigid body's.
+    """Raise a ``ValueError`` naming the failed test if ``inertia`` is no rigid body's.
 
     Returns
     -------
@@ -118,7 +112,7 @@ def require_valid(
     """
     check = check_inertia(inertia, mass=mass, extent=extent)
     if not check["valid"]:
-        raise UserError(path, f"{what} is not that of a rigid body: {describe_failure(check)}")
+        raise ValueError(f"{what} is not that of a rigid body: {describe_failure(check)}")
     return check
 
 

@@ -16,10 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from .rigidbody import inertia_from_second_moment
-from .errors import UserError
 
 if TYPE_CHECKING:
-    import os
 
     import numpy.typing as npt
 
@@ -127,15 +125,15 @@ def default_readings() -> dict[str, str]:
     return {key: reading.default for key, reading in READINGS.items()}
 
 
-def validated_readings(readings: dict[str, str] | None, source: os.PathLike | str | None = None) -> dict[str, str]:
-    """Readings with defaults filled in; a one-line UserError for an unknown key or option."""
+def validated_readings(readings: dict[str, str] | None) -> dict[str, str]:
+    """Readings with defaults filled in; a ValueError for an unknown key or option."""
     chosen = default_readings()
     for key, option in (readings or {}).items():
         if key not in READINGS:
-            raise UserError(source, f"[readings]: unknown reading {key!r} (known: {', '.join(READINGS)})")
+            raise ValueError(f"[readings]: unknown reading {key!r} (known: {', '.join(READINGS)})")
         if option not in READINGS[key].options:
-            raise UserError(source, f"[readings] {key} must be one of {', '.join(READINGS[key].options)}, "
-                                    f"got {option!r}")
+            raise ValueError(f"[readings] {key} must be one of {', '.join(READINGS[key].options)}, "
+                             f"got {option!r}")
         chosen[key] = option
     return chosen
 

@@ -102,7 +102,7 @@ from dataclasses import dataclass
 from pathlib import Path
 import re
 
-from .errors import UserError
+from .errors import UserError, blame
 from .seed import default_readings, LANDMARK_LABELS as LABELS, validated_readings
 from .specimen_files import bone_files, not_a_file_phrase, plain_name, validated_paths
 from .units import normalize_units
@@ -215,7 +215,8 @@ def load_specimen(root: os.PathLike | str) -> Specimen:
         raise UserError(toml_path, f"not valid TOML ({error})") from None
     validated_paths(given, toml_path)  # the strings that name files and commands: make's rule (specimen_files)
     settings = _merge(DEFAULTS, given, toml_path, "")
-    settings["mesh_units"] = normalize_units(settings["mesh_units"], f"{toml_path}: mesh_units")
+    with blame(f"{toml_path}: mesh_units"):
+        settings["mesh_units"] = normalize_units(settings["mesh_units"])
     if settings["segmentation"] and settings["bones"]:
         raise UserError(toml_path, "give either segmentation = FILE or a [bones] table of meshes, not both")
     if settings["labels"] and not settings["segmentation"]:
@@ -328,7 +329,8 @@ def _check_values(settings: dict, toml_path: os.PathLike | str):
         value = settings["fit"][key]
         if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
             raise UserError(toml_path, f"[fit] {key} must be a list of names, got {value!r}")
-    validated_readings(settings["readings"], toml_path)
+    with blame(toml_path):
+        validated_readings(settings["readings"])
 
 
 def _merge(defaults: dict, given: dict, toml_path: os.PathLike | str, prefix: str):

@@ -30,8 +30,8 @@ symmetric, and then neither is K.
 
 Everything is SI: m, rad, kg, kg*m^2, N/m, N*s/m, N*m/rad, N (docs/design.md).
 The input is the "Model input" JSON of docs/design.md; :func:`assemble` checks it
-at this public edge and raises a one-line :class:`UserError` that names the
-body, marker or element at fault.
+and raises a one-line ``ValueError`` that names the body, marker or element at
+fault (the stage that read the file names the file: ``errors.blame``).
 """
 
 from __future__ import annotations
@@ -44,14 +44,13 @@ import numpy as np
 
 from ..core import rigidbody
 from ..anatomy import landmarks
-from ..core.errors import UserError
-from . import excitation as excitations  # it checks with this module's number rules: each imports the other as a module
+from . import excitation as excitations
+from .input_rules import BODIES, MAX_MAGNITUDE  # noqa: F401 (assembly's names too)
+from .input_rules import finite_array as _finite_array, name as _name, require_keys as _require_keys
+from .input_rules import shape_text as _shape_text
 
 if TYPE_CHECKING:
-    import os
-
     import numpy.typing as npt
-    from collections.abc import Iterable
 
 #: Generalized coordinates q, in order (seed eq. 4.1).
 COORDINATES = (
@@ -63,8 +62,7 @@ COORDINATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m", "rad", "rad")
 N_COORDINATES = len(COORDINATES)
 
 GROUND = "ground"
-#: The moving bodies; an element joins two of these or one and ``ground``.
-BODIES = ("MIC", "stapes")
+#: The moving bodies (:data:`pipeline.dynamics.input_rules.BODIES`); an element joins two of these or one and ``ground``.
 #: Component order of every 6-vector and 6x6 element matrix.
 COMPONENTS = ("x", "y", "z", "alpha", "beta", "gamma")
 
@@ -207,7 +205,7 @@ def element_jacobian(element: dict, bodies: dict, markers: dict) -> npt.NDArray[
     return jacobian(element["body_b"]) - jacobian(element["body_a"])
 
 
-def element_matrix(value: npt.ArrayLike, what: str, source: os.PathLike | str | None = None) -> npt.NDArray[np.float64]:
+def element_matrix(value: npt.ArrayLike, what: str) -> npt.NDArray[np.float64]:
     """The 6x6 stiffness or damping matrix of a force element, as given.
 
     Parameters
@@ -219,8 +217,6 @@ def element_matrix(value: npt.ArrayLike, what: str, source: os.PathLike | str | 
         N/rad, N, N*m/rad by block for a stiffness, times s for a damping.
     what : str
         Names the value in error messages, e.g. ``"element 'lig_annulare' stiffness"``.
-    source : str, optional
-        The file or option at fault, named first in error messages.
 
     Returns
     -------
@@ -230,16 +226,16 @@ def element_matrix(value: npt.ArrayLike, what: str, source: os.PathLike | str | 
 
     Raises
     ------
-    UserError
+    ValueError
         Not numbers, not finite, or neither 6 nor 6x6.
     """
-    matrix = _finite_array(value, what, source)
+    matrix = _finite_array(value, what)
     if matrix.shape == (6,):
         return np.diag(matrix)
     if matrix.shape == (6, 6):
         return matrix.copy()
-    raise UserError(source, f"{what} must be 6 numbers (x, y, z, alpha, beta, gamma) or a 6x6 matrix, "
-                            f"got shape {_shape_text(matrix.shape)}")
+    raise ValueError(f"{what} must be 6 numbers (x, y, z, alpha, beta, gamma) or a 6x6 matrix, "
+                     f"got shape {_shape_text(matrix.shape)}")
 
 
 def mass_matrix(bodies: dict) -> npt.NDArray[np.float64]:
@@ -270,31 +266,29 @@ def mass_matrix(bodies: dict) -> npt.NDArray[np.float64]:
     return mass
 
 
-def check_mass_matrix(mass: npt.ArrayLike, source: os.PathLike | str | None = None) -> None:
-    """Raise a :class:`UserError` unless M is symmetric positive definite.
+def check_mass_matrix(mass: npt.ArrayLike) -> None:
+    """Raise a ``ValueError`` unless M is symmetric positive definite.
 
     Parameters
     ----------
     mass : (9, 9) array_like
         kg, kg*m^2 by block.
-    source : str, optional
-        Named first in the message.
     """
     mass = np.asarray(mass, dtype=np.float64)
     diagonal = np.diag(mass)
     empty = [name for name, value in zip(COORDINATES, diagonal) if not value > 0]
     if empty:
-        raise UserError(source, f"mass matrix is singular: no inertia on coordinate(s) {', '.join(empty)}")
+        raise ValueError(f"mass matrix is singular: no inertia on coordinate(s) {', '.join(empty)}")
     if not np.allclose(mass, mass.T, rtol=0.0, atol=1e-12 * np.abs(mass).max()):
-        raise UserError(source, "mass matrix is not symmetric")
+        raise ValueError("mass matrix is not symmetric")
     scale = 1.0 / np.sqrt(diagonal)
     lowest = np.linalg.eigvalsh(mass * np.outer(scale, scale)).min()
     if not lowest > MASS_EIGENVALUE_FLOOR:
-        raise UserError(source, f"mass matrix is singular or not positive definite (smallest eigenvalue of "
-                                f"the diagonally scaled matrix {lowest:.3g}, needs > {MASS_EIGENVALUE_FLOOR:g})")
+        raise ValueError(f"mass matrix is singular or not positive definite (smallest eigenvalue of "
+                         f"the diagonally scaled matrix {lowest:.3g}, needs > {MASS_EIGENVALUE_FLOOR:g})")
 
 
-def assemble(model_input: dict, source: os.PathLike | str | None = None) -> dict:
+def assemble(model_input: dict) -> dict:
     """M, D, K and h of the linear model from the "Model input" JSON of docs/design.md.
 
     Parameters
@@ -311,8 +305,6 @@ def assemble(model_input: dict, source: os.PathLike | str | None = None) -> dict
         the direction's sense counts, the force is ``amplitude``). Other keys
         are allowed; those of ``excitation`` are kept in the result's
         excitation (e.g. ``source``, ``amplitude_source``).
-    source : str, optional
-        The file the input came from, named first in error messages.
 
     Returns
     -------
@@ -324,16 +316,16 @@ def assemble(model_input: dict, source: os.PathLike | str | None = None) -> dict
 
     Raises
     ------
-    UserError
+    ValueError
         One line naming the body, marker or element at fault: missing keys or
         bodies, unknown bodies or markers, element matrices of the wrong
         shape, numbers that are not finite, a mass <= 0, an inertia tensor
         that fails the rigid-body test, a singular mass matrix, a zero
         excitation direction.
     """
-    bodies, markers, elements, excitation = _validated(model_input, source)
+    bodies, markers, elements, excitation = _validated(model_input)
     mass = mass_matrix(bodies)
-    check_mass_matrix(mass, source)
+    check_mass_matrix(mass)
     stiffness = np.zeros((N_COORDINATES, N_COORDINATES))
     damping = np.zeros((N_COORDINATES, N_COORDINATES))
     for element in elements:
@@ -394,12 +386,7 @@ def model_document(model_input: dict, result: dict) -> dict:
 
 
 def lever_ratio(
-    markers: dict,
-    axis_from: str = "KH5",
-    axis_to: str = "KA1",
-    umbo: str = "KH7",
-    incus_tip: str = "KAS",
-    source: os.PathLike | str | None = None,
+    markers: dict, axis_from: str = "KH5", axis_to: str = "KA1", umbo: str = "KH7", incus_tip: str = "KAS"
 ) -> dict:
     """Lever ratio L1/L2 of the MIC's hinge motion (seed section 4.2, fig. 4.6).
 
@@ -412,8 +399,6 @@ def lever_ratio(
         Two points of the rotation axis (seed: the line KH5-KA1).
     umbo, incus_tip : str
         The points whose distances from the axis are L1 and L2.
-    source : str, optional
-        Named first in error messages.
 
     Returns
     -------
@@ -425,30 +410,30 @@ def lever_ratio(
     points = {}
     for name in (axis_from, axis_to, umbo, incus_tip):
         if name not in markers:
-            raise UserError(source, f"lever ratio needs marker {name!r}, which the markers lack")
-        points[name] = _finite_array(markers[name], f"marker {name!r}", source, shape=(3,))
+            raise ValueError(f"lever ratio needs marker {name!r}, which the markers lack")
+        points[name] = _finite_array(markers[name], f"marker {name!r}", shape=(3,))
     axis = points[axis_to] - points[axis_from]
     length = np.linalg.norm(axis)
     if not length > 0:
-        raise UserError(source, f"markers {axis_from!r} and {axis_to!r} coincide: they define no axis")
+        raise ValueError(f"markers {axis_from!r} and {axis_to!r} coincide: they define no axis")
     arm_umbo, arm_tip = landmarks.lever_arms(points, axis_from, axis_to, umbo, incus_tip)
     if not arm_tip > 1e-12 * length:
-        raise UserError(source, f"incus tip {incus_tip!r} lies on the axis {axis_from}-{axis_to}: no lever ratio")
+        raise ValueError(f"incus tip {incus_tip!r} lies on the axis {axis_from}-{axis_to}: no lever ratio")
     return {"L1_m": arm_umbo, "L2_m": arm_tip, "ratio": arm_umbo / arm_tip}
 
 
-# --- validation at the public edge -------------------------------------------------------
+# --- validation of the model input -------------------------------------------------------
 
 
-def _validated(model_input: object, source: os.PathLike | str | None):
+def _validated(model_input: object):
     """Checked and converted bodies, markers, elements and excitation of the model input."""
     if not isinstance(model_input, dict):
-        raise UserError(source, f"model input must be a JSON object, got {type(model_input).__name__}")
-    _require_keys(model_input, INPUT_KEYS, "model input", source)
-    bodies = _validated_bodies(model_input["bodies"], source)
-    markers = _validated_markers(model_input["markers"], source)
-    elements = _validated_elements(model_input["elements"], markers, source)
-    excitation = excitations.normalized(model_input["excitation"], markers, source)
+        raise ValueError(f"model input must be a JSON object, got {type(model_input).__name__}")
+    _require_keys(model_input, INPUT_KEYS, "model input")
+    bodies = _validated_bodies(model_input["bodies"])
+    markers = _validated_markers(model_input["markers"])
+    elements = _validated_elements(model_input["elements"], markers)
+    excitation = excitations.normalized(model_input["excitation"], markers)
     return bodies, markers, elements, excitation
 
 
@@ -457,128 +442,67 @@ def _validated(model_input: object, source: os.PathLike | str | None):
 MASS_RANGE_KG = (1e-9, 1e-2)
 
 
-def _validated_bodies(given: object, source: os.PathLike | str | None):
+def _validated_bodies(given: object):
     if not isinstance(given, dict):
-        raise UserError(source, "bodies must be an object: body name -> mass, center_of_mass, inertia")
+        raise ValueError("bodies must be an object: body name -> mass, center_of_mass, inertia")
     for name in BODIES:
         if name not in given:
-            raise UserError(source, f"bodies: missing body {name!r} (the model needs {' and '.join(BODIES)})")
+            raise ValueError(f"bodies: missing body {name!r} (the model needs {' and '.join(BODIES)})")
     for name in given:
         if name not in BODIES:
             # An extra body would be silently dropped from M; refuse it instead.
-            raise UserError(source, f"bodies: unknown body {name!r}; the model has {' and '.join(BODIES)}")
+            raise ValueError(f"bodies: unknown body {name!r}; the model has {' and '.join(BODIES)}")
     bodies = {}
     for name in BODIES:
         body = given[name]
         what = f"body {name!r}"
         if not isinstance(body, dict):
-            raise UserError(source, f"{what} must be an object with {', '.join(BODY_KEYS)}")
-        _require_keys(body, BODY_KEYS, what, source)
-        mass = _finite_array(body["mass"], f"{what} mass", source, shape=())
+            raise ValueError(f"{what} must be an object with {', '.join(BODY_KEYS)}")
+        _require_keys(body, BODY_KEYS, what)
+        mass = _finite_array(body["mass"], f"{what} mass", shape=())
         if not MASS_RANGE_KG[0] <= mass <= MASS_RANGE_KG[1]:
-            raise UserError(source, f"{what} mass must lie within {MASS_RANGE_KG[0]:g} to {MASS_RANGE_KG[1]:g} kg "
-                                    f"(an ossicle weighs milligrams; docs/errors.md, Limits), got {float(mass):g} kg")
-        center = _finite_array(body["center_of_mass"], f"{what} center_of_mass", source, shape=(3,))
-        inertia = _finite_array(body["inertia"], f"{what} inertia", source, shape=(3, 3))
-        rigidbody.require_valid(inertia, mass=float(mass), what=f"{what} inertia tensor", path=source)
+            raise ValueError(f"{what} mass must lie within {MASS_RANGE_KG[0]:g} to {MASS_RANGE_KG[1]:g} kg "
+                             f"(an ossicle weighs milligrams; docs/errors.md, Limits), got {float(mass):g} kg")
+        center = _finite_array(body["center_of_mass"], f"{what} center_of_mass", shape=(3,))
+        inertia = _finite_array(body["inertia"], f"{what} inertia", shape=(3, 3))
+        rigidbody.require_valid(inertia, mass=float(mass), what=f"{what} inertia tensor")
         # It passed the symmetry test, so this only removes rounding and keeps M exactly symmetric.
         bodies[name] = {"mass": float(mass), "center_of_mass": center, "inertia": 0.5 * (inertia + inertia.T)}
     return bodies
 
 
-def _validated_markers(given: object, source: os.PathLike | str | None):
+def _validated_markers(given: object):
     if not isinstance(given, dict):
-        raise UserError(source, "markers must be an object: marker name -> [x, y, z] in m")
-    return {name: _finite_array(point, f"marker {name!r}", source, shape=(3,)) for name, point in given.items()}
+        raise ValueError("markers must be an object: marker name -> [x, y, z] in m")
+    return {name: _finite_array(point, f"marker {name!r}", shape=(3,)) for name, point in given.items()}
 
 
-def _validated_elements(given: object, markers: dict, source: os.PathLike | str | None):
+def _validated_elements(given: object, markers: dict):
     if not isinstance(given, list):
-        raise UserError(source, "elements must be a list of force elements")
+        raise ValueError("elements must be a list of force elements")
     elements, names = [], set()
     for index, element in enumerate(given):
         if not isinstance(element, dict):
-            raise UserError(source, f"element {index} must be an object with {', '.join(ELEMENT_KEYS)}")
+            raise ValueError(f"element {index} must be an object with {', '.join(ELEMENT_KEYS)}")
         label = f"element {element['name']!r}" if isinstance(element.get("name"), str) else f"element {index}"
-        _require_keys(element, ELEMENT_KEYS, label, source)
+        _require_keys(element, ELEMENT_KEYS, label)
         for key in ("name", "marker", "body_a", "body_b"):
-            _name(element[key], f"{label} {key}", source)
+            _name(element[key], f"{label} {key}")
         if element["name"] in names:
-            raise UserError(source, f"two elements are named {element['name']!r}; names must differ")
+            raise ValueError(f"two elements are named {element['name']!r}; names must differ")
         names.add(element["name"])
         for end in ("body_a", "body_b"):
             if element[end] not in (GROUND,) + BODIES:
-                raise UserError(source, f"{label}: unknown body {element[end]!r} as {end}; "
-                                        f"use {GROUND}, {' or '.join(BODIES)}")
+                raise ValueError(f"{label}: unknown body {element[end]!r} as {end}; "
+                                 f"use {GROUND}, {' or '.join(BODIES)}")
         if element["body_a"] == element["body_b"]:
-            raise UserError(source, f"{label} joins {element['body_a']!r} to itself")
+            raise ValueError(f"{label} joins {element['body_a']!r} to itself")
         if element["marker"] not in markers:
-            raise UserError(source, f"{label}: unknown marker {element['marker']!r}")
+            raise ValueError(f"{label}: unknown marker {element['marker']!r}")
         elements.append({
             "name": element["name"], "marker": element["marker"],
             "body_a": element["body_a"], "body_b": element["body_b"],
-            "stiffness": element_matrix(element["stiffness"], f"{label} stiffness", source),
-            "damping": element_matrix(element["damping"], f"{label} damping", source),
+            "stiffness": element_matrix(element["stiffness"], f"{label} stiffness"),
+            "damping": element_matrix(element["damping"], f"{label} damping"),
         })
     return elements
-
-
-def _require_keys(mapping: dict, keys: Iterable[str], what: str, source: os.PathLike | str | None):
-    missing = [key for key in keys if key not in mapping]
-    if missing:
-        raise UserError(source, f"{what}: missing key(s) {', '.join(repr(k) for k in missing)}")
-
-
-#: Largest magnitude of any number of a model input (SI). An ossicle model's largest numbers are
-#: stiffnesses of about 1e3 N/m; beyond 1e12 a number is a unit mix-up, and products of two such
-#: numbers (assembly, eigenproblems) would overflow.
-MAX_MAGNITUDE = 1e12
-
-
-def _plain_numbers(value: object):
-    """True when ``value`` is a number or (nested) lists of numbers: no booleans, strings or nulls."""
-    if isinstance(value, bool):
-        return False
-    if isinstance(value, (int, float, np.integer, np.floating)):
-        return True
-    if isinstance(value, np.ndarray):
-        return value.dtype.kind in "iuf"
-    if isinstance(value, (list, tuple)):
-        return all(_plain_numbers(v) for v in value)
-    return False
-
-
-def _finite_array(value: object, what: str, source: os.PathLike | str | None, shape: tuple[int, ...] | None = None):
-    """``value`` as a float array; a UserError unless it is finite numbers (of ``shape``) within :data:`MAX_MAGNITUDE`."""
-    if not _plain_numbers(value):
-        # Strings, nulls and booleans are no numbers of a model (numpy would take True for 1).
-        raise UserError(source, f"{what} must be numbers, got {_short(value)}")
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (ValueError, OverflowError):  # a ragged list, an integer beyond float
-        raise UserError(source, f"{what} must be numbers of one shape, got {_short(value)}") from None
-    if shape is not None and array.shape != shape:
-        expected = "a number" if shape == () else f"shape {_shape_text(shape)}"
-        raise UserError(source, f"{what} must be {expected}, got shape {_shape_text(array.shape)}")
-    if not np.isfinite(array).all():
-        raise UserError(source, f"{what} has a number that is not finite (NaN or infinity)")
-    if array.size and np.abs(array).max() > MAX_MAGNITUDE:
-        raise UserError(source, f"{what} has a number beyond {MAX_MAGNITUDE:g} ({np.abs(array).max():g}): "
-                                "not a middle-ear model in SI units")
-    return array
-
-
-def _name(value: object, what: str, source: os.PathLike | str | None):
-    """A name given in the model input: a non-empty string."""
-    if not isinstance(value, str) or not value:
-        raise UserError(source, f"{what} must be a non-empty name, got {_short(value)}")
-    return value
-
-
-def _shape_text(shape: tuple[int, ...]):
-    return "x".join(str(n) for n in shape) if shape else "() (a single number)"
-
-
-def _short(value: object, limit: int = 60):
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."

@@ -16,7 +16,6 @@ import numpy as np
 
 from . import assembly
 from .modes import normalize_shape
-from ..core.errors import UserError
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -46,7 +45,7 @@ def _geometry(model_input: dict, names: Iterable[str]):
     markers = model_input["markers"]
     missing = [name for name in names if name not in markers]
     if missing:
-        raise UserError(None, f"mode classification needs marker(s) {', '.join(missing)}, which the model input lacks")
+        raise ValueError(f"mode classification needs marker(s) {', '.join(missing)}, which the model input lacks")
     points = {name: np.asarray(markers[name], dtype=np.float64) for name in names}
     centers = {body: np.asarray(model_input["bodies"][body]["center_of_mass"], dtype=np.float64)
                for body in assembly.BODIES}

@@ -29,11 +29,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..core import seed, specimen
-from ..core.errors import UserError
-from . import assembly, parameters
+from . import input_rules, parameters
 
 if TYPE_CHECKING:
-    import os
+    pass
 
 #: The keys of a model-input file's excitation (docs/design.md, "Model input").
 FILE_KEYS = ("marker", "body", "direction", "amplitude", "frequency")
@@ -44,7 +43,7 @@ RENAMED = {"amplitude": "amplitude_N", "frequency": "frequency_Hz"}
 UMBO = ("KH7", "MIC", [0.0, 1.0, 0.0])
 
 
-def normalized(given: object, markers: dict | None = None, source: os.PathLike | str | None = None) -> dict:
+def normalized(given: object, markers: dict | None = None) -> dict:
     """The checked excitation, in the code's names.
 
     Parameters
@@ -54,8 +53,6 @@ def normalized(given: object, markers: dict | None = None, source: os.PathLike |
         [3], ``amplitude`` N (peak), ``frequency`` Hz, and any other keys.
     markers : dict, optional
         The model input's markers; when given, ``marker`` must be one of them.
-    source : str, optional
-        The file the excitation came from, named first in error messages.
 
     Returns
     -------
@@ -65,26 +62,26 @@ def normalized(given: object, markers: dict | None = None, source: os.PathLike |
         their order.
     """
     if not isinstance(given, dict):
-        raise UserError(source, f"excitation must be an object with {', '.join(FILE_KEYS)}")
-    assembly._require_keys(given, FILE_KEYS, "excitation", source)
+        raise ValueError(f"excitation must be an object with {', '.join(FILE_KEYS)}")
+    input_rules.require_keys(given, FILE_KEYS, "excitation")
     for key in ("marker", "body"):
-        assembly._name(given[key], f"excitation {key}", source)
+        input_rules.name(given[key], f"excitation {key}")
     if markers is not None and given["marker"] not in markers:
-        raise UserError(source, f"excitation: unknown marker {given['marker']!r}")
-    if given["body"] not in assembly.BODIES:
-        raise UserError(
-            source, f"excitation: unknown body {given['body']!r}; the force acts on {' or '.join(assembly.BODIES)}"
+        raise ValueError(f"excitation: unknown marker {given['marker']!r}")
+    if given["body"] not in input_rules.BODIES:
+        raise ValueError(
+            f"excitation: unknown body {given['body']!r}; the force acts on {' or '.join(input_rules.BODIES)}"
         )
-    direction = assembly._finite_array(given["direction"], "excitation direction", source, shape=(3,))
+    direction = input_rules.finite_array(given["direction"], "excitation direction", shape=(3,))
     length = np.linalg.norm(direction)
     if not length > 0:
-        raise UserError(source, "excitation direction has zero length")
-    amplitude = assembly._finite_array(given["amplitude"], "excitation amplitude", source, shape=())
+        raise ValueError("excitation direction has zero length")
+    amplitude = input_rules.finite_array(given["amplitude"], "excitation amplitude", shape=())
     if not amplitude > 0:
-        raise UserError(source, f"excitation amplitude must be positive, got {float(amplitude):g} N")
-    frequency = assembly._finite_array(given["frequency"], "excitation frequency", source, shape=())
+        raise ValueError(f"excitation amplitude must be positive, got {float(amplitude):g} N")
+    frequency = input_rules.finite_array(given["frequency"], "excitation frequency", shape=())
     if not frequency > 0:
-        raise UserError(source, f"excitation frequency must be positive, got {float(frequency):g} Hz")
+        raise ValueError(f"excitation frequency must be positive, got {float(frequency):g} Hz")
     excitation = {
         "marker": given["marker"],
         "body": given["body"],
@@ -135,7 +132,7 @@ def standard(
         )
     else:
         if spl_db is None or tm_area_mm2 is None:
-            raise UserError("--spl-db", "give both --spl-db and --tm-area-mm2, or neither (Table 4.7)")
+            raise ValueError("give both spl_db and tm_area_mm2, or neither (Table 4.7)")
         amplitude = parameters.force_from_spl(spl_db, tm_area_mm2)
         source = (
             f"{spl_db:g} dB SPL ({parameters.pressure_rms_pa(spl_db):.4g} Pa rms, peak sqrt 2 times it) on an "
@@ -151,7 +148,7 @@ def standard(
     }
 
 
-def of_settings(choice: str, sound: dict, spl_db: float | None = None, source: os.PathLike | str | None = None) -> dict:
+def of_settings(choice: str, sound: dict, spl_db: float | None = None) -> tuple[dict, float | None]:
     """The excitation specimen.toml's ``[model] excitation`` chooses, and the level it is driven at.
 
     Parameters
@@ -164,8 +161,6 @@ def of_settings(choice: str, sound: dict, spl_db: float | None = None, source: o
         area, the settings' or the species').
     spl_db : float, optional
         A level given on the command line: it wins over ``choice``.
-    source : str, optional
-        Named first in error messages.
 
     Returns
     -------
@@ -179,7 +174,7 @@ def of_settings(choice: str, sound: dict, spl_db: float | None = None, source: o
     if choice == "table-4.7":
         return standard(), None
     words = " or ".join(repr(word) for word in specimen.CHOICES["model.excitation"])
-    raise UserError(source, f"[model] excitation must be {words}")
+    raise ValueError(f"[model] excitation must be {words}")
 
 
 def with_level(given: dict, spl_db: float, tm_area_mm2: float) -> dict:

@@ -25,7 +25,6 @@ import scipy.integrate
 
 from . import assembly
 from .modes import damped_modes, state_matrix
-from ..core.errors import UserError
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -71,7 +70,7 @@ def output_rows(model_input: dict, outputs: dict | None = None) -> dict[str, npt
     rows = {}
     for name, (body, marker, component) in outputs.items():
         if marker not in model_input["markers"]:
-            raise UserError(None, f"output {name!r} needs marker {marker!r}, which the model input lacks")
+            raise ValueError(f"output {name!r} needs marker {marker!r}, which the model input lacks")
         center = model_input["bodies"][body]["center_of_mass"]
         rows[name] = assembly.body_point_jacobian(body, center, model_input["markers"][marker])[component]
     return rows

@@ -40,7 +40,7 @@ import re
 
 import numpy as np
 
-from ..core.errors import UserError, warn
+from ..core.errors import UserError, blame, warn
 from . import triangles
 from ..core.files import read_input_bytes, write_bytes_atomic
 from ..core.units import mm_per_unit
@@ -629,7 +629,8 @@ def load_mesh(path: os.PathLike | str, units: str = "mm") -> tuple[npt.NDArray[n
     faces : (n, 3) int64
     fmt : str
     """
-    factor = mm_per_unit(units, path)
+    with blame(path):
+        factor = mm_per_unit(units)
     triangles, fmt = read_stl(path)
     vertices, faces = merge_vertices(triangles)
     return vertices * factor, faces, fmt

@@ -12,11 +12,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import triangles
-from ..core.errors import UserError
 from ..core.specimen import FACES_MAX
 
 if TYPE_CHECKING:
-    import os
 
     import numpy.typing as npt
     from scipy import sparse
@@ -335,10 +333,10 @@ def vertex_fans(faces: npt.ArrayLike, n_vertices: int) -> npt.NDArray[np.int64]:
     return np.bincount(pairs // n, minlength=n_vertices).astype(np.int64)
 
 
-def require_faces_within(faces: npt.ArrayLike, path: os.PathLike | str | None = None, limit: int | None = None) -> None:
+def require_faces_within(faces: npt.ArrayLike, limit: int | None = None) -> None:
     """Refuse a mesh of more than ``limit`` faces (default :data:`FACES_MAX`: the time and memory budget of
     repair and layers)."""
     limit = FACES_MAX if limit is None else limit
     if len(faces) > limit:
-        raise UserError(path, f"{len(faces):,} faces, more than the {limit:,} that repair and layers take "
-                              "(docs/errors.md, Limits): decimate first (stage 02, [decimate] target_faces)")
+        raise ValueError(f"{len(faces):,} faces, more than the {limit:,} that repair and layers take "
+                         "(docs/errors.md, Limits): decimate first (stage 02, [decimate] target_faces)")

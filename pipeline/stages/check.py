@@ -27,7 +27,7 @@ from ..report.check_rows import hold_out_rows
 from ..report.consistency import numerical_rows
 from ..report.mode_1 import mode_1_explanation
 from ..report.seed_integrity import seed_rows
-from ..core.errors import UserError
+from ..core.errors import UserError, blame
 from ..mesh.stl import load_mesh
 from . import uq
 from ..anatomy.agreement import frame_credibility
@@ -102,7 +102,8 @@ def read_identification(model_dir):
         return None, None
     identification = files.read_json(model_dir / "fit" / "fit.json")
     identified_input = files.read_json(model_dir / "fit" / "model_input.json")
-    identified = assembly.assemble(identified_input, source=model_dir / "fit")
+    with blame(model_dir / "fit"):
+        identified = assembly.assemble(identified_input)
     identification["first_three_frequencies_hz"] = [float(f) for f in undamped_modes(
         identified["M"], identified["K"])["frequencies_hz"][:3]]
     return identification, (identified_input, identified)

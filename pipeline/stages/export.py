@@ -35,7 +35,7 @@ from ..report import export_json
 from ..report.tables import (bodies_columns, bodies_markdown, bodies_table, csv_metadata, elements_columns,
                              elements_table)
 from ..core import files
-from ..core.errors import UserError
+from ..core.errors import UserError, blame
 from ..core.specimen_files import bone_files
 from ..mesh.stl import load_mesh, write_stl
 
@@ -58,7 +58,8 @@ def read_model(model_input_path, model_path=None):
         are not the assembly of the model input beside it.
     """
     model_input = files.read_json_input(model_input_path)
-    assembled = assembly.assemble(model_input, source=model_input_path)
+    with blame(model_input_path):
+        assembled = assembly.assemble(model_input)
     if model_path is not None:
         document = files.read_json_input(model_path)
         for key in ("M", "D", "K", "h"):
