@@ -43,7 +43,6 @@ import copy
 import math
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..core import species
 from ..dynamics import assembly, stability
@@ -294,6 +293,8 @@ def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_START
     names = [p["name"] for p in free]
     low, high = np.log(FACTOR_BOUNDS[0]), np.log(FACTOR_BOUNDS[1])
     runs = []
+    from scipy.optimize import least_squares  # lazy: scipy.optimize (docs/design.md, Import costs)
+
     for start in _starts(len(free), n_starts, seed):
         solution = least_squares(problem, start, bounds=(low, high), method="trf", jac="3-point",
                                  x_scale=1.0, ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=2000)
