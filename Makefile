@@ -76,7 +76,7 @@ help:
 	@echo "make all        run every stage for every specimen under raw_ct/"
 	@echo "make all VERBOSE=1   the same, with each stage's details (and the commands make runs)"
 	@echo "make test       run the tests (without those marked slow); make test-slow: those; make test-all: every test"
-	@echo "make lint       ruff check (pyflakes, pycodestyle, bugbear, the kernels' type hints; .ci/run runs it before the tests)"
+	@echo "make lint       ruff check (pyflakes, pycodestyle, bugbear, the kernels' type hints) and ruff format --check; .ci/run runs it first"
 	@echo "make lock       resolve requirements.lock anew (newest releases); make test-latest: the tests on them"
 	@echo "make sample-ct  build the generated specimens (raw_ct/<name>/generated/)"
 	@echo "make ingest | decimate | repair | layers | inertia | model | check   one stage (and those before it) for every specimen"
@@ -241,6 +241,7 @@ test-slow: $(STAMP)
 # and type hints on every function of pipeline/core, mesh and dynamics (docs/testing.md).
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 test-all: $(STAMP)
 	$(PY) -m pytest -n $(TEST_JOBS)

@@ -72,8 +72,9 @@ def measure_variant(meshes):
     placed = landmark_rules.place(meshes)
     info = placed["stapes_frame"][2]
     side = agreement.side_record(placed["chirality"], placed["side"])
-    block = agreement.disagreement_block(agreement.frame_estimates(placed, info), agreement.resolution_of(meshes), side,
-                                         info["plate_normal_found"])
+    block = agreement.disagreement_block(
+        agreement.frame_estimates(placed, info), agreement.resolution_of(meshes), side, info["plate_normal_found"]
+    )
     return placed, agreement.frame_credibility({"disagreement": block}), block
 
 
@@ -109,14 +110,18 @@ def main():
         y = placed["stapes_frame"][1][1]
         axis = np.asarray(placed["stapes_frame"][2]["axis_head_to_far"])
         umbo = np.linalg.norm(placed["points"]["KH7"] - (matrix @ ref["points"]["KH7"] + shift))
-        expected = ref["chirality"]["side"] if not mirror else ("right" if ref["chirality"]["side"] == "left" else "left")
+        expected = (
+            ref["chirality"]["side"] if not mirror else ("right" if ref["chirality"]["side"] == "left" else "left")
+        )
         sf = variant["stapes"][1]
         edges = np.unique(np.sort(np.concatenate([sf[:, [0, 1]], sf[:, [1, 2]], sf[:, [2, 0]]]), axis=1), axis=0)
         genus = (2 - (len(np.unique(sf)) - len(edges) + len(sf))) / 2
-        print(f"{h:.3f} {len(sf)} {genus:g} {int(mirror)} {chain.angle_deg(y, matrix @ ref_y):.1f} "
-              f"{chain.angle_deg(axis, matrix @ ref_axis):.1f} {umbo:.3f} {int(placed['chirality']['side'] == expected)} "
-              f"{block['side']['status']} {placed['chirality']['triple_product']:+.2f} | {'; '.join(reasons) or '-'}",
-              flush=True)
+        print(
+            f"{h:.3f} {len(sf)} {genus:g} {int(mirror)} {chain.angle_deg(y, matrix @ ref_y):.1f} "
+            f"{chain.angle_deg(axis, matrix @ ref_axis):.1f} {umbo:.3f} {int(placed['chirality']['side'] == expected)} "
+            f"{block['side']['status']} {placed['chirality']['triple_product']:+.2f} | {'; '.join(reasons) or '-'}",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -67,9 +67,17 @@ def variant_plan(count, seed=SEED):
     """``count - 1`` degraded copies: name, voxel, sigma, level, surface, mirror and the seed of the pose."""
     plan = []
     for k in range(count - 1):
-        plan.append({"name": f"openear-alpha-degraded-{k + 1}", "voxel_mm": VOXELS_MM[k % len(VOXELS_MM)],
-                     "sigma_voxels": SIGMAS_VOXELS[k % len(SIGMAS_VOXELS)], "level": LEVELS[(k // 2) % len(LEVELS)],
-                     "smooth": k % 3 == 2, "mirror": k % 2 == 1, "pose_seed": [seed, k]})
+        plan.append(
+            {
+                "name": f"openear-alpha-degraded-{k + 1}",
+                "voxel_mm": VOXELS_MM[k % len(VOXELS_MM)],
+                "sigma_voxels": SIGMAS_VOXELS[k % len(SIGMAS_VOXELS)],
+                "level": LEVELS[(k // 2) % len(LEVELS)],
+                "smooth": k % 3 == 2,
+                "mirror": k % 2 == 1,
+                "pose_seed": [seed, k],
+            }
+        )
     return plan
 
 
@@ -85,8 +93,9 @@ def build_variant(variant, target):
         vertices, faces = load_mesh(SPECIMEN / f"{bone}.stl")[:2]
         moved = degrade.move_mesh(vertices, faces, linear, shift)
         fraction, origin = degrade.partial_volume(*moved, variant["voxel_mm"], SUPERSAMPLE)
-        v, f, _ = degrade.degraded_surface(fraction, origin, variant["voxel_mm"], variant["sigma_voxels"],
-                                           variant["level"], smooth=variant["smooth"])
+        v, f, _ = degrade.degraded_surface(
+            fraction, origin, variant["voxel_mm"], variant["sigma_voxels"], variant["level"], smooth=variant["smooth"]
+        )
         write_stl(tmp / f"{bone}.stl", v, f)
     (tmp / "specimen.toml").write_text(specimen_settings(), encoding="utf-8")
     tmp.rename(target)
@@ -107,10 +116,12 @@ def build_cohort(work, count):
         roots.append(build_variant(variant, raw / variant["name"]))
         if not built:
             faces = sum(len(load_mesh(roots[-1] / f"{b}.stl")[1]) for b in BONES)
-            print(f"built {variant['name']}: h {variant['voxel_mm']} mm, sigma {variant['sigma_voxels']}, "
-                  f"level {variant['level']}, {'smooth' if variant['smooth'] else 'stair-stepped'}, "
-                  f"{'mirrored, ' if variant['mirror'] else ''}{faces:,} faces ({time.perf_counter() - start:.1f} s)",
-                  flush=True)
+            print(
+                f"built {variant['name']}: h {variant['voxel_mm']} mm, sigma {variant['sigma_voxels']}, "
+                f"level {variant['level']}, {'smooth' if variant['smooth'] else 'stair-stepped'}, "
+                f"{'mirrored, ' if variant['mirror'] else ''}{faces:,} faces ({time.perf_counter() - start:.1f} s)",
+                flush=True,
+            )
     return roots
 
 
@@ -139,8 +150,11 @@ def main(argv=None):
     work.mkdir(parents=True, exist_ok=True)
     os.chdir(work)  # the workers start here: the specimens are raw_ct/<name>, as in the project folder
     roots = [root.relative_to(work) for root in build_cohort(work, args.specimens)]
-    print(f"cohort: {len(roots)} specimens (openear-alpha and {len(roots) - 1} degraded copies) in {work}; "
-          f"cores: {os.cpu_count()}; one thread per worker", flush=True)
+    print(
+        f"cohort: {len(roots)} specimens (openear-alpha and {len(roots) - 1} degraded copies) in {work}; "
+        f"cores: {os.cpu_count()}; one thread per worker",
+        flush=True,
+    )
     rows, reference = [], None
     for workers in sorted(args.workers):
         out_root = work / f"outputs-{workers}"
@@ -160,15 +174,19 @@ def main(argv=None):
             reference = outputs
         same = "-" if workers == 1 else ("yes" if outputs == reference else "NO")
         rows.append((workers, started, seconds, done, same))
-        print(f"{workers} worker(s): cluster up in {started:.1f} s, cohort {seconds:.1f} s, {done}/{len(roots)} done",
-              flush=True)
+        print(
+            f"{workers} worker(s): cluster up in {started:.1f} s, cohort {seconds:.1f} s, {done}/{len(roots)} done",
+            flush=True,
+        )
     one = next(seconds for workers, _, seconds, _, _ in rows if workers == 1)
     print()
     print("| workers | cluster start (s) | cohort (s) | time / 1 worker | speed-up | done | same bytes as 1 worker |")
     print("|---|---|---|---|---|---|---|")
     for workers, started, seconds, done, same in rows:
-        print(f"| {workers} | {started:.1f} | {seconds:.1f} | {seconds / one:.2f} | {one / seconds:.2f} | "
-              f"{done}/{len(roots)} | {same} |")
+        print(
+            f"| {workers} | {started:.1f} | {seconds:.1f} | {seconds / one:.2f} | {one / seconds:.2f} | "
+            f"{done}/{len(roots)} | {same} |"
+        )
     return 0 if all(same in ("-", "yes") for *_, same in rows) else 1
 
 

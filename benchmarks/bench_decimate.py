@@ -79,16 +79,19 @@ def main(argv=None):
         print(f"mesh: {what}, {len(faces):,} faces, target {args.target_faces:,}")
 
         def bare(agg=decimation.AGGRESSIVENESS):
-            return fast_simplification.simplify(vertices, faces.astype(np.int32), target_count=args.target_faces,
-                                                agg=agg, preserve_border=True)
+            return fast_simplification.simplify(
+                vertices, faces.astype(np.int32), target_count=args.target_faces, agg=agg, preserve_border=True
+            )
 
         def ours():
             return decimate.run({"bone": source}, tmp / "out", target_faces=args.target_faces)
 
         rows = []
-        methods = (("ours: decimate.run (files, report, manifest)", ours),
-                   ("bare: fast_simplification.simplify agg=3", bare),
-                   ("info: fast_simplification default agg=7", lambda: bare(7.0)))
+        methods = (
+            ("ours: decimate.run (files, report, manifest)", ours),
+            ("bare: fast_simplification.simplify agg=3", bare),
+            ("info: fast_simplification default agg=7", lambda: bare(7.0)),
+        )
         # Interleaved (ours, bare, info, ours, ...), so that a neighbour's load
         # falls on all of them alike; the best of each.
         timings = {name: [] for name, _ in methods}

@@ -65,15 +65,19 @@ def openear_scene():
     from pipeline.anatomy import landmark_rules
 
     origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"], landmark_rules.stapes_head(meshes)[0])
-    records = {bone: body_kernels.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
-               for bone, (v, f) in meshes.items()}
-    bodies = {name: body_kernels.model_input_body(body_kernels.to_si(body))
-              for name, body in body_kernels.model_bodies(records).items()}
-    markers = markers_in_model_m(points, {"origin_mm": origin.tolist(),
-                                                "rotation_rows_xyz_in_mesh": rotation.tolist()})
+    records = {
+        bone: body_kernels.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
+        for bone, (v, f) in meshes.items()
+    }
+    bodies = {
+        name: body_kernels.model_input_body(body_kernels.to_si(body))
+        for name, body in body_kernels.model_bodies(records).items()
+    }
+    markers = markers_in_model_m(points, {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist()})
     provenance = {"specimen": "benchmark", "species": "human", "parameters": "human-x6"}
-    model_input = build_model_input(bodies, markers, dict(specimen.DEFAULTS["model"]), "human",
-                                          seed.default_readings(), provenance, quiet=True)
+    model_input = build_model_input(
+        bodies, markers, dict(specimen.DEFAULTS["model"]), "human", seed.default_readings(), provenance, quiet=True
+    )
     assembled = assembly.assemble(model_input)
     summary = modal_summary(assembled["M"], assembled["D"], assembled["K"], model_input)
     mode = validation.oscillatory_modes(summary)[0]
@@ -93,9 +97,11 @@ def main(argv=None):
     differing = 0
     print(f"{'scene':20} {'faces':>6} {'full s':>8} {'blitted s':>9} {'ratio':>6}  same pixels")
     for name, scene in scenes.items():
+
         def render():
-            return animation.render_mode_frames(scene, model_input, mode["shape"], animation.mode_title(1, mode),
-                                              frames=args.frames)[0]
+            return animation.render_mode_frames(
+                scene, model_input, mode["shape"], animation.mode_title(1, mode), frames=args.frames
+            )[0]
 
         animation._blitted_frames = full_redraw_frames
         try:

@@ -39,9 +39,14 @@ TARGET_S = 0.050
 #: Model-frame markers (origin KAR, y into the vestibule), mm: the hinge KH5-KA1 runs along x
 #: above the stapes head, the incus tip KAS and the umbo KH7 hang below it.
 MARKERS_MM = {
-    "KAR": (0.0, 0.0, 0.0), "KAS": (0.05, -1.3, 0.1), "KS2": (0.3, -1.1, 0.0),
-    "KH4": (0.3, -1.7, 0.5), "KH5": (-1.2, -1.5, 1.0), "KH6": (0.1, -2.0, 1.2),
-    "KA1": (1.2, -1.4, 1.1), "KH7": (0.2, -2.2, -0.9),
+    "KAR": (0.0, 0.0, 0.0),
+    "KAS": (0.05, -1.3, 0.1),
+    "KS2": (0.3, -1.1, 0.0),
+    "KH4": (0.3, -1.7, 0.5),
+    "KH5": (-1.2, -1.5, 1.0),
+    "KH6": (0.1, -2.0, 1.2),
+    "KA1": (1.2, -1.4, 1.1),
+    "KH7": (0.2, -2.2, -0.9),
 }
 CENTERS_MM = {"MIC": (0.0, -1.6, 0.7), "stapes": (0.0, -0.45, 0.02)}
 
@@ -52,8 +57,11 @@ def realistic_input():
     from pipeline.core import seed
 
     bodies = {
-        name: {"mass": mass, "center_of_mass": (np.array(CENTERS_MM[name]) * 1e-3).tolist(),
-               "inertia": np.asarray(inertia).tolist()}
+        name: {
+            "mass": mass,
+            "center_of_mass": (np.array(CENTERS_MM[name]) * 1e-3).tolist(),
+            "inertia": np.asarray(inertia).tolist(),
+        }
         for name, (mass, inertia) in seed.table_4_3("second-moment").items()
     }
     return {
@@ -65,8 +73,7 @@ def realistic_input():
 
 
 def plain_loop(M, D, K, h, frequencies_hz):
-    return np.array([np.linalg.solve(K - (2 * np.pi * f) ** 2 * M + 2j * np.pi * f * D, h)
-                     for f in frequencies_hz])
+    return np.array([np.linalg.solve(K - (2 * np.pi * f) ** 2 * M + 2j * np.pi * f * D, h) for f in frequencies_hz])
 
 
 def main(argv=None):
@@ -90,8 +97,10 @@ def main(argv=None):
     loop, reference = best_of(lambda: plain_loop(M, D, K, h / amplitude, grid), 3)
     difference = float(np.max(np.abs(response["q_per_newton"] - reference) / np.abs(reference)))
 
-    print(f"model: Table 4.6 elements, Table 4.3 bodies (MIC second-moment reading), {len(grid)} frequencies "
-          f"{grid[0]:g}-{grid[-1]:g} Hz, log-spaced; numpy {np.__version__}")
+    print(
+        f"model: Table 4.6 elements, Table 4.3 bodies (MIC second-moment reading), {len(grid)} frequencies "
+        f"{grid[0]:g}-{grid[-1]:g} Hz, log-spaced; numpy {np.__version__}"
+    )
     print(f"frequency_response (batch + solve + outputs): {ours * 1e3:8.2f} ms  (best of {args.repeats})")
     print(f"harmonic_response (batch + solve only):       {solve_only * 1e3:8.2f} ms  (best of {args.repeats})")
     print(f"plain per-frequency loop of numpy.linalg.solve: {loop * 1e3:6.2f} ms  (best of 3)")

@@ -130,8 +130,10 @@ def main(argv=None):
     for fmt in ("binary", "ascii"):
         r = results[fmt]
         (ov, tv), (of, tf) = r["vertices"], r["faces"]
-        print(f"sanity {fmt:6s}: vertices ours {ov:,} trimesh {tv:,} equal {ov == tv}; "
-              f"faces ours {of:,} trimesh {tf:,} equal {of == tf}; trimesh.load returned {r['peer_type']}")
+        print(
+            f"sanity {fmt:6s}: vertices ours {ov:,} trimesh {tv:,} equal {ov == tv}; "
+            f"faces ours {of:,} trimesh {tf:,} equal {of == tf}; trimesh.load returned {r['peer_type']}"
+        )
     print()
     for fmt in ("binary", "ascii"):
         times = results[fmt]["times"]

@@ -140,8 +140,14 @@ def numbers(bone, core, t):
     """(core volume, shell mass, combined mass, combined principal moments) of a bone and its core."""
     record = massprops.two_density_record(*bone, *core, t, RHO_C, RHO_T)
     volume = record["trabecular"]["volume_mm3"] if record["trabecular"] else 0.0
-    return np.array([volume, record["cortical"]["mass_mg"], record["combined"]["mass_mg"],
-                     *record["combined"]["principal_moments_mg_mm2"]])
+    return np.array(
+        [
+            volume,
+            record["cortical"]["mass_mg"],
+            record["combined"]["mass_mg"],
+            *record["combined"]["principal_moments_mg_mm2"],
+        ]
+    )
 
 
 def level_set_core(vertices, faces, t, h):
@@ -185,8 +191,10 @@ def report(name, seconds, value, reference, faces=None):
 
 def header(title):
     print(f"\n{title}")
-    print(f"  {'method':24s}{'time s':>8s}{'core vol':>12s}{'shell mass':>12s}{'comb mass':>12s}"
-          f"{'max moment':>12s}{'faces':>10s}")
+    print(
+        f"  {'method':24s}{'time s':>8s}{'core vol':>12s}{'shell mass':>12s}{'comb mass':>12s}"
+        f"{'max moment':>12s}{'faces':>10s}"
+    )
 
 
 def main(argv=None):
@@ -204,19 +212,30 @@ def main(argv=None):
     volume = massprops.volume_integrals(*sphere, np.zeros(3))[0]
     t = layers.cortical_thickness_mm(volume, args.fraction)
     exact = numbers(sphere, inner_parallel_body(*sphere, t), t)
-    header(f"sphere: icosphere R = 1 mm, {len(sphere[1]):,} faces, t = {t:.4f} mm; "
-           "errors against the exact layers of the polyhedron")
-    for label, div, exact_band in (("band h=t/10 (default)", 10, True), ("band h=t/20", 20, True),
-                                   ("voxel EDT h=t/10", 10, False), ("voxel EDT h=t/20", 20, False)):
-        seconds, (core_v, core_f, _) = best_of(lambda: layers._core_mesh(*sphere, t, t / div, exact=exact_band),
-                                             args.repeats)
+    header(
+        f"sphere: icosphere R = 1 mm, {len(sphere[1]):,} faces, t = {t:.4f} mm; "
+        "errors against the exact layers of the polyhedron"
+    )
+    for label, div, exact_band in (
+        ("band h=t/10 (default)", 10, True),
+        ("band h=t/20", 20, True),
+        ("voxel EDT h=t/10", 10, False),
+        ("voxel EDT h=t/20", 20, False),
+    ):
+        seconds, (core_v, core_f, _) = best_of(
+            lambda: layers._core_mesh(*sphere, t, t / div, exact=exact_band), args.repeats
+        )
         report(label, seconds, numbers(sphere, (core_v, core_f), t), exact, len(core_f))
     seconds, core = best_of(lambda: level_set_core(*sphere, t, t / 10), 1)
     report("level_set h=t/10", seconds, numbers(sphere, core, t), exact, len(core[1]))
-    smooth = np.array([4 / 3 * np.pi * (1 - t) ** 3,
-                       RHO_C * 4 / 3 * np.pi * (1 - (1 - t) ** 3),
-                       RHO_C * 4 / 3 * np.pi - (RHO_C - RHO_T) * 4 / 3 * np.pi * (1 - t) ** 3,
-                       *[2 / 5 * (RHO_C * 4 / 3 * np.pi - (RHO_C - RHO_T) * 4 / 3 * np.pi * (1 - t) ** 5)] * 3])
+    smooth = np.array(
+        [
+            4 / 3 * np.pi * (1 - t) ** 3,
+            RHO_C * 4 / 3 * np.pi * (1 - (1 - t) ** 3),
+            RHO_C * 4 / 3 * np.pi - (RHO_C - RHO_T) * 4 / 3 * np.pi * (1 - t) ** 3,
+            *[2 / 5 * (RHO_C * 4 / 3 * np.pi - (RHO_C - RHO_T) * 4 / 3 * np.pi * (1 - t) ** 5)] * 3,
+        ]
+    )
     print("  (the exact polyhedral layers against the smooth sphere's closed form:")
     report("  polyhedron itself", 0.0, exact, smooth)
     print("   the mesh's own faceting, common to every method)")
@@ -228,12 +247,15 @@ def main(argv=None):
     volume = massprops.volume_integrals(*bone, bone[0].mean(axis=0))[0]
     t = layers.cortical_thickness_mm(volume, args.fraction)
     results = {}
-    for label, div, exact_band in (("band h=t/10 (default)", 10, True), ("band h=t/14", 14, True),
-                                   ("band h=t/20", 20, True),
-                                   ("voxel EDT h=t/10", 10, False), ("voxel EDT h=t/20", 20, False)):
+    for label, div, exact_band in (
+        ("band h=t/10 (default)", 10, True),
+        ("band h=t/14", 14, True),
+        ("band h=t/20", 20, True),
+        ("voxel EDT h=t/10", 10, False),
+        ("voxel EDT h=t/20", 20, False),
+    ):
         repeats = args.repeats if div == 10 else 1
-        seconds, (core_v, core_f, _) = best_of(lambda: layers._core_mesh(*bone, t, t / div, exact=exact_band),
-                                             repeats)
+        seconds, (core_v, core_f, _) = best_of(lambda: layers._core_mesh(*bone, t, t / div, exact=exact_band), repeats)
         results[label] = (seconds, numbers(bone, (core_v, core_f), t), len(core_f))
     reference = (4 * results["band h=t/20"][1] - results["band h=t/10 (default)"][1]) / 3
     header(f"  V = {volume:.4f} mm^3, t = {t:.4f} mm; errors against the band method extrapolated to h = 0")
@@ -242,15 +264,20 @@ def main(argv=None):
     # The t/14 run is not in the extrapolation: if the h^2 law holds, its
     # error is (10/14)^2 = 0.51 of the t/10 run's.
     ratio = (results["band h=t/14"][1] / reference - 1) / (results["band h=t/10 (default)"][1] / reference - 1)
-    print(f"  check of the h^2 law: error(t/14) / error(t/10) = {ratio[0]:.2f} (core), {ratio[2]:.2f} (combined "
-          f"mass); 0.51 expected")
+    print(
+        f"  check of the h^2 law: error(t/14) / error(t/10) = {ratio[0]:.2f} (core), {ratio[2]:.2f} (combined "
+        f"mass); 0.51 expected"
+    )
 
     seconds, (_, core_f, _, shell_f, bone_report) = best_of(
-        lambda: layers.layer_bone(*bone, args.fraction, RHO_C, RHO_T), args.repeats)
-    print(f"\nlayer_bone (core, shell by manifold3d difference, records) at the default settings: "
-          f"{seconds:.2f} s; core {len(core_f):,} faces in {bone_report['core_pieces']} piece(s), "
-          f"shell {len(shell_f):,} faces; core volume fraction {bone_report['core_volume_fraction']:.4f}; "
-          f"combined mass {bone_report['combined']['mass_mg']:.4f} mg")
+        lambda: layers.layer_bone(*bone, args.fraction, RHO_C, RHO_T), args.repeats
+    )
+    print(
+        f"\nlayer_bone (core, shell by manifold3d difference, records) at the default settings: "
+        f"{seconds:.2f} s; core {len(core_f):,} faces in {bone_report['core_pieces']} piece(s), "
+        f"shell {len(shell_f):,} faces; core volume fraction {bone_report['core_volume_fraction']:.4f}; "
+        f"combined mass {bone_report['combined']['mass_mg']:.4f} mg"
+    )
     verdict = "PASS" if seconds < TARGET_SECONDS else "MISS"
     print(f"target: layer_bone on {len(bone[1]):,} faces under {TARGET_SECONDS:.0f} s: {seconds:.2f} s {verdict}")
     return 0

@@ -128,8 +128,10 @@ def main(argv=None):
 
     print()
     volume, center, inertia = summary["ours"]
-    print(f"ours: volume {volume:.12g}, centre of mass {np.array2string(np.asarray(center), precision=3)}, "
-          f"trace(I) {np.trace(np.asarray(inertia)):.12g}; check_closed=True gives the same record: {same_checked}")
+    print(
+        f"ours: volume {volume:.12g}, centre of mass {np.array2string(np.asarray(center), precision=3)}, "
+        f"trace(I) {np.trace(np.asarray(inertia)):.12g}; check_closed=True gives the same record: {same_checked}"
+    )
     print(f"{'max relative difference':28s}{'volume':>12s}{'inertia':>12s}")
     names = list(summary)
     for i, first in enumerate(names):

@@ -106,7 +106,8 @@ def linearized_error(mj, data, frequency_hz, reference, integrator):
     radius = float(np.abs(np.linalg.eigvals(A)).max())
     z = np.exp(2j * np.pi * frequency_hz * dt)
     state = np.linalg.solve(z * np.eye(A.shape[0]) - A, B[:, 0]) * np.exp(
-        2j * np.pi * frequency_hz * dt * sample_place(integrator))
+        2j * np.pi * frequency_hz * dt * sample_place(integrator)
+    )
     row = mj.sensor_adr[mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_SENSOR, "footplate_position")] + 1
     return radius, abs(C[row] @ state - reference) / abs(reference)
 
@@ -150,8 +151,7 @@ def diverges(mj, start, n_steps=20_000):
     size = np.abs(start[0]).max()
     for _ in range(n_steps):  # unforced: the start's own motion must not grow
         mujoco.mj_step(mj, data)
-        if any(data.warning[i].number for i in range(len(data.warning))) or \
-                not np.abs(data.qpos).max() < 1e3 * size:
+        if any(data.warning[i].number for i in range(len(data.warning))) or not np.abs(data.qpos).max() < 1e3 * size:
             return True
     return False
 
@@ -206,8 +206,9 @@ def main(argv=None):
     M, D, K, h = (assembled[k] for k in ("M", "D", "K", "h"))
     amplitude = float(assembled["excitation"]["amplitude_N"])
     f = args.frequency
-    reference = frequency_response(M, D, K, h, [f], outputs=output_rows(model_input),
-                                   amplitude_n=amplitude)["outputs"]["footplate"]["displacement_per_N"]["value"][0]
+    reference = frequency_response(M, D, K, h, [f], outputs=output_rows(model_input), amplitude_n=amplitude)["outputs"][
+        "footplate"
+    ]["displacement_per_N"]["value"][0]
     force = FORCE_FRACTION * amplitude
     q = harmonic_response(M, D, K, h / amplitude * force, [f])[0]
     start = (q.imag.copy(), (2 * np.pi * f * q.real).copy())  # q(t) = Im(Q exp(i w t)) at t = 0
@@ -216,15 +217,21 @@ def main(argv=None):
     fit_s = FIT_PERIODS / f
     folder = Path(tempfile.mkdtemp())
     export.write_mjcf_files(folder, "chain.xml", model_input, assembled, "bench", name)
-    print(f"model: {name}; footplate response at {f:g} Hz: |H| = {abs(reference):.4g} m/N; slowest decay "
-          f"{slowest:.4g} 1/s: {settle_s * 1e3:.1f} ms to settle + {fit_s * 1e3:.1f} ms fitted; "
-          f"MuJoCo {mujoco.__version__}, circulatory callback installed")
+    print(
+        f"model: {name}; footplate response at {f:g} Hz: |H| = {abs(reference):.4g} m/N; slowest decay "
+        f"{slowest:.4g} 1/s: {settle_s * 1e3:.1f} ms to settle + {fit_s * 1e3:.1f} ms fitted; "
+        f"MuJoCo {mujoco.__version__}, circulatory callback installed"
+    )
     mj = mujoco_callback.load_model(folder / "chain.xml")
-    print(f"one mj_step (Euler, {mj.opt.timestep:g} s), Python loop: {step_cost_us(mj, False):.1f} us without the "
-          f"callback, {step_cost_us(mj, True):.1f} us with it")
+    print(
+        f"one mj_step (Euler, {mj.opt.timestep:g} s), Python loop: {step_cost_us(mj, False):.1f} us without the "
+        f"callback, {step_cost_us(mj, True):.1f} us with it"
+    )
     print()
-    print("| integrator (force sampled at) | timestep (s) | stable | steps per period | footplate error at "
-          f"{f:g} Hz, simulated | linearized | wall time per simulated ms (s) |")
+    print(
+        "| integrator (force sampled at) | timestep (s) | stable | steps per period | footplate error at "
+        f"{f:g} Hz, simulated | linearized | wall time per simulated ms (s) |"
+    )
     print("|---|---|---|---|---|---|---|")
     steps = [float(s) for s in args.steps.split(",")]
     for integrator in INTEGRATORS:

@@ -43,8 +43,9 @@ def intact_bone(n_faces):
 
     vertices, faces, _ = load_mesh(REPO / "raw_ct" / "openear-alpha" / "malleus.stl")
     mesh = trimesh.Trimesh(vertices, faces, process=False).subdivide().subdivide()
-    v, f = fast_simplification.simplify(np.asarray(mesh.vertices), np.asarray(mesh.faces, dtype=np.int32),
-                                        target_count=n_faces, agg=3)
+    v, f = fast_simplification.simplify(
+        np.asarray(mesh.vertices), np.asarray(mesh.faces, dtype=np.int32), target_count=n_faces, agg=3
+    )
     return np.asarray(v, dtype=float), np.asarray(f, dtype=np.int64)
 
 
@@ -65,7 +66,10 @@ def punch_patches(vertices, faces, rng, n_holes=10, diameters_mm=(0.06, 0.3)):
         radius = rng.uniform(*diameters_mm) / 2
         center = int(rng.integers(len(faces)))
         near = np.linalg.norm(centroids - centroids[center], axis=1) < radius
-        if removed[near].any() or np.linalg.norm(centroids[removed][:, None] - centroids[center], axis=2).min(initial=9) < 0.4:
+        if (
+            removed[near].any()
+            or np.linalg.norm(centroids[removed][:, None] - centroids[center], axis=2).min(initial=9) < 0.4
+        ):
             continue
         keep_pairs = near[pairs[:, 0]] & near[pairs[:, 1]]
         graph = sparse.coo_matrix((np.ones(keep_pairs.sum()), tuple(pairs[keep_pairs].T)), shape=(len(faces),) * 2)
@@ -81,8 +85,12 @@ def with_islands(vertices, faces, rng, n=3):
     from pipeline.mesh.stl import merge_vertices
 
     low, high = vertices.min(axis=0), vertices.max(axis=0)
-    cubes = [trimesh.creation.box(extents=[0.04] * 3).apply_translation(
-        np.where(rng.random(3) < 0.5, low - 0.2, high + 0.2)).triangles for _ in range(n)]
+    cubes = [
+        trimesh.creation.box(extents=[0.04] * 3)
+        .apply_translation(np.where(rng.random(3) < 0.5, low - 0.2, high + 0.2))
+        .triangles
+        for _ in range(n)
+    ]
     return merge_vertices(np.concatenate([vertices[faces], *cubes]))
 
 
@@ -93,9 +101,16 @@ def evaluate(intact, vertices, faces):
 
     table = topology.EdgeTable(faces, len(vertices))
     watertight = bool((table.uses == 2).all() and not table.unbalanced.any())
-    status = manifold3d.Manifold(manifold3d.Mesh64(
-        vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
-        tri_verts=np.ascontiguousarray(faces, dtype=np.uint64))).status().name
+    status = (
+        manifold3d.Manifold(
+            manifold3d.Mesh64(
+                vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
+                tri_verts=np.ascontiguousarray(faces, dtype=np.uint64),
+            )
+        )
+        .status()
+        .name
+    )
     after = massprops.shape_measures(vertices, faces, intact["origin"])
     d_volume = after["volume_mm3"] / intact["volume_mm3"] - 1
     d_moment = np.max(np.abs(np.divide(after["principal_moments_mm5"], intact["principal_moments_mm5"]) - 1))
@@ -117,8 +132,10 @@ def main(argv=None):
     holed = punch_patches(vertices, faces, rng)
     cases = {"10 holes": holed, "10 holes + 3 islands": with_islands(*holed, rng)}
     print(f"intact malleus: {len(faces):,} faces; volume {intact['volume_mm3']:.4f} mm^3")
-    print(f"\n{'case':22} {'method':9} {'time s':>7} {'loops':>5} {'watertight':>10} {'manifold3d':>11} "
-          f"{'d volume':>10} {'max d moment':>12}")
+    print(
+        f"\n{'case':22} {'method':9} {'time s':>7} {'loops':>5} {'watertight':>10} {'manifold3d':>11} "
+        f"{'d volume':>10} {'max d moment':>12}"
+    )
     for case, (v, f) in cases.items():
         loops = len(topology.boundary_loops(f, len(v)))
 
@@ -136,8 +153,10 @@ def main(argv=None):
             mark = ""
             if method == "ours":
                 mark = "  PASS" if seconds < TARGET_SECONDS else "  MISS"
-            print(f"{case:22} {method:9} {seconds:7.3f} {loops:5d} {str(watertight):>10} {status:>11} "
-                  f"{d_volume:+10.2e} {d_moment:12.2e}{mark}")
+            print(
+                f"{case:22} {method:9} {seconds:7.3f} {loops:5d} {str(watertight):>10} {status:>11} "
+                f"{d_volume:+10.2e} {d_moment:12.2e}{mark}"
+            )
     print(f"\ntarget: ours under {TARGET_SECONDS} s per bone")
     return 0
 

@@ -112,8 +112,15 @@ def verdict(landmark_document, meshes):
         area = float(triangles.area(vertices[faces], sum=True))
         resolution[bone] = {"faces": int(len(faces)), "area_mm2": area, "length_mm": lengths[bone]}
     lengths.pop("stapes", None)  # its height needs the frame; stage 07 measures it
-    return credibility.specimen_reasons(landmark_document, "human", species.validation_rows("human"), volumes,
-                                        lengths, resolution, landmark_document["lever_ratio"]["ratio"])
+    return credibility.specimen_reasons(
+        landmark_document,
+        "human",
+        species.validation_rows("human"),
+        volumes,
+        lengths,
+        resolution,
+        landmark_document["lever_ratio"]["ratio"],
+    )
 
 
 # --- the variants -----------------------------------------------------------------------
@@ -154,14 +161,26 @@ def variant_plan(seed=SEED, poses=POSES, per_pose=PER_POSE):
             for j in range(per_pose):
                 sigma, level, surface, foramen = combos[order[k * per_pose + j]]
                 coarse = j == per_pose - 1
-                plan.append({
-                    "name": f"h{voxel_mm:.2f}-p{k}-{j}",
-                    "voxel_mm": voxel_mm, "supersample": supersample_for(voxel_mm), "pose": (i, k),
-                    "mirror": mirror, "linear": linear, "shift_mm": shift,
-                    "sigma_voxels": sigma, "level": level, "surface": surface, "foramen": foramen,
-                    "coarse_faces": ({"malleus": int(draws[0]), "incus": int(draws[1]), "stapes": COARSE_STAPES_FACES}
-                                     if coarse else None),
-                })
+                plan.append(
+                    {
+                        "name": f"h{voxel_mm:.2f}-p{k}-{j}",
+                        "voxel_mm": voxel_mm,
+                        "supersample": supersample_for(voxel_mm),
+                        "pose": (i, k),
+                        "mirror": mirror,
+                        "linear": linear,
+                        "shift_mm": shift,
+                        "sigma_voxels": sigma,
+                        "level": level,
+                        "surface": surface,
+                        "foramen": foramen,
+                        "coarse_faces": (
+                            {"malleus": int(draws[0]), "incus": int(draws[1]), "stapes": COARSE_STAPES_FACES}
+                            if coarse
+                            else None
+                        ),
+                    }
+                )
     return plan
 
 
@@ -188,11 +207,13 @@ def reference():
     # The crura lie in the plane of the footplate's long axis x and the piston axis y: the foramen's normal is z.
     filled = degrade.filled_in_plane(*meshes["stapes"], rotation[2], FORAMEN_FILL_MM, FORAMEN_HALF_THICKNESS_MM)
     return {
-        "meshes": meshes, "filled_stapes": filled,
+        "meshes": meshes,
+        "filled_stapes": filled,
         "filled_stapes_mm3": massprops.volume_integrals(*filled, filled[0].mean(axis=0))[0],
         "stapes_mm3": massprops.volume_integrals(*meshes["stapes"], meshes["stapes"][0].mean(axis=0))[0],
         "points": {k: np.asarray(v, dtype=float) for k, v in points.items()},
-        "piston": rotation[1], "side": earside.side_from_landmarks(points)["side"],
+        "piston": rotation[1],
+        "side": earside.side_from_landmarks(points)["side"],
         "lever_ratio": landmarks.lever_ratio(points)["ratio"],
         "f1_hz": first_frequency_hz(meshes, points, origin, rotation),
         "piston_vs_kas_kar_deg": angle_deg(rotation[1], points["KAR"] - points["KAS"]),
@@ -222,8 +243,14 @@ def degraded_meshes(variant, ref, cache):
             moved = degrade.move_mesh(*source, variant["linear"], variant["shift_mm"])
             cache[key] = degrade.partial_volume(*moved, variant["voxel_mm"], variant["supersample"])
         fraction, origin = cache[key]
-        vertices, faces, _ = degrade.degraded_surface(fraction, origin, variant["voxel_mm"], variant["sigma_voxels"],
-                                                      variant["level"], smooth=variant["surface"] == "smooth")
+        vertices, faces, _ = degrade.degraded_surface(
+            fraction,
+            origin,
+            variant["voxel_mm"],
+            variant["sigma_voxels"],
+            variant["level"],
+            smooth=variant["surface"] == "smooth",
+        )
         if len(faces) == 0:
             raise UserError(bone, "nothing of the bone is above the threshold")
         if variant["coarse_faces"] is not None:
@@ -249,14 +276,22 @@ def first_frequency_hz(meshes, points, origin, rotation):
     from pipeline.dynamics.modes import undamped_modes
     from pipeline.stages import model as model_stage
 
-    records = {bone: record_in_frame(massprops.mass_properties(v, f, DENSITY_MG_MM3, check_closed=False), origin, rotation)
-               for bone, (v, f) in meshes.items()}
+    records = {
+        bone: record_in_frame(massprops.mass_properties(v, f, DENSITY_MG_MM3, check_closed=False), origin, rotation)
+        for bone, (v, f) in meshes.items()
+    }
     bodies = {name: model_input_body(to_si(body)) for name, body in model_bodies(records).items()}
     markers = model_stage.markers_in_model_m(points, {"origin_mm": origin, "rotation_rows_xyz_in_mesh": rotation})
-    provenance = {"specimen": "robustness", "species": "human", "bodies": "homogeneous", "bodies_from_seed": False,
-                  "parameters": "human-x6"}
-    document = model_stage.build_model_input(bodies, markers, dict(DEFAULTS["model"]), "human",
-                                             seed_tables.validated_readings({}), provenance, quiet=True)
+    provenance = {
+        "specimen": "robustness",
+        "species": "human",
+        "bodies": "homogeneous",
+        "bodies_from_seed": False,
+        "parameters": "human-x6",
+    }
+    document = model_stage.build_model_input(
+        bodies, markers, dict(DEFAULTS["model"]), "human", seed_tables.validated_readings({}), provenance, quiet=True
+    )
     result = assembly.assemble(document)
     return float(undamped_modes(result["M"], result["K"])["frequencies_hz"][0])
 
@@ -272,14 +307,16 @@ def measure(variant, meshes, ref):
     placed = landmark_rules.place(meshes, "human", stapes_frame=stapes)
     points = placed["points"]
     origin, rotation, frame_info = chosen_frame(points, stapes)
-    document = landmark_record(points, placed, meshes, {"kind": "placed by rules", "rules": "landmark_rules"},
-                               frame_info=frame_info)
+    document = landmark_record(
+        points, placed, meshes, {"kind": "placed by rules", "rules": "landmark_rules"}, frame_info=frame_info
+    )
     linear, shift = variant["linear"], variant["shift_mm"]
     expected_side = ref["side"] if not variant["mirror"] else ("left" if ref["side"] == "right" else "right")
     row = {
         "piston_deg": angle_deg(rotation[1], degrade.move_direction(ref["piston"], linear)),
         "umbo_mm": float(np.linalg.norm(points["KH7"] - degrade.move_points(ref["points"]["KH7"], linear, shift))),
-        "side": document["side"]["side"], "side_right": document["side"]["side"] == expected_side,
+        "side": document["side"]["side"],
+        "side_right": document["side"]["side"] == expected_side,
         "side_unsure": document["side_status"] != "sure",
         "lever_ratio": float(document["lever_ratio"]["ratio"]),
         "warnings": len(document["warnings"]),
@@ -303,13 +340,24 @@ def run_variant(variant, ref, cache):
         row["refused"] = None
     except Exception as error:  # noqa: BLE001 - a refusal (UserError, a kernel's ValueError) or a crash: both recorded
         what = str(error) if isinstance(error, (UserError, ValueError)) else f"crash, {type(error).__name__}: {error}"
-        row = {"refused": what, "reasons": [f"refused: {what}"], "piston_deg": np.nan, "umbo_mm": np.nan,
-               "side": None, "side_right": False, "side_unsure": True, "lever_ratio": np.nan, "f1_hz": None,
-               "warnings": 0, "faces": {}}
+        row = {
+            "refused": what,
+            "reasons": [f"refused: {what}"],
+            "piston_deg": np.nan,
+            "umbo_mm": np.nan,
+            "side": None,
+            "side_right": False,
+            "side_unsure": True,
+            "lever_ratio": np.nan,
+            "f1_hz": None,
+            "warnings": 0,
+            "faces": {},
+        }
     row["flagged"] = bool(row["reasons"])
     limit_deg, limit_mm = limits_of(variant)
-    row["right"] = bool(row["refused"] is None and row["piston_deg"] <= limit_deg and row["umbo_mm"] <= limit_mm
-                        and row["side_right"])
+    row["right"] = bool(
+        row["refused"] is None and row["piston_deg"] <= limit_deg and row["umbo_mm"] <= limit_mm and row["side_right"]
+    )
     row["seconds"] = time.perf_counter() - start
     return row
 
@@ -344,13 +392,15 @@ def run_pose(variants, ref):
 def row_line(variant, row):
     """One variant as one line."""
     f1 = "-" if row["f1_hz"] is None else f"{row['f1_hz']:.0f}"
-    return (f"{variant['name']:12} mirror={int(variant['mirror'])} sigma={variant['sigma_voxels']:.1f} "
-            f"level={variant['level']:.1f} {variant['surface']:9} {variant['foramen']:6} "
-            f"{'coarse' if variant['coarse_faces'] else 'full  '} piston {row['piston_deg']:6.1f} deg  "
-            f"umbo {row['umbo_mm']:5.2f} mm  side {str(row['side']):5} lever {row['lever_ratio']:5.2f}  f1 {f1:>4}  "
-            f"{'right' if row['right'] else 'WRONG'}{'  FLAGGED' if row['flagged'] else ''}"
-            f"{'  ' + row['refused'] if row['refused'] else ''}  ({row['seconds']:.1f} s)"
-            f"{'  first reason: ' + row['reasons'][0] if row['flagged'] and not row['refused'] else ''}")
+    return (
+        f"{variant['name']:12} mirror={int(variant['mirror'])} sigma={variant['sigma_voxels']:.1f} "
+        f"level={variant['level']:.1f} {variant['surface']:9} {variant['foramen']:6} "
+        f"{'coarse' if variant['coarse_faces'] else 'full  '} piston {row['piston_deg']:6.1f} deg  "
+        f"umbo {row['umbo_mm']:5.2f} mm  side {str(row['side']):5} lever {row['lever_ratio']:5.2f}  f1 {f1:>4}  "
+        f"{'right' if row['right'] else 'WRONG'}{'  FLAGGED' if row['flagged'] else ''}"
+        f"{'  ' + row['refused'] if row['refused'] else ''}  ({row['seconds']:.1f} s)"
+        f"{'  first reason: ' + row['reasons'][0] if row['flagged'] and not row['refused'] else ''}"
+    )
 
 
 # --- the table and the targets ------------------------------------------------------------
@@ -372,9 +422,11 @@ def _stat(values, how, fmt):
 
 def table(plan, rows):
     """The per-group table as Markdown lines."""
-    lines = ["| group | n | piston max (deg) | piston median (deg) | umbo max (mm) | side right | lever ratio | "
-             "f1 (Hz) | right | warned | flagged | refused |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| group | n | piston max (deg) | piston median (deg) | umbo max (mm) | side right | lever ratio | "
+        "f1 (Hz) | right | warned | flagged | refused |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     groups = [f"{h:.2f} mm" for h in VOXELS_MM] + ["coarse", "all"]
     for name in groups:
         members = [r for v, r in zip(plan, rows) if name == "all" or group_of(v) == name]
@@ -388,7 +440,8 @@ def table(plan, rows):
             f"{_range([r['lever_ratio'] for r in members], '{:.2f}')} | {_range([r['f1_hz'] for r in members], '{:.0f}')} | "
             f"{sum(r['right'] for r in members)} | {sum(r['warnings'] > 0 for r in members)} | "
             f"{sum(r['flagged'] for r in members)} | "
-            f"{sum(r['refused'] is not None for r in members)} |")
+            f"{sum(r['refused'] is not None for r in members)} |"
+        )
     return lines
 
 
@@ -400,17 +453,34 @@ def targets(plan, rows):
     coarse_meshes = [r for v, r in pairs if v["coarse_faces"] is not None]
     out = []
     wrong = sum(not r["right"] for r in fine)
-    out.append(("(a) voxels <= 0.15 mm: piston <= 15 deg, umbo <= 0.5 mm, side right in 100 %",
-                bool(fine) and wrong == 0, f"{len(fine) - wrong} of {len(fine)} right"))
-    for name, members in (("(b) voxels 0.2-0.25 mm: within 30 deg and 1 mm (side right), or flagged", coarse_voxels),
-                          ("(c) coarse meshes (300-600 faces a bone): right, or flagged", coarse_meshes)):
+    out.append(
+        (
+            "(a) voxels <= 0.15 mm: piston <= 15 deg, umbo <= 0.5 mm, side right in 100 %",
+            bool(fine) and wrong == 0,
+            f"{len(fine) - wrong} of {len(fine)} right",
+        )
+    )
+    for name, members in (
+        ("(b) voxels 0.2-0.25 mm: within 30 deg and 1 mm (side right), or flagged", coarse_voxels),
+        ("(c) coarse meshes (300-600 faces a bone): right, or flagged", coarse_meshes),
+    ):
         silent = sum(not r["right"] and not r["flagged"] for r in members)
-        out.append((name, bool(members) and silent == 0,
-                    f"{sum(r['right'] for r in members)} right, {sum(r['flagged'] for r in members)} flagged, "
-                    f"{silent} wrong and unflagged of {len(members)}"))
+        out.append(
+            (
+                name,
+                bool(members) and silent == 0,
+                f"{sum(r['right'] for r in members)} right, {sum(r['flagged'] for r in members)} flagged, "
+                f"{silent} wrong and unflagged of {len(members)}",
+            )
+        )
     silent = sum(not r["right"] and not r["flagged"] for r in rows)
-    out.append(("(d) all variants: none outside its limits while credible", silent == 0,
-                f"{silent} of {len(rows)} outside their limits and not flagged"))
+    out.append(
+        (
+            "(d) all variants: none outside its limits while credible",
+            silent == 0,
+            f"{silent} of {len(rows)} outside their limits and not flagged",
+        )
+    )
     return out
 
 
@@ -425,13 +495,17 @@ def main(argv=None):
     start = time.perf_counter()
     plan = variant_plan(args.seed, poses=1 if args.quick else POSES)
     ref = reference()
-    print(f"openear-alpha (CC BY 4.0): {ref['side']} ear, lever ratio {ref['lever_ratio']:.2f}, f1 {ref['f1_hz']:.0f} Hz; "
-          f"reference piston axis {ref['piston_vs_kas_kar_deg']:.1f} deg from KAS->KAR; stapes {ref['stapes_mm3']:.2f} mm^3, "
-          f"with the foramen filled {ref['filled_stapes_mm3']:.2f} mm^3")
+    print(
+        f"openear-alpha (CC BY 4.0): {ref['side']} ear, lever ratio {ref['lever_ratio']:.2f}, f1 {ref['f1_hz']:.0f} Hz; "
+        f"reference piston axis {ref['piston_vs_kas_kar_deg']:.1f} deg from KAS->KAR; stapes {ref['stapes_mm3']:.2f} mm^3, "
+        f"with the foramen filled {ref['filled_stapes_mm3']:.2f} mm^3"
+    )
     print(f"verdict: {VERDICT_SOURCE}")
     for name, row in controls(ref, args.seed):
-        print(f"control, {name}: piston {row['piston_deg']:.2f} deg, umbo {row['umbo_mm']:.3f} mm, side {row['side']} "
-              f"({'right' if row['side_right'] else 'WRONG'}), lever ratio {row['lever_ratio']:.2f}, f1 {row['f1_hz']:.0f} Hz")
+        print(
+            f"control, {name}: piston {row['piston_deg']:.2f} deg, umbo {row['umbo_mm']:.3f} mm, side {row['side']} "
+            f"({'right' if row['side_right'] else 'WRONG'}), lever ratio {row['lever_ratio']:.2f}, f1 {row['f1_hz']:.0f} Hz"
+        )
     print(f"{len(plan)} variants, seed {args.seed}\n")
     poses = {}
     for index, variant in enumerate(plan):
@@ -460,10 +534,15 @@ def main(argv=None):
         print(f"{'PASS' if passed else 'FAIL'}  {name}: {detail}")
     import resource
 
-    cpu = sum(getattr(resource.getrusage(who), field) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
-              for field in ("ru_utime", "ru_stime"))
-    print(f"\n{len(plan)} variants in {time.perf_counter() - start:.0f} s wall, {cpu:.0f} s CPU "
-          f"({args.jobs} process{'es' if args.jobs > 1 else ''})")
+    cpu = sum(
+        getattr(resource.getrusage(who), field)
+        for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+        for field in ("ru_utime", "ru_stime")
+    )
+    print(
+        f"\n{len(plan)} variants in {time.perf_counter() - start:.0f} s wall, {cpu:.0f} s CPU "
+        f"({args.jobs} process{'es' if args.jobs > 1 else ''})"
+    )
     return 1 if failed else 0
 
 

@@ -57,8 +57,10 @@ def errors(bone, core, reference):
 
 
 def main():
-    print(f"{'bone':8} {'old s':>7} {'new s':>7} {'ratio':>6}   errors vs reference: mass, moments "
-          f"(a = 2.8/1.5, d = 2.8/1.0)")
+    print(
+        f"{'bone':8} {'old s':>7} {'new s':>7} {'ratio':>6}   errors vs reference: mass, moments "
+        f"(a = 2.8/1.5, d = 2.8/1.0)"
+    )
     for bone in ("malleus", "incus"):
         vertices, faces, _ = load_mesh(REPO / "raw_ct" / "openear-alpha" / f"{bone}.stl")
         origin = vertices.mean(axis=0)
@@ -74,9 +76,13 @@ def main():
         r2 = (10 / 7) ** 2
         reference = tuple((r2 * a - b) / (r2 - 1) for a, b in zip(old, seven))
         e_old, e_new = errors(whole, old, reference), errors(whole, new, reference)
-        print(f"{bone:8} {t_old:7.2f} {t_new:7.2f} {t_old / t_new:6.1f}   "
-              + "  ".join(f"{s}: old {e_old[s][0]:+.1e}, {e_old[s][1]:.1e}; new {e_new[s][0]:+.1e}, {e_new[s][1]:.1e}"
-                          for s in DENSITIES))
+        print(
+            f"{bone:8} {t_old:7.2f} {t_new:7.2f} {t_old / t_new:6.1f}   "
+            + "  ".join(
+                f"{s}: old {e_old[s][0]:+.1e}, {e_old[s][1]:.1e}; new {e_new[s][0]:+.1e}, {e_new[s][1]:.1e}"
+                for s in DENSITIES
+            )
+        )
     return 0
 
 

@@ -91,22 +91,37 @@ def main(argv=None):
         for document in documents:
             assembled = assembly.assemble(document)
             modes = undamped_modes(assembled["M"], assembled["K"])
-            frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
-                                        outputs=output_rows(document), tm_area_m2=evaluator.tm_area_m2)
+            frequency_response(
+                assembled["M"],
+                assembled["D"],
+                assembled["K"],
+                assembled["h"],
+                frequencies,
+                outputs=output_rows(document),
+                tm_area_m2=evaluator.tm_area_m2,
+            )
             out.append(modes["frequencies_hz"][:3])
         return out
 
     loop_s, looped = best(loop)
     loop_scaled = loop_s * args.samples / n_loop
     difference = max(abs(results[0][f"f{k + 1}_hz"][s] / looped[s][k] - 1) for s in range(n_loop) for k in range(3))
-    print(f"UQ batch, {args.samples} samples of gp-seed's default budget ({len(inputs)} inputs, {d} variables), "
-          f"{len(chunks)} chunks of {sampling.CHUNK}")
-    print(f"  batched, assembly + undamped eigen + response at {len(frequencies)} frequencies: {batch_s:.2f} s "
-          f"(target under {TARGET_S:g} s: {'met' if batch_s < TARGET_S else 'NOT met'})")
-    print(f"  batched, everything the uq stage computes (damped modes, mode-1 type, {len(full.frequencies_hz)} "
-          f"frequencies): {full_s:.2f} s")
-    print(f"  per-sample loop over the stage functions: {loop_s:.2f} s for {n_loop} samples, "
-          f"{loop_scaled:.1f} s scaled to {args.samples}")
+    print(
+        f"UQ batch, {args.samples} samples of gp-seed's default budget ({len(inputs)} inputs, {d} variables), "
+        f"{len(chunks)} chunks of {sampling.CHUNK}"
+    )
+    print(
+        f"  batched, assembly + undamped eigen + response at {len(frequencies)} frequencies: {batch_s:.2f} s "
+        f"(target under {TARGET_S:g} s: {'met' if batch_s < TARGET_S else 'NOT met'})"
+    )
+    print(
+        f"  batched, everything the uq stage computes (damped modes, mode-1 type, {len(full.frequencies_hz)} "
+        f"frequencies): {full_s:.2f} s"
+    )
+    print(
+        f"  per-sample loop over the stage functions: {loop_s:.2f} s for {n_loop} samples, "
+        f"{loop_scaled:.1f} s scaled to {args.samples}"
+    )
     print(f"  ratio loop / batched: {loop_scaled / batch_s:.1f}x")
     print(f"  largest relative difference of f1-f3, batched against the loop: {difference:.2g}")
     return 0

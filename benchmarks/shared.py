@@ -69,8 +69,10 @@ def announced_sphere(n_faces):
     rng = seed_everything()
     vertices, faces, count, closed = build_sphere(n_faces, rng)
     off = (len(faces) - n_faces) / n_faces
-    print(f"mesh: UV sphere count={count}, {len(faces):,} faces ({off:+.2%} of --faces {n_faces:,}), "
-          f"{len(vertices):,} vertices, closed and consistently wound: {closed}")
+    print(
+        f"mesh: UV sphere count={count}, {len(faces):,} faces ({off:+.2%} of --faces {n_faces:,}), "
+        f"{len(vertices):,} vertices, closed and consistently wound: {closed}"
+    )
     if abs(off) > 0.10:
         print("warning: face count more than 10% away from --faces")
     return vertices, faces, rng

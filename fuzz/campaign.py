@@ -111,8 +111,22 @@ from pipeline.mesh import triangles  # noqa: E402
 
 #: Longest a case may run, s (a FIFO or /dev/zero must not hang a command).
 CASE_TIMEOUT_S = 60
-FAMILIES = ("stl", "model_input", "specimen_toml", "markups", "mesh", "options", "hostile_toml", "foreign_out",
-            "numbers", "memory_bomb", "fifo", "kill_after_swap", "concurrent", "cavities")
+FAMILIES = (
+    "stl",
+    "model_input",
+    "specimen_toml",
+    "markups",
+    "mesh",
+    "options",
+    "hostile_toml",
+    "foreign_out",
+    "numbers",
+    "memory_bomb",
+    "fifo",
+    "kill_after_swap",
+    "concurrent",
+    "cavities",
+)
 #: The families of the first campaign (tests/test_fuzz.py slices them; tests/test_fuzz_families.py the last six).
 FIRST_FAMILIES = FAMILIES[:8]
 GP = REPO / "raw_ct" / "gp-seed"
@@ -234,7 +248,7 @@ def mutate_stl(rng, folder):
     elif kind == 11:  # binary with a non-finite or float32-overflowing coordinate
         data = bytearray(binary_stl(vertices, faces))
         k = 84 + 50 * int(rng.integers(len(faces))) + 12 + 4 * int(rng.integers(9))
-        data[k:k + 4] = struct.pack("<f", [float("nan"), float("inf"), -float("inf")][int(rng.integers(3))])
+        data[k : k + 4] = struct.pack("<f", [float("nan"), float("inf"), -float("inf")][int(rng.integers(3))])
         data = bytes(data)
         what = "binary non-finite coordinate"
     elif kind == 12:  # a coordinate beyond float32 in ASCII
@@ -246,8 +260,11 @@ def mutate_stl(rng, folder):
         data = rng.integers(0, 256, size=int(rng.integers(0, 2000)), dtype=np.uint8).tobytes()
         what = f"{len(data)} random bytes"
     path.write_bytes(data)
-    command = ["ingest", str(path), "-o", str(folder / "out"), "--quiet"] if rng.random() < 0.7 else \
-        ["massprops", str(path), "--json"]
+    command = (
+        ["ingest", str(path), "-o", str(folder / "out"), "--quiet"]
+        if rng.random() < 0.7
+        else ["massprops", str(path), "--json"]
+    )
     return command, expect, what, [folder / "out"]
 
 
@@ -295,9 +312,17 @@ def _must_refuse(path, value, how, old):
     """Whether a model-input mutation must be refused."""
     if not path or path[0] not in USED:
         return False
-    if path[0] == "excitation" and len(path) > 1 and path[1] not in ("marker", "body", "direction", "amplitude", "frequency"):
+    if (
+        path[0] == "excitation"
+        and len(path) > 1
+        and path[1] not in ("marker", "body", "direction", "amplitude", "frequency")
+    ):
         return False
-    if path[0] == "elements" and len(path) > 2 and path[2] not in ("name", "marker", "body_a", "body_b", "stiffness", "damping"):
+    if (
+        path[0] == "elements"
+        and len(path) > 2
+        and path[2] not in ("name", "marker", "body_a", "body_b", "stiffness", "damping")
+    ):
         return False
     if path[0] == "bodies" and len(path) > 2 and path[2] not in ("mass", "center_of_mass", "inertia"):
         return False
@@ -308,8 +333,12 @@ def _must_refuse(path, value, how, old):
     if path[0] == "markers" and len(path) == 2 and how == "deleted":
         return None  # an unused marker may go
     if how in ("wrong kind", "not finite", "deleted", "string"):
-        return not (how == "deleted" and len(path) == 2 and path[0] == "markers" and path[1] not in
-                    {"KH4", "KH5", "KH6", "KH7", "KA1", "KAS", "KS2", "KAR"})
+        return not (
+            how == "deleted"
+            and len(path) == 2
+            and path[0] == "markers"
+            and path[1] not in {"KH4", "KH5", "KH6", "KH7", "KA1", "KAS", "KS2", "KAR"}
+        )
     if how == "huge":
         return True  # nothing an ossicle model holds is 1e39 or beyond in SI without overflowing
     return None  # either
@@ -343,10 +372,24 @@ def mutate_model_input(rng, folder, base):
     if rng.random() < 0.6:
         command = ["model", "--input", str(source), "-o", str(folder / "model.json")]
     else:
-        command = ["fit", "--input", str(source), "--targets", str(REPO / "pipeline/core/species_data/targets/guinea-pig.csv"),
-                   "--free", "lig_annulare.stiffness", "-o", str(folder / "fit")]
+        command = [
+            "fit",
+            "--input",
+            str(source),
+            "--targets",
+            str(REPO / "pipeline/core/species_data/targets/guinea-pig.csv"),
+            "--free",
+            "lig_annulare.stiffness",
+            "-o",
+            str(folder / "fit"),
+        ]
     expect = {True: "refuse", False: "either", None: "either"}[refuse]
-    return command, expect, f"{'/'.join(map(str, path))} -> {how} ({value!r:.40})", [folder / "model.json", folder / "fit"]
+    return (
+        command,
+        expect,
+        f"{'/'.join(map(str, path))} -> {how} ({value!r:.40})",
+        [folder / "model.json", folder / "fit"],
+    )
 
 
 def mesh_specimen(folder):
@@ -361,24 +404,65 @@ def mesh_specimen(folder):
 
 
 TOML_KEYS = [
-    ("", "species"), ("", "mesh_units"), ("", "segmentation"), ("massprops", "density_mg_mm3"),
-    ("decimate", "target_faces"), ("repair", "min_fragment_fraction"), ("layers", "thickness_fraction"),
-    ("layers", "cortical_density_mg_mm3"), ("bones", "malleus"), ("bones", "stapes"), ("model", "ear"),
-    ("model", "spl_db"), ("model", "tm_area_mm2"), ("model", "cochlear_load"), ("model", "landmarks"),
-    ("readings", "mic_tensor"), ("fit", "free"), ("fit", "n_starts"), ("", "unknown_key"), ("model", "typo_key"),
+    ("", "species"),
+    ("", "mesh_units"),
+    ("", "segmentation"),
+    ("massprops", "density_mg_mm3"),
+    ("decimate", "target_faces"),
+    ("repair", "min_fragment_fraction"),
+    ("layers", "thickness_fraction"),
+    ("layers", "cortical_density_mg_mm3"),
+    ("bones", "malleus"),
+    ("bones", "stapes"),
+    ("model", "ear"),
+    ("model", "spl_db"),
+    ("model", "tm_area_mm2"),
+    ("model", "cochlear_load"),
+    ("model", "landmarks"),
+    ("readings", "mic_tensor"),
+    ("fit", "free"),
+    ("fit", "n_starts"),
+    ("", "unknown_key"),
+    ("model", "typo_key"),
 ]
-TOML_VALUES = ['"2.2"', "true", "[1, 2]", "{a = 1}", "nan", "inf", "-1", "0", "1e308", '"../../../escaped.stl"',
-               '"a\\u0000b"', '"/etc/passwd"', '"x"', "5", '""', "1.5", '"cm"', '"left"', '["x"]']
+TOML_VALUES = [
+    '"2.2"',
+    "true",
+    "[1, 2]",
+    "{a = 1}",
+    "nan",
+    "inf",
+    "-1",
+    "0",
+    "1e308",
+    '"../../../escaped.stl"',
+    '"a\\u0000b"',
+    '"/etc/passwd"',
+    '"x"',
+    "5",
+    '""',
+    "1.5",
+    '"cm"',
+    '"left"',
+    '["x"]',
+]
 
 
 def _toml_must_refuse(section, key, value):
-    good = {("", "species"): {'"x"', '"cm"', '"left"'}, ("", "mesh_units"): set(),
-            ("massprops", "density_mg_mm3"): {"1.5", "5"}, ("decimate", "target_faces"): {"5"},
-            ("repair", "min_fragment_fraction"): {"0", "1.5"},
-            ("layers", "thickness_fraction"): set(), ("layers", "cortical_density_mg_mm3"): {"1.5", "5"},
-            ("model", "ear"): {'"left"'}, ("model", "spl_db"): {"0", "1.5", "5", "-1"},
-            ("model", "tm_area_mm2"): {"1.5", "5"}, ("model", "cochlear_load"): {"true"},
-            ("fit", "n_starts"): set()}
+    good = {
+        ("", "species"): {'"x"', '"cm"', '"left"'},
+        ("", "mesh_units"): set(),
+        ("massprops", "density_mg_mm3"): {"1.5", "5"},
+        ("decimate", "target_faces"): {"5"},
+        ("repair", "min_fragment_fraction"): {"0", "1.5"},
+        ("layers", "thickness_fraction"): set(),
+        ("layers", "cortical_density_mg_mm3"): {"1.5", "5"},
+        ("model", "ear"): {'"left"'},
+        ("model", "spl_db"): {"0", "1.5", "5", "-1"},
+        ("model", "tm_area_mm2"): {"1.5", "5"},
+        ("model", "cochlear_load"): {"true"},
+        ("fit", "n_starts"): set(),
+    }
     if key in ("unknown_key", "typo_key"):
         return True
     allowed = good.get((section, key))
@@ -419,12 +503,14 @@ def mutate_specimen_toml(rng, folder):
     (root / "specimen.toml").write_text(text)
     stage = "model" if model_only else ["ingest", "decimate"][int(rng.integers(2))]
     if stage == "decimate":
-        commands = [["ingest", "--specimen", str(root), "--out-root", str(folder / "outputs"), "--quiet"],
-                    ["decimate", "--specimen", str(root), "--out-root", str(folder / "outputs"), "--quiet"]]
+        commands = [
+            ["ingest", "--specimen", str(root), "--out-root", str(folder / "outputs"), "--quiet"],
+            ["decimate", "--specimen", str(root), "--out-root", str(folder / "outputs"), "--quiet"],
+        ]
     else:
         commands = [[stage, "--specimen", str(root), "--out-root", str(folder / "outputs"), "--quiet"]]
     refuse = _toml_must_refuse(section, key, value)
-    if model_only and section == "" :
+    if model_only and section == "":
         refuse = None
     expect = {True: "refuse", False: "accept", None: "either"}[refuse]
     return commands, expect, f"[{section}] {key} = {value}", [folder / "outputs"]
@@ -438,9 +524,10 @@ def mutate_markups(rng, folder):
     target, old, value, how = _replace_somewhere(rng, document)
     # Positions and labels are what the model reads.
     joined = "/".join(map(str, target))
-    reads = ("controlPoints" in joined and (joined.endswith("position") or "/position/" in joined
-                                             or joined.endswith("label"))) or joined in ("markups", "markups/0",
-                                                                                          "markups/0/controlPoints")
+    reads = (
+        "controlPoints" in joined
+        and (joined.endswith("position") or "/position/" in joined or joined.endswith("label"))
+    ) or joined in ("markups", "markups/0", "markups/0/controlPoints")
     refuse = reads and how in ("wrong kind", "not finite", "huge", "deleted", "string")
     text = json.dumps(document, allow_nan=True)
     if rng.random() < 0.05:
@@ -503,11 +590,22 @@ def mutate_mesh(rng, folder):
     if command == 0:
         commands = [["massprops", str(source), "--json", "--no-size-check"]]
     elif command == 1:
-        commands = [["ingest", str(source), "-o", str(folder / "01"), "--no-size-check", "--quiet"],
-                    ["repair", str(folder / "01" / "stapes.stl"), "-o", str(folder / "03"), "--quiet"]]
+        commands = [
+            ["ingest", str(source), "-o", str(folder / "01"), "--no-size-check", "--quiet"],
+            ["repair", str(folder / "01" / "stapes.stl"), "-o", str(folder / "03"), "--quiet"],
+        ]
     elif command == 2:
-        commands = [["decimate", str(source), "--target-faces", str(int(rng.integers(4, 400))), "-o", str(folder / "02"),
-                     "--quiet"]]
+        commands = [
+            [
+                "decimate",
+                str(source),
+                "--target-faces",
+                str(int(rng.integers(4, 400))),
+                "-o",
+                str(folder / "02"),
+                "--quiet",
+            ]
+        ]
     else:
         commands = [["repair", str(source), "-o", str(folder / "03"), "--quiet"]]
     if warn and command in (0,):
@@ -542,8 +640,21 @@ def options_case(rng, folder):
         (["ingest", str(source), "-o", str(folder / "o"), "--merge-tolerance", "1"], "refuse", "merge tolerance 1"),
         (["decimate", str(source), "--target-faces", "0", "-o", str(folder / "o")], "refuse", "--target-faces 0"),
         (["decimate", str(source), "--ratio", "2", "-o", str(folder / "o")], "refuse", "--ratio 2"),
-        (["model", "--specimen", str(GP), "--spl-db", "1e308", "--tm-area-mm2", "20", "--out-root",
-          str(folder / "outputs")], "refuse", "--spl-db 1e308"),
+        (
+            [
+                "model",
+                "--specimen",
+                str(GP),
+                "--spl-db",
+                "1e308",
+                "--tm-area-mm2",
+                "20",
+                "--out-root",
+                str(folder / "outputs"),
+            ],
+            "refuse",
+            "--spl-db 1e308",
+        ),
         (["ingest", str(folder / "a\x00b.stl"), "-o", str(folder / "o")], "refuse", "NUL in a file name"),
         (["layers", str(source), "--json", "--thickness-fraction", "-1"], "refuse", "negative thickness fraction"),
     ]
@@ -552,13 +663,40 @@ def options_case(rng, folder):
 
 
 #: Strings make or a shell reads as code, or that leave the specimen folder (issue 21), for hostile_toml.
-HOSTILE_STRINGS = ["g$(shell touch PWNED)", "`touch PWNED`", "a;touch PWNED", "$(PWNED)", "../../../../escaped",
-                   "/tmp/escaped", "a b", "a:b", "a#b", "a%b", "${HOME}", "..", "a/../../b", "a|b", "a'b", "x\\nPWNED",
-                   "a=b", "*", "?", "[a]", "~/x", "-rf"]
+HOSTILE_STRINGS = [
+    "g$(shell touch PWNED)",
+    "`touch PWNED`",
+    "a;touch PWNED",
+    "$(PWNED)",
+    "../../../../escaped",
+    "/tmp/escaped",
+    "a b",
+    "a:b",
+    "a#b",
+    "a%b",
+    "${HOME}",
+    "..",
+    "a/../../b",
+    "a|b",
+    "a'b",
+    "x\\nPWNED",
+    "a=b",
+    "*",
+    "?",
+    "[a]",
+    "~/x",
+    "-rf",
+]
 #: The keys of specimen.toml that name files or commands, as TOML lines with VALUE in them.
-HOSTILE_KEYS = ['segmentation = "{}"', '[bones]\nmalleus = "{}"', '[model]\nlandmarks = "{}"', '[fit]\ntargets = "{}"',
-                '[generate]\ncommand = "sample-ct"\nsource = "../src"\noutput = "{}"',
-                '[generate]\ncommand = "sample-ct"\nsource = "{}"', '[generate]\ncommand = "{}"\nsource = "../src"']
+HOSTILE_KEYS = [
+    'segmentation = "{}"',
+    '[bones]\nmalleus = "{}"',
+    '[model]\nlandmarks = "{}"',
+    '[fit]\ntargets = "{}"',
+    '[generate]\ncommand = "sample-ct"\nsource = "../src"\noutput = "{}"',
+    '[generate]\ncommand = "sample-ct"\nsource = "{}"',
+    '[generate]\ncommand = "{}"\nsource = "../src"',
+]
 
 
 def hostile_toml_case(rng, folder):
@@ -586,16 +724,35 @@ def foreign_out_case(rng, folder):
         (target / "manifest.json").write_text('{"manifest_version": 3}')
         (target / "bg.js").write_text("x")
     elif kind == 1:  # a manifest with the pipeline's keys that lists less than the folder holds
-        (target / "manifest.json").write_text(json.dumps({"written_by": "middle-ear-pipeline", "stage": "01_ingest",
-                                                          "inputs": [], "parameters": {}, "outputs": [],
-                                                          "versions": {}}))
+        (target / "manifest.json").write_text(
+            json.dumps(
+                {
+                    "written_by": "middle-ear-pipeline",
+                    "stage": "01_ingest",
+                    "inputs": [],
+                    "parameters": {},
+                    "outputs": [],
+                    "versions": {},
+                }
+            )
+        )
         (target / "thesis.tex").write_text("years of work")
     elif kind == 2:  # a manifest that does not parse
         (target / "manifest.json").write_text("{")
         (target / "data.csv").write_text("1,2")
     elif kind == 3:  # a manifest naming another writer
-        (target / "manifest.json").write_text(json.dumps({"written_by": "someone-else", "stage": "x", "inputs": [],
-                                                          "parameters": {}, "outputs": [], "versions": {}}))
+        (target / "manifest.json").write_text(
+            json.dumps(
+                {
+                    "written_by": "someone-else",
+                    "stage": "x",
+                    "inputs": [],
+                    "parameters": {},
+                    "outputs": [],
+                    "versions": {},
+                }
+            )
+        )
     elif kind == 4:  # a symbolic link to the user's folder
         (folder / "mine").mkdir()
         (folder / "mine" / "keep.txt").write_text("keep")
@@ -611,7 +768,7 @@ def foreign_out_case(rng, folder):
 # --- numbers: huge and tiny numbers in every file and option (issue 21) ---------------------
 
 #: The numbers of the ``numbers`` family: each case puts one of them at one seeded place.
-NUMBERS = (1e308, -1e308, 1e-308, 5e-324, 1e300, 0, -0.0, 1e-300, 2 ** 63, 2 ** 64)
+NUMBERS = (1e308, -1e308, 1e-308, 5e-324, 1e300, 0, -0.0, 1e-300, 2**63, 2**64)
 
 
 def _number_text(value):
@@ -631,6 +788,7 @@ def _get(node, path):
 
 def _massprops_check(density=None):
     """A check of a ``massprops --json`` record: finite, positive, and mass = density x volume."""
+
     def check(status, out, err, case):
         if status != 0:
             return []
@@ -646,18 +804,28 @@ def _massprops_check(density=None):
         if _is_number(rho) and rho * volume >= 1e-300 and not math.isclose(mass, rho * volume, rel_tol=1e-12):
             return [f"wrong: mass {mass!r} mg is not density {rho!r} x volume {volume!r}"]
         return []
+
     return check
 
 
 #: specimen.toml's numeric keys: (section, key, stage that reads it, mesh or model-only specimen).
 NUMERIC_TOML_KEYS = [
-    ("massprops", "density_mg_mm3", "ingest"), ("decimate", "target_faces", "decimate"),
-    ("repair", "min_fragment_fraction", "repair"), ("layers", "thickness_fraction", "layers"),
-    ("layers", "cortical_density_mg_mm3", "layers"), ("layers", "trabecular_density_mg_mm3", "layers"),
-    ("model", "spl_db", "model"), ("model", "tm_area_mm2", "model"), ("model", "footplate_area_mm2", "model"),
-    ("model", "cochlear_resistance_pa_s_per_m3", "model"), ("model.centers_of_mass_mm", "MIC", "model"),
-    ("model.centers_of_mass_mm", "stapes", "model"), ("fit", "n_starts", "model"), ("uq", "samples", "uq"),
-    ("uq", "sobol_base", "uq"), ("uq", "seed", "uq"),
+    ("massprops", "density_mg_mm3", "ingest"),
+    ("decimate", "target_faces", "decimate"),
+    ("repair", "min_fragment_fraction", "repair"),
+    ("layers", "thickness_fraction", "layers"),
+    ("layers", "cortical_density_mg_mm3", "layers"),
+    ("layers", "trabecular_density_mg_mm3", "layers"),
+    ("model", "spl_db", "model"),
+    ("model", "tm_area_mm2", "model"),
+    ("model", "footplate_area_mm2", "model"),
+    ("model", "cochlear_resistance_pa_s_per_m3", "model"),
+    ("model.centers_of_mass_mm", "MIC", "model"),
+    ("model.centers_of_mass_mm", "stapes", "model"),
+    ("fit", "n_starts", "model"),
+    ("uq", "samples", "uq"),
+    ("uq", "sobol_base", "uq"),
+    ("uq", "seed", "uq"),
 ]
 
 
@@ -679,9 +847,9 @@ def _toml_number_valid(section, key, value):
     if name == "uq.samples":
         return _integer_in(value, 100, 1_000_000)
     if name == "uq.sobol_base":
-        return _integer_in(value, 16, 2 ** 16) and not value & (value - 1)
+        return _integer_in(value, 16, 2**16) and not value & (value - 1)
     if name == "uq.seed":
-        return _integer_in(value, 1, 2 ** 63 - 1)
+        return _integer_in(value, 1, 2**63 - 1)
     return None
 
 
@@ -691,7 +859,7 @@ def _gp_specimen(folder, keep_fit=False):
     shutil.copytree(GP, root)
     if not keep_fit:
         text = (root / "specimen.toml").read_text()
-        (root / "specimen.toml").write_text(text[:text.index("[fit]")])
+        (root / "specimen.toml").write_text(text[: text.index("[fit]")])
     return root
 
 
@@ -760,8 +928,8 @@ NUMBER_OPTIONS = [
     ("model", "--spl-db", lambda x: -50 <= x <= 194),
     ("model", "--tm-area-mm2", lambda x: 0 < x <= 1000),
     ("uq", "--samples", lambda x: 100 <= x <= 1_000_000),
-    ("uq", "--sobol-base", lambda x: 16 <= x <= 2 ** 16 and not x & (x - 1)),
-    ("uq", "--seed", lambda x: 1 <= x <= 2 ** 63 - 1),
+    ("uq", "--sobol-base", lambda x: 16 <= x <= 2**16 and not x & (x - 1)),
+    ("uq", "--seed", lambda x: 1 <= x <= 2**63 - 1),
     ("fit", "--starts", lambda x: 1 <= x <= 100),
     # 1e-4 mm voxels on a 8 mm bone are 5e14 of them, past sample-ct's 6e8.
     ("sample-ct", "--voxel-mm", lambda x: x >= 1e-4),
@@ -788,12 +956,30 @@ def _option_argv(command, option, text, folder, base):
         other = "--tm-area-mm2=23.9" if option == "--spl-db" else "--spl-db=94"
         return ["model", "--input", str(_mi_path(folder, base)), "-o", str(folder / "model.json"), given, other]
     if command == "uq":
-        return ["uq", "--input", str(_mi_path(folder, base)), "--vary", "lig_annulare.stiffness:lognormal:0.3",
-                "-o", str(folder / "out"), "--quiet", given]
+        return [
+            "uq",
+            "--input",
+            str(_mi_path(folder, base)),
+            "--vary",
+            "lig_annulare.stiffness:lognormal:0.3",
+            "-o",
+            str(folder / "out"),
+            "--quiet",
+            given,
+        ]
     if command == "fit":
-        return ["fit", "--input", str(_mi_path(folder, base)), "--targets",
-                str(REPO / "pipeline/core/species_data/targets/guinea-pig.csv"), "--free", "lig_annulare.stiffness",
-                "-o", str(folder / "out"), given]
+        return [
+            "fit",
+            "--input",
+            str(_mi_path(folder, base)),
+            "--targets",
+            str(REPO / "pipeline/core/species_data/targets/guinea-pig.csv"),
+            "--free",
+            "lig_annulare.stiffness",
+            "-o",
+            str(folder / "out"),
+            given,
+        ]
     if command == "sample-ct":
         source = mesh_specimen(folder)
         voxel = [] if option == "--voxel-mm" else ["--voxel-mm=0.25"]
@@ -843,8 +1029,10 @@ def _coordinates_case(rng, folder):
                 lines += ["    endloop", "  endfacet"]
             path.write_text("\n".join(lines + ["endsolid fuzz"]) + "\n")
         else:
-            path.write_text("".join(f"v {' '.join(t)}\n" for t in texts)
-                            + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces))
+            path.write_text(
+                "".join(f"v {' '.join(t)}\n" for t in texts)
+                + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces)
+            )
     finite = np.isfinite(stored).all()
     largest = float(np.abs(stored).max()) if finite else float("inf")
     volume = _volume(stored, faces) if finite else float("nan")
@@ -870,8 +1058,13 @@ def _coordinates_case(rng, folder):
         return [argv], expect, what, [folder / "out"], volume_check
     if expect == "refuse" and finite and largest <= 1e9:
         expect = "either"  # ingest reports a mesh that encloses nothing (closed: false); repair refuses it
-    return [["ingest", str(path), "-o", str(folder / "out"), "--no-size-check", "--quiet"]], expect, what, \
-        [folder / "out"], None
+    return (
+        [["ingest", str(path), "-o", str(folder / "out"), "--no-size-check", "--quiet"]],
+        expect,
+        what,
+        [folder / "out"],
+        None,
+    )
 
 
 _BASE_MODEL_JSON = {}
@@ -897,8 +1090,9 @@ def numbers_case(rng, folder, base):
     """
     value = NUMBERS[int(rng.integers(len(NUMBERS)))]
     text = _number_text(value)
-    where = ["model_input", "model_input", "model_json", "toml", "toml", "targets", "option", "option",
-             "coordinates"][int(rng.integers(9))]
+    where = ["model_input", "model_input", "model_json", "toml", "toml", "targets", "option", "option", "coordinates"][
+        int(rng.integers(9))
+    ]
     if where == "coordinates":
         return _coordinates_case(rng, folder)
     if where in ("model_input", "model_json"):
@@ -918,12 +1112,27 @@ def numbers_case(rng, folder, base):
         if rng.random() < 0.85:
             command = ["model", "--input", str(source), "-o", str(folder / "model.json")]
         else:
-            command = ["fit", "--input", str(source), "--targets",
-                       str(REPO / "pipeline/core/species_data/targets/guinea-pig.csv"), "--free",
-                       "lig_annulare.stiffness", "--starts", "1", "-o", str(folder / "fit")]
+            command = [
+                "fit",
+                "--input",
+                str(source),
+                "--targets",
+                str(REPO / "pipeline/core/species_data/targets/guinea-pig.csv"),
+                "--free",
+                "lig_annulare.stiffness",
+                "--starts",
+                "1",
+                "-o",
+                str(folder / "fit"),
+            ]
         expect = "refuse" if refuse else "either"
-        return [command], expect, f"model input {joined} = {text} (was {old!r})", \
-            [folder / "model.json", folder / "fit"], None
+        return (
+            [command],
+            expect,
+            f"model input {joined} = {text} (was {old!r})",
+            [folder / "model.json", folder / "fit"],
+            None,
+        )
     if where == "toml":
         section, key, stage = NUMERIC_TOML_KEYS[int(rng.integers(len(NUMERIC_TOML_KEYS)))]
         out = folder / "outputs"
@@ -937,8 +1146,9 @@ def numbers_case(rng, folder, base):
             root = mesh_specimen(folder)
             _set_toml_number(root, section, key, value, rng)
             chain = ["ingest", "decimate", "repair", "layers"]
-            commands = [[s, "--specimen", str(root), "--out-root", str(out), "--quiet"]
-                        for s in chain[:chain.index(stage) + 1]]
+            commands = [
+                [s, "--specimen", str(root), "--out-root", str(out), "--quiet"] for s in chain[: chain.index(stage) + 1]
+            ]
         valid = _toml_number_valid(section, key, value)
         expect = {True: "either", False: "refuse", None: "either"}[valid]
         return commands, expect, f"specimen.toml [{section}] {key} = {text}", [out], None
@@ -955,8 +1165,19 @@ def numbers_case(rng, folder, base):
         lines[k] = buffer.getvalue()
         targets = folder / "targets.csv"
         targets.write_text("\n".join(lines) + "\n")
-        command = ["fit", "--input", str(_mi_path(folder, base)), "--targets", str(targets), "--free",
-                   "lig_annulare.stiffness", "--starts", "1", "-o", str(folder / "fit")]
+        command = [
+            "fit",
+            "--input",
+            str(_mi_path(folder, base)),
+            "--targets",
+            str(targets),
+            "--free",
+            "lig_annulare.stiffness",
+            "--starts",
+            "1",
+            "-o",
+            str(folder / "fit"),
+        ]
         expect = "either" if _target_row_valid(fields) else "refuse"
         return [command], expect, f"targets line {k + 1} {column} = {text}", [folder / "fit"], None
     command, option, rule = NUMBER_OPTIONS[int(rng.integers(len(NUMBER_OPTIONS)))]
@@ -1027,14 +1248,29 @@ def _gltf_with_buffer(folder, buffer_name):
     """A stapes sphere as .gltf whose one buffer is the external file ``buffer_name`` (not written here)."""
     vertices, faces = icosphere(BONE_DIAMETERS_MM["stapes"] / 2)
     data = vertices.astype("<f4").tobytes() + faces.astype("<u4").tobytes()
-    document = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
-                "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
-                "buffers": [{"byteLength": len(data), "uri": buffer_name}],
-                "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": len(vertices) * 12},
-                                {"buffer": 0, "byteOffset": len(vertices) * 12, "byteLength": faces.size * 4}],
-                "accessors": [{"bufferView": 0, "componentType": 5126, "count": len(vertices), "type": "VEC3",
-                               "min": vertices.min(axis=0).tolist(), "max": vertices.max(axis=0).tolist()},
-                              {"bufferView": 1, "componentType": 5125, "count": int(faces.size), "type": "SCALAR"}]}
+    document = {
+        "asset": {"version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
+        "buffers": [{"byteLength": len(data), "uri": buffer_name}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": len(vertices) * 12},
+            {"buffer": 0, "byteOffset": len(vertices) * 12, "byteLength": faces.size * 4},
+        ],
+        "accessors": [
+            {
+                "bufferView": 0,
+                "componentType": 5126,
+                "count": len(vertices),
+                "type": "VEC3",
+                "min": vertices.min(axis=0).tolist(),
+                "max": vertices.max(axis=0).tolist(),
+            },
+            {"bufferView": 1, "componentType": 5125, "count": int(faces.size), "type": "SCALAR"},
+        ],
+    }
     path = folder / "stapes.gltf"
     path.write_text(json.dumps(document))
     return path, data
@@ -1065,10 +1301,13 @@ def fifo_case(rng, folder, base):
         suffix = FIFO_MESH_SUFFIXES[int(rng.integers(len(FIFO_MESH_SUFFIXES)))]
         fifo = folder / f"stapes{suffix}"
         os.mkfifo(fifo)
-        argv = [[["ingest", str(fifo), "-o", str(out), "--quiet"]], [["massprops", str(fifo), "--json"]],
-                [["repair", str(fifo), "-o", str(out), "--quiet"]],
-                [["decimate", str(fifo), "--target-faces", "40", "-o", str(out), "--quiet"]],
-                [["layers", str(fifo), "--json"]]][kind]
+        argv = [
+            [["ingest", str(fifo), "-o", str(out), "--quiet"]],
+            [["massprops", str(fifo), "--json"]],
+            [["repair", str(fifo), "-o", str(out), "--quiet"]],
+            [["decimate", str(fifo), "--target-faces", "40", "-o", str(out), "--quiet"]],
+            [["layers", str(fifo), "--json"]],
+        ][kind]
         what = f"{argv[0][0]} of a FIFO named {fifo.name}"
     elif kind == 5:  # a symbolic link to a FIFO
         os.mkfifo(folder / "pipe")
@@ -1093,24 +1332,58 @@ def fifo_case(rng, folder, base):
         os.mkfifo(fifo)
         targets = str(REPO / "pipeline/core/species_data/targets/guinea-pig.csv")
         if rng.random() < 0.5:
-            argv, what = [["fit", "--input", str(mi), "--targets", str(fifo), "--free", "lig_annulare.stiffness",
-                           "-o", str(out)]], "fit --targets FIFO"
+            argv, what = (
+                [
+                    [
+                        "fit",
+                        "--input",
+                        str(mi),
+                        "--targets",
+                        str(fifo),
+                        "--free",
+                        "lig_annulare.stiffness",
+                        "-o",
+                        str(out),
+                    ]
+                ],
+                "fit --targets FIFO",
+            )
         else:
-            argv, what = [["fit", "--input", str(fifo), "--targets", targets, "--free", "lig_annulare.stiffness",
-                           "-o", str(out)]], "fit --input FIFO"
+            argv, what = (
+                [
+                    [
+                        "fit",
+                        "--input",
+                        str(fifo),
+                        "--targets",
+                        targets,
+                        "--free",
+                        "lig_annulare.stiffness",
+                        "-o",
+                        str(out),
+                    ]
+                ],
+                "fit --input FIFO",
+            )
     elif kind == 9:
         fifo = folder / "pipe.json"
         os.mkfifo(fifo)
-        argv, what = [["uq", "--input", str(fifo), "--vary", "lig_annulare.stiffness:lognormal:0.3", "-o", str(out),
-                       "--quiet"]], "uq --input FIFO"
+        argv, what = (
+            [["uq", "--input", str(fifo), "--vary", "lig_annulare.stiffness:lognormal:0.3", "-o", str(out), "--quiet"]],
+            "uq --input FIFO",
+        )
     elif kind == 10:
         fifo = folder / "pipe.json"
         os.mkfifo(fifo)
         kind_ = ["bodies", "elements", "statespace", "mjcf"][int(rng.integers(4))]
         suffix = {"bodies": ".csv", "elements": ".csv", "statespace": ".npz", "mjcf": ".xml"}[kind_]
-        argv, what = [["export", kind_, "--input", str(fifo), "-o", str(folder / f"chain{suffix}")]], \
-            f"export {kind_} --input FIFO"
-    elif kind == 11:  # export mjcf --meshes: a bone that is a FIFO, the folder a FIFO, the frame a FIFO, an asset target
+        argv, what = (
+            [["export", kind_, "--input", str(fifo), "-o", str(folder / f"chain{suffix}")]],
+            f"export {kind_} --input FIFO",
+        )
+    elif (
+        kind == 11
+    ):  # export mjcf --meshes: a bone that is a FIFO, the folder a FIFO, the frame a FIFO, an asset target
         bones, frame = _repair_folder(folder)
         which = int(rng.integers(4))
         meshes = bones
@@ -1145,8 +1418,11 @@ def fifo_case(rng, folder, base):
         root = _gp_specimen(folder)
         suffix = [".mrk.json", ".fcsv"][int(rng.integers(2))]
         os.mkfifo(root / f"points{suffix}")
-        text = (root / "specimen.toml").read_text().replace('landmarks = "landmarks.mrk.json"',
-                                                            f'landmarks = "points{suffix}"')
+        text = (
+            (root / "specimen.toml")
+            .read_text()
+            .replace('landmarks = "landmarks.mrk.json"', f'landmarks = "points{suffix}"')
+        )
         (root / "specimen.toml").write_text(text)
         argv = [["model", "--specimen", str(root), "--out-root", str(folder / "outputs"), "--quiet"]]
         what = f"[model] landmarks = points{suffix}, a FIFO"
@@ -1166,8 +1442,10 @@ def fifo_case(rng, folder, base):
     elif kind == 16:  # [bones] names a FIFO
         root = mesh_specimen(folder)
         os.mkfifo(root / "pipe.stl")
-        (root / "specimen.toml").write_text('species = "human"\nmesh_units = "mm"\n\n[bones]\nmalleus = "malleus.stl"\n'
-                                            'incus = "incus.stl"\nstapes = "pipe.stl"\n')
+        (root / "specimen.toml").write_text(
+            'species = "human"\nmesh_units = "mm"\n\n[bones]\nmalleus = "malleus.stl"\n'
+            'incus = "incus.stl"\nstapes = "pipe.stl"\n'
+        )
         (root / "stapes.stl").unlink()
         argv = [["ingest", "--specimen", str(root), "--out-root", str(folder / "outputs"), "--quiet"]]
         what = "[bones] stapes = pipe.stl, a FIFO"
@@ -1193,10 +1471,14 @@ def fifo_case(rng, folder, base):
     elif kind == 20:  # a stage folder's bone replaced by a FIFO between two stages
         root = mesh_specimen(folder)
         outputs = folder / "outputs"
-        argv = [["ingest", "--specimen", str(root), "--out-root", str(outputs), "--quiet"],
-                lambda: (os.unlink(outputs / "tiny" / "01_ingest" / "stapes.stl"),
-                         os.mkfifo(outputs / "tiny" / "01_ingest" / "stapes.stl")),
-                ["decimate", "--specimen", str(root), "--out-root", str(outputs), "--quiet"]]
+        argv = [
+            ["ingest", "--specimen", str(root), "--out-root", str(outputs), "--quiet"],
+            lambda: (
+                os.unlink(outputs / "tiny" / "01_ingest" / "stapes.stl"),
+                os.mkfifo(outputs / "tiny" / "01_ingest" / "stapes.stl"),
+            ),
+            ["decimate", "--specimen", str(root), "--out-root", str(outputs), "--quiet"],
+        ]
         what = "decimate of a stage 01 folder whose stapes.stl became a FIFO"
     else:  # the output file is a FIFO: replaced or refused, never opened
         fifo = folder / "pipe.json"
@@ -1204,8 +1486,11 @@ def fifo_case(rng, folder, base):
         stapes = folder / "stapes.stl"
         vertices, faces = icosphere(BONE_DIAMETERS_MM["stapes"] / 2)
         stapes.write_bytes(binary_stl(vertices, faces))
-        argv = [[["massprops", str(stapes), "-o", str(fifo)], ["model", "--input", str(mi), "-o", str(fifo)]][
-            int(rng.integers(2))]]
+        argv = [
+            [["massprops", str(stapes), "-o", str(fifo)], ["model", "--input", str(mi), "-o", str(fifo)]][
+                int(rng.integers(2))
+            ]
+        ]
         what, expect = f"{argv[0][0]} -o FIFO", "either"
     return argv, expect, what, [out, folder / "outputs", folder / "x" / "chain.xml", folder / "model.json"], None
 
@@ -1325,10 +1610,13 @@ def cavities_case(rng, folder):
             reported = json.loads((out / "report.json").read_text())["bones"]["stapes"]["after"]["volume_mm3"]
             problems = []
             if abs(record["volume_mm3"] - expected) > VOLUME_RTOL * expected:
-                problems.append(f"wrong: repair ({kind}) gives {record['volume_mm3']:.9g} mm^3, the solid has "
-                                f"{expected:.9g}")
+                problems.append(
+                    f"wrong: repair ({kind}) gives {record['volume_mm3']:.9g} mm^3, the solid has {expected:.9g}"
+                )
             elif abs(reported - expected) > VOLUME_RTOL * expected:
-                problems.append(f"wrong: repair's report ({kind}) says {reported:.9g} mm^3, the solid has {expected:.9g}")
+                problems.append(
+                    f"wrong: repair's report ({kind}) says {reported:.9g} mm^3, the solid has {expected:.9g}"
+                )
             return problems
 
         return [["repair", str(source), "-o", str(out), "--quiet"]], "accept", f"repair {what}", [out], check
@@ -1339,7 +1627,9 @@ def cavities_case(rng, folder):
         volume = json.loads(stdout)["volume_mm3"]
         warned = any(line.startswith("warning:") for line in err.splitlines())
         if abs(volume - expected) > VOLUME_RTOL * expected and not warned:
-            return [f"wrong: massprops ({kind}) gives {volume:.9g} mm^3 without a warning, the solid has {expected:.9g}"]
+            return [
+                f"wrong: massprops ({kind}) gives {volume:.9g} mm^3 without a warning, the solid has {expected:.9g}"
+            ]
         return []
 
     return [["massprops", str(source), "--json", "--no-size-check"]], "either", f"massprops {what}", [], check_massprops
@@ -1357,8 +1647,14 @@ MEMORY_BOMB_TIMEOUT_S = 20
 #: Longest one run of a stage of the kill and concurrent families may take, s.
 STAGE_TIMEOUT_S = 60
 #: Phrases of a refusal that came from a failed allocation rather than a bound checked first.
-ALLOCATION_PHRASES = ("not enough memory", "unable to allocate", "memoryerror", "cannot allocate", "bad_alloc",
-                      "out of memory")
+ALLOCATION_PHRASES = (
+    "not enough memory",
+    "unable to allocate",
+    "memoryerror",
+    "cannot allocate",
+    "bad_alloc",
+    "out of memory",
+)
 
 
 def _child_env():
@@ -1379,8 +1675,14 @@ class Child:
         self.stdout_path = case.parent / f"{tag}.stdout"
         self.stderr_path = case.parent / f"{tag}.stderr"
         with open(self.stdout_path, "wb") as out, open(self.stderr_path, "wb") as err:
-            self.process = subprocess.Popen([sys.executable, str(CHILD), *memory, *hook, "--", *argv], cwd=case,
-                                            env=_child_env(), stdout=out, stderr=err, stdin=subprocess.DEVNULL)
+            self.process = subprocess.Popen(
+                [sys.executable, str(CHILD), *memory, *hook, "--", *argv],
+                cwd=case,
+                env=_child_env(),
+                stdout=out,
+                stderr=err,
+                stdin=subprocess.DEVNULL,
+            )
         self.started = time.monotonic()
         self.status = self.usage = None
         self.timed_out = False
@@ -1461,9 +1763,11 @@ def _write_nrrd(path, sizes, encoding="raw", layers=False):
 
     dims = len(sizes)
     directions = "(1,0,0) (0,1,0) (0,0,1)" if not layers else "none (1,0,0) (0,1,0) (0,0,1)"
-    header = (f"NRRD0004\ntype: uint8\ndimension: {dims}\nspace: left-posterior-superior\nsizes: "
-              f"{' '.join(map(str, sizes))}\nspace directions: {directions}\nspace origin: (0,0,0)\n"
-              f"encoding: {encoding}\n")
+    header = (
+        f"NRRD0004\ntype: uint8\ndimension: {dims}\nspace: left-posterior-superior\nsizes: "
+        f"{' '.join(map(str, sizes))}\nspace directions: {directions}\nspace origin: (0,0,0)\n"
+        f"encoding: {encoding}\n"
+    )
     if layers:
         header += "Segment0_Name:=stapes\nSegment0_LabelValue:=1\nSegment0_Layer:=0\n"
     data = b"\1" * 64
@@ -1489,7 +1793,7 @@ def memory_bomb_case(rng, case, base):
             what = f"NIfTI-1 {name} claiming {side}^3 voxels"
         elif kind == 1:
             name = "seg.nii"
-            _write_nifti(root / name, (2 ** 40, 2 ** 40, 2 ** 40), version=2)
+            _write_nifti(root / name, (2**40, 2**40, 2**40), version=2)
             what = "NIfTI-2 claiming (2^40)^3 voxels"
         elif kind == 2:
             name = ["seg.nrrd", "seg.seg.nrrd"][int(rng.integers(2))]
@@ -1504,21 +1808,26 @@ def memory_bomb_case(rng, case, base):
             what = f"NIfTI-1 .nii.gz claiming {side}x{side}x{side // 2} of {np.dtype(dtype).name}"
         (root / "specimen.toml").write_text(f'species = "human"\nsegmentation = "{name}"\n')
         return ["ingest", "--specimen", str(root), "--out-root", str(case / "outputs"), "--quiet"], "refuse", what
-    count = [2 ** 31, 2 ** 32 - 1, 2 ** 31 - 1, 10 ** 9][int(rng.integers(4))]
+    count = [2**31, 2**32 - 1, 2**31 - 1, 10**9][int(rng.integers(4))]
     if kind == 4:  # binary STL triangle count
         data = bytearray(binary_stl(vertices, faces))
         data[80:84] = struct.pack("<I", count)
         stapes.write_bytes(bytes(data))
-        command = ["massprops", str(stapes)] if rng.random() < 0.5 else \
-            ["ingest", str(stapes), "-o", str(case / "out"), "--quiet"]
+        command = (
+            ["massprops", str(stapes)]
+            if rng.random() < 0.5
+            else ["ingest", str(stapes), "-o", str(case / "out"), "--quiet"]
+        )
         return command, "refuse", f"binary STL claiming {count} triangles"
     if kind in (5, 6):  # PLY and OFF headers
         body_v = "".join(f"{x} {y} {z}\n" for x, y, z in vertices)
         body_f = "".join(f"3 {a} {b} {c}\n" for a, b, c in faces)
         if kind == 5:
             fmt = ["ascii", "binary_little_endian"][int(rng.integers(2))]
-            header = (f"ply\nformat {fmt} 1.0\nelement vertex {count}\nproperty float x\nproperty float y\n"
-                      f"property float z\nelement face {count}\nproperty list uchar int vertex_indices\nend_header\n")
+            header = (
+                f"ply\nformat {fmt} 1.0\nelement vertex {count}\nproperty float x\nproperty float y\n"
+                f"property float z\nelement face {count}\nproperty list uchar int vertex_indices\nend_header\n"
+            )
             body = (body_v + body_f).encode() if fmt == "ascii" else vertices.astype("<f4").tobytes()
             path = case / "stapes.ply"
             path.write_bytes(header.encode() + body)
@@ -1534,8 +1843,10 @@ def memory_bomb_case(rng, case, base):
         if rng.random() < 0.5:
             points, polygons = (count, len(faces)) if rng.random() < 0.5 else (len(vertices), count)
             path = case / "stapes.vtk"
-            path.write_text(f"# vtk DataFile Version 3.0\nfuzz\nASCII\nDATASET POLYDATA\nPOINTS {points} float\n"
-                            f"{body_v}POLYGONS {polygons} {4 * polygons}\n{body_f}")
+            path.write_text(
+                f"# vtk DataFile Version 3.0\nfuzz\nASCII\nDATASET POLYDATA\nPOINTS {points} float\n"
+                f"{body_v}POLYGONS {polygons} {4 * polygons}\n{body_f}"
+            )
             what = f"VTK claiming {points} points and {polygons} polygons"
         else:
             path = case / "stapes.vtp"
@@ -1544,9 +1855,12 @@ def memory_bomb_case(rng, case, base):
                 f'<PolyData><Piece NumberOfPoints="{count}" NumberOfPolys="{len(faces)}">\n'
                 f'<Points><DataArray type="Float32" NumberOfComponents="3" format="ascii">{body_v}</DataArray>'
                 '</Points>\n<Polys><DataArray type="Int64" Name="connectivity" format="ascii">'
-                + " ".join(map(str, faces.ravel())) + '</DataArray>\n<DataArray type="Int64" Name="offsets" '
-                'format="ascii">' + " ".join(str(3 * (k + 1)) for k in range(len(faces)))
-                + "</DataArray></Polys>\n</Piece></PolyData></VTKFile>\n")
+                + " ".join(map(str, faces.ravel()))
+                + '</DataArray>\n<DataArray type="Int64" Name="offsets" '
+                'format="ascii">'
+                + " ".join(str(3 * (k + 1)) for k in range(len(faces)))
+                + "</DataArray></Polys>\n</Piece></PolyData></VTKFile>\n"
+            )
             what = f"VTP claiming {count} points"
         return ["massprops", str(path)], "refuse", what
     if kind == 8:  # glTF accessor counts, or a buffer's byteLength (ignored: the data is what it is)
@@ -1557,37 +1871,80 @@ def memory_bomb_case(rng, case, base):
             document["accessors"][int(rng.integers(2))]["count"] = count
             expect, what = "refuse", f"glTF accessor claiming {count} elements"
         else:
-            document["buffers"][0]["byteLength"] = 2 ** 40
+            document["buffers"][0]["byteLength"] = 2**40
             expect, what = "either", "glTF buffer claiming 2^40 bytes"
         path.write_text(json.dumps(document))
         return ["massprops", str(path)], expect, what
     if kind in (9, 10):  # uq's counts
         mi = _mi_path(case, base)
-        option, value = [("--sobol-base", 2 ** 30), ("--sobol-base", 2 ** 17), ("--samples", 10 ** 9),
-                         ("--samples", 1_000_001)][int(rng.integers(4))]
-        return ["uq", "--input", str(mi), "--vary", "lig_annulare.stiffness:lognormal:0.3", option, str(value),
-                "-o", str(case / "out"), "--quiet"], "refuse", f"uq {option} {value}"
+        option, value = [
+            ("--sobol-base", 2**30),
+            ("--sobol-base", 2**17),
+            ("--samples", 10**9),
+            ("--samples", 1_000_001),
+        ][int(rng.integers(4))]
+        return (
+            [
+                "uq",
+                "--input",
+                str(mi),
+                "--vary",
+                "lig_annulare.stiffness:lognormal:0.3",
+                option,
+                str(value),
+                "-o",
+                str(case / "out"),
+                "--quiet",
+            ],
+            "refuse",
+            f"uq {option} {value}",
+        )
     if kind == 11:  # more target rows than the limit
         rows = ["quantity,frequency_hz,value,phase_deg,sd,unit,source"]
-        rows += [f"umbo_velocity_per_pa,{100 + k * 0.5},2e-4,,5e-5,m/s/Pa,fuzz" for k in range(10_001 + int(rng.integers(50)))]
+        rows += [
+            f"umbo_velocity_per_pa,{100 + k * 0.5},2e-4,,5e-5,m/s/Pa,fuzz"
+            for k in range(10_001 + int(rng.integers(50)))
+        ]
         (case / "targets.csv").write_text("\n".join(rows) + "\n")
-        return ["fit", "--input", str(_mi_path(case, base)), "--targets", str(case / "targets.csv"), "--free",
-                "lig_annulare.stiffness", "-o", str(case / "out")], "refuse", f"targets with {len(rows) - 1} rows"
+        return (
+            [
+                "fit",
+                "--input",
+                str(_mi_path(case, base)),
+                "--targets",
+                str(case / "targets.csv"),
+                "--free",
+                "lig_annulare.stiffness",
+                "-o",
+                str(case / "out"),
+            ],
+            "refuse",
+            f"targets with {len(rows) - 1} rows",
+        )
     if kind == 12:  # cohort workers
-        workers = [1000, 33, 10 ** 6][int(rng.integers(3))]
-        return ["cohort", str(GP), "--workers", str(workers), "--out-root", str(case / "outputs")], "refuse", \
-            f"cohort --workers {workers}"
+        workers = [1000, 33, 10**6][int(rng.integers(3))]
+        return (
+            ["cohort", str(GP), "--workers", str(workers), "--out-root", str(case / "outputs")],
+            "refuse",
+            f"cohort --workers {workers}",
+        )
     if kind == 13:  # sample-ct grids
         source = mesh_specimen(case)
         voxel = [1e-4, 1e-3, 5e-3][int(rng.integers(3))]
-        return ["sample-ct", str(source), "-o", str(case / "out"), "--voxel-mm", repr(voxel), "--quiet"], "refuse", \
-            f"sample-ct --voxel-mm {voxel}"
+        return (
+            ["sample-ct", str(source), "-o", str(case / "out"), "--voxel-mm", repr(voxel), "--quiet"],
+            "refuse",
+            f"sample-ct --voxel-mm {voxel}",
+        )
     # a binary STL whose count says 2^31 and whose size agrees with it is no claim: a truncated file of 2^31 - 1 faces
     data = bytearray(binary_stl(vertices, faces))
-    data[80:84] = struct.pack("<I", 2 ** 32 - 1)
+    data[80:84] = struct.pack("<I", 2**32 - 1)
     stapes.write_bytes(bytes(data) + bytes(50 * int(rng.integers(1, 1000))))
-    return ["ingest", str(stapes), "-o", str(case / "out"), "--quiet"], "refuse", \
-        "binary STL claiming 2^32 - 1 triangles, zero-padded"
+    return (
+        ["ingest", str(stapes), "-o", str(case / "out"), "--quiet"],
+        "refuse",
+        "binary STL claiming 2^32 - 1 triangles, zero-padded",
+    )
 
 
 def run_memory_bomb(rng, case, base):
@@ -1601,10 +1958,12 @@ def run_memory_bomb(rng, case, base):
     if child.status == 0 and expect == "refuse":
         problems.append("garbage: accepted")
     if child.status == 2 and lines and any(p in lines[0].lower() for p in ALLOCATION_PHRASES):
-        problems.append(f"memory: refused only when the allocation failed ({MEMORY_LIMIT_AS >> 30} GiB address space): "
-                        + lines[0][:160])
+        problems.append(
+            f"memory: refused only when the allocation failed ({MEMORY_LIMIT_AS >> 30} GiB address space): "
+            + lines[0][:160]
+        )
     if child.max_rss_bytes > MEMORY_RSS_MAX:
-        problems.append(f"memory: peak resident memory {child.max_rss_bytes / 2 ** 30:.1f} GiB")
+        problems.append(f"memory: peak resident memory {child.max_rss_bytes / 2**30:.1f} GiB")
     if child.status == 2:
         left = [p.name for p in (case / "out", case / "outputs") if p.exists() and any(p.rglob("*.json"))]
         if left:
@@ -1642,9 +2001,26 @@ def _debris(out):
 
 
 #: Where kill_after_swap kills a run: the events of fuzz/child.py, or a seeded delay (None).
-KILL_POINTS = ("swap-old.before", "swap-old.after", "swap-new.before", "swap-new.after", "rmtree-old.before",
-               "rmtree-old.after", "manifest.before", "manifest.after", "replace.before:1", "replace.after:1",
-               "replace.after:2", "replace.before:3", None, None, None, None, None, None)
+KILL_POINTS = (
+    "swap-old.before",
+    "swap-old.after",
+    "swap-new.before",
+    "swap-new.after",
+    "rmtree-old.before",
+    "rmtree-old.after",
+    "manifest.before",
+    "manifest.after",
+    "replace.before:1",
+    "replace.after:1",
+    "replace.after:2",
+    "replace.before:3",
+    None,
+    None,
+    None,
+    None,
+    None,
+    None,
+)
 
 
 def _stage_argv(rng, case):
@@ -1668,8 +2044,9 @@ def run_kill_after_swap(rng, case, base):
         status, *_ = run_command(argv)
         assert status == 0, f"the previous run of {argv} failed"
     delay = float(rng.uniform(0.3, 2.0))  # the interpreter starts in about 0.8 s, the stage ends by about 1.8 s
-    what = f"{stage}{' over a previous result' if previous else ''}, killed " + (f"at {point}" if point else
-                                                                                 f"after {delay:.2f} s")
+    what = f"{stage}{' over a previous result' if previous else ''}, killed " + (
+        f"at {point}" if point else f"after {delay:.2f} s"
+    )
     first = Child(argv, case, "killed", at=point)
     if point is None:
         first.wait(delay)  # times out, i.e. killed, at the delay unless it finished before
@@ -1701,8 +2078,17 @@ def run_kill_after_swap(rng, case, base):
 
 #: Where the first of two concurrent runs waits (fuzz/child.py ``wait:``) while the second runs to its end, or a
 #: plain stagger (None).
-PAUSE_POINTS = ("swap-old.after", "swap-new.before", "swap-new.after", "manifest.before", "rmtree-old.before", None,
-                None, None, None)
+PAUSE_POINTS = (
+    "swap-old.after",
+    "swap-new.before",
+    "swap-new.after",
+    "manifest.before",
+    "rmtree-old.before",
+    None,
+    None,
+    None,
+    None,
+)
 
 
 def run_concurrent(rng, case, base):
@@ -1719,8 +2105,11 @@ def run_concurrent(rng, case, base):
     if point:
         resume = case.parent / "resume"
         first = Child(argv, case, "first", at=point, do=f"wait:{resume}")
-        while not Path(f"{resume}.reached").exists() and first.poll() is None \
-                and time.monotonic() - first.started < STAGE_TIMEOUT_S:
+        while (
+            not Path(f"{resume}.reached").exists()
+            and first.poll() is None
+            and time.monotonic() - first.started < STAGE_TIMEOUT_S
+        ):
             time.sleep(0.01)
         second = Child(argv, case, "second")
         second.wait(STAGE_TIMEOUT_S)
@@ -1747,8 +2136,11 @@ def run_concurrent(rng, case, base):
     return problems, what
 
 
-SUBPROCESS_FAMILIES = {"memory_bomb": run_memory_bomb, "kill_after_swap": run_kill_after_swap,
-                       "concurrent": run_concurrent}
+SUBPROCESS_FAMILIES = {
+    "memory_bomb": run_memory_bomb,
+    "kill_after_swap": run_kill_after_swap,
+    "concurrent": run_concurrent,
+}
 
 
 # --- running and judging -------------------------------------------------------------------
@@ -1763,15 +2155,22 @@ def _alarm(signum, frame):
 
 
 def _snapshot(folder):
-    return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+    return {
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
 
 
 def run_command(argv):
     """main(argv) in-process: (status, stdout, stderr, warnings, traceback text or None)."""
     out, err = io.StringIO(), io.StringIO()
     caught = None
-    with warnings.catch_warnings(record=True) as recorded, contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+    with (
+        warnings.catch_warnings(record=True) as recorded,
+        contextlib.redirect_stdout(out),
+        contextlib.redirect_stderr(err),
+    ):
         warnings.simplefilter("always")
         try:
             status = main(argv)
@@ -1829,8 +2228,11 @@ def run_case(family, index, base_input, keep=False):
         signal.signal(signal.SIGALRM, _alarm)
         signal.alarm(CASE_TIMEOUT_S)
         # A command that blocks on a FIFO is a hang after FIFO_TIMEOUT_S, whatever blocks (Python or a C library).
-        watchdog = FifoWatchdog(case) if family == "fifo" or any(p.is_fifo() for p in case.rglob("*")) \
+        watchdog = (
+            FifoWatchdog(case)
+            if family == "fifo" or any(p.is_fifo() for p in case.rglob("*"))
             else contextlib.nullcontext()
+        )
         try:
             with watchdog:
                 for argv in commands:
@@ -1908,7 +2310,7 @@ def schedule(cases, families=FAMILIES, start=0):
     weights = [WEIGHTS.get(f, 1.0) if len(families) > 1 else 1.0 for f in families]
     exact = [cases * w / sum(weights) for w in weights]
     counts = [int(x) for x in exact]
-    for k in sorted(range(len(families)), key=lambda k: (counts[k] - exact[k], k))[:cases - sum(counts)]:
+    for k in sorted(range(len(families)), key=lambda k: (counts[k] - exact[k], k))[: cases - sum(counts)]:
         counts[k] += 1
     order = sorted(((i + 0.5) / counts[k], k, i) for k in range(len(families)) for i in range(counts[k]))
     return [(families[k], start + i) for _, k, i in order]
@@ -1954,8 +2356,11 @@ def main_cli(argv=None):
     families = (args.family,) if args.family else FAMILIES
     started = time.monotonic()
     findings, counts = campaign(args.cases, families, start=args.start, verbose=args.verbose)
-    print(f"cases: {sum(counts.values())} in {time.monotonic() - started:.0f} s ("
-          + ", ".join(f"{f} {n} in {SECONDS.get(f, 0):.0f} s" for f, n in counts.items()) + ")")
+    print(
+        f"cases: {sum(counts.values())} in {time.monotonic() - started:.0f} s ("
+        + ", ".join(f"{f} {n} in {SECONDS.get(f, 0):.0f} s" for f, n in counts.items())
+        + ")"
+    )
     kinds = KINDS
     print("findings per family and class:")
     print(f"    {'family':<14}" + "".join(f"{k:>14}" for k in kinds))

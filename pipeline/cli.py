@@ -112,10 +112,15 @@ def build_parser():
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     common = _Parser(add_help=False)
     for target, default in ((parser, False), (common, argparse.SUPPRESS)):
-        target.add_argument("--quiet", action="store_true", default=default,
-                            help="no progress bars (even with --verbose)")
-        target.add_argument("--verbose", action="store_true", default=default,
-                            help="a stage's details on stderr, and progress bars on a terminal (default: one line)")
+        target.add_argument(
+            "--quiet", action="store_true", default=default, help="no progress bars (even with --verbose)"
+        )
+        target.add_argument(
+            "--verbose",
+            action="store_true",
+            default=default,
+            help="a stage's details on stderr, and progress bars on a terminal (default: one line)",
+        )
     commands = parser.add_subparsers(dest="command", metavar="command", parser_class=_Command)
     for name, declare, handler, text in COMMANDS:
         commands.add_parser(name, parents=[common], help=text, declare=declare).set_defaults(handler=handler)
@@ -150,8 +155,11 @@ def _stage_done(args, stage, document, folder, specimen=None, extra=None):
     if progress.verbose():
         stage_folder = folder if folder.is_dir() else folder.parent if folder.name == "report.md" else None
         manifest = None if stage_folder is None else stage_folder / "manifest.json"
-        written = ([entry["path"] for entry in files.read_json(manifest)["outputs"]]
-                   if manifest is not None and manifest.is_file() else [files.display_path(folder)])
+        written = (
+            [entry["path"] for entry in files.read_json(manifest)["outputs"]]
+            if manifest is not None and manifest.is_file()
+            else [files.display_path(folder)]
+        )
         for text in stage_lines.details(stage, document, written):
             progress.info(text)
     return None
@@ -171,13 +179,23 @@ def _ingest(args):
 
     specimen = _files_or_specimen(args)
     if specimen is not None:
-        report = ingest.run_specimen(specimen, args.out_root, units=args.units, density_mg_mm3=args.density,
-                                     check_size=not args.no_size_check, merge_tolerance=args.merge_tolerance)
+        report = ingest.run_specimen(
+            specimen,
+            args.out_root,
+            units=args.units,
+            density_mg_mm3=args.density,
+            check_size=not args.no_size_check,
+            merge_tolerance=args.merge_tolerance,
+        )
     else:
         report = ingest.run(
-            _named_files(args), args.output, units=args.units or "mm",
+            _named_files(args),
+            args.output,
+            units=args.units or "mm",
             density_mg_mm3=DEFAULT_DENSITY_MG_MM3 if args.density is None else args.density,
-            check_size=not args.no_size_check, species=args.species, merge_tolerance=args.merge_tolerance,
+            check_size=not args.no_size_check,
+            species=args.species,
+            merge_tolerance=args.merge_tolerance,
         )
     return _stage_done(args, ingest.STAGE, report, _stage_folder(args, specimen, ingest.STAGE), specimen)
 
@@ -196,8 +214,11 @@ def _decimate(args):
     if specimen is not None:
         report = decimate.run_specimen(specimen, args.out_root, target_faces=args.target_faces, ratio=args.ratio)
     else:
-        target = (args.target_faces if args.target_faces is not None or args.ratio is not None
-                  else DEFAULTS["decimate"]["target_faces"])
+        target = (
+            args.target_faces
+            if args.target_faces is not None or args.ratio is not None
+            else DEFAULTS["decimate"]["target_faces"]
+        )
         report = decimate.run(_named_files(args), args.output, target_faces=target, ratio=args.ratio)
     return _stage_done(args, decimate.STAGE, report, _stage_folder(args, specimen, decimate.STAGE), specimen)
 
@@ -216,9 +237,11 @@ def _repair(args):
 
 def _layer_settings(args, specimen=None):
     settings = dict(specimen.section("layers") if specimen else DEFAULTS["layers"])
-    for key, value in (("thickness_fraction", args.thickness_fraction),
-                       ("cortical_density_mg_mm3", args.cortical_density),
-                       ("trabecular_density_mg_mm3", args.trabecular_density)):
+    for key, value in (
+        ("thickness_fraction", args.thickness_fraction),
+        ("cortical_density_mg_mm3", args.cortical_density),
+        ("trabecular_density_mg_mm3", args.trabecular_density),
+    ):
         if value is not None:
             settings[key] = value
     return settings
@@ -242,8 +265,11 @@ def _layers(args):
                 if record[part] is None:
                     print(f"{part:<10} none (the bone is thinner than twice the thickness)")
                 else:
-                    print(f"{part:<10} {record[part]['mass_mg']:.6g} mg, principal moments "
-                          + " ".join(f"{m:.6g}" for m in record[part]["principal_moments_mg_mm2"]) + " mg*mm^2")
+                    print(
+                        f"{part:<10} {record[part]['mass_mg']:.6g} mg, principal moments "
+                        + " ".join(f"{m:.6g}" for m in record[part]["principal_moments_mg_mm2"])
+                        + " mg*mm^2"
+                    )
             return None
         return record
     specimen = _files_or_specimen(args)
@@ -284,9 +310,12 @@ def _model(args):
         document = model.run_specimen(specimen, args.out_root, args.spl_db, args.tm_area_mm2)
         folder = Path(args.out_root) / specimen.name / model.STAGE
         fit_path = folder / "fit" / "fit.json"
-        extra = {"lever_ratio": files.read_json(folder / "lever_ratio.json")["ratio"],
-                 "identified": [f"{p['name']} x {p['factor']:.3g}" for p in files.read_json(fit_path)["parameters"]]
-                 if fit_path.is_file() else None}
+        extra = {
+            "lever_ratio": files.read_json(folder / "lever_ratio.json")["ratio"],
+            "identified": [f"{p['name']} x {p['factor']:.3g}" for p in files.read_json(fit_path)["parameters"]]
+            if fit_path.is_file()
+            else None,
+        }
         return _stage_done(args, model.STAGE, document, folder, specimen, extra)
     if args.input is None or args.output is None:
         raise UserError(None, "give --input model_input.json -o model.json, or --specimen raw_ct/<name>")
@@ -302,9 +331,18 @@ def _fit(args):
     from .stages import fit as fit_stage, model
 
     if args.specimen:
-        given = [name for name, value in (("--input", args.input), ("--targets", args.targets), ("--free", args.free),
-                                          ("--hold-out", args.hold_out), ("--starts", args.starts),
-                                          ("-o", args.output)) if value]
+        given = [
+            name
+            for name, value in (
+                ("--input", args.input),
+                ("--targets", args.targets),
+                ("--free", args.free),
+                ("--hold-out", args.hold_out),
+                ("--starts", args.starts),
+                ("-o", args.output),
+            )
+            if value
+        ]
         if given:
             raise UserError(args.specimen, f"{', '.join(given)} with --specimen: set [fit] in specimen.toml instead")
         specimen = load_specimen(args.specimen)
@@ -313,36 +351,59 @@ def _fit(args):
         model.run_specimen(specimen, args.out_root)
         result = files.read_json(Path(args.out_root) / specimen.name / model.STAGE / "fit" / "fit.json")
     else:
-        missing = [name for name, value in (("--input", args.input), ("--targets", args.targets),
-                                            ("--free", args.free), ("-o", args.output)) if not value]
+        missing = [
+            name
+            for name, value in (
+                ("--input", args.input),
+                ("--targets", args.targets),
+                ("--free", args.free),
+                ("-o", args.output),
+            )
+            if not value
+        ]
         if missing:
             raise UserError(None, f"give {', '.join(missing)} (or --specimen raw_ct/<name> with [fit])")
         starts = fit.N_STARTS if args.starts is None else args.starts
         if not 1 <= starts <= 100:
             raise UserError("--starts", f"must be from 1 to 100, got {starts}")
         model_input = files.read_json_input(args.input)
-        result = fit_stage.write_fit(args.output, model_input, targets.read_targets(args.targets), args.free, args.hold_out,
-                                 starts, title=f"Fit: {args.input}", inputs=[args.input, args.targets], source=args.input)
+        result = fit_stage.write_fit(
+            args.output,
+            model_input,
+            targets.read_targets(args.targets),
+            args.free,
+            args.hold_out,
+            starts,
+            title=f"Fit: {args.input}",
+            inputs=[args.input, args.targets],
+            source=args.input,
+        )
     if args.json:
         return result
     for p in result["parameters"]:
-        interval = (f"{p['ci95_low']:.3g}-{p['ci95_high']:.3g}" if p["ci95_low"] is not None and p["ci95_high"] is not None
-                    else "unbounded")
+        interval = (
+            f"{p['ci95_low']:.3g}-{p['ci95_high']:.3g}"
+            if p["ci95_low"] is not None and p["ci95_high"] is not None
+            else "unbounded"
+        )
         print(f"{p['name']}: factor {p['factor']:.4g} (95 % {interval})")
     for u in result["undetermined"]:
         print("not determined by the targets: " + ", ".join(u["parameters"]))
     print(f"cost {result['cost_initial']:.4g} -> {result['cost_final']:.4g}")
     for row in result["hold_out"]:
-        print(f"hold-out {row['target']}: z {row['z_magnitude'] if row['z_magnitude'] is not None else row.get('z_phase'):+.2f} "
-              f"({row['status']})")
+        print(
+            f"hold-out {row['target']}: z {row['z_magnitude'] if row['z_magnitude'] is not None else row.get('z_phase'):+.2f} "
+            f"({row['status']})"
+        )
     return None
 
 
 def _analyze_arguments(parser):
     """Declare the arguments of ``analyze`` on its parser: a model.json, its model input, --json."""
     parser.add_argument("model", type=Path, help="model.json (stage 06)")
-    parser.add_argument("--input", type=Path,
-                        help="its model_input.json (default: beside model.json), for the geometry")
+    parser.add_argument(
+        "--input", type=Path, help="its model_input.json (default: beside model.json), for the geometry"
+    )
     parser.add_argument("--json", action="store_true", help="print the modes as one JSON document")
 
 
@@ -360,12 +421,17 @@ def _analyze(args):
     summary = modal_summary(*(np.asarray(document[k], dtype=float) for k in ("M", "D", "K")), model_input)
     summary["passivity"], summary["static_stability"], line = stability.model_credibility(document, model_input)
     # Per element: from the model input where it is known, else as model.json recorded it when it was built.
-    summary["elements"] = stability.element_passivity(summary["passivity"]) if model_input is not None \
+    summary["elements"] = (
+        stability.element_passivity(summary["passivity"])
+        if model_input is not None
         else document.get("element_passivity")
+    )
     if model_input is None and summary["elements"]:
         bad = [f"{name} {part}" for name, e in summary["elements"].items() for part, r in e.items() if not r["passive"]]
         if bad:
-            line = "; ".join(filter(None, [line, stability.problems_line({"not_passive": bad, "static_stability": {}})]))
+            line = "; ".join(
+                filter(None, [line, stability.problems_line({"not_passive": bad, "static_stability": {}})])
+            )
     if line:
         warn(line, args.model)
     if args.json:
@@ -390,37 +456,65 @@ def _check(args):
     else:
         _stage_done(args, check.STAGE, document, report, specimen)
     if document["numerical_failures"]:
-        print(f"error: {document['numerical_failures']} numerical-consistency checks failed; see {report}", file=sys.stderr)
+        print(
+            f"error: {document['numerical_failures']} numerical-consistency checks failed; see {report}",
+            file=sys.stderr,
+        )
         args.exit_status = 1  # a check of the tool failed: status 1, after the report is written
     elif document["credibility"].get("status") == "suspect" and args.strict:
-        print(f"error: {document['specimen']} is suspect (--strict): {document['credibility']['reasons'][0]}; "
-              f"see {report}", file=sys.stderr)
+        print(
+            f"error: {document['specimen']} is suspect (--strict): {document['credibility']['reasons'][0]}; "
+            f"see {report}",
+            file=sys.stderr,
+        )
         args.exit_status = 1
     elif document["physical_failures"] and args.strict:
-        print(f"error: {document['physical_failures']} physical-validation rows failed (--strict); see {report}",
-              file=sys.stderr)
+        print(
+            f"error: {document['physical_failures']} physical-validation rows failed (--strict); see {report}",
+            file=sys.stderr,
+        )
         args.exit_status = 1
     return None
 
 
 def _export(args):
-    from .stages import export, export_file  # lazy: a command imports only its own modules (docs/design.md, Import costs)
+    # lazy: a command imports only its own modules (docs/design.md, Import costs)
+    from .stages import export, export_file
 
     if args.specimen:
-        given = [name for name, value in (("--input", args.input), ("--model", args.model), ("--meshes", args.meshes),
-                                          ("--frame", args.frame), ("-o", args.output)) if value]
+        given = [
+            name
+            for name, value in (
+                ("--input", args.input),
+                ("--model", args.model),
+                ("--meshes", args.meshes),
+                ("--frame", args.frame),
+                ("-o", args.output),
+            )
+            if value
+        ]
         if given:
-            raise UserError(args.specimen, f"{', '.join(given)} with --specimen: the stage reads stages 03, 05 and 06 "
-                                           "and writes outputs/<name>/08_export/")
+            raise UserError(
+                args.specimen,
+                f"{', '.join(given)} with --specimen: the stage reads stages 03, 05 and 06 "
+                "and writes outputs/<name>/08_export/",
+            )
         specimen = load_specimen(args.specimen)
         document = export.run_specimen(specimen, args.out_root)
         return _stage_done(args, export.STAGE, document, Path(args.out_root) / specimen.name / export.STAGE, specimen)
     if args.kind == "all":
-        raise UserError(None, "give what to export (mjcf, statespace, bodies, elements) with --input FILE -o FILE, "
-                              "or --specimen raw_ct/<name> for all of them")
+        raise UserError(
+            None,
+            "give what to export (mjcf, statespace, bodies, elements) with --input FILE -o FILE, "
+            "or --specimen raw_ct/<name> for all of them",
+        )
     if args.input is None or args.output is None:
-        raise UserError(None, f"export {args.kind}: give --input model_input.json -o FILE (or --specimen raw_ct/<name>)")
-    result = export_file.export_file(args.kind, args.input, args.output, args.model, args.meshes, args.frame, args.force)
+        raise UserError(
+            None, f"export {args.kind}: give --input model_input.json -o FILE (or --specimen raw_ct/<name>)"
+        )
+    result = export_file.export_file(
+        args.kind, args.input, args.output, args.model, args.meshes, args.frame, args.force
+    )
     if args.json:
         return result
     print(f"wrote {result['output']}" + (f" and {', '.join(result['meshes'])}" if result.get("meshes") else ""))
@@ -434,10 +528,20 @@ def _uq(args):
     if bool(args.input) == bool(args.specimen):
         raise UserError(None, "give either --input model_input.json or --specimen raw_ct/<name>")
     if args.specimen and args.output is None:
-        given = [name for name, value in (("--vary", args.vary), ("--samples", args.samples),
-                                          ("--sobol-base", args.sobol_base), ("--seed", args.seed)) if value]
+        given = [
+            name
+            for name, value in (
+                ("--vary", args.vary),
+                ("--samples", args.samples),
+                ("--sobol-base", args.sobol_base),
+                ("--seed", args.seed),
+            )
+            if value
+        ]
         if given:
-            raise UserError(args.specimen, f"{', '.join(given)} without -o: set [uq] in specimen.toml, or add -o OUT_DIR")
+            raise UserError(
+                args.specimen, f"{', '.join(given)} without -o: set [uq] in specimen.toml, or add -o OUT_DIR"
+            )
         specimen = load_specimen(args.specimen)
         document = uq.run_specimen(specimen, args.out_root)
         out = args.out_root / specimen.name / uq.STAGE
@@ -457,18 +561,38 @@ def _uq(args):
             overrides = uq.budget_with_overrides([], args.vary) if args.vary else None
             context = uq.specimen_context(specimen, args.out_root)
             settings = uq.specimen_settings(specimen)
-            budget = overrides if overrides is not None else \
-                uq.specimen_budget(context, settings["vary"], settings["default_budget"])
+            budget = (
+                overrides
+                if overrides is not None
+                else uq.specimen_budget(context, settings["vary"], settings["default_budget"])
+            )
             model_input, splits, inputs = context["model_input"], context["splits"], context["inputs"]
             path, source = context["model_input_path"], "--vary"
         else:
             if not args.vary:
                 raise UserError(args.input, "nothing to vary: give --vary SPEC ...")
-            model_input, splits, inputs, path, source = files.read_json_input(args.input), None, [args.input], args.input, "--vary"
+            model_input, splits, inputs, path, source = (
+                files.read_json_input(args.input),
+                None,
+                [args.input],
+                args.input,
+                "--vary",
+            )
             budget = uq.budget_with_overrides([], args.vary)
         provenance = {"model_input": files.recorded_path(path), "model_input_sha256": files.sha256_file(path)}
-        document = uq.run_files(args.output, model_input, budget, splits, samples, base, seed_value, inputs,
-                                      f"Uncertainty: {files.display_path(path)}", provenance, source=source)
+        document = uq.run_files(
+            args.output,
+            model_input,
+            budget,
+            splits,
+            samples,
+            base,
+            seed_value,
+            inputs,
+            f"Uncertainty: {files.display_path(path)}",
+            provenance,
+            source=source,
+        )
         out = args.output
     return _stage_done(args, uq.STAGE, document, out, specimen if args.specimen else None)
 
@@ -476,8 +600,15 @@ def _uq(args):
 def _cohort(args):
     from . import cohort  # lazy: a command imports only its own modules (docs/design.md, Import costs)
 
-    document = cohort.run(args.specimens, out_root=args.out_root, scheduler=args.scheduler, workers=args.workers,
-                          serial=args.serial, table_dir=args.table, until=args.until)
+    document = cohort.run(
+        args.specimens,
+        out_root=args.out_root,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        serial=args.serial,
+        table_dir=args.table,
+        until=args.until,
+    )
     if args.json:
         return document
     for entry in document["specimens"]:
@@ -497,15 +628,20 @@ def _summary(args):
     reports = sorted(args.out_root.glob("*/07_check/report.json"))
     if not reports:
         raise UserError(args.out_root, "no check reports yet: run make all")
-    lines = [f"{'specimen':<18} {'ear':<6} {'f1, f2, f3 (Hz)':<20} {'lever':>6}  {'physical p/w/f (info)':<22} "
-             f"{'numerical':<10} report"]
+    lines = [
+        f"{'specimen':<18} {'ear':<6} {'f1, f2, f3 (Hz)':<20} {'lever':>6}  {'physical p/w/f (info)':<22} "
+        f"{'numerical':<10} report"
+    ]
     for path in reports:
         document = files.read_json_input(path)
         try:
             lines += _summary_lines(document, path)
         except (KeyError, IndexError, TypeError, ValueError, AttributeError) as error:
-            raise UserError(path, f"not a check report this pipeline writes ({type(error).__name__}: {error}); "
-                                  "run its specimen's check again") from None
+            raise UserError(
+                path,
+                f"not a check report this pipeline writes ({type(error).__name__}: {error}); "
+                "run its specimen's check again",
+            ) from None
     print("\n".join(lines))  # all or nothing: a malformed report leaves no half table
     return None
 
@@ -519,8 +655,10 @@ def _summary_lines(document, path):
     status = "ok" if not numerical["fail"] else f"{numerical['fail']} FAIL"
     verdict = document["credibility"].get("status", "credible")
     status += "" if verdict == "credible" else " SUSPECT"
-    lines = [f"{document['specimen']:<18} {document['ear']['side']:<6} {freqs:<20} {float(document['lever_ratio']):6.3f}  "
-             f"{cell:<22} {status:<10} {path.with_suffix('.md')}"]
+    lines = [
+        f"{document['specimen']:<18} {document['ear']['side']:<6} {freqs:<20} {float(document['lever_ratio']):6.3f}  "
+        f"{cell:<22} {status:<10} {path.with_suffix('.md')}"
+    ]
     failed = [r["check"] for r in document["rows"] if r["section"] == "physical validation" and r["status"] == "fail"]
     if verdict != "credible":
         lines.append(f"{'':<18} SUSPECT: {document['credibility']['reasons'][0]}")
@@ -532,8 +670,9 @@ def _summary_lines(document, path):
 def _scale_arguments(parser):
     """Declare the arguments of ``scale`` on its parser: --from and --to species, --json."""
     parser.add_argument("--from", dest="from_species", default="human", help="human or guinea-pig (default human)")
-    parser.add_argument("--to", dest="to_species", default="guinea-pig",
-                        help="human or guinea-pig (default guinea-pig)")
+    parser.add_argument(
+        "--to", dest="to_species", default="guinea-pig", help="human or guinea-pig (default guinea-pig)"
+    )
     parser.add_argument("--json", action="store_true", help="print the factors as one JSON document")
 
 
@@ -544,10 +683,14 @@ def _scale(args):
         result = parameters.scale_factor(args.from_species, args.to_species)
     if args.json:
         return result
-    print(f"stiffness scale factor c_{result['from']} / c_{result['to']} = {result['factor']:.4g} "
-          f"(seed eq. 4.5, Table 4.5; the seed rounds to {result['seed_rounds_to']:.4g})")
-    print(f"  = (w_{result['from']} / w_{result['to']})^2 = {result['frequency_ratio_squared']:.4g}"
-          f"  times  I_{result['from']} / I_{result['to']} = {result['inertia_ratio']:.4g} (sums of the four inertias)")
+    print(
+        f"stiffness scale factor c_{result['from']} / c_{result['to']} = {result['factor']:.4g} "
+        f"(seed eq. 4.5, Table 4.5; the seed rounds to {result['seed_rounds_to']:.4g})"
+    )
+    print(
+        f"  = (w_{result['from']} / w_{result['to']})^2 = {result['frequency_ratio_squared']:.4g}"
+        f"  times  I_{result['from']} / I_{result['to']} = {result['inertia_ratio']:.4g} (sums of the four inertias)"
+    )
     print("per element (the same ratio from each inertia alone):")
     for name, value in result["per_element"].items():
         print(f"  {name:<18} {value:.4g}")
@@ -564,15 +707,24 @@ def _sample_ct(args):
 def _massprops_arguments(parser):
     """Declare the arguments of ``massprops`` on its parser: one mesh, its density, units and reading, -o FILE."""
     parser.add_argument("mesh", type=Path, help="closed mesh: .stl .vtk .vtp .obj .ply .off .glb .gltf .3mf")
-    parser.add_argument("--density", type=arguments.ranged("massprops.density_mg_mm3"), default=DEFAULT_DENSITY_MG_MM3,
-                        help=f"density in mg/mm^3 (default {DEFAULT_DENSITY_MG_MM3:g}, as ingest)")
+    parser.add_argument(
+        "--density",
+        type=arguments.ranged("massprops.density_mg_mm3"),
+        default=DEFAULT_DENSITY_MG_MM3,
+        help=f"density in mg/mm^3 (default {DEFAULT_DENSITY_MG_MM3:g}, as ingest)",
+    )
     parser.add_argument("--units", default="mm", help="units of the file: mm (default), cm, m, um, in")
     parser.add_argument("--species", help="species of the bone for the size check (the bone is named by the file)")
     parser.add_argument("--no-size-check", action="store_true", help="accept a mesh whose size is not an ossicle's")
     arguments.merge_tolerance(parser)
     parser.add_argument("--json", action="store_true", help="print the record as one JSON document")
-    parser.add_argument("-o", "--output", type=arguments.output_file, metavar="FILE",
-                        help="also write the record to this JSON file (one file; a folder is refused)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=arguments.output_file,
+        metavar="FILE",
+        help="also write the record to this JSON file (one file; a folder is refused)",
+    )
     arguments.force(parser)
 
 
@@ -617,19 +769,35 @@ COMMANDS = (
     ("layers", "pipeline.stages.layers", _layers, "stage 04: cortical shell and trabecular core"),
     ("inertia", "pipeline.stages.inertia", _inertia, "stage 05: MIC and stapes in the model frame, Tables 4.1-4.3"),
     ("model", "pipeline.stages.model_arguments", _model, "stage 06: the linear 9-DOF model from a model input"),
-    ("fit", "pipeline.stages.fit", _fit,
-     "identify element factors against measured targets (stage 06 runs it for a specimen's [fit])"),
+    (
+        "fit",
+        "pipeline.stages.fit",
+        _fit,
+        "identify element factors against measured targets (stage 06 runs it for a specimen's [fit])",
+    ),
     ("analyze", _analyze_arguments, _analyze, "undamped frequencies and damped, classified modes of a model"),
     ("check", "pipeline.stages.check_arguments", _check, "stage 07: modes, responses, figures, the check report"),
-    ("export", "pipeline.stages.export_arguments", _export,
-     "stage 08: MJCF (MuJoCo), state space (.mat, .npz), bodies and elements tables"),
-    ("uq", "pipeline.stages.uq_arguments", _uq,
-     "uncertainty and sensitivity: quantiles and Sobol indices of the headline numbers"),
+    (
+        "export",
+        "pipeline.stages.export_arguments",
+        _export,
+        "stage 08: MJCF (MuJoCo), state space (.mat, .npz), bodies and elements tables",
+    ),
+    (
+        "uq",
+        "pipeline.stages.uq_arguments",
+        _uq,
+        "uncertainty and sensitivity: quantiles and Sobol indices of the headline numbers",
+    ),
     ("cohort", "pipeline.cohort", _cohort, "every stage of every specimen (and the UQ chunks) as Dask tasks"),
     ("summary", _summary_arguments, _summary, "one screen over every specimen's check report"),
     ("scale", _scale_arguments, _scale, "eq. 4.5 stiffness scale factor between species (Table 4.5)"),
-    ("sample-ct", "pipeline.stages.sample_ct", _sample_ct,
-     "CT-like specimen: voxelize, marching cubes, holes, fragments"),
+    (
+        "sample-ct",
+        "pipeline.stages.sample_ct",
+        _sample_ct,
+        "CT-like specimen: voxelize, marching cubes, holes, fragments",
+    ),
     ("massprops", _massprops_arguments, _massprops, "exact mass properties of a closed mesh"),
 )
 
@@ -675,7 +843,10 @@ def main(argv=None):
         print(f"error: {where}: {error.strerror or error}", file=sys.stderr)
         return 2
     except MemoryError:
-        print(f"error: {_what_was_read(args)}: not enough memory for this input (see docs/errors.md, Limits)", file=sys.stderr)
+        print(
+            f"error: {_what_was_read(args)}: not enough memory for this input (see docs/errors.md, Limits)",
+            file=sys.stderr,
+        )
         return 2
     except (ValueError, ArithmeticError) as error:
         # A kernel's own refusal in its own terms (ValueError; numpy's LinAlgError is one), or numbers past
@@ -683,8 +854,10 @@ def main(argv=None):
         if isinstance(error, ValueError) and str(error):
             print(f"error: {as_user_error(error, _what_was_read(args))}", file=sys.stderr)
         else:
-            print(f"error: {_what_was_read(args)}: {' '.join(str(error).split()) or type(error).__name__}",
-                  file=sys.stderr)
+            print(
+                f"error: {_what_was_read(args)}: {' '.join(str(error).split()) or type(error).__name__}",
+                file=sys.stderr,
+            )
         return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)

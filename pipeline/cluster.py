@@ -80,8 +80,15 @@ def worker_environment(environment=None):
 
 def _start(command, log_path):
     with open(log_path, "wb") as log:
-        return subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                env=worker_environment(), cwd=Path.cwd(), start_new_session=True)
+        return subprocess.Popen(
+            command,
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env=worker_environment(),
+            cwd=Path.cwd(),
+            start_new_session=True,
+        )
 
 
 def _last_line(log_path):
@@ -95,8 +102,9 @@ def _last_line(log_path):
 def _require_running(processes, logs):
     for process, log in zip(processes, logs):
         if process.poll() is not None:
-            raise ClusterError(f"{Path(log).stem} exited with status {process.returncode} "
-                               f"({_last_line(log)}; log {log})")
+            raise ClusterError(
+                f"{Path(log).stem} exited with status {process.returncode} ({_last_line(log)}; log {log})"
+            )
 
 
 def _wait_for_address(scheduler_file, processes, logs, deadline):
@@ -118,8 +126,10 @@ def _wait_for_workers(address, count, processes, logs, deadline):
         while len(client.scheduler_info(n_workers=-1)["workers"]) < count:
             _require_running(processes, logs)
             if time.monotonic() > deadline:
-                raise ClusterError(f"{len(client.scheduler_info(n_workers=-1)['workers'])} of {count} dask workers "
-                                   f"connected in {START_TIMEOUT_S:g} s (logs in {Path(logs[0]).parent})")
+                raise ClusterError(
+                    f"{len(client.scheduler_info(n_workers=-1)['workers'])} of {count} dask workers "
+                    f"connected in {START_TIMEOUT_S:g} s (logs in {Path(logs[0]).parent})"
+                )
             time.sleep(0.1)
 
 
@@ -166,15 +176,44 @@ def loopback_cluster(workers=2):
         deadline = time.monotonic() + START_TIMEOUT_S
         scheduler_file = log_dir / "scheduler.json"
         logs.append(log_dir / "scheduler.log")
-        processes.append(_start(_dask("scheduler", "--host", LOOPBACK, "--port", "0", "--no-dashboard",
-                                      "--scheduler-file", str(scheduler_file), "--idle-timeout", IDLE_TIMEOUT),
-                                logs[-1]))
+        processes.append(
+            _start(
+                _dask(
+                    "scheduler",
+                    "--host",
+                    LOOPBACK,
+                    "--port",
+                    "0",
+                    "--no-dashboard",
+                    "--scheduler-file",
+                    str(scheduler_file),
+                    "--idle-timeout",
+                    IDLE_TIMEOUT,
+                ),
+                logs[-1],
+            )
+        )
         address = _wait_for_address(scheduler_file, processes, logs, deadline)
         for k in range(int(workers)):
             logs.append(log_dir / f"worker-{k}.log")
-            processes.append(_start(_dask("worker", address, "--nthreads", "1", "--host", LOOPBACK, "--no-dashboard",
-                                          "--name", f"worker-{k}", "--local-directory", str(log_dir / f"worker-{k}")),
-                                    logs[-1]))
+            processes.append(
+                _start(
+                    _dask(
+                        "worker",
+                        address,
+                        "--nthreads",
+                        "1",
+                        "--host",
+                        LOOPBACK,
+                        "--no-dashboard",
+                        "--name",
+                        f"worker-{k}",
+                        "--local-directory",
+                        str(log_dir / f"worker-{k}"),
+                    ),
+                    logs[-1],
+                )
+            )
         _wait_for_workers(address, int(workers), processes, logs, deadline)
         failed = False
         yield LoopbackCluster(address, processes, log_dir)
@@ -189,15 +228,19 @@ def _raise_exit(signal_number, frame):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog="python -m pipeline.cluster",
-                                     description="run COMMAND with a dask scheduler and workers on 127.0.0.1 "
-                                                 "({scheduler} in COMMAND is their address), then stop them")
+    parser = argparse.ArgumentParser(
+        prog="python -m pipeline.cluster",
+        description="run COMMAND with a dask scheduler and workers on 127.0.0.1 "
+        "({scheduler} in COMMAND is their address), then stop them",
+    )
     parser.add_argument("--workers", type=int, default=2, help="dask worker processes of one thread (default 2)")
     parser.add_argument("command", nargs=argparse.REMAINDER, help="-- COMMAND ... ({scheduler}: the address)")
     args = parser.parse_args(argv)
     command = args.command[1:] if args.command[:1] == ["--"] else args.command
     if not command:
-        parser.error("give the command after --, e.g. -- python -m pipeline cohort raw_ct/gp-seed --scheduler {scheduler}")
+        parser.error(
+            "give the command after --, e.g. -- python -m pipeline cohort raw_ct/gp-seed --scheduler {scheduler}"
+        )
     if not 1 <= args.workers <= 32:
         parser.error(f"--workers must be from 1 to 32, got {args.workers}")
     for signal_number in (signal.SIGTERM, signal.SIGHUP):

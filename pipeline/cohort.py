@@ -104,9 +104,15 @@ def _run_stage(stage, specimen, out_root, map_chunks=None):
 
         generate = specimen.section("generate")
         return sample_ct.run(specimen.root / generate["source"], specimen.root / generate["output"])
-    runners = {"01_ingest": ingest.run_specimen, "02_decimate": decimate.run_specimen, "03_repair": repair.run_specimen,
-               "04_layers": layers.run_specimen, "05_inertia": inertia.run_specimen, "06_model": model.run_specimen,
-               "07_check": check.run_specimen}
+    runners = {
+        "01_ingest": ingest.run_specimen,
+        "02_decimate": decimate.run_specimen,
+        "03_repair": repair.run_specimen,
+        "04_layers": layers.run_specimen,
+        "05_inertia": inertia.run_specimen,
+        "06_model": model.run_specimen,
+        "07_check": check.run_specimen,
+    }
     if stage == "uq":
         return uq.run_specimen(specimen, out_root, map_chunks=map_chunks)
     return runners[stage](specimen, out_root)
@@ -122,7 +128,11 @@ def stage_task(stage, root, out_root, previous=None, use_dask=False, origin=None
     """
     name = Path(root).name
     if previous is not None and previous["status"] != "done":
-        return {**previous, "stage": stage, "status": previous["status"] if previous["status"] == "failed" else "skipped"}
+        return {
+            **previous,
+            "stage": stage,
+            "status": previous["status"] if previous["status"] == "failed" else "skipped",
+        }
     progress.set_quiet(True)
     try:
         if origin is not None:
@@ -133,8 +143,13 @@ def stage_task(stage, root, out_root, previous=None, use_dask=False, origin=None
         with single_blas_thread(), warnings_to_stderr(), files.out_root_of_run(out_root), blame(root):
             _run_stage(stage, specimen, out_root, map_chunks=_dask_map if use_dask else None)
     except UserError as error:
-        return {"specimen": name, "stage": stage, "status": "failed", "failed_stage": stage,
-                "error": _error_text(error, out_root)}
+        return {
+            "specimen": name,
+            "stage": stage,
+            "status": "failed",
+            "failed_stage": stage,
+            "error": _error_text(error, out_root),
+        }
     return {"specimen": name, "stage": stage, "status": "done", "error": None}
 
 
@@ -161,27 +176,43 @@ def code_fingerprint():
 def worker_origin():
     """What a worker must share with the process that submits the cohort: the working folder, the code, the
     versions of Python and the packages a manifest records."""
-    return {"cwd": str(Path.cwd().resolve()), "version": __version__, "code": code_fingerprint(),
-            "versions": files.package_versions()}
+    return {
+        "cwd": str(Path.cwd().resolve()),
+        "version": __version__,
+        "code": code_fingerprint(),
+        "versions": files.package_versions(),
+    }
 
 
 def _require_origin(origin):
     """Refuse to run a stage on a worker in another working folder or with other pipeline code (docs/uq.md)."""
     here = worker_origin()
     if here["cwd"] != origin["cwd"]:
-        raise UserError("worker", f"runs in {here['cwd']}, the cohort in {origin['cwd']}: start the workers in the "
-                                  "cohort's working folder (the project folder; docs/uq.md, Cohorts on Dask)")
+        raise UserError(
+            "worker",
+            f"runs in {here['cwd']}, the cohort in {origin['cwd']}: start the workers in the "
+            "cohort's working folder (the project folder; docs/uq.md, Cohorts on Dask)",
+        )
     if here["code"] != origin["code"]:
-        raise UserError("worker", f"imports other pipeline code ({Path(__file__).resolve().parent}, version "
-                                  f"{here['version']}) than the cohort (version {origin['version']}): give the "
-                                  "workers the same package (PYTHONPATH or the same install)")
-    differ = [name for name in sorted(set(here["versions"]) | set(origin["versions"]))
-              if here["versions"].get(name) != origin["versions"].get(name)]
+        raise UserError(
+            "worker",
+            f"imports other pipeline code ({Path(__file__).resolve().parent}, version "
+            f"{here['version']}) than the cohort (version {origin['version']}): give the "
+            "workers the same package (PYTHONPATH or the same install)",
+        )
+    differ = [
+        name
+        for name in sorted(set(here["versions"]) | set(origin["versions"]))
+        if here["versions"].get(name) != origin["versions"].get(name)
+    ]
     if differ:
         name = differ[0]
-        raise UserError("worker", f"has {name} {here['versions'].get(name)}, the cohort {origin['versions'].get(name)} "
-                                  f"({len(differ)} package(s) differ): give the workers the same environment "
-                                  "(requirements.lock)")
+        raise UserError(
+            "worker",
+            f"has {name} {here['versions'].get(name)}, the cohort {origin['versions'].get(name)} "
+            f"({len(differ)} package(s) differ): give the workers the same environment "
+            "(requirements.lock)",
+        )
 
 
 def _dask_map(function, arguments):
@@ -190,7 +221,9 @@ def _dask_map(function, arguments):
 
     with worker_client() as client:
         evaluator = client.scatter(arguments[0][0], broadcast=False)
-        futures = [client.submit(_chunk, function, evaluator, what, pure=False, retries=RETRIES) for _, what in arguments]
+        futures = [
+            client.submit(_chunk, function, evaluator, what, pure=False, retries=RETRIES) for _, what in arguments
+        ]
         return client.gather(futures)
 
 
@@ -217,8 +250,13 @@ class _Ref(str):
 
 def _crash(key, error):
     specimen, stage = key.split("/", 1)
-    return {"specimen": specimen, "stage": stage, "status": "failed", "failed_stage": stage,
-            "error": f"{type(error).__name__}: {' '.join(str(error).split())}"}
+    return {
+        "specimen": specimen,
+        "stage": stage,
+        "status": "failed",
+        "failed_stage": stage,
+        "error": f"{type(error).__name__}: {' '.join(str(error).split())}",
+    }
 
 
 def task_graph(roots, out_root, until=None, use_dask=False):
@@ -266,8 +304,9 @@ def run_tasks(tasks, scheduler=None, workers=2, serial=False, processes=True):
 
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
-                               dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=int(workers), threads_per_worker=1, processes=processes, dashboard_address=None
+        )
         client = Client(cluster)
     else:
         client = Client(scheduler)
@@ -275,8 +314,9 @@ def run_tasks(tasks, scheduler=None, workers=2, serial=False, processes=True):
         futures = {}
         for key, (function, args) in tasks.items():
             args = tuple(futures[a] if isinstance(a, _Ref) else a for a in args)
-            futures[key] = client.submit(function, *args, key=key.replace("/", "-") + "-" + _token(), pure=False,
-                                         retries=RETRIES)
+            futures[key] = client.submit(
+                function, *args, key=key.replace("/", "-") + "-" + _token(), pure=False, retries=RETRIES
+            )
         results = {}
         for key, future in futures.items():
             try:
@@ -294,8 +334,7 @@ def _token():
     return uuid.uuid4().hex[:8]
 
 
-def run(roots, out_root="outputs", scheduler=None, workers=2, serial=False, table_dir=None, until=None,
-        processes=True):
+def run(roots, out_root="outputs", scheduler=None, workers=2, serial=False, table_dir=None, until=None, processes=True):
     """Run a cohort and write its table. Returns the cohort document (``cohort.json``).
 
     ``until``: the last stage to run (e.g. ``"uq"``); default every stage.
@@ -304,7 +343,9 @@ def run(roots, out_root="outputs", scheduler=None, workers=2, serial=False, tabl
     if not roots:
         raise UserError(None, "no specimens: give raw_ct/<name> ...")
     if not 1 <= workers <= WORKERS_MAX:
-        raise UserError("--workers", f"must be from 1 to {WORKERS_MAX} (docs/errors.md, Limits: about 150 MB each), got {workers}")
+        raise UserError(
+            "--workers", f"must be from 1 to {WORKERS_MAX} (docs/errors.md, Limits: about 150 MB each), got {workers}"
+        )
     if until is not None and until not in STAGES:
         raise UserError("--until", f"unknown stage {until!r}; stages: {', '.join(STAGES)}")
     tasks, last = task_graph(roots, out_root, until, use_dask=not serial)
@@ -313,8 +354,14 @@ def run(roots, out_root="outputs", scheduler=None, workers=2, serial=False, tabl
     for root in roots:
         name = root.name
         result = results[last[name]] if last[name] else {"status": "done", "error": None}
-        statuses.append({"specimen": name, "status": result["status"] if result["status"] != "skipped" else "failed",
-                         "failed_stage": result.get("failed_stage"), "error": result.get("error")})
+        statuses.append(
+            {
+                "specimen": name,
+                "status": result["status"] if result["status"] != "skipped" else "failed",
+                "failed_stage": result.get("failed_stage"),
+                "error": result.get("error"),
+            }
+        )
     table_dir = Path(table_dir) if table_dir else Path(out_root) / "cohort"
     document = cohort_document(statuses, out_root, {root.name: specimen_origin(root) for root in roots})
     with files.out_root_of_run(out_root):  # the table's manifest names the specimens' files relative to the out-root
@@ -325,9 +372,31 @@ def run(roots, out_root="outputs", scheduler=None, workers=2, serial=False, tabl
 
 # --- the cohort table ----------------------------------------------------------------------------
 
-COLUMNS = ("specimen", "species", "derived_from", "status", "verdict", "mic_mass_mg", "stapes_mass_mg",
-           "f1_hz", "f1_low_hz", "f1_high_hz", "f2_hz", "f2_low_hz", "f2_high_hz", "f3_hz", "f3_low_hz", "f3_high_hz",
-           "lever_ratio", "lever_low", "lever_high", "physical_pass", "physical_warn", "physical_fail", "physical_info")
+COLUMNS = (
+    "specimen",
+    "species",
+    "derived_from",
+    "status",
+    "verdict",
+    "mic_mass_mg",
+    "stapes_mass_mg",
+    "f1_hz",
+    "f1_low_hz",
+    "f1_high_hz",
+    "f2_hz",
+    "f2_low_hz",
+    "f2_high_hz",
+    "f3_hz",
+    "f3_low_hz",
+    "f3_high_hz",
+    "lever_ratio",
+    "lever_low",
+    "lever_high",
+    "physical_pass",
+    "physical_warn",
+    "physical_fail",
+    "physical_info",
+)
 NUMBERS = COLUMNS[5:]
 
 
@@ -337,17 +406,24 @@ def specimen_origin(root):
     generator = settings.get("generate") if isinstance(settings.get("generate"), dict) else None
     source = generator.get("source") if generator else None
     species = settings.get("species", "human") if settings else None
-    return (species if isinstance(species, str) else None,
-            Path(source).name if isinstance(source, str) and source else None)
+    return (
+        species if isinstance(species, str) else None,
+        Path(source).name if isinstance(source, str) and source else None,
+    )
 
 
 def specimen_row(stage_root, status, origin=(None, None)):
     """One row of the cohort table from a specimen's stage folders (empty numbers where a stage is missing)."""
     stage_root = Path(stage_root)
     row = {column: None for column in COLUMNS}
-    row.update(specimen=stage_root.name, species=origin[0], derived_from=origin[1],
-               status=status["status"] if status["status"] == "done"
-               else f"failed at {status['failed_stage']}: {status['error']}")
+    row.update(
+        specimen=stage_root.name,
+        species=origin[0],
+        derived_from=origin[1],
+        status=status["status"]
+        if status["status"] == "done"
+        else f"failed at {status['failed_stage']}: {status['error']}",
+    )
     if status["status"] != "done":
         return row
     model_input = stage_root / "06_model" / "model_input.json"
@@ -362,8 +438,9 @@ def specimen_row(stage_root, status, origin=(None, None)):
             row[f"f{k}_hz"] = value
         row["lever_ratio"] = document["lever_ratio"]
         verdict = document.get("credibility", {})
-        row["verdict"] = ("suspect: " + verdict["reasons"][0] if verdict.get("status") == "suspect"
-                          else verdict.get("status"))
+        row["verdict"] = (
+            "suspect: " + verdict["reasons"][0] if verdict.get("status") == "suspect" else verdict.get("status")
+        )
         physical = document["counts"]["physical validation"]
         for key in ("pass", "warn", "fail", "info"):
             row[f"physical_{key}"] = physical[key]
@@ -384,11 +461,13 @@ def cohort_statistics(rows):
     statistics = {}
     for column in NUMBERS:
         values = np.array([r[column] for r in rows if r[column] is not None], dtype=float)
-        statistics[column] = {"n": int(values.size),
-                              "mean": float(values.mean()) if values.size else None,
-                              "sd": float(values.std(ddof=1)) if values.size > 1 else None,
-                              "min": float(values.min()) if values.size else None,
-                              "max": float(values.max()) if values.size else None}
+        statistics[column] = {
+            "n": int(values.size),
+            "mean": float(values.mean()) if values.size else None,
+            "sd": float(values.std(ddof=1)) if values.size > 1 else None,
+            "min": float(values.min()) if values.size else None,
+            "max": float(values.max()) if values.size else None,
+        }
     return statistics
 
 
@@ -398,18 +477,26 @@ def cohort_document(statuses, out_root, origins=None):
     ``origins``: specimen name -> ``(species, derived_from)`` (:func:`specimen_origin`).
     """
     origins = origins or {}
-    rows = [specimen_row(Path(out_root) / s["specimen"], s, origins.get(s["specimen"], (None, None)))
-            for s in statuses]
-    counted = [r for r, s in zip(rows, statuses) if s["status"] == "done" and r["derived_from"] is None
-               and not str(r["verdict"] or "").startswith("suspect")]
+    rows = [specimen_row(Path(out_root) / s["specimen"], s, origins.get(s["specimen"], (None, None))) for s in statuses]
+    counted = [
+        r
+        for r, s in zip(rows, statuses)
+        if s["status"] == "done" and r["derived_from"] is None and not str(r["verdict"] or "").startswith("suspect")
+    ]
     species = sorted({r["species"] or "unknown" for r in counted})
-    statistics = {name: cohort_statistics([r for r in counted if (r["species"] or "unknown") == name])
-                  for name in species}
-    return {"specimens": statuses, "rows": rows, "statistics": statistics,
-            "not_counted": [r["specimen"] for r in rows if r["derived_from"] is not None],
-            "suspect": [r["specimen"] for r in rows if str(r["verdict"] or "").startswith("suspect")],
-            "failed": sum(s["status"] != "done" for s in statuses), "columns": list(COLUMNS),
-            "units": {"mass": "mg", "frequency": "Hz", "intervals": "95 % (2.5-97.5 % quantiles of the uq stage)"}}
+    statistics = {
+        name: cohort_statistics([r for r in counted if (r["species"] or "unknown") == name]) for name in species
+    }
+    return {
+        "specimens": statuses,
+        "rows": rows,
+        "statistics": statistics,
+        "not_counted": [r["specimen"] for r in rows if r["derived_from"] is not None],
+        "suspect": [r["specimen"] for r in rows if str(r["verdict"] or "").startswith("suspect")],
+        "failed": sum(s["status"] != "done" for s in statuses),
+        "columns": list(COLUMNS),
+        "units": {"mass": "mg", "frequency": "Hz", "intervals": "95 % (2.5-97.5 % quantiles of the uq stage)"},
+    }
 
 
 def _cell(value, digits=4):
@@ -449,33 +536,57 @@ def table_markdown(document):
             text += f" ({_cell(row[low], digits)}-{_cell(row[high], digits)})"
         return text
 
-    lines = ["# Cohort", "",
-             f"{len(document['rows'])} specimens, {document['failed']} failed. Frequencies and lever ratio with their "
-             "95 % intervals (the uq stage's default budget); physical check counts pass / warn / fail (info).", "",
-             "| specimen | species | status | MIC (mg) | stapes (mg) | f1 (Hz) | f2 (Hz) | f3 (Hz) | lever L1/L2 | physical |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# Cohort",
+        "",
+        f"{len(document['rows'])} specimens, {document['failed']} failed. Frequencies and lever ratio with their "
+        "95 % intervals (the uq stage's default budget); physical check counts pass / warn / fail (info).",
+        "",
+        "| specimen | species | status | MIC (mg) | stapes (mg) | f1 (Hz) | f2 (Hz) | f3 (Hz) | lever L1/L2 | physical |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for row in document["rows"]:
-        physical = ("" if row["physical_pass"] is None else
-                    f"{row['physical_pass']} / {row['physical_warn']} / {row['physical_fail']} ({row['physical_info']})")
+        physical = (
+            ""
+            if row["physical_pass"] is None
+            else f"{row['physical_pass']} / {row['physical_warn']} / {row['physical_fail']} ({row['physical_info']})"
+        )
         name = row["specimen"] + (f" (derived from {row['derived_from']})" if row["derived_from"] else "")
-        lines.append(f"| {_cell(name)} | {_cell(row['species'])} | {_cell(row['status'])} | {_cell(row['mic_mass_mg'])} | "
-                     f"{_cell(row['stapes_mass_mg'])} | {interval(row, 'f1_hz', 'f1_low_hz', 'f1_high_hz')} | "
-                     f"{interval(row, 'f2_hz', 'f2_low_hz', 'f2_high_hz')} | "
-                     f"{interval(row, 'f3_hz', 'f3_low_hz', 'f3_high_hz')} | "
-                     f"{interval(row, 'lever_ratio', 'lever_low', 'lever_high')} | {physical} |")
+        lines.append(
+            f"| {_cell(name)} | {_cell(row['species'])} | {_cell(row['status'])} | {_cell(row['mic_mass_mg'])} | "
+            f"{_cell(row['stapes_mass_mg'])} | {interval(row, 'f1_hz', 'f1_low_hz', 'f1_high_hz')} | "
+            f"{interval(row, 'f2_hz', 'f2_low_hz', 'f2_high_hz')} | "
+            f"{interval(row, 'f3_hz', 'f3_low_hz', 'f3_high_hz')} | "
+            f"{interval(row, 'lever_ratio', 'lever_low', 'lever_high')} | {physical} |"
+        )
     for species, statistics in document["statistics"].items():
-        lines += ["", f"## Cohort statistics: {species} (independent specimens that finished)", "",
-                  "| quantity | n | mean | sd | min | max |", "|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            f"## Cohort statistics: {species} (independent specimens that finished)",
+            "",
+            "| quantity | n | mean | sd | min | max |",
+            "|---|---|---|---|---|---|",
+        ]
         for column in NUMBERS:
             s = statistics[column]
-            lines.append(f"| {column} | {s['n']} | {_cell(s['mean'])} | {_cell(s['sd'])} | {_cell(s['min'])} | "
-                         f"{_cell(s['max'])} |")
+            lines.append(
+                f"| {column} | {s['n']} | {_cell(s['mean'])} | {_cell(s['sd'])} | {_cell(s['min'])} | "
+                f"{_cell(s['max'])} |"
+            )
     if document["not_counted"]:
-        lines += ["", "Not counted in the statistics (derived from another specimen of the cohort or elsewhere): "
-                  + ", ".join(document["not_counted"]) + "."]
+        lines += [
+            "",
+            "Not counted in the statistics (derived from another specimen of the cohort or elsewhere): "
+            + ", ".join(document["not_counted"])
+            + ".",
+        ]
     if document.get("suspect"):
-        lines += ["", "Listed but not counted in the statistics, SUSPECT (their check report's first line says why): "
-                  + ", ".join(document["suspect"]) + "."]
+        lines += [
+            "",
+            "Listed but not counted in the statistics, SUSPECT (their check report's first line says why): "
+            + ", ".join(document["suspect"])
+            + ".",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -498,12 +609,16 @@ def write_table(table_dir, document, stage_roots):
 def add_arguments(parser):
     """Declare the arguments of ``python -m pipeline cohort`` on its parser (:func:`pipeline.cli.build_parser`)."""
     parser.add_argument("specimens", nargs="+", type=Path, metavar="SPECIMEN", help="specimen folders raw_ct/<name>")
-    parser.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://host:8786); default "
-                                                               "a LocalCluster on this machine")
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler (tcp://host:8786); default a LocalCluster on this machine",
+    )
     parser.add_argument("--workers", type=int, default=2, help="workers of the LocalCluster (default 2)")
     parser.add_argument("--serial", action="store_true", help="no Dask: run the same tasks one after the other")
     parser.add_argument("--out-root", type=Path, default=Path("outputs"), help="outputs root of the specimens' stages")
     parser.add_argument("--until", metavar="STAGE", help="the last stage to run (e.g. uq, 06_model); default 07_check")
-    parser.add_argument("--table", type=Path, metavar="DIR",
-                        help="folder of the cohort table (default OUT_ROOT/cohort)")
+    parser.add_argument(
+        "--table", type=Path, metavar="DIR", help="folder of the cohort table (default OUT_ROOT/cohort)"
+    )
     parser.add_argument("--json", action="store_true", help="print the cohort document as one JSON document")

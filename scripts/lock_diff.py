@@ -29,10 +29,16 @@ def installed_versions():
 
 def main(path):
     locked, installed = locked_versions(path), installed_versions()
-    rows = [(name, locked[name], installed.get(name, "(absent)"))
-            for name in sorted(locked) if installed.get(name) != locked[name]]
-    rows += [(name, "(not locked)", installed[name])
-             for name in sorted(set(installed) - set(locked)) if name not in ("pip", "setuptools", "middle-ear-pipeline")]
+    rows = [
+        (name, locked[name], installed.get(name, "(absent)"))
+        for name in sorted(locked)
+        if installed.get(name) != locked[name]
+    ]
+    rows += [
+        (name, "(not locked)", installed[name])
+        for name in sorted(set(installed) - set(locked))
+        if name not in ("pip", "setuptools", "middle-ear-pipeline")
+    ]
     print(f"{len(rows)} package(s) differ from {path}" + (":" if rows else ""))
     for name, old, new in rows:
         print(f"  {name}: {old} (lock) -> {new} (installed)")

@@ -55,8 +55,9 @@ HUMAN = REPO / "raw_ct" / "openear-alpha"
 GP = REPO / "raw_ct" / "gp-seed"
 #: Guinea-pig ossicle lengths (Mohammadpour 2011) and the seed's lever ratio, from the species table.
 GP_LENGTHS_MM = {bone: units.reference_length(bone, "guinea-pig")[0] for bone in ("malleus", "incus", "stapes")}
-SEED_LEVER_RATIO = next(row["mean"] for row in species.validation_rows("guinea-pig")
-                        if row["quantity"] == "lever_ratio_anatomical")
+SEED_LEVER_RATIO = next(
+    row["mean"] for row in species.validation_rows("guinea-pig") if row["quantity"] == "lever_ratio_anatomical"
+)
 MIC_POINTS = ("KH4", "KH5", "KH6", "KH7", "KA1")
 
 
@@ -67,8 +68,10 @@ def scaled_estimates():
     rotation = np.asarray(document["frame"]["rotation_rows_xyz_in_mesh"])
     meshes = {b: load_mesh(HUMAN / f"{b}.stl")[:2] for b in GP_LENGTHS_MM}
     factor = {b: GP_LENGTHS_MM[b] / landmarks.bone_length_mm(v) for b, (v, _) in meshes.items()}
-    points = {k: model_frame.to_model(v, origin, rotation)
-              for k, v in markups.read_landmarks(HUMAN / "landmarks.mrk.json").items()}
+    points = {
+        k: model_frame.to_model(v, origin, rotation)
+        for k, v in markups.read_landmarks(HUMAN / "landmarks.mrk.json").items()
+    }
     malleus = model_frame.to_model(meshes["malleus"][0], origin, rotation)
     incus = model_frame.to_model(meshes["incus"][0], origin, rotation)
     distance, index = cKDTree(incus).query(malleus)
@@ -158,15 +161,20 @@ def main():
     axis, foot, arm = hinge_arm(final)
     velocity = np.cross(axis, arm)
     umbo_motion = np.cross(axis, final["KH7"] - foot)
-    description = ("ESTIMATES for the guinea pig, in the model frame of a right ear (mm): openear-alpha's human "
-                   "landmarks scaled bone by bone to GP ossicle lengths (Mohammadpour 2011), mirrored to the "
-                   "seed's right ear, the MIC turned about KAS so that KAS moves along y under the hinge rotation, "
-                   "and moved along the arm to the seed's lever ratio 2.045, by scripts/make_gp_seed.py")
-    markups.write_markups(GP / "landmarks.mrk.json", {k: np.round(final[k], 6) for k in landmarks.LABELS},
-                            description=description)
+    description = (
+        "ESTIMATES for the guinea pig, in the model frame of a right ear (mm): openear-alpha's human "
+        "landmarks scaled bone by bone to GP ossicle lengths (Mohammadpour 2011), mirrored to the "
+        "seed's right ear, the MIC turned about KAS so that KAS moves along y under the hinge rotation, "
+        "and moved along the arm to the seed's lever ratio 2.045, by scripts/make_gp_seed.py"
+    )
+    markups.write_markups(
+        GP / "landmarks.mrk.json", {k: np.round(final[k], 6) for k in landmarks.LABELS}, description=description
+    )
     print("scale factors (GP / human length):", {b: round(f, 4) for b, f in factor.items()})
-    print(f"lever ratio scaled: {landmarks.lever_ratio(scaled)['ratio']:.4f}, final: "
-          f"{landmarks.lever_ratio(final)['ratio']:.4f}")
+    print(
+        f"lever ratio scaled: {landmarks.lever_ratio(scaled)['ratio']:.4f}, final: "
+        f"{landmarks.lever_ratio(final)['ratio']:.4f}"
+    )
     print(f"MIC turned about KAS by {angle:.2f} deg, moved along the arm by {shift:.4f} mm")
     print("KAS velocity direction under the hinge rotation:", np.round(velocity / np.linalg.norm(velocity), 6))
     print("umbo velocity direction under the hinge rotation:", np.round(umbo_motion / np.linalg.norm(umbo_motion), 3))

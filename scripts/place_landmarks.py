@@ -44,19 +44,28 @@ def main(argv=None):
         print(f"error: {error}", file=sys.stderr)
         return 2
     out = args.out or Path("outputs") / specimen.name / "landmarks"
-    descriptions = {label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: {landmark_rules.RULES[label]}"
-                    for label in landmarks.LABELS}
-    markups.write_markups(out / "landmarks.mrk.json", result["points"], descriptions=descriptions,
-                            description=f"Placed by the rules of pipeline/anatomy/landmark_rules.py on {specimen.root}; "
-                                        "not by an anatomist", name=f"{specimen.name} landmarks")
-    files.write_json_atomic(out / "landmarks.json", {key: result[key] for key in
-                                                    ("points", "quality", "warnings", "lever_ratio", "side")})
-    landmark_pictures.draw(meshes, result["points"], {**result["directions"], "origin_mm": result["origin_mm"]}, out,
-                          title=specimen.name)
+    descriptions = {
+        label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: {landmark_rules.RULES[label]}" for label in landmarks.LABELS
+    }
+    markups.write_markups(
+        out / "landmarks.mrk.json",
+        result["points"],
+        descriptions=descriptions,
+        description=f"Placed by the rules of pipeline/anatomy/landmark_rules.py on {specimen.root}; "
+        "not by an anatomist",
+        name=f"{specimen.name} landmarks",
+    )
+    files.write_json_atomic(
+        out / "landmarks.json", {key: result[key] for key in ("points", "quality", "warnings", "lever_ratio", "side")}
+    )
+    landmark_pictures.draw(
+        meshes, result["points"], {**result["directions"], "origin_mm": result["origin_mm"]}, out, title=specimen.name
+    )
     for line in result["warnings"]:
         print(f"warning: {line}", file=sys.stderr)
-    print(f"{out / 'landmarks.mrk.json'}: lever ratio {result['lever_ratio']['ratio']:.3f}, "
-          f"{result['side']['side']} ear")
+    print(
+        f"{out / 'landmarks.mrk.json'}: lever ratio {result['lever_ratio']['ratio']:.3f}, {result['side']['side']} ear"
+    )
     return 0
 
 

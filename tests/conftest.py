@@ -106,7 +106,9 @@ def run_module(*argv, cwd=None):
     """Run ``python -m pipeline`` in a subprocess (to see exit status and tracebacks)."""
     done = subprocess.run(
         [sys.executable, "-m", "pipeline", *map(str, argv)],
-        capture_output=True, text=True, cwd=cwd or REPO,
+        capture_output=True,
+        text=True,
+        cwd=cwd or REPO,
     )
     return CliResult(done.returncode, done.stdout, done.stderr)
 

@@ -57,10 +57,22 @@ def triangle_table(tri):
     cx = np.einsum("ij,ij->i", c - a, u)
     cy = np.einsum("ij,ij->i", c - a, v)
     inverse = lambda x: np.divide(1.0, x, out=np.zeros_like(x), where=x > 0)  # noqa: E731
-    return np.column_stack([
-        u, -np.einsum("ij,ij->i", u, a), v, -np.einsum("ij,ij->i", v, a), w, -np.einsum("ij,ij->i", w, a),
-        bx, cx, cy, inverse(bx), inverse(cx**2 + cy**2), inverse((cx - bx) ** 2 + cy**2),
-    ])
+    return np.column_stack(
+        [
+            u,
+            -np.einsum("ij,ij->i", u, a),
+            v,
+            -np.einsum("ij,ij->i", v, a),
+            w,
+            -np.einsum("ij,ij->i", w, a),
+            bx,
+            cx,
+            cy,
+            inverse(bx),
+            inverse(cx**2 + cy**2),
+            inverse((cx - bx) ** 2 + cy**2),
+        ]
+    )
 
 
 def point_triangle_distance2(points, table):
@@ -107,8 +119,12 @@ def point_triangle_distance2(points, table):
 def brute_distances(points, vertices, faces):
     """Exact distance (k,) from each point (k, 3) to the nearest of all triangles (plane-frame kernel)."""
     table = triangle_table(np.asarray(vertices, dtype=np.float64)[np.asarray(faces)])
-    return np.array([np.sqrt(point_triangle_distance2(np.repeat(p[None], len(table), 0), table).min())
-                     for p in np.atleast_2d(points)])
+    return np.array(
+        [
+            np.sqrt(point_triangle_distance2(np.repeat(p[None], len(table), 0), table).min())
+            for p in np.atleast_2d(points)
+        ]
+    )
 
 
 def brute_closest(points, vertices, faces):
@@ -144,7 +160,9 @@ def closest_on_triangles(p, a, b, c):
         t_ac = np.where(d2 - d6 != 0, d2 / (d2 - d6), 0.0)
         result = np.where(((vb <= 0) & (d2 >= 0) & (d6 <= 0))[..., None], a + ac * t_ac[..., None], result)
         t_bc = np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0)
-        result = np.where(((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0))[..., None], b + (c - b) * t_bc[..., None], result)
+        result = np.where(
+            ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0))[..., None], b + (c - b) * t_bc[..., None], result
+        )
     result = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, result)
     result = np.where(((d3 >= 0) & (d4 <= d3))[..., None], b, result)
     result = np.where(((d6 >= 0) & (d5 <= d6))[..., None], c, result)

@@ -50,8 +50,15 @@ import sympy as sp
 import sympy.physics.mechanics as me
 
 COORDINATES = (
-    "x_MIC", "y_MIC", "z_MIC", "alpha_MIC", "beta_MIC", "gamma_MIC",
-    "y_stapes", "alpha_stapes", "gamma_stapes",
+    "x_MIC",
+    "y_MIC",
+    "z_MIC",
+    "alpha_MIC",
+    "beta_MIC",
+    "gamma_MIC",
+    "y_stapes",
+    "alpha_stapes",
+    "gamma_stapes",
 )
 
 # Which generalized coordinates move each body (index into q), by component.
@@ -185,7 +192,9 @@ class System:
         direction = np.asarray(excitation["direction"], dtype=float)
         direction = direction / np.linalg.norm(direction)
         point = self.carried_point(excitation["body"], excitation["marker"], "excitation")
-        self.loads.append((point, float(excitation["amplitude"]) * self.f * _vec(self.N, [sp.Float(d) for d in direction])))
+        self.loads.append(
+            (point, float(excitation["amplitude"]) * self.f * _vec(self.N, [sp.Float(d) for d in direction]))
+        )
 
     # -- equations of motion and their linearization ---------------------------------
     def equations(self):
@@ -271,8 +280,9 @@ def rotation_measure_derivatives(body_a, body_b, rotation_measure, at):
     q, frames = chain_frames()
     R = frames[body_a].dcm(frames[body_b])
     dphi = _vee_skew(R) if rotation_measure == "skew" else _kardan_xyz(R)
-    first = np.array([[float(c.xreplace({qj: 0 for qj in q if qj != qi}).diff(qi).xreplace({qi: 0})) for qi in q]
-                      for c in dphi])
+    first = np.array(
+        [[float(c.xreplace({qj: 0 for qj in q if qj != qi}).diff(qi).xreplace({qi: 0})) for qi in q] for c in dphi]
+    )
     value = np.array([float(c.xreplace(dict(zip(q, map(sp.Float, at))))) for c in dphi])
     return first, value
 

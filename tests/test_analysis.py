@@ -21,9 +21,14 @@ MM = 1e-3
 #: KH5-KA1 runs roughly along x above the stapes head; the incus tip KAS and the umbo KH7 hang
 #: below it (L1 / L2 about 2).
 MARKERS_MM = {
-    "KAR": (0.0, 0.0, 0.0), "KAS": (0.05, -1.3, 0.1), "KS2": (0.3, -1.1, 0.0),
-    "KH4": (0.3, -1.7, 0.5), "KH5": (-1.2, -1.5, 1.0), "KH6": (0.1, -2.0, 1.2),
-    "KA1": (1.2, -1.4, 1.1), "KH7": (0.2, -2.2, -0.9),
+    "KAR": (0.0, 0.0, 0.0),
+    "KAS": (0.05, -1.3, 0.1),
+    "KS2": (0.3, -1.1, 0.0),
+    "KH4": (0.3, -1.7, 0.5),
+    "KH5": (-1.2, -1.5, 1.0),
+    "KH6": (0.1, -2.0, 1.2),
+    "KA1": (1.2, -1.4, 1.1),
+    "KH7": (0.2, -2.2, -0.9),
 }
 MIC_CENTER_MM = (0.0, -1.6, 0.7)
 STAPES_CENTER_MM = (0.0, -0.45, 0.02)
@@ -57,11 +62,16 @@ def base_input(rng=None):
                 element[key] = (np.asarray(element[key]) * rng.lognormal(0.0, 0.3)).tolist()
     return {
         "bodies": {
-            "MIC": {"mass": mic_mass, "center_of_mass": ((np.array(MIC_CENTER_MM) + jitter(0.1)) * MM).tolist(),
-                    "inertia": inertia_from_radii(mic_mass, mic_radii, rotations[0]).tolist()},
-            "stapes": {"mass": stapes_mass,
-                       "center_of_mass": ((np.array(STAPES_CENTER_MM) + jitter(0.05)) * MM).tolist(),
-                       "inertia": inertia_from_radii(stapes_mass, stapes_radii, rotations[1]).tolist()},
+            "MIC": {
+                "mass": mic_mass,
+                "center_of_mass": ((np.array(MIC_CENTER_MM) + jitter(0.1)) * MM).tolist(),
+                "inertia": inertia_from_radii(mic_mass, mic_radii, rotations[0]).tolist(),
+            },
+            "stapes": {
+                "mass": stapes_mass,
+                "center_of_mass": ((np.array(STAPES_CENTER_MM) + jitter(0.05)) * MM).tolist(),
+                "inertia": inertia_from_radii(stapes_mass, stapes_radii, rotations[1]).tolist(),
+            },
         },
         "markers": markers,
         "elements": elements,
@@ -93,10 +103,23 @@ def one_dof_input(k, c, amplitude=2e-6):
     """Only a y spring and a y damper at the stapes' centre; the force along y at that centre."""
     data = base_input()
     data["markers"]["C"] = data["bodies"]["stapes"]["center_of_mass"]
-    data["elements"] = [{"name": "spring", "marker": "C", "body_a": "ground", "body_b": "stapes",
-                         "stiffness": [0, k, 0, 0, 0, 0], "damping": [0, c, 0, 0, 0, 0]}]
-    data["excitation"] = {"marker": "C", "body": "stapes", "direction": [0, 1, 0], "amplitude": amplitude,
-                          "frequency": 1000.0}
+    data["elements"] = [
+        {
+            "name": "spring",
+            "marker": "C",
+            "body_a": "ground",
+            "body_b": "stapes",
+            "stiffness": [0, k, 0, 0, 0, 0],
+            "damping": [0, c, 0, 0, 0, 0],
+        }
+    ]
+    data["excitation"] = {
+        "marker": "C",
+        "body": "stapes",
+        "direction": [0, 1, 0],
+        "amplitude": amplitude,
+        "frequency": 1000.0,
+    }
     return data
 
 
@@ -129,14 +152,14 @@ def test_one_dof_damped_poles_are_the_closed_form(zeta):
     assert len(modes["zero_poles"]) == 16
     if zeta < 1:
         assert modes["kinds"] == ["oscillatory"]
-        expected = w_n * (-zeta + 1j * np.sqrt(1 - zeta ** 2))
+        expected = w_n * (-zeta + 1j * np.sqrt(1 - zeta**2))
         assert modes["poles"][0] == pytest.approx(expected, rel=1e-10)
         assert modes["natural_frequencies_hz"][0] == pytest.approx(w_n / (2 * np.pi), rel=1e-10)
         assert modes["damping_ratios"][0] == pytest.approx(zeta, rel=1e-10)
     else:
         # Overdamped: two real poles, each reported as a mode of its own (damping ratio 1).
         assert modes["kinds"] == ["real", "real"]
-        expected = np.sort(np.abs(w_n * (-zeta + np.array([1, -1]) * np.sqrt(zeta ** 2 - 1))))
+        expected = np.sort(np.abs(w_n * (-zeta + np.array([1, -1]) * np.sqrt(zeta**2 - 1))))
         assert np.allclose(-modes["poles"].real, expected, rtol=1e-10, atol=0)
         assert np.all(modes["poles"].imag == 0)
         assert np.allclose(modes["damping_ratios"], 1.0, rtol=1e-12)
@@ -153,7 +176,7 @@ def test_one_dof_frequency_response_is_the_closed_form():
     response = frequency_response(M, D, K, h, outputs=rows, amplitude_n=3e-6, tm_area_m2=40e-6)
     f = response["frequencies_hz"]
     w = 2 * np.pi * f
-    expected = 1.0 / (K_STAPES - m * w ** 2 + 1j * c * w)
+    expected = 1.0 / (K_STAPES - m * w**2 + 1j * c * w)
     footplate = response["outputs"]["footplate"]
     assert np.allclose(footplate["displacement_per_N"]["value"], expected, rtol=1e-12, atol=0)
     assert np.allclose(footplate["velocity_per_N"]["value"], 1j * w * expected, rtol=1e-12, atol=0)
@@ -205,12 +228,18 @@ def test_vectorized_frequency_response_equals_a_per_frequency_loop(random_model)
     response = frequency_response(M, D, K, h, outputs=rows)
     amplitude = data["excitation"]["amplitude"]
     assert response["amplitude_n"] == pytest.approx(amplitude, rel=1e-14)
-    loop = np.array([np.linalg.solve(K - (2 * np.pi * f) ** 2 * M + 2j * np.pi * f * D, h / amplitude)
-                     for f in response["frequencies_hz"]])
+    loop = np.array(
+        [
+            np.linalg.solve(K - (2 * np.pi * f) ** 2 * M + 2j * np.pi * f * D, h / amplitude)
+            for f in response["frequencies_hz"]
+        ]
+    )
     assert np.allclose(response["q_per_newton"], loop, rtol=1e-10, atol=0), seed
     for name, row in rows.items():
-        assert np.allclose(response["outputs"][name]["displacement_per_N"]["value"], loop @ row,
-                           rtol=1e-10, atol=0), (seed, name)
+        assert np.allclose(response["outputs"][name]["displacement_per_N"]["value"], loop @ row, rtol=1e-10, atol=0), (
+            seed,
+            name,
+        )
 
 
 def test_poles_are_roots_of_the_quadratic_eigenproblem(random_model):
@@ -229,7 +258,7 @@ def test_poles_are_roots_of_the_quadratic_eigenproblem(random_model):
     # Scaled so that kg and kg*m^2 rows compare: S P S with S = diag(M)^-1/2.
     s = 1.0 / np.sqrt(np.diag(M))
     for pole, shape in zip(modes["poles"], modes["shapes"]):
-        pencil = (pole ** 2 * M + pole * D + K) * np.outer(s, s)
+        pencil = (pole**2 * M + pole * D + K) * np.outer(s, s)
         # Hadamard: |det| <= product of the row norms, with equality for orthogonal rows.
         hadamard = np.abs(np.linalg.det(pencil)) / np.prod(np.linalg.norm(pencil, axis=1))
         assert hadamard < 1e-10, (seed, pole, hadamard)
@@ -261,7 +290,7 @@ def test_time_response_settles_to_the_frequency_response(frequency_hz):
     assert result["q"].shape == (len(result["t_s"]), 9)
     assert not result["q"][0].any()  # from rest
     w = 2 * np.pi * frequency_hz
-    direct = np.linalg.solve(K - w ** 2 * M + 1j * w * D, h)  # no code of the module
+    direct = np.linalg.solve(K - w**2 * M + 1j * w * D, h)  # no code of the module
     for name, row in rows.items():
         out = result["outputs"][name]
         # measured 6.6e-8 (2026-12-14) (DOP853 at the module's tolerances)
@@ -496,8 +525,10 @@ def test_an_element_that_delivers_energy_is_flagged_by_model_and_analyze(cli, tm
     warnings = [line for line in built.err.splitlines() if line.startswith("warning:")]
     assert len(warnings) == 1 and "lig_mallei_anterius stiffness" in warnings[0], built.err
     expected = 2.5e-5 - np.hypot(0.5e-5, 1.5e-4)
-    for argv in (["analyze", tmp_path / "m.json", "--json"],  # no model input beside: model.json's record
-                 ["analyze", tmp_path / "m.json", "--input", source, "--json"]):
+    for argv in (
+        ["analyze", tmp_path / "m.json", "--json"],  # no model input beside: model.json's record
+        ["analyze", tmp_path / "m.json", "--input", source, "--json"],
+    ):
         result = cli(*argv)
         assert result.status == 0 and result.err.count("warning:") == 1 and "lig_mallei_anterius" in result.err
         stiffness = result.json()["elements"]["lig_mallei_anterius"]["stiffness"]

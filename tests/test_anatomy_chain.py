@@ -39,13 +39,15 @@ def test_a_moved_and_mirrored_chain_gives_the_same_frame_and_the_other_side(open
     np.testing.assert_allclose(i["head_mm"], matrix @ np.asarray(info["head_mm"]) + shift, atol=1e-6)
     np.testing.assert_allclose(other["points"]["KH7"], matrix @ placed["points"]["KH7"] + shift, atol=1e-6)
     for label in ("KH4", "KH5", "KH6", "KA1", "KS2"):  # the second estimates move with the bones too
-        np.testing.assert_allclose(other["estimates"][label], matrix @ placed["estimates"][label] + shift, atol=1e-6,
-                                   err_msg=label)
+        np.testing.assert_allclose(
+            other["estimates"][label], matrix @ placed["estimates"][label] + shift, atol=1e-6, err_msg=label
+        )
     # The chirality's triple product is a pseudo-scalar: a mirror flips its sign, a rotation keeps it.
     triple = placed["chirality"]["triple_product"]
     assert other["chirality"]["triple_product"] == pytest.approx(-triple if mirror else triple, abs=1e-9)
-    assert other["chirality"]["side"] == (("right" if placed["chirality"]["side"] == "left" else "left")
-                                          if mirror else placed["chirality"]["side"])
+    assert other["chirality"]["side"] == (
+        ("right" if placed["chirality"]["side"] == "left" else "left") if mirror else placed["chirality"]["side"]
+    )
     # The hand frame moves with the points in the same way.
     hand = frame.hand_frame(points)
     hand_moved = frame.hand_frame({k: matrix @ p + shift for k, p in points.items()})
@@ -112,8 +114,9 @@ def test_a_large_flat_plate_at_the_head_end_does_not_become_the_footplate(openea
     assert rise < top + 0.3  # the head (the joint) is at that end
     normals = frame.smoothed_normals(*plated)
     _, areas, centroids = frame.face_normals_areas(*plated)
-    scores = frame.end_face_scores(plated[0], normals, areas, centroids, frame.plate_depth_mm(plated[0]),
-                                   np.stack([-rotation[1], rotation[1]]))
+    scores = frame.end_face_scores(
+        plated[0], normals, areas, centroids, frame.plate_depth_mm(plated[0]), np.stack([-rotation[1], rotation[1]])
+    )
     assert scores[0] > 2 * scores[1]  # the premise: the largest flat end face is the plate's, at the head end
     head, _ = landmark_rules.stapes_head({**meshes, "stapes": plated})
     o, r, _ = frame.stapes_frame(*plated, head)
@@ -125,8 +128,9 @@ def test_a_coarse_stapes_of_300_faces_keeps_its_piston_axis(openear):
     meshes, _, placed = openear
     import fast_simplification
 
-    vertices, faces = fast_simplification.simplify(meshes["stapes"][0], meshes["stapes"][1].astype(np.int32),
-                                                   target_count=300)
+    vertices, faces = fast_simplification.simplify(
+        meshes["stapes"][0], meshes["stapes"][1].astype(np.int32), target_count=300
+    )
     coarse = (np.asarray(vertices, dtype=float), np.asarray(faces, dtype=np.int64))
     assert len(coarse[1]) <= 330
     test_meshes = {**meshes, "stapes": coarse}
@@ -180,7 +184,9 @@ def test_stage_05_frame_follows_hand_landmarks_and_reports_a_contradiction(opene
     o, r, _ = landmark_record.chosen_frame(dragged, stapes, None, path)
     turn = chain.angle_deg(r[1], rotation[1])
     assert turn == pytest.approx(math.degrees(math.atan(2.0 / np.linalg.norm(points["KAR"] - points["KAS"]))), abs=1e-9)
-    reasons = agreement.frame_credibility(landmark_record.landmark_record(dragged, placed, meshes, source, frame_info=info))
+    reasons = agreement.frame_credibility(
+        landmark_record.landmark_record(dragged, placed, meshes, source, frame_info=info)
+    )
     assert any(reason.startswith("hand landmarks contradict the meshes: piston axis") for reason in reasons), reasons
     assert any("origin" in reason for reason in reasons), reasons
     # Without hand landmarks the meshes set it: y is the footplate normal.
@@ -193,19 +199,28 @@ def test_stage_05_frame_follows_hand_landmarks_and_reports_a_contradiction(opene
 
 def test_the_side_is_unsure_on_a_flat_chain_and_that_is_a_reason():
     # Umbo, malleus head, incus, stapes head and footplate all in the plane z = 0: no handedness.
-    flat = chain.chain_chirality(np.array([0.0, -5, 0]), np.zeros(3), np.array([-2.0, 0, 0]),
-                                 np.array([-2.0, -3, 0]), np.array([-2.0, -3, 0]) + np.array([1.0, 0.2, 0.0]))
+    flat = chain.chain_chirality(
+        np.array([0.0, -5, 0]),
+        np.zeros(3),
+        np.array([-2.0, 0, 0]),
+        np.array([-2.0, -3, 0]),
+        np.array([-2.0, -3, 0]) + np.array([1.0, 0.2, 0.0]),
+    )
     assert flat["unsure"] and abs(flat["triple_product"]) < 1e-12
     landmark_side = {"side": "left", "determinant": -0.7, "unsure": False}
     record = agreement.side_record(flat, landmark_side)
     assert record["status"] == "unsure"
-    block = agreement.disagreement_block({}, {"stapes": {"mean_edge_mm": 0.1, "length_mm": 3.4},
-                                              "malleus": {"mean_edge_mm": 0.1, "length_mm": 8.0}}, record)
+    block = agreement.disagreement_block(
+        {},
+        {"stapes": {"mean_edge_mm": 0.1, "length_mm": 3.4}, "malleus": {"mean_edge_mm": 0.1, "length_mm": 8.0}},
+        record,
+    )
     reasons = agreement.frame_credibility({"disagreement": block})
     assert len(reasons) == 1 and reasons[0].startswith("ear side unsure")
     # A clean chain of either hand is sure, and its mirror the other side.
-    right = chain.chain_chirality(np.array([0.0, 0, -5]), np.zeros(3), np.array([0.0, -2, 0]),
-                                  np.array([0.0, -2, -3]), np.array([-3.0, -2, -3]))  # RAS: lateral +x, medial -x
+    right = chain.chain_chirality(
+        np.array([0.0, 0, -5]), np.zeros(3), np.array([0.0, -2, 0]), np.array([0.0, -2, -3]), np.array([-3.0, -2, -3])
+    )  # RAS: lateral +x, medial -x
     assert right["side"] == "right" and not right["unsure"]
 
 
@@ -227,8 +242,14 @@ def test_the_frame_table_of_specimen_toml_is_validated(tmp_path):
 
     assert settings("")["piston"] == ["KAS", "KAR"] and settings("")["from"] == "auto"
     assert settings('[frame]\nfrom = "landmarks"\npiston = ["KS2", "KAR"]\n')["piston"] == ["KS2", "KAR"]
-    for bad in ('[frame]\npiston = ["KAS"]\n', '[frame]\npiston = ["KAS", "XX"]\n', '[frame]\norigin = "XX"\n',
-                '[frame]\nanterior = ["KH5", "KH5"]\n', '[frame]\nfrom = "hands"\n', '[frame]\nup = "KH7"\n'):
+    for bad in (
+        '[frame]\npiston = ["KAS"]\n',
+        '[frame]\npiston = ["KAS", "XX"]\n',
+        '[frame]\norigin = "XX"\n',
+        '[frame]\nanterior = ["KH5", "KH5"]\n',
+        '[frame]\nfrom = "hands"\n',
+        '[frame]\nup = "KH7"\n',
+    ):
         with pytest.raises(UserError):
             settings(bad)
 
@@ -240,9 +261,18 @@ def test_the_check_report_lists_the_disagreements(openear):
     stapes = placed["stapes_frame"]
     _, rotation, info = landmark_record.chosen_frame(points, stapes, None, SAMPLE / "landmarks.mrk.json")
     dragged = {**points, "KAR": points["KAR"] + 2.0 * rotation[2]}
-    record = landmark_record.landmark_record(dragged, placed, meshes, {"kind": "hand-placed", "file": "x"}, frame_info=info)
-    text = "\n".join(frame_agreement_lines({"frame": record["frame"], "disagreement": record["disagreement"],
-                                            "reasons": agreement.frame_credibility(record)}))
+    record = landmark_record.landmark_record(
+        dragged, placed, meshes, {"kind": "hand-placed", "file": "x"}, frame_info=info
+    )
+    text = "\n".join(
+        frame_agreement_lines(
+            {
+                "frame": record["frame"],
+                "disagreement": record["disagreement"],
+                "reasons": agreement.frame_credibility(record),
+            }
+        )
+    )
     assert "## Frame and landmark agreement" in text and "reason(s) for suspicion" in text
     assert "| hand_y |" in text and "**no**" in text
     assert frame_agreement_lines(None) == []
@@ -251,18 +281,24 @@ def test_the_check_report_lists_the_disagreements(openear):
 def test_every_landmark_has_two_estimates_and_openear_alpha_is_credible(openear):
     """Issue 19 item 1: all eight landmarks carry a second estimate, in mm, against a tolerance."""
     meshes, points, placed = openear
-    record = landmark_record.landmark_record(points, placed, meshes, {"kind": "hand-placed", "file": "landmarks.mrk.json"})
+    record = landmark_record.landmark_record(
+        points, placed, meshes, {"kind": "hand-placed", "file": "landmarks.mrk.json"}
+    )
     entries = record["disagreement"]["landmarks_mm"]
     assert set(entries) == set(landmarks.LABELS)
     resolution = record["disagreement"]["resolution"]
     for label, e in entries.items():
         # Each value is the distance of the two points the rules made; the tolerance its base plus the bone's edge.
-        second = (placed["stapes_frame"][2]["footplate_centre_estimates_mm"] if label == "KAR" else
-                  np.linalg.norm(placed["points"][label] - placed["estimates"][label]))
+        second = (
+            placed["stapes_frame"][2]["footplate_centre_estimates_mm"]
+            if label == "KAR"
+            else np.linalg.norm(placed["points"][label] - placed["estimates"][label])
+        )
         assert e["value"] == pytest.approx(second, abs=1e-12)
         bone = agreement.TOLERANCES[label][2]
-        assert e["unit"] == "mm" and e["tolerance"] == pytest.approx(agreement.TOLERANCES[label][0]
-                                                                       + resolution[bone]["mean_edge_mm"])
+        assert e["unit"] == "mm" and e["tolerance"] == pytest.approx(
+            agreement.TOLERANCES[label][0] + resolution[bone]["mean_edge_mm"]
+        )
         assert e["within"], (label, e)
     assert record["frame_reasons"] == []
 

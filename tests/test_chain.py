@@ -50,8 +50,12 @@ def test_human_set_is_table_4_6_times_6_and_gives_round_numbers():
     for name in gp:
         np.testing.assert_allclose(human[name]["stiffness"], 6 * np.asarray(gp[name]["stiffness"]), rtol=1e-15)
     # docs/design.md: most Table 4.6 entries times 6 are round human values.
-    round_values = {"lig_mallei_laterale": (1, 800), "lig_incudis_posterius": (0, 4000),
-                    "incudo_stapedial_joint": (0, 2000), "lig_mallei_anterius": (0, 6500)}
+    round_values = {
+        "lig_mallei_laterale": (1, 800),
+        "lig_incudis_posterius": (0, 4000),
+        "incudo_stapedial_joint": (0, 2000),
+        "lig_mallei_anterius": (0, 6500),
+    }
     for name, (component, value) in round_values.items():
         assert human[name]["stiffness"][component] == pytest.approx(value, rel=2e-3)
 
@@ -79,8 +83,9 @@ def test_the_sine_of_a_level_has_the_level_as_its_rms():
 def test_spl_excitation_and_the_table_4_7_defect():
     # measured 3.3e-16 and 0 dB (2026-12-14): the same closed form; round-off floors
     assert parameters.force_from_spl(94, 23.9) == pytest.approx(SEED_FORCE, rel=1e-14)
-    assert parameters.spl_from_force(0.748e-6, 23.9) == pytest.approx(20 * np.log10(0.748e-6 / np.sqrt(2) / 23.9e-6 / P_REF),
-                                                                      abs=1e-12)
+    assert parameters.spl_from_force(0.748e-6, 23.9) == pytest.approx(
+        20 * np.log10(0.748e-6 / np.sqrt(2) / 23.9e-6 / P_REF), abs=1e-12
+    )
     assert parameters.spl_from_force(SEED_FORCE, 23.9) == pytest.approx(94, abs=1e-12)  # the inverse
     assert excitation.standard()["amplitude_N"] == 0.748e-6
     # The gp-seed default is the seed's own derivation, 94 dB on 23.9 mm^2, not the printed force.
@@ -128,7 +133,9 @@ def test_model_cli_on_files_and_spl(cli, tmp_path):
     document, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     source = tmp_path / "model_input.json"
     source.write_text(json.dumps(document))
-    result = cli("model", "--input", source, "-o", tmp_path / "model.json", "--spl-db", 94, "--tm-area-mm2", 23.9, "--json")
+    result = cli(
+        "model", "--input", source, "-o", tmp_path / "model.json", "--spl-db", 94, "--tm-area-mm2", 23.9, "--json"
+    )
     assert result.status == 0, result.err
     written = json.loads((tmp_path / "model.json").read_text())
     assert written["excitation"]["amplitude_N"] == pytest.approx(SEED_FORCE, rel=1e-14)  # measured 0 (2026-12-14)
@@ -136,13 +143,16 @@ def test_model_cli_on_files_and_spl(cli, tmp_path):
     assert len(written["coordinates"]) == 9 and np.asarray(written["K"]).shape == (9, 9)
 
 
-@pytest.mark.parametrize("breakage, word", [
-    (lambda d: d["elements"][0].update(stiffness=[1, 2, 3, 4, 5]), "stiffness"),
-    (lambda d: d["elements"][0].update(body_b="incus"), "incus"),
-    (lambda d: d["elements"][0].update(marker="KH9"), "KH9"),
-    (lambda d: d["bodies"]["stapes"].update(mass=-1.0), "stapes"),
-    (lambda d: d["bodies"]["stapes"].update(mass=float("nan")), "NaN is not a JSON number"),
-])
+@pytest.mark.parametrize(
+    "breakage, word",
+    [
+        (lambda d: d["elements"][0].update(stiffness=[1, 2, 3, 4, 5]), "stiffness"),
+        (lambda d: d["elements"][0].update(body_b="incus"), "incus"),
+        (lambda d: d["elements"][0].update(marker="KH9"), "KH9"),
+        (lambda d: d["bodies"]["stapes"].update(mass=-1.0), "stapes"),
+        (lambda d: d["bodies"]["stapes"].update(mass=float("nan")), "NaN is not a JSON number"),
+    ],
+)
 def test_model_cli_bad_input_is_one_line(cli, tmp_path, breakage, word):
     document, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     breakage(document)
@@ -180,12 +190,19 @@ def test_every_reading_is_selectable_in_specimen_toml(tmp_path):
     base, _ = model.specimen_model_input(load_specimen(GP), tmp_path)
     cases = {
         'stapes_mass = "nummela"': ('stapes_mass = "as-printed"', lambda d: d["bodies"]["stapes"]["mass"] == 4.958e-6),
-        'stapes_tensor = "as-printed"': ('stapes_tensor = "second-moment"',
-                                         lambda d: d["bodies"]["stapes"]["inertia"][0][0] == pytest.approx(1.004e-13 + 9.26e-14)),
-        'annular_KRYg = "lever-arm"': ('annular_KRYg = "as-printed"', lambda d: d["elements"][6]["stiffness"][1][5] == -0.157),
+        'stapes_tensor = "as-printed"': (
+            'stapes_tensor = "second-moment"',
+            lambda d: d["bodies"]["stapes"]["inertia"][0][0] == pytest.approx(1.004e-13 + 9.26e-14),
+        ),
+        'annular_KRYg = "lever-arm"': (
+            'annular_KRYg = "as-printed"',
+            lambda d: d["elements"][6]["stiffness"][1][5] == -0.157,
+        ),
         'tm_KTab = "passive"': ('tm_KTab = "as-printed"', lambda d: d["elements"][3]["stiffness"][3][4] == -1.8e-4),
-        'mic_tensor = "second-moment-tenth"': ('mic_tensor = "second-moment"',
-                                               lambda d: d["bodies"]["MIC"]["inertia"][0][0] == pytest.approx(1.072e-11 + 7.35e-12)),
+        'mic_tensor = "second-moment-tenth"': (
+            'mic_tensor = "second-moment"',
+            lambda d: d["bodies"]["MIC"]["inertia"][0][0] == pytest.approx(1.072e-11 + 7.35e-12),
+        ),
     }
     assert base["bodies"]["stapes"]["mass"] == 4.958e-7 and base["elements"][6]["stiffness"][1][5] == -1.57e-2
     for index, (old, (new, holds)) in enumerate(cases.items()):
@@ -195,11 +212,14 @@ def test_every_reading_is_selectable_in_specimen_toml(tmp_path):
         assert document["readings"][new.split()[0]] == "as-printed" or "second-moment" in new
 
 
-@pytest.mark.parametrize("edit, word", [
-    ({'tm_KTab = "passive"': 'tm_KTab = "maybe"'}, "tm_KTab must be one of"),
-    ({'tm_KTab = "passive"': 'tm_KTab = "passive"\nKRYY = "x"'}, "unknown key 'readings.KRYY'"),
-    ({'ear = "right"': 'ear = "middle"'}, "ear must be"),
-])
+@pytest.mark.parametrize(
+    "edit, word",
+    [
+        ({'tm_KTab = "passive"': 'tm_KTab = "maybe"'}, "tm_KTab must be one of"),
+        ({'tm_KTab = "passive"': 'tm_KTab = "passive"\nKRYY = "x"'}, "unknown key 'readings.KRYY'"),
+        ({'ear = "right"': 'ear = "middle"'}, "ear must be"),
+    ],
+)
 def test_bad_readings_and_sides_are_one_line_errors(cli, tmp_path, edit, word):
     folder = gp_copy(tmp_path, edit)
     result = cli("model", "--specimen", folder, "--out-root", tmp_path / "out")
@@ -238,15 +258,25 @@ def test_the_cochlear_load_can_be_switched_off_and_is_absent_for_the_guinea_pig(
     assert not any(e["name"] == "cochlea" for e in document["elements"])
     assert "no sourced cochlear input resistance" in document["cochlear_load"]["why_not"]
     folder = gp_copy(tmp_path, append="")
-    text = (folder / "specimen.toml").read_text().replace('[model]\n', '[model]\ncochlear_load = true\n'
-                                                          'cochlear_resistance_pa_s_per_m3 = 2e10\nfootplate_area_mm2 = 1.0\n', 1)
+    text = (
+        (folder / "specimen.toml")
+        .read_text()
+        .replace(
+            "[model]\n",
+            "[model]\ncochlear_load = true\ncochlear_resistance_pa_s_per_m3 = 2e10\nfootplate_area_mm2 = 1.0\n",
+            1,
+        )
+    )
     (folder / "specimen.toml").write_text(text)
     given, _ = model.specimen_model_input(load_specimen(folder), tmp_path)
     assert next(e for e in given["elements"] if e["name"] == "cochlea")["damping"][1] == pytest.approx(2e10 * 1e-12)
 
 
 def test_a_species_without_a_table_needs_its_tm_area(cli, tmp_path):
-    folder = gp_copy(tmp_path, {'species = "guinea-pig"': 'species = "rabbit"', 'parameters = "table-4.6"': 'parameters = "table-4.6"'})
+    folder = gp_copy(
+        tmp_path,
+        {'species = "guinea-pig"': 'species = "rabbit"', 'parameters = "table-4.6"': 'parameters = "table-4.6"'},
+    )
     result = cli("model", "--specimen", folder, "--out-root", tmp_path / "out")
     assert result.status == 2 and "tm_area_mm2" in result.err and "rabbit" in result.err
 

@@ -53,7 +53,8 @@ def test_seed_integrity_names_every_defect_and_counts_none(tmp_path):
     assert all(r["section"] == "seed integrity" and not r["counted"] for r in rows.values())
     defects = {name for name, r in rows.items() if r["status"] == "defect"}
     assert defects == {
-        "Table 4.3 MIC tensor as printed is a rigid body", "Table 4.3 stapes mass / MIC mass as printed",
+        "Table 4.3 MIC tensor as printed is a rigid body",
+        "Table 4.3 stapes mass / MIC mass as printed",
         "Table 4.6 tympanic membrane 6x6 as printed is passive",
         "Table 4.6 annular ligament (y, alpha, gamma) as printed is passive",
         "isolated stapes with KRYg as printed is statically stable (this geometry)",
@@ -97,7 +98,7 @@ def test_power_balance_counts_the_work_of_a_circulatory_stiffness():
     Q = harmonic_response(M, D, K, h, [3.0])[0]
     w = 2 * np.pi * 3.0
     power_in = 0.5 * np.real(np.conj(1j * w * Q) @ h)
-    dissipated = 0.5 * w ** 2 * np.real(np.conj(Q) @ D @ Q)
+    dissipated = 0.5 * w**2 * np.real(np.conj(Q) @ D @ Q)
     assert abs(power_in - dissipated) / abs(power_in) > 1e-3
 
 
@@ -139,7 +140,13 @@ def test_check_stage_on_gp_seed_has_three_sections(gp_report):
     for name in ("report.md", "bode.png", "time_response.png", "mode_1.gif", "mode_2.gif", "mode_3.gif"):
         assert (folder / name).is_file(), name
     text = (folder / "report.md").read_text()
-    for heading in ("## Physical validation", "## Numerical consistency", "## Seed integrity", "## Readings", "## Bodies"):
+    for heading in (
+        "## Physical validation",
+        "## Numerical consistency",
+        "## Seed integrity",
+        "## Readings",
+        "## Bodies",
+    ):
         assert heading in text
 
 
@@ -153,8 +160,9 @@ def test_gp_seed_report_says_why_mode_1_is_not_the_hinge(gp_report):
     markers = {k: np.asarray(v, dtype=float) for k, v in model_input["markers"].items()}
     u = (markers["KA1"] - markers["KH5"]) / np.linalg.norm(markers["KA1"] - markers["KH5"])
     centre = np.asarray(model_input["bodies"]["MIC"]["center_of_mass"], dtype=float)
-    motion = np.concatenate([np.cross(u, centre - markers["KH5"]), u,
-                             [np.cross(u, markers["KAS"] - markers["KH5"])[1], 0.0, 0.0]])
+    motion = np.concatenate(
+        [np.cross(u, centre - markers["KH5"]), u, [np.cross(u, markers["KAS"] - markers["KH5"])[1], 0.0, 0.0]]
+    )
     M, K = np.asarray(document["M"]), np.asarray(document["K"])
     hinge_hz = np.sqrt(motion @ (K + K.T) / 2 @ motion / (motion @ M @ motion)) / (2 * np.pi)
     undamped_hz = np.sqrt(np.sort(np.linalg.eigvals(np.linalg.solve(M, (K + K.T) / 2)).real)) / (2 * np.pi)
@@ -169,8 +177,12 @@ def test_gp_seed_report_says_why_mode_1_is_not_the_hinge(gp_report):
 def test_gp_seed_lists_each_reading_with_its_as_printed_model(gp_report):
     _, report = gp_report
     readings = report["readings"]
-    others = {f"{key}.{option}" for key, reading in seed.READINGS.items() for option in reading.options
-              if option not in (reading.default, "as-printed")}
+    others = {
+        f"{key}.{option}"
+        for key, reading in seed.READINGS.items()
+        for option in reading.options
+        if option not in (reading.default, "as-printed")
+    }
     assert others == {"mic_tensor.second-moment", "stapes_tensor.second-moment"}
     assert set(readings) == set(seed.READINGS) | {"all-as-printed", "parameters-other-ear"} | others
     # The MIC's earlier reading, J as printed, reaches past the umbo: its variant says so beside the used one.
@@ -274,9 +286,11 @@ def test_admittance_zero_crossing_of_a_one_dof_oscillator_is_its_natural_frequen
     m, c, k = 2e-6, 1e-3, 80.0
     f = np.geomspace(100, 20000, 4000)
     w = 2 * np.pi * f
-    velocity = 1j * w / (k - w ** 2 * m + 1j * w * c)
+    velocity = 1j * w / (k - w**2 * m + 1j * w * c)
     crossing = admittance_zero_crossing_hz(f, np.degrees(np.angle(velocity)))
-    assert crossing == pytest.approx(np.sqrt(k / m) / (2 * np.pi), rel=1e-7)  # log-f interpolation: measured 4.1e-8 (2026-12-14)
+    assert crossing == pytest.approx(
+        np.sqrt(k / m) / (2 * np.pi), rel=1e-7
+    )  # log-f interpolation: measured 4.1e-8 (2026-12-14)
 
 
 # --- the model's side of the validation rows, against independent derivations ------------------------
@@ -288,8 +302,11 @@ def human_gp_geometry(tmp_path_factory):
     folder = tmp_path_factory.mktemp("human") / "human"
     shutil.copytree(GP, folder)
     toml = folder / "specimen.toml"
-    toml.write_text(toml.read_text().replace('species = "guinea-pig"', 'species = "human"')
-                    .replace('parameters = "table-4.6"', 'parameters = "human-x6"'))
+    toml.write_text(
+        toml.read_text()
+        .replace('species = "guinea-pig"', 'species = "human"')
+        .replace('parameters = "table-4.6"', 'parameters = "human-x6"')
+    )
     document, _ = model.specimen_model_input(load_specimen(folder), folder)
     assembled = assembly.assemble(document)
     return document, assembled
@@ -302,8 +319,12 @@ def test_stapes_velocity_per_pascal_uses_the_species_area_and_leads_the_pressure
     context = {"model_input": document, "model_document": assembled}
     row = {"quantity": "stapes_velocity_per_pa", "frequency_hz": 1000.0}
     q = np.linalg.solve(K - (2 * np.pi * 1e3) ** 2 * M + 2j * np.pi * 1e3 * D, h / np.linalg.norm(h[:3]))
-    footplate = assembly.body_point_jacobian("stapes", document["bodies"]["stapes"]["center_of_mass"],
-                                          document["markers"]["KAR"])[1] @ q
+    footplate = (
+        assembly.body_point_jacobian(
+            "stapes", document["bodies"]["stapes"]["center_of_mass"], document["markers"]["KAR"]
+        )[1]
+        @ q
+    )
     expected = abs(2j * np.pi * 1e3 * footplate * area)
     assert validation.model_value(row, context)[0] == pytest.approx(expected, rel=1e-9)
     # Far below resonance the chain is a spring: velocity leads the pressure by 90 degrees.
@@ -315,17 +336,22 @@ def test_the_tympanometric_crossing_is_where_the_umbo_admittance_is_real(human_g
     document, assembled = human_gp_geometry
     M, D, K, h = (assembled[k] for k in ("M", "D", "K", "h"))
     response = frequency_response(M, D, K, h, outputs=output_rows(document), tm_area_m2=56.44e-6)
-    crossing, _ = validation.model_value({"quantity": "tympanometric_resonance_hz"},
-                                         {"model_input": document, "model_document": assembled, "response": response})
+    crossing, _ = validation.model_value(
+        {"quantity": "tympanometric_resonance_hz"},
+        {"model_input": document, "model_document": assembled, "response": response},
+    )
     w = 2 * np.pi * crossing
-    q = np.linalg.solve(K - w ** 2 * M + 1j * w * D, h / np.linalg.norm(h[:3]))
-    umbo = assembly.body_point_jacobian("MIC", document["bodies"]["MIC"]["center_of_mass"], document["markers"]["KH7"])[1] @ q
+    q = np.linalg.solve(K - w**2 * M + 1j * w * D, h / np.linalg.norm(h[:3]))
+    umbo = (
+        assembly.body_point_jacobian("MIC", document["bodies"]["MIC"]["center_of_mass"], document["markers"]["KH7"])[1]
+        @ q
+    )
     assert abs(np.degrees(np.angle(1j * w * umbo))) < 1.0  # velocity in phase with the force: a real admittance
 
 
 def test_nummela_regression_is_the_published_one():
     assert validation.nummela_stapes_share(1.0) == 0.054
-    assert validation.nummela_stapes_share(5.738) == pytest.approx(0.054 * 5.738 ** -0.007, rel=1e-12)
+    assert validation.nummela_stapes_share(5.738) == pytest.approx(0.054 * 5.738**-0.007, rel=1e-12)
 
 
 def test_only_measurements_are_counted(gp_report):
@@ -344,7 +370,8 @@ def test_overdamped_motions_are_no_modes():
     summary = modal_summary(M, D, K)
     oscillatory = validation.oscillatory_modes(summary)
     assert len(oscillatory) == 1 and oscillatory[0]["natural_frequency_hz"] == pytest.approx(
-        np.sqrt(160 / 1e-6) / (2 * np.pi), rel=1e-3)
+        np.sqrt(160 / 1e-6) / (2 * np.pi), rel=1e-3
+    )
     assert any(m["kind"] == "real" for m in summary["modes"])
 
 
@@ -368,12 +395,16 @@ def test_gp_seed_assumptions_are_its_model_inputs_with_their_sources(tmp_path):
     assert rows["pressure (rms)"]["value"] == pytest.approx(rms_pa, rel=1e-14)
     assert rows["pressure amplitude (peak)"]["value"] == pytest.approx(np.sqrt(2) * rms_pa, rel=1e-14)
     assert "rms" in rows["pressure (rms)"]["source"]
-    assert rows["excitation force amplitude (peak)"]["value"] == pytest.approx(np.sqrt(2) * rms_pa * area_mm2 * 1e-6,
-                                                                               rel=1e-14)
+    assert rows["excitation force amplitude (peak)"]["value"] == pytest.approx(
+        np.sqrt(2) * rms_pa * area_mm2 * 1e-6, rel=1e-14
+    )
     assert "along +y" in rows["excitation force amplitude (peak)"]["source"]
     # Bodies from the seed's Table 4.3: no densities, and its three readings apply (the stapes mass one digit less).
     assert not any("density" in name for name in rows)
-    assert rows["reading: Table 4.3 stapes mass"]["value"] == 4.958e-7 and rows["reading: Table 4.3 stapes mass"]["unit"] == "kg"
+    assert (
+        rows["reading: Table 4.3 stapes mass"]["value"] == 4.958e-7
+        and rows["reading: Table 4.3 stapes mass"]["unit"] == "kg"
+    )
     assert rows["reading: Table 4.3 MIC tensor"]["value"] == "second-moment-tenth"
     assert all(set(row) == {"name", "value", "unit", "source"} and row["source"] for row in rows.values())
 
@@ -419,12 +450,30 @@ def test_the_headline_energy_shares_are_whole_and_the_peak_sits_in_its_band(gp_r
 def test_the_bode_references_of_a_volume_velocity_target_are_over_the_models_footplate_area():
     # A footplate volume velocity U' (m^3/s/Pa) is drawn as U' / A_fp on the velocity panel,
     # with A_fp the model's one footplate area; its band is measured +- 2 spreads.
-    identification = {"targets": [{"quantity": "footplate_volume_velocity_per_pa", "frequency_hz": 250.0,
-                                   "target": "footplate volume velocity at 250 Hz", "measured": 1.0e-10,
-                                   "sd": 2.0e-11, "sd_kind": "derived", "used_for": "fit"}],
-                      "hold_out": [{"quantity": "first_resonance_hz", "frequency_hz": None, "target": "resonance",
-                                    "measured": 1000.0, "sd": 200.0, "used_for": "hold-out"}]}
-    point, = check_figures.target_points(identification, {"acoustics": {"footplate_area_mm2": 2.5}})
+    identification = {
+        "targets": [
+            {
+                "quantity": "footplate_volume_velocity_per_pa",
+                "frequency_hz": 250.0,
+                "target": "footplate volume velocity at 250 Hz",
+                "measured": 1.0e-10,
+                "sd": 2.0e-11,
+                "sd_kind": "derived",
+                "used_for": "fit",
+            }
+        ],
+        "hold_out": [
+            {
+                "quantity": "first_resonance_hz",
+                "frequency_hz": None,
+                "target": "resonance",
+                "measured": 1000.0,
+                "sd": 200.0,
+                "used_for": "hold-out",
+            }
+        ],
+    }
+    (point,) = check_figures.target_points(identification, {"acoustics": {"footplate_area_mm2": 2.5}})
     assert point["value"] == pytest.approx(1.0e-10 / 2.5e-6, rel=1e-12)
     assert point["high"] - point["value"] == pytest.approx(2 * 2.0e-11 / 2.5e-6, rel=1e-12)
     assert "derived spread" in point["label"] and point["unit"] == "m/(s*Pa)"

@@ -29,7 +29,7 @@ def specimen_copy(root, name, extra="", uq=SMALL_UQ):
     target = root / name
     shutil.copytree(GP, target)
     text = (target / "specimen.toml").read_text(encoding="utf-8").replace("n_starts = 6", "")
-    text = text.replace('hold_out = []', 'hold_out = []\nn_starts = 1')
+    text = text.replace("hold_out = []", "hold_out = []\nn_starts = 1")
     (target / "specimen.toml").write_text(text + uq + extra, encoding="utf-8")
     return target
 
@@ -92,7 +92,8 @@ def test_a_recorded_path_is_relative_to_the_out_root_of_the_run(tmp_path, monkey
 
 
 def test_the_stages_write_the_same_bytes_on_any_out_root_and_their_manifests_resolve_after_a_move(
-        cli, tmp_path, monkeypatch):
+    cli, tmp_path, monkeypatch
+):
     # Issue 22, part 4: `cohort --out-root ROOT` wrote ROOT/gp-seed/06_model/model_input.json into uq.json and the
     # manifests, where make all wrote outputs/gp-seed/...: the same run differed by its out-root, and a moved
     # outputs folder pointed nowhere. Here the commands make runs (out-root outputs/, relative) against a serial
@@ -168,7 +169,8 @@ def started_processes(cluster):
 
 @pytest.mark.slow  # a dask scheduler and two workers (the dask CLI) over whole specimens, about a minute
 def test_a_scheduler_and_workers_write_the_serial_bytes_on_another_out_root_and_isolate_a_failure(
-        tmp_path, monkeypatch):
+    tmp_path, monkeypatch
+):
     pytest.importorskip("distributed")
     from distributed import Client
 
@@ -178,13 +180,18 @@ def test_a_scheduler_and_workers_write_the_serial_bytes_on_another_out_root_and_
     raw = tmp_path / "raw_ct"
     good = specimen_copy(raw, "gp-a")
     bad = specimen_copy(raw, "gp-bad")
-    text = (bad / "specimen.toml").read_text(encoding="utf-8").replace('landmarks = "landmarks.mrk.json"',
-                                                                       'landmarks = "missing.mrk.json"')
+    text = (
+        (bad / "specimen.toml")
+        .read_text(encoding="utf-8")
+        .replace('landmarks = "landmarks.mrk.json"', 'landmarks = "missing.mrk.json"')
+    )
     (bad / "specimen.toml").write_text(text, encoding="utf-8")
     roots = [good.relative_to(tmp_path), bad.relative_to(tmp_path)]
     serial = cohort.run(roots, out_root="outputs", serial=True)
     assert [s["status"] for s in serial["specimens"]] == ["done", "failed"]
-    assert serial["specimens"][1]["failed_stage"] == "06_model" and "missing.mrk.json" in serial["specimens"][1]["error"]
+    assert (
+        serial["specimens"][1]["failed_stage"] == "06_model" and "missing.mrk.json" in serial["specimens"][1]["error"]
+    )
     assert (tmp_path / "outputs" / "gp-a" / "07_check" / "manifest.json").is_file()
     assert not (tmp_path / "outputs" / "gp-bad" / "06_model").exists()
     first = tree(tmp_path / "outputs")
@@ -210,7 +217,7 @@ def test_a_scheduler_and_workers_write_the_serial_bytes_on_another_out_root_and_
     shutil.move(elsewhere, moved)
     report = files.read_json(moved / "gp-a" / "07_check" / "report.json")
     named = recorded_paths(report)
-    assert ("gp-a/uq/uq.json" in [value for _, value in named])
+    assert "gp-a/uq/uq.json" in [value for _, value in named]
     for where, value in named:
         assert files.resolve_recorded(value, moved).is_file(), (where, value)
     manifests_resolve(moved)
@@ -232,12 +239,19 @@ def _fake_specimen(out_root, name, mic_kg, f1_hz):
     stage = out_root / name
     (stage / "06_model").mkdir(parents=True)
     (stage / "07_check").mkdir(parents=True)
-    (stage / "06_model" / "model_input.json").write_text(json.dumps(
-        {"bodies": {"MIC": {"mass": mic_kg}, "stapes": {"mass": mic_kg / 10}}}))
+    (stage / "06_model" / "model_input.json").write_text(
+        json.dumps({"bodies": {"MIC": {"mass": mic_kg}, "stapes": {"mass": mic_kg / 10}}})
+    )
     counts = {"pass": 1, "warn": 0, "fail": 0, "info": 0}
-    (stage / "07_check" / "report.json").write_text(json.dumps(
-        {"first_three_frequencies_hz": [f1_hz, 2 * f1_hz, 3 * f1_hz], "lever_ratio": 2.0,
-         "counts": {"physical validation": counts}}))
+    (stage / "07_check" / "report.json").write_text(
+        json.dumps(
+            {
+                "first_three_frequencies_hz": [f1_hz, 2 * f1_hz, 3 * f1_hz],
+                "lever_ratio": 2.0,
+                "counts": {"physical validation": counts},
+            }
+        )
+    )
 
 
 def test_statistics_are_per_species_and_count_each_ear_once(tmp_path):
@@ -245,7 +259,9 @@ def test_statistics_are_per_species_and_count_each_ear_once(tmp_path):
     # all four would mix species and count one ear twice.
     for name, mic, f1 in (("h1", 80e-6, 600.0), ("h2", 90e-6, 700.0), ("h1-ct", 81e-6, 610.0), ("gp", 6e-6, 900.0)):
         _fake_specimen(tmp_path, name, mic, f1)
-    statuses = [{"specimen": n, "status": "done", "failed_stage": None, "error": None} for n in ("h1", "h2", "h1-ct", "gp")]
+    statuses = [
+        {"specimen": n, "status": "done", "failed_stage": None, "error": None} for n in ("h1", "h2", "h1-ct", "gp")
+    ]
     origins = {"h1": ("human", None), "h2": ("human", None), "h1-ct": ("human", "h1"), "gp": ("guinea-pig", None)}
     document = cohort.cohort_document(statuses, tmp_path, origins)
     human, guinea_pig = document["statistics"]["human"], document["statistics"]["guinea-pig"]
@@ -262,8 +278,9 @@ def test_statistics_are_per_species_and_count_each_ear_once(tmp_path):
 
 def test_the_origin_of_a_specimen_comes_from_its_toml(tmp_path):
     (tmp_path / "ct").mkdir()
-    (tmp_path / "ct" / "specimen.toml").write_text('species = "human"\n[generate]\ncommand = "sample-ct"\n'
-                                                   'source = "../openear-alpha"\n')
+    (tmp_path / "ct" / "specimen.toml").write_text(
+        'species = "human"\n[generate]\ncommand = "sample-ct"\nsource = "../openear-alpha"\n'
+    )
     assert cohort.specimen_origin(tmp_path / "ct") == ("human", "openear-alpha")
     assert cohort.specimen_origin(REPO / "raw_ct" / "gp-seed") == ("guinea-pig", None)
 

@@ -49,10 +49,18 @@ def test_a_mesh_too_coarse_for_its_size_names_its_faces_per_mm2():
     assert len(reasons) == 1 and "6 faces per mm^2" in reasons[0] and "8.65" in reasons[0]
 
 
-@pytest.mark.parametrize("species_name, ratio, suspect", [
-    ("human", 1.3, False), ("human", 3.39, True), ("human", 0.48, True), ("human", 1.57, False),
-    ("guinea-pig", 2.045, False), ("guinea-pig", 42.8, True), ("human", float("inf"), True),
-])
+@pytest.mark.parametrize(
+    "species_name, ratio, suspect",
+    [
+        ("human", 1.3, False),
+        ("human", 3.39, True),
+        ("human", 0.48, True),
+        ("human", 1.57, False),
+        ("guinea-pig", 2.045, False),
+        ("guinea-pig", 42.8, True),
+        ("human", float("inf"), True),
+    ],
+)
 def test_lever_ratio_outside_the_plausible_range_is_suspect(species_name, ratio, suspect):
     assert bool(credibility.lever_ratio_reasons(species_name, ratio)) == suspect
 
@@ -61,10 +69,19 @@ def test_an_unsure_side_or_a_disagreement_makes_the_verdict_suspect():
     within = {"value": 1.0, "unit": "deg", "tolerance": 25.0, "within": True, "estimates": "a vs b"}
     beyond = {**within, "value": 34.0, "within": False}
     sure = {"status": "sure", "reason": None}
-    record = {"disagreement": {"axes_deg": {"y_piston_axis": within}, "landmarks_mm": {}, "hand_vs_meshes": {},
-                               "side": sure, "footplate_plane_found": True}}
-    assert credibility.verdict(credibility.specimen_reasons(record, "human", HUMAN)) == {"status": "credible",
-                                                                                        "reasons": []}
+    record = {
+        "disagreement": {
+            "axes_deg": {"y_piston_axis": within},
+            "landmarks_mm": {},
+            "hand_vs_meshes": {},
+            "side": sure,
+            "footplate_plane_found": True,
+        }
+    }
+    assert credibility.verdict(credibility.specimen_reasons(record, "human", HUMAN)) == {
+        "status": "credible",
+        "reasons": [],
+    }
     record["disagreement"]["axes_deg"]["y_piston_axis"] = beyond
     reasons = credibility.specimen_reasons(record, "human", HUMAN)
     assert credibility.verdict(reasons)["status"] == "suspect" and "piston axis disagree by 34" in reasons[0]
@@ -74,8 +91,10 @@ def test_an_unsure_side_or_a_disagreement_makes_the_verdict_suspect():
 
 
 def test_the_budget_landmark_spread_is_the_specimens_own_disagreement():
-    record = {"source": {"kind": "placed by rules"},
-              "disagreement": {"landmarks_mm": {"KAR": {"value": 0.3}, "KH7": {"value": 0.4}, "KAS": {"value": 0.0}}}}
+    record = {
+        "source": {"kind": "placed by rules"},
+        "disagreement": {"landmarks_mm": {"KAR": {"value": 0.3}, "KH7": {"value": 0.4}, "KAS": {"value": 0.0}}},
+    }
     distances = specimen_landmark_distances(record)
     assert distances == {"KAR": 0.3, "KH7": 0.4, "KAS": 0.0}
     # RMS of (0.3, 0.4, 0) is sqrt(0.25 / 3); per axis / sqrt(3): sqrt(0.25) / 3 = 1/6 mm.
@@ -83,8 +102,11 @@ def test_the_budget_landmark_spread_is_the_specimens_own_disagreement():
     hand = {**record, "source": {"kind": "hand-placed"}, "distance_to_rules_mm": {"KH4": 1.0}}
     assert specimen_landmark_distances(hand)["KH4 hand"] == 1.0
     model_input = {"elements": [], "markers": {"KH7": [0, 0, 0]}, "provenance": {}}
-    spec = [e["spec"] for e in default_budget(model_input, landmark_distances_mm=distances)
-            if e["spec"].startswith("landmark.")]
+    spec = [
+        e["spec"]
+        for e in default_budget(model_input, landmark_distances_mm=distances)
+        if e["spec"].startswith("landmark.")
+    ]
     assert spec == ["landmark.KH7:normal_mm:0.167"]
 
 
@@ -124,8 +146,10 @@ def test_moved_hand_landmarks_move_the_lever_ratio_and_make_the_specimen_suspect
 
 
 def _body_input(inertia_kg_m2, mass_kg=1e-5, umbo_m=(2e-3, 0.0, 0.0)):
-    return {"bodies": {"MIC": {"mass": mass_kg, "center_of_mass": [0.0, 0.0, 0.0], "inertia": inertia_kg_m2}},
-            "markers": {"KH7": list(umbo_m)}}
+    return {
+        "bodies": {"MIC": {"mass": mass_kg, "center_of_mass": [0.0, 0.0, 0.0], "inertia": inertia_kg_m2}},
+        "markers": {"KH7": list(umbo_m)},
+    }
 
 
 def test_a_body_whose_inertia_reaches_past_its_farthest_landmark_is_suspect():
@@ -137,7 +161,7 @@ def test_a_body_whose_inertia_reaches_past_its_farthest_landmark_is_suspect():
     rod = np.diag([0.0, m * L**2 / 12, m * L**2 / 12])
     assert credibility.gyration_reasons(_body_input(rod.tolist())) == []
     ring = np.diag([m * R**2, m * R**2 / 2, m * R**2 / 2])
-    reason, = credibility.gyration_reasons(_body_input(ring.tolist(), umbo_m=(0.0, R, 0.0)))
+    (reason,) = credibility.gyration_reasons(_body_input(ring.tolist(), umbo_m=(0.0, R, 0.0)))
     assert "2 mm" in reason and "KH7" in reason
 
 
@@ -149,7 +173,7 @@ def test_the_guinea_pig_table_4_3_mic_read_as_a_second_moment_is_suspect(tmp_pat
 
     specimen = load_specimen(GP_SEED)
     model_input, _ = model.specimen_model_input(specimen, tmp_path, readings={"mic_tensor": "second-moment"})
-    reason, = credibility.gyration_reasons(model_input)
+    (reason,) = credibility.gyration_reasons(model_input)
     assert "2.68 mm" in reason and "2.54 mm" in reason
     default, _ = model.specimen_model_input(specimen, tmp_path)
     assert default["readings"]["mic_tensor"] == "second-moment-tenth"

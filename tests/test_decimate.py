@@ -79,7 +79,9 @@ def test_torus_genus_and_moments_survive():
     after = massprops.mass_properties(v2, f2)
     assert topology.euler_characteristic(f2, len(v2)) == 0
     assert abs(after["volume_mm3"] / before["volume_mm3"] - 1) < 5e-3
-    assert np.allclose(after["principal_moments_mg_mm2"], before["principal_moments_mg_mm2"], rtol=3e-3)  # measured 1.0e-3 (2026-12-14)
+    assert np.allclose(
+        after["principal_moments_mg_mm2"], before["principal_moments_mg_mm2"], rtol=3e-3
+    )  # measured 1.0e-3 (2026-12-14)
 
 
 def test_mesh_under_target_passes_through_unchanged():
@@ -94,7 +96,9 @@ def test_report_measures_change_against_input():
     v2, f2, report = decimate.decimate_bone(vertices, faces, 2_000)
     before = massprops.mass_properties(vertices, faces)
     after = massprops.mass_properties(v2, f2)
-    assert report["relative_change"]["volume_mm3"] == pytest.approx(after["volume_mm3"] / before["volume_mm3"] - 1, abs=1e-12)
+    assert report["relative_change"]["volume_mm3"] == pytest.approx(
+        after["volume_mm3"] / before["volume_mm3"] - 1, abs=1e-12
+    )
     moments_change = np.array(after["principal_moments_mg_mm2"]) / before["principal_moments_mg_mm2"] - 1
     assert np.allclose(report["relative_change"]["principal_moments_mm5"], moments_change, atol=1e-12)
     assert report["faces_in"] == len(faces) and report["faces_out"] == len(f2)

@@ -13,8 +13,7 @@ def test_tree_distances_and_closest_points_equal_every_triangle_tested():
     # answer the same question three ways (measured agreement: 4e-16).
     rng = np.random.default_rng(20261215)
     tri = rng.normal(size=(400, 3, 3))
-    points = np.concatenate([rng.normal(size=(200, 3)), 5 * rng.normal(size=(100, 3)),
-                             tri[:100].mean(axis=1)])
+    points = np.concatenate([rng.normal(size=(200, 3)), 5 * rng.normal(size=(100, 3)), tri[:100].mean(axis=1)])
     vertices, faces = tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3)
     expected = brute_distances(points, vertices, faces)
     reference_points, reference = brute_closest(points, vertices, faces)

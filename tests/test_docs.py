@@ -128,13 +128,17 @@ def test_the_link_check_can_fail(tmp_path, monkeypatch):
     (tmp_path / "docs").mkdir()
     (tmp_path / "docs" / "a.md").write_text("# A page\n\n## The `[fit]` table\n\n## Twice\n\n## Twice\n")
     page = tmp_path / "README.md"
-    page.write_text("See [a](docs/a.md#the-fit-table), [b](docs/a.md#twice-1), ![p](docs/a.md).\n"
-                    "Broken: [c](docs/missing.md), [d](docs/a.md#no-such-heading), [e](#nowhere).\n"
-                    "```\n[f](not/checked.md)\n```\nand `[g](not/checked/either.md)`; [h](https://example.org).\n")
+    page.write_text(
+        "See [a](docs/a.md#the-fit-table), [b](docs/a.md#twice-1), ![p](docs/a.md).\n"
+        "Broken: [c](docs/missing.md), [d](docs/a.md#no-such-heading), [e](#nowhere).\n"
+        "```\n[f](not/checked.md)\n```\nand `[g](not/checked/either.md)`; [h](https://example.org).\n"
+    )
     found = broken_links(page)
     assert [f.split(": ", 1)[1] for f in found] == [
-        "docs/missing.md (no such file)", "docs/a.md#no-such-heading (no heading with this anchor)",
-        "#nowhere (no heading with this anchor)"]
+        "docs/missing.md (no such file)",
+        "docs/a.md#no-such-heading (no heading with this anchor)",
+        "#nowhere (no heading with this anchor)",
+    ]
 
 
 def test_the_seed_is_named_by_its_file_name():

@@ -47,11 +47,17 @@ def moved(meshes, points, mirror, rotation, shift):
 def model_input_of(meshes, points, **model_settings):
     """Stages 05-06 on homogeneous bones: frame from the stapes, bodies, markers, the chain's model input."""
     origin, rotation, _ = frame.model_frame(*meshes["stapes"], points["KH5"], landmark_rules.stapes_head(meshes)[0])
-    records = {bone: body_kernels.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
-               for bone, (v, f) in meshes.items()}
-    bodies = {name: body_kernels.model_input_body(body_kernels.to_si(body))
-              for name, body in body_kernels.model_bodies(records).items()}
-    markers = model_input.markers_in_model_m(points, {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist()})
+    records = {
+        bone: body_kernels.record_in_frame(massprops.mass_properties(v, f, 2.2), origin, rotation)
+        for bone, (v, f) in meshes.items()
+    }
+    bodies = {
+        name: body_kernels.model_input_body(body_kernels.to_si(body))
+        for name, body in body_kernels.model_bodies(records).items()
+    }
+    markers = model_input.markers_in_model_m(
+        points, {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist()}
+    )
     settings = {**specimen.DEFAULTS["model"], **model_settings}
     provenance = {"specimen": "test", "species": "human", "parameters": "human-x6"}
     return model_input.build_model_input(bodies, markers, settings, "human", seed.default_readings(), provenance)
@@ -61,8 +67,7 @@ def results(document):
     assembled = assembly.assemble(document)
     M, D, K, h = (assembled[k] for k in ("M", "D", "K", "h"))
     summary = modal_summary(M, D, K, document)
-    response = frequency_response(M, D, K, h, frequencies_hz=[300.0, 1000.0, 3000.0],
-                                           outputs=output_rows(document))
+    response = frequency_response(M, D, K, h, frequencies_hz=[300.0, 1000.0, 3000.0], outputs=output_rows(document))
     return {
         "frequencies": np.array(summary["undamped_frequencies_hz"]),
         "damping": np.array([m["damping_ratio"] for m in summary["modes"]]),
@@ -136,7 +141,9 @@ def test_a_mirrored_and_moved_specimen_gives_the_same_model(original_and_copies,
     M = original["M"]
     for ours, theirs in zip(original["shapes"], other["shapes"]):
         back = sign * theirs  # the other specimen's shape in the original's coordinates
-        mac = abs(np.conj(ours) @ M @ back) ** 2 / (np.real(np.conj(ours) @ M @ ours) * np.real(np.conj(back) @ M @ back))
+        mac = abs(np.conj(ours) @ M @ back) ** 2 / (
+            np.real(np.conj(ours) @ M @ ours) * np.real(np.conj(back) @ M @ back)
+        )
         assert mac == pytest.approx(1.0, abs=1e-10)  # measured 4.4e-16 (2026-12-14); eigenvectors (LAPACK): margin
 
 
@@ -168,7 +175,9 @@ def test_the_seed_side_evidence_reproduces_from_the_openear_eardrum(openear):
     assert normal[0] < -0.1  # posterior (x is anterior): 13 degrees
     assert normal @ superior > 0.03  # superior: 4 degrees
     # The seed's membrane yields most along (-x, +z): posterior, and superior only in a right ear.
-    element = next(e for e in parameters.table_4_6_elements(seed.default_readings()) if e["name"] == "tympanic_membrane")
+    element = next(
+        e for e in parameters.table_4_6_elements(seed.default_readings()) if e["name"] == "tympanic_membrane"
+    )
     _, modes = np.linalg.eigh(np.asarray(element["stiffness"])[:3, :3])
     soft = modes[:, 0] if modes[1, 0] > 0 else -modes[:, 0]
     assert soft[0] < 0 and soft[2] > 0

@@ -87,10 +87,15 @@ def assert_bodies_equal(mj, data, bodies):
     for name, (mass, center, inertia) in mujoco_bodies(mj, data).items():
         body = bodies[name]
         tensor = np.asarray(body["inertia"])
-        errors = (abs(mass / body["mass"] - 1), np.linalg.norm(center - body["center_of_mass"])
-                  / np.linalg.norm(body["center_of_mass"]), np.abs(inertia - tensor).max() / np.abs(tensor).max())
-        print(f"{name}: MuJoCo against the model input: mass {errors[0]:.1e}, centre {errors[1]:.1e}, "
-              f"inertia {errors[2]:.1e}")
+        errors = (
+            abs(mass / body["mass"] - 1),
+            np.linalg.norm(center - body["center_of_mass"]) / np.linalg.norm(body["center_of_mass"]),
+            np.abs(inertia - tensor).max() / np.abs(tensor).max(),
+        )
+        print(
+            f"{name}: MuJoCo against the model input: mass {errors[0]:.1e}, centre {errors[1]:.1e}, "
+            f"inertia {errors[2]:.1e}"
+        )
         assert max(errors) <= 1e-9, (name, errors)
 
 
@@ -131,7 +136,7 @@ def test_mesh_geoms_sit_on_the_bones_and_add_no_inertia(seed_model, mesh_xml):
         bone = mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_GEOM, g)
         mesh = mj.geom_dataid[g]
         start, count = mj.mesh_vertadr[mesh], mj.mesh_vertnum[mesh]
-        world = mj.mesh_vert[start:start + count] @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
+        world = mj.mesh_vert[start : start + count] @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
         expected = (meshes_mm[bone][0] - origin) @ rotation.T * 1e-3  # docs/design.md: the model frame, m
         distance, _ = cKDTree(expected).query(world)
         back, _ = cKDTree(world).query(expected)
@@ -189,7 +194,9 @@ def test_mujoco_linearization_has_the_pipelines_eigenfrequencies(seed_model, see
     difference, match = mjcf.matched_relative_difference(poles_mj, poles["all_poles"])
     upper = poles_mj.imag >= 0
     print("\nMuJoCo (mjd_transitionFD, log(z)/dt) against the pipeline, gp-seed, timestep", dt, "s")
-    for s, p, d in sorted(zip(poles_mj[upper], poles["all_poles"][match][upper], difference[upper]), key=lambda t: abs(t[1])):
+    for s, p, d in sorted(
+        zip(poles_mj[upper], poles["all_poles"][match][upper], difference[upper]), key=lambda t: abs(t[1])
+    ):
         print(f"  {abs(s) / 2 / np.pi:9.2f} Hz  {abs(p) / 2 / np.pi:9.2f} Hz  difference {d:.2e}")
     # The Euler map's error is first order in |s| dt: within |s| dt for every pole (dt |s| <= 0.01 by construction).
     assert np.all(difference <= np.abs(poles["all_poles"][match]) * dt)
@@ -197,12 +204,15 @@ def test_mujoco_linearization_has_the_pipelines_eigenfrequencies(seed_model, see
     # ... and it is all the Euler map's: MuJoCo's poles are the pipeline's model stepped by semi-implicit Euler.
     k_sym, d_sym = mjcf.split_symmetric(K)[0], mjcf.split_symmetric(D)[0]
     stepped, _ = mjcf.matched_relative_difference(
-        poles_mj, mjcf.discrete_poles(mjcf.euler_transition(M, d_sym, k_sym, dt), dt))
+        poles_mj, mjcf.discrete_poles(mjcf.euler_transition(M, d_sym, k_sym, dt), dt)
+    )
     assert stepped.max() <= 1e-8
     # The continuous model read back from MuJoCo's matrix: M^-1 K and M^-1 D of the symmetric parts.
     root = np.sqrt(np.diag(M))
-    for recovered, exact in ((-A[n:, :n] / dt, np.linalg.solve(M, k_sym)), ((np.eye(n) - A[n:, n:]) / dt,
-                                                                          np.linalg.solve(M, d_sym))):
+    for recovered, exact in (
+        (-A[n:, :n] / dt, np.linalg.solve(M, k_sym)),
+        ((np.eye(n) - A[n:, n:]) / dt, np.linalg.solve(M, d_sym)),
+    ):
         error = np.abs((recovered - exact) * root[:, None] / root[None, :]).max()
         assert error <= 1e-9 * np.abs(exact * root[:, None] / root[None, :]).max()
     # Undamped: MuJoCo's against the pipeline's with the full (non-symmetric) K: the left-out part, as stated.
@@ -280,17 +290,26 @@ def mujoco_frequency_response(path, frequencies, callback):
     b = np.concatenate([np.zeros(n), B[n:, 0] / dt])
     s = 2j * np.pi * frequencies
     states = np.linalg.solve(s[:, None, None] * np.eye(2 * n) - A_c, np.broadcast_to(b, (len(s), 2 * n))[..., None])
-    return {f"{output}_{kind}": states[..., 0] @ C[sensor_index(mj, f"{output}_{kind}", 1)]
-            for output in ("umbo", "footplate") for kind in ("position", "velocity")}
+    return {
+        f"{output}_{kind}": states[..., 0] @ C[sensor_index(mj, f"{output}_{kind}", 1)]
+        for output in ("umbo", "footplate")
+        for kind in ("position", "velocity")
+    }
 
 
 def relative_frf_errors(model, path, callback):
     """max |H_mujoco - H| / |H| over 100 Hz - 10 kHz per sensor; H the pipeline's response of M, D, K directly."""
     model_input, assembled = model
     frequencies = frequency_grid(100.0, 10_000.0, 2000)
-    expected = frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
-                                  outputs=output_rows(model_input),
-                                  amplitude_n=assembled["excitation"]["amplitude_N"])["outputs"]
+    expected = frequency_response(
+        assembled["M"],
+        assembled["D"],
+        assembled["K"],
+        assembled["h"],
+        frequencies,
+        outputs=output_rows(model_input),
+        amplitude_n=assembled["excitation"]["amplitude_N"],
+    )["outputs"]
     errors = {}
     for name, values in mujoco_frequency_response(path, frequencies, callback).items():
         output, kind = name.split("_")
@@ -303,8 +322,10 @@ def relative_frf_errors(model, path, callback):
 def stated_forced_response_change(path):
     """What chain.xml's header says the forced response changes without the callback: output -> (relative, Hz)."""
     header = path.read_text().split("-->")[0]
-    return {name: (float(value), float(hz)) for value, name, hz in
-            re.findall(r"(\d\.\d\de-\d\d) \((\w+) displacement, at (\d+) Hz\)", header)}
+    return {
+        name: (float(value), float(hz))
+        for value, name, hz in re.findall(r"(\d\.\d\de-\d\d) \((\w+) displacement, at (\d+) Hz\)", header)
+    }
 
 
 def test_mujoco_with_the_circulatory_callback_has_the_models_frequency_response(seed_model, seed_xml):
@@ -313,8 +334,10 @@ def test_mujoco_with_the_circulatory_callback_has_the_models_frequency_response(
     without = relative_frf_errors(seed_model, seed_xml, callback=False)
     print("\nMuJoCo's FRF against the pipeline's (M, D, K), gp-seed, 100 Hz - 10 kHz, max relative:")
     for name in with_callback:
-        print(f"  {name:20s} with the callback {with_callback[name][0]:.1e}   without {without[name][0]:.2e} "
-              f"(at {without[name][1]:.0f} Hz)")
+        print(
+            f"  {name:20s} with the callback {with_callback[name][0]:.1e}   without {without[name][0]:.2e} "
+            f"(at {without[name][1]:.0f} Hz)"
+        )
     assert max(value for value, _ in with_callback.values()) <= 1e-6
     # Without it the annular ligament's antisymmetric 1.6e-4 N/rad (of 50 N/m) is a first-order effect:
     # Z - K_a has the response c Z^-1 h + c Z^-1 K_a Z^-1 h + O(K_a^2), Z = K - w^2 M + i w D. ...
@@ -322,7 +345,7 @@ def test_mujoco_with_the_circulatory_callback_has_the_models_frequency_response(
     M, D, K, h = (assembled[k] for k in ("M", "D", "K", "h"))
     frequencies = frequency_grid(100.0, 10_000.0, 2000)
     w = 2 * np.pi * frequencies[:, None, None]
-    Z = K - w ** 2 * M + 1j * w * D
+    Z = K - w**2 * M + 1j * w * D
     response = np.linalg.solve(Z, np.broadcast_to(h, (len(frequencies), 9))[..., None])
     change = np.linalg.solve(Z, (K - K.T) / 2 @ response)
     row = output_rows(seed_model[0])["footplate"]
@@ -342,8 +365,12 @@ def test_mujoco_callback_applies_the_antisymmetric_stiffness_and_damping(strong_
     """A circulatory part in K and in D of 5-7 % of the response: both applied, with the right signs and sides."""
     with_callback = relative_frf_errors(strong_model, strong_xml, callback=True)
     without = relative_frf_errors(strong_model, strong_xml, callback=False)
-    print("\nstrong circulatory part: with the callback", {k: f"{v[0]:.1e}" for k, v in with_callback.items()},
-          "without", {k: f"{v[0]:.1e}" for k, v in without.items()})
+    print(
+        "\nstrong circulatory part: with the callback",
+        {k: f"{v[0]:.1e}" for k, v in with_callback.items()},
+        "without",
+        {k: f"{v[0]:.1e}" for k, v in without.items()},
+    )
     assert max(value for value, _ in with_callback.values()) <= 1e-6
     assert without["footplate_position"][0] >= 0.02 and without["umbo_position"][0] >= 0.01
     # The file holds the antisymmetric parts of the assembled K and D exactly (81 numbers each, row-major).
@@ -360,7 +387,8 @@ def test_mujoco_callback_is_scoped_and_leaves_other_models_and_callbacks_alone(s
     mj, data = loaded(strong_xml)
     other = mujoco.MjModel.from_xml_string(
         '<mujoco><worldbody><body><joint name="j" type="slide" stiffness="3"/><geom size="0.1"/></body>'
-        '</worldbody></mujoco>')
+        "</worldbody></mujoco>"
+    )
     other_data = mujoco.MjData(other)
     rng = np.random.default_rng(22)
     data.qpos[:] = rng.normal(size=mj.nq) * 1e-6
@@ -393,8 +421,11 @@ def test_mujoco_callback_is_scoped_and_leaves_other_models_and_callbacks_alone(s
                 assert np.array_equal(passive(mj, data), bare)
             assert calls == [False, True, False]  # the user's callback still runs, after the force
             # MuJoCo's Python bindings compile no model while a Python callback is installed: said in one line.
-            with pytest.raises(ValueError, match=r"^\S*chain.xml: MuJoCo cannot compile a model while a Python "
-                                                 r"passive callback is installed; [^\n]*$"):
+            with pytest.raises(
+                ValueError,
+                match=r"^\S*chain.xml: MuJoCo cannot compile a model while a Python "
+                r"passive callback is installed; [^\n]*$",
+            ):
                 mujoco_callback.load_model(strong_xml)
         assert mujoco.get_mjcb_passive() is users_callback
     finally:
@@ -420,8 +451,10 @@ def test_mujoco_undamped_frequencies_from_its_m_and_k_are_the_models(seed_model,
         # K - w^2 M: the generalized eigenproblem, solved independently of the pipeline's undamped_modes.
         found = np.sort(np.sqrt(scipy.linalg.eigvals(stiffness, mass).real)) / (2 * np.pi)
         differences[callback] = np.abs(found - expected) / expected
-    print(f"\nundamped frequencies, MuJoCo against the model: without the callback "
-          f"{differences[False].max():.1e}, with it {differences[True].max():.1e}")
+    print(
+        f"\nundamped frequencies, MuJoCo against the model: without the callback "
+        f"{differences[False].max():.1e}, with it {differences[True].max():.1e}"
+    )
     stated = mjcf.approximation(assembled, mjcf.element_tendons(model_input)[0], dt)["undamped_frequency_change"]
     assert differences[False].max() == pytest.approx(stated, rel=0.05)  # the antisymmetric part, 8.6e-8
     assert differences[True].max() <= 1e-9
@@ -442,8 +475,10 @@ def test_mjcf_velocity_sensors_read_the_models_velocities(seed_model, seed_xml):
     arrays = statespace.statespace_arrays(model_input, assembled)
     state = np.concatenate([np.zeros(mj.nv), velocity])
     for output, (body, marker, _) in mjcf.OUTPUTS.items():
-        jacobian = assembly.body_point_jacobian(body, bodies[body]["center_of_mass"], model_input["markers"][marker])[:3]
-        reading = data.sensordata[sensor_index(mj, f"{output}_velocity", 0):][:3]
+        jacobian = assembly.body_point_jacobian(body, bodies[body]["center_of_mass"], model_input["markers"][marker])[
+            :3
+        ]
+        reading = data.sensordata[sensor_index(mj, f"{output}_velocity", 0) :][:3]
         assert np.allclose(reading, jacobian @ velocity, rtol=0, atol=1e-12 * np.abs(jacobian @ velocity).max())
         row = arrays["output_names"].index(f"{output}_velocity")
         assert reading[1] == pytest.approx(arrays["C"][row] @ state, rel=1e-12)
@@ -451,15 +486,16 @@ def test_mjcf_velocity_sensors_read_the_models_velocities(seed_model, seed_xml):
     # (a velocimeter would read it in the turned site frame, 5e-2 off).
     data.qpos[:] = rng.normal(size=mj.nq) * np.where([name[0] in "xyz" for name in assembly.COORDINATES], 5e-5, 5e-2)
     mujoco.mj_forward(mj, data)
-    readings = {name: data.sensordata[sensor_index(mj, f"{name}_velocity", 0):][:3].copy() for name in mjcf.OUTPUTS}
+    readings = {name: data.sensordata[sensor_index(mj, f"{name}_velocity", 0) :][:3].copy() for name in mjcf.OUTPUTS}
     step = 1e-4
     positions = []
     for sign in (1, -1):
         moved = mujoco.MjData(mj)
         moved.qpos[:] = data.qpos + sign * step * velocity  # every joint is a slide or hinge: qpos' = qvel
         mujoco.mj_forward(mj, moved)
-        positions.append({name: moved.sensordata[sensor_index(mj, f"{name}_position", 0):][:3].copy()
-                          for name in mjcf.OUTPUTS})
+        positions.append(
+            {name: moved.sensordata[sensor_index(mj, f"{name}_position", 0) :][:3].copy() for name in mjcf.OUTPUTS}
+        )
     for name, reading in readings.items():
         rate = (positions[0][name] - positions[1][name]) / (2 * step)
         assert np.abs(reading - rate).max() <= 1e-6 * np.abs(rate).max(), name
@@ -507,7 +543,7 @@ def test_poles_of_a_are_the_models(seed_model):
     scale = np.diag(1 / np.sqrt(np.diag(M)))
     M_, D_, K_ = (scale @ X @ scale for X in (M, D, K))
     w0 = np.sqrt(np.abs(K_).max())
-    left = np.block([[np.zeros((n, n)), np.eye(n)], [-K_ / w0 ** 2, -D_ / w0]])
+    left = np.block([[np.zeros((n, n)), np.eye(n)], [-K_ / w0**2, -D_ / w0]])
     right = np.block([[np.eye(n), np.zeros((n, n))], [np.zeros((n, n)), M_]])
     pencil = w0 * scipy.linalg.eigvals(left, right)
     difference, _ = mjcf.matched_relative_difference(np.linalg.eigvals(arrays["A"]), pencil)
@@ -518,8 +554,9 @@ def test_frequency_response_of_the_state_space_is_stage_07s(seed_model):
     model_input, assembled = seed_model
     arrays = statespace.statespace_arrays(model_input, assembled)
     frequencies = frequency_grid(n=200)
-    response = frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
-                                           outputs=output_rows(model_input))
+    response = frequency_response(
+        assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies, outputs=output_rows(model_input)
+    )
     A, B, C = arrays["A"], arrays["B"], arrays["C"]
     s = 2j * np.pi * frequencies
     transfer = np.linalg.solve(s[:, None, None] * np.eye(A.shape[0]) - A, np.broadcast_to(B, (len(s),) + B.shape))
@@ -542,8 +579,9 @@ def human_model(seed_model):
 def _transfer(arrays, frequencies, column):
     A, B, C = arrays["A"], arrays["B"], arrays["C"]
     s = 2j * np.pi * np.asarray(frequencies)
-    x = np.linalg.solve(s[:, None, None] * np.eye(A.shape[0]) - A,
-                        np.broadcast_to(B[:, column, None], (len(s), A.shape[0], 1)))[..., 0]
+    x = np.linalg.solve(
+        s[:, None, None] * np.eye(A.shape[0]) - A, np.broadcast_to(B[:, column, None], (len(s), A.shape[0], 1))
+    )[..., 0]
     return {name: x @ C[k] for k, name in enumerate(arrays["output_names"])}
 
 
@@ -555,15 +593,25 @@ def test_per_pascal_input_and_volume_velocity_match_the_response_of_stage_07(hum
     assert arrays["input_names"] == ["excitation_force", "sound_pressure"] and arrays["input_units"] == ["N", "Pa"]
     frequencies = frequency_grid(100, 10000, n=60)
     tm_area_m2 = model_input["acoustics"]["tm_area_effective_mm2"] * 1e-6
-    response = frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
-                                  outputs=output_rows(model_input), tm_area_m2=tm_area_m2)["outputs"]
+    response = frequency_response(
+        assembled["M"],
+        assembled["D"],
+        assembled["K"],
+        assembled["h"],
+        frequencies,
+        outputs=output_rows(model_input),
+        tm_area_m2=tm_area_m2,
+    )["outputs"]
     per_pa = _transfer(arrays, frequencies, 1)
     for name in ("umbo", "footplate"):
         expected = np.asarray(response[name]["velocity_per_Pa"]["value"])
         np.testing.assert_allclose(per_pa[f"{name}_velocity"], expected, rtol=1e-9)
     area_m2 = model_input["acoustics"]["footplate_area_mm2"] * 1e-6
-    np.testing.assert_allclose(per_pa["stapes_volume_velocity"],
-                               area_m2 * np.asarray(response["footplate"]["velocity_per_Pa"]["value"]), rtol=1e-9)
+    np.testing.assert_allclose(
+        per_pa["stapes_volume_velocity"],
+        area_m2 * np.asarray(response["footplate"]["velocity_per_Pa"]["value"]),
+        rtol=1e-9,
+    )
 
 
 def test_rocking_outputs_are_the_stapes_rotations_of_a_direct_solve(human_model):
@@ -573,13 +621,14 @@ def test_rocking_outputs_are_the_stapes_rotations_of_a_direct_solve(human_model)
     M, D, K, h = (np.asarray(assembled[k]) for k in ("M", "D", "K", "h"))
     per_newton = _transfer(arrays, [1000.0], 0)
     w = 2 * np.pi * 1000.0
-    q = np.linalg.solve(K - w ** 2 * M + 1j * w * D, h / assembled["excitation"]["amplitude_N"])
+    q = np.linalg.solve(K - w**2 * M + 1j * w * D, h / assembled["excitation"]["amplitude_N"])
     for name, coordinate in (("stapes_rocking_alpha", "alpha_stapes"), ("stapes_rocking_gamma", "gamma_stapes")):
         assert per_newton[name][0] == pytest.approx(q[assembly.COORDINATES.index(coordinate)], rel=1e-9)
     assert arrays["output_units"][-2:] == ["rad", "rad"]
     # Without a footplate area (gp-seed as shipped) there is no volume velocity, and the area is NaN.
-    bare = statespace.statespace_arrays(model_input | {"acoustics": {**model_input["acoustics"],
-                                                                     "footplate_area_mm2": None}}, assembled)
+    bare = statespace.statespace_arrays(
+        model_input | {"acoustics": {**model_input["acoustics"], "footplate_area_mm2": None}}, assembled
+    )
     assert "stapes_volume_velocity" not in bare["output_names"] and np.isnan(bare["footplate_area_m2"])
 
 
@@ -589,10 +638,12 @@ def test_element_arrays_rebuild_k_and_d_and_carry_the_rigid_motion(seed_model):
     model_input, assembled = seed_model
     arrays = statespace.statespace_arrays(model_input, assembled)
     G, Ke, Ce = arrays["element_G"], arrays["element_K"], arrays["element_C"]
-    np.testing.assert_allclose(np.einsum("eji,ejk,ekl->il", G, Ke, G), assembled["K"], rtol=0,
-                               atol=1e-12 * np.abs(assembled["K"]).max())
-    np.testing.assert_allclose(np.einsum("eji,ejk,ekl->il", G, Ce, G), assembled["D"], rtol=0,
-                               atol=1e-12 * np.abs(assembled["D"]).max())
+    np.testing.assert_allclose(
+        np.einsum("eji,ejk,ekl->il", G, Ke, G), assembled["K"], rtol=0, atol=1e-12 * np.abs(assembled["K"]).max()
+    )
+    np.testing.assert_allclose(
+        np.einsum("eji,ejk,ekl->il", G, Ce, G), assembled["D"], rtol=0, atol=1e-12 * np.abs(assembled["D"]).max()
+    )
     q = np.random.default_rng(22).normal(size=9) * 1e-6
     bodies = model_input["bodies"]
 
@@ -661,7 +712,9 @@ def test_tables_hold_the_bodies_and_elements(seed_model, tmp_path):
         for kind, letter in (("stiffness", "K"), ("damping", "C")):
             columns = [c for c in elements.columns if c.startswith(f"{letter}_")]
             assert len(columns) == 36
-            assert np.array_equal(row[columns].to_numpy(float).reshape(6, 6), assembly.element_matrix(element[kind], kind))
+            assert np.array_equal(
+                row[columns].to_numpy(float).reshape(6, 6), assembly.element_matrix(element[kind], kind)
+            )
     assert "K_x_alpha_N_per_rad" in elements.columns and "C_gamma_gamma_N_m_s_per_rad" in elements.columns
     markdown = tables.bodies_markdown(tables.bodies_table(model_input["bodies"]), "t")
     assert "| MIC | 5.738 |" in markdown  # Table 4.3's 5.738e-6 kg in mg
@@ -692,8 +745,18 @@ def test_stage_writes_every_file_and_the_same_bytes_twice(seed_stage):
     documents = [export.run_specimen(specimen, root) for root in seed_stage]
     first, second = (root / "gp-seed" / export.STAGE for root in seed_stage)
     names = sorted(p.name for p in first.iterdir())
-    assert names == ["bodies.csv", "bodies.csv-metadata.json", "bodies.md", "chain.mat", "chain.npz", "chain.xml",
-                     "elements.csv", "elements.csv-metadata.json", "export.json", "manifest.json"]
+    assert names == [
+        "bodies.csv",
+        "bodies.csv-metadata.json",
+        "bodies.md",
+        "chain.mat",
+        "chain.npz",
+        "chain.xml",
+        "elements.csv",
+        "elements.csv-metadata.json",
+        "export.json",
+        "manifest.json",
+    ]
     for name in names[:-1]:
         assert (first / name).read_bytes() == (second / name).read_bytes(), name
     check = documents[0]["mujoco_check"]
@@ -713,10 +776,14 @@ def test_stage_with_meshes_compares_mujoco_with_stage_05(seed_stage, seed_model,
     """The mesh path of the stage: bones turned by frame.json, MuJoCo's bodies against bodies.json, refused if off."""
     model_input, _ = seed_model
     frame_path, bodies_path = tmp_path / "frame.json", tmp_path / "bodies.json"
-    files.write_json_atomic(frame_path, {"origin_mm": [1.0, 2.0, 3.0],
-                                         "rotation_rows_xyz_in_mesh": random_rotation(np.random.default_rng(5))})
-    stage_05 = {name: {"mass_kg": b["mass"], "center_of_mass_m": b["center_of_mass"], "inertia_kg_m2": b["inertia"]}
-                for name, b in model_input["bodies"].items()}
+    files.write_json_atomic(
+        frame_path,
+        {"origin_mm": [1.0, 2.0, 3.0], "rotation_rows_xyz_in_mesh": random_rotation(np.random.default_rng(5))},
+    )
+    stage_05 = {
+        name: {"mass_kg": b["mass"], "center_of_mass_m": b["center_of_mass"], "inertia_kg_m2": b["inertia"]}
+        for name, b in model_input["bodies"].items()
+    }
     files.write_json_atomic(bodies_path, {"bodies_si": stage_05})
     out = tmp_path / "08"
     document = export.run(seed_stage[0] / "gp-seed" / "06_model", out, SAMPLE, frame_path, bodies_path)
@@ -745,14 +812,25 @@ def test_stage_refuses_a_model_that_is_not_its_input(seed_stage, seed_model):
 
 def test_export_file_mode(cli, seed_stage, tmp_path):
     source = seed_stage[0] / "gp-seed" / "06_model" / "model_input.json"
-    result = cli("export", "mjcf", "--input", source, "-o", tmp_path / "x" / "chain.xml", "--meshes", SAMPLE,
-                 "--frame", REPO / "docs" / "missing.json")
+    result = cli(
+        "export",
+        "mjcf",
+        "--input",
+        source,
+        "-o",
+        tmp_path / "x" / "chain.xml",
+        "--meshes",
+        SAMPLE,
+        "--frame",
+        REPO / "docs" / "missing.json",
+    )
     one_line_error(result, "missing.json", "no such file")
     assert not (tmp_path / "x" / "chain.xml").exists()
     assert cli("export", "statespace", "--input", source, "-o", tmp_path / "chain.npz").status == 0
     assert np.load(tmp_path / "chain.npz")["A"].shape == (18, 18)
-    one_line_error(cli("export", "statespace", "--input", source, "-o", tmp_path / "chain.txt"), "chain.txt",
-                   ".mat or .npz")
+    one_line_error(
+        cli("export", "statespace", "--input", source, "-o", tmp_path / "chain.txt"), "chain.txt", ".mat or .npz"
+    )
     one_line_error(cli("export", "bodies", "--input", source, "-o", tmp_path), "is a folder")
     one_line_error(cli("export", "--input", source, "-o", tmp_path / "a.csv"), "give what to export")
     one_line_error(cli("export", "--specimen", SEED, "-o", tmp_path / "a.xml"), "-o with --specimen")
@@ -770,13 +848,28 @@ def test_export_mjcf_never_writes_its_assets_over_a_users_meshes(cli, seed_stage
     project = tmp_path / "P"
     shutil.copytree(SAMPLE, project / "meshes", ignore=shutil.ignore_patterns("*.json", "*.md"))
     before = {p.name: p.read_bytes() for p in (project / "meshes").iterdir()}
-    one_line_error(cli("export", "mjcf", "--input", source, "-o", project / "chain.xml", "--meshes",
-                       project / "meshes", "--frame", frame), "is an input (--meshes)")
+    one_line_error(
+        cli(
+            "export",
+            "mjcf",
+            "--input",
+            source,
+            "-o",
+            project / "chain.xml",
+            "--meshes",
+            project / "meshes",
+            "--frame",
+            frame,
+        ),
+        "is an input (--meshes)",
+    )
     # Meshes of the user's beside another -o, not given as input: not replaced either.
     other = tmp_path / "Q"
     shutil.copytree(SAMPLE, other / "meshes", ignore=shutil.ignore_patterns("*.json", "*.md"))
-    one_line_error(cli("export", "mjcf", "--input", source, "-o", other / "chain.xml", "--meshes", SAMPLE,
-                       "--frame", frame), "was not written by the pipeline")
+    one_line_error(
+        cli("export", "mjcf", "--input", source, "-o", other / "chain.xml", "--meshes", SAMPLE, "--frame", frame),
+        "was not written by the pipeline",
+    )
     assert {p.name: p.read_bytes() for p in (project / "meshes").iterdir()} == before
     assert not (project / "chain.xml").exists() and not (other / "chain.xml").exists()
     # Its own assets it replaces: the same export twice.
@@ -786,10 +879,17 @@ def test_export_mjcf_never_writes_its_assets_over_a_users_meshes(cli, seed_stage
     assert (fresh.parent / "meshes" / "stapes.stl").read_bytes().startswith(export.MESH_ASSET_HEADER)
 
 
-@pytest.mark.parametrize("command", [
-    ["repair", SAMPLE / "stapes.stl"], ["decimate", SAMPLE / "stapes.stl"], ["ingest", SAMPLE / "stapes.stl"],
-    ["layers", SAMPLE / "stapes.stl"], ["sample-ct", SAMPLE], ["inertia", SAMPLE, SAMPLE],
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["repair", SAMPLE / "stapes.stl"],
+        ["decimate", SAMPLE / "stapes.stl"],
+        ["ingest", SAMPLE / "stapes.stl"],
+        ["layers", SAMPLE / "stapes.stl"],
+        ["sample-ct", SAMPLE],
+        ["inertia", SAMPLE, SAMPLE],
+    ],
+)
 def test_folder_commands_refuse_a_file_name(cli, tmp_path, command):
     result = cli(*command, "-o", tmp_path / "out.stl")
     one_line_error(result, "out.stl", "writes a folder")
@@ -813,11 +913,18 @@ def test_help_says_file_or_folder():
         assert "-o DIR" in commands[name].format_help(), name
 
 
-@pytest.mark.parametrize("command, name", [
-    (["export", "mjcf"], "chain.xml"), (["export", "statespace"], "chain.mat"), (["export", "statespace"], "chain.npz"),
-    (["export", "bodies"], "bodies.csv"), (["export", "bodies"], "bodies.md"), (["export", "elements"], "elements.csv"),
-    (["model"], "model.json"),
-])
+@pytest.mark.parametrize(
+    "command, name",
+    [
+        (["export", "mjcf"], "chain.xml"),
+        (["export", "statespace"], "chain.mat"),
+        (["export", "statespace"], "chain.npz"),
+        (["export", "bodies"], "bodies.csv"),
+        (["export", "bodies"], "bodies.md"),
+        (["export", "elements"], "elements.csv"),
+        (["model"], "model.json"),
+    ],
+)
 def test_a_single_output_file_the_pipeline_did_not_write_needs_force(cli, seed_model, tmp_path, command, name):
     """-o FILE over a user's file is refused, unchanged; over the pipeline's own it is replaced; --force replaces any."""
     source = tmp_path / "model_input.json"
@@ -848,7 +955,7 @@ def test_export_mjcf_cleans_what_a_killed_export_left(cli, seed_model, tmp_path)
     """A SIGKILL mid-export leaves .chain.xml.tmp-PID; the next export of that file removes it (issue 21)."""
     source = tmp_path / "model_input.json"
     files.write_json_atomic(source, seed_model[0])
-    dead = tmp_path / f".chain.xml.tmp-{2 ** 22 + 4242}"  # above the default pid_max: no process has it
+    dead = tmp_path / f".chain.xml.tmp-{2**22 + 4242}"  # above the default pid_max: no process has it
     dead.mkdir()
     (dead / "chain.xml").write_text("half")
     assert cli("export", "mjcf", "--input", source, "-o", tmp_path / "chain.xml").status == 0
@@ -859,12 +966,16 @@ def test_export_mjcf_cleans_what_a_killed_export_left(cli, seed_model, tmp_path)
 def _octave_snippet():
     """The MATLAB/Octave block of docs/exports.md's State space section, as a user would copy it."""
     text = (REPO / "docs" / "exports.md").read_text()
-    section = text[text.index("In MATLAB or GNU Octave"):]
-    return section[section.index("```matlab\n") + len("```matlab\n"):section.index("```", section.index("```matlab") + 3)]
+    section = text[text.index("In MATLAB or GNU Octave") :]
+    return section[
+        section.index("```matlab\n") + len("```matlab\n") : section.index("```", section.index("```matlab") + 3)
+    ]
 
 
-@pytest.mark.skipif(shutil.which("octave-cli") is None and os.environ.get("REQUIRE_OCTAVE") != "1",
-                    reason="GNU Octave is not installed (.ci/run installs it and sets REQUIRE_OCTAVE=1)")
+@pytest.mark.skipif(
+    shutil.which("octave-cli") is None and os.environ.get("REQUIRE_OCTAVE") != "1",
+    reason="GNU Octave is not installed (.ci/run installs it and sets REQUIRE_OCTAVE=1)",
+)
 def test_the_docs_octave_snippet_gives_the_npz_response(cli, human_model, tmp_path):
     """docs/exports.md's snippet, run by Octave on chain.mat: the 1 kHz footplate velocity per pascal of chain.npz."""
     source = tmp_path / "model_input.json"
@@ -872,8 +983,13 @@ def test_the_docs_octave_snippet_gives_the_npz_response(cli, human_model, tmp_pa
     for name in ("chain.mat", "chain.npz"):
         assert cli("export", "statespace", "--input", source, "-o", tmp_path / name).status == 0
     (tmp_path / "snippet.m").write_text(_octave_snippet())
-    run = subprocess.run(["octave-cli", "--quiet", "--no-init-file", "snippet.m"], cwd=tmp_path, capture_output=True,
-                         text=True, timeout=120)
+    run = subprocess.run(
+        ["octave-cli", "--quiet", "--no-init-file", "snippet.m"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert run.returncode == 0, run.stderr
     real, imag = (float(v) for v in run.stdout.split())
     z = np.load(tmp_path / "chain.npz")

@@ -23,9 +23,14 @@ TABLE_4_3_MIC_INERTIA = [
 
 #: A small guinea-pig-like model frame geometry, mm (origin KAR, y into the vestibule).
 MARKERS_MM = {
-    "KAR": (0.0, 0.0, 0.0), "KAS": (0.05, -1.3, 0.1), "KS2": (0.3, -1.1, 0.0),
-    "KH4": (0.3, -1.7, 0.5), "KH5": (-1.2, -1.5, 1.0), "KH6": (0.1, -2.0, 1.2),
-    "KA1": (1.2, -1.4, 1.1), "KH7": (0.2, -2.2, -0.9),
+    "KAR": (0.0, 0.0, 0.0),
+    "KAS": (0.05, -1.3, 0.1),
+    "KS2": (0.3, -1.1, 0.0),
+    "KH4": (0.3, -1.7, 0.5),
+    "KH5": (-1.2, -1.5, 1.0),
+    "KH6": (0.1, -2.0, 1.2),
+    "KA1": (1.2, -1.4, 1.1),
+    "KH7": (0.2, -2.2, -0.9),
 }
 
 
@@ -41,10 +46,16 @@ def example_input():
     rotation = random_rotation(np.random.default_rng(3))
     return {
         "bodies": {
-            "MIC": {"mass": 6e-6, "center_of_mass": [0.0, -1.6 * MM, 0.7 * MM],
-                    "inertia": solid_ellipsoid_inertia(6e-6, np.array([1.8, 0.9, 0.6]) * MM, rotation).tolist()},
-            "stapes": {"mass": 3e-7, "center_of_mass": [0.0, -0.45 * MM, 0.02 * MM],
-                       "inertia": solid_ellipsoid_inertia(3e-7, np.array([0.6, 0.4, 0.3]) * MM, np.eye(3)).tolist()},
+            "MIC": {
+                "mass": 6e-6,
+                "center_of_mass": [0.0, -1.6 * MM, 0.7 * MM],
+                "inertia": solid_ellipsoid_inertia(6e-6, np.array([1.8, 0.9, 0.6]) * MM, rotation).tolist(),
+            },
+            "stapes": {
+                "mass": 3e-7,
+                "center_of_mass": [0.0, -0.45 * MM, 0.02 * MM],
+                "inertia": solid_ellipsoid_inertia(3e-7, np.array([0.6, 0.4, 0.3]) * MM, np.eye(3)).tolist(),
+            },
         },
         "markers": {name: (np.array(p) * MM).tolist() for name, p in MARKERS_MM.items()},
     }
@@ -87,10 +98,13 @@ def test_table_4_3_mic_as_printed_is_no_ellipsoid():
         ellipsoids.inertia_ellipsoids(given)
 
 
-@pytest.mark.parametrize("mass, inertia", [
-    (0.0, np.eye(3)),  # no mass
-    (1.0, [[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),  # not symmetric
-])
+@pytest.mark.parametrize(
+    "mass, inertia",
+    [
+        (0.0, np.eye(3)),  # no mass
+        (1.0, [[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),  # not symmetric
+    ],
+)
 def test_ellipsoid_of_inertia_refuses_bad_input(mass, inertia):
     with pytest.raises(ValueError, match="stapes"):
         ellipsoids.ellipsoid_of_inertia(mass, inertia, what="stapes")
@@ -162,8 +176,9 @@ def test_body_motion_agrees_with_the_model_jacobian():
         expected = np.array([assembly.body_point_jacobian(body, center, p)[:3] @ shape for p in points])
         np.testing.assert_allclose(mode_motion.body_motion(points, body, center, shape), expected, rtol=1e-12)
     pairs = np.column_stack([shape.real, shape.imag]).tolist()
-    np.testing.assert_allclose(mode_motion.body_motion(points, "MIC", center, pairs),
-                               mode_motion.body_motion(points, "MIC", center, shape))
+    np.testing.assert_allclose(
+        mode_motion.body_motion(points, "MIC", center, pairs), mode_motion.body_motion(points, "MIC", center, shape)
+    )
 
 
 def test_phase_normalized_makes_the_largest_component_real():
@@ -172,7 +187,9 @@ def test_phase_normalized_makes_the_largest_component_real():
     largest = np.argmax(np.abs(shape))
     assert turned[largest].imag == 0 and turned[largest].real > 0
     np.testing.assert_allclose(np.abs(turned), np.abs(shape))
-    np.testing.assert_allclose(phase_normalized(mode_motion.as_shape(np.column_stack([shape.real, shape.imag]))), turned)
+    np.testing.assert_allclose(
+        phase_normalized(mode_motion.as_shape(np.column_stack([shape.real, shape.imag]))), turned
+    )
     with pytest.raises(ValueError, match="9"):
         mode_motion.as_shape(np.zeros(6))
 
@@ -207,8 +224,11 @@ def test_bone_geometry_groups_decimates_and_moves_to_the_model_frame():
     small_v, small_f = icosphere(1, radius=0.5)
     origin = np.array([1.0, 2.0, 3.0])
     rotation = random_rotation(np.random.default_rng(7)).T
-    bones = {"malleus": (big_v + origin, big_f), "incus": (small_v + origin + 2.0, small_f),
-             "stapes": (small_v + origin, small_f)}
+    bones = {
+        "malleus": (big_v + origin, big_f),
+        "incus": (small_v + origin + 2.0, small_f),
+        "stapes": (small_v + origin, small_f),
+    }
     geometry = drawing.bone_geometry(bones, origin, rotation, target_faces=1000)
     assert set(geometry) == {"MIC", "stapes"}
     vertices, faces = geometry["MIC"]
@@ -238,7 +258,14 @@ def test_bode_plot_is_a_reproducible_png(tmp_path, monkeypatch):
     w = 2 * np.pi * frequencies
     umbo = 1.0 / (50.0 - w**2 * 1e-5 + 1j * w * 2e-3)
     responses = {"m/N": {"umbo displacement per N": umbo}, "m/(s*Pa)": {"umbo velocity per Pa": 1j * w * umbo * 24e-6}}
-    reference = {"frequency_hz": 1000.0, "value": 1e-4, "low": 3e-5, "high": 3e-4, "unit": "m/(s*Pa)", "label": "a measurement"}
+    reference = {
+        "frequency_hz": 1000.0,
+        "value": 1e-4,
+        "low": 3e-5,
+        "high": 3e-4,
+        "unit": "m/(s*Pa)",
+        "label": "a measurement",
+    }
     drawn = {}
 
     def capture(figure, path, dpi):
@@ -260,7 +287,7 @@ def test_bode_plot_is_a_reproducible_png(tmp_path, monkeypatch):
     np.testing.assert_array_equal(x, frequencies)
     np.testing.assert_allclose(y, np.abs(umbo), rtol=1e-15)
     f_n = np.sqrt(50.0 / 1e-5) / (2 * np.pi)
-    peak = np.sqrt(50.0 / 1e-5 - 2e-3 ** 2 / (2 * 1e-5 ** 2)) / (2 * np.pi)
+    peak = np.sqrt(50.0 / 1e-5 - 2e-3**2 / (2 * 1e-5**2)) / (2 * np.pi)
     assert abs(np.log(x[np.argmax(y)] / peak)) <= np.log(frequencies[1] / frequencies[0])  # one grid step
     px, py = phase.get_lines()[0].get_data()
     assert np.interp(np.log(f_n), np.log(px), py) == pytest.approx(-90.0, abs=1.0)  # interpolation on the grid
@@ -292,14 +319,18 @@ def test_mode_animation_is_a_reproducible_gif(tmp_path):
     path = tmp_path / "mode.gif"
     used = []
     assert_same_bytes_twice(
-        lambda p: used.append(animation.mode_animation(p, geometry, given, example_shape(), "mode 1: 2,000 Hz",
-                                                     frames=6, fps=12)), path)
+        lambda p: used.append(
+            animation.mode_animation(p, geometry, given, example_shape(), "mode 1: 2,000 Hz", frames=6, fps=12)
+        ),
+        path,
+    )
     with Image.open(path) as image:
         assert image.format == "GIF" and image.n_frames == 6 and image.size == (400, 400)
         image.seek(3)  # half a period: the other extreme
     assert used[0] == used[1] > 0
-    fixed = animation.mode_animation(tmp_path / "fixed.gif", geometry, given, example_shape(), "m", magnification=2.0,
-                                   frames=4)
+    fixed = animation.mode_animation(
+        tmp_path / "fixed.gif", geometry, given, example_shape(), "m", magnification=2.0, frames=4
+    )
     assert fixed == 2.0
 
 
@@ -333,8 +364,9 @@ def test_blitted_and_mirrored_frames_are_the_pixels_of_a_full_redraw(monkeypatch
 
 def test_the_title_names_the_magnification():
     given = example_input()
-    frames, magnification = animation.render_mode_frames(ellipsoids.inertia_ellipsoids(given, n=6), given,
-                                                       example_shape(), "mode 1", magnification=23456.0, frames=2)
+    frames, magnification = animation.render_mode_frames(
+        ellipsoids.inertia_ellipsoids(given, n=6), given, example_shape(), "mode 1", magnification=23456.0, frames=2
+    )
     assert len(frames) == 2 and frames[0].shape == (400, 400, 3) and frames[0].dtype == np.uint8
     assert not np.array_equal(frames[0], frames[1])  # the bodies moved
     assert figure_style.short_number(23456.0) == "2.3e4"
@@ -346,10 +378,17 @@ def test_modes_animations_writes_one_gif_per_mode(tmp_path):
     given = example_input()
     geometry = ellipsoids.inertia_ellipsoids(given, n=6)
     modes = [
-        {"shape": np.column_stack([example_shape().real, example_shape().imag]).tolist(),
-         "natural_frequency_hz": 2100.0, "label": "stapes piston + MIC hinge about KH5-KA1"},
-        {"shape": list(np.eye(9)[6]), "natural_frequency_hz": 5200.0,
-         "classification": {"label": "stapes piston"}, "damping_ratio": 0.3},
+        {
+            "shape": np.column_stack([example_shape().real, example_shape().imag]).tolist(),
+            "natural_frequency_hz": 2100.0,
+            "label": "stapes piston + MIC hinge about KH5-KA1",
+        },
+        {
+            "shape": list(np.eye(9)[6]),
+            "natural_frequency_hz": 5200.0,
+            "classification": {"label": "stapes piston"},
+            "damping_ratio": 0.3,
+        },
         {"shape": list(np.eye(9)[0]), "natural_frequency_hz": 9000.0, "label": "not drawn"},
     ]
     written = animation.modes_animations(tmp_path, geometry, given, modes, n=2, frames=3)
@@ -368,8 +407,11 @@ def test_landmark_picture_names_each_bone_colour_and_its_axes_in_mm(tmp_path):
     from pipeline.report import landmark_pictures
 
     # Three boxes for the bones, in mm, around the example landmarks; the frame's axes are the mesh's.
-    meshes = {"malleus": box((1.0, 0.6, 2.4), (-0.3, -1.8, 0.2)), "incus": box((1.8, 0.6, 1.0), (0.7, -1.5, 1.0)),
-              "stapes": box((1.0, 1.2, 0.5), (0.2, -0.6, 0.0))}
+    meshes = {
+        "malleus": box((1.0, 0.6, 2.4), (-0.3, -1.8, 0.2)),
+        "incus": box((1.8, 0.6, 1.0), (0.7, -1.5, 1.0)),
+        "stapes": box((1.0, 1.2, 0.5), (0.2, -0.6, 0.0)),
+    }
     frame = {"posterior": np.eye(3)[0], "medial": np.eye(3)[1], "superior": np.eye(3)[2], "origin_mm": np.zeros(3)}
     scene = landmark_pictures.picture_scene(meshes, {k: np.array(v) for k, v in MARKERS_MM.items()}, frame)
     figure = landmark_pictures.view_figure(scene, landmark_pictures.VIEWS["lateral"], "example")
@@ -382,9 +424,19 @@ def test_landmark_picture_names_each_bone_colour_and_its_axes_in_mm(tmp_path):
     (axes,) = figure.axes
     # A lateral view looks along -medial: the medial axis has no ticks, the other two are labelled in mm.
     assert axes.get_xlabel() == "posterior (mm)" and axes.get_zlabel() == "superior (mm)"
-    paths = landmark_pictures.draw(meshes, {k: np.array(v) for k, v in MARKERS_MM.items()}, frame, tmp_path,
-                                   views={"lateral": landmark_pictures.VIEWS["lateral"]})
+    paths = landmark_pictures.draw(
+        meshes,
+        {k: np.array(v) for k, v in MARKERS_MM.items()},
+        frame,
+        tmp_path,
+        views={"lateral": landmark_pictures.VIEWS["lateral"]},
+    )
     first = paths[0].read_bytes()
-    landmark_pictures.draw(meshes, {k: np.array(v) for k, v in MARKERS_MM.items()}, frame, tmp_path,
-                           views={"lateral": landmark_pictures.VIEWS["lateral"]})
+    landmark_pictures.draw(
+        meshes,
+        {k: np.array(v) for k, v in MARKERS_MM.items()},
+        frame,
+        tmp_path,
+        views={"lateral": landmark_pictures.VIEWS["lateral"]},
+    )
     assert paths[0].read_bytes() == first  # reproducible bytes

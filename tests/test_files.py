@@ -50,8 +50,11 @@ def test_a_folder_with_any_file_named_manifest_json_is_not_the_pipelines(cli, st
     (ext / "src").mkdir(parents=True)
     (ext / "manifest.json").write_text('{"manifest_version": 3}')
     (ext / "src" / "bg.js").write_text("x")
-    one_line_error(cli("ingest", stapes, "-o", ext), "not an output folder of the pipeline",
-                   "manifest.json is not one the pipeline writes")
+    one_line_error(
+        cli("ingest", stapes, "-o", ext),
+        "not an output folder of the pipeline",
+        "manifest.json is not one the pipeline writes",
+    )
     assert (ext / "src" / "bg.js").read_text() == "x"
     # The pipeline's own folder with one file of the user's put into it: not replaced either.
     out = tmp_path / "out"
@@ -73,7 +76,7 @@ def test_a_killed_runs_debris_is_cleaned_by_the_next_run(cli, stapes, tmp_path):
 
     out = tmp_path / "out"
     assert cli("ingest", stapes, "-o", out, "--quiet").status == 0
-    dead = 2 ** 22 + 12345  # above the default pid_max: no process has it
+    dead = 2**22 + 12345  # above the default pid_max: no process has it
     alive = os.getpid()
     for name in (f".out.tmp-{dead}", f".out.old-{dead}", f".out.tmp-{alive}x", f".out.tmp-{os.getppid()}"):
         (tmp_path / name).mkdir()
@@ -113,8 +116,11 @@ def test_a_fifo_is_refused_without_blocking(cli, tmp_path):
 
 def test_json_input_must_be_strict_json_of_the_right_kind(cli, tmp_path):
     path = tmp_path / "model_input.json"
-    for text, word in (('{"bodies": NaN}', "not valid JSON"), ("[" * 100_000 + "]" * 100_000, "nested too deeply"),
-                       ("[1, 2]", "an object at the top level")):
+    for text, word in (
+        ('{"bodies": NaN}', "not valid JSON"),
+        ("[" * 100_000 + "]" * 100_000, "nested too deeply"),
+        ("[1, 2]", "an object at the top level"),
+    ):
         path.write_text(text)
         one_line_error(cli("model", "--input", path, "-o", tmp_path / "m.json"), word)
         assert not (tmp_path / "m.json").exists()
@@ -165,30 +171,44 @@ def test_a_stage_whose_inputs_changed_is_not_read_as_if_current(cli, tmp_path):
     assert cli("model", "--specimen", specimen, "--out-root", out, "--quiet").status == 0
     landmarks = specimen / "landmarks.mrk.json"
     landmarks.write_text(landmarks.read_text().replace('"locked": true', '"locked": false'))
-    one_line_error(cli("check", "--specimen", specimen, "--out-root", out), "is stale", "landmarks.mrk.json",
-                   "python -m pipeline model")
+    one_line_error(
+        cli("check", "--specimen", specimen, "--out-root", out),
+        "is stale",
+        "landmarks.mrk.json",
+        "python -m pipeline model",
+    )
     assert not (out / "gp-seed" / "07_check").exists()
 
 
 def test_a_gltf_whose_buffer_is_a_fifo_is_refused_without_blocking(cli, tmp_path):
     # Issue 21: trimesh's resolver opened the buffer whatever it was, and a FIFO blocked for ever.
     os.mkfifo(tmp_path / "buf.bin")
-    document = {"asset": {"version": "2.0"}, "buffers": [{"uri": "buf.bin", "byteLength": 36}],
-                "bufferViews": [{"buffer": 0, "byteLength": 36}],
-                "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
-                               "max": [1, 1, 0], "min": [0, 0, 0]}],
-                "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}], "nodes": [{"mesh": 0}],
-                "scenes": [{"nodes": [0]}], "scene": 0}
+    document = {
+        "asset": {"version": "2.0"},
+        "buffers": [{"uri": "buf.bin", "byteLength": 36}],
+        "bufferViews": [{"buffer": 0, "byteLength": 36}],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3", "max": [1, 1, 0], "min": [0, 0, 0]}
+        ],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+        "nodes": [{"mesh": 0}],
+        "scenes": [{"nodes": [0]}],
+        "scene": 0,
+    }
     (tmp_path / "stapes.gltf").write_text(json.dumps(document))
     one_line_error(cli("massprops", tmp_path / "stapes.gltf"), "buf.bin", "not a regular file")
 
 
-@pytest.mark.parametrize("matrix, refused", [
-    (None, False), ([2, 0, 0, 0, 0, 2, 0, 0, 0, 0, 2, 0, 0, 0, 0, 1], False),  # column-major, a scale of 2
-    ([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0], True),  # bottom row 0 0 0 0 (issue 21)
-    ([1, 0, 0, 0.5, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1], True),  # a projective row
-    ([0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1], True),  # singular
-])
+@pytest.mark.parametrize(
+    "matrix, refused",
+    [
+        (None, False),
+        ([2, 0, 0, 0, 0, 2, 0, 0, 0, 0, 2, 0, 0, 0, 0, 1], False),  # column-major, a scale of 2
+        ([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0], True),  # bottom row 0 0 0 0 (issue 21)
+        ([1, 0, 0, 0.5, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1], True),  # a projective row
+        ([0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1], True),  # singular
+    ],
+)
 def test_a_gltf_node_transform_must_be_affine_and_invertible(cli, tmp_path, matrix, refused):
     import base64
     import struct
@@ -196,16 +216,24 @@ def test_a_gltf_node_transform_must_be_affine_and_invertible(cli, tmp_path, matr
     points, faces = [0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1], [0, 2, 1, 0, 1, 3, 1, 2, 3, 0, 3, 2]
     data = struct.pack("12f", *points) + struct.pack("12H", *faces)
     node = {"mesh": 0} if matrix is None else {"mesh": 0, "matrix": matrix}
-    document = {"asset": {"version": "2.0"},
-                "buffers": [{"uri": "data:application/octet-stream;base64," + base64.b64encode(data).decode(),
-                             "byteLength": len(data)}],
-                "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": 48},
-                                {"buffer": 0, "byteOffset": 48, "byteLength": 24}],
-                "accessors": [{"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3",
-                               "max": [1, 1, 1], "min": [0, 0, 0]},
-                              {"bufferView": 1, "componentType": 5123, "count": 12, "type": "SCALAR"}],
-                "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}], "nodes": [node],
-                "scenes": [{"nodes": [0]}], "scene": 0}
+    document = {
+        "asset": {"version": "2.0"},
+        "buffers": [
+            {"uri": "data:application/octet-stream;base64," + base64.b64encode(data).decode(), "byteLength": len(data)}
+        ],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": 48},
+            {"buffer": 0, "byteOffset": 48, "byteLength": 24},
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "max": [1, 1, 1], "min": [0, 0, 0]},
+            {"bufferView": 1, "componentType": 5123, "count": 12, "type": "SCALAR"},
+        ],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
+        "nodes": [node],
+        "scenes": [{"nodes": [0]}],
+        "scene": 0,
+    }
     (tmp_path / "stapes.gltf").write_text(json.dumps(document))
     result = cli("massprops", tmp_path / "stapes.gltf", "--no-size-check", "--json")
     if refused:
@@ -214,7 +242,7 @@ def test_a_gltf_node_transform_must_be_affine_and_invertible(cli, tmp_path, matr
         # The tetrahedron's volume 1/6, times 8 under the scale of 2: the transform is applied, not only checked.
         scale = 1 if matrix is None else 2
         assert result.status == 0
-        assert json.loads(result.out)["volume_mm3"] == pytest.approx(scale ** 3 / 6, rel=1e-12)
+        assert json.loads(result.out)["volume_mm3"] == pytest.approx(scale**3 / 6, rel=1e-12)
 
 
 def test_an_obj_face_index_0_is_refused_with_its_line(cli, tmp_path):

@@ -35,12 +35,35 @@ def gp_input(tmp_path_factory):
 
 def synthetic_targets(model_input, frequencies=(300.0, 800.0, 1500.0, 3000.0), relative_sd=0.05, rng=None):
     """Umbo and footplate velocity per pascal (magnitude and phase) and the isolated-stapes stiffness of a model."""
-    rows = [{"quantity": q, "frequency_hz": f, "value": 1.0, "phase_deg": 0.0, "sd": 1.0, "phase_sd_deg": None,
-             "unit": "m/s/Pa", "source": "synthetic", "line": k}
-            for k, (q, f) in enumerate((q, f) for q in ("umbo_velocity_per_pa", "footplate_velocity_per_pa")
-                                       for f in frequencies)]
-    rows.append({"quantity": "isolated_stapes_stiffness_n_per_m", "frequency_hz": None, "value": 1.0, "phase_deg": None,
-                 "sd": 1.0, "phase_sd_deg": None, "unit": "N/m", "source": "synthetic", "line": len(rows)})
+    rows = [
+        {
+            "quantity": q,
+            "frequency_hz": f,
+            "value": 1.0,
+            "phase_deg": 0.0,
+            "sd": 1.0,
+            "phase_sd_deg": None,
+            "unit": "m/s/Pa",
+            "source": "synthetic",
+            "line": k,
+        }
+        for k, (q, f) in enumerate(
+            (q, f) for q in ("umbo_velocity_per_pa", "footplate_velocity_per_pa") for f in frequencies
+        )
+    ]
+    rows.append(
+        {
+            "quantity": "isolated_stapes_stiffness_n_per_m",
+            "frequency_hz": None,
+            "value": 1.0,
+            "phase_deg": None,
+            "sd": 1.0,
+            "phase_sd_deg": None,
+            "unit": "N/m",
+            "source": "synthetic",
+            "line": len(rows),
+        }
+    )
     values = targets.model_values(model_input, targets.matrices_of(model_input), rows, targets.tm_area_m2(model_input))
     for row, value in zip(rows, values):
         magnitude, phase = abs(value), math.degrees(np.angle(value))
@@ -70,9 +93,13 @@ def test_noise_free_targets_recover_known_factors(gp_input):
     # The identified model input is the initial one with exactly those entries scaled.
     by_name = {e["name"]: e for e in identified["elements"]}
     initial = {e["name"]: e for e in gp_input["elements"]}
-    np.testing.assert_allclose(by_name["lig_annulare"]["stiffness"], 2.0 * np.asarray(initial["lig_annulare"]["stiffness"]))
+    np.testing.assert_allclose(
+        by_name["lig_annulare"]["stiffness"], 2.0 * np.asarray(initial["lig_annulare"]["stiffness"])
+    )
     np.testing.assert_allclose(by_name["lig_annulare"]["damping"], initial["lig_annulare"]["damping"])
-    np.testing.assert_allclose(by_name["tympanic_membrane"]["damping"], 0.6 * np.asarray(initial["tympanic_membrane"]["damping"]))
+    np.testing.assert_allclose(
+        by_name["tympanic_membrane"]["damping"], 0.6 * np.asarray(initial["tympanic_membrane"]["damping"])
+    )
     assert result["passivity"]["not_passive"] == [] and all(result["stability"].values())
 
 
@@ -129,8 +156,9 @@ def test_the_isolated_stapes_sees_the_annular_ligament_and_not_the_joint(gp_inpu
     # Why the shipped human pair (annular ligament, incudo-stapedial joint) is identifiable: with the joint
     # removed the stapes hangs on the annular ligament alone (and the stapedius), so its stiffness is linear in
     # the annular factor when the stapedius is scaled with it, and blind to the joint's factor.
-    free = fit.parse_free(["lig_annulare.stiffness", "incudo_stapedial_joint.stiffness",
-                           "musculus_stapedius.stiffness"], gp_input)
+    free = fit.parse_free(
+        ["lig_annulare.stiffness", "incudo_stapedial_joint.stiffness", "musculus_stapedius.stiffness"], gp_input
+    )
     base = stability.isolated_stapes_stiffness(gp_input)
     for a, b in ((0.4, 1.0), (0.4, 0.06), (2.5, 20.0)):
         scaled = fit.scaled_input(gp_input, free, [a, b, a])
@@ -151,7 +179,7 @@ def test_shipped_human_targets_hold_two_kinds_of_measurement():
     rows = targets.read_targets(fit.shipped_targets("human"))
     kinds = {row["quantity"] for row in rows}
     assert {"footplate_volume_velocity_per_pa", "isolated_stapes_stiffness_n_per_m", "first_resonance_hz"} <= kinds
-    stapes, = [row for row in rows if row["quantity"] == "isolated_stapes_stiffness_n_per_m"]
+    (stapes,) = [row for row in rows if row["quantity"] == "isolated_stapes_stiffness_n_per_m"]
     # "about 120 N/m" as a factor 2 either way at 95 %: 60-240 N/m, a derived spread, never an SD.
     assert stapes["value"] == 120 and stapes["sd"] == pytest.approx(120 * math.log(2) / 2, rel=2e-3)
     assert stapes["sd_kind"] == "derived" and targets.spread_label(stapes) == "derived spread"
@@ -168,16 +196,19 @@ def test_held_out_phases_are_predicted_not_fitted(gp_input):
     assert all(abs(row["z_phase"]) < 1e-6 and row["status"] == "pass" for row in result["hold_out"])
 
 
-@pytest.mark.parametrize("line, word", [
-    ("stapes_speed,1000,1e-4,,1e-5,m/s/Pa,x", "unknown quantity"),
-    ("footplate_velocity_per_pa,1000,1e-4,,1e-5,m/s/N,x", "does not match"),
-    ("footplate_velocity_per_pa,1000,1e-4,,-1e-5,m/s/Pa,x", "sd must be positive"),
-    ("footplate_velocity_per_pa,1000,nan,,1e-5,m/s/Pa,x", "not a finite number"),
-    ("footplate_velocity_per_pa,,1e-4,,1e-5,m/s/Pa,x", "needs frequency_hz"),
-    ("first_resonance_hz,1000,1000,,100,Hz,x", "scalar"),
-    ("footplate_velocity_per_pa,1000,1e-4,,1e-5,m/s/Pa,", "source is missing"),
-    ("footplate_velocity_per_pa,1000,1_0,,1e-5,m/s/Pa,x", "not a finite number"),
-])
+@pytest.mark.parametrize(
+    "line, word",
+    [
+        ("stapes_speed,1000,1e-4,,1e-5,m/s/Pa,x", "unknown quantity"),
+        ("footplate_velocity_per_pa,1000,1e-4,,1e-5,m/s/N,x", "does not match"),
+        ("footplate_velocity_per_pa,1000,1e-4,,-1e-5,m/s/Pa,x", "sd must be positive"),
+        ("footplate_velocity_per_pa,1000,nan,,1e-5,m/s/Pa,x", "not a finite number"),
+        ("footplate_velocity_per_pa,,1e-4,,1e-5,m/s/Pa,x", "needs frequency_hz"),
+        ("first_resonance_hz,1000,1000,,100,Hz,x", "scalar"),
+        ("footplate_velocity_per_pa,1000,1e-4,,1e-5,m/s/Pa,", "source is missing"),
+        ("footplate_velocity_per_pa,1000,1_0,,1e-5,m/s/Pa,x", "not a finite number"),
+    ],
+)
 def test_bad_rows_are_refused_with_their_line(tmp_path, line, word):
     path = tmp_path / "t.csv"
     path.write_text("# a comment\n" + HEADER + "first_resonance_hz,,1049,,261,Hz,ok\n" + line + "\n")
@@ -200,14 +231,40 @@ def test_fit_cli_writes_the_four_files_and_refuses_unknown_elements(cli, gp_inpu
     model_input = tmp_path / "model_input.json"
     model_input.write_text(json.dumps(gp_input))
     out = tmp_path / "fit"
-    result = cli("fit", "--input", str(model_input), "--targets", str(fit.shipped_targets("guinea-pig")),
-                 "--free", "lig_annulare.stiffness", "-o", str(out), "--json")
+    result = cli(
+        "fit",
+        "--input",
+        str(model_input),
+        "--targets",
+        str(fit.shipped_targets("guinea-pig")),
+        "--free",
+        "lig_annulare.stiffness",
+        "-o",
+        str(out),
+        "--json",
+    )
     assert result.status == 0
-    assert sorted(p.name for p in out.iterdir()) == ["fit.json", "fit.md", "fit.png", "manifest.json", "model_input.json"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "fit.json",
+        "fit.md",
+        "fit.png",
+        "manifest.json",
+        "model_input.json",
+    ]
     assert result.json()["parameters"][0]["factor"] == pytest.approx(
-        json.loads((out / "fit.json").read_text())["parameters"][0]["factor"])
-    bad = cli("fit", "--input", str(model_input), "--targets", str(fit.shipped_targets("guinea-pig")),
-              "--free", "lig_annulare_typo", "-o", str(tmp_path / "bad"))
+        json.loads((out / "fit.json").read_text())["parameters"][0]["factor"]
+    )
+    bad = cli(
+        "fit",
+        "--input",
+        str(model_input),
+        "--targets",
+        str(fit.shipped_targets("guinea-pig")),
+        "--free",
+        "lig_annulare_typo",
+        "-o",
+        str(tmp_path / "bad"),
+    )
     one_line_error(bad, "lig_annulare_typo", "elements:")
     assert not (tmp_path / "bad").exists()
 
@@ -236,12 +293,21 @@ def test_model_values_are_the_frequency_response_of_the_analysis(gp_input):
     assembled = assembly.assemble(gp_input)
     area = targets.tm_area_m2(gp_input)
     frequencies = np.array([300.0, 1000.0, 4000.0])
-    response = frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], frequencies,
-                                           outputs=output_rows(gp_input), tm_area_m2=area)
-    for quantity, output, kind in (("umbo_velocity_per_pa", "umbo", "velocity_per_Pa"),
-                                   ("footplate_velocity_per_pa", "footplate", "velocity_per_Pa"),
-                                   ("footplate_velocity_per_n", "footplate", "velocity_per_N"),
-                                   ("umbo_displacement_per_n", "umbo", "displacement_per_N")):
+    response = frequency_response(
+        assembled["M"],
+        assembled["D"],
+        assembled["K"],
+        assembled["h"],
+        frequencies,
+        outputs=output_rows(gp_input),
+        tm_area_m2=area,
+    )
+    for quantity, output, kind in (
+        ("umbo_velocity_per_pa", "umbo", "velocity_per_Pa"),
+        ("footplate_velocity_per_pa", "footplate", "velocity_per_Pa"),
+        ("footplate_velocity_per_n", "footplate", "velocity_per_N"),
+        ("umbo_displacement_per_n", "umbo", "displacement_per_N"),
+    ):
         rows = [{"quantity": quantity, "frequency_hz": f} for f in frequencies]
         values = targets.model_values(gp_input, targets.matrices_of(gp_input), rows, area)
         np.testing.assert_allclose(values, response["outputs"][output][kind]["value"], rtol=1e-12)
@@ -253,20 +319,23 @@ def test_a_hold_out_is_rated_in_the_units_of_its_printed_tolerance():
     # "measured +- 2 SD" is a linear statement: a model 45 % above a target of
     # 100 +- 20 N/m lies (145 - 100) / 20 = 2.25 SD away and fails, although
     # the fit's ln residual, ln(1.45) / 0.2 = 1.86, would pass it.
-    target = targets.parse_targets("quantity,frequency_hz,value,phase_deg,sd,unit,source\n"
-                                   "isolated_stapes_stiffness_n_per_m,,100,,20,N/m,a bench\n")
-    row, = fit.target_rows(np.array([145.0]), target, "hold-out")
+    target = targets.parse_targets(
+        "quantity,frequency_hz,value,phase_deg,sd,unit,source\nisolated_stapes_stiffness_n_per_m,,100,,20,N/m,a bench\n"
+    )
+    (row,) = fit.target_rows(np.array([145.0]), target, "hold-out")
     assert row["z_magnitude"] == pytest.approx(2.25, rel=1e-12)
     assert row["fit_residual"] == pytest.approx(math.log(1.45) / 0.2, rel=1e-12)
     assert fit.hold_out_status(row) == "fail"
-    row, = fit.target_rows(np.array([60.0]), target, "hold-out")  # (60 - 100) / 20 = -2.0: on the edge, inside
+    (row,) = fit.target_rows(np.array([60.0]), target, "hold-out")  # (60 - 100) / 20 = -2.0: on the edge, inside
     assert row["z_magnitude"] == pytest.approx(-2.0, rel=1e-12) and fit.hold_out_status(row) == "pass"
 
 
 def test_a_derived_spread_is_printed_as_derived_never_as_an_sd():
-    text = ("quantity,frequency_hz,value,phase_deg,sd,unit,source,sd_kind\n"
-            "isolated_stapes_stiffness_n_per_m,,100,,20,N/m,a bench,derived\n"
-            "first_resonance_hz,,1000,,250,Hz,a clinic,\n")
+    text = (
+        "quantity,frequency_hz,value,phase_deg,sd,unit,source,sd_kind\n"
+        "isolated_stapes_stiffness_n_per_m,,100,,20,N/m,a bench,derived\n"
+        "first_resonance_hz,,1000,,250,Hz,a clinic,\n"
+    )
     derived, measured = targets.parse_targets(text)
     assert (derived["sd_kind"], measured["sd_kind"]) == ("derived", "measured")
     rows = fit.target_rows(np.array([110.0, 900.0]), [derived, measured], "hold-out")
@@ -285,9 +354,11 @@ def test_a_volume_velocity_target_uses_the_models_one_footplate_area(gp_input):
     # The footplate's volume velocity is its velocity times the model's footplate area, the
     # area the cochlear load uses: doubling that area doubles the model's value and leaves
     # the velocity alone; without an area the target cannot be computed.
-    rows = targets.parse_targets("quantity,frequency_hz,value,phase_deg,sd,unit,source\n"
-                                 "footplate_velocity_per_pa,500,1e-5,,1e-5,m/s/Pa,x\n"
-                                 "footplate_volume_velocity_per_pa,500,1e-10,,1e-10,m^3/s/Pa,x\n")
+    rows = targets.parse_targets(
+        "quantity,frequency_hz,value,phase_deg,sd,unit,source\n"
+        "footplate_velocity_per_pa,500,1e-5,,1e-5,m/s/Pa,x\n"
+        "footplate_volume_velocity_per_pa,500,1e-10,,1e-10,m^3/s/Pa,x\n"
+    )
     matrices, area = targets.matrices_of(gp_input), targets.tm_area_m2(gp_input)
     values = {}
     for plate_mm2 in (2.0, 4.0):
@@ -297,8 +368,9 @@ def test_a_volume_velocity_target_uses_the_models_one_footplate_area(gp_input):
     assert values[2.0][0] == values[4.0][0] and values[4.0][1] == pytest.approx(2 * values[2.0][1], rel=1e-12)
 
     with pytest.raises(ValueError, match="footplate area"):
-        targets.model_values({**gp_input, "acoustics": {**gp_input["acoustics"], "footplate_area_mm2": None}},
-                             matrices, rows, area)
+        targets.model_values(
+            {**gp_input, "acoustics": {**gp_input["acoustics"], "footplate_area_mm2": None}}, matrices, rows, area
+        )
 
 
 def test_identifiability_of_many_rows_needs_no_m_by_m_matrix():

@@ -36,6 +36,7 @@ def test_a_seeded_slice_has_no_findings(family, base_input):
 
 def test_the_judge_sees_a_traceback_and_garbage(monkeypatch, base_input, tmp_path):
     """The campaign's oracle can fail: a command that raises, and one that accepts garbage, are findings."""
+
     def broken(argv):
         raise RuntimeError("boom")
 

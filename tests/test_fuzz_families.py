@@ -31,9 +31,18 @@ def _findings(family, index, base_input):
 
 # numbers: a specimen.toml key and mesh coordinates; memory_bomb: 10,001 target rows and a PLY's counts;
 # fifo: a glTF's buffer and ingest's mesh; cavities: a separate piece wound inside out (repair turns it outward).
-@pytest.mark.parametrize("family, index", [("numbers", 10_003), ("numbers", 10_005), ("memory_bomb", 10_000),
-                                           ("memory_bomb", 10_004), ("fifo", 10_000), ("fifo", 10_002),
-                                           ("cavities", 10_001)])
+@pytest.mark.parametrize(
+    "family, index",
+    [
+        ("numbers", 10_003),
+        ("numbers", 10_005),
+        ("memory_bomb", 10_000),
+        ("memory_bomb", 10_004),
+        ("fifo", 10_000),
+        ("fifo", 10_002),
+        ("cavities", 10_001),
+    ],
+)
 def test_a_seeded_case_has_no_findings(family, index, base_input):
     findings = _findings(family, index, base_input)
     assert not findings, "\n".join(findings)
@@ -47,8 +56,10 @@ def test_a_kill_at_the_swap_and_a_concurrent_run_have_no_findings(family, index,
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("family, index", [("kill_after_swap", 10_011), ("kill_after_swap", 10_000),
-                                           ("concurrent", 10_002), ("concurrent", 10_006)])
+@pytest.mark.parametrize(
+    "family, index",
+    [("kill_after_swap", 10_011), ("kill_after_swap", 10_000), ("concurrent", 10_002), ("concurrent", 10_006)],
+)
 def test_more_kills_and_concurrent_runs_have_no_findings(family, index, base_input):
     findings = _findings(family, index, base_input)
     assert not findings, "\n".join(findings)
@@ -74,6 +85,7 @@ def test_the_expected_volumes_follow_the_pieces():
 
 def test_a_command_blocked_on_a_fifo_is_a_hang(monkeypatch, base_input):
     """The watchdog ends a read blocked on a FIFO and the case is a ``hang`` (fifo 10002: ingest of a FIFO)."""
+
     def blocking(argv):
         with open(argv[1], "rb") as handle:  # blocks until the watchdog opens the other end
             handle.read()

@@ -51,7 +51,9 @@ def test_frame_recovers_footplate_axes_and_centre():
     np.testing.assert_allclose(rows @ rows.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(rows) == pytest.approx(1.0)
     assert info["footplate_length_mm"] == pytest.approx(3.0, abs=1e-6)
-    assert info["footplate_width_mm"] == pytest.approx(1.4, abs=7e-8)  # float32 corners of the boolean: measured 2.4e-8 (2026-12-14)
+    assert info["footplate_width_mm"] == pytest.approx(
+        1.4, abs=7e-8
+    )  # float32 corners of the boolean: measured 2.4e-8 (2026-12-14)
 
 
 def test_frame_of_real_stapes_puts_head_below_the_footplate():
@@ -65,8 +67,9 @@ def test_frame_of_real_stapes_puts_head_below_the_footplate():
 
 def test_combining_two_halves_gives_the_whole_box():
     whole = massprops.mass_properties(*box((2.0, 1.0, 0.6), center=(1.0, 0.5, 0.3)), density_mg_mm3=2.5)
-    halves = [massprops.mass_properties(*box((1.0, 1.0, 0.6), center=(cx, 0.5, 0.3)), density_mg_mm3=2.5)
-              for cx in (0.5, 1.5)]
+    halves = [
+        massprops.mass_properties(*box((1.0, 1.0, 0.6), center=(cx, 0.5, 0.3)), density_mg_mm3=2.5) for cx in (0.5, 1.5)
+    ]
     combined = body_kernels.combine_bodies(halves)
     assert combined["mass_mg"] == pytest.approx(whole["mass_mg"], rel=1e-12)
     np.testing.assert_allclose(combined["center_of_mass_mm"], whole["center_of_mass_mm"], rtol=1e-12)
@@ -96,7 +99,9 @@ def test_anatomical_assignment_follows_the_model_axes():
 def test_seed_tables_keep_printed_values_and_offer_corrections():
     assert seed.table_4_1()["malleus"]["relative"]["mean"]["SI"] == 115.6
     assert seed.table_4_1("corrected")["malleus"]["relative"]["mean"]["SI"] == 1.0
-    assert seed.table_4_1("corrected")["malleus"]["moment_mg_mm2"]["model"]["SI"] == pytest.approx(95.16 / 6.1, rel=3e-3)
+    assert seed.table_4_1("corrected")["malleus"]["moment_mg_mm2"]["model"]["SI"] == pytest.approx(
+        95.16 / 6.1, rel=3e-3
+    )
     assert seed.table_4_2()["relative"]["malleus"]["SI"]["b"] == 11
     assert seed.table_4_2("corrected")["relative"]["malleus"]["SI"]["b"] == 1
     # The literature means of Table 4.1 are consistent with their own ratios (to print rounding).
@@ -136,17 +141,25 @@ def test_mic_by_parallel_axis_equals_the_two_bones_as_one_mesh():
 def test_stage_05_on_openear_alpha(cli, tmp_path):
     bones = [SAMPLE / f"{b}.stl" for b in ("malleus", "incus", "stapes")]
     assert cli("repair", *bones, "-o", tmp_path / "03").status == 0
-    assert cli("layers", *[tmp_path / "03" / f"{b}.stl" for b in ("malleus", "incus", "stapes")],
-               "-o", tmp_path / "04").status == 0
+    assert (
+        cli(
+            "layers", *[tmp_path / "03" / f"{b}.stl" for b in ("malleus", "incus", "stapes")], "-o", tmp_path / "04"
+        ).status
+        == 0
+    )
     # A coarse grid for the 5 % cores keeps the test short; the default is the benchmarks' business.
-    result = cli("inertia", tmp_path / "03", tmp_path / "04", "-o", tmp_path / "05", "--voxels-per-thickness", 4, "--json")
+    result = cli(
+        "inertia", tmp_path / "03", tmp_path / "04", "-o", tmp_path / "05", "--voxels-per-thickness", 4, "--json"
+    )
     assert result.status == 0, result.err
     document = result.json()
     rotation = np.array(document["frame"]["rotation_rows_xyz_in_mesh"])
     np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
     bodies = document["bodies"]
     bones_model = document["bones"]
-    assert bodies["MIC"]["mass_mg"] == pytest.approx(bones_model["malleus"]["mass_mg"] + bones_model["incus"]["mass_mg"])
+    assert bodies["MIC"]["mass_mg"] == pytest.approx(
+        bones_model["malleus"]["mass_mg"] + bones_model["incus"]["mass_mg"]
+    )
     for body in bodies.values():
         assert rigidbody.check_inertia(body["inertia_mg_mm2"], body["mass_mg"])["valid"]
     import pandas as pd
@@ -180,8 +193,9 @@ def test_frame_of_a_real_stapes_does_not_depend_on_how_it_lies():
         shift = moved.mean(axis=0) - vertices.mean(axis=0) @ rotation.T
         o, r, _ = frame.stapes_frame(moved, faces[:, ::-1] if k % 2 else faces, rotation @ head + shift)
         np.testing.assert_allclose(rotation.T @ r[1], rows[1], atol=1e-9)
-        np.testing.assert_allclose(rotation.T @ (o - (moved.mean(axis=0) - vertices.mean(axis=0) @ rotation.T)),
-                                   origin, atol=1e-9)
+        np.testing.assert_allclose(
+            rotation.T @ (o - (moved.mean(axis=0) - vertices.mean(axis=0) @ rotation.T)), origin, atol=1e-9
+        )
 
 
 @pytest.mark.parametrize("entry", [0, 1, 2])

@@ -59,7 +59,12 @@ def test_sample_specimen(tmp_path):
     document = ingest.run_specimen(specimen, tmp_path)
     out = tmp_path / "openear-alpha" / "01_ingest"
     assert sorted(p.name for p in out.iterdir()) == [
-        "incus.stl", "malleus.stl", "manifest.json", "massprops.json", "report.json", "stapes.stl",
+        "incus.stl",
+        "malleus.stl",
+        "manifest.json",
+        "massprops.json",
+        "report.json",
+        "stapes.stl",
     ]
     bones = document["bones"]
     assert {b: bones[b]["format"] for b in bones} == {"malleus": "binary", "incus": "ascii", "stapes": "binary"}

@@ -57,10 +57,14 @@ def ingest_outputs(cli, folder, file, write):
     return {p.name: p.read_bytes() for p in sorted(stage.iterdir()) if p.name != "manifest.json"}
 
 
-@pytest.mark.parametrize("file, write", [
-    ("bones.nrrd", lambda p, labels: write_nrrd(p, labels, small_affine(spacing=(0.15, 0.15, 0.15)))),
-    ("bones.nii.gz", lambda p, labels: write_nifti(p, labels, small_affine(spacing=(0.15, 0.15, 0.15)))),
-], ids=["nrrd", "nifti"])
+@pytest.mark.parametrize(
+    "file, write",
+    [
+        ("bones.nrrd", lambda p, labels: write_nrrd(p, labels, small_affine(spacing=(0.15, 0.15, 0.15)))),
+        ("bones.nii.gz", lambda p, labels: write_nifti(p, labels, small_affine(spacing=(0.15, 0.15, 0.15)))),
+    ],
+    ids=["nrrd", "nifti"],
+)
 def test_a_float_label_map_gives_its_integer_twins_outputs(cli, tmp_path, file, write):
     labels = three_blobs()
     twin = ingest_outputs(cli, tmp_path / "int", file, lambda p: write(p, labels))
@@ -71,8 +75,13 @@ def test_a_float_label_map_gives_its_integer_twins_outputs(cli, tmp_path, file, 
 
 def test_a_float_seg_nrrd_is_read_by_segment_names(tmp_path):
     labels = resampled_float(three_blobs()).astype(np.float64)
-    path = write_nrrd(tmp_path / "cbct.seg.nrrd", labels, small_affine(), space="left-posterior-superior",
-                      segments=[("Malleus", 1, 0), ("Incus", 2, 0), ("Stapes", 3, 0)])
+    path = write_nrrd(
+        tmp_path / "cbct.seg.nrrd",
+        labels,
+        small_affine(),
+        space="left-posterior-superior",
+        segments=[("Malleus", 1, 0), ("Incus", 2, 0), ("Stapes", 3, 0)],
+    )
     volume = segmentation.read_volume(path)
     assert volume.layers.dtype.kind in "iu"
     np.testing.assert_array_equal(volume.layers[0], three_blobs())
@@ -82,8 +91,12 @@ def test_integer_labels_kernel():
     np.testing.assert_array_equal(segmentation.integer_labels(np.array([0.0, 0.999999, 2.0004, 3.0])), [0, 1, 2, 3])
     assert segmentation.integer_labels(np.array([0.0, 300.0])).dtype == np.uint16
     assert segmentation.integer_labels(np.array([-1.0, 2.0])).dtype.kind == "i"
-    for values, match in (([0.0, 0.37, 1.0], "e.g. 0.37 "), ([0.0, 1.0015], "e.g. 1.0015 "), ([np.nan, 1.0], "NaN"),
-                          ([0.0, 1e12], "beyond any label")):
+    for values, match in (
+        ([0.0, 0.37, 1.0], "e.g. 0.37 "),
+        ([0.0, 1.0015], "e.g. 1.0015 "),
+        ([np.nan, 1.0], "NaN"),
+        ([0.0, 1e12], "beyond any label"),
+    ):
         with pytest.raises(ValueError, match=match):
             segmentation.integer_labels(np.array(values))
 
@@ -93,9 +106,12 @@ def test_an_intensity_image_is_refused_naming_the_file_and_a_value(cli, tmp_path
     write_nrrd(tmp_path / "ct.nrrd", image, small_affine())
     root = specimen_folder(tmp_path / "spec", "../ct.nrrd", {"malleus": 1})
     out = tmp_path / "out"
-    one_line_error(cli("ingest", "--specimen", root, "--out-root", out), "ct.nrrd",
-                   "label map holds non-integer values, e.g. 0.37",
-                   "is this an intensity image, not a segmentation?")
+    one_line_error(
+        cli("ingest", "--specimen", root, "--out-root", out),
+        "ct.nrrd",
+        "label map holds non-integer values, e.g. 0.37",
+        "is this an intensity image, not a segmentation?",
+    )
     assert not out.exists()
 
 
@@ -128,12 +144,16 @@ def fused_chain(openear_meshes):
 @pytest.mark.parametrize("segment", ["malleus", "Stapes", "INCUS"])
 def test_a_chain_fused_in_one_named_segment_is_refused_at_ingest_with_the_remedy(cli, tmp_path, fused_chain, segment):
     labels, affine = fused_chain
-    write_nrrd(tmp_path / "chain.seg.nrrd", labels, affine, space="left-posterior-superior",
-               segments=[(segment, 1, 0)])
+    write_nrrd(tmp_path / "chain.seg.nrrd", labels, affine, space="left-posterior-superior", segments=[(segment, 1, 0)])
     root = specimen_folder(tmp_path / "spec", "../chain.seg.nrrd")
     out = tmp_path / "out"
-    one_line_error(cli("ingest", "--specimen", root, "--out-root", out),
-                   f"segment '{segment}' of chain.seg.nrrd", "looks like several bones fused", "mm^3", REMEDY)
+    one_line_error(
+        cli("ingest", "--specimen", root, "--out-root", out),
+        f"segment '{segment}' of chain.seg.nrrd",
+        "looks like several bones fused",
+        "mm^3",
+        REMEDY,
+    )
     assert not out.exists()
 
 
@@ -142,21 +162,30 @@ def test_a_chain_fused_in_one_label_of_a_plain_map_is_refused(cli, tmp_path, fus
     write_nrrd(tmp_path / "chain.nrrd", labels, affine)
     root = specimen_folder(tmp_path / "spec", "../chain.nrrd", {"malleus": 1})
     result = cli("ingest", "--specimen", root, "--out-root", tmp_path / "out")
-    one_line_error(result, "label 1 of chain.nrrd (taken as the malleus)", "looks like several bones fused",
-                   "a human malleus is 13.8 +- 2.1 mm^3", REMEDY)
+    one_line_error(
+        result,
+        "label 1 of chain.nrrd (taken as the malleus)",
+        "looks like several bones fused",
+        "a human malleus is 13.8 +- 2.1 mm^3",
+        REMEDY,
+    )
     volume = float(result.err.split("fused (")[1].split(" mm^3")[0])
-    cell = 0.1 ** 3
+    cell = 0.1**3
     assert volume == pytest.approx(labels.sum() * cell, rel=0.05)  # the surface encloses the labelled voxels
     assert not (tmp_path / "out").exists()
 
 
 def test_a_segment_named_for_several_bones_is_refused_with_the_remedy(cli, tmp_path):
     labels = three_blobs()
-    write_nrrd(tmp_path / "s.seg.nrrd", (labels > 0).astype(np.uint8), small_affine(),
-               segments=[("Ossicles", 1, 0)])
+    write_nrrd(tmp_path / "s.seg.nrrd", (labels > 0).astype(np.uint8), small_affine(), segments=[("Ossicles", 1, 0)])
     root = specimen_folder(tmp_path / "spec", "../s.seg.nrrd")
-    one_line_error(cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
-                   "s.seg.nrrd", "segment 'Ossicles' (Segment0_Name)", "several bones in one segment", REMEDY)
+    one_line_error(
+        cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
+        "s.seg.nrrd",
+        "segment 'Ossicles' (Segment0_Name)",
+        "several bones in one segment",
+        REMEDY,
+    )
     assert fused.missing_bones(["mic", "stapes"]) is None and not segmentation.names_several_bones("Malleus")
     assert segmentation.names_several_bones("malleus+incus") and segmentation.names_several_bones("Ossicular chain")
 
@@ -169,14 +198,21 @@ def test_a_malleus_mesh_holding_the_whole_chain_is_refused(cli, tmp_path, openea
     root.mkdir()
     write_stl(root / "malleus.stl", vertices, faces)
     (root / "specimen.toml").write_text('species = "human"\n')
-    one_line_error(cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
-                   "malleus.stl: the malleus mesh looks like several bones fused", "3 pieces", REMEDY)
+    one_line_error(
+        cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
+        "malleus.stl: the malleus mesh looks like several bones fused",
+        "3 pieces",
+        REMEDY,
+    )
     # The stapes' file holding the chain, beside a malleus and an incus: too long for a stapes, and too large.
     for bone in ("malleus", "incus"):
         shutil.copy(SAMPLE / f"{bone}.stl", root / f"{bone}.stl")
     write_stl(root / "stapes.stl", vertices, faces)
-    one_line_error(cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
-                   "stapes.stl: the stapes mesh looks like several bones fused", "a human stapes is 1.24 +- 0.29 mm^3")
+    one_line_error(
+        cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
+        "stapes.stl: the stapes mesh looks like several bones fused",
+        "a human stapes is 1.24 +- 0.29 mm^3",
+    )
     assert not (tmp_path / "out").exists()
 
 
@@ -186,9 +222,12 @@ def test_a_real_chain_missing_a_bone_is_refused_at_ingest_as_stage_05_would(cli,
     for bone in ("malleus", "incus"):
         shutil.copy(SAMPLE / f"{bone}.stl", root / f"{bone}.stl")
     (root / "specimen.toml").write_text('species = "human"\n')
-    one_line_error(cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
-                   "specimen.toml", "no stapes mesh: the model frame is taken from the stapes",
-                   "(the specimen has malleus, incus)")
+    one_line_error(
+        cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
+        "specimen.toml",
+        "no stapes mesh: the model frame is taken from the stapes",
+        "(the specimen has malleus, incus)",
+    )
     assert not (tmp_path / "out").exists()
 
 

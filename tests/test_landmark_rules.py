@@ -71,8 +71,9 @@ def test_points_move_with_the_bones(openear, mirror):
     shift = np.array([12.0, -7.0, 3.5])
     moved = landmark_rules.place(transformed(meshes, matrix, shift))
     for label in landmarks.LABELS:
-        np.testing.assert_allclose(moved["points"][label], matrix @ result["points"][label] + shift, atol=1e-6,
-                                   err_msg=label)
+        np.testing.assert_allclose(
+            moved["points"][label], matrix @ result["points"][label] + shift, atol=1e-6, err_msg=label
+        )
     assert moved["side"]["side"] == ("right" if mirror else "left")
 
 
@@ -144,8 +145,11 @@ def test_side_of_a_sphere_chain_is_unsure_not_an_error():
     # Three round blobs: the rules still place every point and say what they doubt.
     sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
     v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
-    meshes = {"malleus": (v * [1, 1, 3] + [0, -3, 0], f), "incus": (v * [2, 1, 1] + [-2, -2.1, 2], f),
-              "stapes": (v * [1, 0.4, 0.6] + [0, -0.4, 0], f)}
+    meshes = {
+        "malleus": (v * [1, 1, 3] + [0, -3, 0], f),
+        "incus": (v * [2, 1, 1] + [-2, -2.1, 2], f),
+        "stapes": (v * [1, 0.4, 0.6] + [0, -0.4, 0], f),
+    }
     result = landmark_rules.place(meshes)
     assert len(result["points"]) == 8 and isinstance(result["warnings"], list)
     assert earside.side_from_landmarks(result["points"])["side"] in earside.SIDES

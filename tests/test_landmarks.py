@@ -21,10 +21,16 @@ FLIP = np.array([-1.0, -1.0, 1.0])
 
 def markups_json(points, system="LPS", **extra):
     """A hand-written markups document (as Slicer writes it)."""
-    control = [{"id": str(i), "label": label, "position": list(map(float, xyz)), "positionStatus": "defined"}
-               for i, (label, xyz) in enumerate(points.items())]
-    return {"@schema": markups.SCHEMA_URL, "markups": [{"type": "Fiducial", "coordinateSystem": system,
-                                                    "coordinateUnits": "mm", "controlPoints": control, **extra}]}
+    control = [
+        {"id": str(i), "label": label, "position": list(map(float, xyz)), "positionStatus": "defined"}
+        for i, (label, xyz) in enumerate(points.items())
+    ]
+    return {
+        "@schema": markups.SCHEMA_URL,
+        "markups": [
+            {"type": "Fiducial", "coordinateSystem": system, "coordinateUnits": "mm", "controlPoints": control, **extra}
+        ],
+    }
 
 
 def write(path, document):
@@ -37,7 +43,9 @@ def fcsv(rows, system="LPS"):
     if system is not None:
         head += f"# CoordinateSystem = {system}\n"
     head += "# columns = id,x,y,z,ow,ox,oy,oz,vis,sel,lock,label,desc,associatedNodeID\n"
-    return head + "".join(f"vtkMRMLMarkupsFiducialNode_{i},{row},0,0,0,1,1,1,0,{label},,\n" for i, (label, row) in enumerate(rows))
+    return head + "".join(
+        f"vtkMRMLMarkupsFiducialNode_{i},{row},0,0,0,1,1,1,0,{label},,\n" for i, (label, row) in enumerate(rows)
+    )
 
 
 def same(a, b):
@@ -84,13 +92,19 @@ def test_labels_written_in_fixed_order(tmp_path):
 
 
 def test_ras_file_against_lps_meshes_flips_x_and_y(tmp_path):
-    ras = markups.read_landmarks(write(tmp_path / "ras.mrk.json", markups_json(POINTS, "RAS")), mesh_coordinate_system="LPS")
-    lps = markups.read_landmarks(write(tmp_path / "lps.mrk.json", markups_json(POINTS, "LPS")), mesh_coordinate_system="LPS")
+    ras = markups.read_landmarks(
+        write(tmp_path / "ras.mrk.json", markups_json(POINTS, "RAS")), mesh_coordinate_system="LPS"
+    )
+    lps = markups.read_landmarks(
+        write(tmp_path / "lps.mrk.json", markups_json(POINTS, "LPS")), mesh_coordinate_system="LPS"
+    )
     for label, xyz in POINTS.items():
         np.testing.assert_array_equal(ras[label], xyz * FLIP)
         np.testing.assert_array_equal(lps[label], xyz)
     # Against RAS meshes it is the other way round.
-    np.testing.assert_array_equal(markups.read_landmarks(tmp_path / "ras.mrk.json", mesh_coordinate_system="RAS")["KH7"], POINTS["KH7"])
+    np.testing.assert_array_equal(
+        markups.read_landmarks(tmp_path / "ras.mrk.json", mesh_coordinate_system="RAS")["KH7"], POINTS["KH7"]
+    )
 
 
 @pytest.mark.parametrize("header, flipped", [("LPS", False), ("RAS", True), ("0", True), ("1", False), (None, True)])
@@ -130,14 +144,30 @@ ERRORS = [
     ("missing.mrk.json", None, "no such file"),
     ("bad.mrk.json", "{not json", r"not JSON \(line 1"),
     ("nolist.mrk.json", {"@schema": "x"}, "no 'markups' list"),
-    ("empty.mrk.json", {"@schema": "x", "markups": [{"type": "Fiducial", "controlPoints": []}]}, "holds no control points"),
+    (
+        "empty.mrk.json",
+        {"@schema": "x", "markups": [{"type": "Fiducial", "controlPoints": []}]},
+        "holds no control points",
+    ),
     ("system.mrk.json", markups_json({"KH7": [1, 2, 3]}, "XYZ"), "unknown coordinate system 'XYZ'"),
     ("units.mrk.json", markups_json({"KH7": [1, 2, 3]}, coordinateUnits="inch"), "unknown coordinate units"),
-    ("label.mrk.json", markups_json({"KH9": [1, 2, 3]}), r"unknown landmark label 'KH9' \(known: KH4, KH5, KH6, KA1, KAS, KS2, KAR, KH7\)"),
-    ("nan.mrk.json", '{"markups": [{"type": "Fiducial", "controlPoints": [{"label": "KH5", "position": [1, NaN, 2]}]}]}', "landmark 'KH5' has a NaN"),
+    (
+        "label.mrk.json",
+        markups_json({"KH9": [1, 2, 3]}),
+        r"unknown landmark label 'KH9' \(known: KH4, KH5, KH6, KA1, KAS, KS2, KAR, KH7\)",
+    ),
+    (
+        "nan.mrk.json",
+        '{"markups": [{"type": "Fiducial", "controlPoints": [{"label": "KH5", "position": [1, NaN, 2]}]}]}',
+        "landmark 'KH5' has a NaN",
+    ),
     ("short.mrk.json", _doc_with(position=[1, 2]), "landmark 'KH7': position .* is not three numbers"),
     ("unplaced.mrk.json", _doc_with(positionStatus="undefined"), "landmark 'KH7' is not placed"),
-    ("nopos.mrk.json", {"markups": [{"type": "Fiducial", "controlPoints": [{"label": "KAS"}]}]}, "landmark 'KAS' has no position"),
+    (
+        "nopos.mrk.json",
+        {"markups": [{"type": "Fiducial", "controlPoints": [{"label": "KAS"}]}]},
+        "landmark 'KAS' has no position",
+    ),
     ("bad.fcsv", fcsv([("KH7", "1.0,abc,3.0")]), r"bad CSV at line 4: x, y, z must be numbers"),
     ("few.fcsv", "# CoordinateSystem = LPS\nvtk_0,1.0,2.0\n", r"bad CSV at line 2: 3 fields"),
     ("empty.fcsv", fcsv([]), "holds no control points"),
@@ -191,8 +221,12 @@ def test_bad_mesh_coordinate_system_is_a_caller_bug(tmp_path):
 
 def test_lever_ratio_closed_form():
     # Axis KH5-KA1 along x; KH7 4 mm below it, KAS at distance sqrt(1 + 2^2) = sqrt(5).
-    points = {"KH5": np.array([0.0, 0, 0]), "KA1": np.array([10.0, 0, 0]),
-              "KH7": np.array([3.0, 0, -4.0]), "KAS": np.array([12.0, 1.0, -2.0])}
+    points = {
+        "KH5": np.array([0.0, 0, 0]),
+        "KA1": np.array([10.0, 0, 0]),
+        "KH7": np.array([3.0, 0, -4.0]),
+        "KAS": np.array([12.0, 1.0, -2.0]),
+    }
     got = lm.lever_ratio(points)
     assert got["L1_mm"] == pytest.approx(4.0, abs=1e-14)
     assert got["L2_mm"] == pytest.approx(math.sqrt(5), abs=1e-14)
@@ -210,7 +244,9 @@ def test_point_line_distance_needs_two_points():
 
 
 def test_bone_length_is_the_diameter():
-    vertices, _ = box((3.0, 4.0, 12.0), center=(5.0, -1.0, 2.0), rotation=np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]]))
+    vertices, _ = box(
+        (3.0, 4.0, 12.0), center=(5.0, -1.0, 2.0), rotation=np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])
+    )
     assert lm.bone_length_mm(vertices) == pytest.approx(13.0, rel=1e-14)
 
 

@@ -67,8 +67,11 @@ def inner_parallel_body(vertices, faces, t):
 def errors(record, reference):
     """Relative errors of the combined mass and of each combined principal moment (max)."""
     mass = record["combined"]["mass_mg"] / reference["combined"]["mass_mg"] - 1
-    moments = (np.array(record["combined"]["principal_moments_mg_mm2"])
-               / np.array(reference["combined"]["principal_moments_mg_mm2"]) - 1)
+    moments = (
+        np.array(record["combined"]["principal_moments_mg_mm2"])
+        / np.array(reference["combined"]["principal_moments_mg_mm2"])
+        - 1
+    )
     return abs(mass), float(np.abs(moments).max())
 
 
@@ -76,9 +79,13 @@ def solid_problems(vertices, faces):
     """(open edges, non-manifold edges, misoriented edges, pinched vertices, manifold3d status)."""
     n = len(vertices)
     table = topology.EdgeTable(faces, n)
-    return (int((table.uses == 1).sum()), len(topology.nonmanifold_edges(faces, n, table)),
-            topology.misoriented_edges(faces, n, table), int((topology.vertex_fans(faces, n) > 1).sum()),
-            manifold.status(vertices, faces))
+    return (
+        int((table.uses == 1).sum()),
+        len(topology.nonmanifold_edges(faces, n, table)),
+        topology.misoriented_edges(faces, n, table),
+        int((topology.vertex_fans(faces, n) > 1).sum()),
+        manifold.status(vertices, faces),
+    )
 
 
 CLOSED = (0, 0, 0, 0, "NoError")
@@ -283,7 +290,9 @@ def test_ellipsoid_layers_match_the_smooth_body(ellipsoid):
     # Symmetric body: centre of mass at the origin, principal axes the coordinate axes.
     assert np.allclose(record["combined"]["center_of_mass_mm"], 0, atol=2.5e-8)  # measured 7.8e-9 (2026-12-14)
     # Ascending moments: the smallest about the longest axis (x).
-    assert np.allclose(np.abs(record["combined"]["principal_axes"]), np.eye(3), atol=1e-6)  # measured 3.3e-7 (2026-12-14)
+    assert np.allclose(
+        np.abs(record["combined"]["principal_axes"]), np.eye(3), atol=1e-6
+    )  # measured 3.3e-7 (2026-12-14)
 
 
 def test_ellipsoid_error_shrinks_with_a_finer_grid(ellipsoid):
@@ -354,8 +363,9 @@ def test_core_in_several_pieces():
         assert np.allclose(first / piece_volume, [0.75 * side, 0, 0], atol=1.5e-4)  # measured 5.2e-5 (2026-12-14)
     # The shell mesh of the boolean has the integrals of bone - core.
     origin = vertices.mean(axis=0)
-    bone, core, shell = (massprops.volume_integrals(v, f, origin)
-                         for v, f in ((vertices, faces), (core_v, core_f), (shell_v, shell_f)))
+    bone, core, shell = (
+        massprops.volume_integrals(v, f, origin) for v, f in ((vertices, faces), (core_v, core_f), (shell_v, shell_f))
+    )
     for k in range(3):
         assert np.allclose(shell[k], bone[k] - core[k], rtol=1e-9, atol=1e-12)
     assert report["cortical"]["volume_mm3"] == pytest.approx(shell[0], rel=1e-9)
@@ -376,14 +386,17 @@ def test_ambiguous_marching_cubes_faces_are_retried(monkeypatch):
 # --- the public edge ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("settings, words", [
-    ({"thickness_fraction": 0.0}, "thickness_fraction must be the fraction f of t = f cbrt(V) in (0, 0.5)"),
-    ({"thickness_fraction": 0.5}, "thickness_fraction must be"),
-    ({"thickness_fraction": float("nan")}, "thickness_fraction must be a number"),
-    ({"cortical_density_mg_mm3": 0.0}, "cortical_density_mg_mm3 must be a density in mg/mm^3 in (0, 30]"),
-    ({"trabecular_density_mg_mm3": 31.0}, "trabecular_density_mg_mm3 must be"),
-    ({"voxel_mm": -0.01}, "voxel size must be positive"),
-])
+@pytest.mark.parametrize(
+    "settings, words",
+    [
+        ({"thickness_fraction": 0.0}, "thickness_fraction must be the fraction f of t = f cbrt(V) in (0, 0.5)"),
+        ({"thickness_fraction": 0.5}, "thickness_fraction must be"),
+        ({"thickness_fraction": float("nan")}, "thickness_fraction must be a number"),
+        ({"cortical_density_mg_mm3": 0.0}, "cortical_density_mg_mm3 must be a density in mg/mm^3 in (0, 30]"),
+        ({"trabecular_density_mg_mm3": 31.0}, "trabecular_density_mg_mm3 must be"),
+        ({"voxel_mm": -0.01}, "voxel size must be positive"),
+    ],
+)
 def test_bad_settings_are_refused_in_the_kernels_terms(settings, words, tmp_path):
     # The kernel's ValueError names the setting (the ranges of specimen.RANGES); the stage's is one line.
     vertices, faces = icosphere(2)
@@ -424,17 +437,35 @@ def test_run_is_deterministic_and_reads_back(tmp_path):
     first = layers_stage.run(bone_paths, tmp_path / "a", thickness_fraction=0.2)
     layers_stage.run(bone_paths, tmp_path / "b", thickness_fraction=0.2)
     names = sorted(p.name for p in (tmp_path / "a").iterdir())
-    assert names == ["malleus_core.stl", "malleus_shell.stl", "manifest.json", "report.json",
-                     "stapes_core.stl", "stapes_shell.stl"]
+    assert names == [
+        "malleus_core.stl",
+        "malleus_shell.stl",
+        "manifest.json",
+        "report.json",
+        "stapes_core.stl",
+        "stapes_shell.stl",
+    ]
     for name in names:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     document = json.loads((tmp_path / "a" / "report.json").read_text())
     assert document == json.loads(json.dumps(first))
     assert document["units"] == {"length": "mm", "mass": "mg", "density": "mg/mm^3", "inertia": "mg*mm^2"}
     stapes = document["bones"]["stapes"]
-    assert set(stapes) == {"source", "core_stl", "shell_stl", "thickness_fraction", "thickness_mm", "voxel_mm",
-                           "core_pieces", "core_volume_fraction", "core_faces", "shell_faces",
-                           "cortical", "trabecular", "combined"}
+    assert set(stapes) == {
+        "source",
+        "core_stl",
+        "shell_stl",
+        "thickness_fraction",
+        "thickness_mm",
+        "voxel_mm",
+        "core_pieces",
+        "core_volume_fraction",
+        "core_faces",
+        "shell_faces",
+        "cortical",
+        "trabecular",
+        "combined",
+    }
     assert stapes["core_pieces"] == 2 and stapes["thickness_fraction"] == 0.2
     manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
     assert manifest["stage"] == "04_layers" and manifest["parameters"]["cortical_density_mg_mm3"] == 2.8
@@ -483,8 +514,9 @@ def test_real_bones(bone):
     assert solid_problems(core_v, core_f) == CLOSED
     assert solid_problems(shell_v, shell_f) == CLOSED
     origin = vertices.mean(axis=0)
-    whole, core, shell = (massprops.volume_integrals(v, f, origin)
-                          for v, f in ((vertices, faces), (core_v, core_f), (shell_v, shell_f)))
+    whole, core, shell = (
+        massprops.volume_integrals(v, f, origin) for v, f in ((vertices, faces), (core_v, core_f), (shell_v, shell_f))
+    )
     for k in range(3):
         assert np.allclose(shell[k], whole[k] - core[k], rtol=1e-9, atol=1e-12)
     total = report["combined"]["mass_mg"]
@@ -512,19 +544,22 @@ def test_a_hollow_bone_has_the_core_between_its_two_offset_surfaces():
     # f = 0.1 (t = 0.24 mm): a grid 8 times smaller than at f = 0.05 (10.6 s -> 2.7 s), the cavity still 3.5 t across.
     report = layers.layer_bone_checked(v, f, 0.1, 2.0, 1.0, None)[4]
     t = report["thickness_mm"]
-    bone = 4 / 3 * np.pi * (1.5 ** 3 - 0.6 ** 3)
+    bone = 4 / 3 * np.pi * (1.5**3 - 0.6**3)
     core = 4 / 3 * np.pi * ((1.5 - t) ** 3 - (0.6 + t) ** 3)
     # The icosphere(4) polyhedra lie inside their spheres (volume 0.1 % short); measured core error -0.12 %
     # (2026-12-22); a filled cavity would be 29 % off.
     assert report["core_volume_fraction"] == pytest.approx(core / bone, rel=1e-2)
 
 
-@pytest.mark.parametrize("pieces, words", [
-    # Two spheres overlapping (issue 21): the parity of crossings would make the lens between them a void.
-    ([(1.0, [0, 0, 0], False), (1.0, [1.2, 0, 0], False)], "overlap"),
-    # A sphere inside another, wound the same way: bone inside bone.
-    ([(1.5, [0, 0, 0], False), (0.6, [0.2, 0, 0], False)], "bone inside bone"),
-])
+@pytest.mark.parametrize(
+    "pieces, words",
+    [
+        # Two spheres overlapping (issue 21): the parity of crossings would make the lens between them a void.
+        ([(1.0, [0, 0, 0], False), (1.0, [1.2, 0, 0], False)], "overlap"),
+        # A sphere inside another, wound the same way: bone inside bone.
+        ([(1.5, [0, 0, 0], False), (0.6, [0.2, 0, 0], False)], "bone inside bone"),
+    ],
+)
 def test_pieces_the_parity_voxelizer_would_misread_are_refused(pieces, words):
     v, f = _spheres(*pieces)
     with pytest.raises(ValueError, match=words):
@@ -540,4 +575,6 @@ def test_overlapping_spheres_repaired_have_a_core():
     report = layers.layer_bone_checked(rv, rf, 0.1, 2.0, 1.0, None)[4]
     t = report["thickness_mm"]
     # The core holds each sphere's own core, radius 1 - t (before the fix: no core at all).
-    assert report["core_volume_fraction"] * massprops.mass_properties(rv, rf)["volume_mm3"] > 4 / 3 * np.pi * (1 - t) ** 3
+    assert (
+        report["core_volume_fraction"] * massprops.mass_properties(rv, rf)["volume_mm3"] > 4 / 3 * np.pi * (1 - t) ** 3
+    )

@@ -76,9 +76,16 @@ def package_modules(names):
 
 def graph(top_level_only=True):
     """Module -> the package's modules it imports (at its top level only, or anywhere)."""
-    return {name: {m for names, _, _, inside in imports(path) if not (top_level_only and inside)
-                   for m in package_modules(names) if m != name}
-            for name, path in MODULES.items()}
+    return {
+        name: {
+            m
+            for names, _, _, inside in imports(path)
+            if not (top_level_only and inside)
+            for m in package_modules(names)
+            if m != name
+        }
+        for name, path in MODULES.items()
+    }
 
 
 def cycle(edges):
@@ -90,7 +97,7 @@ def cycle(edges):
         stack.append(node)
         for target in sorted(edges.get(node, ())):
             if state.get(target) == "open":
-                return stack[stack.index(target):] + [target]
+                return stack[stack.index(target) :] + [target]
             if target not in state:
                 found = visit(target)
                 if found:
@@ -139,10 +146,11 @@ def test_no_import_cycle():
 def lazy_costs():
     """The modules of docs/design.md's table of import costs (its first column), which a function may import."""
     design = (REPO / "docs" / "design.md").read_text(encoding="utf-8")
-    table = design[design.index("\n### Import costs\n"):]
+    table = design[design.index("\n### Import costs\n") :]
     table = table[: table.index("\n#", 1)]
-    return {m for row in table.splitlines() if row.startswith("| `")
-            for m in re.findall(r"`([\w.*]+)`", row.split("|")[1])}
+    return {
+        m for row in table.splitlines() if row.startswith("| `") for m in re.findall(r"`([\w.*]+)`", row.split("|")[1])
+    }
 
 
 def allowed(module, table, importer):
@@ -184,8 +192,11 @@ def test_every_function_level_import_says_its_measured_cost():
 
 def test_every_command_make_runs_has_its_stage_module():
     # <stage>_arguments.py: the arguments of a stage whose module holds its 250 lines without them.
-    stages = {p.stem for p in (REPO / "pipeline" / "stages").glob("*.py")
-              if p.stem != "__init__" and not p.stem.endswith("_arguments")}
+    stages = {
+        p.stem
+        for p in (REPO / "pipeline" / "stages").glob("*.py")
+        if p.stem != "__init__" and not p.stem.endswith("_arguments")
+    }
     # fit: the files of stage 06's fit/ and of the fit command's own folder (make runs it inside stage 06);
     # export_file: export KIND -o FILE, the export command's file mode (make runs export --specimen).
     assert stages == set(specimen_files.STAGE_COMMANDS) | {"fit", "export_file"}
@@ -201,9 +212,9 @@ def layout_tree():
         ``pipeline/core/seed_tables/``); a line may name several (``bode.py, time_plot.py``).
     """
     design = (REPO / "docs" / "design.md").read_text(encoding="utf-8")
-    layout = design[design.index("\n## Layout\n"):]
+    layout = design[design.index("\n## Layout\n") :]
     first = layout.index("```\n")
-    block = layout[first + 4:layout.index("```", first + 4)]
+    block = layout[first + 4 : layout.index("```", first + 4)]
     paths, parents = set(), []  # parents: (indent, folder) of the enclosing folders
     for line in block.splitlines():
         if not line.strip():
@@ -224,10 +235,16 @@ def layout_tree():
 
 def test_the_design_layout_names_every_module_in_its_place():
     named = layout_tree()
-    modules = {str(path.relative_to(REPO)) for path in (REPO / "pipeline").rglob("*.py")
-               if path.name != "__init__.py" and "species_data" not in path.parts}
-    folders = {str(path.relative_to(REPO)) + "/" for path in (REPO / "pipeline").iterdir()
-               if path.is_dir() and (path / "__init__.py").exists()}
+    modules = {
+        str(path.relative_to(REPO))
+        for path in (REPO / "pipeline").rglob("*.py")
+        if path.name != "__init__.py" and "species_data" not in path.parts
+    }
+    folders = {
+        str(path.relative_to(REPO)) + "/"
+        for path in (REPO / "pipeline").iterdir()
+        if path.is_dir() and (path / "__init__.py").exists()
+    }
     missing = sorted((modules | folders) - named)
     assert not missing, f"not in docs/design.md's layout: {missing}"
     stale = sorted(p for p in named if p.startswith("pipeline/") and not (REPO / p).exists())
@@ -250,8 +267,11 @@ def function_lengths(path):
             if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 lines = child.end_lineno - child.lineno + 1
                 first = child.body[0]
-                if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) \
-                        and isinstance(first.value.value, str):
+                if (
+                    isinstance(first, ast.Expr)
+                    and isinstance(first.value, ast.Constant)
+                    and isinstance(first.value.value, str)
+                ):
                     lines -= first.end_lineno - first.lineno + 1
                 lengths[f"{path.relative_to(REPO)} {prefix}{child.name}"] = lines
                 visit(child, f"{prefix}{child.name}.")
@@ -265,8 +285,11 @@ def function_lengths(path):
 
 
 def test_stage_modules_are_thin():
-    long = {path.name: n for path in sorted((REPO / "pipeline" / "stages").glob("*.py"))
-            if (n := len(path.read_text(encoding="utf-8").splitlines())) > STAGE_MODULE_LINES}
+    long = {
+        path.name: n
+        for path in sorted((REPO / "pipeline" / "stages").glob("*.py"))
+        if (n := len(path.read_text(encoding="utf-8").splitlines())) > STAGE_MODULE_LINES
+    }
     assert not long, f"stage modules over {STAGE_MODULE_LINES} lines (move the pure code to its subpackage): {long}"
 
 
@@ -281,10 +304,12 @@ def test_no_function_is_longer_than_80_lines():
 
 def test_a_command_imports_only_its_own_modules():
     """Parsing a command declares its arguments alone: no other command's stage module, no figure library."""
-    code = ("import sys\nfrom pipeline.cli import build_parser\n"
-            "build_parser().parse_args(['decimate', 'bone.stl', '-o', 'out'])\n"
-            "print(' '.join(sorted(m for m in sys.modules if m.startswith(('pipeline.stages.', 'pipeline.cohort',"
-            " 'matplotlib', 'mujoco', 'distributed', 'SALib')))))")
+    code = (
+        "import sys\nfrom pipeline.cli import build_parser\n"
+        "build_parser().parse_args(['decimate', 'bone.stl', '-o', 'out'])\n"
+        "print(' '.join(sorted(m for m in sys.modules if m.startswith(('pipeline.stages.', 'pipeline.cohort',"
+        " 'matplotlib', 'mujoco', 'distributed', 'SALib')))))"
+    )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, check=True)
     assert result.stdout.split() == ["pipeline.stages.decimate"]
 
@@ -292,8 +317,8 @@ def test_a_command_imports_only_its_own_modules():
 def edge_modules():
     """The edge of docs/design.md ("Errors: the edge and the kernels"): the paths its first paragraph lists."""
     design = (REPO / "docs" / "design.md").read_text(encoding="utf-8")
-    section = design[design.index("\n## Errors: the edge and the kernels\n"):]
-    paragraph = section[:section.index("\n\nEvery other module")]
+    section = design[design.index("\n## Errors: the edge and the kernels\n") :]
+    paragraph = section[: section.index("\n\nEvery other module")]
     listed = re.findall(r"`(pipeline/[\w/.]+)`", paragraph)
     edge = set()
     for name in listed:

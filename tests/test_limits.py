@@ -15,15 +15,18 @@ from pipeline.inference import targets
 HEADER = "quantity,frequency_hz,value,phase_deg,sd,unit,source\n"
 
 
-@pytest.mark.parametrize("row, words", [
-    ("isolated_stapes_stiffness_n_per_m,,1e200,,1e-200,N/m,x", "value must lie within"),
-    ("isolated_stapes_stiffness_n_per_m,,16,,1e-20,N/m,x", "sd must lie within"),
-    ("isolated_stapes_stiffness_n_per_m,,1e300,,1e299,N/m,x", "value must lie within"),
-    ("isolated_stapes_stiffness_n_per_m,,\u0661\u0666,,7,N/m,x", "ASCII digits"),  # Arabic-Indic 16
-    ("isolated_stapes_stiffness_n_per_m,,\uff11\uff16,,7,N/m,x", "ASCII digits"),  # fullwidth 16
-    ("isolated_stapes_stiffness_n_per_m,,1_0,,7,N/m,x", "ASCII digits"),
-    ("footplate_velocity_per_pa,1e300,1e-4,,1e-4,m/s/Pa,x", "frequency_hz must be at most"),
-])
+@pytest.mark.parametrize(
+    "row, words",
+    [
+        ("isolated_stapes_stiffness_n_per_m,,1e200,,1e-200,N/m,x", "value must lie within"),
+        ("isolated_stapes_stiffness_n_per_m,,16,,1e-20,N/m,x", "sd must lie within"),
+        ("isolated_stapes_stiffness_n_per_m,,1e300,,1e299,N/m,x", "value must lie within"),
+        ("isolated_stapes_stiffness_n_per_m,,\u0661\u0666,,7,N/m,x", "ASCII digits"),  # Arabic-Indic 16
+        ("isolated_stapes_stiffness_n_per_m,,\uff11\uff16,,7,N/m,x", "ASCII digits"),  # fullwidth 16
+        ("isolated_stapes_stiffness_n_per_m,,1_0,,7,N/m,x", "ASCII digits"),
+        ("footplate_velocity_per_pa,1e300,1e-4,,1e-4,m/s/Pa,x", "frequency_hz must be at most"),
+    ],
+)
 def test_target_numbers_past_their_bounds_are_refused(row, words):
     with pytest.raises(UserError, match=words):
         targets.parse_targets(HEADER + row + "\n", "t.csv")
@@ -39,23 +42,32 @@ def test_one_measurement_given_twice_is_refused():
     assert len(targets.parse_targets(HEADER + row + other, "t.csv")) == 2
 
 
-@pytest.mark.parametrize("spec, words", [
-    ("lig_annulare.stiffness:lognormal:1000", "a log-sd of at most 3"),
-    ("lig_annulare.stiffness:uniform:1e-300:1e300", "within 1e-06 to 1e+06"),
-    ("body.MIC.center:normal_mm:1e10", "at most 10 mm"),
-    ("body.MIC.mass:uniform:1e-9:2", "within 1e-06 to 1e+06"),
-])
+@pytest.mark.parametrize(
+    "spec, words",
+    [
+        ("lig_annulare.stiffness:lognormal:1000", "a log-sd of at most 3"),
+        ("lig_annulare.stiffness:uniform:1e-300:1e300", "within 1e-06 to 1e+06"),
+        ("body.MIC.center:normal_mm:1e10", "at most 10 mm"),
+        ("body.MIC.mass:uniform:1e-9:2", "within 1e-06 to 1e+06"),
+    ],
+)
 def test_uq_spreads_past_their_bounds_are_refused(cli, tmp_path, spec, words):
-    result = cli("uq", "--specimen", GP_SEED, "--vary", spec, "-o", tmp_path / "u", "--samples", 100,
-                 "--sobol-base", 16)
+    result = cli(
+        "uq", "--specimen", GP_SEED, "--vary", spec, "-o", tmp_path / "u", "--samples", 100, "--sobol-base", 16
+    )
     one_line_error(result, words)
     assert not (tmp_path / "u").exists()
 
 
-@pytest.mark.parametrize("option, value, words", [
-    ("--sobol-base", 2 ** 30, "from 16 to 65536"), ("--sobol-base", 2 ** 62, "from 16 to 65536"),
-    ("--samples", 10 ** 9, "from 100 to 1000000"), ("--seed", 2 ** 64, "below 2^63"),
-])
+@pytest.mark.parametrize(
+    "option, value, words",
+    [
+        ("--sobol-base", 2**30, "from 16 to 65536"),
+        ("--sobol-base", 2**62, "from 16 to 65536"),
+        ("--samples", 10**9, "from 100 to 1000000"),
+        ("--seed", 2**64, "below 2^63"),
+    ],
+)
 def test_uq_counts_past_their_bounds_are_refused(cli, tmp_path, option, value, words):
     one_line_error(cli("uq", "--specimen", GP_SEED, option, value, "-o", tmp_path / "u"), words)
     assert not (tmp_path / "u").exists()
@@ -131,10 +143,15 @@ def test_command_line_numbers_have_their_specimen_toml_bounds(cli, tmp_path):
     path = tmp_path / "mi.json"
     path.write_text(json.dumps(document))
     for area in ("0", "-5", "1e9", "nan"):
-        one_line_error(cli("model", "--input", path, "--spl-db", "94", "--tm-area-mm2", area, "-o", tmp_path / "m.json"),
-                       "--tm-area-mm2")
-    one_line_error(cli("model", "--input", path, "--spl-db", "500", "--tm-area-mm2", "20", "-o", tmp_path / "m.json"),
-                   "--spl-db", "194")
+        one_line_error(
+            cli("model", "--input", path, "--spl-db", "94", "--tm-area-mm2", area, "-o", tmp_path / "m.json"),
+            "--tm-area-mm2",
+        )
+    one_line_error(
+        cli("model", "--input", path, "--spl-db", "500", "--tm-area-mm2", "20", "-o", tmp_path / "m.json"),
+        "--spl-db",
+        "194",
+    )
     assert not (tmp_path / "m.json").exists()
 
 
@@ -149,14 +166,45 @@ def test_names_and_repeats_that_were_silently_taken_are_refused(cli, tmp_path):
     path = tmp_path / "mi.json"
     path.write_text(json.dumps(document))
     wada = REPO / "pipeline" / "core" / "species_data" / "targets" / "guinea-pig.csv"
-    one_line_error(cli("fit", "--input", path, "--targets", wada, "--free", "lig_annulare.", "-o", tmp_path / "f"),
-                   "nothing after the dot")
+    one_line_error(
+        cli("fit", "--input", path, "--targets", wada, "--free", "lig_annulare.", "-o", tmp_path / "f"),
+        "nothing after the dot",
+    )
     # A --vary given twice: both kept by argparse now, and the repeated name refused (the first was dropped).
-    one_line_error(cli("uq", "--input", path, "--vary", "lig_annulare.stiffness:lognormal:0.3", "--vary",
-                       "lig_annulare.stiffness:lognormal:0.5", "-o", tmp_path / "u", "--samples", 100,
-                       "--sobol-base", 16), "varied twice")
-    one_line_error(cli("uq", "--input", path, "--vary", "lig_annulare.stiffness:lognormal:0.3", "-o",
-                       tmp_path / "result.json", "--samples", 100, "--sobol-base", 16), "writes a folder")
+    one_line_error(
+        cli(
+            "uq",
+            "--input",
+            path,
+            "--vary",
+            "lig_annulare.stiffness:lognormal:0.3",
+            "--vary",
+            "lig_annulare.stiffness:lognormal:0.5",
+            "-o",
+            tmp_path / "u",
+            "--samples",
+            100,
+            "--sobol-base",
+            16,
+        ),
+        "varied twice",
+    )
+    one_line_error(
+        cli(
+            "uq",
+            "--input",
+            path,
+            "--vary",
+            "lig_annulare.stiffness:lognormal:0.3",
+            "-o",
+            tmp_path / "result.json",
+            "--samples",
+            100,
+            "--sobol-base",
+            16,
+        ),
+        "writes a folder",
+    )
     assert not (tmp_path / "result.json").exists() and not (tmp_path / "u").exists()
 
 
@@ -167,9 +215,16 @@ def test_a_coordinate_past_any_ossicle_is_one_line_and_no_numpy_warning(cli, tmp
 
     corners = [(0, 0, 0), (1e308, 0, 0), (0, 1, 0), (0, 0, 1)]
     faces = [(0, 2, 1), (0, 1, 3), (1, 2, 3), (0, 3, 2)]
-    text = "solid x\n" + "".join("facet normal 0 0 0\nouter loop\n" + "".join(
-        f"vertex {corners[i][0]!r} {corners[i][1]!r} {corners[i][2]!r}\n" for i in face) + "endloop\nendfacet\n"
-        for face in faces) + "endsolid x\n"
+    text = (
+        "solid x\n"
+        + "".join(
+            "facet normal 0 0 0\nouter loop\n"
+            + "".join(f"vertex {corners[i][0]!r} {corners[i][1]!r} {corners[i][2]!r}\n" for i in face)
+            + "endloop\nendfacet\n"
+            for face in faces
+        )
+        + "endsolid x\n"
+    )
     (tmp_path / "stapes.stl").write_text(text)
     argv = [command, tmp_path / "stapes.stl"] + (["-o", tmp_path / "out"] if command == "ingest" else [])
     with warnings.catch_warnings():

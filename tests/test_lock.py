@@ -54,10 +54,15 @@ def test_every_declared_package_is_locked_with_hashes():
     assert all(n_hashes > 0 for _, n_hashes in pins.values())
 
 
-@pytest.mark.skipif(os.environ.get("PIPELINE_UNLOCKED") == "1", reason="make test-latest: newest releases, not the lock")
+@pytest.mark.skipif(
+    os.environ.get("PIPELINE_UNLOCKED") == "1", reason="make test-latest: newest releases, not the lock"
+)
 def test_the_environment_is_the_lock():
-    wrong = {name: (version, metadata.version(name)) for name, (version, _) in locked().items()
-             if metadata.version(name) != version}
+    wrong = {
+        name: (version, metadata.version(name))
+        for name, (version, _) in locked().items()
+        if metadata.version(name) != version
+    }
     assert not wrong, f"installed versions differ from the lock (lock, installed): {wrong}"
 
 
@@ -79,7 +84,9 @@ def test_every_imported_package_that_can_change_an_output_is_recorded():
     imported -= {canonical(n) for n in NOT_RECORDED}
     recorded = {canonical(n) for n in RECORDED_PACKAGES}
     assert imported <= recorded, f"imported but not in the manifests: {sorted(imported - recorded)}"
-    assert recorded <= declared() | imported, f"recorded but neither declared nor imported: {sorted(recorded - declared())}"
+    assert recorded <= declared() | imported, (
+        f"recorded but neither declared nor imported: {sorted(recorded - declared())}"
+    )
     versions = package_versions()
     missing = [name for name in RECORDED_PACKAGES if canonical(name) in declared() and not versions[name]]
     assert not missing, f"a recorded, declared package is not installed: {missing}"

@@ -81,7 +81,11 @@ def test_sphere_converges_at_second_order():
 def test_ellipsoid_converges_at_second_order():
     semi = np.array([2.0, 1.2, 0.6])
     exact_volume = 4 / 3 * np.pi * semi.prod()
-    exact = exact_volume / 5 * np.array([semi[1] ** 2 + semi[2] ** 2, semi[0] ** 2 + semi[2] ** 2, semi[0] ** 2 + semi[1] ** 2])
+    exact = (
+        exact_volume
+        / 5
+        * np.array([semi[1] ** 2 + semi[2] ** 2, semi[0] ** 2 + semi[2] ** 2, semi[0] ** 2 + semi[1] ** 2])
+    )
     errors = []
     for level in range(2, 6):
         vertices, faces = icosphere(level)
@@ -99,7 +103,12 @@ def test_torus_converges_at_second_order():
     errors = []
     for n in (16, 32, 64, 128):
         record = massprops.mass_properties(*torus(major, minor, 2 * n, n), 1.0)
-        errors.append(max(abs(record["volume_mm3"] / volume - 1), np.abs(np.array(record["principal_moments_mg_mm2"]) / exact - 1).max()))
+        errors.append(
+            max(
+                abs(record["volume_mm3"] / volume - 1),
+                np.abs(np.array(record["principal_moments_mg_mm2"]) / exact - 1).max(),
+            )
+        )
     assert np.all(np.abs(observed_orders(errors) - 2) < 0.1)
 
 
@@ -136,8 +145,13 @@ def test_cli_json_record_in_other_units(cli, tmp_path):
     assert result.status == 0, result.err
     record = result.json()
     assert set(record) >= {
-        "volume_mm3", "mass_mg", "center_of_mass_mm", "inertia_mg_mm2",
-        "principal_moments_mg_mm2", "principal_axes", "density_mg_mm3",
+        "volume_mm3",
+        "mass_mg",
+        "center_of_mass_mm",
+        "inertia_mg_mm2",
+        "principal_moments_mg_mm2",
+        "principal_axes",
+        "density_mg_mm3",
     }
     assert record["volume_mm3"] == pytest.approx(24.0, rel=1e-6)
     assert record["mass_mg"] == pytest.approx(48.0, rel=1e-6)
@@ -187,7 +201,7 @@ def test_a_cavity_is_subtracted_and_a_separate_inside_out_piece_is_refused(warne
     both_f = np.vstack([f, f[:, ::-1] + len(v)])
     record = massprops.mass_properties(both_v, both_f, path="two.stl")
     outer = massprops.mass_properties(v, f)["volume_mm3"]
-    assert record["volume_mm3"] == pytest.approx(outer * (1 - 0.3 ** 3), rel=1e-12)  # the hollow sphere
+    assert record["volume_mm3"] == pytest.approx(outer * (1 - 0.3**3), rel=1e-12)  # the hollow sphere
     assert "component" not in warned()  # right, so said nothing of
     # The same small sphere moved out of the big one: its volume must not be subtracted.
     apart_v = np.vstack([v, small + [1.5, 0.0, 0.0]])  # centre 1.7, radius 0.3: outside the unit sphere

@@ -51,7 +51,9 @@ VOXELS_PER_THICKNESS = 2
 #: Floor of a tolerance where only round-off separates the two sides (about 50 ulp): 3x a measured
 #: error of 0 or 1 ulp would fail on another platform's summation order.
 ROUNDOFF = 1e-14
-SIMULATION_C = tomllib.loads((REPO / "pipeline" / "core" / "seed_tables" / "table_4_2.toml").read_text())["simulations"]["c"]
+SIMULATION_C = tomllib.loads((REPO / "pipeline" / "core" / "seed_tables" / "table_4_2.toml").read_text())[
+    "simulations"
+]["c"]
 
 
 def rigid_motion(seed=11):
@@ -189,7 +191,9 @@ def test_model_bodies_are_stage_05s_in_si(runs):
     for name, body in bodies.items():
         si = model_bodies[name]
         assert si["mass"] == pytest.approx(body["mass_mg"] * 1e-6, rel=1e-14)  # mg -> kg
-        np.testing.assert_allclose(si["center_of_mass"], np.asarray(body["center_of_mass_mm"]) * 1e-3, rtol=1e-14, atol=0)
+        np.testing.assert_allclose(
+            si["center_of_mass"], np.asarray(body["center_of_mass_mm"]) * 1e-3, rtol=1e-14, atol=0
+        )
         # mg*mm^2 -> kg*m^2: 1e-6 * (1e-3)^2
         np.testing.assert_allclose(si["inertia"], np.asarray(body["inertia_mg_mm2"]) * 1e-12, rtol=1e-14, atol=1e-30)
     assembled = read(root / "06_model" / "model.json")
@@ -288,17 +292,20 @@ def test_a_rigidly_moved_specimen_gives_the_same_model(runs):
         # measured 2.7e-5 (stapes), 1.3e-5 (MIC) (2026-12-14)
         assert b["bodies"][name]["mass"] == pytest.approx(a["bodies"][name]["mass"], rel=8e-5)
         # the principal moments: measured 1.1e-4 (stapes), 3.7e-5 (MIC) (2026-12-14)
-        np.testing.assert_allclose(np.linalg.eigvalsh(b["bodies"][name]["inertia"]),
-                                   np.linalg.eigvalsh(a["bodies"][name]["inertia"]), rtol=3e-4)
+        np.testing.assert_allclose(
+            np.linalg.eigvalsh(b["bodies"][name]["inertia"]),
+            np.linalg.eigvalsh(a["bodies"][name]["inertia"]),
+            rtol=3e-4,
+        )
     # the landmarks move exactly with the meshes: measured 2.2e-16 (2026-12-14)
     assert read(moved / "06_model" / "lever_ratio.json")["ratio"] == pytest.approx(
-        read(original / "06_model" / "lever_ratio.json")["ratio"], rel=ROUNDOFF)
+        read(original / "06_model" / "lever_ratio.json")["ratio"], rel=ROUNDOFF
+    )
     # In the model frame (the stapes' own) the markers are where they were: measured 4.6e-10 m (2026-12-14),
     # the frame fitted to the turned stapes mesh
     for label, position in a["markers"].items():
         np.testing.assert_allclose(b["markers"][label], position, rtol=0, atol=1.4e-9, err_msg=label)
     assert b["ear"]["side"] == a["ear"]["side"]
-
 
 
 def test_uq_on_the_mesh_specimen_the_trabecular_density_alone(runs, tmp_path):
@@ -309,8 +316,26 @@ def test_uq_on_the_mesh_specimen_the_trabecular_density_alone(runs, tmp_path):
     root = runs["original"]
     folder = root.parents[1] / "raw" / root.name
     out = tmp_path / "uq"
-    assert main(["uq", "--specimen", str(folder), "--out-root", str(root.parent), "--vary",
-                 "density.trabecular:uniform:1.0:2.8", "--samples", "256", "--sobol-base", "64", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "uq",
+                "--specimen",
+                str(folder),
+                "--out-root",
+                str(root.parent),
+                "--vary",
+                "density.trabecular:uniform:1.0:2.8",
+                "--samples",
+                "256",
+                "--sobol-base",
+                "64",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     document = read(out / "uq.json")
     f1 = document["quantiles"]["f1_hz"]
     nominal = undamped_frequencies_hz(root / "06_model" / "model.json")[0]
@@ -331,8 +356,15 @@ def test_uq_on_the_mesh_specimen_the_trabecular_density_alone(runs, tmp_path):
 
 # --- what a newcomer sees: one line per stage, --verbose, the report's assumptions --------------------------
 
-STAGE_FOLDERS = {"ingest": "01_ingest", "decimate": "02_decimate", "repair": "03_repair", "layers": "04_layers",
-                 "inertia": "05_inertia", "model": "06_model", "check": "07_check"}
+STAGE_FOLDERS = {
+    "ingest": "01_ingest",
+    "decimate": "02_decimate",
+    "repair": "03_repair",
+    "layers": "04_layers",
+    "inertia": "05_inertia",
+    "model": "06_model",
+    "check": "07_check",
+}
 
 
 def test_each_stage_prints_one_line_with_its_folder_and_headline_and_only_warnings_besides(runs):
@@ -353,8 +385,9 @@ def test_each_stage_prints_one_line_with_its_folder_and_headline_and_only_warnin
     assert f"{faces_in:,} -> {faces_out:,} faces" in lines["decimate"]
     # The headline figures, derived here: f1 from scipy's pencil, the lever ratio from the landmarks file.
     points = landmarks_mm(root)
-    ratio = (distance_to_line(points["KH7"], points["KH5"], points["KA1"])
-             / distance_to_line(points["KAS"], points["KH5"], points["KA1"]))
+    ratio = distance_to_line(points["KH7"], points["KH5"], points["KA1"]) / distance_to_line(
+        points["KAS"], points["KH5"], points["KA1"]
+    )
     f1 = undamped_frequencies_hz(root / "06_model" / "model.json")[0]
     assert f"(f1 {f1:.0f} Hz, lever ratio {ratio:.3f})" in lines["model"]
     assert lines["check"].endswith("fail)") and "07_check/report.md" in lines["check"]
@@ -391,16 +424,24 @@ def test_report_states_its_assumptions_with_the_model_inputs_values(runs):
     assert footplate["value"] == human["footplate_area_mm2"]["value"] and footplate["unit"] == "mm^2"
     assert "sorge_2018" in footplate["source"]
     # The densities and the cortical thickness: the seed's Table 4.2, simulation c (this specimen sets no [layers]).
-    for name, key in (("cortical bone density", "cortical_density_mg_mm3"),
-                      ("trabecular bone density", "trabecular_density_mg_mm3"),
-                      ("cortical thickness fraction f (t = f cbrt V)", "thickness_fraction")):
+    for name, key in (
+        ("cortical bone density", "cortical_density_mg_mm3"),
+        ("trabecular bone density", "trabecular_density_mg_mm3"),
+        ("cortical thickness fraction f (t = f cbrt V)", "thickness_fraction"),
+    ):
         assert rows[name]["value"] == SIMULATION_C[key] and "Table 4.2, simulation c" in rows[name]["source"], name
     # The human set: Table 4.6 x 6; eq. 4.5 with Table 4.5 gives 5.84 (sums of the four inertias).
     table_4_5 = tomllib.loads((REPO / "pipeline" / "core" / "seed_tables" / "table_4_5.toml").read_text())
     h, gp = table_4_5["human"], table_4_5["guinea-pig"]
-    eq_4_5 = ((h["first_frequency_Hz"] / gp["first_frequency_Hz"]) ** 2
-              * sum(h["inertia_kg_m2"].values()) / sum(gp["inertia_kg_m2"].values()))
-    assert rows["parameter set"]["value"] == "human-x6" and "Table 4.6 (guinea pig) times 6" in rows["parameter set"]["source"]
+    eq_4_5 = (
+        (h["first_frequency_Hz"] / gp["first_frequency_Hz"]) ** 2
+        * sum(h["inertia_kg_m2"].values())
+        / sum(gp["inertia_kg_m2"].values())
+    )
+    assert (
+        rows["parameter set"]["value"] == "human-x6"
+        and "Table 4.6 (guinea pig) times 6" in rows["parameter set"]["source"]
+    )
     assert rows["factor on Table 4.6"]["value"] == 6.0 and f"{eq_4_5:.3g}" in rows["factor on Table 4.6"]["source"]
     # The excitation: 60 dB SPL is 20 uPa x 10^3 = 0.02 Pa rms; the sine's peak is sqrt(2) times it, on the membrane.
     rms_pa = 20e-6 * 10 ** (60 / 20)
@@ -419,5 +460,6 @@ def test_report_states_its_assumptions_with_the_model_inputs_values(runs):
     lines = (root / "07_check" / "report.md").read_text().splitlines()
     assert lines[0] == "# Check report: alpha (human): credible" and lines[2].startswith("**Physical validation:")
     assert lines[4] == "## Assumptions behind these numbers"
-    assert lines.index("## Results") > lines.index("| effective tympanic-membrane area | 56.44 | mm^2 | "
-                                                   + membrane["source"] + " |")
+    assert lines.index("## Results") > lines.index(
+        "| effective tympanic-membrane area | 56.44 | mm^2 | " + membrane["source"] + " |"
+    )

@@ -123,8 +123,9 @@ def test_node_transform_is_applied(tmp_path, suffix):
     read_volume, read_centroid, read_record = volume_and_centroid(read_vertices, read_faces)
     assert read_volume == pytest.approx(scale**3 * volume, rel=1e-9)
     assert np.abs(read_centroid - (scale * rotation @ centroid + shift)).max() < 1e-9 * 10
-    assert np.allclose(read_record["principal_moments_mg_mm2"],
-                       scale**5 * np.array(record["principal_moments_mg_mm2"]), rtol=1e-8)
+    assert np.allclose(
+        read_record["principal_moments_mg_mm2"], scale**5 * np.array(record["principal_moments_mg_mm2"]), rtol=1e-8
+    )
     assert description.mesh_report(read_vertices, read_faces)["orientation"] == "outward"
 
 
@@ -193,20 +194,28 @@ def _gltf_without_buffer(tmp_path):
 
 
 BAD_FILES = {
-    "bone.vtu": (b"<VTKFile", "unknown mesh format '.vtu'; supported: .stl, .obj, .ply, .off, .glb, .gltf, .3mf, "
-                              ".vtk, .vtp"),
+    "bone.vtu": (
+        b"<VTKFile",
+        "unknown mesh format '.vtu'; supported: .stl, .obj, .ply, .off, .glb, .gltf, .3mf, .vtk, .vtp",
+    ),
     "bone.vtk": (b"# vtk DataFile", "does not say DATASET POLYDATA (or the file ends before it)"),
     "bone": (b"solid x", "no suffix"),
     "empty.glb": (b"", "file is empty"),
     "noise.glb": (bytes(range(256)) * 8, "cannot be read as GLB"),
     "noise.3mf": (b"PK\x03\x04" + bytes(200), "cannot be read as 3MF"),
     "short.off": (b"OFF\n3 1 0\n0 0 0\n1 0 0\n", "cannot be read as OFF"),
-    "badply.ply": (b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nend_header\n1 2\n", "cannot be read as PLY"),
+    "badply.ply": (
+        b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nend_header\n1 2\n",
+        "cannot be read as PLY",
+    ),
     "index.obj": (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", "cannot be read as OBJ"),
     "points.obj": (b"v 0 0 0\nv 1 0 0\nv 0 1 0\n", "no triangles (only points or lines)"),
     "lines.obj": (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2 3\n", "no triangles (only points or lines)"),
-    "cloud.ply": (b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\n"
-                  b"end_header\n0 0 0\n1 0 0\n", "no triangles (only points or lines)"),
+    "cloud.ply": (
+        b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\n"
+        b"end_header\n0 0 0\n1 0 0\n",
+        "no triangles (only points or lines)",
+    ),
     "nothing.gltf": (b'{"asset": {"version": "2.0"}}', "no triangles"),
     "nan.obj": (b"v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n", "NaN or infinite"),
 }
@@ -283,7 +292,8 @@ def test_massprops_reads_a_glb(cli, tmp_path):
 def exact_ascii_stl(path, triangles):
     """ASCII STL with every coordinate in 17 significant digits (float64 round trip)."""
     rows = "".join(
-        "facet normal 0 0 0\nouter loop\n" + "".join(f"vertex {x:.17g} {y:.17g} {z:.17g}\n" for x, y, z in tri)
+        "facet normal 0 0 0\nouter loop\n"
+        + "".join(f"vertex {x:.17g} {y:.17g} {z:.17g}\n" for x, y, z in tri)
         + "endloop\nendfacet\n"
         for tri in triangles.tolist()
     )
@@ -349,7 +359,9 @@ def test_corners_1e6_apart_need_a_larger_tolerance(tmp_path):
     report = description.mesh_report(wider.vertices_mm, wider.faces)
     assert report["closed"] and len(wider.vertices_mm) == len(vertices)
     assert wider.merge_tolerance == 1e-5 and wider.vertices_merged_by_tolerance > 0
-    assert report["signed_volume_mm3"] == pytest.approx(volume_and_centroid(vertices, faces)[0], rel=1.5e-6)  # measured 5.2e-7 (2026-12-14)
+    assert report["signed_volume_mm3"] == pytest.approx(
+        volume_and_centroid(vertices, faces)[0], rel=1.5e-6
+    )  # measured 5.2e-7 (2026-12-14)
 
 
 def test_real_holes_stay_open():

@@ -16,8 +16,12 @@ MM = 1e-3
 #: Seed Table 4.6, the guinea-pig set (diagonal elements: x, y, z, alpha, beta, gamma).
 TABLE_4_6_DIAGONAL = {
     "musculus_tensor_tympani": ("KH4", "MIC", [5, 11.66, 6.66, 0, 0, 0], [5e-4, 8.33e-4, 5e-4, 0, 0, 0]),
-    "lig_mallei_anterius": ("KH5", "MIC", [1083, 216.6, 216.6, 12.8e-4, 12.8e-5, 12.8e-5],
-                            [25e-3, 11.6e-3, 11.6e-3, 0, 0, 0]),
+    "lig_mallei_anterius": (
+        "KH5",
+        "MIC",
+        [1083, 216.6, 216.6, 12.8e-4, 12.8e-5, 12.8e-5],
+        [25e-3, 11.6e-3, 11.6e-3, 0, 0, 0],
+    ),
     "lig_mallei_laterale": ("KH6", "MIC", [50, 133.3, 50, 0, 0, 0], [5e-4, 1.66e-3, 5e-4, 0, 0, 0]),
     "lig_incudis_posterius": ("KA1", "MIC", [666, 83.3, 50, 3.83e-5, 3.83e-5, 3.83e-5], [3.33e-3] * 3 + [0] * 3),
     "musculus_stapedius": ("KS2", "stapes", [25, 0, 0, 0, 0, 0], [8.33e-4, 0, 0, 0, 0, 0]),
@@ -25,11 +29,26 @@ TABLE_4_6_DIAGONAL = {
 TABLE_4_6_JOINT = ([333.3] * 3 + [4.16e-5] * 3, [8.33e-4, 8.33e-4, 1.66e-3, 1e-9, 5e-9, 5e-9])
 #: Tympanic membrane, upper triangle row by row (KT11, KTXY, ... KTgg).
 TABLE_4_6_TM_UPPER = [
-    59.16, 2.03, -0.18, -0.32e-3, 1.29e-1, 0.56e-1,
-    7.35, -6.15, 0.25e-2, -0.24e-4, -0.928e-6,
-    72.0, -0.585e-1, 9.72e-4, -1.33e-5,
-    2.6e-4, -1.8e-4, -3.98e-8,
-    4.18e-4, 1.8e-4,
+    59.16,
+    2.03,
+    -0.18,
+    -0.32e-3,
+    1.29e-1,
+    0.56e-1,
+    7.35,
+    -6.15,
+    0.25e-2,
+    -0.24e-4,
+    -0.928e-6,
+    72.0,
+    -0.585e-1,
+    9.72e-4,
+    -1.33e-5,
+    2.6e-4,
+    -1.8e-4,
+    -3.98e-8,
+    4.18e-4,
+    1.8e-4,
     7.81e-5,
 ]
 TABLE_4_6_TM_DAMPING = [1.66e-3, 0, 1.66e-3, 0, 0, 0]
@@ -37,18 +56,29 @@ TABLE_4_6_TM_DAMPING = [1.66e-3, 0, 1.66e-3, 0, 0, 0]
 TABLE_4_6_ANNULAR = [[50.0, -1.51e-5, -1.57e-1], [-2.03e-5, 1.125e-5, -1.585e-6], [-0.16e-1, -1.553e-6, 3.33e-5]]
 
 #: A plausible guinea-pig geometry in the model frame (origin KAR, y into the vestibule), m.
-MARKERS = {name: (np.array(point) * MM).tolist() for name, point in {
-    "KAR": (0.0, 0.0, 0.0), "KAS": (0.05, -1.3, 0.1), "KS2": (0.3, -1.1, 0.0),
-    "KH4": (0.1, -3.0, 2.0), "KH5": (-1.0, -2.5, 1.5), "KH6": (0.3, -3.2, 1.2),
-    "KA1": (1.8, -2.4, 1.0), "KH7": (0.2, -4.0, 3.0),
-}.items()}
+MARKERS = {
+    name: (np.array(point) * MM).tolist()
+    for name, point in {
+        "KAR": (0.0, 0.0, 0.0),
+        "KAS": (0.05, -1.3, 0.1),
+        "KS2": (0.3, -1.1, 0.0),
+        "KH4": (0.1, -3.0, 2.0),
+        "KH5": (-1.0, -2.5, 1.5),
+        "KH6": (0.3, -3.2, 1.2),
+        "KA1": (1.8, -2.4, 1.0),
+        "KH7": (0.2, -4.0, 3.0),
+    }.items()
+}
 MIC_CENTER = (np.array([0.4, -2.2, 0.9]) * MM).tolist()
 STAPES_CENTER = (np.array([0.0, -0.45, 0.02]) * MM).tolist()
 #: Table 4.3's MIC read as the second-moment tensor J (docs/design.md), so a valid inertia tr(J) 1 - J.
-TABLE_4_3_MIC_PRINTED = np.array([[2.726e-11, -1.246e-11, 5.68e-12], [-1.246e-11, 1.072e-11, -3.41e-12],
-                                  [5.68e-12, -3.41e-12, 7.35e-12]])
+TABLE_4_3_MIC_PRINTED = np.array(
+    [[2.726e-11, -1.246e-11, 5.68e-12], [-1.246e-11, 1.072e-11, -3.41e-12], [5.68e-12, -3.41e-12, 7.35e-12]]
+)
 MIC_INERTIA = np.trace(TABLE_4_3_MIC_PRINTED) * np.eye(3) - TABLE_4_3_MIC_PRINTED
-STAPES_INERTIA = np.array([[1.122e-13, 0.3e-14, 0.5e-14], [0.3e-14, 1.004e-13, -0.2e-14], [0.5e-14, -0.2e-14, 9.26e-14]])
+STAPES_INERTIA = np.array(
+    [[1.122e-13, 0.3e-14, 0.5e-14], [0.3e-14, 1.004e-13, -0.2e-14], [0.5e-14, -0.2e-14, 9.26e-14]]
+)
 
 
 def tympanic_membrane_matrix():
@@ -72,12 +102,31 @@ def seed_input():
         for name, (marker, body, k, c) in TABLE_4_6_DIAGONAL.items()
     ]
     elements += [
-        {"name": "tympanic_membrane", "marker": "KH7", "body_a": "ground", "body_b": "MIC",
-         "stiffness": tympanic_membrane_matrix().tolist(), "damping": TABLE_4_6_TM_DAMPING},
-        {"name": "incudo_stapedial_joint", "marker": "KAS", "body_a": "MIC", "body_b": "stapes",
-         "stiffness": TABLE_4_6_JOINT[0], "damping": TABLE_4_6_JOINT[1]},
-        {"name": "lig_annulare", "marker": "KAR", "body_a": "ground", "body_b": "stapes",
-         "stiffness": annular_matrix().tolist(), "damping": [0.0] * 6, "source": "seed Table 4.6"},
+        {
+            "name": "tympanic_membrane",
+            "marker": "KH7",
+            "body_a": "ground",
+            "body_b": "MIC",
+            "stiffness": tympanic_membrane_matrix().tolist(),
+            "damping": TABLE_4_6_TM_DAMPING,
+        },
+        {
+            "name": "incudo_stapedial_joint",
+            "marker": "KAS",
+            "body_a": "MIC",
+            "body_b": "stapes",
+            "stiffness": TABLE_4_6_JOINT[0],
+            "damping": TABLE_4_6_JOINT[1],
+        },
+        {
+            "name": "lig_annulare",
+            "marker": "KAR",
+            "body_a": "ground",
+            "body_b": "stapes",
+            "stiffness": annular_matrix().tolist(),
+            "damping": [0.0] * 6,
+            "source": "seed Table 4.6",
+        },
     ]
     return {
         "bodies": {
@@ -86,8 +135,14 @@ def seed_input():
         },
         "markers": copy.deepcopy(MARKERS),
         "elements": elements,
-        "excitation": {"marker": "KH7", "body": "MIC", "direction": [0.0, 1.0, 0.0], "amplitude": 0.748e-6,
-                       "frequency": 1000.0, "amplitude_source": "seed Table 4.7 as printed"},
+        "excitation": {
+            "marker": "KH7",
+            "body": "MIC",
+            "direction": [0.0, 1.0, 0.0],
+            "amplitude": 0.748e-6,
+            "frequency": 1000.0,
+            "amplitude_source": "seed Table 4.7 as printed",
+        },
         "source": "test geometry",
     }
 
@@ -101,8 +156,14 @@ def with_elements(*elements, markers=None):
 
 
 def spring(name, marker, body_a, body_b, stiffness, damping=None):
-    return {"name": name, "marker": marker, "body_a": body_a, "body_b": body_b,
-            "stiffness": stiffness, "damping": [0.0] * 6 if damping is None else damping}
+    return {
+        "name": name,
+        "marker": marker,
+        "body_a": body_a,
+        "body_b": body_b,
+        "stiffness": stiffness,
+        "damping": [0.0] * 6 if damping is None else damping,
+    }
 
 
 def point_motion(q, body, point):
@@ -134,12 +195,25 @@ def as_matrix(value):
 
 
 def test_coordinates_in_the_order_of_eq_4_1():
-    assert assembly.COORDINATES == ("x_MIC", "y_MIC", "z_MIC", "alpha_MIC", "beta_MIC", "gamma_MIC",
-                                 "y_stapes", "alpha_stapes", "gamma_stapes")
+    assert assembly.COORDINATES == (
+        "x_MIC",
+        "y_MIC",
+        "z_MIC",
+        "alpha_MIC",
+        "beta_MIC",
+        "gamma_MIC",
+        "y_stapes",
+        "alpha_stapes",
+        "gamma_stapes",
+    )
     result = assembly.assemble(seed_input())
     assert result["coordinates"] == list(assembly.COORDINATES)
     assert {key: np.shape(result[key]) for key in ("M", "D", "K", "h")} == {
-        "M": (9, 9), "D": (9, 9), "K": (9, 9), "h": (9,)}
+        "M": (9, 9),
+        "D": (9, 9),
+        "K": (9, 9),
+        "h": (9,),
+    }
 
 
 def test_spring_at_the_stapes_centre_touches_only_its_own_coordinates():
@@ -154,27 +228,32 @@ def test_spring_at_the_stapes_centre_touches_only_its_own_coordinates():
 
 def test_y_spring_alone_gives_k_on_y_stapes_and_nothing_else():
     k = 16.0
-    stiffness = assembly.assemble(with_elements(spring("s", "C", "ground", "stapes", [0, k, 0, 0, 0, 0]),
-                                             markers={"C": STAPES_CENTER}))["K"]
+    stiffness = assembly.assemble(
+        with_elements(spring("s", "C", "ground", "stapes", [0, k, 0, 0, 0, 0]), markers={"C": STAPES_CENTER})
+    )["K"]
     assert stiffness[6, 6] == k
     stiffness[6, 6] = 0.0
     assert not stiffness.any()
 
 
-@pytest.mark.parametrize("offset_axis, spring_axis, rotation, sign", [
-    (2, 1, 3, -1.0),  # y spring at c + d z: dy = u_y + (theta x d z)_y = u_y - d alpha
-    (0, 1, 5, +1.0),  # y spring at c + d x: dy = u_y + d gamma
-    (1, 0, 5, -1.0),  # x spring at c + d y: dx = u_x - d gamma
-    (1, 2, 3, +1.0),  # z spring at c + d y: dz = u_z + d alpha
-])
+@pytest.mark.parametrize(
+    "offset_axis, spring_axis, rotation, sign",
+    [
+        (2, 1, 3, -1.0),  # y spring at c + d z: dy = u_y + (theta x d z)_y = u_y - d alpha
+        (0, 1, 5, +1.0),  # y spring at c + d x: dy = u_y + d gamma
+        (1, 0, 5, -1.0),  # x spring at c + d y: dx = u_x - d gamma
+        (1, 2, 3, +1.0),  # z spring at c + d y: dz = u_z + d alpha
+    ],
+)
 def test_offset_spring_on_the_mic_couples_translation_and_rotation(offset_axis, spring_axis, rotation, sign):
     k, d = 200.0, 1.5 * MM
     point = np.array(MIC_CENTER)
     point[offset_axis] += d
     values = [0.0] * 6
     values[spring_axis] = k
-    stiffness = assembly.assemble(with_elements(spring("s", "P", "ground", "MIC", values),
-                                             markers={"P": point.tolist()}))["K"]
+    stiffness = assembly.assemble(
+        with_elements(spring("s", "P", "ground", "MIC", values), markers={"P": point.tolist()})
+    )["K"]
     expected = np.zeros((9, 9))
     expected[spring_axis, spring_axis] = k
     expected[spring_axis, rotation] = expected[rotation, spring_axis] = sign * k * d
@@ -243,7 +322,9 @@ def test_non_symmetric_annular_ligament_stays_non_symmetric_and_transposes():
     annular = annular_matrix()
     forward = assembly.assemble(with_elements(spring("lig_annulare", "KAR", "ground", "stapes", annular.tolist())))["K"]
     assert not np.allclose(forward, forward.T, rtol=1e-6, atol=0)
-    backward = assembly.assemble(with_elements(spring("lig_annulare", "KAR", "ground", "stapes", annular.T.tolist())))["K"]
+    backward = assembly.assemble(with_elements(spring("lig_annulare", "KAR", "ground", "stapes", annular.T.tolist())))[
+        "K"
+    ]
     assert np.allclose(backward, forward.T, rtol=1e-13, atol=1e-13 * np.abs(forward).max())
 
 
@@ -255,8 +336,9 @@ def test_k_is_linear_in_the_element_matrices():
         return assembly.assemble(with_elements(spring("e", "KH7", "ground", "MIC", matrix.tolist())))["K"]
 
     combined = stiffness(2.0 * first - 0.5 * second)
-    assert np.allclose(combined, 2.0 * stiffness(first) - 0.5 * stiffness(second),
-                       rtol=1e-12, atol=1e-12 * np.abs(combined).max())
+    assert np.allclose(
+        combined, 2.0 * stiffness(first) - 0.5 * stiffness(second), rtol=1e-12, atol=1e-12 * np.abs(combined).max()
+    )
 
 
 def test_element_direction_does_not_matter():
@@ -301,13 +383,17 @@ def test_virtual_work_of_all_elements_matches_the_assembled_matrices():
     rng = np.random.default_rng(11)
     for _ in range(5):
         q, dq = rng.normal(size=(2, 9)) * np.array([1e-8] * 3 + [1e-5] * 3 + [1e-8] + [1e-5] * 2)
-        stored = sum(relative_motion(q, e, MARKERS) @ as_matrix(e["stiffness"]) @ relative_motion(q, e, MARKERS)
-                     for e in data["elements"])
+        stored = sum(
+            relative_motion(q, e, MARKERS) @ as_matrix(e["stiffness"]) @ relative_motion(q, e, MARKERS)
+            for e in data["elements"]
+        )
         assert q @ result["K"] @ q == pytest.approx(stored, rel=1e-10, abs=0)
         # The non-symmetric part shows only in the work of a virtual displacement dq.
         for key, name in (("K", "stiffness"), ("D", "damping")):
-            work = sum(relative_motion(dq, e, MARKERS) @ as_matrix(e[name]) @ relative_motion(q, e, MARKERS)
-                       for e in data["elements"])
+            work = sum(
+                relative_motion(dq, e, MARKERS) @ as_matrix(e[name]) @ relative_motion(q, e, MARKERS)
+                for e in data["elements"]
+            )
             assert dq @ result[key] @ q == pytest.approx(work, rel=1e-10, abs=0), key
 
 
@@ -336,13 +422,23 @@ def test_document_is_json_with_the_promised_keys():
     assert np.shape(parsed["K"]) == (9, 9) and np.shape(parsed["h"]) == (9,)
     assert parsed["units"]["K"]["translation-translation"] == "N/m"
     assert parsed["units"]["coordinates"]["alpha_stapes"] == "rad"
-    assert parsed["excitation"] == {"marker": "KH7", "body": "MIC", "direction": [0.0, 1.0, 0.0],
-                                    "amplitude_N": 0.748e-6, "frequency_Hz": 1000.0,
-                                    "amplitude_source": "seed Table 4.7 as printed"}
+    assert parsed["excitation"] == {
+        "marker": "KH7",
+        "body": "MIC",
+        "direction": [0.0, 1.0, 0.0],
+        "amplitude_N": 0.748e-6,
+        "frequency_Hz": 1000.0,
+        "amplitude_source": "seed Table 4.7 as printed",
+    }
     assert parsed["provenance"] == {"source": "test geometry"}
     annular = next(e for e in parsed["elements"] if e["name"] == "lig_annulare")
-    assert annular == {"name": "lig_annulare", "marker": "KAR", "body_a": "ground", "body_b": "stapes",
-                       "source": "seed Table 4.6"}
+    assert annular == {
+        "name": "lig_annulare",
+        "marker": "KAR",
+        "body_a": "ground",
+        "body_b": "stapes",
+        "source": "seed Table 4.6",
+    }
 
 
 def test_seed_model_has_a_positive_definite_mass_matrix_and_a_non_symmetric_k():
@@ -355,8 +451,12 @@ def test_seed_model_has_a_positive_definite_mass_matrix_and_a_non_symmetric_k():
 
 
 def test_lever_ratio_on_a_hand_made_geometry():
-    markers = {"KH5": [0.0, 0.0, 0.0], "KA1": [1e-3, 0.0, 0.0],
-               "KH7": [0.5e-3, 3e-3, 4e-3], "KAS": [2e-3, 0.6e-3, 0.8e-3]}
+    markers = {
+        "KH5": [0.0, 0.0, 0.0],
+        "KA1": [1e-3, 0.0, 0.0],
+        "KH7": [0.5e-3, 3e-3, 4e-3],
+        "KAS": [2e-3, 0.6e-3, 0.8e-3],
+    }
     lever = assembly.lever_ratio(markers)
     assert lever["L1_m"] == pytest.approx(5e-3, rel=1e-14, abs=0)
     assert lever["L2_m"] == pytest.approx(1e-3, rel=1e-14, abs=0)
@@ -386,6 +486,7 @@ def _set(path, value):
         for key in path[:-1]:
             target = target[key]
         target[path[-1]] = value
+
     return change
 
 
@@ -395,6 +496,7 @@ def _delete(path):
         for key in path[:-1]:
             target = target[key]
         del target[path[-1]]
+
     return change
 
 
@@ -403,23 +505,35 @@ JOINT = 6  # index of the incudo-stapedial joint in seed_input()["elements"]
 BAD_INPUTS = {
     "unknown body": (_set(("elements", JOINT, "body_b"), "incus"), ["incudo_stapedial_joint", "'incus'"]),
     "unknown marker": (_set(("elements", 0, "marker"), "KH9"), ["musculus_tensor_tympani", "'KH9'"]),
-    "5-vector stiffness": (_set(("elements", 1, "stiffness"), [1, 2, 3, 4, 5]),
-                           ["lig_mallei_anterius", "stiffness", "shape 5"]),
+    "5-vector stiffness": (
+        _set(("elements", 1, "stiffness"), [1, 2, 3, 4, 5]),
+        ["lig_mallei_anterius", "stiffness", "shape 5"],
+    ),
     "7x6 damping": (_set(("elements", 2, "damping"), [[0.0] * 6] * 7), ["lig_mallei_laterale", "damping", "7x6"]),
-    "NaN stiffness": (_set(("elements", 3, "stiffness"), [1, float("nan"), 0, 0, 0, 0]),
-                      ["lig_incudis_posterius", "not finite"]),
+    "NaN stiffness": (
+        _set(("elements", 3, "stiffness"), [1, float("nan"), 0, 0, 0, 0]),
+        ["lig_incudis_posterius", "not finite"],
+    ),
     "NaN marker": (_set(("markers", "KH5"), [0.0, float("nan"), 0.0]), ["'KH5'", "not finite"]),
-    "infinite centre": (_set(("bodies", "stapes", "center_of_mass"), [0.0, float("inf"), 0.0]),
-                        ["'stapes'", "not finite"]),
+    "infinite centre": (
+        _set(("bodies", "stapes", "center_of_mass"), [0.0, float("inf"), 0.0]),
+        ["'stapes'", "not finite"],
+    ),
     "string stiffness": (_set(("elements", 0, "stiffness"), "stiff"), ["musculus_tensor_tympani", "numbers"]),
     "negative mass": (_set(("bodies", "MIC", "mass"), -5.738e-6), ["'MIC'", "mass must lie within"]),
     "zero mass": (_set(("bodies", "stapes", "mass"), 0.0), ["'stapes'", "mass must lie within"]),
-    "singular mass (a rod)": (_set(("bodies", "MIC", "inertia"), np.diag([0.0, 1e-11, 1e-11]).tolist()),
-                              ["'MIC'", "positive_definite"]),
-    "table 4.3 MIC as printed": (_set(("bodies", "MIC", "inertia"), TABLE_4_3_MIC_PRINTED.tolist()),
-                                 ["'MIC'", "triangle_inequality"]),
-    "asymmetric inertia": (_set(("bodies", "stapes", "inertia"), [[1e-13, 1e-14, 0], [0, 1e-13, 0], [0, 0, 1e-13]]),
-                           ["'stapes'", "symmetric"]),
+    "singular mass (a rod)": (
+        _set(("bodies", "MIC", "inertia"), np.diag([0.0, 1e-11, 1e-11]).tolist()),
+        ["'MIC'", "positive_definite"],
+    ),
+    "table 4.3 MIC as printed": (
+        _set(("bodies", "MIC", "inertia"), TABLE_4_3_MIC_PRINTED.tolist()),
+        ["'MIC'", "triangle_inequality"],
+    ),
+    "asymmetric inertia": (
+        _set(("bodies", "stapes", "inertia"), [[1e-13, 1e-14, 0], [0, 1e-13, 0], [0, 0, 1e-13]]),
+        ["'stapes'", "symmetric"],
+    ),
     "missing body": (_delete(("bodies", "stapes")), ["'stapes'", "missing"]),
     "extra body": (_set(("bodies", "incus"), {"mass": 1e-6}), ["'incus'", "unknown body"]),
     "missing key": (_delete(("elements", 4, "damping")), ["musculus_stapedius", "'damping'"]),
@@ -480,7 +594,12 @@ def test_one_excitation_rule_set_for_the_three_sources():
     sound = {"spl_db": 94.0, "tm_area_effective_mm2": 23.9}
     level, used = excitation.of_settings("spl", sound)
     assert used == 94.0 and level["amplitude_N"] == parameters.force_from_spl(94.0, 23.9)
-    assert (level["marker"], level["body"], level["direction"], level["frequency_Hz"]) == ("KH7", "MIC", [0, 1, 0], 1000)
+    assert (level["marker"], level["body"], level["direction"], level["frequency_Hz"]) == (
+        "KH7",
+        "MIC",
+        [0, 1, 0],
+        1000,
+    )
     printed, used = excitation.of_settings("table-4.7", sound)
     assert used is None and printed["amplitude_N"] == 0.748e-6 and "Table 4.7" in printed["amplitude_source"]
     assert excitation.of_settings("table-4.7", sound, spl_db=94.0)[0] == level  # the command line's level wins

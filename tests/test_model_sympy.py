@@ -88,26 +88,44 @@ def random_model_input(seed):
             damping = (rng.normal(size=(6, 6)) * np.sqrt(np.outer(c, c))).tolist()
         else:
             stiffness, damping = k.tolist(), c.tolist()
-        elements.append({"name": name, "marker": marker, "body_a": a, "body_b": b,
-                         "stiffness": stiffness, "damping": damping})
+        elements.append(
+            {"name": name, "marker": marker, "body_a": a, "body_b": b, "stiffness": stiffness, "damping": damping}
+        )
     direction = [0.0, 1.0, 0.0] if seed % 2 == 0 else (lambda d: (d / np.linalg.norm(d)).tolist())(rng.normal(size=3))
-    excitation = {"marker": "KH7", "body": "MIC", "direction": direction,
-                  "amplitude": float(_loguniform(rng, 1e-7, 1e-5)), "frequency": 1000.0}
+    excitation = {
+        "marker": "KH7",
+        "body": "MIC",
+        "direction": direction,
+        "amplitude": float(_loguniform(rng, 1e-7, 1e-5)),
+        "frequency": 1000.0,
+    }
     return {"bodies": bodies, "markers": markers, "elements": elements, "excitation": excitation}
 
 
 def _bodies(c_mic=(0.0, 0.0, 0.0), c_stapes=(0.0, 2e-3, 0.0)):
     return {
-        "MIC": {"mass": 2e-6, "center_of_mass": list(c_mic),
-                "inertia": [[5e-12, 1e-13, 0.0], [1e-13, 4e-12, 0.0], [0.0, 0.0, 6e-12]]},
-        "stapes": {"mass": 5e-7, "center_of_mass": list(c_stapes),
-                   "inertia": [[3e-14, 0.0, 2e-15], [0.0, 2e-14, 0.0], [2e-15, 0.0, 4e-14]]},
+        "MIC": {
+            "mass": 2e-6,
+            "center_of_mass": list(c_mic),
+            "inertia": [[5e-12, 1e-13, 0.0], [1e-13, 4e-12, 0.0], [0.0, 0.0, 6e-12]],
+        },
+        "stapes": {
+            "mass": 5e-7,
+            "center_of_mass": list(c_stapes),
+            "inertia": [[3e-14, 0.0, 2e-15], [0.0, 2e-14, 0.0], [2e-15, 0.0, 4e-14]],
+        },
     }
 
 
 def _element(name, marker, a, b, stiffness, damping=None):
-    return {"name": name, "marker": marker, "body_a": a, "body_b": b,
-            "stiffness": stiffness, "damping": damping if damping is not None else [0.0] * 6}
+    return {
+        "name": name,
+        "marker": marker,
+        "body_a": a,
+        "body_b": b,
+        "stiffness": stiffness,
+        "damping": damping if damping is not None else [0.0] * 6,
+    }
 
 
 # Single spring: k_y between ground and MIC at P = c + (a, 0, 0); force F along +y at
@@ -121,10 +139,23 @@ def single_spring_input():
     return {
         "bodies": _bodies(),
         "markers": {"KH6": [A_ARM, 0.0, 0.0], "KH7": [B_ARM, 0.0, 0.0]},
-        "elements": [_element("lig_mallei_laterale", "KH6", "ground", "MIC",
-                              [0.0, K_Y, 0.0, 0.0, 0.0, 0.0], [0.0, C_Y, 0.0, 0.0, 0.0, 0.0])],
-        "excitation": {"marker": "KH7", "body": "MIC", "direction": [0.0, 1.0, 0.0],
-                       "amplitude": F_AMP, "frequency": 1000.0},
+        "elements": [
+            _element(
+                "lig_mallei_laterale",
+                "KH6",
+                "ground",
+                "MIC",
+                [0.0, K_Y, 0.0, 0.0, 0.0, 0.0],
+                [0.0, C_Y, 0.0, 0.0, 0.0, 0.0],
+            )
+        ],
+        "excitation": {
+            "marker": "KH7",
+            "body": "MIC",
+            "direction": [0.0, 1.0, 0.0],
+            "amplitude": F_AMP,
+            "frequency": 1000.0,
+        },
     }
 
 
@@ -167,8 +198,13 @@ def couplings_input():
             _element("incudostapedial_joint", "KAS", "MIC", "stapes", [0.0, KJ, 0.0, 0.0, 0.0, 0.0]),
             _element("lig_annulare", "KAR", "ground", "stapes", kr.tolist(), np.zeros((6, 6)).tolist()),
         ],
-        "excitation": {"marker": "KH7", "body": "MIC", "direction": [0.0, 1.0, 0.0],
-                       "amplitude": F_AMP, "frequency": 1000.0},
+        "excitation": {
+            "marker": "KH7",
+            "body": "MIC",
+            "direction": [0.0, 1.0, 0.0],
+            "amplitude": F_AMP,
+            "frequency": 1000.0,
+        },
     }
 
 
@@ -279,17 +315,23 @@ def test_oracle_rotation_measure_is_first_order_irrelevant():
 def test_assemble_single_spring_by_hand():
     model_input = single_spring_input()
     want = {**single_spring_expected(), "M": expected_mass(model_input)}
-    assert_model_equal(assemble(model_input), want,
-                       "pipeline.dynamics.assembly.assemble vs hand calculation (single spring k_y at r = (a, 0, 0), "
-                       "force F e_y at (b, 0, 0): K = k[1 a; a a^2], h = F[1, b] on (y_MIC, gamma_MIC))")
+    assert_model_equal(
+        assemble(model_input),
+        want,
+        "pipeline.dynamics.assembly.assemble vs hand calculation (single spring k_y at r = (a, 0, 0), "
+        "force F e_y at (b, 0, 0): K = k[1 a; a a^2], h = F[1, b] on (y_MIC, gamma_MIC))",
+    )
 
 
 def test_assemble_couplings_by_hand():
     model_input = couplings_input()
     want = {**couplings_expected(), "M": expected_mass(model_input)}
-    assert_model_equal(assemble(model_input), want,
-                       "pipeline.dynamics.assembly.assemble vs hand calculation (non-symmetric Ke used as given, "
-                       "not transposed; joint sign; stapes arms)")
+    assert_model_equal(
+        assemble(model_input),
+        want,
+        "pipeline.dynamics.assembly.assemble vs hand calculation (non-symmetric Ke used as given, "
+        "not transposed; joint sign; stapes arms)",
+    )
 
 
 # The three random models (15-25 s each) in `make test-slow`; `make test` keeps the hand cases.
@@ -304,7 +346,11 @@ def test_assemble_matches_sympy_derivation(seed):
     if problems:
         # Triage: which side does docs/design.md's closed form K = sum G^T Ke G agree with?
         closed = oracle.small_motion_formula(model_input)
-        side = {who: not any(differences(k, closed[k], m[k], 1e-9) for k in ("M", "D", "K", "h"))
-                for who, m in (("sympy", want), ("pipeline", got))}
+        side = {
+            who: not any(differences(k, closed[k], m[k], 1e-9) for k in ("M", "D", "K", "h"))
+            for who, m in (("sympy", want), ("pipeline", got))
+        }
         problems.append(f"docs/design.md closed form agrees with: {[w for w, ok in side.items() if ok] or 'neither'}")
-    assert not problems, f"pipeline.dynamics.assembly.assemble vs sympy derivation (seed {seed}):\n  " + "\n  ".join(problems)
+    assert not problems, f"pipeline.dynamics.assembly.assemble vs sympy derivation (seed {seed}):\n  " + "\n  ".join(
+        problems
+    )

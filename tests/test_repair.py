@@ -16,9 +16,12 @@ def assert_closed_manifold(vertices, faces):
     n = len(vertices)
     table = topology.EdgeTable(faces, n)
     assert (table.uses == 2).all() and not table.unbalanced.any()
-    solid = manifold3d.Manifold(manifold3d.Mesh64(
-        vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
-        tri_verts=np.ascontiguousarray(faces, dtype=np.uint64)))
+    solid = manifold3d.Manifold(
+        manifold3d.Mesh64(
+            vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
+            tri_verts=np.ascontiguousarray(faces, dtype=np.uint64),
+        )
+    )
     assert solid.status() == manifold3d.Error.NoError
     return solid
 
@@ -26,7 +29,9 @@ def assert_closed_manifold(vertices, faces):
 def assert_close_to(reference, vertices, faces, volume_rtol=5e-3, moment_rtol=1e-2):
     after = massprops.mass_properties(vertices, faces)
     assert after["volume_mm3"] == pytest.approx(reference["volume_mm3"], rel=volume_rtol)
-    np.testing.assert_allclose(after["principal_moments_mg_mm2"], reference["principal_moments_mg_mm2"], rtol=moment_rtol)
+    np.testing.assert_allclose(
+        after["principal_moments_mg_mm2"], reference["principal_moments_mg_mm2"], rtol=moment_rtol
+    )
 
 
 def cube_at(low, size=0.05):
@@ -158,7 +163,7 @@ def _cube_with_wall():
     on_wall = np.isclose(centroids[:, 0], 1.0)
     wall = np.flatnonzero(on_wall)
     keep = np.ones(len(faces), dtype=bool)
-    keep[wall[len(wall) // 2:]] = False
+    keep[wall[len(wall) // 2 :]] = False
     return vertices, faces[keep]
 
 
@@ -204,7 +209,7 @@ def test_a_large_hole_is_filled_following_the_curvature_at_the_mesh_resolution()
     assert after["volume_mm3"] == pytest.approx(intact["volume_mm3"], rel=6e-4)  # measured 2.1e-4 (2026-12-14)
     edges = np.linalg.norm(v[f] - v[np.roll(f, 1, axis=1)], axis=2)
     mesh_edges = np.linalg.norm(vertices[faces] - vertices[np.roll(faces, 1, axis=1)], axis=2)
-    patch = (v[f].mean(axis=1)[:, 2] > 0.9)  # the faces over the cap
+    patch = v[f].mean(axis=1)[:, 2] > 0.9  # the faces over the cap
     assert edges[patch].max() < 2.5 * np.median(mesh_edges)
 
 
@@ -220,20 +225,30 @@ def _pieces(*pieces):
 
 
 # Sphere of 1.5 mm with 0.7 and 0.3 mm inner spheres, as in issue 21 (12.59 -> 14.02 mm^3 when the cavity was filled).
-@pytest.mark.parametrize("pieces, expected, cavities, turned, merged", [
-    # a cavity wound inward, as marching cubes winds it: kept hollow
-    ([(1.5, [0, 0, 0], False), (0.7, [0.2, 0, 0], True)], lambda o, c: o - c, 1, 0, 0),
-    # a separate piece wound inside out: turned outward and counted
-    ([(1.5, [0, 0, 0], False), (0.7, [3.0, 0, 0], True)], lambda o, p: o + p, 0, 1, 0),
-    # a piece inside the bone wound outward: bone, merged by the union
-    ([(1.5, [0, 0, 0], False), (0.7, [0.2, 0, 0], False)], lambda o, p: o, 0, 0, 1),
-    # an island of bone inside a cavity
-    ([(1.5, [0, 0, 0], False), (0.9, [0, 0, 0], True), (0.3, [0.1, 0, 0], False)], lambda o, c, i: o - c + i, 1, 0, 0),
-    # the whole hollow bone wound inside out (a mirrored export): read in its mirror winding, still hollow
-    ([(1.5, [0, 0, 0], True), (0.7, [0.2, 0, 0], False)], lambda o, c: o - c, 1, 1, 0),
-])
-def test_cavities_are_kept_and_separate_inside_out_pieces_turned_by_the_winding_number(pieces, expected, cavities,
-                                                                                        turned, merged):
+@pytest.mark.parametrize(
+    "pieces, expected, cavities, turned, merged",
+    [
+        # a cavity wound inward, as marching cubes winds it: kept hollow
+        ([(1.5, [0, 0, 0], False), (0.7, [0.2, 0, 0], True)], lambda o, c: o - c, 1, 0, 0),
+        # a separate piece wound inside out: turned outward and counted
+        ([(1.5, [0, 0, 0], False), (0.7, [3.0, 0, 0], True)], lambda o, p: o + p, 0, 1, 0),
+        # a piece inside the bone wound outward: bone, merged by the union
+        ([(1.5, [0, 0, 0], False), (0.7, [0.2, 0, 0], False)], lambda o, p: o, 0, 0, 1),
+        # an island of bone inside a cavity
+        (
+            [(1.5, [0, 0, 0], False), (0.9, [0, 0, 0], True), (0.3, [0.1, 0, 0], False)],
+            lambda o, c, i: o - c + i,
+            1,
+            0,
+            0,
+        ),
+        # the whole hollow bone wound inside out (a mirrored export): read in its mirror winding, still hollow
+        ([(1.5, [0, 0, 0], True), (0.7, [0.2, 0, 0], False)], lambda o, c: o - c, 1, 1, 0),
+    ],
+)
+def test_cavities_are_kept_and_separate_inside_out_pieces_turned_by_the_winding_number(
+    pieces, expected, cavities, turned, merged
+):
     vertices, faces, volumes = _pieces(*pieces)
     v, f, report = repair.repair(vertices, faces)
     assert_closed_manifold(v, f)
@@ -262,12 +277,17 @@ def test_a_kept_cavity_moves_with_the_bone():
 def _tube(n, length_mm, rings=4):
     """An open tube of radius 1 mm: two rims of ``n`` vertices, no interior to close."""
     angles = 2 * np.pi * np.arange(n) / n
-    vertices = np.vstack([np.c_[np.cos(angles), np.sin(angles), np.full(n, z)]
-                          for z in np.linspace(0, length_mm, rings)])
+    vertices = np.vstack(
+        [np.c_[np.cos(angles), np.sin(angles), np.full(n, z)] for z in np.linspace(0, length_mm, rings)]
+    )
     i = np.arange(n)
     j = (i + 1) % n
-    faces = np.vstack([np.r_[np.c_[r * n + i, r * n + j, (r + 1) * n + j], np.c_[r * n + i, (r + 1) * n + j, (r + 1) * n + i]]
-                       for r in range(rings - 1)])
+    faces = np.vstack(
+        [
+            np.r_[np.c_[r * n + i, r * n + j, (r + 1) * n + j], np.c_[r * n + i, (r + 1) * n + j, (r + 1) * n + i]]
+            for r in range(rings - 1)
+        ]
+    )
     return vertices, faces
 
 

@@ -51,12 +51,20 @@ def test_strain_shares_of_two_springs_in_parallel():
     def element(name, marker, k, skew=0.0):
         stiffness = np.diag([0.0, k, 0.0, 0.0, 0.0, 0.0])
         stiffness[1, 3], stiffness[3, 1] = skew, -skew
-        return {"name": name, "marker": marker, "body_a": "ground", "body_b": "MIC", "stiffness": stiffness.tolist(),
-                "damping": [0.0] * 6}
+        return {
+            "name": name,
+            "marker": marker,
+            "body_a": "ground",
+            "body_b": "MIC",
+            "stiffness": stiffness.tolist(),
+            "damping": [0.0] * 6,
+        }
 
-    model_input = {"bodies": {"MIC": {"center_of_mass": [0.0, 0.0, 0.0]}, "stapes": {"center_of_mass": [0.0, 1e-3, 0.0]}},
-                   "markers": {"A": [1e-3, 0.0, 0.0], "B": [-2e-3, 0.0, 0.0]},
-                   "elements": [element("one", "A", 100.0, skew=50.0), element("two", "B", 300.0)]}
+    model_input = {
+        "bodies": {"MIC": {"center_of_mass": [0.0, 0.0, 0.0]}, "stapes": {"center_of_mass": [0.0, 1e-3, 0.0]}},
+        "markers": {"A": [1e-3, 0.0, 0.0], "B": [-2e-3, 0.0, 0.0]},
+        "elements": [element("one", "A", 100.0, skew=50.0), element("two", "B", 300.0)],
+    }
     shape = np.zeros(9)
     shape[1] = 1.0
     shares = energy.strain_shares(shape, model_input)

@@ -54,8 +54,13 @@ def test_table_4_3_mic_as_printed_is_no_rigid_body():
     assert check["failed"] == ["triangle_inequality"]
     # The eigenvalues of the printed components, read from the seed table here: measured 0 (2026-12-14)
     printed = tomllib.loads((SEED_TABLES / "table_4_3.toml").read_text())["MIC"]
-    tensor = np.array([[printed["Ixx"], printed["Ixy"], printed["Ixz"]], [printed["Ixy"], printed["Iyy"], printed["Iyz"]],
-                       [printed["Ixz"], printed["Iyz"], printed["Izz"]]])
+    tensor = np.array(
+        [
+            [printed["Ixx"], printed["Ixy"], printed["Ixz"]],
+            [printed["Ixy"], printed["Iyy"], printed["Iyz"]],
+            [printed["Ixz"], printed["Iyz"], printed["Izz"]],
+        ]
+    )
     assert check["principal_moments"] == pytest.approx(np.linalg.eigvalsh(tensor), rel=1e-14)
     moments = np.sort(check["principal_moments"])
     assert moments[0] + moments[1] < moments[2]  # what the triangle inequality refuses
@@ -89,8 +94,10 @@ def test_gp_mic_readings_against_the_reach_of_its_umbo():
 
     specimen = REPO / "raw_ct" / "gp-seed"
     center = np.array(tomllib.loads((specimen / "specimen.toml").read_text())["model"]["centers_of_mass_mm"]["MIC"])
-    points = {p["label"]: np.array(p["position"]) for p in
-              json.loads((specimen / "landmarks.mrk.json").read_text())["markups"][0]["controlPoints"]}
+    points = {
+        p["label"]: np.array(p["position"])
+        for p in json.loads((specimen / "landmarks.mrk.json").read_text())["markups"][0]["controlPoints"]
+    }
     reach_mm = np.linalg.norm(points["KH7"] - center)
     assert reach_mm == pytest.approx(2.54, abs=0.005)
 
@@ -116,4 +123,5 @@ def test_table_4_3_stapes_as_printed_passes_but_is_small():
     assert radius_mm < ball_mm / 2
     nummela = seed.table_4_3("as-printed", stapes_mass="nummela")["stapes"]
     assert np.sqrt(np.linalg.eigvalsh(nummela[1]).max() / nummela[0]) * 1e3 == pytest.approx(
-        radius_mm * np.sqrt(mass / nummela[0]), rel=1e-14)  # r ~ 1/sqrt(m) at a fixed tensor
+        radius_mm * np.sqrt(mass / nummela[0]), rel=1e-14
+    )  # r ~ 1/sqrt(m) at a fixed tensor

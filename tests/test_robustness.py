@@ -85,7 +85,9 @@ def test_rigid_motion_with_mirror_is_the_explicit_formula_and_flips_the_side():
     moved = {label: degrade.move_points(p, linear, shift) for label, p in points.items()}
     for label, p in points.items():
         x, y, z = p
-        explicit = np.array([rotation[i, 0] * -x + rotation[i, 1] * y + rotation[i, 2] * z + shift[i] for i in range(3)])
+        explicit = np.array(
+            [rotation[i, 0] * -x + rotation[i, 1] * y + rotation[i, 2] * z + shift[i] for i in range(3)]
+        )
         assert np.allclose(moved[label], explicit, atol=1e-12)
     a, b = np.asarray(points["KH7"]), np.asarray(points["KAS"])
     assert np.isclose(np.linalg.norm(moved["KH7"] - moved["KAS"]), np.linalg.norm(a - b))
@@ -139,8 +141,20 @@ def test_variant_plan_is_deterministic_and_covers_the_issue(bench):
     first, again, other = bench.variant_plan(11), bench.variant_plan(11), bench.variant_plan(12)
 
     def key(plan):
-        return [(v["name"], v["sigma_voxels"], v["level"], v["surface"], v["foramen"], v["mirror"],
-                 v["linear"].tobytes(), v["shift_mm"].tobytes(), str(v["coarse_faces"])) for v in plan]
+        return [
+            (
+                v["name"],
+                v["sigma_voxels"],
+                v["level"],
+                v["surface"],
+                v["foramen"],
+                v["mirror"],
+                v["linear"].tobytes(),
+                v["shift_mm"].tobytes(),
+                str(v["coarse_faces"]),
+            )
+            for v in plan
+        ]
 
     assert key(first) == key(again)
     assert key(first) != key(other)
@@ -148,8 +162,9 @@ def test_variant_plan_is_deterministic_and_covers_the_issue(bench):
     assert {v["voxel_mm"] for v in first} == {0.05, 0.10, 0.15, 0.20, 0.25}
     assert 0.4 < np.mean([v["mirror"] for v in first]) < 0.6
     coarse = [v for v in first if v["coarse_faces"]]
-    assert coarse and all(v["coarse_faces"]["stapes"] == 300 and
-                          all(300 <= n <= 600 for n in v["coarse_faces"].values()) for v in coarse)
+    assert coarse and all(
+        v["coarse_faces"]["stapes"] == 300 and all(300 <= n <= 600 for n in v["coarse_faces"].values()) for v in coarse
+    )
     # Every voxel size meets every threshold, both surfaces and both foramen states.
     for h in bench.VOXELS_MM:
         members = [v for v in first if v["voxel_mm"] == h]

@@ -41,8 +41,12 @@ def closed_manifold(vertices, faces):
     """(boundary edges, non-manifold edges, misoriented edges, pinched vertices)."""
     n = len(vertices)
     table = topology.EdgeTable(faces, n)
-    return (int((table.uses == 1).sum()), len(topology.nonmanifold_edges(faces, n, table)),
-            topology.misoriented_edges(faces, n, table), int((topology.vertex_fans(faces, n) > 1).sum()))
+    return (
+        int((table.uses == 1).sum()),
+        len(topology.nonmanifold_edges(faces, n, table)),
+        topology.misoriented_edges(faces, n, table),
+        int((topology.vertex_fans(faces, n) > 1).sum()),
+    )
 
 
 # --- voxelize -------------------------------------------------------------------------
@@ -68,8 +72,15 @@ def test_aligned_box_count_is_the_lattice_count():
     h = 0.05
     occupancy, origin = voxels.voxelize(*box(extents, center), h)
     low, high = center - extents / 2, center + extents / 2
-    per_axis = [int(((origin[k] + h * np.arange(occupancy.shape[k]) > low[k])
-                     & (origin[k] + h * np.arange(occupancy.shape[k]) < high[k])).sum()) for k in range(3)]
+    per_axis = [
+        int(
+            (
+                (origin[k] + h * np.arange(occupancy.shape[k]) > low[k])
+                & (origin[k] + h * np.arange(occupancy.shape[k]) < high[k])
+            ).sum()
+        )
+        for k in range(3)
+    ]
     assert occupancy.sum() == np.prod(per_axis)
     assert np.all(np.abs(np.array(per_axis) * h - extents) < h)
 
@@ -190,8 +201,13 @@ def test_holes_are_separate_disks_on_the_handle(coarse_malleus):
     source_vertices, source_faces, occupancy, origin, vertices, faces = coarse_malleus
     round_range, ragged_range = (0.1, 0.3), (0.3, 0.5)
     holed_vertices, holed_faces, holes = ct_like.punch_holes(
-        vertices, faces, np.random.default_rng(5), n_round=7,
-        round_diameter_mm=round_range, ragged_diameter_mm=ragged_range)
+        vertices,
+        faces,
+        np.random.default_rng(5),
+        n_round=7,
+        round_diameter_mm=round_range,
+        ragged_diameter_mm=ragged_range,
+    )
     n = len(holed_vertices)
     assert [hole["kind"] for hole in holes] == ["ragged"] + ["round"] * 7
     # Exactly one simple boundary loop per hole, the bone still one piece.
@@ -243,7 +259,8 @@ def test_holes_are_reproducible(coarse_malleus):
 def test_fragments_are_closed_islands_off_the_bone(coarse_malleus):
     *_, origin, vertices, faces = coarse_malleus
     out_vertices, out_faces, fragments = ct_like.add_fragments(
-        vertices, faces, np.random.default_rng(9), 0.05, n=4, origin_mm=origin)
+        vertices, faces, np.random.default_rng(9), 0.05, n=4, origin_mm=origin
+    )
     assert len(fragments) == 4
     n = len(out_vertices)
     n_components, labels = topology.face_components(out_faces, n)

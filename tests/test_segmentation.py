@@ -56,8 +56,14 @@ def write_nrrd(path, labels, index_to_lps, space="right-anterior-superior", segm
     if units:
         header["space units"] = [units] * 3
     for k, (name, label, layer) in enumerate(segments):
-        header.update({f"Segment{k}_ID": f"Segment_{k + 1}", f"Segment{k}_Name": name,
-                       f"Segment{k}_LabelValue": str(label), f"Segment{k}_Layer": str(layer)})
+        header.update(
+            {
+                f"Segment{k}_ID": f"Segment_{k + 1}",
+                f"Segment{k}_Name": name,
+                f"Segment{k}_LabelValue": str(label),
+                f"Segment{k}_Layer": str(layer),
+            }
+        )
     nrrd.write(str(path), labels, header, compression_level=1)
     return path
 
@@ -161,8 +167,9 @@ def test_label_map_route_gives_the_stl_route_masses(openear, ingested):
         assert report["bones"][bone]["closed"] and report["bones"][bone]["orientation"] == "outward"
         assert masses[bone]["mass_mg"] == pytest.approx(stl_masses[bone]["mass_mg"], rel=5e-3), bone
         # Same place in LPS: the grid's rotation, origin and RAS -> LPS were applied (0.03 mm voxels).
-        np.testing.assert_allclose(masses[bone]["center_of_mass_mm"], stl_masses[bone]["center_of_mass_mm"],
-                                   atol=0.01, err_msg=bone)
+        np.testing.assert_allclose(
+            masses[bone]["center_of_mass_mm"], stl_masses[bone]["center_of_mass_mm"], atol=0.01, err_msg=bone
+        )
 
 
 def test_label_map_route_gives_the_stl_route_first_frequency(openear, ingested):
@@ -181,9 +188,13 @@ def test_stage_01_report_records_the_segmentation(ingested, label_map):
     assert record["file"].endswith(f"bones.{kind}")
     assert record["labels_from"] == "[labels] of specimen.toml"
     assert {bone: record["labels"][bone]["label"] for bone in BONES} == LABELS
-    np.testing.assert_allclose(record["voxel_spacing_mm"], [VOXEL_MM] * 3, rtol=6e-8)  # float32: measured 2.3e-8 (2026-12-14)
+    np.testing.assert_allclose(
+        record["voxel_spacing_mm"], [VOXEL_MM] * 3, rtol=6e-8
+    )  # float32: measured 2.3e-8 (2026-12-14)
     assert record["space"] == ("NRRD space right-anterior-superior" if kind == "nrrd" else "NIfTI sform (RAS)")
-    np.testing.assert_allclose(record["index_to_lps_mm"], label_map[1], atol=5e-7)  # NIfTI stores float32: measured 1.5e-7 (2026-12-14)
+    np.testing.assert_allclose(
+        record["index_to_lps_mm"], label_map[1], atol=5e-7
+    )  # NIfTI stores float32: measured 1.5e-7 (2026-12-14)
     assert record["labels"]["stapes"]["voxels"] == int((label_map[0] == 3).sum())
 
 
@@ -212,9 +223,11 @@ def test_ras_and_lps_headers_and_nifti_give_the_same_lps_surface(tmp_path):
     labels = ellipsoid().astype(np.uint8) * 5
     affine = small_affine()
     surfaces = {}
-    for name, write in (("lps.nrrd", lambda p: write_nrrd(p, labels, affine, space="left-posterior-superior")),
-                        ("ras.nrrd", lambda p: write_nrrd(p, labels, affine, space="right-anterior-superior")),
-                        ("ras.nii", lambda p: write_nifti(p, labels, affine))):
+    for name, write in (
+        ("lps.nrrd", lambda p: write_nrrd(p, labels, affine, space="left-posterior-superior")),
+        ("ras.nrrd", lambda p: write_nrrd(p, labels, affine, space="right-anterior-superior")),
+        ("ras.nii", lambda p: write_nifti(p, labels, affine)),
+    ):
         volume = segmentation.read_volume(write(tmp_path / name))
         np.testing.assert_allclose(volume.index_to_lps, affine, atol=1e-5)
         vertices, faces = segmentation.mask_surface(volume.layers[0] == 5, volume.index_to_lps)
@@ -267,8 +280,10 @@ def test_units_of_the_file_are_converted_to_mm(tmp_path):
     affine_um = small_affine()
     affine_um[:3] *= 1000.0  # the same geometry in micrometres
     reference = segmentation.read_volume(write_nrrd(tmp_path / "mm.nrrd", labels, small_affine())).index_to_lps
-    for volume in (segmentation.read_volume(write_nrrd(tmp_path / "um.nrrd", labels, affine_um, units="um")),
-                   segmentation.read_volume(write_nifti(tmp_path / "um.nii", labels, affine_um, units="micron"))):
+    for volume in (
+        segmentation.read_volume(write_nrrd(tmp_path / "um.nrrd", labels, affine_um, units="um")),
+        segmentation.read_volume(write_nifti(tmp_path / "um.nii", labels, affine_um, units="micron")),
+    ):
         assert volume.units == "um"
         np.testing.assert_allclose(volume.index_to_lps, reference, rtol=1e-6, atol=1e-5)
 
@@ -296,8 +311,13 @@ def layered_seg(tmp_path):
     layers[1][incus] = 1
     layers[0][2:4, 2:4, 2:4] = 3  # a "tympanic membrane" blob
     segments = [("MALLEUS", 1, 0), ("Incus", 1, 1), (" stapes", 2, 0), ("tympanic membrane", 3, 0), ("empty", 4, 0)]
-    path = write_nrrd(tmp_path / "Segmentation.seg.nrrd", layers, small_affine(spacing=(0.15, 0.15, 0.15)),
-                      space="left-posterior-superior", segments=segments)
+    path = write_nrrd(
+        tmp_path / "Segmentation.seg.nrrd",
+        layers,
+        small_affine(spacing=(0.15, 0.15, 0.15)),
+        space="left-posterior-superior",
+        segments=segments,
+    )
     return path, {"malleus": malleus, "incus": incus, "stapes": stapes}
 
 
@@ -312,7 +332,10 @@ def test_seg_nrrd_bones_are_matched_by_segment_name(layered_seg, cli, tmp_path):
     assert record["labels_from"] == "segment names"
     assert record["segments_ignored"] == ["tympanic membrane", "empty"]
     assert {b: (c["layer"], c["label"], c["segment"]) for b, c in record["labels"].items()} == {
-        "malleus": (0, 1, "MALLEUS"), "incus": (1, 1, "Incus"), "stapes": (0, 2, "stapes")}
+        "malleus": (0, 1, "MALLEUS"),
+        "incus": (1, 1, "Incus"),
+        "stapes": (0, 2, "stapes"),
+    }
     assert list(record["labels"]) == ["malleus", "incus", "stapes"]
     for bone, mask in masks.items():
         assert record["labels"][bone]["voxels"] == int(mask.sum()), bone  # the overlap is in both bones
@@ -324,8 +347,10 @@ def test_seg_nrrd_labels_table_wins_over_names(layered_seg):
     volume = segmentation.read_volume(path)
     chosen, how, _ = segmentation.resolve_labels(volume, {"stapes": 2, "mic": 3}, "specimen.toml")
     assert how == "[labels] of specimen.toml"
-    assert chosen == {"mic": {"label": 3, "layer": 0, "segment": "tympanic membrane"},
-                      "stapes": {"label": 2, "layer": 0, "segment": "stapes"}}
+    assert chosen == {
+        "mic": {"label": 3, "layer": 0, "segment": "tympanic membrane"},
+        "stapes": {"label": 2, "layer": 0, "segment": "stapes"},
+    }
 
 
 # --- bad input: one line, exit 2, nothing written ----------------------------------------------------
@@ -348,24 +373,36 @@ def one_line_error(result, *fragments):
         assert fragment in lines[0], lines[0]
 
 
-@pytest.mark.parametrize("file, labels, fragments", [
-    ("labels.nrrd", {"malus": 1}, ["specimen.toml", "labels.malus", "unknown bone"]),
-    ("labels.nrrd", {"malleus": 1, "stapes": 7}, ["specimen.toml", "labels.stapes = 7", "absent", "labels.nrrd",
-                                                  "labels present: 1, 2"]),
-    ("labels.nrrd", {"malleus": 1, "incus": 1}, ["specimen.toml", "labels.incus = 1", "two bones on one label",
-                                                 "labels.malleus"]),
-    ("labels.nrrd", {"malleus": 0}, ["specimen.toml", "labels.malleus", "positive integer"]),
-    ("labels.nrrd", {"malleus": 1.0}, ["specimen.toml", "labels.malleus", "positive integer"]),
-    ("labels.nrrd", None, ["specimen.toml", "labels.nrrd", "plain label map", "[labels]"]),
-    ("Segmentation.seg.nrrd", {"incus": 4}, ["specimen.toml", "labels.incus = 4", "no voxels",
-                                             "Segmentation.seg.nrrd"]),
-    ("Segmentation.seg.nrrd", {"incus": 9}, ["specimen.toml", "labels.incus = 9", "absent", "no segment"]),
-    ("Segmentation.seg.nrrd", {"malleus": 1}, ["specimen.toml", "labels.malleus = 1", "several layers"]),
-    ("missing.nrrd", {"malleus": 1}, ["specimen.toml", "segmentation", "missing.nrrd", "does not exist"]),
-    ("garbage.nrrd", {"malleus": 1}, ["garbage.nrrd", "not a readable NRRD file"]),
-    ("garbage.nii.gz", {"malleus": 1}, ["garbage.nii.gz", "not a readable NIfTI file"]),
-    ("bones.vtk", {"malleus": 1}, ["bones.vtk", "not a segmentation file"]),
-])
+@pytest.mark.parametrize(
+    "file, labels, fragments",
+    [
+        ("labels.nrrd", {"malus": 1}, ["specimen.toml", "labels.malus", "unknown bone"]),
+        (
+            "labels.nrrd",
+            {"malleus": 1, "stapes": 7},
+            ["specimen.toml", "labels.stapes = 7", "absent", "labels.nrrd", "labels present: 1, 2"],
+        ),
+        (
+            "labels.nrrd",
+            {"malleus": 1, "incus": 1},
+            ["specimen.toml", "labels.incus = 1", "two bones on one label", "labels.malleus"],
+        ),
+        ("labels.nrrd", {"malleus": 0}, ["specimen.toml", "labels.malleus", "positive integer"]),
+        ("labels.nrrd", {"malleus": 1.0}, ["specimen.toml", "labels.malleus", "positive integer"]),
+        ("labels.nrrd", None, ["specimen.toml", "labels.nrrd", "plain label map", "[labels]"]),
+        (
+            "Segmentation.seg.nrrd",
+            {"incus": 4},
+            ["specimen.toml", "labels.incus = 4", "no voxels", "Segmentation.seg.nrrd"],
+        ),
+        ("Segmentation.seg.nrrd", {"incus": 9}, ["specimen.toml", "labels.incus = 9", "absent", "no segment"]),
+        ("Segmentation.seg.nrrd", {"malleus": 1}, ["specimen.toml", "labels.malleus = 1", "several layers"]),
+        ("missing.nrrd", {"malleus": 1}, ["specimen.toml", "segmentation", "missing.nrrd", "does not exist"]),
+        ("garbage.nrrd", {"malleus": 1}, ["garbage.nrrd", "not a readable NRRD file"]),
+        ("garbage.nii.gz", {"malleus": 1}, ["garbage.nii.gz", "not a readable NIfTI file"]),
+        ("bones.vtk", {"malleus": 1}, ["bones.vtk", "not a segmentation file"]),
+    ],
+)
 def test_bad_labels_are_one_line_and_write_nothing(cli, tmp_path, plain_map, layered_seg, file, labels, fragments):
     (tmp_path / "garbage.nrrd").write_bytes(b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 4\n\n")
     (tmp_path / "garbage.nii.gz").write_bytes(b"\x1f\x8b not really gzip")
@@ -379,29 +416,46 @@ def test_bad_labels_are_one_line_and_write_nothing(cli, tmp_path, plain_map, lay
 def test_an_empty_segment_matched_by_name_is_named(cli, tmp_path):
     layers = np.zeros((20, 20, 20), dtype=np.uint8)
     layers[ellipsoid((20, 20, 20), (9.5, 9.5, 9.5), (8.0, 6.0, 5.0))] = 1
-    write_nrrd(tmp_path / "two.seg.nrrd", layers, small_affine(spacing=(0.15, 0.15, 0.15)),
-               segments=[("malleus", 1, 0), ("Incus", 2, 0)])
+    write_nrrd(
+        tmp_path / "two.seg.nrrd",
+        layers,
+        small_affine(spacing=(0.15, 0.15, 0.15)),
+        segments=[("malleus", 1, 0), ("Incus", 2, 0)],
+    )
     root = specimen_folder(tmp_path / "spec", "../two.seg.nrrd")
-    one_line_error(cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
-                   "two.seg.nrrd", "segment 'Incus' (Segment1_Name)", "no voxels")
+    one_line_error(
+        cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
+        "two.seg.nrrd",
+        "segment 'Incus' (Segment1_Name)",
+        "no voxels",
+    )
     assert not (tmp_path / "out").exists()
 
 
 def test_a_seg_nrrd_without_bone_names_says_what_it_has(cli, tmp_path):
     layers = np.zeros((20, 20, 20), dtype=np.uint8)
     layers[ellipsoid((20, 20, 20), (9.5, 9.5, 9.5), (8.0, 6.0, 5.0))] = 1
-    write_nrrd(tmp_path / "s.seg.nrrd", layers, small_affine(spacing=(0.15, 0.15, 0.15)),
-               segments=[("Segment_1", 1, 0)])
+    write_nrrd(
+        tmp_path / "s.seg.nrrd", layers, small_affine(spacing=(0.15, 0.15, 0.15)), segments=[("Segment_1", 1, 0)]
+    )
     root = specimen_folder(tmp_path / "spec", "../s.seg.nrrd")
-    one_line_error(cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
-                   "s.seg.nrrd", "no segment is named", "'Segment_1'", "[labels]")
+    one_line_error(
+        cli("ingest", "--specimen", root, "--out-root", tmp_path / "out"),
+        "s.seg.nrrd",
+        "no segment is named",
+        "'Segment_1'",
+        "[labels]",
+    )
 
 
-@pytest.mark.parametrize("text, fragments", [
-    ('[labels]\nmalleus = 1\n', ["specimen.toml", "[labels] needs segmentation"]),
-    ('segmentation = "x.nrrd"\n[bones]\nmalleus = "m.stl"\n', ["specimen.toml", "not both"]),
-    ('segmentation = 3\n', ["specimen.toml", "segmentation must be a string"]),
-])
+@pytest.mark.parametrize(
+    "text, fragments",
+    [
+        ("[labels]\nmalleus = 1\n", ["specimen.toml", "[labels] needs segmentation"]),
+        ('segmentation = "x.nrrd"\n[bones]\nmalleus = "m.stl"\n', ["specimen.toml", "not both"]),
+        ("segmentation = 3\n", ["specimen.toml", "segmentation must be a string"]),
+    ],
+)
 def test_specimen_toml_segmentation_keys_are_checked(cli, tmp_path, text, fragments):
     root = tmp_path / "spec"
     root.mkdir()
@@ -428,10 +482,19 @@ def test_a_negative_segment_layer_is_refused(cli, tmp_path):
     layers = np.zeros((2,) + shape, dtype=np.uint8)
     layers[0][ellipsoid(shape, (9.5, 9.5, 9.5), (8.0, 6.0, 5.0))] = 1
     layers[1][ellipsoid(shape, (20.5, 9.5, 9.5), (7.0, 5.0, 5.0))] = 1
-    write_nrrd(tmp_path / "Segmentation.seg.nrrd", layers, small_affine(spacing=(0.15, 0.15, 0.15)),
-                      space="left-posterior-superior", segments=[("malleus", 1, 0), ("incus", 1, -1)])
+    write_nrrd(
+        tmp_path / "Segmentation.seg.nrrd",
+        layers,
+        small_affine(spacing=(0.15, 0.15, 0.15)),
+        space="left-posterior-superior",
+        segments=[("malleus", 1, 0), ("incus", 1, -1)],
+    )
     root = specimen_folder(tmp_path / "spec", "../Segmentation.seg.nrrd")
     out = tmp_path / "out"
-    one_line_error(cli("ingest", "--specimen", root, "--out-root", out, "--no-size-check"),
-                   "Segmentation.seg.nrrd", "Segment1_Layer = -1", "numbered from 0")
+    one_line_error(
+        cli("ingest", "--specimen", root, "--out-root", out, "--no-size-check"),
+        "Segmentation.seg.nrrd",
+        "Segment1_Layer = -1",
+        "numbered from 0",
+    )
     assert not out.exists()

@@ -23,8 +23,11 @@ def folder_with(tmp_path, names, toml='species = "human"\n'):
 def test_bones_are_found_whatever_their_case_and_format(tmp_path):
     folder = folder_with(tmp_path, ["Malleus.STL", "INCUS.glb", "stapes.Obj", "notes.txt", "Tympanic_Membrane.glb"])
     found = load_specimen(folder).bone_paths()
-    assert {bone: path.name for bone, path in found.items()} == {"malleus": "Malleus.STL", "incus": "INCUS.glb",
-                                                                 "stapes": "stapes.Obj"}
+    assert {bone: path.name for bone, path in found.items()} == {
+        "malleus": "Malleus.STL",
+        "incus": "INCUS.glb",
+        "stapes": "stapes.Obj",
+    }
 
 
 def test_two_files_for_one_bone_are_refused(tmp_path):
@@ -44,8 +47,13 @@ def test_make_sees_the_same_bones(tmp_path):
     (folder.parent / "seedlike").mkdir()
     (folder.parent / "seedlike" / "specimen.toml").write_text('species = "guinea-pig"\n[model]\nbodies = "table-4.3"\n')
     # A bare interpreter, no packages: the Makefile runs it before the venv exists.
-    done = subprocess.run([sys.executable, "-S", "-m", "pipeline.core.specimen_files", str(folder.parent)],
-                          capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO)})
+    done = subprocess.run(
+        [sys.executable, "-S", "-m", "pipeline.core.specimen_files", str(folder.parent)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env={"PYTHONPATH": str(REPO)},
+    )
     assert done.returncode == 0, done.stderr
     text = done.stdout
     assert "MESH_SPECIMENS := mine" in text and "SPECIMENS := mine seedlike" in text
@@ -60,8 +68,27 @@ def test_the_generated_specimen_is_declared_in_its_toml():
 
 
 #: Strings that make or a shell would read as code, or that leave the specimen folder.
-HOSTILE = ["g$(shell touch PWNED)", "`touch PWNED`", "a;touch PWNED", "a\\nb", "../../../../escaped", "/tmp/abs",
-           "a b", "a:b", "a#b", "a%b", "${HOME}", "..", ".", "", "a/../../b", "a|b", "a'b", 'a\\"b', "a=b"]
+HOSTILE = [
+    "g$(shell touch PWNED)",
+    "`touch PWNED`",
+    "a;touch PWNED",
+    "a\\nb",
+    "../../../../escaped",
+    "/tmp/abs",
+    "a b",
+    "a:b",
+    "a#b",
+    "a%b",
+    "${HOME}",
+    "..",
+    ".",
+    "",
+    "a/../../b",
+    "a|b",
+    "a'b",
+    'a\\"b',
+    "a=b",
+]
 #: Each key that names a file or folder, with the TOML that sets it to VALUE.
 PATH_KEYS = {
     "segmentation": 'segmentation = "{}"\n',
@@ -109,10 +136,16 @@ def test_a_hostile_specimen_stops_make_with_one_line_and_runs_nothing(tmp_path):
     (tmp_path / "pipeline").symlink_to(REPO / "pipeline")
     folder = tmp_path / "raw_ct" / "zz"
     folder.mkdir(parents=True)
-    (folder / "specimen.toml").write_text('[generate]\ncommand="sample-ct"\nsource="../openear-alpha"\n'
-                                          'output="g$(shell touch PWNED)"\n')
-    done = subprocess.run(["make", "-s", "help", f"PYTHON={sys.executable}"], cwd=tmp_path, capture_output=True,
-                          text=True, env=_own_make_env())
+    (folder / "specimen.toml").write_text(
+        '[generate]\ncommand="sample-ct"\nsource="../openear-alpha"\noutput="g$(shell touch PWNED)"\n'
+    )
+    done = subprocess.run(
+        ["make", "-s", "help", f"PYTHON={sys.executable}"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=_own_make_env(),
+    )
     assert done.returncode == 2
     assert not (tmp_path / "PWNED").exists()
     assert not (tmp_path / "outputs" / ".specimens.mk").exists()
@@ -135,13 +168,22 @@ def test_a_kill_just_after_the_swap_leaves_the_new_manifest(tmp_path):
     (tmp_path / "pipeline").symlink_to(REPO / "pipeline")
     shutil.copytree(REPO / "raw_ct" / "gp-seed", tmp_path / "raw_ct" / "gp-seed")
     stage = tmp_path / "stage.sh"
-    stage.write_text("#!/bin/sh\nmkdir -p outputs/gp-seed/06_model\necho '{}' > outputs/gp-seed/06_model/manifest.json\n"
-                     "touch started\nsleep 30\n")
+    stage.write_text(
+        "#!/bin/sh\nmkdir -p outputs/gp-seed/06_model\necho '{}' > outputs/gp-seed/06_model/manifest.json\n"
+        "touch started\nsleep 30\n"
+    )
     stage.chmod(0o755)
     target = "outputs/gp-seed/06_model/manifest.json"
     command = ["make", "-s", target, f"PYTHON={sys.executable}", "STAMP=", f"PIPELINE={stage}"]
-    make = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, env=_own_make_env())
+    make = subprocess.Popen(
+        command,
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        env=_own_make_env(),
+    )
     try:
         for _ in range(200):
             if (tmp_path / "started").exists():
@@ -149,6 +191,7 @@ def test_a_kill_just_after_the_swap_leaves_the_new_manifest(tmp_path):
             make.poll()
             assert make.returncode is None, make.stderr.read()
             import time
+
             time.sleep(0.05)
         make.send_signal(signal.SIGTERM)
         _, err = make.communicate(timeout=30)
@@ -157,7 +200,12 @@ def test_a_kill_just_after_the_swap_leaves_the_new_manifest(tmp_path):
             os.killpg(make.pid, signal.SIGKILL)
     assert "Deleting file" not in err, err
     assert (tmp_path / target).is_file()
-    again = subprocess.run(["make", "-q", target, f"PYTHON={sys.executable}", "STAMP=", f"PIPELINE={stage}"],
-                           cwd=tmp_path, capture_output=True, text=True, env=_own_make_env())
+    again = subprocess.run(
+        ["make", "-q", target, f"PYTHON={sys.executable}", "STAMP=", f"PIPELINE={stage}"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=_own_make_env(),
+    )
     assert again.returncode == 0, again.stderr  # up to date: not re-run, not refused
     os.killpg(make.pid, signal.SIGKILL) if make.poll() is None else None

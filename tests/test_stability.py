@@ -34,7 +34,9 @@ def test_static_stability_of_a_negative_spring_and_a_flutter_pair():
     M = np.eye(2)
     assert stability.static_stability(np.diag([4.0, 9.0]), M)["stable"]
     unstable = stability.static_stability(np.diag([4.0, -9.0]), M)
-    assert not unstable["stable"] and unstable["divergent"] == 1 and unstable["lowest_real_rad2_s2"] == pytest.approx(-9)
+    assert (
+        not unstable["stable"] and unstable["divergent"] == 1 and unstable["lowest_real_rad2_s2"] == pytest.approx(-9)
+    )
     flutter = stability.static_stability(np.array([[4.0, 3.0], [-3.0, 4.0]]), M)
     assert flutter["stable"] and flutter["flutter"] == 2
 
@@ -44,15 +46,40 @@ def stapes_only(ky, kalpha, kgamma, kas_mm):
     markers = {label: [0.0, -1.5 * MM, 0.5 * MM] for label in model_input.LABELS}
     markers.update(KAR=[0.0, 0.0, 0.0], KAS=list(np.array(kas_mm) * MM))
     return {
-        "bodies": {"MIC": {"mass": 5e-6, "center_of_mass": [0.0, -1.5 * MM, 0.5 * MM], "inertia": (1e-11 * np.eye(3)).tolist()},
-                   "stapes": {"mass": 4e-7, "center_of_mass": [0.0, -0.4 * MM, 0.0], "inertia": (1e-13 * np.eye(3)).tolist()}},
+        "bodies": {
+            "MIC": {
+                "mass": 5e-6,
+                "center_of_mass": [0.0, -1.5 * MM, 0.5 * MM],
+                "inertia": (1e-11 * np.eye(3)).tolist(),
+            },
+            "stapes": {"mass": 4e-7, "center_of_mass": [0.0, -0.4 * MM, 0.0], "inertia": (1e-13 * np.eye(3)).tolist()},
+        },
         "markers": markers,
         "elements": [
-            {"name": "ring", "marker": "KAR", "body_a": "ground", "body_b": "stapes",
-             "stiffness": [0, ky, 0, kalpha, 0, kgamma], "damping": [0] * 6},
-            {"name": "joint", "marker": "KAS", "body_a": "MIC", "body_b": "stapes",  # removed when isolated
-             "stiffness": [1e4] * 3 + [1.0] * 3, "damping": [0] * 6},
-            {"name": "hold", "marker": "KH5", "body_a": "ground", "body_b": "MIC", "stiffness": [1e3] * 6, "damping": [0] * 6},
+            {
+                "name": "ring",
+                "marker": "KAR",
+                "body_a": "ground",
+                "body_b": "stapes",
+                "stiffness": [0, ky, 0, kalpha, 0, kgamma],
+                "damping": [0] * 6,
+            },
+            {
+                "name": "joint",
+                "marker": "KAS",
+                "body_a": "MIC",
+                "body_b": "stapes",  # removed when isolated
+                "stiffness": [1e4] * 3 + [1.0] * 3,
+                "damping": [0] * 6,
+            },
+            {
+                "name": "hold",
+                "marker": "KH5",
+                "body_a": "ground",
+                "body_b": "MIC",
+                "stiffness": [1e3] * 6,
+                "damping": [0] * 6,
+            },
         ],
         "excitation": {"marker": "KH7", "body": "MIC", "direction": [0, 1, 0], "amplitude": 1e-6, "frequency": 1000},
     }
@@ -67,7 +94,7 @@ def test_isolated_stapes_stiffness_off_the_axis_adds_the_rocking_compliance():
     # A load at x = 0.3 mm rocks the stapes about z: compliance 1/ky + d^2 / kgamma.
     ky, kgamma, d = 40.0, 2e-5, 0.3 * MM
     document = stapes_only(ky, 1e-5, kgamma, [0.3, -1.3, 0.0])
-    expected = 1.0 / (1.0 / ky + d ** 2 / kgamma)
+    expected = 1.0 / (1.0 / ky + d**2 / kgamma)
     assert stability.isolated_stapes_stiffness(document) == pytest.approx(expected, rel=1e-12)
 
 

@@ -155,7 +155,10 @@ def test_missing_and_empty_files(tmp_path):
 def test_truncated_binary_names_the_sizes(tmp_path, sphere):
     data = stl.stl_bytes(*sphere)
     path = write(tmp_path, "cut.stl", data[:-37])
-    with pytest.raises(UserError, match=r"truncated binary STL: the header declares 1280 triangles \(64084 bytes\) but the file has 64047"):
+    with pytest.raises(
+        UserError,
+        match=r"truncated binary STL: the header declares 1280 triangles \(64084 bytes\) but the file has 64047",
+    ):
         stl.read_stl(path)
 
 
@@ -183,7 +186,11 @@ def test_non_finite_coordinates(tmp_path, sphere, bad):
         (lambda t: t.replace("vertex 1 0 0", "vertex 1 zero 0", 1), 4, "needs 3 numbers, found 'zero'"),
         (lambda t: t.replace("endloop", "endlop", 1), 7, "expected 'endloop'"),
         (lambda t: t.replace("outer loop", "outer", 1), 3, "'outer' must be followed by 'loop'"),
-        (lambda t: t.replace("facet normal 0 0 1\nouter", "facet 0 0 1\nouter", 1), 2, "'facet' must be followed by 'normal'"),
+        (
+            lambda t: t.replace("facet normal 0 0 1\nouter", "facet 0 0 1\nouter", 1),
+            2,
+            "'facet' must be followed by 'normal'",
+        ),
         (lambda t: t.rsplit("endfacet", 1)[0], 14, "ends at line 14 where 'endfacet'"),
         (lambda t: t.replace("endsolid t", ""), 16, "no 'endsolid'"),
         (lambda t: "solid a\nendsolid a\nhello\n" + t[8:], 3, "expected 'solid'"),
@@ -241,8 +248,10 @@ def refuse_strict(monkeypatch):
     "variant",
     [
         pytest.param(lambda t: t.replace("solid t", "solid Knöchelchen").encode(), id="utf8-name"),
-        pytest.param(lambda t: t.replace("solid t", "solid 耳小骨 øre").replace("endsolid t", "endsolid 耳小骨").encode(),
-                     id="utf8-names-both-ends"),
+        pytest.param(
+            lambda t: t.replace("solid t", "solid 耳小骨 øre").replace("endsolid t", "endsolid 耳小骨").encode(),
+            id="utf8-names-both-ends",
+        ),
         pytest.param(lambda t: b"\xef\xbb\xbf" + t.encode(), id="utf8-bom"),
         pytest.param(lambda t: ("\n\r\n   \n\t\n" + t).encode(), id="blank-lines-first"),
         pytest.param(lambda t: t.replace("solid t", "solid " + "x" * 5000).encode(), id="5000-char-name"),
@@ -304,7 +313,11 @@ GARBAGE = [
     (lambda t: t.replace("vertex 1 0 0", "vertex 1 0 0 7"), 4, "found a 4th, '7'"),
     (lambda t: t.replace("vertex 0 2 0", "vertex 0 2 0 9 9"), 12, "found a 4th, '9'"),
     (lambda t: t.replace("normal 0 0 1", "normal 0 0 1 7", 1), 2, "'facet' takes 3 numbers, found a 4th, '7'"),
-    (lambda t: t.replace("endfacet\nfacet", "endfacet\n123 456\nfacet"), 9, "expected 'facet' or 'endsolid', found '123'"),
+    (
+        lambda t: t.replace("endfacet\nfacet", "endfacet\n123 456\nfacet"),
+        9,
+        "expected 'facet' or 'endsolid', found '123'",
+    ),
     (lambda t: t.replace("endfacet\nfacet", "endfacet\n1 2 3 4 5\nfacet"), 9, "found '1'"),
     (lambda t: t.replace("endfacet\nfacet", "endfacet\nhello world\nfacet"), 9, "found 'hello'"),
     (lambda t: t.replace("endfacet\nfacet", "endfacet\n# 1 2\nfacet"), 9, "found '#'"),
@@ -319,8 +332,11 @@ GARBAGE = [
     (lambda t: t.replace("solid t", "solid t\x07"), 1, "control character (0x07)"),
     (lambda t: t.replace("vertex 0 2 0", "vertex1 0 2 0"), 12, "expected 'vertex', found 'vertex1'"),
     (lambda t: t.replace("vertex 0 2 0", "ver tex 0 2 0"), 12, "found 'ver'"),
-    (lambda t: t.replace("facet normal 0 0 1\nouter loop\nvertex 2", "facet normal 0 0\nouter loop\nvertex 2"), 9,
-     "'facet' needs 3 numbers, found 'outer'"),
+    (
+        lambda t: t.replace("facet normal 0 0 1\nouter loop\nvertex 2", "facet normal 0 0\nouter loop\nvertex 2"),
+        9,
+        "'facet' needs 3 numbers, found 'outer'",
+    ),
 ]
 
 
@@ -357,7 +373,7 @@ def test_fast_path_agrees_with_strict_parser_on_edits(tmp_path):
         data = bytearray(base)
         for _ in range(rng.integers(1, 3)):
             at = int(rng.integers(10, len(data) - 20))
-            data[at:at + int(rng.integers(0, 3))] = tokens[rng.integers(len(tokens))]
+            data[at : at + int(rng.integers(0, 3))] = tokens[rng.integers(len(tokens))]
         data = bytes(data)
         fast = stl._parse_ascii_fast(data)
         if fast is None:

@@ -38,10 +38,15 @@ def test_the_message_says_the_length_the_species_range_and_the_source():
     text = str(error.value)
     # the range: half to twice the species table's reference length (Godson's 8.05 mm), read here
     table = tomllib.loads((REPO / "pipeline" / "core" / "species_data" / "human.toml").read_text())
-    (godson,) = [row["mean"] for row in table["validation"]
-                 if row["quantity"] == "bone_length_mm" and row.get("bone") == "malleus"]
-    assert text.startswith("malleus.stl: malleus is 0.82 mm long in the stated units (mm); "
-                           f"a human malleus is {godson / 2:.3g}-{godson * 2:.3g} mm")
+    (godson,) = [
+        row["mean"]
+        for row in table["validation"]
+        if row["quantity"] == "bone_length_mm" and row.get("bone") == "malleus"
+    ]
+    assert text.startswith(
+        "malleus.stl: malleus is 0.82 mm long in the stated units (mm); "
+        f"a human malleus is {godson / 2:.3g}-{godson * 2:.3g} mm"
+    )
     assert "probably cm" in text and "Godson" in text
 
 
@@ -70,8 +75,9 @@ def test_ingest_of_a_specimen_in_cm_declared_mm_is_refused_and_accepted_as_cm(tm
         vertices, faces, _ = load_mesh(SAMPLE / f"{bone}.stl")
         write_stl(folder / f"{bone.capitalize()}.STL", vertices / 10.0, faces)  # written in cm, named by hand
     (folder / "specimen.toml").write_text('species = "human"\nmesh_units = "mm"\n')
-    one_line_error(run_module("ingest", "--specimen", folder, "--out-root", tmp_path / "out"),
-                   "Malleus.STL", "probably cm")
+    one_line_error(
+        run_module("ingest", "--specimen", folder, "--out-root", tmp_path / "out"), "Malleus.STL", "probably cm"
+    )
     assert not (tmp_path / "out" / "specimen").exists()
     (folder / "specimen.toml").write_text('species = "human"\nmesh_units = "cm"\n')
     result = run_module("ingest", "--specimen", folder, "--out-root", tmp_path / "out", "--json")
@@ -83,9 +89,16 @@ def test_ingest_of_a_specimen_in_cm_declared_mm_is_refused_and_accepted_as_cm(tm
 def test_conversion_helpers_repeat_the_inline_arithmetic():
     """Each helper multiplies by one constant: the same bits as the inline factor, scalars keep their type."""
     values = np.array([0.1, 1.0 / 3.0, 2.7e-5, 123.456])
-    for helper, factor in ((units.mm_to_m, 1e-3), (units.m_to_mm, 1e3), (units.mg_to_kg, 1e-6), (units.kg_to_mg, 1e6),
-                           (units.mm2_to_m2, 1e-6), (units.kg_m2_to_mg_mm2, 1e12), (units.mg_mm2_to_kg_m2, 1e-12),
-                           (units.s_to_ms, 1e3)):
+    for helper, factor in (
+        (units.mm_to_m, 1e-3),
+        (units.m_to_mm, 1e3),
+        (units.mg_to_kg, 1e-6),
+        (units.kg_to_mg, 1e6),
+        (units.mm2_to_m2, 1e-6),
+        (units.kg_m2_to_mg_mm2, 1e12),
+        (units.mg_mm2_to_kg_m2, 1e-12),
+        (units.s_to_ms, 1e3),
+    ):
         assert np.array_equal(helper(values), values * factor)
         assert np.array_equal(helper(values.tolist()), values * factor)
         assert type(helper(0.3)) is float and helper(0.3) == 0.3 * factor

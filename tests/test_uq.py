@@ -42,9 +42,15 @@ def broad_budget(model_input):
     texts = [f"{e['name']}.stiffness:lognormal:0.3" for e in model_input["elements"]]
     texts += [f"{e['name']}.damping:uniform:0.5:2" for e in model_input["elements"][:3]]
     texts += [f"landmark.{m}:normal_mm:0.1" for m in model_input["markers"]]
-    texts += ["body.MIC.center:normal_mm:0.1", "body.stapes.mass:lognormal:0.2", "body.MIC.inertia:lognormal:0.1",
-              "reading.stapes_mass:choice", "reading.annular_KRYg:choice:lever-arm=0.3,as-printed=0.7",
-              "reading.tm_KTab:choice", "reading.stapes_tensor:choice"]
+    texts += [
+        "body.MIC.center:normal_mm:0.1",
+        "body.stapes.mass:lognormal:0.2",
+        "body.MIC.inertia:lognormal:0.1",
+        "reading.stapes_mass:choice",
+        "reading.annular_KRYg:choice:lever-arm=0.3,as-printed=0.7",
+        "reading.tm_KTab:choice",
+        "reading.stapes_tensor:choice",
+    ]
     return specs.parse_specs(texts, model_input)
 
 
@@ -62,17 +68,24 @@ def test_batched_evaluation_equals_the_stage_functions(gp_input):
         frequencies = undamped_modes(M, K)["frequencies_hz"][:3]
         damped = damped_modes(M, D, K)
         oscillatory = [k for k, kind in enumerate(damped["kinds"]) if kind == "oscillatory"]
-        response = frequency_response(M, D, K, h, evaluator.frequencies_hz,
-                                               outputs=output_rows(document), tm_area_m2=evaluator.tm_area_m2)
+        response = frequency_response(
+            M, D, K, h, evaluator.frequencies_hz, outputs=output_rows(document), tm_area_m2=evaluator.tm_area_m2
+        )
         for k in range(3):
             worst["f"] = max(worst["f"], abs(batch[f"f{k + 1}_hz"][s] / frequencies[k] - 1))
-            worst["zeta"] = max(worst["zeta"], abs(batch[f"damping_ratio_{k + 1}"][s]
-                                                   / damped["damping_ratios"][oscillatory[k]] - 1))
+            worst["zeta"] = max(
+                worst["zeta"], abs(batch[f"damping_ratio_{k + 1}"][s] / damped["damping_ratios"][oscillatory[k]] - 1)
+            )
         for point in ("umbo", "footplate"):
             magnitude = response["outputs"][point]["velocity_per_Pa"]["magnitude"]
-            worst["response"] = max(worst["response"], np.max(np.abs(batch[f"{point}_band"][s] / magnitude[1:] - 1)),
-                                    abs(batch[f"{point}_velocity_1khz_db"][s] - 20 * np.log10(magnitude[0])))
-        worst["lever"] = max(worst["lever"], abs(batch["lever_ratio"][s] / assembly.lever_ratio(document["markers"])["ratio"] - 1))
+            worst["response"] = max(
+                worst["response"],
+                np.max(np.abs(batch[f"{point}_band"][s] / magnitude[1:] - 1)),
+                abs(batch[f"{point}_velocity_1khz_db"][s] - 20 * np.log10(magnitude[0])),
+            )
+        worst["lever"] = max(
+            worst["lever"], abs(batch["lever_ratio"][s] / assembly.lever_ratio(document["markers"])["ratio"] - 1)
+        )
         label = classify_mode(damped["shapes"][oscillatory[0]], document)["label"]
         assert mode_types.mode_type_label(batch["mode_1_type"][s]) == mode_types.coarse_mode_type(label)
     # The stage's QZ (scipy.linalg.eig(K, M) on the unscaled pencil) errs by a few 1e-10 on these models.
@@ -89,16 +102,20 @@ def test_batched_frequencies_agree_with_40_digits(gp_input):
     mpmath.mp.dps = 40
     for s in range(2):
         assembled = assembly.assemble(evaluator.sample_input(values, s))
-        w2 = mpmath.eig(mpmath.inverse(mpmath.matrix(assembled["M"].tolist())) * mpmath.matrix(assembled["K"].tolist()),
-                        left=False, right=False)
+        w2 = mpmath.eig(
+            mpmath.inverse(mpmath.matrix(assembled["M"].tolist())) * mpmath.matrix(assembled["K"].tolist()),
+            left=False,
+            right=False,
+        )
         exact = sorted(float(mpmath.sqrt(abs(v)) / (2 * mpmath.pi)) for v in w2)[:3]
         for k in range(3):
             assert abs(batch[f"f{k + 1}_hz"][s] / exact[k] - 1) < 1e-12
 
 
 def test_saltelli_design_is_salibs(gp_input):
-    inputs = specs.parse_specs(["lig_annulare.stiffness:lognormal:0.3", "landmark.KH5:normal_mm:0.1",
-                             "reading.stapes_mass:choice"], gp_input)
+    inputs = specs.parse_specs(
+        ["lig_annulare.stiffness:lognormal:0.3", "landmark.KH5:normal_mm:0.1", "reading.stapes_mass:choice"], gp_input
+    )
     assert np.array_equal(sampling.saltelli_u(inputs, 32, 7), sampling.saltelli_u_salib(inputs, 32, 7))
 
 
@@ -111,8 +128,9 @@ def test_damping_leaves_undamped_frequencies_without_sensitivity(gp_input):
     assert document["sobol"]["damping_ratio_1"] is not None
     assert max(e["ST"] for e in document["sobol"]["damping_ratio_1"].values()) > 0.1
     # With a stiffness beside them, SALib's estimates of the damping inputs are 0 and the stiffness takes it all.
-    mixed = batched.Evaluator(gp_input, specs.parse_specs(damping[:3] + ["lig_incudis_posterius.stiffness:lognormal:0.3"],
-                                                  gp_input))
+    mixed = batched.Evaluator(
+        gp_input, specs.parse_specs(damping[:3] + ["lig_incudis_posterius.stiffness:lognormal:0.3"], gp_input)
+    )
     indices = uncertainty.run(mixed, 100, 64, 3)["sobol"]["f1_hz"]
     for name in [d.split(":")[0] for d in damping[:3]]:
         assert abs(indices[name]["S1"]) < 1e-12 and abs(indices[name]["ST"]) < 1e-12
@@ -127,15 +145,37 @@ def decoupled_input():
     mic_point = [2e-3, 1e-3, 1e-3]
     markers["P"] = mic_point
     return {
-        "bodies": {"MIC": {"mass": 1e-5, "center_of_mass": mic_point,
-                           "inertia": np.diag([1.0e-12, 1.2e-12, 1.5e-12]).tolist()},
-                   "stapes": {"mass": 1e-6, "center_of_mass": [0.0, 0.0, 0.0],
-                              "inertia": np.diag([1e-14, 1.2e-14, 1.5e-14]).tolist()}},
+        "bodies": {
+            "MIC": {
+                "mass": 1e-5,
+                "center_of_mass": mic_point,
+                "inertia": np.diag([1.0e-12, 1.2e-12, 1.5e-12]).tolist(),
+            },
+            "stapes": {
+                "mass": 1e-6,
+                "center_of_mass": [0.0, 0.0, 0.0],
+                "inertia": np.diag([1e-14, 1.2e-14, 1.5e-14]).tolist(),
+            },
+        },
         "markers": markers,
-        "elements": [{"name": "spring", "marker": "P", "body_a": "ground", "body_b": "MIC",
-                      "stiffness": [100.0, 200.0, 300.0, 1.0, 1.2, 1.4], "damping": [1e-4] * 6},
-                     {"name": "stapes_spring", "marker": "KAR", "body_a": "ground", "body_b": "stapes",
-                      "stiffness": [0.0, 1e5, 0.0, 1.0, 0.0, 1.0], "damping": [0.0, 1e-3, 0.0, 1e-9, 0.0, 1e-9]}],
+        "elements": [
+            {
+                "name": "spring",
+                "marker": "P",
+                "body_a": "ground",
+                "body_b": "MIC",
+                "stiffness": [100.0, 200.0, 300.0, 1.0, 1.2, 1.4],
+                "damping": [1e-4] * 6,
+            },
+            {
+                "name": "stapes_spring",
+                "marker": "KAR",
+                "body_a": "ground",
+                "body_b": "stapes",
+                "stiffness": [0.0, 1e5, 0.0, 1.0, 0.0, 1.0],
+                "damping": [0.0, 1e-3, 0.0, 1e-9, 0.0, 1e-9],
+            },
+        ],
         "excitation": {"marker": "KH7", "body": "MIC", "direction": [0, 1, 0], "amplitude": 1e-5, "frequency": 1000.0},
     }
 
@@ -143,17 +183,20 @@ def decoupled_input():
 def test_sobol_indices_of_a_known_function():
     """f1 = C (f_k / f_m)^(1/2): the indices of a product of lognormals with log-sds s_k = 0.3, s_m = 0.15."""
     model_input = decoupled_input()
-    inputs = specs.parse_specs(["spring.stiffness:lognormal:0.6", "body.MIC.mass:lognormal:0.3",
-                             "body.MIC.inertia:lognormal:0.2"], model_input)
+    inputs = specs.parse_specs(
+        ["spring.stiffness:lognormal:0.6", "body.MIC.mass:lognormal:0.3", "body.MIC.inertia:lognormal:0.2"], model_input
+    )
     evaluator = batched.Evaluator(model_input, inputs)
     nominal = evaluator.evaluate([np.ones(1)] * 3, damped=False)["f1_hz"][0]
     assert nominal == pytest.approx(math.sqrt(100.0 / 1e-5) / (2 * math.pi), rel=1e-12)
     document = uncertainty.run(evaluator, 100, 2048, 17)
     sk, sm = 0.3, 0.15
-    total = math.expm1(sk ** 2 + sm ** 2)
-    expected = {"spring.stiffness": (math.expm1(sk ** 2) / total, 1 - math.expm1(sm ** 2) / total),
-                "body.MIC.mass": (math.expm1(sm ** 2) / total, 1 - math.expm1(sk ** 2) / total),
-                "body.MIC.inertia": (0.0, 0.0)}
+    total = math.expm1(sk**2 + sm**2)
+    expected = {
+        "spring.stiffness": (math.expm1(sk**2) / total, 1 - math.expm1(sm**2) / total),
+        "body.MIC.mass": (math.expm1(sm**2) / total, 1 - math.expm1(sk**2) / total),
+        "body.MIC.inertia": (0.0, 0.0),
+    }
     indices = document["sobol"]["f1_hz"]
     for name, (s1, st) in expected.items():
         assert abs(indices[name]["S1"] - s1) < max(2 * indices[name]["S1_conf"], 0.03), (name, indices[name], s1)
@@ -162,8 +205,10 @@ def test_sobol_indices_of_a_known_function():
 
 def test_quantiles_equal_a_per_sample_loop(gp_input, monkeypatch):
     monkeypatch.setattr(sampling, "CHUNK", 128)
-    inputs = specs.parse_specs(["lig_incudis_posterius.stiffness:lognormal:0.3", "landmark.KH7:normal_mm:0.2",
-                             "reading.stapes_mass:choice"], gp_input)
+    inputs = specs.parse_specs(
+        ["lig_incudis_posterius.stiffness:lognormal:0.3", "landmark.KH7:normal_mm:0.2", "reading.stapes_mass:choice"],
+        gp_input,
+    )
     evaluator = batched.Evaluator(gp_input, inputs)
     n = 300
     document = uncertainty.run(evaluator, n, 16, 9)
@@ -182,22 +227,27 @@ def test_quantiles_equal_a_per_sample_loop(gp_input, monkeypatch):
             loop["lever_ratio"].append(assembly.lever_ratio(sample["markers"])["ratio"])
     for name, values in loop.items():
         for level in ("2.5", "50", "97.5"):
-            assert document["quantiles"][name][level] == pytest.approx(np.quantile(values, float(level) / 100), rel=1e-9)
+            assert document["quantiles"][name][level] == pytest.approx(
+                np.quantile(values, float(level) / 100), rel=1e-9
+            )
 
 
 @pytest.mark.slow  # two whole uq runs, about 12 s
 def test_seeded_run_is_byte_identical_whatever_the_chunk_order(gp_input, tmp_path):
-    budget = [{"spec": "lig_annulare.stiffness:lognormal:0.5", "source": "test"},
-              {"spec": "landmark.KAS:normal_mm:0.1", "source": "test"},
-              {"spec": "reading.stapes_tensor:choice", "source": "test"}]
+    budget = [
+        {"spec": "lig_annulare.stiffness:lognormal:0.5", "source": "test"},
+        {"spec": "landmark.KAS:normal_mm:0.1", "source": "test"},
+        {"spec": "reading.stapes_tensor:choice", "source": "test"},
+    ]
 
     def backwards(function, arguments):
         results = [function(*a) for a in reversed(arguments)]
         return results[::-1]
 
     one = uq.run_files(tmp_path / "a", gp_input, budget, samples=1100, sobol_base=16, seed_value=5)
-    two = uq.run_files(tmp_path / "b", gp_input, budget, samples=1100, sobol_base=16, seed_value=5,
-                             map_chunks=backwards)
+    two = uq.run_files(
+        tmp_path / "b", gp_input, budget, samples=1100, sobol_base=16, seed_value=5, map_chunks=backwards
+    )
     assert files.json_text(one) == files.json_text(two)
     names = sorted(p.name for p in (tmp_path / "a").iterdir())
     assert names == ["manifest.json", "uq.json", "uq.md", "uq_band.png", "uq_histograms.png", "uq_sobol.png"]
@@ -212,23 +262,29 @@ def box_integrals(half, center=(0.0, 0.0, 0.0)):
     a = np.asarray(half, dtype=float)
     c = np.asarray(center, dtype=float)
     volume = 8 * a.prod()
-    second = volume * (np.diag(a ** 2 / 3) + np.outer(c, c))
+    second = volume * (np.diag(a**2 / 3) + np.outer(c, c))
     return {"volume_mm3": volume, "first_mm4": (volume * c).tolist(), "second_mm5": second.tolist()}
 
 
 def box_splits(fractions=(0.05, 0.10), check=0.075):
     """Layer splits of two box bones, whose cores (the box shrunk by t = f cbrt V) are exact."""
     bones = {"malleus": ((1.0, 0.6, 0.4), (0.5, 0.2, 0.1)), "stapes": ((0.5, 0.3, 0.2), (0.0, -0.5, 0.0))}
-    document = {"body_of_bone": {"malleus": "MIC", "stapes": "stapes"}, "bones": {}, "check": {},
-                "layers": {"thickness_fraction": 0.10, "cortical_density_mg_mm3": 2.8, "trabecular_density_mg_mm3": 1.5}}
+    document = {
+        "body_of_bone": {"malleus": "MIC", "stapes": "stapes"},
+        "bones": {},
+        "check": {},
+        "layers": {"thickness_fraction": 0.10, "cortical_density_mg_mm3": 2.8, "trabecular_density_mg_mm3": 1.5},
+    }
 
     def core(half, center, f):
         t = f * (8 * np.prod(half)) ** (1 / 3)
         return box_integrals(np.asarray(half) - t, center)
 
     for name, (half, center) in bones.items():
-        document["bones"][name] = {"bone": box_integrals(half, center),
-                                   "cores": [{"thickness_fraction": f, **core(half, center, f)} for f in fractions]}
+        document["bones"][name] = {
+            "bone": box_integrals(half, center),
+            "cores": [{"thickness_fraction": f, **core(half, center, f)} for f in fractions],
+        }
         document["check"][name] = {"thickness_fraction": check, "grid": "exact", **core(half, center, check)}
     return document, bones
 
@@ -262,37 +318,70 @@ def test_refused_specs_are_one_line(cli, tmp_path, gp_input):
     path = tmp_path / "model_input.json"
     files.write_json_atomic(path, gp_input)
     out = tmp_path / "out"
-    for spec, fragment in (("lig_bogus.stiffness:lognormal:0.3", "unknown input"),
-                           ("lig_annulare.stifness:lognormal:0.3", "stifness"),
-                           ("lig_annulare:lognormal", "lognormal:SIGMA"),
-                           ("lig_annulare:lognormal:-1", "positive"),
-                           ("lig_annulare:normal_mm:0.1", "takes lognormal or uniform"),
-                           ("landmark.KX9:normal_mm:0.1", "no marker"),
-                           ("density.trabecular:uniform:1:2.8", "meshes"),
-                           ("reading.mic_tensor:choice:second-moment,as-printed", "gives no model"),
-                           ("reading.stapes_mass:choice:nummela", "nothing to choose"),
-                           ("lig_annulare", "NAME:DIST")):
+    for spec, fragment in (
+        ("lig_bogus.stiffness:lognormal:0.3", "unknown input"),
+        ("lig_annulare.stifness:lognormal:0.3", "stifness"),
+        ("lig_annulare:lognormal", "lognormal:SIGMA"),
+        ("lig_annulare:lognormal:-1", "positive"),
+        ("lig_annulare:normal_mm:0.1", "takes lognormal or uniform"),
+        ("landmark.KX9:normal_mm:0.1", "no marker"),
+        ("density.trabecular:uniform:1:2.8", "meshes"),
+        ("reading.mic_tensor:choice:second-moment,as-printed", "gives no model"),
+        ("reading.stapes_mass:choice:nummela", "nothing to choose"),
+        ("lig_annulare", "NAME:DIST"),
+    ):
         result = cli("uq", "--input", path, "--vary", spec, "-o", out)
         one_line_error(result, spec.split(":")[0] if fragment != "NAME:DIST" else "NAME:DIST", fragment)
         assert not out.exists()
-    one_line_error(cli("uq", "--input", path, "--vary", "lig_annulare:lognormal:0.1", "lig_annulare.damping:lognormal:0.1",
-                       "-o", out), "already free")
-    one_line_error(cli("uq", "--input", path, "--vary", "lig_annulare:lognormal:0.1", "--sobol-base", "100", "-o", out),
-                   "power of 2")
+    one_line_error(
+        cli(
+            "uq",
+            "--input",
+            path,
+            "--vary",
+            "lig_annulare:lognormal:0.1",
+            "lig_annulare.damping:lognormal:0.1",
+            "-o",
+            out,
+        ),
+        "already free",
+    )
+    one_line_error(
+        cli("uq", "--input", path, "--vary", "lig_annulare:lognormal:0.1", "--sobol-base", "100", "-o", out),
+        "power of 2",
+    )
     assert not out.exists()
 
 
 def test_uq_cli_on_a_model_input(cli, tmp_path, gp_input):
     path = tmp_path / "model_input.json"
     files.write_json_atomic(path, gp_input)
-    result = cli("uq", "--input", path, "--vary", "lig_incudis_posterius.stiffness:lognormal:0.3",
-                 "landmark.KH5:normal_mm:0.2", "--samples", "200", "--sobol-base", "16", "--seed", "3",
-                 "-o", tmp_path / "out", "--json")
+    result = cli(
+        "uq",
+        "--input",
+        path,
+        "--vary",
+        "lig_incudis_posterius.stiffness:lognormal:0.3",
+        "landmark.KH5:normal_mm:0.2",
+        "--samples",
+        "200",
+        "--sobol-base",
+        "16",
+        "--seed",
+        "3",
+        "-o",
+        tmp_path / "out",
+        "--json",
+    )
     assert result.status == 0, result.err
     document = result.json()
     assert set(document["quantiles"]["f1_hz"]) >= {"2.5", "50", "97.5"}
     assert set(document["sobol"]["f1_hz"]["landmark.KH5"]) >= {"S1", "S1_conf", "ST", "ST_conf"}
-    assert document["quantiles"]["f1_hz"]["2.5"] < document["quantiles"]["f1_hz"]["50"] < document["quantiles"]["f1_hz"]["97.5"]
+    assert (
+        document["quantiles"]["f1_hz"]["2.5"]
+        < document["quantiles"]["f1_hz"]["50"]
+        < document["quantiles"]["f1_hz"]["97.5"]
+    )
 
 
 def test_check_report_shows_intervals_of_the_current_model_only(gp_input, tmp_path):
@@ -317,9 +406,15 @@ def test_check_report_shows_intervals_of_the_current_model_only(gp_input, tmp_pa
 
 
 def test_distributions_and_choices_map_uniform_draws_as_specified(gp_input):
-    inputs = specs.parse_specs(["lig_annulare.stiffness:lognormal:0.3", "lig_annulare.damping:uniform:0.5:2",
-                             "landmark.KH5:normal_mm:0.2", "reading.stapes_mass:choice:nummela=0.3,as-printed=0.7"],
-                            gp_input)
+    inputs = specs.parse_specs(
+        [
+            "lig_annulare.stiffness:lognormal:0.3",
+            "lig_annulare.damping:uniform:0.5:2",
+            "landmark.KH5:normal_mm:0.2",
+            "reading.stapes_mass:choice:nummela=0.3,as-printed=0.7",
+        ],
+        gp_input,
+    )
     u = sampling.monte_carlo_u(20000, 6, 1, 0)
     factor, uniform, moved, option = sampling.physical_values(inputs, u)
     assert np.median(factor) == pytest.approx(1.0, abs=0.01)
@@ -344,8 +439,12 @@ def test_a_reading_as_the_chain_makes_it(gp_input, tmp_path):
         theirs, _ = model.specimen_model_input(load_specimen(GP), tmp_path, readings={key: option})
         theirs = fit.scaled_input(theirs, free, [6.0, 6.0])
         for a, b in zip(ours["elements"], theirs["elements"]):
-            np.testing.assert_allclose(assembly.element_matrix(a["stiffness"], "s"), assembly.element_matrix(b["stiffness"], "s"),
-                                       rtol=1e-14, atol=0)
+            np.testing.assert_allclose(
+                assembly.element_matrix(a["stiffness"], "s"),
+                assembly.element_matrix(b["stiffness"], "s"),
+                rtol=1e-14,
+                atol=0,
+            )
         for body in assembly.BODIES:
             assert ours["bodies"][body]["mass"] == theirs["bodies"][body]["mass"]
             np.testing.assert_allclose(ours["bodies"][body]["inertia"], theirs["bodies"][body]["inertia"], rtol=1e-14)
@@ -385,8 +484,15 @@ def test_the_batched_driven_resonance_equals_each_samples_own_on_the_fine_grid(g
     for s in range(6):
         sample = evaluator.sample_input(values, s)
         assembled = assembly.assemble(sample)
-        response = frequency_response(assembled["M"], assembled["D"], assembled["K"], assembled["h"], grid,
-                                      outputs=output_rows(sample), tm_area_m2=validation.per_pascal(sample))
+        response = frequency_response(
+            assembled["M"],
+            assembled["D"],
+            assembled["K"],
+            assembled["h"],
+            grid,
+            outputs=output_rows(sample),
+            tm_area_m2=validation.per_pascal(sample),
+        )
         own = driven_resonance(grid, response["outputs"]["footplate"]["velocity_per_Pa"]["magnitude"])["peak_hz"]
         assert peaks[s] == pytest.approx(own, rel=1e-2)
 
@@ -404,8 +510,9 @@ def test_the_eq_4_5_factor_is_one_input_on_every_table_4_6_element(gp_input):
         assembled = assembly.assemble(sample)
         np.testing.assert_allclose(assembled["K"], v * np.asarray(base["K"]), rtol=1e-13, atol=0)
         np.testing.assert_allclose(assembled["D"], v * np.asarray(base["D"]), rtol=1e-13, atol=0)
-        np.testing.assert_allclose(undamped_modes(assembled["M"], assembled["K"])["frequencies_hz"],
-                                   np.sqrt(v) * np.asarray(f0), rtol=1e-9)
+        np.testing.assert_allclose(
+            undamped_modes(assembled["M"], assembled["K"])["frequencies_hz"], np.sqrt(v) * np.asarray(f0), rtol=1e-9
+        )
 
 
 def test_the_eq_4_5_factor_is_in_the_guinea_pig_budget_only(gp_input, tmp_path):
@@ -417,5 +524,4 @@ def test_the_eq_4_5_factor_is_in_the_guinea_pig_budget_only(gp_input, tmp_path):
     assert f"parameters.eq_4_5:lognormal:{EQ_4_5_LOG_SD:.4g}" in specs_gp
     assert EQ_4_5_LOG_SD == pytest.approx(2 * 261 / 1049)  # Valvik's SD over mean, for a squared frequency
     human = {**gp_input, "provenance": {**gp_input["provenance"], "parameters": "human-x6"}}
-    assert not any(spec.startswith("parameters.eq_4_5") for spec in
-                   (entry["spec"] for entry in default_budget(human)))
+    assert not any(spec.startswith("parameters.eq_4_5") for spec in (entry["spec"] for entry in default_budget(human)))

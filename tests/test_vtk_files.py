@@ -40,8 +40,10 @@ def polydata(vertices, faces, strips=False, space=None, dtype=np.float32):
     points.SetData(numpy_to_vtk(np.ascontiguousarray(vertices, dtype=dtype), deep=True))
     cells = vtkCellArray()
     offsets = np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64)
-    cells.SetData(numpy_to_vtkIdTypeArray(offsets, deep=True),
-                  numpy_to_vtkIdTypeArray(np.ascontiguousarray(faces, dtype=np.int64).ravel(), deep=True))
+    cells.SetData(
+        numpy_to_vtkIdTypeArray(offsets, deep=True),
+        numpy_to_vtkIdTypeArray(np.ascontiguousarray(faces, dtype=np.int64).ravel(), deep=True),
+    )
     data = vtkPolyData()
     data.SetPoints(points)
     data.SetPolys(cells)
@@ -93,8 +95,9 @@ def assert_same_mass_properties(got, want, rtol=1e-9):
     """Volume and inertia within ``rtol``; the centre of mass within ``rtol`` of a 5 mm bone."""
     assert got["volume_mm3"] == pytest.approx(want["volume_mm3"], rel=rtol)
     np.testing.assert_allclose(got["center_of_mass_mm"], want["center_of_mass_mm"], rtol=0, atol=5.0 * rtol)
-    np.testing.assert_allclose(got["inertia_mg_mm2"], want["inertia_mg_mm2"], rtol=rtol,
-                               atol=rtol * np.abs(want["inertia_mg_mm2"]).max())
+    np.testing.assert_allclose(
+        got["inertia_mg_mm2"], want["inertia_mg_mm2"], rtol=rtol, atol=rtol * np.abs(want["inertia_mg_mm2"]).max()
+    )
 
 
 # --- Slicer's files of a real bone ------------------------------------------------------------
@@ -124,8 +127,13 @@ def test_slicer_files_of_the_stapes_give_the_stl_mass_properties(tmp_path, stape
     stored = vertices * RAS if space == "RAS" else vertices  # what Slicer writes for a RAS file
     data = polydata(stored, faces, space=space)
     if variant.startswith("vtk"):
-        path = write_vtk(tmp_path / "stapes.vtk", data, binary="binary" in variant, version=int(variant[4] + variant[6]),
-                         title=f"3D Slicer output. SPACE={space}")
+        path = write_vtk(
+            tmp_path / "stapes.vtk",
+            data,
+            binary="binary" in variant,
+            version=int(variant[4] + variant[6]),
+            title=f"3D Slicer output. SPACE={space}",
+        )
     else:
         path = VARIANTS[variant](tmp_path / "stapes", data)
     mesh = formats.read_mesh_file(path)
@@ -147,8 +155,11 @@ def test_slicer_files_of_the_stapes_give_the_stl_mass_properties(tmp_path, stape
 def test_triangle_strips_give_the_stl_mass_properties(tmp_path, stapes, suffix):
     vertices, faces, want = stapes
     data = polydata(vertices * RAS, faces, strips=True, space="RAS")
-    path = (write_vtk(tmp_path / "s.vtk", data, title="vtkMRMLModelNode1 SPACE=RAS") if suffix == ".vtk"
-            else write_vtp(tmp_path / "s.vtp", data))
+    path = (
+        write_vtk(tmp_path / "s.vtk", data, title="vtkMRMLModelNode1 SPACE=RAS")
+        if suffix == ".vtk"
+        else write_vtp(tmp_path / "s.vtp", data)
+    )
     vertices_read, faces_read, _ = formats.read_mesh(path)
     assert len(faces_read) == len(faces)
     got = massprops.mass_properties(vertices_read, faces_read, 2.2)
@@ -199,8 +210,9 @@ CONNECTIVITY vtktypeint64
 def box_points(size, center):
     """Corners of an axis-aligned box, bottom face then top face, each counter-clockwise seen from +z."""
     a, b, c = np.asarray(size) / 2
-    corners = np.array([[-a, -b, -c], [a, -b, -c], [a, b, -c], [-a, b, -c],
-                        [-a, -b, c], [a, -b, c], [a, b, c], [-a, b, c]])
+    corners = np.array(
+        [[-a, -b, -c], [a, -b, -c], [a, b, -c], [-a, b, -c], [-a, -b, c], [a, -b, c], [a, b, c], [-a, b, c]]
+    )
     return corners + center
 
 
@@ -217,8 +229,9 @@ def test_hand_written_ras_box_of_quads(tmp_path, template):
     assert props["volume_mm3"] == pytest.approx(a * b * c, rel=1e-12)  # outward: positive
     np.testing.assert_allclose(props["center_of_mass_mm"], center_ras * RAS, atol=1e-12)  # x and y negated
     mass = a * b * c
-    np.testing.assert_allclose(props["inertia_mg_mm2"],
-                               np.diag([b * b + c * c, a * a + c * c, a * a + b * b]) * mass / 12, atol=1e-10)
+    np.testing.assert_allclose(
+        props["inertia_mg_mm2"], np.diag([b * b + c * c, a * a + c * c, a * a + b * b]) * mass / 12, atol=1e-10
+    )
 
 
 L_PRISM = """# vtk DataFile Version 4.2
@@ -251,8 +264,7 @@ def test_fan_of_a_non_convex_face_is_exact(tmp_path):
     props = massprops.mass_properties(vertices, faces, 1.0)
     assert props["volume_mm3"] == pytest.approx(3 * h, rel=1e-12)
     # Centroid of the L: the 2x1 bar (centre (1, 0.5)) and the 1x1 square (centre (0.5, 1.5)).
-    np.testing.assert_allclose(props["center_of_mass_mm"], [(2 * 1 + 0.5) / 3, (2 * 0.5 + 1.5) / 3, h / 2],
-                               atol=1e-12)
+    np.testing.assert_allclose(props["center_of_mass_mm"], [(2 * 1 + 0.5) / 3, (2 * 0.5 + 1.5) / 3, h / 2], atol=1e-12)
     from pipeline.stages.ingest import mesh_report
 
     assert mesh_report(vertices, faces)["closed"]  # the fan's diagonals are interior edges of two triangles
@@ -260,10 +272,12 @@ def test_fan_of_a_non_convex_face_is_exact(tmp_path):
 
 def test_fan_and_strip_kernels():
     offsets, connectivity = np.array([0, 3, 5, 10]), np.array([7, 8, 9, 1, 2, 10, 11, 12, 13, 14])
-    np.testing.assert_array_equal(vtk_files.polygon_triangles(offsets, connectivity),
-                                  [[7, 8, 9], [10, 11, 12], [10, 12, 13], [10, 13, 14]])  # the 2-gon gives none
-    np.testing.assert_array_equal(vtk_files.strip_triangles(np.array([0, 5]), np.array([0, 1, 2, 3, 4])),
-                                  [[0, 1, 2], [2, 1, 3], [2, 3, 4]])
+    np.testing.assert_array_equal(
+        vtk_files.polygon_triangles(offsets, connectivity), [[7, 8, 9], [10, 11, 12], [10, 12, 13], [10, 13, 14]]
+    )  # the 2-gon gives none
+    np.testing.assert_array_equal(
+        vtk_files.strip_triangles(np.array([0, 5]), np.array([0, 1, 2, 3, 4])), [[0, 1, 2], [2, 1, 3], [2, 3, 4]]
+    )
 
 
 # --- bad files: one line, exit 2, nothing written ---------------------------------------------------
@@ -279,26 +293,40 @@ def bad_files(folder, stapes_data):
         "truncated-binary.vtk": (binary_file[: len(binary_file) * 2 // 3], "truncated or corrupt"),
         "truncated-zlib.vtp": (xml[: len(xml) // 2], "truncated or corrupt"),
         "cut-in-points.vtk": (ascii_file[:400], "no polygons"),
-        "image.vtk": (legacy + b"STRUCTURED_POINTS\nDIMENSIONS 2 2 2\nSPACING 1 1 1\nORIGIN 0 0 0\n",
-                      "an image volume"),
-        "grid.vtk": (legacy + b"UNSTRUCTURED_GRID\nPOINTS 4 float\n0 0 0 1 0 0 0 1 0 0 0 1\nCELLS 1 5\n4 0 1 2 3\n"
-                              b"CELL_TYPES 1\n10\n", "unstructured grid"),
-        "lines.vtk": (legacy + b"POLYDATA\nPOINTS 3 float\n0 0 0 1 0 0 0 1 0\nLINES 1 3\n2 0 1\n",
-                      "no polygons or triangle strips (only points or lines)"),
+        "image.vtk": (
+            legacy + b"STRUCTURED_POINTS\nDIMENSIONS 2 2 2\nSPACING 1 1 1\nORIGIN 0 0 0\n",
+            "an image volume",
+        ),
+        "grid.vtk": (
+            legacy + b"UNSTRUCTURED_GRID\nPOINTS 4 float\n0 0 0 1 0 0 0 1 0 0 0 1\nCELLS 1 5\n4 0 1 2 3\n"
+            b"CELL_TYPES 1\n10\n",
+            "unstructured grid",
+        ),
+        "lines.vtk": (
+            legacy + b"POLYDATA\nPOINTS 3 float\n0 0 0 1 0 0 0 1 0\nLINES 1 3\n2 0 1\n",
+            "no polygons or triangle strips (only points or lines)",
+        ),
         "nan.vtk": (legacy + b"POLYDATA\nPOINTS 3 float\n0 0 0 nan 0 0 0 1 0\nPOLYGONS 1 4\n3 0 1 2\n", "NaN"),
-        "index.vtk": (legacy + b"POLYDATA\nPOINTS 3 float\n0 0 0 1 0 0 0 1 0\nPOLYGONS 1 4\n3 0 1 9\n",
-                      "refers to a point the file does not have"),
+        "index.vtk": (
+            legacy + b"POLYDATA\nPOINTS 3 float\n0 0 0 1 0 0 0 1 0\nPOLYGONS 1 4\n3 0 1 9\n",
+            "refers to a point the file does not have",
+        ),
         # Counts past the bound are refused before VTK allocates them (a VTP claiming 2^31 once aborted Python).
         "huge.vtk": (legacy + b"POLYDATA\nPOINTS 100000000000 float\n0 0 0\n", "declares 100,000,000,000 points"),
-        "huge.vtp": (b'<VTKFile type="PolyData"><PolyData><Piece NumberOfPoints="2147483648" NumberOfPolys="1">'
-                     b"</Piece></PolyData></VTKFile>", "declares 2,147,483,648 points, more than the 50,000,000"),
+        "huge.vtp": (
+            b'<VTKFile type="PolyData"><PolyData><Piece NumberOfPoints="2147483648" NumberOfPolys="1">'
+            b"</Piece></PolyData></VTKFile>",
+            "declares 2,147,483,648 points, more than the 50,000,000",
+        ),
         "garbage.vtk": (b"hello\n", "not a legacy VTK file"),
         "garbage.vtp": (b"\x1f\x8b\x08 not xml", "cannot be read as VTP"),
         "empty.vtk": (b"", "file is empty"),
         "xml.vtk": (xml, "name it .vtp"),
         "legacy.vtp": (binary_file, "name it .vtk"),
-        "grid.vtp": (b'<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="0.1"></VTKFile>\n',
-                     "VTK XML UnstructuredGrid, not PolyData"),
+        "grid.vtp": (
+            b'<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="0.1"></VTKFile>\n',
+            "VTK XML UnstructuredGrid, not PolyData",
+        ),
     }
 
 
@@ -326,8 +354,9 @@ def test_specimen_of_three_vtk_models_ingests_to_the_stl_specimen_bytes(cli, tmp
     malleus, incus, stapes = (sample_bone(b) for b in ("malleus", "incus", "stapes"))
     write_vtk(folder / "Malleus.vtk", polydata(*malleus))
     # incus.stl is ASCII with 9 digits, not float32: its model keeps double points.
-    write_vtk(folder / "incus.VTK", polydata(incus[0] * RAS, incus[1], dtype=np.float64),
-              title="vtkMRMLModelNode2 SPACE=RAS")
+    write_vtk(
+        folder / "incus.VTK", polydata(incus[0] * RAS, incus[1], dtype=np.float64), title="vtkMRMLModelNode2 SPACE=RAS"
+    )
     write_vtp(folder / "STAPES.vtp", polydata(stapes[0] * RAS, stapes[1], space="RAS"))
     (folder / "specimen.toml").write_text('species = "human"\nmesh_units = "mm"\n')
     reference = tmp_path / "raw" / "stl-ear"

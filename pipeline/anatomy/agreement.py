@@ -123,24 +123,35 @@ ESTIMATES = {
     "KH7": "malleus point farthest from the incudomallear joint vs end of the MIC's least-inertia axis",
     "KAS": "incus-side contact patch (the joint rule) vs stapes-side contact centre",
     "KH4": "most medial point of the malleus' section at the lateral process vs of a vertex slab there, "
-           "in the second directions",
+    "in the second directions",
     "KH5": "most anterior point of the malleus' section at the lateral process vs of a vertex slab there, "
-           "in the second directions",
+    "in the second directions",
     "KH6": "most lateral point of the malleus' section at the smallest-area neck vs of the narrowest vertex slab, "
-           "in the second directions",
+    "in the second directions",
     "KA1": "most posterior incus point vs incus point farthest from both its joints",
     "KS2": "most posterior point of the stapes' section at the smallest-area neck vs of the narrowest vertex slab, "
-           "in the second directions",
+    "in the second directions",
     "hand_origin": "KAR by hand vs by the rules",
     "hand_y": "KAS -> KAR by hand vs by the rules",
     "hand_x": "KA1 -> KH5 perpendicular to y, by hand vs by the rules",
 }
 
 #: The group of ``disagreement`` each entry is written in.
-GROUP = {"y_piston_axis": "axes_deg", "x_footplate_line": "axes_deg", "KAR": "landmarks_mm", "KH7": "landmarks_mm",
-         "KAS": "landmarks_mm", "KH4": "landmarks_mm", "KH5": "landmarks_mm", "KH6": "landmarks_mm",
-         "KA1": "landmarks_mm", "KS2": "landmarks_mm", "hand_origin": "hand_vs_meshes", "hand_y": "hand_vs_meshes",
-         "hand_x": "hand_vs_meshes"}
+GROUP = {
+    "y_piston_axis": "axes_deg",
+    "x_footplate_line": "axes_deg",
+    "KAR": "landmarks_mm",
+    "KH7": "landmarks_mm",
+    "KAS": "landmarks_mm",
+    "KH4": "landmarks_mm",
+    "KH5": "landmarks_mm",
+    "KH6": "landmarks_mm",
+    "KA1": "landmarks_mm",
+    "KS2": "landmarks_mm",
+    "hand_origin": "hand_vs_meshes",
+    "hand_y": "hand_vs_meshes",
+    "hand_x": "hand_vs_meshes",
+}
 
 #: The point landmarks compared by :func:`frame_estimates` (first estimate ``placed["points"]``, second
 #: ``placed["estimates"]``).
@@ -174,8 +185,13 @@ def entry(name, value, resolution):
     """One entry of the block: value, unit, tolerance, within, and what was compared."""
     limit = tolerance(name, resolution)
     unit = TOLERANCES[name][1]
-    return {"value": float(value), "unit": unit, "tolerance": float(limit), "within": bool(value <= limit),
-            "estimates": ESTIMATES[name]}
+    return {
+        "value": float(value),
+        "unit": unit,
+        "tolerance": float(limit),
+        "within": bool(value <= limit),
+        "estimates": ESTIMATES[name],
+    }
 
 
 def side_record(chirality, landmark_side):
@@ -198,18 +214,28 @@ def side_record(chirality, landmark_side):
     agree = chirality["side"] == landmark_side["side"]
     reason = None
     if chirality["unsure"]:
-        reason = (f"ear side unsure: the chain's chirality {chirality['triple_product']:+.2f} is below the margin "
-                  f"{chirality['margin']:g}")
+        reason = (
+            f"ear side unsure: the chain's chirality {chirality['triple_product']:+.2f} is below the margin "
+            f"{chirality['margin']:g}"
+        )
     elif not agree:
-        reason = (f"ear side unsure: the chain's chirality says {chirality['side']}, the landmarks' handedness "
-                  f"{landmark_side['side']} (det {landmark_side['determinant']:+.2f})")
+        reason = (
+            f"ear side unsure: the chain's chirality says {chirality['side']}, the landmarks' handedness "
+            f"{landmark_side['side']} (det {landmark_side['determinant']:+.2f})"
+        )
     elif landmark_side["unsure"]:
         reason = f"ear side unsure: the landmarks hardly span a frame (det {landmark_side['determinant']:+.2f})"
-    return {"side": chirality["side"], "status": "unsure" if reason else "sure",
-            "confidence": abs(float(chirality["triple_product"])), "margin": chirality["margin"],
-            "chirality": chirality["side"], "chirality_triple_product": float(chirality["triple_product"]),
-            "landmarks": landmark_side["side"], "landmarks_determinant": float(landmark_side["determinant"]),
-            "reason": reason}
+    return {
+        "side": chirality["side"],
+        "status": "unsure" if reason else "sure",
+        "confidence": abs(float(chirality["triple_product"])),
+        "margin": chirality["margin"],
+        "chirality": chirality["side"],
+        "chirality_triple_product": float(chirality["triple_product"]),
+        "landmarks": landmark_side["side"],
+        "landmarks_determinant": float(landmark_side["determinant"]),
+        "reason": reason,
+    }
 
 
 def disagreement_block(values, resolution, side, plate_found=True):
@@ -239,15 +265,25 @@ def disagreement_block(values, resolution, side, plate_found=True):
     block["side"] = side
     block["footplate_plane_found"] = bool(plate_found)
     block["resolution"] = {bone: {k: float(v) for k, v in r.items()} for bone, r in resolution.items()}
-    block["tolerances"] = ("base (pipeline/anatomy/agreement.py TOLERANCES) plus the bone's mean edge (mm) or "
-                           "atan(mean edge / stapes length) (deg)")
+    block["tolerances"] = (
+        "base (pipeline/anatomy/agreement.py TOLERANCES) plus the bone's mean edge (mm) or "
+        "atan(mean edge / stapes length) (deg)"
+    )
     return block
 
 
-_LABEL = {"y_piston_axis": "piston axis", "x_footplate_line": "footplate long axis", "KAR": "footplate centre KAR",
-          "KH7": "umbo KH7", "KAS": "incudostapedial joint KAS", "KH4": "tensor tympani insertion KH4",
-          "KH5": "anterior mallear ligament KH5", "KH6": "lateral mallear ligament KH6",
-          "KA1": "posterior incudal ligament KA1", "KS2": "stapedius insertion KS2"}
+_LABEL = {
+    "y_piston_axis": "piston axis",
+    "x_footplate_line": "footplate long axis",
+    "KAR": "footplate centre KAR",
+    "KH7": "umbo KH7",
+    "KAS": "incudostapedial joint KAS",
+    "KH4": "tensor tympani insertion KH4",
+    "KH5": "anterior mallear ligament KH5",
+    "KH6": "lateral mallear ligament KH6",
+    "KA1": "posterior incudal ligament KA1",
+    "KS2": "stapedius insertion KS2",
+}
 _HAND = {"hand_origin": "origin", "hand_y": "piston axis", "hand_x": "x axis"}
 
 
@@ -275,17 +311,23 @@ def frame_credibility(landmarks_json):
         return ["landmarks.json has no disagreement block (made by an older stage 05): rerun stage 05"]
     reasons = []
     if not block.get("footplate_plane_found", True):
-        reasons.append("no flat footplate at the stapes end away from the incus: the piston axis is the stapes' "
-                       "head -> far-end axis")
+        reasons.append(
+            "no flat footplate at the stapes end away from the incus: the piston axis is the stapes' "
+            "head -> far-end axis"
+        )
     for group in ("axes_deg", "landmarks_mm"):
         for name, e in block.get(group, {}).items():
             if not e["within"]:
-                reasons.append(f"two estimates of the {_LABEL.get(name, name)} disagree by {e['value']:.3g} "
-                               f"{e['unit']} (tolerance {e['tolerance']:.3g} {e['unit']}): {e['estimates']}")
+                reasons.append(
+                    f"two estimates of the {_LABEL.get(name, name)} disagree by {e['value']:.3g} "
+                    f"{e['unit']} (tolerance {e['tolerance']:.3g} {e['unit']}): {e['estimates']}"
+                )
     for name, e in block.get("hand_vs_meshes", {}).items():
         if not e["within"]:
-            reasons.append(f"hand landmarks contradict the meshes: {_HAND.get(name, name)} {e['value']:.3g} "
-                           f"{e['unit']} from the meshes' estimate (tolerance {e['tolerance']:.3g} {e['unit']})")
+            reasons.append(
+                f"hand landmarks contradict the meshes: {_HAND.get(name, name)} {e['value']:.3g} "
+                f"{e['unit']} from the meshes' estimate (tolerance {e['tolerance']:.3g} {e['unit']})"
+            )
     side = block.get("side") or {}
     if side.get("status") != "sure":
         reasons.append(side.get("reason") or "ear side unsure")
@@ -296,8 +338,11 @@ def resolution_of(meshes):
     """Bone -> ``{"mean_edge_mm", "length_mm"}`` (malleus and incus: the MIC's where fused)."""
     out = {}
     fused = "mic" in meshes
-    for bone, key in (("malleus", "mic" if fused else "malleus"), ("incus", "mic" if fused else "incus"),
-                      ("stapes", "stapes")):
+    for bone, key in (
+        ("malleus", "mic" if fused else "malleus"),
+        ("incus", "mic" if fused else "incus"),
+        ("stapes", "stapes"),
+    ):
         vertices, faces = meshes[key]
         out[bone] = {"mean_edge_mm": chain.mean_edge_mm(vertices, faces), "length_mm": bone_length_mm(vertices)}
     return out
@@ -322,6 +367,8 @@ def frame_estimates(placed, stapes_info):
         "y_piston_axis": stapes_info["piston_axis_estimates_deg"],
         "x_footplate_line": stapes_info["x_line_estimates_deg"],
         "KAR": stapes_info["footplate_centre_estimates_mm"],
-        **{label: float(np.linalg.norm(placed["points"][label] - placed["estimates"][label]))
-           for label in POINT_ESTIMATES},
+        **{
+            label: float(np.linalg.norm(placed["points"][label] - placed["estimates"][label]))
+            for label in POINT_ESTIMATES
+        },
     }

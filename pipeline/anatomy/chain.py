@@ -207,8 +207,14 @@ def chain_chirality(umbo_mm, malleus_head_mm, posterior_mm, stapes_head_mm, foot
     triple = float(np.linalg.det(np.stack([u, p, m])))
     side = "right" if triple > 0 else "left"
     unsure = abs(triple) < margin
-    return {"side": side, "triple_product": triple, "unsure": bool(unsure), "margin": margin,
-            "how": (f"chain chirality det[umbo - malleus head, incus - malleus head, footplate - stapes head] = "
-                    f"{triple:+.2f} (normalized): {side} ear"
-                    + (f" (unsure: below the margin {margin:g}, the three directions are nearly coplanar)"
-                       if unsure else ""))}
+    return {
+        "side": side,
+        "triple_product": triple,
+        "unsure": bool(unsure),
+        "margin": margin,
+        "how": (
+            f"chain chirality det[umbo - malleus head, incus - malleus head, footplate - stapes head] = "
+            f"{triple:+.2f} (normalized): {side} ear"
+            + (f" (unsure: below the margin {margin:g}, the three directions are nearly coplanar)" if unsure else "")
+        ),
+    }

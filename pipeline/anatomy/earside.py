@@ -147,7 +147,14 @@ def side_from_landmarks(points_mm):
     determinant = float(np.linalg.det(np.stack([units["anterior"], units["medial"], units["superior"]])))
     side = "right" if determinant > 0 else "left"
     unsure = abs(determinant) < UNSURE_DETERMINANT
-    how = (f"det[anterior KA1->KH5, medial KH7->KAR, superior KH7->hinge] = {determinant:+.2f} "
-           f"in the meshes' coordinates: {side} ear" + (" (unsure: the directions hardly span a frame)" if unsure else ""))
-    return {"side": side, "determinant": determinant, "unsure": unsure, "how": how,
-            **{name: vector.tolist() for name, vector in units.items()}}
+    how = (
+        f"det[anterior KA1->KH5, medial KH7->KAR, superior KH7->hinge] = {determinant:+.2f} "
+        f"in the meshes' coordinates: {side} ear" + (" (unsure: the directions hardly span a frame)" if unsure else "")
+    )
+    return {
+        "side": side,
+        "determinant": determinant,
+        "unsure": unsure,
+        "how": how,
+        **{name: vector.tolist() for name, vector in units.items()},
+    }

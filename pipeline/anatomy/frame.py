@@ -70,8 +70,7 @@ def face_normals_areas(vertices, faces):
     """Unit normals (n, 3), areas (n,) and centroids (n, 3) of the faces."""
     tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
     crosses = mesh_triangles.cross(tri)
-    return (mesh_triangles.normals(crosses=crosses), mesh_triangles.area(crosses=crosses),
-            mesh_triangles.centroid(tri))
+    return (mesh_triangles.normals(crosses=crosses), mesh_triangles.area(crosses=crosses), mesh_triangles.centroid(tri))
 
 
 def smoothed_normals(vertices_mm, faces, iterations=10):
@@ -178,7 +177,7 @@ def settle(first, step, n_max):
             return mask
         key = mask.tobytes()
         if key in seen:
-            cycle = seen[seen.index(key):]
+            cycle = seen[seen.index(key) :]
             return np.logical_or.reduce([np.frombuffer(member, dtype=bool) for member in cycle])
         seen.append(key)
         mask = np.asarray(step(mask), dtype=bool)
@@ -207,10 +206,10 @@ def end_face_scores(vertices, normals, areas, centroids, depth_mm, directions, c
     cosine = np.cos(np.radians(FLAT_DEGREES))
     scores = np.empty(len(directions))
     for start in range(0, len(directions), chunk):
-        d = directions[start:start + chunk].T
+        d = directions[start : start + chunk].T
         top = (vertices @ d).max(axis=0)
         on_end = ((normals @ d) > cosine) & ((centroids @ d) > top - depth_mm)
-        scores[start:start + chunk] = areas @ on_end
+        scores[start : start + chunk] = areas @ on_end
     return scores
 
 
@@ -289,10 +288,13 @@ def stapes_frame(vertices_mm, faces, head_mm, path=None):
     apart = far_centre - origin
     slab_x = chain.in_plane_long_axis(vertices, faces, slab, y)
     info = {
-        "method": ("footplate at the stapes end away from the incus; its plane within "
-                   f"{CONE_DEGREES:g} degrees of the head -> far-end axis" if found else
-                   "footplate at the stapes end away from the incus; no flat plate within "
-                   f"{CONE_DEGREES:g} degrees of the head -> far-end axis: y is that axis"),
+        "method": (
+            "footplate at the stapes end away from the incus; its plane within "
+            f"{CONE_DEGREES:g} degrees of the head -> far-end axis"
+            if found
+            else "footplate at the stapes end away from the incus; no flat plate within "
+            f"{CONE_DEGREES:g} degrees of the head -> far-end axis: y is that axis"
+        ),
         "footplate_area_mm2": float(area) if found else None,
         "plane_rms_mm": plane_rms if found else None,
         "footplate_length_mm": float(np.ptp(plate_vertices @ x)),
@@ -395,8 +397,9 @@ def model_frame(stapes_vertices_mm, stapes_faces, kh5_mm, head_mm=None, path=Non
     info : dict
         That of :func:`stapes_frame`, with ``x_sign`` (:data:`X_SIGN`).
     """
-    origin, rotation, info = (stapes if stapes is not None else
-                              stapes_frame(stapes_vertices_mm, stapes_faces, head_mm, path))
+    origin, rotation, info = (
+        stapes if stapes is not None else stapes_frame(stapes_vertices_mm, stapes_faces, head_mm, path)
+    )
     return origin, orient_by_landmarks(rotation, origin, kh5_mm), {**info, "x_sign": X_SIGN}
 
 
@@ -454,14 +457,22 @@ def hand_frame(points_mm, origin="KAR", piston=("KAS", "KAR"), anterior=("KA1", 
     a = p[anterior[1]] - p[anterior[0]]
     x = a - (a @ y) * y
     if not np.linalg.norm(x) > np.sin(np.radians(10.0)) * np.linalg.norm(a) or not np.linalg.norm(a) > 0:
-        raise InputError(source, f"the frame's anterior direction {anterior[0]} -> {anterior[1]} runs (nearly) "
-                                 f"along the piston axis {piston[0]} -> {piston[1]}: no x can be made from it")
+        raise InputError(
+            source,
+            f"the frame's anterior direction {anterior[0]} -> {anterior[1]} runs (nearly) "
+            f"along the piston axis {piston[0]} -> {piston[1]}: no x can be made from it",
+        )
     x = x / np.linalg.norm(x)
     rotation = np.stack([x, y, np.cross(x, y)])
-    method = (f"from landmarks: origin {origin}, y {piston[0]} -> {piston[1]}, "
-              f"x {anterior[0]} -> {anterior[1]} perpendicular to y")
-    return p[origin].copy(), rotation, {"method": method, "origin": origin, "piston": list(piston),
-                                        "anterior": list(anterior)}
+    method = (
+        f"from landmarks: origin {origin}, y {piston[0]} -> {piston[1]}, "
+        f"x {anterior[0]} -> {anterior[1]} perpendicular to y"
+    )
+    return (
+        p[origin].copy(),
+        rotation,
+        {"method": method, "origin": origin, "piston": list(piston), "anterior": list(anterior)},
+    )
 
 
 def frame_difference(frame_a, frame_b):
@@ -469,6 +480,8 @@ def frame_difference(frame_a, frame_b):
     (oa, ra), (ob, rb) = frame_a[:2], frame_b[:2]
     cos_y = float(np.clip(np.asarray(ra)[1] @ np.asarray(rb)[1], -1, 1))
     cos_x = float(np.clip(abs(np.asarray(ra)[0] @ np.asarray(rb)[0]), -1, 1))
-    return {"origin_mm": float(np.linalg.norm(np.asarray(oa) - ob)),
-            "y_deg": float(np.degrees(np.arccos(cos_y))), "x_deg": float(np.degrees(np.arccos(cos_x)))}
-
+    return {
+        "origin_mm": float(np.linalg.norm(np.asarray(oa) - ob)),
+        "y_deg": float(np.degrees(np.arccos(cos_y))),
+        "x_deg": float(np.degrees(np.arccos(cos_x))),
+    }

@@ -73,8 +73,11 @@ def volume_range(bone, species):
     fused ``mic`` is the malleus' and the incus' together (means added, SDs
     in quadrature).
     """
-    rows = {row.get("bone"): row for row in species_tables.validation_rows(species)
-            if row["quantity"] == "volume_mm3" and "sd" in row}
+    rows = {
+        row.get("bone"): row
+        for row in species_tables.validation_rows(species)
+        if row["quantity"] == "volume_mm3" and "sd" in row
+    }
     parts = ("malleus", "incus") if bone == "mic" else (bone,)
     if not all(part in rows for part in parts):
         return None
@@ -143,8 +146,10 @@ def fused_message(where, volume_mm3, length_mm, pieces, evidence):
     evidence : str
         From :func:`fused_evidence`.
     """
-    return (f"{where} looks like several bones fused ({abs(volume_mm3):.3g} mm^3, {length_mm:.3g} mm long, "
-            f"{pieces} {'piece' if pieces == 1 else 'pieces'}; {evidence}): {REMEDY}")
+    return (
+        f"{where} looks like several bones fused ({abs(volume_mm3):.3g} mm^3, {length_mm:.3g} mm long, "
+        f"{pieces} {'piece' if pieces == 1 else 'pieces'}; {evidence}): {REMEDY}"
+    )
 
 
 def check_sizes(bones, units, species_name, paths):
@@ -188,16 +193,29 @@ def check_chain(bones, reports, species_name, paths, names=None, chain_of=None, 
         for bone, length in lengths.items():
             evidence = fused_evidence(bone, reports[bone]["signed_volume_mm3"], length, species_name)
             # Where the other bones do not fit the stated units either, the units are wrong: the unit check says so.
-            others_fit = all(not longer_than_plausible(other, other_length, species_name)
-                             and not shorter_than_plausible(other, other_length, species_name)
-                             for other, other_length in lengths.items() if other != bone)
+            others_fit = all(
+                not longer_than_plausible(other, other_length, species_name)
+                and not shorter_than_plausible(other, other_length, species_name)
+                for other, other_length in lengths.items()
+                if other != bone
+            )
             if evidence and others_fit and (missing or longer_than_plausible(bone, length, species_name)):
                 where = (names or {}).get(bone) or f"the {bone} mesh"
-                raise InputError(paths.get(bone) if names is None else None,
-                                 fused_message(where, reports[bone]["signed_volume_mm3"], length,
-                                               reports[bone]["connected_components"], evidence))
+                raise InputError(
+                    paths.get(bone) if names is None else None,
+                    fused_message(
+                        where,
+                        reports[bone]["signed_volume_mm3"],
+                        length,
+                        reports[bone]["connected_components"],
+                        evidence,
+                    ),
+                )
     if missing:
         have = ", ".join(bones) or "no bone"
-        cause = (f"; if it is inside another segment, {REMEDY}" if names else
-                 "; name its file <bone>.<suffix> (e.g. stapes.stl) or in [bones] of specimen.toml")
+        cause = (
+            f"; if it is inside another segment, {REMEDY}"
+            if names
+            else "; name its file <bone>.<suffix> (e.g. stapes.stl) or in [bones] of specimen.toml"
+        )
         raise InputError(chain_of, f"{missing} (the specimen has {have}){cause}")

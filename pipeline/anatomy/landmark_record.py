@@ -47,14 +47,20 @@ def chosen_frame(points, stapes, frame_spec=None, landmarks_path=None):
     """
     spec = {**FRAME_DEFAULTS, **(frame_spec or {})}
     if frame_from_points(spec, landmarks_path):
-        origin, rotation, info = frame.hand_frame(points, spec["origin"], tuple(spec["piston"]),
-                                                  tuple(spec["anterior"]), source=landmarks_path)
+        origin, rotation, info = frame.hand_frame(
+            points, spec["origin"], tuple(spec["piston"]), tuple(spec["anterior"]), source=landmarks_path
+        )
         plate = stapes[2]
         meshes_y = np.asarray(stapes[1][1])
-        info = {**info, "frame_from": "landmarks",
-                "y_to_footplate_normal_deg": float(np.degrees(np.arccos(np.clip(rotation[1] @ meshes_y, -1, 1)))),
-                "footplate_area_mm2": plate["footplate_area_mm2"], "footplate_length_mm": plate["footplate_length_mm"],
-                "footplate_width_mm": plate["footplate_width_mm"], "plane_rms_mm": plate["plane_rms_mm"]}
+        info = {
+            **info,
+            "frame_from": "landmarks",
+            "y_to_footplate_normal_deg": float(np.degrees(np.arccos(np.clip(rotation[1] @ meshes_y, -1, 1)))),
+            "footplate_area_mm2": plate["footplate_area_mm2"],
+            "footplate_length_mm": plate["footplate_length_mm"],
+            "footplate_width_mm": plate["footplate_width_mm"],
+            "plane_rms_mm": plate["plane_rms_mm"],
+        }
         return origin, rotation, info
     origin, rotation, info = frame.model_frame(None, None, points["KH5"], stapes=stapes)
     return origin, rotation, {**info, "frame_from": "meshes"}
@@ -75,8 +81,10 @@ def landmark_record(points, placed, meshes, source, frame_spec=None, frame_info=
         ``kind`` ("hand-placed" or "placed by rules") and the file or rules.
     """
     fused = "mic" in meshes
-    bone_of = {label: ("mic" if fused and bone in ("malleus", "incus") else bone)
-               for label, bone in landmarks.BONE_OF_LABEL.items()}
+    bone_of = {
+        label: ("mic" if fused and bone in ("malleus", "incus") else bone)
+        for label, bone in landmarks.BONE_OF_LABEL.items()
+    }
     if source["kind"] == "placed by rules":
         quality, warnings = placed["quality"], list(placed["warnings"])
     else:
@@ -85,7 +93,9 @@ def landmark_record(points, placed, meshes, source, frame_spec=None, frame_info=
             _, distance = closest_points_on_mesh(point, *meshes[bone_of[label]])
             quality[label] = {"distance_to_surface_mm": float(distance)}
             if distance > 0.2:
-                warnings.append(f"{label}: the hand-placed point is {distance:.2f} mm off the {bone_of[label]}'s surface")
+                warnings.append(
+                    f"{label}: the hand-placed point is {distance:.2f} mm off the {bone_of[label]}'s surface"
+                )
     try:
         side = earside.side_from_landmarks(points)
     except ValueError as error:
@@ -101,11 +111,15 @@ def landmark_record(points, placed, meshes, source, frame_spec=None, frame_info=
         apart = frame.frame_difference(by_hand, by_rules)
         values.update(hand_origin=apart["origin_mm"], hand_y=apart["y_deg"], hand_x=apart["x_deg"])
     side_status = agreement.side_record(placed["chirality"], side)
-    block = agreement.disagreement_block(values, agreement.resolution_of(meshes), side_status,
-                                         plate_found=stapes_info["plate_normal_found"])
+    block = agreement.disagreement_block(
+        values, agreement.resolution_of(meshes), side_status, plate_found=stapes_info["plate_normal_found"]
+    )
     reasons = agreement.frame_credibility({"disagreement": block})
-    frame_summary = {key: value for key, value in (frame_info or {}).items()
-                     if key in ("frame_from", "method", "y_to_footplate_normal_deg", "x_sign")}
+    frame_summary = {
+        key: value
+        for key, value in (frame_info or {}).items()
+        if key in ("frame_from", "method", "y_to_footplate_normal_deg", "x_sign")
+    }
     return {
         "source": source,
         "units": "mm, mesh coordinates (LPS)",
@@ -113,18 +127,25 @@ def landmark_record(points, placed, meshes, source, frame_spec=None, frame_info=
         "quality": quality,
         "warnings": warnings,
         "rules_points_mm": {label: p.tolist() for label, p in placed["points"].items()},
-        "distance_to_rules_mm": {label: float(np.linalg.norm(np.asarray(points[label]) - placed["points"][label]))
-                                 for label in landmarks.LABELS},
+        "distance_to_rules_mm": {
+            label: float(np.linalg.norm(np.asarray(points[label]) - placed["points"][label]))
+            for label in landmarks.LABELS
+        },
         "lever_ratio": landmarks.lever_ratio(points),
         "side": side,
         "side_status": side_status["status"],
         "side_confidence": side_status["confidence"],
-        "frame": {**frame_summary,
-                  "meshes_estimates": {"head_mm": stapes_info["head_mm"], "far_centroid_mm": stapes_info["far_centroid_mm"],
-                                       "axis_head_to_far": stapes_info["axis_head_to_far"],
-                                       "footplate_normal": np.asarray(placed["stapes_frame"][1][1]).tolist(),
-                                       "footplate_centre_mm": np.asarray(placed["stapes_frame"][0]).tolist(),
-                                       "method": stapes_info["method"]}},
+        "frame": {
+            **frame_summary,
+            "meshes_estimates": {
+                "head_mm": stapes_info["head_mm"],
+                "far_centroid_mm": stapes_info["far_centroid_mm"],
+                "axis_head_to_far": stapes_info["axis_head_to_far"],
+                "footplate_normal": np.asarray(placed["stapes_frame"][1][1]).tolist(),
+                "footplate_centre_mm": np.asarray(placed["stapes_frame"][0]).tolist(),
+                "method": stapes_info["method"],
+            },
+        },
         "disagreement": block,
         "frame_reasons": reasons,
         "directions": {name: v.tolist() for name, v in placed["directions"].items()},

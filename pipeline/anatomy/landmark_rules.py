@@ -215,7 +215,6 @@ def extreme(vertices, direction):
     return vertices[np.argmax(vertices @ direction)].copy()
 
 
-
 def band_points(vertices, faces, normal, offset, half_mm, near_mm=None, heights=None):
     """Mesh vertices in the slab ``|x . normal - offset| <= half_mm``, of the band component nearest a point.
 
@@ -279,7 +278,7 @@ def band_spread_mm(points, normal):
     """RMS distance (mm) of points from their centroid, in the plane of ``normal``: a section's width."""
     centred = points - points.mean(axis=0)
     centred = centred - np.outer(centred @ normal, normal)
-    return float(np.sqrt((centred ** 2).sum(axis=1).mean()))
+    return float(np.sqrt((centred**2).sum(axis=1).mean()))
 
 
 def closest_surface_pairs(points, vertices, faces, within_mm):
@@ -365,10 +364,15 @@ def anatomical_directions(meshes, fused, stapes_frame=None):
     records = [massprops.mass_properties(v, f, 1.0, check_closed=False) for v, f in mic_parts]
     mass = sum(r["mass_mg"] for r in records)
     center = sum(r["mass_mg"] * np.asarray(r["center_of_mass_mm"]) for r in records) / mass
-    second = sum(np.asarray(r["inertia_mg_mm2"]) + r["mass_mg"] * (
-        (np.asarray(r["center_of_mass_mm"]) - center) @ (np.asarray(r["center_of_mass_mm"]) - center) * np.eye(3)
-        - np.outer(np.asarray(r["center_of_mass_mm"]) - center, np.asarray(r["center_of_mass_mm"]) - center))
-        for r in records)
+    second = sum(
+        np.asarray(r["inertia_mg_mm2"])
+        + r["mass_mg"]
+        * (
+            (np.asarray(r["center_of_mass_mm"]) - center) @ (np.asarray(r["center_of_mass_mm"]) - center) * np.eye(3)
+            - np.outer(np.asarray(r["center_of_mass_mm"]) - center, np.asarray(r["center_of_mass_mm"]) - center)
+        )
+        for r in records
+    )
     moments, axes = np.linalg.eigh(second)
     malleus_v, malleus_f = meshes["mic" if fused else "malleus"]
     on_axis = chain.umbo_on_long_axis(malleus_v, center, axes[:, 0])
@@ -392,9 +396,19 @@ def anatomical_directions(meshes, fused, stapes_frame=None):
     quality["umbo_estimates_apart_fraction"] = float(np.linalg.norm(second_umbo - umbo) / length)
     superior = unit((center - umbo) - ((center - umbo) @ medial) * medial)
     chirality = chain.chain_chirality(umbo, joint_mm, posterior_mm, head, origin)
-    return {"origin_mm": origin, "rotation": rotation, "medial": medial, "superior": superior,
-            "umbo_mm": umbo, "umbo_second_mm": second_umbo, "mic_center_mm": center, "footplate": info,
-            "quality": quality, "chirality": chirality, "joint_mm": joint_mm}
+    return {
+        "origin_mm": origin,
+        "rotation": rotation,
+        "medial": medial,
+        "superior": superior,
+        "umbo_mm": umbo,
+        "umbo_second_mm": second_umbo,
+        "mic_center_mm": center,
+        "footplate": info,
+        "quality": quality,
+        "chirality": chirality,
+        "joint_mm": joint_mm,
+    }
 
 
 def surface_centroid_of(mesh):
@@ -439,8 +453,14 @@ def malleus_levels(vertices, faces, origin, superior, medial, step_mm):
     lateral_process = extreme(vertices, -medial)
     low = float((lateral_process - origin) @ superior)
     top = float(height.max())
-    levels = {"lateral_process_height_mm": low, "neck_height_mm": low, "head_height_mm": low, "neck_ratio": 1.0,
-              "_lp_mm": lateral_process, "_neck_centre_mm": lateral_process}
+    levels = {
+        "lateral_process_height_mm": low,
+        "neck_height_mm": low,
+        "head_height_mm": low,
+        "neck_ratio": 1.0,
+        "_lp_mm": lateral_process,
+        "_neck_centre_mm": lateral_process,
+    }
     if not top - low > 2 * step_mm:
         return levels
     heights = np.arange(low, top, step_mm)
@@ -459,9 +479,12 @@ def malleus_levels(vertices, faces, origin, superior, medial, step_mm):
     areas = np.array(areas)
     head = int(np.argmax(areas))
     neck = int(np.argmin(areas[: head + 1]))
-    levels.update(neck_height_mm=float(heights[neck]), head_height_mm=float(heights[head]),
-                  neck_ratio=float(areas[neck] / areas[head]) if areas[head] > 0 else 1.0,
-                  _neck_centre_mm=centres[neck])
+    levels.update(
+        neck_height_mm=float(heights[neck]),
+        head_height_mm=float(heights[head]),
+        neck_ratio=float(areas[neck] / areas[head]) if areas[head] > 0 else 1.0,
+        _neck_centre_mm=centres[neck],
+    )
     return levels
 
 
@@ -473,11 +496,15 @@ def stapes_levels(vertices, faces, origin, medial, step_mm):
     areas = section_profile(vertices, faces, medial, origin @ medial - rises)
     upper = np.flatnonzero(rises >= HEAD_QUARTER * top)
     head = int(upper[np.argmax(areas[upper])]) if upper.size else len(rises) - 1
-    junction = int(np.argmax(areas[: head])) if head > 0 else 0
-    neck = junction + int(np.argmin(areas[junction: head + 1]))
-    return {"height_mm": top, "head_rise_mm": float(rises[head]), "junction_rise_mm": float(rises[junction]),
-            "neck_rise_mm": float(rises[neck]),
-            "neck_ratio": float(areas[neck] / areas[head]) if areas[head] > 0 else 1.0}
+    junction = int(np.argmax(areas[:head])) if head > 0 else 0
+    neck = junction + int(np.argmin(areas[junction : head + 1]))
+    return {
+        "height_mm": top,
+        "head_rise_mm": float(rises[head]),
+        "junction_rise_mm": float(rises[junction]),
+        "neck_rise_mm": float(rises[neck]),
+        "neck_ratio": float(areas[neck] / areas[head]) if areas[head] > 0 else 1.0,
+    }
 
 
 def _section_or_extreme(vertices, faces, direction, normal, offset, near_mm=None):
@@ -565,8 +592,13 @@ def malleus_neck_by_width(vertices, faces, superior, medial, length_mm):
         head = int(np.nanargmax(widths))
         neck = int(np.nanargmin(widths[: head + 1]))
         neck_offset, neck_centre = base + float(heights[neck]), centres[neck]
-    return {"lp_mm": lp, "lp_offset": base, "neck_offset": neck_offset, "neck_centre_mm": neck_centre,
-            "half_mm": 0.5 * thickness}
+    return {
+        "lp_mm": lp,
+        "lp_offset": base,
+        "neck_offset": neck_offset,
+        "neck_centre_mm": neck_centre,
+        "half_mm": 0.5 * thickness,
+    }
 
 
 def stapes_neck_by_width(vertices, faces, far_mm, medial, length_mm):
@@ -594,7 +626,7 @@ def stapes_neck_by_width(vertices, faces, far_mm, medial, length_mm):
     upper = np.flatnonzero((rises >= HEAD_QUARTER * top) & np.isfinite(widths))
     head = int(upper[np.nanargmax(widths[upper])]) if upper.size else int(np.nanargmax(widths))
     junction = int(np.nanargmax(widths[:head])) if head > 0 and np.isfinite(widths[:head]).any() else 0
-    neck = junction + int(np.nanargmin(widths[junction: head + 1]))
+    neck = junction + int(np.nanargmin(widths[junction : head + 1]))
     return float(rises[neck]), 0.5 * thickness
 
 
@@ -624,9 +656,11 @@ def second_estimates(meshes, found, malleus_length_mm=None, stapes_length_mm=Non
     stapes_length_mm = landmarks.bone_length_mm(sv) if stapes_length_mm is None else stapes_length_mm
     malleus = malleus_neck_by_width(mv, mf, s, m, malleus_length_mm)
     half, lp = malleus["half_mm"], malleus["lp_mm"]
-    out = {"KH5": _band_or_extreme(mv, mf, -p, s, malleus["lp_offset"], half, lp),
-           "KH4": _band_or_extreme(mv, mf, m, s, malleus["lp_offset"], half, lp),
-           "KH6": _band_or_extreme(mv, mf, -m, s, malleus["neck_offset"], half, malleus["neck_centre_mm"])}
+    out = {
+        "KH5": _band_or_extreme(mv, mf, -p, s, malleus["lp_offset"], half, lp),
+        "KH4": _band_or_extreme(mv, mf, m, s, malleus["lp_offset"], half, lp),
+        "KH6": _band_or_extreme(mv, mf, -m, s, malleus["neck_offset"], half, malleus["neck_centre_mm"]),
+    }
     head = np.asarray(found["footplate"]["head_mm"])
     if fused:
         out["KA1"] = extreme(iv, p)
@@ -682,20 +716,26 @@ def place(meshes, species="human", stapes_frame=None):
     kas, joint_quality = joint((iv, i_f), (sv, sf), contact)
     joint_quality["contact_mm"] = contact
     if joint_quality["joint_gap_mm"] > JOINT_GAP_WARN_FRACTION * incus_length:
-        warnings.append(f"KAS: incus and stapes are {joint_quality['joint_gap_mm']:.3f} mm apart (more than "
-                        f"{JOINT_GAP_WARN_FRACTION * incus_length:.3f} mm): the joint is placed between their "
-                        "closest points")
+        warnings.append(
+            f"KAS: incus and stapes are {joint_quality['joint_gap_mm']:.3f} mm apart (more than "
+            f"{JOINT_GAP_WARN_FRACTION * incus_length:.3f} mm): the joint is placed between their "
+            "closest points"
+        )
     umbo = found["umbo_mm"]
     p = unit(np.cross(s, m))
     if (kas - umbo) @ p < 0:
         p = -p
     if not fused and (iv.mean(axis=0) - mv.mean(axis=0)) @ p < 0:
-        warnings.append("posterior: the incus's centroid is anterior of the malleus's, against the "
-                        "incudo-stapedial joint's side; the joint's side was kept")
+        warnings.append(
+            "posterior: the incus's centroid is anterior of the malleus's, against the "
+            "incudo-stapedial joint's side; the joint's side was kept"
+        )
     if found["quality"]["umbo_estimates_apart_fraction"] > UMBO_DISAGREE_FRACTION:
-        warnings.append(f"KH7: the umbo by the rule ({found['quality']['umbo_rule']}) and by its second estimate "
-                        f"({found['quality']['umbo_second_estimate']}) are "
-                        f"{found['quality']['umbo_estimates_apart_mm']:.2f} mm apart")
+        warnings.append(
+            f"KH7: the umbo by the rule ({found['quality']['umbo_rule']}) and by its second estimate "
+            f"({found['quality']['umbo_second_estimate']}) are "
+            f"{found['quality']['umbo_estimates_apart_mm']:.2f} mm apart"
+        )
     malleus = malleus_levels(mv, mf, origin, s, m, SECTION_FRACTION * malleus_length)
     stapes = stapes_levels(sv, sf, origin, m, SECTION_FRACTION * stapes_length)
     lp_offset = origin @ s + malleus["lateral_process_height_mm"]
@@ -729,8 +769,11 @@ def place(meshes, species="human", stapes_frame=None):
     quality["KH7"].update(found["quality"])
     quality["KH6"]["neck_ratio"] = malleus["neck_ratio"]
     quality["KS2"]["neck_ratio"] = stapes["neck_ratio"]
-    quality["KAR"].update(footplate_area_mm2=plate["footplate_area_mm2"], footplate_length_mm=plate["footplate_length_mm"],
-                          footplate_rms_fraction=float(plate_rms))
+    quality["KAR"].update(
+        footplate_area_mm2=plate["footplate_area_mm2"],
+        footplate_length_mm=plate["footplate_length_mm"],
+        footplate_rms_fraction=float(plate_rms),
+    )
     side = earside.side_from_landmarks(points)
     if side["unsure"]:
         warnings.append(f"ear side: {side['how']}")
@@ -738,13 +781,25 @@ def place(meshes, species="human", stapes_frame=None):
     lever = landmarks.lever_ratio(points)
     warnings += _lever_warnings(lever["ratio"], species)
     return {
-        "points": points, "quality": quality, "warnings": warnings,
+        "points": points,
+        "quality": quality,
+        "warnings": warnings,
         "directions": {"posterior": p, "medial": m, "superior": s},
-        "origin_mm": origin, "rotation": found["rotation"], "side": side, "lever_ratio": lever,
-        "levels": {"malleus": malleus, "stapes": stapes}, "fused_mic": fused, "rules": RULES,
-        "chirality": chirality, "stapes_frame": (origin, found["rotation"], plate),
-        "estimates": {"KH7": found["umbo_second_mm"], "KAS": np.asarray(plate["head_mm"]),
-                      "joint_mm": found["joint_mm"], **second_estimates(meshes, found, malleus_length, stapes_length)},
+        "origin_mm": origin,
+        "rotation": found["rotation"],
+        "side": side,
+        "lever_ratio": lever,
+        "levels": {"malleus": malleus, "stapes": stapes},
+        "fused_mic": fused,
+        "rules": RULES,
+        "chirality": chirality,
+        "stapes_frame": (origin, found["rotation"], plate),
+        "estimates": {
+            "KH7": found["umbo_second_mm"],
+            "KAS": np.asarray(plate["head_mm"]),
+            "joint_mm": found["joint_mm"],
+            **second_estimates(meshes, found, malleus_length, stapes_length),
+        },
     }
 
 
@@ -753,20 +808,26 @@ def _lever_warnings(ratio, species):
     reference = LEVER_REFERENCE.get(species)
     if reference is None or reference / LEVER_FACTOR <= ratio <= reference * LEVER_FACTOR:
         return []
-    return [f"lever ratio L1/L2 = {ratio:.2f} is outside {reference / LEVER_FACTOR:.2f}-"
-            f"{reference * LEVER_FACTOR:.2f}, a factor {LEVER_FACTOR:g} either side of the {species} "
-            f"reference {reference:g}: check KH5, KA1, KH7 and KAS"]
+    return [
+        f"lever ratio L1/L2 = {ratio:.2f} is outside {reference / LEVER_FACTOR:.2f}-"
+        f"{reference * LEVER_FACTOR:.2f}, a factor {LEVER_FACTOR:g} either side of the {species} "
+        f"reference {reference:g}: check KH5, KA1, KH7 and KAS"
+    ]
 
 
 def _footplate_warnings(plate, plate_rms):
     """KAR's warnings: no flat footplate found, or one whose faces lie far off their plane (``plate_rms``)."""
     warnings = []
     if not plate["plate_normal_found"]:
-        warnings.append(f"KAR: no flat footplate within {frame.CONE_DEGREES:g} degrees of the stapes' head -> far-end "
-                        "axis; the piston axis is that axis")
+        warnings.append(
+            f"KAR: no flat footplate within {frame.CONE_DEGREES:g} degrees of the stapes' head -> far-end "
+            "axis; the piston axis is that axis"
+        )
     if plate_rms > FOOTPLATE_RMS_WARN:
-        warnings.append(f"KAR: the footplate is not flat (faces {plate['plane_rms_mm']:.3f} mm RMS off their plane, "
-                        f"{plate_rms:.2f} of its length)")
+        warnings.append(
+            f"KAR: the footplate is not flat (faces {plate['plane_rms_mm']:.3f} mm RMS off their plane, "
+            f"{plate_rms:.2f} of its length)"
+        )
     return warnings
 
 
@@ -775,8 +836,16 @@ def _point_quality(points, bones, posterior):
 
     ``bones``: ``malleus``, ``incus``, ``stapes`` -> (vertices_mm, faces); ``posterior``: the unit direction.
     """
-    bone_of = {"KH4": "malleus", "KH5": "malleus", "KH6": "malleus", "KH7": "malleus", "KA1": "incus",
-               "KAS": "incus", "KS2": "stapes", "KAR": "stapes"}
+    bone_of = {
+        "KH4": "malleus",
+        "KH5": "malleus",
+        "KH6": "malleus",
+        "KH7": "malleus",
+        "KA1": "incus",
+        "KAS": "incus",
+        "KS2": "stapes",
+        "KAR": "stapes",
+    }
     quality = {}
     for label in LABELS:
         _, distance = closest_points_on_mesh(points[label], *bones[bone_of[label]])
@@ -794,7 +863,7 @@ RULES = {
     "KH4": "most medial malleus point of the section at the lateral process's height",
     "KA1": "most posterior incus point (tip of the short process)",
     "KAS": "midpoint of incus and stapes surface points at the centre of their contact "
-           f"(within {CONTACT_FRACTION:g} of the incus's length)",
+    f"(within {CONTACT_FRACTION:g} of the incus's length)",
     "KS2": "most posterior stapes point of the section at the stapes neck",
     "KAR": "footplate centre of the stapes frame, on the stapes surface",
 }

@@ -40,9 +40,14 @@ ELEMENT_OF_LABEL = {
 #: The bone a landmark sits on. KAS, the joint, counts as the incus's (the
 #: incus tip of the lever ratio); it also touches the stapes head.
 BONE_OF_LABEL = {
-    "KH4": "malleus", "KH5": "malleus", "KH6": "malleus", "KH7": "malleus",
-    "KA1": "incus", "KAS": "incus",
-    "KS2": "stapes", "KAR": "stapes",
+    "KH4": "malleus",
+    "KH5": "malleus",
+    "KH6": "malleus",
+    "KH7": "malleus",
+    "KA1": "incus",
+    "KAS": "incus",
+    "KS2": "stapes",
+    "KAR": "stapes",
 }
 
 
@@ -148,7 +153,7 @@ def bone_length_mm(vertices_mm):
     largest = 0.0
     rows = max(1, 2_000_000 // max(len(vertices), 1))
     for start in range(0, len(vertices), rows):
-        block = vertices[start:start + rows]
+        block = vertices[start : start + rows]
         squared = ((block[:, None, :] - vertices[None, :, :]) ** 2).sum(axis=-1)
         largest = max(largest, float(squared.max(initial=0.0)))
     return float(np.sqrt(largest))

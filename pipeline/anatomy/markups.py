@@ -93,8 +93,11 @@ def read_landmarks(path, mesh_coordinate_system="LPS"):
             raise UserError(path, f"landmark label {label!r} appears more than once")
         position = _position(position, label, path) * mm_per_unit
         if np.abs(position).max() > MAX_COORDINATE_MM:
-            raise UserError(path, f"landmark {label!r} lies {np.abs(position).max():g} mm from the origin along an "
-                                  f"axis: beyond {MAX_COORDINATE_MM:g} mm, no point of an ossicle")
+            raise UserError(
+                path,
+                f"landmark {label!r} lies {np.abs(position).max():g} mm from the origin along an "
+                f"axis: beyond {MAX_COORDINATE_MM:g} mm, no point of an ossicle",
+            )
         found[label] = position * _FLIP if system != mesh_system else position
     return {label: found[label] for label in LABELS if label in found}
 
@@ -154,7 +157,8 @@ MAX_COORDINATE_MM = 1e4
 
 def _position(position, label, path):
     numbers = isinstance(position, (list, tuple)) and all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in position)
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in position
+    )
     if not numbers or len(position) != 3:
         raise UserError(path, f"landmark {label!r}: position {position!r} is not three numbers")
     values = np.array(position, dtype=np.float64)
@@ -238,7 +242,9 @@ def _points_from_fcsv(text, path):
         try:
             position = [float(x), float(y), float(z)]
         except ValueError:
-            raise UserError(path, f"bad CSV at line {number}: x, y, z must be numbers, found {x!r}, {y!r}, {z!r}") from None
+            raise UserError(
+                path, f"bad CSV at line {number}: x, y, z must be numbers, found {x!r}, {y!r}, {z!r}"
+            ) from None
         points.append((label, position, system, 1.0))
     return points
 
@@ -246,7 +252,14 @@ def _points_from_fcsv(text, path):
 # --------------------------------------------------------------------------- writing
 
 
-def markups_document(landmarks, coordinate_system="LPS", mesh_coordinate_system="LPS", description="", descriptions=None, name="landmarks"):
+def markups_document(
+    landmarks,
+    coordinate_system="LPS",
+    mesh_coordinate_system="LPS",
+    description="",
+    descriptions=None,
+    name="landmarks",
+):
     """The 3D Slicer markups JSON document (one Fiducial list) of ``landmarks``.
 
     Parameters
@@ -278,43 +291,62 @@ def markups_document(landmarks, coordinate_system="LPS", mesh_coordinate_system=
         position = np.asarray(landmarks[label], dtype=np.float64) * flip
         if position.shape != (3,) or not np.isfinite(position).all():
             raise ValueError(f"landmark {label}: position must be 3 finite numbers, got {position}")
-        points.append({
-            "id": str(number),
-            "label": label,
-            "description": texts[label],
-            "associatedNodeID": "",
-            "position": [float(value) for value in position],
-            "selected": True,
-            "locked": True,
-            "visibility": True,
-            "positionStatus": "defined",
-        })
+        points.append(
+            {
+                "id": str(number),
+                "label": label,
+                "description": texts[label],
+                "associatedNodeID": "",
+                "position": [float(value) for value in position],
+                "selected": True,
+                "locked": True,
+                "visibility": True,
+                "positionStatus": "defined",
+            }
+        )
     return {
         "@schema": SCHEMA_URL,
-        "markups": [{
-            "type": "Fiducial",
-            "name": name,
-            "description": description,
-            "coordinateSystem": file_system,
-            "coordinateUnits": "mm",
-            "locked": True,
-            "fixedNumberOfControlPoints": False,
-            "labelFormat": "%N-%d",
-            "controlPoints": points,
-            "measurements": [],
-            "display": {"visibility": True, "pointLabelsVisibility": True, "glyphType": "Sphere3D", "glyphScale": 1.0},
-        }],
+        "markups": [
+            {
+                "type": "Fiducial",
+                "name": name,
+                "description": description,
+                "coordinateSystem": file_system,
+                "coordinateUnits": "mm",
+                "locked": True,
+                "fixedNumberOfControlPoints": False,
+                "labelFormat": "%N-%d",
+                "controlPoints": points,
+                "measurements": [],
+                "display": {
+                    "visibility": True,
+                    "pointLabelsVisibility": True,
+                    "glyphType": "Sphere3D",
+                    "glyphScale": 1.0,
+                },
+            }
+        ],
     }
 
 
-def write_markups(path, landmarks, coordinate_system="LPS", mesh_coordinate_system="LPS", description="", descriptions=None, name="landmarks"):
+def write_markups(
+    path,
+    landmarks,
+    coordinate_system="LPS",
+    mesh_coordinate_system="LPS",
+    description="",
+    descriptions=None,
+    name="landmarks",
+):
     """Write ``landmarks`` as a 3D Slicer ``.mrk.json``, atomically.
 
     See :func:`markups_document` for the parameters. Positions are written
     with shortest round-trip floats, so :func:`read_landmarks` gives them back
     exactly.
     """
-    write_json_atomic(path, markups_document(landmarks, coordinate_system, mesh_coordinate_system, description, descriptions, name))
+    write_json_atomic(
+        path, markups_document(landmarks, coordinate_system, mesh_coordinate_system, description, descriptions, name)
+    )
 
 
 def fcsv_text(landmarks, coordinate_system="LPS", mesh_coordinate_system="LPS", descriptions=None):

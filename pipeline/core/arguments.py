@@ -23,16 +23,40 @@ if TYPE_CHECKING:
 DEFAULT_DENSITY_MG_MM3 = DEFAULTS["massprops"]["density_mg_mm3"]
 
 #: Suffixes of the files the pipeline reads and writes: a folder output (-o DIR) named like one is a typo for a file.
-FILE_SUFFIXES = (".stl", ".vtk", ".vtp", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf", ".json", ".csv", ".md",
-                 ".mat", ".npz", ".xml", ".png", ".gif", ".txt", ".nrrd", ".nii", ".gz", ".fcsv")
+FILE_SUFFIXES = (
+    ".stl",
+    ".vtk",
+    ".vtp",
+    ".obj",
+    ".ply",
+    ".off",
+    ".glb",
+    ".gltf",
+    ".3mf",
+    ".json",
+    ".csv",
+    ".md",
+    ".mat",
+    ".npz",
+    ".xml",
+    ".png",
+    ".gif",
+    ".txt",
+    ".nrrd",
+    ".nii",
+    ".gz",
+    ".fcsv",
+)
 
 
 def output_folder(text: str) -> Path:
     """argparse type of ``-o`` for a command that writes a folder: a file's name (out.stl) or a file is refused."""
     path = Path(text)
     if path.suffix.lower() in FILE_SUFFIXES:
-        raise argparse.ArgumentTypeError(f"{text}: this command writes a folder, not a {path.suffix} file; "
-                                         f"give a folder name (e.g. {path.with_suffix('').as_posix() or 'out'})")
+        raise argparse.ArgumentTypeError(
+            f"{text}: this command writes a folder, not a {path.suffix} file; "
+            f"give a folder name (e.g. {path.with_suffix('').as_posix() or 'out'})"
+        )
     if path.is_file():
         raise argparse.ArgumentTypeError(f"{text}: is a file; this command writes a folder")
     return path
@@ -65,14 +89,23 @@ def ranged(key: str) -> Callable[[str], float]:
 def stage_io(parser: argparse.ArgumentParser, files_help: str) -> None:
     """FILE... -o DIR, --specimen, --out-root and --json: the arguments of stages 01-04."""
     parser.add_argument("files", nargs="*", type=Path, metavar="FILE", help=files_help)
-    parser.add_argument("-o", "--output", type=output_folder, metavar="DIR",
-                        help="output folder (file mode); a file name such as out.stl is refused")
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=output_folder,
+        metavar="DIR",
+        help="output folder (file mode); a file name such as out.stl is refused",
+    )
     specimen(parser)
     parser.add_argument("--json", action="store_true", help="print the report as one JSON document")
 
 
-def specimen(parser: argparse.ArgumentParser, help: str = "run on a specimen folder raw_ct/<name>",
-             required: bool = False, root_help: str = "outputs root for --specimen") -> None:
+def specimen(
+    parser: argparse.ArgumentParser,
+    help: str = "run on a specimen folder raw_ct/<name>",
+    required: bool = False,
+    root_help: str = "outputs root for --specimen",
+) -> None:
     """--specimen raw_ct/<name> and --out-root DIR (default ``outputs``)."""
     parser.add_argument("--specimen", type=Path, required=required, help=help)
     parser.add_argument("--out-root", type=Path, default=Path("outputs"), help=root_help)
@@ -80,13 +113,18 @@ def specimen(parser: argparse.ArgumentParser, help: str = "run on a specimen fol
 
 def force(parser: argparse.ArgumentParser) -> None:
     """--force: replace -o FILE even if the pipeline did not write it."""
-    parser.add_argument("--force", action="store_true",
-                        help="replace -o FILE even if the pipeline did not write it (docs/errors.md)")
+    parser.add_argument(
+        "--force", action="store_true", help="replace -o FILE even if the pipeline did not write it (docs/errors.md)"
+    )
 
 
 def merge_tolerance(parser: argparse.ArgumentParser) -> None:
     """--merge-tolerance T of the mesh readers (ingest, massprops)."""
     # The default lives in pipeline.mesh.formats (MERGE_TOLERANCE); the help says it.
-    parser.add_argument("--merge-tolerance", type=float, metavar="T",
-                        help="where the exact merge of corners leaves the mesh open, merge corners of open edges "
-                             "closer than T times the bounding-box diagonal (default 1e-9; 0: off)")
+    parser.add_argument(
+        "--merge-tolerance",
+        type=float,
+        metavar="T",
+        help="where the exact merge of corners leaves the mesh open, merge corners of open edges "
+        "closer than T times the bounding-box diagonal (default 1e-9; 0: off)",
+    )

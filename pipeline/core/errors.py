@@ -46,7 +46,6 @@ class UserError(Exception):
         What is wrong, in one line.
     """
 
-
     def __init__(self, path: os.PathLike | str | None, message: str) -> None:
         self.path = None if path is None else str(path)
         self.message = " ".join(str(message).split())

@@ -40,9 +40,30 @@ if TYPE_CHECKING:
 #: its graphs), VTK (it reads .vtk and .vtp models) and Pillow, which encodes the PNGs; mujoco 4 ships its engine as mujoco-core (None under 3.x).
 #: tqdm (progress bars on stderr) and mujoco-studio (mujoco 4's viewer) are left out.
 #: ``tests/test_lock.py`` holds this list to the package's imports and the declared dependencies.
-RECORDED_PACKAGES = ("numpy", "scipy", "pandas", "trimesh", "lxml", "networkx", "manifold3d", "fast-simplification",
-                     "scikit-image", "matplotlib", "pillow", "pynrrd", "nibabel", "mujoco", "mujoco-core", "SALib", "dask",
-                     "distributed", "threadpoolctl", "vtk", "libigl", "edt")
+RECORDED_PACKAGES = (
+    "numpy",
+    "scipy",
+    "pandas",
+    "trimesh",
+    "lxml",
+    "networkx",
+    "manifold3d",
+    "fast-simplification",
+    "scikit-image",
+    "matplotlib",
+    "pillow",
+    "pynrrd",
+    "nibabel",
+    "mujoco",
+    "mujoco-core",
+    "SALib",
+    "dask",
+    "distributed",
+    "threadpoolctl",
+    "vtk",
+    "libigl",
+    "edt",
+)
 
 
 def write_bytes_atomic(path: os.PathLike | str, data: bytes) -> None:
@@ -260,9 +281,7 @@ def manifest(stage: str, inputs: Iterable[os.PathLike | str], parameters: dict, 
         "stage": stage,
         "inputs": [{"path": recorded_path(p), "sha256": sha256_file(p)} for p in inputs],
         "parameters": parameters,
-        "outputs": [
-            {"path": p.relative_to(outputs_dir).as_posix(), "sha256": sha256_file(p)} for p in outputs
-        ],
+        "outputs": [{"path": p.relative_to(outputs_dir).as_posix(), "sha256": sha256_file(p)} for p in outputs],
         "versions": package_versions(),
     }
 
@@ -289,14 +308,21 @@ def ownership_reason(folder: os.PathLike | str) -> str | None:
     manifest_path, generator_path = folder / "manifest.json", folder / "sample_ct.json"
     if manifest_path.is_file():
         record = _json_or_none(manifest_path)
-        if not isinstance(record, dict) or record.get("written_by", WRITTEN_BY) != WRITTEN_BY \
-                or not all(key in record for key in MANIFEST_KEYS) or not isinstance(record["outputs"], list):
+        if (
+            not isinstance(record, dict)
+            or record.get("written_by", WRITTEN_BY) != WRITTEN_BY
+            or not all(key in record for key in MANIFEST_KEYS)
+            or not isinstance(record["outputs"], list)
+        ):
             return "its manifest.json is not one the pipeline writes"
         listed = {o.get("path") for o in record["outputs"] if isinstance(o, dict)} | {"manifest.json"}
     elif generator_path.is_file():
         record = _json_or_none(generator_path)
-        if not isinstance(record, dict) or not str(record.get("generator", "")).startswith("python -m pipeline ") \
-                or not isinstance(record.get("bones"), dict):
+        if (
+            not isinstance(record, dict)
+            or not str(record.get("generator", "")).startswith("python -m pipeline ")
+            or not isinstance(record.get("bones"), dict)
+        ):
             return "its sample_ct.json is not one the pipeline writes"
         listed = {f"{bone}.stl" for bone in record["bones"]} | {"sample_ct.json"}
     else:
@@ -327,12 +353,19 @@ def check_output_folder(final_dir: os.PathLike | str, inputs: Iterable[os.PathLi
     if "\0" in str(final_dir):
         raise UserError(repr(str(final_dir)), "a folder name cannot hold a NUL character")
     resolved = final_dir.resolve()
-    if resolved == Path.cwd().resolve() or resolved in Path.cwd().resolve().parents or not final_dir.name \
-            or final_dir.name in (".", ".."):
+    if (
+        resolved == Path.cwd().resolve()
+        or resolved in Path.cwd().resolve().parents
+        or not final_dir.name
+        or final_dir.name in (".", "..")
+    ):
         raise UserError(final_dir, "is the working folder or above it: give a new output folder")
     if final_dir.is_symlink():
-        raise UserError(final_dir, "is a symbolic link: give the folder itself (a stage replaces its output folder "
-                                   "whole, and would replace the link, not what it points to)")
+        raise UserError(
+            final_dir,
+            "is a symbolic link: give the folder itself (a stage replaces its output folder "
+            "whole, and would replace the link, not what it points to)",
+        )
     if final_dir.exists() and not final_dir.is_dir():
         raise UserError(final_dir, "exists and is not a folder: give a new output folder (stages write folders)")
     for path in inputs:
@@ -343,8 +376,11 @@ def check_output_folder(final_dir: os.PathLike | str, inputs: Iterable[os.PathLi
         raise UserError(final_dir, f"holds the input {display_path(path)}: replacing the folder would delete it")
     reason = ownership_reason(final_dir)
     if reason is not None:
-        raise UserError(final_dir, f"exists and is not an output folder of the pipeline ({reason}): "
-                                   "it is not replaced; give a new output folder")
+        raise UserError(
+            final_dir,
+            f"exists and is not an output folder of the pipeline ({reason}): "
+            "it is not replaced; give a new output folder",
+        )
 
 
 #: How a single output file says the pipeline wrote it, by suffix: a JSON document's ``written_by``,
@@ -396,8 +432,9 @@ def check_output_file(path: os.PathLike | str, inputs: Iterable[os.PathLike | st
         if path.is_symlink() or not path.is_file():
             raise UserError(path, "exists and is not a regular file: it is not replaced")
         if not written_by_pipeline(path):
-            raise UserError(path, "exists and was not written by the pipeline: it is not replaced; "
-                                  "add --force to replace it")
+            raise UserError(
+                path, "exists and was not written by the pipeline: it is not replaced; add --force to replace it"
+            )
 
 
 @contextlib.contextmanager
@@ -436,8 +473,11 @@ def staged_directory(final_dir: os.PathLike | str) -> Iterator[Path]:
             # result stands, and ours (and the old one we set aside) go, leaving no debris (issue 21).
             shutil.rmtree(old, ignore_errors=True)
             if isinstance(error, OSError):
-                raise UserError(final_dir, "another run of this stage wrote it at the same moment: that run's "
-                                           "result is kept, this one's is dropped") from None
+                raise UserError(
+                    final_dir,
+                    "another run of this stage wrote it at the same moment: that run's "
+                    "result is kept, this one's is dropped",
+                ) from None
         raise
     shutil.rmtree(old, ignore_errors=True)
 
@@ -511,9 +551,12 @@ def require_stage(stage_dir: os.PathLike | str, command: str, specimen_root: os.
         raise UserError(stage_dir, f"missing: run `python -m pipeline {command} --specimen {specimen_root}` first")
     changed = stale_input(stage_dir / "manifest.json")
     if changed is not None:
-        raise UserError(stage_dir, f"is stale: its input {changed} changed since it was written (a later run of "
-                                   f"that stage may have refused it); run `python -m pipeline {command} --specimen "
-                                   f"{specimen_root}` again")
+        raise UserError(
+            stage_dir,
+            f"is stale: its input {changed} changed since it was written (a later run of "
+            f"that stage may have refused it); run `python -m pipeline {command} --specimen "
+            f"{specimen_root}` again",
+        )
     return stage_dir
 
 

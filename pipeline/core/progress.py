@@ -63,5 +63,4 @@ def steps(iterable: Iterable[T], description: str, total: int | None = None) -> 
         return iterable
     from tqdm import tqdm  # lazy: tqdm (docs/design.md, Import costs)
 
-    return tqdm(iterable, desc=description, total=total, file=sys.stderr, leave=False, unit="step",
-                dynamic_ncols=True)
+    return tqdm(iterable, desc=description, total=total, file=sys.stderr, leave=False, unit="step", dynamic_ncols=True)

@@ -25,7 +25,6 @@ import numpy as np
 
 
 if TYPE_CHECKING:
-
     import numpy.typing as npt
     from collections.abc import Iterable
 
@@ -68,19 +67,28 @@ def check_inertia(
 
     moments = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
     _record(
-        "positive_definite", moments[0] > tol,
-        f"principal moments {', '.join(f'{m:.4g}' for m in moments)}", details, failed,
+        "positive_definite",
+        moments[0] > tol,
+        f"principal moments {', '.join(f'{m:.4g}' for m in moments)}",
+        details,
+        failed,
     )
     slack = moments[0] + moments[1] - moments[2]
     _record(
-        "triangle_inequality", slack >= -tol,
-        f"I1 + I2 - I3 = {slack:.4g} (must be >= 0)", details, failed,
+        "triangle_inequality",
+        slack >= -tol,
+        f"I1 + I2 - I3 = {slack:.4g} (must be >= 0)",
+        details,
+        failed,
     )
     if mass is not None and extent is not None:
         radius = np.sqrt(max(moments[2], 0.0) / mass) if mass > 0 else np.inf
         _record(
-            "radius_of_gyration", radius <= extent * (1 + rtol),
-            f"largest radius of gyration {radius:.4g} vs extent {extent:.4g}", details, failed,
+            "radius_of_gyration",
+            radius <= extent * (1 + rtol),
+            f"largest radius of gyration {radius:.4g} vs extent {extent:.4g}",
+            details,
+            failed,
         )
     return _result(not failed, failed, moments, details)
 

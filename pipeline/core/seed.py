@@ -18,7 +18,6 @@ import numpy as np
 from .rigidbody import inertia_from_second_moment
 
 if TYPE_CHECKING:
-
     import numpy.typing as npt
 
 TABLES = Path(__file__).with_name("seed_tables")
@@ -75,49 +74,67 @@ class Reading:
     rejected: tuple = ()
 
     @property
-
     def options(self) -> tuple[str, ...]:
         return tuple(self.values)
 
 
-READINGS = {reading.key: reading for reading in (
-    Reading(
-        "mic_tensor", "Table 4.3 MIC tensor",
-        {"second-moment-tenth": None, "second-moment": None, "as-printed": None}, "second-moment-tenth",
-        "as printed it is no rigid body's inertia (Iyy + Izz < Ixx: the triangle inequality fails); read as the "
-        "second-moment tensor J = int r r^T dm it is a valid inertia tr(J) 1 - J, but one whose largest radius of "
-        "gyration, 2.68 mm, exceeds the 2.54 mm from the MIC's centre of mass to the umbo, its farthest point: a rod "
-        "about 8.6 mm long, not a 3.5 mm guinea-pig malleus. A reading is accepted only where that radius is at most "
-        "0.8 times the umbo's distance (pipeline.report.credibility.gyration_reasons). Read as J with every entry one "
-        "exponent digit less, the damage the seed shows in the stapes mass and the membrane's KTab, the radius is "
-        "0.85 mm, 0.33 of the umbo's distance, where the real human MIC of openear-alpha measures 0.37 (2.30 of 6.22 "
-        "mm); the 1/10 is a reading, not a measurement"),
-    Reading(
-        "stapes_tensor", "Table 4.3 stapes tensor",
-        {"as-printed": None, "second-moment": None}, "as-printed",
-        "as printed it is a valid rigid body (with either stapes mass), so nothing forces the MIC's re-reading on "
-        "it; 'second-moment' reads it as J too, for those who hold that one program printed both"),
-    Reading(
-        "stapes_mass", "Table 4.3 stapes mass (kg)",
-        {"nummela": 4.958e-7, "as-printed": 4.958e-6}, "nummela",
-        "as printed the stapes is 86 % of the MIC (5.738e-6 kg) with a radius of gyration of 0.14 mm on a 1.38 mm "
-        "bone; Nummela 1995's cross-species regression of stapes on malleus + incus mass, S = 0.054 (M+I)^0.993 "
-        "(mg), gives 0.31 mg for the MIC's 5.74 mg; one exponent digit less, 4.958e-7 kg, is 8.6 % of the MIC and a "
-        "radius of gyration of 0.45 mm", rejected=("as-printed",)),
-    Reading(
-        "annular_KRYg", "Table 4.6 lig. annulare KRYgamma (N/rad)",
-        {"lever-arm": -1.57e-2, "as-printed": -1.57e-1}, "lever-arm",
-        "KRYg / KRYY = 0.157 / 50 is a 3.1 mm lever arm on a 1.38 mm stapes and leaves the stapes statically "
-        "unstable once the incudo-stapedial joint is removed; its transpose partner KRgY = -0.016 suggests "
-        "-1.57e-2, which makes the (y, alpha, gamma) block passive"),
-    Reading(
-        "tm_KTab", "Table 4.6 tympanic membrane KTalphabeta (N*m/rad)",
-        {"passive": -1.8e-5, "as-printed": -1.8e-4}, "passive",
-        "as printed the membrane's 6x6 has a negative eigenvalue (it can deliver energy); with every other entry as "
-        "printed it is passive only for KTab in a narrow interval around 0 (computed in the report), which KTbg "
-        "alone cannot reach; -1.8e-5, one exponent digit less like the stapes mass, lies inside it; KTab and KTbg "
-        "printed with the same size 1.8e-4 suggest that one was copied"),
-)}
+READINGS = {
+    reading.key: reading
+    for reading in (
+        Reading(
+            "mic_tensor",
+            "Table 4.3 MIC tensor",
+            {"second-moment-tenth": None, "second-moment": None, "as-printed": None},
+            "second-moment-tenth",
+            "as printed it is no rigid body's inertia (Iyy + Izz < Ixx: the triangle inequality fails); read as the "
+            "second-moment tensor J = int r r^T dm it is a valid inertia tr(J) 1 - J, but one whose largest radius of "
+            "gyration, 2.68 mm, exceeds the 2.54 mm from the MIC's centre of mass to the umbo, its farthest point: a rod "
+            "about 8.6 mm long, not a 3.5 mm guinea-pig malleus. A reading is accepted only where that radius is at most "
+            "0.8 times the umbo's distance (pipeline.report.credibility.gyration_reasons). Read as J with every entry one "
+            "exponent digit less, the damage the seed shows in the stapes mass and the membrane's KTab, the radius is "
+            "0.85 mm, 0.33 of the umbo's distance, where the real human MIC of openear-alpha measures 0.37 (2.30 of 6.22 "
+            "mm); the 1/10 is a reading, not a measurement",
+        ),
+        Reading(
+            "stapes_tensor",
+            "Table 4.3 stapes tensor",
+            {"as-printed": None, "second-moment": None},
+            "as-printed",
+            "as printed it is a valid rigid body (with either stapes mass), so nothing forces the MIC's re-reading on "
+            "it; 'second-moment' reads it as J too, for those who hold that one program printed both",
+        ),
+        Reading(
+            "stapes_mass",
+            "Table 4.3 stapes mass (kg)",
+            {"nummela": 4.958e-7, "as-printed": 4.958e-6},
+            "nummela",
+            "as printed the stapes is 86 % of the MIC (5.738e-6 kg) with a radius of gyration of 0.14 mm on a 1.38 mm "
+            "bone; Nummela 1995's cross-species regression of stapes on malleus + incus mass, S = 0.054 (M+I)^0.993 "
+            "(mg), gives 0.31 mg for the MIC's 5.74 mg; one exponent digit less, 4.958e-7 kg, is 8.6 % of the MIC and a "
+            "radius of gyration of 0.45 mm",
+            rejected=("as-printed",),
+        ),
+        Reading(
+            "annular_KRYg",
+            "Table 4.6 lig. annulare KRYgamma (N/rad)",
+            {"lever-arm": -1.57e-2, "as-printed": -1.57e-1},
+            "lever-arm",
+            "KRYg / KRYY = 0.157 / 50 is a 3.1 mm lever arm on a 1.38 mm stapes and leaves the stapes statically "
+            "unstable once the incudo-stapedial joint is removed; its transpose partner KRgY = -0.016 suggests "
+            "-1.57e-2, which makes the (y, alpha, gamma) block passive",
+        ),
+        Reading(
+            "tm_KTab",
+            "Table 4.6 tympanic membrane KTalphabeta (N*m/rad)",
+            {"passive": -1.8e-5, "as-printed": -1.8e-4},
+            "passive",
+            "as printed the membrane's 6x6 has a negative eigenvalue (it can deliver energy); with every other entry as "
+            "printed it is passive only for KTab in a narrow interval around 0 (computed in the report), which KTbg "
+            "alone cannot reach; -1.8e-5, one exponent digit less like the stapes mass, lies inside it; KTab and KTbg "
+            "printed with the same size 1.8e-4 suggest that one was copied",
+        ),
+    )
+}
 
 
 def default_readings() -> dict[str, str]:
@@ -132,8 +149,7 @@ def validated_readings(readings: dict[str, str] | None) -> dict[str, str]:
         if key not in READINGS:
             raise ValueError(f"[readings]: unknown reading {key!r} (known: {', '.join(READINGS)})")
         if option not in READINGS[key].options:
-            raise ValueError(f"[readings] {key} must be one of {', '.join(READINGS[key].options)}, "
-                             f"got {option!r}")
+            raise ValueError(f"[readings] {key} must be one of {', '.join(READINGS[key].options)}, got {option!r}")
         chosen[key] = option
     return chosen
 
@@ -196,8 +212,15 @@ OCR_READINGS = ("as-printed", "corrected")
 
 #: The OCR repairs, as (table, bone, row, column, printed, corrected, why).
 OCR_REPAIRS = (
-    ("4.1", "malleus", "SI", "mean relative", 115.6, 1.0,
-     "'1' run together with the model's SI moment 15.6 (= 95.16 / 6.1)"),
+    (
+        "4.1",
+        "malleus",
+        "SI",
+        "mean relative",
+        115.6,
+        1.0,
+        "'1' run together with the model's SI moment 15.6 (= 95.16 / 6.1)",
+    ),
     ("4.1", "malleus", "SI", "model moment", None, 15.6, "the model's SI moment, printed in the cell beside"),
     ("4.2", "malleus", "SI", "b", 11.0, 1.0, "a moment relative to itself is 1"),
 )

@@ -145,7 +145,9 @@ DEFAULTS = {
 
 
 #: Keys of earlier versions, and what replaced them.
-RENAMED = {"model.table_4_3_reading": "[readings] mic_tensor (and stapes_tensor, stapes_mass: docs/design.md, Readings)"}
+RENAMED = {
+    "model.table_4_3_reading": "[readings] mic_tensor (and stapes_tensor, stapes_mass: docs/design.md, Readings)"
+}
 
 
 @dataclass(frozen=True)
@@ -156,26 +158,21 @@ class Specimen:
     settings: dict
 
     @property
-
     def name(self) -> str:
         return self.root.name
 
     @property
-
     def toml_path(self) -> Path:
         return self.root / "specimen.toml"
 
     @property
-
     def mesh_units(self) -> str:
         return self.settings["mesh_units"]
-
 
     def section(self, name: str) -> dict:
         return self.settings[name]
 
     @property
-
     def segmentation_path(self) -> Path | None:
         """The label map the bones come from (``segmentation = FILE``), or None."""
         file = self.settings["segmentation"]
@@ -185,7 +182,6 @@ class Specimen:
         if not path.is_file():
             raise UserError(self.toml_path, f"segmentation: file {file} {not_a_file_phrase(path)}")
         return path
-
 
     def bone_paths(self) -> dict[str, Path]:
         """Bone name -> mesh path (found case-insensitively, or as ``[bones]`` names them); may be empty."""
@@ -266,8 +262,11 @@ def range_violation(key: str, value: float) -> str | None:
     command line (:func:`pipeline.cli._ranged`).
     """
     low, high, low_in, high_in, what = RANGES[key]
-    inside = math.isfinite(value) and (low <= value if low_in else low < value) \
+    inside = (
+        math.isfinite(value)
+        and (low <= value if low_in else low < value)
         and (value <= high if high_in else value < high)
+    )
     if inside:
         return None
     interval = f"{'[' if low_in else '('}{low:g}, {high:g}{']' if high_in else ')'}"
@@ -292,8 +291,9 @@ def _check_values(settings: dict, toml_path: os.PathLike | str):
         if "\0" in value or any(ord(c) < 32 for c in value):
             raise UserError(toml_path, f"{key} holds a control character: {value!r}")
     if not re.fullmatch(r"[a-z][a-z0-9-]*", settings["species"]):
-        raise UserError(toml_path, f"species must be a lower-case name such as human or guinea-pig, "
-                                   f"got {settings['species']!r}")
+        raise UserError(
+            toml_path, f"species must be a lower-case name such as human or guinea-pig, got {settings['species']!r}"
+        )
     for name, options in CHOICES.items():
         section, key = name.split(".")
         value = settings[section][key]
@@ -309,15 +309,22 @@ def _check_values(settings: dict, toml_path: os.PathLike | str):
         section, key = name.split(".")
         value = settings[section][key]
         names = [value] if count == 1 else value
-        if (count == 1 and not isinstance(value, str)) or (count > 1 and not isinstance(value, list)) \
-                or len(names) != count or not all(isinstance(v, str) and v in LABELS for v in names) \
-                or (count > 1 and names[0] == names[1]):
+        if (
+            (count == 1 and not isinstance(value, str))
+            or (count > 1 and not isinstance(value, list))
+            or len(names) != count
+            or not all(isinstance(v, str) and v in LABELS for v in names)
+            or (count > 1 and names[0] == names[1])
+        ):
             what = "a landmark label" if count == 1 else f"a list of {count} different landmark labels"
             raise UserError(toml_path, f"[{section}] {key} must be {what} ({', '.join(LABELS)}), got {value!r}")
     faces = settings["decimate"]["target_faces"]
     if isinstance(faces, bool) or not isinstance(faces, int) or not 4 <= faces <= FACES_MAX:
-        raise UserError(toml_path, f"[decimate] target_faces must be an integer from 4 to {FACES_MAX:,} "
-                                   f"(docs/errors.md, Limits), got {faces!r}")
+        raise UserError(
+            toml_path,
+            f"[decimate] target_faces must be an integer from 4 to {FACES_MAX:,} "
+            f"(docs/errors.md, Limits), got {faces!r}",
+        )
     for section in ("bones", "labels"):
         for key, value in settings[section].items():
             if section == "bones" and (not isinstance(value, str) or not value or "\0" in value):

@@ -34,6 +34,7 @@ def not_a_file_phrase(path: os.PathLike | str) -> str:
     """Why ``path`` is no file to read, as a phrase: "does not exist" or "is not a regular file (...)"."""
     return "is not a regular file (a folder, a pipe or a device)" if os.path.lexists(path) else "does not exist"
 
+
 #: Standard bone names, in the order the pipeline treats them.
 BONE_NAMES = ("malleus", "incus", "mic", "stapes")
 
@@ -54,8 +55,10 @@ GENERATORS = ("sample-ct",)
 def plain_name(value: object, what: str, toml_path: os.PathLike | str | None = None) -> str:
     """``value`` if it is one :data:`SAFE_COMPONENT` (a specimen folder's or a file's name), else a UserError."""
     if not isinstance(value, str) or not SAFE_COMPONENT.fullmatch(value):
-        raise UserError(toml_path, f"{what} must be a plain name (letters, digits and . _ + -, not starting with a "
-                                   f"dot), got {_shown(value)}")
+        raise UserError(
+            toml_path,
+            f"{what} must be a plain name (letters, digits and . _ + -, not starting with a dot), got {_shown(value)}",
+        )
     return value
 
 
@@ -76,8 +79,11 @@ def plain_relative_path(
     parts = text.split("/") if text else []
     if not parts or not all(SAFE_COMPONENT.fullmatch(part) for part in parts):
         where = "inside the specimen folder" + (" (or ../NAME, a specimen folder beside it)" if sibling else "")
-        raise UserError(toml_path, f"{what} must be a plain relative path {where}: letters, digits and . _ + - "
-                                   f"separated by /, no .., got {_shown(value)}")
+        raise UserError(
+            toml_path,
+            f"{what} must be a plain relative path {where}: letters, digits and . _ + - "
+            f"separated by /, no .., got {_shown(value)}",
+        )
     return value
 
 
@@ -107,10 +113,14 @@ def validated_paths(settings: dict, toml_path: os.PathLike | str | None = None) 
             raise UserError(toml_path, "[generate] must be a table")
         unknown = set(generate) - {"command", "source", "output"}
         if unknown:
-            raise UserError(toml_path, f"[generate]: unknown key {sorted(unknown)[0]!r} (known: command, source, output)")
+            raise UserError(
+                toml_path, f"[generate]: unknown key {sorted(unknown)[0]!r} (known: command, source, output)"
+            )
         if generate.get("command") not in GENERATORS:
-            raise UserError(toml_path, f"[generate] command must be one of {', '.join(GENERATORS)}, "
-                                       f"got {_shown(generate.get('command'))}")
+            raise UserError(
+                toml_path,
+                f"[generate] command must be one of {', '.join(GENERATORS)}, got {_shown(generate.get('command'))}",
+            )
         plain_relative_path(generate.get("source"), "[generate] source", toml_path, sibling=True)
         plain_relative_path(generate.get("output", "generated"), "[generate] output", toml_path)
 
@@ -160,8 +170,11 @@ def bone_files(
         bone = path.name[: -len(path.suffix)].lower()
         if bone in BONE_NAMES:
             if bone in found:
-                raise UserError(root, f"two files for the {bone}: {found[bone].name} and {path.name} "
-                                      "(name one in [bones] of specimen.toml)")
+                raise UserError(
+                    root,
+                    f"two files for the {bone}: {found[bone].name} and {path.name} "
+                    "(name one in [bones] of specimen.toml)",
+                )
             found[bone] = path
     return {bone: found[bone] for bone in BONE_NAMES if bone in found}
 
@@ -171,9 +184,11 @@ def missing_bones_message(root: os.PathLike | str) -> str:
     root = Path(root)
     present = sorted(p.name for p in root.iterdir() if p.is_file()) if root.is_dir() else []
     suffixes = "/".join(s[1:] for s in MESH_SUFFIXES)
-    return (f"no bone meshes: expected malleus, incus (or mic, where they are one bone) and stapes as "
-            f"<bone>.{{{suffixes}}} in any case (e.g. Malleus.STL), or name the files in [bones] of specimen.toml, "
-            f"or give a label map as segmentation = FILE; the folder holds: {', '.join(present) or 'nothing'}")
+    return (
+        f"no bone meshes: expected malleus, incus (or mic, where they are one bone) and stapes as "
+        f"<bone>.{{{suffixes}}} in any case (e.g. Malleus.STL), or name the files in [bones] of specimen.toml, "
+        f"or give a label map as segmentation = FILE; the folder holds: {', '.join(present) or 'nothing'}"
+    )
 
 
 def read_settings(toml_path: os.PathLike | str) -> dict:
@@ -237,15 +252,23 @@ def describe(root: os.PathLike | str) -> dict:
         fit_file = None
     if fit_file is not None and not fit_file.is_file():
         fit_file = None  # the stage says what is wrong
-    return {"name": root.name, "kind": kind, "inputs": inputs, "landmarks": landmark_file, "generator": generator,
-            "fit_targets": fit_file}
+    return {
+        "name": root.name,
+        "kind": kind,
+        "inputs": inputs,
+        "landmarks": landmark_file,
+        "generator": generator,
+        "fit_targets": fit_file,
+    }
 
 
 #: The package's folder (pipeline/).
 PACKAGE = Path(__file__).resolve().parents[1]
 #: Data folders read by a module, as globs below the package.
-MODULE_DATA = {"pipeline.core.seed": ("core/seed_tables/*",),
-               "pipeline.core.species": ("core/species_data/*.toml", "core/species_data/targets/*.csv")}
+MODULE_DATA = {
+    "pipeline.core.seed": ("core/seed_tables/*",),
+    "pipeline.core.species": ("core/species_data/*.toml", "core/species_data/targets/*.csv"),
+}
 #: The commands make runs, by the module that does each (pipeline/stages/).
 STAGE_COMMANDS = ("sample_ct", "ingest", "decimate", "repair", "layers", "inertia", "model", "uq", "check", "export")
 
@@ -336,9 +359,11 @@ def makefile_fragment(raw_dir: os.PathLike | str = "raw_ct") -> str:
     # describe() refuses a folder name or a specimen.toml string that is no plain path (UserError): then no
     # fragment is written at all, and make stops with the one line (nothing of it is ever make code).
     specimens = [describe(toml.parent) for toml in sorted(Path(raw_dir).glob("*/specimen.toml"))]
-    lines = ["# Written by `python3 -m pipeline.core.specimen_files`; do not edit.",
-             "SPECIMENS := " + " ".join(s["name"] for s in specimens),
-             "MESH_SPECIMENS := " + " ".join(s["name"] for s in specimens if s["kind"] == "mesh")]
+    lines = [
+        "# Written by `python3 -m pipeline.core.specimen_files`; do not edit.",
+        "SPECIMENS := " + " ".join(s["name"] for s in specimens),
+        "MESH_SPECIMENS := " + " ".join(s["name"] for s in specimens if s["kind"] == "mesh"),
+    ]
     lines += [f"CODE_{command} := {' '.join(code_files(command))}" for command in STAGE_COMMANDS]
     for s in specimens:
         name = s["name"]
@@ -347,7 +372,9 @@ def makefile_fragment(raw_dir: os.PathLike | str = "raw_ct") -> str:
         if generator:
             root = Path(raw_dir) / name
             # A generator command writes <command>.json into its output folder last (sample-ct: sample_ct.json).
-            marker = (root / generator.get("output", "generated") / f"{generator['command'].replace('-', '_')}.json").as_posix()
+            marker = (
+                root / generator.get("output", "generated") / f"{generator['command'].replace('-', '_')}.json"
+            ).as_posix()
             source = (root / generator.get("source", "")).resolve()
             try:
                 source = source.relative_to(Path.cwd())
@@ -355,9 +382,13 @@ def makefile_fragment(raw_dir: os.PathLike | str = "raw_ct") -> str:
                 pass
             source_files = sorted(p.as_posix() for p in Path(source).glob("*") if mesh_suffix(p))
             lines.append(f"GENERATED += {marker}")
-            lines.append(f"{marker}: {' '.join(source_files)} $(STAMP) $(CODE_{generator['command'].replace('-', '_')})")
-            lines.append(f"\t$(Q)$(PIPELINE) {generator['command']} {Path(source).as_posix()} "
-                         f"-o {(root / generator.get('output', 'generated')).as_posix()}")
+            lines.append(
+                f"{marker}: {' '.join(source_files)} $(STAMP) $(CODE_{generator['command'].replace('-', '_')})"
+            )
+            lines.append(
+                f"\t$(Q)$(PIPELINE) {generator['command']} {Path(source).as_posix()} "
+                f"-o {(root / generator.get('output', 'generated')).as_posix()}"
+            )
             inputs = [marker]
         lines.append(f"INPUTS_{name} := {' '.join(inputs)}")
         lines.append(f"LANDMARKS_{name} := {s['landmarks'].as_posix() if s['landmarks'] else ''}")

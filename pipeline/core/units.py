@@ -55,8 +55,18 @@ def mm_per_unit(units: str) -> float:
         One of ``mm``, ``m``, ``um`` (also ``µm``, ``micron``), ``in``.
     """
     key = str(units).strip().lower().replace("µ", "u")
-    key = {"micron": "um", "microns": "um", "inch": "in", "inches": "in", "millimetre": "mm", "millimeter": "mm",
-           "centimetre": "cm", "centimeter": "cm", "metre": "m", "meter": "m"}.get(key, key)
+    key = {
+        "micron": "um",
+        "microns": "um",
+        "inch": "in",
+        "inches": "in",
+        "millimetre": "mm",
+        "millimeter": "mm",
+        "centimetre": "cm",
+        "centimeter": "cm",
+        "metre": "m",
+        "meter": "m",
+    }.get(key, key)
     if key not in MM_PER_UNIT:
         known = ", ".join(MM_PER_UNIT)
         raise ValueError(f"unknown units {units!r}; use one of {known}")
@@ -113,8 +123,7 @@ def check_bone_extent(extent_mm: float, units: str, path: os.PathLike | str) -> 
     guess = likely_units(in_file_units)
     hint = f"; it is probably in {guess}" if guess and guess != normalize_units(units) else ""
     text = (
-        f"bone is {extent_mm:.4g} mm long in the stated units {units}, not the "
-        f"{low:g}-{high:g} mm of an ossicle{hint}"
+        f"bone is {extent_mm:.4g} mm long in the stated units {units}, not the {low:g}-{high:g} mm of an ossicle{hint}"
     )
     limit_low, limit_high = BONE_EXTENT_LIMITS_MM
     if limit_low <= extent_mm <= limit_high:
@@ -206,16 +215,20 @@ def check_chain_units(
     hopeless = [name for name in misfits if not implied[name]]
     bone = hopeless[0] if hopeless else misfits[0]
     low, high, reference, source = ranges[bone]
-    said = (f"{bone} is {lengths_in_file_units[bone] * factor:.4g} mm long in the stated units ({units}); a "
-            f"{species_name} {bone} is {low:.3g}-{high:.3g} mm (half to twice {reference:g} mm, {source})")
+    said = (
+        f"{bone} is {lengths_in_file_units[bone] * factor:.4g} mm long in the stated units ({units}); a "
+        f"{species_name} {bone} is {low:.3g}-{high:.3g} mm (half to twice {reference:g} mm, {source})"
+    )
     if hopeless:
         raise InputError(paths.get(bone), f"{said}; no length unit fits it: is the species right?", remedy="size-check")
     if common:
         hint = min(common, key=lambda name: abs(np.log(lengths_in_file_units[bone] * MM_PER_UNIT[name] / reference)))
         raise InputError(paths.get(bone), f"{said}: probably {hint}", remedy="units")
     listing = ", ".join(f"{name} {'/'.join(fits)}" for name, fits in implied.items())
-    raise InputError(paths.get(bone), f"{said}; the bones disagree in the units they imply ({listing}): "
-                                      "they cannot all be in one unit")
+    raise InputError(
+        paths.get(bone),
+        f"{said}; the bones disagree in the units they imply ({listing}): they cannot all be in one unit",
+    )
 
 
 def _times(value: float | npt.ArrayLike, factor: float):

@@ -54,8 +54,15 @@ if TYPE_CHECKING:
 
 #: Generalized coordinates q, in order (seed eq. 4.1).
 COORDINATES = (
-    "x_MIC", "y_MIC", "z_MIC", "alpha_MIC", "beta_MIC", "gamma_MIC",
-    "y_stapes", "alpha_stapes", "gamma_stapes",
+    "x_MIC",
+    "y_MIC",
+    "z_MIC",
+    "alpha_MIC",
+    "beta_MIC",
+    "gamma_MIC",
+    "y_stapes",
+    "alpha_stapes",
+    "gamma_stapes",
 )
 #: Units of the coordinates, in the order of :data:`COORDINATES`.
 COORDINATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m", "rad", "rad")
@@ -108,9 +115,8 @@ UNITS = {
     },
     "h": {"translation": "N", "rotation": "N*m"},
     "blocks": "row-column; translation = x_MIC, y_MIC, z_MIC, y_stapes; rotation = alpha_MIC, beta_MIC, "
-              "gamma_MIC, alpha_stapes, gamma_stapes",
-    "equation": "M q'' + D q' + K q = h sin(2*pi*frequency_Hz*t); h includes the amplitude, "
-                "sin(...) is dimensionless",
+    "gamma_MIC, alpha_stapes, gamma_stapes",
+    "equation": "M q'' + D q' + K q = h sin(2*pi*frequency_Hz*t); h includes the amplitude, sin(...) is dimensionless",
 }
 
 
@@ -197,7 +203,6 @@ def element_jacobian(element: dict, bodies: dict, markers: dict) -> npt.NDArray[
     """
     point = markers[element["marker"]]
 
-
     def jacobian(body: str):
         center = None if body == GROUND else bodies[body]["center_of_mass"]
         return body_point_jacobian(body, center, point)
@@ -234,8 +239,9 @@ def element_matrix(value: npt.ArrayLike, what: str) -> npt.NDArray[np.float64]:
         return np.diag(matrix)
     if matrix.shape == (6, 6):
         return matrix.copy()
-    raise ValueError(f"{what} must be 6 numbers (x, y, z, alpha, beta, gamma) or a 6x6 matrix, "
-                     f"got shape {_shape_text(matrix.shape)}")
+    raise ValueError(
+        f"{what} must be 6 numbers (x, y, z, alpha, beta, gamma) or a 6x6 matrix, got shape {_shape_text(matrix.shape)}"
+    )
 
 
 def mass_matrix(bodies: dict) -> npt.NDArray[np.float64]:
@@ -284,8 +290,10 @@ def check_mass_matrix(mass: npt.ArrayLike) -> None:
     scale = 1.0 / np.sqrt(diagonal)
     lowest = np.linalg.eigvalsh(mass * np.outer(scale, scale)).min()
     if not lowest > MASS_EIGENVALUE_FLOOR:
-        raise ValueError(f"mass matrix is singular or not positive definite (smallest eigenvalue of "
-                         f"the diagonally scaled matrix {lowest:.3g}, needs > {MASS_EIGENVALUE_FLOOR:g})")
+        raise ValueError(
+            f"mass matrix is singular or not positive definite (smallest eigenvalue of "
+            f"the diagonally scaled matrix {lowest:.3g}, needs > {MASS_EIGENVALUE_FLOOR:g})"
+        )
 
 
 def assemble(model_input: dict) -> dict:
@@ -333,8 +341,9 @@ def assemble(model_input: dict) -> dict:
         stiffness += jacobian.T @ element["stiffness"] @ jacobian
         damping += jacobian.T @ element["damping"] @ jacobian
     # The excitation acts on its body relative to ground: G_exc = J_body(P).
-    carried = body_point_jacobian(excitation["body"], bodies[excitation["body"]]["center_of_mass"],
-                                  markers[excitation["marker"]])
+    carried = body_point_jacobian(
+        excitation["body"], bodies[excitation["body"]]["center_of_mass"], markers[excitation["marker"]]
+    )
     load = np.concatenate([excitation["amplitude_N"] * np.asarray(excitation["direction"]), np.zeros(3)])
     return {
         "coordinates": list(COORDINATES),
@@ -461,8 +470,10 @@ def _validated_bodies(given: object):
         _require_keys(body, BODY_KEYS, what)
         mass = _finite_array(body["mass"], f"{what} mass", shape=())
         if not MASS_RANGE_KG[0] <= mass <= MASS_RANGE_KG[1]:
-            raise ValueError(f"{what} mass must lie within {MASS_RANGE_KG[0]:g} to {MASS_RANGE_KG[1]:g} kg "
-                             f"(an ossicle weighs milligrams; docs/errors.md, Limits), got {float(mass):g} kg")
+            raise ValueError(
+                f"{what} mass must lie within {MASS_RANGE_KG[0]:g} to {MASS_RANGE_KG[1]:g} kg "
+                f"(an ossicle weighs milligrams; docs/errors.md, Limits), got {float(mass):g} kg"
+            )
         center = _finite_array(body["center_of_mass"], f"{what} center_of_mass", shape=(3,))
         inertia = _finite_array(body["inertia"], f"{what} inertia", shape=(3, 3))
         rigidbody.require_valid(inertia, mass=float(mass), what=f"{what} inertia tensor")
@@ -493,16 +504,21 @@ def _validated_elements(given: object, markers: dict):
         names.add(element["name"])
         for end in ("body_a", "body_b"):
             if element[end] not in (GROUND,) + BODIES:
-                raise ValueError(f"{label}: unknown body {element[end]!r} as {end}; "
-                                 f"use {GROUND}, {' or '.join(BODIES)}")
+                raise ValueError(
+                    f"{label}: unknown body {element[end]!r} as {end}; use {GROUND}, {' or '.join(BODIES)}"
+                )
         if element["body_a"] == element["body_b"]:
             raise ValueError(f"{label} joins {element['body_a']!r} to itself")
         if element["marker"] not in markers:
             raise ValueError(f"{label}: unknown marker {element['marker']!r}")
-        elements.append({
-            "name": element["name"], "marker": element["marker"],
-            "body_a": element["body_a"], "body_b": element["body_b"],
-            "stiffness": element_matrix(element["stiffness"], f"{label} stiffness"),
-            "damping": element_matrix(element["damping"], f"{label} damping"),
-        })
+        elements.append(
+            {
+                "name": element["name"],
+                "marker": element["marker"],
+                "body_a": element["body_a"],
+                "body_b": element["body_b"],
+                "stiffness": element_matrix(element["stiffness"], f"{label} stiffness"),
+                "damping": element_matrix(element["damping"], f"{label} damping"),
+            }
+        )
     return elements

@@ -50,9 +50,13 @@ def record_in_frame(record: dict, origin_mm: npt.ArrayLike, rotation: npt.ArrayL
 def _body(mass_mg: float, center_mm: npt.ArrayLike, inertia_mg_mm2: npt.ArrayLike, volume_mm3: float | None = None):
     inertia = 0.5 * (np.asarray(inertia_mg_mm2) + np.asarray(inertia_mg_mm2).T)
     moments, axes = massprops.principal_axes(inertia)
-    body = {"mass_mg": float(mass_mg), "center_of_mass_mm": np.asarray(center_mm, dtype=float).tolist(),
-            "inertia_mg_mm2": inertia.tolist(), "principal_moments_mg_mm2": moments.tolist(),
-            "principal_axes": axes.tolist()}
+    body = {
+        "mass_mg": float(mass_mg),
+        "center_of_mass_mm": np.asarray(center_mm, dtype=float).tolist(),
+        "inertia_mg_mm2": inertia.tolist(),
+        "principal_moments_mg_mm2": moments.tolist(),
+        "principal_axes": axes.tolist(),
+    }
     if volume_mm3 is not None:
         body["volume_mm3"] = float(volume_mm3)
     return body
@@ -114,7 +118,11 @@ def to_si(body: dict) -> dict:
 
 def model_input_body(body_si: dict) -> dict:
     """A body of :func:`to_si` as the model input holds it (docs/design.md, "Model input"): ``mass``, ``center_of_mass``, ``inertia``."""
-    return {"mass": body_si["mass_kg"], "center_of_mass": body_si["center_of_mass_m"], "inertia": body_si["inertia_kg_m2"]}
+    return {
+        "mass": body_si["mass_kg"],
+        "center_of_mass": body_si["center_of_mass_m"],
+        "inertia": body_si["inertia_kg_m2"],
+    }
 
 
 def model_bodies(records_model: dict, source: os.PathLike | str | None = None) -> dict:
@@ -124,8 +132,10 @@ def model_bodies(records_model: dict, source: os.PathLike | str | None = None) -
     elif {"malleus", "incus"} <= set(records_model):
         mic = combine_bodies([records_model["malleus"], records_model["incus"]])
     else:
-        raise InputError(source, "the MIC needs malleus and incus meshes, or a mic mesh (found: "
-                                 + ", ".join(sorted(records_model)) + ")")
+        raise InputError(
+            source,
+            "the MIC needs malleus and incus meshes, or a mic mesh (found: " + ", ".join(sorted(records_model)) + ")",
+        )
     return {"MIC": mic, "stapes": records_model["stapes"]}
 
 
@@ -155,8 +165,13 @@ def gyration_reach(model_input: dict, body: str = "MIC", landmark: str = "KH7") 
     inertia = np.asarray(record["inertia"], dtype=float)
     moments = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
     radius_mm = units.m_to_mm(float(np.sqrt(max(moments.max(), 0.0) / float(record["mass"]))))
-    reach_mm = units.m_to_mm(float(np.linalg.norm(np.asarray(markers[landmark], dtype=float)
-                                                  - np.asarray(record["center_of_mass"], dtype=float))))
+    reach_mm = units.m_to_mm(
+        float(
+            np.linalg.norm(
+                np.asarray(markers[landmark], dtype=float) - np.asarray(record["center_of_mass"], dtype=float)
+            )
+        )
+    )
     return radius_mm, reach_mm
 
 

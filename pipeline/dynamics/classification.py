@@ -47,8 +47,9 @@ def _geometry(model_input: dict, names: Iterable[str]):
     if missing:
         raise ValueError(f"mode classification needs marker(s) {', '.join(missing)}, which the model input lacks")
     points = {name: np.asarray(markers[name], dtype=np.float64) for name in names}
-    centers = {body: np.asarray(model_input["bodies"][body]["center_of_mass"], dtype=np.float64)
-               for body in assembly.BODIES}
+    centers = {
+        body: np.asarray(model_input["bodies"][body]["center_of_mass"], dtype=np.float64) for body in assembly.BODIES
+    }
     return points, centers
 
 
@@ -107,13 +108,19 @@ def screw_axis(
     # A rotation too small to move the reference length by a part in 1e12 of
     # the translation leaves the axis undefined: a pure translation.
     if not rotation * length > 1e-12 * np.linalg.norm(u):
-        keys = ("direction", "point_m", "pitch_m_per_rad", "angle_to_reference_deg",
-                "distance_from_m", "distance_to_m", "distance_relative")
+        keys = (
+            "direction",
+            "point_m",
+            "pitch_m_per_rad",
+            "angle_to_reference_deg",
+            "distance_from_m",
+            "distance_to_m",
+            "distance_relative",
+        )
         return dict.fromkeys(keys)
     direction = theta / rotation
-    point = center + np.cross(theta, u) / rotation ** 2
+    point = center + np.cross(theta, u) / rotation**2
     cosine = abs(direction @ reference) / length
-
 
     def distance(p: npt.NDArray[np.float64]):
         return float(np.linalg.norm(np.cross(p - point, direction)))
@@ -122,7 +129,7 @@ def screw_axis(
     return {
         "direction": direction.tolist(),
         "point_m": point.tolist(),
-        "pitch_m_per_rad": float(theta @ u / rotation ** 2),
+        "pitch_m_per_rad": float(theta @ u / rotation**2),
         "angle_to_reference_deg": float(np.degrees(np.arccos(min(cosine, 1.0)))),
         "distance_from_m": from_distance,
         "distance_to_m": to_distance,
@@ -221,21 +228,28 @@ def classify_mode(
     axis[f"distance_{hinge[0]}_m"] = axis.pop("distance_from_m")
     axis[f"distance_{hinge[1]}_m"] = axis.pop("distance_to_m")
 
-
     def displacement(name: str):
         return (assembly.body_point_jacobian("MIC", centers["MIC"], points[name]) @ shape)[:3]
 
     umbo_motion, tip_motion = peak_amplitude(displacement(umbo)), peak_amplitude(displacement(incus_tip))
     dynamic = umbo_motion / tip_motion if tip_motion > still else None
-    geometric = assembly.lever_ratio({name: points[name] for name in (*hinge, umbo, incus_tip)},
-                                  axis_from=hinge[0], axis_to=hinge[1], umbo=umbo, incus_tip=incus_tip)["ratio"]
+    geometric = assembly.lever_ratio(
+        {name: points[name] for name in (*hinge, umbo, incus_tip)},
+        axis_from=hinge[0],
+        axis_to=hinge[1],
+        umbo=umbo,
+        incus_tip=incus_tip,
+    )["ratio"]
     return {
         "piston_share": None if piston_share is None else float(piston_share),
         "footplate_piston": float(piston),
         "footplate_rocking": float(rocking),
         "rim_half_axes_m": [a, b],
-        "rim_half_axes_source": ("default: human footplate 3.0 x 1.4 mm" if
-                                 (a, b) == (FOOTPLATE_HALF_LENGTH_M, FOOTPLATE_HALF_WIDTH_M) else "parameter"),
+        "rim_half_axes_source": (
+            "default: human footplate 3.0 x 1.4 mm"
+            if (a, b) == (FOOTPLATE_HALF_LENGTH_M, FOOTPLATE_HALF_WIDTH_M)
+            else "parameter"
+        ),
         "screw_axis": axis,
         "lever_ratio_dynamic": None if dynamic is None else float(dynamic),
         "lever_ratio_geometric": float(geometric),
@@ -254,6 +268,8 @@ def _label(piston_share: float | None, axis: dict, hinge: tuple[str, str], mic_m
     elif axis["angle_to_reference_deg"] <= HINGE_ANGLE_MAX_DEG and axis["distance_relative"] <= HINGE_DISTANCE_MAX:
         mic = f"MIC hinge about {hinge_name}"
     else:
-        mic = (f"MIC rotation {axis['angle_to_reference_deg']:.0f} deg from {hinge_name}, "
-               f"{axis['distance_relative']:.2g} x its length away")
+        mic = (
+            f"MIC rotation {axis['angle_to_reference_deg']:.0f} deg from {hinge_name}, "
+            f"{axis['distance_relative']:.2g} x its length away"
+        )
     return f"{stapes} + {mic}"

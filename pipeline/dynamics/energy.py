@@ -52,8 +52,10 @@ def kinetic_shares(shape: npt.ArrayLike, M: npt.ArrayLike) -> dict[str, float]:
     """
     phi = np.asarray(shape, dtype=np.complex128)
     mass = np.asarray(M, dtype=np.float64)
-    energies = {name: float(np.real(np.conj(phi[list(g)]) @ mass[np.ix_(g, g)] @ phi[list(g)]))
-                for name, g in KINETIC_GROUPS.items()}
+    energies = {
+        name: float(np.real(np.conj(phi[list(g)]) @ mass[np.ix_(g, g)] @ phi[list(g)]))
+        for name, g in KINETIC_GROUPS.items()
+    }
     total = sum(energies.values())
     return {name: value / total for name, value in energies.items()}
 
@@ -74,8 +76,10 @@ def strain_shares(shape: npt.ArrayLike, model_input: dict) -> dict[str, float]:
         the element's symmetric stiffness is not positive semi-definite).
     """
     phi = np.asarray(shape, dtype=np.complex128)
-    bodies = {name: {"center_of_mass": np.asarray(body["center_of_mass"], dtype=np.float64)}
-              for name, body in model_input["bodies"].items()}
+    bodies = {
+        name: {"center_of_mass": np.asarray(body["center_of_mass"], dtype=np.float64)}
+        for name, body in model_input["bodies"].items()
+    }
     markers = {name: np.asarray(point, dtype=np.float64) for name, point in model_input["markers"].items()}
     energies = {}
     for element in model_input["elements"]:
@@ -103,7 +107,9 @@ def energy_description(shape: npt.ArrayLike, M: npt.ArrayLike, model_input: dict
     strain = strain_shares(shape, model_input)
     largest = max(strain, key=strain.get)
     percent = {name: 100 * value for name, value in kinetic.items()}
-    text = (f"kinetic energy: MIC translation {percent['MIC translation']:.0f} %, rotation "
-            f"{percent['MIC rotation']:.0f} %; stapes piston {percent['stapes piston']:.0f} %, rocking "
-            f"{percent['stapes rocking']:.0f} %; most strain energy: {largest} ({100 * strain[largest]:.0f} %)")
+    text = (
+        f"kinetic energy: MIC translation {percent['MIC translation']:.0f} %, rotation "
+        f"{percent['MIC rotation']:.0f} %; stapes piston {percent['stapes piston']:.0f} %, rocking "
+        f"{percent['stapes rocking']:.0f} %; most strain energy: {largest} ({100 * strain[largest]:.0f} %)"
+    )
     return {"kinetic": kinetic, "strain": strain, "largest_strain": largest, "text": text}

@@ -61,8 +61,10 @@ def finite_array(value: object, what: str, shape: tuple[int, ...] | None = None)
     if not np.isfinite(array).all():
         raise ValueError(f"{what} has a number that is not finite (NaN or infinity)")
     if array.size and np.abs(array).max() > MAX_MAGNITUDE:
-        raise ValueError(f"{what} has a number beyond {MAX_MAGNITUDE:g} ({np.abs(array).max():g}): "
-                         "not a middle-ear model in SI units")
+        raise ValueError(
+            f"{what} has a number beyond {MAX_MAGNITUDE:g} ({np.abs(array).max():g}): "
+            "not a middle-ear model in SI units"
+        )
     return array
 
 

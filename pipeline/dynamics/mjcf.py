@@ -71,9 +71,14 @@ if TYPE_CHECKING:
 #: The joints of the MJCF, in the order of :data:`pipeline.dynamics.assembly.COORDINATES`:
 #: (name, body, MuJoCo joint type, axis in the model frame).
 JOINTS = tuple(
-    (name, name.split("_", 1)[1], "slide" if name[0] in "xyz" else "hinge",
-     {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1), "alpha": (1, 0, 0), "beta": (0, 1, 0),
-      "gamma": (0, 0, 1)}[name.split("_", 1)[0]])
+    (
+        name,
+        name.split("_", 1)[1],
+        "slide" if name[0] in "xyz" else "hinge",
+        {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1), "alpha": (1, 0, 0), "beta": (0, 1, 0), "gamma": (0, 0, 1)}[
+            name.split("_", 1)[0]
+        ],
+    )
     for name in assembly.COORDINATES
 )
 
@@ -205,34 +210,53 @@ def element_tendons(model_input: dict) -> tuple[list[dict], list[dict]]:
             matrix = assembly.element_matrix(element[kind], f"element {name!r} {kind}")
             symmetric, skew = split_symmetric(matrix)
             if np.any(skew):
-                left_out.append({"element": name, "matrix": kind, "antisymmetric_max": float(np.abs(skew).max()),
-                                 "max": float(np.abs(matrix).max())})
+                left_out.append(
+                    {
+                        "element": name,
+                        "matrix": kind,
+                        "antisymmetric_max": float(np.abs(skew).max()),
+                        "max": float(np.abs(matrix).max()),
+                    }
+                )
             terms[kind] = rank_one_terms(symmetric)
         diagonal = {kind: all(not np.any(w - np.eye(6)[p]) for p, w, _ in terms[kind]) for kind in terms}
         merged = diagonal["stiffness"] and diagonal["damping"]
         if merged:
             pivots = sorted({p for kind in terms for p, _, _ in terms[kind]})
-            rows = [(assembly.COMPONENTS[p], np.eye(6)[p],
-                     next((v for q, _, v in terms["stiffness"] if q == p), 0.0),
-                     next((v for q, _, v in terms["damping"] if q == p), 0.0), p) for p in pivots]
+            rows = [
+                (
+                    assembly.COMPONENTS[p],
+                    np.eye(6)[p],
+                    next((v for q, _, v in terms["stiffness"] if q == p), 0.0),
+                    next((v for q, _, v in terms["damping"] if q == p), 0.0),
+                    p,
+                )
+                for p in pivots
+            ]
         else:
             rows = []
             for kind in ("stiffness", "damping"):
                 for k, (p, w, value) in enumerate(terms[kind], 1):
-                    label = (f"{kind}_{assembly.COMPONENTS[p]}" if diagonal[kind] else f"{kind}_term{k}")
-                    rows.append((label, w, value if kind == "stiffness" else 0.0,
-                                 value if kind == "damping" else 0.0, p))
+                    label = f"{kind}_{assembly.COMPONENTS[p]}" if diagonal[kind] else f"{kind}_term{k}"
+                    rows.append(
+                        (label, w, value if kind == "stiffness" else 0.0, value if kind == "damping" else 0.0, p)
+                    )
         for label, weights, stiffness, damping, pivot in rows:
             coefficients = weights @ jacobian
             coefficients[np.abs(coefficients) == 0.0] = 0.0  # no negative zeros in the file
             if not np.any(coefficients):
                 continue  # a locked component (the stapes' x, z, beta at its own centre): no motion, no force
-            tendons.append({
-                "name": f"{name}_{label}", "element": name, "coefficients": coefficients,
-                "stiffness": float(stiffness), "damping": float(damping),
-                "component": _component_text(weights, pivot),
-                "unit": "m" if pivot < 3 else "rad",
-            })
+            tendons.append(
+                {
+                    "name": f"{name}_{label}",
+                    "element": name,
+                    "coefficients": coefficients,
+                    "stiffness": float(stiffness),
+                    "damping": float(damping),
+                    "component": _component_text(weights, pivot),
+                    "unit": "m" if pivot < 3 else "rad",
+                }
+            )
     return tendons, left_out
 
 
@@ -257,8 +281,10 @@ def tendon_matrices(tendons: Sequence[dict]) -> tuple[npt.NDArray[np.float64], n
 
 
 def _geometry(model_input: dict):
-    bodies = {name: {"center_of_mass": np.asarray(body["center_of_mass"], dtype=float)}
-              for name, body in model_input["bodies"].items()}
+    bodies = {
+        name: {"center_of_mass": np.asarray(body["center_of_mass"], dtype=float)}
+        for name, body in model_input["bodies"].items()
+    }
     markers = {name: np.asarray(point, dtype=float) for name, point in model_input["markers"].items()}
     return bodies, markers
 
@@ -394,11 +420,14 @@ def approximation(assembled: dict, tendons: Sequence[dict], timestep: float, row
     poles = np.linalg.eigvals(state_matrix(M, D, K))
     poles_tendons = np.linalg.eigvals(state_matrix(M, tendon_d, tendon_k))
     pole_change, _ = matched_relative_difference(poles_tendons, poles)
-    shift, _ = matched_relative_difference(discrete_poles(euler_transition(M, tendon_d, tendon_k, timestep), timestep),
-                                           poles_tendons)
+    shift, _ = matched_relative_difference(
+        discrete_poles(euler_transition(M, tendon_d, tendon_k, timestep), timestep), poles_tendons
+    )
     measure = {
-        "K_antisymmetric_max": float(np.abs(k_skew).max()), "K_max": float(np.abs(K).max()),
-        "D_antisymmetric_max": float(np.abs(d_skew).max()), "D_max": float(np.abs(D).max()),
+        "K_antisymmetric_max": float(np.abs(k_skew).max()),
+        "K_max": float(np.abs(K).max()),
+        "D_antisymmetric_max": float(np.abs(d_skew).max()),
+        "D_max": float(np.abs(D).max()),
         "K_reconstruction": relative_scaled_error(tendon_k, k_sym, M),
         "D_reconstruction": relative_scaled_error(tendon_d, d_sym, M),
         "undamped_frequency_change": float(frequency_change.max()),
@@ -434,9 +463,10 @@ def inertia_ellipsoid(
 
 def bone_meshes_in_model(bone_meshes_mm: dict, origin_mm: npt.ArrayLike, rotation: npt.ArrayLike) -> dict:
     """Bone meshes from mesh coordinates (mm) to the model frame (m): ``model = (mesh - origin_mm) @ rotation.T``."""
-    return {bone: (units.mm_to_m(frame.to_model(vertices, np.asarray(origin_mm, dtype=float), rotation)), faces)
-            for bone, (vertices, faces) in bone_meshes_mm.items()}
-
+    return {
+        bone: (units.mm_to_m(frame.to_model(vertices, np.asarray(origin_mm, dtype=float), rotation)), faces)
+        for bone, (vertices, faces) in bone_meshes_mm.items()
+    }
 
 
 def mesh_bones(bones: dict) -> dict | None:
@@ -458,6 +488,7 @@ def mesh_bones(bones: dict) -> dict | None:
     if "stapes" not in bones or not ({"mic"} <= set(bones) or {"malleus", "incus"} <= set(bones)):
         return None
     return bones
+
 
 # --- MJCF -------------------------------------------------------------------------------------
 
@@ -551,8 +582,10 @@ def _body_lines(model_input: dict, body_name: str, sites: Sequence[tuple[str, st
     center = np.asarray(body["center_of_mass"], dtype=float)
     inertia = np.asarray(body["inertia"], dtype=float)
     full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]]
-    lines = [f'    <body name="{body_name}" pos="{_nums(center)}">',
-             f'      <inertial pos="0 0 0" mass="{_num(body["mass"])}" fullinertia="{_nums(full)}"/>']
+    lines = [
+        f'    <body name="{body_name}" pos="{_nums(center)}">',
+        f'      <inertial pos="0 0 0" mass="{_num(body["mass"])}" fullinertia="{_nums(full)}"/>',
+    ]
     for joint, owner, kind, axis in JOINTS:
         if owner == body_name:
             lines.append(f'      <joint name="{joint}" type="{kind}" axis="{_nums(axis)}" pos="0 0 0"/>')
@@ -562,8 +595,10 @@ def _body_lines(model_input: dict, body_name: str, sites: Sequence[tuple[str, st
                 lines.append(f'      <geom name="{bone}" type="mesh" mesh="{bone}" pos="{_nums(-center)}"/>')
     else:
         semi_axes, axes = inertia_ellipsoid(body["mass"], inertia)
-        lines.append(f'      <geom name="{body_name}_ellipsoid" type="ellipsoid" size="{_nums(semi_axes)}" '
-                     f'xyaxes="{_nums(axes[:2])}"/>')
+        lines.append(
+            f'      <geom name="{body_name}_ellipsoid" type="ellipsoid" size="{_nums(semi_axes)}" '
+            f'xyaxes="{_nums(axes[:2])}"/>'
+        )
     for marker, owner in sites:
         if owner == body_name:
             point = np.asarray(model_input["markers"][marker], dtype=float) - center
@@ -595,8 +630,10 @@ def _actuator_and_sensor_lines(excitation: dict):
     velocity sensors."""
     direction = np.asarray(excitation["direction"], dtype=float)
     lines = ["  <actuator>"]
-    lines.append(f'    <general name="excitation_force" site="{site_name(excitation["marker"], excitation["body"])}" '
-                 f'gear="{_nums(direction)} 0 0 0"/>')
+    lines.append(
+        f'    <general name="excitation_force" site="{site_name(excitation["marker"], excitation["body"])}" '
+        f'gear="{_nums(direction)} 0 0 0"/>'
+    )
     lines.append("  </actuator>")
     lines.append("  <sensor>")
     for output, (body, marker, _) in OUTPUTS.items():
@@ -642,10 +679,13 @@ def mjcf_header(model_input: dict, assembled: dict, source: str, meshes_from: st
         "direction (medial), z = x cross y); SI: m, kg, kg*m^2, s, N. No gravity: the model is linearized about rest.",
         "Bodies MIC and stapes: body frame at the centre of mass, axes parallel to the model frame; <inertial> holds "
         "the model input's mass and full inertia tensor (stage 05's for a specimen with meshes); "
-        "inertiafromgeom=\"false\": MuJoCo computes no inertia from the geoms.",
-        ("Geoms: the bones as meshes (" + meshes_from + "), in the model frame, m; mesh assets inertia=\"exact\" "
-         "(MuJoCo's default volume of a non-convex bone is not the bone's; it matters only with geometry inertia on)"
-         if meshes_from else "Geoms: inertia-equivalent ellipsoids (same mass, same inertia tensor)")
+        'inertiafromgeom="false": MuJoCo computes no inertia from the geoms.',
+        (
+            "Geoms: the bones as meshes (" + meshes_from + '), in the model frame, m; mesh assets inertia="exact" '
+            "(MuJoCo's default volume of a non-convex bone is not the bone's; it matters only with geometry inertia on)"
+            if meshes_from
+            else "Geoms: inertia-equivalent ellipsoids (same mass, same inertia tensor)"
+        )
         + "; visual only, contacts disabled.",
         "Joints = the generalized coordinates q of seed eq. 4.1: slides x, y, z and hinges alpha, beta, gamma of the "
         "MIC, slide y and hinges alpha, gamma of the stapes, through each body's centre of mass along the model axes. "
@@ -659,12 +699,17 @@ def mjcf_header(model_input: dict, assembled: dict, source: str, meshes_from: st
         "Springs act in joint coordinates: this is the linear model, not a model of ligaments at large motions.",
     ]
     band = f"{FRF_BAND_HZ[0]:g} Hz to {FRF_BAND_HZ[1] / 1000:g} kHz"
-    custom = (f"<custom> numeric {mujoco_callback.NUMERIC_STIFFNESS} and {mujoco_callback.NUMERIC_DAMPING} hold the "
-              "antisymmetric parts K_a = (K - K^T) / 2 and D_a of the assembled K and D (81 numbers each, row-major, "
-              "SI, rows and columns in the order of the joints above)")
+    custom = (
+        f"<custom> numeric {mujoco_callback.NUMERIC_STIFFNESS} and {mujoco_callback.NUMERIC_DAMPING} hold the "
+        "antisymmetric parts K_a = (K - K^T) / 2 and D_a of the assembled K and D (81 numbers each, row-major, "
+        "SI, rows and columns in the order of the joints above)"
+    )
     if left_out:
-        parts = "; ".join(f"{entry['element']} {entry['matrix']}: largest antisymmetric entry "
-                          f"{entry['antisymmetric_max']:.3g} of {entry['max']:.3g}" for entry in left_out)
+        parts = "; ".join(
+            f"{entry['element']} {entry['matrix']}: largest antisymmetric entry "
+            f"{entry['antisymmetric_max']:.3g} of {entry['max']:.3g}"
+            for entry in left_out
+        )
         change = measure["forced_response_change"]
         lines += [
             "CIRCULATORY PART: the antisymmetric part of an element matrix has no passive MuJoCo element (a tendon's "
@@ -679,12 +724,17 @@ def mjcf_header(model_input: dict, assembled: dict, source: str, meshes_from: st
             "APPROXIMATED WITHOUT THE CALLBACK (the tendons alone), in the pipeline's own analysis: the undamped "
             f"eigenfrequencies move by at most {measure['undamped_frequency_change']:.2e}, the damped poles by at most "
             f"{measure['pole_change']:.2e}, and the forced response from {band} by at most "
-            + ", ".join(f"{entry['max']:.2e} ({name} displacement, at {entry['at_hz']:.0f} Hz)"
-                        for name, entry in change.items()) + " (relative).",
+            + ", ".join(
+                f"{entry['max']:.2e} ({name} displacement, at {entry['at_hz']:.0f} Hz)"
+                for name, entry in change.items()
+            )
+            + " (relative).",
         ]
     else:
-        lines.append(f"Approximated: nothing; every element matrix is symmetric, and the tendons give K and D "
-                     f"exactly ({custom}: zeros here, so pipeline.dynamics.mujoco_callback adds nothing).")
+        lines.append(
+            f"Approximated: nothing; every element matrix is symmetric, and the tendons give K and D "
+            f"exactly ({custom}: zeros here, so pipeline.dynamics.mujoco_callback adds nothing)."
+        )
     lines += [
         f"Excitation: actuator excitation_force, ctrl newtons at {excitation['marker']} on the "
         f"{excitation['body']} along {_nums(np.round(excitation['direction'], 12))}; the model's excitation is "
@@ -771,8 +821,9 @@ def transfer(
     :mod:`pipeline.dynamics.response`)."""
     s = 2j * np.pi * np.asarray(frequencies_hz, dtype=float)
     size = A_c.shape[0]
-    states = np.linalg.solve(s[:, None, None] * np.eye(size) - A_c,
-                             np.broadcast_to(np.asarray(b, dtype=complex), (len(s), size))[..., None])[..., 0]
+    states = np.linalg.solve(
+        s[:, None, None] * np.eye(size) - A_c, np.broadcast_to(np.asarray(b, dtype=complex), (len(s), size))[..., None]
+    )[..., 0]
     return np.einsum("fi,i->f", states, np.asarray(c, dtype=float))
 
 
@@ -867,8 +918,11 @@ def mujoco_check(
     errors, recovered = rate_errors((A, A_cb, B_cb), (M, D, K), (tendon_k, tendon_d), dt)
     rows = output_rows(model_input, OUTPUTS)
     linearizations = {"without_callback": (A, B, C), "with_callback": (A_cb, B_cb, C_cb)}
-    warnings = {mujoco.mjtWarning(k).name: int(data.warning[k].number) for k in range(len(data.warning))
-                if data.warning[k].number}
+    warnings = {
+        mujoco.mjtWarning(k).name: int(data.warning[k].number)
+        for k in range(len(data.warning))
+        if data.warning[k].number
+    }
     return {
         "mujoco_version": mujoco.__version__,
         "warnings": warnings,
@@ -876,14 +930,17 @@ def mujoco_check(
         "mass_matrix": relative_scaled_error(full_mass, M, M),
         "linearization": {
             "method": "mjd_transitionFD (centred, eps " + _num(eps) + ") at qpos = 0, qvel = 0, the file alone and "
-                      "with pipeline.dynamics.mujoco_callback; continuous rates from the velocity rows / dt",
+            "with pipeline.dynamics.mujoco_callback; continuous rates from the velocity rows / dt",
             "timestep": dt,
             **errors,
             "input": input_error(B, M, assembled, dt),
             "outputs": sensor_errors(C, rows),
             **undamped_comparison(M, K, recovered),
-            "frequency_response": {"band_hz": list(FRF_BAND_HZ), "points": FRF_POINTS,
-                                   **response_differences(linearizations, dt, (M, D, K), assembled, rows)},
+            "frequency_response": {
+                "band_hz": list(FRF_BAND_HZ),
+                "points": FRF_POINTS,
+                **response_differences(linearizations, dt, (M, D, K), assembled, rows),
+            },
             **pole_comparison(A, dt, (M, D, K), (tendon_k, tendon_d), recovered),
         },
     }
@@ -990,19 +1047,29 @@ def rate_errors(transitions: tuple, model: tuple, tendon_model: tuple, dt: float
     eye = np.eye(n)
     # The model's M^-1 K and M^-1 D, read back from MuJoCo's transition matrix: from the velocity rows
     # (v' = v + dt M^-1 (-K q - D v)) and from the position rows (q' = q + dt v').
-    recovered = {"stiffness": (-A[n:, :n] / dt, (eye - A[:n, :n]) / dt ** 2),
-                 "damping": ((eye - A[n:, n:]) / dt, (dt * eye - A[:n, n:]) / dt ** 2)}
+    recovered = {
+        "stiffness": (-A[n:, :n] / dt, (eye - A[:n, :n]) / dt**2),
+        "damping": ((eye - A[n:, n:]) / dt, (dt * eye - A[:n, n:]) / dt**2),
+    }
     expected = {"stiffness": np.linalg.solve(M, tendon_k), "damping": np.linalg.solve(M, tendon_d)}
     continuous_cb, _ = continuous_from_euler(A_cb, B_cb, dt)
     recovered_cb = {"stiffness": -continuous_cb[n:, :n], "damping": -continuous_cb[n:, n:]}
     expected_cb = {"stiffness": np.linalg.solve(M, K), "damping": np.linalg.solve(M, D)}
     errors = {kind: max(_rate_error(r, expected[kind], M) for r in recovered[kind]) for kind in recovered}
     errors_cb = {kind: _rate_error(recovered_cb[kind], expected_cb[kind], M) for kind in recovered_cb}
-    return ({"stiffness_recovered": errors["stiffness"], "damping_recovered": errors["damping"],
-             "stiffness_recovered_callback": errors_cb["stiffness"],
-             "damping_recovered_callback": errors_cb["damping"]},
-            {"stiffness": recovered["stiffness"][0], "damping": recovered["damping"][0],
-             "stiffness_callback": recovered_cb["stiffness"]})
+    return (
+        {
+            "stiffness_recovered": errors["stiffness"],
+            "damping_recovered": errors["damping"],
+            "stiffness_recovered_callback": errors_cb["stiffness"],
+            "damping_recovered_callback": errors_cb["damping"],
+        },
+        {
+            "stiffness": recovered["stiffness"][0],
+            "damping": recovered["damping"][0],
+            "stiffness_callback": recovered_cb["stiffness"],
+        },
+    )
 
 
 def input_error(B: npt.ArrayLike, M: npt.ArrayLike, assembled: dict, dt: float) -> float:
@@ -1027,8 +1094,9 @@ def sensor_errors(C: npt.ArrayLike, rows: dict) -> dict:
     """
     n = assembly.N_COORDINATES  # MuJoCo's nv (:func:`_loaded`)
     position_rows = {name: C[3 * k + component, :n] for k, (name, (_, _, component)) in enumerate(OUTPUTS.items())}
-    velocity_rows = {name: C[3 * (len(OUTPUTS) + k) + component, n:]
-                     for k, (name, (_, _, component)) in enumerate(OUTPUTS.items())}
+    velocity_rows = {
+        name: C[3 * (len(OUTPUTS) + k) + component, n:] for k, (name, (_, _, component)) in enumerate(OUTPUTS.items())
+    }
     errors = {}
     for name in rows:
         scale = np.abs(rows[name]).max()
@@ -1061,8 +1129,9 @@ def response_differences(linearizations: dict, dt: float, model: tuple, assemble
     """
     M, D, K = model
     frequencies = frf_frequencies_hz()
-    pipeline_frf = frequency_response(M, D, K, assembled["h"], frequencies, outputs=rows,
-                                      amplitude_n=float(assembled["excitation"]["amplitude_N"]))["outputs"]
+    pipeline_frf = frequency_response(
+        M, D, K, assembled["h"], frequencies, outputs=rows, amplitude_n=float(assembled["excitation"]["amplitude_N"])
+    )["outputs"]
     responses = {}
     for label, (transition, inputs, sensors) in linearizations.items():
         A_c, B_c = continuous_from_euler(transition, inputs, dt)
@@ -1120,13 +1189,14 @@ def pole_comparison(A: npt.ArrayLike, dt: float, model: tuple, tendon_model: tup
     poles_pipe = np.linalg.eigvals(state_matrix(M, D, K))
     difference, match = matched_relative_difference(poles_mj, poles_pipe)
     modulus = np.abs(np.abs(poles_mj) - np.abs(poles_pipe[match])) / np.abs(poles_pipe[match])
-    recovered_poles = np.linalg.eigvals(np.block([[np.zeros((n, n)), np.eye(n)],
-                                                  [-recovered["stiffness"], -recovered["damping"]]]))
+    recovered_poles = np.linalg.eigvals(
+        np.block([[np.zeros((n, n)), np.eye(n)], [-recovered["stiffness"], -recovered["damping"]]])
+    )
     continuous, _ = matched_relative_difference(recovered_poles, poles_pipe)
-    exact, _ = matched_relative_difference(
-        recovered_poles, np.linalg.eigvals(state_matrix(M, tendon_d, tendon_k)))
+    exact, _ = matched_relative_difference(recovered_poles, np.linalg.eigvals(state_matrix(M, tendon_d, tendon_k)))
     predicted, _ = matched_relative_difference(
-        poles_mj, discrete_poles(euler_transition(M, tendon_d, tendon_k, dt), dt))
+        poles_mj, discrete_poles(euler_transition(M, tendon_d, tendon_k, dt), dt)
+    )
     order = np.lexsort((poles_mj.imag, np.abs(poles_mj)))
     upper = order[poles_mj[order].imag >= 0]
     return {
@@ -1143,23 +1213,40 @@ def pole_comparison(A: npt.ArrayLike, dt: float, model: tuple, tendon_model: tup
 
 def frf_difference_max(check: dict, label: str) -> float:
     """The largest relative frequency-response difference of a check, ``label`` "with_callback" or "without_callback"."""
-    return max(entry["max"] for output in check["linearization"]["frequency_response"][label].values()
-               for entry in output.values())
+    return max(
+        entry["max"]
+        for output in check["linearization"]["frequency_response"][label].values()
+        for entry in output.values()
+    )
 
 
 def require_mujoco_agrees(check: dict, where: str) -> None:
     """Raise (the tool's failure, status 1) when MuJoCo's bodies or linearization disagree beyond the bounds."""
-    problems = [f"{body} {what} differs by {value:.2e}" for body, entry in check["bodies"].items()
-                for what, value in entry.items() if not value <= INERTIA_RTOL]
+    problems = [
+        f"{body} {what} differs by {value:.2e}"
+        for body, entry in check["bodies"].items()
+        for what, value in entry.items()
+        if not value <= INERTIA_RTOL
+    ]
     if not check["mass_matrix"] <= INERTIA_RTOL:
         problems.append(f"mass matrix differs by {check['mass_matrix']:.2e}")
     linear = check["linearization"]
-    for key in ("stiffness_recovered", "damping_recovered", "stiffness_recovered_callback", "damping_recovered_callback",
-                "input", "euler_pole_difference_max", "continuous_pole_difference_tendons_max"):
+    for key in (
+        "stiffness_recovered",
+        "damping_recovered",
+        "stiffness_recovered_callback",
+        "damping_recovered_callback",
+        "input",
+        "euler_pole_difference_max",
+        "continuous_pole_difference_tendons_max",
+    ):
         if not linear[key] <= LINEARIZATION_RTOL:
             problems.append(f"{key} differs by {linear[key]:.2e}")
-    problems += [f"sensor {name} differs by {value:.2e}" for name, value in linear["outputs"].items()
-                 if not value <= LINEARIZATION_RTOL]
+    problems += [
+        f"sensor {name} differs by {value:.2e}"
+        for name, value in linear["outputs"].items()
+        if not value <= LINEARIZATION_RTOL
+    ]
     with_callback = frf_difference_max(check, "with_callback")
     if not with_callback <= FRF_RTOL:
         problems.append(f"frequency response with the circulatory callback differs by {with_callback:.2e}")

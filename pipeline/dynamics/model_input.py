@@ -46,8 +46,9 @@ def markers_in_model_m(landmarks_mm: dict, frame_document: dict | None = None) -
     for label in LABELS:
         point = np.asarray(landmarks_mm[label], dtype=float)
         if frame_document is not None:
-            point = frame.to_model(point, np.asarray(frame_document["origin_mm"]),
-                                   np.asarray(frame_document["rotation_rows_xyz_in_mesh"]))
+            point = frame.to_model(
+                point, np.asarray(frame_document["origin_mm"]), np.asarray(frame_document["rotation_rows_xyz_in_mesh"])
+            )
         markers[label] = units.mm_to_m(point).tolist()
     return markers
 
@@ -55,16 +56,20 @@ def markers_in_model_m(landmarks_mm: dict, frame_document: dict | None = None) -
 def table_4_3_bodies(readings: dict[str, str], centers_mm: dict) -> dict:
     """The model bodies of Table 4.3 (SI) in the given readings, with centres of gravity (mm, model frame)."""
     bodies = {}
-    tables = seed.table_4_3(mic_tensor=readings["mic_tensor"], stapes_tensor=readings["stapes_tensor"],
-                            stapes_mass=readings["stapes_mass"])
+    tables = seed.table_4_3(
+        mic_tensor=readings["mic_tensor"], stapes_tensor=readings["stapes_tensor"], stapes_mass=readings["stapes_mass"]
+    )
     for name, (mass_kg, inertia_kg_m2) in tables.items():
         if name not in centers_mm:
             raise ValueError(f"[model.centers_of_mass_mm]: no centre of gravity for {name}")
         center = np.asarray(centers_mm[name], dtype=object)
         if center.shape != (3,) or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in center):
             raise ValueError(f"[model.centers_of_mass_mm] {name} must be three numbers (mm)")
-        bodies[name] = {"mass": mass_kg, "center_of_mass": units.mm_to_m(center.astype(float)).tolist(),
-                        "inertia": np.asarray(inertia_kg_m2).tolist()}
+        bodies[name] = {
+            "mass": mass_kg,
+            "center_of_mass": units.mm_to_m(center.astype(float)).tolist(),
+            "inertia": np.asarray(inertia_kg_m2).tolist(),
+        }
     return bodies
 
 
@@ -88,12 +93,22 @@ def ear_side(setting: str, markers: dict, source: os.PathLike | str | None = Non
         raise ValueError(f"[model] ear must be 'auto', 'left' or 'right', got {setting!r}")
     found = earside.side_from_landmarks(markers)
     if setting == "auto":
-        return {"side": found["side"], "decided_by": "landmarks", "how": found["how"],
-                "landmarks_say": found["side"], "unsure": found["unsure"]}
+        return {
+            "side": found["side"],
+            "decided_by": "landmarks",
+            "how": found["how"],
+            "landmarks_say": found["side"],
+            "unsure": found["unsure"],
+        }
     if setting != found["side"] and not quiet:
         warn(f"[model] ear = {setting!r}, but the landmarks' handedness says {found['side']} ({found['how']})", source)
-    return {"side": setting, "decided_by": "specimen.toml", "how": f"[model] ear = {setting!r}",
-            "landmarks_say": found["side"], "unsure": found["unsure"]}
+    return {
+        "side": setting,
+        "decided_by": "specimen.toml",
+        "how": f"[model] ear = {setting!r}",
+        "landmarks_say": found["side"],
+        "unsure": found["unsure"],
+    }
 
 
 #: The species each parameter set and the seed's bodies were made for.
@@ -110,8 +125,9 @@ def species_mismatch(specimen_species: str, parameter_set: str, bodies_from_seed
         problems.append("the bodies of the seed's Table 4.3 (a guinea pig's)")
     if not problems:
         return None
-    return (f"this {specimen_species} specimen gets another species' values, as specimen.toml asks: "
-            + " and ".join(problems))
+    return f"this {specimen_species} specimen gets another species' values, as specimen.toml asks: " + " and ".join(
+        problems
+    )
 
 
 def check_x_anterior(markers: dict) -> None:
@@ -130,8 +146,9 @@ def check_x_anterior(markers: dict) -> None:
     """
     anterior = np.asarray(markers["KH5"], dtype=float) - np.asarray(markers["KA1"], dtype=float)
     if not anterior[0] > 0:
-        raise ValueError("the model frame's x does not point anterior (KA1 -> KH5 has x <= 0): "
-                         "the landmarks and the frame disagree")
+        raise ValueError(
+            "the model frame's x does not point anterior (KA1 -> KH5 has x <= 0): the landmarks and the frame disagree"
+        )
 
 
 def acoustics(
@@ -153,13 +170,17 @@ def acoustics(
             return float(given), "specimen.toml [model] / command line"
         value = species.constant(specimen_species, name)
         record = species.constant_record(specimen_species, name)
-        return value, (None if record is None else
-                       f"species table {specimen_species}: " + ", ".join(record.get("sources", [])))
+        return value, (
+            None if record is None else f"species table {specimen_species}: " + ", ".join(record.get("sources", []))
+        )
 
-    tm_area, tm_source = pick("tm_area_effective_mm2", tm_area_mm2 if tm_area_mm2 is not None else settings["tm_area_mm2"])
+    tm_area, tm_source = pick(
+        "tm_area_effective_mm2", tm_area_mm2 if tm_area_mm2 is not None else settings["tm_area_mm2"]
+    )
     if tm_area is None:
-        raise ValueError(f"no effective tympanic-membrane area for species {specimen_species!r}: "
-                         "set [model] tm_area_mm2")
+        raise ValueError(
+            f"no effective tympanic-membrane area for species {specimen_species!r}: set [model] tm_area_mm2"
+        )
     if not tm_area > 0:
         raise ValueError(f"[model] tm_area_mm2 must be positive, got {tm_area:g}")
     spl, spl_source = pick("default_spl_db", spl_db if spl_db is not None else settings["spl_db"])
@@ -168,11 +189,18 @@ def acoustics(
     for name, value in (("footplate_area_mm2", footplate), ("cochlear_resistance_pa_s_per_m3", resistance)):
         if value is not None and not value > 0:
             raise ValueError(f"[model] {name} must be positive, got {value:g}")
-    return {"tm_area_effective_mm2": tm_area, "spl_db": spl, "footplate_area_mm2": footplate,
-            "cochlear_resistance_pa_s_per_m3": resistance,
-            "sources": {"tm_area_effective_mm2": tm_source, "spl_db": spl_source,
-                        "footplate_area_mm2": footplate_source,
-                        "cochlear_resistance_pa_s_per_m3": resistance_source}}
+    return {
+        "tm_area_effective_mm2": tm_area,
+        "spl_db": spl,
+        "footplate_area_mm2": footplate,
+        "cochlear_resistance_pa_s_per_m3": resistance,
+        "sources": {
+            "tm_area_effective_mm2": tm_source,
+            "spl_db": spl_source,
+            "footplate_area_mm2": footplate_source,
+            "cochlear_resistance_pa_s_per_m3": resistance_source,
+        },
+    }
 
 
 def build_model_input(
@@ -220,8 +248,9 @@ def build_model_input(
     elements = parameters.element_set(provenance["parameters"], readings, mirror=mirror)
     if mirror and provenance.get("bodies_from_seed"):
         # The seed's Table 4.3 tensors are the seed's ear's too: on the other ear, S I S.
-        bodies = {name: {**body, "inertia": earside.mirror_tensor(body["inertia"]).tolist()}
-                  for name, body in bodies.items()}
+        bodies = {
+            name: {**body, "inertia": earside.mirror_tensor(body["inertia"]).tolist()} for name, body in bodies.items()
+        }
     mixed = species_mismatch(specimen_species, provenance["parameters"], provenance.get("bodies_from_seed"))
     if mixed and not quiet:
         warn(mixed, source)
@@ -231,9 +260,11 @@ def build_model_input(
         raise ValueError("[model] cochlear_load must be true or false")
     if settings["cochlear_load"]:
         if sound["footplate_area_mm2"] is None or sound["cochlear_resistance_pa_s_per_m3"] is None:
-            cochlea["why_not"] = (f"no sourced cochlear input resistance and footplate area for species "
-                                  f"{specimen_species!r} (set [model] cochlear_resistance_pa_s_per_m3 and "
-                                  "footplate_area_mm2)")
+            cochlea["why_not"] = (
+                f"no sourced cochlear input resistance and footplate area for species "
+                f"{specimen_species!r} (set [model] cochlear_resistance_pa_s_per_m3 and "
+                "footplate_area_mm2)"
+            )
         else:
             element = parameters.cochlear_element(sound["cochlear_resistance_pa_s_per_m3"], sound["footplate_area_mm2"])
             elements.append(element)
@@ -260,12 +291,20 @@ def model_input(
     document = {
         "bodies": bodies,
         "markers": markers,
-        "elements": [{k: e[k] for k in ("name", "marker", "body_a", "body_b", "stiffness", "damping")}
-                     for e in elements],
+        "elements": [
+            {k: e[k] for k in ("name", "marker", "body_a", "body_b", "stiffness", "damping")} for e in elements
+        ],
         "excitation": excitations.file_form(excitation),
         "provenance": provenance,
-        "units": {"mass": "kg", "length": "m", "inertia": "kg*m^2", "stiffness": "SI (N/m, N*m/rad, mixed N, N/rad)",
-                  "damping": "SI (N*s/m, N*m*s/rad)", "amplitude": "N", "frequency": "Hz"},
+        "units": {
+            "mass": "kg",
+            "length": "m",
+            "inertia": "kg*m^2",
+            "stiffness": "SI (N/m, N*m/rad, mixed N, N/rad)",
+            "damping": "SI (N*s/m, N*m*s/rad)",
+            "amplitude": "N",
+            "frequency": "Hz",
+        },
     }
     document.update(extra or {})
     return document

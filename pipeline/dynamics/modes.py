@@ -44,7 +44,7 @@ ZERO_RTOL = 1e-6
 #: The same for the undamped w^2: the square of ZERO_RTOL, the same frequency
 #: ratio. A zero w^2 of the pencil (K, M) is not defective, so rounding leaves
 #: it at about eps * max|w^2|, well below this.
-ZERO_RTOL_W2 = ZERO_RTOL ** 2
+ZERO_RTOL_W2 = ZERO_RTOL**2
 
 
 # --- shapes ---------------------------------------------------------------------------------
@@ -142,8 +142,9 @@ def undamped_modes(
     zero = moduli <= zero_rtol * scale
     complex_ = ~zero & (np.abs(eigenvalues.imag) > complex_rtol * moduli)
     negative = ~zero & ~complex_ & (eigenvalues.real < 0)
-    status = ["zero" if z else "complex" if c else "negative" if n else "real"
-              for z, c, n in zip(zero, complex_, negative)]
+    status = [
+        "zero" if z else "complex" if c else "negative" if n else "real" for z, c, n in zip(zero, complex_, negative)
+    ]
     return {
         "frequencies_hz": np.sqrt(moduli) / (2 * np.pi),
         "eigenvalues_rad2_s2": eigenvalues,
@@ -195,9 +196,11 @@ def _undamped_note(eigenvalues: npt.ArrayLike, status: Sequence[str]):
     if not odd:
         return f"all {n} eigenvalues w^2 of K v = w^2 M v are real and positive"
     parts = []
-    for kind, meaning in (("complex", "complex (non-symmetric K; a flutter pair)"),
-                          ("negative", "real and negative (statically unstable)"),
-                          ("zero", "zero (free rigid-body motion)")):
+    for kind, meaning in (
+        ("complex", "complex (non-symmetric K; a flutter pair)"),
+        ("negative", "real and negative (statically unstable)"),
+        ("zero", "zero (free rigid-body motion)"),
+    ):
         which = [k for k, s in odd if s == kind]
         if which:
             values = ", ".join(f"{eigenvalues[k].real:.4g}{eigenvalues[k].imag:+.4g}j" for k in which)
@@ -306,8 +309,8 @@ def batched_undamped_frequencies(
     scale = 1.0 / np.sqrt(np.diagonal(M, axis1=-2, axis2=-1))
     outer = scale[:, :, None] * scale[:, None, :]
     L = np.linalg.cholesky(M * outer)
-    left = np.linalg.solve(L, K * outer)                              # L^-1 K
-    reduced = np.swapaxes(np.linalg.solve(L, np.swapaxes(left, -1, -2)), -1, -2)   # L^-1 K L^-T
+    left = np.linalg.solve(L, K * outer)  # L^-1 K
+    reduced = np.swapaxes(np.linalg.solve(L, np.swapaxes(left, -1, -2)), -1, -2)  # L^-1 K L^-T
     w2 = np.linalg.eigvals(reduced)
     order = np.argsort(np.abs(w2), axis=-1, kind="stable")
     w2 = np.take_along_axis(w2, order, axis=-1)

@@ -126,12 +126,16 @@ def circulatory_matrices(model: mujoco.MjModel) -> tuple[npt.NDArray[np.float64]
         if index >= 0:
             start, size = int(model.numeric_adr[index]), int(model.numeric_size[index])
             if size != model.nv * model.nv:
-                raise ValueError(f"custom numeric {name!r} holds {size} numbers, not nv^2 = {model.nv ** 2}")
-            found[name] = np.array(model.numeric_data[start:start + size], dtype=np.float64).reshape(model.nv, model.nv)
+                raise ValueError(f"custom numeric {name!r} holds {size} numbers, not nv^2 = {model.nv**2}")
+            found[name] = np.array(model.numeric_data[start : start + size], dtype=np.float64).reshape(
+                model.nv, model.nv
+            )
     if not found:
         return None
     if model.nq != model.nv:
-        raise ValueError(f"the circulatory force needs qpos in qvel's coordinates, but nq = {model.nq}, nv = {model.nv}")
+        raise ValueError(
+            f"the circulatory force needs qpos in qvel's coordinates, but nq = {model.nq}, nv = {model.nv}"
+        )
     zero = np.zeros((model.nv, model.nv))
     return found.get(NUMERIC_STIFFNESS, zero), found.get(NUMERIC_DAMPING, zero)
 
@@ -223,9 +227,11 @@ def load_model(path: os.PathLike | str) -> mujoco.MjModel:
             return mujoco.MjModel.from_xml_path(str(path))
         except ValueError as error:
             if "Python exception raised" in str(error) and mujoco.get_mjcb_passive() is not None:
-                raise ValueError(f"{path}: MuJoCo cannot compile a model while a Python passive callback is "
-                                 "installed; load it before pipeline.dynamics.mujoco_callback.install() or "
-                                 "outside installed()") from None
+                raise ValueError(
+                    f"{path}: MuJoCo cannot compile a model while a Python passive callback is "
+                    "installed; load it before pipeline.dynamics.mujoco_callback.install() or "
+                    "outside installed()"
+                ) from None
             raise
 
 

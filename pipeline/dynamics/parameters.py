@@ -55,8 +55,9 @@ def table_4_6_elements(readings: dict[str, str] | None = None) -> list[dict]:
         the stiffness entries, for traceability).
     """
     readings = readings or {}
-    table = seed.table_4_6(annular_KRYg=readings.get("annular_KRYg", "as-printed"),
-                           tm_KTab=readings.get("tm_KTab", "as-printed"))
+    table = seed.table_4_6(
+        annular_KRYg=readings.get("annular_KRYg", "as-printed"), tm_KTab=readings.get("tm_KTab", "as-printed")
+    )
     return [_element(name, entry) for name, entry in table["elements"].items()]
 
 
@@ -115,8 +116,11 @@ def element_set(name: str, readings: dict[str, str] | None = None, mirror: bool 
         for part in ("stiffness", "damping"):
             matrix = factor * np.asarray(element[part], dtype=float)
             scaled[part] = (earside.mirror_element_matrix(matrix) if mirror else matrix).tolist()
-        scaled["source"] = ("seed Table 4.6" + ("" if factor == 1 else f" times {factor:g} (human set)")
-                            + (", mirrored to the other ear" if mirror else ""))
+        scaled["source"] = (
+            "seed Table 4.6"
+            + ("" if factor == 1 else f" times {factor:g} (human set)")
+            + (", mirrored to the other ear" if mirror else "")
+        )
         elements.append(scaled)
     return elements
 
@@ -138,11 +142,17 @@ def cochlear_element(resistance_pa_s_per_m3: float, footplate_area_mm2: float, m
         ``source`` naming the two numbers.
     """
     area_m2 = units.mm2_to_m2(float(footplate_area_mm2))
-    dashpot = float(resistance_pa_s_per_m3) * area_m2 ** 2
-    return {"name": "cochlea", "marker": marker, "body_a": "ground", "body_b": "stapes",
-            "stiffness": [0.0] * 6, "damping": [0.0, dashpot, 0.0, 0.0, 0.0, 0.0],
-            "source": f"cochlear input resistance {resistance_pa_s_per_m3:.4g} Pa*s/m^3 on a footplate of "
-                      f"{footplate_area_mm2:g} mm^2: c = R A^2 = {dashpot:.4g} N*s/m"}
+    dashpot = float(resistance_pa_s_per_m3) * area_m2**2
+    return {
+        "name": "cochlea",
+        "marker": marker,
+        "body_a": "ground",
+        "body_b": "stapes",
+        "stiffness": [0.0] * 6,
+        "damping": [0.0, dashpot, 0.0, 0.0, 0.0, 0.0],
+        "source": f"cochlear input resistance {resistance_pa_s_per_m3:.4g} Pa*s/m^3 on a footplate of "
+        f"{footplate_area_mm2:g} mm^2: c = R A^2 = {dashpot:.4g} N*s/m",
+    }
 
 
 def scale_factor(from_species: str = "human", to_species: str = "guinea-pig") -> dict:
@@ -166,13 +176,15 @@ def scale_factor(from_species: str = "human", to_species: str = "guinea-pig") ->
     per_element = {k: frequency_ratio_squared * inertia_a[k] / inertia_b[k] for k in table["columns"]}
     factor = frequency_ratio_squared * inertia_ratio
     return {
-        "from": from_species, "to": to_species,
+        "from": from_species,
+        "to": to_species,
         "factor": factor,
         "frequency_ratio_squared": frequency_ratio_squared,
         "inertia_ratio": inertia_ratio,
         "per_element": per_element,
-        "seed_rounds_to": 6.0 if (from_species, to_species) == ("human", "guinea-pig") else
-                          (1 / 6.0 if (from_species, to_species) == ("guinea-pig", "human") else 1.0),
+        "seed_rounds_to": 6.0
+        if (from_species, to_species) == ("human", "guinea-pig")
+        else (1 / 6.0 if (from_species, to_species) == ("guinea-pig", "human") else 1.0),
         "equation": "c_from / c_to = (w_from^2 / w_to^2) (I_from / I_to), seed eq. 4.5 with Table 4.5",
     }
 

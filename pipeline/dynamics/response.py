@@ -120,8 +120,9 @@ def dynamic_stiffness(
     (n_f, n, n) complex
     """
     w = 2 * np.pi * np.asarray(frequencies_hz, dtype=np.float64)[:, None, None]
-    return (np.asarray(K, dtype=np.float64) - w ** 2 * np.asarray(M, dtype=np.float64)) \
-        + 1j * w * np.asarray(D, dtype=np.float64)
+    return (np.asarray(K, dtype=np.float64) - w**2 * np.asarray(M, dtype=np.float64)) + 1j * w * np.asarray(
+        D, dtype=np.float64
+    )
 
 
 def harmonic_response(
@@ -239,10 +240,16 @@ def frequency_response(
         "outputs": responses,
         "amplitude_n": amplitude,
         "tm_area_m2": None if tm_area_m2 is None else float(tm_area_m2),
-        "units": {"frequencies_hz": "Hz", "q_per_newton": "m/N (translations), rad/N (rotations)",
-                  "displacement_per_N": "m/N", "velocity_per_N": "m/(s*N)",
-                  "displacement_per_Pa": "m/Pa", "velocity_per_Pa": "m/(s*Pa)", "phase_deg": "deg",
-                  "convention": "x(t) = magnitude * sin(2*pi*f*t + phase) for the force sin(2*pi*f*t)"},
+        "units": {
+            "frequencies_hz": "Hz",
+            "q_per_newton": "m/N (translations), rad/N (rotations)",
+            "displacement_per_N": "m/N",
+            "velocity_per_N": "m/(s*N)",
+            "displacement_per_Pa": "m/Pa",
+            "velocity_per_Pa": "m/(s*Pa)",
+            "phase_deg": "deg",
+            "convention": "x(t) = magnitude * sin(2*pi*f*t + phase) for the force sin(2*pi*f*t)",
+        },
     }
 
 
@@ -351,15 +358,15 @@ def time_response(
     atol_q = atol_factor * energy_scale / mass_weights
     atol = np.concatenate([atol_q, w * atol_q])
 
-
     def rhs(t: float, x: npt.NDArray[np.float64]):
         return A @ x + load * np.sin(w * t)
 
     # The Jacobian is constant; a callable (not the array) because LSODA tests it for truth.
     options = {"jac": lambda t, x: A} if method in ("Radau", "BDF", "LSODA") else {}
     samples = np.arange(n_periods * samples_per_period + 1) * (period / samples_per_period)
-    solution = scipy.integrate.solve_ivp(rhs, (0.0, samples[-1]), np.zeros(2 * n), method=method, t_eval=samples,
-                                         rtol=rtol, atol=atol, **options)
+    solution = scipy.integrate.solve_ivp(
+        rhs, (0.0, samples[-1]), np.zeros(2 * n), method=method, t_eval=samples, rtol=rtol, atol=atol, **options
+    )
     if not solution.success:
         raise RuntimeError(f"time integration failed: {solution.message}")
     t, q = solution.t, solution.y[:n].T
@@ -382,8 +389,13 @@ def time_response(
         "q_steady": q_steady,
         "q_frf": q_frf,
         "outputs": responses,
-        "solver": {"method": method, "rtol": rtol, "nfev": int(solution.nfev), "status": int(solution.status),
-                   "message": str(solution.message)},
+        "solver": {
+            "method": method,
+            "rtol": rtol,
+            "nfev": int(solution.nfev),
+            "status": int(solution.status),
+            "message": str(solution.message),
+        },
     }
 
 
@@ -408,8 +420,10 @@ def _end_time(
     if total > max_periods:
         total, capped = float(max_periods), True
     total = max(total, 2 * fit_periods)
-    rule = (f"{decay_lifetimes:g} / min(-Re lambda) = {decay_lifetimes / rate:.4g} s rounded up to whole periods, "
-            f"plus {fit_periods} periods for the fit" + (f"; capped at {max_periods} periods" if capped else ""))
+    rule = (
+        f"{decay_lifetimes:g} / min(-Re lambda) = {decay_lifetimes / rate:.4g} s rounded up to whole periods, "
+        f"plus {fit_periods} periods for the fit" + (f"; capped at {max_periods} periods" if capped else "")
+    )
     return total * period, rule, capped
 
 
@@ -439,8 +453,12 @@ def _output_responses(outputs: dict | None, q_steady: npt.NDArray[np.complex128]
     for name, row in (outputs or {}).items():
         row = np.asarray(row, dtype=np.float64)
         steady, frf = complex(q_steady @ row), complex(q_frf @ row)
-        responses[name] = {"steady": steady, "steady_amplitude_m": abs(steady), "frf": frf,
-                           "relative_difference": abs(steady - frf) / abs(frf) if frf != 0 else abs(steady)}
+        responses[name] = {
+            "steady": steady,
+            "steady_amplitude_m": abs(steady),
+            "frf": frf,
+            "relative_difference": abs(steady - frf) / abs(frf) if frf != 0 else abs(steady),
+        }
     return responses
 
 
@@ -488,13 +506,12 @@ def driven_resonance(frequencies_hz: npt.ArrayLike, magnitude: npt.ArrayLike) ->
     at_edge = k == 0 or k == len(m) - 1
     peak_hz = float(f[k])
     if not at_edge and m[k - 1] > 0 and m[k + 1] > 0:
-        x, y = np.log(f[k - 1:k + 2]), np.log(m[k - 1:k + 2])
+        x, y = np.log(f[k - 1 : k + 2]), np.log(m[k - 1 : k + 2])
         curvature = (y[2] - y[1]) / (x[2] - x[1]) - (y[1] - y[0]) / (x[1] - x[0])
         if curvature < 0:
             a = np.polyfit(x, y, 2)
             peak_hz = float(np.exp(-a[1] / (2 * a[0])))
     half = m[k] / np.sqrt(2.0)
-
 
     def edge(indices: Sequence[int]):
         # The first grid point past the half-power level, walking away from the peak.

@@ -79,8 +79,13 @@ def passivity(matrix: npt.ArrayLike) -> dict:
     # (y, alpha, gamma) inside its 6x6, not the exact zeros around it.
     support = np.flatnonzero(np.any(matrix != 0, axis=0) | np.any(matrix != 0, axis=1))
     if support.size == 0:
-        return {"passive": True, "min_eigenvalue": 0.0, "min_eigenvalue_scaled": 0.0, "symmetric": True,
-                "components": []}
+        return {
+            "passive": True,
+            "min_eigenvalue": 0.0,
+            "min_eigenvalue_scaled": 0.0,
+            "symmetric": True,
+            "components": [],
+        }
     matrix = matrix[np.ix_(support, support)]
     sym = symmetric_part(matrix)
     diagonal = np.abs(np.diag(sym))
@@ -158,8 +163,11 @@ def dynamic_stability(M: npt.ArrayLike, D: npt.ArrayLike, K: npt.ArrayLike) -> d
     poles = np.concatenate([modes["poles"], modes["zero_poles"]])
     largest = float(poles.real.max()) if poles.size else -np.inf
     stable = bool(largest < 0)
-    note = (f"every pole decays (largest Re lambda {largest:.4g} 1/s)" if stable else
-            f"a pole grows or does not decay (Re lambda {largest:.4g} 1/s): no steady state")
+    note = (
+        f"every pole decays (largest Re lambda {largest:.4g} 1/s)"
+        if stable
+        else f"a pole grows or does not decay (Re lambda {largest:.4g} 1/s): no steady state"
+    )
     return {"stable": stable, "largest_real_part_1_s": largest, "note": note}
 
 
@@ -218,8 +226,11 @@ def problems_line(credibility: dict) -> str | None:
     """One line naming what is not passive or not stable, or None (for stderr and the report)."""
     parts = []
     if credibility["not_passive"]:
-        parts.append("the model is not passive: " + ", ".join(credibility["not_passive"])
-                     + " (symmetric part not positive semi-definite)")
+        parts.append(
+            "the model is not passive: "
+            + ", ".join(credibility["not_passive"])
+            + " (symmetric part not positive semi-definite)"
+        )
     unstable = [name.replace("_", " ") for name, r in credibility["static_stability"].items() if not r["stable"]]
     if unstable:
         parts.append("statically unstable: " + ", ".join(unstable))
@@ -252,8 +263,10 @@ def chain_credibility(model_input: dict, model_document: dict | None = None) -> 
     elements = {}
     not_passive = []
     for element in model_input["elements"]:
-        entry = {part: passivity(assembly.element_matrix(element[part], f"element {element['name']!r} {part}"))
-                 for part in ("stiffness", "damping")}
+        entry = {
+            part: passivity(assembly.element_matrix(element[part], f"element {element['name']!r} {part}"))
+            for part in ("stiffness", "damping")
+        }
         elements[element["name"]] = entry
         not_passive += [f"{element['name']} {part}" for part, result in entry.items() if not result["passive"]]
     K, D, M = (np.asarray(model_document[key], dtype=np.float64) for key in ("K", "D", "M"))
@@ -319,5 +332,7 @@ def element_passivity(credibility: dict) -> dict:
         ``min_eigenvalue_scaled`` (:func:`passivity`).
     """
     keys = ("passive", "min_eigenvalue", "min_eigenvalue_scaled")
-    return {name: {part: {key: result[key] for key in keys} for part, result in entry.items()}
-            for name, entry in credibility["elements"].items()}
+    return {
+        name: {part: {key: result[key] for key in keys} for part, result in entry.items()}
+        for name, entry in credibility["elements"].items()
+    }

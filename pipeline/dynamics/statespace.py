@@ -47,7 +47,8 @@ ELEMENT_CONVENTION = (
     "e = [dr; dphi] = G q is the motion of body_b relative to body_a at the element's point (G = J_b(P) - J_a(P), "
     "ground J = 0; rows x, y, z in m, alpha, beta, gamma in rad); the element pulls body_b back with "
     "-(K_e e + C_e e') (force at P, torque; components in the model frame) and pushes body_a with the opposite; "
-    "K = sum G' K_e G, D_damping = sum G' C_e G")
+    "K = sum G' K_e G, D_damping = sum G' C_e G"
+)
 
 
 def state_space(
@@ -115,9 +116,14 @@ def state_space(
     C = np.array(C)
     B = np.array(columns).T
     return {
-        "A": A, "B": B, "C": C, "D": np.zeros((C.shape[0], B.shape[1])),
-        "input_names": input_names, "input_units": input_units,
-        "output_names": output_names, "output_units": output_units,
+        "A": A,
+        "B": B,
+        "C": C,
+        "D": np.zeros((C.shape[0], B.shape[1])),
+        "input_names": input_names,
+        "input_units": input_units,
+        "output_names": output_names,
+        "output_units": output_units,
     }
 
 
@@ -138,11 +144,14 @@ def element_arrays(model_input: dict) -> dict:
         "element_body_a": [e["body_a"] for e in elements],
         "element_body_b": [e["body_b"] for e in elements],
         "element_marker": [e["marker"] for e in elements],
-        "element_point_m": np.array([model_input["markers"][e["marker"]] for e in elements], dtype=float).reshape(-1, 3),
+        "element_point_m": np.array([model_input["markers"][e["marker"]] for e in elements], dtype=float).reshape(
+            -1, 3
+        ),
         "element_K": np.array([assembly.element_matrix(e["stiffness"], e["name"]) for e in elements]).reshape(-1, 6, 6),
         "element_C": np.array([assembly.element_matrix(e["damping"], e["name"]) for e in elements]).reshape(-1, 6, 6),
-        "element_G": np.array([assembly.element_jacobian(e, model_input["bodies"], model_input["markers"])
-                               for e in elements]).reshape(-1, 6, assembly.N_COORDINATES),
+        "element_G": np.array(
+            [assembly.element_jacobian(e, model_input["bodies"], model_input["markers"]) for e in elements]
+        ).reshape(-1, 6, assembly.N_COORDINATES),
         "element_convention": ELEMENT_CONVENTION,
     }
 
@@ -155,32 +164,57 @@ def statespace_arrays(model_input: dict, assembled: dict) -> dict:
     rows = output_rows(model_input, mjcf.OUTPUTS)
     acoustics = model_input.get("acoustics") or {}
     tm_area, footplate_area = acoustics.get("tm_area_effective_mm2"), acoustics.get("footplate_area_mm2")
-    system = state_space(M, D, K, h, amplitude, rows,
-                         None if tm_area is None else units.mm2_to_m2(float(tm_area)),
-                         None if footplate_area is None else units.mm2_to_m2(float(footplate_area)))
+    system = state_space(
+        M,
+        D,
+        K,
+        h,
+        amplitude,
+        rows,
+        None if tm_area is None else units.mm2_to_m2(float(tm_area)),
+        None if footplate_area is None else units.mm2_to_m2(float(footplate_area)),
+    )
     coordinates = list(assembly.COORDINATES)
     coordinate_units = list(assembly.COORDINATE_UNITS)
     unit_text = {
-        "A": "1/s and 1/s^2 by block, x = [q; q']", "B": "per unit of each input (N, Pa)",
+        "A": "1/s and 1/s^2 by block, x = [q; q']",
+        "B": "per unit of each input (N, Pa)",
         "C": "per unit of x: m (displacements), m/s (velocities), m^3/s (volume velocity), rad (rocking)",
         "M": assembled["units"]["M"],
-        "D_damping": assembled["units"]["D"], "K": assembled["units"]["K"], "h": assembled["units"]["h"],
-        "states": dict(zip(coordinates + [f"{c}_rate" for c in coordinates],
-                           coordinate_units + [f"{u}/s" for u in coordinate_units])),
+        "D_damping": assembled["units"]["D"],
+        "K": assembled["units"]["K"],
+        "h": assembled["units"]["h"],
+        "states": dict(
+            zip(
+                coordinates + [f"{c}_rate" for c in coordinates],
+                coordinate_units + [f"{u}/s" for u in coordinate_units],
+            )
+        ),
         "inputs": dict(zip(system["input_names"], system["input_units"])),
         "outputs": dict(zip(system["output_names"], system["output_units"])),
         "element_K": "N/m, N/rad (rows x-z, columns alpha-gamma), N, N*m/rad by 3x3 block",
-        "element_C": "the same per s", "element_G": "m (rows x-z) and rad (alpha-gamma) per unit of q",
+        "element_C": "the same per s",
+        "element_G": "m (rows x-z) and rad (alpha-gamma) per unit of q",
     }
     return {
-        "A": system["A"], "B": system["B"], "C": system["C"], "D": system["D"],
-        "M": M, "D_damping": D, "K": K, "h": h,
-        "coordinate_names": coordinates, "coordinate_units": coordinate_units,
+        "A": system["A"],
+        "B": system["B"],
+        "C": system["C"],
+        "D": system["D"],
+        "M": M,
+        "D_damping": D,
+        "K": K,
+        "h": h,
+        "coordinate_names": coordinates,
+        "coordinate_units": coordinate_units,
         "state_names": coordinates + [f"{c}_rate" for c in coordinates],
         "state_units": coordinate_units + [f"{u}/s" for u in coordinate_units],
-        "input_names": system["input_names"], "input_units": system["input_units"],
-        "output_names": system["output_names"], "output_units": system["output_units"],
-        "excitation_amplitude_N": amplitude, "excitation_frequency_Hz": float(excitation["frequency_Hz"]),
+        "input_names": system["input_names"],
+        "input_units": system["input_units"],
+        "output_names": system["output_names"],
+        "output_units": system["output_units"],
+        "excitation_amplitude_N": amplitude,
+        "excitation_frequency_Hz": float(excitation["frequency_Hz"]),
         "excitation_direction": np.asarray(excitation["direction"], dtype=float),
         "excitation_marker": excitation["marker"],
         "tm_area_m2": float("nan") if tm_area is None else units.mm2_to_m2(float(tm_area)),
@@ -188,8 +222,8 @@ def statespace_arrays(model_input: dict, assembled: dict) -> dict:
         **element_arrays(model_input),
         "units_json": json.dumps(unit_text, sort_keys=True),
         "equation": "M q'' + D_damping q' + K q = h sin(2 pi f t); x' = A x + B u, y = C x + D u, x = [q; q'], "
-                    "u = [excitation force (N): h / amplitude per newton; sound pressure (Pa, where the "
-                    "tympanic-membrane area is known): that times tm_area_m2]",
+        "u = [excitation force (N): h / amplitude per newton; sound pressure (Pa, where the "
+        "tympanic-membrane area is known): that times tm_area_m2]",
     }
 
 

@@ -62,15 +62,19 @@ def modal_summary(
     modes = []
     for k, pole in enumerate(damped["poles"]):
         shape = damped["shapes"][k]
-        modes.append({
-            "natural_frequency_hz": float(damped["natural_frequencies_hz"][k]),
-            "damping_ratio": float(damped["damping_ratios"][k]),
-            "pole_1_s": [float(pole.real), float(pole.imag)],
-            "kind": damped["kinds"][k],
-            "unstable": bool(damped["unstable"][k]),
-            "shape": [[float(c.real), float(c.imag)] for c in shape],
-            "classification": None if model_input is None else classify_mode(shape, model_input, **classify_options),
-        })
+        modes.append(
+            {
+                "natural_frequency_hz": float(damped["natural_frequencies_hz"][k]),
+                "damping_ratio": float(damped["damping_ratios"][k]),
+                "pole_1_s": [float(pole.real), float(pole.imag)],
+                "kind": damped["kinds"][k],
+                "unstable": bool(damped["unstable"][k]),
+                "shape": [[float(c.real), float(c.imag)] for c in shape],
+                "classification": None
+                if model_input is None
+                else classify_mode(shape, model_input, **classify_options),
+            }
+        )
     return {
         "coordinates": list(assembly.COORDINATES),
         "undamped_frequencies_hz": [_json_number(v) for v in undamped["frequencies_hz"]],
@@ -79,7 +83,12 @@ def modal_summary(
         "complex_eigenvalues": undamped["note"],
         "modes": modes,
         "zero_poles": [[float(v.real), float(v.imag)] for v in damped["zero_poles"]],
-        "units": {"frequency": "Hz", "pole": "1/s", "eigenvalue": "rad^2/s^2", "damping_ratio": "1",
-                  "shape": "m, rad (coordinates); normalized, dimensionless scale",
-                  "classification": "lengths m, angles deg"},
+        "units": {
+            "frequency": "Hz",
+            "pole": "1/s",
+            "eigenvalue": "rad^2/s^2",
+            "damping_ratio": "1",
+            "shape": "m, rad (coordinates); normalized, dimensionless scale",
+            "classification": "lengths m, angles deg",
+        },
     }

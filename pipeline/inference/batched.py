@@ -90,7 +90,7 @@ def state_matrices(M, D, K, b=None):
     A = np.zeros((S, 2 * N, 2 * N))
     A[:, :N, N:] = np.eye(N)
     A[:, N:, :N] = -both[:, :, :N]
-    A[:, N:, N:] = -both[:, :, N:2 * N]
+    A[:, N:, N:] = -both[:, :, N : 2 * N]
     if b is None:
         return A, None
     B = np.zeros((S, 2 * N))
@@ -164,11 +164,15 @@ def modal_transfer(M, D, K, b, rows, frequencies_hz):
     A, B = state_matrices(M, D, K, b)
     poles, vectors = np.linalg.eig(A)
     vectors = vectors.astype(np.complex128)
-    weights = np.linalg.solve(vectors, B.astype(np.complex128)[:, :, None])[..., 0]                    # V^-1 B, (S, 2N)
+    weights = np.linalg.solve(vectors, B.astype(np.complex128)[:, :, None])[..., 0]  # V^-1 B, (S, 2N)
     i_w = 2j * np.pi * np.asarray(frequencies_hz, dtype=float)
-    kernel = 1.0 / (i_w[None, :, None] - poles[:, None, :])                       # (S, F, 2N)
-    return {name: np.einsum("sk,sfk->sf", np.einsum("si,sik->sk", c.astype(np.complex128), vectors[:, :N, :])
-                            * weights, kernel) for name, c in rows.items()}
+    kernel = 1.0 / (i_w[None, :, None] - poles[:, None, :])  # (S, F, 2N)
+    return {
+        name: np.einsum(
+            "sk,sfk->sf", np.einsum("si,sik->sk", c.astype(np.complex128), vectors[:, :N, :]) * weights, kernel
+        )
+        for name, c in rows.items()
+    }
 
 
 def peak_frequencies(frequencies_hz, magnitudes):
@@ -211,8 +215,7 @@ class Evaluator:
         self.model_input = model_input
         self.inputs = inputs
         self.splits = splits
-        self.band_hz = (np.geomspace(*BAND_HZ, BAND_POINTS) if band_hz is None else
-                        np.asarray(band_hz, dtype=float))
+        self.band_hz = np.geomspace(*BAND_HZ, BAND_POINTS) if band_hz is None else np.asarray(band_hz, dtype=float)
         self.frequencies_hz = np.concatenate([[RESPONSE_HZ], self.band_hz])
         self.peak_hz = np.geomspace(*PEAK_HZ, PEAK_POINTS)
         self.marker_names = list(model_input["markers"])
@@ -220,15 +223,24 @@ class Evaluator:
         bodies = model_input["bodies"]
         self.mass = np.array([float(bodies[b]["mass"]) for b in assembly.BODIES])
         self.center = np.array([bodies[b]["center_of_mass"] for b in assembly.BODIES], dtype=float)
-        self.inertia = np.array([0.5 * (np.asarray(bodies[b]["inertia"], dtype=float)
-                                        + np.asarray(bodies[b]["inertia"], dtype=float).T) for b in assembly.BODIES])
+        self.inertia = np.array(
+            [
+                0.5 * (np.asarray(bodies[b]["inertia"], dtype=float) + np.asarray(bodies[b]["inertia"], dtype=float).T)
+                for b in assembly.BODIES
+            ]
+        )
         self.elements = []
         for element in model_input["elements"]:
-            self.elements.append({
-                "name": element["name"], "marker": self.marker_names.index(element["marker"]),
-                "body_a": element["body_a"], "body_b": element["body_b"],
-                "stiffness": assembly.element_matrix(element["stiffness"], "stiffness")[None],
-                "damping": assembly.element_matrix(element["damping"], "damping")[None]})
+            self.elements.append(
+                {
+                    "name": element["name"],
+                    "marker": self.marker_names.index(element["marker"]),
+                    "body_a": element["body_a"],
+                    "body_b": element["body_b"],
+                    "stiffness": assembly.element_matrix(element["stiffness"], "stiffness")[None],
+                    "damping": assembly.element_matrix(element["damping"], "damping")[None],
+                }
+            )
         excitation = base["excitation"]
         self.excitation_marker = self.marker_names.index(excitation["marker"])
         self.excitation_body = excitation["body"]
@@ -246,8 +258,9 @@ class Evaluator:
             if record["key"] in ("annular_KRYg", "tm_KTab"):
                 self.reading_elements[index] = self._reading_element(record)
             else:
-                self.reading_bodies[index] = [reading_bodies(model_input, record["key"], option)
-                                              for option in record["options"]]
+                self.reading_bodies[index] = [
+                    reading_bodies(model_input, record["key"], option) for option in record["options"]
+                ]
 
     def _reading_element(self, record):
         """(element index, (n_options, 6, 6) stiffness matrices): the given matrix with the entry re-read."""
@@ -259,9 +272,14 @@ class Evaluator:
 
     def base_sampled(self, S):
         """The model as given, as S identical samples (the layout of :meth:`sampled`)."""
-        return {"mass": np.repeat(self.mass[None], S, axis=0), "center": np.repeat(self.center[None], S, axis=0),
-                "inertia": np.repeat(self.inertia[None], S, axis=0), "markers": np.repeat(self.markers[None], S, axis=0),
-                "stiffness": [e["stiffness"] for e in self.elements], "damping": [e["damping"] for e in self.elements]}
+        return {
+            "mass": np.repeat(self.mass[None], S, axis=0),
+            "center": np.repeat(self.center[None], S, axis=0),
+            "inertia": np.repeat(self.inertia[None], S, axis=0),
+            "markers": np.repeat(self.markers[None], S, axis=0),
+            "stiffness": [e["stiffness"] for e in self.elements],
+            "damping": [e["damping"] for e in self.elements],
+        }
 
     def sampled(self, values):
         """The per-sample bodies, markers and element matrices of the inputs' values (:func:`pipeline.inference.sampling.physical_values`).
@@ -293,8 +311,14 @@ class Evaluator:
                 stiffness[element] = matrices[value]
         if any(v is not None for v in layer.values()):
             defaults = self.layers
-            rho_c = layer["cortical"] if layer["cortical"] is not None else np.full(S, defaults["cortical_density_mg_mm3"])
-            rho_t = layer["trabecular"] if layer["trabecular"] is not None else np.full(S, defaults["trabecular_density_mg_mm3"])
+            rho_c = (
+                layer["cortical"] if layer["cortical"] is not None else np.full(S, defaults["cortical_density_mg_mm3"])
+            )
+            rho_t = (
+                layer["trabecular"]
+                if layer["trabecular"] is not None
+                else np.full(S, defaults["trabecular_density_mg_mm3"])
+            )
             f = layer["thickness"] if layer["thickness"] is not None else np.full(S, defaults["thickness_fraction"])
             mass, center, inertia = bodies_from_splits(self.splits, rho_c, rho_t, f)
         for record, value in zip(self.inputs, values):
@@ -318,8 +342,14 @@ class Evaluator:
                 markers[:, self.marker_names.index(record["marker"])] += value
             elif record["kind"] == "displacement":
                 center[:, assembly.BODIES.index(record["body"])] += value
-        return {"mass": mass, "center": center, "inertia": inertia, "markers": markers,
-                "stiffness": stiffness, "damping": damping}
+        return {
+            "mass": mass,
+            "center": center,
+            "inertia": inertia,
+            "markers": markers,
+            "stiffness": stiffness,
+            "damping": damping,
+        }
 
     def matrices(self, sampled):
         """Batched :func:`pipeline.dynamics.assembly.assemble`: M, D, K (S, 9, 9) and h (S, 9)."""
@@ -356,9 +386,9 @@ class Evaluator:
     def responses(self, M, D, K, h, rows, frequencies_hz):
         """Batched :func:`pipeline.dynamics.response.frequency_response`: displacement per newton (S, F) of each row."""
         w = 2 * np.pi * np.asarray(frequencies_hz, dtype=float)[None, :, None, None]
-        scale = np.exp2(np.round(-0.5 * np.log2(np.diagonal(M, axis1=-2, axis2=-1))))     # (S, 9)
+        scale = np.exp2(np.round(-0.5 * np.log2(np.diagonal(M, axis1=-2, axis2=-1))))  # (S, 9)
         outer = (scale[:, :, None] * scale[:, None, :])[:, None]
-        Z = ((K[:, None] - w ** 2 * M[:, None]) + 1j * w * D[:, None]) * outer
+        Z = ((K[:, None] - w**2 * M[:, None]) + 1j * w * D[:, None]) * outer
         rhs = (scale * h / self.amplitude)[:, None, :, None]
         q = np.linalg.solve(Z, np.broadcast_to(rhs, Z.shape[:-1] + (1,)))[..., 0] * scale[:, None, :]
         return {name: np.einsum("sfi,si->sf", q, row) for name, row in rows.items()}
@@ -386,8 +416,12 @@ class Evaluator:
         sampled = self.sampled(values)
         M, D, K, h = self.matrices(sampled)
         frequencies, real = batched_undamped_frequencies(M, K)
-        result = {"f1_hz": frequencies[:, 0], "f2_hz": frequencies[:, 1], "f3_hz": frequencies[:, 2],
-                  "real_first_three": real[:, :3].all(axis=-1)}
+        result = {
+            "f1_hz": frequencies[:, 0],
+            "f2_hz": frequencies[:, 1],
+            "f3_hz": frequencies[:, 2],
+            "real_first_three": real[:, :3].all(axis=-1),
+        }
         markers = {name: sampled["markers"][:, k] for k, name in enumerate(self.marker_names)}
         result["lever_ratio"] = lever_ratios(markers)
         frequencies = self.frequencies_hz if bands else self.frequencies_hz[:1]
@@ -402,14 +436,17 @@ class Evaluator:
             if bands:
                 result[f"{name}_band"] = velocity[:, 1:]
         if bands:
-            plate = modal_transfer(M, D, K, h / self.amplitude, {"footplate": rows["footplate"]},
-                                   self.peak_hz)["footplate"]
+            plate = modal_transfer(M, D, K, h / self.amplitude, {"footplate": rows["footplate"]}, self.peak_hz)[
+                "footplate"
+            ]
             result["footplate_peak_hz"] = peak_frequencies(self.peak_hz, np.abs(plate) * 2 * np.pi * self.peak_hz)
         if damped:
             zeta, _, shape1 = damped_first_modes(M, D, K)
             for k in range(3):
                 result[f"damping_ratio_{k + 1}"] = zeta[:, k]
-            result["mode_1_type"] = np.where(np.isfinite(zeta[:, 0]), mode_types(shape1, sampled["center"], markers), -1)
+            result["mode_1_type"] = np.where(
+                np.isfinite(zeta[:, 0]), mode_types(shape1, sampled["center"], markers), -1
+            )
         return result
 
     # --- the per-sample reference ---
@@ -421,14 +458,23 @@ class Evaluator:
         plain JSON-like lists, so that the batched algebra is checked
         against the stages' own assembly and analysis.
         """
-        sampled = self.sampled([v[s: s + 1] for v in values])
+        sampled = self.sampled([v[s : s + 1] for v in values])
         document = dict(self.model_input)
-        document["bodies"] = {body: {"mass": float(sampled["mass"][0, b]),
-                                     "center_of_mass": sampled["center"][0, b].tolist(),
-                                     "inertia": sampled["inertia"][0, b].tolist()}
-                              for b, body in enumerate(assembly.BODIES)}
+        document["bodies"] = {
+            body: {
+                "mass": float(sampled["mass"][0, b]),
+                "center_of_mass": sampled["center"][0, b].tolist(),
+                "inertia": sampled["inertia"][0, b].tolist(),
+            }
+            for b, body in enumerate(assembly.BODIES)
+        }
         document["markers"] = {name: sampled["markers"][0, k].tolist() for k, name in enumerate(self.marker_names)}
-        document["elements"] = [{**e, "stiffness": np.broadcast_to(sampled["stiffness"][k], (1, 6, 6))[0].tolist(),
-                                 "damping": np.broadcast_to(sampled["damping"][k], (1, 6, 6))[0].tolist()}
-                                for k, e in enumerate(self.model_input["elements"])]
+        document["elements"] = [
+            {
+                **e,
+                "stiffness": np.broadcast_to(sampled["stiffness"][k], (1, 6, 6))[0].tolist(),
+                "damping": np.broadcast_to(sampled["damping"][k], (1, 6, 6))[0].tolist(),
+            }
+            for k, e in enumerate(self.model_input["elements"])
+        ]
         return document

@@ -11,8 +11,16 @@ from .specs import EQ_4_5
 
 #: Distances (mm) between the landmarks placed by the rules and openear-alpha's shipped file
 #: (docs/landmarks.md, "openear-alpha"): the one measured comparison of two placements.
-LANDMARK_DISTANCES_MM = {"KH4": 0.018, "KH5": 0.244, "KH6": 0.078, "KA1": 0.180, "KAS": 0.000, "KS2": 0.083,
-                         "KAR": 0.000, "KH7": 0.135}
+LANDMARK_DISTANCES_MM = {
+    "KH4": 0.018,
+    "KH5": 0.244,
+    "KH6": 0.078,
+    "KA1": 0.180,
+    "KAS": 0.000,
+    "KS2": 0.083,
+    "KAR": 0.000,
+    "KH7": 0.135,
+}
 #: Element factors without a measurement: lognormal with a factor 2 either way at 95 % (an assumption).
 ELEMENT_LOG_SD = math.log(2.0) / 1.96
 #: The seed's eq. 4.5 factor c_human / c_gp = (w_human / w_gp)^2 (I_human / I_gp), one number behind every entry
@@ -33,7 +41,7 @@ def landmark_sd_mm(distances_mm):
     E|d|^2 = 3 s^2, so s = RMS(d) / sqrt(3), pooled over the labels.
     """
     values = np.asarray(list(distances_mm.values()), dtype=float)
-    return float(np.sqrt(np.mean(values ** 2) / 3.0))
+    return float(np.sqrt(np.mean(values**2) / 3.0))
 
 
 def default_budget(model_input, splits=None, fit_result=None, landmark_distances_mm=None):
@@ -80,50 +88,85 @@ def default_budget(model_input, splits=None, fit_result=None, landmark_distances
         for part in ("stiffness", "damping"):
             if not np.any(assembly.element_matrix(element[part], part)):
                 continue
-            sigma, source = ELEMENT_LOG_SD, ("assumption: a factor 2 either way at 95 % (no source gives a spread of "
-                                             + ("the cochlear input resistance of the species table)" if element["name"] == "cochlea"
-                                                else "the seed's Table 4.6 'initial values')"))
+            sigma, source = (
+                ELEMENT_LOG_SD,
+                (
+                    "assumption: a factor 2 either way at 95 % (no source gives a spread of "
+                    + (
+                        "the cochlear input resistance of the species table)"
+                        if element["name"] == "cochlea"
+                        else "the seed's Table 4.6 'initial values')"
+                    )
+                ),
+            )
             if (element["name"], part) in fitted:
                 fit_sigma, parameter = fitted[(element["name"], part)]
                 if fit_sigma > sigma:
                     sigma = fit_sigma
-                    source = (f"stage 06 fit: 95 % interval {parameter['ci95_low']:.3g}-{parameter['ci95_high']:.3g} "
-                              f"of the factor (log-sd {fit_sigma:.3g}), its width about the initial model")
+                    source = (
+                        f"stage 06 fit: 95 % interval {parameter['ci95_low']:.3g}-{parameter['ci95_high']:.3g} "
+                        f"of the factor (log-sd {fit_sigma:.3g}), its width about the initial model"
+                    )
                 else:
                     source += f"; wider than stage 06's fit (log-sd {fit_sigma:.3g})"
             budget.append({"spec": f"{element['name']}.{part}:lognormal:{sigma:.4g}", "source": source})
     if model_input.get("provenance", {}).get("parameters") == "table-4.6":
-        budget.append({"spec": f"{EQ_4_5}:lognormal:{EQ_4_5_LOG_SD:.4g}",
-                       "source": "derived: the seed's eq. 4.5 factor (Table 4.6 = human data / 6), one input common to "
-                                 "every element; log-sd 2 x 261 / 1049 from the human first frequency it assumes "
-                                 "(1000 Hz; Valvik et al. 1994: 1049 +- 261 Hz), a lower bound (the guinea pig's "
-                                 "2000 Hz and Table 4.5's inertias have no spread)"})
-    own = landmark_distances_mm if landmark_distances_mm and any(v > 0 for v in landmark_distances_mm.values()) else None
+        budget.append(
+            {
+                "spec": f"{EQ_4_5}:lognormal:{EQ_4_5_LOG_SD:.4g}",
+                "source": "derived: the seed's eq. 4.5 factor (Table 4.6 = human data / 6), one input common to "
+                "every element; log-sd 2 x 261 / 1049 from the human first frequency it assumes "
+                "(1000 Hz; Valvik et al. 1994: 1049 +- 261 Hz), a lower bound (the guinea pig's "
+                "2000 Hz and Table 4.5's inertias have no spread)",
+            }
+        )
+    own = (
+        landmark_distances_mm if landmark_distances_mm and any(v > 0 for v in landmark_distances_mm.values()) else None
+    )
     distances = own or LANDMARK_DISTANCES_MM
     sd = landmark_sd_mm(distances)
-    where = ("this specimen's two independent estimates of each landmark (stage 05 landmarks.json, disagreement) "
-             "and, where hand-placed, its points against the rules'" if own else
-             "openear-alpha's shipped points against the rules' (docs/landmarks.md): no estimate of this specimen's own")
-    landmark_source = (f"placement: RMS of the distances between {where}, {np.sqrt(np.mean(np.square(list(distances.values())))):.3g} "
-                       f"mm over {len(distances)} labels, / sqrt(3) per axis")
+    where = (
+        "this specimen's two independent estimates of each landmark (stage 05 landmarks.json, disagreement) "
+        "and, where hand-placed, its points against the rules'"
+        if own
+        else "openear-alpha's shipped points against the rules' (docs/landmarks.md): no estimate of this specimen's own"
+    )
+    landmark_source = (
+        f"placement: RMS of the distances between {where}, {np.sqrt(np.mean(np.square(list(distances.values())))):.3g} "
+        f"mm over {len(distances)} labels, / sqrt(3) per axis"
+    )
     for label in model_input["markers"]:
         budget.append({"spec": f"landmark.{label}:normal_mm:{sd:.3g}", "source": landmark_source})
     if model_input.get("provenance", {}).get("bodies_from_seed"):
         for body in assembly.BODIES:
-            budget.append({"spec": f"body.{body}.center:normal_mm:{sd:.3g}",
-                           "source": "assumption: the estimated centre of gravity (specimen.toml) as uncertain as a "
-                                     "landmark"})
+            budget.append(
+                {
+                    "spec": f"body.{body}.center:normal_mm:{sd:.3g}",
+                    "source": "assumption: the estimated centre of gravity (specimen.toml) as uncertain as a landmark",
+                }
+            )
     if splits is not None:
-        budget.append({"spec": f"density.trabecular:uniform:{TRABECULAR_RANGE_MG_MM3[0]:g}:{TRABECULAR_RANGE_MG_MM3[1]:g}",
-                       "source": "seed Table 4.2: trabecular 1.0 (simulation d) to 2.8 mg/mm^3 (b, homogeneous)"})
-        budget.append({"spec": f"thickness_fraction:uniform:{THICKNESS_RANGE[0]:g}:{THICKNESS_RANGE[1]:g}",
-                       "source": "seed Table 4.2: thickness fraction 5 % (simulations a, d) to 10 % (c)"})
+        budget.append(
+            {
+                "spec": f"density.trabecular:uniform:{TRABECULAR_RANGE_MG_MM3[0]:g}:{TRABECULAR_RANGE_MG_MM3[1]:g}",
+                "source": "seed Table 4.2: trabecular 1.0 (simulation d) to 2.8 mg/mm^3 (b, homogeneous)",
+            }
+        )
+        budget.append(
+            {
+                "spec": f"thickness_fraction:uniform:{THICKNESS_RANGE[0]:g}:{THICKNESS_RANGE[1]:g}",
+                "source": "seed Table 4.2: thickness fraction 5 % (simulations a, d) to 10 % (c)",
+            }
+        )
     for key in seed.READINGS:
         if not reading_applies(model_input, key):
             continue
         options = credible_options(model_input, key)
         if len(options) >= 2:
-            budget.append({"spec": f"reading.{key}:choice:{','.join(options)}",
-                           "source": "the seed's damaged entry: its options that give a passive, stable model, "
-                                     "equally likely"})
+            budget.append(
+                {
+                    "spec": f"reading.{key}:choice:{','.join(options)}",
+                    "source": "the seed's damaged entry: its options that give a passive, stable model, equally likely",
+                }
+            )
     return budget

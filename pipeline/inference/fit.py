@@ -87,11 +87,13 @@ def parse_free(names, model_input):
             raise ValueError(f"free parameter {name!r}: give ELEMENT, ELEMENT.stiffness or ELEMENT.damping")
         element, dot, part = name.partition(".")
         if dot and not part:
-            raise ValueError(f"free parameter {name!r}: give ELEMENT, ELEMENT.stiffness or ELEMENT.damping "
-                             "(nothing after the dot)")
+            raise ValueError(
+                f"free parameter {name!r}: give ELEMENT, ELEMENT.stiffness or ELEMENT.damping (nothing after the dot)"
+            )
         if element not in elements:
-            raise ValueError(f"free parameter {name!r}: no element {element!r} in the model "
-                             f"(elements: {', '.join(elements)})")
+            raise ValueError(
+                f"free parameter {name!r}: no element {element!r} in the model (elements: {', '.join(elements)})"
+            )
         if part and part not in PARTS:
             raise ValueError(f"free parameter {name!r}: {part!r} is not stiffness or damping")
         parts = (part,) if part else PARTS
@@ -145,8 +147,9 @@ class Problem:
 
     def values(self, factors, target_list=None):
         chosen = self.targets if target_list is None else target_list
-        model_input = scaled_input(self.model_input, self.free, factors) if self.needs_input or target_list else \
-            self.model_input
+        model_input = (
+            scaled_input(self.model_input, self.free, factors) if self.needs_input or target_list else self.model_input
+        )
         return targets_module.model_values(model_input, self.matrices(factors), chosen, self.area)
 
     def __call__(self, theta):
@@ -197,17 +200,26 @@ def identifiability(jacobian, names):
     for j in range(p):
         if s_full[j] < S_MIN:
             members = [names[i] for i in np.flatnonzero(np.abs(vt[j]) >= 0.3)]
-            undetermined.append({"singular_value": float(s_full[j]), "parameters": members,
-                                 "direction": {names[i]: float(vt[j, i]) for i in range(p)}})
+            undetermined.append(
+                {
+                    "singular_value": float(s_full[j]),
+                    "parameters": members,
+                    "direction": {names[i]: float(vt[j, i]) for i in range(p)},
+                }
+            )
     pairs = []
     for a in range(p):
         for b in range(a + 1, p):
             if np.isfinite(correlation[a, b]) and abs(correlation[a, b]) > CORRELATION_MAX:
                 pairs.append({"a": names[a], "b": names[b], "correlation": float(correlation[a, b])})
-    return {"singular_values": s_full.tolist(), "covariance_ln": covariance.tolist(),
-            "sigma_ln": [float(x) if np.isfinite(x) else None for x in sigma],
-            "correlation": [[float(x) if np.isfinite(x) else None for x in row] for row in correlation],
-            "undetermined": undetermined, "correlated_pairs": pairs}
+    return {
+        "singular_values": s_full.tolist(),
+        "covariance_ln": covariance.tolist(),
+        "sigma_ln": [float(x) if np.isfinite(x) else None for x in sigma],
+        "correlation": [[float(x) if np.isfinite(x) else None for x in row] for row in correlation],
+        "undetermined": undetermined,
+        "correlated_pairs": pairs,
+    }
 
 
 def _starts(p, n_starts, seed):
@@ -232,23 +244,36 @@ def target_rows(values, target_list, used_for):
         z = {part: float(r[i]) for i, (owner, part) in enumerate(owners) if owner == k}
         magnitude = z.get("magnitude")
         model = float(abs(value)) if np.isfinite(abs(value)) else None
-        row = {"target": targets_module.label(target) + (" (phase)" if target.get("phase_only") else ""),
-               "line": target["line"], "quantity": target["quantity"],
-               "frequency_hz": target["frequency_hz"], "measured": target["value"], "sd": target["sd"],
-               "unit": target["unit"], "model": model,
-               "z_magnitude": (None if model is None or target.get("phase_only")
-                               else targets_module.linear_z(model, target)),
-               "fit_residual": magnitude if magnitude is not None and np.isfinite(magnitude) else None,
-               "sd_kind": target.get("sd_kind", "measured"), "source": target["source"], "used_for": used_for}
+        row = {
+            "target": targets_module.label(target) + (" (phase)" if target.get("phase_only") else ""),
+            "line": target["line"],
+            "quantity": target["quantity"],
+            "frequency_hz": target["frequency_hz"],
+            "measured": target["value"],
+            "sd": target["sd"],
+            "unit": target["unit"],
+            "model": model,
+            "z_magnitude": (
+                None if model is None or target.get("phase_only") else targets_module.linear_z(model, target)
+            ),
+            "fit_residual": magnitude if magnitude is not None and np.isfinite(magnitude) else None,
+            "sd_kind": target.get("sd_kind", "measured"),
+            "source": target["source"],
+            "used_for": used_for,
+        }
         if target["phase_deg"] is not None:
-            row.update(measured_phase_deg=target["phase_deg"], phase_sd_deg=targets_module.phase_sd_deg(target),
-                       model_phase_deg=float(math.degrees(np.angle(value))), z_phase=z["phase"])
+            row.update(
+                measured_phase_deg=target["phase_deg"],
+                phase_sd_deg=targets_module.phase_sd_deg(target),
+                model_phase_deg=float(math.degrees(np.angle(value))),
+                z_phase=z["phase"],
+            )
         rows.append(row)
     return rows
 
 
 def hold_out_status(row):
-    """"pass" when the row's z (linear magnitude, and phase) are within :data:`HOLD_OUT_Z`, else "fail"."""
+    """ "pass" when the row's z (linear magnitude, and phase) are within :data:`HOLD_OUT_Z`, else "fail"."""
     zs = [abs(row[k]) for k in ("z_magnitude", "z_phase") if row.get(k) is not None]
     return "pass" if zs and max(zs) <= HOLD_OUT_Z else "fail"
 
@@ -296,8 +321,18 @@ def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_START
     from scipy.optimize import least_squares  # lazy: scipy.optimize (docs/design.md, Import costs)
 
     for start in _starts(len(free), n_starts, seed):
-        solution = least_squares(problem, start, bounds=(low, high), method="trf", jac="3-point",
-                                 x_scale=1.0, ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=2000)
+        solution = least_squares(
+            problem,
+            start,
+            bounds=(low, high),
+            method="trf",
+            jac="3-point",
+            x_scale=1.0,
+            ftol=1e-12,
+            xtol=1e-12,
+            gtol=1e-12,
+            max_nfev=2000,
+        )
         runs.append((float(solution.cost), start, solution))
     best = min(runs, key=lambda run: run[0])[2]
     theta = best.x
@@ -310,20 +345,30 @@ def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_START
         high_ci = np.where(np.isfinite(sigma), np.exp(theta + 1.96 * sigma), np.nan)
     parameters = []
     for j, parameter in enumerate(free):
-        parameters.append({
-            "name": parameter["name"], "element": parameter["element"], "parts": list(parameter["parts"]),
-            "factor": float(factors[j]), "ci95_low": float(low_ci[j]) if np.isfinite(low_ci[j]) else None,
-            "ci95_high": float(high_ci[j]) if np.isfinite(high_ci[j]) else None,
-            "sigma_ln": float(sigma[j]) if np.isfinite(sigma[j]) else None,
-            # Determined: its own 95 % interval lies within a factor 10 either way.
-            "determined": bool(np.isfinite(sigma[j]) and 1.96 * sigma[j] < math.log(10.0)),
-            "at_bound": bool(theta[j] <= low + 1e-9 or theta[j] >= high - 1e-9),
-        })
+        parameters.append(
+            {
+                "name": parameter["name"],
+                "element": parameter["element"],
+                "parts": list(parameter["parts"]),
+                "factor": float(factors[j]),
+                "ci95_low": float(low_ci[j]) if np.isfinite(low_ci[j]) else None,
+                "ci95_high": float(high_ci[j]) if np.isfinite(high_ci[j]) else None,
+                "sigma_ln": float(sigma[j]) if np.isfinite(sigma[j]) else None,
+                # Determined: its own 95 % interval lies within a factor 10 either way.
+                "determined": bool(np.isfinite(sigma[j]) and 1.96 * sigma[j] < math.log(10.0)),
+                "at_bound": bool(theta[j] <= low + 1e-9 or theta[j] >= high - 1e-9),
+            }
+        )
     identified = scaled_input(model_input, free, factors)
     identified.setdefault("provenance", {})
-    identified["provenance"] = {**identified["provenance"], "identified": {
-        "free": names, "factors": {p["name"]: p["factor"] for p in parameters},
-        "targets": sorted({t["source"] for t in fit_targets})}}
+    identified["provenance"] = {
+        **identified["provenance"],
+        "identified": {
+            "free": names,
+            "factors": {p["name"]: p["factor"] for p in parameters},
+            "targets": sorted({t["source"] for t in fit_targets}),
+        },
+    }
     initial_values = problem.values(np.ones(len(free)), fit_targets)
     fitted_values = problem.values(factors, fit_targets)
     rows = target_rows(fitted_values, fit_targets, "fit")
@@ -335,8 +380,9 @@ def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_START
     if hold_out:
         held_problem = Problem(model_input, list(hold_out), free)
         held = target_rows(held_problem.values(factors, list(hold_out)), list(hold_out), "hold-out")
-        for row, value in zip(held, target_rows(held_problem.values(np.ones(len(free)), list(hold_out)),
-                                                list(hold_out), "hold-out")):
+        for row, value in zip(
+            held, target_rows(held_problem.values(np.ones(len(free)), list(hold_out)), list(hold_out), "hold-out")
+        ):
             row["initial_model"], row["initial_z_magnitude"] = value["model"], value["z_magnitude"]
             row["status"] = hold_out_status(row)
     credibility = stability.chain_credibility(identified)
@@ -347,12 +393,18 @@ def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_START
         "singular_values": ident["singular_values"],
         "undetermined": ident["undetermined"],
         "correlated_pairs": ident["correlated_pairs"],
-        "cost_initial": float(0.5 * np.sum(initial_residuals ** 2)),
+        "cost_initial": float(0.5 * np.sum(initial_residuals**2)),
         "cost_final": float(best.cost),
         "n_residuals": int(best.fun.size),
         "starts": [{"factors": np.exp(start).tolist(), "cost": cost} for cost, start, _ in runs],
-        "optimizer": {"status": int(best.status), "message": str(best.message), "nfev": int(best.nfev),
-                      "bounds": list(FACTOR_BOUNDS), "n_starts": int(n_starts), "seed": int(seed)},
+        "optimizer": {
+            "status": int(best.status),
+            "message": str(best.message),
+            "nfev": int(best.nfev),
+            "bounds": list(FACTOR_BOUNDS),
+            "n_starts": int(n_starts),
+            "seed": int(seed),
+        },
         "targets": rows,
         "hold_out": held,
         "passivity": {"not_passive": credibility["not_passive"]},
@@ -369,23 +421,47 @@ PLOT_BAND_HZ, PLOT_POINTS = (100.0, 10000.0), 300
 
 def plot_data(model_input, identified, rows):
     """Curves of both models for every response quantity among the targets, the points and the scalars."""
-    area = (targets_module.tm_area_m2(model_input) if any(
-        targets_module.QUANTITIES[r["quantity"]][1] and targets_module.QUANTITIES[r["quantity"]][1][2] == "Pa"
-        for r in rows) else None)
+    area = (
+        targets_module.tm_area_m2(model_input)
+        if any(
+            targets_module.QUANTITIES[r["quantity"]][1] and targets_module.QUANTITIES[r["quantity"]][1][2] == "Pa"
+            for r in rows
+        )
+        else None
+    )
     grid = np.geomspace(*PLOT_BAND_HZ, PLOT_POINTS)
     curves = {}
     for quantity in dict.fromkeys(r["quantity"] for r in rows if r["frequency_hz"] is not None):
         probe = [{"quantity": quantity, "frequency_hz": float(f)} for f in grid]
         curves[quantity] = {
-            "unit": targets_module.QUANTITIES[quantity][0], "frequencies_hz": grid,
+            "unit": targets_module.QUANTITIES[quantity][0],
+            "frequencies_hz": grid,
             "initial": targets_module.model_values(model_input, targets_module.matrices_of(model_input), probe, area),
             "identified": targets_module.model_values(identified, targets_module.matrices_of(identified), probe, area),
         }
-    points = [{"quantity": r["quantity"], "frequency_hz": r["frequency_hz"], "value": r["measured"], "sd": r["sd"],
-               "used_for": r["used_for"]} for r in rows if r["frequency_hz"] is not None]
-    scalars = [{"label": f"{r['target'].replace('_', ' ')}\n{r['measured']:g} {r['unit']}", "measured": r["measured"], "sd": r["sd"],
-                "initial": r["initial_model"], "identified": r["model"], "used_for": r["used_for"]}
-               for r in rows if r["frequency_hz"] is None and r["model"] is not None and r["initial_model"] is not None]
+    points = [
+        {
+            "quantity": r["quantity"],
+            "frequency_hz": r["frequency_hz"],
+            "value": r["measured"],
+            "sd": r["sd"],
+            "used_for": r["used_for"],
+        }
+        for r in rows
+        if r["frequency_hz"] is not None
+    ]
+    scalars = [
+        {
+            "label": f"{r['target'].replace('_', ' ')}\n{r['measured']:g} {r['unit']}",
+            "measured": r["measured"],
+            "sd": r["sd"],
+            "initial": r["initial_model"],
+            "identified": r["model"],
+            "used_for": r["used_for"],
+        }
+        for r in rows
+        if r["frequency_hz"] is None and r["model"] is not None and r["initial_model"] is not None
+    ]
     return curves, points, scalars
 
 

@@ -41,11 +41,16 @@ def _split_arrays(splits):
         cores = [whole if f == 0 else by_f[f] for f in fractions]
         bones[name] = {
             "body": splits["body_of_bone"][name],
-            "bone": (float(whole["volume_mm3"]), np.asarray(whole["first_mm4"], dtype=float),
-                     np.asarray(whole["second_mm5"], dtype=float)),
-            "cores": (np.array([c["volume_mm3"] for c in cores], dtype=float),
-                      np.array([c["first_mm4"] for c in cores], dtype=float),
-                      np.array([c["second_mm5"] for c in cores], dtype=float)),
+            "bone": (
+                float(whole["volume_mm3"]),
+                np.asarray(whole["first_mm4"], dtype=float),
+                np.asarray(whole["second_mm5"], dtype=float),
+            ),
+            "cores": (
+                np.array([c["volume_mm3"] for c in cores], dtype=float),
+                np.array([c["first_mm4"] for c in cores], dtype=float),
+                np.array([c["second_mm5"] for c in cores], dtype=float),
+            ),
         }
     return np.asarray(fractions, dtype=float), bones
 
@@ -113,11 +118,16 @@ def bodies_from_splits(splits, rho_c, rho_t, fraction, cores=None):
             core = [_interpolate(fractions, c, fraction) for c in entry["cores"]]
         else:
             given = cores[name]
-            core = [np.full(S, float(given["volume_mm3"])), np.tile(np.asarray(given["first_mm4"], dtype=float), (S, 1)),
-                    np.tile(np.asarray(given["second_mm5"], dtype=float), (S, 1, 1))]
+            core = [
+                np.full(S, float(given["volume_mm3"])),
+                np.tile(np.asarray(given["first_mm4"], dtype=float), (S, 1)),
+                np.tile(np.asarray(given["second_mm5"], dtype=float), (S, 1, 1)),
+            ]
         for k, (whole, part) in enumerate(zip(entry["bone"], core)):
             shape = (-1,) + (1,) * (part.ndim - 1)
-            (body_part,) = massprops.two_density_integrals((whole,), (part,), rho_c.reshape(shape), rho_t.reshape(shape))
+            (body_part,) = massprops.two_density_integrals(
+                (whole,), (part,), rho_c.reshape(shape), rho_t.reshape(shape)
+            )
             totals[entry["body"]][k] = totals[entry["body"]][k] + body_part
     mass = np.stack([totals[b][0] for b in assembly.BODIES], axis=1)
     first = np.stack([totals[b][1] for b in assembly.BODIES], axis=1)
@@ -154,11 +164,16 @@ def thickness_interpolation_error(splits, evaluator=None):
         per_body[body] = {
             "mass": float(scheme[0][0, b] / exact[0][0, b] - 1),
             "center_over_gyration_radius": float(np.linalg.norm(scheme[1][0, b] - exact[1][0, b]) / gyration),
-            "principal_moments": float(np.max(np.abs(np.linalg.eigvalsh(scheme[2][0, b]) / moments - 1)))}
-    result = {"nodes": split_fractions(splits), "check_fraction": fraction,
-              "check_grid": next(iter(check.values()))["grid"], "densities_mg_mm3": [rho_c, rho_t],
-              "per_body": per_body,
-              "largest": max(max(abs(v) for v in entry.values()) for entry in per_body.values())}
+            "principal_moments": float(np.max(np.abs(np.linalg.eigvalsh(scheme[2][0, b]) / moments - 1))),
+        }
+    result = {
+        "nodes": split_fractions(splits),
+        "check_fraction": fraction,
+        "check_grid": next(iter(check.values()))["grid"],
+        "densities_mg_mm3": [rho_c, rho_t],
+        "per_body": per_body,
+        "largest": max(max(abs(v) for v in entry.values()) for entry in per_body.values()),
+    }
     if evaluator is not None:
         freqs = []
         for bodies in (scheme, exact):
@@ -166,6 +181,9 @@ def thickness_interpolation_error(splits, evaluator=None):
             sampled.update(mass=bodies[0], center=bodies[1], inertia=bodies[2])
             M, _, K, _ = evaluator.matrices(sampled)
             freqs.append(batched_undamped_frequencies(M, K)[0][0, :3])
-        result["frequencies"] = {"interpolated_hz": freqs[0].tolist(), "check_split_hz": freqs[1].tolist(),
-                                 "largest_relative": float(np.max(np.abs(freqs[0] / freqs[1] - 1)))}
+        result["frequencies"] = {
+            "interpolated_hz": freqs[0].tolist(),
+            "check_split_hz": freqs[1].tolist(),
+            "largest_relative": float(np.max(np.abs(freqs[0] / freqs[1] - 1))),
+        }
     return result

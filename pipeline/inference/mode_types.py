@@ -5,7 +5,14 @@ import re
 import numpy as np
 
 from ..dynamics import assembly
-from ..dynamics.classification import FOOTPLATE_HALF_LENGTH_M, FOOTPLATE_HALF_WIDTH_M, HINGE_ANGLE_MAX_DEG, HINGE_DISTANCE_MAX, PISTON_SHARE_MIN, STILL_RTOL
+from ..dynamics.classification import (
+    FOOTPLATE_HALF_LENGTH_M,
+    FOOTPLATE_HALF_WIDTH_M,
+    HINGE_ANGLE_MAX_DEG,
+    HINGE_DISTANCE_MAX,
+    PISTON_SHARE_MIN,
+    STILL_RTOL,
+)
 
 
 def _normalized(shapes):
@@ -27,8 +34,7 @@ def coarse_mode_type(label):
     return re.sub(r"MIC rotation .*$", MODE_TYPES_MIC[1], label)
 
 
-def mode_types(shapes, center, markers, footplate_half_axes_m=(FOOTPLATE_HALF_LENGTH_M,
-                                                             FOOTPLATE_HALF_WIDTH_M)):
+def mode_types(shapes, center, markers, footplate_half_axes_m=(FOOTPLATE_HALF_LENGTH_M, FOOTPLATE_HALF_WIDTH_M)):
     """Batched coarse :func:`pipeline.dynamics.classification.classify_mode`: (S,) int codes stapes * 4 + MIC.
 
     ``MODE_TYPES_STAPES[code // 4] + " + " + MODE_TYPES_MIC[code % 4]`` is the label.
@@ -57,12 +63,17 @@ def mode_types(shapes, center, markers, footplate_half_axes_m=(FOOTPLATE_HALF_LE
     turning = rot * length > 1e-12 * np.linalg.norm(u, axis=-1)
     safe = np.where(turning, rot, 1.0)
     direction = theta / safe[:, None]
-    point = center[:, 0] + np.cross(theta, u) / (safe ** 2)[:, None]
+    point = center[:, 0] + np.cross(theta, u) / (safe**2)[:, None]
     reference = ka1 - kh5
     cosine = np.abs(np.sum(direction * reference, axis=-1)) / length
     angle = np.degrees(np.arccos(np.minimum(cosine, 1.0)))
-    distance = np.maximum(np.linalg.norm(np.cross(kh5 - point, direction), axis=-1),
-                          np.linalg.norm(np.cross(ka1 - point, direction), axis=-1)) / length
+    distance = (
+        np.maximum(
+            np.linalg.norm(np.cross(kh5 - point, direction), axis=-1),
+            np.linalg.norm(np.cross(ka1 - point, direction), axis=-1),
+        )
+        / length
+    )
     hinge = (angle <= HINGE_ANGLE_MAX_DEG) & (distance <= HINGE_DISTANCE_MAX)
     mic = np.where(~mic_moves, 3, np.where(~turning, 2, np.where(hinge, 0, 1)))
     return stapes * 4 + mic

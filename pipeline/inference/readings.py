@@ -26,8 +26,10 @@ def reading_applies(model_input, key):
 def reading_options(model_input, key):
     """The options of a reading that give a model here (a valid rigid body), in the reading's order."""
     if not reading_applies(model_input, key):
-        raise ValueError(f"reading {key!r} does not apply to this model input (a body reading needs the "
-                         "seed's Table 4.3 bodies; any reading needs the model input's readings and provenance)")
+        raise ValueError(
+            f"reading {key!r} does not apply to this model input (a body reading needs the "
+            "seed's Table 4.3 bodies; any reading needs the model input's readings and provenance)"
+        )
     return [option for option in seed.READINGS[key].options if valid_reason(model_input, key, option) is None]
 
 
@@ -46,11 +48,14 @@ def valid_reason(model_input, key, option):
 def reading_bodies(model_input, key, option):
     """Body name -> (mass kg, inertia kg*m^2, model axes) of Table 4.3 with one reading changed."""
     chosen = {**model_input["readings"], key: option}
-    tables = seed.table_4_3(mic_tensor=chosen["mic_tensor"], stapes_tensor=chosen["stapes_tensor"],
-                            stapes_mass=chosen["stapes_mass"])
+    tables = seed.table_4_3(
+        mic_tensor=chosen["mic_tensor"], stapes_tensor=chosen["stapes_tensor"], stapes_mass=chosen["stapes_mass"]
+    )
     mirror = model_input.get("ear", {}).get("parameters_mirrored", False)
-    return {name: (mass, earside.mirror_tensor(inertia) if mirror else np.asarray(inertia, dtype=float))
-            for name, (mass, inertia) in tables.items()}
+    return {
+        name: (mass, earside.mirror_tensor(inertia) if mirror else np.asarray(inertia, dtype=float))
+        for name, (mass, inertia) in tables.items()
+    }
 
 
 def reading_element_matrix(model_input, key, option):
@@ -79,12 +84,15 @@ def reading_variant(model_input, key, option):
     variant = dict(model_input)
     if key in ("annular_KRYg", "tm_KTab"):
         name, matrix = reading_element_matrix(model_input, key, option)
-        variant["elements"] = [{**e, "stiffness": matrix.tolist()} if e["name"] == name else e
-                               for e in model_input["elements"]]
+        variant["elements"] = [
+            {**e, "stiffness": matrix.tolist()} if e["name"] == name else e for e in model_input["elements"]
+        ]
     else:
         bodies = reading_bodies(model_input, key, option)
-        variant["bodies"] = {name: {**model_input["bodies"][name], "mass": float(mass), "inertia": inertia.tolist()}
-                             for name, (mass, inertia) in bodies.items()}
+        variant["bodies"] = {
+            name: {**model_input["bodies"][name], "mass": float(mass), "inertia": inertia.tolist()}
+            for name, (mass, inertia) in bodies.items()
+        }
     variant["readings"] = {**model_input["readings"], key: option}
     return variant
 
@@ -101,8 +109,11 @@ def credible_options(model_input, key):
             continue
         variant = reading_variant(model_input, key, option)
         credibility = stability.chain_credibility(variant)
-        if (not credibility["not_passive"] and all(r["stable"] for r in credibility["static_stability"].values())
-                and not bodies.gyration_exceeds_reach(variant)):
+        if (
+            not credibility["not_passive"]
+            and all(r["stable"] for r in credibility["static_stability"].values())
+            and not bodies.gyration_exceeds_reach(variant)
+        ):
             chosen.append(option)
     return chosen
 
@@ -148,8 +159,13 @@ def variant_requests(chosen, table_4_3, parameters_ear, built):
         reading = seed.READINGS.get(name)
         entry = {"applies": table_4_3 or name not in seed.TABLE_4_3_READING_KEYS, "file": None, "refused": None}
         if reading is not None:
-            entry.update(used=chosen[name], argument=reading.argument, entry=reading.entry,
-                         value_used=reading.values[chosen[name]], value_as_printed=reading.values["as-printed"])
+            entry.update(
+                used=chosen[name],
+                argument=reading.argument,
+                entry=reading.entry,
+                value_used=reading.values[chosen[name]],
+                value_as_printed=reading.values["as-printed"],
+            )
         else:
             entry["kept_as_chosen"] = kept
         same = all(chosen[key] == option for key, option in readings.items())
@@ -160,14 +176,28 @@ def variant_requests(chosen, table_4_3, parameters_ear, built):
             if option in (chosen[key], "as-printed") or not (table_4_3 or key not in seed.TABLE_4_3_READING_KEYS):
                 continue
             name = f"{key}.{option}"
-            entry = {"applies": True, "file": None, "refused": None, "used": option, "entry": reading.entry,
-                     "value_used": reading.values[option], "value_as_printed": reading.values["as-printed"],
-                     "argument": f"the option {option!r} of {key} instead of {chosen[key]!r} (argument: see {key})"}
+            entry = {
+                "applies": True,
+                "file": None,
+                "refused": None,
+                "used": option,
+                "entry": reading.entry,
+                "value_used": reading.values[option],
+                "value_as_printed": reading.values["as-printed"],
+                "argument": f"the option {option!r} of {key} instead of {chosen[key]!r} (argument: see {key})",
+            }
             yield name, entry, {key: option}, None, name, name
     # The seed's side is a judgement (pipeline/anatomy/earside.py): the model with the parameter set taken as the other ear's.
     other = "left" if parameters_ear == "right" else "right"
-    entry = {"applies": True, "file": None, "refused": None, "used": parameters_ear,
-             "value_used": None, "value_as_printed": None, "entry": "[model] parameters_ear",
-             "argument": f"the parameter set taken as a {other} ear's instead (pipeline/anatomy/earside.py: the side is read "
-                         "from a few degrees of the membrane's lean)"}
+    entry = {
+        "applies": True,
+        "file": None,
+        "refused": None,
+        "used": parameters_ear,
+        "value_used": None,
+        "value_as_printed": None,
+        "entry": "[model] parameters_ear",
+        "argument": f"the parameter set taken as a {other} ear's instead (pipeline/anatomy/earside.py: the side is read "
+        "from a few degrees of the membrane's lean)",
+    }
     yield "parameters-other-ear", entry, {}, {"parameters_ear": other}, "other-ear", "other ear"

@@ -79,8 +79,9 @@ def saltelli_u_salib(inputs, n_base, seed_value):
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return sobol_sample.sample(salib_problem(inputs), int(n_base), calc_second_order=False, scramble=True,
-                                   seed=int(seed_value))
+        return sobol_sample.sample(
+            salib_problem(inputs), int(n_base), calc_second_order=False, scramble=True, seed=int(seed_value)
+        )
 
 
 def salib_problem(inputs):
@@ -100,7 +101,7 @@ def physical_values(inputs, u):
     u = np.clip(np.asarray(u, dtype=float), U_EPS, 1 - U_EPS)
     values, column = [], 0
     for record in inputs:
-        block = u[:, column: column + record["dim"]]
+        block = u[:, column : column + record["dim"]]
         column += record["dim"]
         dist, p = record["dist"], record["params"]
         if dist == "lognormal":

@@ -36,7 +36,14 @@ def sobol_indices(inputs, y, seed_value):
         return {name: {"S1": 0.0, "S1_conf": 0.0, "ST": 0.0, "ST_conf": 0.0, "constant": True} for name in names}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        result = sobol_analyze.analyze(salib_problem(inputs), y, calc_second_order=False,
-                                       num_resamples=SOBOL_RESAMPLES, conf_level=SOBOL_CONF, seed=int(seed_value))
-    return {name: {key: float(result[key][k]) for key in ("S1", "S1_conf", "ST", "ST_conf")}
-            for k, name in enumerate(names)}
+        result = sobol_analyze.analyze(
+            salib_problem(inputs),
+            y,
+            calc_second_order=False,
+            num_resamples=SOBOL_RESAMPLES,
+            conf_level=SOBOL_CONF,
+            seed=int(seed_value),
+        )
+    return {
+        name: {key: float(result[key][k]) for key in ("S1", "S1_conf", "ST", "ST_conf")} for k, name in enumerate(names)
+    }

@@ -71,18 +71,28 @@ def _distribution(spec, dist, params, allowed, source):
         raise UserError(source, f"SPEC {spec!r}: this input takes {' or '.join(allowed)}, not {dist!r}")
     counts = {"lognormal": 1, "uniform": 2, "normal": 2, "normal_mm": 1}
     if len(params) != counts[dist]:
-        shape = {"lognormal": "lognormal:SIGMA", "uniform": "uniform:LOW:HIGH", "normal": "normal:MEAN:SD",
-                 "normal_mm": "normal_mm:SD"}[dist]
+        shape = {
+            "lognormal": "lognormal:SIGMA",
+            "uniform": "uniform:LOW:HIGH",
+            "normal": "normal:MEAN:SD",
+            "normal_mm": "normal_mm:SD",
+        }[dist]
         raise UserError(source, f"SPEC {spec!r}: give {shape}")
     values = [_number(p, spec, "a parameter", source) for p in params]
     if dist in ("lognormal", "normal_mm") and not values[0] > 0:
         raise UserError(source, f"SPEC {spec!r}: the spread must be positive, got {params[0]}")
     if dist == "lognormal" and values[0] > LOG_SD_MAX:
-        raise UserError(source, f"SPEC {spec!r}: a log-sd of at most {LOG_SD_MAX:g} (a factor "
-                                f"{math.exp(1.96 * LOG_SD_MAX):.0f} either way at 95 %; docs/errors.md, Limits), got {params[0]}")
+        raise UserError(
+            source,
+            f"SPEC {spec!r}: a log-sd of at most {LOG_SD_MAX:g} (a factor "
+            f"{math.exp(1.96 * LOG_SD_MAX):.0f} either way at 95 %; docs/errors.md, Limits), got {params[0]}",
+        )
     if dist == "normal_mm" and values[0] > DISPLACEMENT_SD_MAX_MM:
-        raise UserError(source, f"SPEC {spec!r}: a displacement sd of at most {DISPLACEMENT_SD_MAX_MM:g} mm "
-                                f"(docs/errors.md, Limits), got {params[0]}")
+        raise UserError(
+            source,
+            f"SPEC {spec!r}: a displacement sd of at most {DISPLACEMENT_SD_MAX_MM:g} mm "
+            f"(docs/errors.md, Limits), got {params[0]}",
+        )
     if dist == "uniform" and not values[0] < values[1]:
         raise UserError(source, f"SPEC {spec!r}: uniform needs LOW < HIGH, got {params[0]}, {params[1]}")
     if dist == "normal" and not values[1] > 0:
@@ -138,56 +148,89 @@ def parse_spec(text, model_input, splits=None, source=None):
     if head in elements:
         with blame(source):
             free = parse_free([name], model_input)[0]
-        record.update(kind="element", element=free["element"], parts=list(free["parts"]),
-                      params=_distribution(text, dist, params, FACTOR_DISTS, source))
+        record.update(
+            kind="element",
+            element=free["element"],
+            parts=list(free["parts"]),
+            params=_distribution(text, dist, params, FACTOR_DISTS, source),
+        )
         _factor_range(text, record, source)
     elif head == "body":
         body, _, what = rest.partition(".")
         if body not in assembly.BODIES or what not in BODY_FACTORS + ("center",):
             raise UserError(source, f"SPEC {text!r}: a body input is body.MIC|stapes.mass|inertia|center")
         if what == "center":
-            record.update(kind="displacement", body=body, marker=None, dim=3,
-                          params=_distribution(text, dist, params, ("normal_mm",), source))
+            record.update(
+                kind="displacement",
+                body=body,
+                marker=None,
+                dim=3,
+                params=_distribution(text, dist, params, ("normal_mm",), source),
+            )
         else:
-            record.update(kind="body_factor", body=body, what=what,
-                          params=_distribution(text, dist, params, FACTOR_DISTS, source))
+            record.update(
+                kind="body_factor", body=body, what=what, params=_distribution(text, dist, params, FACTOR_DISTS, source)
+            )
             _factor_range(text, record, source)
     elif head == "landmark":
         if rest not in model_input["markers"]:
-            raise UserError(source, f"SPEC {text!r}: no marker {rest!r} in the model "
-                                    f"(markers: {', '.join(model_input['markers'])})")
-        record.update(kind="displacement", body=None, marker=rest, dim=3,
-                      params=_distribution(text, dist, params, ("normal_mm",), source))
+            raise UserError(
+                source, f"SPEC {text!r}: no marker {rest!r} in the model (markers: {', '.join(model_input['markers'])})"
+            )
+        record.update(
+            kind="displacement",
+            body=None,
+            marker=rest,
+            dim=3,
+            params=_distribution(text, dist, params, ("normal_mm",), source),
+        )
     elif head == "density":
         if rest not in DENSITIES:
             raise UserError(source, f"SPEC {text!r}: a density is density.cortical or density.trabecular")
         _needs_splits(text, splits, source)
-        record.update(kind="density", which=rest, params=_distribution(text, dist, params, ("uniform", "normal"), source))
+        record.update(
+            kind="density", which=rest, params=_distribution(text, dist, params, ("uniform", "normal"), source)
+        )
         low = record["params"][0] if dist == "uniform" else record["params"][0] - 7 * record["params"][1]
         high = record["params"][1] if dist == "uniform" else record["params"][0] + 7 * record["params"][1]
         if not low > 0:
-            raise UserError(source, f"SPEC {text!r}: the density must stay positive"
-                                    + (" (MEAN - 7 SD > 0)" if dist == "normal" else " (LOW > 0)"))
+            raise UserError(
+                source,
+                f"SPEC {text!r}: the density must stay positive"
+                + (" (MEAN - 7 SD > 0)" if dist == "normal" else " (LOW > 0)"),
+            )
         if high > DENSITY_MAX_MG_MM3:
-            raise UserError(source, f"SPEC {text!r}: the density must stay at most {DENSITY_MAX_MG_MM3:g} mg/mm^3, "
-                                    "as in specimen.toml" + (" (MEAN + 7 SD)" if dist == "normal" else " (HIGH)"))
+            raise UserError(
+                source,
+                f"SPEC {text!r}: the density must stay at most {DENSITY_MAX_MG_MM3:g} mg/mm^3, "
+                "as in specimen.toml" + (" (MEAN + 7 SD)" if dist == "normal" else " (HIGH)"),
+            )
     elif name == "thickness_fraction":
         _needs_splits(text, splits, source)
         record.update(kind="thickness", params=_distribution(text, dist, params, ("uniform",), source))
         nodes = split_fractions(splits)
         if record["params"][0] < nodes[0] - 1e-12 or record["params"][1] > nodes[-1] + 1e-12:
-            raise UserError(source, f"SPEC {text!r}: the layer splits span f = {nodes[0]:g}-{nodes[-1]:g} "
-                                    "(outside it the core would be extrapolated)")
+            raise UserError(
+                source,
+                f"SPEC {text!r}: the layer splits span f = {nodes[0]:g}-{nodes[-1]:g} "
+                "(outside it the core would be extrapolated)",
+            )
     elif name == EQ_4_5:
-        record.update(kind="common_factor", elements=[e for e in elements if e not in NOT_TABLE_4_6],
-                      params=_distribution(text, dist, params, FACTOR_DISTS, source))
+        record.update(
+            kind="common_factor",
+            elements=[e for e in elements if e not in NOT_TABLE_4_6],
+            params=_distribution(text, dist, params, FACTOR_DISTS, source),
+        )
         _factor_range(text, record, source)
     elif head == "reading":
         record.update(kind="reading", key=rest, **_choice(text, rest, dist, params, model_input, source))
     else:
-        raise UserError(source, f"SPEC {text!r}: unknown input {name!r}; inputs are ELEMENT[.stiffness|.damping] "
-                                f"(elements: {', '.join(elements)}), body.MIC|stapes.mass|inertia|center, "
-                                f"landmark.LABEL, density.cortical|trabecular, thickness_fraction, {EQ_4_5}, reading.KEY")
+        raise UserError(
+            source,
+            f"SPEC {text!r}: unknown input {name!r}; inputs are ELEMENT[.stiffness|.damping] "
+            f"(elements: {', '.join(elements)}), body.MIC|stapes.mass|inertia|center, "
+            f"landmark.LABEL, density.cortical|trabecular, thickness_fraction, {EQ_4_5}, reading.KEY",
+        )
     return record
 
 
@@ -196,14 +239,20 @@ def _factor_range(text, record, source):
     if record["dist"] == "uniform":
         low, high = record["params"]
         if not FACTOR_RANGE[0] <= low or not high <= FACTOR_RANGE[1]:
-            raise UserError(source, f"SPEC {text!r}: a factor must stay within {FACTOR_RANGE[0]:g} to "
-                                    f"{FACTOR_RANGE[1]:g} (docs/errors.md, Limits)")
+            raise UserError(
+                source,
+                f"SPEC {text!r}: a factor must stay within {FACTOR_RANGE[0]:g} to "
+                f"{FACTOR_RANGE[1]:g} (docs/errors.md, Limits)",
+            )
 
 
 def _needs_splits(text, splits, source):
     if splits is None:
-        raise UserError(source, f"SPEC {text!r}: densities and the thickness fraction need a specimen with meshes "
-                                "(--specimen: stage 05's layer_splits.json)")
+        raise UserError(
+            source,
+            f"SPEC {text!r}: densities and the thickness fraction need a specimen with meshes "
+            "(--specimen: stage 05's layer_splits.json)",
+        )
 
 
 def _choice(text, key, dist, params, model_input, source):
@@ -219,13 +268,18 @@ def _choice(text, key, dist, params, model_input, source):
         for item in params[0].split(","):
             option, _, weight = item.partition("=")
             if option not in seed.READINGS[key].options:
-                raise UserError(source, f"SPEC {text!r}: {option!r} is not an option of {key} "
-                                        f"({', '.join(seed.READINGS[key].options)})")
+                raise UserError(
+                    source,
+                    f"SPEC {text!r}: {option!r} is not an option of {key} ({', '.join(seed.READINGS[key].options)})",
+                )
             if option in options:
                 raise UserError(source, f"SPEC {text!r}: option {option!r} given twice")
             if option not in valid:
-                raise UserError(source, f"SPEC {text!r}: option {option!r} of {key} gives no model "
-                                        f"({valid_reason(model_input, key, option)})")
+                raise UserError(
+                    source,
+                    f"SPEC {text!r}: option {option!r} of {key} gives no model "
+                    f"({valid_reason(model_input, key, option)})",
+                )
             options.append(option)
             weights.append(_number(weight, text, "a weight", source) if weight else 1.0)
         if any(not w > 0 for w in weights):
@@ -233,8 +287,11 @@ def _choice(text, key, dist, params, model_input, source):
     else:
         options, weights = list(valid), [1.0] * len(valid)
     if len(options) < 2:
-        raise UserError(source, f"SPEC {text!r}: {key} has only {', '.join(options) or 'no'} option(s) that give a "
-                                "model here: nothing to choose")
+        raise UserError(
+            source,
+            f"SPEC {text!r}: {key} has only {', '.join(options) or 'no'} option(s) that give a "
+            "model here: nothing to choose",
+        )
     total = sum(weights)
     return {"options": options, "weights": [w / total for w in weights], "params": []}
 

@@ -57,8 +57,14 @@ import math
 import numpy as np
 
 from ..dynamics import assembly, stability
-from ..dynamics.response import (admittance_zero_crossing_hz, force_amplitude, harmonic_response, output_rows, phase_difference_deg,
-                                 unwrapped_phase_deg)
+from ..dynamics.response import (
+    admittance_zero_crossing_hz,
+    force_amplitude,
+    harmonic_response,
+    output_rows,
+    phase_difference_deg,
+    unwrapped_phase_deg,
+)
 from ..core import files, units
 from ..core.errors import UserError
 
@@ -138,16 +144,25 @@ def parse_targets(text, path=None):
         default rule applied by :func:`phase_sd_deg`), ``unit`` (canonical),
         ``source``, ``line``, ``sd_kind`` (:data:`SD_KINDS`).
     """
-    lines = [(number, line) for number, line in enumerate(text.splitlines(), start=1)
-             if line.strip() and not line.lstrip().startswith("#")]
+    lines = [
+        (number, line)
+        for number, line in enumerate(text.splitlines(), start=1)
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
     if not lines:
         raise UserError(path, "no targets: the file has no header and no rows")
     header_line, header = lines[0]
     columns = [c.strip() for c in next(csv.reader([header]))]
-    if tuple(columns[:len(COLUMNS)]) != COLUMNS or not set(columns[len(COLUMNS):]) <= set(OPTIONAL_COLUMNS) \
-            or len(set(columns)) != len(columns):
-        raise UserError(path, f"line {header_line}: the header must be {','.join(COLUMNS)}[,phase_sd_deg][,sd_kind], "
-                              f"got {header.strip()!r}")
+    if (
+        tuple(columns[: len(COLUMNS)]) != COLUMNS
+        or not set(columns[len(COLUMNS) :]) <= set(OPTIONAL_COLUMNS)
+        or len(set(columns)) != len(columns)
+    ):
+        raise UserError(
+            path,
+            f"line {header_line}: the header must be {','.join(COLUMNS)}[,phase_sd_deg][,sd_kind], "
+            f"got {header.strip()!r}",
+        )
     targets, seen = [], {}
     for number, line in lines[1:]:
         fields = next(csv.reader(io.StringIO(line)))
@@ -177,19 +192,38 @@ def parse_targets(text, path=None):
         if not row["source"]:
             raise UserError(path, f"line {number}: source is missing (cite where the value comes from)")
         if frequency is not None and frequency > FREQUENCY_MAX_HZ:
-            raise UserError(path, f"line {number}: frequency_hz must be at most {FREQUENCY_MAX_HZ:g}, got {frequency:g}")
+            raise UserError(
+                path, f"line {number}: frequency_hz must be at most {FREQUENCY_MAX_HZ:g}, got {frequency:g}"
+            )
         if not VALUE_RANGE[0] <= value <= VALUE_RANGE[1]:
-            raise UserError(path, f"line {number}: value must lie within {VALUE_RANGE[0]:g} to {VALUE_RANGE[1]:g} "
-                                  f"(docs/errors.md, Limits), got {value:g}")
+            raise UserError(
+                path,
+                f"line {number}: value must lie within {VALUE_RANGE[0]:g} to {VALUE_RANGE[1]:g} "
+                f"(docs/errors.md, Limits), got {value:g}",
+            )
         if not RELATIVE_SD_RANGE[0] <= sd / value <= RELATIVE_SD_RANGE[1]:
-            raise UserError(path, f"line {number}: sd must lie within {RELATIVE_SD_RANGE[0]:g} to "
-                                  f"{RELATIVE_SD_RANGE[1]:g} times the value (docs/errors.md, Limits), got {sd:g} for {value:g}")
+            raise UserError(
+                path,
+                f"line {number}: sd must lie within {RELATIVE_SD_RANGE[0]:g} to "
+                f"{RELATIVE_SD_RANGE[1]:g} times the value (docs/errors.md, Limits), got {sd:g} for {value:g}",
+            )
         sd_kind = (row.get("sd_kind") or "measured").strip()
         if sd_kind not in SD_KINDS:
             raise UserError(path, f"line {number}: sd_kind {sd_kind!r} is not one of {', '.join(SD_KINDS)}")
-        targets.append({"quantity": quantity, "frequency_hz": frequency, "value": value, "phase_deg": phase,
-                        "sd": sd, "phase_sd_deg": phase_sd, "unit": unit, "source": row["source"], "line": number,
-                        "sd_kind": sd_kind})
+        targets.append(
+            {
+                "quantity": quantity,
+                "frequency_hz": frequency,
+                "value": value,
+                "phase_deg": phase,
+                "sd": sd,
+                "phase_sd_deg": phase_sd,
+                "unit": unit,
+                "source": row["source"],
+                "line": number,
+                "sd_kind": sd_kind,
+            }
+        )
         if len(targets) > ROWS_MAX:
             raise UserError(path, f"line {number}: more than {ROWS_MAX} targets (docs/errors.md, Limits)")
         key = (quantity, frequency, phase is not None)
@@ -239,8 +273,10 @@ def tm_area_m2(model_input):
     """The effective tympanic-membrane area of a model input, m^2 (per-pascal targets need it)."""
     area = (model_input.get("acoustics") or {}).get("tm_area_effective_mm2")
     if area is None:
-        raise ValueError("per-pascal targets need the effective tympanic-membrane area: the model input has "
-                         "no acoustics.tm_area_effective_mm2 (stage 06 writes it)")
+        raise ValueError(
+            "per-pascal targets need the effective tympanic-membrane area: the model input has "
+            "no acoustics.tm_area_effective_mm2 (stage 06 writes it)"
+        )
     return units.mm2_to_m2(float(area))
 
 
@@ -249,8 +285,7 @@ def footplate_area_m2(model_input):
     (like a missing output marker, :func:`pipeline.dynamics.response.output_rows`)."""
     area = model_input.get("acoustics", {}).get("footplate_area_mm2")
     if area is None:
-        raise ValueError("a footplate volume-velocity target needs a footplate area: set [model] "
-                         "footplate_area_mm2")
+        raise ValueError("a footplate volume-velocity target needs a footplate area: set [model] footplate_area_mm2")
     return units.mm2_to_m2(float(area))
 
 

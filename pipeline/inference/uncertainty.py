@@ -42,8 +42,15 @@ OUTPUTS = {
     "footplate_peak_hz": ("Hz", "driven resonance: the footplate-velocity peak (per pascal), 200-8000 Hz"),
 }
 #: Outputs that get Sobol indices.
-SOBOL_OUTPUTS = ("f1_hz", "f2_hz", "f3_hz", "lever_ratio", "damping_ratio_1", "umbo_velocity_1khz_db",
-                 "footplate_velocity_1khz_db")
+SOBOL_OUTPUTS = (
+    "f1_hz",
+    "f2_hz",
+    "f3_hz",
+    "lever_ratio",
+    "damping_ratio_1",
+    "umbo_velocity_1khz_db",
+    "footplate_velocity_1khz_db",
+)
 
 
 def evaluate_chunk(evaluator, u, damped=True, bands=True):
@@ -63,8 +70,9 @@ def quantiles(values, levels=LEVELS):
     """{"2.5", "50", "97.5"} of the finite values (numpy's linear interpolation), with the count used."""
     values = np.asarray(values, dtype=float)
     finite = values[np.isfinite(values)]
-    result = {_level_key(level): (float(np.quantile(finite, level / 100.0)) if finite.size else None)
-              for level in levels}
+    result = {
+        _level_key(level): (float(np.quantile(finite, level / 100.0)) if finite.size else None) for level in levels
+    }
     result["n"] = int(finite.size)
     result["n_not_finite"] = int(values.size - finite.size)
     return result
@@ -140,13 +148,15 @@ def run(evaluator, n_samples, n_base, seed_value, map_chunks=None):
     inputs = evaluator.inputs
     d = sum(r["dim"] for r in inputs)
     mapper = map_chunks or (lambda function, arguments: [function(*a) for a in arguments])
-    mc_tasks = [(evaluator, ("mc", int(seed_value), k, stop - start, d)) for k, (start, stop)
-                in enumerate(monte_carlo_chunks(n_samples))]
+    mc_tasks = [
+        (evaluator, ("mc", int(seed_value), k, stop - start, d))
+        for k, (start, stop) in enumerate(monte_carlo_chunks(n_samples))
+    ]
     design = saltelli_u(inputs, n_base, seed_value)
     sobol_tasks = [(evaluator, ("rows", design[start:stop])) for start, stop in monte_carlo_chunks(len(design))]
     results = mapper(evaluate_task, mc_tasks + sobol_tasks)
     mc = concatenate(results[: len(mc_tasks)])
-    saltelli = concatenate(results[len(mc_tasks):])
+    saltelli = concatenate(results[len(mc_tasks) :])
     return document(evaluator, mc, saltelli, n_samples, n_base, seed_value)
 
 
@@ -162,10 +172,14 @@ def document(evaluator, mc, saltelli, n_samples, n_base, seed_value):
     """The ``uq.json`` document from the Monte-Carlo and Saltelli outputs."""
     inputs = evaluator.inputs
     result = {
-        "inputs": [{key: record[key] for key in ("name", "spec", "kind", "dist", "params", "dim")}
-                   | ({"options": record["options"], "weights": record["weights"]} if record["kind"] == "reading" else {})
-                   for record in inputs],
-        "samples": int(n_samples), "sobol_base": int(n_base), "sobol_evaluations": int(len(saltelli["f1_hz"])),
+        "inputs": [
+            {key: record[key] for key in ("name", "spec", "kind", "dist", "params", "dim")}
+            | ({"options": record["options"], "weights": record["weights"]} if record["kind"] == "reading" else {})
+            for record in inputs
+        ],
+        "samples": int(n_samples),
+        "sobol_base": int(n_base),
+        "sobol_evaluations": int(len(saltelli["f1_hz"])),
         "seed": int(seed_value),
         "quantiles": {name: quantiles(mc[name]) for name in OUTPUTS},
         "units": {name: unit for name, (unit, _) in OUTPUTS.items()},
@@ -173,19 +187,23 @@ def document(evaluator, mc, saltelli, n_samples, n_base, seed_value):
         "histograms": {name: histogram(mc[name]) for name in OUTPUTS},
         "not_real_first_three": int(np.sum(~mc["real_first_three"])),
         "mode_1_types": mode_type_shares(mc["mode_1_type"]),
-        "bands": {f"{point}_velocity": {"frequencies_hz": evaluator.band_hz.tolist(),
-                                        "unit": "m/(s*Pa)" if evaluator.tm_area_m2 else "m/(s*N)",
-                                        **band_quantiles(mc[f"{point}_band"])}
-                  for point in RESPONSE_POINTS},
+        "bands": {
+            f"{point}_velocity": {
+                "frequencies_hz": evaluator.band_hz.tolist(),
+                "unit": "m/(s*Pa)" if evaluator.tm_area_m2 else "m/(s*N)",
+                **band_quantiles(mc[f"{point}_band"]),
+            }
+            for point in RESPONSE_POINTS
+        },
         "sobol": {name: sobol_indices(inputs, saltelli[name], seed_value) for name in SOBOL_OUTPUTS},
         "method": {
             "quantiles": "numpy.quantile (linear) of the Monte-Carlo samples; chunk k drawn from "
-                         "SeedSequence(seed).spawn child k",
+            "SeedSequence(seed).spawn child k",
             "sobol": f"SALib sample.sobol (Saltelli's scheme, scrambled Sobol' sequence, seed) and analyze.sobol "
-                     f"(first-order and total, {SOBOL_RESAMPLES} bootstrap resamples, {SOBOL_CONF:.0%} confidence), "
-                     "one group per SPEC; a choice as a uniform cut at its cumulative weights",
+            f"(first-order and total, {SOBOL_RESAMPLES} bootstrap resamples, {SOBOL_CONF:.0%} confidence), "
+            "one group per SPEC; a choice as a uniform cut at its cumulative weights",
             "evaluation": "batched over samples: assembly, Cholesky-reduced undamped eigenproblem, state-matrix "
-                          "eigenproblem, responses by np.linalg.solve (pipeline/inference/uncertainty.py)",
+            "eigenproblem, responses by np.linalg.solve (pipeline/inference/uncertainty.py)",
         },
     }
     if evaluator.splits is not None:
@@ -202,4 +220,4 @@ def interval_text(entry, digits=3):
 
 
 def _g(value, digits):
-    return f"{value:.{digits}g}" if abs(value) < 10 ** digits else f"{value:.0f}"
+    return f"{value:.{digits}g}" if abs(value) < 10**digits else f"{value:.0f}"

@@ -67,7 +67,7 @@ def contour(
     exact = node.astype(np.float64)
     exact[np.arange(len(on_edge)), axis] += f0 / (f0 - f1)
     position[on_edge] = exact
-    vertices = (np.asarray(origin_mm, dtype=np.float64) + (position + low) * voxel_mm)
+    vertices = np.asarray(origin_mm, dtype=np.float64) + (position + low) * voxel_mm
     vertices = vertices.astype(np.float32).astype(np.float64)
     volume, _, _ = massprops.volume_integrals(vertices, faces, vertices.mean(axis=0))
     if volume < 0:
@@ -85,8 +85,10 @@ def solid_problem(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> str | None:
     pinched = int((topology.vertex_fans(faces, n) > 1).sum())
     status = manifold.status(vertices, faces)
     if open_edges or bad or flipped or pinched or status != manifold.ACCEPTED:
-        return (f"{open_edges} open, {bad} non-manifold, {flipped} misoriented edges, {pinched} pinched vertices; "
-                f"manifold3d {status}")
+        return (
+            f"{open_edges} open, {bad} non-manifold, {flipped} misoriented edges, {pinched} pinched vertices; "
+            f"manifold3d {status}"
+        )
     return None
 
 
@@ -99,7 +101,6 @@ def jitter(field: npt.ArrayLike, attempt: int) -> npt.NDArray[np.floating]:
     """
     rng = np.random.default_rng(attempt)
     return field * (1.0 + rng.random(field.shape) * 2.0**-20)
-
 
 
 def closed_contour(

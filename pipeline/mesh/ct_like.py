@@ -84,12 +84,18 @@ def long_axis(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> dict:
     radial = np.linalg.norm(offset - np.outer(axial, axis), axis=1)
     low, high = axial.min(), axial.max()
     third = (high - low) / 3
-    rms = [np.sqrt(np.average(radial[sel] ** 2, weights=areas[sel]))
-           for sel in (axial < low + third, axial > high - third)]
+    rms = [
+        np.sqrt(np.average(radial[sel] ** 2, weights=areas[sel])) for sel in (axial < low + third, axial > high - third)
+    ]
     if rms[0] < rms[1]:
         axis, low, high, rms = -axis, -high, -low, rms[::-1]
-    return {"center_mm": center, "axis": axis, "length_mm": float(high - low), "start_mm": float(low),
-            "rms_radius_mm": [float(r) for r in rms]}
+    return {
+        "center_mm": center,
+        "axis": axis,
+        "length_mm": float(high - low),
+        "start_mm": float(low),
+        "rms_radius_mm": [float(r) for r in rms],
+    }
 
 
 # --- 1-3. the bone's surface --------------------------------------------------------
@@ -134,7 +140,6 @@ def bone_surface(
 class _Surface:
     """Per-face geometry and adjacency of a mesh, shared by the hole and fragment searches."""
 
-
     def __init__(self, vertices: npt.ArrayLike, faces: npt.ArrayLike) -> None:
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
@@ -150,11 +155,9 @@ class _Surface:
             self._adjacency = topology.face_adjacency(self.faces, len(self.vertices))
         return self._adjacency
 
-
     def near(self, center: npt.ArrayLike, radius: float):
         """Sorted indices of the faces whose centroids lie within ``radius`` of ``center``."""
         return np.sort(np.asarray(self.tree.query_ball_point(center, radius), dtype=np.int64))
-
 
     def mean_normal(self, center: npt.ArrayLike, radius: float):
         """Unit area-weighted mean normal of the faces near ``center``."""
@@ -268,16 +271,18 @@ def punch_holes(
         removed[patch] = True
         taken = np.concatenate([taken, points])
         projected = float(np.abs(surface.normals[patch] @ normal) @ surface.areas[patch])
-        holes.append({
-            "kind": kind,
-            "center_mm": surface.centroids[center_face].tolist(),
-            "diameter_mm": diameter,
-            "radius_range_mm": [float(radii.min()), float(radii.max())],
-            "measured_diameter_mm": float(2 * np.sqrt(projected / np.pi)),
-            "axial_position": float(position[center_face]),
-            "faces_removed": int(len(patch)),
-            "boundary_loop_length": int(rim),
-        })
+        holes.append(
+            {
+                "kind": kind,
+                "center_mm": surface.centroids[center_face].tolist(),
+                "diameter_mm": diameter,
+                "radius_range_mm": [float(radii.min()), float(radii.max())],
+                "measured_diameter_mm": float(2 * np.sqrt(projected / np.pi)),
+                "axial_position": float(position[center_face]),
+                "faces_removed": int(len(patch)),
+                "boundary_loop_length": int(rim),
+            }
+        )
     return surface.vertices, surface.faces[~removed], holes
 
 
@@ -303,7 +308,6 @@ def _ragged_outline(rng: np.random.Generator, harmonics: Iterable[int] = range(2
     """
     k = np.asarray(list(harmonics), dtype=np.float64)
     cos_part, sin_part = rng.normal(size=(2, len(k))) / k
-
 
     def raw(theta: npt.ArrayLike):
         angle = np.multiply.outer(np.asarray(theta, dtype=np.float64), k)
@@ -469,7 +473,9 @@ def add_fragments(
             gap = rng.uniform(*gap_mm)
             target = center + normal * (gap + extent)
             # Snap the blob's centre voxel onto the lattice near the target.
-            corner = np.round((target - origin) / voxel_mm).astype(np.int64) - np.round(cells.mean(axis=0)).astype(np.int64)
+            corner = np.round((target - origin) / voxel_mm).astype(np.int64) - np.round(cells.mean(axis=0)).astype(
+                np.int64
+            )
             blob_vertices, blob_faces = surface_from_voxels(mask, origin + corner * voxel_mm, voxel_mm)
             distance, _ = bone_tree.query(blob_vertices)
             if not gap_mm[0] <= distance.min() <= gap_mm[1]:
@@ -488,14 +494,16 @@ def add_fragments(
         all_faces.append(blob_faces + count)
         count += len(blob_vertices)
         placed = np.concatenate([placed, blob_vertices])
-        fragments.append({
-            "center_mm": middle.tolist(),
-            "voxels": int(len(cells)),
-            "faces": int(len(blob_faces)),
-            "vertices": int(len(blob_vertices)),
-            "volume_mm3": float(volume),
-            "gap_mm": float(distance.min()),
-        })
+        fragments.append(
+            {
+                "center_mm": middle.tolist(),
+                "voxels": int(len(cells)),
+                "faces": int(len(blob_faces)),
+                "vertices": int(len(blob_vertices)),
+                "volume_mm3": float(volume),
+                "gap_mm": float(distance.min()),
+            }
+        )
     return np.concatenate(all_vertices), np.concatenate(all_faces), fragments
 
 

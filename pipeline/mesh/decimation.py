@@ -86,8 +86,11 @@ def decimate(
     while len(faces) > target_faces * (1 + tolerance) and len(passes) < max_passes:
         before = len(faces)
         vertices_mm, faces = fast_simplification.simplify(
-            vertices_mm, faces.astype(np.int32), target_count=int(target_faces),
-            agg=aggressiveness, preserve_border=True,
+            vertices_mm,
+            faces.astype(np.int32),
+            target_count=int(target_faces),
+            agg=aggressiveness,
+            preserve_border=True,
         )
         faces = np.asarray(faces, dtype=np.int64)
         passes.append(len(faces))

@@ -230,8 +230,9 @@ def fill_between(occupancy: npt.ArrayLike, half_thickness_voxels: float, axis: i
         cols.append(inner[~known])
         values.append(-np.ones((~known).sum()))
         np.add.at(rhs, np.flatnonzero(known), middle[tuple(neighbour[known].T)])
-    laplacian = sparse.csr_matrix((np.concatenate(values), (np.concatenate(rows), np.concatenate(cols))),
-                                  shape=(len(cells), len(cells)))
+    laplacian = sparse.csr_matrix(
+        (np.concatenate(values), (np.concatenate(rows), np.concatenate(cols))), shape=(len(cells), len(cells))
+    )
     film = spsolve(laplacian.tocsc(), rhs)
     filled = occ.copy()
     inside = np.abs(height[None, :] - film[:, None]) <= max(float(half_thickness_voxels), 0.5)

@@ -32,7 +32,6 @@ class SurfaceDistance:
         At least one triangle.
     """
 
-
     def __init__(self, vertices_mm: npt.ArrayLike, faces: npt.ArrayLike) -> None:
         self.vertices = np.ascontiguousarray(vertices_mm, dtype=np.float64)
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
@@ -43,7 +42,6 @@ class SurfaceDistance:
         #: Points queried so far (the cost).
         self.queries = 0
 
-
     def closest(self, points_mm: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """Closest surface points (q, 3) mm and their distances (q,) mm of points (q, 3) mm."""
         points = np.ascontiguousarray(np.reshape(points_mm, (-1, 3)), dtype=np.float64)
@@ -52,7 +50,6 @@ class SurfaceDistance:
             return np.zeros((0, 3)), np.zeros(0)
         squared, _, closest = self.tree.squared_distance(self.vertices, self.faces, points)
         return np.asarray(closest, dtype=np.float64).reshape(-1, 3), np.sqrt(np.asarray(squared, dtype=np.float64))
-
 
     def __call__(self, points_mm: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Distances (q,) in mm of points (q, 3) in mm."""

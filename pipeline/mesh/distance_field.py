@@ -30,7 +30,6 @@ SNAP_VOXELS = 1e-3
 _SQRT3 = float(np.sqrt(3.0))
 
 
-
 def _surface_marks(
     vertices_mm: npt.ArrayLike,
     faces: npt.ArrayLike,

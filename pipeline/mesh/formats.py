@@ -156,8 +156,11 @@ def read_mesh_file(path: os.PathLike | str, units: str = "mm", merge_tolerance: 
         triangles, unreferenced, declared_units = read_scene_triangles(path, kind)
         fmt = kind
         if declared_units is not None and declared_units != normalize_units(units):
-            warn(f"the file declares its units as {declared_units} but is read in {units} "
-                 "(mesh_units of specimen.toml or --units decide)", path)
+            warn(
+                f"the file declares its units as {declared_units} but is read in {units} "
+                "(mesh_units of specimen.toml or --units decide)",
+                path,
+            )
     vertices, faces = stl.merge_vertices(triangles)
     used, tolerance_mm, merged = 0.0, 0.0, 0
     if len(topology.boundary_half_edges(faces, len(vertices))):
@@ -270,7 +273,6 @@ def merge_close_vertices(
     return vertices[keep], renumber[target[faces]], int(len(vertices) - keep.sum())
 
 
-
 def _check_obj_face_indices(data: bytes, path: os.PathLike | str):
     """Refuse an OBJ face index 0: OBJ counts vertices from 1 (negative: from the end), and a reader that
     subtracts 1 turns 0 into the last vertex without a word (issue 21)."""
@@ -293,7 +295,6 @@ def _regular_file_resolver(path: os.PathLike | str):
     import trimesh  # lazy: trimesh (docs/design.md, Import costs)
 
     class RegularFileResolver(trimesh.resolvers.FilePathResolver):
-
         def get(self, name: str):
             for candidate in (name.strip(), name.strip().lstrip("/"), os.path.split(name)[-1]):
                 try:
@@ -306,6 +307,7 @@ def _regular_file_resolver(path: os.PathLike | str):
             raise FileNotFoundError(name)
 
     return RegularFileResolver(path)
+
 
 def read_scene_triangles(path: os.PathLike | str, kind: str) -> tuple[npt.NDArray[np.float64], int, str | None]:
     """Triangles of a mesh file read by trimesh as a scene, its transforms applied.
@@ -345,8 +347,9 @@ def read_scene_triangles(path: os.PathLike | str, kind: str) -> tuple[npt.NDArra
     resolver = _regular_file_resolver(path) if kind == "gltf" else None
     try:
         scene = trimesh.load(io.BytesIO(data), file_type=kind, resolver=resolver, force="scene", process=False)
-        nodes = [(scene.graph[node][0], scene.geometry.get(scene.graph[node][1]))
-                 for node in scene.graph.nodes_geometry]
+        nodes = [
+            (scene.graph[node][0], scene.geometry.get(scene.graph[node][1])) for node in scene.graph.nodes_geometry
+        ]
     except UserError:
         raise  # a buffer refused by the resolver: its own line
     except Exception as error:  # noqa: BLE001 - trimesh's loaders raise anything on a corrupt file
@@ -362,8 +365,12 @@ def read_scene_triangles(path: os.PathLike | str, kind: str) -> tuple[npt.NDArra
         if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(vertices):
             raise UserError(path, f"a face refers to a vertex the file does not have ({len(vertices)} vertices)")
         matrix = np.asarray(matrix, dtype=np.float64)
-        if matrix.shape != (4, 4) or not np.all(np.isfinite(matrix)) or not np.array_equal(matrix[3], [0, 0, 0, 1]) \
-                or not abs(np.linalg.det(matrix[:3, :3])) > 0:
+        if (
+            matrix.shape != (4, 4)
+            or not np.all(np.isfinite(matrix))
+            or not np.array_equal(matrix[3], [0, 0, 0, 1])
+            or not abs(np.linalg.det(matrix[:3, :3])) > 0
+        ):
             # A projective or singular node transform (bottom row 0 0 0 0) is no placement of a bone (issue 21).
             raise UserError(path, "a node's transform is not an invertible affine one (its last row must be 0 0 0 1)")
         parts.append(transform_triangles(vertices[faces], matrix))
@@ -403,4 +410,3 @@ def _one_line(error: BaseException):
     text = " ".join(str(error).split())
     text = text if len(text) <= 200 else text[:197] + "..."
     return f"{type(error).__name__}: {text}" if text else type(error).__name__
-

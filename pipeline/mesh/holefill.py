@@ -69,7 +69,6 @@ k^3 over all loops of a mesh is bounded by its cube too, so many long loops take
 than one of this length (a small mesh of large loops once ran past 60 s)."""
 
 
-
 # --- minimum-weight triangulation -------------------------------------------------
 
 
@@ -256,8 +255,16 @@ def _triangulation_table(
         worst_left, worst_right = worst.bands(gap)
         candidate = np.maximum(worst_left, worst_right)
         if dihedral:
-            cx, cy, cz = _fold_into(candidate, (cx, cy, cz), doubled, tiny, normal, known, gap,
-                                    (closing, closing_known) if gap == k - 1 else None)
+            cx, cy, cz = _fold_into(
+                candidate,
+                (cx, cy, cz),
+                doubled,
+                tiny,
+                normal,
+                known,
+                gap,
+                (closing, closing_known) if gap == k - 1 else None,
+            )
         any_degenerate = any_degenerate or bool(degenerate.any())
         if any_degenerate:
             # Rare (zero-length or collinear loop edges), so counted only
@@ -328,16 +335,13 @@ class _ChordTable:
     the right one is read from the transpose, where it runs along a row.
     """
 
-
     def __init__(self, k: int, fill: float) -> None:
         self.table = np.full((k, k), fill, dtype=np.float64)
         self.transpose = np.full((k, k), fill, dtype=np.float64)
 
-
     def put(self, i: int | npt.ArrayLike, j: int | npt.ArrayLike, values: float | npt.ArrayLike):
         self.table[i, j] = values
         self.transpose[j, i] = values
-
 
     def bands(self, gap: int):
         k = len(self.table)
@@ -545,8 +549,12 @@ def split_faces(faces: npt.ArrayLike, mask: npt.ArrayLike, centres: npt.ArrayLik
     chosen = faces[mask]
     x = np.asarray(centres, dtype=np.int64)
     fans = np.stack(
-        [np.stack([chosen[:, 0], chosen[:, 1], x], 1), np.stack([chosen[:, 1], chosen[:, 2], x], 1),
-         np.stack([chosen[:, 2], chosen[:, 0], x], 1)], axis=1,
+        [
+            np.stack([chosen[:, 0], chosen[:, 1], x], 1),
+            np.stack([chosen[:, 1], chosen[:, 2], x], 1),
+            np.stack([chosen[:, 2], chosen[:, 0], x], 1),
+        ],
+        axis=1,
     ).reshape(-1, 3)
     return np.concatenate([faces[~mask], fans])
 
@@ -662,8 +670,10 @@ def circumsphere(
     w = np.cross(u, v)
     ww = np.einsum("ij,ij->i", w, w)
     with np.errstate(divide="ignore", invalid="ignore"):
-        offset = (np.einsum("ij,ij->i", u, u)[:, None] * np.cross(v, w)
-                  + np.einsum("ij,ij->i", v, v)[:, None] * np.cross(w, u)) / (2.0 * ww[:, None])
+        offset = (
+            np.einsum("ij,ij->i", u, u)[:, None] * np.cross(v, w)
+            + np.einsum("ij,ij->i", v, v)[:, None] * np.cross(w, u)
+        ) / (2.0 * ww[:, None])
         radius = np.linalg.norm(offset, axis=1)
     radius = np.where(ww > 0, radius, np.inf)
     return a + np.nan_to_num(offset), radius
@@ -902,11 +912,13 @@ def fill_holes(
     for index, loop in enumerate(loops):
         _require_fillable(vertices, loop, index, max_loop_vertices)
     work = sum(float(len(loop)) ** 3 for loop in loops)
-    if work > max_loop_vertices ** 3:
-        raise ValueError(f"{len(loops)} holes of up to {max(len(loop) for loop in loops)} boundary vertices "
-                         f"are more work than one hole of {max_loop_vertices} (the sum of k^3 over the holes, "
-                         f"{work:.3g}, is over {max_loop_vertices ** 3:.3g}): close them in the segmentation, "
-                         "or decimate first")
+    if work > max_loop_vertices**3:
+        raise ValueError(
+            f"{len(loops)} holes of up to {max(len(loop) for loop in loops)} boundary vertices "
+            f"are more work than one hole of {max_loop_vertices} (the sum of k^3 over the holes, "
+            f"{work:.3g}, is over {max_loop_vertices**3:.3g}): close them in the segmentation, "
+            "or decimate first"
+        )
     edge_faces = loop_edge_faces(faces, n_vertices, loops)
     normals = face_normals(vertices, faces)
     for index, (loop, owner) in enumerate(zip(loops, edge_faces)):
@@ -940,8 +952,15 @@ def fill_holes(
         new_points.append(points)
         patches.append(patch)
         n_points += len(points)
-        entries.append({"loop": index, "loop_vertices": len(loop), "faces_added": len(patch),
-                        "vertices_added": len(points), "weight": weight})
+        entries.append(
+            {
+                "loop": index,
+                "loop_vertices": len(loop),
+                "faces_added": len(patch),
+                "vertices_added": len(points),
+                "weight": weight,
+            }
+        )
     all_points = np.concatenate([vertices, *new_points])
     out_faces = np.concatenate([faces, *patches]) if patches else faces.copy()
     if fair and n_points > n_vertices:

@@ -42,8 +42,11 @@ def _integrals_in_model(integrals: tuple, about_mm: npt.ArrayLike, origin_mm: np
     d = R @ (np.asarray(about_mm, dtype=float) - np.asarray(origin_mm, dtype=float))
     s = R @ np.asarray(first, dtype=float)
     S = R @ np.asarray(second, dtype=float) @ R.T
-    return {"volume_mm3": float(volume), "first_mm4": (s + volume * d).tolist(),
-            "second_mm5": (S + np.outer(s, d) + np.outer(d, s) + volume * np.outer(d, d)).tolist()}
+    return {
+        "volume_mm3": float(volume),
+        "first_mm4": (s + volume * d).tolist(),
+        "second_mm5": (S + np.outer(s, d) + np.outer(d, s) + volume * np.outer(d, d)).tolist(),
+    }
 
 
 def core_integrals_at(meshes: dict, stage_cores: dict, voxels_per_thickness: float | None = None) -> Callable:
@@ -68,15 +71,17 @@ def core_integrals_at(meshes: dict, stage_cores: dict, voxels_per_thickness: flo
     """
     cache = {}
 
-
     def core_integrals(bone: str, fraction: float):
         if (bone, fraction) not in cache:
             vertices, faces = meshes[bone]
             about = vertices.mean(axis=0)
             own_fraction, core_v, core_f = stage_cores[bone]
             if np.isclose(own_fraction, fraction, rtol=0, atol=1e-12):
-                cache[bone, fraction] = (massprops.volume_integrals(core_v, core_f, about)
-                                         if len(core_f) else (0.0, np.zeros(3), np.zeros((3, 3))))
+                cache[bone, fraction] = (
+                    massprops.volume_integrals(core_v, core_f, about)
+                    if len(core_f)
+                    else (0.0, np.zeros(3), np.zeros((3, 3)))
+                )
             else:
                 volume = massprops.volume_integrals(vertices, faces, about)[0]
                 thickness = layers.cortical_thickness_mm(volume, fraction)
@@ -127,20 +132,29 @@ def layer_splits(
             else:
                 missing.append({"bone": bone, "thickness_fraction": fraction})
                 continue
-            cores.append({"thickness_fraction": fraction, "grid": grid,
-                          **_integrals_in_model(core_integrals(bone, fraction), about, origin, rotation)})
-        bones[bone] = {"bone": _integrals_in_model(massprops.volume_integrals(vertices, faces, about), about, origin,
-                                                   rotation), "cores": cores}
+            cores.append(
+                {
+                    "thickness_fraction": fraction,
+                    "grid": grid,
+                    **_integrals_in_model(core_integrals(bone, fraction), about, origin, rotation),
+                }
+            )
+        bones[bone] = {
+            "bone": _integrals_in_model(massprops.volume_integrals(vertices, faces, about), about, origin, rotation),
+            "cores": cores,
+        }
     return {
         "units": "mm (volume mm^3, first moment mm^4, second moment mm^5), about the model frame's origin in its axes",
         "body_of_bone": {bone: "stapes" if bone == "stapes" else "MIC" for bone in meshes},
-        "layers": {"thickness_fraction": own,
-                   "cortical_density_mg_mm3": float(any_bone["combined"]["density_mg_mm3"]["cortical"]),
-                   "trabecular_density_mg_mm3": float(any_bone["combined"]["density_mg_mm3"]["trabecular"])},
+        "layers": {
+            "thickness_fraction": own,
+            "cortical_density_mg_mm3": float(any_bone["combined"]["density_mg_mm3"]["cortical"]),
+            "trabecular_density_mg_mm3": float(any_bone["combined"]["density_mg_mm3"]["trabecular"]),
+        },
         "bones": bones,
         "missing": missing,
         "scheme": "core integrals quadratic in f through f = 0 (the whole bone) and the nearest splits "
-                  "(pipeline/inference/uncertainty.py); the check split is never interpolated from",
+        "(pipeline/inference/uncertainty.py); the check split is never interpolated from",
     }
 
 
@@ -164,8 +178,12 @@ def complete_layer_splits(splits: dict, meshes: dict, frame_document: dict) -> d
     """
     origin = np.asarray(frame_document["origin_mm"], dtype=float)
     rotation = np.asarray(frame_document["rotation_rows_xyz_in_mesh"], dtype=float)
-    complete = {**splits, "bones": {name: {**entry, "cores": list(entry["cores"])}
-                                    for name, entry in splits["bones"].items()}, "check": {}, "missing": []}
+    complete = {
+        **splits,
+        "bones": {name: {**entry, "cores": list(entry["cores"])} for name, entry in splits["bones"].items()},
+        "check": {},
+        "missing": [],
+    }
     grid = f"t/{SPLIT_VOXELS_PER_THICKNESS:g}"
     for bone in complete["bones"]:
         vertices, faces = meshes[bone]
@@ -174,12 +192,20 @@ def complete_layer_splits(splits: dict, meshes: dict, frame_document: dict) -> d
         for entry in splits.get("missing", []):
             if entry["bone"] == bone:
                 integrals = _coarse_core(vertices, faces, volume, entry["thickness_fraction"], about)
-                complete["bones"][bone]["cores"].append({"thickness_fraction": entry["thickness_fraction"], "grid": grid,
-                                                         **_integrals_in_model(integrals, about, origin, rotation)})
+                complete["bones"][bone]["cores"].append(
+                    {
+                        "thickness_fraction": entry["thickness_fraction"],
+                        "grid": grid,
+                        **_integrals_in_model(integrals, about, origin, rotation),
+                    }
+                )
         complete["bones"][bone]["cores"].sort(key=lambda c: c["thickness_fraction"])
         integrals = _coarse_core(vertices, faces, volume, SPLIT_CHECK_FRACTION, about)
-        complete["check"][bone] = {"thickness_fraction": SPLIT_CHECK_FRACTION, "grid": grid,
-                                   **_integrals_in_model(integrals, about, origin, rotation)}
+        complete["check"][bone] = {
+            "thickness_fraction": SPLIT_CHECK_FRACTION,
+            "grid": grid,
+            **_integrals_in_model(integrals, about, origin, rotation),
+        }
     return complete
 
 

@@ -151,15 +151,26 @@ def _core_mesh(
     field, origin, stats = distance_field(vertices_mm, faces, t, h, exact=exact, surface=surface)
     core_vertices, core_faces, attempts = closed_contour(field, origin, h)
     del field
-    info = {"voxel_mm": h, **stats, "faces": int(len(core_faces)), "vertices": int(len(core_vertices)),
-            "contour_attempts": attempts}
+    info = {
+        "voxel_mm": h,
+        **stats,
+        "faces": int(len(core_faces)),
+        "vertices": int(len(core_vertices)),
+        "contour_attempts": attempts,
+    }
     if not len(core_faces):
-        return core_vertices, core_faces, {**info, "pieces": 0, "volume_mm3": 0.0, "empty": True,
-                                           "manifold3d_status": None}
+        return (
+            core_vertices,
+            core_faces,
+            {**info, "pieces": 0, "volume_mm3": 0.0, "empty": True, "manifold3d_status": None},
+        )
     pieces, _ = topology.face_components(core_faces, len(core_vertices))
     volume, _, _ = massprops.volume_integrals(core_vertices, core_faces, core_vertices.mean(axis=0))
-    return core_vertices, core_faces, {**info, "pieces": int(pieces), "volume_mm3": float(volume),
-                                       "empty": False, "manifold3d_status": "NoError"}
+    return (
+        core_vertices,
+        core_faces,
+        {**info, "pieces": int(pieces), "volume_mm3": float(volume), "empty": False, "manifold3d_status": "NoError"},
+    )
 
 
 #: The grids of :func:`core_integrals` have h = this * cbrt(V) and 2h: stage
@@ -317,8 +328,11 @@ def check_settings(
         A thickness fraction outside (0, 0.5) (seed eq. 4.2: t = f cbrt(V)), a
         density outside (0, 30] mg/mm^3, a voxel size that is not positive.
     """
-    given = {"thickness_fraction": thickness_fraction, "cortical_density_mg_mm3": cortical_density_mg_mm3,
-             "trabecular_density_mg_mm3": trabecular_density_mg_mm3}
+    given = {
+        "thickness_fraction": thickness_fraction,
+        "cortical_density_mg_mm3": cortical_density_mg_mm3,
+        "trabecular_density_mg_mm3": trabecular_density_mg_mm3,
+    }
     for name, value in given.items():
         given[name] = _number(value, name)
         violation = range_violation(f"layers.{name}", given[name])
@@ -326,8 +340,10 @@ def check_settings(
             raise ValueError(f"{name} {violation}, got {value!r}")
     f, rho_c, rho_t = given.values()
     if rho_t > rho_c:
-        warn(f"trabecular density {rho_t:g} mg/mm^3 is above the cortical {rho_c:g} mg/mm^3 "
-             "(porous bone is usually the lighter)")
+        warn(
+            f"trabecular density {rho_t:g} mg/mm^3 is above the cortical {rho_c:g} mg/mm^3 "
+            "(porous bone is usually the lighter)"
+        )
     if voxel_mm is not None:
         voxel_mm = _number(voxel_mm, "voxel_mm")
         if not voxel_mm > 0:
@@ -414,16 +430,20 @@ def _require_disjoint_pieces(vertices_mm: npt.ArrayLike, faces: npt.ArrayLike):
             if common <= _OVERLAP_RTOL * smaller:
                 continue
             if common < (1 - _OVERLAP_RTOL) * smaller:
-                raise ValueError(f"pieces {k} and {j} of the mesh overlap ({common:.4g} mm^3 in common): "
-                                 "run repair first, which merges them into one solid")
+                raise ValueError(
+                    f"pieces {k} and {j} of the mesh overlap ({common:.4g} mm^3 in common): "
+                    "run repair first, which merges them into one solid"
+                )
             depth[k if pieces[k][1] < pieces[j][1] else j] += 1
     whole = np.sign(sum(sign * volume for sign, volume, _ in pieces))
     for k in range(n_components):
         if pieces[k][0] * whole != (1 if depth[k] % 2 == 0 else -1):
-            raise ValueError(f"piece {k} lies inside {depth[k]} other(s) and is wound "
-                             f"{'outward' if pieces[k][0] * whole > 0 else 'inward'}, which makes it "
-                             f"{'bone inside bone' if depth[k] % 2 else 'a void outside the bone'}: "
-                             "run repair first")
+            raise ValueError(
+                f"piece {k} lies inside {depth[k]} other(s) and is wound "
+                f"{'outward' if pieces[k][0] * whole > 0 else 'inward'}, which makes it "
+                f"{'bone inside bone' if depth[k] % 2 else 'a void outside the bone'}: "
+                "run repair first"
+            )
 
 
 def layer_bone_checked(
@@ -451,12 +471,17 @@ def layer_bone_checked(
     t = cortical_thickness_mm(volume, f)
     h = t / VOXELS_PER_THICKNESS if voxel_mm is None else voxel_mm
     if h > t / VOXELS_PER_THICKNESS * (1 + 1e-9):
-        warn(f"voxel {h:g} mm is coarser than t/{VOXELS_PER_THICKNESS} = {t / VOXELS_PER_THICKNESS:.3g} mm: "
-             "the core's errors grow like h^2", path)
+        warn(
+            f"voxel {h:g} mm is coarser than t/{VOXELS_PER_THICKNESS} = {t / VOXELS_PER_THICKNESS:.3g} mm: "
+            "the core's errors grow like h^2",
+            path,
+        )
     count = voxels.grid_voxel_count(vertices_mm, h)
     if count > MAX_VOXELS:
-        raise ValueError(f"voxel {h:.3g} mm gives a grid of about {count:.3g} voxels "
-                         f"(more than {MAX_VOXELS:.0e}): choose a larger voxel size or thickness fraction")
+        raise ValueError(
+            f"voxel {h:.3g} mm gives a grid of about {count:.3g} voxels "
+            f"(more than {MAX_VOXELS:.0e}): choose a larger voxel size or thickness fraction"
+        )
     core_v, core_f, info = core_mesh(vertices_mm, faces, t, h)
     try:
         shell_v, shell_f = shell_mesh(vertices_mm, faces, core_v, core_f)

@@ -36,7 +36,6 @@ MANIFOLD_ERROR = getattr(manifold3d, "ManifoldError", ())
 class ManifoldRefused(ValueError):
     """manifold3d refuses a mesh or a boolean's result; ``status`` is its ``manifold3d.Error`` name."""
 
-
     def __init__(self, status: object, what: str = "mesh") -> None:
         self.status = str(status)
         super().__init__(f"manifold3d refuses the {what}: {self.status}")

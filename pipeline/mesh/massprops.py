@@ -202,8 +202,11 @@ def _warn_opposite_components(
         if (volume < 0) == nested:
             continue
         point = np.asarray(vertices_mm)[part[0, 0]].round(4).tolist()
-        what = (f"is a separate piece wound inside out: its {-volume:.4g} mm^3 would be subtracted" if volume < 0 else
-                f"lies inside another piece and is wound the same way: its {volume:.4g} mm^3 would be counted twice")
+        what = (
+            f"is a separate piece wound inside out: its {-volume:.4g} mm^3 would be subtracted"
+            if volume < 0
+            else f"lies inside another piece and is wound the same way: its {volume:.4g} mm^3 would be counted twice"
+        )
         message = f"component {k} ({len(part)} faces, near {point} mm) {what}; run repair, which makes one solid"
         if refuse:
             raise ValueError(message)
@@ -297,8 +300,9 @@ def record_from_integrals(
         volume, mass = volume_mm3, zeroth
     else:
         volume, mass, central = zeroth, density_mg_mm3 * zeroth, density_mg_mm3 * central
-    return record_from_moments(volume, mass, center, central, density_mg_mm3,
-                               extent_mm=extent_from(vertices_mm, center))
+    return record_from_moments(
+        volume, mass, center, central, density_mg_mm3, extent_mm=extent_from(vertices_mm, center)
+    )
 
 
 def two_density_integrals(
@@ -324,8 +328,9 @@ def two_density_integrals(
     tuple of (mass, first, second)
         mg, mg*mm, mg*mm^2.
     """
-    return tuple(cortical_density * whole - (cortical_density - trabecular_density) * part
-                 for whole, part in zip(bone, core))
+    return tuple(
+        cortical_density * whole - (cortical_density - trabecular_density) * part for whole, part in zip(bone, core)
+    )
 
 
 def two_density_record(
@@ -392,11 +397,11 @@ def two_density_record(
     shell = tuple(b - c for b, c in zip(bone, core))
     cortical = record_from_integrals(shell, origin, rho_c, bone_v)
     trabecular = record_from_integrals(core, origin, rho_t, core_v)
-    combined = record_from_integrals(two_density_integrals(bone, core, rho_c, rho_t), origin, density, bone_v,
-                                     volume_mm3=bone[0])
+    combined = record_from_integrals(
+        two_density_integrals(bone, core, rho_c, rho_t), origin, density, bone_v, volume_mm3=bone[0]
+    )
     combined["thickness_mm"] = float(thickness_mm)
-    return {"thickness_mm": float(thickness_mm), "cortical": cortical, "trabecular": trabecular,
-            "combined": combined}
+    return {"thickness_mm": float(thickness_mm), "cortical": cortical, "trabecular": trabecular, "combined": combined}
 
 
 def surface_area(vertices: npt.ArrayLike, faces: npt.ArrayLike) -> float:
@@ -438,6 +443,9 @@ def relative_change(before: dict, after: dict) -> dict:
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = later / value - 1.0
         # A measure that was 0 (a flat mesh has no volume) has no relative change: null, not NaN.
-        change[key] = (None if not np.isfinite(ratio) else float(ratio)) if ratio.ndim == 0 else \
-            [None if not np.isfinite(r) else float(r) for r in ratio]
+        change[key] = (
+            (None if not np.isfinite(ratio) else float(ratio))
+            if ratio.ndim == 0
+            else [None if not np.isfinite(r) else float(r) for r in ratio]
+        )
     return change

@@ -138,7 +138,14 @@ def flip_slivers(
             continue
         d = int(np.setdiff1d(faces[twin], [a, b])[0])
         faces[face], faces[twin] = (c, a, d), (b, c, d)
-        for i, (p, q) in ((face, (c, a)), (face, (a, d)), (face, (d, c)), (twin, (b, c)), (twin, (c, d)), (twin, (d, b))):
+        for i, (p, q) in (
+            (face, (c, a)),
+            (face, (a, d)),
+            (face, (d, c)),
+            (twin, (b, c)),
+            (twin, (c, d)),
+            (twin, (d, b)),
+        ):
             owner[(int(p), int(q))] = i
         flipped += 1
     return faces, flipped
@@ -173,8 +180,12 @@ def find_fragments(
     extent = (high - low).max(axis=1)
     fragment = (component_area < min_fragment_fraction * component_area.max()) | (extent < MIN_BONE_EXTENT_MM)
     records = [
-        {"faces": int((labels == k).sum()), "area_mm2": float(component_area[k]),
-         "extent_mm": float(extent[k]), "center_mm": ((low[k] + high[k]) / 2).tolist()}
+        {
+            "faces": int((labels == k).sum()),
+            "area_mm2": float(component_area[k]),
+            "extent_mm": float(extent[k]),
+            "center_mm": ((low[k] + high[k]) / 2).tolist(),
+        }
         for k in np.flatnonzero(fragment)
     ]
     return ~fragment[labels], records
@@ -185,8 +196,10 @@ def _remove_fragments(vertices: npt.ArrayLike, faces: npt.ArrayLike, min_fragmen
         raise ValueError("no faces left once the degenerate and duplicate ones are dropped: not a surface")
     keep, fragments = find_fragments(vertices, faces, min_fragment_fraction)
     if not keep.any():
-        raise ValueError(f"only fragments: {len(fragments)} components, none at least "
-                         f"{MIN_BONE_EXTENT_MM} mm across; no bone to repair")
+        raise ValueError(
+            f"only fragments: {len(fragments)} components, none at least "
+            f"{MIN_BONE_EXTENT_MM} mm across; no bone to repair"
+        )
     vertices, faces = topology.remove_unused_vertices(vertices, faces[keep])
     return vertices, faces, fragments
 
@@ -293,8 +306,12 @@ def orient_by_nesting(
     """
     n_components, labels = topology.face_components(faces, len(vertices))
     faces = np.array(faces, dtype=np.int64)
-    volumes = np.array([massprops.volume_integrals(vertices, faces[labels == k], vertices[faces[labels == k][0, 0]])[0]
-                        for k in range(n_components)])
+    volumes = np.array(
+        [
+            massprops.volume_integrals(vertices, faces[labels == k], vertices[faces[labels == k][0, 0]])[0]
+            for k in range(n_components)
+        ]
+    )
     # A mesh whose signed volume is negative is wound inside out as a whole (a mirrored export): its
     # mirror winding is the one read, as mass_properties reads it, so that its cavities stay cavities.
     whole = -1.0 if volumes.sum() < 0 else 1.0
@@ -314,8 +331,11 @@ def orient_by_nesting(
             faces[part] = faces[part][:, ::-1]
             report["components_turned_outward"] += int(volumes[k] < 0)
     if report["nested_pieces_merged"]:
-        warn(f"{report['nested_pieces_merged']} piece(s) inside the bone are wound outward, as bone: merged into the "
-             "solid (a cavity would be wound inward)", path)
+        warn(
+            f"{report['nested_pieces_merged']} piece(s) inside the bone are wound outward, as bone: merged into the "
+            "solid (a cavity would be wound inward)",
+            path,
+        )
     return faces, report, container
 
 
@@ -433,13 +453,17 @@ def repair(
     loops = topology.boundary_loops(faces, len(vertices))
     _require_sheet_free(vertices, loops, bone_area)
     vertices, faces, fill = holefill.fill_holes(vertices, faces, loops)
-    holes = [{**{k: v for k, v in loop.items() if k != "patch_area"}, "patch_area_mm2": loop["patch_area"]}
-             for loop in fill["loops"]]
+    holes = [
+        {**{k: v for k, v in loop.items() if k != "patch_area"}, "patch_area_mm2": loop["patch_area"]}
+        for loop in fill["loops"]
+    ]
     for index, hole in enumerate(holes):
         if hole["patch_area_mm2"] > MAX_PATCH_FRACTION * bone_area:
-            raise ValueError(f"boundary loop {index} ({hole['loop_vertices']} vertices) would need a patch of "
-                             f"{hole['patch_area_mm2']:.3g} mm^2, {hole['patch_area_mm2'] / bone_area:.0%} of "
-                             "the surface: an open sheet with no interior, not a bone with holes")
+            raise ValueError(
+                f"boundary loop {index} ({hole['loop_vertices']} vertices) would need a patch of "
+                f"{hole['patch_area_mm2']:.3g} mm^2, {hole['patch_area_mm2'] / bone_area:.0%} of "
+                "the surface: an open sheet with no interior, not a bone with holes"
+            )
     report["holes_filled"] = holes
     faces, orientation, container = orient_by_nesting(vertices, faces, path)
     report.update(orientation)
@@ -448,19 +472,23 @@ def repair(
     vertices, faces, genus, n_components = union_components(vertices, faces, container)
     written_vertices, written_faces = as_written(vertices, faces)
     if len(written_vertices) != len(vertices):
-        raise ValueError(f"{len(vertices) - len(written_vertices)} repaired vertices coincide in float32 "
-                         "(the precision of STL): the mesh would not stay closed when written")
+        raise ValueError(
+            f"{len(vertices) - len(written_vertices)} repaired vertices coincide in float32 "
+            "(the precision of STL): the mesh would not stay closed when written"
+        )
     after = massprops.shape_measures(vertices, faces, origin)
-    report.update({
-        "faces_out": int(len(faces)),
-        "vertices_out": int(len(vertices)),
-        "manifold3d_status": "NoError",
-        "components_out": n_components,
-        "genus": genus,
-        "before": before,
-        "after": after,
-        "relative_change": massprops.relative_change(before, after),
-    })
+    report.update(
+        {
+            "faces_out": int(len(faces)),
+            "vertices_out": int(len(vertices)),
+            "manifold3d_status": "NoError",
+            "components_out": n_components,
+            "genus": genus,
+            "before": before,
+            "after": after,
+            "relative_change": massprops.relative_change(before, after),
+        }
+    )
     return vertices, faces, report
 
 
@@ -476,9 +504,11 @@ def _require_sheet_free(vertices: npt.ArrayLike, loops: Sequence[npt.ArrayLike],
         ring = np.asarray(vertices, dtype=np.float64)[loop]
         lower = 0.5 * np.linalg.norm(np.cross(ring, np.roll(ring, -1, axis=0)).sum(axis=0))
         if lower > MAX_PATCH_FRACTION * bone_area:
-            raise ValueError(f"boundary loop {index} ({len(loop)} vertices) spans at least {lower:.3g} mm^2, "
-                             f"{lower / bone_area:.0%} of the surface: an open sheet with no interior, "
-                             "not a bone with holes")
+            raise ValueError(
+                f"boundary loop {index} ({len(loop)} vertices) spans at least {lower:.3g} mm^2, "
+                f"{lower / bone_area:.0%} of the surface: an open sheet with no interior, "
+                "not a bone with holes"
+            )
 
 
 def _require_interior(vertices: npt.ArrayLike, faces: npt.ArrayLike):
@@ -490,9 +520,11 @@ def _require_interior(vertices: npt.ArrayLike, faces: npt.ArrayLike):
         area = massprops.surface_area(vertices, part)
         if volume < MIN_VOLUME_TO_AREA15 * area**1.5:
             point = vertices[part[0, 0]].round(4).tolist()
-            raise ValueError(f"a surface of {len(part)} faces near {point} mm encloses no volume "
-                             f"({volume:.3g} mm^3 for {area:.3g} mm^2): an open sheet, not a bone; "
-                             "non-manifold or open input that repair cannot resolve")
+            raise ValueError(
+                f"a surface of {len(part)} faces near {point} mm encloses no volume "
+                f"({volume:.3g} mm^3 for {area:.3g} mm^2): an open sheet, not a bone; "
+                "non-manifold or open input that repair cannot resolve"
+            )
 
 
 def _require_manifold_edges(vertices: npt.ArrayLike, faces: npt.ArrayLike):
@@ -500,5 +532,7 @@ def _require_manifold_edges(vertices: npt.ArrayLike, faces: npt.ArrayLike):
     bad = topology.nonmanifold_edges(faces, len(vertices), table)
     if len(bad):
         point = np.asarray(vertices)[bad[0][0]].round(4).tolist()
-        raise ValueError(f"{len(bad)} non-manifold edges cannot be resolved by splitting vertices "
-                         f"(an edge shared by an odd number of faces, first near {point} mm)")
+        raise ValueError(
+            f"{len(bad)} non-manifold edges cannot be resolved by splitting vertices "
+            f"(an edge shared by an odd number of faces, first near {point} mm)"
+        )

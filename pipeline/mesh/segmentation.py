@@ -86,8 +86,7 @@ LPS_FROM_SPACE = {
     "right-anterior-superior": np.diag([-1.0, -1.0, 1.0]),
     "left-anterior-superior": np.diag([1.0, -1.0, 1.0]),
 }
-_SPACE_ALIASES = {"lps": "left-posterior-superior", "ras": "right-anterior-superior",
-                  "las": "left-anterior-superior"}
+_SPACE_ALIASES = {"lps": "left-posterior-superior", "ras": "right-anterior-superior", "las": "left-anterior-superior"}
 
 #: NIfTI spatial units (nibabel's names) -> the pipeline's.
 _NIFTI_UNITS = {"mm": "mm", "micron": "um", "meter": "m"}
@@ -124,13 +123,11 @@ class LabelVolume:
     units: str
 
     @property
-
     def voxel_spacing_mm(self) -> npt.NDArray[np.float64]:
         """(3,) float: length of each index axis's step, mm."""
         return np.linalg.norm(self.index_to_lps[:3, :3], axis=0)
 
     @property
-
     def mirrored(self) -> bool:
         """True when the voxel grid is a mirror image of LPS (negative determinant)."""
         return bool(np.linalg.det(self.index_to_lps[:3, :3]) < 0)
@@ -185,7 +182,7 @@ def read_volume(path: os.PathLike | str, default_units: str = "mm") -> LabelVolu
 #: Voxels a label map may hold (docs/errors.md, Limits): 2^31, a 2 GB volume of one byte a voxel (1290^3; a
 #: cropped micro-CT of the ossicles is far smaller). Checked on the header's sizes before the data is read: a
 #: 452-byte NIfTI claiming 1500^3 voxels took 3.4 GB before its refusal (issue 21's fuzz).
-LABEL_VOXELS_MAX = 2 ** 31
+LABEL_VOXELS_MAX = 2**31
 
 
 def _require_voxels_within(sizes: Iterable[int], path: os.PathLike | str):
@@ -194,8 +191,11 @@ def _require_voxels_within(sizes: Iterable[int], path: os.PathLike | str):
     for size in sizes:
         total *= int(size)
     if total > LABEL_VOXELS_MAX:
-        raise UserError(path, f"declares {' x '.join(str(int(s)) for s in sizes)} = {total:,} voxels, more than "
-                              f"the {LABEL_VOXELS_MAX:,} a label map may hold (docs/errors.md, Limits): crop it")
+        raise UserError(
+            path,
+            f"declares {' x '.join(str(int(s)) for s in sizes)} = {total:,} voxels, more than "
+            f"the {LABEL_VOXELS_MAX:,} a label map may hold (docs/errors.md, Limits): crop it",
+        )
 
 
 def read_nrrd(path: os.PathLike | str, default_units: str = "mm") -> LabelVolume:
@@ -219,8 +219,11 @@ def read_nrrd(path: os.PathLike | str, default_units: str = "mm") -> LabelVolume
         layer_axis = int(np.flatnonzero(~spatial)[0])
         layers = np.moveaxis(data, layer_axis, 0)
     else:
-        raise UserError(path, f"a label map must be a 3-D array (or 4-D: layers of a segmentation), "
-                              f"got {data.ndim}-D with {int(spatial.sum())} spatial axes")
+        raise UserError(
+            path,
+            f"a label map must be a 3-D array (or 4-D: layers of a segmentation), "
+            f"got {data.ndim}-D with {int(spatial.sum())} spatial axes",
+        )
     units = _nrrd_units(header, default_units, path)
     affine = nrrd_index_to_lps(header.get("space"), matrix[spatial], header.get("space origin"), path)
     affine[:3] *= mm_per_unit(units)
@@ -257,7 +260,11 @@ def nrrd_index_to_lps(
     to_lps = LPS_FROM_SPACE[_canonical_space(space, path)]
     directions = np.asarray(directions, dtype=np.float64)
     origin = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64)
-    if directions.shape != (3, 3) or origin.shape != (3,) or not (np.isfinite(directions).all() and np.isfinite(origin).all()):
+    if (
+        directions.shape != (3, 3)
+        or origin.shape != (3,)
+        or not (np.isfinite(directions).all() and np.isfinite(origin).all())
+    ):
         raise UserError(path, "NRRD 'space directions' and 'space origin' must be finite 3-vectors")
     affine = np.eye(4)
     affine[:3, :3] = to_lps @ directions.T
@@ -272,8 +279,11 @@ def _canonical_space(space: str | None, path: os.PathLike | str):
     key = str(space).strip().lower()
     key = _SPACE_ALIASES.get(key, key)
     if key not in LPS_FROM_SPACE:
-        raise UserError(path, f"NRRD space {space!r} is not anatomical: expected left-posterior-superior, "
-                              "right-anterior-superior or left-anterior-superior")
+        raise UserError(
+            path,
+            f"NRRD space {space!r} is not anatomical: expected left-posterior-superior, "
+            "right-anterior-superior or left-anterior-superior",
+        )
     return key
 
 
@@ -352,8 +362,9 @@ def read_nifti(path: os.PathLike | str, default_units: str = "mm") -> LabelVolum
     elif qform_code:
         affine_ras, which = qform, "qform"
     else:
-        raise UserError(path, "NIfTI file has neither a qform nor an sform (both codes 0): "
-                              "the voxel grid's position is unknown")
+        raise UserError(
+            path, "NIfTI file has neither a qform nor an sform (both codes 0): the voxel grid's position is unknown"
+        )
     while data.ndim > 3 and data.shape[-1] == 1:
         data = data[..., 0]
     if data.ndim != 3:
@@ -438,19 +449,25 @@ def integer_labels(values: npt.ArrayLike, tolerance: float = LABEL_ROUNDING_TOLE
         raise ValueError(f"not a label map: its values are {values.dtype}, not integer labels")
     finite = np.isfinite(values)
     if not finite.all():
-        raise ValueError(f"label map holds NaN or infinite values ({int((~finite).sum())} voxels): "
-                         "is this an intensity image, not a segmentation?")
+        raise ValueError(
+            f"label map holds NaN or infinite values ({int((~finite).sum())} voxels): "
+            "is this an intensity image, not a segmentation?"
+        )
     rounded = np.rint(values)
     off = np.abs(values - rounded) > tolerance
     if off.any():
         example = float(values.flat[int(np.flatnonzero(off.ravel())[0])])
-        raise ValueError(f"label map holds non-integer values, e.g. {example:.6g} "
-                         f"({int(off.sum())} of {off.size} voxels farther than {tolerance:g} from an integer) - "
-                         "is this an intensity image, not a segmentation?")
+        raise ValueError(
+            f"label map holds non-integer values, e.g. {example:.6g} "
+            f"({int(off.sum())} of {off.size} voxels farther than {tolerance:g} from an integer) - "
+            "is this an intensity image, not a segmentation?"
+        )
     low, high = (float(rounded.min()), float(rounded.max())) if rounded.size else (0.0, 0.0)
-    if low < -2**31 or high >= 2**31:
-        raise ValueError(f"label map holds values up to {max(abs(low), abs(high)):.6g}, beyond any label: "
-                         "is this an intensity image, not a segmentation?")
+    if low < -(2**31) or high >= 2**31:
+        raise ValueError(
+            f"label map holds values up to {max(abs(low), abs(high)):.6g}, beyond any label: "
+            "is this an intensity image, not a segmentation?"
+        )
     return rounded.astype(np.promote_types(np.min_scalar_type(int(low)), np.min_scalar_type(int(high))))
 
 
@@ -498,19 +515,26 @@ def resolve_labels(volume: LabelVolume, labels: dict, toml_path: os.PathLike | s
         labels_from, ignored = "[labels] of specimen.toml", []
     else:
         if volume.kind != "seg.nrrd":
-            raise UserError(toml_path, f"segmentation {file} is a plain label map without segment names: "
-                                       "add a [labels] table (malleus = 1, incus = 2, stapes = 3)")
+            raise UserError(
+                toml_path,
+                f"segmentation {file} is a plain label map without segment names: "
+                "add a [labels] table (malleus = 1, incus = 2, stapes = 3)",
+            )
         chosen, ignored = _from_names(volume)
         labels_from = "segment names"
     for bone, choice in chosen.items():
         if not (volume.layers[choice["layer"]] == choice["label"]).any():
-            where = (f"labels.{bone} = {choice['label']}" if labels else
-                     f"segment {choice['segment']!r} ({choice['field']}_Name)")
-            raise UserError(toml_path if labels else volume.path,
-                            f"{where}: the label has no voxels in {file} (the segment is empty)"
-                            if volume.kind == "seg.nrrd" else
-                            f"{where}: the label is absent from the volume {file} "
-                            f"(labels present: {_present(volume)})")
+            where = (
+                f"labels.{bone} = {choice['label']}"
+                if labels
+                else f"segment {choice['segment']!r} ({choice['field']}_Name)"
+            )
+            raise UserError(
+                toml_path if labels else volume.path,
+                f"{where}: the label has no voxels in {file} (the segment is empty)"
+                if volume.kind == "seg.nrrd"
+                else f"{where}: the label is absent from the volume {file} (labels present: {_present(volume)})",
+            )
     ordered = {bone: chosen[bone] for bone in BONE_NAMES if bone in chosen}
     return {bone: {k: c[k] for k in ("label", "layer", "segment")} for bone, c in ordered.items()}, labels_from, ignored
 
@@ -525,25 +549,39 @@ def _from_table(volume: LabelVolume, labels: dict, toml_path: os.PathLike | str)
         if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
             raise UserError(toml_path, f"{key} must be a positive integer label value, got {value!r}")
         if value in owner:
-            raise UserError(toml_path, f"{key} = {value}: two bones on one label (labels.{owner[value]} = {value}); "
-                                       f"if the label holds both bones, {REMEDY}")
+            raise UserError(
+                toml_path,
+                f"{key} = {value}: two bones on one label (labels.{owner[value]} = {value}); "
+                f"if the label holds both bones, {REMEDY}",
+            )
         owner[value] = bone
         if volume.kind == "seg.nrrd":
             named = [s for s in volume.segments if s["label"] == value]
             if not named:
                 listed = ", ".join(f"{s['name']!r} = {s['label']}" for s in volume.segments)
-                raise UserError(toml_path, f"{key} = {value}: the label is absent from {file}, no segment has it "
-                                           f"(segments: {listed})")
+                raise UserError(
+                    toml_path,
+                    f"{key} = {value}: the label is absent from {file}, no segment has it (segments: {listed})",
+                )
             if len({s["layer"] for s in named}) > 1:
                 listed = ", ".join(f"{s['name']!r} (layer {s['layer']})" for s in named)
-                raise UserError(toml_path, f"{key} = {value}: the label is ambiguous in {file}, used in several "
-                                           f"layers by {listed}; remove [labels] to match by segment name")
+                raise UserError(
+                    toml_path,
+                    f"{key} = {value}: the label is ambiguous in {file}, used in several "
+                    f"layers by {listed}; remove [labels] to match by segment name",
+                )
             segment = named[0]
             if segment["layer"] >= len(volume.layers):
-                raise UserError(volume.path, f"{segment['field']}_Layer = {segment['layer']}, but the file has "
-                                             f"{len(volume.layers)} layers")
-            chosen[bone] = {"label": value, "layer": segment["layer"], "segment": segment["name"],
-                            "field": segment["field"]}
+                raise UserError(
+                    volume.path,
+                    f"{segment['field']}_Layer = {segment['layer']}, but the file has {len(volume.layers)} layers",
+                )
+            chosen[bone] = {
+                "label": value,
+                "layer": segment["layer"],
+                "segment": segment["name"],
+                "field": segment["field"],
+            }
         else:
             chosen[bone] = {"label": value, "layer": 0, "segment": None, "field": None}
     return chosen
@@ -557,28 +595,45 @@ def _from_names(volume: LabelVolume):
             ignored.append(segment["name"])
             continue
         if bone in chosen:
-            raise UserError(volume.path, f"{segment['field']}_Name: two segments are named {bone!r} "
-                                         f"({chosen[bone]['field']} and {segment['field']})")
+            raise UserError(
+                volume.path,
+                f"{segment['field']}_Name: two segments are named {bone!r} "
+                f"({chosen[bone]['field']} and {segment['field']})",
+            )
         if segment["layer"] >= len(volume.layers):
-            raise UserError(volume.path, f"{segment['field']}_Layer = {segment['layer']}, but the file has "
-                                         f"{len(volume.layers)} layers")
-        chosen[bone] = {"label": segment["label"], "layer": segment["layer"], "segment": segment["name"],
-                        "field": segment["field"]}
+            raise UserError(
+                volume.path,
+                f"{segment['field']}_Layer = {segment['layer']}, but the file has {len(volume.layers)} layers",
+            )
+        chosen[bone] = {
+            "label": segment["label"],
+            "layer": segment["layer"],
+            "segment": segment["name"],
+            "field": segment["field"],
+        }
     taken = {}
     for bone, choice in chosen.items():
         key = (choice["layer"], choice["label"])
         if key in taken:
-            raise UserError(volume.path, f"{choice['field']}_LabelValue = {choice['label']}: two bones on one label "
-                                         f"({taken[key]} and {bone})")
+            raise UserError(
+                volume.path,
+                f"{choice['field']}_LabelValue = {choice['label']}: two bones on one label ({taken[key]} and {bone})",
+            )
         taken[key] = bone
     if not chosen:
         chain = next((s for s in volume.segments if names_several_bones(s["name"])), None)
         if chain is not None:
-            raise UserError(volume.path, f"segment {chain['name']!r} ({chain['field']}_Name) looks like several "
-                                         f"bones in one segment: {REMEDY}, one segment each")
+            raise UserError(
+                volume.path,
+                f"segment {chain['name']!r} ({chain['field']}_Name) looks like several "
+                f"bones in one segment: {REMEDY}, one segment each",
+            )
         names = ", ".join(repr(s["name"]) for s in volume.segments) or "none"
-        raise UserError(volume.path, f"no segment is named malleus, incus, mic or stapes (segments: {names}): "
-                                     "rename them or add a [labels] table to specimen.toml")
+        raise UserError(
+            volume.path,
+            f"no segment is named malleus, incus, mic or stapes (segments: {names}): "
+            "rename them or add a [labels] table to specimen.toml",
+        )
     return chosen, ignored
 
 
@@ -689,8 +744,7 @@ def read_segmentation(
     volume = read_volume(path, default_units)
     chosen, labels_from, ignored = resolve_labels(volume, labels, toml_path)
     surfaces, counts = bone_surfaces(volume, chosen)
-    formats = {"seg.nrrd": "3D Slicer segmentation (.seg.nrrd)", "nrrd": "NRRD label map",
-               "nifti": "NIfTI label map"}
+    formats = {"seg.nrrd": "3D Slicer segmentation (.seg.nrrd)", "nrrd": "NRRD label map", "nifti": "NIfTI label map"}
     record = {
         "file": files.recorded_path(volume.path),
         "format": formats[volume.kind],

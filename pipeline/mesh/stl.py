@@ -49,9 +49,7 @@ if TYPE_CHECKING:
     import numpy.typing as npt
 
 #: One record of a binary STL file after the 84-byte header.
-BINARY_RECORD = np.dtype(
-    [("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attribute", "<u2")]
-)
+BINARY_RECORD = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attribute", "<u2")])
 HEADER_BYTES = 84
 #: Bytes that are never part of STL text: the C0 control characters other
 #: than tab, line feed and carriage return, and DEL.
@@ -129,13 +127,15 @@ def check_triangles(triangles: npt.ArrayLike, path: os.PathLike | str, what: str
         first = int(np.flatnonzero(~finite)[0])
         raise UserError(
             path,
-            f"{int((~finite).sum())} triangles have NaN or infinite coordinates "
-            f"(first: triangle {first})",
+            f"{int((~finite).sum())} triangles have NaN or infinite coordinates (first: triangle {first})",
         )
     largest = float(np.abs(triangles).max())
     if largest > COORDINATE_MAX:
-        raise UserError(path, f"a coordinate of {largest:.3g} in the file's units: no ossicle in any unit reaches "
-                              f"{COORDINATE_MAX:g} (docs/errors.md, Limits)")
+        raise UserError(
+            path,
+            f"a coordinate of {largest:.3g} in the file's units: no ossicle in any unit reaches "
+            f"{COORDINATE_MAX:g} (docs/errors.md, Limits)",
+        )
 
 
 def detect_format(data: bytes, path: os.PathLike | str = "<bytes>") -> str:
@@ -181,9 +181,7 @@ def detect_format(data: bytes, path: os.PathLike | str = "<bytes>") -> str:
     if _is_clean_text(text[:_HEAD_BYTES]):
         raise UserError(path, "a text file that is not ASCII STL (it does not begin with 'solid' and facets)")
     if len(data) < HEADER_BYTES:
-        raise UserError(
-            path, f"{len(data)} bytes: too short for a binary STL (84-byte header) and not ASCII STL"
-        )
+        raise UserError(path, f"{len(data)} bytes: too short for a binary STL (84-byte header) and not ASCII STL")
     raise UserError(
         path,
         f"truncated binary STL: the header declares {count} triangles "
@@ -329,9 +327,7 @@ _FACET_LETTERS = b"facet normal outer loop vertex vertex vertex endloop endfacet
 #: ("endsolid ..." leaves "end"; "" is a missing field of a short line).
 _KEYWORDS = ["facet", "normal", "outer", "loop", "vertex", "endloop", "endfacet", "end", ""]
 #: Missing fields of the seven rows of a facet: normal, outer loop, 3 vertices, endloop, endfacet.
-_FACET_ROWS = np.array(
-    [[1, 1, 0, 0, 0], [1, 1, 1, 1, 1]] + [[1, 0, 0, 0, 1]] * 3 + [[1, 1, 1, 1, 1]] * 2, dtype=bool
-)
+_FACET_ROWS = np.array([[1, 1, 0, 0, 0], [1, 1, 1, 1, 1]] + [[1, 0, 0, 0, 1]] * 3 + [[1, 1, 1, 1, 1]] * 2, dtype=bool)
 #: Rows pandas reads at a time: 65,536 facets.
 _CHUNK_ROWS = len(_FACET_ROWS) * 65536
 
@@ -349,9 +345,17 @@ def _facet_corners(text: bytes):
     parts, ended = [], False
     try:
         with pd.read_csv(
-            io.BytesIO(text), sep=r"\s+", header=None, names=range(5), comment="#",
-            dtype=np.float64, na_values=_KEYWORDS, keep_default_na=False,
-            quoting=csv.QUOTE_NONE, engine="c", chunksize=_CHUNK_ROWS,
+            io.BytesIO(text),
+            sep=r"\s+",
+            header=None,
+            names=range(5),
+            comment="#",
+            dtype=np.float64,
+            na_values=_KEYWORDS,
+            keep_default_na=False,
+            quoting=csv.QUOTE_NONE,
+            engine="c",
+            chunksize=_CHUNK_ROWS,
         ) as reader:
             for chunk in reader:
                 rows = chunk.to_numpy(dtype=np.float64)
@@ -422,7 +426,8 @@ def _check_characters(data: bytes, path: os.PathLike | str):
             data.decode("utf-8")
         except UnicodeDecodeError as error:
             raise UserError(
-                path, f"ASCII STL is not UTF-8 text: byte 0x{data[error.start]:02x} at line {_line_of(data, error.start)}"
+                path,
+                f"ASCII STL is not UTF-8 text: byte 0x{data[error.start]:02x} at line {_line_of(data, error.start)}",
             ) from None
 
 
@@ -439,16 +444,13 @@ def _shown(word: bytes):
 class _TokenStream:
     """Lower-case words (bytes, split at ASCII white space) with their line numbers."""
 
-
     def __init__(self, data: bytes) -> None:
         self.lines = data.splitlines()
         self.line = 0
         self.words = []
 
-
     def __iter__(self) -> _TokenStream:
         return self
-
 
     def __next__(self) -> tuple[bytes, int]:
         while not self.words:
@@ -467,12 +469,10 @@ class _TokenStream:
         self.words.append(word)
         return word, line
 
-
     def skip_name(self, line: int, until: tuple[bytes, ...]):
         """Drop the rest of ``line`` (a solid's name) up to a keyword in ``until``."""
         while self.line == line and self.words and self.words[-1].lower() not in until:
             self.words.pop()
-
 
     def next_or_end(self, path: os.PathLike | str, wanted: str):
         try:
@@ -547,8 +547,11 @@ def merge_vertices(triangles: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], n
     corners = np.asarray(triangles, dtype=np.float64).reshape(-1, 3) + 0.0
     per_axis = [pd.factorize(corners[:, k]) for k in range(3)]
     if max(len(uniques) for _, uniques in per_axis) < 1 << 21:
-        key = ((per_axis[0][0].astype(np.int64) << 42) | (per_axis[1][0].astype(np.int64) << 21)
-               | per_axis[2][0].astype(np.int64))
+        key = (
+            (per_axis[0][0].astype(np.int64) << 42)
+            | (per_axis[1][0].astype(np.int64) << 21)
+            | per_axis[2][0].astype(np.int64)
+        )
         codes, _ = pd.factorize(key)
     else:
         code_xy, _ = pd.factorize(corners[:, 0] + 1j * corners[:, 1])

@@ -15,7 +15,6 @@ from . import triangles
 from ..core.specimen import FACES_MAX
 
 if TYPE_CHECKING:
-
     import numpy.typing as npt
     from scipy import sparse
 
@@ -59,7 +58,6 @@ class EdgeTable:
         The edge is not traversed equally often in both directions (two faces
         that wind the same way across it).
     """
-
 
     def __init__(self, faces: npt.ArrayLike, n_vertices: int) -> None:
         import pandas as pd  # lazy: pandas (docs/design.md, Import costs)
@@ -338,5 +336,7 @@ def require_faces_within(faces: npt.ArrayLike, limit: int | None = None) -> None
     repair and layers)."""
     limit = FACES_MAX if limit is None else limit
     if len(faces) > limit:
-        raise ValueError(f"{len(faces):,} faces, more than the {limit:,} that repair and layers take "
-                         "(docs/errors.md, Limits): decimate first (stage 02, [decimate] target_faces)")
+        raise ValueError(
+            f"{len(faces):,} faces, more than the {limit:,} that repair and layers take "
+            "(docs/errors.md, Limits): decimate first (stage 02, [decimate] target_faces)"
+        )

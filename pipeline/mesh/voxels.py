@@ -146,7 +146,9 @@ def voxelize(
     starts = np.flatnonzero(np.r_[True, column[1:] != column[:-1]])
     counts = np.diff(np.r_[starts, len(column)])
     if (counts % 2).any():
-        raise ValueError(f"{int((counts % 2).sum())} voxel columns cross the surface an odd number of times: mesh not closed")
+        raise ValueError(
+            f"{int((counts % 2).sum())} voxel columns cross the surface an odd number of times: mesh not closed"
+        )
     # Sorted crossings pair up within each column (counts are even), so the
     # entries and exits alternate along the whole sorted array.
     enter, leave, col = height[0::2], height[1::2], column[0::2]
@@ -208,7 +210,9 @@ def _column_crossings(tri: npt.NDArray[np.float64], ny: int):
     # w[k]: twice the signed area of (point, next, next-but-one corner), the
     # barycentric weight of corner k; its sign says on which side of the edge
     # opposite corner k the column runs.
-    w = np.stack([_edge_sign(corners[:, (k + 1) % 3, :2], corners[:, (k + 2) % 3, :2], point) for k in range(3)], axis=1)
+    w = np.stack(
+        [_edge_sign(corners[:, (k + 1) % 3, :2], corners[:, (k + 2) % 3, :2], point) for k in range(3)], axis=1
+    )
     sign = np.sign(w[:, :, 1])
     inside = (sign[:, 0] == sign[:, 1]) & (sign[:, 1] == sign[:, 2]) & (sign[:, 0] != 0)
     weight = w[inside, :, 0]
@@ -305,8 +309,10 @@ def make_well_composed(occupancy: npt.ArrayLike) -> tuple[npt.NDArray[np.bool_],
         if not changed:
             return mask, int(mask.sum()) - before
         low, high = _changed_box(previous, view)
-        box = tuple(slice(max(b.start + lo - _SWEEP_REACH, 0), min(b.start + hi + 1 + _SWEEP_REACH, n))
-                    for b, lo, hi, n in zip(box, low, high, mask.shape))
+        box = tuple(
+            slice(max(b.start + lo - _SWEEP_REACH, 0), min(b.start + hi + 1 + _SWEEP_REACH, n))
+            for b, lo, hi, n in zip(box, low, high, mask.shape)
+        )
 
 
 #: Voxels by which :func:`make_well_composed` grows the box of a sweep's

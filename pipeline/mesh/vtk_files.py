@@ -64,10 +64,12 @@ LPS_FROM_RAS = np.array([-1.0, -1.0, 1.0])
 #: 3D Slicer's tag of the coordinate system, in a .vtk title line (vtkMRMLModelStorageNode).
 _SPACE_TAG = re.compile(r"SPACE=(RAS|LPS)")
 #: Legacy VTK dataset types other than polydata, as a user would say them.
-_OTHER_LEGACY_TYPES = (("IsFileUnstructuredGrid", "an unstructured grid (a volume mesh)"),
-                       ("IsFileStructuredPoints", "an image volume (structured points)"),
-                       ("IsFileStructuredGrid", "a structured grid"),
-                       ("IsFileRectilinearGrid", "a rectilinear grid"))
+_OTHER_LEGACY_TYPES = (
+    ("IsFileUnstructuredGrid", "an unstructured grid (a volume mesh)"),
+    ("IsFileStructuredPoints", "an image volume (structured points)"),
+    ("IsFileStructuredGrid", "a structured grid"),
+    ("IsFileRectilinearGrid", "a rectilinear grid"),
+)
 #: A VTK message's leading "ERROR: In file.cxx, line N" and "vtkClass (0x...): ", dropped from the user's line.
 _VTK_MESSAGE_PREFIX = re.compile(r"^(?:ERROR|Warning|WARNING): In [^\n]*\n|^\s*vtk\w+ \(0x[0-9a-fA-F]+\): ", re.M)
 #: The dataset type a VTK XML file declares on its VTKFile element.
@@ -112,9 +114,12 @@ def read_vtk_triangles(path: os.PathLike | str, kind: str) -> tuple[npt.NDArray[
     faces = np.concatenate([polygon_triangles(*polys), strip_triangles(*strips)])
     if len(faces) == 0:
         rest = polydata.GetNumberOfLines() + polydata.GetNumberOfVerts()
-        raise UserError(path, f"{what} file holds no polygons or triangle strips"
-                              + (" (only points or lines)" if rest else "")
-                              + f" ({len(points)} points): truncated, or not a surface")
+        raise UserError(
+            path,
+            f"{what} file holds no polygons or triangle strips"
+            + (" (only points or lines)" if rest else "")
+            + f" ({len(points)} points): truncated, or not a surface",
+        )
     if faces.min() < 0 or faces.max() >= len(points):
         raise UserError(path, f"a polygon refers to a point the file does not have ({len(points)} points)")
     stated = coordinate_system(title if kind == "vtk" else _field_space(polydata))
@@ -195,7 +200,6 @@ def _read_polydata(data: bytes, kind: str, path: os.PathLike | str):
     messages = []
 
     @calldata_type(VTK_STRING)
-
     def collect(_caller: object, _event: object, text: str):
         messages.append(text)
 
@@ -229,8 +233,11 @@ def _read_polydata(data: bytes, kind: str, path: os.PathLike | str):
         vtkOutputWindow.SetInstance(window)
         vtkLogger.SetStderrVerbosity(vtkLogger.ConvertToVerbosity(int(verbosity)))
     if texts:
-        raise UserError(path, f"cannot be read as {'VTK' if kind == 'vtk' else 'VTP'} polydata, truncated or corrupt "
-                              f"(VTK: {_first_message(texts)})")
+        raise UserError(
+            path,
+            f"cannot be read as {'VTK' if kind == 'vtk' else 'VTP'} polydata, truncated or corrupt "
+            f"(VTK: {_first_message(texts)})",
+        )
     title = reader.GetHeader() if kind == "vtk" else None
     return reader.GetOutput(), title
 
@@ -246,10 +253,13 @@ _LEGACY_COUNTS = re.compile(rb"^\s*(POINTS|POLYGONS|TRIANGLE_STRIPS|VERTICES|LIN
 def _check_counts(data: bytes, kind: str, path: os.PathLike | str):
     """Refuse a file whose header declares more points or cells than :data:`ELEMENTS_MAX`, before VTK reads it."""
     pattern = _XML_COUNTS if kind == "vtp" else _LEGACY_COUNTS
-    for name, count in pattern.findall(data if kind == "vtp" else data[:1 << 20]):
+    for name, count in pattern.findall(data if kind == "vtp" else data[: 1 << 20]):
         if int(count) > ELEMENTS_MAX:
-            raise UserError(path, f"declares {int(count):,} {name.decode('ascii').lower()}, more than the "
-                                  f"{ELEMENTS_MAX:,} a mesh file may hold (docs/errors.md, Limits)")
+            raise UserError(
+                path,
+                f"declares {int(count):,} {name.decode('ascii').lower()}, more than the "
+                f"{ELEMENTS_MAX:,} a mesh file may hold (docs/errors.md, Limits)",
+            )
 
 
 def _check_xml_type(data: bytes, path: os.PathLike | str):
@@ -271,10 +281,14 @@ def _refuse_other_type(reader: Any, data: bytes, path: os.PathLike | str):
         raise UserError(path, "not a legacy VTK file: it does not begin with '# vtk DataFile Version'")
     for test, name in _OTHER_LEGACY_TYPES:
         if getattr(reader, test)():
-            raise UserError(path, f"holds {name}, not a surface mesh (POLYDATA): "
-                                  "save the model as a surface (.vtk polydata, .stl) in 3D Slicer")
-    raise UserError(path, "not a VTK polydata file: its dataset line does not say DATASET POLYDATA "
-                          "(or the file ends before it)")
+            raise UserError(
+                path,
+                f"holds {name}, not a surface mesh (POLYDATA): "
+                "save the model as a surface (.vtk polydata, .stl) in 3D Slicer",
+            )
+    raise UserError(
+        path, "not a VTK polydata file: its dataset line does not say DATASET POLYDATA (or the file ends before it)"
+    )
 
 
 def _arrays(polydata: Any):
@@ -285,13 +299,15 @@ def _arrays(polydata: Any):
     # A legacy file cut inside its POINTS leaves the rest of VTK's array unset (VTK does not say so): the
     # values may be anything, a signalling NaN too; they are checked later, and the file then has no cells.
     with np.errstate(invalid="ignore"):
-        points = (np.zeros((0, 3)) if points is None
-                  else vtk_to_numpy(points.GetData()).astype(np.float64).reshape(-1, 3))
-
+        points = (
+            np.zeros((0, 3)) if points is None else vtk_to_numpy(points.GetData()).astype(np.float64).reshape(-1, 3)
+        )
 
     def cells(array: Any):
-        return (vtk_to_numpy(array.GetOffsetsArray()).astype(np.int64),
-                vtk_to_numpy(array.GetConnectivityArray()).astype(np.int64))
+        return (
+            vtk_to_numpy(array.GetOffsetsArray()).astype(np.int64),
+            vtk_to_numpy(array.GetConnectivityArray()).astype(np.int64),
+        )
 
     return points, cells(polydata.GetPolys()), cells(polydata.GetStrips())
 

@@ -46,11 +46,16 @@ def winding_numbers(
         # 2**18 (point, face) pairs keep the temporaries in the cache (2**22
         # took 1.6 times as long). 20,000 points on 1,280 faces, 2 busy cores: 11-13 s -> 2.7-3.1 s.
         (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (
-            [tri[None, :, k, i] - points[:, i, None] for i in range(3)] for k in range(3))
+            [tri[None, :, k, i] - points[:, i, None] for i in range(3)] for k in range(3)
+        )
         la, lb, lc = (np.sqrt(x * x + y * y + z * z) for x, y, z in ((ax, ay, az), (bx, by, bz), (cx, cy, cz)))
         det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
-        denominator = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (bx * cx + by * cy + bz * cz) * la
-                       + (cx * ax + cy * ay + cz * az) * lb)
+        denominator = (
+            la * lb * lc
+            + (ax * bx + ay * by + az * bz) * lc
+            + (bx * cx + by * cy + bz * cz) * la
+            + (cx * ax + cy * ay + cz * az) * lb
+        )
         total += 2 * np.arctan2(det, denominator).sum(axis=1)
     return total / (4 * np.pi)
 

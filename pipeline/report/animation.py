@@ -48,8 +48,11 @@ def body_opacities(bodies_geometry, model_input, opacity=None):
         return {body: float(opacity) for body in bodies_geometry}
     result = {}
     for body, (vertices, faces) in bodies_geometry.items():
-        others = [units.m_to_mm(np.asarray(model_input["bodies"][other]["center_of_mass"], dtype=np.float64))
-                  for other in bodies_geometry if other != body]
+        others = [
+            units.m_to_mm(np.asarray(model_input["bodies"][other]["center_of_mass"], dtype=np.float64))
+            for other in bodies_geometry
+            if other != body
+        ]
         encloses = bool(others) and bool((np.abs(winding_numbers(vertices, faces, np.array(others))) > 0.5).any())
         result[body] = ENCLOSING_OPACITY if encloses else 1.0
     return result
@@ -97,8 +100,15 @@ def _body_patches(names):
     """Legend patches naming each body's colour."""
     from matplotlib.patches import Patch  # lazy: matplotlib (docs/design.md, Import costs)
 
-    return [Patch(facecolor=BODY_COLORS.get(body, (0.8, 0.8, 0.8)), edgecolor="0.4", linewidth=0.5,
-                  label=BODY_NAMES.get(body, body)) for body in names]
+    return [
+        Patch(
+            facecolor=BODY_COLORS.get(body, (0.8, 0.8, 0.8)),
+            edgecolor="0.4",
+            linewidth=0.5,
+            label=BODY_NAMES.get(body, body),
+        )
+        for body in names
+    ]
 
 
 def _palette_quantized(frames_rgb):
@@ -107,13 +117,11 @@ def _palette_quantized(frames_rgb):
 
     # The extremes of the swing (frames 0 and half a period) hold every colour of the period.
     sample = np.vstack([frames_rgb[0], frames_rgb[len(frames_rgb) // 2]])
-    palette = Image.fromarray(sample).quantize(colors=256, method=Image.Quantize.MEDIANCUT,
-                                               dither=Image.Dither.NONE)
+    palette = Image.fromarray(sample).quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
     return [Image.fromarray(frame).quantize(palette=palette, dither=Image.Dither.NONE) for frame in frames_rgb]
 
 
-def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnification=None, frames=24,
-                       opacity=None):
+def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnification=None, frames=24, opacity=None):
     """The frames of a mode animation as RGB arrays, and the magnification used.
 
     See :func:`mode_animation` for the parameters.
@@ -151,15 +159,23 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
         reference = {body: np.asarray(bodies_geometry[body][0], dtype=np.float64) for body in names}
         offsets = np.cumsum([0] + [len(reference[body]) for body in names])
         faces = np.vstack([np.asarray(bodies_geometry[body][1]) + offset for body, offset in zip(names, offsets)])
-        colors = np.vstack([
-            _shading(reference[body], np.asarray(bodies_geometry[body][1]), BODY_COLORS.get(body, (0.8, 0.8, 0.8)),
-                     light, opacities[body])
-            for body in names
-        ])
+        colors = np.vstack(
+            [
+                _shading(
+                    reference[body],
+                    np.asarray(bodies_geometry[body][1]),
+                    BODY_COLORS.get(body, (0.8, 0.8, 0.8)),
+                    light,
+                    opacities[body],
+                )
+                for body in names
+            ]
+        )
         vertices = np.vstack([reference[body] for body in names])
         motion = np.vstack([displacements[body] for body in names])
-        collection = Poly3DCollection(vertices[faces], facecolors=colors, edgecolors="none", linewidths=0.0,
-                                      antialiased=False)
+        collection = Poly3DCollection(
+            vertices[faces], facecolors=colors, edgecolors="none", linewidths=0.0, antialiased=False
+        )
         axes.add_collection3d(collection)
         _draw_scene(axes, markers_mm, extent)
         for k, limit in enumerate((axes.set_xlim, axes.set_ylim, axes.set_zlim)):
@@ -169,8 +185,12 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
         axes.set_ylabel("y (mm)", fontsize=7, labelpad=-8)
         axes.set_zlabel("z (mm)", fontsize=7, labelpad=-8)
         axes.tick_params(labelsize=6, pad=-3)
-        axes.legend(handles=_body_patches(names) + axes.get_legend_handles_labels()[0], loc="upper left", fontsize=6,
-                    frameon=False)
+        axes.legend(
+            handles=_body_patches(names) + axes.get_legend_handles_labels()[0],
+            loc="upper left",
+            fontsize=6,
+            frameon=False,
+        )
         figure.suptitle(f"{title}\ndisplacement x {short_number(magnification)}", fontsize=8)
         figure.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.88)
         # The phase in a corner tells where in the period a frame is; it also keeps
@@ -179,9 +199,21 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
         clock = figure.text(0.98, 0.015, "", ha="right", va="bottom", fontsize=6, color="0.3")
         # cos(2 pi k / frames) takes one value at k and frames - k: the bodies stand where they stood
         # half a period before, so those frames reuse the drawn scene and only the phase is drawn anew.
-        rendered = _blitted_frames(figure, axes, clock, frames, lambda k: _set_frame(
-            collection, clock, vertices + magnification * math.cos(2.0 * math.pi * _mirror(k, frames) / frames)
-            * motion, faces, k, frames), scene_of=lambda k: _mirror(k, frames))
+        rendered = _blitted_frames(
+            figure,
+            axes,
+            clock,
+            frames,
+            lambda k: _set_frame(
+                collection,
+                clock,
+                vertices + magnification * math.cos(2.0 * math.pi * _mirror(k, frames) / frames) * motion,
+                faces,
+                k,
+                frames,
+            ),
+            scene_of=lambda k: _mirror(k, frames),
+        )
     return rendered, magnification
 
 
@@ -233,10 +265,12 @@ def _blitted_frames(figure, axes, clock, frames, set_frame, scene_of=None):
     """
     from matplotlib.axis import Axis  # lazy: matplotlib (docs/design.md, Import costs)
 
-    still = {id(axes.patch), *(id(spine) for spine in axes.spines.values()),
-             *(id(title) for title in (axes.title, axes._left_title, axes._right_title))}
-    moving = [artist for artist in axes.get_children()
-              if id(artist) not in still and not isinstance(artist, Axis)]
+    still = {
+        id(axes.patch),
+        *(id(spine) for spine in axes.spines.values()),
+        *(id(title) for title in (axes.title, axes._left_title, axes._right_title)),
+    }
+    moving = [artist for artist in axes.get_children() if id(artist) not in still and not isinstance(artist, Axis)]
     for artist in (*moving, clock):
         artist.set_animated(True)
     moving.sort(key=lambda artist: artist.get_zorder())  # stable: insertion order within a zorder
@@ -263,8 +297,9 @@ def _blitted_frames(figure, axes, clock, frames, set_frame, scene_of=None):
     return rendered
 
 
-def mode_animation(path, bodies_geometry, model_input, mode_shape, title, magnification=None, frames=24, fps=12,
-                   opacity=None):
+def mode_animation(
+    path, bodies_geometry, model_input, mode_shape, title, magnification=None, frames=24, fps=12, opacity=None
+):
     """A GIF of the bodies moving through one period of a mode.
 
     Each body moves rigidly (see :func:`body_motion`) by the real part of the
@@ -314,12 +349,20 @@ def mode_animation(path, bodies_geometry, model_input, mode_shape, title, magnif
     float
         The magnification used.
     """
-    rendered, magnification = render_mode_frames(bodies_geometry, model_input, mode_shape, title,
-                                                 magnification=magnification, frames=frames, opacity=opacity)
+    rendered, magnification = render_mode_frames(
+        bodies_geometry, model_input, mode_shape, title, magnification=magnification, frames=frames, opacity=opacity
+    )
     images = _palette_quantized(rendered)
     buffer = io.BytesIO()
-    images[0].save(buffer, format="GIF", save_all=True, append_images=images[1:],
-                   duration=int(round(units.period_ms(fps))), loop=0, optimize=False)
+    images[0].save(
+        buffer,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        duration=int(round(units.period_ms(fps))),
+        loop=0,
+        optimize=False,
+    )
     write_bytes_atomic(path, buffer.getvalue())
     return magnification
 
@@ -362,7 +405,8 @@ def modes_animations(out_dir, bodies_geometry, model_input, modes, n=3, **option
     written = []
     for index, mode in progress.steps(list(enumerate(modes[:n], start=1)), "mode animations"):
         path = Path(out_dir) / f"mode_{index}.gif"
-        magnification = mode_animation(path, bodies_geometry, model_input, mode["shape"],
-                                       mode_title(index, mode), **options)
+        magnification = mode_animation(
+            path, bodies_geometry, model_input, mode["shape"], mode_title(index, mode), **options
+        )
         written.append({"path": path, "mode": index, "magnification": magnification})
     return written

@@ -38,22 +38,32 @@ def parameter_rows(model_input):
     if factor is None:
         return [_row("parameter set", name, "", "given in the model input")]
     if factor == 1:
-        source = "seed Table 4.6 as printed: the guinea pig's ligaments, joints and membrane (seed_tables/table_4_6.toml)"
+        source = (
+            "seed Table 4.6 as printed: the guinea pig's ligaments, joints and membrane (seed_tables/table_4_6.toml)"
+        )
         factor_source = "Table 4.6 as printed"
     else:
         scale = parameters.scale_factor("human", "guinea-pig")
-        source = (f"seed Table 4.6 (guinea pig) times {factor:g}: guinea-pig measurements scaled to a human ear, "
-                  "not human measurements")
-        factor_source = (f"seed eq. 4.5, c_h / c_gp = (w_h / w_gp)^2 (I_h / I_gp), with Table 4.5 gives "
-                         f"{scale['factor']:.3g}; the seed rounds it to {scale['seed_rounds_to']:g}; applied to "
-                         "stiffness and damping alike (pipeline/dynamics/parameters.py)")
+        source = (
+            f"seed Table 4.6 (guinea pig) times {factor:g}: guinea-pig measurements scaled to a human ear, "
+            "not human measurements"
+        )
+        factor_source = (
+            f"seed eq. 4.5, c_h / c_gp = (w_h / w_gp)^2 (I_h / I_gp), with Table 4.5 gives "
+            f"{scale['factor']:.3g}; the seed rounds it to {scale['seed_rounds_to']:g}; applied to "
+            "stiffness and damping alike (pipeline/dynamics/parameters.py)"
+        )
     ear = model_input["ear"]
     return [
         _row("parameter set", name, "", source),
         _row("factor on Table 4.6", float(factor), "1", factor_source),
-        _row("ear", ear["side"], "",
-             f"{ear['how']}; the parameter set describes a {ear['parameters_ear']} ear ([model] parameters_ear), so "
-             + ("its matrices are mirrored" if ear["parameters_mirrored"] else "its matrices are used as given")),
+        _row(
+            "ear",
+            ear["side"],
+            "",
+            f"{ear['how']}; the parameter set describes a {ear['parameters_ear']} ear ([model] parameters_ear), so "
+            + ("its matrices are mirrored" if ear["parameters_mirrored"] else "its matrices are used as given"),
+        ),
     ]
 
 
@@ -66,8 +76,11 @@ def body_rows(model_input, layer_settings):
     for key, name, unit in LAYER_ROWS:
         value = float(layer_settings[key])
         seed_value = float(simulation_c[key])
-        source = ("seed Table 4.2, simulation c (the default of [layers])" if value == seed_value else
-                  f"specimen.toml [layers] {key} (seed Table 4.2 simulation c: {seed_value:g})")
+        source = (
+            "seed Table 4.2, simulation c (the default of [layers])"
+            if value == seed_value
+            else f"specimen.toml [layers] {key} (seed Table 4.2 simulation c: {seed_value:g})"
+        )
         rows.append(_row(name, value, unit, source + "; stage 04 ran with it"))
     return rows
 
@@ -88,22 +101,37 @@ def area_rows(model_input):
     """The effective tympanic-membrane area, the footplate area and the cochlear load."""
     acoustics = model_input["acoustics"]
     specimen_species = model_input["provenance"]["species"]
-    rows = [_row("effective tympanic-membrane area", float(acoustics["tm_area_effective_mm2"]), "mm^2",
-                 "force on the umbo = pressure x this area (a piston eardrum), and every per-pascal response divides "
-                 "by it; " + _constant_source(acoustics, specimen_species, "tm_area_effective_mm2"))]
+    rows = [
+        _row(
+            "effective tympanic-membrane area",
+            float(acoustics["tm_area_effective_mm2"]),
+            "mm^2",
+            "force on the umbo = pressure x this area (a piston eardrum), and every per-pascal response divides "
+            "by it; " + _constant_source(acoustics, specimen_species, "tm_area_effective_mm2"),
+        )
+    ]
     footplate = acoustics.get("footplate_area_mm2")
     measured = acoustics.get("footplate_area_measured_mm2")
-    source = ("none for this species" if footplate is None else
-              _constant_source(acoustics, specimen_species, "footplate_area_mm2"))
+    source = (
+        "none for this species"
+        if footplate is None
+        else _constant_source(acoustics, specimen_species, "footplate_area_mm2")
+    )
     if measured is not None:
         source += f"; the specimen's own flat footplate face measures {measured:.3g} mm^2 (stage 05; not used)"
     rows.append(_row("footplate area", None if footplate is None else float(footplate), "mm^2", source))
     load = model_input["cochlear_load"]
     resistance = acoustics.get("cochlear_resistance_pa_s_per_m3")
-    rows.append(_row("cochlear input resistance", float(resistance) if load["included"] else None, "Pa*s/m^3",
-                     (load["how"] + "; " + _constant_source(acoustics, specimen_species,
-                                                            "cochlear_resistance_pa_s_per_m3"))
-                     if load["included"] else "not applied: " + load["why_not"]))
+    rows.append(
+        _row(
+            "cochlear input resistance",
+            float(resistance) if load["included"] else None,
+            "Pa*s/m^3",
+            (load["how"] + "; " + _constant_source(acoustics, specimen_species, "cochlear_resistance_pa_s_per_m3"))
+            if load["included"]
+            else "not applied: " + load["why_not"],
+        )
+    )
     return rows
 
 
@@ -134,16 +162,40 @@ def excitation_rows(model_input):
     level = acoustics.get("spl_db")
     if level is not None:
         rms_pa = parameters.pressure_rms_pa(level)
-        rows.append(_row("sound pressure level", float(level), "dB SPL (re 20 uPa)",
-                         _constant_source(acoustics, model_input["provenance"]["species"], "spl_db", "default_spl_db")))
+        rows.append(
+            _row(
+                "sound pressure level",
+                float(level),
+                "dB SPL (re 20 uPa)",
+                _constant_source(acoustics, model_input["provenance"]["species"], "spl_db", "default_spl_db"),
+            )
+        )
         rows.append(_row("pressure (rms)", rms_pa, "Pa", "p_rms = 20 uPa x 10^(L/20): dB SPL is defined on the rms"))
-        rows.append(_row("pressure amplitude (peak)", math.sqrt(2.0) * rms_pa, "Pa",
-                         "sqrt(2) p_rms, the peak of p sin(2 pi f t) (pipeline.dynamics.parameters.force_from_spl)"))
-    rows.append(_row("excitation force amplitude (peak)", amplitude_n, "N",
-                     f"F(t) = F sin(2 pi f t) {where}; {excitation.get('amplitude_source', '')}"))
+        rows.append(
+            _row(
+                "pressure amplitude (peak)",
+                math.sqrt(2.0) * rms_pa,
+                "Pa",
+                "sqrt(2) p_rms, the peak of p sin(2 pi f t) (pipeline.dynamics.parameters.force_from_spl)",
+            )
+        )
+    rows.append(
+        _row(
+            "excitation force amplitude (peak)",
+            amplitude_n,
+            "N",
+            f"F(t) = F sin(2 pi f t) {where}; {excitation.get('amplitude_source', '')}",
+        )
+    )
     rows.append(_row("excitation frequency", frequency_hz, "Hz", "seed Table 4.7 (the time response)"))
-    rows.append(_row("frequency responses", "per pascal of pressure amplitude", "",
-                     "force 1 Pa x the effective tympanic-membrane area at the umbo; a ratio, the same for peak or rms"))
+    rows.append(
+        _row(
+            "frequency responses",
+            "per pascal of pressure amplitude",
+            "",
+            "force 1 Pa x the effective tympanic-membrane area at the umbo; a ratio, the same for peak or rms",
+        )
+    )
     return rows
 
 
@@ -159,10 +211,20 @@ def reading_rows(readings):
         value = entry.get("value_used")
         unit = reading.entry.rsplit("(", 1)[1].rstrip(")") if reading.entry.endswith(")") else ""
         printed = entry.get("value_as_printed")
-        rows.append(_row(f"reading: {reading.entry.rsplit(' (', 1)[0]}", used if value is None else value, unit,
-                         f"'{used}'" + ("" if printed is None or value == printed else f" (printed {printed:g})")
-                         + (" (the default reading, pipeline/core/seed.py; readings.json)" if used == defaults[key]
-                            else " (specimen.toml [readings]; readings.json)")))
+        rows.append(
+            _row(
+                f"reading: {reading.entry.rsplit(' (', 1)[0]}",
+                used if value is None else value,
+                unit,
+                f"'{used}'"
+                + ("" if printed is None or value == printed else f" (printed {printed:g})")
+                + (
+                    " (the default reading, pipeline/core/seed.py; readings.json)"
+                    if used == defaults[key]
+                    else " (specimen.toml [readings]; readings.json)"
+                ),
+            )
+        )
     return rows
 
 
@@ -186,8 +248,13 @@ def assumptions(model_input, readings, layer_settings=None):
         ``name``, ``value`` (float, str or None), ``unit`` (str; "" for a
         name, "1" for a number without unit), ``source``.
     """
-    return (parameter_rows(model_input) + body_rows(model_input, layer_settings) + area_rows(model_input)
-            + excitation_rows(model_input) + reading_rows(readings))
+    return (
+        parameter_rows(model_input)
+        + body_rows(model_input, layer_settings)
+        + area_rows(model_input)
+        + excitation_rows(model_input)
+        + reading_rows(readings)
+    )
 
 
 def _value_text(value):
@@ -200,9 +267,14 @@ def _value_text(value):
 
 def markdown_lines(rows):
     """The assumptions as a markdown section (heading, one sentence, the table)."""
-    lines = ["## Assumptions behind these numbers", "",
-             "What the model was built from; change one and every number below changes with it.", "",
-             "| assumption | value | unit | source |", "|---|---|---|---|"]
+    lines = [
+        "## Assumptions behind these numbers",
+        "",
+        "What the model was built from; change one and every number below changes with it.",
+        "",
+        "| assumption | value | unit | source |",
+        "|---|---|---|---|",
+    ]
     for row in rows:
         cells = (row["name"], _value_text(row["value"]), "" if row["unit"] == "1" else row["unit"], row["source"])
         lines.append("| " + " | ".join(str(c).replace("|", "/") for c in cells) + " |")

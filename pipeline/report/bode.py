@@ -49,17 +49,25 @@ def bode_plot(path, frequencies_hz, responses, title, references=None):
             for name, response in curves.items():
                 response = np.asarray(response, dtype=np.complex128)
                 if response.shape != frequencies.shape:
-                    raise ValueError(f"response {name!r} has shape {response.shape}, the frequencies {frequencies.shape}")
+                    raise ValueError(
+                        f"response {name!r} has shape {response.shape}, the frequencies {frequencies.shape}"
+                    )
                 (line,) = axes.loglog(frequencies, np.abs(response), label=name)
                 if panel == 0:
-                    phase_axes.semilogx(frequencies, unwrapped_phase_deg(response), color=line.get_color(),
-                                        label=name)
+                    phase_axes.semilogx(frequencies, unwrapped_phase_deg(response), color=line.get_color(), label=name)
             for point in (r for r in references if r["unit"] == unit):
                 value = float(point["value"])
-                axes.errorbar([point["frequency_hz"]], [value],
-                              yerr=[[value - float(point["low"])], [float(point["high"]) - value]],
-                              fmt="o", color="black", markersize=3, capsize=3, linewidth=0.8,
-                              label=point["label"])
+                axes.errorbar(
+                    [point["frequency_hz"]],
+                    [value],
+                    yerr=[[value - float(point["low"])], [float(point["high"]) - value]],
+                    fmt="o",
+                    color="black",
+                    markersize=3,
+                    capsize=3,
+                    linewidth=0.8,
+                    label=point["label"],
+                )
             axes.set_ylabel(f"magnitude ({unit})", fontsize=8)
             axes.grid(True, which="both", alpha=0.3)
             axes.legend(fontsize=6)

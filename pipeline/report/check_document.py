@@ -85,22 +85,36 @@ def as_printed(document, summary, credibility):
 
 def expects_quantity(species_name, quantity, expect=None):
     """Whether the species' validation rows measure ``quantity`` (with ``expect``, only a row expecting that)."""
-    return any(r["quantity"] == quantity and (expect is None or r.get("expect") == expect)
-               for r in species.validation_rows(species_name))
+    return any(
+        r["quantity"] == quantity and (expect is None or r.get("expect") == expect)
+        for r in species.validation_rows(species_name)
+    )
 
 
 def bodies_table(model_input, bones):
     """Per bone (stage 05) and per model body: mass (mg), centre of mass (mm, model frame), principal moments (mg*mm^2)."""
     table = []
     for name, record in (bones or {}).items():
-        table.append({"name": name, "mass_mg": record["mass_mg"], "center_of_mass_mm": record["center_of_mass_mm"],
-                      "principal_moments_mg_mm2": record["principal_moments_mg_mm2"],
-                      "volume_mm3": record.get("volume_mm3")})
+        table.append(
+            {
+                "name": name,
+                "mass_mg": record["mass_mg"],
+                "center_of_mass_mm": record["center_of_mass_mm"],
+                "principal_moments_mg_mm2": record["principal_moments_mg_mm2"],
+                "volume_mm3": record.get("volume_mm3"),
+            }
+        )
     for name, body in model_input["bodies"].items():
         moments = units.kg_m2_to_mg_mm2(np.linalg.eigvalsh(np.asarray(body["inertia"], dtype=float)))
-        table.append({"name": f"{name} (model body)", "mass_mg": units.kg_to_mg(body["mass"]),
-                      "center_of_mass_mm": units.m_to_mm(np.asarray(body["center_of_mass"])).tolist(),
-                      "principal_moments_mg_mm2": moments.tolist(), "volume_mm3": None})
+        table.append(
+            {
+                "name": f"{name} (model body)",
+                "mass_mg": units.kg_to_mg(body["mass"]),
+                "center_of_mass_mm": units.m_to_mm(np.asarray(body["center_of_mass"])).tolist(),
+                "principal_moments_mg_mm2": moments.tolist(),
+                "volume_mm3": None,
+            }
+        )
     return table
 
 
@@ -129,7 +143,8 @@ def report_document(name, model_input, model_document, analysis, rows, found):
     overdamped = [m for m in summary["modes"] if m["kind"] != "oscillatory"]
     provenance = model_input["provenance"]
     return {
-        "specimen": name, "species": provenance["species"],
+        "specimen": name,
+        "species": provenance["species"],
         "assumptions": assumptions(model_input, found["variants"], found["layer_settings"]),
         "rows": rows,
         "counts": {section: counts(rows, section) for section in SECTIONS[:2]},
@@ -142,14 +157,21 @@ def report_document(name, model_input, model_document, analysis, rows, found):
         "mode_1_explanation": found["explanation"],
         "damping_ratios": [m["damping_ratio"] for m in oscillatory[:3]],
         "overdamped_decay_rates_1_s": [-m["pole_1_s"][0] for m in overdamped],
-        "ear": model_input["ear"], "readings": found["readings"], "acoustics": model_input["acoustics"],
-        "cochlear_load": model_input["cochlear_load"], "excitation": model_document["excitation"],
+        "ear": model_input["ear"],
+        "readings": found["readings"],
+        "acoustics": model_input["acoustics"],
+        "cochlear_load": model_input["cochlear_load"],
+        "excitation": model_document["excitation"],
         "parameters": provenance["parameters"],
-        "landmarks": provenance.get("landmarks_source",
-                                    {"kind": "file", "file": provenance.get("landmarks"), "warnings": []}),
-        "credibility": found["credibility"], "modes": summary,
+        "landmarks": provenance.get(
+            "landmarks_source", {"kind": "file", "file": provenance.get("landmarks"), "warnings": []}
+        ),
+        "credibility": found["credibility"],
+        "modes": summary,
         "bodies": bodies_table(model_input, found["bones"]),
         "identification": found["identification"],
-        "hold_out_counts": {status: sum(r.get("kind") == "hold-out" and r["status"] == status for r in rows)
-                            for status in ("pass", "fail")},
+        "hold_out_counts": {
+            status: sum(r.get("kind") == "hold-out" and r["status"] == status for r in rows)
+            for status in ("pass", "fail")
+        },
     }

@@ -13,8 +13,9 @@ from .time_plot import time_plot
 def figure_list(summary):
     """(title, file) of the report's figures: the frequency and time responses, the first three oscillatory modes."""
     figures = [("Frequency response", "bode.png"), ("Time response", "time_response.png")]
-    return figures + [(f"Mode {k}", f"mode_{k}.gif")
-                      for k in range(1, min(3, len(validation.oscillatory_modes(summary))) + 1)]
+    return figures + [
+        (f"Mode {k}", f"mode_{k}.gif") for k in range(1, min(3, len(validation.oscillatory_modes(summary))) + 1)
+    ]
 
 
 def reference_points(model_input):
@@ -32,8 +33,16 @@ def reference_points(model_input):
         else:
             continue
         factor = 10 ** (measured["spread_db"] / 20)
-        points.append({"frequency_hz": f, "value": value, "low": value / factor, "high": value * factor,
-                       "unit": "m/(s*Pa)", "label": "stapes, " + species.short_citation(measured["source"])})
+        points.append(
+            {
+                "frequency_hz": f,
+                "value": value,
+                "low": value / factor,
+                "high": value * factor,
+                "unit": "m/(s*Pa)",
+                "label": "stapes, " + species.short_citation(measured["source"]),
+            }
+        )
     return points
 
 
@@ -57,9 +66,16 @@ def target_points(identification, model_input):
             continue
         value, sd = target["measured"] * scale, target["sd"] * scale
         spread = "derived spread" if target.get("sd_kind") == "derived" else "SD"
-        points.append({"frequency_hz": f, "value": value, "low": max(value - 2 * sd, value * 1e-3),
-                       "high": value + 2 * sd, "unit": "m/(s*Pa)",
-                       "label": f"{target['used_for']} target at {f:g} Hz +- 2 {spread}"})
+        points.append(
+            {
+                "frequency_hz": f,
+                "value": value,
+                "low": max(value - 2 * sd, value * 1e-3),
+                "high": value + 2 * sd,
+                "unit": "m/(s*Pa)",
+                "label": f"{target['used_for']} target at {f:g} Hz +- 2 {spread}",
+            }
+        )
     return points
 
 
@@ -74,14 +90,22 @@ def bode_curves(outputs, fitted=None):
         The same of the identified model, whose velocities per pascal are drawn beside.
     """
     curves = {
-        "m/(s*Pa)": {f"{name} velocity per pascal on the eardrum": np.asarray(o["velocity_per_Pa"]["value"])
-                     for name, o in outputs.items()},
-        "m/N": {f"{name} displacement per newton at the umbo": np.asarray(o["displacement_per_N"]["value"])
-                for name, o in outputs.items()},
+        "m/(s*Pa)": {
+            f"{name} velocity per pascal on the eardrum": np.asarray(o["velocity_per_Pa"]["value"])
+            for name, o in outputs.items()
+        },
+        "m/N": {
+            f"{name} displacement per newton at the umbo": np.asarray(o["displacement_per_N"]["value"])
+            for name, o in outputs.items()
+        },
     }
     if fitted is not None:
-        curves["m/(s*Pa)"].update({f"{name} velocity per pascal, identified model":
-                                   np.asarray(o["velocity_per_Pa"]["value"]) for name, o in fitted.items()})
+        curves["m/(s*Pa)"].update(
+            {
+                f"{name} velocity per pascal, identified model": np.asarray(o["velocity_per_Pa"]["value"])
+                for name, o in fitted.items()
+            }
+        )
     return curves
 
 
@@ -95,13 +119,20 @@ def identified_outputs(identified_model, frequencies_hz):
     frequencies_hz : (n_f,) float
     """
     identified_input, identified = identified_model
-    return frequency_response(identified["M"], identified["D"], identified["K"], identified["h"], frequencies_hz,
-                              outputs=output_rows(identified_input),
-                              tm_area_m2=validation.per_pascal(identified_input))["outputs"]
+    return frequency_response(
+        identified["M"],
+        identified["D"],
+        identified["K"],
+        identified["h"],
+        frequencies_hz,
+        outputs=output_rows(identified_input),
+        tm_area_m2=validation.per_pascal(identified_input),
+    )["outputs"]
 
 
-def write_figures(out_dir, title, geometry, model_input, analysis, references, identification=None,
-                  identified_model=None):
+def write_figures(
+    out_dir, title, geometry, model_input, analysis, references, identification=None, identified_model=None
+):
     """Write the Bode plot, the time response and the first three modes' animations into ``out_dir``.
 
     Parameters
@@ -130,11 +161,20 @@ def write_figures(out_dir, title, geometry, model_input, analysis, references, i
     if identified_model is not None:
         fitted = identified_outputs(identified_model, frequencies)
         references = references + target_points(identification, model_input)
-    bode_plot(out_dir / "bode.png", frequencies, bode_curves(response["outputs"], fitted),
-              f"{title}: frequency response (along y)", references)
+    bode_plot(
+        out_dir / "bode.png",
+        frequencies,
+        bode_curves(response["outputs"], fitted),
+        f"{title}: frequency response (along y)",
+        references,
+    )
     q = np.asarray(steady["q"])
     series = {name: q @ row_vector for name, row_vector in output_rows(model_input).items()}
-    time_plot(out_dir / "time_response.png", np.asarray(steady["t_s"]), series,
-              f"{title}: harmonic force switched on at t = 0",
-              steady={name: o["steady_amplitude_m"] for name, o in steady["outputs"].items()})
+    time_plot(
+        out_dir / "time_response.png",
+        np.asarray(steady["t_s"]),
+        series,
+        f"{title}: harmonic force switched on at t = 0",
+        steady={name: o["steady_amplitude_m"] for name, o in steady["outputs"].items()},
+    )
     modes_animations(out_dir, geometry, model_input, validation.oscillatory_modes(summary), n=3)

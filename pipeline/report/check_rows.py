@@ -1,4 +1,5 @@
 from ..inference.fit import HOLD_OUT_Z
+
 """The rows of the check report (stage 07): one row, the held-out predictions as rows, and their tally.
 
 A row has its section (:data:`SECTIONS`), check, value, reference, tolerance,
@@ -12,9 +13,17 @@ SECTIONS = ("physical validation", "numerical consistency", "seed integrity")
 
 
 def row(section, check, value, reference, tolerance, source, status, note="", counted=None):
-    return {"section": section, "check": check, "value": value, "reference": reference, "tolerance": tolerance,
-            "source": source, "status": status, "counted": section != "seed integrity" if counted is None else counted,
-            "note": note}
+    return {
+        "section": section,
+        "check": check,
+        "value": value,
+        "reference": reference,
+        "tolerance": tolerance,
+        "source": source,
+        "status": status,
+        "counted": section != "seed integrity" if counted is None else counted,
+        "note": note,
+    }
 
 
 def hold_out_rows(identification):
@@ -32,19 +41,36 @@ def hold_out_rows(identification):
     for target in identification["hold_out"]:
         phase = target["target"].endswith("(phase)")
         if phase:
-            value, reference = target["model_phase_deg"], f"{target['measured_phase_deg']:.4g} +- {target['phase_sd_deg']:.3g} deg"
+            value, reference = (
+                target["model_phase_deg"],
+                f"{target['measured_phase_deg']:.4g} +- {target['phase_sd_deg']:.3g} deg",
+            )
             z = target.get("z_phase")
         else:
             spread = "derived spread" if target.get("sd_kind") == "derived" else "SD"
-            value, reference = target["model"], f"{target['measured']:.4g} +- {target['sd']:.3g} {target['unit']} ({spread})"
+            value, reference = (
+                target["model"],
+                f"{target['measured']:.4g} +- {target['sd']:.3g} {target['unit']} ({spread})",
+            )
             z = target["z_magnitude"]
-        rows.append({"section": "physical validation", "kind": "hold-out",
-                     "check": f"hold-out: {target['target']}, identified model",
-                     "value": None if value is None else float(f"{value:.4g}"), "reference": reference,
-                     "tolerance": f"|z| <= {HOLD_OUT_Z:g}", "source": target["source"], "source_key": None,
-                     "status": target["status"], "counted": False,
-                     "note": (f"z {z:+.2f}" if z is not None else "no model value") + "; predicted, not fitted (fitted: "
-                             + ", ".join(sorted({t["target"] for t in identification["targets"]})) + ")"})
+        rows.append(
+            {
+                "section": "physical validation",
+                "kind": "hold-out",
+                "check": f"hold-out: {target['target']}, identified model",
+                "value": None if value is None else float(f"{value:.4g}"),
+                "reference": reference,
+                "tolerance": f"|z| <= {HOLD_OUT_Z:g}",
+                "source": target["source"],
+                "source_key": None,
+                "status": target["status"],
+                "counted": False,
+                "note": (f"z {z:+.2f}" if z is not None else "no model value")
+                + "; predicted, not fitted (fitted: "
+                + ", ".join(sorted({t["target"] for t in identification["targets"]}))
+                + ")",
+            }
+        )
     return rows
 
 

@@ -71,7 +71,10 @@ def species_range_reasons(rows, volumes_mm3, lengths_mm):
     list of str
     """
     reasons = []
-    measured = {"volume_mm3": (volumes_mm3 or {}, "volume", "mm^3"), "bone_length_mm": (lengths_mm or {}, "length", "mm")}
+    measured = {
+        "volume_mm3": (volumes_mm3 or {}, "volume", "mm^3"),
+        "bone_length_mm": (lengths_mm or {}, "length", "mm"),
+    }
     for row in rows:
         if row["quantity"] not in measured or row.get("mean") is None:
             continue
@@ -82,10 +85,15 @@ def species_range_reasons(rows, volumes_mm3, lengths_mm):
             continue
         z = (float(value) - float(row["mean"])) / sd
         if abs(z) > MAX_SD:
-            spread = (f"derived SD {sd:.3g} {unit} = ({row['high']:g} - {row['low']:g}) / 4" if derived
-                      else f"SD {sd:.3g} {unit}")
-            reasons.append(f"{row['bone']} {what} {value:.3g} {unit} is {z:+.1f} SD from the species' mean "
-                           f"{row['mean']:g} {unit} ({spread}; more than {MAX_SD:g} SD)")
+            spread = (
+                f"derived SD {sd:.3g} {unit} = ({row['high']:g} - {row['low']:g}) / 4"
+                if derived
+                else f"SD {sd:.3g} {unit}"
+            )
+            reasons.append(
+                f"{row['bone']} {what} {value:.3g} {unit} is {z:+.1f} SD from the species' mean "
+                f"{row['mean']:g} {unit} ({spread}; more than {MAX_SD:g} SD)"
+            )
     return reasons
 
 
@@ -108,9 +116,11 @@ def resolution_reasons(meshes):
         density = m["faces"] / m["area_mm2"]
         needed = MIN_FACES_PER_LENGTH2 / m["length_mm"] ** 2
         if density < needed:
-            reasons.append(f"{bone} mesh too coarse for its size: {m['faces']} faces on {m['area_mm2']:.3g} mm^2 "
-                           f"= {density:.3g} faces per mm^2, under the {needed:.3g} that a {m['length_mm']:.3g} mm "
-                           f"bone needs ({MIN_FACES_PER_LENGTH2:g} per squared length)")
+            reasons.append(
+                f"{bone} mesh too coarse for its size: {m['faces']} faces on {m['area_mm2']:.3g} mm^2 "
+                f"= {density:.3g} faces per mm^2, under the {needed:.3g} that a {m['length_mm']:.3g} mm "
+                f"bone needs ({MIN_FACES_PER_LENGTH2:g} per squared length)"
+            )
     return reasons
 
 
@@ -120,8 +130,10 @@ def lever_ratio_reasons(species, ratio):
         return []
     low, high = LEVER_RATIO_PLAUSIBLE[species]
     if not math.isfinite(ratio) or not low <= ratio <= high:
-        return [f"lever ratio {ratio:.3g} is outside the {species} plausible range {low:.3g}-{high:.3g} "
-                "(a factor 1.5 about the sourced dynamic lever ratio)"]
+        return [
+            f"lever ratio {ratio:.3g} is outside the {species} plausible range {low:.3g}-{high:.3g} "
+            "(a factor 1.5 about the sourced dynamic lever ratio)"
+        ]
     return []
 
 
@@ -137,9 +149,11 @@ def gyration_reasons(model_input, body="MIC", landmark="KH7"):
     if not bodies.gyration_exceeds_reach(model_input, body, landmark):
         return []
     radius_mm, reach_mm = bodies.gyration_reach(model_input, body, landmark)
-    return [f"the {body}'s largest radius of gyration {radius_mm:.3g} mm is more than {bodies.GYRATION_FRACTION_MAX:g} "
-            f"times the distance {reach_mm:.3g} mm of {landmark} from its centre of mass: its inertia puts mass "
-            "farther out than the bone reaches"]
+    return [
+        f"the {body}'s largest radius of gyration {radius_mm:.3g} mm is more than {bodies.GYRATION_FRACTION_MAX:g} "
+        f"times the distance {reach_mm:.3g} mm of {landmark} from its centre of mass: its inertia puts mass "
+        "farther out than the bone reaches"
+    ]
 
 
 def verdict(reasons):
@@ -148,8 +162,9 @@ def verdict(reasons):
     return {"status": "suspect" if reasons else "credible", "reasons": reasons}
 
 
-def specimen_reasons(landmarks_json, species, rows, volumes_mm3=None, lengths_mm=None, meshes=None,
-                     lever_ratio=None, model_input=None):
+def specimen_reasons(
+    landmarks_json, species, rows, volumes_mm3=None, lengths_mm=None, meshes=None, lever_ratio=None, model_input=None
+):
     """Every reason a specimen is suspect, in the order of the module docstring.
 
     Parameters

@@ -94,9 +94,12 @@ def drawable(bodies_geometry, max_faces=2 * DRAWING_FACES):
     :func:`mode_animation` calls this, so full-resolution meshes are safe to
     pass; already small ones (:func:`bone_geometry`, ellipsoids) pass unchanged.
     """
-    return {body: drawing_mesh(vertices, faces, target_faces=max_faces) if len(faces) > max_faces
-            else (np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64))
-            for body, (vertices, faces) in bodies_geometry.items()}
+    return {
+        body: drawing_mesh(vertices, faces, target_faces=max_faces)
+        if len(faces) > max_faces
+        else (np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64))
+        for body, (vertices, faces) in bodies_geometry.items()
+    }
 
 
 def _concatenated(meshes):

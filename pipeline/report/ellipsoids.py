@@ -65,7 +65,8 @@ def ellipsoid_of_inertia(mass_kg, inertia_kg_m2, what="body"):
         raise ValueError(
             f"{what}: no solid ellipsoid has this inertia (squared semi-axes "
             f"{', '.join(f'{s:.3g}' for s in squares)}): not a rigid body's tensor: "
-            f"{rigidbody.describe_failure(check) or 'principal moments ' + str(check['principal_moments'])}")
+            f"{rigidbody.describe_failure(check) or 'principal moments ' + str(check['principal_moments'])}"
+        )
     axes = vectors.T.copy()
     if np.linalg.det(axes) < 0:
         axes[2] = -axes[2]  # a right-handed set, so a mesh built on it keeps its winding
@@ -97,11 +98,14 @@ def ellipsoid_mesh(center, semi_axes, axes, n=16):
     n_long = 2 * n
     polar = np.pi * np.arange(1, n) / n
     azimuth = 2 * np.pi * np.arange(n_long) / n_long
-    ring = np.stack([
-        np.outer(np.sin(polar), np.cos(azimuth)).ravel(),
-        np.outer(np.sin(polar), np.sin(azimuth)).ravel(),
-        np.repeat(np.cos(polar), n_long),
-    ], axis=1)
+    ring = np.stack(
+        [
+            np.outer(np.sin(polar), np.cos(azimuth)).ravel(),
+            np.outer(np.sin(polar), np.sin(azimuth)).ravel(),
+            np.repeat(np.cos(polar), n_long),
+        ],
+        axis=1,
+    )
     unit = np.vstack([[0.0, 0.0, 1.0], ring, [0.0, 0.0, -1.0]])
     top, bottom = 0, len(unit) - 1
 

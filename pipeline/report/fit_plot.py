@@ -40,10 +40,18 @@ def fit_plot(path, curves, points, scalars, title):
                     continue
                 values = np.array([p["value"] for p in chosen])
                 spread = np.exp(2 * np.array([p["sd"] / p["value"] for p in chosen]))
-                axes.errorbar([p["frequency_hz"] for p in chosen], values,
-                              yerr=[values - values / spread, values * spread - values], fmt=marker, color="black",
-                              markerfacecolor="black" if used_for == "fit" else "white", markersize=4, capsize=3,
-                              linewidth=0.8, label=f"target ({used_for}), +- 2 SD")
+                axes.errorbar(
+                    [p["frequency_hz"] for p in chosen],
+                    values,
+                    yerr=[values - values / spread, values * spread - values],
+                    fmt=marker,
+                    color="black",
+                    markerfacecolor="black" if used_for == "fit" else "white",
+                    markersize=4,
+                    capsize=3,
+                    linewidth=0.8,
+                    label=f"target ({used_for}), +- 2 SD",
+                )
             axes.set_ylabel(f"{quantity}\n({curve['unit']})", fontsize=7)
             axes.set_xlabel("frequency (Hz)", fontsize=7)
             axes.grid(True, which="both", alpha=0.3)
@@ -52,13 +60,22 @@ def fit_plot(path, curves, points, scalars, title):
             axes = panels[-1]
             x = np.arange(len(scalars))
             band = np.exp(2 * np.array([s["sd"] / s["measured"] for s in scalars]))
-            axes.errorbar(x, np.ones(len(scalars)), yerr=[1 - 1 / band, band - 1], fmt="none", color="black",
-                          capsize=4, linewidth=0.8, label="target +- 2 SD")
+            axes.errorbar(
+                x,
+                np.ones(len(scalars)),
+                yerr=[1 - 1 / band, band - 1],
+                fmt="none",
+                color="black",
+                capsize=4,
+                linewidth=0.8,
+                label="target +- 2 SD",
+            )
             axes.plot(x, [s["initial"] / s["measured"] for s in scalars], "x", color="0.55", label="initial model")
             axes.plot(x, [s["identified"] / s["measured"] for s in scalars], "o", color="C0", label="identified model")
             axes.set_yscale("log")
-            axes.set_xticks(x, [s["label"] + ("\n(hold-out)" if s["used_for"] == "hold-out" else "") for s in scalars],
-                            fontsize=6)
+            axes.set_xticks(
+                x, [s["label"] + ("\n(hold-out)" if s["used_for"] == "hold-out" else "") for s in scalars], fontsize=6
+            )
             axes.set_ylabel("model / measured\n(ratio, dimensionless)", fontsize=7)
             axes.grid(True, which="both", alpha=0.3)
             axes.legend(fontsize=6)

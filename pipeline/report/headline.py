@@ -45,8 +45,9 @@ def headline(response, summary, model_input, M, n_modes=3):
     modes = []
     for mode in [m for m in summary["modes"] if m["kind"] == "oscillatory"][:n_modes]:
         shape = np.array([complex(re, im) for re, im in mode["shape"]])
-        modes.append({"natural_frequency_hz": mode["natural_frequency_hz"],
-                      **energy_description(shape, M, model_input)})
+        modes.append(
+            {"natural_frequency_hz": mode["natural_frequency_hz"], **energy_description(shape, M, model_input)}
+        )
     return {"footplate_velocity_peak": peak, "umbo_admittance_zero_crossing_hz": crossing, "modes": modes}
 
 
@@ -55,19 +56,31 @@ def headline_lines(block, intervals=None):
     of the peak frequency, ``intervals`` of :func:`pipeline.stages.uq.report_intervals`, when there is one)."""
     peak = block["footplate_velocity_peak"]
     interval = (intervals or {}).get("quantiles", {}).get("footplate_peak_hz")
-    interval_text = (f" (95 %: {interval['2.5']:.0f}-{interval['97.5']:.0f} Hz)"
-                     if interval and interval.get("2.5") is not None else "")
+    interval_text = (
+        f" (95 %: {interval['2.5']:.0f}-{interval['97.5']:.0f} Hz)"
+        if interval and interval.get("2.5") is not None
+        else ""
+    )
     if peak["at_edge"]:
-        resonance = (f"the footplate velocity per {peak['per']} rises to the edge of the band "
-                     f"({peak['peak_hz']:.0f} Hz): no driven resonance inside it")
+        resonance = (
+            f"the footplate velocity per {peak['per']} rises to the edge of the band "
+            f"({peak['peak_hz']:.0f} Hz): no driven resonance inside it"
+        )
     else:
-        band = (f"half-power band {peak['low_hz']:.0f}-{peak['high_hz']:.0f} Hz, Q {peak['q']:.2f}"
-                if peak["q"] is not None else "half-power band not closed inside the grid")
-        resonance = (f"footplate-velocity peak {peak['peak']:.3g} m/s/{peak['per']} at {peak['peak_hz']:.0f} Hz"
-                     f"{interval_text}; {band}")
+        band = (
+            f"half-power band {peak['low_hz']:.0f}-{peak['high_hz']:.0f} Hz, Q {peak['q']:.2f}"
+            if peak["q"] is not None
+            else "half-power band not closed inside the grid"
+        )
+        resonance = (
+            f"footplate-velocity peak {peak['peak']:.3g} m/s/{peak['per']} at {peak['peak_hz']:.0f} Hz"
+            f"{interval_text}; {band}"
+        )
     crossing = block["umbo_admittance_zero_crossing_hz"]
-    lines = [f"- Driven resonance: {resonance}; the umbo admittance's phase crosses 0 at "
-             + (f"{crossing:.0f} Hz" if crossing is not None else "no frequency of the band")]
+    lines = [
+        f"- Driven resonance: {resonance}; the umbo admittance's phase crosses 0 at "
+        + (f"{crossing:.0f} Hz" if crossing is not None else "no frequency of the band")
+    ]
     for k, mode in enumerate(block["modes"], start=1):
         lines.append(f"- Mode {k} ({mode['natural_frequency_hz']:.0f} Hz) energy: {mode['text']}")
     return lines

@@ -37,8 +37,16 @@ VIEWS = {
     "superior": ("superior view (from above)", (0, 0, 1), None),
     "stapes_superior": ("stapes close-up from above", (0, 0, 1), (("KAS", "KS2", "KAR"), 2.2)),
     "stapes_posterior": ("stapes close-up from behind", (1, -0.2, 0.25), (("KAS", "KS2", "KAR"), 2.2)),
-    "malleus_neck_lateral": ("malleus neck close-up, lateral-anterior view", (-0.45, -1, 0.1), (("KH4", "KH5", "KH6"), 1.6)),
-    "malleus_neck_medial": ("malleus neck close-up, medial-anterior view", (-0.45, 1, 0.1), (("KH4", "KH5", "KH6"), 1.6)),
+    "malleus_neck_lateral": (
+        "malleus neck close-up, lateral-anterior view",
+        (-0.45, -1, 0.1),
+        (("KH4", "KH5", "KH6"), 1.6),
+    ),
+    "malleus_neck_medial": (
+        "malleus neck close-up, medial-anterior view",
+        (-0.45, 1, 0.1),
+        (("KH4", "KH5", "KH6"), 1.6),
+    ),
 }
 
 
@@ -82,8 +90,16 @@ def _label_points(ax, points, step_px=15):
         while any(abs(px - qx) < 42 and abs(py + dy - qy) < step_px for qx, qy in placed):
             dy -= step_px
         placed.append((px, py + dy))
-        ax.annotate(label, xy=(u, v), xytext=(7, dy - 4), textcoords="offset points", fontsize=11,
-                    fontweight="bold", zorder=9, arrowprops=dict(arrowstyle="-", lw=0.6) if dy else None)
+        ax.annotate(
+            label,
+            xy=(u, v),
+            xytext=(7, dy - 4),
+            textcoords="offset points",
+            fontsize=11,
+            fontweight="bold",
+            zorder=9,
+            arrowprops=dict(arrowstyle="-", lw=0.6) if dy else None,
+        )
 
 
 def draw(meshes, landmarks, frame, out_dir, title="specimen", views=VIEWS, faces_per_bone=DRAWING_FACES):
@@ -124,9 +140,11 @@ def picture_scene(meshes, landmarks, frame, faces_per_bone=DRAWING_FACES):
     def local(x):
         return (np.asarray(x, dtype=float) - origin) @ basis.T
 
-    return {"triangles": {bone: local(v)[f] for bone, (v, f) in meshes.items()},
-            "points": {label: local(x) for label, x in landmarks.items()},
-            "ratio": lever_ratio(landmarks)}
+    return {
+        "triangles": {bone: local(v)[f] for bone, (v, f) in meshes.items()},
+        "points": {label: local(x) for label, x in landmarks.items()},
+        "ratio": lever_ratio(landmarks),
+    }
 
 
 def legend_handles(bones, chain, ratio=None):
@@ -143,15 +161,35 @@ def legend_handles(bones, chain, ratio=None):
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    handles = [Patch(facecolor=COLORS[bone], edgecolor="0.4", linewidth=0.5,
-                     label={"mic": "malleus and incus (one mesh)"}.get(bone, bone)) for bone in bones]
-    handles += [Line2D([], [], linestyle="none", marker="o", markersize=7, markeredgecolor="red", markeredgewidth=1.8,
-                       markerfacecolor=face, label=text)
-                for face, text in (("red", "landmark, visible"), ("white", "landmark, behind bone"))]
+    handles = [
+        Patch(
+            facecolor=COLORS[bone],
+            edgecolor="0.4",
+            linewidth=0.5,
+            label={"mic": "malleus and incus (one mesh)"}.get(bone, bone),
+        )
+        for bone in bones
+    ]
+    handles += [
+        Line2D(
+            [],
+            [],
+            linestyle="none",
+            marker="o",
+            markersize=7,
+            markeredgecolor="red",
+            markeredgewidth=1.8,
+            markerfacecolor=face,
+            label=text,
+        )
+        for face, text in (("red", "landmark, visible"), ("white", "landmark, behind bone"))
+    ]
     if chain:
         handles.append(Line2D([], [], color="black", lw=1.5, ls="--", label="hinge axis KH5-KA1"))
-        handles += [Line2D([], [], color=tint, lw=2.2, label=f"{arm} = {ratio[arm + '_mm']:.2f} mm ({label} to the axis)")
-                    for label, arm, tint in (("KH7", "L1", "crimson"), ("KAS", "L2", "navy"))]
+        handles += [
+            Line2D([], [], color=tint, lw=2.2, label=f"{arm} = {ratio[arm + '_mm']:.2f} mm ({label} to the axis)")
+            for label, arm, tint in (("KH7", "L1", "crimson"), ("KAS", "L2", "navy"))
+        ]
     return handles
 
 
@@ -225,8 +263,15 @@ def view_figure(scene, view, title="specimen"):
             ax.plot(*ends.T, color=tint, lw=2.2, zorder=6)
     hidden = _rays_blocked(np.array([points[l] for l in shown]) + 0.03 * eye, eye, all_tri)
     for label, behind in zip(shown, hidden):
-        ax.scatter(*points[label], s=50, zorder=8, depthshade=False, edgecolors="red", linewidths=1.8,
-                   facecolors="white" if behind else "red")
+        ax.scatter(
+            *points[label],
+            s=50,
+            zorder=8,
+            depthshade=False,
+            edgecolors="red",
+            linewidths=1.8,
+            facecolors="white" if behind else "red",
+        )
     low, high = box_points.min(axis=0), box_points.max(axis=0)
     centre, half = (low + high) / 2, (high - low).max() / 2 + 0.2
     for set_lim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):

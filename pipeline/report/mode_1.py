@@ -10,6 +10,7 @@ import numpy as np
 from ..dynamics import assembly
 from . import validation
 
+
 def hinge_piston_motion(model_input):
     """The ideal first mode of the seed: the MIC turning about KH5-KA1, the stapes following the incus tip in piston (9,)."""
     markers = {k: np.asarray(v, dtype=float) for k, v in model_input["markers"].items()}
@@ -43,12 +44,19 @@ def mode_1_explanation(model_input, model_document, summary):
     overlaps = []
     for mode in modes:
         shape = np.array([complex(re, im) for re, im in mode["shape"]])
-        overlaps.append(abs(np.conj(shape) @ M @ motion) ** 2 / (np.real(np.conj(shape) @ M @ shape) * (motion @ M @ motion)))
+        overlaps.append(
+            abs(np.conj(shape) @ M @ motion) ** 2 / (np.real(np.conj(shape) @ M @ shape) * (motion @ M @ motion))
+        )
     best = int(np.argmax(overlaps))
-    closest = (f"oscillatory mode {best + 1} at {modes[best]['natural_frequency_hz']:.0f} Hz is the closest to it"
-               if best else "mode 1 is still the closest to it")
-    return (f"mode 1 ({modes[0]['natural_frequency_hz']:.0f} Hz) is '{label}', not the seed's piston + hinge mode: "
-            f"the ideal hinge about KH5-KA1 with the stapes in piston has a Rayleigh quotient of {rayleigh:.0f} Hz "
-            f"(symmetric part of K), "
-            f"above {below} undamped mode(s) of this model, so the MIC turns more easily about other axes; "
-            f"{closest} (mass-weighted overlap {overlaps[best]:.2f}), the hinge being spread over several modes")
+    closest = (
+        f"oscillatory mode {best + 1} at {modes[best]['natural_frequency_hz']:.0f} Hz is the closest to it"
+        if best
+        else "mode 1 is still the closest to it"
+    )
+    return (
+        f"mode 1 ({modes[0]['natural_frequency_hz']:.0f} Hz) is '{label}', not the seed's piston + hinge mode: "
+        f"the ideal hinge about KH5-KA1 with the stapes in piston has a Rayleigh quotient of {rayleigh:.0f} Hz "
+        f"(symmetric part of K), "
+        f"above {below} undamped mode(s) of this model, so the MIC turns more easily about other axes; "
+        f"{closest} (mass-weighted overlap {overlaps[best]:.2f}), the hinge being spread over several modes"
+    )

@@ -35,8 +35,10 @@ def as_shape(mode_shape):
         return array[:, 0].astype(np.float64) + 1j * array[:, 1].astype(np.float64)
     if array.shape == (assembly.N_COORDINATES,) and array.dtype.kind in "iufc":
         return array.astype(np.complex128)
-    raise ValueError(f"a mode shape is {assembly.N_COORDINATES} numbers or {assembly.N_COORDINATES} [re, im] pairs, "
-                     f"got shape {array.shape}")
+    raise ValueError(
+        f"a mode shape is {assembly.N_COORDINATES} numbers or {assembly.N_COORDINATES} [re, im] pairs, "
+        f"got shape {array.shape}"
+    )
 
 
 def body_motion(points_m, body, center_m, mode_shape):

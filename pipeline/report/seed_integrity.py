@@ -62,13 +62,25 @@ def table_4_6_rows():
         for key in ("stiffness", "stiffness_upper", "stiffness_block", "damping"):
             ours.update(entry.get(key, {}))
     # "12.8 * 10^-5" and the TOML's 12.8e-5 may differ in the last bit: compare to 1e-12.
-    mismatched = sorted(k for k in set(printed) | set(ours)
-                        if k not in printed or k not in ours or not np.isclose(printed[k], ours[k], rtol=1e-12, atol=0))
+    mismatched = sorted(
+        k
+        for k in set(printed) | set(ours)
+        if k not in printed or k not in ours or not np.isclose(printed[k], ours[k], rtol=1e-12, atol=0)
+    )
     status = "consistent" if not mismatched else "defect"
-    return [row("seed integrity", "Table 4.6 data file against the seed", f"{len(ours)} entries", f"{len(printed)} printed",
-                "every entry equal", "seed Table 4.6 (pipeline/core/seed_tables/table_4_6_printed.md)", status,
-                note="OCR names KT11 = KTXX and 'KT alpha' = KTYalpha (table_4_6.toml); mismatched: "
-                     + (", ".join(mismatched) if mismatched else "none"))]
+    return [
+        row(
+            "seed integrity",
+            "Table 4.6 data file against the seed",
+            f"{len(ours)} entries",
+            f"{len(printed)} printed",
+            "every entry equal",
+            "seed Table 4.6 (pipeline/core/seed_tables/table_4_6_printed.md)",
+            status,
+            note="OCR names KT11 = KTXX and 'KT alpha' = KTYalpha (table_4_6.toml); mismatched: "
+            + (", ".join(mismatched) if mismatched else "none"),
+        )
+    ]
 
 
 def tm_passive_interval(step=1e-7, span=1e-3):
@@ -99,60 +111,120 @@ def seed_rows(annular_as_printed=None):
     section = "seed integrity"
     rows = []
     factor = parameters.scale_factor()["factor"]
-    rows.append(row(section, "eq. 4.5 scale factor human / guinea pig", round(factor, 4), 6, f"within {FACTOR_RTOL:.0%}",
-                    "seed eq. 4.5, Table 4.5", "consistent" if abs(factor / 6 - 1) <= FACTOR_RTOL else "defect",
-                    note=f"computes to {factor:.3f}; the seed rounds to 6"))
+    rows.append(
+        row(
+            section,
+            "eq. 4.5 scale factor human / guinea pig",
+            round(factor, 4),
+            6,
+            f"within {FACTOR_RTOL:.0%}",
+            "seed eq. 4.5, Table 4.5",
+            "consistent" if abs(factor / 6 - 1) <= FACTOR_RTOL else "defect",
+            note=f"computes to {factor:.3f}; the seed rounds to 6",
+        )
+    )
     rows += table_4_6_rows()
     for body in ("MIC", "stapes"):
         mass, inertia = seed.table_4_3()[body]
         result = rigidbody.check_inertia(inertia, mass)
-        rows.append(row(section, f"Table 4.3 {body} tensor as printed is a rigid body", "valid" if result["valid"] else "invalid",
-                        "valid", "symmetric, positive definite, triangle inequality", "seed Table 4.3",
-                        "consistent" if result["valid"] else "defect",
-                        note=("fails: " + ", ".join(result["failed"]) + "; reading 'second-moment' (tr(J) 1 - J) "
-                              "gives a valid tensor") if not result["valid"] else ""))
+        rows.append(
+            row(
+                section,
+                f"Table 4.3 {body} tensor as printed is a rigid body",
+                "valid" if result["valid"] else "invalid",
+                "valid",
+                "symmetric, positive definite, triangle inequality",
+                "seed Table 4.3",
+                "consistent" if result["valid"] else "defect",
+                note=(
+                    "fails: " + ", ".join(result["failed"]) + "; reading 'second-moment' (tr(J) 1 - J) "
+                    "gives a valid tensor"
+                )
+                if not result["valid"]
+                else "",
+            )
+        )
     masses = seed.table_4_3()
     share = masses["stapes"][0] / masses["MIC"][0]
     nummela = validation.nummela_stapes_share(units.kg_to_mg(masses["MIC"][0]))
     read_mass = seed.reading_value("stapes_mass", "nummela")
     mean_moment = np.trace(masses["stapes"][1]) / 3  # the mean principal moment
     gyration = np.sqrt(mean_moment / masses["stapes"][0])
-    rows.append(row(section, "Table 4.3 stapes mass / MIC mass as printed", round(share, 4), round(nummela, 4),
-                    "within a factor 2 of Nummela 1995", "seed Table 4.3; Nummela 1995",
-                    "consistent" if 0.5 <= share / nummela <= 2 else "defect",
-                    note=f"radius of gyration {units.m_to_mm(gyration):.2f} mm (mean principal moment) on a 1.38 mm "
-                         "stapes; "
-                         f"reading 'nummela' ({read_mass:.4g} kg) gives {read_mass / masses['MIC'][0]:.3f} and "
-                         f"{units.m_to_mm(np.sqrt(mean_moment / read_mass)):.2f} mm"))
-    for name, label in (("tympanic_membrane", "tympanic membrane 6x6"), ("lig_annulare", "annular ligament (y, alpha, gamma)")):
+    rows.append(
+        row(
+            section,
+            "Table 4.3 stapes mass / MIC mass as printed",
+            round(share, 4),
+            round(nummela, 4),
+            "within a factor 2 of Nummela 1995",
+            "seed Table 4.3; Nummela 1995",
+            "consistent" if 0.5 <= share / nummela <= 2 else "defect",
+            note=f"radius of gyration {units.m_to_mm(gyration):.2f} mm (mean principal moment) on a 1.38 mm "
+            "stapes; "
+            f"reading 'nummela' ({read_mass:.4g} kg) gives {read_mass / masses['MIC'][0]:.3f} and "
+            f"{units.m_to_mm(np.sqrt(mean_moment / read_mass)):.2f} mm",
+        )
+    )
+    for name, label in (
+        ("tympanic_membrane", "tympanic membrane 6x6"),
+        ("lig_annulare", "annular ligament (y, alpha, gamma)"),
+    ):
         element = next(e for e in parameters.table_4_6_elements() if e["name"] == name)
         result = stability.passivity(element["stiffness"])
         note = f"smallest eigenvalue of the symmetric part {result['min_eigenvalue']:.3g} (SI)"
         if name == "tympanic_membrane":
             interval = tm_passive_interval()
             read = seed.reading_value("tm_KTab", "passive")
-            note += ("; passive for KTab in " + (f"[{interval[0]:.3g}, {interval[1]:.3g}]" if interval else "no interval")
-                     + f" with the rest as printed; reading 'passive' ({read:g}) lies "
-                     + ("inside" if interval and interval[0] <= read <= interval[1] else "outside"))
+            note += (
+                "; passive for KTab in "
+                + (f"[{interval[0]:.3g}, {interval[1]:.3g}]" if interval else "no interval")
+                + f" with the rest as printed; reading 'passive' ({read:g}) lies "
+                + ("inside" if interval and interval[0] <= read <= interval[1] else "outside")
+            )
         else:
             read = seed.reading_value("annular_KRYg", "lever-arm")
             note += f"; KRYg = -0.157 against KRgY = -0.016; reading 'lever-arm' ({read:g}) is passive"
-        rows.append(row(section, f"Table 4.6 {label} as printed is passive", float(f"{result['min_eigenvalue_scaled']:.3g}"),
-                        ">= 0", "symmetric part positive semi-definite", "seed Table 4.6",
-                        "consistent" if result["passive"] else "defect", note=note))
+        rows.append(
+            row(
+                section,
+                f"Table 4.6 {label} as printed is passive",
+                float(f"{result['min_eigenvalue_scaled']:.3g}"),
+                ">= 0",
+                "symmetric part positive semi-definite",
+                "seed Table 4.6",
+                "consistent" if result["passive"] else "defect",
+                note=note,
+            )
+        )
     if annular_as_printed is not None:
         stable = stability.static_stability(*stability.isolated_stapes_matrices(annular_as_printed))
         stiffness = stability.isolated_stapes_stiffness(annular_as_printed)
-        rows.append(row(section, "isolated stapes with KRYg as printed is statically stable (this geometry)",
-                        "stable" if stable["stable"] else "unstable", "stable", "every real w^2 > 0", "seed Table 4.6",
-                        "consistent" if stable["stable"] else "defect",
-                        note=f"{stable['note']}; stiffness at the head {stiffness:.4g} N/m"))
+        rows.append(
+            row(
+                section,
+                "isolated stapes with KRYg as printed is statically stable (this geometry)",
+                "stable" if stable["stable"] else "unstable",
+                "stable",
+                "every real w^2 > 0",
+                "seed Table 4.6",
+                "consistent" if stable["stable"] else "defect",
+                note=f"{stable['note']}; stiffness at the head {stiffness:.4g} N/m",
+            )
+        )
     printed = seed.load_table("table_4_7")
     correct = parameters.force_from_spl(94, 23.9)
-    rows.append(row(section, "Table 4.7 amplitude against 94 dB SPL on 23.9 mm^2", printed["amplitude_N"],
-                    float(f"{correct:.4g}"), "within 5 %", "seed Table 4.7, section 4.4",
-                    "defect" if abs(printed["amplitude_N"] / correct - 1) > 0.05 else "consistent",
-                    note=f"0.748e-6 N as a peak is {parameters.spl_from_force(printed['amplitude_N'], 23.9):.1f} dB SPL on "
-                         "23.9 mm^2; 94 dB SPL (1.002 Pa rms) gives a peak force of 3.39e-5 N, 2.40e-5 N rms "
-                         "([model] excitation = 'spl', the default)"))
+    rows.append(
+        row(
+            section,
+            "Table 4.7 amplitude against 94 dB SPL on 23.9 mm^2",
+            printed["amplitude_N"],
+            float(f"{correct:.4g}"),
+            "within 5 %",
+            "seed Table 4.7, section 4.4",
+            "defect" if abs(printed["amplitude_N"] / correct - 1) > 0.05 else "consistent",
+            note=f"0.748e-6 N as a peak is {parameters.spl_from_force(printed['amplitude_N'], 23.9):.1f} dB SPL on "
+            "23.9 mm^2; 94 dB SPL (1.002 Pa rms) gives a peak force of 3.39e-5 N, 2.40e-5 N rms "
+            "([model] excitation = 'spl', the default)",
+        )
+    )
     return rows

@@ -37,24 +37,46 @@ def table_4_1(records_model):
         moments = anatomical_moments(body)
         density = body["mass_mg"] / body["volume_mm3"]
         angle = moments["angle_deg"]
-        quantities = [("mass_mg", body["mass_mg"], printed[bone]["mass_mg"]["mean"], None, None),
-                      ("mean_density_mg_mm3", density, printed[bone]["density_mg_mm3"]["mean"], None, None)]
+        quantities = [
+            ("mass_mg", body["mass_mg"], printed[bone]["mass_mg"]["mean"], None, None),
+            ("mean_density_mg_mm3", density, printed[bone]["density_mg_mm3"]["mean"], None, None),
+        ]
         for direction in ("AP", "SI", "LM"):
-            quantities.append((f"moment_{direction}_mg_mm2", moments[direction],
-                               printed[bone]["moment_mg_mm2"]["mean"][direction], None, angle[direction]))
+            quantities.append(
+                (
+                    f"moment_{direction}_mg_mm2",
+                    moments[direction],
+                    printed[bone]["moment_mg_mm2"]["mean"][direction],
+                    None,
+                    angle[direction],
+                )
+            )
         for direction in ("AP", "SI", "LM"):
             as_printed = printed[bone]["relative"]["mean"][direction]
             fixed = corrected[bone]["relative"]["mean"][direction]
-            quantities.append((f"relative_{direction}", moments[direction] / moments["SI"], as_printed,
-                               fixed if fixed != as_printed else None, angle[direction]))
+            quantities.append(
+                (
+                    f"relative_{direction}",
+                    moments[direction] / moments["SI"],
+                    as_printed,
+                    fixed if fixed != as_printed else None,
+                    angle[direction],
+                )
+            )
         for name, ours, mean, fixed, axis_angle in quantities:
             reference = mean if fixed is None else fixed
-            rows.append({
-                "bone": bone, "quantity": name, "ours": ours, "seed_mean_as_printed": mean,
-                "seed_mean_corrected": fixed, "relative_error": ours / reference - 1,
-                "axis_angle_deg": axis_angle,
-                "note": f"seed OCR defect: printed {mean} is {fixed} (docs/design.md)" if fixed is not None else "",
-            })
+            rows.append(
+                {
+                    "bone": bone,
+                    "quantity": name,
+                    "ours": ours,
+                    "seed_mean_as_printed": mean,
+                    "seed_mean_corrected": fixed,
+                    "relative_error": ours / reference - 1,
+                    "axis_angle_deg": axis_angle,
+                    "note": f"seed OCR defect: printed {mean} is {fixed} (docs/design.md)" if fixed is not None else "",
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -74,22 +96,33 @@ def table_4_2(bone_meshes, frame_of_model, core_integrals):
     printed = seed.table_4_2("as-printed")
     corrected = seed.table_4_2("corrected")
     rows = []
-    cases = [(bone, name, sim) for bone in ("malleus", "incus") if bone in bone_meshes
-             for name, sim in printed["simulations"].items()]
+    cases = [
+        (bone, name, sim)
+        for bone in ("malleus", "incus")
+        if bone in bone_meshes
+        for name, sim in printed["simulations"].items()
+    ]
     for bone, name, sim in progress.steps(cases, "Table 4.2 simulations", total=len(cases)):
         body = simulation_body(bone_meshes[bone], sim, lambda f: core_integrals(bone, f), frame_of_model)  # noqa: B023 (called within)
         moments = anatomical_moments(body)
-        row = {"bone": bone, "simulation": name,
-               "densities_mg_mm3": f"{sim['cortical_density_mg_mm3']}/{sim['trabecular_density_mg_mm3']}",
-               "thickness_fraction": sim["thickness_fraction"], "mass_mg": body["mass_mg"]}
+        row = {
+            "bone": bone,
+            "simulation": name,
+            "densities_mg_mm3": f"{sim['cortical_density_mg_mm3']}/{sim['trabecular_density_mg_mm3']}",
+            "thickness_fraction": sim["thickness_fraction"],
+            "mass_mg": body["mass_mg"],
+        }
         for direction in ("AP", "SI", "LM"):
             row[f"moment_{direction}_mg_mm2"] = moments[direction]
         for direction in ("AP", "SI", "LM"):
             row[f"relative_{direction}"] = moments[direction] / moments["SI"]
             row[f"seed_relative_{direction}"] = printed["relative"][bone][direction][name]
         fixed = corrected["relative"][bone]["SI"][name]
-        row["note"] = ("seed OCR defect: SI printed 11 is 1 (docs/design.md)"
-                       if fixed != printed["relative"][bone]["SI"][name] else "")
+        row["note"] = (
+            "seed OCR defect: SI printed 11 is 1 (docs/design.md)"
+            if fixed != printed["relative"][bone]["SI"][name]
+            else ""
+        )
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -105,8 +138,13 @@ def simulation_body(mesh, simulation, core_integrals, frame_of_model):
         core = core_integrals(simulation["thickness_fraction"])
     else:
         core = (0.0, np.zeros(3), np.zeros((3, 3)))
-    record = massprops.record_from_integrals(massprops.two_density_integrals(bone, core, rho_c, rho_t), origin, {"cortical": rho_c, "trabecular": rho_t},
-                                             vertices, volume_mm3=bone[0])
+    record = massprops.record_from_integrals(
+        massprops.two_density_integrals(bone, core, rho_c, rho_t),
+        origin,
+        {"cortical": rho_c, "trabecular": rho_t},
+        vertices,
+        volume_mm3=bone[0],
+    )
     return record_in_frame(record, *frame_of_model)
 
 
@@ -118,17 +156,21 @@ def table_4_3(bodies_model):
         si = to_si(body)
         inertia = np.asarray(si["inertia_kg_m2"])
         entries = [("mass_kg", si["mass_kg"])]
-        entries += [(f"I{a}{b}_kg_m2", inertia[i, j]) for (i, a), (j, b) in
-                    itertools.combinations_with_replacement(enumerate("xyz"), 2)]
+        entries += [
+            (f"I{a}{b}_kg_m2", inertia[i, j])
+            for (i, a), (j, b) in itertools.combinations_with_replacement(enumerate("xyz"), 2)
+        ]
         for quantity, value in entries:
             key = "mass_kg" if quantity == "mass_kg" else quantity.split("_")[0]
-            rows.append({"body": name, "quantity": quantity, "ours": float(value),
-                         "seed_gp_as_printed": printed[name][key]})
+            rows.append(
+                {"body": name, "quantity": quantity, "ours": float(value), "seed_gp_as_printed": printed[name][key]}
+            )
     return pd.DataFrame(rows)
 
 
 def markdown(table, title):
     """A small Markdown rendering of a table (numbers to 4 significant digits)."""
+
     def cell(value):
         if value is None or (isinstance(value, float) and np.isnan(value)):
             return ""

@@ -42,8 +42,9 @@ def _repair(document, extra):
     bones = document["bones"]
     holes = sum(len(b.get("holes_filled", [])) for b in bones.values())
     fragments = sum(len(b.get("fragments_removed", [])) for b in bones.values())
-    return (f"{_count(len(bones), 'closed bone')}, {_count(holes, 'hole')} filled, "
-            f"{_count(fragments, 'fragment')} removed")
+    return (
+        f"{_count(len(bones), 'closed bone')}, {_count(holes, 'hole')} filled, {_count(fragments, 'fragment')} removed"
+    )
 
 
 def _layers(document, extra):
@@ -62,8 +63,9 @@ def _inertia(document, extra):
 def _model(document, extra):
     from ..dynamics.modes import undamped_modes  # lazy: pipeline.dynamics.modes (docs/design.md, Import costs)
 
-    frequencies = undamped_modes(np.asarray(document["M"], dtype=float),
-                                 np.asarray(document["K"], dtype=float))["frequencies_hz"]
+    frequencies = undamped_modes(np.asarray(document["M"], dtype=float), np.asarray(document["K"], dtype=float))[
+        "frequencies_hz"
+    ]
     text = f"f1 {frequencies[0]:.0f} Hz"
     if extra.get("lever_ratio") is not None:
         text += f", lever ratio {extra['lever_ratio']:.3f}"
@@ -75,8 +77,10 @@ def _model(document, extra):
 def _check(document, extra):
     physical = document["counts"]["physical validation"]
     numerical = document["counts"]["numerical consistency"]
-    return (f"physical {physical['pass']} pass, {physical['warn']} warn, {physical['fail']} fail "
-            f"({physical['info']} info); numerical {numerical['pass']} pass, {numerical['fail']} fail")
+    return (
+        f"physical {physical['pass']} pass, {physical['warn']} warn, {physical['fail']} fail "
+        f"({physical['info']} info); numerical {numerical['pass']} pass, {numerical['fail']} fail"
+    )
 
 
 def _export(document, extra):
@@ -85,12 +89,14 @@ def _export(document, extra):
     check = document["mujoco_check"]
     response = check["max_frequency_response_difference"]
     low, high = check["linearization"]["frequency_response"]["band_hz"]
-    return (f"chain.xml, chain.mat, chain.npz, bodies.csv, bodies.md, elements.csv; MuJoCo's undamped frequencies "
-            f"within {check['max_undamped_frequency_difference']:.1e} of the model's "
-            f"({check['max_undamped_frequency_difference_with_callback']:.1e} with pipeline.dynamics.mujoco_callback), "
-            f"its frequency response {low:g} Hz-{high / 1000:g} kHz within {response['without_callback']:.1e} "
-            f"({response['with_callback']:.1e} with the callback); Euler poles at the timestep "
-            f"{document['mjcf']['timestep_s']:g} s within {check['max_euler_pole_difference']:.1e}")
+    return (
+        f"chain.xml, chain.mat, chain.npz, bodies.csv, bodies.md, elements.csv; MuJoCo's undamped frequencies "
+        f"within {check['max_undamped_frequency_difference']:.1e} of the model's "
+        f"({check['max_undamped_frequency_difference_with_callback']:.1e} with pipeline.dynamics.mujoco_callback), "
+        f"its frequency response {low:g} Hz-{high / 1000:g} kHz within {response['without_callback']:.1e} "
+        f"({response['with_callback']:.1e} with the callback); Euler poles at the timestep "
+        f"{document['mjcf']['timestep_s']:g} s within {check['max_euler_pole_difference']:.1e}"
+    )
 
 
 def _uq(document, extra):
@@ -100,8 +106,10 @@ def _uq(document, extra):
 
     f1 = document["quantiles"]["f1_hz"]
     lever = document["quantiles"]["lever_ratio"]
-    return (f"f1 {f1['50']:.4g} Hz, 95 %: {uncertainty.interval_text(f1, 4)}; "
-            f"lever ratio {lever['50']:.4g}, 95 %: {uncertainty.interval_text(lever, 4)}")
+    return (
+        f"f1 {f1['50']:.4g} Hz, 95 %: {uncertainty.interval_text(f1, 4)}; "
+        f"lever ratio {lever['50']:.4g}, 95 %: {uncertainty.interval_text(lever, 4)}"
+    )
 
 
 def _sample_ct(document, extra):
@@ -109,9 +117,18 @@ def _sample_ct(document, extra):
     return _count(len(bones), "bone") + (f" ({', '.join(bones)})" if bones else "")
 
 
-HEADLINES = {"01_ingest": _ingest, "02_decimate": _decimate, "03_repair": _repair, "04_layers": _layers,
-             "05_inertia": _inertia, "06_model": _model, "07_check": _check, "08_export": _export, "uq": _uq,
-             "sample-ct": _sample_ct}
+HEADLINES = {
+    "01_ingest": _ingest,
+    "02_decimate": _decimate,
+    "03_repair": _repair,
+    "04_layers": _layers,
+    "05_inertia": _inertia,
+    "06_model": _model,
+    "07_check": _check,
+    "08_export": _export,
+    "uq": _uq,
+    "sample-ct": _sample_ct,
+}
 
 
 def line(stage, specimen, folder, document, extra=None):
@@ -136,28 +153,35 @@ def line(stage, specimen, folder, document, extra=None):
 
 
 def _ingest_details(document):
-    return [f"{bone}: {b['faces']:,} faces, {b['vertices']:,} vertices, {b['boundary_loops']} open boundary loop(s), "
-            f"signed volume {b['signed_volume_mm3']:.4g} mm^3, {'closed' if b['closed'] else 'NOT closed'}"
-            for bone, b in document["bones"].items()]
+    return [
+        f"{bone}: {b['faces']:,} faces, {b['vertices']:,} vertices, {b['boundary_loops']} open boundary loop(s), "
+        f"signed volume {b['signed_volume_mm3']:.4g} mm^3, {'closed' if b['closed'] else 'NOT closed'}"
+        for bone, b in document["bones"].items()
+    ]
 
 
 def _decimate_details(document):
-    return [f"{bone}: {b['faces_in']:,} -> {b['faces_out']:,} faces (target {b['target_faces']:,}); volume "
-            f"{b['before']['volume_mm3']:.4g} -> {b['after']['volume_mm3']:.4g} mm^3"
-            for bone, b in document["bones"].items()]
+    return [
+        f"{bone}: {b['faces_in']:,} -> {b['faces_out']:,} faces (target {b['target_faces']:,}); volume "
+        f"{b['before']['volume_mm3']:.4g} -> {b['after']['volume_mm3']:.4g} mm^3"
+        for bone, b in document["bones"].items()
+    ]
 
 
 def _repair_details(document):
-    return [f"{bone}: {len(b['holes_filled'])} hole(s) filled, {len(b['fragments_removed'])} fragment(s) removed, "
-            f"{b['faces_in']:,} -> {b['faces_out']:,} faces, volume {b['after']['volume_mm3']:.4g} mm^3"
-            for bone, b in document["bones"].items()]
+    return [
+        f"{bone}: {len(b['holes_filled'])} hole(s) filled, {len(b['fragments_removed'])} fragment(s) removed, "
+        f"{b['faces_in']:,} -> {b['faces_out']:,} faces, volume {b['after']['volume_mm3']:.4g} mm^3"
+        for bone, b in document["bones"].items()
+    ]
 
 
 def _layers_details(document):
     lines = []
     for bone, b in document["bones"].items():
-        parts = ", ".join(f"{part} {b[part]['mass_mg']:.4g} mg" for part in ("cortical", "trabecular", "combined")
-                          if b.get(part))
+        parts = ", ".join(
+            f"{part} {b[part]['mass_mg']:.4g} mg" for part in ("cortical", "trabecular", "combined") if b.get(part)
+        )
         lines.append(f"{bone}: cortical thickness {b['thickness_mm']:.4g} mm; {parts}")
     return lines
 
@@ -173,19 +197,27 @@ def _inertia_details(document):
 def _model_details(document):
     from ..dynamics.modes import undamped_modes  # lazy: pipeline.dynamics.modes (docs/design.md, Import costs)
 
-    frequencies = undamped_modes(np.asarray(document["M"], dtype=float),
-                                 np.asarray(document["K"], dtype=float))["frequencies_hz"]
+    frequencies = undamped_modes(np.asarray(document["M"], dtype=float), np.asarray(document["K"], dtype=float))[
+        "frequencies_hz"
+    ]
     excitation = document["excitation"]
-    return ["undamped frequencies: " + ", ".join(f"{f:.1f}" for f in frequencies) + " Hz",
-            f"excitation {excitation['amplitude_N']:.4g} N at {excitation['frequency_Hz']:g} Hz "
-            f"({excitation.get('amplitude_source', '')})"]
+    return [
+        "undamped frequencies: " + ", ".join(f"{f:.1f}" for f in frequencies) + " Hz",
+        f"excitation {excitation['amplitude_N']:.4g} N at {excitation['frequency_Hz']:g} Hz "
+        f"({excitation.get('amplitude_source', '')})",
+    ]
 
 
 def _check_details(document):
-    lines = ["first three undamped frequencies: " + ", ".join(f"{f:.1f}" for f in document["first_three_frequencies_hz"])
-             + f" Hz; lever ratio {document['lever_ratio']:.4g}; mode 1: {document['mode_1']}"]
-    lines += [f"assumption {a['name']}: {a['value']} {a['unit'] if a['unit'] != '1' else ''}".rstrip()
-              for a in document.get("assumptions", [])]
+    lines = [
+        "first three undamped frequencies: "
+        + ", ".join(f"{f:.1f}" for f in document["first_three_frequencies_hz"])
+        + f" Hz; lever ratio {document['lever_ratio']:.4g}; mode 1: {document['mode_1']}"
+    ]
+    lines += [
+        f"assumption {a['name']}: {a['value']} {a['unit'] if a['unit'] != '1' else ''}".rstrip()
+        for a in document.get("assumptions", [])
+    ]
     return lines
 
 
@@ -194,17 +226,26 @@ def _uq_details(document):
         return []
     from ..inference import uncertainty  # lazy: pipeline.inference.uncertainty (docs/design.md, Import costs)
 
-    lines = [f"{name}: {document['quantiles'][name]['50']:.4g} "
-             f"(95 %: {uncertainty.interval_text(document['quantiles'][name], 4)})"
-             for name in ("f1_hz", "f2_hz", "f3_hz", "lever_ratio")]
+    lines = [
+        f"{name}: {document['quantiles'][name]['50']:.4g} "
+        f"(95 %: {uncertainty.interval_text(document['quantiles'][name], 4)})"
+        for name in ("f1_hz", "f2_hz", "f3_hz", "lever_ratio")
+    ]
     top = uncertainty.ranked(document["sobol"]["f1_hz"])
     lines.append("f1 most influential: " + "; ".join(f"{n} (S1 {e['S1']:.2f}, ST {e['ST']:.2f})" for n, e in top))
     return lines
 
 
-DETAILS = {"01_ingest": _ingest_details, "02_decimate": _decimate_details, "03_repair": _repair_details,
-           "04_layers": _layers_details, "05_inertia": _inertia_details, "06_model": _model_details,
-           "07_check": _check_details, "uq": _uq_details}
+DETAILS = {
+    "01_ingest": _ingest_details,
+    "02_decimate": _decimate_details,
+    "03_repair": _repair_details,
+    "04_layers": _layers_details,
+    "05_inertia": _inertia_details,
+    "06_model": _model_details,
+    "07_check": _check_details,
+    "uq": _uq_details,
+}
 
 
 def details(stage, document, written=()):

@@ -45,8 +45,13 @@ def time_plot(path, t_s, series, title, steady=None):
             (line,) = axes.plot(units.s_to_ms(t), values * factor, linewidth=0.8, label=name)
             if name in amplitudes:
                 for sign in (1.0, -1.0):
-                    axes.axhline(sign * amplitudes[name] * factor, color=line.get_color(), linestyle="--",
-                                 linewidth=0.8, label=f"{name}: steady amplitude" if sign > 0 else None)
+                    axes.axhline(
+                        sign * amplitudes[name] * factor,
+                        color=line.get_color(),
+                        linestyle="--",
+                        linewidth=0.8,
+                        label=f"{name}: steady amplitude" if sign > 0 else None,
+                    )
         unknown = sorted(set(amplitudes) - set(arrays))
         if unknown:
             raise ValueError(f"steady amplitude given for {', '.join(unknown)}, which are not in series")

@@ -53,10 +53,24 @@ def sobol_bars(path, document, title):
                 continue
             top = uncertainty.ranked(indices, TOP_INPUTS)
             y = np.arange(len(top))
-            axes.barh(y - 0.2, [e["S1"] for _, e in top], 0.4, xerr=[e["S1_conf"] for _, e in top], label="S1 (first order)",
-                      color="C0", error_kw={"linewidth": 0.6})
-            axes.barh(y + 0.2, [e["ST"] for _, e in top], 0.4, xerr=[e["ST_conf"] for _, e in top], label="ST (total)",
-                      color="C1", error_kw={"linewidth": 0.6})
+            axes.barh(
+                y - 0.2,
+                [e["S1"] for _, e in top],
+                0.4,
+                xerr=[e["S1_conf"] for _, e in top],
+                label="S1 (first order)",
+                color="C0",
+                error_kw={"linewidth": 0.6},
+            )
+            axes.barh(
+                y + 0.2,
+                [e["ST"] for _, e in top],
+                0.4,
+                xerr=[e["ST_conf"] for _, e in top],
+                label="ST (total)",
+                color="C1",
+                error_kw={"linewidth": 0.6},
+            )
             axes.set_yticks(y, [name for name, _ in top], fontsize=6)
             axes.invert_yaxis()
             axes.set_xlim(-0.05, 1.05)
@@ -77,8 +91,15 @@ def band_plot(path, document, title):
         axes = figure.subplots()
         for k, (name, band) in enumerate(document["bands"].items()):
             f = np.asarray(band["frequencies_hz"])
-            axes.fill_between(f, band["2.5"], band["97.5"], color=f"C{k}", alpha=0.25, linewidth=0,
-                              label=f"{name.replace('_', ' ')}: 95 % band")
+            axes.fill_between(
+                f,
+                band["2.5"],
+                band["97.5"],
+                color=f"C{k}",
+                alpha=0.25,
+                linewidth=0,
+                label=f"{name.replace('_', ' ')}: 95 % band",
+            )
             axes.loglog(f, band["50"], color=f"C{k}", label=f"{name.replace('_', ' ')}: median")
         band_units = sorted({band["unit"] for band in document["bands"].values()})
         axes.set_xlabel("frequency (Hz)")

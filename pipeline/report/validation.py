@@ -71,7 +71,13 @@ not a measurement) is shown as ``info`` whatever its result.
 import numpy as np
 
 from ..dynamics import assembly, stability
-from ..dynamics.classification import HINGE_ANGLE_MAX_DEG, HINGE_DISTANCE_MAX, PISTON_SHARE_MIN, classify_mode, peak_amplitude
+from ..dynamics.classification import (
+    HINGE_ANGLE_MAX_DEG,
+    HINGE_DISTANCE_MAX,
+    PISTON_SHARE_MIN,
+    classify_mode,
+    peak_amplitude,
+)
 from ..dynamics.response import admittance_zero_crossing_hz, force_amplitude, harmonic_response, phase_difference_deg
 from ..dynamics import bodies
 from ..core import species, units
@@ -138,12 +144,16 @@ def tolerance_text(row):
     if tolerance == "range":
         return f"published range {_format(row['low'])} to {_format(row['high'])}"
     if tolerance == "db":
-        return (f"+- {row['spread_db']:g} dB: {_format(row['mean'] * 10 ** (-row['spread_db'] / 20))} to "
-                f"{_format(row['mean'] * 10 ** (row['spread_db'] / 20))}")
+        return (
+            f"+- {row['spread_db']:g} dB: {_format(row['mean'] * 10 ** (-row['spread_db'] / 20))} to "
+            f"{_format(row['mean'] * 10 ** (row['spread_db'] / 20))}"
+        )
     if tolerance == "deg":
         return f"{_format(row['mean'] - row['spread_deg'])} to {_format(row['mean'] + row['spread_deg'])} deg"
     if tolerance == "classification":
-        return "piston share >= 0.5" + (", hinge axis within 30 deg of KH5-KA1" if row["expect"] == "piston+hinge" else "")
+        return "piston share >= 0.5" + (
+            ", hinge axis within 30 deg of KH5-KA1" if row["expect"] == "piston+hinge" else ""
+        )
     return "none (not counted)"
 
 
@@ -180,7 +190,7 @@ NUMMELA_A, NUMMELA_B = 0.054, 0.993
 
 def nummela_stapes_share(mic_mass_mg):
     """Stapes mass over MIC mass that Nummela's regression gives for a MIC of this mass (mg)."""
-    return NUMMELA_A * mic_mass_mg ** NUMMELA_B / mic_mass_mg
+    return NUMMELA_A * mic_mass_mg**NUMMELA_B / mic_mass_mg
 
 
 def point_frf(model_input, model_document, frequencies_hz, marker, body):
@@ -242,7 +252,9 @@ def model_value(row, context):
         response = context["response"]
         frequencies = np.asarray(response["frequencies_hz"])
         crossing = admittance_zero_crossing_hz(frequencies, response["outputs"]["umbo"]["velocity_per_N"]["phase_deg"])
-        return (crossing, "") if crossing is not None else (None, "the umbo admittance phase does not cross 0 in the band")
+        return (
+            (crossing, "") if crossing is not None else (None, "the umbo admittance phase does not cross 0 in the band")
+        )
     if quantity in ("stapes_velocity_per_pa", "stapes_velocity_phase_deg", "stapes_volume_displacement_per_pa"):
         f = row["frequency_hz"]
         area = per_pascal(model_input)
@@ -289,25 +301,39 @@ def mode_1_rating(row, summary):
     share = classification["piston_share"]
     axis = classification["screw_axis"]
     piston = share is not None and share >= PISTON_SHARE_MIN
-    hinge = (axis["angle_to_reference_deg"] is not None and axis["angle_to_reference_deg"] <= HINGE_ANGLE_MAX_DEG
-             and axis["distance_relative"] <= HINGE_DISTANCE_MAX)
+    hinge = (
+        axis["angle_to_reference_deg"] is not None
+        and axis["angle_to_reference_deg"] <= HINGE_ANGLE_MAX_DEG
+        and axis["distance_relative"] <= HINGE_DISTANCE_MAX
+    )
     ok = piston and (hinge or row["expect"] == "piston")
-    value = (f"piston share {_format(share, 2)}, axis "
-             + (f"{axis['angle_to_reference_deg']:.0f} deg from KH5-KA1" if axis["angle_to_reference_deg"] is not None else "none"))
+    value = f"piston share {_format(share, 2)}, axis " + (
+        f"{axis['angle_to_reference_deg']:.0f} deg from KH5-KA1"
+        if axis["angle_to_reference_deg"] is not None
+        else "none"
+    )
     return ("pass" if ok else "fail"), classification["label"], value
 
 
 def quantity_label(row):
     """A readable name of a row's quantity."""
     names = {
-        "volume_mm3": "volume (mm^3)", "mass_mg": "mass (mg)", "principal_moment_si_mg_mm2": "SI principal moment (mg*mm^2)",
-        "principal_moment_ap_mg_mm2": "AP principal moment (mg*mm^2)", "principal_moment_lm_mg_mm2": "LM principal moment (mg*mm^2)",
-        "bone_length_mm": "length (mm)", "mic_min_principal_moment_mg_mm2": "MIC smallest principal moment (mg*mm^2)",
-        "stapes_to_mic_mass_ratio": "stapes mass / MIC mass", "lever_ratio_anatomical": "lever ratio L1/L2 (anatomical)",
-        "lever_ratio_dynamic": "lever ratio, umbo / incus-tip motion", "tympanometric_resonance_hz": "resonance: umbo admittance phase 0 (Hz)",
-        "stapes_velocity_per_pa": "stapes velocity per pascal (m/s/Pa)", "stapes_velocity_phase_deg": "stapes velocity phase (deg)",
+        "volume_mm3": "volume (mm^3)",
+        "mass_mg": "mass (mg)",
+        "principal_moment_si_mg_mm2": "SI principal moment (mg*mm^2)",
+        "principal_moment_ap_mg_mm2": "AP principal moment (mg*mm^2)",
+        "principal_moment_lm_mg_mm2": "LM principal moment (mg*mm^2)",
+        "bone_length_mm": "length (mm)",
+        "mic_min_principal_moment_mg_mm2": "MIC smallest principal moment (mg*mm^2)",
+        "stapes_to_mic_mass_ratio": "stapes mass / MIC mass",
+        "lever_ratio_anatomical": "lever ratio L1/L2 (anatomical)",
+        "lever_ratio_dynamic": "lever ratio, umbo / incus-tip motion",
+        "tympanometric_resonance_hz": "resonance: umbo admittance phase 0 (Hz)",
+        "stapes_velocity_per_pa": "stapes velocity per pascal (m/s/Pa)",
+        "stapes_velocity_phase_deg": "stapes velocity phase (deg)",
         "stapes_volume_displacement_per_pa": "stapes volume displacement per pascal (m^3/Pa)",
-        "isolated_stapes_stiffness_n_per_m": "isolated stapes stiffness at its head (N/m)", "mode_1_type": "mode 1 type",
+        "isolated_stapes_stiffness_n_per_m": "isolated stapes stiffness at its head (N/m)",
+        "mode_1_type": "mode 1 type",
     }
     names["forced_piston_share"] = "stapes piston share of the motion forced by sound"
     label = names[row["quantity"]]
@@ -341,34 +367,49 @@ def validation_rows(species_name, context):
             else:
                 share = forced_piston_share(context["model_input"], context["model_document"], row["frequency_hz"])
                 status = "pass" if share >= PISTON_SHARE_MIN else "fail"
-                value, label = float(f"{share:.3g}"), f"{'piston' if status == 'pass' else 'rocking'} at {row['frequency_hz']:g} Hz"
-            rows.append({"check": quantity_label(row), "value": value, "reference": reference_text(row),
-                         "tolerance": tolerance_text(row), "source": source, "source_key": row["source"],
-                         "spread_source_key": None, "status": status if counted else "info", "counted": counted,
-                         "note": ("" if counted else f"would be {status}; ") + f"{label}; {row['conditions']}"})
+                value, label = (
+                    float(f"{share:.3g}"),
+                    f"{'piston' if status == 'pass' else 'rocking'} at {row['frequency_hz']:g} Hz",
+                )
+            rows.append(
+                {
+                    "check": quantity_label(row),
+                    "value": value,
+                    "reference": reference_text(row),
+                    "tolerance": tolerance_text(row),
+                    "source": source,
+                    "source_key": row["source"],
+                    "spread_source_key": None,
+                    "status": status if counted else "info",
+                    "counted": counted,
+                    "note": ("" if counted else f"would be {status}; ") + f"{label}; {row['conditions']}",
+                }
+            )
             continue
         value, why = model_value(row, context)
         reference = reference_for(row, context)
         if not counted and value is not None:
             status, deviation = "info", rate(row, value, reference)[1]
         elif value is None and why.startswith(NOT_APPLICABLE):
-            status, deviation = "n/a", why[len(NOT_APPLICABLE):]
+            status, deviation = "n/a", why[len(NOT_APPLICABLE) :]
         elif value is None:
             status, deviation = ("info" if row["tolerance"] == "none" else "warn"), why
         else:
             status, deviation = rate(row, value, reference)
-        rows.append({
-            "check": quantity_label(row),
-            "value": None if value is None else float(f"{value:.4g}"),
-            "reference": reference_text(row, reference),
-            "tolerance": tolerance_text(row),
-            "source": source,
-            "source_key": row["source"],
-            "spread_source_key": row.get("spread_source"),
-            "status": status,
-            "counted": counted and status not in ("info", "n/a"),
-            "note": "; ".join(part for part in (deviation, row["conditions"]) if part),
-        })
+        rows.append(
+            {
+                "check": quantity_label(row),
+                "value": None if value is None else float(f"{value:.4g}"),
+                "reference": reference_text(row, reference),
+                "tolerance": tolerance_text(row),
+                "source": source,
+                "source_key": row["source"],
+                "spread_source_key": row.get("spread_source"),
+                "status": status,
+                "counted": counted and status not in ("info", "n/a"),
+                "note": "; ".join(part for part in (deviation, row["conditions"]) if part),
+            }
+        )
     return rows
 
 
@@ -384,23 +425,50 @@ def credibility_rows(credibility):
     rows = []
     for name in ("K", "D"):
         result = credibility[name]
-        rows.append({"check": f"assembled {name} passive (symmetric part positive semi-definite)",
-                     "value": float(f"{result['min_eigenvalue_scaled']:.3g}"), "reference": ">= 0",
-                     "tolerance": "smallest eigenvalue of the diagonally scaled symmetric part >= -1e-10",
-                     "source": "energy: a passive element stores or dissipates, never delivers", "source_key": None,
-                     "status": "pass" if result["passive"] else "fail", "counted": False,
-                     "note": f"smallest eigenvalue of the symmetric part {result['min_eigenvalue']:.3g} (SI, mixed units)"})
-    for name, label in (("chain", "the chain"), ("isolated_stapes", "the isolated stapes (joint to the incus removed)")):
+        rows.append(
+            {
+                "check": f"assembled {name} passive (symmetric part positive semi-definite)",
+                "value": float(f"{result['min_eigenvalue_scaled']:.3g}"),
+                "reference": ">= 0",
+                "tolerance": "smallest eigenvalue of the diagonally scaled symmetric part >= -1e-10",
+                "source": "energy: a passive element stores or dissipates, never delivers",
+                "source_key": None,
+                "status": "pass" if result["passive"] else "fail",
+                "counted": False,
+                "note": f"smallest eigenvalue of the symmetric part {result['min_eigenvalue']:.3g} (SI, mixed units)",
+            }
+        )
+    for name, label in (
+        ("chain", "the chain"),
+        ("isolated_stapes", "the isolated stapes (joint to the incus removed)"),
+    ):
         result = credibility["static_stability"][name]
         lowest = result["lowest_real_rad2_s2"]
-        rows.append({"check": f"{label} statically stable", "value": "stable" if result["stable"] else "unstable",
-                     "reference": "every real w^2 of K v = w^2 M v > 0", "tolerance": "no real w^2 <= 0",
-                     "source": "statics", "source_key": None, "status": "pass" if result["stable"] else "fail",
-                     "counted": False,
-                     "note": result["note"] + ("" if lowest is None else f"; lowest real w^2 {lowest:.4g} rad^2/s^2")})
+        rows.append(
+            {
+                "check": f"{label} statically stable",
+                "value": "stable" if result["stable"] else "unstable",
+                "reference": "every real w^2 of K v = w^2 M v > 0",
+                "tolerance": "no real w^2 <= 0",
+                "source": "statics",
+                "source_key": None,
+                "status": "pass" if result["stable"] else "fail",
+                "counted": False,
+                "note": result["note"] + ("" if lowest is None else f"; lowest real w^2 {lowest:.4g} rad^2/s^2"),
+            }
+        )
     dynamic = credibility["dynamic_stability"]
-    rows.append({"check": "the damped chain dynamically stable (every pole decays)",
-                 "value": "stable" if dynamic["stable"] else "unstable", "reference": "Re(lambda) < 0 for every pole",
-                 "tolerance": "largest Re(lambda) < 0", "source": "dynamics", "source_key": None,
-                 "status": "pass" if dynamic["stable"] else "fail", "counted": False, "note": dynamic["note"]})
+    rows.append(
+        {
+            "check": "the damped chain dynamically stable (every pole decays)",
+            "value": "stable" if dynamic["stable"] else "unstable",
+            "reference": "Re(lambda) < 0 for every pole",
+            "tolerance": "largest Re(lambda) < 0",
+            "source": "dynamics",
+            "source_key": None,
+            "status": "pass" if dynamic["stable"] else "fail",
+            "counted": False,
+            "note": dynamic["note"],
+        }
+    )
     return rows

@@ -53,8 +53,10 @@ def read_model(model_dir, specimen):
     model_document = files.read_json(model_dir / "model.json")
     lever = files.read_json(model_dir / "lever_ratio.json")
     if not (model_dir / "readings.json").is_file() or not {"acoustics", "ear", "readings"} <= set(model_input):
-        raise UserError(model_dir, "made by an older version of the pipeline: re-run "
-                                   f"`python -m pipeline model --specimen {specimen.root}`")
+        raise UserError(
+            model_dir,
+            f"made by an older version of the pipeline: re-run `python -m pipeline model --specimen {specimen.root}`",
+        )
     return model_input, model_document, lever, files.read_json(model_dir / "readings.json")
 
 
@@ -63,9 +65,11 @@ def read_bodies(stage_root, model_input):
     inertia_dir = stage_root / "05_inertia"
     bones = files.read_json(inertia_dir / "bodies.json")["bones"] if (inertia_dir / "manifest.json").is_file() else None
     layers_manifest = stage_root / "04_layers" / "manifest.json"
-    layer_settings = (files.read_json(layers_manifest)["parameters"]
-                      if bones is not None and not model_input["provenance"].get("bodies_from_seed")
-                      and layers_manifest.is_file() else None)
+    layer_settings = (
+        files.read_json(layers_manifest)["parameters"]
+        if bones is not None and not model_input["provenance"].get("bodies_from_seed") and layers_manifest.is_file()
+        else None
+    )
     return bones, layer_settings
 
 
@@ -80,8 +84,9 @@ def reading_results(model_dir, variants):
             result["file"] = files.recorded_path(model_dir / entry["file"])
             assembled = assembly.assemble(document)
             summary = modal_summary(assembled["M"], assembled["D"], assembled["K"], document)
-            result["as_printed"] = check_document.as_printed(document, summary,
-                                                             stability.chain_credibility(document, assembled))
+            result["as_printed"] = check_document.as_printed(
+                document, summary, stability.chain_credibility(document, assembled)
+            )
         results[name] = result
     return results
 
@@ -89,8 +94,13 @@ def reading_results(model_dir, variants):
 def annular_as_printed(model_dir, model_input, variants):
     """The model input with the annular ligament as printed (the seed-integrity rows' subject), or None."""
     annular = variants.get("annular_KRYg", {})
-    return (model_input if annular.get("used") == "as-printed" else
-            files.read_json(model_dir / annular["file"]) if annular.get("file") else None)
+    return (
+        model_input
+        if annular.get("used") == "as-printed"
+        else files.read_json(model_dir / annular["file"])
+        if annular.get("file")
+        else None
+    )
 
 
 def read_identification(model_dir):
@@ -104,8 +114,9 @@ def read_identification(model_dir):
     identified_input = files.read_json(model_dir / "fit" / "model_input.json")
     with blame(model_dir / "fit"):
         identified = assembly.assemble(identified_input)
-    identification["first_three_frequencies_hz"] = [float(f) for f in undamped_modes(
-        identified["M"], identified["K"])["frequencies_hz"][:3]]
+    identification["first_three_frequencies_hz"] = [
+        float(f) for f in undamped_modes(identified["M"], identified["K"])["frequencies_hz"][:3]
+    ]
     return identification, (identified_input, identified)
 
 
@@ -118,8 +129,9 @@ def bone_lengths(stage_root):
         return None
     model_frame = files.read_json(frame_path)
     vertices = {path.stem: load_mesh(path, "mm")[0] for path in sorted(repair_dir.glob("*.stl"))}
-    return frame.bone_lengths_mm(vertices, np.asarray(model_frame["origin_mm"]),
-                           np.asarray(model_frame["rotation_rows_xyz_in_mesh"]))
+    return frame.bone_lengths_mm(
+        vertices, np.asarray(model_frame["origin_mm"]), np.asarray(model_frame["rotation_rows_xyz_in_mesh"])
+    )
 
 
 def specimen_verdict(stage_root, species_name, bones, lengths_mm, lever_ratio, model_input=None):
@@ -136,11 +148,22 @@ def specimen_verdict(stage_root, species_name, bones, lengths_mm, lever_ratio, m
     if repair_report.is_file() and lengths_mm:
         for bone, entry in files.read_json(repair_report)["bones"].items():
             if bone in lengths_mm:
-                meshes[bone] = {"faces": entry["faces_out"], "area_mm2": entry["after"]["area_mm2"],
-                                "length_mm": lengths_mm[bone]}
+                meshes[bone] = {
+                    "faces": entry["faces_out"],
+                    "area_mm2": entry["after"]["area_mm2"],
+                    "length_mm": lengths_mm[bone],
+                }
     volumes = {bone: record.get("volume_mm3") for bone, record in (bones or {}).items()}
-    reasons = credibility.specimen_reasons(landmarks_json, species_name, species.validation_rows(species_name),
-                                           volumes, lengths_mm, meshes, lever_ratio, model_input)
+    reasons = credibility.specimen_reasons(
+        landmarks_json,
+        species_name,
+        species.validation_rows(species_name),
+        volumes,
+        lengths_mm,
+        meshes,
+        lever_ratio,
+        model_input,
+    )
     return credibility.verdict(reasons)
 
 
@@ -154,8 +177,12 @@ def frame_agreement(stage_root):
     if not path.is_file():
         return None
     record = files.read_json(path)
-    return {"frame": record.get("frame"), "disagreement": record.get("disagreement"),
-            "reasons": frame_credibility(record), "record": files.recorded_path(path)}
+    return {
+        "frame": record.get("frame"),
+        "disagreement": record.get("disagreement"),
+        "reasons": frame_credibility(record),
+        "record": files.recorded_path(path),
+    }
 
 
 # --- the stage ---------------------------------------------------------------------------------
@@ -171,14 +198,22 @@ def physical_rows(stage_root, model_input, model_document, analysis, bones, leve
     summary, response = analysis
     species_name = model_input["provenance"]["species"]
     needs_lengths = bones is not None and check_document.expects_quantity(species_name, "bone_length_mm")
-    context = {"model_input": model_input, "model_document": model_document, "response": response,
-               "summary": summary, "bones": bones, "bone_lengths_mm": bone_lengths(stage_root) if needs_lengths else None}
+    context = {
+        "model_input": model_input,
+        "model_document": model_document,
+        "response": response,
+        "summary": summary,
+        "bones": bones,
+        "bone_lengths_mm": bone_lengths(stage_root) if needs_lengths else None,
+    }
     credibility = stability.chain_credibility(model_input, model_document)
-    credibility.update(specimen_verdict(stage_root, species_name, bones, context["bone_lengths_mm"], lever_ratio,
-                                        model_input))
-    physical = [{**r, "section": "physical validation"} for r in
-                validation.validation_rows(species_name, context)
-                + validation.credibility_rows(credibility)]
+    credibility.update(
+        specimen_verdict(stage_root, species_name, bones, context["bone_lengths_mm"], lever_ratio, model_input)
+    )
+    physical = [
+        {**r, "section": "physical validation"}
+        for r in validation.validation_rows(species_name, context) + validation.credibility_rows(credibility)
+    ]
     return physical, credibility
 
 
@@ -190,8 +225,9 @@ def run_specimen(specimen, out_root="outputs"):
     model_input, model_document, lever, variants = read_model(model_dir, specimen)
     summary, response, steady = check_document.analyze(model_input, model_document)
     bones, layer_settings = read_bodies(stage_root, model_input)
-    physical, credibility = physical_rows(stage_root, model_input, model_document, (summary, response), bones,
-                                          lever["ratio"])
+    physical, credibility = physical_rows(
+        stage_root, model_input, model_document, (summary, response), bones, lever["ratio"]
+    )
     readings = reading_results(model_dir, variants)
     annular = annular_as_printed(model_dir, model_input, variants)
     identification, identified_model = read_identification(model_dir)
@@ -199,34 +235,66 @@ def run_specimen(specimen, out_root="outputs"):
     rows = physical + numerical_rows(model_input, model_document, steady) + seed_rows(annular)
     expects_hinge = check_document.expects_quantity(model_input["provenance"]["species"], "mode_1_type", "piston+hinge")
     explanation = mode_1_explanation(model_input, model_document, summary) if expects_hinge else None
-    found = {"variants": variants, "layer_settings": layer_settings, "lever_ratio": lever["ratio"],
-             "explanation": explanation, "readings": readings, "credibility": credibility, "bones": bones,
-             "identification": identification}
-    document = check_document.report_document(specimen.name, model_input, model_document, (summary, response), rows,
-                                              found)
+    found = {
+        "variants": variants,
+        "layer_settings": layer_settings,
+        "lever_ratio": lever["ratio"],
+        "explanation": explanation,
+        "readings": readings,
+        "credibility": credibility,
+        "bones": bones,
+        "identification": identification,
+    }
+    document = check_document.report_document(
+        specimen.name, model_input, model_document, (summary, response), rows, found
+    )
 
     document["frame_agreement"] = frame_agreement(stage_root)
     document["uq"] = uq.report_intervals(stage_root)  # None without a current uq stage
     references = check_figures.reference_points(model_input)
 
     def write(tmp):
-        _figures(tmp, specimen, stage_root, model_input, response, steady, summary, references, identification,
-                 identified_model)
+        _figures(
+            tmp,
+            specimen,
+            stage_root,
+            model_input,
+            response,
+            steady,
+            summary,
+            references,
+            identification,
+            identified_model,
+        )
         files.write_json_atomic(tmp / "report.json", document)
         files.write_text_atomic(tmp / "report.md", report_markdown(document, check_figures.figure_list(summary)))
 
-    files.write_stage(stage_root / STAGE, STAGE, [model_dir / "model_input.json", model_dir / "model.json",
-                                                   model_dir / "readings.json"]
-                      + ([stage_root / "04_layers" / "manifest.json"] if layer_settings is not None else [])
-                      + ([model_dir / "fit" / "fit.json"] if identification is not None else [])
-                      + ([stage_root / "uq" / "uq.json"] if document["uq"] is not None else [])
-                      + ([stage_root / "05_inertia" / "landmarks.json"] if document["frame_agreement"] else []),
-                      {"frequency_points": len(response["frequencies_hz"])}, write)
+    files.write_stage(
+        stage_root / STAGE,
+        STAGE,
+        [model_dir / "model_input.json", model_dir / "model.json", model_dir / "readings.json"]
+        + ([stage_root / "04_layers" / "manifest.json"] if layer_settings is not None else [])
+        + ([model_dir / "fit" / "fit.json"] if identification is not None else [])
+        + ([stage_root / "uq" / "uq.json"] if document["uq"] is not None else [])
+        + ([stage_root / "05_inertia" / "landmarks.json"] if document["frame_agreement"] else []),
+        {"frequency_points": len(response["frequencies_hz"])},
+        write,
+    )
     return document
 
 
-def _figures(out_dir, specimen, stage_root, model_input, response, steady, summary, references, identification=None,
-             identified_model=None):
+def _figures(
+    out_dir,
+    specimen,
+    stage_root,
+    model_input,
+    response,
+    steady,
+    summary,
+    references,
+    identification=None,
+    identified_model=None,
+):
     """:func:`pipeline.report.check_figures.write_figures` on the bones of stages 03 and 05 (or the ellipsoids)."""
 
     frame_path = stage_root / "05_inertia" / "frame.json"
@@ -234,5 +302,13 @@ def _figures(out_dir, specimen, stage_root, model_input, response, steady, summa
         geometry = load_bone_geometry(stage_root / "03_repair", frame_path)
     else:
         geometry = inertia_ellipsoids(model_input)
-    check_figures.write_figures(out_dir, specimen.name, geometry, model_input, (response, steady, summary), references,
-                                identification, identified_model)
+    check_figures.write_figures(
+        out_dir,
+        specimen.name,
+        geometry,
+        model_input,
+        (response, steady, summary),
+        references,
+        identification,
+        identified_model,
+    )

@@ -7,7 +7,9 @@ from ..core import arguments
 def add_arguments(parser):
     """Declare the arguments of ``check`` on its parser: --specimen (required), --out-root, --strict, --json."""
     arguments.specimen(parser, "specimen folder raw_ct/<name>", required=True, root_help="outputs root")
-    parser.add_argument("--strict", action="store_true",
-                        help="exit 1 when a physical-validation row fails "
-                             "(a numerical-consistency failure always does)")
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 1 when a physical-validation row fails (a numerical-consistency failure always does)",
+    )
     parser.add_argument("--json", action="store_true", help="print report.json as one JSON document")

@@ -35,6 +35,7 @@ from ..mesh.stl import load_mesh, write_stl
 
 STAGE = "02_decimate"
 
+
 def target_from(n_faces, target_faces=None, ratio=None):
     """The face count to aim at, from an absolute target or a ratio (kept fraction).
 
@@ -59,8 +60,11 @@ def decimate_bone(vertices_mm, faces, target_faces, path=None):
     vertices_out, faces_out, passes = decimate(vertices_mm, faces, target_faces)
     report = decimate_report(vertices_mm, faces, vertices_out, faces_out, target_faces, passes)
     if report["off_target"] > TOLERANCE:
-        warn(f"decimation stopped at {len(faces_out)} faces, {report['off_target']:.1%} above the "
-             f"target {target_faces} (boundary edges are kept)", path)
+        warn(
+            f"decimation stopped at {len(faces_out)} faces, {report['off_target']:.1%} above the "
+            f"target {target_faces} (boundary edges are kept)",
+            path,
+        )
     return vertices_out, faces_out, report
 
 
@@ -88,9 +92,13 @@ def run(bone_paths, out_dir, target_faces=None, ratio=None, extra_inputs=()):
         meshes[bone] = vertices_out, faces_out
         reports[bone] = {"source": files.recorded_path(path), **report}
     document = {"units": "mm", "bones": reports}
-    return _write(out_dir, meshes, document, [*extra_inputs, *bone_paths.values()],
-                  {"target_faces": target_faces, "ratio": ratio, "aggressiveness": AGGRESSIVENESS,
-                   "tolerance": TOLERANCE})
+    return _write(
+        out_dir,
+        meshes,
+        document,
+        [*extra_inputs, *bone_paths.values()],
+        {"target_faces": target_faces, "ratio": ratio, "aggressiveness": AGGRESSIVENESS, "tolerance": TOLERANCE},
+    )
 
 
 def _write(out_dir, meshes, document, inputs, parameters):
@@ -113,8 +121,9 @@ def run_specimen(specimen, out_root="outputs", target_faces=None, ratio=None):
     bone_paths = files.stage_bones(stage_root / "01_ingest", "ingest", specimen.root)
     if target_faces is None and ratio is None:
         target_faces = specimen.section("decimate")["target_faces"]
-    return run(bone_paths, stage_root / STAGE, target_faces=target_faces, ratio=ratio,
-               extra_inputs=[specimen.toml_path])
+    return run(
+        bone_paths, stage_root / STAGE, target_faces=target_faces, ratio=ratio, extra_inputs=[specimen.toml_path]
+    )
 
 
 def add_arguments(parser):

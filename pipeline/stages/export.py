@@ -32,8 +32,14 @@ from ..dynamics import mjcf, assembly
 from ..dynamics.modes import state_matrix
 from ..dynamics.statespace import statespace_arrays, mat_bytes, npz_bytes
 from ..report import export_json
-from ..report.tables import (bodies_columns, bodies_markdown, bodies_table, csv_metadata, elements_columns,
-                             elements_table)
+from ..report.tables import (
+    bodies_columns,
+    bodies_markdown,
+    bodies_table,
+    csv_metadata,
+    elements_columns,
+    elements_table,
+)
 from ..core import files
 from ..core.errors import UserError, blame
 from ..core.specimen_files import bone_files
@@ -63,10 +69,16 @@ def read_model(model_input_path, model_path=None):
     if model_path is not None:
         document = files.read_json_input(model_path)
         for key in ("M", "D", "K", "h"):
-            if key not in document or np.shape(document[key]) != np.shape(assembled[key]) or \
-                    not np.array_equal(np.asarray(document[key], dtype=float), assembled[key]):
-                raise UserError(model_path, f"{key} is not the assembly of {files.display_path(model_input_path)}: "
-                                            "re-run stage 06 (python -m pipeline model)")
+            if (
+                key not in document
+                or np.shape(document[key]) != np.shape(assembled[key])
+                or not np.array_equal(np.asarray(document[key], dtype=float), assembled[key])
+            ):
+                raise UserError(
+                    model_path,
+                    f"{key} is not the assembly of {files.display_path(model_input_path)}: "
+                    "re-run stage 06 (python -m pipeline model)",
+                )
     return model_input, assembled
 
 
@@ -93,9 +105,15 @@ def read_frame(frame_path):
         origin = np.asarray(document["origin_mm"], dtype=float)
         rotation = np.asarray(document["rotation_rows_xyz_in_mesh"], dtype=float)
     except (KeyError, TypeError, ValueError):
-        raise UserError(frame_path, "not a stage 05 frame.json (needs origin_mm and rotation_rows_xyz_in_mesh)") from None
-    if origin.shape != (3,) or rotation.shape != (3, 3) or not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-9) \
-            or not np.linalg.det(rotation) > 0:
+        raise UserError(
+            frame_path, "not a stage 05 frame.json (needs origin_mm and rotation_rows_xyz_in_mesh)"
+        ) from None
+    if (
+        origin.shape != (3,)
+        or rotation.shape != (3, 3)
+        or not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-9)
+        or not np.linalg.det(rotation) > 0
+    ):
         raise UserError(frame_path, "origin_mm must be 3 numbers and rotation_rows_xyz_in_mesh a rotation matrix")
     return origin, rotation
 
@@ -182,13 +200,17 @@ def run(model_dir, out_dir, repair_dir=None, frame_path=None, bodies_path=None, 
         meshes_mm, mesh_paths = bone_meshes_mm(repair_dir)
         origin, rotation = read_frame(frame_path)
         meshes_model = mjcf.bone_meshes_in_model(meshes_mm, origin, rotation)
-        meshes_from = "meshes/<bone>.stl: stage 03's repaired bones, turned into the model frame by stage 05's frame.json"
+        meshes_from = (
+            "meshes/<bone>.stl: stage 03's repaired bones, turned into the model frame by stage 05's frame.json"
+        )
         inputs += [frame_path, *mesh_paths]
     reference = None
     if bodies_path is not None:
         document = files.read_json(bodies_path)
-        reference = {name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
-                     for name, b in document["bodies_si"].items()}
+        reference = {
+            name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
+            for name, b in document["bodies_si"].items()
+        }
         inputs.append(bodies_path)
     tendons, left_out = mjcf.element_tendons(model_input)
     poles = np.linalg.eigvals(state_matrix(assembled["M"], assembled["D"], assembled["K"]))
@@ -205,12 +227,26 @@ def run(model_dir, out_dir, repair_dir=None, frame_path=None, bodies_path=None, 
         write_elements(tmp / "elements.csv", model_input, f"Force elements of {title}")
         check = mjcf.mujoco_check(tmp / "chain.xml", model_input, assembled, reference)
         mjcf.require_mujoco_agrees(check, files.display_path(out_dir / "chain.xml"))
-        result.update(export_json.export_document(model_input, assembled, tendons, left_out, timestep, check,
-                                      "stage 05 bodies.json" if reference else "the model input's bodies"))
+        result.update(
+            export_json.export_document(
+                model_input,
+                assembled,
+                tendons,
+                left_out,
+                timestep,
+                check,
+                "stage 05 bodies.json" if reference else "the model input's bodies",
+            )
+        )
         files.write_json_atomic(tmp / "export.json", result)
 
-    files.write_stage(out_dir, STAGE, inputs, {"timestep_pole_product": mjcf.TIMESTEP_POLE_PRODUCT,
-                                               "geoms": "meshes" if meshes_model else "ellipsoids"}, write)
+    files.write_stage(
+        out_dir,
+        STAGE,
+        inputs,
+        {"timestep_pole_product": mjcf.TIMESTEP_POLE_PRODUCT, "geoms": "meshes" if meshes_model else "ellipsoids"},
+        write,
+    )
     return result
 
 
@@ -226,5 +262,12 @@ def run_specimen(specimen, out_root="outputs"):
         repair_dir = stage_root / "03_repair"
         frame_path = stage_root / "05_inertia" / "frame.json"
         bodies_path = stage_root / "05_inertia" / "bodies.json"
-    return run(stage_root / "06_model", stage_root / STAGE, repair_dir, frame_path, bodies_path,
-               extra_inputs=[specimen.toml_path], title=specimen.name)
+    return run(
+        stage_root / "06_model",
+        stage_root / STAGE,
+        repair_dir,
+        frame_path,
+        bodies_path,
+        extra_inputs=[specimen.toml_path],
+        title=specimen.name,
+    )

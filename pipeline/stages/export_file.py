@@ -15,8 +15,17 @@ from ..dynamics import mjcf
 from ..report import export_json
 from ..core import files
 from ..core.errors import UserError
-from .export import (MESH_ASSET_HEADER, bone_meshes_mm, metadata_path, read_frame, read_model, write_bodies,
-                     write_elements, write_mjcf_files, write_statespace)
+from .export import (
+    MESH_ASSET_HEADER,
+    bone_meshes_mm,
+    metadata_path,
+    read_frame,
+    read_model,
+    write_bodies,
+    write_elements,
+    write_mjcf_files,
+    write_statespace,
+)
 
 
 #: The single-file exports of ``python -m pipeline export KIND --input ... -o FILE``: kind -> output suffixes.
@@ -53,9 +62,14 @@ def export_file(kind, input_path, output, model_path=None, repair_dir=None, fram
     if suffixes is None:
         raise UserError(None, f"unknown export {kind!r}; one of {', '.join(FILE_KINDS)}")
     if output.suffix.lower() not in suffixes:
-        raise UserError(output, f"export {kind} writes a {' or '.join(suffixes)} file, not {output.suffix or 'a file without suffix'}")
+        raise UserError(
+            output,
+            f"export {kind} writes a {' or '.join(suffixes)} file, not {output.suffix or 'a file without suffix'}",
+        )
     if (repair_dir is None) != (frame_path is None):
-        raise UserError(repair_dir or frame_path, "--meshes and --frame go together (the bones and stage 05's frame.json)")
+        raise UserError(
+            repair_dir or frame_path, "--meshes and --frame go together (the bones and stage 05's frame.json)"
+        )
     if repair_dir is not None and kind != "mjcf":
         raise UserError(repair_dir, "--meshes and --frame are for export mjcf")
     if model_path is None and (input_path.parent / "model.json").is_file() and input_path.name == "model_input.json":
@@ -75,6 +89,7 @@ def export_file(kind, input_path, output, model_path=None, repair_dir=None, fram
         return _export_mjcf_file(output, input_path, model_input, assembled, title, repair_dir, frame_path)
     return {"kind": kind, "output": files.display_path(output)}
 
+
 def _refuse_mesh_targets(output, bones, inputs):
     """Refuse to write ``meshes/<bone>.stl`` beside ``output`` over an input or over a file the pipeline did not write.
 
@@ -88,16 +103,19 @@ def _refuse_mesh_targets(output, bones, inputs):
     for bone in bones:
         target = folder / f"{bone}.stl"
         if target.resolve() in sources:
-            raise UserError(target, "is an input (--meshes): the model-frame mesh assets would overwrite it; "
-                                    "give -o in another folder")
+            raise UserError(
+                target,
+                "is an input (--meshes): the model-frame mesh assets would overwrite it; give -o in another folder",
+            )
         if target.is_symlink() or target.exists():
             if not target.is_file() or target.is_symlink():
                 raise UserError(target, "exists and is not a regular file: it is not replaced")
             with open(target, "rb") as handle:
                 head = handle.read(len(MESH_ASSET_HEADER))
             if head != MESH_ASSET_HEADER:
-                raise UserError(target, "exists and was not written by the pipeline: it is not replaced; "
-                                        "give -o in another folder")
+                raise UserError(
+                    target, "exists and was not written by the pipeline: it is not replaced; give -o in another folder"
+                )
 
 
 def _export_mjcf_file(output, input_path, model_input, assembled, title, repair_dir, frame_path):
@@ -114,8 +132,9 @@ def _export_mjcf_file(output, input_path, model_input, assembled, title, repair_
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     try:
-        written = write_mjcf_files(tmp, output.name, model_input, assembled, title, f"{title} ({input_path.name})",
-                                   meshes_model, meshes_from)
+        written = write_mjcf_files(
+            tmp, output.name, model_input, assembled, title, f"{title} ({input_path.name})", meshes_model, meshes_from
+        )
         check = mjcf.mujoco_check(tmp / output.name, model_input, assembled)
         mjcf.require_mujoco_agrees(check, files.display_path(output))
         for path in written:  # the meshes first, the XML that names them last
@@ -124,6 +143,9 @@ def _export_mjcf_file(output, input_path, model_input, assembled, title, repair_
             os.replace(path, target)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return {"kind": "mjcf", "output": files.display_path(output),
-            "meshes": sorted(f"meshes/{bone}.stl" for bone in meshes_model) if meshes_model else [],
-            "mujoco_check": export_json.check_document(check)}
+    return {
+        "kind": "mjcf",
+        "output": files.display_path(output),
+        "meshes": sorted(f"meshes/{bone}.stl" for bone in meshes_model) if meshes_model else [],
+        "mujoco_check": export_json.check_document(check),
+    }

@@ -25,8 +25,18 @@ def write_fit_files(directory, model_input, result, identified, title):
     fit_plot(directory / "fit.png", curves, points, scalars, title)
 
 
-def write_fit(out_dir, model_input, target_list, free_names, hold_out=(), n_starts=None, title="Fit",
-              inputs=(), parameters=None, source=None):
+def write_fit(
+    out_dir,
+    model_input,
+    target_list,
+    free_names,
+    hold_out=(),
+    n_starts=None,
+    title="Fit",
+    inputs=(),
+    parameters=None,
+    source=None,
+):
     """Identify and write the fit files into ``out_dir``, built as a temporary sibling with a manifest.
 
     A failed fit leaves nothing. ``n_starts`` None: :data:`pipeline.inference.fit.N_STARTS`.
@@ -35,26 +45,46 @@ def write_fit(out_dir, model_input, target_list, free_names, hold_out=(), n_star
     n_starts = fit.N_STARTS if n_starts is None else n_starts
     with blame(source):
         result, identified = fit.run(model_input, target_list, free_names, hold_out, n_starts)
-    files.write_stage(out_dir, "fit", list(inputs),
-                      {"free": list(free_names), "hold_out": list(hold_out), "n_starts": int(n_starts),
-                       **(parameters or {})},
-                      lambda tmp: write_fit_files(tmp, model_input, result, identified, title))
+    files.write_stage(
+        out_dir,
+        "fit",
+        list(inputs),
+        {"free": list(free_names), "hold_out": list(hold_out), "n_starts": int(n_starts), **(parameters or {})},
+        lambda tmp: write_fit_files(tmp, model_input, result, identified, title),
+    )
     return result
 
 
 def add_arguments(parser):
     """The arguments of ``python -m pipeline fit`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
     parser.add_argument("--input", type=Path, help="model_input.json to start from (stage 06's, SI)")
-    parser.add_argument("--targets", type=Path,
-                        help="targets CSV: quantity,frequency_hz,value,phase_deg,sd,unit,source")
-    parser.add_argument("--free", nargs="+", metavar="NAME",
-                        help="free parameters: ELEMENT, ELEMENT.stiffness or ELEMENT.damping (element names of the input)")
-    parser.add_argument("--hold-out", nargs="+", default=[], metavar="QUANTITY",
-                        help="quantities (or 'phase') predicted by the identified model, not fitted")
-    parser.add_argument("--starts", type=int, metavar="N", help="optimizer starts, the first the initial model (default 6)")
-    parser.add_argument("-o", "--output", type=arguments.output_folder, metavar="DIR",
-                        help="folder to write fit.json, model_input.json (identified), fit.md, fit.png "
-                             "(a file name such as fit.json is refused)")
+    parser.add_argument(
+        "--targets", type=Path, help="targets CSV: quantity,frequency_hz,value,phase_deg,sd,unit,source"
+    )
+    parser.add_argument(
+        "--free",
+        nargs="+",
+        metavar="NAME",
+        help="free parameters: ELEMENT, ELEMENT.stiffness or ELEMENT.damping (element names of the input)",
+    )
+    parser.add_argument(
+        "--hold-out",
+        nargs="+",
+        default=[],
+        metavar="QUANTITY",
+        help="quantities (or 'phase') predicted by the identified model, not fitted",
+    )
+    parser.add_argument(
+        "--starts", type=int, metavar="N", help="optimizer starts, the first the initial model (default 6)"
+    )
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=arguments.output_folder,
+        metavar="DIR",
+        help="folder to write fit.json, model_input.json (identified), fit.md, fit.png "
+        "(a file name such as fit.json is refused)",
+    )
     arguments.specimen(parser, "run stage 06 of raw_ct/<name>, whose [fit] writes outputs/<name>/06_model/fit/")
     parser.add_argument("--json", action="store_true", help="print fit.json as one JSON document")
 
@@ -75,21 +105,31 @@ def specimen_fit(specimen):
     if not settings["targets"]:
         for key in ("free", "hold_out"):
             if settings[key]:
-                raise UserError(source, f"[fit] {key} without targets: set [fit] targets = \"species\" or a CSV file")
+                raise UserError(source, f'[fit] {key} without targets: set [fit] targets = "species" or a CSV file')
         return None
     if not settings["free"]:
-        raise UserError(source, "[fit] free is empty: name the parameters to identify (ELEMENT, ELEMENT.stiffness, "
-                                "ELEMENT.damping)")
+        raise UserError(
+            source, "[fit] free is empty: name the parameters to identify (ELEMENT, ELEMENT.stiffness, ELEMENT.damping)"
+        )
     n_starts = settings["n_starts"]  # its type and range checked where specimen.toml is read
     if settings["targets"] == "species":
         path = fit.shipped_targets(specimen.settings["species"])
         if path is None:
-            raise UserError(source, f"[fit] targets = \"species\": no shipped targets for species "
-                                    f"{specimen.settings['species']!r} (give a CSV file)")
+            raise UserError(
+                source,
+                f'[fit] targets = "species": no shipped targets for species '
+                f"{specimen.settings['species']!r} (give a CSV file)",
+            )
     else:
         path = specimen.root / settings["targets"]
         if not path.is_file():
-            raise UserError(source, f"[fit] targets: file {settings['targets']} {not_a_file_phrase(path)} "
-                                    f"in {specimen.root}")
-    return {"targets_path": path, "targets": targets.read_targets(path), "free": list(settings["free"]),
-            "hold_out": list(settings["hold_out"]), "n_starts": n_starts}
+            raise UserError(
+                source, f"[fit] targets: file {settings['targets']} {not_a_file_phrase(path)} in {specimen.root}"
+            )
+    return {
+        "targets_path": path,
+        "targets": targets.read_targets(path),
+        "free": list(settings["free"]),
+        "hold_out": list(settings["hold_out"]),
+        "n_starts": n_starts,
+    }

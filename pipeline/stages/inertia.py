@@ -53,8 +53,17 @@ STAGE = "05_inertia"
 # --- file wrapper ---------------------------------------------------------------------
 
 
-def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_path=None, extra_inputs=(),
-        species="human", title=None, frame_spec=None):
+def run(
+    repair_dir,
+    layers_dir,
+    out_dir,
+    voxels_per_thickness=None,
+    landmarks_path=None,
+    extra_inputs=(),
+    species="human",
+    title=None,
+    frame_spec=None,
+):
     """Stage 05 from the repaired bones (stage 03) and their layers (stage 04).
 
     ``voxels_per_thickness`` sets the finer of the two grids of the Table 4.2
@@ -83,8 +92,7 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     placed = landmark_rules.place(meshes, species, stapes_frame=stapes)
     points, source = _landmarks(placed, landmarks_path)
     origin, rotation, frame_info = chosen_frame(points, stapes, frame_spec, landmarks_path)
-    landmark_document = landmark_record(points, placed, meshes, source, frame_spec=frame_spec,
-                                        frame_info=frame_info)
+    landmark_document = landmark_record(points, placed, meshes, source, frame_spec=frame_spec, frame_info=frame_info)
     where = files.display_path(Path(out_dir) / "landmarks.json")
     for line in landmark_document["warnings"]:
         warn(line, where)
@@ -93,13 +101,20 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
     core_integrals = core_integrals_at(meshes, _stage_04_cores(layers_dir, layer_report), voxels_per_thickness)
 
     tables = {
-        "table_4_1": (table_4_1(records), "Table 4.1 layout: human malleus and incus against the seed's literature means"),
+        "table_4_1": (
+            table_4_1(records),
+            "Table 4.1 layout: human malleus and incus against the seed's literature means",
+        ),
         "table_4_2": (table_4_2(meshes, (origin, rotation), core_integrals), "Table 4.2 layout: simulations a-d"),
         "table_4_3": (table_4_3(bodies), "Table 4.3 layout: MIC and stapes in the model frame, SI"),
     }
     document = {
-        "frame": {"origin_mm": origin.tolist(), "rotation_rows_xyz_in_mesh": rotation.tolist(),
-                  "model_from_mesh": "model = (mesh - origin_mm) @ rotation.T", **frame_info},
+        "frame": {
+            "origin_mm": origin.tolist(),
+            "rotation_rows_xyz_in_mesh": rotation.tolist(),
+            "model_from_mesh": "model = (mesh - origin_mm) @ rotation.T",
+            **frame_info,
+        },
         "anatomy_from_model_axes": {"AP": "x", "LM": "y", "SI": "z"},
         "bones": records,
         "bodies": bodies,
@@ -114,31 +129,45 @@ def run(repair_dir, layers_dir, out_dir, voxels_per_thickness=None, landmarks_pa
         files.write_json_atomic(tmp / "layer_splits.json", splits)
         files.write_json_atomic(tmp / "bodies.json", document)
         files.write_json_atomic(tmp / "frame.json", document["frame"])
-        markups.write_markups(tmp / "landmarks.mrk.json", points, description=_markups_description(source),
-                                descriptions={label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: "
-                                              f"{landmark_rules.RULES[label]}" for label in landmarks.LABELS}
-                                if source["kind"] == "placed by rules" else None,
-                                name=f"{title or 'specimen'} landmarks")
+        markups.write_markups(
+            tmp / "landmarks.mrk.json",
+            points,
+            description=_markups_description(source),
+            descriptions={
+                label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: {landmark_rules.RULES[label]}"
+                for label in landmarks.LABELS
+            }
+            if source["kind"] == "placed by rules"
+            else None,
+            name=f"{title or 'specimen'} landmarks",
+        )
         files.write_json_atomic(tmp / "landmarks.json", landmark_document)
         landmark_pictures.draw(meshes, points, picture_frame, tmp, title=title or "specimen")
         for name, (table, heading) in tables.items():
             files.write_text_atomic(tmp / f"{name}.csv", table.to_csv(index=False))
             files.write_text_atomic(tmp / f"{name}.md", markdown(table, heading))
 
-    inputs = [*extra_inputs, *([landmarks_path] if landmarks_path else []), layers_dir / "report.json",
-              *(repair_dir / f"{b}.stl" for b in meshes),
-              *(layers_dir / f"{b}_core.stl" for b in meshes if (layers_dir / f"{b}_core.stl").exists())]
+    inputs = [
+        *extra_inputs,
+        *([landmarks_path] if landmarks_path else []),
+        layers_dir / "report.json",
+        *(repair_dir / f"{b}.stl" for b in meshes),
+        *(layers_dir / f"{b}_core.stl" for b in meshes if (layers_dir / f"{b}_core.stl").exists()),
+    ]
     files.write_stage(out_dir, STAGE, inputs, _parameters(voxels_per_thickness, frame_spec), write)
     return document
 
 
 def _parameters(voxels_per_thickness, frame_spec):
     """The manifest's parameters of stage 05."""
-    return {"table_4_2_fractions": [0.05, 0.10], "voxels_per_thickness": voxels_per_thickness,
-            "table_4_2_cores": "stage 04's core at its fraction; others extrapolated from grids h and 2h "
-                               "(pipeline.mesh.layers.core_integrals)",
-            "layer_splits": {"fractions": list(SPLIT_FRACTIONS)},
-            "frame": {**FRAME_DEFAULTS, **(frame_spec or {})}}
+    return {
+        "table_4_2_fractions": [0.05, 0.10],
+        "voxels_per_thickness": voxels_per_thickness,
+        "table_4_2_cores": "stage 04's core at its fraction; others extrapolated from grids h and 2h "
+        "(pipeline.mesh.layers.core_integrals)",
+        "layer_splits": {"fractions": list(SPLIT_FRACTIONS)},
+        "frame": {**FRAME_DEFAULTS, **(frame_spec or {})},
+    }
 
 
 def _landmarks(placed, landmarks_path):
@@ -155,17 +184,24 @@ def _stage_04_cores(layers_dir, layer_report):
     cores = {}
     for bone, entry in layer_report.items():
         core_file = entry.get("core_stl")
-        core_v, core_f = (load_mesh(Path(layers_dir) / core_file, "mm")[:2] if core_file
-                          else (np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)))
+        core_v, core_f = (
+            load_mesh(Path(layers_dir) / core_file, "mm")[:2]
+            if core_file
+            else (np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
+        )
         cores[bone] = (entry["thickness_fraction"], core_v, core_f)
     return cores
 
 
 def _markups_description(source):
     if source["kind"] == "hand-placed":
-        return f"Hand-placed landmarks from {source['file']} (the specimen folder's file takes precedence over the rules)"
-    return ("Placed by the rules of pipeline/anatomy/landmark_rules.py on the repaired bones of stage 03, not by an anatomist; "
-            "review in 3D Slicer over the STL files of outputs/<specimen>/03_repair (LPS, mm)")
+        return (
+            f"Hand-placed landmarks from {source['file']} (the specimen folder's file takes precedence over the rules)"
+        )
+    return (
+        "Placed by the rules of pipeline/anatomy/landmark_rules.py on the repaired bones of stage 03, not by an anatomist; "
+        "review in 3D Slicer over the STL files of outputs/<specimen>/03_repair (LPS, mm)"
+    )
 
 
 def landmarks_file_for(specimen):
@@ -186,8 +222,11 @@ def landmarks_file_for(specimen):
         return None
     path = specimen.root / setting
     if not path.is_file():
-        raise UserError(specimen.toml_path, f"[model] landmarks = {setting!r}: no such file in {specimen.root} "
-                                            "(use 'auto' or 'rules' to have the pipeline place them)")
+        raise UserError(
+            specimen.toml_path,
+            f"[model] landmarks = {setting!r}: no such file in {specimen.root} "
+            "(use 'auto' or 'rules' to have the pipeline place them)",
+        )
     return path
 
 
@@ -198,19 +237,40 @@ def run_specimen(specimen, out_root="outputs", voxels_per_thickness=None):
     for stage, command in (("03_repair", "repair"), ("04_layers", "layers")):
         files.require_stage(stage_root / stage, command, specimen.root)
     landmarks_path = landmarks_file_for(specimen)
-    return run(stage_root / "03_repair", stage_root / "04_layers", stage_root / STAGE, landmarks_path=landmarks_path,
-               extra_inputs=[specimen.toml_path], species=specimen.settings["species"], title=specimen.name,
-               voxels_per_thickness=voxels_per_thickness, frame_spec=specimen.section("frame"))
+    return run(
+        stage_root / "03_repair",
+        stage_root / "04_layers",
+        stage_root / STAGE,
+        landmarks_path=landmarks_path,
+        extra_inputs=[specimen.toml_path],
+        species=specimen.settings["species"],
+        title=specimen.name,
+        voxels_per_thickness=voxels_per_thickness,
+        frame_spec=specimen.section("frame"),
+    )
 
 
 def add_arguments(parser):
     """The arguments of ``python -m pipeline inertia`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
-    parser.add_argument("stage_dirs", nargs="*", type=Path, metavar="DIR",
-                        help="the folders of stage 03 (repaired bones) and stage 04 (layers), in that order")
-    parser.add_argument("-o", "--output", type=arguments.output_folder, metavar="DIR",
-                        help="output folder (file mode); a file name such as out.json is refused")
+    parser.add_argument(
+        "stage_dirs",
+        nargs="*",
+        type=Path,
+        metavar="DIR",
+        help="the folders of stage 03 (repaired bones) and stage 04 (layers), in that order",
+    )
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=arguments.output_folder,
+        metavar="DIR",
+        help="output folder (file mode); a file name such as out.json is refused",
+    )
     arguments.specimen(parser)
-    parser.add_argument("--voxels-per-thickness", type=float,
-                        help="finer of the two grids of the Table 4.2 cores stage 04 did not make: voxels per cortical "
-                             "thickness (default: h = cbrt(V)/100, i.e. 5 at f = 0.05)")
+    parser.add_argument(
+        "--voxels-per-thickness",
+        type=float,
+        help="finer of the two grids of the Table 4.2 cores stage 04 did not make: voxels per cortical "
+        "thickness (default: h = cbrt(V)/100, i.e. 5 at f = 0.05)",
+    )
     parser.add_argument("--json", action="store_true", help="print bodies.json as one JSON document")

@@ -49,8 +49,11 @@ def ingest_file(path, units, merge_tolerance=MERGE_TOLERANCE):
     mesh = read_mesh_file(path, units, merge_tolerance)
     vertices_mm, faces = mesh.vertices_mm, mesh.faces
     report = {
-        "source": files.recorded_path(path), "format": mesh.format, "units_in_file": units,
-        "merge_tolerance": mesh.merge_tolerance, "merge_tolerance_mm": mesh.merge_tolerance_mm,
+        "source": files.recorded_path(path),
+        "format": mesh.format,
+        "units_in_file": units,
+        "merge_tolerance": mesh.merge_tolerance,
+        "merge_tolerance_mm": mesh.merge_tolerance_mm,
         "vertices_merged_by_tolerance": mesh.vertices_merged_by_tolerance,
         "unreferenced_vertices": mesh.unreferenced_vertices,
         **({"coordinate_system": mesh.coordinate_system} if mesh.coordinate_system else {}),
@@ -59,8 +62,17 @@ def ingest_file(path, units, merge_tolerance=MERGE_TOLERANCE):
     return vertices_mm, faces, report
 
 
-def run(bone_paths, out_dir, units="mm", density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"], check_size=True, extra_inputs=(), species=None,
-        merge_tolerance=None, chain_of=None):
+def run(
+    bone_paths,
+    out_dir,
+    units="mm",
+    density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"],
+    check_size=True,
+    extra_inputs=(),
+    species=None,
+    merge_tolerance=None,
+    chain_of=None,
+):
     """Ingest bones into ``out_dir`` (written atomically with a manifest).
 
     Parameters
@@ -100,14 +112,37 @@ def run(bone_paths, out_dir, units="mm", density_mg_mm3=DEFAULTS["massprops"]["d
         vertices_mm, faces, bone_report = ingest_file(path, units, merge_tolerance)
         bones[bone] = (vertices_mm, faces)
         reports[bone] = bone_report
-    return write_bones(bones, reports, out_dir, units, density_mg_mm3, check_size, species, bone_paths,
-                       inputs=[*extra_inputs, *bone_paths.values()],
-                       extra_parameters={"merge_tolerance": merge_tolerance},
-                       chain_of=chain_of)
+    return write_bones(
+        bones,
+        reports,
+        out_dir,
+        units,
+        density_mg_mm3,
+        check_size,
+        species,
+        bone_paths,
+        inputs=[*extra_inputs, *bone_paths.values()],
+        extra_parameters={"merge_tolerance": merge_tolerance},
+        chain_of=chain_of,
+    )
 
 
-def write_bones(bones, reports, out_dir, units, density_mg_mm3, check_size, species, paths, inputs,
-                units_in_file=None, extra_document=None, extra_parameters=None, chain_of=None, names=None):
+def write_bones(
+    bones,
+    reports,
+    out_dir,
+    units,
+    density_mg_mm3,
+    check_size,
+    species,
+    paths,
+    inputs,
+    units_in_file=None,
+    extra_document=None,
+    extra_parameters=None,
+    chain_of=None,
+    names=None,
+):
     """Check the chain's sizes, then write stage 01: ``<bone>.stl`` (mm), ``report.json``, ``massprops.json``.
 
     Parameters
@@ -143,10 +178,12 @@ def write_bones(bones, reports, out_dir, units, density_mg_mm3, check_size, spec
     props = {}
     for bone, (vertices_mm, faces) in bones.items():
         with blame(paths.get(bone)):
-            props[bone] = (massprops.mass_properties(vertices_mm, faces, density_mg_mm3, path=paths.get(bone),
-                                                     check_closed=False) if reports[bone]["closed"] else None)
-    document = {"units": {"input": units_in_file or units, "output": "mm"}, **(extra_document or {}),
-                "bones": reports}
+            props[bone] = (
+                massprops.mass_properties(vertices_mm, faces, density_mg_mm3, path=paths.get(bone), check_closed=False)
+                if reports[bone]["closed"]
+                else None
+            )
+    document = {"units": {"input": units_in_file or units, "output": "mm"}, **(extra_document or {}), "bones": reports}
     mass_document = {
         "density_mg_mm3": density_mg_mm3,
         "note": "homogeneous density; null for a bone that is not closed (run repair)",
@@ -159,8 +196,13 @@ def write_bones(bones, reports, out_dir, units, density_mg_mm3, check_size, spec
         files.write_json_atomic(tmp / "report.json", document)
         files.write_json_atomic(tmp / "massprops.json", mass_document)
 
-    parameters = {"units": units, "density_mg_mm3": density_mg_mm3, "check_size": check_size, "species": species,
-                  **(extra_parameters or {})}
+    parameters = {
+        "units": units,
+        "density_mg_mm3": density_mg_mm3,
+        "check_size": check_size,
+        "species": species,
+        **(extra_parameters or {}),
+    }
     files.write_stage(out_dir, STAGE, inputs, parameters, write)
     return document
 
@@ -179,22 +221,31 @@ def run_specimen(specimen, out_root="outputs", units=None, density_mg_mm3=None, 
     density = specimen.section("massprops")["density_mg_mm3"] if density_mg_mm3 is None else density_mg_mm3
     if specimen.segmentation_path is not None:
         return ingest_segmentation(
-            specimen, out_dir, units=units,
-            density_mg_mm3=density, check_size=check_size,
+            specimen,
+            out_dir,
+            units=units,
+            density_mg_mm3=density,
+            check_size=check_size,
         )
     bone_paths = specimen.bone_paths()
     if not bone_paths:
         raise UserError(specimen.root, missing_bones_message(specimen.root))
     return run(
-        bone_paths, out_dir, units=units or specimen.mesh_units,
+        bone_paths,
+        out_dir,
+        units=units or specimen.mesh_units,
         density_mg_mm3=density,
-        check_size=check_size, extra_inputs=[specimen.toml_path], species=specimen.settings["species"],
-        merge_tolerance=merge_tolerance, chain_of=specimen.toml_path,
+        check_size=check_size,
+        extra_inputs=[specimen.toml_path],
+        species=specimen.settings["species"],
+        merge_tolerance=merge_tolerance,
+        chain_of=specimen.toml_path,
     )
 
 
-def ingest_segmentation(specimen, out_dir, units=None, density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"],
-                        check_size=True):
+def ingest_segmentation(
+    specimen, out_dir, units=None, density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"], check_size=True
+):
     """Stage 01 for a specimen whose bones come from ``segmentation = FILE``.
 
     Writes what :func:`run` writes for meshes (through the same
@@ -225,20 +276,39 @@ def ingest_segmentation(specimen, out_dir, units=None, density_mg_mm3=DEFAULTS["
     reports = {}
     for bone, (vertices_mm, faces) in surfaces.items():
         choice = record["labels"][bone]
-        reports[bone] = {"source": f"{record['file']} label {choice['label']}"
-                                   + (f" (segment {choice['segment']!r})" if choice["segment"] else ""),
-                         "format": record["format"], "units_in_file": record["units_in_file"],
-                         **mesh_report(vertices_mm, faces)}
+        reports[bone] = {
+            "source": f"{record['file']} label {choice['label']}"
+            + (f" (segment {choice['segment']!r})" if choice["segment"] else ""),
+            "format": record["format"],
+            "units_in_file": record["units_in_file"],
+            **mesh_report(vertices_mm, faces),
+        }
     where = {bone: f"{path} (bone {bone}, label {record['labels'][bone]['label']})" for bone in surfaces}
     file = Path(path).name
-    names = {bone: (f"segment {choice['segment']!r} of {file}" if choice["segment"] else
-                    f"label {choice['label']} of {file}") + f" (taken as the {bone})"
-             for bone, choice in record["labels"].items()}
+    names = {
+        bone: (
+            f"segment {choice['segment']!r} of {file}" if choice["segment"] else f"label {choice['label']} of {file}"
+        )
+        + f" (taken as the {bone})"
+        for bone, choice in record["labels"].items()
+    }
     # The surfaces are in mm already (the header's units were applied): checked as mm.
     return write_bones(
-        surfaces, reports, out_dir, "mm", density_mg_mm3, check_size, specimen.settings["species"], where,
-        chain_of=specimen.toml_path, names=names,
-        inputs=[specimen.toml_path, path], units_in_file=record["units_in_file"],
+        surfaces,
+        reports,
+        out_dir,
+        "mm",
+        density_mg_mm3,
+        check_size,
+        specimen.settings["species"],
+        where,
+        chain_of=specimen.toml_path,
+        names=names,
+        inputs=[specimen.toml_path, path],
+        units_in_file=record["units_in_file"],
         extra_document={"segmentation": record},
-        extra_parameters={"segmentation": record["file"],
-                          "labels": {b: c["label"] for b, c in record["labels"].items()}})
+        extra_parameters={
+            "segmentation": record["file"],
+            "labels": {b: c["label"] for b, c in record["labels"].items()},
+        },
+    )

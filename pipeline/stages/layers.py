@@ -22,9 +22,15 @@ DEFAULTS = SPECIMEN_DEFAULTS["layers"]
 UNITS = {"length": "mm", "mass": "mg", "density": "mg/mm^3", "inertia": "mg*mm^2"}
 
 
-def run(bone_paths, out_dir, thickness_fraction=DEFAULTS["thickness_fraction"],
-        cortical_density_mg_mm3=DEFAULTS["cortical_density_mg_mm3"],
-        trabecular_density_mg_mm3=DEFAULTS["trabecular_density_mg_mm3"], voxel_mm=None, extra_inputs=()):
+def run(
+    bone_paths,
+    out_dir,
+    thickness_fraction=DEFAULTS["thickness_fraction"],
+    cortical_density_mg_mm3=DEFAULTS["cortical_density_mg_mm3"],
+    trabecular_density_mg_mm3=DEFAULTS["trabecular_density_mg_mm3"],
+    voxel_mm=None,
+    extra_inputs=(),
+):
     """Layer bones (closed STL in mm, stage 03) into ``out_dir``, atomically with a manifest.
 
     Writes ``<bone>_core.stl`` (not when the core is empty) and
@@ -49,20 +55,26 @@ def run(bone_paths, out_dir, thickness_fraction=DEFAULTS["thickness_fraction"],
         and the report of :func:`pipeline.mesh.layers.layer_bone`).
     """
     with blame(None):  # the settings' names are specimen.toml's; the command line checked its own already
-        f, rho_c, rho_t, voxel_mm = layers.check_settings(thickness_fraction, cortical_density_mg_mm3,
-                                                          trabecular_density_mg_mm3, voxel_mm)
+        f, rho_c, rho_t, voxel_mm = layers.check_settings(
+            thickness_fraction, cortical_density_mg_mm3, trabecular_density_mg_mm3, voxel_mm
+        )
     meshes, reports = {}, {}
     for bone, path in progress.steps(bone_paths.items(), "layers", total=len(bone_paths)):
         vertices_mm, faces, _ = load_mesh(path, "mm")
         shown = files.display_path(path)
         with blame(shown):
             core_v, core_f, shell_v, shell_f, report = layers.layer_bone_checked(
-                vertices_mm, faces, f, rho_c, rho_t, voxel_mm, path=shown)
+                vertices_mm, faces, f, rho_c, rho_t, voxel_mm, path=shown
+            )
         meshes[bone] = (core_v, core_f, shell_v, shell_f)
         # An STL without triangles is no valid mesh file (pipeline.mesh.stl refuses
         # one): an empty core gets no file and ``core_stl`` null.
-        reports[bone] = {"source": files.recorded_path(path), "core_stl": f"{bone}_core.stl" if len(core_f) else None,
-                         "shell_stl": f"{bone}_shell.stl", **report}
+        reports[bone] = {
+            "source": files.recorded_path(path),
+            "core_stl": f"{bone}_core.stl" if len(core_f) else None,
+            "shell_stl": f"{bone}_shell.stl",
+            **report,
+        }
     document = {"units": UNITS, "bones": reports}
 
     def write(tmp):
@@ -72,8 +84,13 @@ def run(bone_paths, out_dir, thickness_fraction=DEFAULTS["thickness_fraction"],
             write_stl(tmp / f"{bone}_shell.stl", shell_v, shell_f, header=f"{bone} cortical shell, mm")
         files.write_json_atomic(tmp / "report.json", document)
 
-    parameters = {"thickness_fraction": f, "cortical_density_mg_mm3": rho_c, "trabecular_density_mg_mm3": rho_t,
-                  "voxel_mm": voxel_mm, "voxels_per_thickness": layers.VOXELS_PER_THICKNESS}
+    parameters = {
+        "thickness_fraction": f,
+        "cortical_density_mg_mm3": rho_c,
+        "trabecular_density_mg_mm3": rho_t,
+        "voxel_mm": voxel_mm,
+        "voxels_per_thickness": layers.VOXELS_PER_THICKNESS,
+    }
     files.write_stage(out_dir, STAGE, [*extra_inputs, *bone_paths.values()], parameters, write)
     return document
 
@@ -100,11 +117,21 @@ def run_specimen(specimen, out_root="outputs", **overrides):
 
 def add_arguments(parser):
     """The arguments of ``python -m pipeline layers`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
-    arguments.stage_io(parser, "closed STL files in mm (bone name = file name without .stl); "
-                               "without -o one file's record is printed")
-    parser.add_argument("--thickness-fraction", type=arguments.ranged("layers.thickness_fraction"),
-                        help=f"f of t = f cbrt(V) (default {DEFAULTS['thickness_fraction']:.2f})")
-    parser.add_argument("--cortical-density", type=arguments.ranged("layers.cortical_density_mg_mm3"),
-                        help=f"cortical density, mg/mm^3 (default {DEFAULTS['cortical_density_mg_mm3']:g})")
-    parser.add_argument("--trabecular-density", type=arguments.ranged("layers.trabecular_density_mg_mm3"),
-                        help=f"trabecular density, mg/mm^3 (default {DEFAULTS['trabecular_density_mg_mm3']:g})")
+    arguments.stage_io(
+        parser, "closed STL files in mm (bone name = file name without .stl); without -o one file's record is printed"
+    )
+    parser.add_argument(
+        "--thickness-fraction",
+        type=arguments.ranged("layers.thickness_fraction"),
+        help=f"f of t = f cbrt(V) (default {DEFAULTS['thickness_fraction']:.2f})",
+    )
+    parser.add_argument(
+        "--cortical-density",
+        type=arguments.ranged("layers.cortical_density_mg_mm3"),
+        help=f"cortical density, mg/mm^3 (default {DEFAULTS['cortical_density_mg_mm3']:g})",
+    )
+    parser.add_argument(
+        "--trabecular-density",
+        type=arguments.ranged("layers.trabecular_density_mg_mm3"),
+        help=f"trabecular density, mg/mm^3 (default {DEFAULTS['trabecular_density_mg_mm3']:g})",
+    )

@@ -38,13 +38,20 @@ from . import fit as fit_stage
 from ..dynamics import assembly, stability
 from ..dynamics import excitation as excitations
 from ..dynamics.bodies import model_input_body
-from ..dynamics.model_input import (LABELS, build_model_input, check_x_anterior, markers_in_model_m, parameter_set_for,
-                                    table_4_3_bodies)
+from ..dynamics.model_input import (
+    LABELS,
+    build_model_input,
+    check_x_anterior,
+    markers_in_model_m,
+    parameter_set_for,
+    table_4_3_bodies,
+)
 from ..core.errors import UserError, blame, warn
 from ..inference.readings import variant_requests
 from ..inference import fit
 
 STAGE = "06_model"
+
 
 def landmark_source(path):
     """Where the landmarks of a model come from: stage 05's record (hand-placed or placed by rules), or the file."""
@@ -55,8 +62,9 @@ def landmark_source(path):
     return {"kind": "file", "file": files.recorded_path(path), "warnings": []}
 
 
-def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None, readings=None,
-                         settings_override=None):
+def specimen_model_input(
+    specimen, out_root="outputs", spl_db=None, tm_area_mm2=None, readings=None, settings_override=None
+):
     """The model input of a specimen and the files it was made from.
 
     ``readings`` (key -> option) overrides the specimen's ``[readings]``,
@@ -75,8 +83,10 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
     elif settings["landmarks"] in ("auto", "rules"):
         landmark_path = specimen.root / "landmarks.mrk.json"
         if settings["landmarks"] == "rules" or not landmark_path.is_file():
-            raise UserError(specimen.toml_path, "[model] bodies = 'table-4.3' has no meshes to place landmarks on: "
-                                                "give [model] landmarks = FILE")
+            raise UserError(
+                specimen.toml_path,
+                "[model] bodies = 'table-4.3' has no meshes to place landmarks on: give [model] landmarks = FILE",
+            )
     else:
         landmark_path = specimen.root / settings["landmarks"]
     if settings["bodies"] == "stage-05":
@@ -87,9 +97,15 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
     if settings["bodies"] == "table-4.3":
         with blame(source):
             bodies = table_4_3_bodies(chosen, settings["centers_of_mass_mm"])
-        body_source = ("seed Table 4.3 (readings: MIC tensor " + chosen["mic_tensor"] + ", stapes tensor "
-                       + chosen["stapes_tensor"] + ", stapes mass " + chosen["stapes_mass"]
-                       + "); centres of gravity from specimen.toml (estimates)")
+        body_source = (
+            "seed Table 4.3 (readings: MIC tensor "
+            + chosen["mic_tensor"]
+            + ", stapes tensor "
+            + chosen["stapes_tensor"]
+            + ", stapes mass "
+            + chosen["stapes_mass"]
+            + "); centres of gravity from specimen.toml (estimates)"
+        )
         frame_document = None
         measured_plate = None
     else:  # "stage-05" ([model] bodies is one of the two, checked where specimen.toml is read)
@@ -103,22 +119,37 @@ def specimen_model_input(specimen, out_root="outputs", spl_db=None, tm_area_mm2=
     markers = markers_in_model_m(points, None if settings["landmarks_frame"] == "model" else frame_document)
     with blame(landmark_path):
         check_x_anterior(markers)
-    provenance = {"specimen": specimen.name, "species": specimen_species, "bodies": body_source,
-                  "bodies_from_seed": settings["bodies"] == "table-4.3",
-                  "parameters": parameter_set_for(specimen), "landmarks": files.recorded_path(landmark_path),
-                  "landmarks_frame": settings["landmarks_frame"],
-                  "landmarks_source": landmark_source(landmark_path)}
+    provenance = {
+        "specimen": specimen.name,
+        "species": specimen_species,
+        "bodies": body_source,
+        "bodies_from_seed": settings["bodies"] == "table-4.3",
+        "parameters": parameter_set_for(specimen),
+        "landmarks": files.recorded_path(landmark_path),
+        "landmarks_frame": settings["landmarks_frame"],
+        "landmarks_source": landmark_source(landmark_path),
+    }
     model_settings = {**settings, **(settings_override or {})}
     with blame(source):
-        document = build_model_input(bodies, markers, model_settings, specimen_species, chosen, provenance,
-                                     spl_db=spl_db, tm_area_mm2=tm_area_mm2, source=source,
-                                     quiet=readings is not None or settings_override is not None)
+        document = build_model_input(
+            bodies,
+            markers,
+            model_settings,
+            specimen_species,
+            chosen,
+            provenance,
+            spl_db=spl_db,
+            tm_area_mm2=tm_area_mm2,
+            source=source,
+            quiet=readings is not None or settings_override is not None,
+        )
     if measured_plate is not None:
         # Recorded beside the species' area, never used for it: the flat end face stage 05 found is a
         # segmentation's footplate (cone-beam CT blurs its rim), the species value a measured mean.
         document["acoustics"]["footplate_area_measured_mm2"] = float(measured_plate)
         document["acoustics"]["sources"]["footplate_area_measured_mm2"] = (
-            "stage 05 frame: the stapes mesh's flat end face (for reference; the model uses footplate_area_mm2)")
+            "stage 05 frame: the stapes mesh's flat end face (for reference; the model uses footplate_area_mm2)"
+        )
     return document, inputs
 
 
@@ -143,11 +174,13 @@ def reading_variants(specimen, document, out_root="outputs", spl_db=None, tm_are
     settings = specimen.section("model")
     variants, documents = {}, {}
     for name, entry, readings, override, file_name, label in variant_requests(
-            document["readings"], settings["bodies"] == "table-4.3", settings["parameters_ear"], variants):
+        document["readings"], settings["bodies"] == "table-4.3", settings["parameters_ear"], variants
+    ):
         if readings is not None or override is not None:
             try:
-                variant, _ = specimen_model_input(specimen, out_root, spl_db, tm_area_mm2, readings=readings,
-                                                  settings_override=override)
+                variant, _ = specimen_model_input(
+                    specimen, out_root, spl_db, tm_area_mm2, readings=readings, settings_override=override
+                )
                 with blame(label):
                     assembly.assemble(variant)
                 entry["file"] = f"variants/{file_name}.json"
@@ -209,8 +242,13 @@ def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
     if fit_settings is not None:
         inputs.append(fit_settings["targets_path"])
         with blame(specimen.toml_path):
-            fitted = fit.run(document, fit_settings["targets"], fit_settings["free"], fit_settings["hold_out"],
-                             fit_settings["n_starts"])
+            fitted = fit.run(
+                document,
+                fit_settings["targets"],
+                fit_settings["free"],
+                fit_settings["hold_out"],
+                fit_settings["n_starts"],
+            )
 
     def write(tmp):
         if fit_settings is not None:
@@ -222,12 +260,19 @@ def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
         for name, variant in variant_documents.items():
             files.write_json_atomic(tmp / name, variant)
 
-    files.write_stage(Path(out_root) / specimen.name / STAGE, STAGE, inputs,
-                      {"parameters": document["provenance"]["parameters"],
-                       "excitation": document["excitation"]["amplitude_source"],
-                       "ear": document["ear"]["side"], "readings": document["readings"],
-                       "fit": None if fit_settings is None else {k: fit_settings[k] for k in ("free", "hold_out", "n_starts")}},
-                      write)
+    files.write_stage(
+        Path(out_root) / specimen.name / STAGE,
+        STAGE,
+        inputs,
+        {
+            "parameters": document["provenance"]["parameters"],
+            "excitation": document["excitation"]["amplitude_source"],
+            "ear": document["ear"]["side"],
+            "readings": document["readings"],
+            "fit": None if fit_settings is None else {k: fit_settings[k] for k in ("free", "hold_out", "n_starts")},
+        },
+        write,
+    )
     return model_document
 
 

@@ -20,8 +20,13 @@ from ..mesh.stl import load_mesh, write_stl
 STAGE = "03_repair"
 
 
-def run(bone_paths, out_dir, min_fragment_fraction=MIN_FRAGMENT_FRACTION,
-        density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"], extra_inputs=()):
+def run(
+    bone_paths,
+    out_dir,
+    min_fragment_fraction=MIN_FRAGMENT_FRACTION,
+    density_mg_mm3=DEFAULTS["massprops"]["density_mg_mm3"],
+    extra_inputs=(),
+):
     """Repair bones (STL in mm) into ``out_dir``, atomically with a manifest.
 
     Returns
@@ -48,8 +53,12 @@ def run(bone_paths, out_dir, min_fragment_fraction=MIN_FRAGMENT_FRACTION,
         files.write_json_atomic(tmp / "report.json", document)
         files.write_json_atomic(tmp / "massprops.json", mass_document)
 
-    parameters = {"min_fragment_fraction": min_fragment_fraction, "min_bone_extent_mm": MIN_BONE_EXTENT_MM,
-                  "max_patch_fraction": MAX_PATCH_FRACTION, "density_mg_mm3": density_mg_mm3}
+    parameters = {
+        "min_fragment_fraction": min_fragment_fraction,
+        "min_bone_extent_mm": MIN_BONE_EXTENT_MM,
+        "max_patch_fraction": MAX_PATCH_FRACTION,
+        "density_mg_mm3": density_mg_mm3,
+    }
     files.write_stage(out_dir, STAGE, [*extra_inputs, *bone_paths.values()], parameters, write)
     return document
 
@@ -61,14 +70,21 @@ def run_specimen(specimen, out_root="outputs", min_fragment_fraction=None):
     bone_paths = files.stage_bones(stage_root / "02_decimate", "decimate", specimen.root)
     if min_fragment_fraction is None:
         min_fragment_fraction = specimen.section("repair")["min_fragment_fraction"]
-    return run(bone_paths, stage_root / STAGE, min_fragment_fraction=min_fragment_fraction,
-               density_mg_mm3=specimen.section("massprops")["density_mg_mm3"],
-               extra_inputs=[specimen.toml_path])
+    return run(
+        bone_paths,
+        stage_root / STAGE,
+        min_fragment_fraction=min_fragment_fraction,
+        density_mg_mm3=specimen.section("massprops")["density_mg_mm3"],
+        extra_inputs=[specimen.toml_path],
+    )
 
 
 def add_arguments(parser):
     """The arguments of ``python -m pipeline repair`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
     arguments.stage_io(parser, "STL files in mm (bone name = file name without .stl)")
-    parser.add_argument("--min-fragment-fraction", type=arguments.ranged("repair.min_fragment_fraction"),
-                        help="drop components smaller than this fraction of the largest one's area "
-                             f"(default {DEFAULTS['repair']['min_fragment_fraction']:g})")
+    parser.add_argument(
+        "--min-fragment-fraction",
+        type=arguments.ranged("repair.min_fragment_fraction"),
+        help="drop components smaller than this fraction of the largest one's area "
+        f"(default {DEFAULTS['repair']['min_fragment_fraction']:g})",
+    )

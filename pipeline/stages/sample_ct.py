@@ -28,8 +28,13 @@ HOLED_BONES = ("malleus",)
 
 #: Damage of the generated specimen (keyword arguments of :func:`punch_holes`
 #: and :func:`add_fragments`), recorded in ``sample_ct.json``.
-HOLES = {"n_round": 7, "round_diameter_mm": (0.05, 0.3), "ragged_diameter_mm": (0.3, 0.5),
-         "region": (0.75, 0.95), "ragged_amplitude": 0.3}
+HOLES = {
+    "n_round": 7,
+    "round_diameter_mm": (0.05, 0.3),
+    "ragged_diameter_mm": (0.3, 0.5),
+    "region": (0.75, 0.95),
+    "ragged_amplitude": 0.3,
+}
 FRAGMENTS = {"n": 4, "gap_mm": (0.1, 0.3), "voxels": (3, 10)}
 
 #: Largest grid accepted (voxels); a bool grid and its int8 step array each
@@ -85,8 +90,11 @@ def build_specimen(source_root, target_dir, voxel_mm=0.02, seed=20261213):
             massprops.require_closed(vertices_mm, faces)
         count = grid_voxel_count(vertices_mm, voxel_mm)
         if count > MAX_VOXELS:
-            raise UserError(path, f"voxel size {voxel_mm} mm gives a grid of about {count:.3g} voxels "
-                                  f"(more than {MAX_VOXELS:.0e}): choose a larger voxel")
+            raise UserError(
+                path,
+                f"voxel size {voxel_mm} mm gives a grid of about {count:.3g} voxels "
+                f"(more than {MAX_VOXELS:.0e}): choose a larger voxel",
+            )
         sources[bone] = (path, vertices_mm, faces)
 
     bones, meshes = {}, {}
@@ -101,7 +109,8 @@ def build_specimen(source_root, target_dir, voxel_mm=0.02, seed=20261213):
                 surface_vertices, surface_faces, holes = punch_holes(surface_vertices, surface_faces, rng, **HOLES)
                 surface_vertices, surface_faces = topology.remove_unused_vertices(surface_vertices, surface_faces)
             out_vertices, out_faces, fragments = add_fragments(
-                surface_vertices, surface_faces, rng, voxel_mm, origin_mm=record["origin_mm"], **FRAGMENTS)
+                surface_vertices, surface_faces, rng, voxel_mm, origin_mm=record["origin_mm"], **FRAGMENTS
+            )
         except ValueError as error:
             # No room for the damage: the voxels are too coarse for this bone.
             raise UserError(path, f"at voxel size {voxel_mm} mm: {error}; choose a smaller voxel") from None
@@ -129,8 +138,13 @@ def build_specimen(source_root, target_dir, voxel_mm=0.02, seed=20261213):
         "voxel_mm": voxel_mm,
         "seed": int(seed),
         "units": "mm",
-        "parameters": {"holes": HOLES, "holed_bones": list(HOLED_BONES), "fragments": FRAGMENTS,
-                       "pad_voxels": PAD_VOXELS, "grid_offset_voxels": GRID_OFFSET},
+        "parameters": {
+            "holes": HOLES,
+            "holed_bones": list(HOLED_BONES),
+            "fragments": FRAGMENTS,
+            "pad_voxels": PAD_VOXELS,
+            "grid_offset_voxels": GRID_OFFSET,
+        },
         "license": f"a derived work of {specimen.name}: its README.md names the source and license",
         "bones": bones,
     }
@@ -158,8 +172,11 @@ def _positive_mm(voxel_mm):
     if isinstance(voxel_mm, bool) or not (np.isfinite(value) and value > 0):
         raise UserError("--voxel-mm", f"voxel size must be a positive number of mm, got {voxel_mm!r}")
     if not VOXEL_RANGE_MM[0] <= value <= VOXEL_RANGE_MM[1]:
-        raise UserError("--voxel-mm", f"voxel size must lie within {VOXEL_RANGE_MM[0]:g} to {VOXEL_RANGE_MM[1]:g} mm "
-                                      f"(docs/errors.md, Limits), got {voxel_mm!r}")
+        raise UserError(
+            "--voxel-mm",
+            f"voxel size must lie within {VOXEL_RANGE_MM[0]:g} to {VOXEL_RANGE_MM[1]:g} mm "
+            f"(docs/errors.md, Limits), got {voxel_mm!r}",
+        )
     return value
 
 
@@ -171,9 +188,14 @@ def run(source_root, target_dir, voxel_mm=0.02, seed=20261213):
 def add_arguments(parser):
     """The arguments of ``python -m pipeline sample-ct`` (:func:`pipeline.cli.build_parser` assembles the commands)."""
     parser.add_argument("source", type=Path, help="specimen folder with closed bone meshes (raw_ct/openear-alpha)")
-    parser.add_argument("-o", "--output", type=arguments.output_folder, required=True, metavar="DIR",
-                        help="folder for the generated STL files (raw_ct/openear-alpha-ct/generated); "
-                             "a file name is refused")
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=arguments.output_folder,
+        required=True,
+        metavar="DIR",
+        help="folder for the generated STL files (raw_ct/openear-alpha-ct/generated); a file name is refused",
+    )
     parser.add_argument("--voxel-mm", type=float, default=0.02, help="voxel edge in mm (default 0.02)")
     parser.add_argument("--seed", type=int, default=20261213, help="random seed of holes and fragments")
     parser.add_argument("--json", action="store_true", help="print the report as one JSON document")

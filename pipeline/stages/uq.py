@@ -53,8 +53,9 @@ def specimen_landmark_distances(record):
     hand-placed points, each point's distance to the rules' (keyed
     ``<label> hand``); None when there are none.
     """
-    distances = {label: entry["value"] for label, entry in
-                 ((record.get("disagreement") or {}).get("landmarks_mm") or {}).items()}
+    distances = {
+        label: entry["value"] for label, entry in ((record.get("disagreement") or {}).get("landmarks_mm") or {}).items()
+    }
     if record["source"]["kind"] == "hand-placed":
         distances.update({f"{label} hand": value for label, value in record["distance_to_rules_mm"].items()})
     return distances or None
@@ -77,22 +78,28 @@ def specimen_settings(specimen):
 #: samples and Saltelli's N = 65,536 (about 4 million evaluations with 30 inputs) keep a run within a few GB and
 #: about an hour on this machine's kind; N = 2^30 grew to 24 GB before the kernel killed it (issue 21).
 SAMPLES_MAX = 1_000_000
-SOBOL_BASE_MAX = 2 ** 16
-SEED_MAX = 2 ** 63 - 1  #: seeds numpy's generators take (a 63-bit positive integer)
+SOBOL_BASE_MAX = 2**16
+SEED_MAX = 2**63 - 1  #: seeds numpy's generators take (a 63-bit positive integer)
 
 
 def check_counts(samples, sobol_base, seed_value, source, prefix="--"):
     """Sample counts and seed: integers within :data:`SAMPLES_MAX` and :data:`SOBOL_BASE_MAX`, Saltelli's N a power
     of 2, the seed positive."""
+
     def integer(value):
         return isinstance(value, int) and not isinstance(value, bool)
 
     if not integer(samples) or not 100 <= samples <= SAMPLES_MAX:
-        raise UserError(source, f"{prefix}samples must be an integer from 100 to {SAMPLES_MAX} (docs/errors.md, Limits), "
-                                f"got {samples!r}")
+        raise UserError(
+            source,
+            f"{prefix}samples must be an integer from 100 to {SAMPLES_MAX} (docs/errors.md, Limits), got {samples!r}",
+        )
     if not integer(sobol_base) or not 16 <= sobol_base <= SOBOL_BASE_MAX or sobol_base & (sobol_base - 1):
-        raise UserError(source, f"{prefix}sobol_base must be a power of 2 from 16 to {SOBOL_BASE_MAX} "
-                                f"(docs/errors.md, Limits), got {sobol_base!r}")
+        raise UserError(
+            source,
+            f"{prefix}sobol_base must be a power of 2 from 16 to {SOBOL_BASE_MAX} "
+            f"(docs/errors.md, Limits), got {sobol_base!r}",
+        )
     if not integer(seed_value) or not 0 < seed_value <= SEED_MAX:
         raise UserError(source, f"{prefix}seed must be a positive integer below 2^63, got {seed_value!r}")
 
@@ -133,13 +140,19 @@ def specimen_context(specimen, out_root="outputs"):
     splits = None
     if model_input.get("provenance", {}).get("bodies_from_seed") is False and (stage_root / "05_inertia").is_dir():
         if not splits_path.is_file():
-            raise UserError(stage_root / "05_inertia", "no layer_splits.json (made by an older version): re-run "
-                                                       f"`python -m pipeline inertia --specimen {specimen.root}`")
+            raise UserError(
+                stage_root / "05_inertia",
+                "no layer_splits.json (made by an older version): re-run "
+                f"`python -m pipeline inertia --specimen {specimen.root}`",
+            )
         # lazy: pipeline.mesh.layer_splits (docs/design.md, Import costs)
         from ..mesh.layer_splits import complete_layer_splits
 
-        inputs += [splits_path, stage_root / "05_inertia" / "frame.json",
-                   *sorted((stage_root / "03_repair").glob("*.stl"))]
+        inputs += [
+            splits_path,
+            stage_root / "05_inertia" / "frame.json",
+            *sorted((stage_root / "03_repair").glob("*.stl")),
+        ]
         # The splits stage 05 did not make (the stapes at 5 %) and the check split, on a coarse grid.
         recorded = files.read_json(splits_path)
         meshes = {bone: load_mesh(stage_root / "03_repair" / f"{bone}.stl", "mm")[:2] for bone in recorded["bones"]}
@@ -149,22 +162,41 @@ def specimen_context(specimen, out_root="outputs"):
     if landmarks_path.is_file():
         distances = specimen_landmark_distances(files.read_json(landmarks_path))
         inputs.append(landmarks_path)
-    return {"model_input": model_input, "fit": fit_result, "splits": splits, "landmark_distances_mm": distances,
-            "inputs": inputs, "model_input_path": model_dir / "model_input.json"}
+    return {
+        "model_input": model_input,
+        "fit": fit_result,
+        "splits": splits,
+        "landmark_distances_mm": distances,
+        "inputs": inputs,
+        "model_input_path": model_dir / "model_input.json",
+    }
 
 
 def specimen_budget(context, vary=(), default_budget=True):
     """The budget of a specimen: its default budget with ``vary`` over it, or ``vary`` alone."""
-    default = (uq_budget.default_budget(context["model_input"], context["splits"], context["fit"],
-                                    context["landmark_distances_mm"]) if default_budget else [])
+    default = (
+        uq_budget.default_budget(
+            context["model_input"], context["splits"], context["fit"], context["landmark_distances_mm"]
+        )
+        if default_budget
+        else []
+    )
     return budget_with_overrides(default, list(vary))
 
 
 # --- a run and its files ------------------------------------------------------------------------
 
 
-def compute(model_input, budget, splits=None, samples=UQ["samples"], sobol_base=UQ["sobol_base"],
-            seed_value=UQ["seed"], source=None, map_chunks=None):
+def compute(
+    model_input,
+    budget,
+    splits=None,
+    samples=UQ["samples"],
+    sobol_base=UQ["sobol_base"],
+    seed_value=UQ["seed"],
+    source=None,
+    map_chunks=None,
+):
     """The ``uq.json`` document of a model input and a budget (``spec`` and ``source`` per entry)."""
     inputs = specs.parse_specs([entry["spec"] for entry in budget], model_input, splits, source)
     with blame(source):
@@ -186,22 +218,47 @@ def write_files(directory, document, title, splits=None):
     band_plot(directory / "uq_band.png", document, title)
 
 
-def run_files(out_dir, model_input, budget, splits=None, samples=UQ["samples"], sobol_base=UQ["sobol_base"],
-              seed_value=UQ["seed"], inputs=(), title="Uncertainty", provenance=None, source=None, map_chunks=None):
+def run_files(
+    out_dir,
+    model_input,
+    budget,
+    splits=None,
+    samples=UQ["samples"],
+    sobol_base=UQ["sobol_base"],
+    seed_value=UQ["seed"],
+    inputs=(),
+    title="Uncertainty",
+    provenance=None,
+    source=None,
+    map_chunks=None,
+):
     """Compute and write a UQ folder (built aside, with a manifest). Returns the document."""
     document = compute(model_input, budget, splits, samples, sobol_base, seed_value, source, map_chunks)
     document["model"] = provenance or {}
-    files.write_stage(out_dir, STAGE, list(inputs),
-                      {"budget": [entry["spec"] for entry in budget], "samples": samples, "sobol_base": sobol_base,
-                       "seed": seed_value},
-                      lambda tmp: write_files(tmp, document, title, splits))
+    files.write_stage(
+        out_dir,
+        STAGE,
+        list(inputs),
+        {
+            "budget": [entry["spec"] for entry in budget],
+            "samples": samples,
+            "sobol_base": sobol_base,
+            "seed": seed_value,
+        },
+        lambda tmp: write_files(tmp, document, title, splits),
+    )
     return document
 
 
 def skipped_files(out_dir, reason, inputs=()):
     """A UQ folder that says why there is no UQ ([uq] run = false)."""
-    files.write_stage(out_dir, STAGE, list(inputs), {"run": False},
-                      lambda tmp: files.write_json_atomic(tmp / "uq.json", {"skipped": reason}))
+    files.write_stage(
+        out_dir,
+        STAGE,
+        list(inputs),
+        {"run": False},
+        lambda tmp: files.write_json_atomic(tmp / "uq.json", {"skipped": reason}),
+    )
 
 
 @files.specimen_run  # paths recorded relative to out_root (docs/design.md, "Paths in the outputs")
@@ -214,11 +271,25 @@ def run_specimen(specimen, out_root="outputs", map_chunks=None):
         skipped_files(out_dir, "[uq] run = false", context["inputs"])
         return {"skipped": "[uq] run = false"}
     budget = specimen_budget(context, settings["vary"], settings["default_budget"])
-    provenance = {"specimen": specimen.name, "model_input": files.recorded_path(context["model_input_path"]),
-                  "model_input_sha256": files.sha256_file(context["model_input_path"])}
-    return run_files(out_dir, context["model_input"], budget, context["splits"], settings["samples"],
-                     settings["sobol_base"], settings["seed"], context["inputs"], f"Uncertainty: {specimen.name}",
-                     provenance, source=specimen.toml_path, map_chunks=map_chunks)
+    provenance = {
+        "specimen": specimen.name,
+        "model_input": files.recorded_path(context["model_input_path"]),
+        "model_input_sha256": files.sha256_file(context["model_input_path"]),
+    }
+    return run_files(
+        out_dir,
+        context["model_input"],
+        budget,
+        context["splits"],
+        settings["samples"],
+        settings["sobol_base"],
+        settings["seed"],
+        context["inputs"],
+        f"Uncertainty: {specimen.name}",
+        provenance,
+        source=specimen.toml_path,
+        map_chunks=map_chunks,
+    )
 
 
 # --- the check report's hook ---------------------------------------------------------------------
@@ -242,9 +313,15 @@ def report_intervals(stage_root):
     document = files.read_json(path)
     if "skipped" in document or document.get("model", {}).get("model_input_sha256") != files.sha256_file(model_input):
         return None
-    top = [{"input": name, "S1": entry["S1"], "ST": entry["ST"]}
-           for name, entry in uncertainty.ranked(document["sobol"].get("f1_hz"))]
+    top = [
+        {"input": name, "S1": entry["S1"], "ST": entry["ST"]}
+        for name, entry in uncertainty.ranked(document["sobol"].get("f1_hz"))
+    ]
     names = [*HEADLINE, *(["footplate_peak_hz"] if "footplate_peak_hz" in document["quantiles"] else [])]
-    return {"quantiles": {name: document["quantiles"][name] for name in names}, "top_f1": top,
-            "mode_1_types": document["mode_1_types"], "samples": document["samples"],
-            "file": files.recorded_path(path)}
+    return {
+        "quantiles": {name: document["quantiles"][name] for name in names},
+        "top_f1": top,
+        "mode_1_types": document["mode_1_types"],
+        "samples": document["samples"],
+        "file": files.recorded_path(path),
+    }
