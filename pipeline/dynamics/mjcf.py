@@ -698,6 +698,25 @@ def mjcf_header(model_input: dict, assembled: dict, source: str, meshes_from: st
         f"and D to {max(measure['K_reconstruction'], measure['D_reconstruction']):.1e} (mass-scaled, rounding). "
         "Springs act in joint coordinates: this is the linear model, not a model of ligaments at large motions.",
     ]
+    lines += _approximation_lines(left_out, measure)
+    lines += [
+        f"Excitation: actuator excitation_force, ctrl newtons at {excitation['marker']} on the "
+        f"{excitation['body']} along {_nums(np.round(excitation['direction'], 12))}; the model's excitation is "
+        f"{excitation['amplitude_N']:.6g} N at {excitation['frequency_Hz']:.6g} Hz. Sensors: framepos of "
+        + ", ".join(f"{name} ({marker} on the {body})" for name, (body, marker, _) in OUTPUTS.items())
+        + ", m (<name>_position); framelinvel of the same sites, m/s (<name>_velocity); both in the world frame, "
+        "which is the model frame.",
+        f"Integrator Euler, timestep {_num(timestep)} s ({TIMESTEP_POLE_PRODUCT:g} / the fastest pole "
+        f"{np.abs(poles).max():.4g} 1/s, rounded down to a power of ten): the Euler map moves the poles "
+        f"(log(z) / dt) by at most {measure['euler_pole_shift']:.2e} relative; a smaller timestep reduces that in "
+        "proportion. Other integrators and larger timesteps, measured against the model's steady-state response: "
+        "docs/exports.md.",
+    ]
+    return lines
+
+
+def _approximation_lines(left_out: list[dict], measure: dict) -> list[str]:
+    """The header's lines on what the tendons leave out (the circulatory part) and what that changes (lines)."""
     band = f"{FRF_BAND_HZ[0]:g} Hz to {FRF_BAND_HZ[1] / 1000:g} kHz"
     custom = (
         f"<custom> numeric {mujoco_callback.NUMERIC_STIFFNESS} and {mujoco_callback.NUMERIC_DAMPING} hold the "
@@ -711,7 +730,7 @@ def mjcf_header(model_input: dict, assembled: dict, source: str, meshes_from: st
             for entry in left_out
         )
         change = measure["forced_response_change"]
-        lines += [
+        return [
             "CIRCULATORY PART: the antisymmetric part of an element matrix has no passive MuJoCo element (a tendon's "
             f"force acts along the gradient of its own length) ({parts}). {custom}. Only a callback applies them: "
             "load the model, then step inside pipeline.dynamics.mujoco_callback.installed() (MuJoCo's passive-force "
@@ -730,25 +749,10 @@ def mjcf_header(model_input: dict, assembled: dict, source: str, meshes_from: st
             )
             + " (relative).",
         ]
-    else:
-        lines.append(
-            f"Approximated: nothing; every element matrix is symmetric, and the tendons give K and D "
-            f"exactly ({custom}: zeros here, so pipeline.dynamics.mujoco_callback adds nothing)."
-        )
-    lines += [
-        f"Excitation: actuator excitation_force, ctrl newtons at {excitation['marker']} on the "
-        f"{excitation['body']} along {_nums(np.round(excitation['direction'], 12))}; the model's excitation is "
-        f"{excitation['amplitude_N']:.6g} N at {excitation['frequency_Hz']:.6g} Hz. Sensors: framepos of "
-        + ", ".join(f"{name} ({marker} on the {body})" for name, (body, marker, _) in OUTPUTS.items())
-        + ", m (<name>_position); framelinvel of the same sites, m/s (<name>_velocity); both in the world frame, "
-        "which is the model frame.",
-        f"Integrator Euler, timestep {_num(timestep)} s ({TIMESTEP_POLE_PRODUCT:g} / the fastest pole "
-        f"{np.abs(poles).max():.4g} 1/s, rounded down to a power of ten): the Euler map moves the poles "
-        f"(log(z) / dt) by at most {measure['euler_pole_shift']:.2e} relative; a smaller timestep reduces that in "
-        "proportion. Other integrators and larger timesteps, measured against the model's steady-state response: "
-        "docs/exports.md.",
+    return [
+        f"Approximated: nothing; every element matrix is symmetric, and the tendons give K and D "
+        f"exactly ({custom}: zeros here, so pipeline.dynamics.mujoco_callback adds nothing)."
     ]
-    return lines
 
 
 # --- MuJoCo's view ----------------------------------------------------------------------------

@@ -156,43 +156,13 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
         # One collection for all bodies: mplot3d sorts faces by depth only within a
         # collection, so separate ones would paint the stapes over a malleus in front of it.
         names = list(bodies_geometry)
-        reference = {body: np.asarray(bodies_geometry[body][0], dtype=np.float64) for body in names}
-        offsets = np.cumsum([0] + [len(reference[body]) for body in names])
-        faces = np.vstack([np.asarray(bodies_geometry[body][1]) + offset for body, offset in zip(names, offsets)])
-        colors = np.vstack(
-            [
-                _shading(
-                    reference[body],
-                    np.asarray(bodies_geometry[body][1]),
-                    BODY_COLORS.get(body, (0.8, 0.8, 0.8)),
-                    light,
-                    opacities[body],
-                )
-                for body in names
-            ]
-        )
-        vertices = np.vstack([reference[body] for body in names])
-        motion = np.vstack([displacements[body] for body in names])
+        vertices, faces, colors, motion = _scene_arrays(bodies_geometry, names, displacements, light, opacities)
         collection = Poly3DCollection(
             vertices[faces], facecolors=colors, edgecolors="none", linewidths=0.0, antialiased=False
         )
         axes.add_collection3d(collection)
         _draw_scene(axes, markers_mm, extent)
-        for k, limit in enumerate((axes.set_xlim, axes.set_ylim, axes.set_zlim)):
-            limit(middle[k] - half, middle[k] + half)
-        axes.set_box_aspect((1, 1, 1))
-        axes.set_xlabel("x (mm)", fontsize=7, labelpad=-8)
-        axes.set_ylabel("y (mm)", fontsize=7, labelpad=-8)
-        axes.set_zlabel("z (mm)", fontsize=7, labelpad=-8)
-        axes.tick_params(labelsize=6, pad=-3)
-        axes.legend(
-            handles=_body_patches(names) + axes.get_legend_handles_labels()[0],
-            loc="upper left",
-            fontsize=6,
-            frameon=False,
-        )
-        figure.suptitle(f"{title}\ndisplacement x {short_number(magnification)}", fontsize=8)
-        figure.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.88)
+        _dress_axes(figure, axes, names, middle, half, f"{title}\ndisplacement x {short_number(magnification)}")
         # The phase in a corner tells where in the period a frame is; it also keeps
         # every frame distinct, for Pillow merges identical consecutive GIF frames
         # (cos takes the same value at k and frames - k, which meet for odd frames).
@@ -215,6 +185,47 @@ def render_mode_frames(bodies_geometry, model_input, mode_shape, title, magnific
             scene_of=lambda k: _mirror(k, frames),
         )
     return rendered, magnification
+
+
+def _scene_arrays(bodies_geometry, names, displacements, light, opacities):
+    """All bodies as one triangle set: vertices (mm), faces, lit face colours, the mode's displacement per vertex."""
+    reference = {body: np.asarray(bodies_geometry[body][0], dtype=np.float64) for body in names}
+    offsets = np.cumsum([0] + [len(reference[body]) for body in names])
+    faces = np.vstack([np.asarray(bodies_geometry[body][1]) + offset for body, offset in zip(names, offsets)])
+    colors = np.vstack(
+        [
+            _shading(
+                reference[body],
+                np.asarray(bodies_geometry[body][1]),
+                BODY_COLORS.get(body, (0.8, 0.8, 0.8)),
+                light,
+                opacities[body],
+            )
+            for body in names
+        ]
+    )
+    vertices = np.vstack([reference[body] for body in names])
+    motion = np.vstack([displacements[body] for body in names])
+    return vertices, faces, colors, motion
+
+
+def _dress_axes(figure, axes, names, middle, half, suptitle):
+    """Equal fixed limits about ``middle``, labels, the legend, the title and the margins."""
+    for k, limit in enumerate((axes.set_xlim, axes.set_ylim, axes.set_zlim)):
+        limit(middle[k] - half, middle[k] + half)
+    axes.set_box_aspect((1, 1, 1))
+    axes.set_xlabel("x (mm)", fontsize=7, labelpad=-8)
+    axes.set_ylabel("y (mm)", fontsize=7, labelpad=-8)
+    axes.set_zlabel("z (mm)", fontsize=7, labelpad=-8)
+    axes.tick_params(labelsize=6, pad=-3)
+    axes.legend(
+        handles=_body_patches(names) + axes.get_legend_handles_labels()[0],
+        loc="upper left",
+        fontsize=6,
+        frameon=False,
+    )
+    figure.suptitle(suptitle, fontsize=8)
+    figure.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.88)
 
 
 def _mirror(k, frames):

@@ -102,11 +102,23 @@ def verdict_text(credibility):
 
 
 def report_markdown(document, figures):
-    physical = document["counts"]["physical validation"]
-    numerical = document["counts"]["numerical consistency"]
-    freqs = ", ".join(f"{f:.0f}" for f in document["first_three_frequencies_hz"] if f is not None)
-    freqs += uq_markdown.frequency_interval_text(document.get("uq"))
-    credibility = document["credibility"]
+    lines = _opening_lines(document)
+    lines += _results_lines(document)
+    lines += _bodies_lines(document["bodies"])
+    lines += frame_agreement_lines(document.get("frame_agreement"))
+    lines += _row_sections(document["rows"])
+    lines += _identification_section(document.get("identification"))
+    lines += uq_markdown.report_lines(document.get("uq"))
+    lines += _readings_section(document["readings"])
+    lines += _passivity_section(document["credibility"]["elements"])
+    for title, name in figures:
+        lines += [f"## {title}", "", f"![{title}]({name})", ""]
+    lines += _sources_section(document["rows"])
+    return "\n".join(lines)
+
+
+def _physics_text(credibility):
+    """The sentences on passivity and stability of the headline paragraph."""
     unstable = [name.replace("_", " ") for name, r in credibility["static_stability"].items() if not r["stable"]]
     if not credibility["dynamic_stability"]["stable"]:
         unstable.append("damped chain (a pole grows)")
@@ -121,7 +133,15 @@ def report_markdown(document, figures):
         if unstable
         else " The chain and the isolated stapes are statically stable, and every pole decays."
     )
-    lines = [
+    return physics
+
+
+def _opening_lines(document):
+    """The title with the verdict, the suspect reasons, the headline counts and the assumptions."""
+    physical = document["counts"]["physical validation"]
+    numerical = document["counts"]["numerical consistency"]
+    physics = _physics_text(document["credibility"])
+    return [
         f"# Check report: {document['specimen']} ({document['species']}): {verdict_text(document['credibility'])}",
         "",
         *[f"- suspect: {reason}" for reason in document["credibility"].get("reasons", [])],
@@ -132,6 +152,14 @@ def report_markdown(document, figures):
         + _identification_headline(document),
         "",
         *assumption_lines(document["assumptions"]),
+    ]
+
+
+def _results_lines(document):
+    """The results section: frequencies, damping, mode 1, the headline numbers, landmarks, lever ratio."""
+    freqs = ", ".join(f"{f:.0f}" for f in document["first_three_frequencies_hz"] if f is not None)
+    freqs += uq_markdown.frequency_interval_text(document.get("uq"))
+    lines = [
         "## Results",
         "",
         f"- First three undamped eigenfrequencies: {freqs} Hz; damping ratios of the first three oscillatory modes: "
@@ -150,7 +178,7 @@ def report_markdown(document, figures):
         lines.append(f"- Why: {document['mode_1_explanation']}")
     landmarks = document["landmarks"]
     where = landmarks.get("file") or landmarks.get("rules")
-    lines += [
+    return lines + [
         f"- Landmarks: {landmarks['kind']} ({where})"
         + (
             f"; {len(landmarks['warnings'])} warning(s): " + "; ".join(landmarks["warnings"])
@@ -161,6 +189,12 @@ def report_markdown(document, figures):
         f"- Lever ratio L1/L2 about KH5-KA1: {document['lever_ratio']:.3f}"
         + uq_markdown.lever_interval_text(document.get("uq")),
         "",
+    ]
+
+
+def _bodies_lines(bodies):
+    """The bodies section: mass, volume, centre of mass and principal moments of each."""
+    return [
         "## Bodies",
         "",
         *_table(
@@ -172,28 +206,25 @@ def report_markdown(document, figures):
                     "centre of mass (mm, model frame)": [round(c, 4) for c in b["center_of_mass_mm"]],
                     "principal moments (mg*mm^2)": [float(f"{m:.4g}") for m in b["principal_moments_mg_mm2"]],
                 }
-                for b in document["bodies"]
+                for b in bodies
             ],
             ["name", "mass (mg)", "volume (mm^3)", "centre of mass (mm, model frame)", "principal moments (mg*mm^2)"],
         ),
         "",
     ]
-    lines += frame_agreement_lines(document.get("frame_agreement"))
+
+
+def _row_sections(rows):
+    """One section per :data:`SECTIONS` entry, its rows as a table."""
+    lines = []
     columns = ["check", "value", "reference", "tolerance", "status", "source", "note"]
     for section in SECTIONS:
-        chosen = [r for r in document["rows"] if r["section"] == section]
+        chosen = [r for r in rows if r["section"] == section]
         lines += [f"## {section[0].upper()}{section[1:]}", ""]
         if section == "seed integrity":
             lines += ["What the seed's tables are; never counted as the tool's pass or fail.", ""]
         lines += _table(chosen, columns) + [""]
-    lines += _identification_section(document.get("identification"))
-    lines += uq_markdown.report_lines(document.get("uq"))
-    lines += _readings_section(document["readings"])
-    lines += _passivity_section(document["credibility"]["elements"])
-    for title, name in figures:
-        lines += [f"## {title}", "", f"![{title}]({name})", ""]
-    lines += _sources_section(document["rows"])
-    return "\n".join(lines)
+    return lines
 
 
 def _readings_section(readings):

@@ -18,6 +18,24 @@ def fit_markdown(result, title):
         "| parameter | factor | 95 % interval | determined |",
         "|---|---|---|---|",
     ]
+    lines += _parameter_lines(result)
+    lines += _diagnosis_lines(result)
+    lines += _target_lines(result)
+    lines += [
+        "",
+        "z: (model - measured) / SD, in the units of the tolerance measured +- SD (phase: its difference "
+        f"over its SD); a held-out target passes within |z| <= {HOLD_OUT_Z:g}. The fit itself minimizes "
+        "ln(model / measured) / (SD / measured), which is z to first order and smaller above the target.",
+        "",
+        "![fit](fit.png)",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _parameter_lines(result):
+    """The factors' table rows: each factor, its 95 % interval, determined or not."""
+    lines = []
     for p in result["parameters"]:
         interval = (
             f"{markdown_number(p['ci95_low'], 3)} - {markdown_number(p['ci95_high'], 3)}"
@@ -29,6 +47,12 @@ def fit_markdown(result, title):
             f"{'yes' if p['determined'] else 'no'}{' (at a bound)' if p['at_bound'] else ''} |"
         )
     lines.append("")
+    return lines
+
+
+def _diagnosis_lines(result):
+    """The bullets: what is undetermined or correlated, the singular values, the identified model's physics."""
+    lines = []
     for u in result["undetermined"]:
         lines.append(
             f"- Not determined by these targets: {', '.join(u['parameters'])} (singular value "
@@ -58,7 +82,12 @@ def fit_markdown(result, title):
         "- Identified model: "
         + ("; ".join(problems) if problems else "passive, chain and isolated stapes statically stable")
     )
-    lines += [
+    return lines
+
+
+def _target_lines(result):
+    """The targets' table: measured, initial and identified model, z, status, source."""
+    lines = [
         "",
         "| target | used for | measured | sd | initial model | identified model | z initial | z identified "
         "| status | source |",
@@ -80,13 +109,4 @@ def fit_markdown(result, title):
             f"| {row['target']} | {row['used_for']} | {measured} | {sd} | {initial} | {model_value} | "
             f"{z_initial} | {z_final} | {row.get('status', '')} | {row['source']} |"
         )
-    lines += [
-        "",
-        "z: (model - measured) / SD, in the units of the tolerance measured +- SD (phase: its difference "
-        f"over its SD); a held-out target passes within |z| <= {HOLD_OUT_Z:g}. The fit itself minimizes "
-        "ln(model / measured) / (SD / measured), which is z to first order and smaller above the target.",
-        "",
-        "![fit](fit.png)",
-        "",
-    ]
-    return "\n".join(lines)
+    return lines

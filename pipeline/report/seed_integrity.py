@@ -17,6 +17,8 @@ from .check_rows import row
 
 #: eq. 4.5: the seed's rounding to 6 is called consistent within this.
 FACTOR_RTOL = 0.05
+#: The report section of every row here.
+_SECTION = "seed integrity"
 _GREEK = {r"\alpha": "a", r"\beta": "b", r"\gamma": "g"}
 #: Printed names whose reading the OCR notes repair, to the names of table_4_6.toml.
 _OCR_NAMES = {"KT11": "KTXX", "KTa": "KTYa"}
@@ -108,28 +110,41 @@ def seed_rows(annular_as_printed=None):
     ``annular_as_printed``: the specimen's model input with KRYg as printed,
     for the stability of its isolated stapes (None: the row is left out).
     """
-    section = "seed integrity"
-    rows = []
-    factor = parameters.scale_factor()["factor"]
-    rows.append(
-        row(
-            section,
-            "eq. 4.5 scale factor human / guinea pig",
-            round(factor, 4),
-            6,
-            f"within {FACTOR_RTOL:.0%}",
-            "seed eq. 4.5, Table 4.5",
-            "consistent" if abs(factor / 6 - 1) <= FACTOR_RTOL else "defect",
-            note=f"computes to {factor:.3f}; the seed rounds to 6",
-        )
-    )
+    rows = [_scale_factor_row()]
     rows += table_4_6_rows()
+    rows += _rigid_body_rows()
+    rows.append(_stapes_share_row())
+    rows += _passivity_rows()
+    if annular_as_printed is not None:
+        rows.append(_isolated_stapes_row(annular_as_printed))
+    rows.append(_amplitude_row())
+    return rows
+
+
+def _scale_factor_row():
+    """eq. 4.5's scale factor human / guinea pig against the seed's 6."""
+    factor = parameters.scale_factor()["factor"]
+    return row(
+        _SECTION,
+        "eq. 4.5 scale factor human / guinea pig",
+        round(factor, 4),
+        6,
+        f"within {FACTOR_RTOL:.0%}",
+        "seed eq. 4.5, Table 4.5",
+        "consistent" if abs(factor / 6 - 1) <= FACTOR_RTOL else "defect",
+        note=f"computes to {factor:.3f}; the seed rounds to 6",
+    )
+
+
+def _rigid_body_rows():
+    """Table 4.3's tensors as printed: is each a rigid body?"""
+    rows = []
     for body in ("MIC", "stapes"):
         mass, inertia = seed.table_4_3()[body]
         result = rigidbody.check_inertia(inertia, mass)
         rows.append(
             row(
-                section,
+                _SECTION,
                 f"Table 4.3 {body} tensor as printed is a rigid body",
                 "valid" if result["valid"] else "invalid",
                 "valid",
@@ -144,27 +159,35 @@ def seed_rows(annular_as_printed=None):
                 else "",
             )
         )
+    return rows
+
+
+def _stapes_share_row():
+    """Table 4.3's stapes mass over the MIC mass against Nummela 1995."""
     masses = seed.table_4_3()
     share = masses["stapes"][0] / masses["MIC"][0]
     nummela = validation.nummela_stapes_share(units.kg_to_mg(masses["MIC"][0]))
     read_mass = seed.reading_value("stapes_mass", "nummela")
     mean_moment = np.trace(masses["stapes"][1]) / 3  # the mean principal moment
     gyration = np.sqrt(mean_moment / masses["stapes"][0])
-    rows.append(
-        row(
-            section,
-            "Table 4.3 stapes mass / MIC mass as printed",
-            round(share, 4),
-            round(nummela, 4),
-            "within a factor 2 of Nummela 1995",
-            "seed Table 4.3; Nummela 1995",
-            "consistent" if 0.5 <= share / nummela <= 2 else "defect",
-            note=f"radius of gyration {units.m_to_mm(gyration):.2f} mm (mean principal moment) on a 1.38 mm "
-            "stapes; "
-            f"reading 'nummela' ({read_mass:.4g} kg) gives {read_mass / masses['MIC'][0]:.3f} and "
-            f"{units.m_to_mm(np.sqrt(mean_moment / read_mass)):.2f} mm",
-        )
+    return row(
+        _SECTION,
+        "Table 4.3 stapes mass / MIC mass as printed",
+        round(share, 4),
+        round(nummela, 4),
+        "within a factor 2 of Nummela 1995",
+        "seed Table 4.3; Nummela 1995",
+        "consistent" if 0.5 <= share / nummela <= 2 else "defect",
+        note=f"radius of gyration {units.m_to_mm(gyration):.2f} mm (mean principal moment) on a 1.38 mm "
+        "stapes; "
+        f"reading 'nummela' ({read_mass:.4g} kg) gives {read_mass / masses['MIC'][0]:.3f} and "
+        f"{units.m_to_mm(np.sqrt(mean_moment / read_mass)):.2f} mm",
     )
+
+
+def _passivity_rows():
+    """The tympanic membrane's 6x6 and the annular ligament of Table 4.6 as printed: passive?"""
+    rows = []
     for name, label in (
         ("tympanic_membrane", "tympanic membrane 6x6"),
         ("lig_annulare", "annular ligament (y, alpha, gamma)"),
@@ -186,7 +209,7 @@ def seed_rows(annular_as_printed=None):
             note += f"; KRYg = -0.157 against KRgY = -0.016; reading 'lever-arm' ({read:g}) is passive"
         rows.append(
             row(
-                section,
+                _SECTION,
                 f"Table 4.6 {label} as printed is passive",
                 float(f"{result['min_eigenvalue_scaled']:.3g}"),
                 ">= 0",
@@ -196,35 +219,38 @@ def seed_rows(annular_as_printed=None):
                 note=note,
             )
         )
-    if annular_as_printed is not None:
-        stable = stability.static_stability(*stability.isolated_stapes_matrices(annular_as_printed))
-        stiffness = stability.isolated_stapes_stiffness(annular_as_printed)
-        rows.append(
-            row(
-                section,
-                "isolated stapes with KRYg as printed is statically stable (this geometry)",
-                "stable" if stable["stable"] else "unstable",
-                "stable",
-                "every real w^2 > 0",
-                "seed Table 4.6",
-                "consistent" if stable["stable"] else "defect",
-                note=f"{stable['note']}; stiffness at the head {stiffness:.4g} N/m",
-            )
-        )
+    return rows
+
+
+def _isolated_stapes_row(annular_as_printed):
+    """The isolated stapes of the specimen's model input with KRYg as printed: statically stable?"""
+    stable = stability.static_stability(*stability.isolated_stapes_matrices(annular_as_printed))
+    stiffness = stability.isolated_stapes_stiffness(annular_as_printed)
+    return row(
+        _SECTION,
+        "isolated stapes with KRYg as printed is statically stable (this geometry)",
+        "stable" if stable["stable"] else "unstable",
+        "stable",
+        "every real w^2 > 0",
+        "seed Table 4.6",
+        "consistent" if stable["stable"] else "defect",
+        note=f"{stable['note']}; stiffness at the head {stiffness:.4g} N/m",
+    )
+
+
+def _amplitude_row():
+    """Table 4.7's amplitude against 94 dB SPL on the seed's 23.9 mm^2."""
     printed = seed.load_table("table_4_7")
     correct = parameters.force_from_spl(94, 23.9)
-    rows.append(
-        row(
-            section,
-            "Table 4.7 amplitude against 94 dB SPL on 23.9 mm^2",
-            printed["amplitude_N"],
-            float(f"{correct:.4g}"),
-            "within 5 %",
-            "seed Table 4.7, section 4.4",
-            "defect" if abs(printed["amplitude_N"] / correct - 1) > 0.05 else "consistent",
-            note=f"0.748e-6 N as a peak is {parameters.spl_from_force(printed['amplitude_N'], 23.9):.1f} dB SPL on "
-            "23.9 mm^2; 94 dB SPL (1.002 Pa rms) gives a peak force of 3.39e-5 N, 2.40e-5 N rms "
-            "([model] excitation = 'spl', the default)",
-        )
+    return row(
+        _SECTION,
+        "Table 4.7 amplitude against 94 dB SPL on 23.9 mm^2",
+        printed["amplitude_N"],
+        float(f"{correct:.4g}"),
+        "within 5 %",
+        "seed Table 4.7, section 4.4",
+        "defect" if abs(printed["amplitude_N"] / correct - 1) > 0.05 else "consistent",
+        note=f"0.748e-6 N as a peak is {parameters.spl_from_force(printed['amplitude_N'], 23.9):.1f} dB SPL on "
+        "23.9 mm^2; 94 dB SPL (1.002 Pa rms) gives a peak force of 3.39e-5 N, 2.40e-5 N rms "
+        "([model] excitation = 'spl', the default)",
     )
-    return rows

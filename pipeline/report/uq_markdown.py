@@ -89,31 +89,8 @@ def markdown(document, title):
         "First-order S1 and total ST with their 95 % bootstrap half-widths; the inputs of largest ST.",
         "",
     ]
-    for output, indices in document["sobol"].items():
-        lines += [f"### {output}", ""]
-        if indices is None:
-            lines += ["Not computed: a sample gave no finite value.", ""]
-            continue
-        lines += ["| input | S1 | +- | ST | +- |", "|---|---|---|---|---|"]
-        for name, entry in uncertainty.ranked(indices, TOP_INPUTS):
-            lines.append(
-                f"| {name} | {entry['S1']:.3f} | {entry['S1_conf']:.3f} | {entry['ST']:.3f} | {entry['ST_conf']:.3f} |"
-            )
-        lines.append("")
-    interpolation = document.get("thickness_interpolation")
-    if interpolation:
-        freq = interpolation.get("frequencies", {})
-        lines += [
-            "## Thickness-fraction interpolation",
-            "",
-            f"Core integrals quadratic in f through the nodes {', '.join(f'{f:g}' for f in interpolation['nodes'])}"
-            f" (f = 0: the whole bone). Against a split at f = {interpolation['check_fraction']:g} (grid "
-            f"{interpolation['check_grid']}, not a node): largest relative difference of mass, centre and "
-            f"principal moments {interpolation['largest']:.2g}"
-            + (f"; of f1-f3 {freq['largest_relative']:.2g}" if freq else "")
-            + ".",
-            "",
-        ]
+    lines += _sobol_lines(document["sobol"])
+    lines += _interpolation_lines(document.get("thickness_interpolation"))
     lines += ["## Method", ""] + [f"- {key}: {text}" for key, text in document["method"].items()]
     lines += [
         "",
@@ -125,3 +102,38 @@ def markdown(document, title):
         "",
     ]
     return "\n".join(lines)
+
+
+def _sobol_lines(sobol):
+    """One table per output: the inputs of largest ST with S1, ST and their half-widths."""
+    lines = []
+    for output, indices in sobol.items():
+        lines += [f"### {output}", ""]
+        if indices is None:
+            lines += ["Not computed: a sample gave no finite value.", ""]
+            continue
+        lines += ["| input | S1 | +- | ST | +- |", "|---|---|---|---|---|"]
+        for name, entry in uncertainty.ranked(indices, TOP_INPUTS):
+            lines.append(
+                f"| {name} | {entry['S1']:.3f} | {entry['S1_conf']:.3f} | {entry['ST']:.3f} | {entry['ST_conf']:.3f} |"
+            )
+        lines.append("")
+    return lines
+
+
+def _interpolation_lines(interpolation):
+    """The thickness-fraction interpolation's check against a split (none: no section)."""
+    if not interpolation:
+        return []
+    freq = interpolation.get("frequencies", {})
+    return [
+        "## Thickness-fraction interpolation",
+        "",
+        f"Core integrals quadratic in f through the nodes {', '.join(f'{f:g}' for f in interpolation['nodes'])}"
+        f" (f = 0: the whole bone). Against a split at f = {interpolation['check_fraction']:g} (grid "
+        f"{interpolation['check_grid']}, not a node): largest relative difference of mass, centre and "
+        f"principal moments {interpolation['largest']:.2g}"
+        + (f"; of f1-f3 {freq['largest_relative']:.2g}" if freq else "")
+        + ".",
+        "",
+    ]
