@@ -708,49 +708,16 @@ def place(meshes, species="human", stapes_frame=None):
     sv, sf = meshes["stapes"]
     found = anatomical_directions(meshes, fused, stapes_frame)
     origin, m, s = found["origin_mm"], found["medial"], found["superior"]
-    warnings = []
     incus_length = landmarks.bone_length_mm(iv) if not fused else landmarks.bone_length_mm(mv) * 0.75
     malleus_length = landmarks.bone_length_mm(mv)
     stapes_length = landmarks.bone_length_mm(sv)
     contact = CONTACT_FRACTION * incus_length
     kas, joint_quality = joint((iv, i_f), (sv, sf), contact)
     joint_quality["contact_mm"] = contact
-    if joint_quality["joint_gap_mm"] > JOINT_GAP_WARN_FRACTION * incus_length:
-        warnings.append(
-            f"KAS: incus and stapes are {joint_quality['joint_gap_mm']:.3f} mm apart (more than "
-            f"{JOINT_GAP_WARN_FRACTION * incus_length:.3f} mm): the joint is placed between their "
-            "closest points"
-        )
-    umbo = found["umbo_mm"]
-    p = unit(np.cross(s, m))
-    if (kas - umbo) @ p < 0:
-        p = -p
-    if not fused and (iv.mean(axis=0) - mv.mean(axis=0)) @ p < 0:
-        warnings.append(
-            "posterior: the incus's centroid is anterior of the malleus's, against the "
-            "incudo-stapedial joint's side; the joint's side was kept"
-        )
-    if found["quality"]["umbo_estimates_apart_fraction"] > UMBO_DISAGREE_FRACTION:
-        warnings.append(
-            f"KH7: the umbo by the rule ({found['quality']['umbo_rule']}) and by its second estimate "
-            f"({found['quality']['umbo_second_estimate']}) are "
-            f"{found['quality']['umbo_estimates_apart_mm']:.2f} mm apart"
-        )
+    p, warnings = _posterior(found, kas, joint_quality, incus_length, (iv, mv), fused)
     malleus = malleus_levels(mv, mf, origin, s, m, SECTION_FRACTION * malleus_length)
     stapes = stapes_levels(sv, sf, origin, m, SECTION_FRACTION * stapes_length)
-    lp_offset = origin @ s + malleus["lateral_process_height_mm"]
-    neck_offset = origin @ s + malleus["neck_height_mm"]
-
-    lp, neck_centre = malleus.pop("_lp_mm"), malleus.pop("_neck_centre_mm")
-    points, in_section = {}, {}
-    points["KH7"] = umbo
-    points["KH5"], in_section["KH5"] = _section_or_extreme(mv, mf, -p, s, lp_offset, lp)
-    points["KH4"], in_section["KH4"] = _section_or_extreme(mv, mf, m, s, lp_offset, lp)
-    points["KH6"], in_section["KH6"] = _section_or_extreme(mv, mf, -m, s, neck_offset, neck_centre)
-    points["KA1"] = extreme(iv, p)
-    points["KAS"] = kas
-    points["KS2"], in_section["KS2"] = _section_or_extreme(sv, sf, p, m, origin @ m - stapes["neck_rise_mm"])
-    points["KAR"], _ = closest_points_on_mesh(origin, sv, sf)
+    points, in_section = _rule_points(found, kas, p, (mv, mf), iv, (sv, sf), malleus, stapes)
     for label, ok in in_section.items():
         if not ok:
             warnings.append(f"{label}: the section plane of its rule misses the bone; the bone's extreme is used")
@@ -801,6 +768,62 @@ def place(meshes, species="human", stapes_frame=None):
             **second_estimates(meshes, found, malleus_length, stapes_length),
         },
     }
+
+
+def _posterior(found, kas, joint_quality, incus_length, centroid_vertices, fused):
+    """The posterior unit direction (towards KAS from the umbo) and the joint's, the side's and the umbo's warnings.
+
+    ``centroid_vertices``: the incus's and the malleus's vertices (mm).
+    """
+    iv, mv = centroid_vertices
+    m, s = found["medial"], found["superior"]
+    warnings = []
+    if joint_quality["joint_gap_mm"] > JOINT_GAP_WARN_FRACTION * incus_length:
+        warnings.append(
+            f"KAS: incus and stapes are {joint_quality['joint_gap_mm']:.3f} mm apart (more than "
+            f"{JOINT_GAP_WARN_FRACTION * incus_length:.3f} mm): the joint is placed between their "
+            "closest points"
+        )
+    umbo = found["umbo_mm"]
+    p = unit(np.cross(s, m))
+    if (kas - umbo) @ p < 0:
+        p = -p
+    if not fused and (iv.mean(axis=0) - mv.mean(axis=0)) @ p < 0:
+        warnings.append(
+            "posterior: the incus's centroid is anterior of the malleus's, against the "
+            "incudo-stapedial joint's side; the joint's side was kept"
+        )
+    if found["quality"]["umbo_estimates_apart_fraction"] > UMBO_DISAGREE_FRACTION:
+        warnings.append(
+            f"KH7: the umbo by the rule ({found['quality']['umbo_rule']}) and by its second estimate "
+            f"({found['quality']['umbo_second_estimate']}) are "
+            f"{found['quality']['umbo_estimates_apart_mm']:.2f} mm apart"
+        )
+    return p, warnings
+
+
+def _rule_points(found, kas, p, malleus_mesh, iv, stapes_mesh, malleus, stapes):
+    """The eight points by their rules (in rule order) and, per sectioned label, whether its section met the bone.
+
+    Pops the malleus levels' ``_lp_mm`` and ``_neck_centre_mm``.
+    """
+    mv, mf = malleus_mesh
+    sv, sf = stapes_mesh
+    origin, m, s = found["origin_mm"], found["medial"], found["superior"]
+    lp_offset = origin @ s + malleus["lateral_process_height_mm"]
+    neck_offset = origin @ s + malleus["neck_height_mm"]
+
+    lp, neck_centre = malleus.pop("_lp_mm"), malleus.pop("_neck_centre_mm")
+    points, in_section = {}, {}
+    points["KH7"] = found["umbo_mm"]
+    points["KH5"], in_section["KH5"] = _section_or_extreme(mv, mf, -p, s, lp_offset, lp)
+    points["KH4"], in_section["KH4"] = _section_or_extreme(mv, mf, m, s, lp_offset, lp)
+    points["KH6"], in_section["KH6"] = _section_or_extreme(mv, mf, -m, s, neck_offset, neck_centre)
+    points["KA1"] = extreme(iv, p)
+    points["KAS"] = kas
+    points["KS2"], in_section["KS2"] = _section_or_extreme(sv, sf, p, m, origin @ m - stapes["neck_rise_mm"])
+    points["KAR"], _ = closest_points_on_mesh(origin, sv, sf)
+    return points, in_section
 
 
 def _lever_warnings(ratio, species):

@@ -78,6 +78,47 @@ def default_budget(model_input, splits=None, fit_result=None, landmark_distances
     list of dict
         ``spec`` and ``source`` (one sentence) per input.
     """
+    budget = _element_budget(model_input, fit_result)
+    if model_input.get("provenance", {}).get("parameters") == "table-4.6":
+        budget.append(
+            {
+                "spec": f"{EQ_4_5}:lognormal:{EQ_4_5_LOG_SD:.4g}",
+                "source": "derived: the seed's eq. 4.5 factor (Table 4.6 = human data / 6), one input common to "
+                "every element; log-sd 2 x 261 / 1049 from the human first frequency it assumes "
+                "(1000 Hz; Valvik et al. 1994: 1049 +- 261 Hz), a lower bound (the guinea pig's "
+                "2000 Hz and Table 4.5's inertias have no spread)",
+            }
+        )
+    budget += _landmark_budget(model_input, landmark_distances_mm)
+    if splits is not None:
+        budget.append(
+            {
+                "spec": f"density.trabecular:uniform:{TRABECULAR_RANGE_MG_MM3[0]:g}:{TRABECULAR_RANGE_MG_MM3[1]:g}",
+                "source": "seed Table 4.2: trabecular 1.0 (simulation d) to 2.8 mg/mm^3 (b, homogeneous)",
+            }
+        )
+        budget.append(
+            {
+                "spec": f"thickness_fraction:uniform:{THICKNESS_RANGE[0]:g}:{THICKNESS_RANGE[1]:g}",
+                "source": "seed Table 4.2: thickness fraction 5 % (simulations a, d) to 10 % (c)",
+            }
+        )
+    for key in seed.READINGS:
+        if not reading_applies(model_input, key):
+            continue
+        options = credible_options(model_input, key)
+        if len(options) >= 2:
+            budget.append(
+                {
+                    "spec": f"reading.{key}:choice:{','.join(options)}",
+                    "source": "the seed's damaged entry: its options that give a passive, stable model, equally likely",
+                }
+            )
+    return budget
+
+
+def _element_budget(model_input, fit_result):
+    """Every element's nonzero stiffness and damping: lognormal, an assumption or, wider, stage 06's fit."""
     budget = []
     fitted = {}
     for parameter in (fit_result or {}).get("parameters", []):
@@ -110,16 +151,12 @@ def default_budget(model_input, splits=None, fit_result=None, landmark_distances
                 else:
                     source += f"; wider than stage 06's fit (log-sd {fit_sigma:.3g})"
             budget.append({"spec": f"{element['name']}.{part}:lognormal:{sigma:.4g}", "source": source})
-    if model_input.get("provenance", {}).get("parameters") == "table-4.6":
-        budget.append(
-            {
-                "spec": f"{EQ_4_5}:lognormal:{EQ_4_5_LOG_SD:.4g}",
-                "source": "derived: the seed's eq. 4.5 factor (Table 4.6 = human data / 6), one input common to "
-                "every element; log-sd 2 x 261 / 1049 from the human first frequency it assumes "
-                "(1000 Hz; Valvik et al. 1994: 1049 +- 261 Hz), a lower bound (the guinea pig's "
-                "2000 Hz and Table 4.5's inertias have no spread)",
-            }
-        )
+    return budget
+
+
+def _landmark_budget(model_input, landmark_distances_mm):
+    """Every marker (and the seed's estimated centres of gravity): normal_mm with the landmarks' per-axis sd."""
+    budget = []
     own = (
         landmark_distances_mm if landmark_distances_mm and any(v > 0 for v in landmark_distances_mm.values()) else None
     )
@@ -143,30 +180,6 @@ def default_budget(model_input, splits=None, fit_result=None, landmark_distances
                 {
                     "spec": f"body.{body}.center:normal_mm:{sd:.3g}",
                     "source": "assumption: the estimated centre of gravity (specimen.toml) as uncertain as a landmark",
-                }
-            )
-    if splits is not None:
-        budget.append(
-            {
-                "spec": f"density.trabecular:uniform:{TRABECULAR_RANGE_MG_MM3[0]:g}:{TRABECULAR_RANGE_MG_MM3[1]:g}",
-                "source": "seed Table 4.2: trabecular 1.0 (simulation d) to 2.8 mg/mm^3 (b, homogeneous)",
-            }
-        )
-        budget.append(
-            {
-                "spec": f"thickness_fraction:uniform:{THICKNESS_RANGE[0]:g}:{THICKNESS_RANGE[1]:g}",
-                "source": "seed Table 4.2: thickness fraction 5 % (simulations a, d) to 10 % (c)",
-            }
-        )
-    for key in seed.READINGS:
-        if not reading_applies(model_input, key):
-            continue
-        options = credible_options(model_input, key)
-        if len(options) >= 2:
-            budget.append(
-                {
-                    "spec": f"reading.{key}:choice:{','.join(options)}",
-                    "source": "the seed's damaged entry: its options that give a passive, stable model, equally likely",
                 }
             )
     return budget

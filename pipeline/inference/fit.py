@@ -316,49 +316,13 @@ def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_START
     free = parse_free(free_names, model_input)
     problem = Problem(model_input, fit_targets, free)
     names = [p["name"] for p in free]
-    low, high = np.log(FACTOR_BOUNDS[0]), np.log(FACTOR_BOUNDS[1])
-    runs = []
-    from scipy.optimize import least_squares  # lazy: scipy.optimize (docs/design.md, Import costs)
-
-    for start in _starts(len(free), n_starts, seed):
-        solution = least_squares(
-            problem,
-            start,
-            bounds=(low, high),
-            method="trf",
-            jac="3-point",
-            x_scale=1.0,
-            ftol=1e-12,
-            xtol=1e-12,
-            gtol=1e-12,
-            max_nfev=2000,
-        )
-        runs.append((float(solution.cost), start, solution))
-    best = min(runs, key=lambda run: run[0])[2]
+    runs, best = _optimize(problem, len(free), n_starts, seed)
     theta = best.x
     factors = np.exp(theta)
     ident = identifiability(best.jac, names)
     sigma = np.array([np.inf if x is None else x for x in ident["sigma_ln"]])
     initial_residuals = problem(np.zeros(len(free)))
-    with np.errstate(over="ignore", invalid="ignore"):
-        low_ci = np.where(np.isfinite(sigma), np.exp(theta - 1.96 * sigma), np.nan)
-        high_ci = np.where(np.isfinite(sigma), np.exp(theta + 1.96 * sigma), np.nan)
-    parameters = []
-    for j, parameter in enumerate(free):
-        parameters.append(
-            {
-                "name": parameter["name"],
-                "element": parameter["element"],
-                "parts": list(parameter["parts"]),
-                "factor": float(factors[j]),
-                "ci95_low": float(low_ci[j]) if np.isfinite(low_ci[j]) else None,
-                "ci95_high": float(high_ci[j]) if np.isfinite(high_ci[j]) else None,
-                "sigma_ln": float(sigma[j]) if np.isfinite(sigma[j]) else None,
-                # Determined: its own 95 % interval lies within a factor 10 either way.
-                "determined": bool(np.isfinite(sigma[j]) and 1.96 * sigma[j] < math.log(10.0)),
-                "at_bound": bool(theta[j] <= low + 1e-9 or theta[j] >= high - 1e-9),
-            }
-        )
+    parameters = _parameter_rows(free, theta, factors, sigma)
     identified = scaled_input(model_input, free, factors)
     identified.setdefault("provenance", {})
     identified["provenance"] = {
@@ -369,22 +333,8 @@ def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_START
             "targets": sorted({t["source"] for t in fit_targets}),
         },
     }
-    initial_values = problem.values(np.ones(len(free)), fit_targets)
-    fitted_values = problem.values(factors, fit_targets)
-    rows = target_rows(fitted_values, fit_targets, "fit")
-    for row, value in zip(rows, target_rows(initial_values, fit_targets, "fit")):
-        row["initial_model"], row["initial_z_magnitude"] = value["model"], value["z_magnitude"]
-        if "z_phase" in value:
-            row["initial_model_phase_deg"], row["initial_z_phase"] = value["model_phase_deg"], value["z_phase"]
-    held = []
-    if hold_out:
-        held_problem = Problem(model_input, list(hold_out), free)
-        held = target_rows(held_problem.values(factors, list(hold_out)), list(hold_out), "hold-out")
-        for row, value in zip(
-            held, target_rows(held_problem.values(np.ones(len(free)), list(hold_out)), list(hold_out), "hold-out")
-        ):
-            row["initial_model"], row["initial_z_magnitude"] = value["model"], value["z_magnitude"]
-            row["status"] = hold_out_status(row)
+    rows = _fit_rows(problem, free, factors, fit_targets)
+    held = _hold_out_rows(model_input, free, factors, hold_out)
     credibility = stability.chain_credibility(identified)
     result = {
         "parameters": parameters,
@@ -411,6 +361,81 @@ def identify(model_input, fit_targets, free_names, hold_out=(), n_starts=N_START
         "stability": {name: r["stable"] for name, r in credibility["static_stability"].items()},
     }
     return result, identified
+
+
+def _optimize(problem, p, n_starts, seed):
+    """Least squares from every start: the runs ``(cost, start, solution)`` and the best solution."""
+    low, high = np.log(FACTOR_BOUNDS[0]), np.log(FACTOR_BOUNDS[1])
+    runs = []
+    from scipy.optimize import least_squares  # lazy: scipy.optimize (docs/design.md, Import costs)
+
+    for start in _starts(p, n_starts, seed):
+        solution = least_squares(
+            problem,
+            start,
+            bounds=(low, high),
+            method="trf",
+            jac="3-point",
+            x_scale=1.0,
+            ftol=1e-12,
+            xtol=1e-12,
+            gtol=1e-12,
+            max_nfev=2000,
+        )
+        runs.append((float(solution.cost), start, solution))
+    best = min(runs, key=lambda run: run[0])[2]
+    return runs, best
+
+
+def _parameter_rows(free, theta, factors, sigma):
+    """One row per free parameter: its factor, 95 % interval, sigma of ln f, determined, at a bound."""
+    low, high = np.log(FACTOR_BOUNDS[0]), np.log(FACTOR_BOUNDS[1])
+    with np.errstate(over="ignore", invalid="ignore"):
+        low_ci = np.where(np.isfinite(sigma), np.exp(theta - 1.96 * sigma), np.nan)
+        high_ci = np.where(np.isfinite(sigma), np.exp(theta + 1.96 * sigma), np.nan)
+    parameters = []
+    for j, parameter in enumerate(free):
+        parameters.append(
+            {
+                "name": parameter["name"],
+                "element": parameter["element"],
+                "parts": list(parameter["parts"]),
+                "factor": float(factors[j]),
+                "ci95_low": float(low_ci[j]) if np.isfinite(low_ci[j]) else None,
+                "ci95_high": float(high_ci[j]) if np.isfinite(high_ci[j]) else None,
+                "sigma_ln": float(sigma[j]) if np.isfinite(sigma[j]) else None,
+                # Determined: its own 95 % interval lies within a factor 10 either way.
+                "determined": bool(np.isfinite(sigma[j]) and 1.96 * sigma[j] < math.log(10.0)),
+                "at_bound": bool(theta[j] <= low + 1e-9 or theta[j] >= high - 1e-9),
+            }
+        )
+    return parameters
+
+
+def _fit_rows(problem, free, factors, fit_targets):
+    """The fitted targets' rows, with the initial model's values beside the fitted model's."""
+    initial_values = problem.values(np.ones(len(free)), fit_targets)
+    fitted_values = problem.values(factors, fit_targets)
+    rows = target_rows(fitted_values, fit_targets, "fit")
+    for row, value in zip(rows, target_rows(initial_values, fit_targets, "fit")):
+        row["initial_model"], row["initial_z_magnitude"] = value["model"], value["z_magnitude"]
+        if "z_phase" in value:
+            row["initial_model_phase_deg"], row["initial_z_phase"] = value["model_phase_deg"], value["z_phase"]
+    return rows
+
+
+def _hold_out_rows(model_input, free, factors, hold_out):
+    """The held-out targets' rows, predicted by the identified model and rated (none without a hold-out)."""
+    held = []
+    if hold_out:
+        held_problem = Problem(model_input, list(hold_out), free)
+        held = target_rows(held_problem.values(factors, list(hold_out)), list(hold_out), "hold-out")
+        for row, value in zip(
+            held, target_rows(held_problem.values(np.ones(len(free)), list(hold_out)), list(hold_out), "hold-out")
+        ):
+            row["initial_model"], row["initial_z_magnitude"] = value["model"], value["z_magnitude"]
+            row["status"] = hold_out_status(row)
+    return held
 
 
 # --- the file wrapper: fit.json, model_input.json, fit.md, fit.png ------------------------------

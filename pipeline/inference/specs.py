@@ -156,22 +156,7 @@ def parse_spec(text, model_input, splits=None, source=None):
         )
         _factor_range(text, record, source)
     elif head == "body":
-        body, _, what = rest.partition(".")
-        if body not in assembly.BODIES or what not in BODY_FACTORS + ("center",):
-            raise UserError(source, f"SPEC {text!r}: a body input is body.MIC|stapes.mass|inertia|center")
-        if what == "center":
-            record.update(
-                kind="displacement",
-                body=body,
-                marker=None,
-                dim=3,
-                params=_distribution(text, dist, params, ("normal_mm",), source),
-            )
-        else:
-            record.update(
-                kind="body_factor", body=body, what=what, params=_distribution(text, dist, params, FACTOR_DISTS, source)
-            )
-            _factor_range(text, record, source)
+        _body_input(text, rest, dist, params, record, source)
     elif head == "landmark":
         if rest not in model_input["markers"]:
             raise UserError(
@@ -185,36 +170,9 @@ def parse_spec(text, model_input, splits=None, source=None):
             params=_distribution(text, dist, params, ("normal_mm",), source),
         )
     elif head == "density":
-        if rest not in DENSITIES:
-            raise UserError(source, f"SPEC {text!r}: a density is density.cortical or density.trabecular")
-        _needs_splits(text, splits, source)
-        record.update(
-            kind="density", which=rest, params=_distribution(text, dist, params, ("uniform", "normal"), source)
-        )
-        low = record["params"][0] if dist == "uniform" else record["params"][0] - 7 * record["params"][1]
-        high = record["params"][1] if dist == "uniform" else record["params"][0] + 7 * record["params"][1]
-        if not low > 0:
-            raise UserError(
-                source,
-                f"SPEC {text!r}: the density must stay positive"
-                + (" (MEAN - 7 SD > 0)" if dist == "normal" else " (LOW > 0)"),
-            )
-        if high > DENSITY_MAX_MG_MM3:
-            raise UserError(
-                source,
-                f"SPEC {text!r}: the density must stay at most {DENSITY_MAX_MG_MM3:g} mg/mm^3, "
-                "as in specimen.toml" + (" (MEAN + 7 SD)" if dist == "normal" else " (HIGH)"),
-            )
+        _density_input(text, rest, dist, params, record, splits, source)
     elif name == "thickness_fraction":
-        _needs_splits(text, splits, source)
-        record.update(kind="thickness", params=_distribution(text, dist, params, ("uniform",), source))
-        nodes = split_fractions(splits)
-        if record["params"][0] < nodes[0] - 1e-12 or record["params"][1] > nodes[-1] + 1e-12:
-            raise UserError(
-                source,
-                f"SPEC {text!r}: the layer splits span f = {nodes[0]:g}-{nodes[-1]:g} "
-                "(outside it the core would be extrapolated)",
-            )
+        _thickness_input(text, dist, params, record, splits, source)
     elif name == EQ_4_5:
         record.update(
             kind="common_factor",
@@ -232,6 +190,61 @@ def parse_spec(text, model_input, splits=None, source=None):
             f"landmark.LABEL, density.cortical|trabecular, thickness_fraction, {EQ_4_5}, reading.KEY",
         )
     return record
+
+
+def _body_input(text, rest, dist, params, record, source):
+    """A ``body.MIC|stapes.mass|inertia|center`` SPEC into ``record`` (``rest``: the name after ``body.``)."""
+    body, _, what = rest.partition(".")
+    if body not in assembly.BODIES or what not in BODY_FACTORS + ("center",):
+        raise UserError(source, f"SPEC {text!r}: a body input is body.MIC|stapes.mass|inertia|center")
+    if what == "center":
+        record.update(
+            kind="displacement",
+            body=body,
+            marker=None,
+            dim=3,
+            params=_distribution(text, dist, params, ("normal_mm",), source),
+        )
+    else:
+        record.update(
+            kind="body_factor", body=body, what=what, params=_distribution(text, dist, params, FACTOR_DISTS, source)
+        )
+        _factor_range(text, record, source)
+
+
+def _density_input(text, rest, dist, params, record, splits, source):
+    """A ``density.cortical|trabecular`` SPEC into ``record``: positive, and at most specimen.toml's bound."""
+    if rest not in DENSITIES:
+        raise UserError(source, f"SPEC {text!r}: a density is density.cortical or density.trabecular")
+    _needs_splits(text, splits, source)
+    record.update(kind="density", which=rest, params=_distribution(text, dist, params, ("uniform", "normal"), source))
+    low = record["params"][0] if dist == "uniform" else record["params"][0] - 7 * record["params"][1]
+    high = record["params"][1] if dist == "uniform" else record["params"][0] + 7 * record["params"][1]
+    if not low > 0:
+        raise UserError(
+            source,
+            f"SPEC {text!r}: the density must stay positive"
+            + (" (MEAN - 7 SD > 0)" if dist == "normal" else " (LOW > 0)"),
+        )
+    if high > DENSITY_MAX_MG_MM3:
+        raise UserError(
+            source,
+            f"SPEC {text!r}: the density must stay at most {DENSITY_MAX_MG_MM3:g} mg/mm^3, "
+            "as in specimen.toml" + (" (MEAN + 7 SD)" if dist == "normal" else " (HIGH)"),
+        )
+
+
+def _thickness_input(text, dist, params, record, splits, source):
+    """The ``thickness_fraction`` SPEC into ``record``: within the layer splits' span of f."""
+    _needs_splits(text, splits, source)
+    record.update(kind="thickness", params=_distribution(text, dist, params, ("uniform",), source))
+    nodes = split_fractions(splits)
+    if record["params"][0] < nodes[0] - 1e-12 or record["params"][1] > nodes[-1] + 1e-12:
+        raise UserError(
+            source,
+            f"SPEC {text!r}: the layer splits span f = {nodes[0]:g}-{nodes[-1]:g} "
+            "(outside it the core would be extrapolated)",
+        )
 
 
 def _factor_range(text, record, source):

@@ -151,7 +151,27 @@ def parse_targets(text, path=None):
     ]
     if not lines:
         raise UserError(path, "no targets: the file has no header and no rows")
-    header_line, header = lines[0]
+    columns = _header_columns(*lines[0], path)
+    targets, seen = [], {}
+    for number, line in lines[1:]:
+        row = _target_row(line, number, columns, path)
+        targets.append(row)
+        if len(targets) > ROWS_MAX:
+            raise UserError(path, f"line {number}: more than {ROWS_MAX} targets (docs/errors.md, Limits)")
+        value, sd = row["value"], row["sd"]
+        key = (row["quantity"], row["frequency_hz"], row["phase_deg"] is not None)
+        previous = seen.get(key)
+        if previous is not None and (value, sd, row["source"]) == previous[1:]:
+            # The same measurement twice would count twice and narrow every interval (issue 21).
+            raise UserError(path, f"line {number}: repeats line {previous[0]} (one measurement, one row)")
+        seen.setdefault(key, (number, value, sd, row["source"]))
+    if not targets:
+        raise UserError(path, "no targets: the file has a header but no rows")
+    return targets
+
+
+def _header_columns(header_line, header, path):
+    """The header's column names, checked: :data:`COLUMNS`, then any of :data:`OPTIONAL_COLUMNS`, none twice."""
     columns = [c.strip() for c in next(csv.reader([header]))]
     if (
         tuple(columns[: len(COLUMNS)]) != COLUMNS
@@ -163,78 +183,66 @@ def parse_targets(text, path=None):
             f"line {header_line}: the header must be {','.join(COLUMNS)}[,phase_sd_deg][,sd_kind], "
             f"got {header.strip()!r}",
         )
-    targets, seen = [], {}
-    for number, line in lines[1:]:
-        fields = next(csv.reader(io.StringIO(line)))
-        if len(fields) > len(columns) or len(fields) < len(COLUMNS):
-            raise UserError(path, f"line {number}: {len(fields)} fields, the header has {len(columns)}")
-        row = dict(zip(columns, [f.strip() for f in fields]))
-        quantity = row["quantity"]
-        if quantity not in QUANTITIES:
-            raise UserError(path, f"line {number}: unknown quantity {quantity!r} (known: {', '.join(QUANTITIES)})")
-        unit, kind = QUANTITIES[quantity]
-        given_unit = row["unit"].replace(" ", "")
-        if given_unit not in UNIT_SPELLINGS[unit]:
-            raise UserError(path, f"line {number}: unit {row['unit']!r} does not match {quantity} (in {unit})")
-        frequency = _number(row["frequency_hz"], "frequency_hz", path, number, required=False, positive=True)
-        if kind is None and frequency is not None:
-            raise UserError(path, f"line {number}: {quantity} is a scalar: leave frequency_hz blank")
-        if kind is not None and frequency is None:
-            raise UserError(path, f"line {number}: {quantity} needs frequency_hz")
-        value = _number(row["value"], "value", path, number, positive=True)
-        sd = _number(row["sd"], "sd", path, number, positive=True)
-        phase = _number(row["phase_deg"], "phase_deg", path, number, required=False)
-        phase_sd = _number(row.get("phase_sd_deg", ""), "phase_sd_deg", path, number, required=False, positive=True)
-        if phase is None and phase_sd is not None:
-            raise UserError(path, f"line {number}: phase_sd_deg without phase_deg")
-        if phase is not None and kind is None:
-            raise UserError(path, f"line {number}: {quantity} is a scalar: it has no phase")
-        if not row["source"]:
-            raise UserError(path, f"line {number}: source is missing (cite where the value comes from)")
-        if frequency is not None and frequency > FREQUENCY_MAX_HZ:
-            raise UserError(
-                path, f"line {number}: frequency_hz must be at most {FREQUENCY_MAX_HZ:g}, got {frequency:g}"
-            )
-        if not VALUE_RANGE[0] <= value <= VALUE_RANGE[1]:
-            raise UserError(
-                path,
-                f"line {number}: value must lie within {VALUE_RANGE[0]:g} to {VALUE_RANGE[1]:g} "
-                f"(docs/errors.md, Limits), got {value:g}",
-            )
-        if not RELATIVE_SD_RANGE[0] <= sd / value <= RELATIVE_SD_RANGE[1]:
-            raise UserError(
-                path,
-                f"line {number}: sd must lie within {RELATIVE_SD_RANGE[0]:g} to "
-                f"{RELATIVE_SD_RANGE[1]:g} times the value (docs/errors.md, Limits), got {sd:g} for {value:g}",
-            )
-        sd_kind = (row.get("sd_kind") or "measured").strip()
-        if sd_kind not in SD_KINDS:
-            raise UserError(path, f"line {number}: sd_kind {sd_kind!r} is not one of {', '.join(SD_KINDS)}")
-        targets.append(
-            {
-                "quantity": quantity,
-                "frequency_hz": frequency,
-                "value": value,
-                "phase_deg": phase,
-                "sd": sd,
-                "phase_sd_deg": phase_sd,
-                "unit": unit,
-                "source": row["source"],
-                "line": number,
-                "sd_kind": sd_kind,
-            }
+    return columns
+
+
+def _target_row(line, number, columns, path):
+    """One row (``line``, file line ``number``) as a target, checked."""
+    fields = next(csv.reader(io.StringIO(line)))
+    if len(fields) > len(columns) or len(fields) < len(COLUMNS):
+        raise UserError(path, f"line {number}: {len(fields)} fields, the header has {len(columns)}")
+    row = dict(zip(columns, [f.strip() for f in fields]))
+    quantity = row["quantity"]
+    if quantity not in QUANTITIES:
+        raise UserError(path, f"line {number}: unknown quantity {quantity!r} (known: {', '.join(QUANTITIES)})")
+    unit, kind = QUANTITIES[quantity]
+    given_unit = row["unit"].replace(" ", "")
+    if given_unit not in UNIT_SPELLINGS[unit]:
+        raise UserError(path, f"line {number}: unit {row['unit']!r} does not match {quantity} (in {unit})")
+    frequency = _number(row["frequency_hz"], "frequency_hz", path, number, required=False, positive=True)
+    if kind is None and frequency is not None:
+        raise UserError(path, f"line {number}: {quantity} is a scalar: leave frequency_hz blank")
+    if kind is not None and frequency is None:
+        raise UserError(path, f"line {number}: {quantity} needs frequency_hz")
+    value = _number(row["value"], "value", path, number, positive=True)
+    sd = _number(row["sd"], "sd", path, number, positive=True)
+    phase = _number(row["phase_deg"], "phase_deg", path, number, required=False)
+    phase_sd = _number(row.get("phase_sd_deg", ""), "phase_sd_deg", path, number, required=False, positive=True)
+    if phase is None and phase_sd is not None:
+        raise UserError(path, f"line {number}: phase_sd_deg without phase_deg")
+    if phase is not None and kind is None:
+        raise UserError(path, f"line {number}: {quantity} is a scalar: it has no phase")
+    if not row["source"]:
+        raise UserError(path, f"line {number}: source is missing (cite where the value comes from)")
+    if frequency is not None and frequency > FREQUENCY_MAX_HZ:
+        raise UserError(path, f"line {number}: frequency_hz must be at most {FREQUENCY_MAX_HZ:g}, got {frequency:g}")
+    if not VALUE_RANGE[0] <= value <= VALUE_RANGE[1]:
+        raise UserError(
+            path,
+            f"line {number}: value must lie within {VALUE_RANGE[0]:g} to {VALUE_RANGE[1]:g} "
+            f"(docs/errors.md, Limits), got {value:g}",
         )
-        if len(targets) > ROWS_MAX:
-            raise UserError(path, f"line {number}: more than {ROWS_MAX} targets (docs/errors.md, Limits)")
-        key = (quantity, frequency, phase is not None)
-        previous = seen.get(key)
-        if previous is not None and (value, sd, row["source"]) == previous[1:]:
-            # The same measurement twice would count twice and narrow every interval (issue 21).
-            raise UserError(path, f"line {number}: repeats line {previous[0]} (one measurement, one row)")
-        seen.setdefault(key, (number, value, sd, row["source"]))
-    if not targets:
-        raise UserError(path, "no targets: the file has a header but no rows")
-    return targets
+    if not RELATIVE_SD_RANGE[0] <= sd / value <= RELATIVE_SD_RANGE[1]:
+        raise UserError(
+            path,
+            f"line {number}: sd must lie within {RELATIVE_SD_RANGE[0]:g} to "
+            f"{RELATIVE_SD_RANGE[1]:g} times the value (docs/errors.md, Limits), got {sd:g} for {value:g}",
+        )
+    sd_kind = (row.get("sd_kind") or "measured").strip()
+    if sd_kind not in SD_KINDS:
+        raise UserError(path, f"line {number}: sd_kind {sd_kind!r} is not one of {', '.join(SD_KINDS)}")
+    return {
+        "quantity": quantity,
+        "frequency_hz": frequency,
+        "value": value,
+        "phase_deg": phase,
+        "sd": sd,
+        "phase_sd_deg": phase_sd,
+        "unit": unit,
+        "source": row["source"],
+        "line": number,
+        "sd_kind": sd_kind,
+    }
 
 
 def read_targets(path):

@@ -217,22 +217,8 @@ def _triangulation_table(
         raise ValueError(f"weight must be 'dihedral' or 'area', got {weight!r}")
     k = len(points)
     dihedral = weight == "dihedral"
-    worst = _ChordTable(k, np.inf)
-    area = _ChordTable(k, np.inf)
-    count = _ChordTable(k, 0.0)
-    # Normal components, and 1 where the normal is known (0 for a missing
-    # mesh face or a degenerate triangle, whose zero normal then gives
-    # ``known - cos = 0``: no constraint).
-    normal = [_ChordTable(k if dihedral else 1, 0.0) for _ in range(3)]
-    known = _ChordTable(k if dihedral else 1, 0.0)
+    worst, area, count, normal, known = _initial_tables(k, edge_normals, dihedral)
     split = np.full((k, k), -1, dtype=np.int64)
-    first = np.arange(k - 1)
-    worst.put(first, first + 1, 0.0)
-    area.put(first, first + 1, 0.0)
-    if dihedral:
-        for c in range(3):
-            normal[c].put(first, first + 1, edge_normals[:-1, c])
-        known.put(first, first + 1, np.linalg.norm(edge_normals[:-1], axis=1) > 0)
     closing = edge_normals[-1]
     closing_known = float(np.linalg.norm(closing) > 0)
     px, py, pz = np.ascontiguousarray(points.T)
@@ -295,6 +281,26 @@ def _triangulation_table(
                 normal[c].put(i, j, component[i, best] * flat)
             known.put(i, j, flat)
     return split, float(worst.table[0, k - 1]), float(area.table[0, k - 1])
+
+
+def _initial_tables(k: int, edge_normals: npt.NDArray[np.float64] | None, dihedral: bool):
+    """The chord tables of :func:`_triangulation_table` (worst, area, count, normal, known), the loop edges filled in."""
+    worst = _ChordTable(k, np.inf)
+    area = _ChordTable(k, np.inf)
+    count = _ChordTable(k, 0.0)
+    # Normal components, and 1 where the normal is known (0 for a missing
+    # mesh face or a degenerate triangle, whose zero normal then gives
+    # ``known - cos = 0``: no constraint).
+    normal = [_ChordTable(k if dihedral else 1, 0.0) for _ in range(3)]
+    known = _ChordTable(k if dihedral else 1, 0.0)
+    first = np.arange(k - 1)
+    worst.put(first, first + 1, 0.0)
+    area.put(first, first + 1, 0.0)
+    if dihedral:
+        for c in range(3):
+            normal[c].put(first, first + 1, edge_normals[:-1, c])
+        known.put(first, first + 1, np.linalg.norm(edge_normals[:-1], axis=1) > 0)
+    return worst, area, count, normal, known
 
 
 def _fold_into(
@@ -909,16 +915,7 @@ def fill_holes(
     if loops is None:
         loops = topology.boundary_loops(faces, n_vertices)
     loops = [np.asarray(loop, dtype=np.int64) for loop in loops]
-    for index, loop in enumerate(loops):
-        _require_fillable(vertices, loop, index, max_loop_vertices)
-    work = sum(float(len(loop)) ** 3 for loop in loops)
-    if work > max_loop_vertices**3:
-        raise ValueError(
-            f"{len(loops)} holes of up to {max(len(loop) for loop in loops)} boundary vertices "
-            f"are more work than one hole of {max_loop_vertices} (the sum of k^3 over the holes, "
-            f"{work:.3g}, is over {max_loop_vertices**3:.3g}): close them in the segmentation, "
-            "or decimate first"
-        )
+    _require_all_fillable(vertices, loops, max_loop_vertices)
     edge_faces = loop_edge_faces(faces, n_vertices, loops)
     normals = face_normals(vertices, faces)
     for index, (loop, owner) in enumerate(zip(loops, edge_faces)):
@@ -929,10 +926,7 @@ def fill_holes(
     # Chords to avoid join two vertices of one loop; only edges between loop
     # vertices can be one, of the mesh or of an earlier patch (two loops may
     # share a vertex), so those are kept aside once.
-    on_loops = np.zeros(n_vertices, dtype=bool)
-    for loop in loops:
-        on_loops[loop] = True
-    between_loops = [edges[on_loops[edges[:, 0]] & on_loops[edges[:, 1]]]]
+    between_loops = [_edges_among_loops(edges, loops, n_vertices)]
     new_points, patches, entries = [], [], []
     n_points = n_vertices
     for index, (loop, owner) in enumerate(zip(loops, edge_faces)):
@@ -975,6 +969,28 @@ def fill_holes(
         "loops": entries,
     }
     return all_points, out_faces, report
+
+
+def _require_all_fillable(vertices: npt.ArrayLike, loops: list[npt.NDArray[np.int64]], max_loop_vertices: int):
+    """Raise the one-line ValueError for a loop that cannot be filled, or for holes that are too much work together."""
+    for index, loop in enumerate(loops):
+        _require_fillable(vertices, loop, index, max_loop_vertices)
+    work = sum(float(len(loop)) ** 3 for loop in loops)
+    if work > max_loop_vertices**3:
+        raise ValueError(
+            f"{len(loops)} holes of up to {max(len(loop) for loop in loops)} boundary vertices "
+            f"are more work than one hole of {max_loop_vertices} (the sum of k^3 over the holes, "
+            f"{work:.3g}, is over {max_loop_vertices**3:.3g}): close them in the segmentation, "
+            "or decimate first"
+        )
+
+
+def _edges_among_loops(edges: npt.NDArray[np.int64], loops: list[npt.NDArray[np.int64]], n_vertices: int):
+    """The edges (of ``edges``) whose two vertices both lie on the loops."""
+    on_loops = np.zeros(n_vertices, dtype=bool)
+    for loop in loops:
+        on_loops[loop] = True
+    return edges[on_loops[edges[:, 0]] & on_loops[edges[:, 1]]]
 
 
 def _refine_on_loop(
