@@ -252,9 +252,9 @@ MUTANTS = [
     ),
     (
         "the verdict left out of stage 07",
-        "pipeline/stages/check.py",
-        "    credibility.update(\n        specimen_verdict(",
-        "    0 and credibility.update(\n        specimen_verdict(",
+        "pipeline/report/check_document.py",
+        "    credibility.update(verdict)",
+        "    0 and credibility.update(verdict)",
         ["tests/test_credibility.py"],
     ),
     (
@@ -343,7 +343,7 @@ MUTANTS = [
     ),
     (
         "Saltelli's N without an upper bound",
-        "pipeline/stages/uq.py",
+        "pipeline/inference/specs.py",
         "not 16 <= sobol_base <= SOBOL_BASE_MAX",
         "not 16 <= sobol_base",
         ["tests/test_limits.py"],

@@ -7,7 +7,7 @@ import numpy as np
 from ..core import seed
 from ..dynamics import assembly
 from .readings import credible_options, reading_applies
-from .specs import EQ_4_5
+from .specs import EQ_4_5, budget_with_overrides
 
 #: Distances (mm) between the landmarks placed by the rules and openear-alpha's shipped file
 #: (docs/landmarks.md, "openear-alpha"): the one measured comparison of two placements.
@@ -170,3 +170,32 @@ def default_budget(model_input, splits=None, fit_result=None, landmark_distances
                 }
             )
     return budget
+
+
+def specimen_landmark_distances(record):
+    """The specimen's own landmark disagreements (mm) for the budget's placement spread.
+
+    The distances between the two independent estimates of each landmark stage
+    05 made (``disagreement.landmarks_mm``: all eight), and, for
+    hand-placed points, each point's distance to the rules' (keyed
+    ``<label> hand``); None when there are none.
+    """
+    distances = {
+        label: entry["value"] for label, entry in ((record.get("disagreement") or {}).get("landmarks_mm") or {}).items()
+    }
+    if record["source"]["kind"] == "hand-placed":
+        distances.update({f"{label} hand": value for label, value in record["distance_to_rules_mm"].items()})
+    return distances or None
+
+
+def specimen_budget(context, vary=(), with_default=True):
+    """The budget of a specimen: its default budget with ``vary`` over it, or ``vary`` alone (``with_default`` false).
+
+    ``context`` is the stage's (:func:`pipeline.stages.uq.specimen_context`).
+    """
+    default = (
+        default_budget(context["model_input"], context["splits"], context["fit"], context["landmark_distances_mm"])
+        if with_default
+        else []
+    )
+    return budget_with_overrides(default, list(vary))

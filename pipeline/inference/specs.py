@@ -318,3 +318,51 @@ def parse_specs(texts, model_input, splits=None, source=None):
         with blame(source):
             parse_free(element_names, model_input)  # refuses ELEMENT beside ELEMENT.stiffness
     return records
+
+
+#: The bounds of a uq run, the same for --samples/--sobol-base and [uq] (docs/errors.md, Limits): 1,000,000 Monte-Carlo
+#: samples and Saltelli's N = 65,536 (about 4 million evaluations with 30 inputs) keep a run within a few GB and
+#: about an hour on this machine's kind; N = 2^30 grew to 24 GB before the kernel killed it (issue 21).
+SAMPLES_MAX = 1_000_000
+SOBOL_BASE_MAX = 2**16
+SEED_MAX = 2**63 - 1  #: seeds numpy's generators take (a 63-bit positive integer)
+
+
+def check_counts(samples, sobol_base, seed_value, source, prefix="--"):
+    """Sample counts and seed: integers within :data:`SAMPLES_MAX` and :data:`SOBOL_BASE_MAX`, Saltelli's N a power
+    of 2, the seed positive."""
+
+    def integer(value):
+        return isinstance(value, int) and not isinstance(value, bool)
+
+    if not integer(samples) or not 100 <= samples <= SAMPLES_MAX:
+        raise UserError(
+            source,
+            f"{prefix}samples must be an integer from 100 to {SAMPLES_MAX} (docs/errors.md, Limits), got {samples!r}",
+        )
+    if not integer(sobol_base) or not 16 <= sobol_base <= SOBOL_BASE_MAX or sobol_base & (sobol_base - 1):
+        raise UserError(
+            source,
+            f"{prefix}sobol_base must be a power of 2 from 16 to {SOBOL_BASE_MAX} "
+            f"(docs/errors.md, Limits), got {sobol_base!r}",
+        )
+    if not integer(seed_value) or not 0 < seed_value <= SEED_MAX:
+        raise UserError(source, f"{prefix}seed must be a positive integer below 2^63, got {seed_value!r}")
+
+
+def budget_with_overrides(default, vary):
+    """The default budget's entries, each replaced by a ``vary`` SPEC of the same name, then the other SPECs."""
+    names = [spec.split(":")[0] for spec in vary]
+    twice = sorted({name for name in names if names.count(name) > 1})
+    if twice:
+        raise UserError("--vary", f"{twice[0]} is varied twice: give each input once")
+    given = {spec.split(":")[0]: spec for spec in vary}
+    budget = []
+    for entry in default:
+        name = entry["spec"].split(":")[0]
+        if name in given:
+            budget.append({"spec": given.pop(name), "source": "given ([uq] vary / --vary)"})
+        else:
+            budget.append(entry)
+    budget += [{"spec": spec, "source": "given ([uq] vary / --vary)"} for spec in given.values()]
+    return budget

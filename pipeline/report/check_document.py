@@ -40,14 +40,18 @@ mode-1 sentence from :mod:`pipeline.report.mode_1`, ``report.md`` from
 
 import numpy as np
 
-from ..dynamics import bodies
+from ..dynamics import assembly, bodies, stability
 from ..dynamics.response import frequency_response, output_rows, time_response
+from ..dynamics.modes import undamped_modes
 from ..dynamics.summary import modal_summary
 from ..core import species, units
 from . import validation
 from .assumptions import assumptions
-from .check_rows import SECTIONS, counts
+from .check_rows import SECTIONS, counts, hold_out_rows
+from .consistency import numerical_rows
 from .headline import headline
+from .mode_1 import mode_1_explanation
+from .seed_integrity import seed_rows
 
 
 def analyze(model_input, model_document):
@@ -83,6 +87,18 @@ def as_printed(document, summary, credibility):
     }
 
 
+def reading_as_printed(document):
+    """:func:`as_printed` of a reading's model document: assembled, summarized and rated here."""
+    assembled = assembly.assemble(document)
+    summary = modal_summary(assembled["M"], assembled["D"], assembled["K"], document)
+    return as_printed(document, summary, stability.chain_credibility(document, assembled))
+
+
+def first_three_undamped(assembled):
+    """The first three undamped frequencies (Hz, floats) of an assembled model."""
+    return [float(f) for f in undamped_modes(assembled["M"], assembled["K"])["frequencies_hz"][:3]]
+
+
 def expects_quantity(species_name, quantity, expect=None):
     """Whether the species' validation rows measure ``quantity`` (with ``expect``, only a row expecting that)."""
     return any(
@@ -116,6 +132,44 @@ def bodies_table(model_input, bones):
             }
         )
     return table
+
+
+def physical_rows(model_input, model_document, analysis, bones, lengths_mm, verdict):
+    """The physical-validation rows (measurements, then credibility) and the credibility they rate.
+
+    ``analysis`` is (summary, response) of :func:`analyze`; ``lengths_mm`` the
+    bones' lengths (None where not measured); ``verdict`` the specimen's
+    (:func:`pipeline.report.credibility.specimen_verdict`).
+    """
+    summary, response = analysis
+    species_name = model_input["provenance"]["species"]
+    context = {
+        "model_input": model_input,
+        "model_document": model_document,
+        "response": response,
+        "summary": summary,
+        "bones": bones,
+        "bone_lengths_mm": lengths_mm,
+    }
+    credibility = stability.chain_credibility(model_input, model_document)
+    credibility.update(verdict)
+    physical = [
+        {**r, "section": "physical validation"}
+        for r in validation.validation_rows(species_name, context) + validation.credibility_rows(credibility)
+    ]
+    return physical, credibility
+
+
+def report_rows(model_input, model_document, steady, physical, identification, annular):
+    """Every row of the three sections: ``physical``, the hold-out rows, numerical consistency, seed integrity."""
+    physical = physical + hold_out_rows(identification)
+    return physical + numerical_rows(model_input, model_document, steady) + seed_rows(annular)
+
+
+def mode_1_sentence(model_input, model_document, summary):
+    """:func:`pipeline.report.mode_1.mode_1_explanation` where the species expects a piston+hinge mode 1, else None."""
+    expects_hinge = expects_quantity(model_input["provenance"]["species"], "mode_1_type", "piston+hinge")
+    return mode_1_explanation(model_input, model_document, summary) if expects_hinge else None
 
 
 def report_document(name, model_input, model_document, analysis, rows, found):

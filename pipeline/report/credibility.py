@@ -32,6 +32,7 @@ import math
 
 from ..anatomy import agreement
 from ..dynamics import bodies
+from ..core import species as species_tables
 
 #: Standard deviations from the species' mean beyond which a bone's volume or length makes the specimen suspect.
 MAX_SD = 4.0
@@ -192,3 +193,47 @@ def specimen_reasons(
     reasons += lever_ratio_reasons(species, lever_ratio)
     reasons += gyration_reasons(model_input) if model_input is not None else []
     return reasons
+
+
+def specimen_verdict(landmarks_json, species_name, bones, lengths_mm, repaired, lever_ratio, model_input=None):
+    """:func:`verdict` of :func:`specimen_reasons` from what stage 07 read.
+
+    ``bones`` is stage 05's bone records (or None), ``repaired`` stage 03's
+    ``report.json`` ``bones`` (faces and area of each repaired bone, or None);
+    a specimen without meshes (gp-seed) is judged on its lever ratio alone.
+    """
+    meshes = {}
+    if repaired and lengths_mm:
+        for bone, entry in repaired.items():
+            if bone in lengths_mm:
+                meshes[bone] = {
+                    "faces": entry["faces_out"],
+                    "area_mm2": entry["after"]["area_mm2"],
+                    "length_mm": lengths_mm[bone],
+                }
+    volumes = {bone: record.get("volume_mm3") for bone, record in (bones or {}).items()}
+    reasons = specimen_reasons(
+        landmarks_json,
+        species_name,
+        species_tables.validation_rows(species_name),
+        volumes,
+        lengths_mm,
+        meshes,
+        lever_ratio,
+        model_input,
+    )
+    return verdict(reasons)
+
+
+def frame_agreement(record, recorded):
+    """Stage 07's block of stage 05's ``landmarks.json`` (``recorded``: its path as the report names it).
+
+    The frame, the disagreement block and its reasons
+    (:func:`pipeline.anatomy.agreement.frame_credibility`).
+    """
+    return {
+        "frame": record.get("frame"),
+        "disagreement": record.get("disagreement"),
+        "reasons": agreement.frame_credibility(record),
+        "record": recorded,
+    }

@@ -3,6 +3,11 @@
 import numpy as np
 
 from ..dynamics import mjcf
+from ..dynamics.modes import state_matrix
+
+
+#: What the MJCF's header says of its mesh assets when the specimen has meshes.
+MESHES_FROM = "meshes/<bone>.stl: stage 03's repaired bones, turned into the model frame by stage 05's frame.json"
 
 
 def export_document(model_input, assembled, tendons, left_out, timestep, check, reference):
@@ -69,3 +74,28 @@ def check_document(check):
         },
         "max_euler_pole_difference": float(np.max(linear["euler_pole_difference"])),
     }
+
+
+def first_mismatch(document, assembled):
+    """The first of M, D, K, h that a ``model.json`` document lacks or holds other than ``assembled``, or None."""
+    for key in ("M", "D", "K", "h"):
+        if (
+            key not in document
+            or np.shape(document[key]) != np.shape(assembled[key])
+            or not np.array_equal(np.asarray(document[key], dtype=float), assembled[key])
+        ):
+            return key
+    return None
+
+
+def reference_bodies(document):
+    """Stage 05's ``bodies.json`` as the SI bodies MuJoCo's are compared with (mass, centre of mass, inertia)."""
+    return {
+        name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
+        for name, b in document["bodies_si"].items()
+    }
+
+
+def model_timestep(assembled):
+    """:func:`pipeline.dynamics.mjcf.mjcf_timestep` of the assembled model's poles."""
+    return mjcf.mjcf_timestep(np.linalg.eigvals(state_matrix(assembled["M"], assembled["D"], assembled["K"])))

@@ -109,3 +109,24 @@ def band_plot(path, document, title):
         axes.set_title(title, fontsize=9)
         figure.tight_layout()
         return save_png(figure, path, DPI)
+
+
+def check_intervals(document, recorded):
+    """Stage 07's block of a ``uq.json`` document (``recorded``: its path as the report names it).
+
+    ``quantiles`` of f1-f3 and the lever ratio (and the footplate peak where
+    there is one), ``top_f1`` (the three inputs of largest total index: name,
+    S1, ST), ``mode_1_types``, ``samples``, ``file``.
+    """
+    top = [
+        {"input": name, "S1": entry["S1"], "ST": entry["ST"]}
+        for name, entry in uncertainty.ranked(document["sobol"].get("f1_hz"))
+    ]
+    names = [*HEADLINE, *(["footplate_peak_hz"] if "footplate_peak_hz" in document["quantiles"] else [])]
+    return {
+        "quantiles": {name: document["quantiles"][name] for name in names},
+        "top_f1": top,
+        "mode_1_types": document["mode_1_types"],
+        "samples": document["samples"],
+        "file": recorded,
+    }

@@ -16,21 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..dynamics import assembly, stability
-from ..dynamics.modes import undamped_modes
-from ..dynamics.summary import modal_summary
+from ..dynamics import assembly
 from ..anatomy import frame
-from ..core import files, species
-from ..report import check_document, check_figures, credibility, validation
+from ..core import files
+from ..report import check_document, check_figures, credibility
 from ..report.check_markdown import report_markdown
-from ..report.check_rows import hold_out_rows
-from ..report.consistency import numerical_rows
-from ..report.mode_1 import mode_1_explanation
-from ..report.seed_integrity import seed_rows
 from ..core.errors import UserError, blame
 from ..mesh.stl import load_mesh
 from . import uq
-from ..anatomy.agreement import frame_credibility
 from ..report.drawing import load_bone_geometry
 from ..report.ellipsoids import inertia_ellipsoids
 
@@ -82,11 +75,7 @@ def reading_results(model_dir, variants):
             document = files.read_json(model_dir / entry["file"])
             # readings.json names its own folder's file; the report names it as every path: from the out-root
             result["file"] = files.recorded_path(model_dir / entry["file"])
-            assembled = assembly.assemble(document)
-            summary = modal_summary(assembled["M"], assembled["D"], assembled["K"], document)
-            result["as_printed"] = check_document.as_printed(
-                document, summary, stability.chain_credibility(document, assembled)
-            )
+            result["as_printed"] = check_document.reading_as_printed(document)
         results[name] = result
     return results
 
@@ -114,15 +103,12 @@ def read_identification(model_dir):
     identified_input = files.read_json(model_dir / "fit" / "model_input.json")
     with blame(model_dir / "fit"):
         identified = assembly.assemble(identified_input)
-    identification["first_three_frequencies_hz"] = [
-        float(f) for f in undamped_modes(identified["M"], identified["K"])["frequencies_hz"][:3]
-    ]
+    identification["first_three_frequencies_hz"] = check_document.first_three_undamped(identified)
     return identification, (identified_input, identified)
 
 
 def bone_lengths(stage_root):
     """:func:`pipeline.anatomy.frame.bone_lengths_mm` of stage 03's meshes in stage 05's frame, or None."""
-
     repair_dir = stage_root / "03_repair"
     frame_path = stage_root / "05_inertia" / "frame.json"
     if not (repair_dir / "manifest.json").is_file() or not frame_path.is_file():
@@ -144,27 +130,10 @@ def specimen_verdict(stage_root, species_name, bones, lengths_mm, lever_ratio, m
     landmarks_path = Path(stage_root) / "05_inertia" / "landmarks.json"
     landmarks_json = files.read_json(landmarks_path) if landmarks_path.is_file() else None
     repair_report = Path(stage_root) / "03_repair" / "report.json"
-    meshes = {}
-    if repair_report.is_file() and lengths_mm:
-        for bone, entry in files.read_json(repair_report)["bones"].items():
-            if bone in lengths_mm:
-                meshes[bone] = {
-                    "faces": entry["faces_out"],
-                    "area_mm2": entry["after"]["area_mm2"],
-                    "length_mm": lengths_mm[bone],
-                }
-    volumes = {bone: record.get("volume_mm3") for bone, record in (bones or {}).items()}
-    reasons = credibility.specimen_reasons(
-        landmarks_json,
-        species_name,
-        species.validation_rows(species_name),
-        volumes,
-        lengths_mm,
-        meshes,
-        lever_ratio,
-        model_input,
+    repaired = files.read_json(repair_report)["bones"] if repair_report.is_file() and lengths_mm else None
+    return credibility.specimen_verdict(
+        landmarks_json, species_name, bones, lengths_mm, repaired, lever_ratio, model_input
     )
-    return credibility.verdict(reasons)
 
 
 def frame_agreement(stage_root):
@@ -176,13 +145,7 @@ def frame_agreement(stage_root):
     path = Path(stage_root) / "05_inertia" / "landmarks.json"
     if not path.is_file():
         return None
-    record = files.read_json(path)
-    return {
-        "frame": record.get("frame"),
-        "disagreement": record.get("disagreement"),
-        "reasons": frame_credibility(record),
-        "record": files.recorded_path(path),
-    }
+    return credibility.frame_agreement(files.read_json(path), files.recorded_path(path))
 
 
 # --- the stage ---------------------------------------------------------------------------------
@@ -195,26 +158,11 @@ def physical_rows(stage_root, model_input, model_document, analysis, bones, leve
     the bone lengths are measured (:func:`bone_lengths`) only where the
     species' rows have one to compare with.
     """
-    summary, response = analysis
     species_name = model_input["provenance"]["species"]
     needs_lengths = bones is not None and check_document.expects_quantity(species_name, "bone_length_mm")
-    context = {
-        "model_input": model_input,
-        "model_document": model_document,
-        "response": response,
-        "summary": summary,
-        "bones": bones,
-        "bone_lengths_mm": bone_lengths(stage_root) if needs_lengths else None,
-    }
-    credibility = stability.chain_credibility(model_input, model_document)
-    credibility.update(
-        specimen_verdict(stage_root, species_name, bones, context["bone_lengths_mm"], lever_ratio, model_input)
-    )
-    physical = [
-        {**r, "section": "physical validation"}
-        for r in validation.validation_rows(species_name, context) + validation.credibility_rows(credibility)
-    ]
-    return physical, credibility
+    lengths_mm = bone_lengths(stage_root) if needs_lengths else None
+    verdict = specimen_verdict(stage_root, species_name, bones, lengths_mm, lever_ratio, model_input)
+    return check_document.physical_rows(model_input, model_document, analysis, bones, lengths_mm, verdict)
 
 
 @files.specimen_run  # paths recorded relative to out_root (docs/design.md, "Paths in the outputs")
@@ -231,10 +179,8 @@ def run_specimen(specimen, out_root="outputs"):
     readings = reading_results(model_dir, variants)
     annular = annular_as_printed(model_dir, model_input, variants)
     identification, identified_model = read_identification(model_dir)
-    physical += hold_out_rows(identification)
-    rows = physical + numerical_rows(model_input, model_document, steady) + seed_rows(annular)
-    expects_hinge = check_document.expects_quantity(model_input["provenance"]["species"], "mode_1_type", "piston+hinge")
-    explanation = mode_1_explanation(model_input, model_document, summary) if expects_hinge else None
+    rows = check_document.report_rows(model_input, model_document, steady, physical, identification, annular)
+    explanation = check_document.mode_1_sentence(model_input, model_document, summary)
     found = {
         "variants": variants,
         "layer_settings": layer_settings,
@@ -253,19 +199,10 @@ def run_specimen(specimen, out_root="outputs"):
     document["uq"] = uq.report_intervals(stage_root)  # None without a current uq stage
     references = check_figures.reference_points(model_input)
 
+    analysis = (response, steady, summary)
+
     def write(tmp):
-        _figures(
-            tmp,
-            specimen,
-            stage_root,
-            model_input,
-            response,
-            steady,
-            summary,
-            references,
-            identification,
-            identified_model,
-        )
+        _figures(tmp, specimen, stage_root, model_input, analysis, references, identification, identified_model)
         files.write_json_atomic(tmp / "report.json", document)
         files.write_text_atomic(tmp / "report.md", report_markdown(document, check_figures.figure_list(summary)))
 
@@ -284,31 +221,17 @@ def run_specimen(specimen, out_root="outputs"):
 
 
 def _figures(
-    out_dir,
-    specimen,
-    stage_root,
-    model_input,
-    response,
-    steady,
-    summary,
-    references,
-    identification=None,
-    identified_model=None,
+    out_dir, specimen, stage_root, model_input, analysis, references, identification=None, identified_model=None
 ):
-    """:func:`pipeline.report.check_figures.write_figures` on the bones of stages 03 and 05 (or the ellipsoids)."""
+    """:func:`pipeline.report.check_figures.write_figures` on the bones of stages 03 and 05 (or the ellipsoids).
 
+    ``analysis`` is (response, steady, summary).
+    """
     frame_path = stage_root / "05_inertia" / "frame.json"
     if frame_path.is_file():
         geometry = load_bone_geometry(stage_root / "03_repair", frame_path)
     else:
         geometry = inertia_ellipsoids(model_input)
     check_figures.write_figures(
-        out_dir,
-        specimen.name,
-        geometry,
-        model_input,
-        (response, steady, summary),
-        references,
-        identification,
-        identified_model,
+        out_dir, specimen.name, geometry, model_input, analysis, references, identification, identified_model
     )

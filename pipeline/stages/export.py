@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 
 from ..dynamics import mjcf, assembly
-from ..dynamics.modes import state_matrix
 from ..dynamics.statespace import statespace_arrays, mat_bytes, npz_bytes
 from ..report import export_json
 from ..report.tables import (
@@ -67,18 +66,13 @@ def read_model(model_input_path, model_path=None):
     with blame(model_input_path):
         assembled = assembly.assemble(model_input)
     if model_path is not None:
-        document = files.read_json_input(model_path)
-        for key in ("M", "D", "K", "h"):
-            if (
-                key not in document
-                or np.shape(document[key]) != np.shape(assembled[key])
-                or not np.array_equal(np.asarray(document[key], dtype=float), assembled[key])
-            ):
-                raise UserError(
-                    model_path,
-                    f"{key} is not the assembly of {files.display_path(model_input_path)}: "
-                    "re-run stage 06 (python -m pipeline model)",
-                )
+        key = export_json.first_mismatch(files.read_json_input(model_path), assembled)
+        if key is not None:
+            raise UserError(
+                model_path,
+                f"{key} is not the assembly of {files.display_path(model_input_path)}: "
+                "re-run stage 06 (python -m pipeline model)",
+            )
     return model_input, assembled
 
 
@@ -200,21 +194,15 @@ def run(model_dir, out_dir, repair_dir=None, frame_path=None, bodies_path=None, 
         meshes_mm, mesh_paths = bone_meshes_mm(repair_dir)
         origin, rotation = read_frame(frame_path)
         meshes_model = mjcf.bone_meshes_in_model(meshes_mm, origin, rotation)
-        meshes_from = (
-            "meshes/<bone>.stl: stage 03's repaired bones, turned into the model frame by stage 05's frame.json"
-        )
+        meshes_from = export_json.MESHES_FROM
         inputs += [frame_path, *mesh_paths]
     reference = None
     if bodies_path is not None:
-        document = files.read_json(bodies_path)
-        reference = {
-            name: {"mass": b["mass_kg"], "center_of_mass": b["center_of_mass_m"], "inertia": b["inertia_kg_m2"]}
-            for name, b in document["bodies_si"].items()
-        }
+        reference = export_json.reference_bodies(files.read_json(bodies_path))
         inputs.append(bodies_path)
     tendons, left_out = mjcf.element_tendons(model_input)
-    poles = np.linalg.eigvals(state_matrix(assembled["M"], assembled["D"], assembled["K"]))
-    timestep = mjcf.mjcf_timestep(poles)
+    timestep = export_json.model_timestep(assembled)
+    bodies_from = "stage 05 bodies.json" if reference else "the model input's bodies"
     source = f"specimen {title} (stage 06 model_input.json)"
     result = {}
 
@@ -228,15 +216,7 @@ def run(model_dir, out_dir, repair_dir=None, frame_path=None, bodies_path=None, 
         check = mjcf.mujoco_check(tmp / "chain.xml", model_input, assembled, reference)
         mjcf.require_mujoco_agrees(check, files.display_path(out_dir / "chain.xml"))
         result.update(
-            export_json.export_document(
-                model_input,
-                assembled,
-                tendons,
-                left_out,
-                timestep,
-                check,
-                "stage 05 bodies.json" if reference else "the model input's bodies",
-            )
+            export_json.export_document(model_input, assembled, tendons, left_out, timestep, check, bodies_from)
         )
         files.write_json_atomic(tmp / "export.json", result)
 
@@ -254,7 +234,8 @@ def run(model_dir, out_dir, repair_dir=None, frame_path=None, bodies_path=None, 
 def run_specimen(specimen, out_root="outputs"):
     """Stage 08 for a specimen: ``outputs/<name>/08_export/`` (meshes from stages 03 and 05 where it has them)."""
     stage_root = Path(out_root) / specimen.name
-    files.require_stage(stage_root / "06_model", "model", specimen.root)
+    model_dir = stage_root / "06_model"
+    files.require_stage(model_dir, "model", specimen.root)
     repair_dir = frame_path = bodies_path = None
     if specimen.section("model")["bodies"] == "stage-05":
         for stage, command in (("03_repair", "repair"), ("05_inertia", "inertia")):
@@ -262,12 +243,4 @@ def run_specimen(specimen, out_root="outputs"):
         repair_dir = stage_root / "03_repair"
         frame_path = stage_root / "05_inertia" / "frame.json"
         bodies_path = stage_root / "05_inertia" / "bodies.json"
-    return run(
-        stage_root / "06_model",
-        stage_root / STAGE,
-        repair_dir,
-        frame_path,
-        bodies_path,
-        extra_inputs=[specimen.toml_path],
-        title=specimen.name,
-    )
+    return run(model_dir, stage_root / STAGE, repair_dir, frame_path, bodies_path, [specimen.toml_path], specimen.name)

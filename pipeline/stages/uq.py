@@ -31,11 +31,13 @@ built aside and swapped in whole (:func:`pipeline.core.files.write_stage`).
 from pathlib import Path
 
 from ..core import files
-from ..inference import batched, specs, uncertainty, budget as uq_budget
+from ..inference import batched, specs, uncertainty
+from ..inference.budget import specimen_budget, specimen_landmark_distances
+from ..inference.specs import budget_with_overrides, check_counts  # noqa: F401 (the cli's uq.budget_with_overrides)
 from ..core.errors import UserError, blame
 from ..core.specimen import DEFAULTS
 from ..report.uq_markdown import markdown
-from ..report.uq_plots import HEADLINE, histograms, sobol_bars, band_plot
+from ..report.uq_plots import check_intervals, histograms, sobol_bars, band_plot
 from ..mesh.stl import load_mesh
 
 UQ = DEFAULTS["uq"]  #: the sampling defaults: [uq] of specimen.toml's template, the one place they are written
@@ -43,22 +45,6 @@ STAGE = "uq"
 
 
 # --- settings ------------------------------------------------------------------------------
-
-
-def specimen_landmark_distances(record):
-    """The specimen's own landmark disagreements (mm) for the budget's placement spread.
-
-    The distances between the two independent estimates of each landmark stage
-    05 made (``disagreement.landmarks_mm``: all eight), and, for
-    hand-placed points, each point's distance to the rules' (keyed
-    ``<label> hand``); None when there are none.
-    """
-    distances = {
-        label: entry["value"] for label, entry in ((record.get("disagreement") or {}).get("landmarks_mm") or {}).items()
-    }
-    if record["source"]["kind"] == "hand-placed":
-        distances.update({f"{label} hand": value for label, value in record["distance_to_rules_mm"].items()})
-    return distances or None
 
 
 def specimen_settings(specimen):
@@ -72,54 +58,6 @@ def specimen_settings(specimen):
     if not settings["default_budget"] and not vary and settings["run"]:
         raise UserError(source, "[uq] default_budget = false with no vary: nothing to vary (or set run = false)")
     return settings
-
-
-#: The bounds of a uq run, the same for --samples/--sobol-base and [uq] (docs/errors.md, Limits): 1,000,000 Monte-Carlo
-#: samples and Saltelli's N = 65,536 (about 4 million evaluations with 30 inputs) keep a run within a few GB and
-#: about an hour on this machine's kind; N = 2^30 grew to 24 GB before the kernel killed it (issue 21).
-SAMPLES_MAX = 1_000_000
-SOBOL_BASE_MAX = 2**16
-SEED_MAX = 2**63 - 1  #: seeds numpy's generators take (a 63-bit positive integer)
-
-
-def check_counts(samples, sobol_base, seed_value, source, prefix="--"):
-    """Sample counts and seed: integers within :data:`SAMPLES_MAX` and :data:`SOBOL_BASE_MAX`, Saltelli's N a power
-    of 2, the seed positive."""
-
-    def integer(value):
-        return isinstance(value, int) and not isinstance(value, bool)
-
-    if not integer(samples) or not 100 <= samples <= SAMPLES_MAX:
-        raise UserError(
-            source,
-            f"{prefix}samples must be an integer from 100 to {SAMPLES_MAX} (docs/errors.md, Limits), got {samples!r}",
-        )
-    if not integer(sobol_base) or not 16 <= sobol_base <= SOBOL_BASE_MAX or sobol_base & (sobol_base - 1):
-        raise UserError(
-            source,
-            f"{prefix}sobol_base must be a power of 2 from 16 to {SOBOL_BASE_MAX} "
-            f"(docs/errors.md, Limits), got {sobol_base!r}",
-        )
-    if not integer(seed_value) or not 0 < seed_value <= SEED_MAX:
-        raise UserError(source, f"{prefix}seed must be a positive integer below 2^63, got {seed_value!r}")
-
-
-def budget_with_overrides(default, vary):
-    """The default budget's entries, each replaced by a ``vary`` SPEC of the same name, then the other SPECs."""
-    names = [spec.split(":")[0] for spec in vary]
-    twice = sorted({name for name in names if names.count(name) > 1})
-    if twice:
-        raise UserError("--vary", f"{twice[0]} is varied twice: give each input once")
-    given = {spec.split(":")[0]: spec for spec in vary}
-    budget = []
-    for entry in default:
-        name = entry["spec"].split(":")[0]
-        if name in given:
-            budget.append({"spec": given.pop(name), "source": "given ([uq] vary / --vary)"})
-        else:
-            budget.append(entry)
-    budget += [{"spec": spec, "source": "given ([uq] vary / --vary)"} for spec in given.values()]
-    return budget
 
 
 # --- the specimen's context ------------------------------------------------------------------
@@ -170,18 +108,6 @@ def specimen_context(specimen, out_root="outputs"):
         "inputs": inputs,
         "model_input_path": model_dir / "model_input.json",
     }
-
-
-def specimen_budget(context, vary=(), default_budget=True):
-    """The budget of a specimen: its default budget with ``vary`` over it, or ``vary`` alone."""
-    default = (
-        uq_budget.default_budget(
-            context["model_input"], context["splits"], context["fit"], context["landmark_distances_mm"]
-        )
-        if default_budget
-        else []
-    )
-    return budget_with_overrides(default, list(vary))
 
 
 # --- a run and its files ------------------------------------------------------------------------
@@ -313,15 +239,4 @@ def report_intervals(stage_root):
     document = files.read_json(path)
     if "skipped" in document or document.get("model", {}).get("model_input_sha256") != files.sha256_file(model_input):
         return None
-    top = [
-        {"input": name, "S1": entry["S1"], "ST": entry["ST"]}
-        for name, entry in uncertainty.ranked(document["sobol"].get("f1_hz"))
-    ]
-    names = [*HEADLINE, *(["footplate_peak_hz"] if "footplate_peak_hz" in document["quantiles"] else [])]
-    return {
-        "quantiles": {name: document["quantiles"][name] for name in names},
-        "top_f1": top,
-        "mode_1_types": document["mode_1_types"],
-        "samples": document["samples"],
-        "file": files.recorded_path(path),
-    }
+    return check_intervals(document, files.recorded_path(path))
