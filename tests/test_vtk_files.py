@@ -265,7 +265,7 @@ def test_fan_of_a_non_convex_face_is_exact(tmp_path):
     assert props["volume_mm3"] == pytest.approx(3 * h, rel=1e-12)
     # Centroid of the L: the 2x1 bar (centre (1, 0.5)) and the 1x1 square (centre (0.5, 1.5)).
     np.testing.assert_allclose(props["center_of_mass_mm"], [(2 * 1 + 0.5) / 3, (2 * 0.5 + 1.5) / 3, h / 2], atol=1e-12)
-    from pipeline.stages.ingest import mesh_report
+    from pipeline.mesh.description import mesh_report
 
     assert mesh_report(vertices, faces)["closed"]  # the fan's diagonals are interior edges of two triangles
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..mesh.distance import closest_points_on_mesh
-from . import agreement, earside, frame, landmarks
+from . import agreement, earside, frame, landmark_rules, landmarks
 
 
 #: The ``[frame]`` table's defaults (pipeline/core/specimen.py holds the same).
@@ -152,3 +152,20 @@ def landmark_record(points, placed, meshes, source, frame_spec=None, frame_info=
         "levels_mm": placed["levels"],
         "rules": placed["rules"],
     }
+
+
+def markups_descriptions(source):
+    """The description of stage 05's ``landmarks.mrk.json`` and of each point (None for hand-placed points)."""
+    if source["kind"] == "hand-placed":
+        description = (
+            f"Hand-placed landmarks from {source['file']} (the specimen folder's file takes precedence over the rules)"
+        )
+        return description, None
+    description = (
+        "Placed by the rules of pipeline/anatomy/landmark_rules.py on the repaired bones of stage 03, not by an anatomist; "
+        "review in 3D Slicer over the STL files of outputs/<specimen>/03_repair (LPS, mm)"
+    )
+    descriptions = {
+        label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: {landmark_rules.RULES[label]}" for label in landmarks.LABELS
+    }
+    return description, descriptions

@@ -125,6 +125,25 @@ def model_input_body(body_si: dict) -> dict:
     }
 
 
+def bodies_document(
+    origin: npt.NDArray[np.float64], rotation: npt.NDArray[np.float64], frame_info: dict, records: dict, bodies: dict
+) -> dict:
+    """The contents of stage 05's ``bodies.json``: the frame, the bones' records, the bodies in mg/mm and SI."""
+    return {
+        "frame": {
+            "origin_mm": origin.tolist(),
+            "rotation_rows_xyz_in_mesh": rotation.tolist(),
+            "model_from_mesh": "model = (mesh - origin_mm) @ rotation.T",
+            **frame_info,
+        },
+        "anatomy_from_model_axes": {"AP": "x", "LM": "y", "SI": "z"},
+        "bones": records,
+        "bodies": bodies,
+        "bodies_si": {name: to_si(body) for name, body in bodies.items()},
+        "units": {"bones": "mg, mm, mg*mm^2", "bodies_si": "kg, m, kg*m^2"},
+    }
+
+
 def model_bodies(records_model: dict, source: os.PathLike | str | None = None) -> dict:
     """The model's bodies MIC and stapes from bone records already in the model frame."""
     if "mic" in records_model:

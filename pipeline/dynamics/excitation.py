@@ -188,3 +188,12 @@ def with_level(given: dict, spl_db: float, tm_area_mm2: float) -> dict:
         **given,
         **file_form(standard(spl_db, tm_area_mm2, given.get("marker", UMBO[0]), given.get("body", UMBO[1]))),
     }
+
+
+def file_mode(given: dict, spl_db: float | None, tm_area_mm2: float | None) -> dict:
+    """The excitation of stage 06's file mode: :func:`with_level` when a level or an area is given, else the given
+    object (marked, in place, as given in the model input unless it says where its amplitude is from)."""
+    if spl_db is not None or tm_area_mm2 is not None:
+        return with_level(given, spl_db, tm_area_mm2)
+    given.setdefault("amplitude_source", "as given in the model input")
+    return given

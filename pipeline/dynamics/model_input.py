@@ -73,6 +73,58 @@ def table_4_3_bodies(readings: dict[str, str], centers_mm: dict) -> dict:
     return bodies
 
 
+def model_provenance(specimen: Specimen, body_source: str, landmarks: str, landmarks_source: dict) -> dict:
+    """The model input's ``provenance``: the specimen, its bodies, parameter set and landmarks (recorded path)."""
+    settings = specimen.section("model")
+    return {
+        "specimen": specimen.name,
+        "species": specimen.settings["species"],
+        "bodies": body_source,
+        "bodies_from_seed": settings["bodies"] == "table-4.3",
+        "parameters": parameter_set_for(specimen),
+        "landmarks": landmarks,
+        "landmarks_frame": settings["landmarks_frame"],
+        "landmarks_source": landmarks_source,
+    }
+
+
+def table_4_3_source(readings: dict[str, str]) -> str:
+    """The provenance of Table 4.3's bodies in the given readings."""
+    return (
+        "seed Table 4.3 (readings: MIC tensor "
+        + readings["mic_tensor"]
+        + ", stapes tensor "
+        + readings["stapes_tensor"]
+        + ", stapes mass "
+        + readings["stapes_mass"]
+        + "); centres of gravity from specimen.toml (estimates)"
+    )
+
+
+def record_measured_footplate(document: dict, area_mm2: float | None) -> None:
+    """Record stage 05's measured footplate area in the model input's acoustics (nothing when None).
+
+    Recorded beside the species' area, never used for it: the flat end face stage 05 found is a
+    segmentation's footplate (cone-beam CT blurs its rim), the species value a measured mean.
+    """
+    if area_mm2 is not None:
+        document["acoustics"]["footplate_area_measured_mm2"] = float(area_mm2)
+        document["acoustics"]["sources"]["footplate_area_measured_mm2"] = (
+            "stage 05 frame: the stapes mesh's flat end face (for reference; the model uses footplate_area_mm2)"
+        )
+
+
+def stage_parameters(document: dict, fit_settings: dict | None) -> dict:
+    """The manifest's parameters of stage 06 for a model input and the fit's settings (None: no fit)."""
+    return {
+        "parameters": document["provenance"]["parameters"],
+        "excitation": document["excitation"]["amplitude_source"],
+        "ear": document["ear"]["side"],
+        "readings": document["readings"],
+        "fit": None if fit_settings is None else {k: fit_settings[k] for k in ("free", "hold_out", "n_starts")},
+    }
+
+
 def ear_side(setting: str, markers: dict, source: os.PathLike | str | None = None, quiet: bool = False) -> dict:
     """The ear side of the specimen: the setting, or (``auto``) from the landmarks' handedness.
 

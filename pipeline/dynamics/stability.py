@@ -31,10 +31,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..core.errors import warn
 from . import assembly
 from .modes import damped_modes
 
 if TYPE_CHECKING:
+    import os
+
     import numpy.typing as npt
 
 #: The smallest eigenvalue of the diagonally scaled symmetric part (whose
@@ -336,3 +339,13 @@ def element_passivity(credibility: dict) -> dict:
         name: {part: {key: result[key] for key in keys} for part, result in entry.items()}
         for name, entry in credibility["elements"].items()
     }
+
+
+def warned_element_passivity(model_input: dict, assembled: dict, where: os.PathLike | str) -> dict:
+    """:func:`element_passivity` of the chain, after one line on stderr naming what is not passive or not stable
+    (:func:`problems_line`)."""
+    credibility = chain_credibility(model_input, assembled)
+    line = problems_line(credibility)
+    if line:
+        warn(line, where)
+    return element_passivity(credibility)

@@ -56,3 +56,35 @@ def mesh_report(vertices_mm: npt.ArrayLike, faces: npt.ArrayLike) -> dict:
         "genus": (2 - chi) // 2 if closed and n_components == 1 else None,
         "bounding_box_mm": {"min": low.tolist(), "max": high.tolist(), "extent": (high - low).tolist()},
     }
+
+
+def stage_documents(
+    reports: dict,
+    props: dict,
+    density_mg_mm3: float,
+    units: str,
+    units_in_file: str | None = None,
+    extra_document: dict | None = None,
+) -> tuple[dict, dict]:
+    """Stage 01's ``report.json`` (the bones' reports, with the units and ``extra_document``) and ``massprops.json``
+    (``props``: bone -> homogeneous mass properties, None for a bone that is not closed)."""
+    document = {"units": {"input": units_in_file or units, "output": "mm"}, **(extra_document or {}), "bones": reports}
+    mass_document = {
+        "density_mg_mm3": density_mg_mm3,
+        "note": "homogeneous density; null for a bone that is not closed (run repair)",
+        "bones": props,
+    }
+    return document, mass_document
+
+
+def stage_parameters(
+    units: str, density_mg_mm3: float, check_size: bool, species: str | None, extra_parameters: dict | None = None
+) -> dict:
+    """The manifest's parameters of stage 01."""
+    return {
+        "units": units,
+        "density_mg_mm3": density_mg_mm3,
+        "check_size": check_size,
+        "species": species,
+        **(extra_parameters or {}),
+    }

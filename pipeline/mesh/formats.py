@@ -44,8 +44,9 @@ from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from . import stl, topology
+from .description import mesh_report
 from ..core.errors import UserError, blame, warn
-from ..core.files import read_input_bytes
+from ..core.files import read_input_bytes, recorded_path
 from ..core.specimen_files import MESH_SUFFIXES
 from ..core.units import mm_per_unit, normalize_units
 from .vtk_files import read_vtk_triangles, LPS_FROM_RAS, coordinate_system
@@ -168,6 +169,38 @@ def read_mesh_file(path: os.PathLike | str, units: str = "mm", merge_tolerance: 
         tolerance_mm = merge_tolerance * bounding_box_diagonal(vertices) * factor
         vertices, faces, merged = merge_close_vertices(vertices, faces, tolerance_mm / factor)
     return MeshFile(vertices * factor, faces, fmt, used, tolerance_mm, merged, unreferenced, space)
+
+
+def file_report(mesh: MeshFile, source: str, units: str) -> dict:
+    """Stage 01's report of a bone read from a file: what reading did (:class:`MeshFile`),
+    then :func:`mesh_report`; ``source`` is the file as recorded, ``units`` those it was read in."""
+    report = {
+        "source": source,
+        "format": mesh.format,
+        "units_in_file": units,
+        "merge_tolerance": mesh.merge_tolerance,
+        "merge_tolerance_mm": mesh.merge_tolerance_mm,
+        "vertices_merged_by_tolerance": mesh.vertices_merged_by_tolerance,
+        "unreferenced_vertices": mesh.unreferenced_vertices,
+        **({"coordinate_system": mesh.coordinate_system} if mesh.coordinate_system else {}),
+    }
+    report.update(mesh_report(mesh.vertices_mm, mesh.faces))
+    return report
+
+
+def read_bone(
+    path: os.PathLike | str, units: str, merge_tolerance: float = MERGE_TOLERANCE
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Read one bone for stage 01: vertices in mm, faces, its report (:func:`file_report`).
+
+    The report says what reading did besides the exact merge:
+    ``merge_tolerance`` (relative to the bounding-box diagonal; 0 when the exact
+    merge left no open edge, so no tolerance merge ran), ``merge_tolerance_mm``,
+    ``vertices_merged_by_tolerance`` and ``unreferenced_vertices`` (vertices of
+    the file no triangle uses, left out).
+    """
+    mesh = read_mesh_file(path, units, merge_tolerance)
+    return mesh.vertices_mm, mesh.faces, file_report(mesh, recorded_path(path), units)
 
 
 def stl_coordinate_system(

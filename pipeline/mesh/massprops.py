@@ -175,6 +175,17 @@ def mass_properties(
     return record_from_integrals((volume, first, second), origin, density_mg_mm3, vertices_mm)
 
 
+def closed_mass_properties(
+    vertices_mm: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    density_mg_mm3: float,
+    closed: bool,
+    path: os.PathLike | str | None = None,
+) -> dict | None:
+    """:func:`mass_properties` of a mesh known to be closed (unchecked), None for one that is not (stage 01)."""
+    return mass_properties(vertices_mm, faces, density_mg_mm3, path=path, check_closed=False) if closed else None
+
+
 def _warn_opposite_components(
     vertices_mm: npt.ArrayLike,
     faces: npt.ArrayLike,

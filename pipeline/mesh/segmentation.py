@@ -63,6 +63,7 @@ import numpy as np
 
 from ..core import files
 from . import voxels
+from .description import mesh_report
 from ..core.errors import UserError, blame, warn
 from ..core.specimen_files import BONE_NAMES
 from ..core.units import mm_per_unit, normalize_units
@@ -761,3 +762,45 @@ def read_segmentation(
         "segments_ignored": ignored,
     }
     return surfaces, record
+
+
+def segment_reports(surfaces: dict, record: dict) -> dict:
+    """Bone -> stage 01's report of its surface from the label map of ``record`` (:func:`read_segmentation`)."""
+    reports = {}
+    for bone, (vertices_mm, faces) in surfaces.items():
+        choice = record["labels"][bone]
+        reports[bone] = {
+            "source": f"{record['file']} label {choice['label']}"
+            + (f" (segment {choice['segment']!r})" if choice["segment"] else ""),
+            "format": record["format"],
+            "units_in_file": record["units_in_file"],
+            **mesh_report(vertices_mm, faces),
+        }
+    return reports
+
+
+def segment_names(surfaces: dict, record: dict, path: os.PathLike | str) -> tuple[dict, dict]:
+    """Bone -> where its surface comes from (file, bone, label), and bone -> how a message names its segment."""
+    where = {bone: f"{path} (bone {bone}, label {record['labels'][bone]['label']})" for bone in surfaces}
+    file = Path(path).name
+    names = {
+        bone: (
+            f"segment {choice['segment']!r} of {file}" if choice["segment"] else f"label {choice['label']} of {file}"
+        )
+        + f" (taken as the {bone})"
+        for bone, choice in record["labels"].items()
+    }
+    return where, names
+
+
+def stage_record(record: dict) -> dict:
+    """What stage 01 records of a label map (:func:`read_segmentation`'s ``record``): the units in the file,
+    the record in ``report.json``, the file and labels in the manifest."""
+    return {
+        "units_in_file": record["units_in_file"],
+        "extra_document": {"segmentation": record},
+        "extra_parameters": {
+            "segmentation": record["file"],
+            "labels": {b: c["label"] for b, c in record["labels"].items()},
+        },
+    }

@@ -168,6 +168,18 @@ def table_4_3(bodies_model):
     return pd.DataFrame(rows)
 
 
+def stage_tables(records, bone_meshes, frame_of_model, core_integrals, bodies):
+    """Stage 05's tables: name -> (table, heading) of Tables 4.1, 4.2 and 4.3."""
+    return {
+        "table_4_1": (
+            table_4_1(records),
+            "Table 4.1 layout: human malleus and incus against the seed's literature means",
+        ),
+        "table_4_2": (table_4_2(bone_meshes, frame_of_model, core_integrals), "Table 4.2 layout: simulations a-d"),
+        "table_4_3": (table_4_3(bodies), "Table 4.3 layout: MIC and stapes in the model frame, SI"),
+    }
+
+
 def markdown(table, title):
     """A small Markdown rendering of a table (numbers to 4 significant digits)."""
 

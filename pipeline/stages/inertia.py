@@ -40,12 +40,12 @@ import numpy as np
 
 from ..core import arguments, files
 from ..anatomy import frame, fused, landmark_rules, landmarks, markups
-from ..dynamics.bodies import model_bodies, record_in_frame, to_si
+from ..dynamics.bodies import bodies_document, model_bodies, record_in_frame
 from ..core.errors import UserError, warn
 from ..mesh.layer_splits import SPLIT_FRACTIONS, core_integrals_at, layer_splits
 from ..mesh.stl import load_mesh
-from ..report.seed_layout_tables import markdown, table_4_1, table_4_2, table_4_3
-from ..anatomy.landmark_record import FRAME_DEFAULTS, chosen_frame, landmark_record
+from ..report.seed_layout_tables import markdown, stage_tables
+from ..anatomy.landmark_record import FRAME_DEFAULTS, chosen_frame, landmark_record, markups_descriptions
 from ..report import landmark_pictures
 
 STAGE = "05_inertia"
@@ -87,43 +87,17 @@ def run(
     missing = fused.missing_bones(meshes)
     if missing:
         raise UserError(repair_dir, missing)
-    head, _ = landmark_rules.stapes_head(meshes)
-    stapes = frame.stapes_frame(*meshes["stapes"], head, path=repair_dir / "stapes.stl")
-    placed = landmark_rules.place(meshes, species, stapes_frame=stapes)
-    points, source = _landmarks(placed, landmarks_path)
-    origin, rotation, frame_info = chosen_frame(points, stapes, frame_spec, landmarks_path)
-    landmark_document = landmark_record(points, placed, meshes, source, frame_spec=frame_spec, frame_info=frame_info)
-    where = files.display_path(Path(out_dir) / "landmarks.json")
-    for line in landmark_document["warnings"]:
-        warn(line, where)
+    placed, points, source, (origin, rotation, frame_info), landmark_document = _frame_and_landmarks(
+        meshes, repair_dir, species, landmarks_path, frame_spec, out_dir
+    )
     records = {bone: record_in_frame(entry["combined"], origin, rotation) for bone, entry in layer_report.items()}
     bodies = model_bodies(records, repair_dir)
     core_integrals = core_integrals_at(meshes, _stage_04_cores(layers_dir, layer_report), voxels_per_thickness)
-
-    tables = {
-        "table_4_1": (
-            table_4_1(records),
-            "Table 4.1 layout: human malleus and incus against the seed's literature means",
-        ),
-        "table_4_2": (table_4_2(meshes, (origin, rotation), core_integrals), "Table 4.2 layout: simulations a-d"),
-        "table_4_3": (table_4_3(bodies), "Table 4.3 layout: MIC and stapes in the model frame, SI"),
-    }
-    document = {
-        "frame": {
-            "origin_mm": origin.tolist(),
-            "rotation_rows_xyz_in_mesh": rotation.tolist(),
-            "model_from_mesh": "model = (mesh - origin_mm) @ rotation.T",
-            **frame_info,
-        },
-        "anatomy_from_model_axes": {"AP": "x", "LM": "y", "SI": "z"},
-        "bones": records,
-        "bodies": bodies,
-        "bodies_si": {name: to_si(body) for name, body in bodies.items()},
-        "units": {"bones": "mg, mm, mg*mm^2", "bodies_si": "kg, m, kg*m^2"},
-    }
-
+    tables = stage_tables(records, meshes, (origin, rotation), core_integrals, bodies)
+    document = bodies_document(origin, rotation, frame_info, records, bodies)
     picture_frame = {**placed["directions"], "origin_mm": placed["origin_mm"]}
     splits = layer_splits(meshes, layer_report, (origin, rotation), core_integrals)
+    description, descriptions = markups_descriptions(source)
 
     def write(tmp):
         files.write_json_atomic(tmp / "layer_splits.json", splits)
@@ -132,13 +106,8 @@ def run(
         markups.write_markups(
             tmp / "landmarks.mrk.json",
             points,
-            description=_markups_description(source),
-            descriptions={
-                label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: {landmark_rules.RULES[label]}"
-                for label in landmarks.LABELS
-            }
-            if source["kind"] == "placed by rules"
-            else None,
+            description=description,
+            descriptions=descriptions,
             name=f"{title or 'specimen'} landmarks",
         )
         files.write_json_atomic(tmp / "landmarks.json", landmark_document)
@@ -156,6 +125,20 @@ def run(
     ]
     files.write_stage(out_dir, STAGE, inputs, _parameters(voxels_per_thickness, frame_spec), write)
     return document
+
+
+def _frame_and_landmarks(meshes, repair_dir, species, landmarks_path, frame_spec, out_dir):
+    """The rules' placement, the landmarks used and their source, the chosen frame, and ``landmarks.json`` (warned)."""
+    head, _ = landmark_rules.stapes_head(meshes)
+    stapes = frame.stapes_frame(*meshes["stapes"], head, path=repair_dir / "stapes.stl")
+    placed = landmark_rules.place(meshes, species, stapes_frame=stapes)
+    points, source = _landmarks(placed, landmarks_path)
+    chosen = chosen_frame(points, stapes, frame_spec, landmarks_path)
+    landmark_document = landmark_record(points, placed, meshes, source, frame_spec=frame_spec, frame_info=chosen[2])
+    where = files.display_path(Path(out_dir) / "landmarks.json")
+    for line in landmark_document["warnings"]:
+        warn(line, where)
+    return placed, points, source, chosen, landmark_document
 
 
 def _parameters(voxels_per_thickness, frame_spec):
@@ -191,17 +174,6 @@ def _stage_04_cores(layers_dir, layer_report):
         )
         cores[bone] = (entry["thickness_fraction"], core_v, core_f)
     return cores
-
-
-def _markups_description(source):
-    if source["kind"] == "hand-placed":
-        return (
-            f"Hand-placed landmarks from {source['file']} (the specimen folder's file takes precedence over the rules)"
-        )
-    return (
-        "Placed by the rules of pipeline/anatomy/landmark_rules.py on the repaired bones of stage 03, not by an anatomist; "
-        "review in 3D Slicer over the STL files of outputs/<specimen>/03_repair (LPS, mm)"
-    )
 
 
 def landmarks_file_for(specimen):

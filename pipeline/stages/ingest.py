@@ -23,43 +23,18 @@ whose bones imply different units is refused. Without a species reference
 from pathlib import Path
 
 from ..core import files
-from ..mesh import massprops
 from ..core.errors import UserError, blame
 from ..core.specimen import DEFAULTS, range_violation
 from ..anatomy.fused import check_chain, check_sizes
-from ..mesh.description import mesh_report
-from ..mesh.formats import MERGE_TOLERANCE, check_merge_tolerance, read_mesh_file
+from ..mesh.description import stage_documents, stage_parameters
+from ..mesh.massprops import closed_mass_properties
+from ..mesh.formats import MERGE_TOLERANCE, check_merge_tolerance, read_bone
 from ..mesh.stl import write_stl
 from ..core.units import normalize_units
 from ..core.specimen_files import missing_bones_message
-from ..mesh.segmentation import read_segmentation
+from ..mesh.segmentation import read_segmentation, segment_names, segment_reports, stage_record
 
 STAGE = "01_ingest"
-
-
-def ingest_file(path, units, merge_tolerance=MERGE_TOLERANCE):
-    """Read one bone: vertices in mm, faces, its report.
-
-    The report says what reading did besides the exact merge:
-    ``merge_tolerance`` (relative to the bounding-box diagonal; 0 when the exact
-    merge left no open edge, so no tolerance merge ran), ``merge_tolerance_mm``,
-    ``vertices_merged_by_tolerance`` and ``unreferenced_vertices`` (vertices of
-    the file no triangle uses, left out).
-    """
-    mesh = read_mesh_file(path, units, merge_tolerance)
-    vertices_mm, faces = mesh.vertices_mm, mesh.faces
-    report = {
-        "source": files.recorded_path(path),
-        "format": mesh.format,
-        "units_in_file": units,
-        "merge_tolerance": mesh.merge_tolerance,
-        "merge_tolerance_mm": mesh.merge_tolerance_mm,
-        "vertices_merged_by_tolerance": mesh.vertices_merged_by_tolerance,
-        "unreferenced_vertices": mesh.unreferenced_vertices,
-        **({"coordinate_system": mesh.coordinate_system} if mesh.coordinate_system else {}),
-    }
-    report.update(mesh_report(vertices_mm, faces))
-    return vertices_mm, faces, report
 
 
 def run(
@@ -109,9 +84,8 @@ def run(
     merge_tolerance = check_merge_tolerance(MERGE_TOLERANCE if merge_tolerance is None else merge_tolerance)
     bones, reports = {}, {}
     for bone, path in bone_paths.items():
-        vertices_mm, faces, bone_report = ingest_file(path, units, merge_tolerance)
+        vertices_mm, faces, reports[bone] = read_bone(path, units, merge_tolerance)
         bones[bone] = (vertices_mm, faces)
-        reports[bone] = bone_report
     return write_bones(
         bones,
         reports,
@@ -178,17 +152,10 @@ def write_bones(
     props = {}
     for bone, (vertices_mm, faces) in bones.items():
         with blame(paths.get(bone)):
-            props[bone] = (
-                massprops.mass_properties(vertices_mm, faces, density_mg_mm3, path=paths.get(bone), check_closed=False)
-                if reports[bone]["closed"]
-                else None
+            props[bone] = closed_mass_properties(
+                vertices_mm, faces, density_mg_mm3, reports[bone]["closed"], paths.get(bone)
             )
-    document = {"units": {"input": units_in_file or units, "output": "mm"}, **(extra_document or {}), "bones": reports}
-    mass_document = {
-        "density_mg_mm3": density_mg_mm3,
-        "note": "homogeneous density; null for a bone that is not closed (run repair)",
-        "bones": props,
-    }
+    document, mass_document = stage_documents(reports, props, density_mg_mm3, units, units_in_file, extra_document)
 
     def write(tmp):
         for bone, (vertices_mm, faces) in bones.items():
@@ -196,13 +163,7 @@ def write_bones(
         files.write_json_atomic(tmp / "report.json", document)
         files.write_json_atomic(tmp / "massprops.json", mass_document)
 
-    parameters = {
-        "units": units,
-        "density_mg_mm3": density_mg_mm3,
-        "check_size": check_size,
-        "species": species,
-        **(extra_parameters or {}),
-    }
+    parameters = stage_parameters(units, density_mg_mm3, check_size, species, extra_parameters)
     files.write_stage(out_dir, STAGE, inputs, parameters, write)
     return document
 
@@ -220,13 +181,7 @@ def run_specimen(specimen, out_root="outputs", units=None, density_mg_mm3=None, 
     out_dir = Path(out_root) / specimen.name / STAGE
     density = specimen.section("massprops")["density_mg_mm3"] if density_mg_mm3 is None else density_mg_mm3
     if specimen.segmentation_path is not None:
-        return ingest_segmentation(
-            specimen,
-            out_dir,
-            units=units,
-            density_mg_mm3=density,
-            check_size=check_size,
-        )
+        return ingest_segmentation(specimen, out_dir, units=units, density_mg_mm3=density, check_size=check_size)
     bone_paths = specimen.bone_paths()
     if not bone_paths:
         raise UserError(specimen.root, missing_bones_message(specimen.root))
@@ -273,25 +228,8 @@ def ingest_segmentation(
     with blame("--units"):
         default_units = normalize_units(units or specimen.mesh_units)
     surfaces, record = read_segmentation(path, specimen.section("labels"), specimen.toml_path, default_units)
-    reports = {}
-    for bone, (vertices_mm, faces) in surfaces.items():
-        choice = record["labels"][bone]
-        reports[bone] = {
-            "source": f"{record['file']} label {choice['label']}"
-            + (f" (segment {choice['segment']!r})" if choice["segment"] else ""),
-            "format": record["format"],
-            "units_in_file": record["units_in_file"],
-            **mesh_report(vertices_mm, faces),
-        }
-    where = {bone: f"{path} (bone {bone}, label {record['labels'][bone]['label']})" for bone in surfaces}
-    file = Path(path).name
-    names = {
-        bone: (
-            f"segment {choice['segment']!r} of {file}" if choice["segment"] else f"label {choice['label']} of {file}"
-        )
-        + f" (taken as the {bone})"
-        for bone, choice in record["labels"].items()
-    }
+    reports = segment_reports(surfaces, record)
+    where, names = segment_names(surfaces, record, path)
     # The surfaces are in mm already (the header's units were applied): checked as mm.
     return write_bones(
         surfaces,
@@ -305,10 +243,5 @@ def ingest_segmentation(
         chain_of=specimen.toml_path,
         names=names,
         inputs=[specimen.toml_path, path],
-        units_in_file=record["units_in_file"],
-        extra_document={"segmentation": record},
-        extra_parameters={
-            "segmentation": record["file"],
-            "labels": {b: c["label"] for b, c in record["labels"].items()},
-        },
+        **stage_record(record),
     )

@@ -43,10 +43,13 @@ from ..dynamics.model_input import (
     build_model_input,
     check_x_anterior,
     markers_in_model_m,
-    parameter_set_for,
+    model_provenance,
+    record_measured_footplate,
+    stage_parameters,
     table_4_3_bodies,
+    table_4_3_source,
 )
-from ..core.errors import UserError, blame, warn
+from ..core.errors import UserError, blame
 from ..inference.readings import variant_requests
 from ..inference import fit
 
@@ -73,10 +76,39 @@ def specimen_model_input(
     """
     settings = specimen.section("model")
     source = specimen.toml_path
-    specimen_species = specimen.settings["species"]
     chosen = seed.validated_readings({**specimen.section("readings"), **(readings or {})})  # checked in load_specimen
     stage_root = Path(out_root) / specimen.name
-    inputs = [specimen.toml_path]
+    landmark_path = _landmark_path(specimen, settings, stage_root)
+    points = markups.read_landmarks(landmark_path)
+    markups.require_labels(points, LABELS, landmark_path)
+    inputs = [specimen.toml_path, landmark_path]
+    bodies, body_source, frame_document = _bodies(settings, chosen, stage_root, source, inputs)
+    markers = markers_in_model_m(points, None if settings["landmarks_frame"] == "model" else frame_document)
+    with blame(landmark_path):
+        check_x_anterior(markers)
+    provenance = model_provenance(
+        specimen, body_source, files.recorded_path(landmark_path), landmark_source(landmark_path)
+    )
+    model_settings = {**settings, **(settings_override or {})}
+    with blame(source):
+        document = build_model_input(
+            bodies,
+            markers,
+            model_settings,
+            specimen.settings["species"],
+            chosen,
+            provenance,
+            spl_db=spl_db,
+            tm_area_mm2=tm_area_mm2,
+            source=source,
+            quiet=readings is not None or settings_override is not None,
+        )
+    record_measured_footplate(document, None if frame_document is None else frame_document.get("footplate_area_mm2"))
+    return document, inputs
+
+
+def _landmark_path(specimen, settings, stage_root):
+    """The landmarks file of the model: stage 05's (with its bodies), or the specimen folder's."""
     if settings["bodies"] == "stage-05":
         # Stage 05 wrote the landmarks it used: the folder's hand-placed file, or its rules' placement.
         landmark_path = stage_root / "05_inertia" / "landmarks.mrk.json"
@@ -91,66 +123,20 @@ def specimen_model_input(
         landmark_path = specimen.root / settings["landmarks"]
     if settings["bodies"] == "stage-05":
         files.require_stage(stage_root / "05_inertia", "inertia", specimen.root)
-    points = markups.read_landmarks(landmark_path)
-    markups.require_labels(points, LABELS, landmark_path)
-    inputs.append(landmark_path)
+    return landmark_path
+
+
+def _bodies(settings, chosen, stage_root, source, inputs):
+    """The bodies (SI), their provenance and stage 05's frame (None for Table 4.3); appends the file read to ``inputs``."""
     if settings["bodies"] == "table-4.3":
         with blame(source):
-            bodies = table_4_3_bodies(chosen, settings["centers_of_mass_mm"])
-        body_source = (
-            "seed Table 4.3 (readings: MIC tensor "
-            + chosen["mic_tensor"]
-            + ", stapes tensor "
-            + chosen["stapes_tensor"]
-            + ", stapes mass "
-            + chosen["stapes_mass"]
-            + "); centres of gravity from specimen.toml (estimates)"
-        )
-        frame_document = None
-        measured_plate = None
-    else:  # "stage-05" ([model] bodies is one of the two, checked where specimen.toml is read)
-        bodies_path = stage_root / "05_inertia" / "bodies.json"
-        document = files.read_json(bodies_path)
-        bodies = {name: model_input_body(b) for name, b in document["bodies_si"].items()}
-        body_source = "stage 05 (two-density bodies from the meshes)"
-        frame_document = document["frame"]
-        measured_plate = frame_document.get("footplate_area_mm2")
-        inputs.append(bodies_path)
-    markers = markers_in_model_m(points, None if settings["landmarks_frame"] == "model" else frame_document)
-    with blame(landmark_path):
-        check_x_anterior(markers)
-    provenance = {
-        "specimen": specimen.name,
-        "species": specimen_species,
-        "bodies": body_source,
-        "bodies_from_seed": settings["bodies"] == "table-4.3",
-        "parameters": parameter_set_for(specimen),
-        "landmarks": files.recorded_path(landmark_path),
-        "landmarks_frame": settings["landmarks_frame"],
-        "landmarks_source": landmark_source(landmark_path),
-    }
-    model_settings = {**settings, **(settings_override or {})}
-    with blame(source):
-        document = build_model_input(
-            bodies,
-            markers,
-            model_settings,
-            specimen_species,
-            chosen,
-            provenance,
-            spl_db=spl_db,
-            tm_area_mm2=tm_area_mm2,
-            source=source,
-            quiet=readings is not None or settings_override is not None,
-        )
-    if measured_plate is not None:
-        # Recorded beside the species' area, never used for it: the flat end face stage 05 found is a
-        # segmentation's footplate (cone-beam CT blurs its rim), the species value a measured mean.
-        document["acoustics"]["footplate_area_measured_mm2"] = float(measured_plate)
-        document["acoustics"]["sources"]["footplate_area_measured_mm2"] = (
-            "stage 05 frame: the stapes mesh's flat end face (for reference; the model uses footplate_area_mm2)"
-        )
-    return document, inputs
+            return table_4_3_bodies(chosen, settings["centers_of_mass_mm"]), table_4_3_source(chosen), None
+    # "stage-05" ([model] bodies is one of the two, checked where specimen.toml is read)
+    bodies_path = stage_root / "05_inertia" / "bodies.json"
+    document = files.read_json(bodies_path)
+    inputs.append(bodies_path)
+    bodies = {name: model_input_body(b) for name, b in document["bodies_si"].items()}
+    return bodies, "stage 05 (two-density bodies from the meshes)", document["frame"]
 
 
 def reading_variants(specimen, document, out_root="outputs", spl_db=None, tm_area_mm2=None):
@@ -208,16 +194,13 @@ def run(input_path, out_path, spl_db=None, tm_area_mm2=None, force=False):
     document = files.read_json_input(input_path)
     if not isinstance(document.get("excitation", {}), dict):
         raise UserError(input_path, f"excitation must be an object with {', '.join(excitations.FILE_KEYS)}")
-    if spl_db is not None or tm_area_mm2 is not None:
-        with blame(input_path):
-            document["excitation"] = excitations.with_level(document.get("excitation", {}), spl_db, tm_area_mm2)
-    else:
-        document.setdefault("excitation", {}).setdefault("amplitude_source", "as given in the model input")
+    with blame(input_path):
+        document["excitation"] = excitations.file_mode(document.get("excitation", {}), spl_db, tm_area_mm2)
     files.check_output_file(out_path, [input_path], force)
     with blame(input_path):
         assembled = assembly.assemble(document)
     result = assembly.model_document(document, assembled)
-    result["element_passivity"] = stability.element_passivity(warn_if_not_passive(document, assembled, input_path))
+    result["element_passivity"] = stability.warned_element_passivity(document, assembled, input_path)
     files.write_json_atomic(out_path, {"written_by": files.WRITTEN_BY, **result})
     return result
 
@@ -235,20 +218,16 @@ def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
         lever = assembly.lever_ratio(document["markers"])
     model_document = assembly.model_document(document, result)
     lever_document = {**lever, "axis": "KH5-KA1", "units": "m"}
-    credibility = warn_if_not_passive(document, result, files.display_path(Path(out_root) / specimen.name / STAGE))
-    model_document["element_passivity"] = stability.element_passivity(credibility)
+    out_dir = Path(out_root) / specimen.name / STAGE
+    model_document["element_passivity"] = stability.warned_element_passivity(
+        document, result, files.display_path(out_dir)
+    )
     variants, variant_documents = reading_variants(specimen, document, out_root, spl_db, tm_area_mm2)
     fit_settings = fit_stage.specimen_fit(specimen)
     if fit_settings is not None:
         inputs.append(fit_settings["targets_path"])
         with blame(specimen.toml_path):
-            fitted = fit.run(
-                document,
-                fit_settings["targets"],
-                fit_settings["free"],
-                fit_settings["hold_out"],
-                fit_settings["n_starts"],
-            )
+            fitted = fit.run(document, *(fit_settings[k] for k in ("targets", "free", "hold_out", "n_starts")))
 
     def write(tmp):
         if fit_settings is not None:
@@ -260,26 +239,5 @@ def run_specimen(specimen, out_root="outputs", spl_db=None, tm_area_mm2=None):
         for name, variant in variant_documents.items():
             files.write_json_atomic(tmp / name, variant)
 
-    files.write_stage(
-        Path(out_root) / specimen.name / STAGE,
-        STAGE,
-        inputs,
-        {
-            "parameters": document["provenance"]["parameters"],
-            "excitation": document["excitation"]["amplitude_source"],
-            "ear": document["ear"]["side"],
-            "readings": document["readings"],
-            "fit": None if fit_settings is None else {k: fit_settings[k] for k in ("free", "hold_out", "n_starts")},
-        },
-        write,
-    )
+    files.write_stage(out_dir, STAGE, inputs, stage_parameters(document, fit_settings), write)
     return model_document
-
-
-def warn_if_not_passive(model_input, assembled, where):
-    """One line on stderr naming what is not passive or not stable (:func:`pipeline.dynamics.stability.problems_line`)."""
-    credibility = stability.chain_credibility(model_input, assembled)
-    line = stability.problems_line(credibility)
-    if line:
-        warn(line, where)
-    return credibility
