@@ -155,12 +155,13 @@ def landmark_record(points, placed, meshes, source, frame_spec=None, frame_info=
 
 
 def markups_descriptions(source):
-    """The description of stage 05's ``landmarks.mrk.json`` and of each point (None for hand-placed points)."""
+    """The descriptions of stage 05's ``landmarks.mrk.json``, as :func:`pipeline.anatomy.markups.write_markups`
+    takes them: ``description`` of the file and ``descriptions`` of each point (None for hand-placed points)."""
     if source["kind"] == "hand-placed":
         description = (
             f"Hand-placed landmarks from {source['file']} (the specimen folder's file takes precedence over the rules)"
         )
-        return description, None
+        return {"description": description, "descriptions": None}
     description = (
         "Placed by the rules of pipeline/anatomy/landmark_rules.py on the repaired bones of stage 03, not by an anatomist; "
         "review in 3D Slicer over the STL files of outputs/<specimen>/03_repair (LPS, mm)"
@@ -168,4 +169,4 @@ def markups_descriptions(source):
     descriptions = {
         label: f"{landmarks.ELEMENT_OF_LABEL[label]}; rule: {landmark_rules.RULES[label]}" for label in landmarks.LABELS
     }
-    return description, descriptions
+    return {"description": description, "descriptions": descriptions}

@@ -97,18 +97,14 @@ def run(
     document = bodies_document(origin, rotation, frame_info, records, bodies)
     picture_frame = {**placed["directions"], "origin_mm": placed["origin_mm"]}
     splits = layer_splits(meshes, layer_report, (origin, rotation), core_integrals)
-    description, descriptions = markups_descriptions(source)
+    descriptions = markups_descriptions(source)
 
     def write(tmp):
         files.write_json_atomic(tmp / "layer_splits.json", splits)
         files.write_json_atomic(tmp / "bodies.json", document)
         files.write_json_atomic(tmp / "frame.json", document["frame"])
         markups.write_markups(
-            tmp / "landmarks.mrk.json",
-            points,
-            description=description,
-            descriptions=descriptions,
-            name=f"{title or 'specimen'} landmarks",
+            tmp / "landmarks.mrk.json", points, name=f"{title or 'specimen'} landmarks", **descriptions
         )
         files.write_json_atomic(tmp / "landmarks.json", landmark_document)
         landmark_pictures.draw(meshes, points, picture_frame, tmp, title=title or "specimen")
@@ -167,11 +163,8 @@ def _stage_04_cores(layers_dir, layer_report):
     cores = {}
     for bone, entry in layer_report.items():
         core_file = entry.get("core_stl")
-        core_v, core_f = (
-            load_mesh(Path(layers_dir) / core_file, "mm")[:2]
-            if core_file
-            else (np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
-        )
+        empty = (np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
+        core_v, core_f = load_mesh(Path(layers_dir) / core_file, "mm")[:2] if core_file else empty
         cores[bone] = (entry["thickness_fraction"], core_v, core_f)
     return cores
 
