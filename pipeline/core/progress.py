@@ -17,6 +17,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import sys
+from tqdm import tqdm
 
 if TYPE_CHECKING:
     from collections.abc import Iterable
@@ -61,6 +62,4 @@ def steps(iterable: Iterable[T], description: str, total: int | None = None) -> 
     """``iterable``, with a progress bar named ``description`` where :func:`enabled`."""
     if not enabled():
         return iterable
-    from tqdm import tqdm  # lazy: tqdm (docs/design.md, Import costs)
-
     return tqdm(iterable, desc=description, total=total, file=sys.stderr, leave=False, unit="step", dynamic_ncols=True)

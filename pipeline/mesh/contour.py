@@ -14,6 +14,7 @@ import numpy as np
 
 from . import manifold, massprops, topology
 from .distance_field import SNAP_VOXELS, bounding_box
+from skimage import measure
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -38,8 +39,6 @@ def contour(
     vertices_mm : (m, 3) float64
     faces : (n, 3) int64
     """
-    from skimage import measure  # lazy: skimage (docs/design.md, Import costs)
-
     positive = bounding_box(field > 0)
     if positive is None:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)

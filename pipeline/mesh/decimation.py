@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import massprops, topology
+import fast_simplification
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -78,8 +79,6 @@ def decimate(
     passes : list of int
         Face count after each pass (empty when the mesh was already small enough).
     """
-    import fast_simplification  # lazy: fast_simplification (docs/design.md, Import costs)
-
     vertices_mm = np.asarray(vertices_mm, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     passes = []

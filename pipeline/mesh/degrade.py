@@ -39,6 +39,7 @@ import numpy as np
 
 from . import massprops
 from .voxels import GRID_OFFSET, make_well_composed, surface_from_voxels, voxelize
+from skimage import measure
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -317,8 +318,6 @@ def scan_surface(
     """
     if not smooth:
         return surface_from_voxels(mask, origin_mm, voxel_mm)
-    from skimage import measure  # lazy: skimage (docs/design.md, Import costs)
-
     field, pad = blur(np.asarray(mask, dtype=np.float32), SMOOTH_SIGMA_VOXELS)
     if not (field > 0.5).any():
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)

@@ -67,6 +67,7 @@ from .description import mesh_report
 from ..core.errors import UserError, blame, warn
 from ..core.specimen_files import BONE_NAMES
 from ..core.units import mm_per_unit, normalize_units
+import nrrd
 
 if TYPE_CHECKING:
     import os
@@ -201,8 +202,6 @@ def _require_voxels_within(sizes: Iterable[int], path: os.PathLike | str):
 
 def read_nrrd(path: os.PathLike | str, default_units: str = "mm") -> LabelVolume:
     """A NRRD label map or 3D Slicer ``.seg.nrrd`` (see :func:`read_volume`)."""
-    import nrrd  # lazy: nrrd (docs/design.md, Import costs)
-
     try:
         _require_voxels_within(nrrd.read_header(str(path)).get("sizes", ()), path)
         data, header = nrrd.read(str(path))

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import massprops
+from skimage import measure
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -415,8 +416,6 @@ def surface_from_voxels(
     faces : (n, 3) int64
         Counter-clockwise seen from outside (positive signed volume).
     """
-    from skimage import measure  # lazy: skimage (docs/design.md, Import costs)
-
     mask, _ = make_well_composed(occupancy)
     # One more empty layer, so that voxels on the border still close up.
     mask = np.pad(mask, 1)

@@ -28,6 +28,7 @@ from ..core.files import write_bytes_atomic
 from .drawing import drawable
 from .figure_style import ANIMATION_DPI, ANIMATION_SIZE_IN, default_style, new_figure, short_number
 from .mode_motion import auto_magnification, drawing_extent_mm, drawn_displacements
+from PIL import Image
 
 #: Camera of the mode animations (matplotlib's 3D elevation and azimuth, degrees).
 VIEW_ELEVATION_DEG, VIEW_AZIMUTH_DEG = 15.0, -30.0
@@ -113,8 +114,6 @@ def _body_patches(names):
 
 def _palette_quantized(frames_rgb):
     """One shared 256-colour palette for all frames (no flicker), no dithering (reproducible)."""
-    from PIL import Image  # lazy: PIL (docs/design.md, Import costs)
-
     # The extremes of the swing (frames 0 and half a period) hold every colour of the period.
     sample = np.vstack([frames_rgb[0], frames_rgb[len(frames_rgb) // 2]])
     palette = Image.fromarray(sample).quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
