@@ -859,19 +859,9 @@ def _point_quality(points, bones, posterior):
 
     ``bones``: ``malleus``, ``incus``, ``stapes`` -> (vertices_mm, faces); ``posterior``: the unit direction.
     """
-    bone_of = {
-        "KH4": "malleus",
-        "KH5": "malleus",
-        "KH6": "malleus",
-        "KH7": "malleus",
-        "KA1": "incus",
-        "KAS": "incus",
-        "KS2": "stapes",
-        "KAR": "stapes",
-    }
     quality = {}
     for label in LABELS:
-        _, distance = closest_points_on_mesh(points[label], *bones[bone_of[label]])
+        _, distance = closest_points_on_mesh(points[label], *bones[landmarks.BONE_OF_LABEL[label]])
         quality[label] = {"distance_to_surface_mm": float(distance)}
     quality["KA1"]["posterior_of_kas_mm"] = float((points["KA1"] - points["KAS"]) @ posterior)
     quality["KH5"]["anterior_of_umbo_mm"] = float((points["KH7"] - points["KH5"]) @ posterior)
